@@ -1,0 +1,364 @@
+"""Vehicle parameter sets: every coefficient with its value, unit and source.
+
+The ``model4`` preset collects Model-4's numbers from the thesis: Table 2.1 (principal
+particulars), §3.3.2 (Eqs. 3.3-3.13, the 1-DOF braking model), Table 4.1 (added masses and
+inertias) and Eq. 4.26 (drag constants).  Where the thesis prints two values the one that
+reproduces its own results is kept and the other is named in the source (see DESIGN.md's
+errata).  Numbers the thesis does not give are marked ``assumed:`` or ``uncalibrated:`` so
+nobody mistakes them for measurements.
+
+A parameter file is TOML.  ``squidctl params export`` writes every coefficient as an inline
+table ``name = { value = ..., unit = "...", source = "..." }`` grouped by section; a
+hand-written file may give bare numbers and only the keys it changes::
+
+    preset = "model4"          # optional, the set the file starts from
+    [hydro]
+    drag_x_kg_m = 50.0         # source becomes "file: <path>"
+
+Unknown keys, wrong types, a unit that differs from ours and non-finite values are errors that
+name the key and the file.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from .errors import InputError
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """What a coefficient is: its section in the file, type, unit and meaning."""
+
+    section: str
+    name: str
+    kind: type  # float or int
+    unit: str
+    description: str
+    positive: bool = True  # must be > 0 (False: any finite value, >= 0 checked below)
+    nonnegative: bool = False
+
+
+@dataclass(frozen=True)
+class Coefficient:
+    """One coefficient's value together with where that value comes from."""
+
+    spec: ParamSpec
+    value: float | int
+    source: str
+
+    @property
+    def name(self) -> str:
+        return self.spec.name
+
+    @property
+    def unit(self) -> str:
+        return self.spec.unit
+
+
+def _s(section, name, kind, unit, description, positive=True, nonnegative=False):
+    return ParamSpec(section, name, kind, unit, description, positive, nonnegative)
+
+
+SPECS: tuple[ParamSpec, ...] = (
+    # body ---------------------------------------------------------------------------------
+    _s("body", "mass_kg", float, "kg", "total mass M"),
+    _s("body", "body_length_m", float, "m", "fuselage length bL"),
+    _s("body", "overall_length_m", float, "m", "robot length used to non-dimensionalise distances"),
+    _s("body", "body_breadth_m", float, "m", "body breadth bB"),
+    _s("body", "body_thickness_m", float, "m", "body thickness"),
+    _s("body", "tail_length_m", float, "m", "caudal (tail) fin length tL"),
+    _s("body", "bg_m", float, "m", "vertical distance BG from centre of gravity to buoyancy",
+       positive=False, nonnegative=True),
+    # fin ----------------------------------------------------------------------------------
+    _s("fin", "fin_length_m", float, "m", "side-fin length fL"),
+    _s("fin", "fin_breadth_m", float, "m", "side-fin breadth fB"),
+    _s("fin", "rays_per_fin", int, "1", "servo-driven rays per side fin"),
+    _s("fin", "wave_number_x_fin_length", float, "1", "waves on the fin, K·fL"),
+    _s("fin", "amplitude_taper", float, "1", "taper of the ray amplitude towards the fin ends"),
+    _s("fin", "servo_range_deg", float, "deg", "largest |ray angle| a servo reaches"),
+    _s("fin", "servo_rate_deg_s", float, "deg/s", "largest ray angular speed a servo reaches"),
+    _s("fin", "caudal_range_deg", float, "deg", "largest |caudal fin angle|"),
+    # inertia ------------------------------------------------------------------------------
+    _s("inertia", "added_mass_x_kg", float, "kg", "added mass Mx"),
+    _s("inertia", "added_mass_y_kg", float, "kg", "added mass My"),
+    _s("inertia", "added_mass_z_kg", float, "kg", "added mass Mz"),
+    _s("inertia", "inertia_xx_kg_m2", float, "kg·m²", "moment of inertia Ixx"),
+    _s("inertia", "inertia_yy_kg_m2", float, "kg·m²", "moment of inertia Iyy"),
+    _s("inertia", "inertia_zz_kg_m2", float, "kg·m²", "moment of inertia Izz"),
+    _s("inertia", "added_inertia_xx_kg_m2", float, "kg·m²", "added moment of inertia Jxx"),
+    _s("inertia", "added_inertia_yy_kg_m2", float, "kg·m²", "added moment of inertia Jyy"),
+    _s("inertia", "added_inertia_zz_kg_m2", float, "kg·m²", "added moment of inertia Jzz"),
+    # hydrodynamics ------------------------------------------------------------------------
+    _s("hydro", "density_kg_m3", float, "kg/m³", "water density ρ"),
+    _s("hydro", "gravity_m_s2", float, "m/s²", "gravitational acceleration g"),
+    _s("hydro", "drag_x_kg_m", float, "kg/m", "surge drag constant Cx (Cx·u|u|)"),
+    _s("hydro", "drag_y_kg_m", float, "kg/m", "sway drag constant Cy (Cy·v|v|)"),
+    _s("hydro", "drag_z_kg_m", float, "kg/m", "heave drag constant Cz (Cz·w|w|)"),
+    _s("hydro", "roll_damping_kg_m2", float, "kg·m²", "roll damping Cφ (Cφ·p|p|)"),
+    _s("hydro", "pitch_damping_kg_m2", float, "kg·m²", "pitch damping Cθ (Cθ·q|q|)"),
+    _s("hydro", "yaw_damping_kg_m2", float, "kg·m²", "yaw damping Cψ (Cψ·r|r|)"),
+    _s("hydro", "lift_yuv_kg_m", float, "kg/m", "sway force from drift, C_yuv·|u|v",
+       positive=False, nonnegative=True),
+    _s("hydro", "lift_zuw_kg_m", float, "kg/m", "heave force from trim, C_zuw·|u|w",
+       positive=False, nonnegative=True),
+    _s("hydro", "tail_lift_kg_m_deg", float, "kg/(m·deg)", "caudal-fin lift slope (0.161 in Eq. 4.19)"),
+    _s("hydro", "yaw_lift_arm_body_lengths", float, "1", "lever of C_yuv·uv in yaw, in body lengths"),
+)
+
+SPEC_BY_NAME: dict[str, ParamSpec] = {spec.name: spec for spec in SPECS}
+SECTIONS: tuple[str, ...] = tuple(dict.fromkeys(spec.section for spec in SPECS))
+
+_MODEL4: dict[str, tuple[float | int, str]] = {
+    "mass_kg": (62.8, "Table 2.1; §3.3.2 (M)"),
+    "body_length_m": (1.3, "Table 2.1 (fuselage length)"),
+    "overall_length_m": (1.4, "Table 3.1 footnote (robot length 140 cm)"),
+    "body_breadth_m": (0.714, "Table 2.1; §3.3.2 (bB)"),
+    "body_thickness_m": (0.1, "Table 2.1"),
+    "tail_length_m": (0.22, "Table 2.1 (tail fin length tL)"),
+    "bg_m": (0.003, "Fig. 4.17 default (Table 2.1: adjustable 0.0002-0.003 m)"),
+    "fin_length_m": (0.87, "§3.3.2 (fL); Table 2.1 gives 0.874 outside / 0.833 inside"),
+    "fin_breadth_m": (0.12, "§3.3.2 (fB), as the braking model used it; Table 2.1 lists 0.075"),
+    "rays_per_fin": (17, "§2.3.2 (17 servo units per side); Eq. 3.2 (i = 1..17)"),
+    "wave_number_x_fin_length": (1.0, "Eq. 3.1 (K·fL = 1.0)"),
+    "amplitude_taper": (0.905, "Eq. 3.2"),
+    "servo_range_deg": (90.0, "assumed: not in the thesis; §4.3.2 drives θc ±30° at θmax 45°, "
+                              "so at least 75° is needed"),
+    "servo_rate_deg_s": (600.0, "assumed: a 0.10 s/60° servo; not in the thesis "
+                                "(2 Hz at 45° needs 565°/s at mid-fin)"),
+    "caudal_range_deg": (45.0, "assumed: not in the thesis; §4.4.3 uses 30°"),
+    "added_mass_x_kg": (5.975, "§3.3.2 (Mx); Table 4.1 prints 5.957"),
+    "added_mass_y_kg": (14.552, "Table 4.1"),
+    "added_mass_z_kg": (397.6, "Table 4.1"),
+    "inertia_xx_kg_m2": (2.278, "Table 4.1"),
+    "inertia_yy_kg_m2": (7.996, "Table 4.1"),
+    "inertia_zz_kg_m2": (10.133, "Table 4.1; §3.3.2 (Izz)"),
+    "added_inertia_xx_kg_m2": (8.78, "Table 4.1"),
+    "added_inertia_yy_kg_m2": (27.988, "Table 4.1"),
+    "added_inertia_zz_kg_m2": (1.438, "Table 4.1; §3.3.2 (Jzz)"),
+    "density_kg_m3": (1000.0, "assumed: fresh water in the towing tank; not in the thesis"),
+    "gravity_m_s2": (9.81, "standard gravity"),
+    "drag_x_kg_m": (47.70, "Eq. 4.26; §3.3.2 (Cx)"),
+    "drag_y_kg_m": (43.86, "Eq. 4.26 (Cy)"),
+    "drag_z_kg_m": (211.0, "Eq. 4.26 (Cz = 2.11 × 100)"),
+    "roll_damping_kg_m2": (14 * 2.11 * 0.714**2, "Eq. 4.26 (Cφ = 14 × 2.11 × bB², bB = 0.714 m)"),
+    "pitch_damping_kg_m2": (40 * 2.11 * 1.3**2, "Eq. 4.26 (Cθ = 40 × 2.11 × bL², bL = 1.3 m)"),
+    "yaw_damping_kg_m2": (6.00, "Eq. 4.26; §3.3.2 (Cψ; Eq. 4.18 prints C_Mx)"),
+    "lift_yuv_kg_m": (0.0, "uncalibrated: the thesis gives no value; fit with `squidctl sim calibrate`"),
+    "lift_zuw_kg_m": (0.0, "uncalibrated: the thesis gives no value; fit with `squidctl sim calibrate`"),
+    "tail_lift_kg_m_deg": (0.161, "Eq. 4.19"),
+    "yaw_lift_arm_body_lengths": (0.2, "Eq. 4.18 (0.2·bL)"),
+}
+
+PRESETS: dict[str, dict[str, tuple[float | int, str]]] = {"model4": _MODEL4}
+
+
+class VehicleParams:
+    """An immutable, complete parameter set.  ``params.mass_kg`` reads a value."""
+
+    __slots__ = ("_coefficients", "preset")
+
+    def __init__(self, coefficients: dict[str, Coefficient], preset: str):
+        missing = [spec.name for spec in SPECS if spec.name not in coefficients]
+        if missing:
+            raise InputError(f"parameter set is missing {', '.join(missing)}")
+        object.__setattr__(self, "_coefficients", dict(coefficients))
+        object.__setattr__(self, "preset", preset)
+
+    def __getattr__(self, name: str) -> Any:
+        try:
+            return self._coefficients[name].value
+        except KeyError:
+            raise AttributeError(name) from None
+
+    def __setattr__(self, name, value):  # pragma: no cover - immutability guard
+        raise AttributeError("VehicleParams is immutable; use replace()")
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, VehicleParams) and self._coefficients == other._coefficients
+
+    def __repr__(self) -> str:
+        return f"VehicleParams(preset={self.preset!r})"
+
+    def coefficient(self, name: str) -> Coefficient:
+        return self._coefficients[name]
+
+    def coefficients(self) -> list[Coefficient]:
+        return [self._coefficients[spec.name] for spec in SPECS]
+
+    def replace(self, source: str = "override", **values: float | int) -> VehicleParams:
+        """A copy with some values changed; each changed value's source says ``source``."""
+        updated = dict(self._coefficients)
+        for name, value in values.items():
+            spec = _spec_or_error(name, where="replace()")
+            updated[name] = Coefficient(spec, _checked_value(spec, value, where="replace()"), source)
+        return VehicleParams(updated, self.preset)
+
+    # Derived quantities: computed, never stored, so they follow their inputs.
+    @property
+    def fin_lever_arm_m(self) -> float:
+        """Lateral distance of a fin's thrust line from the centre line: bB/2 + fB.
+
+        Eqs. 4.18/4.21 print bB/2 + fB, Eq. 3.8 prints bB/2 + fB/2; Table 3.2 is reproduced
+        only with the former (DESIGN.md, errata)."""
+        return self.body_breadth_m / 2 + self.fin_breadth_m
+
+    @property
+    def surge_inertia_kg(self) -> float:
+        return self.mass_kg + self.added_mass_x_kg
+
+    @property
+    def yaw_inertia_kg_m2(self) -> float:
+        return self.inertia_zz_kg_m2 + self.added_inertia_zz_kg_m2
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready: ``{"preset": ..., "parameters": {section: {name: {value, unit, source}}}}``."""
+        sections: dict[str, dict[str, Any]] = {section: {} for section in SECTIONS}
+        for c in self.coefficients():
+            sections[c.spec.section][c.name] = {
+                "value": c.value, "unit": c.unit, "source": c.source,
+                "description": c.spec.description,
+            }
+        return {"preset": self.preset, "parameters": sections}
+
+
+def preset_names() -> list[str]:
+    return sorted(PRESETS)
+
+
+def load_preset(name: str = "model4") -> VehicleParams:
+    try:
+        table = PRESETS[name]
+    except KeyError:
+        raise InputError(
+            f"unknown parameter preset {name!r} (known: {', '.join(preset_names())})"
+        ) from None
+    return VehicleParams(
+        {key: Coefficient(SPEC_BY_NAME[key], value, source) for key, (value, source) in table.items()},
+        preset=name,
+    )
+
+
+def _spec_or_error(name: str, where: str) -> ParamSpec:
+    try:
+        return SPEC_BY_NAME[name]
+    except KeyError:
+        raise InputError(f"{where}: unknown parameter {name!r}") from None
+
+
+def _checked_value(spec: ParamSpec, value: Any, where: str) -> float | int:
+    label = f"{where}: {spec.section}.{spec.name}"
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise InputError(f"{label} must be a number, got {type(value).__name__} {value!r}")
+    if spec.kind is int:
+        if isinstance(value, float):
+            if not value.is_integer():
+                raise InputError(f"{label} must be an integer, got {value!r}")
+            value = int(value)
+    else:
+        value = float(value)
+    if not math.isfinite(value):
+        raise InputError(f"{label} must be finite, got {value!r}")
+    if spec.positive and value <= 0:
+        raise InputError(f"{label} must be > 0 [{spec.unit}], got {value!r}")
+    if spec.nonnegative and value < 0:
+        raise InputError(f"{label} must be >= 0 [{spec.unit}], got {value!r}")
+    return value
+
+
+def params_from_mapping(data: dict[str, Any], where: str) -> VehicleParams:
+    """Build a parameter set from parsed TOML (see the module docstring for the layout)."""
+    data = dict(data)
+    preset = data.pop("preset", "model4")
+    if not isinstance(preset, str):
+        raise InputError(f"{where}: preset must be a string, got {preset!r}")
+    base = load_preset(preset)
+    coefficients = {c.name: c for c in base.coefficients()}
+    for section, entries in data.items():
+        if section not in SECTIONS:
+            raise InputError(
+                f"{where}: unknown key {section!r} (sections: {', '.join(SECTIONS)}, and preset)"
+            )
+        if not isinstance(entries, dict):
+            raise InputError(f"{where}: [{section}] must be a table, got {entries!r}")
+        for name, entry in entries.items():
+            spec = SPEC_BY_NAME.get(name)
+            if spec is None or spec.section != section:
+                raise InputError(f"{where}: unknown parameter {section}.{name}")
+            source = f"file: {where}"
+            if isinstance(entry, dict):
+                extra = set(entry) - {"value", "unit", "source", "description"}
+                if extra or "value" not in entry:
+                    raise InputError(
+                        f"{where}: {section}.{name} must be a number or "
+                        "{ value = ..., unit = ..., source = ... }"
+                        + (f" (unknown key {sorted(extra)[0]!r})" if extra else "")
+                    )
+                if "unit" in entry and entry["unit"] != spec.unit:
+                    raise InputError(
+                        f"{where}: {section}.{name} is in {spec.unit}, the file says {entry['unit']!r}"
+                    )
+                if "source" in entry:
+                    if not isinstance(entry["source"], str):
+                        raise InputError(f"{where}: {section}.{name}.source must be a string")
+                    source = entry["source"]
+                value = entry["value"]
+            else:
+                value = entry
+            value = _checked_value(spec, value, where)
+            if value == base.coefficient(name).value and not isinstance(entry, dict):
+                source = base.coefficient(name).source  # unchanged value keeps its source
+            coefficients[name] = Coefficient(spec, value, source)
+    return VehicleParams(coefficients, preset)
+
+
+def load_params(path: str | Path) -> VehicleParams:
+    """Load a parameter TOML file; errors name the file and the key."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such parameter file") from None
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read ({exc.strerror})") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{path}: malformed TOML ({exc})") from None
+    return params_from_mapping(data, where=str(path))
+
+
+def resolve_params(params_file: str | Path | None = None, preset: str = "model4") -> VehicleParams:
+    """The set a command runs with: the file if one is given, else the named preset."""
+    return load_params(params_file) if params_file else load_preset(preset)
+
+
+def _toml_value(value: float | int | str) -> str:
+    if isinstance(value, str):
+        return json.dumps(value, ensure_ascii=False)  # JSON escapes are valid TOML basic strings
+    return repr(value)
+
+
+def dumps_toml(params: VehicleParams) -> str:
+    """The whole set as TOML that :func:`load_params` reads back to an equal set."""
+    lines = [
+        f"# squidctl vehicle parameters (preset {params.preset}); SI units, angles in degrees.",
+        "# Edit a value and its source; a bare number is accepted too.",
+        f"preset = {_toml_value(params.preset)}",
+    ]
+    for section in SECTIONS:
+        lines.append("")
+        lines.append(f"[{section}]")
+        for c in params.coefficients():
+            if c.spec.section != section:
+                continue
+            lines.append(
+                f"{c.name} = {{ value = {_toml_value(c.value)}, unit = {_toml_value(c.unit)}, "
+                f"source = {_toml_value(c.source)} }}"
+            )
+    return "\n".join(lines) + "\n"

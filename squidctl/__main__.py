@@ -1,0 +1,3 @@
+from squidctl.cli import main
+
+main()

@@ -1,0 +1,72 @@
+"""Shared rendering for every command: rich tables for people, JSON for programs.
+
+Kept import-light: rich is loaded only when something is printed, so ``squidctl --help``
+stays fast.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from enum import Enum
+from typing import Any
+
+
+class OutputFormat(str, Enum):
+    table = "table"
+    json = "json"
+
+
+def _clean(value: Any) -> Any:
+    """JSON cannot carry NaN or inf; a figure we could not compute is null, never NaN."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _clean(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_clean(v) for v in value]
+    if hasattr(value, "tolist"):  # numpy scalars and arrays
+        return _clean(value.tolist())
+    return value
+
+
+def print_json(data: Any) -> None:
+    sys.stdout.write(json.dumps(_clean(data), indent=2, ensure_ascii=False) + "\n")
+
+
+def console(stderr: bool = False):
+    from rich.console import Console
+
+    return Console(stderr=stderr, highlight=False, soft_wrap=False)
+
+
+def print_table(title: str, columns: list[str], rows: list[list[Any]], caption: str | None = None,
+                justify_numbers: bool = True) -> None:
+    from rich.markup import escape
+    from rich.table import Table
+
+    table = Table(title=escape(title), caption=escape(caption) if caption else None,
+                  title_justify="left", caption_justify="left")
+    for column in columns:
+        table.add_column(escape(column), justify="right" if justify_numbers else "left")
+    for row in rows:
+        table.add_row(*[escape(fmt(v)) for v in row])
+    console().print(table)
+
+
+def fmt(value: Any, digits: int = 5) -> str:
+    if value is None:
+        return "—"
+    if isinstance(value, float):
+        if not math.isfinite(value):
+            return "—"
+        return f"{value:.{digits}g}"
+    return str(value)
+
+
+def note(message: str) -> None:
+    """A line for the person at the terminal (stderr, so JSON on stdout stays clean)."""
+    from rich.markup import escape
+
+    console(stderr=True).print(escape(message))

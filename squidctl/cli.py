@@ -1,0 +1,79 @@
+"""The ``squidctl`` entry point: one typer sub-app per command group.
+
+Each group lives in its own module and is registered in ``SUBAPPS``; a module imports only
+typer at import time (the libraries are imported inside the commands), so ``squidctl --help``
+never loads numba, scipy or pymavlink.
+
+Errors: :class:`sim.errors.InputError` from a library and typer's own usage errors become one
+line on stderr and exit code 2, with no traceback.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+
+import typer
+
+from . import __version__
+
+# (module under squidctl/, attribute holding the typer app, command name, help)
+SUBAPPS: list[tuple[str, str, str, str]] = [
+    ("params_cmd", "app", "params", "Vehicle parameter sets: show, export."),
+    ("fin_cmd", "app", "fin", "Fin-ray kinematics (Eqs. 3.1, 3.2, 4.20)."),
+    ("brake_cmd", "app", "brake", "Braking tests of Chapter 3 (translational, rotational)."),
+]
+
+app = typer.Typer(
+    name="squidctl",
+    help="Simulator, braking tests, CFD and board control for the Model-4 squid robot.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+
+def _version_callback(value: bool) -> None:
+    if value:
+        typer.echo(f"squidctl {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: bool = typer.Option(
+        False, "--version", callback=_version_callback, is_eager=True, help="Print the version."
+    ),
+) -> None:
+    """Simulator, braking tests, CFD and board control for the Model-4 squid robot."""
+
+
+for _module, _attr, _name, _help in SUBAPPS:
+    app.add_typer(getattr(importlib.import_module(f".{_module}", __package__), _attr),
+                  name=_name, help=_help)
+
+
+def _one_line(message: str) -> str:
+    return " ".join(str(message).split())
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Console-script entry: run the app, turning every expected error into one line, exit 2."""
+    from sim.errors import InputError  # light: no numpy
+
+    command = typer.main.get_command(app)
+    try:
+        rc = command.main(args=argv, prog_name="squidctl", standalone_mode=False)
+    except InputError as exc:
+        sys.stderr.write(f"squidctl: error: {_one_line(exc)}\n")
+        sys.exit(2)
+    except typer.Abort:
+        sys.stderr.write("squidctl: aborted\n")
+        sys.exit(130)
+    except typer.TyperException as exc:  # typer's usage errors (bad option, missing argument)
+        message = exc.format_message() if hasattr(exc, "format_message") else str(exc)
+        sys.stderr.write(f"squidctl: error: {_one_line(message)}\n")
+        sys.exit(getattr(exc, "exit_code", 2) or 2)
+    except BrokenPipeError:
+        sys.exit(1)
+    sys.exit(rc if isinstance(rc, int) else 0)

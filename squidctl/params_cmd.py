@@ -1,0 +1,61 @@
+"""``squidctl params``: show and export vehicle parameter sets."""
+
+from __future__ import annotations
+
+import sys
+from enum import Enum
+from pathlib import Path
+
+import typer
+
+from ._output import print_json, print_table
+
+app = typer.Typer(no_args_is_help=True)
+
+
+class ParamsFormat(str, Enum):
+    table = "table"
+    json = "json"
+    toml = "toml"
+
+
+PresetOpt = typer.Option("model4", "--preset", help="Built-in parameter set.")
+ParamsFileOpt = typer.Option(None, "--params", help="Parameter TOML file (overrides --preset).")
+
+
+@app.command("show")
+def show(
+    preset: str = PresetOpt,
+    params_file: Path = ParamsFileOpt,
+    output: ParamsFormat = typer.Option(ParamsFormat.table, "--format", help="table, json or toml."),
+) -> None:
+    """Every coefficient with its value, unit and source."""
+    from sim.params import dumps_toml, resolve_params
+
+    params = resolve_params(params_file, preset)
+    if output is ParamsFormat.json:
+        print_json(params.to_dict())
+    elif output is ParamsFormat.toml:
+        sys.stdout.write(dumps_toml(params))
+    else:
+        rows = [[c.spec.section, c.name, c.value, c.unit, c.source] for c in params.coefficients()]
+        print_table(f"Vehicle parameters: {params.preset}"
+                    + (f" + {params_file}" if params_file else ""),
+                    ["section", "name", "value", "unit", "source"], rows, justify_numbers=False)
+
+
+@app.command("export")
+def export(preset: str = PresetOpt, params_file: Path = ParamsFileOpt) -> None:
+    """Write the whole set as TOML to stdout (``squidctl params export > my.toml``)."""
+    from sim.params import dumps_toml, resolve_params
+
+    sys.stdout.write(dumps_toml(resolve_params(params_file, preset)))
+
+
+@app.command("presets")
+def presets() -> None:
+    """List the built-in parameter sets."""
+    from sim.params import preset_names
+
+    for name in preset_names():
+        typer.echo(name)
