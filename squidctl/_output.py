@@ -9,11 +9,11 @@ from __future__ import annotations
 import json
 import math
 import sys
-from enum import Enum
+from enum import StrEnum
 from typing import Any
 
 
-class OutputFormat(str, Enum):
+class OutputFormat(StrEnum):
     table = "table"
     json = "json"
 
@@ -36,9 +36,14 @@ def print_json(data: Any) -> None:
 
 
 def console(stderr: bool = False):
+    import os
+
     from rich.console import Console
 
-    return Console(stderr=stderr, highlight=False, soft_wrap=False)
+    stream = sys.stderr if stderr else sys.stdout
+    # Piped or captured output has no terminal width; tables would be cut at rich's default 80.
+    width = None if (stream.isatty() or "COLUMNS" in os.environ) else 160
+    return Console(file=stream, highlight=False, soft_wrap=False, width=width)
 
 
 def print_table(title: str, columns: list[str], rows: list[list[Any]], caption: str | None = None,

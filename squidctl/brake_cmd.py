@@ -1,5 +1,112 @@
-"""``squidctl brake``: the braking tests of Chapter 3."""
+"""``squidctl brake``: the braking tests of Chapter 3 (Tables 3.1, 3.2; Figs. 3.8-3.13)."""
+
+from __future__ import annotations
+
+from pathlib import Path
 
 import typer
 
+from ._output import OutputFormat, fmt, note, print_json, print_table
+
 app = typer.Typer(no_args_is_help=True)
+
+STRATEGY_HELP = ("Braking strategy, comma list or 'all': reverse (reversed wave at the brake "
+                 "frequency, the thesis's), coast (N = 0), min-time (hardest deceleration with "
+                 "|N| ≤ brake frequency).")
+
+
+def _run(motion: str, start_freq: float, amplitude: float, brake_freq: str, strategy: str,
+         chart: str, params_file: Path | None, dt: float, coast_fraction: float,
+         plot: Path | None, output: OutputFormat) -> None:
+    from sim.braking import brake_test, parse_frequency_list, parse_strategies
+    from sim.charts import load_chart
+    from sim.params import resolve_params
+
+    freqs = parse_frequency_list(brake_freq)
+    strategies = parse_strategies(strategy)
+    params = resolve_params(params_file)
+    fin_chart = load_chart(chart)
+    report = brake_test(motion, params, fin_chart, start_freq, amplitude, freqs, strategies,
+                        dt_s=dt, coast_stop_fraction=coast_fraction)
+    if plot is not None:
+        from sim.plots import plot_braking
+
+        plot_braking(report, plot)
+    data = report.to_dict()
+    if output is OutputFormat.json:
+        if plot is not None:
+            data["plot"] = str(plot)
+        print_json(data)
+        return
+    translational = motion == "translational"
+    rows = []
+    for r in data["rows"]:
+        if translational:
+            rows.append([r["strategy"], r["brake_freq_hz"], r["stop_time_s"],
+                         r["thesis_stop_time_s"], _pct(r["stop_time_dev_pct"]),
+                         r["distance_cm"], r["thesis_distance_cm"], _pct(r["distance_dev_pct"]),
+                         r["distance_over_body_length"]])
+        else:
+            rows.append([r["strategy"], r["brake_freq_hz"], r["stop_time_s"],
+                         r["thesis_stop_time_s"], _pct(r["stop_time_dev_pct"]),
+                         r["heading_change_deg"], r["thesis_heading_change_deg"],
+                         _pct(r["heading_change_dev_pct"]), r["heading_change_over_360"]])
+    travel = (["distance [cm]", "thesis [cm]", "dev", f"/ L ({params.overall_length_m:g} m)"]
+              if translational else ["Δψ [deg]", "thesis [deg]", "dev", "/ 360°"])
+    steady = (f"steady speed {fmt(data['steady_speed_m_s'])} m/s" if translational
+              else f"steady yaw rate {fmt(data['steady_yaw_rate_deg_s'])} deg/s")
+    table = "Table 3.1" if translational else "Table 3.2"
+    caption = (f"chart {report.chart.name}: {report.chart.source}; params {params.preset}"
+               + (f" + {params_file}" if params_file else "")
+               + f"; thesis values from {table} (reverse strategy, start 1 Hz, 45°)")
+    if "coast" in strategies:
+        caption += f"; coast 'stops' at {coast_fraction:.0%} of the steady speed"
+    print_table(f"Braking, {motion}: start {start_freq:g} Hz, θmax {amplitude:g}°, {steady}",
+                ["strategy", "brake [Hz]", "stop time [s]", "thesis [s]", "dev"] + travel,
+                rows, caption=caption)
+    if plot is not None:
+        note(f"plot written to {plot}")
+
+
+def _pct(value):
+    return None if value is None else f"{value:+.2f}%"
+
+
+def _command(motion: str):
+    def command(
+        start_freq: float = typer.Option(1.0, "--start-freq", help="Frequency before braking [Hz]."),
+        amplitude: float = typer.Option(45.0, "--amplitude", help="Ray amplitude θmax [deg]."),
+        brake_freq: str = typer.Option("0.5,1,1.25,1.5,2", "--brake-freq",
+                                       help="Brake frequencies [Hz], comma separated."),
+        strategy: str = typer.Option("reverse", "--strategy", help=STRATEGY_HELP),
+        chart: str = typer.Option("ch4", "--chart", help="Fin chart: ch4, ch3 or a chart TOML file."),
+        params_file: Path = typer.Option(None, "--params", help="Parameter TOML file."),
+        dt: float = typer.Option(0.01, "--dt", help="RK4 time step [s]."),
+        coast_fraction: float = typer.Option(0.01, "--coast-fraction",
+                                             help="Coast: stopped at this fraction of the steady speed."),
+        plot: Path = typer.Option(None, "--plot", help="Write the figures (PNG)."),
+        output: OutputFormat = typer.Option(OutputFormat.table, "--format"),
+    ) -> None:
+        _run(motion, start_freq, amplitude, brake_freq, strategy, chart, params_file, dt,
+             coast_fraction, plot, output)
+
+    return command
+
+
+app.command("translational", help="Surge braking (Eqs. 3.3-3.5; Table 3.1, Figs. 3.8-3.9).")(
+    _command("translational"))
+app.command("rotational", help="Yaw braking when turning in place (Eqs. 3.6-3.8; Table 3.2, "
+                               "Figs. 3.12-3.13).")(_command("rotational"))
+
+
+@app.command("strategies")
+def strategies(output: OutputFormat = typer.Option(OutputFormat.table, "--format")) -> None:
+    """List the braking strategies."""
+    from sim.braking import STRATEGIES
+
+    if output is OutputFormat.json:
+        print_json([{"name": s.name, "description": s.description,
+                     "uses_brake_freq": s.uses_brake_freq} for s in STRATEGIES.values()])
+        return
+    print_table("Braking strategies", ["name", "description"],
+                [[s.name, s.description] for s in STRATEGIES.values()], justify_numbers=False)

@@ -40,7 +40,7 @@ def rays(
             "freq_hz": freq, "amplitude_deg": amplitude, "center_deg": center,
             "wave_number_x_fin_length": k, "ramp_s": ramp,
             "station_m": stations.tolist(),
-            "samples": [{"time_s": float(t), "angles_deg": a.tolist()} for t, a in zip(times, angles)],
+            "samples": [{"time_s": float(t), "angles_deg": a.tolist()} for t, a in zip(times, angles, strict=True)],
         })
         return
     columns = ["ray", "s [m]"] + [f"θ(t={t:g} s) [deg]" for t in times]

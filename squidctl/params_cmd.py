@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import sys
-from enum import Enum
+from enum import StrEnum
 from pathlib import Path
 
 import typer
@@ -13,7 +13,7 @@ from ._output import print_json, print_table
 app = typer.Typer(no_args_is_help=True)
 
 
-class ParamsFormat(str, Enum):
+class ParamsFormat(StrEnum):
     table = "table"
     json = "json"
     toml = "toml"

@@ -1,0 +1,444 @@
+"""The 1-DOF quasi-steady braking tests of Chapter 3 (Eqs. 3.3-3.9, 3.12, 3.13).
+
+Translational (Eqs. 3.3-3.5)::
+
+    dx/dt = u,   (M + Mx) du/dt = f_xp,r + f_xp,l − Cx u|u|
+
+Rotational about z (Eqs. 3.6-3.8, lever l0 = bB/2 + fB as in Eqs. 4.18/4.21)::
+
+    dψ/dt = r,   (Izz + Jzz) dr/dt = (f_xp,r − f_xp,l) l0 − Cψ r|r|
+
+with the fin thrust from a chart at the fins' local advance u ± l0 r (Eq. 3.9; right fin +).
+The test: start from rest at the start frequency (both fins, or +N right / −N left to turn in
+place), run to steady state, then apply a braking strategy until the velocity reaches zero,
+after which the fins are flat (N = 0) and the vehicle stays at rest.
+
+Strategies (§3.4 "various stopping maneuver strategies were tested"):
+
+* ``reverse`` — the thesis's: the reversed wave at a fixed brake frequency.
+* ``coast`` — flat fins (N = 0); quadratic drag never quite stops the vehicle, so "stopped"
+  means the speed has fallen to ``coast_stop_fraction`` of the steady speed (default 1%).
+* ``min-time`` — at every step the frequency in [−N_lim, +N_lim] that decelerates hardest.
+  For a 1-DOF system T = ∫ du/|a(u, N)|, so maximising |a| pointwise is time-optimal (and,
+  since the distance is ∫ u du/|a|, distance-optimal too).  With the printed charts |a| grows
+  monotonically with the reversed |N|, so the optimum is the reverse wave at the limit —
+  a result the strategy finds numerically rather than assumes, and one a fitted chart need not
+  share.
+
+The stop is located inside the last step by root finding on the RK4 map itself, so stopping
+times do not carry the step size as an error.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .charts import FinChart
+from .errors import InputError, NoEquilibriumError
+from .params import VehicleParams
+
+TRANSLATIONAL = "translational"
+ROTATIONAL = "rotational"
+MOTIONS = (TRANSLATIONAL, ROTATIONAL)
+
+# Table 3.1 (translational) and Table 3.2 (rotational): brake frequency [Hz] ->
+# (stopping time [s], distance [cm] or heading change [deg]), start 1 Hz, θmax 45°.
+THESIS_TABLE = {
+    TRANSLATIONAL: {
+        0.5: (5.169981, 40.21835), 1.0: (1.794836, 16.20572), 1.25: (1.239141, 11.55574),
+        1.5: (0.9073238, 8.642387), 2.0: (0.5460224, 5.343938),
+    },
+    ROTATIONAL: {
+        0.5: (3.376776, 32.79260), 1.0: (1.170884, 12.66049), 1.25: (0.8077374, 8.851536),
+        1.5: (0.5906496, 6.997125), 2.0: (0.3555546, 3.501827),
+    },
+}
+THESIS_BRAKE_FREQS = (0.5, 1.0, 1.25, 1.5, 2.0)
+
+
+@dataclass(frozen=True)
+class OneDofModel:
+    """Constants of one 1-DOF model, taken from a parameter set and a chart (pure data)."""
+
+    motion: str
+    chart: FinChart
+    inertia: float  # M + Mx [kg] or Izz + Jzz [kg·m²]
+    drag: float  # Cx [kg/m] or Cψ [kg·m²]
+    lever_m: float  # l0 = bB/2 + fB
+    density_kg_m3: float
+    fin_length_m: float
+    amplitude_deg: float
+
+    @classmethod
+    def build(cls, motion: str, params: VehicleParams, chart: FinChart,
+              amplitude_deg: float) -> OneDofModel:
+        if motion not in MOTIONS:
+            raise InputError(f"unknown motion {motion!r} (known: {', '.join(MOTIONS)})")
+        if motion == TRANSLATIONAL:
+            inertia, drag = params.surge_inertia_kg, params.drag_x_kg_m
+        else:
+            inertia, drag = params.yaw_inertia_kg_m2, params.yaw_damping_kg_m2
+        return cls(motion, chart, inertia, drag, params.fin_lever_arm_m, params.density_kg_m3,
+                   params.fin_length_m, amplitude_deg)
+
+    def fin_thrusts(self, velocity: float, n_right: float, n_left: float) -> tuple[float, float]:
+        """(f_xp,r, f_xp,l) at surge speed u (translational) or yaw rate r (rotational)."""
+        if self.motion == TRANSLATIONAL:
+            u_right = u_left = velocity
+        else:  # turning in place: u = 0, the fins advance at ±l0 r (Eq. 3.9)
+            u_right, u_left = self.lever_m * velocity, -self.lever_m * velocity
+        thrust = self.chart.thrust
+        return (thrust(u_right, n_right, self.amplitude_deg, self.density_kg_m3, self.fin_length_m),
+                thrust(u_left, n_left, self.amplitude_deg, self.density_kg_m3, self.fin_length_m))
+
+    def acceleration(self, velocity: float, n_right: float, n_left: float) -> float:
+        """du/dt (Eq. 3.4-3.5) or dr/dt (Eq. 3.7-3.8).  Pure."""
+        f_right, f_left = self.fin_thrusts(velocity, n_right, n_left)
+        if self.motion == TRANSLATIONAL:
+            force = f_right + f_left
+        else:
+            force = (f_right - f_left) * self.lever_m
+        return (force - self.drag * velocity * abs(velocity)) / self.inertia
+
+    def wave(self, n: float) -> tuple[float, float]:
+        """(N_r, N_l) for a signed frequency: both fins, or opposite waves to turn in place."""
+        return (n, n) if self.motion == TRANSLATIONAL else (n, -n)
+
+
+def rk4_step(model: OneDofModel, position: float, velocity: float, n_right: float,
+             n_left: float, dt: float) -> tuple[float, float]:
+    """One classical RK4 step of (position, velocity) with the command held constant."""
+    a = model.acceleration
+    k1v = a(velocity, n_right, n_left)
+    k2v = a(velocity + 0.5 * dt * k1v, n_right, n_left)
+    k3v = a(velocity + 0.5 * dt * k2v, n_right, n_left)
+    k4v = a(velocity + dt * k3v, n_right, n_left)
+    k1x, k2x, k3x, k4x = (velocity, velocity + 0.5 * dt * k1v, velocity + 0.5 * dt * k2v,
+                          velocity + dt * k3v)
+    return (position + dt / 6.0 * (k1x + 2 * k2x + 2 * k3x + k4x),
+            velocity + dt / 6.0 * (k1v + 2 * k2v + 2 * k3v + k4v))
+
+
+def equilibrium_velocity(model: OneDofModel, n: float) -> float:
+    """The steady speed (or yaw rate) at a signed frequency, or NoEquilibriumError.
+
+    Looks for the first sign change of the net acceleration on a geometric grid up to a
+    speed no fin could reach (100 m/s or 100 rad/s), then polishes it with brentq."""
+    from scipy.optimize import brentq
+
+    n_right, n_left = model.wave(n)
+    direction = 1.0 if n > 0 else -1.0
+    grid = direction * np.geomspace(1e-6, 100.0, 400)
+    acc = np.array([model.acceleration(v, n_right, n_left) for v in grid])
+    change = np.nonzero(np.sign(acc[:-1]) != np.sign(acc[1:]))[0]
+    if len(change) == 0:
+        quantity = "speed" if model.motion == TRANSLATIONAL else "yaw rate"
+        raise NoEquilibriumError(
+            f"chart {model.chart.name} ({model.chart.source}) has no equilibrium {quantity} at "
+            f"{n:g} Hz, {model.amplitude_deg:g}°: the fin thrust exceeds the drag at every "
+            f"{quantity}, so the vehicle would accelerate without bound (use chart ch4)"
+        )
+    i = change[0]
+    return brentq(lambda v: model.acceleration(v, n_right, n_left), grid[i], grid[i + 1],
+                  xtol=1e-14, rtol=1e-14)
+
+
+@dataclass(frozen=True)
+class Strategy:
+    """A braking strategy: the signed frequency to apply given the state, and its stop rule."""
+
+    name: str
+    description: str
+    uses_brake_freq: bool
+    choose: Callable[[OneDofModel, float, float], float]  # (model, velocity, limit) -> N
+    stops_at_rest: bool = True  # False: "stopped" is a fraction of the steady speed (coast)
+
+    def frequency(self, model: OneDofModel, velocity: float, limit_hz: float) -> float:
+        return self.choose(model, velocity, limit_hz)
+
+
+def _reverse(model: OneDofModel, velocity: float, limit_hz: float) -> float:
+    return -math.copysign(limit_hz, velocity)
+
+
+def _coast(model: OneDofModel, velocity: float, limit_hz: float) -> float:
+    return 0.0
+
+
+_CANDIDATES = np.linspace(-1.0, 1.0, 81)
+
+
+def _min_time(model: OneDofModel, velocity: float, limit_hz: float) -> float:
+    """The admissible frequency with the largest deceleration at this velocity."""
+    from scipy.optimize import minimize_scalar
+
+    sign = math.copysign(1.0, velocity)
+
+    def braking_acc(n: float) -> float:  # larger is better: deceleration along the motion
+        return -sign * model.acceleration(velocity, *model.wave(n))
+
+    candidates = _CANDIDATES * limit_hz
+    values = [braking_acc(n) for n in candidates]
+    best = int(np.argmax(values))
+    lo = candidates[max(best - 1, 0)]
+    hi = candidates[min(best + 1, len(candidates) - 1)]
+    if hi > lo:
+        refined = minimize_scalar(lambda n: -braking_acc(n), bounds=(lo, hi), method="bounded",
+                                  options={"xatol": 1e-9 * max(limit_hz, 1e-12)})
+        if -refined.fun > values[best]:
+            return float(refined.x)
+    return float(candidates[best])
+
+
+STRATEGIES: dict[str, Strategy] = {
+    "reverse": Strategy("reverse", "reversed wave at the brake frequency (thesis §3.4)", True,
+                        _reverse),
+    "coast": Strategy("coast", "flat fins, N = 0; 'stopped' at a fraction of the steady speed",
+                      False, _coast, stops_at_rest=False),
+    "min-time": Strategy("min-time", "hardest deceleration with |N| ≤ brake frequency", True,
+                         _min_time),
+}
+
+
+def strategy_names() -> list[str]:
+    return list(STRATEGIES)
+
+
+def parse_strategies(text: str) -> list[str]:
+    names = [s.strip() for s in text.split(",") if s.strip()]
+    if names == ["all"]:
+        return strategy_names()
+    if not names:
+        raise InputError(f"no braking strategy given (choose from {', '.join(STRATEGIES)}, all)")
+    for name in names:
+        if name not in STRATEGIES:
+            raise InputError(
+                f"unknown braking strategy {name!r} (choose from {', '.join(STRATEGIES)}, all)"
+            )
+    return names
+
+
+def parse_frequency_list(text: str, what: str = "brake frequency") -> list[float]:
+    """'0.5,1,1.25' -> [0.5, 1.0, 1.25]; empty, non-numeric, zero or negative is an error."""
+    items = [s.strip() for s in str(text).split(",")]
+    if not any(items):
+        raise InputError(f"empty {what} list")
+    values = []
+    for item in items:
+        try:
+            value = float(item)
+        except ValueError:
+            raise InputError(f"{what} {item!r} is not a number") from None
+        if not math.isfinite(value) or value <= 0:
+            raise InputError(f"{what} must be a positive number of Hz, got {item!r}")
+        values.append(value)
+    return values
+
+
+@dataclass
+class History:
+    """A time series: time [s], position [m or rad], velocity [m/s or rad/s], N_r [Hz]."""
+
+    time: np.ndarray
+    position: np.ndarray
+    velocity: np.ndarray
+    freq_right: np.ndarray
+
+
+@dataclass
+class BrakeRow:
+    strategy: str
+    brake_freq_hz: float | None
+    stop_time_s: float
+    travel: float  # distance [m] or heading change [rad]
+    thesis_stop_time_s: float | None
+    thesis_travel: float | None  # [cm] or [deg], as the thesis prints it
+    history: History = field(repr=False)
+
+
+@dataclass
+class BrakeReport:
+    motion: str
+    chart: FinChart
+    params: VehicleParams
+    start_freq_hz: float
+    amplitude_deg: float
+    steady_velocity: float  # m/s or rad/s
+    run_up: History = field(repr=False)
+    rows: list[BrakeRow]
+    dt_s: float
+    coast_stop_fraction: float
+
+    @property
+    def steady_speed_m_s(self) -> float:
+        return self.steady_velocity
+
+    @property
+    def steady_yaw_rate_deg_s(self) -> float:
+        return math.degrees(self.steady_velocity)
+
+    def to_dict(self) -> dict:
+        """The JSON shape of ``squidctl brake --format json``."""
+        body_length = self.params.overall_length_m
+        out: dict = {
+            "motion": self.motion,
+            "chart": self.chart.name,
+            "chart_source": self.chart.source,
+            "params": self.params.preset,
+            "start_freq_hz": self.start_freq_hz,
+            "amplitude_deg": self.amplitude_deg,
+            "dt_s": self.dt_s,
+        }
+        if self.motion == TRANSLATIONAL:
+            out["steady_speed_m_s"] = self.steady_velocity
+        else:
+            out["steady_yaw_rate_deg_s"] = math.degrees(self.steady_velocity)
+        rows = []
+        for row in self.rows:
+            item = {"strategy": row.strategy, "brake_freq_hz": row.brake_freq_hz,
+                    "stop_time_s": row.stop_time_s, "thesis_stop_time_s": row.thesis_stop_time_s,
+                    "stop_time_dev_pct": _dev(row.stop_time_s, row.thesis_stop_time_s)}
+            if self.motion == TRANSLATIONAL:
+                distance_cm = 100.0 * row.travel
+                item.update(distance_cm=distance_cm, thesis_distance_cm=row.thesis_travel,
+                            distance_dev_pct=_dev(distance_cm, row.thesis_travel),
+                            distance_over_body_length=row.travel / body_length)
+            else:
+                heading = math.degrees(row.travel)
+                item.update(heading_change_deg=heading, thesis_heading_change_deg=row.thesis_travel,
+                            heading_change_dev_pct=_dev(heading, row.thesis_travel),
+                            heading_change_over_360=heading / 360.0)
+            rows.append(item)
+        out["rows"] = rows
+        return out
+
+
+def _dev(value: float, reference: float | None) -> float | None:
+    if reference is None or reference == 0:
+        return None
+    return 100.0 * (value / reference - 1.0)
+
+
+def _run_up(model: OneDofModel, n_start: float, dt: float, max_time_s: float) -> History:
+    """Integrate from rest until the acceleration has died out (steady state)."""
+    target = equilibrium_velocity(model, n_start)
+    n_right, n_left = model.wave(n_start)
+    steps = int(math.ceil(max_time_s / dt))
+    t = np.empty(steps + 1)
+    x = np.empty(steps + 1)
+    v = np.empty(steps + 1)
+    t[0] = x[0] = v[0] = 0.0
+    end = steps
+    for i in range(steps):
+        x[i + 1], v[i + 1] = rk4_step(model, x[i], v[i], n_right, n_left, dt)
+        t[i + 1] = (i + 1) * dt
+        if abs(v[i + 1] - target) <= 1e-12 * abs(target):
+            end = i + 1
+            break
+    else:
+        raise InputError(
+            f"no steady state within {max_time_s:g} s (reached {v[-1]:.6g} of {target:.6g})"
+        )
+    return History(t[: end + 1], x[: end + 1], v[: end + 1], np.full(end + 1, n_right))
+
+
+def _brake(model: OneDofModel, strategy: Strategy, limit_hz: float, x0: float, v0: float,
+           t0: float, dt: float, max_time_s: float, coast_stop_fraction: float,
+           settle_s: float) -> tuple[float, float, History]:
+    """Apply a strategy from (x0, v0) until the vehicle stops; returns (time, travel, history)."""
+    from scipy.optimize import brentq
+
+    steps = int(math.ceil(max_time_s / dt))
+    extra = int(math.ceil(settle_s / dt))
+    t = np.empty(steps + extra + 2)
+    x = np.empty_like(t)
+    v = np.empty_like(t)
+    nr = np.empty_like(t)
+    t[0], x[0], v[0] = 0.0, x0, v0
+    direction = math.copysign(1.0, v0)
+    threshold = 0.0 if strategy.stops_at_rest else coast_stop_fraction * abs(v0)
+    stop_time = None
+    i = 0
+    for i in range(steps):
+        n = strategy.frequency(model, v[i], limit_hz)
+        n_right, n_left = model.wave(n)
+        nr[i] = n_right
+        x_new, v_new = rk4_step(model, x[i], v[i], n_right, n_left, dt)
+        if direction * v_new <= threshold:
+            # The stop lies inside this step: solve v(h) = threshold on the RK4 map itself.
+            def gap(h, xi=x[i], vi=v[i], a=n_right, b=n_left):
+                return direction * rk4_step(model, xi, vi, a, b, h)[1] - threshold
+            h = brentq(gap, 0.0, dt, xtol=1e-15, rtol=1e-15) if gap(dt) < 0 else dt
+            x[i + 1], v[i + 1] = rk4_step(model, x[i], v[i], n_right, n_left, h)
+            t[i + 1] = t[i] + h
+            stop_time = t[i + 1]
+            i += 1
+            break
+        t[i + 1], x[i + 1], v[i + 1] = t[i] + dt, x_new, v_new
+    if stop_time is None:
+        raise InputError(
+            f"strategy {strategy.name} did not stop the vehicle within {max_time_s:g} s"
+        )
+    travel = x[i] - x0
+    # After the stop the fins are flat (N = 0); a stopped vehicle stays stopped, shown for the plot.
+    if not strategy.stops_at_rest:
+        extra = 0  # a coasting vehicle keeps creeping; its history ends at the stop criterion
+    nr[i] = 0.0
+    for k in range(extra):
+        j = i + 1 + k
+        t[j], x[j], v[j], nr[j] = t[j - 1] + dt, x[i], 0.0, 0.0
+    end = i + extra + 1
+    if threshold == 0.0:
+        v[i] = 0.0  # exactly at rest at the located stop
+    return float(stop_time), float(travel), History(t[:end] + t0, x[:end], v[:end], nr[:end])
+
+
+def brake_test(
+    motion: str,
+    params: VehicleParams,
+    chart: FinChart,
+    start_freq_hz: float = 1.0,
+    amplitude_deg: float = 45.0,
+    brake_freqs_hz: Sequence[float] = THESIS_BRAKE_FREQS,
+    strategies: Sequence[str] = ("reverse",),
+    dt_s: float = 0.01,
+    coast_stop_fraction: float = 0.01,
+    max_time_s: float = 3600.0,
+    settle_s: float = 1.0,
+) -> BrakeReport:
+    """Run the Chapter 3 braking test for every strategy and brake frequency."""
+    if start_freq_hz <= 0 or not math.isfinite(start_freq_hz):
+        raise InputError(f"start frequency must be a positive number of Hz, got {start_freq_hz!r}")
+    if not (0 < dt_s <= 0.1):
+        raise InputError(f"time step must be in (0, 0.1] s, got {dt_s!r}")
+    if not (0 < coast_stop_fraction < 1):
+        raise InputError(f"coast stop fraction must be in (0, 1), got {coast_stop_fraction!r}")
+    from .kinematics import check_servo_range
+
+    check_servo_range(amplitude_deg, 0.0, params.servo_range_deg)
+    if not brake_freqs_hz:
+        raise InputError("empty brake frequency list")
+    for f in brake_freqs_hz:
+        if not (math.isfinite(f) and f > 0):
+            raise InputError(f"brake frequency must be a positive number of Hz, got {f!r}")
+    model = OneDofModel.build(motion, params, chart, amplitude_deg)
+    run_up = _run_up(model, start_freq_hz, dt_s, max_time_s)
+    x0, v0, t0 = float(run_up.position[-1]), float(run_up.velocity[-1]), float(run_up.time[-1])
+    thesis = THESIS_TABLE[motion] if (start_freq_hz == 1.0 and amplitude_deg == 45.0) else {}
+    rows = []
+    for name in strategies:
+        strategy = STRATEGIES[name]
+        freqs = brake_freqs_hz if strategy.uses_brake_freq else [None]
+        for f in freqs:
+            stop_time, travel, history = _brake(model, strategy, f or 0.0, x0, v0, t0, dt_s,
+                                                max_time_s, coast_stop_fraction, settle_s)
+            reference = thesis.get(f) if name == "reverse" else None
+            rows.append(BrakeRow(name, f, stop_time, travel,
+                                 reference[0] if reference else None,
+                                 reference[1] if reference else None, history))
+    return BrakeReport(motion, chart, params, start_freq_hz, amplitude_deg, v0, run_up, rows,
+                       dt_s, coast_stop_fraction)

@@ -1,0 +1,141 @@
+"""Every foundation command through the real entry point, as a user would type it."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from sim.params import load_params, load_preset
+
+
+def test_version_and_help(cli):
+    from squidctl import __version__
+
+    result = cli("--version")
+    assert result.exit_code == 0 and __version__ in result.stdout
+    for args in (["--help"], ["params", "--help"], ["fin", "rays", "--help"],
+                 ["brake", "translational", "--help"], ["brake", "rotational", "--help"]):
+        result = cli(*args)
+        assert result.exit_code == 0, args
+        assert "Usage" in result.stdout
+
+
+def test_help_imports_no_heavy_modules():
+    code = ("import sys; from squidctl.cli import main\n"
+            "try:\n    main(['--help'])\nexcept SystemExit:\n    pass\n"
+            "heavy = [m for m in ('numba', 'scipy', 'pymavlink', 'numpy', 'matplotlib') if m in sys.modules]\n"
+            "sys.stderr.write(repr(heavy))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stderr == "[]"
+
+
+def test_params_show_formats(cli):
+    table = cli("params", "show")
+    assert table.exit_code == 0 and "mass_kg" in table.stdout and "Table 2.1" in table.stdout
+    data = json.loads(cli("params", "show", "--format", "json").stdout)
+    assert data["parameters"]["body"]["mass_kg"] == {
+        "value": 62.8, "unit": "kg", "source": "Table 2.1; §3.3.2 (M)", "description": "total mass M"}
+    assert "[hydro]" in cli("params", "show", "--format", "toml").stdout
+
+
+def test_params_export_round_trip(cli, tmp_path):
+    result = cli("params", "export", "--preset", "model4")
+    assert result.exit_code == 0
+    path = tmp_path / "my.toml"
+    path.write_text(result.stdout)
+    assert load_params(path) == load_preset("model4")
+    again = cli("params", "show", "--params", str(path), "--format", "toml")
+    assert again.stdout == result.stdout
+
+
+def test_fin_rays_json_and_table(cli):
+    data = json.loads(cli("fin", "rays", "--freq", "1", "--amplitude", "45", "--center", "0",
+                          "--time", "0.25", "--format", "json").stdout)
+    angles = data["samples"][0]["angles_deg"]
+    assert len(angles) == 17
+    assert angles[8] == pytest.approx(45.0) and angles[0] == pytest.approx(-33.1703, abs=1e-3)
+    table = cli("fin", "rays", "--time", "0", "--time", "0.5")
+    assert table.exit_code == 0 and "θ(t=0.5 s)" in table.stdout and "s [m]" in table.stdout
+
+
+def test_brake_translational_json(cli, tmp_path):
+    plot = tmp_path / "brake.png"
+    result = cli("brake", "translational", "--format", "json", "--plot", str(plot))
+    assert result.exit_code == 0, result.stderr
+    data = json.loads(result.stdout)
+    assert data["chart"] == "ch4" and data["steady_speed_m_s"] == pytest.approx(0.22998, abs=1e-5)
+    assert [r["brake_freq_hz"] for r in data["rows"]] == [0.5, 1.0, 1.25, 1.5, 2.0]
+    for row in data["rows"]:
+        assert set(row) >= {"brake_freq_hz", "stop_time_s", "distance_cm", "thesis_stop_time_s",
+                            "thesis_distance_cm"}
+        assert abs(row["distance_dev_pct"]) < 1.0
+    assert plot.stat().st_size > 10_000
+
+
+def test_brake_rotational_table_all_strategies(cli):
+    result = cli("brake", "rotational", "--strategy", "all", "--brake-freq", "1,2")
+    assert result.exit_code == 0, result.stderr
+    text = " ".join(result.stdout.split())  # the caption may wrap
+    for word in ("reverse", "coast", "min-time", "Table 3.2", "ch4", "deg/s"):
+        assert word in text
+    data = json.loads(cli("brake", "rotational", "--brake-freq", "2", "--format", "json").stdout)
+    assert set(data["rows"][0]) >= {"heading_change_deg", "thesis_heading_change_deg"}
+    assert "steady_yaw_rate_deg_s" in data
+
+
+def test_brake_strategies_listed(cli):
+    result = cli("brake", "strategies", "--format", "json")
+    assert [s["name"] for s in json.loads(result.stdout)] == ["reverse", "coast", "min-time"]
+
+
+def _assert_one_line_error(result, *words):
+    assert result.exit_code == 2, (result.stdout, result.stderr)
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1, result.stderr
+    assert "Traceback" not in result.stderr and lines[0].startswith("squidctl: error:")
+    for word in words:
+        assert word in lines[0]
+
+
+@pytest.mark.parametrize(
+    "args,words",
+    [
+        (["brake", "translational", "--brake-freq", ""], ["empty"]),
+        (["brake", "translational", "--brake-freq", "0"], ["positive"]),
+        (["brake", "translational", "--brake-freq", "-1,1"], ["positive"]),
+        (["brake", "translational", "--brake-freq", "1,fast"], ["'fast'", "not a number"]),
+        (["brake", "translational", "--chart", "ch3"], ["no equilibrium", "ch3"]),
+        (["brake", "translational", "--amplitude", "95"], ["amplitude"]),
+        (["brake", "rotational", "--strategy", "anchor"], ["anchor"]),
+        (["params", "show", "--preset", "model9"], ["model9"]),
+        (["fin", "rays", "--amplitude", "70", "--center", "30"], ["servo range"]),
+        (["fin", "rays", "--amplitude", "abc"], ["--amplitude"]),
+        (["brake", "translational", "--chart", "nochart.toml"], ["nochart.toml"]),
+        (["brake", "nonsense"], ["nonsense"]),
+    ],
+)
+def test_bad_input_is_one_line_exit_2(cli, args, words):
+    _assert_one_line_error(cli(*args), *words)
+
+
+@pytest.mark.parametrize(
+    "text,words",
+    [
+        ("[hydro]\ndrag_x_kg_m = 'x'\n", ["drag_x_kg_m", "bad.toml"]),
+        ("[hydro\n", ["malformed", "bad.toml"]),
+        ("[hydro]\nwarp_factor = 9\n", ["warp_factor", "bad.toml"]),
+    ],
+)
+def test_bad_params_file_is_one_line_exit_2(cli, tmp_path, text, words):
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    _assert_one_line_error(cli("brake", "translational", "--params", str(path)), *words)
+    _assert_one_line_error(cli("params", "show", "--params", str(path)), *words)
+
+
+def test_console_script_errors_without_traceback(tmp_path):
+    out = subprocess.run(["squidctl", "brake", "translational", "--chart", "ch3"],
+                         capture_output=True, text=True)
+    assert out.returncode == 2 and "Traceback" not in out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1
