@@ -1,0 +1,565 @@
+"""The 6-DOF maneuvering model of Model-4 (thesis Chapter 4, Eqs. 4.1-4.26).
+
+State (SI, body frame with origin at the centre of gravity, x forward, y to port, z up; the
+right fin is at y < 0, r > 0 turns left, θ > 0 is nose down, φ > 0 lifts the port side)::
+
+    state = (X, Y, Z, φ, θ, ψ, u, v, w, p, q, r)       m, m, m, rad, rad, rad, m/s ..., rad/s
+
+Command vector (:func:`pack_command`)::
+
+    (N_r, θmax_r, θc_r, N_l, θmax_l, θc_l, ang, BG)    Hz, rad, rad, Hz, rad, rad, rad, m
+
+What is computed, equation by equation:
+
+* Kinematics, Eqs. 4.1-4.6 (ZYX Euler angles; they hold unchanged for this z-up frame).
+* Rigid-body + added-mass dynamics, Eqs. 4.7-4.12 (Table 4.1 masses and inertias).
+* Fin forces, Eqs. 4.20-4.25 through the fin chart (``sim.charts``): local advance
+  J_S = (u ± (bB/2 + fB) r)/(N_S fL) (Eq. 4.21, + right fin), thrust
+  f_xp = ρ Kx N|N| fL⁴ (Eq. 4.23 corrected to N|N| as Eq. 3.12, so a reversed wave brakes),
+  lateral f_yp = ρ Ky N² fL⁴ (Eq. 4.25 as printed; reversing the wave does not flip it).
+* Forces and moments, Eqs. 4.13-4.19, with these corrections (DESIGN.md errata):
+
+  - yaw damping is C_ψ (Eq. 4.26), not the C_Mx printed in Eq. 4.18;
+  - the thrust lever is bB/2 + fB (Eqs. 4.18/4.21), ``VehicleParams.fin_lever_arm_m``;
+  - the roll moment of the fins' vertical forces is derived from where they act: the right
+    fin's vertical force F_z,r acts at y = −bB/2, the left fin's at y = +bB/2, so
+    T_x = (bB/2)·(F_z,l − F_z,r).  Eq. 4.16 prints the opposite sign, which in this frame
+    would roll the vehicle towards the fin that pushes up;
+  - the caudal fin's induced drag, printed "−|F_tail|·tan(ang)" in Eq. 4.13, is taken as
+    −sign(u)·|F_tail|·|tan(ang)|: it opposes the motion for either sign of the caudal angle
+    (as printed, a negative angle would push the vehicle forward);
+  - the tail lift of Eq. 4.19 has u²·atan(w/u) → 0 as u → 0; u = 0 gives F_tail = 0.
+
+* BG restoring moments −BG·M·g·sin φ and −BG·M·g·sin θ as printed in Eqs. 4.16-4.17.
+* C_yuv and C_zuw (Eqs. 4.14, 4.15, 4.17, 4.18) have no thesis values; their values and
+  sources come from the parameter set (``squidctl sim calibrate``).
+
+Every coefficient comes from :class:`sim.params.VehicleParams` and :class:`sim.charts.FinChart`
+through :func:`pack_params`; the kernels only see flat float arrays so numba can compile them.
+
+The model is pure: :func:`derivative` returns dstate/dt and never integrates or mutates its
+inputs.  :func:`rk4_step` is the thesis's fixed-step 4th-order Runge-Kutta (§4.3.1), separate
+from the model.  :func:`derivative_reference` is a plain-numpy transcription of the same
+equations, tested equal to the compiled kernel.  :class:`Simulator` is the stable, stepping
+API other components (board emulator, teleop) build on.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from .charts import FinChart, load_chart
+from .commands import FinCommand
+from .params import VehicleParams, load_preset
+
+# --- state layout -------------------------------------------------------------------------
+STATE_NAMES = ("X", "Y", "Z", "phi", "theta", "psi", "u", "v", "w", "p", "q", "r")
+STATE_UNITS = ("m", "m", "m", "rad", "rad", "rad", "m/s", "m/s", "m/s", "rad/s", "rad/s", "rad/s")
+N_STATE = 12
+IX, IY, IZ, IPHI, ITHETA, IPSI, IU, IV, IW, IP, IQ, IR = range(N_STATE)
+
+# --- command layout -----------------------------------------------------------------------
+COMMAND_NAMES = ("right_freq_hz", "right_amplitude_rad", "right_center_rad",
+                 "left_freq_hz", "left_amplitude_rad", "left_center_rad",
+                 "caudal_rad", "bg_m")
+N_COMMAND = 8
+C_NR, C_AMP_R, C_CEN_R, C_NL, C_AMP_L, C_CEN_L, C_CAUDAL, C_BG = range(N_COMMAND)
+
+# --- parameter layout ---------------------------------------------------------------------
+MAX_POLY = 8  # chart polynomial coefficients per direction (degree ≤ 7)
+_PARAM_FIELDS = (
+    "mass", "mass_x", "mass_y", "mass_z",                # M + M_x, M + M_y, M + M_z
+    "inertia_x", "inertia_y", "inertia_z",               # I + J about x, y, z
+    "density", "gravity",
+    "drag_x", "drag_y", "drag_z",                        # Cx, Cy, Cz
+    "damp_roll", "damp_pitch", "damp_yaw",               # Cφ, Cθ, Cψ
+    "lift_yuv", "lift_zuw",                              # C_yuv, C_zuw
+    "tail_lift", "yaw_lift_arm",                         # 0.161 (Eq. 4.19), 0.2·bL (Eq. 4.18)
+    "tail_arm",                                          # bL/2 + tL/4 (Eq. 4.17)
+    "zuw_pitch_arm",                                     # bL/4 (Eq. 4.17)
+    "thrust_arm",                                        # bB/2 + fB (Eqs. 4.18, 4.21)
+    "roll_arm",                                          # bB/2 (Eq. 4.16)
+    "fin_length",
+    "kx_scale", "ky_scale", "theta_ref", "theta_exponent",
+    "kx_count", "ky_count",
+)
+P = {name: i for i, name in enumerate(_PARAM_FIELDS)}
+P_KX0 = len(_PARAM_FIELDS)
+P_KY0 = P_KX0 + MAX_POLY
+N_PARAM = P_KY0 + MAX_POLY
+
+(P_MASS, P_MASS_X, P_MASS_Y, P_MASS_Z, P_INERTIA_X, P_INERTIA_Y, P_INERTIA_Z, P_RHO, P_G,
+ P_CX, P_CY, P_CZ, P_CROLL, P_CPITCH, P_CYAW, P_CYUV, P_CZUW, P_TAIL_LIFT, P_YAW_LIFT_ARM,
+ P_TAIL_ARM, P_ZUW_ARM, P_THRUST_ARM, P_ROLL_ARM, P_FL, P_KX_SCALE, P_KY_SCALE, P_THETA_REF,
+ P_THETA_EXP, P_KX_N, P_KY_N) = range(len(_PARAM_FIELDS))
+
+RAD2DEG = 180.0 / math.pi  # Eq. 4.19 is written in degrees
+
+
+def pack_params(params: VehicleParams | None = None, chart: FinChart | str = "ch4") -> np.ndarray:
+    """Every coefficient the kernels need, as a flat float64 array (layout: ``P_*``)."""
+    params = load_preset() if params is None else params
+    chart = load_chart(chart) if isinstance(chart, str) else chart
+    if len(chart.kx) > MAX_POLY or len(chart.ky) > MAX_POLY:
+        from .errors import InputError
+
+        raise InputError(f"chart {chart.name}: polynomials of degree > {MAX_POLY - 1} are not supported")
+    p = np.zeros(N_PARAM)
+    m = params.mass_kg
+    p[P_MASS] = m
+    p[P_MASS_X] = m + params.added_mass_x_kg
+    p[P_MASS_Y] = m + params.added_mass_y_kg
+    p[P_MASS_Z] = m + params.added_mass_z_kg
+    p[P_INERTIA_X] = params.inertia_xx_kg_m2 + params.added_inertia_xx_kg_m2
+    p[P_INERTIA_Y] = params.inertia_yy_kg_m2 + params.added_inertia_yy_kg_m2
+    p[P_INERTIA_Z] = params.inertia_zz_kg_m2 + params.added_inertia_zz_kg_m2
+    p[P_RHO] = params.density_kg_m3
+    p[P_G] = params.gravity_m_s2
+    p[P_CX] = params.drag_x_kg_m
+    p[P_CY] = params.drag_y_kg_m
+    p[P_CZ] = params.drag_z_kg_m
+    p[P_CROLL] = params.roll_damping_kg_m2
+    p[P_CPITCH] = params.pitch_damping_kg_m2
+    p[P_CYAW] = params.yaw_damping_kg_m2
+    p[P_CYUV] = params.lift_yuv_kg_m
+    p[P_CZUW] = params.lift_zuw_kg_m
+    p[P_TAIL_LIFT] = params.tail_lift_kg_m_deg
+    p[P_YAW_LIFT_ARM] = params.yaw_lift_arm_body_lengths * params.body_length_m
+    p[P_TAIL_ARM] = params.body_length_m / 2 + params.tail_length_m / 4  # Eq. 4.17
+    p[P_ZUW_ARM] = params.body_length_m / 4  # Eq. 4.17
+    p[P_THRUST_ARM] = params.fin_lever_arm_m
+    p[P_ROLL_ARM] = params.body_breadth_m / 2  # Eq. 4.16
+    p[P_FL] = params.fin_length_m
+    p[P_KX_SCALE] = chart.kx_scale
+    p[P_KY_SCALE] = chart.ky_scale
+    p[P_THETA_REF] = math.radians(chart.theta_ref_deg)
+    p[P_THETA_EXP] = chart.theta_exponent
+    p[P_KX_N] = len(chart.kx)
+    p[P_KY_N] = len(chart.ky)
+    p[P_KX0:P_KX0 + len(chart.kx)] = chart.kx
+    p[P_KY0:P_KY0 + len(chart.ky)] = chart.ky
+    return p
+
+
+def pack_command(command: FinCommand, params: VehicleParams | None = None,
+                 out: np.ndarray | None = None) -> np.ndarray:
+    """A :class:`FinCommand` as the kernels' float64 vector (layout: ``C_*``, radians).
+
+    ``command.bg_m`` of None means "keep the vehicle's BG" (``params.bg_m``)."""
+    vec = np.empty(N_COMMAND) if out is None else out
+    vec[C_NR] = command.right.freq_hz
+    vec[C_AMP_R] = math.radians(command.right.amplitude_deg)
+    vec[C_CEN_R] = math.radians(command.right.center_deg)
+    vec[C_NL] = command.left.freq_hz
+    vec[C_AMP_L] = math.radians(command.left.amplitude_deg)
+    vec[C_CEN_L] = math.radians(command.left.center_deg)
+    vec[C_CAUDAL] = math.radians(command.caudal_deg)
+    if command.bg_m is not None:
+        vec[C_BG] = command.bg_m
+    else:
+        vec[C_BG] = (load_preset() if params is None else params).bg_m
+    return vec
+
+
+# --- compiled model -----------------------------------------------------------------------
+@njit(cache=True, inline="always")
+def _polyval(p, first, count, x):
+    acc = 0.0
+    for k in range(int(count)):
+        acc = acc * x + p[first + k]
+    return acc
+
+
+@njit(cache=True)
+def fin_forces_into(state, command, p, out):
+    """(f_xp,r, f_yp,r, f_xp,l, f_yp,l) in N into ``out[0:4]`` (Eqs. 4.21-4.25)."""
+    u = state[IU]
+    r = state[IR]
+    fl = p[P_FL]
+    scale = p[P_RHO] * fl ** 4
+    for side in range(2):
+        if side == 0:  # right fin at y < 0: its root moves at u + l r (Eq. 4.21, upper sign)
+            n = command[C_NR]
+            amp = command[C_AMP_R]
+            u_local = u + p[P_THRUST_ARM] * r
+            sign = 1.0
+        else:
+            n = command[C_NL]
+            amp = command[C_AMP_L]
+            u_local = u - p[P_THRUST_ARM] * r
+            sign = -1.0  # Eq. 4.24's lower signs: the left fin's lateral force is mirrored
+        if n == 0.0:  # a flat fin makes no force (§3.3.1)
+            out[2 * side] = 0.0
+            out[2 * side + 1] = 0.0
+            continue
+        j = u_local / (n * fl)
+        amp_scale = (amp / p[P_THETA_REF]) ** p[P_THETA_EXP]  # (θm/30)² of Eqs. 4.22, 4.24
+        kx = p[P_KX_SCALE] * _polyval(p, P_KX0, p[P_KX_N], j) * amp_scale
+        ky = sign * p[P_KY_SCALE] * _polyval(p, P_KY0, p[P_KY_N], j) * amp_scale
+        out[2 * side] = scale * kx * n * abs(n)  # Eq. 4.23 with N|N| (Eq. 3.12)
+        out[2 * side + 1] = scale * ky * n * n  # Eq. 4.25
+    return out
+
+
+@njit(cache=True)
+def derivative_into(state, command, p, out):
+    """dstate/dt into ``out`` (Eqs. 4.1-4.19); reads ``state``, ``command``, ``p`` only."""
+    phi = state[IPHI]
+    theta = state[ITHETA]
+    psi = state[IPSI]
+    u = state[IU]
+    v = state[IV]
+    w = state[IW]
+    pr = state[IP]
+    q = state[IQ]
+    r = state[IR]
+
+    # fin forces (Eqs. 4.21-4.25)
+    fl = p[P_FL]
+    scale = p[P_RHO] * fl ** 4
+    fxr = 0.0
+    fyr = 0.0
+    fxl = 0.0
+    fyl = 0.0
+    n = command[C_NR]
+    if n != 0.0:
+        j = (u + p[P_THRUST_ARM] * r) / (n * fl)
+        amp_scale = (command[C_AMP_R] / p[P_THETA_REF]) ** p[P_THETA_EXP]
+        fxr = scale * p[P_KX_SCALE] * _polyval(p, P_KX0, p[P_KX_N], j) * amp_scale * n * abs(n)
+        fyr = scale * p[P_KY_SCALE] * _polyval(p, P_KY0, p[P_KY_N], j) * amp_scale * n * n
+    n = command[C_NL]
+    if n != 0.0:
+        j = (u - p[P_THRUST_ARM] * r) / (n * fl)
+        amp_scale = (command[C_AMP_L] / p[P_THETA_REF]) ** p[P_THETA_EXP]
+        fxl = scale * p[P_KX_SCALE] * _polyval(p, P_KX0, p[P_KX_N], j) * amp_scale * n * abs(n)
+        fyl = -scale * p[P_KY_SCALE] * _polyval(p, P_KY0, p[P_KY_N], j) * amp_scale * n * n
+
+    cen_r = command[C_CEN_R]
+    cen_l = command[C_CEN_L]
+    ang = command[C_CAUDAL]
+    bg = command[C_BG]
+    mg = p[P_MASS] * p[P_G]
+
+    # caudal fin lift, Eq. 4.19 (degrees as printed); u² atan(w/u) → 0 as u → 0
+    if u != 0.0:
+        tail = -p[P_TAIL_LIFT] * u * u * (ang + math.atan(w / u)) * RAD2DEG
+    else:
+        tail = 0.0
+    # vertical force of each fin (Eq. 4.15): the lateral force turned by the centre angle
+    fz_r = abs(fyr) * math.sin(-cen_r)
+    fz_l = abs(fyl) * math.sin(-cen_l)
+
+    fx = (fxr + fxl - p[P_CX] * u * abs(u)
+          - math.copysign(1.0, u) * abs(tail) * abs(math.tan(ang)))  # Eq. 4.13
+    fy = (fyr * math.cos(cen_r) + fyl * math.cos(cen_l)
+          - p[P_CY] * v * abs(v) - p[P_CYUV] * abs(u) * v)  # Eq. 4.14
+    fz = fz_r + fz_l + tail - p[P_CZ] * w * abs(w) - p[P_CZUW] * abs(u) * w  # Eq. 4.15
+    tx = (p[P_ROLL_ARM] * (fz_l - fz_r)  # Eq. 4.16, sign derived from the fins' positions
+          - p[P_CROLL] * pr * abs(pr) - bg * math.sin(phi) * mg)
+    ty = (tail * p[P_TAIL_ARM] + p[P_CZUW] * u * w * p[P_ZUW_ARM]  # Eq. 4.17
+          - p[P_CPITCH] * q * abs(q) - bg * math.sin(theta) * mg)
+    tz = (p[P_THRUST_ARM] * (fxr - fxl) - p[P_CYAW] * r * abs(r)  # Eq. 4.18 with C_ψ
+          + p[P_YAW_LIFT_ARM] * p[P_CYUV] * u * v)
+
+    mx = p[P_MASS_X]
+    my = p[P_MASS_Y]
+    mz = p[P_MASS_Z]
+    ix = p[P_INERTIA_X]
+    iy = p[P_INERTIA_Y]
+    iz = p[P_INERTIA_Z]
+
+    cphi = math.cos(phi)
+    sphi = math.sin(phi)
+    cth = math.cos(theta)
+    sth = math.sin(theta)
+    cpsi = math.cos(psi)
+    spsi = math.sin(psi)
+    tth = sth / cth
+
+    out[IX] = (u * cth * cpsi + v * (sphi * sth * cpsi - cphi * spsi)
+               + w * (cphi * sth * cpsi + sphi * spsi))  # Eq. 4.1
+    out[IY] = (u * cth * spsi + v * (sphi * sth * spsi + cphi * cpsi)
+               + w * (cphi * sth * spsi - sphi * cpsi))  # Eq. 4.2
+    out[IZ] = -u * sth + v * sphi * cth + w * cphi * cth  # Eq. 4.3
+    out[IPHI] = pr + q * sphi * tth + r * cphi * tth  # Eq. 4.4
+    out[ITHETA] = q * cphi - r * sphi  # Eq. 4.5
+    out[IPSI] = (q * sphi + r * cphi) / cth  # Eq. 4.6
+    out[IU] = (fx - mz * q * w + my * r * v) / mx  # Eq. 4.7
+    out[IV] = (fy - mx * r * u + mz * pr * w) / my  # Eq. 4.8
+    out[IW] = (fz - my * pr * v + mx * q * u) / mz  # Eq. 4.9
+    out[IP] = (tx - (iz - iy) * q * r) / ix  # Eq. 4.10
+    out[IQ] = (ty - (ix - iz) * r * pr) / iy  # Eq. 4.11
+    out[IR] = (tz - (iy - ix) * pr * q) / iz  # Eq. 4.12
+    return out
+
+
+@njit(cache=True)
+def derivative(state, command, p):
+    """dstate/dt of the 6-DOF model (pure: a new array, inputs untouched)."""
+    return derivative_into(state, command, p, np.empty(N_STATE))
+
+
+@njit(cache=True)
+def rk4_step(state, command, p, dt, out, scratch):
+    """One classical RK4 step from ``state`` into ``out`` (may be ``state`` itself).
+
+    ``scratch`` is a (5, 12) work array so the step allocates nothing."""
+    k1 = scratch[0]
+    k2 = scratch[1]
+    k3 = scratch[2]
+    k4 = scratch[3]
+    tmp = scratch[4]
+    derivative_into(state, command, p, k1)
+    for i in range(N_STATE):
+        tmp[i] = state[i] + 0.5 * dt * k1[i]
+    derivative_into(tmp, command, p, k2)
+    for i in range(N_STATE):
+        tmp[i] = state[i] + 0.5 * dt * k2[i]
+    derivative_into(tmp, command, p, k3)
+    for i in range(N_STATE):
+        tmp[i] = state[i] + dt * k3[i]
+    derivative_into(tmp, command, p, k4)
+    for i in range(N_STATE):
+        out[i] = state[i] + dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+    return out
+
+
+# Stop conditions for :func:`integrate` (checked after every step).
+STOP_NONE = 0
+STOP_U_BELOW = 1  # stop once u <= value (a translational brake: "until u ≤ 0")
+STOP_U_ABOVE = 2
+STOP_R_BELOW = 3  # stop once r <= value (rotational brake of a left turn)
+STOP_R_ABOVE = 4  # stop once r >= value (rotational brake of a right turn)
+
+
+@njit(cache=True)
+def integrate(state, command, p, dt, n_steps, stop_kind, stop_value, log_states, log_forces,
+              log_first, log_every, previous):
+    """Advance ``state`` in place by up to ``n_steps`` RK4 steps at constant ``command``.
+
+    Every ``log_every``-th state (and the fin forces there) is written to ``log_states`` /
+    ``log_forces`` from row ``log_first`` on (pass 0-row arrays to log nothing).  Stops early
+    when the stop condition holds; ``previous`` then holds the state before the last step, so
+    a caller can locate the crossing inside that step (:func:`locate_stop`).  Returns the
+    number of steps taken."""
+    scratch = np.empty((5, N_STATE))
+    forces = np.empty(4)
+    row = log_first
+    for k in range(n_steps):
+        for i in range(N_STATE):
+            previous[i] = state[i]
+        rk4_step(state, command, p, dt, state, scratch)
+        if log_every > 0 and (k + 1) % log_every == 0 and row < log_states.shape[0]:
+            for i in range(N_STATE):
+                log_states[row, i] = state[i]
+            fin_forces_into(state, command, p, forces)
+            for i in range(4):
+                log_forces[row, i] = forces[i]
+            row += 1
+        if stop_kind == STOP_U_BELOW and state[IU] <= stop_value:
+            return k + 1
+        if stop_kind == STOP_U_ABOVE and state[IU] >= stop_value:
+            return k + 1
+        if stop_kind == STOP_R_BELOW and state[IR] <= stop_value:
+            return k + 1
+        if stop_kind == STOP_R_ABOVE and state[IR] >= stop_value:
+            return k + 1
+    return n_steps
+
+
+def stop_margin(state, stop_kind, stop_value) -> float:
+    """How far ``state`` is from its stop condition (≤ 0 once it holds)."""
+    if stop_kind in (STOP_U_BELOW, STOP_R_BELOW):
+        return float(state[IU if stop_kind == STOP_U_BELOW else IR] - stop_value)
+    if stop_kind in (STOP_U_ABOVE, STOP_R_ABOVE):
+        return float(stop_value - state[IU if stop_kind == STOP_U_ABOVE else IR])
+    return 1.0
+
+
+def locate_stop(previous, command, p, dt, stop_kind, stop_value, out=None):
+    """The partial step h ∈ (0, dt] at which the RK4 map from ``previous`` meets the stop
+    condition, found by root finding on the map itself (so the stopping time does not carry
+    the step size as an error); returns ``(h, state_at_h)``."""
+    from scipy.optimize import brentq
+
+    scratch = np.empty((5, N_STATE))
+    trial = np.empty(N_STATE)
+
+    def margin(h):
+        rk4_step(previous, command, p, h, trial, scratch)
+        return stop_margin(trial, stop_kind, stop_value)
+
+    if stop_margin(previous, stop_kind, stop_value) <= 0.0:
+        h = 0.0
+    elif margin(dt) > 0.0:
+        h = dt
+    else:
+        h = brentq(margin, 0.0, dt, xtol=1e-14, rtol=1e-14)
+    result = np.empty(N_STATE) if out is None else out
+    if h > 0.0:
+        rk4_step(previous, command, p, h, result, scratch)
+    else:
+        result[:] = previous
+    return h, result
+
+
+# --- plain-numpy reference (tested equal to the kernels) ----------------------------------
+def _fin_forces_reference(state, command, p):
+    fl = p[P_FL]
+    out = []
+    for n, amp, u_local, sign in (
+        (command[C_NR], command[C_AMP_R], state[IU] + p[P_THRUST_ARM] * state[IR], 1.0),
+        (command[C_NL], command[C_AMP_L], state[IU] - p[P_THRUST_ARM] * state[IR], -1.0),
+    ):
+        if n == 0.0:
+            out += [0.0, 0.0]
+            continue
+        j = u_local / (n * fl)
+        kx_poly = np.polyval(p[P_KX0:P_KX0 + int(p[P_KX_N])], j)
+        ky_poly = np.polyval(p[P_KY0:P_KY0 + int(p[P_KY_N])], j)
+        amp_scale = np.power(amp / p[P_THETA_REF], p[P_THETA_EXP])
+        out.append(p[P_RHO] * p[P_KX_SCALE] * kx_poly * amp_scale * n * np.abs(n) * fl ** 4)
+        out.append(sign * p[P_RHO] * p[P_KY_SCALE] * ky_poly * amp_scale * n ** 2 * fl ** 4)
+    return np.array(out, dtype=float)
+
+
+def derivative_reference(state, command, p):
+    """The same model written with numpy, matrix form, for testing the compiled kernel."""
+    state = np.asarray(state, dtype=float)
+    command = np.asarray(command, dtype=float)
+    phi, theta, psi = state[3:6]
+    nu = state[6:9]
+    omega = state[9:12]
+    u, v, w = nu
+    fxr, fyr, fxl, fyl = _fin_forces_reference(state, command, p)
+    cen = np.array([command[C_CEN_R], command[C_CEN_L]])
+    ang = command[C_CAUDAL]
+    tail = 0.0 if u == 0 else -p[P_TAIL_LIFT] * u**2 * np.degrees(ang + np.arctan(w / u))
+    fz_fins = np.abs([fyr, fyl]) * np.sin(-cen)
+    drag = np.array([p[P_CX], p[P_CY], p[P_CZ]]) * nu * np.abs(nu)
+    force = np.array([
+        fxr + fxl - np.sign(u) * abs(tail) * abs(np.tan(ang)),
+        np.dot([fyr, fyl], np.cos(cen)) - p[P_CYUV] * abs(u) * v,
+        fz_fins.sum() + tail - p[P_CZUW] * abs(u) * w,
+    ]) - drag
+    # fins sit at y = ∓bB/2 (right, left): (r × F)_x = y F_z − z F_y with z = 0
+    positions_y = np.array([-p[P_ROLL_ARM], p[P_ROLL_ARM]])
+    restoring = command[C_BG] * p[P_MASS] * p[P_G] * np.sin([phi, theta])
+    moment = np.array([
+        np.dot(positions_y, fz_fins) - restoring[0],
+        tail * p[P_TAIL_ARM] + p[P_CZUW] * u * w * p[P_ZUW_ARM] - restoring[1],
+        p[P_THRUST_ARM] * (fxr - fxl) + p[P_YAW_LIFT_ARM] * p[P_CYUV] * u * v,
+    ]) - np.array([p[P_CROLL], p[P_CPITCH], p[P_CYAW]]) * omega * np.abs(omega)
+    mass = np.array([p[P_MASS_X], p[P_MASS_Y], p[P_MASS_Z]])
+    inertia = np.array([p[P_INERTIA_X], p[P_INERTIA_Y], p[P_INERTIA_Z]])
+    # Eqs. 4.7-4.12 are m_i ν̇_i = F_i − (ω × (m ν))_i and I_i ω̇_i = T_i − (ω × (I ω))_i
+    nu_dot = (force - np.cross(omega, mass * nu)) / mass
+    omega_dot = (moment - np.cross(omega, inertia * omega)) / inertia
+    # Eqs. 4.1-4.6: position rate = R(φ, θ, ψ) ν, Euler rates = T(φ, θ) ω
+    cph, sph, cth, sth, cps, sps = (np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta),
+                                    np.cos(psi), np.sin(psi))
+    rotation = np.array([
+        [cth * cps, sph * sth * cps - cph * sps, cph * sth * cps + sph * sps],
+        [cth * sps, sph * sth * sps + cph * cps, cph * sth * sps - sph * cps],
+        [-sth, sph * cth, cph * cth],
+    ])
+    euler_rates = np.array([
+        [1.0, sph * sth / cth, cph * sth / cth],
+        [0.0, cph, -sph],
+        [0.0, sph / cth, cph / cth],
+    ])
+    return np.concatenate([rotation @ nu, euler_rates @ omega, nu_dot, omega_dot])
+
+
+# --- stepping API -------------------------------------------------------------------------
+@dataclass(frozen=True)
+class FinForces:
+    """The quasi-steady fin forces (N, body frame) at the simulator's current state."""
+
+    right_x_n: float
+    right_y_n: float
+    left_x_n: float
+    left_y_n: float
+
+
+class Simulator:
+    """Model-4 in the 6-DOF model, stepped by fixed-step RK4.
+
+    >>> sim = Simulator()                     # model4 preset, chart ch4, dt = 0.01 s
+    >>> state = sim.step(FinCommand.both(1.0))
+    >>> sim.time, sim.state[IU] > 0
+    (0.01, True)
+
+    Stable API (the board emulator and teleop build on it):
+
+    * ``Simulator(params=None, chart="ch4", dt=0.01)`` — params: a VehicleParams (default
+      the ``model4`` preset); chart: a preset name, a chart file path or a FinChart.
+    * ``reset(state=None)`` — back to rest at the origin, or to a given 12-vector; time 0.
+    * ``step(command: FinCommand) -> state`` — one RK4 step of ``dt`` seconds holding the
+      command; returns a copy of the new state.
+    * ``state`` (copy, 12 floats, :data:`STATE_NAMES` order), ``time`` (s), ``dt`` (s),
+      ``fin_forces`` (:class:`FinForces` at the current state and last command),
+      ``params``, ``chart``, ``param_vector``.
+    """
+
+    def __init__(self, params: VehicleParams | None = None, chart: FinChart | str = "ch4",
+                 dt: float = 0.01):
+        from .errors import InputError
+
+        if not (isinstance(dt, int | float) and math.isfinite(dt) and dt > 0):
+            raise InputError(f"time step dt must be a finite number > 0 s, got {dt!r}")
+        self.params = load_preset() if params is None else params
+        self.chart = load_chart(chart) if isinstance(chart, str) else chart
+        self.dt = float(dt)
+        self.param_vector = pack_params(self.params, self.chart)
+        self._state = np.zeros(N_STATE)
+        self._scratch = np.empty((5, N_STATE))
+        self._forces = np.zeros(4)
+        self._command_vec = pack_command(FinCommand(), self.params)
+        self._last_command: FinCommand | None = None
+        self._steps = 0
+
+    def reset(self, state=None) -> np.ndarray:
+        """Rest at the origin (or ``state``); time back to 0; returns the state."""
+        from .errors import InputError
+
+        if state is None:
+            self._state[:] = 0.0
+        else:
+            arr = np.asarray(state, dtype=float)
+            if arr.shape != (N_STATE,) or not np.all(np.isfinite(arr)):
+                raise InputError(f"a state is {N_STATE} finite numbers ({', '.join(STATE_NAMES)})")
+            self._state[:] = arr
+        self._steps = 0
+        self._forces[:] = 0.0
+        self._last_command = None
+        return self.state
+
+    def step(self, command: FinCommand) -> np.ndarray:
+        """Advance one step of ``dt`` holding ``command``; returns the new state (a copy)."""
+        if command is not self._last_command:
+            pack_command(command, self.params, out=self._command_vec)
+            self._last_command = command
+        rk4_step(self._state, self._command_vec, self.param_vector, self.dt, self._state,
+                 self._scratch)
+        fin_forces_into(self._state, self._command_vec, self.param_vector, self._forces)
+        self._steps += 1
+        return self._state.copy()
+
+    @property
+    def state(self) -> np.ndarray:
+        return self._state.copy()
+
+    @property
+    def time(self) -> float:
+        # counted in steps so that a long run does not accumulate round-off in the clock
+        return self._steps * self.dt
+
+    @property
+    def fin_forces(self) -> FinForces:
+        f = self._forces
+        return FinForces(float(f[0]), float(f[1]), float(f[2]), float(f[3]))
