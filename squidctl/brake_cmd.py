@@ -93,10 +93,12 @@ def _command(motion: str):
     return command
 
 
-app.command("translational", help="Surge braking (Eqs. 3.3-3.5; Table 3.1, Figs. 3.8-3.9).")(
+app.command("translational", short_help="Surge braking, Table 3.1 (Eqs 3.3-3.5).",
+            help="Surge braking (Eqs. 3.3-3.5; Table 3.1, Figs. 3.8-3.9).")(
     _command("translational"))
-app.command("rotational", help="Yaw braking when turning in place (Eqs. 3.6-3.8; Table 3.2, "
-                               "Figs. 3.12-3.13).")(_command("rotational"))
+app.command("rotational", short_help="Yaw braking turning in place, Table 3.2 (Eqs 3.6-3.8).",
+            help="Yaw braking when turning in place (Eqs. 3.6-3.8; Table 3.2, "
+                 "Figs. 3.12-3.13).")(_command("rotational"))
 
 
 @app.command("strategies")

@@ -20,7 +20,7 @@ from . import __version__
 # (module under squidctl/, attribute holding the typer app, command name, help)
 SUBAPPS: list[tuple[str, str, str, str]] = [
     ("params_cmd", "app", "params", "Vehicle parameter sets: show, export."),
-    ("fin_cmd", "app", "fin", "Fin-ray kinematics (Eqs. 3.1, 3.2, 4.20)."),
+    ("fin_cmd", "app", "fin", "Fin-ray kinematics (Eqs 3.1, 3.2, 4.20)."),
     ("brake_cmd", "app", "brake", "Braking tests of Chapter 3 (translational, rotational)."),
 ]
 
@@ -30,6 +30,9 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    # Plain help: typer's rich help formatter imports rich.markdown and markdown-it (~0.1 s),
+    # which would put `squidctl --help` over its 0.3 s budget.
+    rich_markup_mode=None,
 )
 
 
