@@ -1,0 +1,573 @@
+"""Maneuvers as data: timed fin-command segments run through the 6-DOF model (Chapter 4).
+
+A scenario is a list of segments, each holding one :class:`~sim.commands.FinCommand` for a
+fixed time or until a condition holds ("brake at −1 Hz until u ≤ 0").  The built-ins are the
+thesis's maneuvers: straight running, turning in place (§3.3.1), the circle of §4.4.1
+(1 Hz right / 0.5 Hz left, 45°), the vertical motion of §4.4.2 (θc ±30°), the spirals of
+§4.4.3 (caudal fin) and §4.4.4 (side fins only, θc +15°) and the brake of §3.3.1.
+
+Scenario file (TOML; angles in degrees, rates in deg/s, everything else SI)::
+
+    name = "brake"                 # optional
+    description = "..."            # optional
+    dt = 0.01                      # RK4 step [s], > 0 (default 0.01)
+    chart = "ch4"                  # optional: preset name or chart file
+    params = "my_params.toml"      # optional: parameter file (relative to this file)
+    log_every = 1                  # keep every n-th step in the log (default 1)
+
+    [initial]                      # optional start state; any of X Y Z [m], phi theta psi
+    u = 0.0                        # [deg], u v w [m/s], p q r [deg/s]
+
+    [[segment]]                    # segments run in file order
+    start = 0.0                    # optional [s]: must be where the previous one ended
+    duration = 30.0                # or end = 30.0; > 0
+    freq_hz = 1.0                  # both fins; or right = { freq_hz = 1.0, ... }, left = {...}
+    amplitude_deg = 45.0           # both fins (θmax)
+    center_deg = 0.0               # both fins (θc)
+    caudal_deg = 0.0               # caudal fin angle (Eq. 4.19's ang)
+    bg_m = 0.003                   # BG set-point
+    label = "run-up"
+
+    [[segment]]
+    until = "u <= 0"               # stop condition: u [m/s] or r [deg/s], <= or >=
+    max_duration = 20.0            # [s]: the segment ends here if the condition never holds
+    freq_hz = -1.0
+
+    [[segment]]
+    duration = 10.0
+    freq_hz = 0.0
+
+A segment starts from the previous segment's command and changes only what it names.  The
+stop of an ``until`` segment is located inside the last step by root finding on the RK4 map.
+Errors (unknown key, unordered/overlapping/gapped segments, non-positive durations, dt ≤ 0,
+non-finite numbers) raise :class:`~sim.errors.InputError` naming the file and the key.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import time
+import tomllib
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .commands import FinCommand, FinWave
+from .errors import InputError
+
+_EPS_T = 1e-9  # s: tolerance when comparing segment boundaries written in a file
+
+STATE_FILE_KEYS = ("X", "Y", "Z", "phi", "theta", "psi", "u", "v", "w", "p", "q", "r")
+_ANGULAR = {"phi", "theta", "psi", "p", "q", "r"}  # degrees (rates deg/s) in files and CSV
+
+CSV_STATE_COLUMNS = ("X_m", "Y_m", "Z_m", "phi_deg", "theta_deg", "psi_deg", "u_m_s", "v_m_s",
+                     "w_m_s", "p_deg_s", "q_deg_s", "r_deg_s")
+CSV_COMMAND_COLUMNS = ("right_freq_hz", "right_amplitude_deg", "right_center_deg",
+                       "left_freq_hz", "left_amplitude_deg", "left_center_deg", "caudal_deg",
+                       "bg_m")
+CSV_FORCE_COLUMNS = ("right_fx_n", "right_fy_n", "left_fx_n", "left_fy_n")
+CSV_COLUMNS = ("time_s",) + CSV_STATE_COLUMNS + CSV_COMMAND_COLUMNS + CSV_FORCE_COLUMNS + ("segment",)
+
+_UNTIL_RE = re.compile(r"^\s*(u|r)\s*(<=|>=)\s*([-+0-9.eE]+)\s*$")
+
+
+@dataclass(frozen=True)
+class Until:
+    """A stop condition: ``u <= 0`` (m/s) or ``r >= -5`` (deg/s)."""
+
+    variable: str  # "u" or "r"
+    op: str  # "<=" or ">="
+    value: float  # in the file's units (m/s for u, deg/s for r)
+
+    @classmethod
+    def parse(cls, text: str, where: str) -> Until:
+        match = _UNTIL_RE.match(text) if isinstance(text, str) else None
+        if not match:
+            raise InputError(f"{where} must look like 'u <= 0' or 'r >= 0' "
+                             f"(u in m/s, r in deg/s), got {text!r}")
+        value = float(match.group(3))
+        if not math.isfinite(value):
+            raise InputError(f"{where} must compare with a finite number, got {text!r}")
+        return cls(match.group(1), match.group(2), value)
+
+    def kernel_args(self) -> tuple[int, float]:
+        from . import sixdof
+
+        kind = {("u", "<="): sixdof.STOP_U_BELOW, ("u", ">="): sixdof.STOP_U_ABOVE,
+                ("r", "<="): sixdof.STOP_R_BELOW, ("r", ">="): sixdof.STOP_R_ABOVE}
+        value = math.radians(self.value) if self.variable == "r" else self.value
+        return kind[(self.variable, self.op)], value
+
+    def __str__(self) -> str:
+        return f"{self.variable} {self.op} {self.value:g}"
+
+
+@dataclass(frozen=True)
+class Segment:
+    """One command held for ``duration_s`` or, with ``until``, until the condition holds
+    (``duration_s`` is then the longest it may last)."""
+
+    command: FinCommand
+    duration_s: float
+    until: Until | None = None
+    label: str = ""
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    segments: tuple[Segment, ...]
+    dt: float = 0.01
+    chart: str = "ch4"
+    params_file: str | None = None
+    initial_state: tuple[float, ...] | None = None  # SI, sixdof.STATE_NAMES order
+    log_every: int = 1
+    description: str = ""
+
+    @property
+    def max_duration_s(self) -> float:
+        return sum(seg.duration_s for seg in self.segments)
+
+
+# --- file parsing -------------------------------------------------------------------------
+_TOP_KEYS = {"name", "description", "dt", "chart", "params", "log_every", "initial", "segment"}
+_SEGMENT_KEYS = {"start", "end", "duration", "until", "max_duration", "label", "freq_hz",
+                 "amplitude_deg", "center_deg", "caudal_deg", "bg_m", "right", "left"}
+_WAVE_KEYS = {"freq_hz", "amplitude_deg", "center_deg", "wave_number"}
+
+
+def _number(value: Any, where: str, positive: bool = False, nonnegative: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise InputError(f"{where} must be a number, got {value!r}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise InputError(f"{where} must be finite, got {value!r}")
+    if positive and value <= 0:
+        raise InputError(f"{where} must be > 0, got {value!r}")
+    if nonnegative and value < 0:
+        raise InputError(f"{where} must be >= 0, got {value!r}")
+    return value
+
+
+def _string(value: Any, where: str) -> str:
+    if not isinstance(value, str):
+        raise InputError(f"{where} must be a string, got {value!r}")
+    return value
+
+
+def _unknown(keys, allowed, where: str) -> None:
+    extra = sorted(set(keys) - allowed)
+    if extra:
+        raise InputError(f"{where}: unknown key {extra[0]!r} (known: {', '.join(sorted(allowed))})")
+
+
+def _wave(base: FinWave, table: dict, where: str) -> FinWave:
+    _unknown(table, _WAVE_KEYS, where)
+    changes = {key: _number(value, f"{where}.{key}") for key, value in table.items()}
+    return replace(base, **changes)
+
+
+def scenario_from_mapping(data: dict, where: str, base_dir: Path | None = None) -> Scenario:
+    """Build a :class:`Scenario` from parsed TOML; ``where`` names the file in errors."""
+    _unknown(data, _TOP_KEYS, where)
+    dt = _number(data.get("dt", 0.01), f"{where}: dt", positive=True)
+    log_every = data.get("log_every", 1)
+    if isinstance(log_every, bool) or not isinstance(log_every, int) or log_every < 1:
+        raise InputError(f"{where}: log_every must be an integer >= 1, got {log_every!r}")
+    chart = _string(data.get("chart", "ch4"), f"{where}: chart")
+    if chart not in ("ch3", "ch4") and base_dir is not None and not Path(chart).is_absolute():
+        chart = str(base_dir / chart)
+    params_file = data.get("params")
+    if params_file is not None:
+        params_file = _string(params_file, f"{where}: params")
+        if base_dir is not None and not Path(params_file).is_absolute():
+            params_file = str(base_dir / params_file)
+    initial = None
+    if "initial" in data:
+        table = data["initial"]
+        if not isinstance(table, dict):
+            raise InputError(f"{where}: initial must be a table of state values")
+        _unknown(table, set(STATE_FILE_KEYS), f"{where}: initial")
+        values = []
+        for key in STATE_FILE_KEYS:
+            value = _number(table.get(key, 0.0), f"{where}: initial.{key}")
+            values.append(math.radians(value) if key in _ANGULAR else value)
+        initial = tuple(values)
+
+    raw_segments = data.get("segment")
+    if not isinstance(raw_segments, list) or not raw_segments:
+        raise InputError(f"{where}: segment: a scenario needs at least one [[segment]]")
+    segments: list[Segment] = []
+    command = FinCommand()
+    clock: float | None = 0.0  # where the previous segment ended (None: decided at run time)
+    for index, raw in enumerate(raw_segments):
+        key = f"{where}: segment[{index + 1}]"
+        if not isinstance(raw, dict):
+            raise InputError(f"{key} must be a table")
+        _unknown(raw, _SEGMENT_KEYS, key)
+        start = _number(raw["start"], f"{key}.start", nonnegative=True) if "start" in raw else None
+        if start is not None:
+            if clock is None:
+                raise InputError(f"{key}.start: the previous segment ends when its 'until' holds, "
+                                 "so this segment cannot have a fixed start")
+            if start < clock - _EPS_T:
+                raise InputError(f"{key}.start = {start:g} s overlaps the previous segment "
+                                 f"(which ends at {clock:g} s): segments must be in time order")
+            if start > clock + _EPS_T:
+                raise InputError(f"{key}.start = {start:g} s leaves a gap after {clock:g} s "
+                                 "(add a segment for it)")
+        until = Until.parse(raw["until"], f"{key}.until") if "until" in raw else None
+        if until is not None:
+            for bad in ("duration", "end"):
+                if bad in raw:
+                    raise InputError(f"{key}.{bad}: an 'until' segment takes max_duration instead")
+            if "max_duration" not in raw:
+                raise InputError(f"{key}.max_duration: an 'until' segment needs a time limit")
+            duration = _number(raw["max_duration"], f"{key}.max_duration", positive=True)
+        else:
+            if "max_duration" in raw:
+                raise InputError(f"{key}.max_duration is only for 'until' segments")
+            duration = None
+            if "duration" in raw:
+                duration = _number(raw["duration"], f"{key}.duration", positive=True)
+            if "end" in raw:
+                end = _number(raw["end"], f"{key}.end")
+                begin = start if start is not None else clock
+                if begin is None:
+                    raise InputError(f"{key}.end: the start of this segment is decided at run "
+                                     "time; give a duration")
+                if end <= begin:
+                    raise InputError(f"{key}.end = {end:g} s is not after its start {begin:g} s")
+                if duration is not None and abs(begin + duration - end) > _EPS_T:
+                    raise InputError(f"{key}.end disagrees with start + duration")
+                duration = end - begin
+            if duration is None:
+                raise InputError(f"{key}.duration: give duration, end or until")
+        both = {k: raw[k] for k in ("freq_hz", "amplitude_deg", "center_deg") if k in raw}
+        right = _wave(command.right, both, key)
+        left = _wave(command.left, both, key)
+        for side in ("right", "left"):
+            if side in raw:
+                if not isinstance(raw[side], dict):
+                    raise InputError(f"{key}.{side} must be a table like {{ freq_hz = 1.0 }}")
+                if side == "right":
+                    right = _wave(right, raw[side], f"{key}.{side}")
+                else:
+                    left = _wave(left, raw[side], f"{key}.{side}")
+        caudal = (_number(raw["caudal_deg"], f"{key}.caudal_deg") if "caudal_deg" in raw
+                  else command.caudal_deg)
+        bg = _number(raw["bg_m"], f"{key}.bg_m", nonnegative=True) if "bg_m" in raw else command.bg_m
+        command = FinCommand(right=right, left=left, caudal_deg=caudal, bg_m=bg)
+        label = _string(raw.get("label", ""), f"{key}.label")
+        segments.append(Segment(command, duration, until, label))
+        clock = None if (until is not None or clock is None) else clock + duration
+    name = _string(data.get("name", Path(where).stem), f"{where}: name")
+    description = _string(data.get("description", ""), f"{where}: description")
+    return Scenario(name, tuple(segments), dt, chart, params_file, initial, log_every, description)
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such scenario file") from None
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read ({exc.strerror})") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{path}: malformed TOML ({exc})") from None
+    return scenario_from_mapping(data, str(path), path.parent)
+
+
+# --- built-in maneuvers -------------------------------------------------------------------
+@dataclass(frozen=True)
+class ManeuverSpec:
+    """A built-in maneuver's defaults (each can be overridden from the command line)."""
+
+    name: str
+    description: str
+    right_hz: float
+    left_hz: float
+    center_deg: float = 0.0
+    caudal_deg: float = 0.0
+    duration_s: float = 60.0
+    amplitude_deg: float = 45.0
+
+
+MANEUVERS: dict[str, ManeuverSpec] = {m.name: m for m in (
+    ManeuverSpec("straight", "both fins 1 Hz, 45°: straight running", 1.0, 1.0),
+    ManeuverSpec("turn-in-place", "+1 Hz right / −1 Hz left: turning at one point (§3.3.1)",
+                 1.0, -1.0),
+    ManeuverSpec("circle", "1 Hz right / 0.5 Hz left, 45°: the circle of §4.4.1 (Fig. 4.5)",
+                 1.0, 0.5, duration_s=120.0),
+    ManeuverSpec("vertical", "both fins 1 Hz, θc +30° (up: descends) — §4.4.2, Fig. 4.7",
+                 1.0, 1.0, center_deg=30.0, duration_s=30.0),
+    ManeuverSpec("spiral", "side fins only: 1 Hz right / 0.5 Hz left, θc +15° — §4.4.4, "
+                 "Figs. 4.13-4.15", 1.0, 0.5, center_deg=15.0, duration_s=120.0),
+    ManeuverSpec("spiral-caudal", "1 Hz right / 0.5 Hz left with the caudal fin at −15° "
+                 "(§4.4.3, Fig. 4.9; the thesis's table of values is not in the text)",
+                 1.0, 0.5, caudal_deg=-15.0, duration_s=120.0),
+    ManeuverSpec("brake", "both fins 1 Hz for 30 s, reversed wave until u ≤ 0, then flat "
+                 "(§3.3.1, Table 3.1)", 1.0, 1.0, duration_s=30.0),
+    ManeuverSpec("brake-turn", "+1/−1 Hz turning for 30 s, reversed waves until r ≤ 0, then "
+                 "flat (§3.3.1, Table 3.2)", 1.0, -1.0, duration_s=30.0),
+)}
+
+
+def maneuver_names() -> list[str]:
+    return list(MANEUVERS)
+
+
+def builtin_scenario(name: str, right_hz: float | None = None, left_hz: float | None = None,
+                     amplitude_deg: float | None = None, center_deg: float | None = None,
+                     caudal_deg: float | None = None, bg_m: float | None = None,
+                     duration_s: float | None = None, dt: float = 0.01,
+                     brake_hz: float | None = None, chart: str = "ch4",
+                     params_file: str | None = None) -> Scenario:
+    """A built-in maneuver with any of its defaults overridden (None keeps the default)."""
+    try:
+        spec = MANEUVERS[name]
+    except KeyError:
+        raise InputError(f"unknown maneuver {name!r} (known: {', '.join(MANEUVERS)})") from None
+    if not (math.isfinite(dt) and dt > 0):
+        raise InputError(f"--dt must be > 0 s, got {dt!r}")
+    duration = spec.duration_s if duration_s is None else duration_s
+    if not (math.isfinite(duration) and duration > 0):
+        raise InputError(f"--duration must be > 0 s, got {duration!r}")
+    right = spec.right_hz if right_hz is None else right_hz
+    left = spec.left_hz if left_hz is None else left_hz
+    command = FinCommand.differential(
+        right, left, spec.amplitude_deg if amplitude_deg is None else amplitude_deg,
+        spec.center_deg if center_deg is None else center_deg,
+        caudal_deg=spec.caudal_deg if caudal_deg is None else caudal_deg, bg_m=bg_m)
+    segments = [Segment(command, duration, label=spec.name)]
+    if name in ("brake", "brake-turn"):
+        if brake_hz is None:
+            braking = command.with_freqs(-right, -left)
+        else:  # brake frequency given as a magnitude: the reversed wave of each fin
+            braking = command.with_freqs(-math.copysign(abs(brake_hz), right),
+                                         -math.copysign(abs(brake_hz), left))
+        until = (Until("u", "<=", 0.0) if name == "brake"
+                 else Until("r", "<=" if right > left else ">=", 0.0))
+        segments += [Segment(braking, 30.0, until, "brake"),
+                     Segment(command.flat(), 10.0, label="flat")]
+    return Scenario(spec.name, tuple(segments), dt, chart, params_file,
+                    description=spec.description)
+
+
+# --- running ------------------------------------------------------------------------------
+@dataclass
+class RunResult:
+    """A run's preallocated log (trimmed to the rows written) and its segments' times."""
+
+    scenario: Scenario
+    chart_name: str
+    params_preset: str
+    time_s: np.ndarray
+    states: np.ndarray  # (n, 12) SI
+    commands: np.ndarray  # (n, 8) SI (radians)
+    forces: np.ndarray  # (n, 4) N
+    segment: np.ndarray  # (n,) 0-based segment index; row 0 is the initial state (-1)
+    segment_times: list[dict] = field(default_factory=list)
+    wall_time_s: float = 0.0
+
+    def summary(self) -> dict:
+        return summarize(self)
+
+    def write_csv(self, path: str | Path) -> None:
+        write_csv(self, path)
+
+
+def run_scenario(scenario: Scenario, params=None, chart=None) -> RunResult:
+    """Run every segment in order with fixed-step RK4 (the compiled kernel)."""
+    from . import sixdof
+    from .charts import load_chart
+    from .params import resolve_params
+
+    params = params if params is not None else resolve_params(scenario.params_file)
+    chart = chart if chart is not None else load_chart(scenario.chart)
+    p = sixdof.pack_params(params, chart)
+    dt = scenario.dt
+    every = scenario.log_every
+    capacity = 2  # initial row + a possible refined stop row per segment
+    for seg in scenario.segments:
+        capacity += int(math.floor(seg.duration_s / dt + _EPS_T)) // every + 2
+    states = np.zeros((capacity, sixdof.N_STATE))
+    forces = np.zeros((capacity, 4))
+    commands = np.zeros((capacity, sixdof.N_COMMAND))
+    times = np.zeros(capacity)
+    seg_index = np.full(capacity, -1, dtype=np.int64)
+    state = np.zeros(sixdof.N_STATE)
+    if scenario.initial_state is not None:
+        state[:] = scenario.initial_state
+    previous = np.zeros(sixdof.N_STATE)
+    scratch = np.empty((5, sixdof.N_STATE))
+    states[0] = state
+    command_vec = sixdof.pack_command(scenario.segments[0].command, params)
+    sixdof.fin_forces_into(state, command_vec, p, forces[0])
+    commands[0] = command_vec
+    row = 1
+    clock = 0.0
+    segment_times = []
+    started = time.perf_counter()
+    for index, seg in enumerate(scenario.segments):
+        sixdof.pack_command(seg.command, params, out=command_vec)
+        n_full = int(math.floor(seg.duration_s / dt + _EPS_T))
+        remainder = seg.duration_s - n_full * dt
+        stop_kind, stop_value = (seg.until.kernel_args() if seg.until is not None
+                                 else (sixdof.STOP_NONE, 0.0))
+        stopped = False
+        if seg.until is not None and sixdof.stop_margin(state, stop_kind, stop_value) <= 0.0:
+            taken, stopped, step_time = 0, True, 0.0  # already met: the segment is empty
+        else:
+            taken = sixdof.integrate(state, command_vec, p, dt, n_full, stop_kind, stop_value,
+                                     states, forces, row, every, previous)
+            logged = taken // every
+            for k in range(logged):
+                times[row + k] = clock + (k + 1) * every * dt
+            commands[row:row + logged] = command_vec
+            seg_index[row:row + logged] = index
+            row += logged
+            step_time = taken * dt
+            if seg.until is not None and sixdof.stop_margin(state, stop_kind, stop_value) <= 0.0:
+                stopped = True
+                h, _ = sixdof.locate_stop(previous, command_vec, p, dt, stop_kind, stop_value,
+                                          out=state)
+                step_time = (taken - 1) * dt + h
+                if taken % every == 0:
+                    row -= 1  # replace the logged overshooting row by the located stop
+            elif remainder > _EPS_T * dt:
+                previous[:] = state
+                sixdof.rk4_step(previous, command_vec, p, remainder, state, scratch)
+                step_time += remainder
+                if seg.until is not None and sixdof.stop_margin(state, stop_kind, stop_value) <= 0:
+                    stopped = True
+                    h, _ = sixdof.locate_stop(previous, command_vec, p, remainder, stop_kind,
+                                              stop_value, out=state)
+                    step_time += h - remainder
+            if step_time > (taken // every) * every * dt + _EPS_T or stopped:
+                states[row] = state
+                sixdof.fin_forces_into(state, command_vec, p, forces[row])
+                times[row] = clock + step_time
+                commands[row] = command_vec
+                seg_index[row] = index
+                row += 1
+        segment_times.append({
+            "label": seg.label or f"segment {index + 1}",
+            "start_s": clock, "end_s": clock + step_time,
+            "until": str(seg.until) if seg.until else None,
+            "stopped_by_condition": stopped if seg.until else None,
+        })
+        clock += step_time
+    wall = time.perf_counter() - started
+    return RunResult(scenario, chart.name, params.preset, times[:row].copy(), states[:row].copy(),
+                     commands[:row].copy(), forces[:row].copy(), seg_index[:row].copy(),
+                     segment_times, wall)
+
+
+# --- summaries ----------------------------------------------------------------------------
+def fit_circle(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float]:
+    """Least-squares circle through points (Kåsa's algebraic fit): (x0, y0, radius)."""
+    a = np.column_stack([2 * x, 2 * y, np.ones_like(x)])
+    sol, *_ = np.linalg.lstsq(a, x * x + y * y, rcond=None)
+    x0, y0, c = sol
+    return float(x0), float(y0), float(math.sqrt(max(c + x0 * x0 + y0 * y0, 0.0)))
+
+
+def last_revolution(time_s: np.ndarray, heading_rad: np.ndarray) -> slice | None:
+    """Rows covering the final full turn of the heading, or None if it never turned 360°."""
+    turned = np.abs(heading_rad[-1] - heading_rad)
+    full = np.nonzero(turned >= 2 * math.pi)[0]
+    if full.size == 0:
+        return None
+    return slice(int(full[-1]), len(time_s))
+
+
+def steady_window(time_s: np.ndarray, seconds: float = 10.0) -> slice:
+    """The last ``seconds`` of a run (the last quarter of a shorter one)."""
+    span = min(seconds, 0.25 * (time_s[-1] - time_s[0]))
+    return slice(int(np.searchsorted(time_s, time_s[-1] - span)), len(time_s))
+
+
+def summarize(result: RunResult) -> dict:
+    from .sixdof import IPSI, IU, IW, IX, IY, IZ, STATE_NAMES
+
+    t = result.time_s
+    s = result.states
+    final = {column: float(math.degrees(v)) if name in _ANGULAR else float(v)
+             for column, name, v in zip(CSV_STATE_COLUMNS, STATE_NAMES, s[-1])}
+    window = steady_window(t)
+    speed = np.linalg.norm(s[window, IU:IW + 1], axis=1)
+    depth_rate = None
+    if t[window].size >= 2 and t[window][-1] > t[window][0]:
+        depth_rate = float(np.polyfit(t[window], s[window, IZ], 1)[0])
+    diameter = None
+    centre = None
+    revolution = last_revolution(t, s[:, IPSI])
+    if revolution is not None:
+        x0, y0, radius = fit_circle(s[revolution, IX], s[revolution, IY])
+        diameter = 2 * radius
+        centre = [x0, y0]
+    return {
+        "scenario": result.scenario.name,
+        "chart": result.chart_name,
+        "params": result.scenario.params_file or result.params_preset,
+        "dt_s": result.scenario.dt,
+        "duration_s": float(t[-1]),
+        "rows": int(t.size),
+        "final_state": final,
+        "steady_speed_m_s": float(np.mean(speed)),
+        "turning_diameter_m": diameter,
+        "turning_centre_m": centre,
+        "depth_rate_m_s": depth_rate,
+        "segments": result.segment_times,
+        "wall_time_s": result.wall_time_s,
+    }
+
+
+def write_csv(result: RunResult, path: str | Path) -> None:
+    """The time series: time, states (angles in deg), commands (deg), fin forces, segment."""
+    from .sixdof import C_AMP_L, C_AMP_R, C_CAUDAL, C_CEN_L, C_CEN_R, STATE_NAMES
+
+    states = result.states.copy()
+    for i, name in enumerate(STATE_NAMES):
+        if name in _ANGULAR:
+            states[:, i] = np.degrees(states[:, i])
+    commands = result.commands.copy()
+    for i in (C_AMP_R, C_CEN_R, C_AMP_L, C_CEN_L, C_CAUDAL):
+        commands[:, i] = np.degrees(commands[:, i])
+    table = np.column_stack([result.time_s, states, commands, result.forces,
+                             result.segment + 1])
+    fmt = ["%.6f"] + ["%.9g"] * (table.shape[1] - 2) + ["%d"]
+    try:
+        np.savetxt(path, table, delimiter=",", header=",".join(CSV_COLUMNS), comments="",
+                   fmt=fmt)
+    except OSError as exc:
+        raise InputError(f"{path}: cannot write ({exc.strerror})") from None
+
+
+def read_csv(path: str | Path) -> dict[str, np.ndarray]:
+    """A run written by :func:`write_csv`, as columns (errors name the file)."""
+    path = Path(path)
+    try:
+        with path.open(encoding="utf-8") as handle:
+            header = handle.readline().strip().split(",")
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such run file") from None
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read ({exc.strerror})") from None
+    missing = [c for c in ("time_s", "X_m", "Y_m", "Z_m", "psi_deg") if c not in header]
+    if missing:
+        raise InputError(f"{path}: not a squidctl run CSV (no column {missing[0]!r})")
+    try:
+        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    except ValueError as exc:
+        raise InputError(f"{path}: malformed run CSV ({exc})") from None
+    if data.shape[1] != len(header) or data.shape[0] == 0:
+        raise InputError(f"{path}: malformed run CSV (no rows or ragged columns)")
+    return {name: data[:, i] for i, name in enumerate(header)}
