@@ -1,0 +1,140 @@
+"""Metrics (GCL) and discrete operators: numba == numpy, manufactured solutions, order."""
+
+import numpy as np
+import pytest
+
+from cfd import operators as op
+from cfd.grid import box_grid, tensor_grid
+from cfd.metrics import Geometry, swept_volumes
+
+
+def mapped_vertices(n, ghost=True, t=0.0):
+    """A smoothly distorted unit cube (n cells a side); with ghost=True one extra vertex
+    layer from the same mapping, so the ghost cells lie on the smooth map too."""
+    h = 1.0 / n
+    m = np.arange(-1, n + 2) if ghost else np.arange(n + 1)
+    s = m * h
+    X = tensor_grid(s, s, s)
+    xi, eta, zeta = X[..., 0].copy(), X[..., 1].copy(), X[..., 2].copy()
+    a = 0.06 * (1.0 + t)
+    X[..., 0] = xi + a * np.sin(2 * np.pi * eta) * np.sin(2 * np.pi * zeta) + 0.05 * np.sin(np.pi * xi)
+    X[..., 1] = eta + a * np.sin(2 * np.pi * zeta) * np.sin(2 * np.pi * xi)
+    X[..., 2] = zeta + a * np.sin(2 * np.pi * xi) * np.sin(2 * np.pi * eta) + 0.04 * zeta ** 2
+    return X
+
+
+def random_geometry(rng, n=(5, 4, 6)):
+    g = box_grid(n)
+    X = g.X + 0.02 * rng.standard_normal(g.X.shape)
+    return Geometry.from_vertices(X)
+
+
+def test_cartesian_metrics_are_exact():
+    G = Geometry.from_vertices(box_grid((3, 4, 5), (1.0, 2.0, 3.0)).X)
+    assert np.allclose(G.V, 0.1)
+    assert np.allclose(G.g[0][..., 0], 0.5 * 0.6 / (1 / 3))        # J g^11 = dy dz / dx
+    assert np.allclose(G.g[0][..., 1:], 0.0)
+
+
+def test_closed_cells_and_gcl_on_random_moving_grid():
+    rng = np.random.default_rng(1)
+    X0 = box_grid((6, 5, 7)).X + 0.03 * rng.standard_normal((7, 6, 8, 3))
+    X1 = X0 + 0.03 * rng.standard_normal(X0.shape)
+    G0, G1 = Geometry.from_vertices(X0), Geometry.from_vertices(X1)
+    # area vectors of each closed cell sum to zero (uniform flow is divergence free)
+    for c in range(3):
+        div = op.face_sum_np(*(s[..., c] for s in G1.S))
+        assert np.abs(div).max() < 1e-15
+    # geometric conservation law: swept volumes add up to the change of volume
+    sw = swept_volumes(G0.E, G1.E)
+    total = (sw[0][1:] - sw[0][:-1]) + (sw[1][:, 1:] - sw[1][:, :-1]) + (sw[2][:, :, 1:] - sw[2][:, :, :-1])
+    assert np.abs(total - (G1.V - G0.V)).max() < 1e-15
+
+
+def test_numba_kernels_equal_numpy_on_random_inputs():
+    rng = np.random.default_rng(2)
+    G = random_geometry(rng)
+    ni, nj, nk = G.shape
+    u = rng.standard_normal((3, ni + 2, nj + 2, nk + 2))
+    phi = rng.standard_normal((ni + 2, nj + 2, nk + 2))
+    F = op.face_work(G.shape)
+    op.face_flux_nb(u, *G.S, *F)
+    Fr = op.face_flux_np(u, G.S)
+    for a, b in zip(F, Fr):
+        assert np.allclose(a, b, rtol=1e-13, atol=1e-14)
+    out = np.empty(G.shape)
+    op.divergence_nb(*F, G.V, out)
+    assert np.allclose(out, op.divergence_np(Fr, G.V), rtol=1e-12, atol=1e-12)
+    grad = np.empty((3,) + G.shape)
+    op.gradient_nb(phi, *G.S, G.V, grad)
+    assert np.allclose(grad, op.gradient_np(phi, G.S, G.V), rtol=1e-12, atol=1e-12)
+    op.convection_nb(*F, phi, G.V, out)
+    assert np.allclose(out, op.convection_np(Fr, phi, G.V), rtol=1e-12, atol=1e-12)
+    work = op.face_work(G.shape)
+    for cross in (False, True):
+        op.laplacian_nb(phi, G.g, G.V, out, work, cross)
+        assert np.allclose(out, op.laplacian_np(phi, G.g, G.V, cross), rtol=1e-12, atol=1e-12)
+
+
+def _mms_errors(n):
+    G = Geometry.from_vertices(mapped_vertices(n), extended=True)
+    x, y, z = G.C[..., 0], G.C[..., 1], G.C[..., 2]
+    phi = np.sin(x) * np.cos(y) * np.exp(z)
+    inner = (slice(1, -1),) * 3
+    xi, yi, zi = x[inner], y[inner], z[inner]
+    ex_phi = phi[inner]
+    errs = {}
+    # laplacian: (−1 −1 +1) phi
+    out = np.empty(G.shape)
+    op.laplacian_nb(phi, G.g, G.V, out, op.face_work(G.shape))
+    errs["laplacian"] = np.abs(out + ex_phi).max()
+    # gradient
+    grad = np.empty((3,) + G.shape)
+    op.gradient_nb(phi, *G.S, G.V, grad)
+    ex = np.stack([np.cos(xi) * np.cos(yi) * np.exp(zi), -np.sin(xi) * np.sin(yi) * np.exp(zi), ex_phi])
+    errs["gradient"] = np.abs(grad - ex).max()
+    # divergence of the face flux of u = (cos y, sin z, cos x) z-weighted: div u = analytic
+    u = np.stack([np.sin(x) * np.cos(z), np.sin(y) * x, np.cos(z) * y])
+    F = op.face_work(G.shape)
+    op.face_flux_nb(u, *G.S, *F)
+    op.divergence_nb(*F, G.V, out)
+    divu = np.cos(xi) * np.cos(zi) + np.cos(yi) * xi - np.sin(zi) * yi
+    errs["divergence"] = np.abs(out - divu).max()
+    # convection div(u phi) with the face fluxes of u
+    op.convection_nb(*F, phi, G.V, out)
+    uf = u[(slice(None),) + inner]
+    conv = (uf * ex).sum(0) + ex_phi * divu
+    errs["convection"] = np.abs(out - conv).max()
+    return errs
+
+
+def test_manufactured_solution_second_order_on_distorted_grid():
+    e1, e2 = _mms_errors(16), _mms_errors(32)
+    for name in e1:
+        order = np.log2(e1[name] / e2[name])
+        assert order > 1.8, f"{name}: observed order {order:.2f} ({e1[name]:.2e} -> {e2[name]:.2e})"
+
+
+def test_uniform_flow_stays_uniform_on_grid_deformed_in_time():
+    """Euler-implicit FV update of a uniform field with grid fluxes: round-off change only."""
+    n, dt = 10, 0.01
+    Xold = mapped_vertices(n, ghost=False, t=0.0)
+    G_old = Geometry.from_vertices(Xold)
+    u0 = np.array([1.0, -0.4, 0.7])
+    phi_c = 2.5
+    for step in range(1, 4):
+        Xnew = mapped_vertices(n, ghost=False, t=0.5 * step)
+        G = Geometry.from_vertices(Xnew)
+        sw = G.swept(G_old.E)
+        u = np.broadcast_to(u0[:, None, None, None], (3,) + G.V.shape).copy()
+        U = op.face_flux_np(u, G.S)
+        Frel = tuple(Uf - s / dt for Uf, s in zip(U, sw))
+        phi = np.full(G.V.shape, phi_c)
+        Vn, Vo = G.interior_V, G_old.interior_V
+        # (V^{n+1} φ^{n+1} − V^n φ^n)/dt + Σ F φ_f = 0  solved for φ^{n+1}
+        conv = op.convection_np(Frel, phi, G.V) * Vn
+        phi_new = (Vo * phi_c - dt * conv) / Vn
+        assert np.abs(phi_new - phi_c).max() < 1e-12
+        # continuity of uniform flow: Σ U_f = 0, i.e. the swept volumes balance the volume change
+        assert np.abs(op.face_sum_np(*U)).max() < 1e-13
+        G_old = G
