@@ -149,8 +149,18 @@ _MODEL4: dict[str, tuple[float | int, str]] = {
     "roll_damping_kg_m2": (14 * 2.11 * 0.714**2, "Eq. 4.26 (Cφ = 14 × 2.11 × bB², bB = 0.714 m)"),
     "pitch_damping_kg_m2": (40 * 2.11 * 1.3**2, "Eq. 4.26 (Cθ = 40 × 2.11 × bL², bL = 1.3 m)"),
     "yaw_damping_kg_m2": (6.00, "Eq. 4.26; §3.3.2 (Cψ; Eq. 4.18 prints C_Mx)"),
-    "lift_yuv_kg_m": (0.0, "uncalibrated: the thesis gives no value; fit with `squidctl sim calibrate`"),
-    "lift_zuw_kg_m": (0.0, "uncalibrated: the thesis gives no value; fit with `squidctl sim calibrate`"),
+    "lift_yuv_kg_m": (0.0, "calibrated: to the 1.34 m steady circle of §4.4.1 (Fig. 4.5; 1 Hz "
+                           "right / 0.5 Hz left, 45°, θc 0, chart ch4); least squares with "
+                           "C_yuv >= 0 ends on the bound 0, giving 1.345 m (+0.37%) "
+                           "(`squidctl sim calibrate --coefficient lift_yuv_kg_m --target "
+                           "circle_diameter_m`)"),
+    "lift_zuw_kg_m": (94.74, "calibrated: the thesis text gives no vertical-motion number, so "
+                             "to equal margins on its two statements: caudal fin +30° climbs "
+                             "in straight running (§4.4.2) and θc +30° descends (Fig. 4.7), "
+                             "both at 1 Hz, 45°; fitted so the climb equals the descent "
+                             "(0.0180 m/s, mean over 60-120 s); both hold for 18.0 < C_zuw < "
+                             "124.6 (`squidctl sim calibrate --coefficient lift_zuw_kg_m "
+                             "--target vertical_balance_m_s`)"),
     "tail_lift_kg_m_deg": (0.161, "Eq. 4.19"),
     "yaw_lift_arm_body_lengths": (0.2, "Eq. 4.18 (0.2·bL)"),
 }

@@ -345,8 +345,9 @@ def builtin_scenario(name: str, right_hz: float | None = None, left_hz: float | 
         right, left, spec.amplitude_deg if amplitude_deg is None else amplitude_deg,
         spec.center_deg if center_deg is None else center_deg,
         caudal_deg=spec.caudal_deg if caudal_deg is None else caudal_deg, bg_m=bg_m)
-    segments = [Segment(command, duration, label=spec.name)]
-    if name in ("brake", "brake-turn"):
+    brakes = name in ("brake", "brake-turn")
+    segments = [Segment(command, duration, label="run-up" if brakes else spec.name)]
+    if brakes:
         if brake_hz is None:
             braking = command.with_freqs(-right, -left)
         else:  # brake frequency given as a magnitude: the reversed wave of each fin
@@ -459,7 +460,7 @@ def run_scenario(scenario: Scenario, params=None, chart=None) -> RunResult:
                 row += 1
         segment_times.append({
             "label": seg.label or f"segment {index + 1}",
-            "start_s": clock, "end_s": clock + step_time,
+            "start_s": clock, "end_s": clock + step_time, "duration_s": step_time,
             "until": str(seg.until) if seg.until else None,
             "stopped_by_condition": stopped if seg.until else None,
         })
@@ -530,19 +531,28 @@ def summarize(result: RunResult) -> dict:
     }
 
 
-def write_csv(result: RunResult, path: str | Path) -> None:
-    """The time series: time, states (angles in deg), commands (deg), fin forces, segment."""
+def run_columns(result: RunResult) -> dict[str, np.ndarray]:
+    """The log as named columns in file units (what :func:`read_csv` gives back)."""
     from .sixdof import C_AMP_L, C_AMP_R, C_CAUDAL, C_CEN_L, C_CEN_R, STATE_NAMES
 
-    states = result.states.copy()
-    for i, name in enumerate(STATE_NAMES):
-        if name in _ANGULAR:
-            states[:, i] = np.degrees(states[:, i])
-    commands = result.commands.copy()
-    for i in (C_AMP_R, C_CEN_R, C_AMP_L, C_CEN_L, C_CAUDAL):
-        commands[:, i] = np.degrees(commands[:, i])
-    table = np.column_stack([result.time_s, states, commands, result.forces,
-                             result.segment + 1])
+    columns = {"time_s": result.time_s}
+    for i, (column, name) in enumerate(zip(CSV_STATE_COLUMNS, STATE_NAMES)):
+        values = result.states[:, i]
+        columns[column] = np.degrees(values) if name in _ANGULAR else values
+    in_degrees = {C_AMP_R, C_CEN_R, C_AMP_L, C_CEN_L, C_CAUDAL}
+    for i, column in enumerate(CSV_COMMAND_COLUMNS):
+        values = result.commands[:, i]
+        columns[column] = np.degrees(values) if i in in_degrees else values
+    for i, column in enumerate(CSV_FORCE_COLUMNS):
+        columns[column] = result.forces[:, i]
+    columns["segment"] = result.segment + 1  # 1-based as in the file; 0 = the initial row
+    return columns
+
+
+def write_csv(result: RunResult, path: str | Path) -> None:
+    """The time series: time, states (angles in deg), commands (deg), fin forces, segment."""
+    columns = run_columns(result)
+    table = np.column_stack([columns[name] for name in CSV_COLUMNS])
     fmt = ["%.6f"] + ["%.9g"] * (table.shape[1] - 2) + ["%d"]
     try:
         np.savetxt(path, table, delimiter=",", header=",".join(CSV_COLUMNS), comments="",

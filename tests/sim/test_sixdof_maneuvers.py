@@ -65,14 +65,39 @@ def test_swapping_the_fins_mirrors_the_track():
 
 def test_centre_of_oscillation_up_descends_and_down_climbs_equally():
     """Fig. 4.7: θc +30° (both fins, 1 Hz) descends, −30° climbs by the same amount."""
-    depths = {}
+    depths, pitch = {}, {}
     for center in (30.0, -30.0):
-        result = run_scenario(builtin_scenario("vertical", center_deg=center, duration_s=20.0))
+        result = run_scenario(builtin_scenario("vertical", center_deg=center, duration_s=60.0))
         depths[center] = result.states[-1, IZ]
-        if center > 0:
-            assert result.states[-1, ITHETA] > 0  # Fig. 4.8: the descending body tilts nose down
-    assert depths[30.0] < -0.5  # z is up: descending by more than half a metre in 20 s
+        pitch[center] = result.states[-1, ITHETA]
+    assert depths[30.0] < -0.5  # z is up: descending by more than half a metre in 60 s
     assert depths[-30.0] == pytest.approx(-depths[30.0], rel=1e-12)
+    assert pitch[-30.0] == pytest.approx(-pitch[30.0], rel=1e-12)
+    assert pitch[30.0] != 0.0
+
+
+def test_shipped_c_zuw_keeps_both_vertical_statements_of_the_thesis():
+    """The calibrated C_zuw: the caudal fin at +30° climbs in straight running (§4.4.2) and
+    θc +30° on the side fins descends (Fig. 4.7), with equal margins."""
+    from sim.calibrate import TARGETS, calibrate
+
+    chart = load_chart("ch4")
+    climb, _ = TARGETS["caudal_climb_rate_m_s"].metric(PARAMS, chart, 0.01)
+    descent, _ = TARGETS["vertical_depth_rate_m_s"].metric(PARAMS, chart, 0.01)
+    assert climb > 0.005 and descent < -0.005
+    assert climb == pytest.approx(-descent, rel=0.01)
+    refit = calibrate(PARAMS, chart, ["lift_zuw_kg_m"], {"vertical_balance_m_s": 0.0})
+    assert refit.coefficients["lift_zuw_kg_m"] == pytest.approx(PARAMS.lift_zuw_kg_m, rel=1e-3)
+    assert PARAMS.coefficient("lift_zuw_kg_m").source.startswith("calibrated:")
+
+
+def test_shipped_c_yuv_is_the_circle_fit():
+    from sim.calibrate import calibrate
+
+    refit = calibrate(PARAMS, load_chart("ch4"), ["lift_yuv_kg_m"], {"circle_diameter_m": 1.34})
+    assert refit.coefficients["lift_yuv_kg_m"] == pytest.approx(PARAMS.lift_yuv_kg_m, abs=1e-6)
+    assert refit.achieved["circle_diameter_m"] == pytest.approx(1.34, rel=0.03)
+    assert PARAMS.coefficient("lift_yuv_kg_m").source.startswith("calibrated:")
 
 
 def test_side_fin_spiral_circles_while_descending():

@@ -1,0 +1,202 @@
+"""``squidctl sim``: the 6-DOF maneuvering simulator of Chapter 4 (run, maneuver, plot,
+calibrate, sweep).  The physics lives in ``sim.sixdof`` / ``sim.scenario``; this module only
+parses, calls and renders."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from ._output import OutputFormat, fmt, note, print_json, print_table
+
+app = typer.Typer(no_args_is_help=True)
+
+ParamsOpt = typer.Option(None, "--params", help="Parameter TOML file (default: the model4 preset).")
+ChartOpt = typer.Option(None, "--chart", help="Fin chart: ch4 (default), ch3 or a chart TOML file.")
+OutOpt = typer.Option(None, "--out", help="Write the time series to this CSV file.")
+PlotOpt = typer.Option(None, "--plot", help="Draw the thesis's views (Figs. 4.5, 4.13-4.15) to a PNG.")
+FormatOpt = typer.Option(OutputFormat.table, "--format", help="table or json.")
+
+
+def _report(result, out: Path | None, plot: Path | None, output: OutputFormat) -> None:
+    from sim.scenario import run_columns
+
+    summary = result.summary()
+    if out is not None:
+        result.write_csv(out)
+        summary["csv"] = str(out)
+    if plot is not None:
+        from sim.plots_sixdof import plot_run
+
+        plot_run(run_columns(result), plot,
+                 title=f"{result.scenario.name}: {result.scenario.description}".rstrip(": "))
+        summary["plot"] = str(plot)
+    if output is OutputFormat.json:
+        print_json(summary)
+        return
+    final = summary["final_state"]
+    rows = [
+        ["duration [s]", summary["duration_s"]],
+        ["steady speed [m/s]", summary["steady_speed_m_s"]],
+        ["turning diameter [m]", summary["turning_diameter_m"]],
+        ["depth rate dZ/dt [m/s] (z up)", summary["depth_rate_m_s"]],
+    ]
+    rows += [[f"final {name}", value] for name, value in final.items()]
+    rows += [[f"segment '{s['label']}' [s]", f"{s['start_s']:.4f} → {s['end_s']:.4f}"
+              + (f" (until {s['until']}: {'met' if s['stopped_by_condition'] else 'not met'})"
+                 if s["until"] else "")] for s in summary["segments"]]
+    rows.append(["wall time [s]", summary["wall_time_s"]])
+    print_table(f"6-DOF run: {summary['scenario']} (chart {summary['chart']}, params "
+                f"{summary['params']}, dt {summary['dt_s']:g} s)", ["quantity", "value"], rows,
+                caption="steady figures over the last 10 s (or quarter) of the run; the turning "
+                        "diameter is a circle fit over the last full turn", justify_numbers=False)
+    for key in ("csv", "plot"):
+        if key in summary:
+            note(f"{key} written to {summary[key]}")
+
+
+def _resolve(params_file: Path | None, chart: str | None, scenario):
+    from sim.charts import load_chart
+    from sim.params import resolve_params
+
+    params = resolve_params(params_file if params_file else scenario.params_file)
+    fin_chart = load_chart(chart if chart else scenario.chart)
+    return params, fin_chart
+
+
+@app.command("run")
+def run(
+    scenario_file: Path = typer.Argument(..., help="Scenario TOML (timed command segments)."),
+    params_file: Path = ParamsOpt,
+    chart: str = ChartOpt,
+    out: Path = OutOpt,
+    plot: Path = PlotOpt,
+    output: OutputFormat = FormatOpt,
+) -> None:
+    """Run a scenario file: segments of fin commands, fixed or until a condition holds."""
+    from sim.scenario import load_scenario, run_scenario
+
+    scenario = load_scenario(scenario_file)
+    params, fin_chart = _resolve(params_file, chart, scenario)
+    _report(run_scenario(scenario, params=params, chart=fin_chart), out, plot, output)
+
+
+@app.command("maneuvers")
+def maneuvers() -> None:
+    """List the built-in maneuvers and their defaults."""
+    from sim.scenario import MANEUVERS
+
+    print_table("Built-in maneuvers", ["name", "right [Hz]", "left [Hz]", "θc [deg]",
+                                       "caudal [deg]", "duration [s]", "what"],
+                [[m.name, m.right_hz, m.left_hz, m.center_deg, m.caudal_deg, m.duration_s,
+                  m.description] for m in MANEUVERS.values()], justify_numbers=False)
+
+
+@app.command("maneuver")
+def maneuver(
+    name: str = typer.Argument(..., help="straight, turn-in-place, circle, vertical, spiral, "
+                                          "spiral-caudal, brake, brake-turn (see `sim maneuvers`)."),
+    right_freq: float = typer.Option(None, "--right-freq", help="Right fin frequency N_r [Hz]."),
+    left_freq: float = typer.Option(None, "--left-freq", help="Left fin frequency N_l [Hz]."),
+    amplitude: float = typer.Option(None, "--amplitude", help="Ray amplitude θmax, both fins [deg]."),
+    center: float = typer.Option(None, "--center", help="Centre of oscillation θc, both fins [deg]; "
+                                                       "+ (up) descends."),
+    caudal: float = typer.Option(None, "--caudal", help="Caudal fin angle [deg]; + climbs."),
+    bg: float = typer.Option(None, "--bg", help="BG set-point [m] (default: the parameter set's)."),
+    duration: float = typer.Option(None, "--duration", help="Length of the main segment [s]."),
+    dt: float = typer.Option(0.01, "--dt", help="RK4 time step [s]."),
+    brake_freq: float = typer.Option(None, "--brake-freq",
+                                     help="brake/brake-turn: reversed-wave frequency [Hz] "
+                                          "(default: the run-up frequency)."),
+    params_file: Path = ParamsOpt,
+    chart: str = ChartOpt,
+    out: Path = OutOpt,
+    plot: Path = PlotOpt,
+    output: OutputFormat = FormatOpt,
+) -> None:
+    """Run a built-in maneuver of the thesis, with any of its settings changed."""
+    from sim.scenario import builtin_scenario, run_scenario
+
+    scenario = builtin_scenario(name, right_freq, left_freq, amplitude, center, caudal, bg,
+                                duration, dt, brake_freq, chart or "ch4",
+                                str(params_file) if params_file else None)
+    params, fin_chart = _resolve(params_file, chart, scenario)
+    for segment in scenario.segments:
+        segment.command.check(params.servo_range_deg, params.caudal_range_deg)
+    _report(run_scenario(scenario, params=params, chart=fin_chart), out, plot, output)
+
+
+@app.command("plot")
+def plot(
+    run_csv: Path = typer.Argument(..., help="A run written with --out."),
+    out: Path = typer.Option(None, "--out", help="PNG to write (default: RUN.png beside the CSV)."),
+) -> None:
+    """Redraw a saved run: XY/YZ/ZX and 3-D tracks, X/Y/Z/heading against time."""
+    from sim.plots_sixdof import plot_run
+    from sim.scenario import read_csv
+
+    columns = read_csv(run_csv)
+    target = out if out is not None else run_csv.with_suffix(".png")
+    plot_run(columns, target, title=run_csv.name)
+    typer.echo(str(target))
+
+
+@app.command("calibrate")
+def calibrate(
+    coefficient: list[str] = typer.Option(["lift_yuv_kg_m"], "--coefficient",
+                                          help="Parameter to fit; repeat for several."),
+    target: list[str] = typer.Option(["circle_diameter_m"], "--target",
+                                     help="NAME or NAME=VALUE; repeat for several "
+                                          "(circle_diameter_m defaults to 1.34 m, §4.4.1)."),
+    params_file: Path = ParamsOpt,
+    chart: str = typer.Option("ch4", "--chart", help="Fin chart: ch4, ch3 or a chart file."),
+    dt: float = typer.Option(0.01, "--dt", help="RK4 time step [s]."),
+    out: Path = typer.Option(None, "--out", help="Write the calibrated parameter set (TOML)."),
+    list_targets: bool = typer.Option(False, "--list-targets", help="List the targets and exit."),
+    output: OutputFormat = FormatOpt,
+) -> None:
+    """Fit coefficients (C_yuv, C_zuw, ...) to thesis figures by least squares."""
+    from sim.calibrate import TARGETS, calibrate as fit, parse_target
+    from sim.charts import load_chart
+    from sim.errors import InputError
+    from sim.params import dumps_toml, resolve_params
+
+    if list_targets:
+        print_table("Calibration targets", ["name", "unit", "thesis value", "what"],
+                    [[t.name, t.unit, t.default, t.description] for t in TARGETS.values()],
+                    justify_numbers=False)
+        return
+    targets: dict[str, float] = {}
+    for text in target:
+        name, value = parse_target(text)
+        if name in targets:
+            raise InputError(f"target {name} is given twice")
+        targets[name] = value
+    params = resolve_params(params_file)
+    result = fit(params, load_chart(chart), list(coefficient), targets, dt)
+    if out is not None:
+        try:
+            out.write_text(dumps_toml(result.params), encoding="utf-8")
+        except OSError as exc:
+            raise InputError(f"{out}: cannot write ({exc.strerror})") from None
+    data = result.to_dict()
+    if out is not None:
+        data["params_file"] = str(out)
+    if output is OutputFormat.json:
+        print_json(data)
+        return
+    print_table("Calibrated coefficients", ["coefficient", "value", "unit", "initial", "on bound"],
+                [[n, c["value"], c["unit"], c["initial"], "yes" if c["on_bound"] else "no"]
+                 for n, c in data["coefficients"].items()])
+    print_table("Targets", ["target", "thesis/target", "achieved", "dev", "unit", "what"],
+                [[n, t["target"], t["achieved"],
+                  None if t["deviation_pct"] is None else f"{t['deviation_pct']:+.3f}%",
+                  t["unit"], t["description"]] for n, t in data["targets"].items()],
+                caption=f"{data['evaluations']} evaluations; {data['message']}",
+                justify_numbers=False)
+    if out is not None:
+        note(f"calibrated parameter set written to {out} (sources say 'calibrated: ...')")
+    else:
+        note("use --out FILE.toml to save the calibrated set; source: "
+             + fmt(next(iter(data["coefficients"].values()))["source"]))
