@@ -22,6 +22,7 @@ SUBAPPS: list[tuple[str, str, str, str]] = [
     ("params_cmd", "app", "params", "Vehicle parameter sets: show, export."),
     ("fin_cmd", "app", "fin", "Fin-ray kinematics (Eqs 3.1, 3.2, 4.20)."),
     ("brake_cmd", "app", "brake", "Braking tests of Chapter 3 (translational, rotational)."),
+    ("sim_cmd", "app", "sim", "6-DOF maneuvering simulator (Chapter 4)."),
 ]
 
 app = typer.Typer(
