@@ -1,0 +1,387 @@
+"""The fin-command protocol's messages: plain dataclasses with units, no bytes, no I/O.
+
+One dataclass per thing the controller and Model-4's servo board say to each other
+(docs/protocol.md lists them with their wire ids).  Field names carry their units
+(``_hz``, ``_deg``, ``_cdeg``, ``_mm``, ``_ml``, ``_v``, ``_ms``).  Floats travel as IEEE
+float32, so a value survives the wire exactly only if it is a float32 number; the
+conversions from :class:`sim.commands.FinCommand` round through :func:`f32` so that
+``from_fin_command(cmd)`` equals what the other end decodes.
+
+:meth:`problem` on a command message returns why the board must refuse it (or None); the
+codec calls it on every decoded frame, so a frame with a valid CRC but an impossible value
+(NaN, 200 Hz, amplitude beyond asin's domain) is rejected, never applied.
+
+Conversions: :func:`fin_wave_from_command` / :meth:`FinWaveSet.to_fin_command` and
+:func:`messages_from_command` (what a client sends for one FinCommand).
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from dataclasses import dataclass, field
+from enum import IntEnum, IntFlag
+
+from sim.commands import FinCommand, FinWave
+
+# --- limits the board enforces (docs/protocol.md, "Limits") -------------------------------
+MAX_FREQ_HZ = 5.0          # |N|; Model-4's servos cannot follow more (2 Hz at 45° is 565°/s)
+MAX_AMPLITUDE_DEG = 89.0   # Eq. 3.2 takes asin(sin θmax · envelope): θmax < 90°
+MAX_CENTER_DEG = 90.0
+MAX_WAVE_NUMBER = 4.0      # K·fL; Model-4 runs 1.0
+MAX_RAY_CDEG = 9000        # ±90° in centi-degrees
+MAX_CAUDAL_DEG = 90.0
+N_RAYS_PER_FIN = 17
+N_RAYS = 2 * N_RAYS_PER_FIN   # 34 side-fin rays
+N_SERVOS = N_RAYS + 2          # + 2 caudal servos
+ALL_SERVOS_MASK = (1 << N_SERVOS) - 1
+
+_F32 = struct.Struct("<f")
+
+
+def f32(x: float) -> float:
+    """``x`` rounded to the nearest float32, as it will arrive over the wire."""
+    return _F32.unpack(_F32.pack(x))[0]
+
+
+class Failsafe(IntEnum):
+    """SQUID_FAILSAFE: why the board holds the fins flat."""
+
+    NONE = 0
+    DISARMED = 1
+    COMMAND_TIMEOUT = 2
+    HEARTBEAT_TIMEOUT = 3
+    ALL_STOP = 4
+
+
+class Fault(IntFlag):
+    """SQUID_FAULT bits in BoardStatus.faults."""
+
+    RATE_LIMITED = 1
+    RANGE_CLIPPED = 2
+    UNDERVOLTAGE = 4
+    COMMAND_REJECTED = 8
+
+
+class TrimValid(IntFlag):
+    WEIGHT_X = 1
+    WEIGHT_Z = 2
+    PISTON_FORE = 4
+    PISTON_AFT = 8
+    BG = 16
+
+
+def _finite(*values: float) -> bool:
+    return all(math.isfinite(v) for v in values)
+
+
+def _wave_problem(side: str, freq: float, amp: float, center: float, k: float) -> str | None:
+    if not _finite(freq, amp, center, k):
+        return f"{side} fin wave has a non-finite value"
+    if abs(freq) > MAX_FREQ_HZ:
+        return f"{side} fin |N| {abs(freq):g} Hz exceeds {MAX_FREQ_HZ:g} Hz"
+    if not 0.0 <= amp <= MAX_AMPLITUDE_DEG:
+        return f"{side} fin amplitude {amp:g}° outside 0..{MAX_AMPLITUDE_DEG:g}°"
+    if abs(center) > MAX_CENTER_DEG:
+        return f"{side} fin centre {center:g}° outside ±{MAX_CENTER_DEG:g}°"
+    if not 0.0 < k <= MAX_WAVE_NUMBER:
+        return f"{side} fin wave number {k:g} outside (0, {MAX_WAVE_NUMBER:g}]"
+    return None
+
+
+# --- controller -> board ------------------------------------------------------------------
+@dataclass(frozen=True, slots=True)
+class FinWaveSet:
+    """SQUID_FIN_WAVE: the travelling wave of both side fins (Eqs. 3.1, 3.2, 4.20)."""
+
+    right_freq_hz: float = 0.0
+    right_amplitude_deg: float = 0.0
+    right_center_deg: float = 0.0
+    right_wave_number: float = 1.0
+    left_freq_hz: float = 0.0
+    left_amplitude_deg: float = 0.0
+    left_center_deg: float = 0.0
+    left_wave_number: float = 1.0
+
+    def problem(self) -> str | None:
+        # fast path first (NaN fails every comparison, so finiteness is implied); the
+        # message is only built for a bad frame
+        if (-MAX_FREQ_HZ <= self.right_freq_hz <= MAX_FREQ_HZ
+                and -MAX_FREQ_HZ <= self.left_freq_hz <= MAX_FREQ_HZ
+                and 0.0 <= self.right_amplitude_deg <= MAX_AMPLITUDE_DEG
+                and 0.0 <= self.left_amplitude_deg <= MAX_AMPLITUDE_DEG
+                and -MAX_CENTER_DEG <= self.right_center_deg <= MAX_CENTER_DEG
+                and -MAX_CENTER_DEG <= self.left_center_deg <= MAX_CENTER_DEG
+                and 0.0 < self.right_wave_number <= MAX_WAVE_NUMBER
+                and 0.0 < self.left_wave_number <= MAX_WAVE_NUMBER):
+            return None
+        return (_wave_problem("right", self.right_freq_hz, self.right_amplitude_deg,
+                              self.right_center_deg, self.right_wave_number)
+                or _wave_problem("left", self.left_freq_hz, self.left_amplitude_deg,
+                                 self.left_center_deg, self.left_wave_number))
+
+    @property
+    def right(self) -> FinWave:
+        return FinWave(self.right_freq_hz, self.right_amplitude_deg, self.right_center_deg,
+                       self.right_wave_number)
+
+    @property
+    def left(self) -> FinWave:
+        return FinWave(self.left_freq_hz, self.left_amplitude_deg, self.left_center_deg,
+                       self.left_wave_number)
+
+    def to_fin_command(self, caudal_deg: float = 0.0, bg_m: float | None = None) -> FinCommand:
+        return FinCommand(right=self.right, left=self.left, caudal_deg=caudal_deg, bg_m=bg_m)
+
+    @property
+    def flat(self) -> bool:
+        return self.right_freq_hz == 0.0 and self.left_freq_hz == 0.0
+
+
+def fin_wave_from_command(command: FinCommand) -> FinWaveSet:
+    r, lf = command.right, command.left
+    return FinWaveSet(f32(r.freq_hz), f32(r.amplitude_deg), f32(r.center_deg), f32(r.wave_number),
+                      f32(lf.freq_hz), f32(lf.amplitude_deg), f32(lf.center_deg),
+                      f32(lf.wave_number))
+
+
+@dataclass(frozen=True, slots=True)
+class RaySetpoints:
+    """SQUID_RAY_SETPOINTS: all 34 rays + 2 caudal servos in one frame, centi-degrees.
+
+    ``angles_cdeg[0:17]`` right fin root to tip, ``[17:34]`` left fin, ``[34:36]`` caudal.
+    Bit i of ``valid_mask`` says angle i is a set-point; a clear bit holds that servo."""
+
+    angles_cdeg: tuple[int, ...] = (0,) * N_SERVOS
+    valid_mask: int = ALL_SERVOS_MASK
+
+    def problem(self) -> str | None:
+        if len(self.angles_cdeg) != N_SERVOS:
+            return f"ray set-points need {N_SERVOS} angles, got {len(self.angles_cdeg)}"
+        if self.valid_mask & ~ALL_SERVOS_MASK or self.valid_mask < 0:
+            return "ray set-point mask has bits beyond servo 35"
+        for a in self.angles_cdeg:
+            if not -MAX_RAY_CDEG <= a <= MAX_RAY_CDEG:
+                return f"ray set-point {a} cdeg outside ±{MAX_RAY_CDEG}"
+        return None
+
+
+@dataclass(frozen=True, slots=True)
+class CaudalAngles:
+    """SQUID_CAUDAL: both caudal servo angles (deg); their mean is Eq. 4.19's ``ang``."""
+
+    upper_deg: float = 0.0
+    lower_deg: float = 0.0
+
+    def problem(self) -> str | None:
+        if not _finite(self.upper_deg, self.lower_deg):
+            return "caudal angle is not finite"
+        if max(abs(self.upper_deg), abs(self.lower_deg)) > MAX_CAUDAL_DEG:
+            return f"caudal angle beyond ±{MAX_CAUDAL_DEG:g}°"
+        return None
+
+    @property
+    def mean_deg(self) -> float:
+        return 0.5 * (self.upper_deg + self.lower_deg)
+
+
+@dataclass(frozen=True, slots=True)
+class Trim:
+    """SQUID_TRIM: trim and ballast set-points; a None field is not a set-point."""
+
+    weight_x_mm: float | None = None   # fore-aft moving weight, + forward of its rail centre
+    weight_z_mm: float | None = None   # vertical moving weight, + up
+    piston_fore_ml: float | None = None
+    piston_aft_ml: float | None = None
+    bg_mm: float | None = None          # BG (Table 2.1): CG below the centre of buoyancy
+
+    def problem(self) -> str | None:
+        values = [v for v in (self.weight_x_mm, self.weight_z_mm, self.piston_fore_ml,
+                              self.piston_aft_ml, self.bg_mm) if v is not None]
+        if not _finite(*values):
+            return "trim value is not finite"
+        if any(abs(v) > 1e4 for v in values):
+            return "trim value beyond ±10000 (mm or mL)"
+        if self.bg_mm is not None and self.bg_mm < 0:
+            return f"BG must be >= 0 mm, got {self.bg_mm:g}"
+        return None
+
+
+@dataclass(frozen=True, slots=True)
+class ArmDisarm:
+    """COMMAND_LONG MAV_CMD_COMPONENT_ARM_DISARM (param1 = 1 arm, 0 disarm)."""
+
+    arm: bool = True
+
+    def problem(self) -> str | None:
+        return None
+
+
+@dataclass(frozen=True, slots=True)
+class AllStop:
+    """SQUID_ALL_STOP: fins flat now; the board stays stopped until it is re-armed."""
+
+    reason: int = 0  # 0 operator, 1 controller software, 2 watchdog
+
+    def problem(self) -> str | None:
+        return None if 0 <= self.reason <= 255 else "all-stop reason is one byte"
+
+
+@dataclass(frozen=True, slots=True)
+class SimStep:
+    """SQUID_SIM_STEP (emulator only): hold the model clock and advance ``steps`` steps;
+    ``steps = 0`` releases the clock to real time.  The reply echoes ``request_id``."""
+
+    steps: int = 0
+    request_id: int = 0
+
+    def problem(self) -> str | None:
+        if not 0 <= self.steps <= 0xFFFFFFFF or not 0 <= self.request_id <= 0xFFFF:
+            return "sim step out of range"
+        return None
+
+
+# --- both directions / standard messages ----------------------------------------------------
+@dataclass(frozen=True, slots=True)
+class Heartbeat:
+    """HEARTBEAT.  The controller sends it at >= 10 Hz; the board at 1 Hz as MAV_TYPE_SUBMARINE."""
+
+    type: int = 6          # MAV_TYPE_GCS for a controller; 12 MAV_TYPE_SUBMARINE for the board
+    autopilot: int = 8     # MAV_AUTOPILOT_INVALID (not a flight controller)
+    base_mode: int = 0     # bit 128 MAV_MODE_FLAG_SAFETY_ARMED
+    custom_mode: int = 0
+    system_status: int = 4  # MAV_STATE_ACTIVE
+
+    def problem(self) -> str | None:
+        return None
+
+    @property
+    def armed(self) -> bool:
+        return bool(self.base_mode & 128)
+
+
+@dataclass(frozen=True, slots=True)
+class CommandAck:
+    """COMMAND_ACK: the board's answer to a COMMAND_LONG (result: MAV_RESULT)."""
+
+    command: int
+    result: int
+
+    def problem(self) -> str | None:
+        return None
+
+
+@dataclass(frozen=True, slots=True)
+class Timesync:
+    """TIMESYNC: a request has tc1 = 0; the answer echoes ts1 (the round-trip probe)."""
+
+    tc1: int
+    ts1: int
+
+    def problem(self) -> str | None:
+        return None
+
+
+@dataclass(frozen=True, slots=True)
+class SysStatus:
+    """SYS_STATUS subset the board fills: supply voltage (V; None unknown), load."""
+
+    voltage_v: float | None = None
+    load_permille: int = 0
+    errors_comm: int = 0
+
+    def problem(self) -> str | None:
+        return None
+
+
+@dataclass(frozen=True, slots=True)
+class Attitude:
+    """ATTITUDE in MAVLink's aeronautical frame (FRD body, NED world): rad, rad/s."""
+
+    time_boot_ms: int
+    roll: float
+    pitch: float
+    yaw: float
+    rollspeed: float
+    pitchspeed: float
+    yawspeed: float
+
+    def problem(self) -> str | None:
+        return None
+
+
+@dataclass(frozen=True, slots=True)
+class LocalPositionNed:
+    """LOCAL_POSITION_NED: position (m) and velocity (m/s) in the local NED frame."""
+
+    time_boot_ms: int
+    x: float
+    y: float
+    z: float
+    vx: float
+    vy: float
+    vz: float
+
+    def problem(self) -> str | None:
+        return None
+
+
+# --- board -> controller --------------------------------------------------------------------
+@dataclass(frozen=True, slots=True)
+class BoardStatus:
+    """SQUID_BOARD_STATUS at 10 Hz: armed, failsafe, the wave actually applied, supply, faults."""
+
+    time_boot_ms: int = 0
+    armed: bool = False
+    failsafe: Failsafe = Failsafe.DISARMED
+    applied: FinWaveSet = field(default_factory=FinWaveSet)
+    caudal_deg: float = 0.0
+    supply_voltage_v: float | None = None   # None: unknown (UINT16_MAX on the wire)
+    faults: Fault = Fault(0)
+    last_command_age_ms: int | None = None   # None: no command yet (UINT32_MAX)
+    commands_received: int = 0
+    commands_rejected: int = 0
+    max_ray_angle_deg: float = 0.0
+
+    def problem(self) -> str | None:
+        return None
+
+    @property
+    def fins_flat(self) -> bool:
+        return self.applied.flat and self.max_ray_angle_deg < 0.5
+
+
+@dataclass(frozen=True, slots=True)
+class RayAngles:
+    """SQUID_RAY_ANGLES: the 36 servo angles the board is driving now, centi-degrees."""
+
+    time_boot_ms: int = 0
+    angles_cdeg: tuple[int, ...] = (0,) * N_SERVOS
+
+    def problem(self) -> str | None:
+        return None
+
+
+@dataclass(frozen=True, slots=True)
+class RawMessage:
+    """Any other message of the dialect, decoded by pymavlink's generated class."""
+
+    msg_id: int
+    name: str
+    fields: dict
+
+    def problem(self) -> str | None:
+        return None
+
+
+COMMAND_TYPES = (FinWaveSet, RaySetpoints, CaudalAngles, Trim)
+
+
+def messages_from_command(command: FinCommand) -> list:
+    """What a client sends for one :class:`FinCommand`: the fin wave, the caudal angle, and a
+    trim frame when the command sets BG."""
+    out: list = [fin_wave_from_command(command),
+                 CaudalAngles(f32(command.caudal_deg), f32(command.caudal_deg))]
+    if command.bg_m is not None:
+        out.append(Trim(bg_mm=f32(command.bg_m * 1000.0)))
+    return out
