@@ -104,3 +104,39 @@ def test_calibrate_writes_a_parameter_file_the_simulator_reads(cli, tmp_path):
     assert params.coefficient("lift_yuv_kg_m").source.startswith("calibrated:")
     rerun = cli("sim", "maneuver", "circle", "--params", str(out), "--format", "json")
     assert json.loads(rerun.stdout)["turning_diameter_m"] == pytest.approx(1.40, rel=1e-3)
+
+
+def test_chart_fit_and_show(cli, tmp_path):
+    data = tmp_path / "points.csv"
+    rows = ["J,Kx,theta_deg,source"]
+    for theta in (30, 45):
+        for j in (-1.0, -0.5, 0.0, 0.5, 1.0):
+            kx = 0.5 * (0.0132 * j * j - 0.015 * j + 0.005) * (theta / 30) ** 2
+            rows.append(f"{j},{kx},{theta},Eq. 4.22 points")
+    data.write_text("\n".join(rows) + "\n")
+    chart_file = tmp_path / "fitted.toml"
+    png = tmp_path / "fit.png"
+    result = cli("chart", "fit", str(data), "--out", str(chart_file), "--plot", str(png),
+                 "--format", "json")
+    assert result.exit_code == 0, result.stderr
+    fitted = json.loads(result.stdout)
+    assert fitted["kx"]["r2"] == pytest.approx(1.0, abs=1e-9)
+    assert fitted["chart"]["kx"] == pytest.approx([0.0066, -0.0075, 0.0025], rel=1e-9)
+    assert png.read_bytes()[:4] == b"\x89PNG"
+    table = cli("chart", "fit", str(data))
+    assert table.exit_code == 0 and "Residuals" in table.stdout
+    shown = cli("chart", "show", str(chart_file), "--theta", "45", "--format", "json")
+    assert shown.exit_code == 0, shown.stderr
+    rows = json.loads(shown.stdout)["rows"]
+    assert min(r["J"] for r in rows) < 0 < max(r["J"] for r in rows)  # both quadrants
+    preset = cli("chart", "show", "ch4", "--theta", "45", "--format", "json")
+    assert [r["Kx"] for r in json.loads(preset.stdout)["rows"]] == pytest.approx(
+        [r["Kx"] for r in rows], rel=1e-9)
+    run = cli("sim", "maneuver", "straight", "--chart", str(chart_file), "--duration", "5",
+              "--format", "json")
+    assert run.exit_code == 0 and json.loads(run.stdout)["chart"] == "points"  # named after the data
+    brake = cli("brake", "translational", "--chart", str(chart_file), "--brake-freq", "1",
+                "--format", "json")
+    assert brake.exit_code == 0, brake.stderr
+    bad = cli("chart", "fit", str(tmp_path / "none.csv"))
+    assert bad.exit_code == 2 and "no such data file" in bad.stderr

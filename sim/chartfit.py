@@ -1,0 +1,266 @@
+"""Fitting fin open charts (Kx–J, Ky–J) to measured or computed points.
+
+The model is the one the thesis's charts are written in (Eqs. 3.10, 4.22, 4.24) with the
+amplitude and aspect-ratio scaling of Eq. 2.22 (Kx ∝ Θ², Kx ∝ AR³; §2.4 finds the ratios
+2.25 for Θ 45°/30° and 2.37 for the aspect ratios of its two fins)::
+
+    Kx(J, Θ, AR) = P_x(J) · (Θ / Θ_ref)^m · (AR / AR_ref)^k,   P_x(J) = Σ a_i J^i
+
+with m = 2, k = 3 unless told otherwise.  For fixed exponents the polynomial's coefficients
+enter linearly, so the fit is an ordinary linear least-squares problem on the design matrix
+scale_n · J_n^i (no iteration, one answer).  Ky (the right fin's lateral coefficient, Eq. 4.24)
+is fitted the same way when the data has a Ky column.  The result is a
+:class:`sim.charts.FinChart`, written with ``FinChart.to_toml`` plus a ``[fit]`` table of
+goodness-of-fit figures; ``load_chart`` reads it back, so ``squidctl sim --chart FILE`` and
+``squidctl brake --chart FILE`` run with it.
+
+The 6-DOF model and the braking tests use a chart's polynomial as it stands, i.e. at the
+chart's reference aspect ratio (the parameter set has no fin aspect ratio); to model another
+fin, fit with ``--aspect-ratio-ref`` set to that fin's aspect ratio.
+
+Data file (CSV, header row; ``#`` lines are comments): ``J``, ``Kx``, optional ``Ky``,
+``theta_deg`` (ray amplitude θmax; default Θ_ref), ``aspect_ratio`` (default AR_ref),
+``source`` (free text, collected into the chart's source).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .charts import FinChart
+from .errors import InputError
+
+REQUIRED = ("J", "Kx")
+OPTIONAL = ("Ky", "theta_deg", "aspect_ratio", "source")
+
+
+@dataclass(frozen=True)
+class ChartData:
+    path: str
+    j: np.ndarray
+    kx: np.ndarray
+    ky: np.ndarray | None
+    theta_deg: np.ndarray | None
+    aspect_ratio: np.ndarray | None
+    sources: tuple[str, ...]
+
+
+def _float(text: str, where: str) -> float:
+    try:
+        value = float(text)
+    except (TypeError, ValueError):
+        raise InputError(f"{where}: {text!r} is not a number") from None
+    if not math.isfinite(value):
+        raise InputError(f"{where}: must be finite, got {text!r}")
+    return value
+
+
+def read_chart_data(path: str | Path) -> ChartData:
+    """Read a chart-data CSV; errors name the file, the row and the column."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such data file") from None
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read ({exc.strerror})") from None
+    lines = [line for line in text.splitlines() if line.strip() and not line.lstrip().startswith("#")]
+    reader = csv.DictReader(lines)
+    header = [h.strip() for h in (reader.fieldnames or [])]
+    reader.fieldnames = header
+    for column in REQUIRED:
+        if column not in header:
+            raise InputError(f"{path}: missing column {column!r} (columns: J, Kx, optional "
+                             "Ky, theta_deg, aspect_ratio, source)")
+    unknown = [h for h in header if h not in REQUIRED + OPTIONAL]
+    if unknown:
+        raise InputError(f"{path}: unknown column {unknown[0]!r}")
+    values: dict[str, list[float]] = {c: [] for c in REQUIRED + OPTIONAL if c in header}
+    sources: list[str] = []
+    for number, row in enumerate(reader, start=2):
+        for column in values:
+            cell = (row.get(column) or "").strip()
+            if column == "source":
+                if cell and cell not in sources:
+                    sources.append(cell)
+                continue
+            value = _float(cell, f"{path}: row {number}, column {column}")
+            if column == "theta_deg" and not 0 < value < 90:
+                raise InputError(f"{path}: row {number}, column theta_deg must be in (0, 90)")
+            if column == "aspect_ratio" and value <= 0:
+                raise InputError(f"{path}: row {number}, column aspect_ratio must be > 0")
+            values[column].append(value)
+    if not values["J"]:
+        raise InputError(f"{path}: no data rows")
+
+    def col(name):
+        return np.array(values[name]) if name in values else None
+
+    return ChartData(str(path), col("J"), col("Kx"), col("Ky"), col("theta_deg"),
+                     col("aspect_ratio"), tuple(sources))
+
+
+@dataclass(frozen=True)
+class FitStats:
+    coefficients: tuple[float, ...]  # highest power first
+    r2: float
+    rms: float
+    residuals: np.ndarray
+
+
+@dataclass(frozen=True)
+class ChartFit:
+    chart: FinChart
+    kx: FitStats
+    ky: FitStats | None
+    data: ChartData
+    degree: int
+
+    def toml(self) -> str:
+        lines = [self.chart.to_toml().rstrip("\n"), "", "[fit]",
+                 f"data = {_quote(self.data.path)}", f"rows = {len(self.data.j)}",
+                 f"degree = {self.degree}", f"r2_kx = {self.kx.r2!r}",
+                 f"rms_kx = {self.kx.rms!r}"]
+        if self.ky is not None:
+            lines += [f"r2_ky = {self.ky.r2!r}", f"rms_ky = {self.ky.rms!r}"]
+        return "\n".join(lines) + "\n"
+
+    def to_dict(self) -> dict:
+        out = {
+            "chart": {"name": self.chart.name, "source": self.chart.source,
+                      "kx": list(self.chart.kx), "ky": list(self.chart.ky),
+                      "theta_ref_deg": self.chart.theta_ref_deg,
+                      "theta_exponent": self.chart.theta_exponent,
+                      "aspect_ratio_ref": self.chart.aspect_ratio_ref,
+                      "aspect_ratio_exponent": self.chart.aspect_ratio_exponent},
+            "degree": self.degree, "rows": int(len(self.data.j)),
+            "kx": {"r2": self.kx.r2, "rms": self.kx.rms, "residuals": self.kx.residuals.tolist()},
+        }
+        if self.ky is not None:
+            out["ky"] = {"r2": self.ky.r2, "rms": self.ky.rms,
+                         "residuals": self.ky.residuals.tolist()}
+        return out
+
+
+def _quote(text: str) -> str:
+    import json
+
+    return json.dumps(text, ensure_ascii=False)
+
+
+def scaling(data: ChartData, theta_ref_deg: float, theta_exponent: float,
+            aspect_ratio_ref: float | None, aspect_ratio_exponent: float) -> np.ndarray:
+    """The Eq. 2.22 factor (Θ/Θ_ref)^m (AR/AR_ref)^k of every row."""
+    scale = np.ones_like(data.j)
+    if data.theta_deg is not None:
+        scale = scale * (data.theta_deg / theta_ref_deg) ** theta_exponent
+    if data.aspect_ratio is not None and aspect_ratio_ref is not None:
+        scale = scale * (data.aspect_ratio / aspect_ratio_ref) ** aspect_ratio_exponent
+    return scale
+
+
+def _fit(j, k, scale, degree) -> FitStats:
+    powers = np.arange(degree, -1, -1)
+    design = scale[:, None] * j[:, None] ** powers[None, :]
+    coefficients, *_ = np.linalg.lstsq(design, k, rcond=None)
+    predicted = design @ coefficients
+    residuals = k - predicted
+    total = float(np.sum((k - k.mean()) ** 2))
+    r2 = 1.0 - float(np.sum(residuals**2)) / total if total > 0 else (
+        1.0 if not residuals.any() else 0.0)
+    return FitStats(tuple(float(c) for c in coefficients), r2,
+                    float(np.sqrt(np.mean(residuals**2))), residuals)
+
+
+def fit_chart(data: ChartData, degree: int = 2, theta_ref_deg: float = 30.0,
+              theta_exponent: float = 2.0, aspect_ratio_ref: float | None = None,
+              aspect_ratio_exponent: float = 3.0, name: str | None = None) -> ChartFit:
+    """Least-squares chart through ``data`` (see the module docstring)."""
+    if not isinstance(degree, int) or not 0 <= degree <= 7:
+        raise InputError(f"polynomial degree must be an integer 0..7, got {degree!r}")
+    if len(data.j) < degree + 1:
+        raise InputError(f"{data.path}: {len(data.j)} rows cannot fit a degree-{degree} "
+                         f"polynomial ({degree + 1} coefficients)")
+    if len(np.unique(data.j)) < degree + 1:
+        raise InputError(f"{data.path}: needs at least {degree + 1} distinct J values")
+    if not (math.isfinite(theta_ref_deg) and theta_ref_deg > 0):
+        raise InputError(f"theta_ref must be > 0 deg, got {theta_ref_deg!r}")
+    if data.aspect_ratio is not None and aspect_ratio_ref is None:
+        ratios = np.unique(data.aspect_ratio)
+        # one aspect ratio: the chart is for that fin; several: scale to the first one's
+        aspect_ratio_ref = float(data.aspect_ratio[0]) if ratios.size else None
+    scale = scaling(data, theta_ref_deg, theta_exponent, aspect_ratio_ref, aspect_ratio_exponent)
+    kx = _fit(data.j, data.kx, scale, degree)
+    ky = _fit(data.j, data.ky, scale, degree) if data.ky is not None else None
+    stem = Path(data.path).stem
+    source = f"fit: {data.path}, degree {degree}, Θ^{theta_exponent:g}"
+    if aspect_ratio_ref is not None:
+        source += f", AR^{aspect_ratio_exponent:g} about AR {aspect_ratio_ref:g}"
+    source += f", R² {kx.r2:.6f} (Eqs. 3.10/4.22, 2.22)"
+    if data.sources:
+        source += "; data: " + "; ".join(data.sources)
+    chart = FinChart(name=name or stem, source=source, kx=kx.coefficients,
+                     ky=ky.coefficients if ky is not None else (0.0,),
+                     theta_ref_deg=theta_ref_deg, theta_exponent=theta_exponent,
+                     aspect_ratio_ref=aspect_ratio_ref,
+                     aspect_ratio_exponent=aspect_ratio_exponent)
+    return ChartFit(chart, kx, ky, data, degree)
+
+
+def chart_table(chart: FinChart, j_values: np.ndarray, theta_deg: float) -> list[dict]:
+    """Kx and the right fin's Ky over J (both quadrants), at amplitude θmax."""
+    from .charts import RIGHT
+
+    kx = chart.kx_coefficient(j_values, theta_deg)
+    ky = chart.ky_coefficient(j_values, theta_deg, RIGHT)
+    return [{"J": float(j), "Kx": float(a), "Ky_right": float(b)}
+            for j, a, b in zip(j_values, kx, ky)]
+
+
+def plot_chart(charts: list[FinChart], path: str | Path, theta_deg: float = 30.0,
+               j_range: tuple[float, float] = (-1.5, 1.5), data: ChartData | None = None,
+               fitted: ChartFit | None = None) -> Path:
+    """Kx–J (and Ky–J) curves over both quadrants, with data points (Figs. 2.18, 3.1)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .charts import RIGHT
+
+    j = np.linspace(j_range[0], j_range[1], 301)
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.8))
+    for chart in charts:
+        axes[0].plot(j, chart.kx_coefficient(j, theta_deg), label=f"{chart.name}")
+        axes[1].plot(j, chart.ky_coefficient(j, theta_deg, RIGHT), label=f"{chart.name}")
+    if data is not None:
+        # data points brought to the plotted amplitude (and reference AR) by Eq. 2.22
+        ref = fitted.chart if fitted is not None else charts[0]
+        scale = scaling(data, ref.theta_ref_deg, ref.theta_exponent, ref.aspect_ratio_ref,
+                        ref.aspect_ratio_exponent)
+        to_plot = (theta_deg / ref.theta_ref_deg) ** ref.theta_exponent / scale
+        axes[0].plot(data.j, data.kx * to_plot, "ko", ms=4, label="data (scaled to θ)")
+        if data.ky is not None:
+            axes[1].plot(data.j, data.ky * to_plot, "ko", ms=4, label="data (scaled to θ)")
+    for ax, label in ((axes[0], "Kx"), (axes[1], "Ky (right fin)")):
+        ax.axhline(0, color="0.6", lw=0.8)
+        ax.axvline(0, color="0.6", lw=0.8)
+        ax.set_xlabel("J = u / (N fL)   (J < 0: braking, reversed wave)")
+        ax.set_ylabel(label)
+        ax.set_title(f"{label}–J at θmax {theta_deg:g}°", fontsize=10)
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    path = Path(path)
+    try:
+        fig.savefig(path, dpi=90)
+    except (OSError, ValueError) as exc:
+        raise InputError(f"{path}: cannot write the plot ({exc})") from None
+    finally:
+        plt.close(fig)
+    return path
