@@ -23,6 +23,7 @@ SUBAPPS: list[tuple[str, str, str, str]] = [
     ("fin_cmd", "app", "fin", "Fin-ray kinematics (Eqs 3.1, 3.2, 4.20)."),
     ("brake_cmd", "app", "brake", "Braking tests of Chapter 3 (translational, rotational)."),
     ("sim_cmd", "app", "sim", "6-DOF maneuvering simulator (Chapter 4)."),
+    ("chart_cmd", "app", "chart", "Fin open charts (Kx–J): show, fit."),
 ]
 
 app = typer.Typer(
