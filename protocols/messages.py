@@ -307,6 +307,11 @@ class Attitude:
     yawspeed: float
 
     def problem(self) -> str | None:
+        # a receiver's plausibility check: it turns most CRC-16 collisions into rejections
+        if not (-3.1416 <= self.roll <= 3.1416 and -3.1416 <= self.pitch <= 3.1416
+                and -3.1416 <= self.yaw <= 3.1416 and -100.0 <= self.rollspeed <= 100.0
+                and -100.0 <= self.pitchspeed <= 100.0 and -100.0 <= self.yawspeed <= 100.0):
+            return "attitude angle beyond ±π or rate beyond ±100 rad/s"
         return None
 
 
@@ -323,6 +328,9 @@ class LocalPositionNed:
     vz: float
 
     def problem(self) -> str | None:
+        if not (abs(self.x) <= 1e6 and abs(self.y) <= 1e6 and abs(self.z) <= 1e6
+                and abs(self.vx) <= 100.0 and abs(self.vy) <= 100.0 and abs(self.vz) <= 100.0):
+            return "position beyond 1000 km or speed beyond 100 m/s"
         return None
 
 
@@ -344,6 +352,10 @@ class BoardStatus:
     max_ray_angle_deg: float = 0.0
 
     def problem(self) -> str | None:
+        if self.applied.problem() is not None:
+            return "applied wave: " + self.applied.problem()
+        if not (abs(self.caudal_deg) <= MAX_CAUDAL_DEG and 0.0 <= self.max_ray_angle_deg <= 180.0):
+            return "board status angle out of range"
         return None
 
     @property

@@ -49,8 +49,9 @@ any_message = st.one_of(
     st.builds(m.Timesync, st.integers(-2**63, 2**63 - 1), st.integers(-2**63, 2**63 - 1)),
     st.builds(m.RayAngles, st.integers(0, 2**32 - 1),
               st.lists(st.integers(-32768, 32767), min_size=36, max_size=36).map(tuple)),
-    st.builds(m.Attitude, st.integers(0, 2**32 - 1), *[f32s(-10, 10)] * 6),
-    st.builds(m.LocalPositionNed, st.integers(0, 2**32 - 1), *[f32s(-1e4, 1e4)] * 6),
+    st.builds(m.Attitude, st.integers(0, 2**32 - 1), *[f32s(-3, 3)] * 6),
+    st.builds(m.LocalPositionNed, st.integers(0, 2**32 - 1), *[f32s(-1e4, 1e4)] * 3,
+              *[f32s(-50, 50)] * 3),
 )
 
 
