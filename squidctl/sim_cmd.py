@@ -200,3 +200,77 @@ def calibrate(
     else:
         note("use --out FILE.toml to save the calibrated set; source: "
              + fmt(next(iter(data["coefficients"].values()))["source"]))
+
+
+@app.command("sweep")
+def sweep(
+    grid: list[str] = typer.Option(None, "--grid", help="NAME=start:stop:count or NAME=v1,v2 "
+                                                        "(repeat: the product is run)."),
+    ranges: list[str] = typer.Option(None, "--range", help="NAME=low:high, drawn uniformly "
+                                                           "(with --random N)."),
+    random: int = typer.Option(0, "--random", help="Number of seeded random draws."),
+    seed: int = typer.Option(0, "--seed", help="Random seed."),
+    maneuver_name: str = typer.Option("circle", "--maneuver", help="Built-in maneuver whose main "
+                                                                   "segment is swept."),
+    duration: float = typer.Option(60.0, "--duration", help="Length of every run [s]."),
+    dt: float = typer.Option(0.01, "--dt", help="RK4 time step [s]."),
+    params_file: Path = ParamsOpt,
+    chart: str = typer.Option("ch4", "--chart", help="Fin chart: ch4, ch3 or a chart file."),
+    out: Path = typer.Option(None, "--out", help="Write the result table as CSV."),
+    json_file: Path = typer.Option(None, "--json", help="Write the result table as JSON."),
+    show: int = typer.Option(20, "--show", help="Rows to print in the table view."),
+    output: OutputFormat = FormatOpt,
+) -> None:
+    """Thousands of runs, numba-parallel over all cores; summaries only (CSV + JSON).
+
+    Variables: right_freq, left_freq, freq, amplitude, center, caudal, bg, or any real
+    parameter (e.g. lift_yuv_kg_m).  A Dask backend is not implemented yet."""
+    import json as _json
+
+    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+    from sim.charts import load_chart
+    from sim.errors import InputError
+    from sim.params import resolve_params
+    from sim.sweep import RESULT_COLUMNS, design, parse_grid, parse_range, run_sweep
+
+    names, values = design([parse_grid(g) for g in grid or []] or None,
+                           [parse_range(r) for r in ranges or []] or None, random, seed)
+    if len(values) > 1_000_000:
+        raise InputError(f"{len(values)} runs is more than this command runs at once (10⁶)")
+    params = resolve_params(params_file)
+    fin_chart = load_chart(chart)
+    from ._output import console
+
+    with Progress(TextColumn("sweep"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+                  TimeRemainingColumn(), console=console(stderr=True), transient=True) as bar:
+        task = bar.add_task("runs", total=len(values))
+        result = run_sweep(names, values, params, fin_chart, maneuver_name, duration, dt,
+                           chunks=min(50, max(1, len(values) // 8)),
+                           progress=lambda done, total: bar.update(task, completed=done))
+    data = result.to_dict()
+    data.update(chart=fin_chart.name, params=str(params_file) if params_file else params.preset)
+    if out is not None:
+        result.write_csv(out)
+    if json_file is not None:
+        try:
+            json_file.write_text(_json.dumps(data, indent=1, ensure_ascii=False, allow_nan=False),
+                                 encoding="utf-8")
+        except OSError as exc:
+            raise InputError(f"{json_file}: cannot write ({exc.strerror})") from None
+    if output is OutputFormat.json:
+        print_json(data)
+        return
+    shown = ["X_m", "Y_m", "Z_m", "psi_deg", "steady_speed_m_s", "turning_diameter_m",
+             "depth_rate_m_s"]
+    assert set(shown) <= set(RESULT_COLUMNS)
+    rows = [[r["run"], *[r[v] for v in names], *[r[c] for c in shown]]
+            for r in data["rows"][:max(0, show)]]
+    print_table(f"Sweep of {maneuver_name}: {data['runs']} runs × {duration:g} s (dt {dt:g} s)",
+                ["run", *names, *shown], rows,
+                caption=f"{data['wall_time_s']:.3g} s wall, "
+                        f"{data['vehicle_steps_per_s']:.3g} vehicle-steps/s"
+                        + (f"; first {show} rows shown" if data["runs"] > show else ""))
+    for label, path in (("csv", out), ("json", json_file)):
+        if path is not None:
+            note(f"{label} written to {path}")

@@ -1,0 +1,244 @@
+"""Batch runs of the 6-DOF model: a parameter grid or seeded random draws, summaries only.
+
+Each run holds one command (a built-in maneuver's main segment, with swept settings) from rest
+for a fixed time, integrated by the same RK4 and derivative as every other run
+(``sim.sixdof``).  The runs are independent, so :func:`sweep_kernel` spreads them over all
+cores with numba's ``prange``; nothing is logged per step, each run keeps only the summary
+figures of ``sim.scenario.summarize`` computed on the fly:
+
+* ``steady_speed_m_s`` — mean √(u² + v² + w²) over the final window (10 s or a quarter);
+* ``turning_diameter_m`` — steady 2·√(u² + v²)/|r| at the end (None below 0.01°/s);
+* ``depth_rate_m_s`` — (Z_end − Z_window-start)/window, z up.
+
+Memory is a few hundred bytes per run (a 10,000-run sweep stays in megabytes).  Swept
+variables are command settings (``right_freq``, ``left_freq``, ``freq`` for both fins,
+``amplitude``, ``center``, ``caudal``, ``bg``) or any real parameter of the set
+(``lift_yuv_kg_m``, ``drag_x_kg_m``, ...).
+
+A Dask-distributed backend (``--dask ADDRESS``) is not implemented yet.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit, prange
+
+from . import sixdof
+from .errors import InputError
+from .params import SPEC_BY_NAME, VehicleParams
+
+COMMAND_VARIABLES = {  # name -> (command-vector indices, to SI)
+    "right_freq": ((sixdof.C_NR,), 1.0),
+    "left_freq": ((sixdof.C_NL,), 1.0),
+    "freq": ((sixdof.C_NR, sixdof.C_NL), 1.0),
+    "amplitude": ((sixdof.C_AMP_R, sixdof.C_AMP_L), math.pi / 180),
+    "center": ((sixdof.C_CEN_R, sixdof.C_CEN_L), math.pi / 180),
+    "caudal": ((sixdof.C_CAUDAL,), math.pi / 180),
+    "bg": ((sixdof.C_BG,), 1.0),
+}
+UNITS = {"right_freq": "Hz", "left_freq": "Hz", "freq": "Hz", "amplitude": "deg",
+         "center": "deg", "caudal": "deg", "bg": "m"}
+
+RESULT_COLUMNS = ("X_m", "Y_m", "Z_m", "phi_deg", "theta_deg", "psi_deg", "u_m_s", "v_m_s",
+                  "w_m_s", "p_deg_s", "q_deg_s", "r_deg_s", "steady_speed_m_s",
+                  "turning_diameter_m", "depth_rate_m_s")
+_N_OUT = 15
+_MIN_TURN_RATE = math.radians(0.01)  # rad/s: slower than this is "not turning"
+
+
+@njit(cache=True)
+def run_summary(command, p, dt, n_steps, window_steps, out):
+    """One run from rest: final state and the summary figures into ``out[0:15]``."""
+    state = np.zeros(sixdof.N_STATE)
+    scratch = np.empty((5, sixdof.N_STATE))
+    speed_sum = 0.0
+    z_start = 0.0
+    first = n_steps - window_steps
+    for k in range(n_steps):
+        if k == first:
+            z_start = state[sixdof.IZ]
+        sixdof.rk4_step(state, command, p, dt, state, scratch)
+        if k >= first:
+            speed_sum += math.sqrt(state[sixdof.IU] ** 2 + state[sixdof.IV] ** 2
+                                   + state[sixdof.IW] ** 2)
+    for i in range(sixdof.N_STATE):
+        out[i] = state[i]
+    out[12] = speed_sum / window_steps
+    r = abs(state[sixdof.IR])
+    if r > 1.7453292519943295e-4:  # 0.01 deg/s, as _MIN_TURN_RATE
+        out[13] = 2.0 * math.sqrt(state[sixdof.IU] ** 2 + state[sixdof.IV] ** 2) / r
+    else:
+        out[13] = np.nan
+    out[14] = (state[sixdof.IZ] - z_start) / (window_steps * dt)
+
+
+@njit(cache=True, parallel=True)
+def sweep_kernel(commands, params, dt, n_steps, window_steps, out):
+    """Every run i (command row i, parameter row i) in parallel over the cores."""
+    for i in prange(commands.shape[0]):
+        run_summary(commands[i], params[i], dt, n_steps, window_steps, out[i])
+
+
+@dataclass
+class SweepResult:
+    variables: list[str]
+    values: np.ndarray  # (runs, variables) in the units of UNITS / the parameter's unit
+    results: np.ndarray  # (runs, 15) in RESULT_COLUMNS units
+    maneuver: str
+    duration_s: float
+    dt: float
+    wall_time_s: float
+
+    @property
+    def vehicle_steps_per_s(self) -> float:
+        steps = self.results.shape[0] * round(self.duration_s / self.dt)
+        return steps / self.wall_time_s if self.wall_time_s > 0 else math.inf
+
+    def rows(self) -> list[dict]:
+        out = []
+        for i in range(self.results.shape[0]):
+            row = {"run": i + 1}
+            row.update({v: float(x) for v, x in zip(self.variables, self.values[i])})
+            for name, value in zip(RESULT_COLUMNS, self.results[i]):
+                row[name] = None if not math.isfinite(value) else float(value)
+            out.append(row)
+        return out
+
+    def write_csv(self, path) -> None:
+        header = ["run", *self.variables, *RESULT_COLUMNS]
+        table = np.column_stack([np.arange(1, self.results.shape[0] + 1), self.values,
+                                 self.results])
+        try:
+            np.savetxt(path, table, delimiter=",", header=",".join(header), comments="",
+                       fmt=["%d"] + ["%.9g"] * (table.shape[1] - 1))
+        except OSError as exc:
+            raise InputError(f"{path}: cannot write ({exc.strerror})") from None
+
+    def to_dict(self, with_rows: bool = True) -> dict:
+        data = {"maneuver": self.maneuver, "runs": int(self.results.shape[0]),
+                "variables": self.variables, "duration_s": self.duration_s, "dt_s": self.dt,
+                "wall_time_s": self.wall_time_s,
+                "vehicle_steps_per_s": self.vehicle_steps_per_s}
+        if with_rows:
+            data["rows"] = self.rows()
+        return data
+
+
+def parse_grid(text: str) -> tuple[str, np.ndarray]:
+    """``NAME=start:stop:count`` (inclusive linspace) or ``NAME=v1,v2,...``."""
+    name, sep, spec = text.partition("=")
+    name = name.strip()
+    if not sep or not spec.strip():
+        raise InputError(f"--grid {text!r}: write NAME=start:stop:count or NAME=v1,v2,...")
+    _check_variable(name)
+    try:
+        if ":" in spec:
+            start, stop, count = spec.split(":")
+            n = int(count)
+            if n < 1:
+                raise ValueError
+            values = np.linspace(float(start), float(stop), n)
+        else:
+            values = np.array([float(v) for v in spec.split(",")])
+    except ValueError:
+        raise InputError(f"--grid {text!r}: write NAME=start:stop:count or NAME=v1,v2,...") from None
+    if not np.all(np.isfinite(values)):
+        raise InputError(f"--grid {text!r}: values must be finite")
+    return name, values
+
+
+def parse_range(text: str) -> tuple[str, float, float]:
+    """``NAME=low:high`` for seeded uniform draws."""
+    name, sep, spec = text.partition("=")
+    name = name.strip()
+    try:
+        low, high = (float(v) for v in spec.split(":"))
+    except ValueError:
+        raise InputError(f"--range {text!r}: write NAME=low:high") from None
+    _check_variable(name)
+    if not (math.isfinite(low) and math.isfinite(high) and high >= low):
+        raise InputError(f"--range {text!r}: need finite low <= high")
+    return name, low, high
+
+
+def _check_variable(name: str) -> None:
+    if name in COMMAND_VARIABLES:
+        return
+    spec = SPEC_BY_NAME.get(name)
+    if spec is None or spec.kind is not float:
+        raise InputError(f"unknown sweep variable {name!r} (commands: "
+                         f"{', '.join(COMMAND_VARIABLES)}; or a real parameter name)")
+
+
+def design(grid: list[tuple[str, np.ndarray]] | None = None,
+           ranges: list[tuple[str, float, float]] | None = None, draws: int = 0,
+           seed: int = 0) -> tuple[list[str], np.ndarray]:
+    """The runs: the Cartesian product of the grid, or ``draws`` seeded uniform draws."""
+    if grid and ranges:
+        raise InputError("give either --grid (a product) or --range with --random, not both")
+    if grid:
+        names = [name for name, _ in grid]
+        if len(set(names)) != len(names):
+            raise InputError("a sweep variable is named twice")
+        mesh = np.meshgrid(*[values for _, values in grid], indexing="ij")
+        return names, np.column_stack([m.ravel() for m in mesh])
+    if ranges:
+        if draws < 1:
+            raise InputError("--random N: the number of random draws must be >= 1")
+        names = [name for name, _, _ in ranges]
+        if len(set(names)) != len(names):
+            raise InputError("a sweep variable is named twice")
+        rng = np.random.default_rng(seed)
+        lows = np.array([low for _, low, _ in ranges])
+        highs = np.array([high for _, _, high in ranges])
+        return names, lows + (highs - lows) * rng.random((draws, len(ranges)))
+    raise InputError("nothing to sweep: give --grid NAME=start:stop:count or --range NAME=lo:hi")
+
+
+def run_sweep(names: list[str], values: np.ndarray, params: VehicleParams, chart,
+              maneuver: str = "circle", duration_s: float = 60.0, dt: float = 0.01,
+              chunks: int = 1, progress=None) -> SweepResult:
+    """Run every row of ``values``; ``progress(done, total)`` is called after each chunk."""
+    from .scenario import builtin_scenario, steady_window  # noqa: F401 (same window rule)
+
+    if not (math.isfinite(duration_s) and duration_s > 0 and math.isfinite(dt) and dt > 0):
+        raise InputError("duration and dt must be > 0 s")
+    n_steps = int(round(duration_s / dt))
+    if n_steps < 1:
+        raise InputError("the duration is shorter than one time step")
+    window_steps = max(1, int(round(min(10.0, 0.25 * duration_s) / dt)))
+    scenario = builtin_scenario(maneuver, duration_s=duration_s, dt=dt)
+    base_command = sixdof.pack_command(scenario.segments[0].command, params)
+    runs = values.shape[0]
+    commands = np.tile(base_command, (runs, 1))
+    param_rows = np.tile(sixdof.pack_params(params, chart), (runs, 1))
+    param_columns = [j for j, n in enumerate(names) if n not in COMMAND_VARIABLES]
+    for j, name in enumerate(names):
+        if name in COMMAND_VARIABLES:
+            indices, factor = COMMAND_VARIABLES[name]
+            for index in indices:
+                commands[:, index] = values[:, j] * factor
+    if param_columns:
+        cache: dict[tuple, np.ndarray] = {}
+        for i in range(runs):
+            key = tuple(values[i, j] for j in param_columns)
+            if key not in cache:
+                varied = params.replace(source="sweep",
+                                        **{names[j]: float(values[i, j]) for j in param_columns})
+                cache[key] = sixdof.pack_params(varied, chart)
+            param_rows[i] = cache[key]
+    results = np.empty((runs, _N_OUT))
+    bounds = np.linspace(0, runs, max(1, min(chunks, runs)) + 1).astype(int)
+    started = time.perf_counter()
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        sweep_kernel(commands[a:b], param_rows[a:b], dt, n_steps, window_steps, results[a:b])
+        if progress is not None:
+            progress(int(b), runs)
+    wall = time.perf_counter() - started
+    for i in (3, 4, 5, 9, 10, 11):  # angles to degrees, as every other output
+        results[:, i] = np.degrees(results[:, i])
+    return SweepResult(list(names), values, results, maneuver, duration_s, dt, wall)

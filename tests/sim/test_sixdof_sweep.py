@@ -1,0 +1,79 @@
+"""Batch sweeps: the parallel kernel gives each run's summary exactly as a single run does."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from sim.charts import load_chart
+from sim.errors import InputError
+from sim.params import load_preset
+from sim.scenario import builtin_scenario, run_scenario
+from sim.sweep import RESULT_COLUMNS, design, parse_grid, parse_range, run_sweep
+
+PARAMS = load_preset()
+CHART = load_chart("ch4")
+
+
+def test_sweep_rows_equal_single_runs():
+    names, values = design(grid=[parse_grid("right_freq=0.8,1.2"), parse_grid("center=0,15"),
+                                 parse_grid("lift_yuv_kg_m=0,20")])
+    assert values.shape == (8, 3)
+    result = run_sweep(names, values, PARAMS, CHART, "circle", duration_s=20.0, dt=0.01, chunks=3)
+    for row, (right, center, c_yuv) in zip(result.rows(), values):
+        params = PARAMS.replace(lift_yuv_kg_m=float(c_yuv))
+        single = run_scenario(builtin_scenario("circle", right_hz=right, center_deg=center,
+                                               duration_s=20.0), params=params)
+        final = single.summary()["final_state"]
+        for column in RESULT_COLUMNS[:12]:
+            assert row[column] == pytest.approx(final[column], rel=1e-12, abs=1e-12)
+        state = single.states[-1]
+        diameter = 2 * math.hypot(state[6], state[7]) / abs(state[11])
+        assert row["turning_diameter_m"] == pytest.approx(diameter, rel=1e-12)
+        # the final window is 10 s or a quarter of the run: 5 s here
+        z_before = np.interp(15.0, single.time_s, single.states[:, 2])
+        assert row["depth_rate_m_s"] == pytest.approx((state[2] - z_before) / 5.0,
+                                                      rel=1e-9, abs=1e-12)
+        speed = np.linalg.norm(single.states[single.time_s > 15.0 - 1e-9][1:, 6:9], axis=1)
+        assert row["steady_speed_m_s"] == pytest.approx(speed.mean(), rel=1e-12)
+
+
+def test_random_draws_are_seeded_and_within_range():
+    names, first = design(ranges=[parse_range("freq=0.5:1.5"), parse_range("caudal=-10:10")],
+                          draws=50, seed=7)
+    _, again = design(ranges=[parse_range("freq=0.5:1.5"), parse_range("caudal=-10:10")],
+                      draws=50, seed=7)
+    assert names == ["freq", "caudal"] and np.array_equal(first, again)
+    assert first[:, 0].min() >= 0.5 and first[:, 0].max() <= 1.5
+    result = run_sweep(names, first[:4], PARAMS, CHART, "straight", duration_s=5.0, dt=0.02)
+    rows = result.rows()
+    assert len(rows) == 4 and all(r["turning_diameter_m"] is None for r in rows)  # straight
+    assert result.vehicle_steps_per_s > 0
+
+
+@pytest.mark.parametrize("call, message", [
+    (lambda: parse_grid("wobble=1:2:3"), "unknown sweep variable"),
+    (lambda: parse_grid("freq=1:2"), "start:stop:count"),
+    (lambda: parse_range("freq=2:1"), "low <= high"),
+    (lambda: design(), "nothing to sweep"),
+    (lambda: design(ranges=[parse_range("freq=0:1")], draws=0), "random"),
+])
+def test_sweep_input_errors(call, message):
+    with pytest.raises(InputError, match=message):
+        call()
+
+
+def test_sweep_cli_writes_csv_and_json(cli, tmp_path):
+    csv, js = tmp_path / "s.csv", tmp_path / "s.json"
+    result = cli("sim", "sweep", "--grid", "left_freq=0.5:1.0:3", "--duration", "5", "--dt",
+                 "0.02", "--out", str(csv), "--json", str(js))
+    assert result.exit_code == 0, result.stderr
+    lines = csv.read_text().splitlines()
+    assert lines[0].startswith("run,left_freq,X_m") and len(lines) == 4
+    data = json.loads(js.read_text())
+    assert data["runs"] == 3 and [r["left_freq"] for r in data["rows"]] == [0.5, 0.75, 1.0]
+    bad = cli("sim", "sweep", "--grid", "wobble=1:2:2")
+    assert bad.exit_code == 2 and "unknown sweep variable" in bad.stderr
