@@ -1,0 +1,149 @@
+"""How fast the 6-DOF model steps, against its baselines measured in the same run.
+
+Measured (after compilation, best of ``--repeat``):
+
+1. **Compiled RK4, one vehicle**: µs per step of ``sim.sixdof.integrate`` (the loop that
+   scenario runs use) on the side-fin spiral (all six degrees of freedom move).
+2. **Simulator.step**: µs per call of the Python stepping API (what teleop and the board
+   emulator call once per tick).
+3. **Batched**: vehicle-steps/s of ``sim.sweep.sweep_kernel`` (numba prange, all cores).
+4. **solve_ivp (RK45)** on the same compiled derivative: (a) with ``max_step = dt``, the same
+   step size as the fixed RK4 (the per-step comparison), and (b) adaptive at rtol 1e-6,
+   which on this smooth model takes steps of ~0.1-0.3 s, for the same simulated time.
+5. **numpy reference**: the same RK4 with ``derivative_reference`` (plain numpy).
+
+Ratios are printed against (1).  The issue's goals: ≤ 2 µs per RK4 step, ≥ 10⁶ batched
+vehicle-steps/s on 2 cores, ≥ 100× faster than solve_ivp.  Timings depend on what else the
+machine runs; rerun on a quiet machine before quoting them.
+
+    python benchmarks/sim_step.py               # ~1 minute on 2 cores
+    python benchmarks/sim_step.py --quick       # smaller counts, a few seconds
+
+Not a test.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+import numpy as np
+
+
+def best_of(repeat, fn):
+    best = float("inf")
+    for _ in range(repeat):
+        started = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - started)
+    return best
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--quick", action="store_true", help="small counts (smoke run)")
+    parser.add_argument("--repeat", type=int, default=3)
+    args = parser.parse_args()
+
+    import numba
+    from scipy.integrate import solve_ivp
+
+    from sim import sixdof
+    from sim.commands import FinCommand
+    from sim.params import load_preset
+    from sim.sweep import sweep_kernel
+
+    params = load_preset()
+    p = sixdof.pack_params(params, "ch4")
+    command_obj = FinCommand.differential(1.0, 0.5, 45.0, center_deg=15.0)
+    command = sixdof.pack_command(command_obj, params)
+    dt = 0.01
+    steps = 20_000 if args.quick else 200_000
+    runs = 200 if args.quick else 2_000
+    batch_steps = 1_000 if args.quick else 6_000
+    ivp_time = 10.0 if args.quick else 60.0
+    numpy_steps = 500 if args.quick else 3_000
+
+    empty = np.zeros((0, sixdof.N_STATE))
+    empty_f = np.zeros((0, 4))
+    previous = np.zeros(sixdof.N_STATE)
+
+    def compiled():
+        state = np.zeros(sixdof.N_STATE)
+        sixdof.integrate(state, command, p, dt, steps, sixdof.STOP_NONE, 0.0, empty, empty_f,
+                         0, 0, previous)
+
+    compiled()  # compile / load the cache
+    t_rk4 = best_of(args.repeat, compiled) / steps
+
+    sim = sixdof.Simulator(params, "ch4", dt)
+    api_steps = steps // 10
+
+    def api():
+        sim.reset()
+        for _ in range(api_steps):
+            sim.step(command_obj)
+
+    api()
+    t_api = best_of(args.repeat, api) / api_steps
+
+    commands = np.tile(command, (runs, 1))
+    plist = np.tile(p, (runs, 1))
+    out = np.empty((runs, 15))
+    sweep_kernel(commands[:2], plist[:2], dt, 10, 5, out[:2])  # compile / load
+    t_batch = best_of(args.repeat, lambda: sweep_kernel(commands, plist, dt, batch_steps,
+                                                        batch_steps // 6, out))
+    batched_rate = runs * batch_steps / t_batch
+
+    def rhs(t, y):
+        return sixdof.derivative(y, command, p)
+
+    calls = {}
+
+    def ivp_fixed():
+        sol = solve_ivp(rhs, (0.0, ivp_time / 10), np.zeros(sixdof.N_STATE), method="RK45",
+                        max_step=dt, rtol=1e-6, atol=1e-9)
+        calls["fixed_steps"] = len(sol.t) - 1
+
+    def ivp_adaptive():
+        sol = solve_ivp(rhs, (0.0, ivp_time), np.zeros(sixdof.N_STATE), method="RK45",
+                        rtol=1e-6, atol=1e-9)
+        calls["nfev"] = sol.nfev
+        calls["steps"] = len(sol.t) - 1
+
+    t_ivp_step = best_of(args.repeat, ivp_fixed) / calls["fixed_steps"]
+    t_ivp = best_of(args.repeat, ivp_adaptive)
+    t_ivp_per_sim_step = t_ivp / (ivp_time / dt)  # per dt of simulated time
+
+    def numpy_rk4():
+        state = np.zeros(sixdof.N_STATE)
+        for _ in range(numpy_steps):
+            k1 = sixdof.derivative_reference(state, command, p)
+            k2 = sixdof.derivative_reference(state + 0.5 * dt * k1, command, p)
+            k3 = sixdof.derivative_reference(state + 0.5 * dt * k2, command, p)
+            k4 = sixdof.derivative_reference(state + dt * k3, command, p)
+            state = state + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+    t_numpy = best_of(args.repeat, numpy_rk4) / numpy_steps
+
+    threads = numba.get_num_threads()
+    print(f"6-DOF model benchmark (cores {os.cpu_count()}, numba threads {threads}, dt {dt} s, "
+          f"best of {args.repeat})")
+    print(f"  compiled RK4, one vehicle     {t_rk4 * 1e6:10.3f} µs/step   (goal ≤ 2 µs)")
+    print(f"  Simulator.step (Python API)   {t_api * 1e6:10.3f} µs/call   "
+          f"({t_api / t_rk4:.1f}× the compiled step)")
+    print(f"  batched sweep kernel          {batched_rate:10.3g} vehicle-steps/s "
+          f"({runs} vehicles × {batch_steps} steps; goal ≥ 1e6)  "
+          f"= {batched_rate * t_rk4:.2f}× one vehicle")
+    print(f"  solve_ivp RK45, max_step = dt {t_ivp_step * 1e6:10.3f} µs/step   "
+          f"→ compiled RK4 is {t_ivp_step / t_rk4:.0f}× faster per step (goal ≥ 100×)")
+    print(f"  solve_ivp RK45, adaptive      {t_ivp_per_sim_step * 1e6:10.3f} µs per {dt} s "
+          f"simulated ({calls['steps']} steps, {calls['nfev']} rhs calls for {ivp_time:g} s)  "
+          f"→ compiled RK4 is {t_ivp_per_sim_step / t_rk4:.1f}× faster for the same span")
+    print(f"  numpy reference RK4           {t_numpy * 1e6:10.3f} µs/step   "
+          f"→ compiled RK4 is {t_numpy / t_rk4:.0f}× faster")
+
+
+if __name__ == "__main__":
+    main()
