@@ -174,34 +174,26 @@ def _polyval(p, first, count, x):
     return acc
 
 
+@njit(cache=True, inline="always")
+def _fin_force(n, amp, u_local, side, p):
+    """(f_xp, f_yp) of one fin (Eqs. 4.21-4.25); ``side`` +1 right, −1 left (Eq. 4.24)."""
+    if n == 0.0:  # a flat fin makes no force (§3.3.1)
+        return 0.0, 0.0
+    fl = p[P_FL]
+    j = u_local / (n * fl)  # Eq. 4.21
+    amp_scale = (amp / p[P_THETA_REF]) ** p[P_THETA_EXP]  # (θm/30)² of Eqs. 4.22, 4.24
+    scale = p[P_RHO] * fl ** 4
+    fx = scale * p[P_KX_SCALE] * _polyval(p, P_KX0, p[P_KX_N], j) * amp_scale * n * abs(n)
+    fy = side * scale * p[P_KY_SCALE] * _polyval(p, P_KY0, p[P_KY_N], j) * amp_scale * n * n
+    return fx, fy  # thrust with N|N| (Eq. 4.23 corrected as Eq. 3.12); lateral N² (Eq. 4.25)
+
+
 @njit(cache=True)
 def fin_forces_into(state, command, p, out):
     """(f_xp,r, f_yp,r, f_xp,l, f_yp,l) in N into ``out[0:4]`` (Eqs. 4.21-4.25)."""
-    u = state[IU]
-    r = state[IR]
-    fl = p[P_FL]
-    scale = p[P_RHO] * fl ** 4
-    for side in range(2):
-        if side == 0:  # right fin at y < 0: its root moves at u + l r (Eq. 4.21, upper sign)
-            n = command[C_NR]
-            amp = command[C_AMP_R]
-            u_local = u + p[P_THRUST_ARM] * r
-            sign = 1.0
-        else:
-            n = command[C_NL]
-            amp = command[C_AMP_L]
-            u_local = u - p[P_THRUST_ARM] * r
-            sign = -1.0  # Eq. 4.24's lower signs: the left fin's lateral force is mirrored
-        if n == 0.0:  # a flat fin makes no force (§3.3.1)
-            out[2 * side] = 0.0
-            out[2 * side + 1] = 0.0
-            continue
-        j = u_local / (n * fl)
-        amp_scale = (amp / p[P_THETA_REF]) ** p[P_THETA_EXP]  # (θm/30)² of Eqs. 4.22, 4.24
-        kx = p[P_KX_SCALE] * _polyval(p, P_KX0, p[P_KX_N], j) * amp_scale
-        ky = sign * p[P_KY_SCALE] * _polyval(p, P_KY0, p[P_KY_N], j) * amp_scale
-        out[2 * side] = scale * kx * n * abs(n)  # Eq. 4.23 with N|N| (Eq. 3.12)
-        out[2 * side + 1] = scale * ky * n * n  # Eq. 4.25
+    lever_r = p[P_THRUST_ARM] * state[IR]  # the right fin's root moves at u + l r (Eq. 4.21)
+    out[0], out[1] = _fin_force(command[C_NR], command[C_AMP_R], state[IU] + lever_r, 1.0, p)
+    out[2], out[3] = _fin_force(command[C_NL], command[C_AMP_L], state[IU] - lever_r, -1.0, p)
     return out
 
 
@@ -219,24 +211,9 @@ def derivative_into(state, command, p, out):
     r = state[IR]
 
     # fin forces (Eqs. 4.21-4.25)
-    fl = p[P_FL]
-    scale = p[P_RHO] * fl ** 4
-    fxr = 0.0
-    fyr = 0.0
-    fxl = 0.0
-    fyl = 0.0
-    n = command[C_NR]
-    if n != 0.0:
-        j = (u + p[P_THRUST_ARM] * r) / (n * fl)
-        amp_scale = (command[C_AMP_R] / p[P_THETA_REF]) ** p[P_THETA_EXP]
-        fxr = scale * p[P_KX_SCALE] * _polyval(p, P_KX0, p[P_KX_N], j) * amp_scale * n * abs(n)
-        fyr = scale * p[P_KY_SCALE] * _polyval(p, P_KY0, p[P_KY_N], j) * amp_scale * n * n
-    n = command[C_NL]
-    if n != 0.0:
-        j = (u - p[P_THRUST_ARM] * r) / (n * fl)
-        amp_scale = (command[C_AMP_L] / p[P_THETA_REF]) ** p[P_THETA_EXP]
-        fxl = scale * p[P_KX_SCALE] * _polyval(p, P_KX0, p[P_KX_N], j) * amp_scale * n * abs(n)
-        fyl = -scale * p[P_KY_SCALE] * _polyval(p, P_KY0, p[P_KY_N], j) * amp_scale * n * n
+    lever_r = p[P_THRUST_ARM] * r
+    fxr, fyr = _fin_force(command[C_NR], command[C_AMP_R], u + lever_r, 1.0, p)
+    fxl, fyl = _fin_force(command[C_NL], command[C_AMP_L], u - lever_r, -1.0, p)
 
     cen_r = command[C_CEN_R]
     cen_l = command[C_CEN_L]
@@ -491,7 +468,7 @@ class Simulator:
 
     >>> sim = Simulator()                     # model4 preset, chart ch4, dt = 0.01 s
     >>> state = sim.step(FinCommand.both(1.0))
-    >>> sim.time, sim.state[IU] > 0
+    >>> sim.time, bool(sim.state[IU] > 0)
     (0.01, True)
 
     Stable API (the board emulator and teleop build on it):
