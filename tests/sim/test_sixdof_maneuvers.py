@@ -144,3 +144,16 @@ def test_reduces_to_the_one_dof_braking_model(motion):
         assert travel == pytest.approx(row.travel, rel=1e-3)
         held = result.states[:, [IV, IW, IP, IQ]]
         assert not held.any()  # the reduction holds exactly: nothing excites these
+
+
+def test_caudal_fin_cannot_lift_the_vehicle_in_a_tight_circle():
+    """§4.4.3: with 2 Hz right / 1 Hz left and the caudal fin at 30° "the model couldn't go up
+    in spite of attempting to go up" (the thesis's simulation predicted it too), while the same
+    caudal angle climbs in straight running (§4.4.2)."""
+    straight = run_scenario(builtin_scenario("straight", caudal_deg=30.0, duration_s=120.0))
+    tight = run_scenario(builtin_scenario("circle", right_hz=2.0, left_hz=1.0, caudal_deg=30.0,
+                                          duration_s=120.0))
+    assert straight.summary()["depth_rate_m_s"] > 0
+    summary = tight.summary()
+    assert summary["turning_diameter_m"] < 3.0
+    assert summary["depth_rate_m_s"] < 0  # it does not climb
