@@ -181,8 +181,10 @@ def _fin_force(n, amp, u_local, side, p):
         return 0.0, 0.0
     fl = p[P_FL]
     j = u_local / (n * fl)  # Eq. 4.21
-    amp_scale = (amp / p[P_THETA_REF]) ** p[P_THETA_EXP]  # (θm/30)² of Eqs. 4.22, 4.24
-    scale = p[P_RHO] * fl ** 4
+    ratio = amp / p[P_THETA_REF]
+    # (θm/30)² of Eqs. 4.22, 4.24; the square without pow() on the hot path
+    amp_scale = ratio * ratio if p[P_THETA_EXP] == 2.0 else ratio ** p[P_THETA_EXP]
+    scale = p[P_RHO] * (fl * fl) * (fl * fl)
     fx = scale * p[P_KX_SCALE] * _polyval(p, P_KX0, p[P_KX_N], j) * amp_scale * n * abs(n)
     fy = side * scale * p[P_KY_SCALE] * _polyval(p, P_KY0, p[P_KY_N], j) * amp_scale * n * n
     return fx, fy  # thrust with N|N| (Eq. 4.23 corrected as Eq. 3.12); lateral N² (Eq. 4.25)
