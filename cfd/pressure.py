@@ -155,9 +155,13 @@ class PressureSolver:
     if none, the singular Neumann problem is made definite by pinning cell 0.
     """
 
-    def __init__(self, shape, p_dirichlet):
+    def __init__(self, shape, p_dirichlet, method: str = "auto", direct_max: int = 40000):
         self.shape = tuple(shape)
         self.n = int(np.prod(shape))
+        # small (and quasi-2-D) grids: a sparse LU per assembly is cheaper than any iteration;
+        # large 3-D grids: AMG-preconditioned CG (LU fill-in grows like n^(4/3) there)
+        self.direct = method == "direct" or (method == "auto" and self.n <= direct_max)
+        self.lu = None
         indptr, indices, self.slot = _pattern(self.shape)
         self.data = np.zeros(indices.size)
         self.A = sp.csr_matrix((self.data, indices, indptr), shape=(self.n, self.n))
@@ -182,7 +186,10 @@ class PressureSolver:
             # pin p at cell 0 to 0 by a ghost-Dirichlet-like term of the cell's own size
             self.diag_extra[0] = ci[1, 0, 0] + cj[0, 1 if cj.shape[1] > 1 else 0, 0] + ck[0, 0, 1]
         _assemble(ci, cj, ck, self.pdir, self.slot, self.data, self.diag_extra)
-        if self.M is None:
+        if self.direct:
+            self.lu = spla.splu(self.A.tocsc(), permc_spec="MMD_AT_PLUS_A",
+                                options={"SymmetricMode": True})
+        elif self.M is None:
             self.rebuild()
 
     def rebuild(self):
@@ -191,6 +198,12 @@ class PressureSolver:
     def solve(self, b: np.ndarray, x: np.ndarray, rtol: float = 1e-8, atol: float = 0.0,
               maxiter: int = 500) -> np.ndarray:
         """Preconditioned CG from the initial guess x (updated in place, flattened view)."""
+        if self.direct:
+            x[:] = self.lu.solve(b)
+            self.last_iterations = 1
+            nb = np.linalg.norm(b)
+            self.last_residual = float(np.linalg.norm(b - self.A @ x) / nb) if nb > 0 else 0.0
+            return x
         A, M = self.A, self.M
         r, q, d = self._r, self._q, self._d
         r[:] = b - A @ x

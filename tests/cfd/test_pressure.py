@@ -16,7 +16,7 @@ def exact(x, y, z):
 def _solve(n):
     s = fit_vinokur(n + 1, 1.0, 0.3 / n, None)   # wall-clustered like the flow grids
     G = Geometry.from_vertices(tensor_grid(s, np.linspace(0, 1, n + 1), s))
-    ps = PressureSolver(G.shape, ALL_D)
+    ps = PressureSolver(G.shape, ALL_D, method="amg")
     ci, cj, ck = (np.ascontiguousarray(G.g[d][..., d]) for d in range(3))
     ps.assemble(ci, cj, ck)
     C = G.C[1:-1, 1:-1, 1:-1]
@@ -54,7 +54,7 @@ def test_pressure_solver_matches_analytic_solution_and_scales():
 def test_pure_neumann_problem_is_pinned_and_solvable():
     n = 8
     G = Geometry.from_vertices(tensor_grid(*(np.linspace(0, 1, n + 1),) * 3))
-    ps = PressureSolver(G.shape, dict.fromkeys(ALL_D, 0))
+    ps = PressureSolver(G.shape, dict.fromkeys(ALL_D, 0), method="amg")
     ps.assemble(*(np.ascontiguousarray(G.g[d][..., d]) for d in range(3)))
     rng = np.random.default_rng(0)
     b = rng.standard_normal(ps.n)

@@ -1,0 +1,658 @@
+"""Unsteady incompressible laminar Navier–Stokes on a (moving) curvilinear grid (thesis §2.3.4).
+
+Equations 2.4–2.7 in the finite-volume form of Eq. 2.8: Cartesian velocity components on a
+collocated cell-centred grid, metrics of :mod:`cfd.metrics`, the grid velocity through the
+swept volumes (Eqs. 2.9–2.11: u − x_τ).  Per time step (Euler implicit, PISO — Issa 1986, as
+the thesis):
+
+1. momentum predictor  a_P u_P + Σ a_nb u_nb = b − V ∇p^n.  Convection: implicit upwind plus
+   a deferred correction to linear upwind (second order); diffusion: the orthogonal part
+   J g^dd implicit, the cross terms of Eq. 2.17 explicit; solved by red–black Gauss–Seidel
+   (diagonally dominant: the V/Δt term).
+2. two PISO correctors: HbyA = H/a_P, face flux of HbyA (linear), the pressure equation
+   −Σ (V/a_P)_f J g^dd (p_N − p_P) = −Σ HbyA_f·S (the Rhie–Chow-type compact Laplacian
+   that keeps collocated pressure free of checkerboarding), conservative face fluxes
+   φ = φ_HbyA − (V/a_P)_f J g^dd Δp, cell velocity u = HbyA − (V/a_P) ∇p.
+
+Boundary conditions (§2.3.5) per side of the box: each velocity component Dirichlet or
+zero-gradient, pressure Dirichlet (0) or zero-gradient; values scale with the ramped inflow
+speed U(t) (Fig. 2.7: U from 0 to 1 with the cosine ramp of Eq. 2.3).  The zero-thickness
+plate is the set of blocked k-faces: no flux, no-slip (wall velocity), zero normal pressure
+gradient on each side.  Forces (Eq. 2.20's X_F and X_P) are summed over the blocked faces from
+both sides, over ρU²L² (all variables non-dimensional: ρ = U = L = 1, ν = 1/Re).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numba import njit, prange
+
+from sim.errors import SquidError
+
+from . import operators as op
+from .metrics import Geometry
+from .pressure import SIDES, PressureSolver
+
+
+class DivergenceError(SquidError):
+    """The solution blew up (NaN or unbounded); the last good checkpoint is kept."""
+
+
+@dataclass
+class SideBC:
+    """One side of the box: per velocity component Dirichlet (value x U(t)) or zero-gradient."""
+
+    vel_dirichlet: tuple = (True, True, True)
+    vel_value: tuple = (0.0, 0.0, 0.0)   # multiplied by U(t) if ``ramped``
+    p_dirichlet: bool = False            # p = 0 if True, else zero normal gradient
+    ramped: bool = True
+
+
+def wall(u=(0.0, 0.0, 0.0)):
+    return SideBC((True, True, True), u, False, False)
+
+
+def symmetry(axis: int):
+    d = [False, False, False]
+    d[axis] = True
+    return SideBC(tuple(d), (0.0, 0.0, 0.0), False, False)
+
+
+def flat_plate_bcs(lateral: str = "farfield") -> dict:
+    """§2.3.5 with the pressure reference at the outlet and far field (see docs/cfd.md).
+
+    inlet u = U, v = w = 0; outlet zero-gradient with p = 0; z = ±3: u = U, v = 0, w free;
+    y = 0 symmetry; y = 3: u = U, w = 0, v free ("farfield") or a symmetry plane ("symmetry",
+    for the spanwise-uniform Blasius case).
+    """
+    far_z = SideBC((True, True, False), (1.0, 0.0, 0.0), False)
+    far_y = SideBC((True, False, True), (1.0, 0.0, 0.0), False)
+    return {
+        "xmin": SideBC((True, True, True), (1.0, 0.0, 0.0), False),
+        "xmax": SideBC((False, False, False), (0.0, 0.0, 0.0), True),
+        "ymin": symmetry(1),
+        "ymax": far_y if lateral == "farfield" else symmetry(1),
+        "zmin": far_z,
+        "zmax": far_z,
+    }
+
+
+def ramp(t: float, t_ramp: float) -> float:
+    """U(t): ½ − ½ cos(π t / T) for t < T, then 1 (the start of Fig. 2.7, shape of Eq. 2.3)."""
+    if t_ramp <= 0.0 or t >= t_ramp:
+        return 1.0
+    return 0.5 - 0.5 * np.cos(np.pi * t / t_ramp)
+
+
+# ----------------------------------------------------------------------------- kernels
+@njit(cache=True)
+def fill_ghosts(u, kind, val):
+    """Ghost cells of a vector field: Dirichlet ghost = 2 value − interior, else = interior.
+
+    kind/val: (6 sides, ncomp).  Sides are filled in x, y, z order over the full extended
+    range, so edge and corner ghosts get values too (used by tangential derivatives)."""
+    nc = u.shape[0]
+    ni, nj, nk = u.shape[1] - 2, u.shape[2] - 2, u.shape[3] - 2
+    for c in range(nc):
+        for j in range(nj + 2):
+            for k in range(nk + 2):
+                u[c, 0, j, k] = 2 * val[0, c] - u[c, 1, j, k] if kind[0, c] else u[c, 1, j, k]
+                u[c, ni + 1, j, k] = (2 * val[1, c] - u[c, ni, j, k] if kind[1, c]
+                                      else u[c, ni, j, k])
+        for i in range(ni + 2):
+            for k in range(nk + 2):
+                u[c, i, 0, k] = 2 * val[2, c] - u[c, i, 1, k] if kind[2, c] else u[c, i, 1, k]
+                u[c, i, nj + 1, k] = (2 * val[3, c] - u[c, i, nj, k] if kind[3, c]
+                                      else u[c, i, nj, k])
+        for i in range(ni + 2):
+            for j in range(nj + 2):
+                u[c, i, j, 0] = 2 * val[4, c] - u[c, i, j, 1] if kind[4, c] else u[c, i, j, 1]
+                u[c, i, j, nk + 1] = (2 * val[5, c] - u[c, i, j, nk] if kind[5, c]
+                                      else u[c, i, j, nk])
+
+
+@njit(cache=True, parallel=True)
+def gradient_blocked(phi, Si, Sj, Sk, V, blocked, wall_mode, wall_value, out):
+    """Gauss gradient (as operators.gradient_nb) with blocked k-faces: the face value there is
+    the cell's own value (wall_mode 0: zero normal gradient, pressure) or ``wall_value``
+    (wall_mode 1: no-slip velocity)."""
+    ni, nj, nk = phi.shape[0] - 2, phi.shape[1] - 2, phi.shape[2] - 2
+    for ii in prange(ni):
+        i = np.int64(ii)   # parfor index may be unsigned
+        for j in range(nj):
+            for k in range(nk):
+                I, J, K = i + 1, j + 1, k + 1
+                p = phi[I, J, K]
+                fw = 0.5 * (p + phi[I - 1, J, K])
+                fe = 0.5 * (p + phi[I + 1, J, K])
+                fs = 0.5 * (p + phi[I, J - 1, K])
+                fn = 0.5 * (p + phi[I, J + 1, K])
+                fb = 0.5 * (p + phi[I, J, K - 1])
+                ft = 0.5 * (p + phi[I, J, K + 1])
+                if blocked[i, j, k]:
+                    fb = p if wall_mode == 0 else wall_value
+                if blocked[i, j, k + 1]:
+                    ft = p if wall_mode == 0 else wall_value
+                for c in range(3):
+                    out[c, i, j, k] = ((fe * Si[i + 1, j, k, c] - fw * Si[i, j, k, c])
+                                       + (fn * Sj[i, j + 1, k, c] - fs * Sj[i, j, k, c])
+                                       + (ft * Sk[i, j, k + 1, c] - fb * Sk[i, j, k, c])) / V[I, J, K]
+
+
+@njit(cache=True)
+def _face(f, i, j, k, ni, nj, nk, Fi, Fj, Fk, gi, gj, gk, blocked):
+    """Outward flux, orthogonal metric J g^dd, domain side (-1: none) and blocked flag."""
+    if f == 0:
+        return -Fi[i, j, k], gi[i, j, k, 0], 0 if i == 0 else -1, False
+    if f == 1:
+        return Fi[i + 1, j, k], gi[i + 1, j, k, 0], 1 if i == ni - 1 else -1, False
+    if f == 2:
+        return -Fj[i, j, k], gj[i, j, k, 1], 2 if j == 0 else -1, False
+    if f == 3:
+        return Fj[i, j + 1, k], gj[i, j + 1, k, 1], 3 if j == nj - 1 else -1, False
+    if f == 4:
+        return -Fk[i, j, k], gk[i, j, k, 2], 4 if k == 0 else -1, blocked[i, j, k]
+    return Fk[i, j, k + 1], gk[i, j, k + 1, 2], 5 if k == nk - 1 else -1, blocked[i, j, k + 1]
+
+
+@njit(cache=True, parallel=True)
+def assemble_momentum(Fi, Fj, Fk, gi, gj, gk, V, Vold_dt, dt, nu, u, uold, kind, val, blocked,
+                      uwall, src, aP, anb, b):
+    """Implicit-upwind convection + orthogonal diffusion + Euler time term; BCs folded in.
+
+    aP (3, cells) per component (boundary conditions differ by component), anb (6, cells),
+    b (3, cells) = V^n/Δt u^n + src (explicit: cross diffusion, deferred correction)."""
+    ni, nj, nk = aP.shape[1], aP.shape[2], aP.shape[3]
+    for ii in prange(ni):
+        i = np.int64(ii)   # parfor index may be unsigned
+        for j in range(nj):
+            for k in range(nk):
+                I, J, K = i + 1, j + 1, k + 1
+                vdt = V[I, J, K] / dt
+                a = vdt
+                ac0 = 0.0
+                ac1 = 0.0
+                ac2 = 0.0
+                for c in range(3):
+                    b[c, i, j, k] = Vold_dt[i, j, k] * uold[c, i, j, k] + src[c, i, j, k]
+                for f in range(6):
+                    F, g, side, blk = _face(f, i, j, k, ni, nj, nk, Fi, Fj, Fk, gi, gj, gk, blocked)
+                    D = nu * g
+                    if blk:
+                        anb[f, i, j, k] = 0.0
+                        a += 2.0 * D
+                        for c in range(3):
+                            b[c, i, j, k] += 2.0 * D * uwall[c]
+                    elif side >= 0:
+                        anb[f, i, j, k] = 0.0
+                        for c in range(3):
+                            if kind[side, c]:
+                                # face value = boundary value: convection F u_b, diffusion 2D(u_b − u_P)
+                                b[c, i, j, k] += (2.0 * D - F) * val[side, c]
+                                if c == 0:
+                                    ac0 += 2.0 * D
+                                elif c == 1:
+                                    ac1 += 2.0 * D
+                                else:
+                                    ac2 += 2.0 * D
+                            else:
+                                # zero gradient: convection F u_P (outflow implicit, inflow lagged)
+                                if F > 0.0:
+                                    if c == 0:
+                                        ac0 += F
+                                    elif c == 1:
+                                        ac1 += F
+                                    else:
+                                        ac2 += F
+                                else:
+                                    b[c, i, j, k] -= F * u[c, I, J, K]
+                    else:
+                        anb[f, i, j, k] = min(F, 0.0) - D
+                        a += max(F, 0.0) + D
+                aP[0, i, j, k] = a + ac0
+                aP[1, i, j, k] = a + ac1
+                aP[2, i, j, k] = a + ac2
+
+
+@njit(cache=True)
+def _nb_sum(u, c, anb, i, j, k):
+    I, J, K = i + 1, j + 1, k + 1
+    return (anb[0, i, j, k] * u[c, I - 1, J, K] + anb[1, i, j, k] * u[c, I + 1, J, K]
+            + anb[2, i, j, k] * u[c, I, J - 1, K] + anb[3, i, j, k] * u[c, I, J + 1, K]
+            + anb[4, i, j, k] * u[c, I, J, K - 1] + anb[5, i, j, k] * u[c, I, J, K + 1])
+
+
+@njit(cache=True, parallel=True)
+def rb_gauss_seidel(u, aP, anb, b, gradp, V, colour):
+    """One colour of a red–black Gauss–Seidel sweep of a_P u + Σ a_nb u_nb = b − V ∇p."""
+    ni, nj, nk = aP.shape[1], aP.shape[2], aP.shape[3]
+    for ii in prange(ni):
+        i = np.int64(ii)   # parfor index may be unsigned
+        for j in range(nj):
+            k0 = (i + j + colour) % 2
+            for k in range(k0, nk, 2):
+                for c in range(3):
+                    r = b[c, i, j, k] - V[i + 1, j + 1, k + 1] * gradp[c, i, j, k] - _nb_sum(u, c, anb, i, j, k)
+                    u[c, i + 1, j + 1, k + 1] = r / aP[c, i, j, k]
+
+
+@njit(cache=True, parallel=True)
+def momentum_residual(u, aP, anb, b, gradp, V, out):
+    """|b − V∇p − A u| per cell and component, for the residual monitor."""
+    ni, nj, nk = aP.shape[1], aP.shape[2], aP.shape[3]
+    for ii in prange(ni):
+        i = np.int64(ii)   # parfor index may be unsigned
+        for j in range(nj):
+            for k in range(nk):
+                for c in range(3):
+                    out[c, i, j, k] = (b[c, i, j, k] - V[i + 1, j + 1, k + 1] * gradp[c, i, j, k]
+                                       - _nb_sum(u, c, anb, i, j, k)
+                                       - aP[c, i, j, k] * u[c, i + 1, j + 1, k + 1])
+
+
+@njit(cache=True, parallel=True)
+def compute_hbya(u, aP, anb, b, V, hbya, rA):
+    """HbyA = (b − Σ a_nb u_nb − (a_P,c − ā_P) u_c)/ā_P with ā_P the component mean (as
+    OpenFOAM's A()); rA = V/ā_P.  Then u = HbyA − rA ∇p solves the momentum equation."""
+    ni, nj, nk = aP.shape[1], aP.shape[2], aP.shape[3]
+    for ii in prange(ni):
+        i = np.int64(ii)   # parfor index may be unsigned
+        for j in range(nj):
+            for k in range(nk):
+                am = (aP[0, i, j, k] + aP[1, i, j, k] + aP[2, i, j, k]) / 3.0
+                rA[i + 1, j + 1, k + 1] = V[i + 1, j + 1, k + 1] / am
+                for c in range(3):
+                    h = (b[c, i, j, k] - _nb_sum(u, c, anb, i, j, k)
+                         - (aP[c, i, j, k] - am) * u[c, i + 1, j + 1, k + 1])
+                    hbya[c, i + 1, j + 1, k + 1] = h / am
+
+
+@njit(cache=True, parallel=True)
+def pressure_coefficients(rA, gi, gj, gk, blocked, ci, cj, ck):
+    """c_f = rA_f J g^dd on every face (domain-side faces use the interior cell's rA)."""
+    ni, nj, nk = rA.shape[0] - 2, rA.shape[1] - 2, rA.shape[2] - 2
+    for ii in prange(ni + 1):
+        i = np.int64(ii)   # parfor index may be unsigned
+        for j in range(nj + 1):
+            for k in range(nk + 1):
+                if j < nj and k < nk:
+                    ra = (rA[max(i, 1), j + 1, k + 1] + rA[min(i + 1, ni), j + 1, k + 1]) * 0.5
+                    ci[i, j, k] = ra * gi[i, j, k, 0]
+                if i < ni and k < nk:
+                    ra = (rA[i + 1, max(j, 1), k + 1] + rA[i + 1, min(j + 1, nj), k + 1]) * 0.5
+                    cj[i, j, k] = ra * gj[i, j, k, 1]
+                if i < ni and j < nj:
+                    ra = (rA[i + 1, j + 1, max(k, 1)] + rA[i + 1, j + 1, min(k + 1, nk)]) * 0.5
+                    ck[i, j, k] = 0.0 if blocked[i, j, k] else ra * gk[i, j, k, 2]
+
+
+@njit(cache=True, parallel=True)
+def fix_boundary_flux(Fi, Fj, Fk, u, Si, Sj, Sk, kind, blocked):
+    """Boundary faces whose normal velocity is prescribed carry the flux of the boundary value
+    (u on the face = the ghost/interior mean, exact for the Dirichlet ghost); blocked faces
+    carry none.  Zero-gradient normal velocity keeps the interpolated flux."""
+    ni, nj, nk = u.shape[1] - 2, u.shape[2] - 2, u.shape[3] - 2
+    for ii in prange(ni):
+        i = np.int64(ii)   # parfor index may be unsigned
+        for j in range(nj):
+            for k in range(nk + 1):
+                if blocked[i, j, k]:
+                    Fk[i, j, k] = 0.0
+    # (for Dirichlet normal components the linear interpolation with the ghost already gives
+    # the boundary value; nothing else to do — kept as a hook for moving walls)
+
+
+@njit(cache=True, parallel=True)
+def correct_flux(Fi, Fj, Fk, p, ci, cj, ck, pdir, ndir):
+    """φ = φ_HbyA − c_f (p_N − p_P); on domain sides only where p is prescribed (ndir: normal
+    velocity prescribed → the flux is fixed and the pressure gradient there is zero)."""
+    ni, nj, nk = p.shape[0] - 2, p.shape[1] - 2, p.shape[2] - 2
+    for ii in prange(ni + 1):
+        i = np.int64(ii)   # parfor index may be unsigned
+        for j in range(nj + 1):
+            for k in range(nk + 1):
+                if j < nj and k < nk:
+                    ok = (0 < i < ni) or (i == 0 and pdir[0]) or (i == ni and pdir[1])
+                    if ok:
+                        Fi[i, j, k] -= ci[i, j, k] * (p[i + 1, j + 1, k + 1] - p[i, j + 1, k + 1])
+                if i < ni and k < nk:
+                    ok = (0 < j < nj) or (j == 0 and pdir[2]) or (j == nj and pdir[3])
+                    if ok:
+                        Fj[i, j, k] -= cj[i, j, k] * (p[i + 1, j + 1, k + 1] - p[i + 1, j, k + 1])
+                if i < ni and j < nj:
+                    ok = (0 < k < nk) or (k == 0 and pdir[4]) or (k == nk and pdir[5])
+                    if ok:
+                        Fk[i, j, k] -= ck[i, j, k] * (p[i + 1, j + 1, k + 1] - p[i + 1, j + 1, k])
+
+
+@njit(cache=True, parallel=True)
+def correct_velocity(u, hbya, rA, gradp):
+    ni, nj, nk = u.shape[1] - 2, u.shape[2] - 2, u.shape[3] - 2
+    for ii in prange(ni):
+        i = np.int64(ii)   # parfor index may be unsigned
+        for j in range(nj):
+            for k in range(nk):
+                for c in range(3):
+                    u[c, i + 1, j + 1, k + 1] = (hbya[c, i + 1, j + 1, k + 1]
+                                                 - rA[i + 1, j + 1, k + 1] * gradp[c, i, j, k])
+
+
+@njit(cache=True, parallel=True)
+def deferred_correction(Fi, Fj, Fk, u, gradu, C, Cfi, Cfj, Cfk, blocked, out):
+    """−Σ_f F_f (φ_LUD − φ_UD): linear-upwind face value φ_U + ∇φ_U·(x_f − x_U), interior faces
+    only (boundaries and the plate keep first-order values)."""
+    ni, nj, nk = u.shape[1] - 2, u.shape[2] - 2, u.shape[3] - 2
+    for ii in prange(ni):
+        i = np.int64(ii)   # parfor index may be unsigned
+        for j in range(nj):
+            for k in range(nk):
+                for c in range(3):
+                    out[c, i, j, k] = 0.0
+                for f in range(6):
+                    if f == 0:
+                        if i == 0:
+                            continue
+                        F, ia, ja, ka, xf = -Fi[i, j, k], i - 1, j, k, Cfi[i, j, k]
+                    elif f == 1:
+                        if i == ni - 1:
+                            continue
+                        F, ia, ja, ka, xf = Fi[i + 1, j, k], i + 1, j, k, Cfi[i + 1, j, k]
+                    elif f == 2:
+                        if j == 0:
+                            continue
+                        F, ia, ja, ka, xf = -Fj[i, j, k], i, j - 1, k, Cfj[i, j, k]
+                    elif f == 3:
+                        if j == nj - 1:
+                            continue
+                        F, ia, ja, ka, xf = Fj[i, j + 1, k], i, j + 1, k, Cfj[i, j + 1, k]
+                    elif f == 4:
+                        if k == 0 or blocked[i, j, k]:
+                            continue
+                        F, ia, ja, ka, xf = -Fk[i, j, k], i, j, k - 1, Cfk[i, j, k]
+                    else:
+                        if k == nk - 1 or blocked[i, j, k + 1]:
+                            continue
+                        F, ia, ja, ka, xf = Fk[i, j, k + 1], i, j, k + 1, Cfk[i, j, k + 1]
+                    # upwind cell: this one for outflow, the neighbour for inflow
+                    if F >= 0.0:
+                        iu, ju, ku = i, j, k
+                    else:
+                        iu, ju, ku = ia, ja, ka
+                    dx0 = xf[0] - C[iu + 1, ju + 1, ku + 1, 0]
+                    dx1 = xf[1] - C[iu + 1, ju + 1, ku + 1, 1]
+                    dx2 = xf[2] - C[iu + 1, ju + 1, ku + 1, 2]
+                    for c in range(3):
+                        corr = (gradu[c, 0, iu, ju, ku] * dx0 + gradu[c, 1, iu, ju, ku] * dx1
+                                + gradu[c, 2, iu, ju, ku] * dx2)
+                        out[c, i, j, k] -= F * corr
+
+
+@njit(cache=True)
+def zero_blocked(Dk, blocked):
+    ni, nj, nk1 = Dk.shape
+    for i in range(ni):
+        for j in range(nj):
+            for k in range(nk1):
+                if blocked[i, j, k]:
+                    Dk[i, j, k] = 0.0
+
+
+# ----------------------------------------------------------------------------- solver
+@dataclass
+class StepInfo:
+    step: int
+    time: float
+    U: float
+    momentum_residual: float
+    continuity: float
+    pressure_iterations: int
+    friction_x: float = float("nan")
+    pressure_x: float = float("nan")
+
+
+@dataclass
+class Forces:
+    """Forces on the blocked faces (both sides) over ρU²L²: friction X_F, pressure X_P, and
+    per surface strip (one value per plate i-column, summed over j)."""
+
+    friction: np.ndarray           # (3,) total viscous force
+    pressure: np.ndarray           # (3,) total pressure force
+    strip_x: np.ndarray            # x of the strip centres
+    strip_friction_x: np.ndarray   # X_F per strip
+    strip_pressure_x: np.ndarray   # X_P per strip
+
+
+@dataclass
+class Solver:
+    """Incompressible NS solver state and its PISO time step (see the module docstring)."""
+
+    geom: Geometry
+    blocked: np.ndarray
+    bcs: dict
+    re: float = 1.0e4
+    dt: float = 0.01
+    t_ramp: float = 1.0
+    n_correctors: int = 2
+    momentum_sweeps: int = 4
+    p_rtol: float = 1e-3
+    p_final_rtol: float = 1e-6
+    uwall: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    precond_every: int = 50
+    pressure_method: str = "auto"
+    parallel_min_cells: int = 30000
+
+    def __post_init__(self):
+        ni, nj, nk = self.geom.shape
+        ext = (ni + 2, nj + 2, nk + 2)
+        self.nu = 1.0 / self.re
+        self.t = 0.0
+        self.step_count = 0
+        self.u = np.zeros((3,) + ext)
+        self.uold = np.zeros((3, ni, nj, nk))
+        self.p = np.zeros(ext)
+        self.phi = op.face_work(self.geom.shape)          # absolute volume fluxes U·S
+        self.frel = op.face_work(self.geom.shape)         # relative to the grid motion
+        self.sweep = op.face_work(self.geom.shape)        # swept volumes (zero: fixed grid)
+        self.dwork = op.face_work(self.geom.shape)
+        self.cp = op.face_work(self.geom.shape)
+        self.Vold_dt = np.empty((ni, nj, nk))
+        self.aP = np.empty((3, ni, nj, nk))
+        self.anb = np.empty((6, ni, nj, nk))
+        self.b = np.empty((3, ni, nj, nk))
+        self.src = np.zeros((3, ni, nj, nk))
+        self.dc = np.zeros((3, ni, nj, nk))
+        self.res = np.empty((3, ni, nj, nk))
+        self.gradp = np.zeros((3, ni, nj, nk))
+        self.gradu = np.zeros((3, 3, ni, nj, nk))
+        self.cross = np.empty((ni, nj, nk))
+        self.hbya = np.zeros((3,) + ext)
+        self.rA = np.ones(ext)
+        self.div = np.empty((ni, nj, nk))
+        self.pvec = np.zeros(ni * nj * nk)
+        self.kind = np.zeros((6, 3), dtype=np.bool_)
+        self.base_val = np.zeros((6, 3))
+        self.ramped = np.zeros(6, dtype=np.bool_)
+        self.val = np.zeros((6, 3))
+        pd = {}
+        for s, name in enumerate(SIDES):
+            bc = self.bcs[name]
+            self.kind[s] = bc.vel_dirichlet
+            self.base_val[s] = bc.vel_value
+            self.ramped[s] = bc.ramped
+            pd[name] = bc.p_dirichlet
+        self.pkind = np.array([[pd[n]] for n in SIDES], dtype=np.bool_)
+        self.pval = np.zeros((6, 1))
+        self.ndir = np.array([self.kind[s, s // 2] for s in range(6)], dtype=np.bool_)
+        self.pdir = self.pkind[:, 0].copy()
+        self.psolver = PressureSolver(self.geom.shape, pd, method=self.pressure_method)
+        self.history: list[StepInfo] = []
+
+    # -- boundary values at time t
+    def _set_bc_values(self, t):
+        U = ramp(t, self.t_ramp)
+        for s in range(6):
+            self.val[s] = self.base_val[s] * (U if self.ramped[s] else 1.0)
+        return U
+
+    def _ghosts(self):
+        fill_ghosts(self.u, self.kind, self.val)
+
+    def _pghosts(self):
+        fill_ghosts(self.p[None], self.pkind, self.pval)
+
+    def set_uniform(self, U: float):
+        """Initial field u = (U, 0, 0) (at rest if U = 0), consistent fluxes."""
+        self.u[:] = 0.0
+        self.u[0] = U
+        self._set_bc_values(self.t)
+        self._ghosts()
+        op.face_flux_nb(self.u, *self.geom.S, *self.phi)
+        fix_boundary_flux(*self.phi, self.u, *self.geom.S, self.kind, self.blocked)
+
+    # -- one time step
+    def step(self, X_new: np.ndarray | None = None) -> StepInfo:
+        """Advance one Δt, optionally onto new vertex positions ``X_new`` (a moving grid: the
+        faces' swept volumes enter the convective fluxes, Eqs. 2.9–2.11's u − x_τ).  Small grids run the kernels on one thread: a parallel launch costs
+        0.3–4 ms on a busy 2-core machine, more than the whole kernel on a few thousand cells."""
+        import numba
+
+        saved = numba.get_num_threads()
+        numba.set_num_threads(saved if self.geom.V.size >= self.parallel_min_cells else 1)
+        try:
+            return self._step(X_new)
+        finally:
+            numba.set_num_threads(saved)
+
+    def _step(self, X_new) -> StepInfo:
+        dt = self.dt
+        inner = (slice(1, -1),) * 3
+        self.uold[:] = self.u[(slice(None),) + inner]
+        self.Vold_dt[:] = self.geom.V[inner] / dt
+        if X_new is not None:
+            # new metrics (allocates: the moving-grid path rebuilds its geometry each step)
+            old_E = self.geom.E
+            self.geom = Geometry.from_vertices(X_new)
+            for d, s in enumerate(self.geom.swept(old_E)):
+                self.sweep[d][:] = s
+        else:
+            for d in range(3):
+                self.sweep[d][:] = 0.0
+        G = self.geom
+        t_new = self.t + dt
+        U = self._set_bc_values(t_new)
+        self._ghosts()
+        for d in range(3):
+            np.subtract(self.phi[d], self.sweep[d] / dt, out=self.frel[d])
+        # explicit parts: cross diffusion (Eq. 2.17's g^12 ... terms) and deferred correction
+        for c in range(3):
+            gradient_blocked(self.u[c], *G.S, G.V, self.blocked, 1, self.uwall[c], self.gradu[c])
+            op.diffusive_flux_nb(self.u[c], *G.g, *self.dwork, True)
+            zero_blocked(self.dwork[2], self.blocked)
+            op.divergence_nb(*self.dwork, G.V, self.cross)
+            self.src[c] = self.nu * self.cross * G.V[inner]
+        deferred_correction(*self.frel, self.u, self.gradu, G.C, *G.Cf, self.blocked, self.dc)
+        self.src += self.dc
+        assemble_momentum(*self.frel, *G.g, G.V, self.Vold_dt, dt, self.nu, self.u, self.uold,
+                          self.kind, self.val, self.blocked, self.uwall, self.src, self.aP,
+                          self.anb, self.b)
+        # momentum predictor with the old pressure gradient
+        self._pghosts()
+        gradient_blocked(self.p, *G.S, G.V, self.blocked, 0, 0.0, self.gradp)
+        momentum_residual(self.u, self.aP, self.anb, self.b, self.gradp, G.V, self.res)
+        res0 = float(np.abs(self.res).max() / max(np.abs(self.b).max(), 1e-300))
+        for _ in range(self.momentum_sweeps):
+            rb_gauss_seidel(self.u, self.aP, self.anb, self.b, self.gradp, G.V, 0)
+            rb_gauss_seidel(self.u, self.aP, self.anb, self.b, self.gradp, G.V, 1)
+        self._ghosts()
+        # PISO correctors
+        pits = 0
+        for corr in range(self.n_correctors):
+            compute_hbya(self.u, self.aP, self.anb, self.b, G.V, self.hbya, self.rA)
+            fill_ghosts(self.hbya, self.kind, self.val)
+            op.face_flux_nb(self.hbya, *G.S, *self.phi)
+            fix_boundary_flux(*self.phi, self.hbya, *G.S, self.kind, self.blocked)
+            pressure_coefficients(self.rA, *G.g, self.blocked, *self.cp)
+            self._ndir_zero_coefficients()
+            if self.step_count % self.precond_every == 0 and corr == 0:
+                self.psolver.M = None          # periodic, deterministic preconditioner refresh
+            self.psolver.assemble(*self.cp)
+            op.divergence_nb(*self.phi, G.V, self.div)
+            rhs = -(self.div * G.V[inner]).ravel()
+            self.pvec[:] = self.p[inner].ravel()
+            last = corr == self.n_correctors - 1
+            self.psolver.solve(rhs, self.pvec, rtol=self.p_final_rtol if last else self.p_rtol)
+            pits += self.psolver.last_iterations
+            self.p[inner] = self.pvec.reshape(G.shape)
+            self._pghosts()
+            correct_flux(*self.phi, self.p, *self.cp, self.pdir, self.ndir)
+            gradient_blocked(self.p, *G.S, G.V, self.blocked, 0, 0.0, self.gradp)
+            correct_velocity(self.u, self.hbya, self.rA, self.gradp)
+            self._ghosts()
+        op.divergence_nb(*self.phi, G.V, self.div)
+        cont = float(np.abs(self.div * G.V[inner]).sum())
+        self.t = t_new
+        self.step_count += 1
+        if not np.isfinite(res0) or not np.isfinite(self.u).all() or np.abs(self.u).max() > 1e3:
+            raise DivergenceError(
+                f"solution diverged at step {self.step_count} (t = {self.t:.4g}): "
+                "non-finite or unbounded velocity; reduce the time step")
+        f = self.forces() if self.blocked.any() else None
+        info = StepInfo(self.step_count, self.t, U, res0, cont, pits,
+                        float(f.friction[0]) if f else float("nan"),
+                        float(f.pressure[0]) if f else float("nan"))
+        self.history.append(info)
+        return info
+
+    def _ndir_zero_coefficients(self):
+        """Sides with prescribed normal velocity have a fixed flux: no pressure correction."""
+        ci, cj, ck = self.cp
+        if self.ndir[0]:
+            ci[0] = 0.0
+        if self.ndir[1]:
+            ci[-1] = 0.0
+        if self.ndir[2]:
+            cj[:, 0] = 0.0
+        if self.ndir[3]:
+            cj[:, -1] = 0.0
+        if self.ndir[4]:
+            ck[:, :, 0] = 0.0
+        if self.ndir[5]:
+            ck[:, :, -1] = 0.0
+
+    # -- forces over the plate (Eq. 2.20's X_F, X_P), over ρU²L²
+    def forces(self) -> Forces:
+        G = self.geom
+        ii, jj, kk = np.nonzero(self.blocked)
+        S = G.S[2][ii, jj, kk]
+        g = G.g[2][ii, jj, kk, 2]
+        up = self.u[:, ii + 1, jj + 1, kk + 1]       # cell above the face
+        lo = self.u[:, ii + 1, jj + 1, kk]           # cell below
+        w = self.uwall[:, None]
+        # viscous force on the plate = ν · 2 J g^33 (u_cell − u_wall), per side (the same
+        # half-cell wall gradient the momentum equation uses, so forces and fluxes agree)
+        fv = self.nu * 2.0 * g * ((up - w) + (lo - w))
+        pu = self.p[ii + 1, jj + 1, kk + 1]
+        pl = self.p[ii + 1, jj + 1, kk]
+        fp = (pl - pu) * S.T
+        cols = np.unique(ii)
+        sx = np.array([G.Cf[2][c, 0, 0, 0] for c in cols])
+        sfx = np.array([fv[0, ii == c].sum() for c in cols])
+        spx = np.array([fp[0, ii == c].sum() for c in cols])
+        return Forces(fv.sum(1), fp.sum(1), sx, sfx, spx)
+
+    # -- checkpoints (bit-identical resume)
+    def state(self) -> dict:
+        return {"u": self.u, "p": self.p, "phi_i": self.phi[0], "phi_j": self.phi[1],
+                "phi_k": self.phi[2], "t": np.array(self.t), "step": np.array(self.step_count)}
+
+    def load_state(self, st: dict):
+        self.u[:] = st["u"]
+        self.p[:] = st["p"]
+        for d, key in enumerate(("phi_i", "phi_j", "phi_k")):
+            self.phi[d][:] = st[key]
+        self.t = float(st["t"])
+        self.step_count = int(st["step"])
+        self._set_bc_values(self.t)
+        self.psolver.M = None

@@ -1,0 +1,116 @@
+"""Navier–Stokes solver: free stream on a moving grid, lid-driven cavity (Ghia et al. 1982),
+coarse flat plate vs Blasius, divergence detection, bit-identical restart."""
+
+import numpy as np
+import pytest
+
+from cfd.grid import box_grid, flat_plate_grid
+from cfd.metrics import Geometry
+from cfd.solver import DivergenceError, Solver, flat_plate_bcs, symmetry, wall
+
+# Ghia, Ghia & Shin (1982), J. Comput. Phys. 48, Table I: u on the vertical centreline, Re = 100
+GHIA_RE100 = np.array([
+    [0.9766, 0.84123], [0.9688, 0.78871], [0.9609, 0.73722], [0.9531, 0.68717],
+    [0.8516, 0.23151], [0.7344, 0.00332], [0.6172, -0.13641], [0.5000, -0.20581],
+    [0.4531, -0.21090], [0.2813, -0.15662], [0.1719, -0.10150], [0.1016, -0.06434],
+    [0.0703, -0.04775], [0.0625, -0.04192], [0.0547, -0.03717]])
+
+
+def cavity(n=32, re=100.0, dt=0.02):
+    g = box_grid((n, 1, n), (1.0, 0.1, 1.0))         # x–z plane, one cell spanwise
+    G = Geometry.from_vertices(g.X)
+    bcs = dict(xmin=wall(), xmax=wall(), ymin=symmetry(1), ymax=symmetry(1), zmin=wall(),
+               zmax=wall((1.0, 0.0, 0.0)))
+    s = Solver(G, np.zeros((n, 1, n + 1), dtype=bool), bcs, re=re, dt=dt, t_ramp=0.0)
+    s.set_uniform(0.0)
+    return s
+
+
+def test_lid_driven_cavity_matches_ghia_centreline():
+    n = 32
+    s = cavity(n)
+    for _ in range(900):                              # t = 18: steady to < 1e-5
+        info = s.step()
+    assert info.continuity < 1e-8
+    G = s.geom
+    z = G.C[n // 2, 1, 1:-1, 2]
+    u = 0.5 * (s.u[0, n // 2, 1, 1:-1] + s.u[0, n // 2 + 1, 1, 1:-1])   # x = 0.5
+    err = np.abs(np.interp(GHIA_RE100[:, 0], z, u) - GHIA_RE100[:, 1])
+    # second-order scheme on 32^2 cells: Ghia's 129^2 values to about 1 % of the lid speed
+    assert err.max() < 0.01, err
+
+
+def _wavy(X, t):
+    """Interior vertices displaced smoothly in time; the boundary stays put."""
+    Y = X.copy()
+    lo, hi = X.min(axis=(0, 1, 2)), X.max(axis=(0, 1, 2))
+    s = (X - lo) / (hi - lo)
+    bump = np.sin(np.pi * s[..., 0]) * np.sin(np.pi * s[..., 2])
+    Y[..., 0] += 0.05 * np.sin(3.0 * t) * bump
+    Y[..., 2] += 0.04 * np.sin(2.0 * t) * bump * np.cos(np.pi * s[..., 0])
+    return Y
+
+
+def test_free_stream_is_preserved_on_a_grid_moving_in_time():
+    g = box_grid((10, 3, 8), (2.0, 0.5, 1.5))
+    bcs = flat_plate_bcs("symmetry")
+    s = Solver(Geometry.from_vertices(g.X), np.zeros((10, 3, 9), dtype=bool), bcs, re=100.0,
+               dt=0.05, t_ramp=0.0)
+    s.set_uniform(1.0)
+    for n in range(1, 11):
+        info = s.step(_wavy(g.X, n * s.dt))
+    inner = s.u[:, 1:-1, 1:-1, 1:-1]
+    assert np.abs(inner[0] - 1.0).max() < 1e-12
+    assert np.abs(inner[1:]).max() < 1e-12
+    assert np.abs(s.p).max() < 1e-12
+    assert info.continuity < 1e-12
+
+
+def plate(preset="coarse", dt=0.01, **kw):
+    g = flat_plate_grid(preset)
+    s = Solver(Geometry.from_vertices(g.X), g.blocked_k(), flat_plate_bcs("symmetry"), re=1e4,
+               dt=dt, t_ramp=1.0, **kw)
+    s.set_uniform(0.0)
+    return g, s
+
+
+def test_coarse_flat_plate_friction_near_blasius():
+    g, s = plate()
+    span = g.X[0, -1, 0, 1] - g.X[0, 0, 0, 1]
+    for _ in range(400):                              # ramp to U = 1 over t = 1, then to t = 4
+        info = s.step()
+    cf = info.friction_x / span                       # both sides, per unit span, over ρU²L²
+    blasius = 1.328 / np.sqrt(1e4)
+    blasius_te = blasius + 2.661 * 1e4 ** (-7 / 8)
+    assert info.U == 1.0
+    assert abs(cf / blasius_te - 1.0) < 0.08, cf      # coarse grid: a loose bound (measured −4 %)
+    f = s.forces()
+    assert np.abs(f.pressure[0]) < 1e-12              # a flat plate has no pressure drag
+    # local skin friction mid-plate against Blasius 0.664/sqrt(Re x)
+    width = np.diff(g.X[g.plate_i[0]:g.plate_i[1] + 1, 0, 0, 0])
+    cf_local = f.strip_friction_x / span / width
+    m = np.argmin(np.abs(f.strip_x - 0.5))
+    assert cf_local[m] == pytest.approx(0.664 / np.sqrt(1e4 * f.strip_x[m]), rel=0.2)
+
+
+def test_divergence_raises_clear_error():
+    g, s = plate()
+    s.step()
+    s.u[0, 5, 1, 5] = np.nan
+    with pytest.raises(DivergenceError, match="diverged at step 2"):
+        s.step()
+
+
+def test_restart_is_bit_identical():
+    _, a = plate()
+    for _ in range(30):
+        a.step()
+    snap = {k: np.array(v, copy=True) for k, v in a.state().items()}
+    for _ in range(20):
+        a.step()
+    _, b = plate()
+    b.load_state(snap)
+    for _ in range(20):
+        b.step()
+    assert b.step_count == a.step_count
+    assert np.array_equal(a.u, b.u) and np.array_equal(a.p, b.p)
