@@ -229,8 +229,11 @@ class AllStop:
 
 @dataclass(frozen=True, slots=True)
 class SimStep:
-    """SQUID_SIM_STEP (emulator only): hold the model clock and advance ``steps`` steps;
-    ``steps = 0`` releases the clock to real time.  The reply echoes ``request_id``."""
+    """SQUID_SIM_STEP (emulator only): hold the model clock and advance ``steps`` steps
+    (0: hold only); ``RELEASE`` gives the clock back to real time.  The reply echoes
+    ``request_id`` with the steps since reboot."""
+
+    RELEASE = 0xFFFFFFFF
 
     steps: int = 0
     request_id: int = 0

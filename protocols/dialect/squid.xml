@@ -101,10 +101,10 @@
       <field type="int16_t[36]" name="angle" units="cdeg">Same layout as SQUID_RAY_SETPOINTS.</field>
     </message>
     <message id="42107" name="SQUID_SIM_STEP">
-      <description>Emulator only (the real board ignores it): hold the model clock and advance it by `steps` model steps now; the emulator answers with BOARD_STATUS, ATTITUDE, LOCAL_POSITION_NED and then echoes this message with steps = total steps so far. steps = 0 releases the clock back to real time.</description>
+      <description>Emulator only (the real board ignores it): hold the model clock and advance it by `steps` model steps now (0: just hold); the emulator answers with BOARD_STATUS, RAY_ANGLES, ATTITUDE, LOCAL_POSITION_NED and then echoes this message with steps = total steps since reboot. steps = UINT32_MAX gives the clock back to real time.</description>
       <field type="uint8_t" name="target_system">System ID</field>
       <field type="uint8_t" name="target_component">Component ID</field>
-      <field type="uint32_t" name="steps">Model steps to advance (request) or steps so far (reply).</field>
+      <field type="uint32_t" name="steps">Model steps to advance (request) or steps since reboot (reply).</field>
       <field type="uint16_t" name="request_id">Echoed in the reply.</field>
     </message>
   </messages>

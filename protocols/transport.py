@@ -1,0 +1,423 @@
+"""Transports: bytes over a link, nothing about frames or messages.
+
+Client side, every URL goes through pyserial's ``serial_for_url``:
+
+* a device path or COM port with a baud rate (``/dev/ttyUSB0``, ``/dev/pts/5``, ``COM3``),
+* ``socket://HOST:PORT`` -- Model-4's Lantronix XPort raw TCP tunnel (the XPort passes the
+  TCP byte stream to the board's UART unchanged),
+* ``rfc2217://HOST:PORT`` -- a serial port served over Telnet RFC 2217,
+* ``loop://`` -- pyserial's loopback; :class:`LoopPair` joins two of them back to back so
+  an in-process emulator sits on the other end,
+
+and ``sim`` names the in-process simulator, which has no wire (``protocols.vehicle``).
+
+Board side (the emulator): :class:`TcpServerLink` (accepts one controller at a time, like the
+XPort) and :class:`PtyLink` (a pseudo-terminal whose slave path a client opens as a serial
+port).
+
+A dropped TCP link is reopened with exponential backoff (:class:`SerialLink`); every open
+failure becomes an :class:`sim.errors.InputError` with one clear line: malformed URL,
+missing port, refused connection, unreachable host, permission denied, wrong baud rate,
+busy port.
+"""
+
+from __future__ import annotations
+
+import errno
+import os
+import re
+import select
+import socket
+import threading
+import time
+
+from sim.errors import InputError
+
+# What Model-4's board UART and the XPort's serial side run at (XPort: 300-921600 baud).
+BAUD_RATES = (9600, 19200, 38400, 57600, 115200, 230400, 460800, 921600)
+DEFAULT_BAUD = 115200
+CONNECT_TIMEOUT_S = 2.0
+
+
+class Link:
+    """Bytes over a link.  ``read`` waits at most ``timeout`` s and returns b'' on silence."""
+
+    url: str = ""
+
+    def write(self, data: bytes) -> None:
+        raise NotImplementedError
+
+    def read(self, timeout: float) -> bytes:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        pass
+
+    @property
+    def connected(self) -> bool:
+        return True
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+# --- URL checks -----------------------------------------------------------------------------
+_HOSTPORT = re.compile(r"^(?P<host>\[[0-9a-fA-F:]+\]|[A-Za-z0-9_.\-]+):(?P<port>[^/?]+)(?P<rest>[/?].*)?$")
+
+
+def parse_host_port(url: str, allow_zero: bool = False) -> tuple[str, int]:
+    """HOST and PORT of ``socket://HOST:PORT`` or ``rfc2217://HOST:PORT``, checked
+    (PORT 0, "any free port", only for a server)."""
+    scheme, _, rest = url.partition("://")
+    match = _HOSTPORT.match(rest)
+    if not match:
+        raise InputError(f"malformed URL {url!r}: expected {scheme}://HOST:PORT")
+    port_text = match.group("port")
+    if not port_text.isdigit() or not (0 if allow_zero else 1) <= int(port_text) <= 65535:
+        raise InputError(f"malformed URL {url!r}: port must be 1-65535, got {port_text!r}")
+    return match.group("host").strip("[]"), int(port_text)
+
+
+def check_baud(baud: int) -> int:
+    if baud not in BAUD_RATES:
+        raise InputError(f"baud rate {baud} is not one the board runs at "
+                         f"({', '.join(str(b) for b in BAUD_RATES)})")
+    return baud
+
+
+def classify(url: str) -> str:
+    """'sim', 'socket', 'rfc2217', 'loop' or 'serial'; InputError for anything else."""
+    if url == "sim":
+        return "sim"
+    if "://" in url:
+        scheme = url.split("://", 1)[0].lower()
+        if scheme in ("socket", "rfc2217"):
+            parse_host_port(url)
+            return scheme
+        if scheme == "loop":
+            return "loop"
+        raise InputError(f"unsupported URL scheme {scheme!r} in {url!r} (use sim, a device path, "
+                         "COMn, socket://HOST:PORT, rfc2217://HOST:PORT or loop://)")
+    if re.fullmatch(r"COM\d+", url, re.IGNORECASE) or url.startswith("/dev/") or url.startswith("\\\\.\\"):
+        return "serial"
+    raise InputError(f"malformed target {url!r}: not 'sim', a device path (/dev/ttyUSB0), a COM "
+                     "port, socket://HOST:PORT, rfc2217://HOST:PORT or loop://")
+
+
+def _open_error(url: str, exc: Exception) -> InputError:
+    """One clear line for a pyserial/socket open failure."""
+    text = str(exc)
+    code = getattr(exc, "errno", None)
+    for arg in getattr(exc, "args", ()):  # pyserial wraps the OSError in its message
+        if isinstance(arg, int):
+            code = code or arg
+    m = re.search(r"\[Errno (\d+)\]", text)
+    if code is None and m:
+        code = int(m.group(1))
+    if "exclusively lock" in text or code in (errno.EBUSY, errno.EAGAIN):
+        return InputError(f"port {url} is busy: another program has it open")
+    if code == errno.ECONNREFUSED or "refused" in text.lower():
+        return InputError(f"connection refused by {url} (is the emulator or XPort listening?)")
+    if code in (errno.EACCES, errno.EPERM):
+        return InputError(f"permission denied opening {url} (on Linux: join the 'dialout' group)")
+    if code == errno.ENOENT or "could not open port" in text.lower() and "no such" in text.lower():
+        return InputError(f"no such port {url}")
+    if isinstance(exc, socket.timeout) or "timed out" in text.lower() or code in (
+            errno.ETIMEDOUT, errno.EHOSTUNREACH, errno.ENETUNREACH):
+        return InputError(f"cannot reach {url}: no answer within {CONNECT_TIMEOUT_S:g} s")
+    if isinstance(exc, socket.gaierror) or "Name or service not known" in text:
+        return InputError(f"unknown host in {url}")
+    if "baud" in text.lower():
+        return InputError(f"baud rate not supported by {url}: {text}")
+    if "expected a string in the form" in text:
+        return InputError(f"malformed URL {url!r}")
+    return InputError(f"cannot open {url}: {' '.join(text.split())}")
+
+
+# --- client links ---------------------------------------------------------------------------
+class SerialLink(Link):
+    """Any pyserial URL; reopens a dropped ``socket://`` link with exponential backoff."""
+
+    def __init__(self, url: str, baud: int = DEFAULT_BAUD, reconnect: bool = True,
+                 backoff_s: tuple[float, float] = (0.05, 2.0)):
+        self.url = url
+        self.kind = classify(url)
+        if self.kind in ("sim", "loop"):
+            raise InputError(f"{url} has no wire of its own (use protocols.vehicle.connect)")
+        self.baud = check_baud(baud) if self.kind == "serial" else baud
+        self.reconnect = reconnect and self.kind in ("socket", "rfc2217")
+        self._backoff = backoff_s
+        self._delay = backoff_s[0]
+        self._next_try = 0.0
+        self.reconnects = 0
+        self._lock = threading.Lock()
+        self._port = self._open()
+
+    def _open(self):
+        import serial
+
+        if self.kind == "socket":
+            # pyserial's socket:// waits 5 s on a dead host; check reachability with our
+            # own shorter timeout first so the error is quick and clear
+            host, port = parse_host_port(self.url)
+            try:
+                socket.create_connection((host, port), timeout=CONNECT_TIMEOUT_S).close()
+            except OSError as exc:
+                raise _open_error(self.url, exc) from None
+        kwargs = {"baudrate": self.baud, "timeout": 0, "write_timeout": 2.0}
+        if self.kind == "serial" and os.name == "posix":
+            kwargs["exclusive"] = True  # a second opener is told the port is busy
+        try:
+            port = serial.serial_for_url(self.url, **kwargs)
+        except (serial.SerialException, OSError, ValueError) as exc:
+            raise _open_error(self.url, exc) from None
+        if self.kind == "socket":
+            try:  # low latency: a 34-byte fin wave must not wait for Nagle
+                port._socket.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            except (AttributeError, OSError):
+                pass
+        return port
+
+    @property
+    def connected(self) -> bool:
+        return self._port is not None
+
+    def _drop(self) -> None:
+        port, self._port = self._port, None
+        if port is not None:
+            try:
+                port.close()
+            except Exception:  # noqa: BLE001 - closing a dead link; nothing to report
+                pass
+        if not self.reconnect:
+            raise ConnectionError(f"link {self.url} closed")
+        self._next_try = time.monotonic() + self._delay
+
+    def _ensure(self) -> bool:
+        if self._port is not None:
+            return True
+        if not self.reconnect or time.monotonic() < self._next_try:
+            return False
+        try:
+            self._port = self._open()
+        except InputError:
+            self._delay = min(self._delay * 2, self._backoff[1])
+            self._next_try = time.monotonic() + self._delay
+            return False
+        self._delay = self._backoff[0]
+        self.reconnects += 1
+        return True
+
+    def write(self, data: bytes) -> None:
+        import serial
+
+        with self._lock:
+            if not self._ensure():
+                return  # link down: the frame is lost, as it would be on the wire
+            try:
+                self._port.write(data)
+            except (serial.SerialException, OSError):
+                self._drop()
+
+    def read(self, timeout: float) -> bytes:
+        import serial
+
+        port = self._port
+        if port is None:
+            with self._lock:
+                if not self._ensure():
+                    time.sleep(min(timeout, 0.02))
+                    return b""
+            port = self._port
+        try:
+            fd = port.fileno() if hasattr(port, "fileno") else None
+        except Exception:  # noqa: BLE001 - rfc2217 has no fileno
+            fd = None
+        try:
+            if fd is not None:
+                ready, _, _ = select.select([fd], [], [], timeout)
+                if not ready:
+                    return b""
+                data = port.read(max(1, port.in_waiting))
+                if not data and self.kind == "socket":
+                    raise serial.SerialException("connection closed by the peer")
+                return data
+            deadline = time.monotonic() + timeout
+            while True:
+                n = port.in_waiting
+                if n:
+                    return port.read(n)
+                if time.monotonic() >= deadline:
+                    return b""
+                time.sleep(0.001)
+        except (serial.SerialException, OSError, TypeError, AttributeError):
+            with self._lock:
+                if self._port is port:
+                    self._drop()
+            return b""
+
+    def close(self) -> None:
+        self.reconnect = False
+        port, self._port = self._port, None
+        if port is not None:
+            port.close()
+
+
+class _LoopEnd(Link):
+    def __init__(self, rx, tx, url):
+        self._rx, self._tx, self.url = rx, tx, url
+
+    def write(self, data: bytes) -> None:
+        self._tx.write(data)
+
+    def read(self, timeout: float) -> bytes:
+        self._rx.timeout = timeout
+        first = self._rx.read(1)  # blocks up to timeout on pyserial's loop queue
+        if not first:
+            return b""
+        return first + self._rx.read(self._rx.in_waiting)
+
+    def close(self) -> None:
+        pass
+
+
+class LoopPair:
+    """Two pyserial ``loop://`` ports back to back: ``a`` writes what ``b`` reads and back."""
+
+    def __init__(self):
+        import serial
+
+        self._ab = serial.serial_for_url("loop://", timeout=0)
+        self._ba = serial.serial_for_url("loop://", timeout=0)
+        self.a = _LoopEnd(self._ba, self._ab, "loop://")
+        self.b = _LoopEnd(self._ab, self._ba, "loop://")
+
+    def close(self) -> None:
+        self._ab.close()
+        self._ba.close()
+
+
+# --- board-side links -----------------------------------------------------------------------
+class TcpServerLink(Link):
+    """A TCP server for one controller at a time, like the XPort's tunnel."""
+
+    def __init__(self, host: str = "127.0.0.1", port: int = 10001):
+        self._server = socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET)
+        self._server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            self._server.bind((host, port))
+        except OSError as exc:
+            self._server.close()
+            if exc.errno == errno.EADDRINUSE:
+                raise InputError(f"port {port} on {host} is busy: another server listens there") from None
+            if exc.errno in (errno.EACCES, errno.EPERM):
+                raise InputError(f"permission denied listening on {host}:{port}") from None
+            raise InputError(f"cannot listen on {host}:{port}: {exc.strerror}") from None
+        self._server.listen(1)
+        self._server.setblocking(False)
+        self.host, self.port = self._server.getsockname()[:2]
+        self.url = f"socket://{self.host}:{self.port}"
+        self._client: socket.socket | None = None
+        self.connections = 0
+
+    @property
+    def connected(self) -> bool:
+        return self._client is not None
+
+    def _drop(self) -> None:
+        if self._client is not None:
+            self._client.close()
+            self._client = None
+
+    def read(self, timeout: float) -> bytes:
+        sock = self._client or self._server
+        ready, _, _ = select.select([sock], [], [], timeout)
+        if not ready:
+            return b""
+        if sock is self._server:
+            try:
+                client, _ = self._server.accept()
+            except BlockingIOError:
+                return b""
+            client.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            client.setblocking(False)
+            self._client = client
+            self.connections += 1
+            return b""
+        try:
+            data = sock.recv(65536)
+        except (BlockingIOError, InterruptedError):
+            return b""
+        except OSError:
+            data = b""
+        if not data:
+            self._drop()  # the controller went away: wait for the next one
+        return data
+
+    def write(self, data: bytes) -> None:
+        if self._client is None:
+            return
+        try:
+            self._client.sendall(data)
+        except (BlockingIOError, InterruptedError):
+            pass  # the controller is not reading: drop telemetry rather than block the loop
+        except OSError:
+            self._drop()
+
+    def close(self) -> None:
+        self._drop()
+        self._server.close()
+
+
+class PtyLink(Link):
+    """A pseudo-terminal the emulator owns; ``slave_path`` is what a client opens."""
+
+    def __init__(self):
+        import tty
+
+        self._master, self._slave = os.openpty()
+        tty.setraw(self._slave)  # binary frames: no echo, no line editing, no CR/LF mapping
+        os.set_blocking(self._master, False)
+        self.slave_path = os.ttyname(self._slave)
+        self.url = self.slave_path
+
+    def read(self, timeout: float) -> bytes:
+        ready, _, _ = select.select([self._master], [], [], timeout)
+        if not ready:
+            return b""
+        try:
+            return os.read(self._master, 65536)
+        except (BlockingIOError, InterruptedError):
+            return b""
+        except OSError:  # EIO: no process has the slave open (we keep it open; a guard)
+            time.sleep(min(timeout, 0.01))
+            return b""
+
+    def write(self, data: bytes) -> None:
+        try:
+            os.write(self._master, data)
+        except (BlockingIOError, OSError):
+            pass  # nobody reading: the tty buffer is full; telemetry is dropped
+
+    def close(self) -> None:
+        for fd in (self._master, self._slave):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+
+
+def open_link(url: str, baud: int = DEFAULT_BAUD, reconnect: bool = True) -> SerialLink:
+    """The client link for a URL (not ``sim`` or ``loop://``: see :func:`protocols.vehicle.connect`)."""
+    return SerialLink(url, baud, reconnect=reconnect)
+
+
+def listen(url: str) -> TcpServerLink:
+    """The emulator's server for ``socket://HOST:PORT``."""
+    if not url.lower().startswith("socket://"):
+        raise InputError(f"--listen takes socket://HOST:PORT, got {url!r}")
+    host, port = parse_host_port(url, allow_zero=True)
+    return TcpServerLink(host, port)

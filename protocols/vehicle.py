@@ -1,0 +1,440 @@
+"""Vehicle backends with one interface: :class:`SimVehicle` (the model in-process) and
+:class:`BoardVehicle` (the protocol over a link to Model-4's board or the emulator).
+
+Interface (what ``squidctl brake``/``sim run --target`` and teleop need)::
+
+    v = connect("sim" | "loop://" | "socket://127.0.0.1:10001" | "/dev/ttyUSB0", ...)
+    v.reboot()                 # model back to rest at the origin (board: reboot), disarmed
+    v.arm(); v.disarm(); v.all_stop()
+    v.set_command(FinCommand)  # takes effect now; a board client keeps streaming it
+    v.advance(steps)           # lockstep: exactly `steps` model steps of v.dt, returns state
+    v.state, v.time            # 12-state (sim.sixdof.STATE_NAMES), model time (s)
+    v.status()                 # BoardStatus (the sim fills the same fields)
+    v.link_stats()             # loss from sequence numbers, round-trip time, reconnects
+    v.close()                  # also: with connect(...) as v:
+
+A board client sends a HEARTBEAT at ``heartbeat_hz`` (default 20 Hz, >= 10 Hz required) and
+the current command at ``command_hz`` (20 Hz) from a background thread, probes the
+round-trip time with TIMESYNC once a second, and rebuilds the 12-state from ATTITUDE and
+LOCAL_POSITION_NED (:mod:`protocols.frames`).  Commands travel as float32; both backends
+round them the same way, so the same command schedule gives the same state.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from sim.commands import FinCommand
+from sim.errors import InputError
+
+from . import codec
+from . import messages as m
+from .frames import ned_to_sim
+from .transport import DEFAULT_BAUD, Link, LoopPair, classify, open_link
+
+MAX_STEPS_PER_REQUEST = 250  # keeps each lockstep batch well inside the board's 0.5 s watchdog
+
+
+def wire_rounded(command: FinCommand) -> FinCommand:
+    """``command`` as the board decodes it (float32 fields, caudal as the mean of 2 servos)."""
+    msgs = m.messages_from_command(command)
+    wave, caudal = msgs[0], msgs[1]
+    bg = msgs[2].bg_mm / 1000.0 if len(msgs) > 2 else None
+    return wave.to_fin_command(caudal_deg=caudal.mean_deg, bg_m=bg)
+
+
+@dataclass
+class LinkStats:
+    frames_received: int = 0
+    frames_lost: int = 0
+    loss_fraction: float = 0.0
+    rejected: int = 0
+    rtt_s: float | None = None
+    rtt_median_s: float | None = None
+    reconnects: int = 0
+    connected: bool = True
+
+
+class SimVehicle:
+    """The 6-DOF model in-process, behind the vehicle interface (no wire, no failsafe)."""
+
+    kind = "sim"
+
+    def __init__(self, params=None, chart: str = "ch4", dt: float = 0.01):
+        from sim.sixdof import Simulator
+
+        self.sim = Simulator(params, chart, dt)
+        self.dt = self.sim.dt
+        self.armed = False
+        self._bg_m = None
+        self._command = None
+        self._applied = self._flat()
+
+    def _flat(self) -> FinCommand:
+        # the board's flat fin: N = 0, θmax = 0, θc = 0; caudal 0; the BG set-point is kept
+        return FinCommand(m_wave(), m_wave(), 0.0, self._bg_m)
+
+    def reboot(self) -> None:
+        self.sim.reset()
+        self.armed = False
+        self._bg_m = None
+        self._applied = self._flat()
+
+    def arm(self) -> bool:
+        self.armed = True
+        self._applied = self._flat()  # as the board: flat until the next command
+        return True
+
+    def disarm(self) -> None:
+        self.armed = False
+        self._applied = self._flat()
+
+    def all_stop(self) -> None:
+        self.disarm()
+
+    def set_command(self, command: FinCommand) -> None:
+        self._command = wire_rounded(command)
+        if self.armed:  # as the board: a command while disarmed is counted, not applied
+            if self._command.bg_m is not None:
+                self._bg_m = self._command.bg_m
+            # bg_m None = "keep": the moving weight stays where the last set-point put it
+            self._applied = replace(self._command, bg_m=self._bg_m)
+
+    def release_clock(self) -> None:
+        pass
+
+    def ping(self, count: int = 1, timeout: float | None = None) -> list[float]:
+        return [0.0] * count  # no wire
+
+    def advance(self, steps: int) -> np.ndarray:
+        for _ in range(int(steps)):
+            self.sim.step(self._applied)
+        return self.sim.state
+
+    @property
+    def state(self) -> np.ndarray:
+        return self.sim.state
+
+    @property
+    def time(self) -> float:
+        return self.sim.time
+
+    def status(self) -> m.BoardStatus:
+        a = m.fin_wave_from_command(self._applied)
+        return m.BoardStatus(time_boot_ms=int(round(self.sim.time * 1000)), armed=self.armed,
+                             failsafe=m.Failsafe.NONE if self.armed else m.Failsafe.DISARMED,
+                             applied=a, caudal_deg=self._applied.caudal_deg)
+
+    def link_stats(self) -> LinkStats:
+        return LinkStats()
+
+    def close(self) -> None:
+        pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def m_wave():
+    from sim.commands import FinWave
+
+    return FinWave(0.0, 0.0, 0.0, 1.0)
+
+
+class BoardVehicle:
+    """The board client: commands out, status and state in, over any :class:`Link`."""
+
+    kind = "board"
+
+    def __init__(self, link: Link, dt: float = 0.01, signing: codec.Signing | None = None,
+                 heartbeat_hz: float = 20.0, command_hz: float = 20.0, timeout_s: float = 2.0,
+                 on_close=None):
+        if heartbeat_hz < 10.0:
+            raise InputError("the board needs a heartbeat at >= 10 Hz")
+        self.link = link
+        self.dt = dt
+        self.timeout_s = timeout_s
+        self.encoder = codec.Encoder(signing=signing)
+        self.parser = codec.Parser(signing=signing)
+        self.seq = codec.SequenceTracker()
+        self._on_close = on_close
+        self._write_lock = threading.Lock()
+        self._cond = threading.Condition()
+        self._stop = threading.Event()
+        self._command: FinCommand | None = None
+        self._status: m.BoardStatus | None = None
+        self._attitude: m.Attitude | None = None
+        self._position: m.LocalPositionNed | None = None
+        self._state = np.zeros(12)
+        self._state_ms = -1
+        self._acks: dict[int, int] = {}
+        self._steps_done: dict[int, int] = {}
+        self._request_id = 0
+        self._rtts: list[float] = []
+        self._board_heartbeat: m.Heartbeat | None = None
+        self._heartbeat_period = 1.0 / heartbeat_hz
+        self._command_period = 1.0 / command_hz
+        self._reader = threading.Thread(target=self._read_loop, name="board-reader", daemon=True)
+        self._sender = threading.Thread(target=self._send_loop, name="board-sender", daemon=True)
+        self._reader.start()
+        self._sender.start()
+
+    # --- plumbing -------------------------------------------------------------------------
+    def _send(self, *msgs) -> None:
+        with self._write_lock:
+            data = b"".join(self.encoder.encode(x) for x in msgs)
+            self.link.write(data)
+
+    def _read_loop(self) -> None:
+        while not self._stop.is_set():
+            try:
+                data = self.link.read(0.02)
+            except (OSError, ConnectionError):
+                time.sleep(0.02)
+                continue
+            if not data:
+                continue
+            for r in self.parser.feed(data):
+                self.seq.update(r.sysid, r.compid, r.seq)
+                self._handle(r.msg)
+
+    def _handle(self, msg) -> None:
+        with self._cond:
+            if isinstance(msg, m.BoardStatus):
+                self._status = msg
+            elif isinstance(msg, m.Attitude):
+                self._attitude = msg
+                self._update_state()
+            elif isinstance(msg, m.LocalPositionNed):
+                self._position = msg
+                self._update_state()
+            elif isinstance(msg, m.CommandAck):
+                self._acks[msg.command] = msg.result
+            elif isinstance(msg, m.SimStep):
+                self._steps_done[msg.request_id] = msg.steps
+            elif isinstance(msg, m.Timesync):
+                if msg.tc1 != 0:  # an answer to our probe: ts1 is our send time
+                    rtt = (time.monotonic_ns() - msg.ts1) / 1e9
+                    if 0 <= rtt < 10:
+                        self._rtts.append(rtt)
+                        del self._rtts[:-200]
+            elif isinstance(msg, m.Heartbeat):
+                self._board_heartbeat = msg
+            else:
+                return
+            self._cond.notify_all()
+
+    def _update_state(self) -> None:
+        a, p = self._attitude, self._position
+        if a is not None and p is not None and a.time_boot_ms == p.time_boot_ms:
+            self._state = np.array(ned_to_sim(
+                (a.roll, a.pitch, a.yaw, a.rollspeed, a.pitchspeed, a.yawspeed),
+                (p.x, p.y, p.z, p.vx, p.vy, p.vz)))
+            self._state_ms = a.time_boot_ms
+
+    def _send_loop(self) -> None:
+        now = time.monotonic()
+        next_hb = next_cmd = now
+        next_trim = next_ping = now
+        while not self._stop.is_set():
+            now = time.monotonic()
+            try:
+                if now >= next_hb:
+                    self._send(m.Heartbeat())
+                    next_hb = max(next_hb + self._heartbeat_period, now)
+                cmd = self._command
+                if cmd is not None and now >= next_cmd:
+                    msgs = m.messages_from_command(cmd)
+                    if now < next_trim:
+                        msgs = msgs[:2]  # trim once a second is plenty; it is a set-point
+                    else:
+                        next_trim = now + 1.0
+                    self._send(*msgs)
+                    next_cmd = max(next_cmd + self._command_period, now)
+                if now >= next_ping:
+                    self.ping_async()
+                    next_ping = now + 1.0
+            except (OSError, ConnectionError):
+                pass  # the link reconnects on its own; keep the rhythm
+            wake = min(next_hb, next_cmd if cmd is not None else next_hb, next_ping)
+            self._stop.wait(max(0.0, min(wake - time.monotonic(), 0.05)))
+
+    def _wait(self, predicate, timeout: float, what: str):
+        deadline = time.monotonic() + timeout
+        with self._cond:
+            while True:
+                value = predicate()
+                if value is not None and value is not False:
+                    return value
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise InputError(f"no {what} from {self.link.url} within {timeout:g} s "
+                                     "(is the board/emulator running and the baud rate right?)")
+                self._cond.wait(left)
+
+    # --- interface ------------------------------------------------------------------------
+    def _command_long(self, command: int, param1: float, timeout: float | None = None) -> int:
+        with self._cond:
+            self._acks.pop(command, None)
+        if command == codec.MAV_CMD_COMPONENT_ARM_DISARM:
+            msg = m.ArmDisarm(param1 == 1.0)
+        else:
+            spec = codec.specs()[codec.MSG_COMMAND_LONG]
+            values = {"target_system": self.encoder.target_system,
+                      "target_component": self.encoder.target_component,
+                      "command": command, "param1": param1}
+            payload = spec.packer.pack(*codec._flatten(spec, values))
+            with self._write_lock:
+                self.link.write(self.encoder.frame(codec.MSG_COMMAND_LONG, payload))
+            return self._wait(lambda: self._acks.get(command), timeout or self.timeout_s,
+                              f"COMMAND_ACK for command {command}")
+        deadline = time.monotonic() + (timeout or self.timeout_s)
+        while True:  # COMMAND_LONG is retried until acknowledged, as MAVLink's command protocol
+            self._send(msg)
+            try:
+                return self._wait(lambda: self._acks.get(command), min(0.3, max(0.01, deadline - time.monotonic())),
+                                  f"COMMAND_ACK for command {command}")
+            except InputError:
+                if time.monotonic() >= deadline:
+                    raise InputError(f"no COMMAND_ACK from {self.link.url} for arm/disarm within "
+                                     f"{timeout or self.timeout_s:g} s (is the board running?)") from None
+
+    def reboot(self) -> None:
+        from .emulator import MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN
+
+        self._command = None
+        self.advance(0)  # hold the clock first: the emulator keeps a held clock over a reboot
+        self._command_long(MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, 1.0)
+        with self._cond:
+            self._status = None
+        self.advance(0)  # the fresh state at t = 0
+
+    def arm(self) -> bool:
+        return self._command_long(codec.MAV_CMD_COMPONENT_ARM_DISARM, 1.0) == 0
+
+    def disarm(self) -> None:
+        self._command = None
+        self._command_long(codec.MAV_CMD_COMPONENT_ARM_DISARM, 0.0)
+
+    def all_stop(self) -> None:
+        self._command = None
+        self._send(m.AllStop(0))
+
+    def set_command(self, command: FinCommand) -> None:
+        msgs = m.messages_from_command(command)  # raises InputError for an impossible one
+        for x in msgs:
+            if x.problem():
+                raise InputError(x.problem())
+        self._command = command
+        self._send(*msgs)
+
+    def advance(self, steps: int) -> np.ndarray:
+        """Lockstep: the board advances exactly ``steps`` model steps (emulator only)."""
+        steps = int(steps)
+        if steps < 0:
+            raise InputError("cannot advance a negative number of steps")
+        while True:
+            chunk = min(steps, MAX_STEPS_PER_REQUEST)
+            with self._cond:
+                self._request_id = (self._request_id + 1) & 0xFFFF
+                rid = self._request_id
+            self._send(m.SimStep(chunk, rid))
+            total = self._wait(lambda: self._steps_done.pop(rid, None), self.timeout_s + chunk * 0.01,
+                               "SQUID_SIM_STEP reply (lockstep needs the emulator)")
+            steps -= chunk
+            if steps <= 0:
+                break
+        return self._wait_state(int(round(total * self.dt * 1000)) & 0xFFFFFFFF)
+
+    def _wait_state(self, ms: int) -> np.ndarray:
+        return self._wait(lambda: self._state.copy() if self._state_ms == ms else None,
+                          self.timeout_s, "state telemetry")
+
+    def release_clock(self) -> None:
+        """Give the model clock back to the board (real time)."""
+        self._send(m.SimStep(m.SimStep.RELEASE, 0))
+
+    @property
+    def state(self) -> np.ndarray:
+        with self._cond:
+            return self._state.copy()
+
+    @property
+    def time(self) -> float:
+        return max(self._state_ms, 0) / 1000.0
+
+    def status(self, timeout: float | None = None) -> m.BoardStatus:
+        """The latest BOARD_STATUS (waits for the first one)."""
+        return self._wait(lambda: self._status, timeout or self.timeout_s, "SQUID_BOARD_STATUS")
+
+    def wait_status(self, predicate, timeout: float) -> m.BoardStatus:
+        """Wait until a received BOARD_STATUS satisfies ``predicate``."""
+        return self._wait(lambda: self._status if self._status is not None and predicate(self._status) else None,
+                          timeout, "matching SQUID_BOARD_STATUS")
+
+    def ping_async(self) -> None:
+        self._send(m.Timesync(0, time.monotonic_ns()))
+
+    def ping(self, count: int = 1, timeout: float | None = None) -> list[float]:
+        """Round-trip times (s) of ``count`` TIMESYNC probes."""
+        out = []
+        for _ in range(count):
+            with self._cond:
+                n0 = len(self._rtts)
+            self.ping_async()
+            self._wait(lambda: len(self._rtts) > n0 or None, timeout or self.timeout_s, "TIMESYNC answer")
+            with self._cond:
+                out.append(self._rtts[-1])
+        return out
+
+    def link_stats(self) -> LinkStats:
+        with self._cond:
+            rtts = sorted(self._rtts)
+            return LinkStats(self.seq.received, self.seq.lost, self.seq.loss_fraction,
+                             self.parser.stats.rejected, self._rtts[-1] if self._rtts else None,
+                             rtts[len(rtts) // 2] if rtts else None,
+                             getattr(self.link, "reconnects", 0), self.link.connected)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._sender.join(1.0)
+        self._reader.join(1.0)
+        self.link.close()
+        if self._on_close is not None:
+            self._on_close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def connect(target: str, baud: int = DEFAULT_BAUD, signing: codec.Signing | None = None,
+            params=None, chart: str = "ch4", dt: float = 0.01, **kw):
+    """A vehicle for ``target``: 'sim' (in-process model), 'loop://' (an in-process emulator
+    over a pyserial loop:// pair), or any transport URL (a board or an emulator)."""
+    kind = classify(target)
+    if kind == "sim":
+        return SimVehicle(params, chart, dt)
+    if kind == "loop":
+        from .emulator import BoardEmulator
+
+        pair = LoopPair()
+        emulator = BoardEmulator(pair.b, params=params, chart=chart, dt=dt, signing=signing).start()
+
+        def _shutdown():
+            emulator.stop()
+            pair.close()
+
+        vehicle = BoardVehicle(pair.a, dt=dt, signing=signing, on_close=_shutdown, **kw)
+        vehicle.emulator = emulator
+        return vehicle
+    return BoardVehicle(open_link(target, baud), dt=dt, signing=signing, **kw)

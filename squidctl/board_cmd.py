@@ -1,0 +1,233 @@
+"""``squidctl board``: Model-4's servo board -- the emulator and the commands for a person at
+the tank (ping, status, arm, disarm, stop, wave).  The protocol is docs/protocol.md.
+
+Only typer and squidctl._output are imported here; pymavlink, numpy and the model are
+imported inside the commands so that ``squidctl --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from ._output import OutputFormat, fmt, note, print_json, print_table
+
+app = typer.Typer(no_args_is_help=True)
+
+TARGET_HELP = ("Board URL: /dev/ttyUSB0, COM3, socket://HOST:PORT (XPort), rfc2217://HOST:PORT, "
+               "loop:// (in-process emulator) or sim.")
+
+
+def _signing(key: Path | None, accept_unsigned: bool = False):
+    if key is None:
+        return None
+    from protocols.codec import Signing, load_key
+
+    return Signing(load_key(key), accept_unsigned=accept_unsigned)
+
+
+def _connect(target: str, baud: int, key: Path | None):
+    from protocols.vehicle import connect
+
+    return connect(target, baud=baud, signing=_signing(key))
+
+
+def _status_dict(status) -> dict:
+    a = status.applied
+    return {
+        "armed": status.armed, "failsafe": status.failsafe.name.lower(),
+        "fins_flat": status.fins_flat,
+        "applied_wave": {"right": {"freq_hz": a.right_freq_hz, "amplitude_deg": a.right_amplitude_deg,
+                                   "center_deg": a.right_center_deg, "wave_number": a.right_wave_number},
+                         "left": {"freq_hz": a.left_freq_hz, "amplitude_deg": a.left_amplitude_deg,
+                                  "center_deg": a.left_center_deg, "wave_number": a.left_wave_number}},
+        "caudal_deg": status.caudal_deg, "supply_voltage_v": status.supply_voltage_v,
+        "faults": [f.name.lower() for f in type(status.faults) if f in status.faults],
+        "last_command_age_ms": status.last_command_age_ms,
+        "commands_received": status.commands_received,
+        "commands_rejected": status.commands_rejected,
+        "max_ray_angle_deg": status.max_ray_angle_deg, "board_time_ms": status.time_boot_ms,
+    }
+
+
+def _print_status(target: str, status, output: OutputFormat, extra: dict | None = None) -> None:
+    data = {"target": target, **_status_dict(status), **(extra or {})}
+    if output is OutputFormat.json:
+        print_json(data)
+        return
+    a = data["applied_wave"]
+    rows = [["armed", data["armed"]], ["failsafe", data["failsafe"]], ["fins flat", data["fins_flat"]],
+            ["right fin N [Hz] / θmax / θc [deg]",
+             f"{fmt(a['right']['freq_hz'])} / {fmt(a['right']['amplitude_deg'])} / {fmt(a['right']['center_deg'])}"],
+            ["left fin N [Hz] / θmax / θc [deg]",
+             f"{fmt(a['left']['freq_hz'])} / {fmt(a['left']['amplitude_deg'])} / {fmt(a['left']['center_deg'])}"],
+            ["caudal [deg]", data["caudal_deg"]], ["supply [V]", data["supply_voltage_v"]],
+            ["faults", ", ".join(data["faults"]) or "none"],
+            ["last command age [ms]", data["last_command_age_ms"]],
+            ["commands received / rejected", f"{data['commands_received']} / {data['commands_rejected']}"],
+            ["largest ray angle [deg]", data["max_ray_angle_deg"]]]
+    for k, v in (extra or {}).items():
+        rows.append([k, v])
+    print_table(f"Board {target}", ["field", "value"], rows, justify_numbers=False)
+
+
+_TARGET = typer.Option(..., "--target", "-t", help=TARGET_HELP)
+_BAUD = typer.Option(115200, "--baud", help="Serial baud rate (device paths and COM ports).")
+_KEY = typer.Option(None, "--key", help="MAVLink 2 signing key file (32 bytes or 64 hex digits).")
+_FORMAT = typer.Option(OutputFormat.table, "--format", help="table or json.")
+
+
+@app.command()
+def emulate(
+    listen: str = typer.Option(None, "--listen", help="Serve TCP: socket://HOST:PORT (PORT 0: any free port)."),
+    pty: bool = typer.Option(False, "--pty", help="Serve on a pseudo-terminal; prints its /dev/pts path."),
+    physics: bool = typer.Option(True, "--physics/--no-physics", help="Run the 6-DOF model."),
+    duration: float = typer.Option(0.0, "--duration", help="Stop after this many seconds (0: until Ctrl-C)."),
+    key: Path = _KEY,
+    params_file: Path = typer.Option(None, "--params", help="Parameter file (TOML)."),
+    chart: str = typer.Option("ch4", "--chart", help="Fin chart preset or file."),
+    dt: float = typer.Option(0.01, "--dt", help="Model step [s]."),
+    events: bool = typer.Option(False, "--events", help="Log arm/failsafe/fins-flat events as JSON lines on stderr."),
+) -> None:
+    """Run a board emulator: the protocol, wave generator, servo limits, failsafes, the 6-DOF model."""
+    import signal
+    import sys
+
+    from sim.errors import InputError
+
+    if (listen is None) == (not pty):
+        raise InputError("give exactly one of --listen socket://HOST:PORT or --pty")
+    from protocols.emulator import BoardEmulator
+    from protocols.transport import PtyLink, listen as listen_on
+    from sim.params import resolve_params
+
+    import json
+
+    def _log(name, **info):  # time.monotonic() is system-wide: another process can compare
+        sys.stderr.write(json.dumps({"event": name, **info}) + "\n")
+        sys.stderr.flush()
+
+    link = PtyLink() if pty else listen_on(listen)
+    emulator = BoardEmulator(link, params=resolve_params(params_file), chart=chart, dt=dt,
+                             physics=physics, signing=_signing(key, accept_unsigned=False),
+                             on_event=_log if events else None)
+
+    def _stop(signum, frame):  # SIGTERM/SIGINT: leave the loop, close the link
+        emulator._stop.set()
+
+    signal.signal(signal.SIGTERM, _stop)
+    signal.signal(signal.SIGINT, _stop)
+    # the one line a script waits for: where to connect
+    sys.stdout.write((link.slave_path if pty else link.url) + "\n")
+    sys.stdout.flush()
+    try:
+        emulator.serve(duration_s=duration or None)
+    finally:
+        link.close()
+
+
+@app.command()
+def ping(target: str = _TARGET, count: int = typer.Option(10, "--count", "-c", help="Probes."),
+         baud: int = _BAUD, key: Path = _KEY, output: OutputFormat = _FORMAT) -> None:
+    """Round-trip time to the board (TIMESYNC probes) and link loss."""
+    import statistics
+
+    from sim.errors import InputError
+
+    if count < 1:
+        raise InputError("--count must be >= 1")
+    with _connect(target, baud, key) as v:
+        rtts = v.ping(count)
+        stats = v.link_stats()
+    data = {"target": target, "count": count, "rtt_median_ms": statistics.median(rtts) * 1e3,
+            "rtt_min_ms": min(rtts) * 1e3, "rtt_max_ms": max(rtts) * 1e3,
+            "frames_received": stats.frames_received, "frames_lost": stats.frames_lost,
+            "loss_fraction": stats.loss_fraction}
+    if output is OutputFormat.json:
+        print_json(data)
+        return
+    print_table(f"Ping {target}", ["probes", "median [ms]", "min [ms]", "max [ms]", "frames", "lost"],
+                [[count, data["rtt_median_ms"], data["rtt_min_ms"], data["rtt_max_ms"],
+                  stats.frames_received, stats.frames_lost]])
+
+
+@app.command()
+def status(target: str = _TARGET, baud: int = _BAUD, key: Path = _KEY,
+           output: OutputFormat = _FORMAT) -> None:
+    """The board's status: armed, failsafe, applied wave, supply, faults, command age."""
+    with _connect(target, baud, key) as v:
+        _print_status(target, v.status(), output)
+
+
+@app.command()
+def arm(target: str = _TARGET, baud: int = _BAUD, key: Path = _KEY,
+        output: OutputFormat = _FORMAT) -> None:
+    """Arm the board (it goes to failsafe 0.5 s after this controller exits, by design)."""
+    with _connect(target, baud, key) as v:
+        v.arm()
+        st = v.wait_status(lambda s: s.armed, 2.0)
+        _print_status(target, st, output)
+    if output is OutputFormat.table:
+        note("armed; without a controller sending heartbeats the board fails safe in 0.5 s "
+             "(use `squidctl board wave`, which arms and streams)")
+
+
+@app.command()
+def disarm(target: str = _TARGET, baud: int = _BAUD, key: Path = _KEY,
+           output: OutputFormat = _FORMAT) -> None:
+    """Disarm the board: fins flat."""
+    with _connect(target, baud, key) as v:
+        v.disarm()
+        _print_status(target, v.wait_status(lambda s: not s.armed, 2.0), output)
+
+
+@app.command("stop")
+def all_stop(target: str = _TARGET, baud: int = _BAUD, key: Path = _KEY,
+             output: OutputFormat = _FORMAT) -> None:
+    """All stop: fins flat now; the board stays stopped until re-armed."""
+    with _connect(target, baud, key) as v:
+        v.all_stop()
+        _print_status(target, v.wait_status(lambda s: s.failsafe.name == "ALL_STOP", 2.0), output)
+
+
+@app.command()
+def wave(
+    target: str = _TARGET,
+    freq: float = typer.Option(1.0, "--freq", help="Wave frequency N of both fins [Hz] (sign = direction)."),
+    right_freq: float = typer.Option(None, "--right-freq", help="Right fin N [Hz] (default --freq)."),
+    left_freq: float = typer.Option(None, "--left-freq", help="Left fin N [Hz] (default --freq)."),
+    amplitude: float = typer.Option(45.0, "--amplitude", help="Ray amplitude θmax [deg]."),
+    center: float = typer.Option(0.0, "--center", help="Centre of oscillation θc [deg]."),
+    caudal: float = typer.Option(0.0, "--caudal", help="Caudal fin angle [deg]."),
+    duration: float = typer.Option(3.0, "--duration", help="How long to drive the fins [s]."),
+    baud: int = _BAUD, key: Path = _KEY, output: OutputFormat = _FORMAT,
+) -> None:
+    """Arm, drive both fins with a travelling wave for --duration seconds, then disarm."""
+    import time
+
+    from sim.commands import FinCommand
+    from sim.errors import InputError
+    from sim.params import load_preset
+
+    if not 0 < duration <= 3600:
+        raise InputError("--duration must be in (0, 3600] s")
+    params = load_preset()
+    cmd = FinCommand.differential(freq if right_freq is None else right_freq,
+                                  freq if left_freq is None else left_freq, amplitude, center,
+                                  caudal_deg=caudal).check(params.servo_range_deg,
+                                                           params.caudal_range_deg)
+    with _connect(target, baud, key) as v:
+        v.arm()
+        v.set_command(cmd)
+        if v.kind == "sim":
+            v.advance(int(round(duration / v.dt)))
+            st = v.status()
+        else:
+            v.release_clock()
+            time.sleep(duration)
+            st = v.status()
+        state = v.state
+        v.disarm()
+    extra = {"duration_s": duration, "u_m_s": float(state[6]), "r_rad_s": float(state[11])}
+    _print_status(target, st, output, extra)

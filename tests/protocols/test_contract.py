@@ -1,0 +1,218 @@
+"""One contract, every transport: in-process sim, loop:// (in-process emulator over a
+pyserial loop:// pair), TCP on 127.0.0.1 to an emulator in another process, and a pty pair
+to an emulator in another process.  The same command schedule gives the same state.
+
+Plus the failsafe: SIGKILL a client mid-run and the emulator reports failsafe, fins flat.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import select
+import signal
+import subprocess
+import sys
+import textwrap
+import threading
+import time
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from protocols import messages as m
+from protocols.vehicle import connect, wire_rounded
+from sim.commands import FinCommand, FinWave
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+
+def _start_emulator(*args):
+    proc = subprocess.Popen([sys.executable, "-m", "squidctl", "board", "emulate", *args,
+                             "--events", "--duration", "60"],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return proc
+
+
+def _first_line(proc, timeout=30.0) -> str:
+    ready, _, _ = select.select([proc.stdout], [], [], timeout)
+    if not ready:
+        proc.kill()
+        raise RuntimeError("emulator did not start: " + (proc.stderr.read() if proc.poll() else ""))
+    return proc.stdout.readline().strip()
+
+
+class EventLog:
+    """Reads an emulator's --events JSON lines from its stderr (so the pipe never fills)."""
+
+    def __init__(self, stream):
+        self.events: list[dict] = []
+        self._lock = threading.Lock()
+        self._thread = threading.Thread(target=self._run, args=(stream,), daemon=True)
+        self._thread.start()
+
+    def _run(self, stream):
+        for line in stream:
+            if line.startswith("{"):
+                with self._lock:
+                    self.events.append(json.loads(line))
+
+    def after(self, t: float) -> list[dict]:
+        with self._lock:
+            return [e for e in self.events if e["t"] > t]
+
+
+@pytest.fixture(scope="module")
+def emulators():
+    """Both out-of-process emulators, started together so their start-up overlaps."""
+    tcp = _start_emulator("--listen", "socket://127.0.0.1:0")
+    pty = _start_emulator("--pty")
+    try:
+        urls = {"tcp": _first_line(tcp), "pty": _first_line(pty)}
+        logs = {"tcp": EventLog(tcp.stderr), "pty": EventLog(pty.stderr)}
+        yield urls, logs
+    finally:
+        for proc in (tcp, pty):
+            proc.send_signal(signal.SIGTERM)
+        for proc in (tcp, pty):
+            try:
+                proc.wait(5)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait(5)
+
+
+SCHEDULE = [  # (command, steps of 0.01 s): accelerate, turn with caudal + BG, reverse-brake
+    (FinCommand.both(1.0, 45.0), 150),
+    (FinCommand(right=FinWave(1.0, 45.0), left=FinWave(0.5, 30.0, 10.0), caudal_deg=15.0,
+                bg_m=0.002), 100),
+    (FinCommand.both(-1.0, 45.0), 80),
+]
+
+
+def reference_state() -> np.ndarray:
+    from sim.sixdof import Simulator
+
+    sim = Simulator()
+    bg = None
+    for cmd, steps in SCHEDULE:
+        c = wire_rounded(cmd)
+        bg = c.bg_m if c.bg_m is not None else bg  # a BG set-point holds until the next one
+        c = replace(c, bg_m=bg)
+        for _ in range(steps):
+            sim.step(c)
+    return sim.state
+
+
+@pytest.fixture(params=["sim", "loop", "tcp", "pty"])
+def vehicle(request):
+    if request.param in ("tcp", "pty"):
+        urls, _ = request.getfixturevalue("emulators")
+        target = urls[request.param]
+    else:
+        target = {"sim": "sim", "loop": "loop://"}[request.param]
+    v = connect(target)
+    try:
+        v.reboot()
+        yield v
+    finally:
+        try:
+            v.disarm()
+        finally:
+            v.close()
+
+
+class TestVehicleContract:
+    def test_same_schedule_same_state(self, vehicle):
+        assert vehicle.arm()
+        for cmd, steps in SCHEDULE:
+            vehicle.set_command(cmd)
+            state = vehicle.advance(steps)
+        # telemetry is float32: agree to its precision
+        np.testing.assert_allclose(state, reference_state(), rtol=2e-6, atol=2e-6)
+        assert vehicle.time == pytest.approx(sum(s for _, s in SCHEDULE) * 0.01)
+        assert state[0] > 0.2 and abs(state[5]) > 0.01  # it went somewhere and turned
+
+    def test_disarmed_commands_do_nothing(self, vehicle):
+        vehicle.set_command(FinCommand.both(1.0, 45.0))
+        state = vehicle.advance(50)
+        np.testing.assert_allclose(state, np.zeros(12), atol=1e-9)
+        assert not vehicle.status().armed
+
+    def test_status_reports_the_applied_wave(self, vehicle):
+        vehicle.arm()
+        vehicle.set_command(FinCommand.differential(1.25, -0.5, 40.0))
+        vehicle.advance(20)
+        st = vehicle.status()
+        if vehicle.kind == "board":  # the board's status is the one after the step reply
+            st = vehicle.wait_status(lambda s: s.applied.right_freq_hz == 1.25, 2.0)
+        assert st.armed and st.failsafe is m.Failsafe.NONE
+        assert (st.applied.right_freq_hz, st.applied.left_freq_hz) == (1.25, -0.5)
+        assert st.applied.right_amplitude_deg == 40.0
+
+    def test_reboot_returns_to_rest(self, vehicle):
+        vehicle.arm()
+        vehicle.set_command(FinCommand.both(1.0, 45.0))
+        assert vehicle.advance(30)[6] > 0
+        vehicle.reboot()
+        np.testing.assert_allclose(vehicle.state, np.zeros(12), atol=1e-12)
+        assert vehicle.time == 0.0
+
+
+def test_link_quality_is_tracked(emulators):
+    urls, _ = emulators
+    with connect(urls["tcp"]) as v:
+        rtts = v.ping(5)
+        stats = v.link_stats()
+    assert len(rtts) == 5 and all(0 < r < 0.5 for r in rtts)
+    assert stats.frames_received > 0 and stats.frames_lost == 0 and stats.connected
+
+
+CLIENT = textwrap.dedent("""
+    import sys, time
+    from protocols.vehicle import connect
+    from sim.commands import FinCommand
+    v = connect(sys.argv[1])
+    v.reboot()
+    v.release_clock()          # real time, as at the tank
+    v.arm()
+    v.set_command(FinCommand.both(1.0, 45.0))
+    v.wait_status(lambda s: s.max_ray_angle_deg > 20.0, 5.0)
+    print("RUNNING", flush=True)
+    time.sleep(60)
+""")
+
+
+def test_sigkill_client_emulator_fails_safe_and_fins_go_flat(emulators):
+    urls, logs = emulators
+    client = subprocess.Popen([sys.executable, "-c", CLIENT, urls["tcp"]], cwd=ROOT,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert _first_line(client, 30.0) == "RUNNING"
+        time.sleep(0.3)  # mid-run: streaming commands and heartbeats
+        t_kill = time.monotonic()
+        os.kill(client.pid, signal.SIGKILL)
+        client.wait(5)
+        deadline = time.monotonic() + 3.0
+        while time.monotonic() < deadline and not any(
+                e["event"] == "fins_flat" for e in logs["tcp"].after(t_kill)):
+            time.sleep(0.02)
+    finally:
+        if client.poll() is None:
+            client.kill()
+            client.wait(5)
+    events = logs["tcp"].after(t_kill)
+    failsafe = next(e for e in events if e["event"] == "failsafe")
+    flat = next(e for e in events if e["event"] == "fins_flat")
+    t_failsafe, t_flat = failsafe["t"] - t_kill, flat["t"] - t_kill
+    print(f"failsafe {failsafe['failsafe']} after {t_failsafe:.3f} s, fins flat after {t_flat:.3f} s")
+    # the heartbeat (20 Hz) or command watchdog trips 0.5 s after the last frame
+    assert failsafe["failsafe"] in ("heartbeat_timeout", "command_timeout")
+    assert 0.40 <= t_failsafe <= 0.5 + 0.05
+    # rays slew to 0 at the servo rate (600°/s: 45° in 75 ms) once the failsafe is declared
+    assert t_flat - t_failsafe <= 0.1
+    # and the board says so over the protocol to the next controller
+    with connect(urls["tcp"]) as v:
+        st = v.status()
+    assert st.failsafe.name.lower() == failsafe["failsafe"] and st.fins_flat and st.applied.flat

@@ -1,0 +1,166 @@
+"""The board emulator in-process: wave generator, servo limits, failsafe state machine."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from protocols import codec
+from protocols import messages as m
+from protocols.emulator import BoardEmulator
+from protocols.transport import Link
+from sim.kinematics import ray_angles_deg
+from sim.params import load_preset
+
+
+class Sink(Link):
+    """A link that records what the emulator writes and never delivers anything."""
+
+    url = "sink://"
+
+    def __init__(self):
+        self.written = bytearray()
+
+    def write(self, data):
+        self.written += data
+
+    def read(self, timeout):
+        return b""
+
+    def sent(self):
+        return [r.msg for r in codec.Parser().feed(bytes(self.written))]
+
+
+def deliver(emu, now, *msgs, encoder=None):
+    enc = encoder or codec.Encoder()
+    for r in emu.parser.feed(b"".join(enc.encode(x) for x in msgs)):
+        emu.handle(r, now)
+
+
+WAVE = m.FinWaveSet(1.0, 30.0, 5.0, 1.0, -0.5, 20.0, 0.0, 1.0)
+
+
+def armed_emulator(physics=False, **params):
+    p = load_preset().replace(**params) if params else None
+    emu = BoardEmulator(Sink(), params=p, physics=physics)
+    deliver(emu, 0.0, m.Heartbeat(), m.ArmDisarm(True), WAVE)
+    return emu
+
+
+def test_wave_generator_is_the_sim_kinematics():
+    emu = armed_emulator(servo_rate_deg_s=1e9)  # no rate limit: the rays follow the targets
+    for k in range(1, 41):
+        emu.tick()
+        t = k * emu.dt
+        right = ray_angles_deg(t, 1.0, 30.0, 5.0, 1.0)
+        left = ray_angles_deg(t, -0.5, 20.0, 0.0, 1.0)
+        np.testing.assert_allclose(emu.ray_angles_deg()[:17], right, atol=1e-9)
+        np.testing.assert_allclose(emu.ray_angles_deg()[17:34], left, atol=1e-9)
+
+
+def test_servo_rate_limit_and_fault():
+    emu = armed_emulator()
+    deliver(emu, 0.0, m.FinWaveSet(2.0, 60.0, 0.0, 1.0, 2.0, 60.0, 0.0, 1.0))
+    limit = load_preset().servo_rate_deg_s * emu.dt
+    prev = emu.ray_angles_deg()
+    for _ in range(50):
+        emu.tick()
+        now = emu.ray_angles_deg()
+        assert np.abs(now - prev).max() <= limit + 1e-9
+        prev = now
+    assert m.Fault.RATE_LIMITED in emu.status(0.0).faults
+
+
+def test_servo_range_clip():
+    emu = armed_emulator(servo_rate_deg_s=1e9)
+    deliver(emu, 0.0, m.FinWaveSet(1.0, 60.0, 80.0, 1.0, 0.0, 0.0, 0.0, 1.0))
+    for _ in range(30):
+        emu.tick()
+        assert np.abs(emu.ray_angles_deg()[:34]).max() <= load_preset().servo_range_deg + 1e-9
+    assert m.Fault.RANGE_CLIPPED in emu.status(0.0).faults
+
+
+def test_disarmed_board_ignores_commands_and_stays_flat():
+    emu = BoardEmulator(Sink(), physics=False)
+    deliver(emu, 0.0, m.Heartbeat(), WAVE)
+    for _ in range(20):
+        emu.tick()
+    st = emu.status(0.0)
+    assert not st.armed and st.failsafe is m.Failsafe.DISARMED and st.fins_flat
+    assert st.commands_received == 1
+
+
+@pytest.mark.parametrize("feed, expected", [
+    ("commands only", m.Failsafe.HEARTBEAT_TIMEOUT),
+    ("heartbeats only", m.Failsafe.COMMAND_TIMEOUT),
+])
+def test_watchdog_latches_and_recovers_only_after_rearm(feed, expected):
+    emu = armed_emulator()
+    for _ in range(20):
+        emu.tick()
+    assert not emu.status(0.0).fins_flat
+    t = 0.0
+    while t < 0.49:  # keep one of the two alive
+        t += 0.05
+        deliver(emu, t, WAVE if feed == "commands only" else m.Heartbeat())
+        emu.watchdog(t)
+        assert emu.failsafe is m.Failsafe.NONE
+    deliver(emu, 0.55, WAVE if feed == "commands only" else m.Heartbeat())
+    emu.watchdog(0.55)
+    assert emu.failsafe is expected
+    for _ in range(30):  # 0.3 s: the rays slew flat at the servo rate
+        emu.tick()
+    st = emu.status(0.55)
+    assert st.armed and st.failsafe is expected and st.applied.flat and st.fins_flat
+    # a fresh command alone does not move the fins: the failsafe latches ...
+    deliver(emu, 0.6, m.Heartbeat(), WAVE)
+    emu.tick()
+    assert emu.status(0.6).applied.flat
+    # ... re-arming and the next valid command do
+    deliver(emu, 0.65, m.ArmDisarm(True), WAVE)
+    emu.watchdog(0.65)
+    emu.tick()
+    assert emu.status(0.65).failsafe is m.Failsafe.NONE and emu.applied_wave == WAVE
+
+
+def test_all_stop_and_arm_ack():
+    emu = armed_emulator()
+    acks = [x for x in emu.link.sent() if isinstance(x, m.CommandAck)]
+    assert acks == [m.CommandAck(codec.MAV_CMD_COMPONENT_ARM_DISARM, 0)]
+    deliver(emu, 0.1, m.AllStop(0))
+    emu.tick()
+    st = emu.status(0.1)
+    assert st.failsafe is m.Failsafe.ALL_STOP and not st.armed and st.applied.flat
+
+
+def test_signed_board_refuses_unsigned_commands():
+    key = bytes(range(32))
+    emu = BoardEmulator(Sink(), physics=False, signing=codec.Signing(key))
+    deliver(emu, 0.0, m.Heartbeat(), m.ArmDisarm(True))
+    assert not emu.armed and emu.parser.stats.unsigned_rejected == 2
+    signed = codec.Encoder(signing=codec.Signing(key))
+    deliver(emu, 0.0, m.Heartbeat(), m.ArmDisarm(True), encoder=signed)
+    assert emu.armed
+
+
+def test_telemetry_frames_ned_and_state_round_trip():
+    from protocols.frames import ned_to_sim, sim_to_ned
+
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        state = rng.uniform(-1, 1, 12)
+        att, pos = sim_to_ned(state)
+        np.testing.assert_allclose(ned_to_sim(att, pos), state, atol=1e-12)
+    # nose down (θ > 0 in the sim) is negative pitch in MAVLink; a left turn is negative yaw rate;
+    # moving up is negative NED z velocity
+    att, pos = sim_to_ned([0, 0, 0, 0, 0.1, 0, 0, 0, 0.2, 0, 0, 0.3])
+    assert att[1] == -0.1 and att[5] == -0.3 and pos[5] < 0
+
+
+def test_physics_moves_the_model_forward():
+    emu = armed_emulator(physics=True)
+    deliver(emu, 0.0, m.FinWaveSet(1.0, 45.0, 0.0, 1.0, 1.0, 45.0, 0.0, 1.0))
+    for _ in range(100):
+        emu.tick()
+    state = emu.state()
+    assert state[6] > 0.05 and state[0] > 0.0  # u > 0, X > 0 after 1 s at 1 Hz
