@@ -22,6 +22,7 @@ SUBAPPS: list[tuple[str, str, str, str]] = [
     ("params_cmd", "app", "params", "Vehicle parameter sets: show, export."),
     ("fin_cmd", "app", "fin", "Fin-ray kinematics (Eqs 3.1, 3.2, 4.20)."),
     ("brake_cmd", "app", "brake", "Braking tests of Chapter 3 (translational, rotational)."),
+    ("teleop_cmd", "app", "teleop", "Real-time operator mode in the terminal (§4.4.5)."),
     ("sim_cmd", "app", "sim", "6-DOF maneuvering simulator (Chapter 4)."),
     ("chart_cmd", "app", "chart", "Fin open charts (Kx–J): show, fit."),
     ("board_cmd", "app", "board", "Model-4 servo board: emulator, ping, status, arm, wave."),

@@ -1,0 +1,179 @@
+"""Operator controls: key presses -> FinCommand, as on the thesis's real-time simulator (§4.4.5).
+
+The operator changes each fin's frequency, amplitude and centre of oscillation and the caudal
+angle during the run, brakes, turns and changes depth; the same controls drive the board.
+
+Terminals send no key-release events.  So:
+
+* most controls are *latching steps*: each press moves a set-point one step (surge frequency,
+  turn differential, centre of oscillation, caudal angle, amplitude, BG);
+* *turn in place* is a *held* control: it stays on while its key keeps repeating and ends
+  ``hold_timeout_s`` after the last repeat.  The timeout is longer than a terminal's
+  auto-repeat delay (typically 0.25-0.6 s) so a held key never flickers between on and off —
+  the vehicle must not shake between a value and zero.
+
+Braking (SPACE) follows Chapter 3: the waves are reversed at the current frequencies and,
+as soon as the velocity they were opposing reaches zero, the fins go flat (N = 0) and the
+set-points return to zero.  The class is pure logic: it never reads a clock or a terminal;
+callers pass the time and the vehicle state in.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from .commands import FinCommand, FinWave
+
+# Key names the front ends deliver (single characters, or these words for special keys).
+KEYS_HELP: tuple[tuple[str, str], ...] = (
+    ("w / s", "surge: both fins ±0.25 Hz"),
+    ("a / d", "turn left / right: differential ±0.25 Hz"),
+    ("z / c", "turn in place left / right (hold)"),
+    ("r / f", "rise / dive: centre of oscillation ∓5°"),
+    ("t / g", "caudal fin ±5°"),
+    ("[ / ]", "amplitude ∓5°"),
+    ("b / n", "BG ∓0.5 mm"),
+    ("SPACE", "brake (reverse wave, flat at rest)"),
+    ("x", "all stop (flat fins)"),
+    ("m", "arm / disarm"),
+    ("q", "quit"),
+)
+
+ALIASES = {"up": "w", "down": "s", "left": "a", "right": "d", " ": "space"}
+
+
+@dataclass
+class ControlSettings:
+    freq_step_hz: float = 0.25
+    max_freq_hz: float = 2.0
+    center_step_deg: float = 5.0
+    caudal_step_deg: float = 5.0
+    amplitude_step_deg: float = 5.0
+    bg_step_m: float = 0.0005
+    spin_freq_hz: float = 1.0
+    hold_timeout_s: float = 0.6
+    servo_range_deg: float = 90.0
+    caudal_range_deg: float = 45.0
+    bg_range_m: tuple[float, float] = (0.0002, 0.003)  # Table 2.1
+
+
+class OperatorControls:
+    """The operator's set-points and the FinCommand they make.  Call :meth:`press` for each
+    key, :meth:`update` once per physics step with the vehicle's body velocities."""
+
+    def __init__(self, settings: ControlSettings | None = None, amplitude_deg: float = 45.0,
+                 bg_m: float = 0.003, armed: bool = True):
+        self.settings = settings or ControlSettings()
+        self.surge_hz = 0.0
+        self.turn_hz = 0.0  # > 0: right fin faster, turns left (r > 0)
+        self.center_deg = 0.0
+        self.caudal_deg = 0.0
+        self.amplitude_deg = amplitude_deg
+        self.bg_m = bg_m
+        self.armed = armed
+        self.spin = 0  # +1 turn in place left, -1 right, 0 none
+        self._spin_until = -math.inf
+        self.braking = False
+        self._brake_wave: tuple[float, float] = (0.0, 0.0)
+        self._brake_sign: tuple[float, float] = (0.0, 0.0)
+        self.quit = False
+        self.last_key = ""
+
+    # --- input ---------------------------------------------------------------------------
+    def press(self, key: str, now_s: float, surge_speed: float = 0.0,
+              yaw_rate: float = 0.0) -> None:
+        s = self.settings
+        key = ALIASES.get(key, key)
+        self.last_key = key
+        if key == "q":
+            self.quit = True
+        elif key == "m":
+            self.armed = not self.armed
+            if not self.armed:
+                self._clear_motion()
+        elif key == "x":
+            self._clear_motion()
+        elif key == "space":
+            self._start_brake(surge_speed, yaw_rate)
+        elif key in ("w", "s"):
+            self.braking = False
+            step = s.freq_step_hz if key == "w" else -s.freq_step_hz
+            self.surge_hz = _clamp(round(self.surge_hz + step, 9), -s.max_freq_hz, s.max_freq_hz)
+        elif key in ("a", "d"):
+            self.braking = False
+            step = s.freq_step_hz if key == "a" else -s.freq_step_hz
+            self.turn_hz = _clamp(round(self.turn_hz + step, 9), -s.max_freq_hz, s.max_freq_hz)
+        elif key in ("z", "c"):
+            self.braking = False
+            self.spin = 1 if key == "z" else -1
+            self._spin_until = now_s + s.hold_timeout_s
+        elif key in ("r", "f"):
+            step = -s.center_step_deg if key == "r" else s.center_step_deg
+            limit = s.servo_range_deg - self.amplitude_deg
+            self.center_deg = _clamp(self.center_deg + step, -limit, limit)
+        elif key in ("t", "g"):
+            step = s.caudal_step_deg if key == "t" else -s.caudal_step_deg
+            self.caudal_deg = _clamp(self.caudal_deg + step, -s.caudal_range_deg, s.caudal_range_deg)
+        elif key in ("[", "]"):
+            step = -s.amplitude_step_deg if key == "[" else s.amplitude_step_deg
+            limit = min(s.servo_range_deg - abs(self.center_deg), 85.0)
+            self.amplitude_deg = _clamp(self.amplitude_deg + step, 0.0, limit)
+        elif key in ("b", "n"):
+            step = -s.bg_step_m if key == "b" else s.bg_step_m
+            self.bg_m = _clamp(round(self.bg_m + step, 9), *s.bg_range_m)
+
+    def _clear_motion(self) -> None:
+        self.surge_hz = self.turn_hz = 0.0
+        self.spin = 0
+        self._spin_until = -math.inf
+        self.braking = False
+
+    def _start_brake(self, surge_speed: float, yaw_rate: float) -> None:
+        right, left = self._wave_freqs(now_s=None)
+        if right == 0.0 and left == 0.0:
+            self._clear_motion()
+            return
+        # Reverse what each fin is doing; stop when the motion it opposed has died out.
+        self._brake_wave = (-right, -left)
+        spinning = right * left < 0
+        self._brake_sign = (math.copysign(1.0, yaw_rate) if spinning and yaw_rate else 0.0,
+                            math.copysign(1.0, surge_speed) if not spinning and surge_speed else 0.0)
+        self.braking = True
+        self.surge_hz = self.turn_hz = 0.0
+        self.spin = 0
+
+    # --- per physics step ---------------------------------------------------------------
+    def update(self, now_s: float, surge_speed: float, yaw_rate: float) -> None:
+        if self.spin and now_s > self._spin_until:
+            self.spin = 0
+        if self.braking:
+            yaw_sign, surge_sign = self._brake_sign
+            done_yaw = yaw_sign == 0.0 or yaw_rate * yaw_sign <= 0.0
+            done_surge = surge_sign == 0.0 or surge_speed * surge_sign <= 0.0
+            if done_yaw and done_surge:
+                self.braking = False  # at rest: flat fins (N = 0), as in Chapter 3
+
+    def _wave_freqs(self, now_s: float | None) -> tuple[float, float]:
+        s = self.settings
+        if self.braking:
+            return self._brake_wave
+        if self.spin:
+            return (self.spin * s.spin_freq_hz, -self.spin * s.spin_freq_hz)
+        right = _clamp(self.surge_hz + self.turn_hz / 2, -s.max_freq_hz, s.max_freq_hz)
+        left = _clamp(self.surge_hz - self.turn_hz / 2, -s.max_freq_hz, s.max_freq_hz)
+        return right, left
+
+    def command(self) -> FinCommand:
+        """What the fins should do now; disarmed means flat fins."""
+        right, left = self._wave_freqs(None) if self.armed else (0.0, 0.0)
+        return FinCommand(
+            right=FinWave(right, self.amplitude_deg, self.center_deg),
+            left=FinWave(left, self.amplitude_deg, self.center_deg),
+            caudal_deg=self.caudal_deg,
+            bg_m=self.bg_m,
+        )
+
+
+def _clamp(value: float, lo: float, hi: float) -> float:
+    return min(max(value, lo), hi)

@@ -1,0 +1,148 @@
+"""The live terminal front end of ``squidctl teleop``.
+
+Physics runs in its own thread at a fixed rate locked to the wall clock (``sim.realtime.
+Pacer``); the screen is redrawn at about 20 Hz from the main thread, which also reads keys,
+so a slow terminal never slows the physics.  Ctrl-C, q, SIGTERM and SIGHUP all end the run
+the same way: the vehicle is told to stop (flat fins, disarmed), the recorder is flushed, and
+the terminal is put back as it was.
+"""
+
+from __future__ import annotations
+
+import os
+import select
+import signal
+import sys
+import termios
+import threading
+import time
+import tty
+from collections import deque
+
+import numpy as np
+
+_ESCAPES = {"\x1b[A": "up", "\x1b[B": "down", "\x1b[C": "right", "\x1b[D": "left"}
+
+
+def decode_keys(data: str) -> list[str]:
+    """Split terminal input into key names (arrow escape sequences included)."""
+    keys: list[str] = []
+    i = 0
+    while i < len(data):
+        if data[i] == "\x1b" and data[i:i + 3] in _ESCAPES:
+            keys.append(_ESCAPES[data[i:i + 3]])
+            i += 3
+            continue
+        ch = data[i]
+        keys.append("space" if ch == " " else ch)
+        i += 1
+    return keys
+
+
+def run_live(rate: float, params_file, chart, record) -> dict:
+    from rich.console import Console
+    from rich.live import Live
+
+    from sim.controls import KEYS_HELP
+    from sim.realtime import OperatorSession, Pacer, Recorder
+
+    from ._teleop_view import render
+    from .teleop_cmd import _controls, _summary, _vehicle
+
+    vehicle = _vehicle(rate, params_file, chart)
+    _warm_up(vehicle)
+    recorder = Recorder(record) if record else None
+    session = OperatorSession(vehicle, _controls(vehicle), recorder)
+    pacer = Pacer(rate)
+    stop = threading.Event()
+    pending: deque[str] = deque()
+    lock = threading.Lock()
+    track = np.zeros((1 << 16, 2))
+    track_len = [0]
+
+    def physics() -> None:
+        pacer.start()
+        decimate = max(1, int(rate // 10))  # the track keeps 10 points a second
+        while not stop.is_set() and not session.controls.quit:
+            pacer.wait()
+            with lock:
+                while pending:
+                    session.press(pending.popleft(), vehicle.time)
+                state = session.step()
+                if pacer.ticks % decimate == 0:
+                    n = track_len[0] % len(track)
+                    track[n] = state[0], state[1]
+                    track_len[0] += 1
+
+    def on_signal(signum, frame):  # SIGTERM, SIGHUP: the same orderly stop as q
+        stop.set()
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGTERM, signal.SIGHUP)}
+    fd = sys.stdin.fileno()
+    saved = termios.tcgetattr(fd)
+    worker = threading.Thread(target=physics, name="squidctl-physics", daemon=True)
+    console = Console()
+    started = time.perf_counter()
+    try:
+        tty.setcbreak(fd)  # keys arrive one by one; ISIG stays on so Ctrl-C is SIGINT
+        worker.start()
+        with Live(console=console, screen=True, auto_refresh=False, transient=True) as live:
+            next_frame = 0.0
+            while not stop.is_set() and not session.controls.quit and worker.is_alive():
+                ready, _, _ = select.select([fd], [], [], 0.01)
+                if ready:
+                    data = os.read(fd, 64).decode(errors="ignore")
+                    with lock:
+                        pending.extend(decode_keys(data))
+                now = time.perf_counter()
+                if now >= next_frame:
+                    next_frame = now + 0.05
+                    live.update(_screen(render, session, pacer, track, track_len, lock,
+                                        KEYS_HELP), refresh=True)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        stop.set()
+        worker.join(timeout=2.0)
+        with lock:
+            # Leave the vehicle safe: disarmed, flat fins.
+            session.controls.armed = False
+            session.step()
+        if recorder is not None:
+            recorder.close()
+        termios.tcsetattr(fd, termios.TCSADRAIN, saved)
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+    return _summary(session, time.perf_counter() - started, pacer, record)
+
+
+def _warm_up(vehicle) -> None:
+    """Load the compiled model before the clock starts, so the first paced steps are not late."""
+    from sim.commands import FinCommand
+
+    vehicle.step(FinCommand.both(1.0))
+    vehicle.reset()
+
+
+def _screen(render, session, pacer, track, track_len, lock, keys_help):
+    with lock:
+        state = session.state.copy()
+        cmd = session.command
+        controls = session.controls
+        n = min(track_len[0], len(track))
+        xy = track[:n].copy()
+    names = ("X", "Y", "Z", "phi", "theta", "psi", "u", "v", "w", "p", "q", "r")
+    snap = dict(zip(names, (float(v) for v in state), strict=True))
+    mode = ("BRAKING" if controls.braking else "turn in place" if controls.spin
+            else "cruise" if (cmd.right.freq_hz or cmd.left.freq_hz) else "flat fins")
+    snap.update(
+        time=session.vehicle.time, rtf=pacer.realtime_factor(),
+        late_p99_ms=1e3 * pacer.lateness_percentile(99),
+        right=f"{cmd.right.freq_hz:+.2f} Hz / {cmd.right.amplitude_deg:.0f}° / {cmd.right.center_deg:+.0f}°",
+        left=f"{cmd.left.freq_hz:+.2f} Hz / {cmd.left.amplitude_deg:.0f}° / {cmd.left.center_deg:+.0f}°",
+        caudal_deg=cmd.caudal_deg, bg_m=cmd.bg_m or 0.0, armed=controls.armed, mode=mode,
+        link="in-process simulator",
+    )
+    if n == 0:
+        xy = np.array([[state[0], state[1]]])
+    return render(snap, xy[:, 0], xy[:, 1], keys_help)

@@ -1,0 +1,95 @@
+"""The teleop screen: a braille top-view track, a depth gauge and the telemetry (rich).
+
+Only rendering lives here; the controls, pacing and recording are ``sim.controls`` and
+``sim.realtime``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+# Braille cells are 2 dots wide and 4 high; bit of each dot in the U+2800 block.
+_DOT_BITS = ((0x01, 0x08), (0x02, 0x10), (0x04, 0x20), (0x40, 0x80))
+
+
+def braille_track(xs: np.ndarray, ys: np.ndarray, width: int, height: int,
+                  marker: tuple[float, float] | None = None) -> tuple[list[str], float]:
+    """Rows of braille characters drawing the points (x right, y up), auto-scaled with
+    equal axes; returns the rows and the metres per character column."""
+    cells = np.zeros((height, width), dtype=np.int32)
+    if len(xs) == 0:
+        return ["\u2800" * width] * height, 0.0
+    x_lo, x_hi = float(np.min(xs)), float(np.max(xs))
+    y_lo, y_hi = float(np.min(ys)), float(np.max(ys))
+    span = max(x_hi - x_lo, (y_hi - y_lo) * width * 2 / (height * 4) * 0.5, 0.5)
+    # equal scale: dots are ~ square when a character is twice as high as wide
+    scale = (width * 2 - 1) / span
+    y_span_dots = (y_hi - y_lo) * scale
+    if y_span_dots > height * 4 - 1:
+        scale = (height * 4 - 1) / max(y_hi - y_lo, 1e-9)
+    cx = (x_lo + x_hi) / 2
+    cy = (y_lo + y_hi) / 2
+    dx = np.clip(np.round((xs - cx) * scale + width - 0.5).astype(int), 0, width * 2 - 1)
+    dy = np.clip(np.round((cy - ys) * scale + height * 2 - 0.5).astype(int), 0, height * 4 - 1)
+    for col, row in zip(dx, dy, strict=True):
+        cells[row // 4, col // 2] |= _DOT_BITS[row % 4][col % 2]
+    rows = ["".join(chr(0x2800 + v) for v in line) for line in cells]
+    if marker is not None:
+        mx = int(np.clip(round((marker[0] - cx) * scale + width - 0.5), 0, width * 2 - 1)) // 2
+        my = int(np.clip(round((cy - marker[1]) * scale + height * 2 - 0.5), 0, height * 4 - 1)) // 4
+        rows[my] = rows[my][:mx] + "●" + rows[my][mx + 1:]
+    return rows, 2.0 / scale
+
+
+def depth_gauge(depth_m: float, height: int, full_scale_m: float) -> list[str]:
+    """A vertical bar: 0 m at the top, ``full_scale_m`` at the bottom."""
+    level = min(max(depth_m / full_scale_m, 0.0), 1.0) if full_scale_m > 0 else 0.0
+    filled = int(round(level * height))
+    return ["█" if i < filled else "│" for i in range(height)]
+
+
+def render(snapshot: dict, track_x: np.ndarray, track_y: np.ndarray, keys_help) -> object:
+    """The whole screen as a rich renderable."""
+    from rich.console import Group
+    from rich.panel import Panel
+    from rich.table import Table
+    from rich.text import Text
+
+    rows, metres_per_col = braille_track(track_x, track_y, 56, 16,
+                                         marker=(snapshot["X"], snapshot["Y"]))
+    track = Panel(Text("\n".join(rows)), title="top view (X →, Y ↑)",
+                  subtitle=f"{metres_per_col * 10:.2g} m / 10 cols", width=60)
+    depth = -snapshot["Z"]
+    full = max(1.0, math.ceil(max(depth, 0.0) * 1.25))
+    gauge = Panel(Text("\n".join(depth_gauge(depth, 16, full))), title="depth",
+                  subtitle=f"{full:g} m", width=9)
+    t = Table.grid(padding=(0, 1))
+    t.add_column(justify="left", style="bold")
+    t.add_column(justify="right")
+    rtf = snapshot["rtf"]
+    rtf_text = f"{rtf:.2f}" + ("  BEHIND REAL TIME" if rtf < 0.99 else "")
+    for label, value in (
+        ("time", f"{snapshot['time']:.1f} s"),
+        ("real-time factor", rtf_text),
+        ("step lateness p99", f"{snapshot['late_p99_ms']:.2f} ms"),
+        ("speed u", f"{snapshot['u']:+.3f} m/s"),
+        ("depth", f"{depth:+.3f} m"),
+        ("heading ψ", f"{math.degrees(snapshot['psi']) % 360:6.1f}°"),
+        ("roll φ / pitch θ", f"{math.degrees(snapshot['phi']):+.1f}° / {math.degrees(snapshot['theta']):+.1f}°"),
+        ("yaw rate r", f"{math.degrees(snapshot['r']):+.1f}°/s"),
+        ("right fin N/θmax/θc", snapshot["right"]),
+        ("left fin N/θmax/θc", snapshot["left"]),
+        ("caudal", f"{snapshot['caudal_deg']:+.0f}°"),
+        ("BG", f"{snapshot['bg_m'] * 1000:.1f} mm"),
+        ("armed", "ARMED" if snapshot["armed"] else "disarmed"),
+        ("mode", snapshot["mode"]),
+        ("link", snapshot["link"]),
+    ):
+        t.add_row(label, value)
+    telemetry = Panel(t, title="Model-4", width=44)
+    top = Table.grid()
+    top.add_row(track, gauge, telemetry)
+    help_line = Text("  ".join(f"{k} {v}" for k, v in keys_help), style="dim")
+    return Group(top, help_line)

@@ -1,0 +1,126 @@
+"""Operator controls and the real-time loop: behaviour an operator relies on."""
+
+import numpy as np
+import pytest
+
+from sim.controls import OperatorControls
+from sim.errors import InputError
+from sim.realtime import (
+    OperatorSession,
+    Pacer,
+    Recorder,
+    parse_key_script,
+    read_log,
+    replay,
+    run_scripted,
+)
+from sim.sixdof import Simulator
+
+
+def test_latching_surge_and_turn_steps():
+    c = OperatorControls()
+    for _ in range(4):
+        c.press("w", 0.0)
+    c.press("a", 0.0)
+    cmd = c.command()
+    assert cmd.right.freq_hz == pytest.approx(1.125) and cmd.left.freq_hz == pytest.approx(0.875)
+    for _ in range(20):
+        c.press("w", 0.0)
+    assert c.command().right.freq_hz == 2.0  # clamped at the limit
+
+
+def test_held_turn_in_place_never_flickers_between_repeats():
+    c = OperatorControls()
+    t = 0.0
+    c.press("z", t)
+    # A terminal's auto-repeat: first repeat after 0.5 s, then every 33 ms.
+    repeats = [0.5 + 0.033 * k for k in range(30)]
+    states = []
+    for step in range(int(2.5 / 0.01)):
+        t = step * 0.01
+        while repeats and repeats[0] <= t:
+            c.press("z", repeats.pop(0))
+        c.update(t, 0.0, 0.0)
+        states.append(c.command().right.freq_hz)
+    held_until = 0.5 + 0.033 * 29 + c.settings.hold_timeout_s
+    on = [f for step, f in enumerate(states) if step * 0.01 <= held_until - 0.02]
+    assert set(on) == {1.0}  # on the whole time the key is held, no zero in between
+    assert states[-1] == 0.0  # and off after the timeout once released
+    assert c.command().left.freq_hz == 0.0
+
+
+def test_brake_reverses_then_goes_flat_at_rest():
+    c = OperatorControls()
+    for _ in range(4):
+        c.press("w", 0.0)
+    c.press("space", 1.0, surge_speed=0.2)
+    assert c.braking and c.command().right.freq_hz == -1.0
+    c.update(1.1, 0.05, 0.0)
+    assert c.braking
+    c.update(1.2, -0.001, 0.0)
+    assert not c.braking and c.command().right.freq_hz == 0.0 and c.command().left.freq_hz == 0.0
+
+
+def test_disarm_and_all_stop_give_flat_fins():
+    c = OperatorControls()
+    c.press("w", 0.0)
+    c.press("m", 0.0)
+    assert not c.armed and c.command().right.freq_hz == 0.0
+    c.press("m", 0.0)
+    c.press("w", 0.0)
+    c.press("x", 0.0)
+    assert c.command().right.freq_hz == 0.0
+
+
+def test_depth_amplitude_and_limits():
+    c = OperatorControls()
+    c.press("f", 0.0)
+    assert c.command().right.center_deg == 5.0  # dive: centre of oscillation up (§4.3.2)
+    for _ in range(40):
+        c.press("f", 0.0)
+    assert c.center_deg + c.amplitude_deg <= c.settings.servo_range_deg
+
+
+def test_pacer_schedule_with_a_fake_clock():
+    now = [0.0]
+    pacer = Pacer(100.0, clock=lambda: now[0], sleep=lambda s: now.__setitem__(0, now[0] + s))
+    pacer.start()
+    for _ in range(100):
+        pacer.wait()
+    assert pacer.realtime_factor() == pytest.approx(1.0, abs=0.01)
+    assert pacer.lateness_percentile(99) < 1e-3
+    now[0] += 1.0  # a one-second stall: the pacer gives up the missed ticks
+    pacer.wait()
+    assert pacer.dropped >= 90
+    assert pacer.realtime_factor() < 0.6
+
+
+def test_scripted_run_records_and_replays_exactly(tmp_path):
+    keys = tmp_path / "k.txt"
+    keys.write_text("0 w\n0 w\n0 w\n0 w\n10 a\n15 space\n")
+    log = tmp_path / "log.csv"
+    sim = Simulator(dt=0.01)
+    recorder = Recorder(log)
+    session = OperatorSession(sim, OperatorControls(), recorder)
+    run_scripted(session, parse_key_script(keys), 25.0)
+    recorder.close()
+    run = read_log(log)
+    assert len(run.commands) == 2500
+    assert run.states[999, 6] > 0.15  # moving forward at 10 s
+    assert run.states[1499, 11] > 0  # turning left
+    # Braked: the reversed wave ran until u crossed zero, then flat fins.  What is left is the
+    # slow decay of the turn (sway and yaw feed surge through (M + My)·r·v, Eq. 4.7).
+    brake_end = next(i for i in range(1500, 2500) if run.commands[i].right.freq_hz == 0.0)
+    assert all(c.right.freq_hz < 0 for c in run.commands[1500:brake_end])
+    assert abs(run.states[brake_end, 6]) < 0.005
+    assert abs(run.states[-1, 6]) < 0.05 * run.states[1499, 6]
+    again = replay(run, Simulator(dt=0.01))
+    assert np.max(np.abs(again - run.states)) <= 1e-9
+
+
+@pytest.mark.parametrize("text", ["0 w extra\n", "x w\n", "2 w\n1 s\n", "-1 w\n"])
+def test_bad_key_scripts(tmp_path, text):
+    path = tmp_path / "k.txt"
+    path.write_text(text)
+    with pytest.raises(InputError, match="k.txt"):
+        parse_key_script(path)

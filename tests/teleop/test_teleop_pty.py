@@ -1,0 +1,93 @@
+"""Drive the real ``squidctl teleop`` in a pseudo-terminal, as an operator would."""
+
+import os
+import shutil
+import sys
+import time
+
+import pexpect
+import pytest
+
+from sim.realtime import read_log
+
+SQUIDCTL = shutil.which("squidctl")
+
+
+def _watch(child, seconds: float) -> None:
+    """Keep reading the screen while time passes (a terminal that is not read blocks the
+    program's writes, as a real one would not)."""
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        try:
+            child.read_nonblocking(1 << 16, timeout=0.05)
+        except pexpect.TIMEOUT:
+            pass
+
+
+@pytest.mark.skipif(SQUIDCTL is None, reason="the squidctl console script is not installed")
+def test_operator_session_in_a_terminal(tmp_path):
+    log = tmp_path / "session.csv"
+    before, after = tmp_path / "before.txt", tmp_path / "after.txt"
+    script = (f"stty -a > {before}; {SQUIDCTL} teleop --record {log}; echo rc=$?; "
+              f"stty -a > {after}")
+    # The test runner may export COLUMNS/LINES; the program must size itself from the pty.
+    env = {k: v for k, v in os.environ.items() if k not in ("COLUMNS", "LINES")}
+    child = pexpect.spawn("/bin/sh", ["-c", script], dimensions=(40, 140), timeout=30,
+                          encoding="utf-8", env=env)
+    try:
+        child.expect("Model-4")  # the live view is up
+        for _ in range(4):
+            child.send("w")  # four surge steps: 1 Hz on both fins
+        _watch(child, 4.0)
+        child.send("a")  # turn left
+        _watch(child, 1.5)
+        child.send(" ")  # brake
+        _watch(child, 2.5)
+        child.send("x")  # all stop
+        _watch(child, 0.3)
+        child.send("q")
+        child.expect(r"rc=(\d+)")
+        rc = int(child.match.group(1))
+        child.expect(pexpect.EOF)
+    finally:
+        child.close(force=True)
+    assert rc == 0
+    run = read_log(log)
+    keys = {k: i for i, k in enumerate(run.keys) if k}
+    u, r = run.states[:, 6], run.states[:, 11]
+    assert u[keys["a"]] > 0.15  # forward: close to the 0.23 m/s steady speed after 4 s
+    assert r[keys["space"]] > 0.01  # the turn had started before the brake
+    assert run.commands[keys["space"]].right.freq_hz < 0  # brake = reversed wave
+    assert abs(u[keys["x"]]) < 0.02  # stopped by the brake
+    assert run.commands[-1].right.freq_hz == 0.0 and run.commands[-1].left.freq_hz == 0.0
+    assert not bool(run.states is None) and "m" not in keys
+    # The terminal is handed back as it was found (canonical mode and echo restored).
+    modes = lambda text: {w for w in text.split() if w.lstrip("-") in ("icanon", "echo")}  # noqa: E731
+    assert modes(after.read_text()) == modes(before.read_text()) == {"icanon", "echo"}
+
+
+def test_teleop_without_a_terminal_is_a_clear_error(cli):
+    result = cli("teleop")
+    assert result.exit_code == 2
+    assert "needs a terminal" in result.stderr and "--keys" in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
+
+
+def test_headless_keys_json_and_replay(cli, tmp_path):
+    import json
+
+    keys = tmp_path / "k.txt"
+    keys.write_text("0 w\n0 w\n0 w\n0 w\n5 z\n5.5 z\n")
+    log = tmp_path / "log.csv"
+    result = cli("teleop", "--keys", str(keys), "--record", str(log), "--duration", "8",
+                 "--format", "json")
+    assert result.exit_code == 0, result.stderr
+    data = json.loads(result.stdout)
+    assert data["sim_time_s"] == pytest.approx(8.0)
+    assert data["final_state"]["X"] > 0.5
+    replayed = json.loads(cli("teleop", "--replay", str(log), "--format", "json").stdout)
+    assert replayed["steps"] == 800 and replayed["max_abs_state_difference"] <= 1e-9
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(pytest.main([__file__, "-q"]))
