@@ -69,7 +69,7 @@ def run_summary(command, p, dt, n_steps, window_steps, out):
         out[i] = state[i]
     out[12] = speed_sum / window_steps
     r = abs(state[sixdof.IR])
-    if r > 1.7453292519943295e-4:  # 0.01 deg/s, as _MIN_TURN_RATE
+    if r > _MIN_TURN_RATE:
         out[13] = 2.0 * math.sqrt(state[sixdof.IU] ** 2 + state[sixdof.IV] ** 2) / r
     else:
         out[13] = np.nan

@@ -140,3 +140,12 @@ def test_chart_fit_and_show(cli, tmp_path):
     assert brake.exit_code == 0, brake.stderr
     bad = cli("chart", "fit", str(tmp_path / "none.csv"))
     assert bad.exit_code == 2 and "no such data file" in bad.stderr
+
+
+def test_listings(cli):
+    listed = cli("sim", "maneuvers")
+    assert listed.exit_code == 0
+    for name in ("straight", "turn-in-place", "circle", "vertical", "spiral", "brake"):
+        assert name in listed.stdout
+    targets = cli("sim", "calibrate", "--list-targets")
+    assert targets.exit_code == 0 and "circle_diameter_m" in targets.stdout
