@@ -15,6 +15,17 @@ import numpy as np
 from .errors import InputError
 
 
+_MIN_SPAN_M = 0.1  # m: position axes never zoom in further (round-off must not fill a panel)
+
+
+def _limits(values: np.ndarray) -> tuple[float, float]:
+    low, high = float(np.min(values)), float(np.max(values))
+    if high - low < _MIN_SPAN_M:
+        middle = 0.5 * (low + high)
+        return middle - _MIN_SPAN_M / 2, middle + _MIN_SPAN_M / 2
+    return low, high
+
+
 def plot_run(columns: dict[str, np.ndarray], path: str | Path, title: str = "") -> Path:
     import matplotlib
 
@@ -33,6 +44,9 @@ def plot_run(columns: dict[str, np.ndarray], path: str | Path, title: str = "") 
         ax.plot(a[-1:], b[-1:], "rs", ms=5, label="end")
         ax.set_xlabel(label_a)
         ax.set_ylabel(label_b)
+        (a0, a1), (b0, b1) = _limits(a), _limits(b)
+        ax.update_datalim([(a0, b0), (a1, b1)])  # a minimum span, still with equal aspect
+        ax.autoscale_view()
         ax.set_aspect("equal", adjustable="datalim")
         ax.grid(True, alpha=0.3)
         ax.set_title(caption, fontsize=10)
@@ -45,6 +59,9 @@ def plot_run(columns: dict[str, np.ndarray], path: str | Path, title: str = "") 
 
     ax3d = fig.add_subplot(3, 3, 4, projection="3d")
     ax3d.plot(x, y, z, lw=1.2)
+    ax3d.set_xlim(*_limits(x))
+    ax3d.set_ylim(*_limits(y))
+    ax3d.set_zlim(*_limits(z))
     ax3d.set_xlabel("X [m]")
     ax3d.set_ylabel("Y [m]")
     ax3d.set_zlabel("Z [m]")
