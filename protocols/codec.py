@@ -496,86 +496,90 @@ class Parser:
         stats = self.stats
         specs_ = self._specs
         signing = self.signing
-        while True:
-            i = buf.find(STX, pos)
-            if i < 0:
-                stats.bytes_skipped += n - pos
-                pos = n
-                break
-            stats.bytes_skipped += i - pos
-            pos = i
-            if n - i < HEADER_LEN + 2:
-                break  # wait for the rest of the header
-            plen = buf[i + 1]
-            incompat = buf[i + 2]
-            if incompat & ~INCOMPAT_SIGNED or plen == 0:
-                stats.bad_header += 1
-                stats.bytes_skipped += 1
-                pos = i + 1
-                continue
-            signed = incompat & INCOMPAT_SIGNED
-            total = HEADER_LEN + plen + 2 + (SIGNATURE_LEN if signed else 0)
-            msg_id = buf[i + 7] | (buf[i + 8] << 8) | (buf[i + 9] << 16)
-            spec = specs_.get(msg_id)
-            if spec is None:
-                stats.unknown_id += 1
-                stats.bytes_skipped += 1
-                pos = i + 1
-                continue
-            if plen > spec.length:
-                stats.bad_header += 1
-                stats.bytes_skipped += 1
-                pos = i + 1
-                continue
-            if n - i < total:
-                # Wait for the rest -- unless a complete, valid frame starts inside the
-                # claimed span: then this start (or its length byte) is corrupt, and waiting
-                # would hold good frames back for up to 280 bytes.
-                if self._valid_frame_within(buf, i + 1, n):
+        crc16 = _mcrf4xx
+        find = buf.find
+        view = memoryview(buf)  # CRC and unpack without copying; released before resizing
+        try:
+            while True:
+                i = find(STX, pos)
+                if i < 0:
+                    stats.bytes_skipped += n - pos
+                    pos = n
+                    break
+                if i != pos:
+                    stats.bytes_skipped += i - pos
+                    pos = i
+                if n - i < HEADER_LEN + 2:
+                    break  # wait for the rest of the header
+                plen = buf[i + 1]
+                incompat = buf[i + 2]
+                if incompat & ~INCOMPAT_SIGNED or plen == 0:
                     stats.bad_header += 1
                     stats.bytes_skipped += 1
                     pos = i + 1
                     continue
-                break
-            end = i + HEADER_LEN + plen
-            crc = _mcrf4xx(spec.crc_extra, _mcrf4xx(buf[i + 1:end], 0xFFFF))
-            if crc != buf[end] | (buf[end + 1] << 8):
-                stats.bad_crc += 1
-                stats.bytes_skipped += 1
-                pos = i + 1
-                continue
-            sysid = buf[i + 5]
-            compid = buf[i + 6]
-            if signed:
-                if signing is None:
-                    pass  # no key: accept as MAVLink says an unsigning receiver may
-                elif not signing.check(buf[i:i + total], sysid, compid):
-                    stats.bad_signature += 1
+                msg_id = buf[i + 7] | (buf[i + 8] << 8) | (buf[i + 9] << 16)
+                spec = specs_.get(msg_id)
+                if spec is None:
+                    stats.unknown_id += 1
                     stats.bytes_skipped += 1
                     pos = i + 1
                     continue
-            elif signing is not None and not signing.accept_unsigned:
-                stats.unsigned_rejected += 1
+                if plen > spec.length:
+                    stats.bad_header += 1
+                    stats.bytes_skipped += 1
+                    pos = i + 1
+                    continue
+                total = HEADER_LEN + plen + 2 + (SIGNATURE_LEN if incompat else 0)
+                if n - i < total:
+                    # Wait for the rest -- unless a complete, valid frame starts inside the
+                    # claimed span: then this start (or its length byte) is corrupt, and
+                    # waiting would hold good frames back for up to 280 bytes.
+                    if self._valid_frame_within(buf, view, i + 1, n):
+                        stats.bad_header += 1
+                        stats.bytes_skipped += 1
+                        pos = i + 1
+                        continue
+                    break
+                end = i + HEADER_LEN + plen
+                if crc16(spec.crc_extra, crc16(view[i + 1:end], 0xFFFF)) != buf[end] | (buf[end + 1] << 8):
+                    stats.bad_crc += 1
+                    stats.bytes_skipped += 1
+                    pos = i + 1
+                    continue
+                sysid = buf[i + 5]
+                compid = buf[i + 6]
+                if incompat:
+                    if signing is not None and not signing.check(view[i:i + total], sysid, compid):
+                        stats.bad_signature += 1
+                        stats.bytes_skipped += 1
+                        pos = i + 1
+                        continue
+                    # no key: accept a signed frame, as MAVLink lets an unsigning receiver
+                elif signing is not None and not signing.accept_unsigned:
+                    stats.unsigned_rejected += 1
+                    pos = i + total
+                    continue
+                if plen == spec.length:
+                    values = spec.packer.unpack_from(view, i + HEADER_LEN)
+                else:  # MAVLink 2 cut the trailing zeros: put them back
+                    values = spec.packer.unpack(bytes(view[i + HEADER_LEN:end]) + bytes(spec.length - plen))
+                msg = self._decode(spec, values)
                 pos = i + total
-                continue
-            payload = bytes(buf[i + HEADER_LEN:end])
-            if plen < spec.length:
-                payload += bytes(spec.length - plen)
-            msg = self._decode(spec, payload)
-            if msg is None:
-                stats.invalid += 1
-                pos = i + total
-                continue
-            stats.frames += 1
-            out.append(Received(msg, msg_id, sysid, compid, buf[i + 4], bool(signed)))
-            pos = i + total
+                if msg is None:
+                    stats.invalid += 1
+                    continue
+                stats.frames += 1
+                out.append(Received(msg, msg_id, sysid, compid, buf[i + 4], bool(incompat)))
+        finally:
+            view.release()
         if pos:
             del buf[:pos]
         if len(buf) > self.MAX_BUFFER:  # cannot happen with frames <= 280 bytes; a guard
             del buf[:-512]
         return out
 
-    def _valid_frame_within(self, buf, start: int, n: int) -> bool:
+    def _valid_frame_within(self, buf, view, start: int, n: int) -> bool:
         j = buf.find(STX, start)
         while 0 <= j and n - j >= HEADER_LEN + 3:
             plen = buf[j + 1]
@@ -583,22 +587,22 @@ class Parser:
             end = j + HEADER_LEN + plen
             if (spec is not None and 0 < plen <= spec.length and not buf[j + 2] & ~INCOMPAT_SIGNED
                     and end + 2 <= n
-                    and _mcrf4xx(spec.crc_extra, _mcrf4xx(buf[j + 1:end], 0xFFFF))
+                    and _mcrf4xx(spec.crc_extra, _mcrf4xx(view[j + 1:end], 0xFFFF))
                     == buf[end] | (buf[end + 1] << 8)):
                 return True
             j = buf.find(STX, j + 1)
         return False
 
     @staticmethod
-    def _decode(spec: MsgSpec, payload: bytes):
-        fast = _FAST_DECODE.get(spec.msg_id)
-        if fast is not None:
-            msg = fast(spec.packer.unpack(payload))
-            return None if msg.problem() is not None else msg
+    def _decode(spec: MsgSpec, values: tuple):
         try:
-            fields = _unflatten(spec, spec.packer.unpack(payload))
-            decode = _DECODERS.get(spec.msg_id)
-            msg = decode(fields) if decode else m.RawMessage(spec.msg_id, spec.name, fields)
+            fast = _FAST_DECODE.get(spec.msg_id)
+            if fast is not None:
+                msg = fast(values)
+            else:
+                fields = _unflatten(spec, values)
+                decode = _DECODERS.get(spec.msg_id)
+                msg = decode(fields) if decode else m.RawMessage(spec.msg_id, spec.name, fields)
         except (ValueError, KeyError, TypeError, struct.error):
             return None
         return None if msg.problem() is not None else msg

@@ -178,6 +178,7 @@ class BoardVehicle:
         self._steps_done: dict[int, int] = {}
         self._request_id = 0
         self._rtts: list[float] = []
+        self._rtt_count = 0
         self._board_heartbeat: m.Heartbeat | None = None
         self._heartbeat_period = 1.0 / heartbeat_hz
         self._command_period = 1.0 / command_hz
@@ -224,7 +225,8 @@ class BoardVehicle:
                     rtt = (time.monotonic_ns() - msg.ts1) / 1e9
                     if 0 <= rtt < 10:
                         self._rtts.append(rtt)
-                        del self._rtts[:-200]
+                        self._rtt_count += 1
+                        del self._rtts[:-200]  # the recent ones are the link quality now
             elif isinstance(msg, m.Heartbeat):
                 self._board_heartbeat = msg
             else:
@@ -387,9 +389,9 @@ class BoardVehicle:
         out = []
         for _ in range(count):
             with self._cond:
-                n0 = len(self._rtts)
+                n0 = self._rtt_count
             self.ping_async()
-            self._wait(lambda: len(self._rtts) > n0 or None, timeout or self.timeout_s, "TIMESYNC answer")
+            self._wait(lambda: self._rtt_count > n0 or None, timeout or self.timeout_s, "TIMESYNC answer")
             with self._cond:
                 out.append(self._rtts[-1])
         return out
