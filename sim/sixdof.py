@@ -149,7 +149,19 @@ def pack_command(command: FinCommand, params: VehicleParams | None = None,
                  out: np.ndarray | None = None) -> np.ndarray:
     """A :class:`FinCommand` as the kernels' float64 vector (layout: ``C_*``, radians).
 
-    ``command.bg_m`` of None means "keep the vehicle's BG" (``params.bg_m``)."""
+    ``command.bg_m`` of None means "keep the vehicle's BG" (``params.bg_m``).  The fin charts
+    hold for the vehicle's wave number K·fL (1 on Model-4, Eq. 3.1), so a command with another
+    wave number is refused rather than simulated with the wrong chart."""
+    from .errors import InputError
+
+    params = load_preset() if params is None else params
+    for side, wave in (("right", command.right), ("left", command.left)):
+        if abs(wave.wave_number - params.wave_number_x_fin_length) > 1e-12:
+            raise InputError(
+                f"{side} fin: K·fL = {wave.wave_number:g}, but the fin charts are for K·fL = "
+                f"{params.wave_number_x_fin_length:g} (Eq. 3.1)")
+    if command.bg_m is not None and not (math.isfinite(command.bg_m) and command.bg_m >= 0):
+        raise InputError(f"BG set-point must be a finite number >= 0 m, got {command.bg_m!r}")
     vec = np.empty(N_COMMAND) if out is None else out
     vec[C_NR] = command.right.freq_hz
     vec[C_AMP_R] = math.radians(command.right.amplitude_deg)
@@ -158,10 +170,7 @@ def pack_command(command: FinCommand, params: VehicleParams | None = None,
     vec[C_AMP_L] = math.radians(command.left.amplitude_deg)
     vec[C_CEN_L] = math.radians(command.left.center_deg)
     vec[C_CAUDAL] = math.radians(command.caudal_deg)
-    if command.bg_m is not None:
-        vec[C_BG] = command.bg_m
-    else:
-        vec[C_BG] = (load_preset() if params is None else params).bg_m
+    vec[C_BG] = params.bg_m if command.bg_m is None else command.bg_m
     return vec
 
 

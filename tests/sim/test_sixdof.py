@@ -103,6 +103,10 @@ def test_pack_command_reads_every_field():
                                           math.radians(30), math.radians(-20), math.radians(15),
                                           0.002])
     assert pack_command(FinCommand(), PARAMS)[C_BG] == PARAMS.bg_m  # None keeps the vehicle's
+    with pytest.raises(InputError, match="K·fL"):
+        pack_command(FinCommand(right=FinWave(1.0, 45.0, 0.0, wave_number=2.0)), PARAMS)
+    with pytest.raises(InputError, match="BG"):
+        pack_command(FinCommand(bg_m=-0.001), PARAMS)
 
 
 def test_rk4_matches_solve_ivp_on_a_spiral():
