@@ -88,6 +88,7 @@ class MsgSpec:
     names: tuple[str, ...]    # wire order
     array_lengths: tuple[int, ...]
     cls: type                 # the generated pymavlink class
+    target_index: int = -1    # index of target_system in the unpacked values, -1 none
 
 
 _SPECS: dict[int, MsgSpec] | None = None
@@ -102,9 +103,15 @@ def specs() -> dict[int, MsgSpec]:
         mod = load()
         out = {}
         for msg_id, cls in mod.mavlink_map.items():
+            names = tuple(cls.ordered_fieldnames)
+            lengths = tuple(cls.array_lengths)
+            target_index, flat = -1, 0
+            for name, count in zip(names, lengths, strict=True):
+                if name == "target_system":
+                    target_index = flat
+                flat += count or 1
             out[msg_id] = MsgSpec(msg_id, cls.msgname, cls.unpacker.size, bytes([cls.crc_extra]),
-                                  cls.unpacker, tuple(cls.ordered_fieldnames),
-                                  tuple(cls.array_lengths), cls)
+                                  cls.unpacker, names, lengths, cls, target_index)
         _SPECS = out
         _build_fast_paths(out)
     return _SPECS
@@ -448,6 +455,7 @@ class Received:
     compid: int
     seq: int
     signed: bool
+    target_system: int = 0      # 0: broadcast, or a message with no target
 
 
 @dataclass
@@ -459,6 +467,7 @@ class ParserStats:
     bad_signature: int = 0
     unsigned_rejected: int = 0
     invalid: int = 0           # CRC good, values impossible (message.problem())
+    not_for_us: int = 0        # addressed to another system
     bytes_skipped: int = 0     # bytes before a start marker or of a rejected frame start
 
     @property
@@ -477,8 +486,11 @@ class Parser:
 
     MAX_BUFFER = 1 << 16
 
-    def __init__(self, signing: Signing | None = None, ids: set[int] | None = None):
+    def __init__(self, signing: Signing | None = None, ids: set[int] | None = None,
+                 system_id: int | None = None):
         all_specs = specs()
+        # with system_id set, a frame whose target_system is neither 0 nor ours is skipped
+        self.system_id = system_id
         self._specs = all_specs if ids is None else {i: all_specs[i] for i in ids}
         self.signing = signing
         self.stats = ParserStats()
@@ -564,13 +576,17 @@ class Parser:
                     values = spec.packer.unpack_from(view, i + HEADER_LEN)
                 else:  # MAVLink 2 cut the trailing zeros: put them back
                     values = spec.packer.unpack(bytes(view[i + HEADER_LEN:end]) + bytes(spec.length - plen))
-                msg = self._decode(spec, values)
                 pos = i + total
+                tsys = values[spec.target_index] if spec.target_index >= 0 else 0
+                if self.system_id is not None and tsys and tsys != self.system_id:
+                    stats.not_for_us += 1
+                    continue
+                msg = self._decode(spec, values)
                 if msg is None:
                     stats.invalid += 1
                     continue
                 stats.frames += 1
-                out.append(Received(msg, msg_id, sysid, compid, buf[i + 4], bool(incompat)))
+                out.append(Received(msg, msg_id, sysid, compid, buf[i + 4], bool(incompat), tsys))
         finally:
             view.release()
         if pos:

@@ -80,7 +80,8 @@ class BoardEmulator:
         self.telemetry_period_s = 1.0 / telemetry_hz
         self.supply_voltage_v = supply_voltage_v
         self.encoder = codec.Encoder(system_id, component_id, signing=signing)
-        self.parser = codec.Parser(signing=signing, ids=set(codec.CONTROLLER_IDS))
+        self.parser = codec.Parser(signing=signing, ids=set(codec.CONTROLLER_IDS),
+                                   system_id=system_id)
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -352,8 +353,11 @@ class BoardEmulator:
             data = self.link.read(max(0.0, min(wait, 0.02)))
             now = time.monotonic()
             if data:
+                invalid = self.parser.stats.invalid
                 for received in self.parser.feed(data):
                     self.handle(received, now)
+                if self.parser.stats.invalid != invalid:
+                    self.faults |= m.Fault.COMMAND_REJECTED
             self.watchdog(now)
             if self.held:
                 next_tick = now

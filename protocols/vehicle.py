@@ -327,7 +327,7 @@ class BoardVehicle:
 
     def all_stop(self) -> None:
         self._command = None
-        self._send(m.AllStop(0))
+        self._send(m.AllStop(0), m.AllStop(0), m.AllStop(0))  # no ACK: repeat on a lossy link
 
     def set_command(self, command: FinCommand) -> None:
         msgs = m.messages_from_command(command)  # raises InputError for an impossible one

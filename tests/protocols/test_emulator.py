@@ -164,3 +164,11 @@ def test_physics_moves_the_model_forward():
         emu.tick()
     state = emu.state()
     assert state[6] > 0.05 and state[0] > 0.0  # u > 0, X > 0 after 1 s at 1 Hz
+
+
+def test_board_skips_frames_addressed_to_another_system():
+    emu = BoardEmulator(Sink(), physics=False)
+    deliver(emu, 0.0, m.Heartbeat(), m.ArmDisarm(True), encoder=codec.Encoder(target_system=7))
+    assert not emu.armed and emu.parser.stats.not_for_us == 1  # heartbeat has no target
+    deliver(emu, 0.0, m.ArmDisarm(True), encoder=codec.Encoder(target_system=0))  # broadcast
+    assert emu.armed
