@@ -123,6 +123,25 @@ class OperatorControls:
             step = -s.bg_step_m if key == "b" else s.bg_step_m
             self.bg_m = _clamp(round(self.bg_m + step, 9), *s.bg_range_m)
 
+    # --- gamepad -------------------------------------------------------------------------
+    def axis(self, name: str, value: float) -> None:
+        """A stick position in [−1, 1] sets a set-point continuously (no latching needed:
+        a stick reports where it is).  ``surge``: +1 full ahead; ``turn``: +1 full left;
+        ``depth``: +1 full dive (centre of oscillation up, §4.3.2)."""
+        s = self.settings
+        value = _clamp(value, -1.0, 1.0)
+        if name == "surge":
+            self.braking = False
+            self.surge_hz = round(value * s.max_freq_hz, 6)
+        elif name == "turn":
+            self.braking = False
+            self.turn_hz = round(value * s.max_freq_hz, 6)
+        elif name == "depth":
+            limit = s.servo_range_deg - self.amplitude_deg
+            self.center_deg = round(value * min(limit, 30.0), 6)
+        else:
+            raise ValueError(f"unknown axis {name!r}")
+
     def _clear_motion(self) -> None:
         self.surge_hz = self.turn_hz = 0.0
         self.spin = 0

@@ -39,7 +39,8 @@ def decode_keys(data: str) -> list[str]:
     return keys
 
 
-def run_live(rate: float, params_file, chart, record) -> dict:
+def run_live(rate: float, target: str, baud: int, params_file, chart, record,
+             joystick_path: str | None = None) -> dict:
     from rich.console import Console
     from rich.live import Live
 
@@ -49,13 +50,18 @@ def run_live(rate: float, params_file, chart, record) -> dict:
     from ._teleop_view import render
     from .teleop_cmd import _controls, _summary, _vehicle
 
-    vehicle = _vehicle(rate, params_file, chart)
-    _warm_up(vehicle)
+    joystick = None
+    if joystick_path:
+        from ._joystick import Joystick
+
+        joystick = Joystick(joystick_path)
+    vehicle = _vehicle(rate, target, baud, params_file, chart)
+    warm_up(vehicle)
     recorder = Recorder(record) if record else None
     session = OperatorSession(vehicle, _controls(vehicle), recorder)
     pacer = Pacer(rate)
     stop = threading.Event()
-    pending: deque[str] = deque()
+    pending: deque[tuple[str, str, float]] = deque()  # ("key", key, 1) or ("axis", name, x)
     lock = threading.Lock()
     track = np.zeros((1 << 16, 2))
     track_len = [0]
@@ -67,7 +73,11 @@ def run_live(rate: float, params_file, chart, record) -> dict:
             pacer.wait()
             with lock:
                 while pending:
-                    session.press(pending.popleft(), vehicle.time)
+                    kind, name, value = pending.popleft()
+                    if kind == "key":
+                        session.press(name, vehicle.time)
+                    else:
+                        session.controls.axis(name, value)
                 state = session.step()
                 if pacer.ticks % decimate == 0:
                     n = track_len[0] % len(track)
@@ -87,36 +97,47 @@ def run_live(rate: float, params_file, chart, record) -> dict:
         tty.setcbreak(fd)  # keys arrive one by one; ISIG stays on so Ctrl-C is SIGINT
         worker.start()
         with Live(console=console, screen=True, auto_refresh=False, transient=True) as live:
-            next_frame = 0.0
+            next_frame = next_link = 0.0
+            link = [""]
             while not stop.is_set() and not session.controls.quit and worker.is_alive():
-                ready, _, _ = select.select([fd], [], [], 0.01)
-                if ready:
+                sources = [fd] + ([joystick.fileno()] if joystick else [])
+                ready, _, _ = select.select(sources, [], [], 0.01)
+                if fd in ready:
                     data = os.read(fd, 64).decode(errors="ignore")
                     with lock:
-                        pending.extend(decode_keys(data))
+                        pending.extend(("key", k, 1.0) for k in decode_keys(data))
+                if joystick is not None and joystick.fileno() in ready:
+                    with lock:
+                        pending.extend(joystick.read())
                 now = time.perf_counter()
                 if now >= next_frame:
                     next_frame = now + 0.05
+                    if now >= next_link:  # link figures once a second: they cost a round trip
+                        next_link = now + 1.0
+                        link[0] = vehicle.link_text()
                     live.update(_screen(render, session, pacer, track, track_len, lock,
-                                        KEYS_HELP), refresh=True)
+                                        KEYS_HELP, link), refresh=True)
     except KeyboardInterrupt:
         pass
     finally:
         stop.set()
         worker.join(timeout=2.0)
         with lock:
-            # Leave the vehicle safe: disarmed, flat fins.
+            # Leave the vehicle safe: disarmed, flat fins (recorded as the last step).
             session.controls.armed = False
             session.step()
         if recorder is not None:
             recorder.close()
+        vehicle.safe_stop()
+        if joystick is not None:
+            joystick.close()
         termios.tcsetattr(fd, termios.TCSADRAIN, saved)
         for s, handler in previous.items():
             signal.signal(s, handler)
     return _summary(session, time.perf_counter() - started, pacer, record)
 
 
-def _warm_up(vehicle) -> None:
+def warm_up(vehicle) -> None:
     """Load the compiled model before the clock starts, so the first paced steps are not late."""
     from sim.commands import FinCommand
 
@@ -124,7 +145,7 @@ def _warm_up(vehicle) -> None:
     vehicle.reset()
 
 
-def _screen(render, session, pacer, track, track_len, lock, keys_help):
+def _screen(render, session, pacer, track, track_len, lock, keys_help, link):
     with lock:
         state = session.state.copy()
         cmd = session.command
@@ -141,7 +162,7 @@ def _screen(render, session, pacer, track, track_len, lock, keys_help):
         right=f"{cmd.right.freq_hz:+.2f} Hz / {cmd.right.amplitude_deg:.0f}° / {cmd.right.center_deg:+.0f}°",
         left=f"{cmd.left.freq_hz:+.2f} Hz / {cmd.left.amplitude_deg:.0f}° / {cmd.left.center_deg:+.0f}°",
         caudal_deg=cmd.caudal_deg, bg_m=cmd.bg_m or 0.0, armed=controls.armed, mode=mode,
-        link="in-process simulator",
+        link=link[0],
     )
     if n == 0:
         xy = np.array([[state[0], state[1]]])

@@ -13,7 +13,10 @@ app = typer.Typer(invoke_without_command=True)
 
 @app.callback(invoke_without_command=True)
 def teleop(
-    target: str = typer.Option("sim", "--target", help="Vehicle: sim (in-process model)."),
+    target: str = typer.Option("sim", "--target",
+                               help="sim (in-process model) or a board URL: socket://HOST:PORT, "
+                                    "/dev/ttyUSB0, COM3, rfc2217://HOST:PORT, loop://."),
+    baud: int = typer.Option(115200, "--baud", help="Serial baud rate for a device target."),
     params_file: Path = typer.Option(None, "--params", help="Parameter TOML file."),
     chart: str = typer.Option("ch4", "--chart", help="Fin chart: ch4, ch3 or a chart TOML file."),
     record: Path = typer.Option(None, "--record", help="Write every step's command and state (CSV)."),
@@ -22,6 +25,9 @@ def teleop(
     duration: float = typer.Option(None, "--duration", help="Headless run length [s] (default: last key + 5 s)."),
     realtime: bool = typer.Option(False, "--realtime/--fast", help="Headless: pace to the wall clock."),
     replay_log: Path = typer.Option(None, "--replay", help="Replay a recorded log's commands."),
+    joystick: str = typer.Option(None, "--joystick",
+                                 help="Linux gamepad, e.g. /dev/input/js0 (left stick surge/turn, "
+                                      "right stick depth, A brake, B stop, Start arm)."),
     output: OutputFormat = typer.Option(OutputFormat.table, "--format"),
 ) -> None:
     """Drive Model-4 from the keyboard: live top view, depth, attitude, fins, real-time factor."""
@@ -29,16 +35,13 @@ def teleop(
 
     from sim.errors import InputError
 
-    if target != "sim":
-        raise InputError(f"teleop target {target!r}: only 'sim' is available until the board "
-                         "client lands (protocol issue)")
     if not (math.isfinite(rate) and 1.0 <= rate <= 1000.0):
         raise InputError(f"--rate must be between 1 and 1000 Hz, got {rate:g}")
     if replay_log is not None:
-        _replay(replay_log, params_file, chart, output)
+        _replay(replay_log, target, baud, params_file, chart, output)
         return
     if keys is not None:
-        _headless(keys, duration, realtime, rate, params_file, chart, record, output)
+        _headless(keys, duration, realtime, rate, target, baud, params_file, chart, record, output)
         return
     import sys
 
@@ -46,15 +49,67 @@ def teleop(
         raise InputError("teleop needs a terminal; use --keys FILE to run headless")
     from ._teleop_live import run_live
 
-    summary = run_live(rate, params_file, chart, record)
+    summary = run_live(rate, target, baud, params_file, chart, record, joystick)
     _report(summary, output)
 
 
-def _vehicle(rate, params_file, chart, dt=None):
-    from sim.params import resolve_params
-    from sim.sixdof import Simulator
+class SteppedVehicle:
+    """The protocols' vehicle interface seen as ``step(command) -> state`` for the session.
 
-    return Simulator(resolve_params(params_file), chart, dt=1.0 / rate if dt is None else dt)
+    In-process and against the emulator the model advances in lockstep, one step per call,
+    so a run is deterministic and the same on every target.  A real board keeps its own
+    clock: each call sends the command (the client streams it and the heartbeat) and returns
+    the latest telemetry state."""
+
+    def __init__(self, vehicle, params):
+        self.vehicle = vehicle
+        self.params = params
+        self.target = getattr(vehicle, "kind", "board")
+        vehicle.reboot()
+        vehicle.arm()
+        self.lockstep = True
+
+    def step(self, command):
+        self.vehicle.set_command(command)
+        if self.lockstep:
+            return self.vehicle.advance(1)
+        return self.vehicle.state
+
+    @property
+    def time(self) -> float:
+        return self.vehicle.time
+
+    def reset(self) -> None:
+        self.vehicle.reboot()
+        self.vehicle.arm()
+
+    def link_text(self) -> str:
+        if self.target == "sim":
+            return "in-process simulator"
+        stats = self.vehicle.link_stats()
+        rtt = f"{stats.rtt_median_s * 1e3:.2f} ms" if stats.rtt_median_s else "—"
+        try:
+            failsafe = self.vehicle.status(timeout=0.05).failsafe.name
+        except Exception:  # noqa: BLE001 - a status that is late is shown as such, not raised
+            failsafe = "no status"
+        return f"rtt {rtt}, loss {stats.loss_fraction:.1%}, failsafe {failsafe}"
+
+    def safe_stop(self) -> None:
+        """Flat fins and disarmed, whatever state the session ended in."""
+        try:
+            self.vehicle.all_stop()
+            self.vehicle.disarm()
+        finally:
+            self.vehicle.close()
+
+
+def _vehicle(rate, target, baud, params_file, chart, dt=None):
+    from protocols.vehicle import connect
+    from sim.params import resolve_params
+
+    params = resolve_params(params_file)
+    dt = 1.0 / rate if dt is None else dt
+    return SteppedVehicle(connect(target, baud=baud, params=params, chart=chart, dt=dt), params)
 
 
 def _controls(vehicle):
@@ -65,29 +120,32 @@ def _controls(vehicle):
     return OperatorControls(settings, bg_m=p.bg_m)
 
 
-def _headless(keys, duration, realtime, rate, params_file, chart, record, output):
+def _headless(keys, duration, realtime, rate, target, baud, params_file, chart, record, output):
     import time
 
     from sim.realtime import OperatorSession, Pacer, Recorder, parse_key_script, run_scripted
 
     events = parse_key_script(keys)
     length = duration if duration is not None else (events[-1][0] + 5.0 if events else 5.0)
-    vehicle = _vehicle(rate, params_file, chart)
-    if realtime:
-        from ._teleop_live import _warm_up
-
-        _warm_up(vehicle)
-    recorder = Recorder(record) if record else None
-    session = OperatorSession(vehicle, _controls(vehicle), recorder)
-    pacer = Pacer(rate) if realtime else None
-    started = time.perf_counter()
+    vehicle = _vehicle(rate, target, baud, params_file, chart)
     try:
-        run_scripted(session, events, length, pacer)
+        if realtime:
+            from ._teleop_live import warm_up
+
+            warm_up(vehicle)
+        recorder = Recorder(record) if record else None
+        session = OperatorSession(vehicle, _controls(vehicle), recorder)
+        pacer = Pacer(rate) if realtime else None
+        started = time.perf_counter()
+        try:
+            run_scripted(session, events, length, pacer)
+        finally:
+            if recorder is not None:
+                recorder.close()
+        wall = time.perf_counter() - started
+        summary = _summary(session, wall, pacer, record)
     finally:
-        if recorder is not None:
-            recorder.close()
-    wall = time.perf_counter() - started
-    summary = _summary(session, wall, pacer, record)
+        vehicle.safe_stop()
     _report(summary, output)
 
 
@@ -96,7 +154,7 @@ def _summary(session, wall_s, pacer, record):
 
     state = session.state
     out = {
-        "target": "sim",
+        "target": session.vehicle.target,
         "sim_time_s": session.vehicle.time,
         "wall_time_s": wall_s,
         "final_state": dict(zip(("X", "Y", "Z", "phi", "theta", "psi", "u", "v", "w", "p", "q", "r"),
@@ -122,7 +180,7 @@ def _report(summary, output):
     print_table("Teleop session", ["quantity", "value"], rows, justify_numbers=False)
 
 
-def _replay(path, params_file, chart, output):
+def _replay(path, target, baud, params_file, chart, output):
     import numpy as np
 
     from sim.errors import InputError
@@ -135,10 +193,13 @@ def _replay(path, params_file, chart, output):
     expected = dt * np.arange(1, len(run.time_s) + 1)
     if not dt > 0 or np.max(np.abs(run.time_s - expected)) > 1e-9 * max(expected[-1], 1.0):
         raise InputError(f"{path}: the log's time step is not constant from t = 0")
-    vehicle = _vehicle(1.0 / dt, params_file, chart, dt=dt)
-    states = replay(run, vehicle)
+    vehicle = _vehicle(1.0 / dt, target, baud, params_file, chart, dt=dt)
+    try:
+        states = replay(run, vehicle)
+    finally:
+        vehicle.safe_stop()
     error = float(np.max(np.abs(states - run.states)))
-    summary = {"log": str(path), "steps": len(run.commands), "dt_s": dt,
+    summary = {"log": str(path), "target": target, "steps": len(run.commands), "dt_s": dt,
                "max_abs_state_difference": error,
                "final_state": dict(zip(("X", "Y", "Z", "phi", "theta", "psi", "u", "v", "w", "p",
                                         "q", "r"), (float(v) for v in states[-1]), strict=True))}

@@ -91,3 +91,72 @@ def test_headless_keys_json_and_replay(cli, tmp_path):
 
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(pytest.main([__file__, "-q"]))
+
+
+@pytest.mark.skipif(SQUIDCTL is None, reason="the squidctl console script is not installed")
+@pytest.mark.parametrize("signame", ["SIGTERM", "SIGHUP"])
+def test_signals_leave_the_vehicle_flat_and_the_terminal_restored(tmp_path, signame):
+    import signal
+    import subprocess
+
+    log = tmp_path / "session.csv"
+    after = tmp_path / "after.txt"
+    env = {k: v for k, v in os.environ.items() if k not in ("COLUMNS", "LINES")}
+    child = pexpect.spawn("/bin/sh", ["-c", f"{SQUIDCTL} teleop --record {log}; echo rc=$?; "
+                                      f"stty -a > {after}"],
+                          dimensions=(40, 140), timeout=30, encoding="utf-8", env=env)
+    try:
+        child.expect("Model-4")
+        for _ in range(4):
+            child.send("w")
+        _watch(child, 1.5)
+        pids = subprocess.run(["pgrep", "-P", str(child.pid)], capture_output=True, text=True)
+        (pid,) = [int(p) for p in pids.stdout.split()]
+        os.kill(pid, getattr(signal, signame))
+        child.expect(r"rc=(\d+)")
+        child.expect(pexpect.EOF)
+    finally:
+        child.close(force=True)
+    run = read_log(log)
+    assert run.commands[-2].right.freq_hz == 1.0  # it was swimming when the signal came
+    last = run.commands[-1]
+    assert last.right.freq_hz == 0.0 and last.left.freq_hz == 0.0  # flat fins at the end
+    text = after.read_text().split()
+    assert "icanon" in text and "echo" in text
+
+
+def test_same_keys_on_the_emulator_over_tcp_give_the_same_track(cli, tmp_path):
+    import subprocess
+
+    import numpy as np
+
+    keys = tmp_path / "k.txt"
+    keys.write_text("0 w\n0 w\n0 w\n0 w\n4 a\n7 space\n")
+    emulator = subprocess.Popen([SQUIDCTL or "squidctl", "board", "emulate", "--listen",
+                                 "socket://127.0.0.1:0", "--duration", "60"],
+                                stdout=subprocess.PIPE, text=True)
+    try:
+        url = emulator.stdout.readline().strip()
+        assert url.startswith("socket://127.0.0.1:")
+        for target, name in (("sim", "sim.csv"), (url, "tcp.csv")):
+            result = cli("teleop", "--keys", str(keys), "--duration", "10", "--target", target,
+                         "--record", str(tmp_path / name), "--format", "json")
+            assert result.exit_code == 0, result.stderr
+    finally:
+        emulator.terminate()
+        emulator.wait(timeout=10)
+    a, b = read_log(tmp_path / "sim.csv"), read_log(tmp_path / "tcp.csv")
+    assert len(a.time_s) == len(b.time_s) == 1000
+    path = np.sum(np.hypot(np.diff(a.states[:, 0]), np.diff(a.states[:, 1])))
+    gap = np.max(np.hypot(a.states[:, 0] - b.states[:, 0], a.states[:, 1] - b.states[:, 1]))
+    assert path > 1.0 and gap / path < 0.02
+
+
+@pytest.mark.parametrize("target,words", [("socket://127.0.0.1:1", "refused"),
+                                          ("bogus", "malformed target")])
+def test_unreachable_or_malformed_target(cli, tmp_path, target, words):
+    keys = tmp_path / "k.txt"
+    keys.write_text("0 w\n")
+    result = cli("teleop", "--keys", str(keys), "--target", target)
+    assert result.exit_code == 2 and words in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
