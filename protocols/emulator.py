@@ -72,6 +72,7 @@ class BoardEmulator:
         # with a time.monotonic() stamp -- the CLI's --events log, the failsafe test's probe
         self.on_event = on_event
         self._fins_flat = True
+        self.errors = 0
         self.params = load_preset() if params is None else params
         self.dt = float(dt)
         self.physics = physics
@@ -355,7 +356,11 @@ class BoardEmulator:
             if data:
                 invalid = self.parser.stats.invalid
                 for received in self.parser.feed(data):
-                    self.handle(received, now)
+                    try:
+                        self.handle(received, now)
+                    except Exception as exc:  # noqa: BLE001 - a board loop must not die
+                        self.errors += 1
+                        self._event("error", error=f"{type(exc).__name__}: {exc}")
                 if self.parser.stats.invalid != invalid:
                     self.faults |= m.Fault.COMMAND_REJECTED
             self.watchdog(now)

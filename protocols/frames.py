@@ -12,6 +12,10 @@ The two are the same axes turned 180° about x, so:
 LOCAL_POSITION_NED's velocity is the world velocity, R(φ, θ, ψ)·(u, v, w) with the ZYX
 rotation R = Rz(ψ) Ry(θ) Rx(φ) of Eqs. 4.1-4.3, flipped into NED; the reverse takes the
 transpose.  The simulator's "north" is its initial heading (ψ = 0).
+
+The simulator's angles are unwrapped (a turn in place goes on past π); MAVLink's are in
+[−π, π], so :func:`sim_to_ned` wraps them and a receiver that wants the multi-turn heading
+unwraps yaw against its previous value (:func:`unwrap`, as BoardVehicle does).
 """
 
 from __future__ import annotations
@@ -28,6 +32,16 @@ def _rotation(phi: float, theta: float, psi: float):
             (-st, ct * sf, ct * cf))
 
 
+def wrap(angle: float) -> float:
+    """``angle`` in [−π, π)."""
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def unwrap(angle: float, previous: float) -> float:
+    """The value of ``angle`` (mod 2π) closest to ``previous``."""
+    return previous + wrap(angle - previous)
+
+
 def sim_to_ned(state) -> tuple[tuple, tuple]:
     """(roll, pitch, yaw, rollspeed, pitchspeed, yawspeed), (x, y, z, vx, vy, vz)."""
     x, y, z, phi, theta, psi, u, v, w, p, q, r = (float(s) for s in state)
@@ -35,7 +49,7 @@ def sim_to_ned(state) -> tuple[tuple, tuple]:
     vx = rot[0][0] * u + rot[0][1] * v + rot[0][2] * w
     vy = rot[1][0] * u + rot[1][1] * v + rot[1][2] * w
     vz = rot[2][0] * u + rot[2][1] * v + rot[2][2] * w
-    return (phi, -theta, -psi, p, -q, -r), (x, -y, -z, vx, -vy, -vz)
+    return (wrap(phi), wrap(-theta), wrap(-psi), p, -q, -r), (x, -y, -z, vx, -vy, -vz)
 
 
 def ned_to_sim(attitude, position) -> list[float]:

@@ -33,7 +33,7 @@ from sim.errors import InputError
 
 from . import codec
 from . import messages as m
-from .frames import ned_to_sim
+from .frames import ned_to_sim, unwrap
 from .transport import DEFAULT_BAUD, Link, LoopPair, classify, open_link
 
 MAX_STEPS_PER_REQUEST = 250  # keeps each lockstep batch well inside the board's 0.5 s watchdog
@@ -236,9 +236,12 @@ class BoardVehicle:
     def _update_state(self) -> None:
         a, p = self._attitude, self._position
         if a is not None and p is not None and a.time_boot_ms == p.time_boot_ms:
-            self._state = np.array(ned_to_sim(
-                (a.roll, a.pitch, a.yaw, a.rollspeed, a.pitchspeed, a.yawspeed),
-                (p.x, p.y, p.z, p.vx, p.vy, p.vz)))
+            state = ned_to_sim((a.roll, a.pitch, a.yaw, a.rollspeed, a.pitchspeed, a.yawspeed),
+                               (p.x, p.y, p.z, p.vx, p.vy, p.vz))
+            if a.time_boot_ms:  # keep the multi-turn heading the wire wraps to ±π
+                for i in (3, 4, 5):
+                    state[i] = unwrap(state[i], self._state[i])
+            self._state = np.array(state)
             self._state_ms = a.time_boot_ms
 
     def _send_loop(self) -> None:

@@ -216,3 +216,22 @@ def test_sigkill_client_emulator_fails_safe_and_fins_go_flat(emulators):
     with connect(urls["tcp"]) as v:
         st = v.status()
     assert st.failsafe.name.lower() == failsafe["failsafe"] and st.fins_flat and st.applied.flat
+
+
+@pytest.mark.parametrize("motion", ["translational", "rotational"])
+def test_brake_schedule_on_the_emulator_matches_sim(emulators, motion):
+    """Chapter 3's braking test as a command schedule: over TCP to the emulator in another
+    process it stops within 2 % of the in-process model (lockstep: in fact to float32)."""
+    from protocols.maneuvers import brake_run
+
+    urls, _ = emulators
+    with connect("sim") as v:
+        ref = brake_run(v, motion, 1.0, 1.0)
+    with connect(urls["tcp"]) as v:
+        got = brake_run(v, motion, 1.0, 1.0)
+        v.disarm()
+    assert ref.travel > 0.1 and ref.stop_time_s > 0.5  # a real brake, not a no-op
+    assert got.travel == pytest.approx(ref.travel, rel=0.02)
+    assert got.stop_time_s == pytest.approx(ref.stop_time_s, rel=0.02)
+    # and the figures agree far better than the 2 % the issue asks for
+    assert abs(got.travel - ref.travel) <= 1e-5 * ref.travel + 1e-6

@@ -154,7 +154,12 @@ def test_telemetry_frames_ned_and_state_round_trip():
     # nose down (θ > 0 in the sim) is negative pitch in MAVLink; a left turn is negative yaw rate;
     # moving up is negative NED z velocity
     att, pos = sim_to_ned([0, 0, 0, 0, 0.1, 0, 0, 0, 0.2, 0, 0, 0.3])
-    assert att[1] == -0.1 and att[5] == -0.3 and pos[5] < 0
+    assert att[1] == pytest.approx(-0.1) and att[5] == -0.3 and pos[5] < 0
+    # the wire wraps the heading to ±π; unwrap recovers the multi-turn one
+    from protocols.frames import unwrap
+
+    att, _ = sim_to_ned([0, 0, 0, 0, 0, 7.0, 0, 0, 0, 0, 0, 0])
+    assert -np.pi <= att[2] <= np.pi and unwrap(-att[2], 6.9) == pytest.approx(7.0)
 
 
 def test_physics_moves_the_model_forward():
