@@ -86,6 +86,7 @@ class SimVehicle:
 
     def arm(self) -> bool:
         self.armed = True
+        self._stopped = False
         self._applied = self._flat()  # as the board: flat until the next command
         return True
 
@@ -95,6 +96,9 @@ class SimVehicle:
 
     def all_stop(self) -> None:
         self.disarm()
+        self._stopped = True
+
+    _stopped = False
 
     def set_command(self, command: FinCommand) -> None:
         self._command = wire_rounded(command)
@@ -125,9 +129,17 @@ class SimVehicle:
 
     def status(self) -> m.BoardStatus:
         a = m.fin_wave_from_command(self._applied)
+        failsafe = (m.Failsafe.NONE if self.armed else
+                    m.Failsafe.ALL_STOP if self._stopped else m.Failsafe.DISARMED)
         return m.BoardStatus(time_boot_ms=int(round(self.sim.time * 1000)), armed=self.armed,
-                             failsafe=m.Failsafe.NONE if self.armed else m.Failsafe.DISARMED,
+                             failsafe=failsafe,
                              applied=a, caudal_deg=self._applied.caudal_deg)
+
+    def wait_status(self, predicate, timeout: float) -> m.BoardStatus:
+        status = self.status()
+        if not predicate(status):
+            raise InputError("the simulated vehicle's status does not match (no wire to wait on)")
+        return status
 
     def link_stats(self) -> LinkStats:
         return LinkStats()
