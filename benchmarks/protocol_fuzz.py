@@ -268,6 +268,9 @@ def main(argv=None) -> int:
           f"corrupted accepted {r['stock_corrupted_accepted']} (+ {r['stock_unknown_passed']} "
           f"passed up as UNKNOWN_<id>, CRC unchecked), {r['stock_s']:.2f} s"
           + (f", exceptions {r['stock_exceptions']}" if r.get("stock_exceptions") else ""))
+    if args.signed:
+        print("           (pymavlink moves its replay timestamp on a frame whose signature fails:"
+              " one flipped timestamp bit makes every later frame a 'replay')")
     print(f"\n== mutated frames: {args.mutations}, each followed by a clean sentinel frame")
     mr = mutated_frames(args.mutations, seed=args.seed + 2, signed=args.signed)
     total = accepted = lost = 0

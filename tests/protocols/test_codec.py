@@ -266,3 +266,15 @@ def test_random_bytes_never_raise():
     for _ in range(200):
         parser.feed(bytes(rnd.getrandbits(8) for _ in range(rnd.randint(0, 300))))
     assert parser.stats.frames == 0
+
+
+def test_a_corrupted_signature_timestamp_does_not_poison_the_replay_guard():
+    """The replay guard moves only on a verified signature: one bit error in a timestamp
+    must not make every later frame look like a replay (pymavlink 2.4.50's stock parser
+    stops decoding the stream in exactly this case; docs/notes/protocol.md)."""
+    enc = codec.Encoder(signing=codec.Signing(KEY))
+    wave = m.FinWaveSet(1.0, 45.0, 0.0, 1.0, 1.0, 45.0, 0.0, 1.0)
+    frames = [bytearray(enc.encode(wave)) for _ in range(10)]
+    frames[0][-8] ^= 0x80  # high byte of the 48-bit timestamp
+    got = codec.Parser(signing=codec.Signing(KEY)).feed(b"".join(bytes(f) for f in frames))
+    assert len(got) == 9
