@@ -88,6 +88,10 @@ def run_live(rate: float, target: str, baud: int, params_file, chart, record,
         stop.set()
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGTERM, signal.SIGHUP)}
+    # Rendering holds the GIL for milliseconds at a time; a short switch interval lets the
+    # physics thread in within ~0.5 ms instead of CPython's default 5 ms.
+    switch_interval = sys.getswitchinterval()
+    sys.setswitchinterval(0.0005)
     fd = sys.stdin.fileno()
     saved = termios.tcgetattr(fd)
     worker = threading.Thread(target=physics, name="squidctl-physics", daemon=True)
@@ -134,6 +138,7 @@ def run_live(rate: float, target: str, baud: int, params_file, chart, record,
         termios.tcsetattr(fd, termios.TCSADRAIN, saved)
         for s, handler in previous.items():
             signal.signal(s, handler)
+        sys.setswitchinterval(switch_interval)
     return _summary(session, time.perf_counter() - started, pacer, record)
 
 
