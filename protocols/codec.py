@@ -381,9 +381,18 @@ class Signing:
         link_id = frame[sig_start]
         ts = int.from_bytes(frame[sig_start + 1:sig_start + 7], "little")
         key = (sysid, compid, link_id)
-        if ts <= self._last_seen.get(key, -1):
+        last = self._last_seen.get(key)
+        if last is None:
+            # a new stream: at most one minute behind our clock (a replayed old recording
+            # is refused), as the MAVLink signing spec asks
+            now = max(self._timestamp, int((time.time() - SIGNING_EPOCH_S) * 100_000))
+            if ts + 6_000_000 < now:
+                return False
+        elif ts <= last:
             return False  # replayed or reordered
+        # only a verified frame moves the guard (pymavlink moves it before verifying)
         self._last_seen[key] = ts
+        self._timestamp = max(self._timestamp, ts)
         return True
 
 

@@ -278,3 +278,14 @@ def test_a_corrupted_signature_timestamp_does_not_poison_the_replay_guard():
     frames[0][-8] ^= 0x80  # high byte of the 48-bit timestamp
     got = codec.Parser(signing=codec.Signing(KEY)).feed(b"".join(bytes(f) for f in frames))
     assert len(got) == 9
+
+
+def test_a_new_stream_more_than_a_minute_old_is_refused(monkeypatch):
+    old = codec.Signing(KEY)
+    monkeypatch.setattr(codec.time, "time", lambda: 1_700_000_000.0)
+    frame = codec.Encoder(signing=old).encode(m.Heartbeat())
+    monkeypatch.setattr(codec.time, "time", lambda: 1_700_000_000.0 + 61.0)
+    rx = codec.Parser(signing=codec.Signing(KEY))
+    assert rx.feed(frame) == [] and rx.stats.bad_signature == 1
+    monkeypatch.setattr(codec.time, "time", lambda: 1_700_000_000.0 + 30.0)
+    assert len(codec.Parser(signing=codec.Signing(KEY)).feed(frame)) == 1
