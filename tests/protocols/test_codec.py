@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import random
+import time
 
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -194,6 +195,9 @@ def test_signed_round_trip_and_pymavlink_interop():
     assert mav.parse_char(frame) is not None and mav.signing.goodsig_count == 1
     tx = mod.MAVLink(None, 255, 190)
     tx.signing.secret_key, tx.signing.sign_outgoing = KEY, True
+    # as mavutil.setup_signing does: a bare MAVLink object would start its timestamps at 0,
+    # which a receiver refuses as a stream more than a minute old
+    tx.signing.timestamp = int((time.time() - codec.SIGNING_EPOCH_S) * 100_000)
     theirs = mod.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3).pack(tx)
     assert [r.msg for r in codec.Parser(signing=codec.Signing(KEY)).feed(theirs)] == [m.Heartbeat()]
 
