@@ -167,7 +167,9 @@ class SerialLink(Link):
                 socket.create_connection((host, port), timeout=CONNECT_TIMEOUT_S).close()
             except OSError as exc:
                 raise _open_error(self.url, exc) from None
-        kwargs = {"baudrate": self.baud, "timeout": 0, "write_timeout": 2.0}
+        kwargs = {"baudrate": self.baud, "timeout": 0}
+        if self.kind != "rfc2217":  # pyserial's rfc2217 client has no write timeout
+            kwargs["write_timeout"] = 2.0
         if self.kind == "serial" and os.name == "posix":
             kwargs["exclusive"] = True  # a second opener is told the port is busy
         try:

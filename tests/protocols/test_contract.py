@@ -1,6 +1,7 @@
 """One contract, every transport: in-process sim, loop:// (in-process emulator over a
-pyserial loop:// pair), TCP on 127.0.0.1 to an emulator in another process, and a pty pair
-to an emulator in another process.  The same command schedule gives the same state.
+pyserial loop:// pair), TCP on 127.0.0.1 to an emulator in another process, a pty pair to
+an emulator in another process, and rfc2217:// through pyserial's RFC 2217 port server to
+an emulator on a pty.  The same command schedule gives the same state.
 
 Plus the failsafe: SIGKILL a client mid-run and the emulator reports failsafe, fins flat.
 """
@@ -11,6 +12,7 @@ import json
 import os
 import select
 import signal
+import socket
 import subprocess
 import sys
 import textwrap
@@ -83,6 +85,101 @@ def emulators():
                 proc.wait(5)
 
 
+class _Writer:
+    """PortManager writes its Telnet replies with .write(): a socket has sendall."""
+
+    def __init__(self, sock):
+        self.write = sock.sendall
+
+
+class _UartEnd:
+    """The port PortManager drives: the emulator's end of a loop:// pair, with the settings
+    and modem lines of a UART that has none to report (a pty has no modem-line ioctls)."""
+
+    baudrate, bytesize, parity, stopbits = 115200, 8, "N", 1
+    rtscts = xonxoff = break_condition = False
+    rts = dtr = cts = dsr = cd = True
+    ri = False
+
+    def __init__(self, end):
+        self.end = end
+
+    def write(self, data):
+        self.end.write(data)
+
+    def reset_input_buffer(self):
+        pass
+
+    def reset_output_buffer(self):
+        pass
+
+
+class Rfc2217Bridge:
+    """An RFC 2217 port server (pyserial's PortManager) in front of an in-process emulator:
+    rfc2217://127.0.0.1:PORT reaches the board through Telnet option negotiation."""
+
+    def __init__(self):
+        import serial.rfc2217
+
+        from protocols.emulator import BoardEmulator
+        from protocols.transport import LoopPair
+
+        self.pair = LoopPair()  # a: the bridge's UART side, b: the emulator's
+        self.emulator = BoardEmulator(self.pair.b).start()
+        self.uart = _UartEnd(self.pair.a)
+        self.server = socket.socket()
+        self.server.bind(("127.0.0.1", 0))
+        self.server.listen(1)
+        self.server.settimeout(0.2)
+        self.url = f"rfc2217://127.0.0.1:{self.server.getsockname()[1]}"
+        self.error = None
+        self._stop = threading.Event()
+        self._rfc = serial.rfc2217
+        self._thread = threading.Thread(target=self._serve, daemon=True)
+        self._thread.start()
+
+    def _serve(self):
+        while not self._stop.is_set():
+            try:
+                conn, _ = self.server.accept()
+            except OSError:
+                continue
+            conn.settimeout(None)
+            conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            manager = self._rfc.PortManager(self.uart, _Writer(conn))
+            try:
+                while not self._stop.is_set():
+                    ready, _, _ = select.select([conn], [], [], 0.002)
+                    if ready:
+                        data = conn.recv(4096)
+                        if not data:
+                            break
+                        self.uart.write(b"".join(manager.filter(data)))
+                    data = self.pair.a.read(0.0)
+                    if data:
+                        conn.sendall(b"".join(manager.escape(data)))
+            except OSError as exc:
+                self.error = exc
+            finally:
+                conn.close()
+
+    def close(self):
+        self._stop.set()
+        self._thread.join(2)
+        self.server.close()
+        self.emulator.stop()
+        self.pair.close()
+
+
+@pytest.fixture(scope="module")
+def rfc2217_bridge():
+    bridge = Rfc2217Bridge()
+    try:
+        yield bridge
+    finally:
+        bridge.close()
+
+
 SCHEDULE = [  # (command, steps of 0.01 s): accelerate, turn with caudal + BG, reverse-brake
     (FinCommand.both(1.0, 45.0), 150),
     (FinCommand(right=FinWave(1.0, 45.0), left=FinWave(0.5, 30.0, 10.0), caudal_deg=15.0,
@@ -105,9 +202,11 @@ def reference_state() -> np.ndarray:
     return sim.state
 
 
-@pytest.fixture(params=["sim", "loop", "tcp", "pty"])
+@pytest.fixture(params=["sim", "loop", "tcp", "pty", "rfc2217"])
 def vehicle(request):
-    if request.param in ("tcp", "pty"):
+    if request.param == "rfc2217":
+        target = request.getfixturevalue("rfc2217_bridge").url
+    elif request.param in ("tcp", "pty"):
         urls, _ = request.getfixturevalue("emulators")
         target = urls[request.param]
     else:
