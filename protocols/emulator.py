@@ -321,13 +321,13 @@ class BoardEmulator:
             status = self.status(now)
             self.faults = m.Fault(0)
             angles = tuple(int(round(a * 100.0)) for a in self._angles)
-            state = self.sim.state if self.sim is not None else None
+            # --no-physics: the vehicle stays at the origin (a board on the bench)
+            state = self.sim.state if self.sim is not None else np.zeros(12)
         ms = status.time_boot_ms
-        out = [self.encoder.encode(status), self.encoder.encode(m.RayAngles(ms, angles))]
-        if state is not None:
-            att, pos = sim_to_ned(state)
-            out.append(self.encoder.encode(m.Attitude(ms, *att)))
-            out.append(self.encoder.encode(m.LocalPositionNed(ms, *pos)))
+        att, pos = sim_to_ned(state)
+        out = [self.encoder.encode(status), self.encoder.encode(m.RayAngles(ms, angles)),
+               self.encoder.encode(m.Attitude(ms, *att)),
+               self.encoder.encode(m.LocalPositionNed(ms, *pos))]
         self.link.write(b"".join(out))
 
     def send_heartbeat(self) -> None:

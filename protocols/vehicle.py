@@ -363,7 +363,7 @@ class BoardVehicle:
                 self._request_id = (self._request_id + 1) & 0xFFFF
                 rid = self._request_id
             self._send(m.SimStep(chunk, rid))
-            total = self._wait(lambda: self._steps_done.pop(rid, None), self.timeout_s + chunk * 0.01,
+            total = self._wait(lambda rid=rid: self._steps_done.pop(rid, None), self.timeout_s + chunk * 0.01,
                                "SQUID_SIM_STEP reply (lockstep needs the emulator)")
             steps -= chunk
             if steps <= 0:
@@ -406,7 +406,7 @@ class BoardVehicle:
             with self._cond:
                 n0 = self._rtt_count
             self.ping_async()
-            self._wait(lambda: self._rtt_count > n0 or None, timeout or self.timeout_s, "TIMESYNC answer")
+            self._wait(lambda n0=n0: self._rtt_count > n0 or None, timeout or self.timeout_s, "TIMESYNC answer")
             with self._cond:
                 out.append(self._rtts[-1])
         return out

@@ -98,11 +98,12 @@ def emulate(
 
     if (listen is None) == (not pty):
         raise InputError("give exactly one of --listen socket://HOST:PORT or --pty")
-    from protocols.emulator import BoardEmulator
-    from protocols.transport import PtyLink, listen as listen_on
-    from sim.params import resolve_params
-
     import json
+
+    from protocols.emulator import BoardEmulator
+    from protocols.transport import PtyLink
+    from protocols.transport import listen as listen_on
+    from sim.params import resolve_params
 
     def _log(name, **info):  # time.monotonic() is system-wide: another process can compare
         sys.stderr.write(json.dumps({"event": name, **info}) + "\n")

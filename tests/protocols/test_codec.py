@@ -87,7 +87,7 @@ def test_random_chunking_gives_the_same_messages(msgs, rnd):
                                                                 max_size=9))
 def test_frames_between_garbage_are_all_recovered(msgs, garbage):
     enc = codec.Encoder()
-    data = b"".join(g + enc.encode(x) for g, x in zip(garbage, msgs)) + garbage[-1]
+    data = b"".join(g + enc.encode(x) for g, x in zip(garbage, msgs, strict=False)) + garbage[-1]
     # a garbage tail may hold a partial header the parser still waits on; the frames before
     # it must all be out
     assert codec.decode(data) == msgs

@@ -334,3 +334,50 @@ def test_brake_schedule_on_the_emulator_matches_sim(emulators, motion):
     assert got.stop_time_s == pytest.approx(ref.stop_time_s, rel=0.02)
     # and the figures agree far better than the 2 % the issue asks for
     assert abs(got.travel - ref.travel) <= 1e-5 * ref.travel + 1e-6
+
+
+def test_signed_link_end_to_end_and_unsigned_client_is_ignored():
+    from protocols import codec
+    from protocols.emulator import BoardEmulator
+    from protocols.transport import LoopPair
+    from protocols.vehicle import BoardVehicle
+    from sim.errors import InputError
+
+    key = bytes(range(32))
+    with connect("loop://", signing=codec.Signing(key)) as v:
+        assert v.arm()
+        v.set_command(FinCommand.both(1.0, 45.0))
+        assert v.advance(50)[6] > 0
+        assert v.emulator.parser.stats.unsigned_rejected == 0
+    pair = LoopPair()
+    emu = BoardEmulator(pair.b, signing=codec.Signing(key)).start()
+    try:
+        rogue = BoardVehicle(pair.a, timeout_s=0.5)  # no key
+        try:
+            with pytest.raises(InputError, match="COMMAND_ACK"):
+                rogue.arm()
+            assert not emu.armed and emu.parser.stats.unsigned_rejected > 0
+        finally:
+            rogue.close()
+    finally:
+        emu.stop()
+        pair.close()
+
+
+def test_emulator_without_physics_reports_the_origin():
+    from protocols.emulator import BoardEmulator
+    from protocols.transport import LoopPair
+    from protocols.vehicle import BoardVehicle
+
+    pair = LoopPair()
+    emu = BoardEmulator(pair.b, physics=False).start()
+    try:
+        with BoardVehicle(pair.a) as v:
+            v.arm()
+            v.set_command(FinCommand.both(1.0, 45.0))
+            state = v.advance(20)
+            assert np.all(state == 0.0)
+            assert v.wait_status(lambda s: s.max_ray_angle_deg > 5.0, 2.0).applied.right_freq_hz == 1.0
+    finally:
+        emu.stop()
+        pair.close()
