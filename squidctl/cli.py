@@ -26,6 +26,7 @@ SUBAPPS: list[tuple[str, str, str, str]] = [
     ("sim_cmd", "app", "sim", "6-DOF maneuvering simulator (Chapter 4)."),
     ("chart_cmd", "app", "chart", "Fin open charts (Kx–J): show, fit."),
     ("board_cmd", "app", "board", "Model-4 servo board: emulator, ping, status, arm, wave."),
+    ("mavlink_cmd", "app", "mavlink", "MAVLink face for ground stations (QGroundControl, MAVProxy)."),
 ]
 
 app = typer.Typer(

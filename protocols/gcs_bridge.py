@@ -1,0 +1,720 @@
+"""The MAVLink face: a simulated or real squid as a vehicle for QGroundControl and MAVProxy.
+
+:class:`GcsBridge` sits between a ground station (GCS) and a vehicle from
+:func:`protocols.vehicle.connect`.  It speaks plain MAVLink 2 common messages -- what a stock
+GCS understands -- and turns them into :class:`sim.commands.FinCommand` through the pure
+core in :mod:`protocols.gcs_core` and :mod:`protocols.gcs_params`:
+
+* identity: HEARTBEAT at 1 Hz as MAV_TYPE_SUBMARINE with autopilot MAV_AUTOPILOT_ARDUPILOTMEGA
+  and ArduSub's custom mode 19 (MANUAL).  Both MAVProxy and QGroundControl name modes from
+  the ArduPilot tables keyed by vehicle type, so they show "MANUAL" and use ArduSub's
+  joystick workflow; with MAV_AUTOPILOT_GENERIC QGC's generic plugin shows no mode name and
+  MAVProxy prints ``Mode(0x...)``.  Only MANUAL is offered; other modes are refused;
+* telemetry at default rates like ArduSub's stream rates (HEARTBEAT 1 Hz, SYS_STATUS 1 Hz,
+  ATTITUDE 10 Hz, LOCAL_POSITION_NED / GLOBAL_POSITION_INT 5 Hz, VFR_HUD 4 Hz,
+  SERVO_OUTPUT_RAW 2 Hz on 3 ports = the 34 ray angles + 2 caudal servos), changed by
+  REQUEST_DATA_STREAM and MAV_CMD_SET_MESSAGE_INTERVAL;
+* MANUAL_CONTROL / RC_CHANNELS_OVERRIDE -> fins (ArduSub semantics, gcs_core), COMMAND_LONG
+  (arm/disarm, message intervals, REQUEST_MESSAGE, DO_SET_MODE) with COMMAND_ACK, the
+  parameter protocol, STATUSTEXT for failsafes;
+* failsafes on by default (gcs_core.Failsafes): 3 s without pilot input -> neutral fins,
+  5 s without a GCS heartbeat (after one was seen) -> all stop;
+* optional MAVLink 2 signing (pymavlink's, with a key file as :func:`protocols.codec.load_key`
+  reads): outgoing frames signed, unsigned or badly signed incoming frames dropped.
+
+Frames: the model's body frame is x forward, y port, z up; MAVLink's is NED/FRD
+(:mod:`protocols.frames`).  GLOBAL_POSITION_INT is the local NED position added to a home
+point on a flat earth (the tank is 100 m long: the error is below a millimetre).
+
+The loop: a :class:`sim.realtime.Pacer` at ``rate_hz`` (50 Hz) locked to the wall clock; the
+in-process simulator is advanced by exactly ``1/(rate_hz·dt)`` model steps per tick (2 of
+0.01 s), so model time follows wall time; a board runs on its own clock and is only read.
+Between ticks the Pacer's sleep is a ``select`` on the GCS socket, so input is handled
+within milliseconds of arrival.
+
+GCS links (:func:`parse_gcs_url`): ``udpout:HOST:PORT`` (send to a GCS listening there, the
+QGC/MAVProxy default 127.0.0.1:14550), ``udpin:HOST:PORT`` (listen; answer the last sender),
+``tcpin:HOST:PORT`` (listen; one GCS at a time).  HOST defaults to 127.0.0.1: nothing listens
+on another interface unless its address is written out.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import select
+import socket
+import threading
+import time
+from dataclasses import dataclass, field
+
+from sim.errors import InputError
+
+from . import gcs_core as core
+from .frames import sim_to_ned
+from .gcs_params import ParamTable
+
+# Osaka University's towing tank (Department of Naval Architecture and Ocean Engineering,
+# Suita campus, building S3; 100 m x 7.8 m x 4.35 m).  Approximate: the campus is at about
+# 34.82 N, 135.52 E; this point is good to a few hundred metres -- pass --home for better.
+DEFAULT_HOME = (34.8220, 135.5215, 0.0)  # lat, lon (deg), altitude of the water surface (m)
+EARTH_RADIUS_M = 6378137.0  # WGS-84 equatorial radius
+
+MAV_TYPE_SUBMARINE = 12
+MAV_TYPE_GCS = 6
+MAV_AUTOPILOT_ARDUPILOTMEGA = 3
+CUSTOM_MODE_MANUAL = 19  # ArduSub's MANUAL
+MODE_FLAG_CUSTOM = 1
+MODE_FLAG_MANUAL_INPUT = 64
+MODE_FLAG_SAFETY_ARMED = 128
+MAV_STATE_STANDBY, MAV_STATE_ACTIVE, MAV_STATE_CRITICAL = 3, 4, 5
+MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_RESULT_UNSUPPORTED, MAV_RESULT_FAILED = 0, 2, 3, 4
+MAV_CMD_DO_SET_MODE = 176
+MAV_CMD_COMPONENT_ARM_DISARM = 400
+MAV_CMD_GET_MESSAGE_INTERVAL = 510
+MAV_CMD_SET_MESSAGE_INTERVAL = 511
+MAV_CMD_REQUEST_MESSAGE = 512
+MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES = 520
+MSG_AUTOPILOT_VERSION = 148
+CAPABILITIES = 2 | 8192  # MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | MAVLINK2
+
+# SYS_STATUS sensor bits we can vouch for: attitude (gyro/accel), depth (pressure),
+# motor outputs (the fins) and the pilot's input (RC receiver)
+SENSOR_GYRO, SENSOR_ACCEL, SENSOR_PRESSURE = 1, 2, 8
+SENSOR_MOTORS, SENSOR_RC = 0x8000, 0x10000
+
+# Default intervals (s), near ArduSub's SR0_* defaults; None = off
+DEFAULT_INTERVALS: dict[str, float | None] = {
+    "HEARTBEAT": 1.0,
+    "SYS_STATUS": 1.0,
+    "ATTITUDE": 0.1,
+    "LOCAL_POSITION_NED": 0.2,
+    "GLOBAL_POSITION_INT": 0.2,
+    "VFR_HUD": 0.25,
+    "SERVO_OUTPUT_RAW": 0.5,
+}
+# REQUEST_DATA_STREAM (MAV_DATA_STREAM ids) -> the messages ArduPilot puts in each stream
+DATA_STREAMS: dict[int, tuple[str, ...]] = {
+    2: ("SYS_STATUS",),                                # EXTENDED_STATUS
+    3: ("SERVO_OUTPUT_RAW",),                          # RC_CHANNELS
+    6: ("LOCAL_POSITION_NED", "GLOBAL_POSITION_INT"),  # POSITION
+    10: ("ATTITUDE",),                                 # EXTRA1
+    11: ("VFR_HUD",),                                  # EXTRA2
+}
+MAX_RATE_HZ = 50.0  # the loop's own rate: faster streams would repeat the same state
+
+# servo PWM for a ray angle: ±90° <-> 1000..2000 µs around 1500 (SERVO_OUTPUT_RAW)
+PWM_CENTER_US = 1500.0
+PWM_US_PER_DEG = 500.0 / 90.0
+
+
+# --- GCS links ------------------------------------------------------------------------------
+_GCS_URL = re.compile(r"^(?P<kind>udpout|udpin|tcpin):(?:(?P<host>[A-Za-z0-9_.\-]*):)?(?P<port>[^:]*)$")
+
+
+def parse_gcs_url(url: str) -> tuple[str, str, int]:
+    """('udpout' | 'udpin' | 'tcpin', host, port) of a --gcs URL; InputError if malformed.
+    An omitted or empty host is 127.0.0.1; port 0 (listeners only) picks a free port."""
+    m = _GCS_URL.match(url.strip())
+    if not m:
+        raise InputError(f"malformed --gcs {url!r}: expected udpout:HOST:PORT, udpin:HOST:PORT "
+                         "or tcpin:HOST:PORT")
+    kind, host, port_text = m.group("kind"), m.group("host") or "127.0.0.1", m.group("port")
+    lowest = 1 if kind == "udpout" else 0
+    if not port_text.isdigit() or not lowest <= int(port_text) <= 65535:
+        raise InputError(f"malformed --gcs {url!r}: port must be {lowest}-65535, got {port_text!r}")
+    return kind, host, int(port_text)
+
+
+def _resolve(host: str, url: str) -> str:
+    try:
+        return socket.gethostbyname(host)
+    except (socket.gaierror, UnicodeError):
+        raise InputError(f"unknown host {host!r} in --gcs {url}") from None
+
+
+class GcsLink:
+    """Datagrams or a TCP stream to one ground station; non-blocking."""
+
+    def __init__(self, url: str):
+        self.url = url
+        self.kind, host, port = parse_gcs_url(url)
+        addr = _resolve(host, url)
+        self.peer: tuple[str, int] | None = None
+        self._client: socket.socket | None = None
+        try:
+            if self.kind == "tcpin":
+                self.sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+                self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+                self.sock.bind((addr, port))
+                self.sock.listen(1)
+            else:
+                self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                if self.kind == "udpin":
+                    self.sock.bind((addr, port))
+                else:
+                    # answer on loopback only when the GCS is on loopback
+                    self.sock.bind(("127.0.0.1" if addr.startswith("127.") else "", 0))
+                    self.peer = (addr, port)
+        except OSError as exc:
+            raise InputError(f"cannot open --gcs {url}: {exc.strerror or exc}") from None
+        self.sock.setblocking(False)
+
+    @property
+    def local_port(self) -> int:
+        return self.sock.getsockname()[1]
+
+    def fds(self) -> list[socket.socket]:
+        return [self.sock] + ([self._client] if self._client is not None else [])
+
+    def read(self) -> list[bytes]:
+        out: list[bytes] = []
+        if self.kind == "tcpin":
+            try:
+                client, _ = self.sock.accept()
+                if self._client is not None:
+                    self._client.close()  # the newest GCS wins, as a serial port would
+                client.setblocking(False)
+                self._client = client
+            except (BlockingIOError, InterruptedError):
+                pass
+            if self._client is not None:
+                try:
+                    data = self._client.recv(65536)
+                    if data:
+                        out.append(data)
+                    else:
+                        self._client.close()
+                        self._client = None
+                except (BlockingIOError, InterruptedError):
+                    pass
+                except OSError:
+                    self._client.close()
+                    self._client = None
+            return out
+        for _ in range(256):  # bounded: a flood must not starve the physics
+            try:
+                data, addr = self.sock.recvfrom(65536)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:  # ICMP port unreachable from an earlier send: nobody listening yet
+                continue
+            if self.kind == "udpin":
+                self.peer = addr
+            out.append(data)
+        return out
+
+    def write(self, data: bytes) -> None:
+        try:
+            if self.kind == "tcpin":
+                if self._client is not None:
+                    self._client.send(data)  # a stalled GCS loses frames, never the loop
+            elif self.peer is not None:
+                self.sock.sendto(data, self.peer)
+        except (BlockingIOError, InterruptedError, OSError):
+            pass
+
+    def close(self) -> None:
+        if self._client is not None:
+            self._client.close()
+            self._client = None
+        self.sock.close()
+
+
+class _Writer:
+    """What pymavlink's MAVLink object writes to."""
+
+    def __init__(self, bridge):
+        self.bridge = bridge
+
+    def write(self, data: bytes) -> None:
+        self.bridge.frames_sent += 1
+        self.bridge.link.write(bytes(data))
+
+
+def parse_home(text: str) -> tuple[float, float, float]:
+    """'LAT,LON' or 'LAT,LON,ALT' (degrees, metres) -> a checked home point."""
+    parts = [p.strip() for p in text.split(",")]
+    if len(parts) not in (2, 3):
+        raise InputError(f"malformed --home {text!r}: expected LAT,LON or LAT,LON,ALT")
+    try:
+        values = [float(p) for p in parts]
+    except ValueError:
+        raise InputError(f"malformed --home {text!r}: not numbers") from None
+    lat, lon = values[0], values[1]
+    alt = values[2] if len(values) == 3 else 0.0
+    if not all(math.isfinite(v) for v in values):
+        raise InputError(f"malformed --home {text!r}: values must be finite")
+    if not -90.0 < lat < 90.0 or not -180.0 <= lon <= 180.0:
+        raise InputError(f"--home {text!r} out of range: latitude in (-90, 90), longitude in [-180, 180]")
+    return lat, lon, alt
+
+
+def ned_to_global(home: tuple[float, float, float], x_n: float, y_e: float, z_d: float):
+    """(lat, lon, alt) of a local NED offset from ``home`` on a flat earth."""
+    lat0, lon0, alt0 = home
+    lat = lat0 + math.degrees(x_n / EARTH_RADIUS_M)
+    lon = lon0 + math.degrees(y_e / (EARTH_RADIUS_M * math.cos(math.radians(lat0))))
+    return lat, lon, alt0 - z_d
+
+
+@dataclass
+class BridgeStats:
+    frames_received: int = 0
+    bad_frames: int = 0
+    manual_controls: int = 0
+    ignored_targets: int = 0
+    sent: dict[str, int] = field(default_factory=dict)
+
+
+class GcsBridge:
+    """A vehicle behind a MAVLink GCS link.  ``serve()`` runs the loop (until ``stop()`` or
+    ``duration_s``); everything it does is also reachable as methods for tests."""
+
+    def __init__(self, vehicle, link: GcsLink, home=DEFAULT_HOME, signing_key: bytes | None = None,
+                 system_id: int = 1, component_id: int = 1, rate_hz: float = 50.0,
+                 params=None, clock=time.monotonic, on_event=None):
+        from sim.params import load_preset
+
+        from .dialect_module import load
+
+        self.vehicle = vehicle
+        self.link = link
+        self.home = home
+        self.system_id = system_id
+        self.component_id = component_id
+        self.rate_hz = float(rate_hz)
+        self.clock = clock
+        self.on_event = on_event
+        self.frames_sent = 0
+        self.stats = BridgeStats()
+        self.d = load()
+        self.mav = self.d.MAVLink(_Writer(self), srcSystem=system_id, srcComponent=component_id)
+        self.mav.robust_parsing = True  # a bad frame is counted and dropped, never raised
+        if signing_key is not None:
+            self.mav.signing.secret_key = bytes(signing_key)
+            self.mav.signing.sign_outgoing = True
+            self.mav.signing.link_id = 0
+            # MAVLink signing time: 10 µs units since 2015-01-01, never going backwards
+            self.mav.signing.timestamp = int((time.time() - 1420070400) * 100000)
+            self.mav.signing.allow_unsigned_callback = None
+        self.pilot = core.PilotSettings()
+        self.failsafe = core.Failsafes()
+        self.mapper = core.PilotMapper(self.pilot)
+        sim_model = getattr(vehicle, "sim", None)
+        base_params = params if params is not None else (
+            sim_model.params if sim_model is not None else load_preset())
+        self.pilot.servo_range_deg = base_params.servo_range_deg
+        self.param_table = ParamTable(base_params, self, writable_vehicle=sim_model is not None,
+                                      on_vehicle_change=self._apply_vehicle_params)
+        self.intervals: dict[str, float | None] = dict(DEFAULT_INTERVALS)
+        self._due: dict[str, float] = {}
+        self.armed = False
+        self._sent_command = None
+        self._command_error: str | None = None
+        self.events: list[tuple[float, str]] = []  # (clock time, STATUSTEXT) for the operator
+        self.pacer = None
+        self._stop = threading.Event()
+        self._busy_s = 0.0
+        self._load_window_start = None
+        self.load_permille = 0
+        if self.vehicle.kind == "sim":
+            self.steps_per_tick = max(1, int(round(1.0 / (self.rate_hz * self.vehicle.dt))))
+            # the first model step loads the compiled kernels (~0.5 s): take it before the
+            # real-time clock starts, then put the model back at rest at the origin
+            self.vehicle.advance(1)
+            self.vehicle.reboot()
+        else:
+            self.steps_per_tick = 0
+            self.vehicle.release_clock()  # a board (or the emulator) runs on its own clock
+
+    # --- vehicle side ------------------------------------------------------------------------
+    def _apply_vehicle_params(self, params) -> None:
+        """PARAM_SET on a coefficient: the in-process model takes the new set at once."""
+        from sim.sixdof import pack_params
+
+        model = self.vehicle.sim
+        model.params = params
+        model.param_vector[:] = pack_params(params, model.chart)
+        self.pilot.servo_range_deg = params.servo_range_deg
+        self._sent_command = None  # re-send: the command is packed against the parameters
+
+    def arm(self) -> bool:
+        ok = bool(self.vehicle.arm())
+        self.armed = ok
+        self._sent_command = None  # the vehicle goes flat on arming: send the sticks again
+        if ok:
+            self.statustext(core.SEVERITY_INFO, "Armed")
+        return ok
+
+    def disarm(self, why: str = "Disarmed") -> None:
+        self.vehicle.disarm()
+        self.armed = False
+        self._sent_command = None
+        self.statustext(core.SEVERITY_INFO, why)
+
+    def all_stop(self) -> None:
+        self.vehicle.all_stop()
+        self.armed = False
+        self._sent_command = None
+
+    def _body_rates(self) -> tuple[float, float]:
+        s = self.vehicle.state
+        return float(s[6]), float(s[11])  # u, r in the model frame
+
+    def _push_command(self) -> None:
+        command = self.mapper.command()
+        if command == self._sent_command:
+            return
+        try:
+            self.vehicle.set_command(command)
+            self._command_error = None
+        except InputError as exc:  # e.g. a PILOT_* setting the servos cannot follow
+            if str(exc) != self._command_error:
+                self._command_error = str(exc)
+                self.statustext(core.SEVERITY_WARNING, f"Command refused: {exc}")
+        self._sent_command = command
+
+    # --- failsafe events ------------------------------------------------------------------
+    def _failsafe_events(self, events) -> None:
+        for ev in events:
+            if ev.action in ("neutral", "disarm"):
+                self.mapper.neutral()
+                self._push_command()
+            if ev.action == "disarm":
+                self.vehicle.disarm()
+                self.armed = False
+                self._sent_command = None
+            if ev.action == "stop":
+                self.all_stop()
+            self.statustext(ev.severity, ev.text)
+
+    def statustext(self, severity: int, text: str) -> None:
+        self.events.append((self.clock(), text))
+        if self.on_event is not None:
+            self.on_event(text)
+        self.mav.statustext_send(severity, text.encode("ascii", "replace")[:50])
+
+    # --- GCS input ------------------------------------------------------------------------
+    def _for_us(self, target_system: int, target_component: int | None = None) -> bool:
+        ok = target_system in (0, self.system_id) and (
+            target_component is None or target_component in (0, self.component_id))
+        if not ok:
+            self.stats.ignored_targets += 1
+        return ok
+
+    def poll(self, timeout_s: float = 0.0) -> None:
+        """Wait up to ``timeout_s`` for GCS input and handle all of it."""
+        if timeout_s > 0:
+            try:
+                ready, _, _ = select.select(self.link.fds(), [], [], timeout_s)
+            except (OSError, ValueError):
+                time.sleep(timeout_s)
+                return
+            if not ready:
+                return
+        for data in self.link.read():
+            try:
+                msgs = self.mav.parse_buffer(data) or []
+            except Exception:  # pymavlink raises on some malformed input even when robust
+                self.stats.bad_frames += 1
+                continue
+            for msg in msgs:
+                self.handle(msg)
+
+    def handle(self, msg) -> None:
+        name = msg.get_type()
+        if name == "BAD_DATA":
+            self.stats.bad_frames += 1
+            return
+        self.stats.frames_received += 1
+        now = self.clock()
+        if name == "HEARTBEAT":
+            if msg.type == MAV_TYPE_GCS:
+                self._failsafe_events(self.failsafe.gcs_heartbeat(now))
+        elif name == "MANUAL_CONTROL":
+            if not self._for_us(msg.target):
+                return
+            self.stats.manual_controls += 1
+            sample = core.input_from_manual_control(msg.x, msg.y, msg.z, msg.r, msg.buttons)
+            self._pilot_sample(sample, now)
+        elif name == "RC_CHANNELS_OVERRIDE":
+            if not self._for_us(msg.target_system, msg.target_component):
+                return
+            channels = [getattr(msg, f"chan{i}_raw") for i in range(1, 9)]
+            self._pilot_sample(core.input_from_rc_override(channels, self.mapper.last), now)
+        elif name == "COMMAND_LONG":
+            if self._for_us(msg.target_system, msg.target_component):
+                self._command_long(msg)
+        elif name == "SET_MODE":
+            if self._for_us(msg.target_system):
+                if msg.custom_mode != CUSTOM_MODE_MANUAL:
+                    self.statustext(core.SEVERITY_WARNING, "Only MANUAL mode is available")
+        elif name == "REQUEST_DATA_STREAM":
+            if self._for_us(msg.target_system, msg.target_component):
+                self._request_data_stream(msg.req_stream_id, msg.req_message_rate, msg.start_stop)
+        elif name == "PARAM_REQUEST_LIST":
+            if self._for_us(msg.target_system, msg.target_component):
+                for entry in self.param_table.entries():
+                    self._send_param(entry)
+        elif name == "PARAM_REQUEST_READ":
+            if self._for_us(msg.target_system, msg.target_component):
+                entry = self.param_table.entry(msg.param_index if msg.param_index >= 0 else msg.param_id)
+                if entry is not None:
+                    self._send_param(entry)
+        elif name == "PARAM_SET":
+            if self._for_us(msg.target_system, msg.target_component):
+                entry, problem = self.param_table.set(msg.param_id, float(msg.param_value))
+                if entry is not None:
+                    self._send_param(entry)  # the value now in force: the GCS's acknowledgement
+                if problem:
+                    self.statustext(core.SEVERITY_WARNING, problem)
+        elif name == "MISSION_REQUEST_LIST":
+            if self._for_us(msg.target_system, msg.target_component):
+                # no missions on a manual vehicle; answering stops a GCS from retrying
+                self.mav.mission_count_send(msg.get_srcSystem(), msg.get_srcComponent(), 0,
+                                            getattr(msg, "mission_type", 0))
+
+    def _pilot_sample(self, sample: core.PilotInput, now: float) -> None:
+        u, r = self._body_rates()
+        for action in self.mapper.input(sample, self.vehicle.time, u, r):
+            if action == "arm":
+                self.arm()
+            elif action == "disarm" and self.armed:
+                self.disarm()
+        self._failsafe_events(self.failsafe.pilot_input(now))
+        self._push_command()
+
+    def _ack(self, command: int, result: int) -> None:
+        self.mav.command_ack_send(command, result)
+
+    def _command_long(self, msg) -> None:
+        cmd = msg.command
+        if cmd == MAV_CMD_COMPONENT_ARM_DISARM:
+            if msg.param1 == 1.0:
+                self._ack(cmd, MAV_RESULT_ACCEPTED if self.arm() else MAV_RESULT_FAILED)
+            elif msg.param1 == 0.0:
+                self.disarm()
+                self._ack(cmd, MAV_RESULT_ACCEPTED)
+            else:
+                self._ack(cmd, MAV_RESULT_DENIED)
+        elif cmd == MAV_CMD_SET_MESSAGE_INTERVAL:
+            name = self._message_name(msg.param1)
+            if name is None:
+                self._ack(cmd, MAV_RESULT_UNSUPPORTED)
+                return
+            interval_us = msg.param2
+            if interval_us < 0:
+                self.intervals[name] = None
+            elif interval_us == 0:
+                self.intervals[name] = DEFAULT_INTERVALS[name]
+            else:
+                self.intervals[name] = max(interval_us / 1e6, 1.0 / MAX_RATE_HZ)
+            self._due.pop(name, None)
+            self._ack(cmd, MAV_RESULT_ACCEPTED)
+        elif cmd == MAV_CMD_GET_MESSAGE_INTERVAL:
+            name = self._message_name(msg.param1)
+            if name is None:
+                self.mav.message_interval_send(int(msg.param1), 0)
+            else:
+                iv = self.intervals[name]
+                self.mav.message_interval_send(int(msg.param1), -1 if iv is None else int(iv * 1e6))
+            self._ack(cmd, MAV_RESULT_ACCEPTED)
+        elif cmd in (MAV_CMD_REQUEST_MESSAGE, MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES):
+            msg_id = MSG_AUTOPILOT_VERSION if cmd == MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES else int(msg.param1)
+            if msg_id == MSG_AUTOPILOT_VERSION:
+                self._ack(cmd, MAV_RESULT_ACCEPTED)
+                self._send_autopilot_version()
+            elif (name := self._message_name(msg_id)) is not None:
+                self._ack(cmd, MAV_RESULT_ACCEPTED)
+                self._send(name, self.clock())
+            else:
+                self._ack(cmd, MAV_RESULT_UNSUPPORTED)
+        elif cmd == MAV_CMD_DO_SET_MODE:
+            ok = int(msg.param2) == CUSTOM_MODE_MANUAL
+            self._ack(cmd, MAV_RESULT_ACCEPTED if ok else MAV_RESULT_DENIED)
+            if not ok:
+                self.statustext(core.SEVERITY_WARNING, "Only MANUAL mode is available")
+        else:
+            self._ack(cmd, MAV_RESULT_UNSUPPORTED)
+
+    def _message_name(self, msg_id: float) -> str | None:
+        cls = self.d.mavlink_map.get(int(msg_id))
+        name = getattr(cls, "msgname", None) if cls is not None else None
+        return name if name in DEFAULT_INTERVALS else None
+
+    def _request_data_stream(self, stream_id: int, rate_hz: int, start: int) -> None:
+        names = [n for s in DATA_STREAMS.values() for n in s] if stream_id == 0 else DATA_STREAMS.get(stream_id, ())
+        for name in names:
+            if start == 0 or rate_hz <= 0:
+                self.intervals[name] = None
+            else:
+                self.intervals[name] = 1.0 / min(float(rate_hz), MAX_RATE_HZ)
+            self._due.pop(name, None)
+
+    # --- telemetry ------------------------------------------------------------------------
+    def _send_param(self, entry) -> None:
+        self.mav.param_value_send(entry.param_id.encode("ascii"), entry.value, entry.param_type,
+                                  len(self.param_table), entry.index)
+
+    def _send_autopilot_version(self) -> None:
+        from importlib.metadata import PackageNotFoundError, version
+
+        try:  # the distribution's version (protocols must not import the squidctl package)
+            parts = [int(x) for x in version("squidctl").split(".")[:3]]
+        except (PackageNotFoundError, ValueError):
+            parts = [0, 0, 0]
+        parts += [0] * (3 - len(parts))
+        # MAVLink's encoding: major << 24 | minor << 16 | patch << 8 | FIRMWARE_VERSION_TYPE_DEV
+        sw = parts[0] << 24 | parts[1] << 16 | parts[2] << 8
+        self.mav.autopilot_version_send(CAPABILITIES, sw, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8,
+                                        0, 0, 0)
+
+    def _time_boot_ms(self) -> int:
+        return int(round(self.vehicle.time * 1000)) & 0xFFFFFFFF
+
+    def _send(self, name: str, now: float) -> None:
+        self.stats.sent[name] = self.stats.sent.get(name, 0) + 1
+        getattr(self, "_tx_" + name.lower())(now)
+
+    def _tx_heartbeat(self, now: float) -> None:
+        base = MODE_FLAG_CUSTOM | MODE_FLAG_MANUAL_INPUT | (MODE_FLAG_SAFETY_ARMED if self.armed else 0)
+        state = (MAV_STATE_CRITICAL if self.failsafe.active and self.armed
+                 else MAV_STATE_ACTIVE if self.armed else MAV_STATE_STANDBY)
+        self.mav.heartbeat_send(MAV_TYPE_SUBMARINE, MAV_AUTOPILOT_ARDUPILOTMEGA, base,
+                                CUSTOM_MODE_MANUAL, state, 3)
+
+    def _tx_sys_status(self, now: float) -> None:
+        status = self.vehicle.status()
+        present = SENSOR_GYRO | SENSOR_ACCEL | SENSOR_PRESSURE | SENSOR_MOTORS | SENSOR_RC
+        health = present & ~(SENSOR_RC if self.failsafe.pilot_lost else 0)
+        volts = status.supply_voltage_v
+        received = max(self.stats.frames_received + self.stats.bad_frames, 1)
+        self.mav.sys_status_send(present, present, health, min(self.load_permille, 1000),
+                                 0xFFFF if volts is None else int(round(volts * 1000)), -1, -1,
+                                 min(int(10000 * self.stats.bad_frames / received), 10000),
+                                 min(self.stats.bad_frames, 0xFFFF), 0, 0, 0, 0)
+
+    def _ned(self):
+        return sim_to_ned(self.vehicle.state)
+
+    def _tx_attitude(self, now: float) -> None:
+        att, _ = self._ned()
+        self.mav.attitude_send(self._time_boot_ms(), *att)
+
+    def _tx_local_position_ned(self, now: float) -> None:
+        _, pos = self._ned()
+        self.mav.local_position_ned_send(self._time_boot_ms(), *pos)
+
+    def _tx_global_position_int(self, now: float) -> None:
+        att, (x, y, z, vx, vy, vz) = self._ned()
+        lat, lon, alt = ned_to_global(self.home, x, y, z)
+        hdg = int(round(math.degrees(att[2]) * 100)) % 36000
+        self.mav.global_position_int_send(self._time_boot_ms(), int(round(lat * 1e7)),
+                                          int(round(lon * 1e7)), int(round(alt * 1000)),
+                                          int(round(-z * 1000)), _i16(vx * 100), _i16(vy * 100),
+                                          _i16(vz * 100), hdg)
+
+    def _tx_vfr_hud(self, now: float) -> None:
+        att, (x, y, z, vx, vy, vz) = self._ned()
+        speed = math.hypot(vx, vy)
+        heading = int(round(math.degrees(att[2]))) % 360
+        cmd = self._sent_command
+        throttle = 0
+        if cmd is not None and self.armed and self.pilot.max_freq_hz > 0:
+            mean = (abs(cmd.right.freq_hz) + abs(cmd.left.freq_hz)) / 2
+            throttle = int(round(min(100.0, 100.0 * mean / self.pilot.max_freq_hz)))
+        # ArduSub reports depth as a negative altitude
+        self.mav.vfr_hud_send(speed, speed, heading, throttle, -z, -vz)
+
+    def ray_angles_deg(self) -> list[float]:
+        """The 34 ray angles (right fin rays 1-17, left 1-17) and both caudal servos, now."""
+        from sim.kinematics import ray_angles_deg
+
+        status = self.vehicle.status()
+        a = status.applied
+        t = self.vehicle.time
+        n = int(self.param_table.params.rays_per_fin)
+        taper = self.param_table.params.amplitude_taper
+        right = ray_angles_deg(t, a.right_freq_hz, a.right_amplitude_deg, a.right_center_deg,
+                               a.right_wave_number, n, taper)
+        left = ray_angles_deg(t, a.left_freq_hz, a.left_amplitude_deg, a.left_center_deg,
+                              a.left_wave_number, n, taper)
+        return [float(v) for v in right] + [float(v) for v in left] + [status.caudal_deg] * 2
+
+    def _tx_servo_output_raw(self, now: float) -> None:
+        angles = self.ray_angles_deg()
+        pwm = [int(round(min(max(PWM_CENTER_US + PWM_US_PER_DEG * a, 500.0), 2500.0))) for a in angles]
+        usec = int(self.vehicle.time * 1e6) & 0xFFFFFFFF
+        for port in range((len(pwm) + 15) // 16):
+            chunk = pwm[16 * port:16 * port + 16]
+            chunk += [0] * (16 - len(chunk))  # 0: no servo on this output
+            self.mav.servo_output_raw_send(usec, port, *chunk)
+
+    def send_telemetry(self, now: float) -> None:
+        for name, interval in self.intervals.items():
+            if interval is None:
+                continue
+            due = self._due.get(name)
+            if due is None or now >= due:
+                self._send(name, now)
+                # keep the rhythm (no drift), but never burst to catch up after a stall
+                self._due[name] = now + interval if due is None or now - due > interval else due + interval
+
+    # --- the loop -------------------------------------------------------------------------
+    def tick(self) -> None:
+        """One loop iteration after the Pacer's wait: failsafes, command, physics, telemetry."""
+        now = self.clock()
+        self.poll(0.0)
+        self._failsafe_events(self.failsafe.tick(now, self.armed))
+        u, r = self._body_rates()
+        self.mapper.tick(self.vehicle.time, u, r)
+        self._push_command()
+        if self.steps_per_tick:
+            self.vehicle.advance(self.steps_per_tick)
+        self.send_telemetry(self.clock())
+
+    def _sleep(self, seconds: float) -> None:
+        self.poll(seconds) if seconds > 0 else self.poll(0.0)
+
+    def serve(self, duration_s: float | None = None) -> None:
+        from sim.realtime import Pacer
+
+        self.pacer = Pacer(self.rate_hz, clock=self.clock, sleep=self._sleep)
+        self.pacer.start()
+        start = self.clock()
+        window = start
+        busy = 0.0
+        while not self._stop.is_set():
+            if duration_s is not None and self.clock() - start >= duration_s:
+                break
+            self.pacer.wait()
+            t0 = self.clock()
+            self.tick()
+            t1 = self.clock()
+            busy += t1 - t0
+            if t1 - window >= 1.0:
+                self.load_permille = int(1000 * busy / (t1 - window))
+                window, busy = t1, 0.0
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    def summary(self) -> dict:
+        p = self.pacer
+        return {
+            "model_time_s": self.vehicle.time,
+            "realtime_factor": p.realtime_factor() if p else None,
+            "late_p99_ms": 1000 * p.lateness_percentile(99) if p else None,
+            "dropped_ticks": p.dropped if p else None,
+            "frames_received": self.stats.frames_received, "bad_frames": self.stats.bad_frames,
+            "manual_controls": self.stats.manual_controls, "frames_sent": self.frames_sent,
+            "sent": dict(self.stats.sent), "events": [text for _, text in self.events],
+        }
+
+    def close(self) -> None:
+        self.link.close()
+
+
+def _i16(value: float) -> int:
+    return int(min(max(round(value), -32768), 32767))

@@ -1,0 +1,92 @@
+"""``squidctl mavlink serve``: the simulator or a board as a MAVLink vehicle for QGroundControl
+and MAVProxy (protocols.gcs_bridge; docs/mavlink.md).
+
+Only typer and squidctl._output are imported here; pymavlink, numpy and the model are
+imported inside the command so that ``squidctl --help`` never loads them.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from ._output import OutputFormat, note, print_json, print_table
+
+app = typer.Typer(no_args_is_help=True)
+
+
+@app.command("serve")
+def serve(
+    vehicle: str = typer.Option("sim", "--vehicle", "-v",
+                                help="sim (in-process model), loop:// (in-process board emulator) "
+                                     "or a board URL: socket://HOST:PORT, /dev/ttyUSB0, COM3."),
+    gcs: str = typer.Option("udpout:127.0.0.1:14550", "--gcs",
+                            help="Ground-station link: udpout:HOST:PORT (QGC/MAVProxy listen on "
+                                 "14550), udpin:HOST:PORT or tcpin:HOST:PORT. HOST defaults to "
+                                 "127.0.0.1."),
+    home: str | None = typer.Option(None, "--home",
+                             help="Home point LAT,LON[,ALT] for GLOBAL_POSITION_INT (default: "
+                                  "Osaka University towing tank, 34.8220,135.5215,0)."),
+    signing_key: Path | None = typer.Option(None, "--signing-key",
+                                     help="MAVLink 2 signing key file (32 bytes or 64 hex digits)."),
+    duration: float | None = typer.Option(None, "--duration", help="Stop after this many seconds."),
+    rate: float = typer.Option(50.0, "--rate", help="Loop rate [Hz] (the model steps at 1/dt)."),
+    system_id: int = typer.Option(1, "--system-id", help="MAVLink system id of the vehicle."),
+    baud: int = typer.Option(115200, "--baud", help="Serial baud rate for a board."),
+    output: OutputFormat = typer.Option(OutputFormat.table, "--format",
+                                        help="Summary at exit: table or json."),
+) -> None:
+    """Serve the vehicle to a ground station until Ctrl-C (or --duration)."""
+    import math
+
+    from protocols import gcs_bridge
+    from sim.errors import InputError
+
+    if duration is not None and not (math.isfinite(duration) and duration > 0):
+        raise InputError(f"--duration must be a positive number of seconds, got {duration:g}")
+    if not (math.isfinite(rate) and 1.0 <= rate <= 1000.0):
+        raise InputError(f"--rate must be 1-1000 Hz, got {rate:g}")
+    if not 1 <= system_id <= 255:
+        raise InputError(f"--system-id must be 1-255, got {system_id}")
+    home_point = gcs_bridge.DEFAULT_HOME if home is None else gcs_bridge.parse_home(home)
+    gcs_bridge.parse_gcs_url(gcs)  # malformed URLs fail before anything is opened
+    key = None
+    if signing_key is not None:
+        from protocols.codec import load_key
+
+        key = load_key(signing_key)
+
+    from protocols.vehicle import connect
+
+    target = connect(vehicle, baud=baud)
+    try:
+        if target.kind != "sim":
+            target.status()  # an unreachable board fails here, with one line
+        link = gcs_bridge.GcsLink(gcs)
+        try:
+            bridge = gcs_bridge.GcsBridge(target, link, home=home_point, signing_key=key,
+                                          system_id=system_id, rate_hz=rate,
+                                          on_event=lambda text: note(f"STATUSTEXT: {text}"))
+            where = f"{link.kind}:{link.sock.getsockname()[0]}:{link.local_port}" \
+                if link.kind != "udpout" else gcs
+            note(f"serving {vehicle} as MAVLink system {system_id} (ArduSub-style submarine, "
+                 f"MANUAL) on {where}; home {home_point[0]:.6f},{home_point[1]:.6f}"
+                 + ("; signed" if key is not None else "") + "; Ctrl-C stops")
+            try:
+                bridge.serve(duration)
+            except KeyboardInterrupt:
+                pass
+            summary = bridge.summary()
+        finally:
+            link.close()
+    finally:
+        target.close()
+    summary = {"vehicle": vehicle, "gcs": gcs, **summary}
+    if output is OutputFormat.json:
+        print_json(summary)
+        return
+    rows = [[k, v] for k, v in summary.items() if k not in ("sent", "events")]
+    rows.append(["sent", ", ".join(f"{k} {v}" for k, v in summary["sent"].items())])
+    rows.append(["events", "; ".join(summary["events"]) or "none"])
+    print_table("squidctl mavlink serve", ["field", "value"], rows, justify_numbers=False)
