@@ -442,3 +442,121 @@ def brake_test(
                                  reference[1] if reference else None, history))
     return BrakeReport(motion, chart, params, start_freq_hz, amplitude_deg, v0, run_up, rows,
                        dt_s, coast_stop_fraction)
+
+
+# --- the same command schedule on a vehicle (in-process 6-DOF, the emulator, the board) -----
+@dataclass
+class VehicleBrakeRow:
+    """One brake case run on a vehicle, beside what the 1-DOF model predicted for it."""
+
+    model: BrakeRow
+    stop_time_s: float | None  # None: the velocity never reached zero in the telemetry
+    travel: float  # distance [m] or heading change [rad] from brake start to the stop
+    history: History = field(repr=False)
+
+
+def brake_on_vehicle(vehicle, report: BrakeReport, settle_s: float = 1.0) -> list[VehicleBrakeRow]:
+    """Send each case's command schedule to ``vehicle`` and measure what it did.
+
+    The schedule is the model's, step by step: the start frequency for as long as the model
+    took to reach steady state, then the strategy's frequencies until the model's stop
+    (rounded to whole steps), then flat fins for ``settle_s``.  On hardware this is what an
+    operator would run in the tank; the stop is measured from the vehicle's own telemetry.
+    ``vehicle`` is anything with ``reboot() arm() set_command(FinCommand) advance(steps) dt``
+    (``protocols.vehicle``), so this module needs no wire code."""
+    from .commands import FinCommand
+
+    model = OneDofModel.build(report.motion, report.params, report.chart, report.amplitude_deg)
+    translational = report.motion == TRANSLATIONAL
+    dt = float(vehicle.dt)
+    if abs(dt - report.dt_s) > 1e-12:
+        raise InputError(f"the vehicle steps {dt:g} s, the model {report.dt_s:g} s: use the same --dt")
+
+    def command(n: float) -> FinCommand:
+        right, left = model.wave(n)
+        return FinCommand.differential(right, left, report.amplitude_deg)
+
+    def position_velocity(state) -> tuple[float, float]:
+        return (float(state[0]), float(state[6])) if translational else (float(state[5]), float(state[11]))
+
+    run_steps = len(report.run_up.time) - 1
+    settle = int(round(settle_s / dt))
+    out = []
+    for row in report.rows:
+        vehicle.reboot()
+        vehicle.arm()
+        vehicle.set_command(command(report.start_freq_hz))
+        x0, v0 = position_velocity(vehicle.advance(run_steps))
+        strategy = STRATEGIES[row.strategy]
+        last_brake = max(0, math.ceil(row.stop_time_s / dt - 1e-9) - 1)  # model's last brake step
+        threshold = 0.0 if strategy.stops_at_rest else report.coast_stop_fraction * abs(v0)
+        # A coast lasts minutes of model time: its flat-fin schedule goes in blocks of steps.
+        block = 1 if strategy.stops_at_rest else 50
+        limit = 2 * (last_brake + 1) // block + 100  # the vehicle may stop later than the model
+        n_max = limit + settle
+        t = np.arange(n_max + 1) * dt * block
+        x = np.empty(n_max + 1)
+        v = np.empty(n_max + 1)
+        nr = np.zeros(n_max + 1)
+        x[0], v[0] = x0, v0
+        stop = None
+        stop_position = None
+        end = n_max
+        for i in range(n_max):
+            if stop is None:
+                # The model's frequencies, ended (as in the thesis) when the telemetry shows
+                # the velocity has reached zero — not after the model's time, which would
+                # carry the model's error and a rounding to whole steps.
+                nr[i] = row.history.freq_right[min(i * block, last_brake)]
+            vehicle.set_command(command(nr[i]))
+            x[i + 1], v[i + 1] = position_velocity(vehicle.advance(block))
+            margin_now = math.copysign(1.0, v0) * v[i + 1] - threshold
+            if stop is None and margin_now <= 0.0:
+                margin_before = math.copysign(1.0, v0) * v[i] - threshold
+                share = margin_before / (margin_before - margin_now)
+                stop = float(t[i] + (t[i + 1] - t[i]) * share)
+                # The distance to the full stop, as Table 3.1 counts it: where the velocity
+                # crossed zero, not after the settle (a whole last step of reverse wave
+                # leaves a small backward drift that is the step's, not the brake's).
+                stop_position = float(x[i] + (x[i + 1] - x[i]) * share)
+                end = min(n_max, i + 1 + (settle if strategy.stops_at_rest else 0))
+            if i + 1 >= end:
+                break
+            if stop is None and i + 1 >= limit:
+                break
+        t, x, v, nr = t[:end + 1], x[:end + 1], v[:end + 1], nr[:end + 1]
+        travel = (stop_position if stop_position is not None else float(x[-1])) - x0
+        out.append(VehicleBrakeRow(row, stop, travel,
+                                   History(t + report.run_up.time[-1], x, v, nr)))
+    vehicle.disarm()
+    return out
+
+
+def vehicle_rows_to_dicts(report: BrakeReport, rows: list[VehicleBrakeRow]) -> list[dict]:
+    """JSON rows for a vehicle run: what the vehicle did, the model's figures beside it."""
+    model_rows = {id(r): d for r, d in zip(report.rows, report.to_dict()["rows"], strict=True)}
+    out = []
+    for row in rows:
+        item = dict(model_rows[id(row.model)])
+        model_time = item["stop_time_s"]
+        item["model_stop_time_s"] = model_time
+        item["stop_time_s"] = row.stop_time_s
+        item["stop_time_vs_model_pct"] = _dev(row.stop_time_s, model_time) if row.stop_time_s else None
+        if report.motion == TRANSLATIONAL:
+            item["model_distance_cm"] = item["distance_cm"]
+            item["distance_cm"] = 100.0 * row.travel
+            item["distance_vs_model_pct"] = _dev(item["distance_cm"], item["model_distance_cm"])
+            item["distance_dev_pct"] = _dev(item["distance_cm"], item["thesis_distance_cm"])
+            item["distance_over_body_length"] = row.travel / report.params.overall_length_m
+        else:
+            item["model_heading_change_deg"] = item["heading_change_deg"]
+            item["heading_change_deg"] = math.degrees(row.travel)
+            item["heading_change_vs_model_pct"] = _dev(item["heading_change_deg"],
+                                                       item["model_heading_change_deg"])
+            item["heading_change_dev_pct"] = _dev(item["heading_change_deg"],
+                                                  item["thesis_heading_change_deg"])
+            item["heading_change_over_360"] = item["heading_change_deg"] / 360.0
+        item["stop_time_dev_pct"] = _dev(row.stop_time_s, item["thesis_stop_time_s"]) \
+            if row.stop_time_s else None
+        out.append(item)
+    return out

@@ -17,7 +17,8 @@ STRATEGY_HELP = ("Braking strategy, comma list or 'all': reverse (reversed wave 
 
 def _run(motion: str, start_freq: float, amplitude: float, brake_freq: str, strategy: str,
          chart: str, params_file: Path | None, dt: float, coast_fraction: float,
-         plot: Path | None, output: OutputFormat) -> None:
+         plot: Path | None, output: OutputFormat, target: str | None = None,
+         baud: int = 115200) -> None:
     from sim.braking import brake_test, parse_frequency_list, parse_strategies
     from sim.charts import load_chart
     from sim.params import resolve_params
@@ -28,11 +29,13 @@ def _run(motion: str, start_freq: float, amplitude: float, brake_freq: str, stra
     fin_chart = load_chart(chart)
     report = brake_test(motion, params, fin_chart, start_freq, amplitude, freqs, strategies,
                         dt_s=dt, coast_stop_fraction=coast_fraction)
+    data = report.to_dict()
+    if target is not None:
+        _on_vehicle(report, data, target, baud, params, chart, dt)
     if plot is not None:
         from sim.plots import plot_braking
 
         plot_braking(report, plot)
-    data = report.to_dict()
     if output is OutputFormat.json:
         if plot is not None:
             data["plot"] = str(plot)
@@ -56,6 +59,11 @@ def _run(motion: str, start_freq: float, amplitude: float, brake_freq: str, stra
     steady = (f"steady speed {fmt(data['steady_speed_m_s'])} m/s" if translational
               else f"steady yaw rate {fmt(data['steady_yaw_rate_deg_s'])} deg/s")
     table = "Table 3.1" if translational else "Table 3.2"
+    if target is not None:
+        _print_vehicle_table(data, motion, start_freq, amplitude, steady, target)
+        if plot is not None:
+            note(f"plot written to {plot}")
+        return
     caption = (f"chart {report.chart.name}: {report.chart.source}; params {params.preset}"
                + (f" + {params_file}" if params_file else "")
                + f"; thesis values from {table} (reverse strategy, start 1 Hz, 45°)")
@@ -66,6 +74,38 @@ def _run(motion: str, start_freq: float, amplitude: float, brake_freq: str, stra
                 rows, caption=caption)
     if plot is not None:
         note(f"plot written to {plot}")
+
+
+def _on_vehicle(report, data, target, baud, params, chart, dt) -> None:
+    """Run the model's command schedule on a vehicle; its figures replace the model's rows,
+    the model's stay beside them (``model_*``)."""
+    from protocols.vehicle import connect
+    from sim.braking import brake_on_vehicle, vehicle_rows_to_dicts
+
+    with connect(target, baud=baud, params=params, chart=chart, dt=dt) as vehicle:
+        rows = brake_on_vehicle(vehicle, report)
+    data["target"] = target
+    data["rows"] = vehicle_rows_to_dicts(report, rows)
+    for row, vrow in zip(report.rows, rows, strict=True):
+        row.history = vrow.history  # the plot shows what the vehicle did
+
+
+def _print_vehicle_table(data, motion, start_freq, amplitude, steady, target) -> None:
+    translational = motion == "translational"
+    key = "distance_cm" if translational else "heading_change_deg"
+    unit = "cm" if translational else "deg"
+    rows = [[r["strategy"], r["brake_freq_hz"], r["stop_time_s"], r["model_stop_time_s"],
+             _pct(r["stop_time_vs_model_pct"]), r[key], r[f"model_{key}"],
+             _pct(r[f"{key.rsplit('_', 1)[0]}_vs_model_pct"]),
+             r[f"thesis_{key}"], _pct(r[f"{key.rsplit('_', 1)[0]}_dev_pct"])]
+            for r in data["rows"]]
+    print_table(f"Braking on {target}, {motion}: start {start_freq:g} Hz, θmax {amplitude:g}° "
+                f"(model: {steady})",
+                ["strategy", "brake [Hz]", "stop time [s]", "model [s]", "vs model",
+                 f"{'distance' if translational else 'Δψ'} [{unit}]", f"model [{unit}]",
+                 "vs model", f"thesis [{unit}]", "vs thesis"], rows,
+                caption=f"chart {data['chart']}; the vehicle ran the model's command schedule; "
+                        "stop time from its telemetry")
 
 
 def _pct(value):
@@ -85,10 +125,15 @@ def _command(motion: str):
         coast_fraction: float = typer.Option(0.01, "--coast-fraction",
                                              help="Coast: stopped at this fraction of the steady speed."),
         plot: Path = typer.Option(None, "--plot", help="Write the figures (PNG)."),
+        target: str = typer.Option(None, "--target",
+                                   help="Run the command schedule on a vehicle: sim (in-process "
+                                        "6-DOF) or a board URL (socket://HOST:PORT, /dev/ttyUSB0, "
+                                        "loop://). Default: the 1-DOF model only."),
+        baud: int = typer.Option(115200, "--baud", help="Serial baud rate for a device target."),
         output: OutputFormat = typer.Option(OutputFormat.table, "--format"),
     ) -> None:
         _run(motion, start_freq, amplitude, brake_freq, strategy, chart, params_file, dt,
-             coast_fraction, plot, output)
+             coast_fraction, plot, output, target, baud)
 
     return command
 
