@@ -471,6 +471,68 @@ def run_scenario(scenario: Scenario, params=None, chart=None) -> RunResult:
                      segment_times, wall)
 
 
+def run_scenario_on_vehicle(scenario: Scenario, vehicle, params=None, chart=None) -> RunResult:
+    """The same command schedule sent to a vehicle (``protocols.vehicle``: the in-process
+    model, the board emulator or the board), logged from its telemetry.
+
+    Each segment's command is held for its duration in whole steps of ``vehicle.dt``; an
+    ``until`` condition is checked on the telemetry after every step (no sub-step refinement:
+    the wire knows only whole steps).  Fin forces are not telemetered, so their columns are
+    NaN rather than invented."""
+    from . import sixdof
+    from .charts import load_chart
+    from .params import resolve_params
+
+    params = params if params is not None else resolve_params(scenario.params_file)
+    chart = chart if chart is not None else load_chart(scenario.chart)
+    dt = float(vehicle.dt)
+    if abs(dt - scenario.dt) > 1e-12:
+        raise InputError(f"the vehicle steps {dt:g} s, the scenario {scenario.dt:g} s")
+    if scenario.initial_state is not None:
+        raise InputError("a vehicle starts at rest at the origin: remove initial_state to run "
+                         "this scenario on a target")
+    capacity = 1 + sum(int(math.ceil(seg.duration_s / dt - _EPS_T)) for seg in scenario.segments)
+    states = np.zeros((capacity, sixdof.N_STATE))
+    commands = np.zeros((capacity, sixdof.N_COMMAND))
+    times = np.zeros(capacity)
+    seg_index = np.full(capacity, -1, dtype=np.int64)
+    vehicle.reboot()
+    vehicle.arm()
+    states[0] = vehicle.advance(0)
+    row, clock, segment_times = 1, 0.0, []
+    started = time.perf_counter()
+    for index, seg in enumerate(scenario.segments):
+        vehicle.set_command(seg.command)
+        command_vec = sixdof.pack_command(seg.command, params)
+        stop_kind, stop_value = (seg.until.kernel_args() if seg.until is not None
+                                 else (sixdof.STOP_NONE, 0.0))
+        steps = int(math.ceil(seg.duration_s / dt - _EPS_T))
+        stopped = seg.until is not None and sixdof.stop_margin(states[row - 1], stop_kind,
+                                                                stop_value) <= 0.0
+        taken = 0
+        while not stopped and taken < steps:
+            states[row] = vehicle.advance(1)
+            taken += 1
+            times[row] = clock + taken * dt
+            commands[row] = command_vec
+            seg_index[row] = index
+            row += 1
+            stopped = seg.until is not None and sixdof.stop_margin(states[row - 1], stop_kind,
+                                                                    stop_value) <= 0.0
+        segment_times.append({
+            "label": seg.label or f"segment {index + 1}",
+            "start_s": clock, "end_s": clock + taken * dt, "duration_s": taken * dt,
+            "until": str(seg.until) if seg.until else None,
+            "stopped_by_condition": stopped if seg.until else None,
+        })
+        clock += taken * dt
+    vehicle.all_stop()
+    wall = time.perf_counter() - started
+    forces = np.full((row, 4), np.nan)
+    return RunResult(scenario, chart.name, params.preset, times[:row].copy(), states[:row].copy(),
+                     commands[:row].copy(), forces, seg_index[:row].copy(), segment_times, wall)
+
+
 # --- summaries ----------------------------------------------------------------------------
 def fit_circle(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float]:
     """Least-squares circle through points (Kåsa's algebraic fit): (x0, y0, radius)."""

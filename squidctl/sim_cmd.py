@@ -72,6 +72,11 @@ def run(
     chart: str = ChartOpt,
     out: Path = OutOpt,
     plot: Path = PlotOpt,
+    target: str = typer.Option(None, "--target",
+                               help="Send the schedule to a vehicle: sim (in-process, through "
+                                    "the vehicle interface) or a board URL (socket://HOST:PORT, "
+                                    "/dev/ttyUSB0, loop://). Default: the model directly."),
+    baud: int = typer.Option(115200, "--baud", help="Serial baud rate for a device target."),
     output: OutputFormat = FormatOpt,
 ) -> None:
     """Run a scenario file: segments of fin commands, fixed or until a condition holds."""
@@ -79,7 +84,16 @@ def run(
 
     scenario = load_scenario(scenario_file)
     params, fin_chart = _resolve(params_file, chart, scenario)
-    _report(run_scenario(scenario, params=params, chart=fin_chart), out, plot, output)
+    if target is None:
+        result = run_scenario(scenario, params=params, chart=fin_chart)
+    else:
+        from protocols.vehicle import connect
+        from sim.scenario import run_scenario_on_vehicle
+
+        with connect(target, baud=baud, params=params, chart=chart or scenario.chart,
+                     dt=scenario.dt) as vehicle:
+            result = run_scenario_on_vehicle(scenario, vehicle, params=params, chart=fin_chart)
+    _report(result, out, plot, output)
 
 
 @app.command("maneuvers")
