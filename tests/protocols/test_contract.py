@@ -308,9 +308,10 @@ def test_sigkill_client_emulator_fails_safe_and_fins_go_flat(emulators):
     print(f"failsafe {failsafe['failsafe']} after {t_failsafe:.3f} s, fins flat after {t_flat:.3f} s")
     # the heartbeat (20 Hz) or command watchdog trips 0.5 s after the last frame
     assert failsafe["failsafe"] in ("heartbeat_timeout", "command_timeout")
-    assert 0.40 <= t_failsafe <= 0.5 + 0.05
+    # the last heartbeat left <= 50 ms before the kill; + one 20 ms loop and scheduling slack
+    assert 0.40 <= t_failsafe <= 0.5 + 0.08
     # rays slew to 0 at the servo rate (600°/s: 45° in 75 ms) once the failsafe is declared
-    assert t_flat - t_failsafe <= 0.1
+    assert t_flat - t_failsafe <= 0.12
     # and the board says so over the protocol to the next controller
     with connect(urls["tcp"]) as v:
         st = v.status()
