@@ -213,7 +213,7 @@ def calibrate(params: VehicleParams, chart: FinChart, coefficients: list[str],
     last: dict[str, tuple[float, float]] = {}
 
     def with_values(x: np.ndarray, source: str = "calibration trial") -> VehicleParams:
-        return params.replace(source=source, **{n: float(v) for n, v in zip(coefficients, x)})
+        return params.replace(source=source, **{n: float(v) for n, v in zip(coefficients, x, strict=False)})
 
     def residuals(x: np.ndarray) -> np.ndarray:
         trial = with_values(np.maximum(x, lower))
@@ -236,11 +236,11 @@ def calibrate(params: VehicleParams, chart: FinChart, coefficients: list[str],
     summary = "; ".join(
         f"{n} {last[n][0]:.6g} {TARGETS[n].unit} for target {targets[n]:g} "
         f"({TARGETS[n].description})" for n in names)
-    fitted = {n: float(v) for n, v in zip(coefficients, x)}
+    fitted = {n: float(v) for n, v in zip(coefficients, x, strict=False)}
     on_bound = {n: bool(np.isfinite(lo) and v <= lo + 1e-9 * max(1.0, abs(lo)))
-                for (n, v), lo in zip(fitted.items(), lower)}
+                for (n, v), lo in zip(fitted.items(), lower, strict=False)}
     bound_note = "".join(f"; {n} ends on its bound {lo:g}" for (n, hit), lo in
-                         zip(on_bound.items(), lower) if hit)
+                         zip(on_bound.items(), lower, strict=False) if hit)
     source = (f"calibrated: least squares on {', '.join(coefficients)} gives {summary}"
               f"{bound_note} (squidctl sim calibrate, chart {chart.name}, dt {dt:g} s)")
     return CalibrationResult(

@@ -219,7 +219,7 @@ def chart_table(chart: FinChart, j_values: np.ndarray, theta_deg: float) -> list
     kx = chart.kx_coefficient(j_values, theta_deg)
     ky = chart.ky_coefficient(j_values, theta_deg, RIGHT)
     return [{"J": float(j), "Kx": float(a), "Ky_right": float(b)}
-            for j, a, b in zip(j_values, kx, ky)]
+            for j, a, b in zip(j_values, kx, ky, strict=False)]
 
 
 def plot_chart(charts: list[FinChart], path: str | Path, theta_deg: float = 30.0,

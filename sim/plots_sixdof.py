@@ -14,7 +14,6 @@ import numpy as np
 
 from .errors import InputError
 
-
 _MIN_SPAN_M = 0.1  # m: position axes never zoom in further (round-off must not fill a panel)
 
 

@@ -563,7 +563,7 @@ def summarize(result: RunResult) -> dict:
     t = result.time_s
     s = result.states
     final = {column: float(math.degrees(v)) if name in _ANGULAR else float(v)
-             for column, name, v in zip(CSV_STATE_COLUMNS, STATE_NAMES, s[-1])}
+             for column, name, v in zip(CSV_STATE_COLUMNS, STATE_NAMES, s[-1], strict=False)}
     window = steady_window(t)
     speed = np.linalg.norm(s[window, IU:IW + 1], axis=1)
     depth_rate = None
@@ -598,7 +598,7 @@ def run_columns(result: RunResult) -> dict[str, np.ndarray]:
     from .sixdof import C_AMP_L, C_AMP_R, C_CAUDAL, C_CEN_L, C_CEN_R, STATE_NAMES
 
     columns = {"time_s": result.time_s}
-    for i, (column, name) in enumerate(zip(CSV_STATE_COLUMNS, STATE_NAMES)):
+    for i, (column, name) in enumerate(zip(CSV_STATE_COLUMNS, STATE_NAMES, strict=False)):
         values = result.states[:, i]
         columns[column] = np.degrees(values) if name in _ANGULAR else values
     in_degrees = {C_AMP_R, C_CEN_R, C_AMP_L, C_CEN_L, C_CAUDAL}

@@ -102,8 +102,8 @@ class SweepResult:
         out = []
         for i in range(self.results.shape[0]):
             row = {"run": i + 1}
-            row.update({v: float(x) for v, x in zip(self.variables, self.values[i])})
-            for name, value in zip(RESULT_COLUMNS, self.results[i]):
+            row.update({v: float(x) for v, x in zip(self.variables, self.values[i], strict=False)})
+            for name, value in zip(RESULT_COLUMNS, self.results[i], strict=False):
                 row[name] = None if not math.isfinite(value) else float(value)
             out.append(row)
         return out
@@ -234,7 +234,7 @@ def run_sweep(names: list[str], values: np.ndarray, params: VehicleParams, chart
     results = np.empty((runs, _N_OUT))
     bounds = np.linspace(0, runs, max(1, min(chunks, runs)) + 1).astype(int)
     started = time.perf_counter()
-    for a, b in zip(bounds[:-1], bounds[1:]):
+    for a, b in zip(bounds[:-1], bounds[1:], strict=False):
         sweep_kernel(commands[a:b], param_rows[a:b], dt, n_steps, window_steps, results[a:b])
         if progress is not None:
             progress(int(b), runs)

@@ -171,7 +171,8 @@ def calibrate(
     output: OutputFormat = FormatOpt,
 ) -> None:
     """Fit coefficients (C_yuv, C_zuw, ...) to thesis figures by least squares."""
-    from sim.calibrate import TARGETS, calibrate as fit, parse_target
+    from sim.calibrate import TARGETS, parse_target
+    from sim.calibrate import calibrate as fit
     from sim.charts import load_chart
     from sim.errors import InputError
     from sim.params import dumps_toml, resolve_params

@@ -23,7 +23,7 @@ def test_sweep_rows_equal_single_runs():
                                  parse_grid("lift_yuv_kg_m=0,20")])
     assert values.shape == (8, 3)
     result = run_sweep(names, values, PARAMS, CHART, "circle", duration_s=20.0, dt=0.01, chunks=3)
-    for row, (right, center, c_yuv) in zip(result.rows(), values):
+    for row, (right, center, c_yuv) in zip(result.rows(), values, strict=False):
         params = PARAMS.replace(lift_yuv_kg_m=float(c_yuv))
         single = run_scenario(builtin_scenario("circle", right_hz=right, center_deg=center,
                                                duration_s=20.0), params=params)
