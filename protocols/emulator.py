@@ -93,10 +93,14 @@ class BoardEmulator:
         self._angles = np.zeros(2 * n + 2)   # what the servos are at now, deg
         self._target = np.zeros(2 * n + 2)
         self._scratch = np.empty(n)
+        self._step = np.empty(2 * n + 2)
+        self._work = np.empty(2 * n + 2)
         self._env_cache: dict[float, np.ndarray] = {}
         self._max_step_deg = float(self.params.servo_rate_deg_s) * self.dt
         self._range = np.full(2 * n + 2, float(self.params.servo_range_deg))
         self._range[2 * n:] = float(self.params.caudal_range_deg)
+        self._neg_range = -self._range
+        self._mask = np.empty(2 * n + 2, dtype=bool)
         if physics:
             from sim.sixdof import Simulator
 
@@ -273,16 +277,21 @@ class BoardEmulator:
                 self._fin_targets(1, wave.left_freq_hz, wave.left_amplitude_deg,
                                   wave.left_center_deg, wave.left_wave_number, tgt[n:2 * n])
                 tgt[2 * n:] = self.caudal_deg if self.active else 0.0
-            # servo range, then servo rate
-            if np.any(np.abs(tgt) > self._range):
+            # servo range, then servo rate (in preallocated buffers: this runs at 100 Hz)
+            work = self._work
+            np.abs(tgt, out=work)
+            if np.greater(work, self._range, out=self._mask).any():
                 self.faults |= m.Fault.RANGE_CLIPPED
-                np.clip(tgt, -self._range, self._range, out=tgt)
-            step = tgt - self._angles
-            if np.any(np.abs(step) > self._max_step_deg + 1e-9):
+                np.clip(tgt, self._neg_range, self._range, out=tgt)
+            step = self._step
+            np.subtract(tgt, self._angles, out=step)
+            np.abs(step, out=work)
+            if work.max() > self._max_step_deg + 1e-9:
                 self.faults |= m.Fault.RATE_LIMITED
                 np.clip(step, -self._max_step_deg, self._max_step_deg, out=step)
             self._angles += step
-            flat = float(np.abs(self._angles[:2 * n]).max()) < 0.5
+            np.abs(self._angles, out=work)
+            flat = bool(work[:2 * n].max() < 0.5)
             if flat != self._fins_flat:
                 self._fins_flat = flat
                 self._event("fins_flat" if flat else "fins_moving")
