@@ -28,13 +28,12 @@ A chart file (TOML, written by ``squidctl chart fit``) has the same fields under
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError
+from .errors import InputError, read_toml
 
 RIGHT = 1
 LEFT = -1
@@ -183,10 +182,4 @@ def load_chart(name_or_path: str | Path) -> FinChart:
         raise InputError(
             f"unknown chart {key!r}: not a preset ({', '.join(sorted(CHARTS))}) and no such file"
         )
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{path}: malformed TOML ({exc})") from None
-    except OSError as exc:
-        raise InputError(f"{path}: cannot read ({exc.strerror})") from None
-    return chart_from_mapping(data, str(path))
+    return chart_from_mapping(read_toml(path, "chart file"), str(path))

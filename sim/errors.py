@@ -11,3 +11,23 @@ class InputError(SquidError, ValueError):
 
 class NoEquilibriumError(InputError):
     """The fin chart never balances the drag: there is no steady speed to brake from."""
+
+
+def read_toml(path, what: str) -> dict:
+    """Parse a TOML file; every failure is one InputError naming the file.
+
+    ``what`` says which kind of file was expected ("parameter file", "scenario file", ...)."""
+    import tomllib
+    from pathlib import Path
+
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such {what}") from None
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read ({exc.strerror})") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{path}: malformed TOML ({exc})") from None

@@ -23,12 +23,11 @@ from __future__ import annotations
 
 import json
 import math
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .errors import InputError
+from .errors import InputError, read_toml
 
 
 @dataclass(frozen=True)
@@ -329,18 +328,7 @@ def params_from_mapping(data: dict[str, Any], where: str) -> VehicleParams:
 
 def load_params(path: str | Path) -> VehicleParams:
     """Load a parameter TOML file; errors name the file and the key."""
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputError(f"{path}: no such parameter file") from None
-    except OSError as exc:
-        raise InputError(f"{path}: cannot read ({exc.strerror})") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{path}: malformed TOML ({exc})") from None
-    return params_from_mapping(data, where=str(path))
+    return params_from_mapping(read_toml(path, "parameter file"), where=str(path))
 
 
 def resolve_params(params_file: str | Path | None = None, preset: str = "model4") -> VehicleParams:

@@ -48,7 +48,6 @@ from __future__ import annotations
 import math
 import re
 import time
-import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -56,7 +55,7 @@ from typing import Any
 import numpy as np
 
 from .commands import FinCommand, FinWave
-from .errors import InputError
+from .errors import InputError, read_toml
 
 _EPS_T = 1e-9  # s: tolerance when comparing segment boundaries written in a file
 
@@ -271,17 +270,7 @@ def scenario_from_mapping(data: dict, where: str, base_dir: Path | None = None) 
 
 def load_scenario(path: str | Path) -> Scenario:
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputError(f"{path}: no such scenario file") from None
-    except OSError as exc:
-        raise InputError(f"{path}: cannot read ({exc.strerror})") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{path}: malformed TOML ({exc})") from None
-    return scenario_from_mapping(data, str(path), path.parent)
+    return scenario_from_mapping(read_toml(path, "scenario file"), str(path), path.parent)
 
 
 # --- built-in maneuvers -------------------------------------------------------------------
