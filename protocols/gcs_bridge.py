@@ -82,6 +82,9 @@ CAPABILITIES = 2 | 8192  # MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | MAVLINK2
 # motor outputs (the fins) and the pilot's input (RC receiver)
 SENSOR_GYRO, SENSOR_ACCEL, SENSOR_PRESSURE = 1, 2, 8
 SENSOR_MOTORS, SENSOR_RC = 0x8000, 0x10000
+# No geofence here, but MAVProxy's fence module reads a clear GEOFENCE health bit as a
+# breach whatever "present" says; ArduPilot reports it healthy when no fence is set.
+SENSOR_GEOFENCE = 0x100000
 
 # Default intervals (s), near ArduSub's SR0_* defaults; None = off
 DEFAULT_INTERVALS: dict[str, float | None] = {
@@ -469,11 +472,31 @@ class GcsBridge:
                     self._send_param(entry)  # the value now in force: the GCS's acknowledgement
                 if problem:
                     self.statustext(core.SEVERITY_WARNING, problem)
+        elif name == "FILE_TRANSFER_PROTOCOL":
+            if self._for_us(msg.target_system, msg.target_component):
+                self._ftp_nak(msg)
         elif name == "MISSION_REQUEST_LIST":
             if self._for_us(msg.target_system, msg.target_component):
                 # no missions on a manual vehicle; answering stops a GCS from retrying
                 self.mav.mission_count_send(msg.get_srcSystem(), msg.get_srcComponent(), 0,
                                             getattr(msg, "mission_type", 0))
+
+    def _ftp_nak(self, msg) -> None:
+        """No MAVLink FTP here: refuse at once.  MAVProxy (and QGC for ArduPilot) first try to
+        fetch parameters as the file @PARAM/param.pck; a NAK sends them straight to
+        PARAM_REQUEST_LIST instead of waiting out their FTP timeouts (~10 s)."""
+        req = bytes(msg.payload)
+        if len(req) < 12:
+            return
+        seq = int.from_bytes(req[0:2], "little")
+        session, opcode = req[2], req[3]
+        error = 10 if opcode == 4 else 7  # OpenFileRO: FileNotFound; else UnknownCommand
+        reply = bytearray(251)
+        reply[0:2] = ((seq + 1) & 0xFFFF).to_bytes(2, "little")
+        reply[2], reply[3], reply[4], reply[5] = session, 129, 1, opcode  # 129: NAK, size 1
+        reply[12] = error
+        self.mav.file_transfer_protocol_send(0, msg.get_srcSystem(), msg.get_srcComponent(),
+                                             list(reply))
 
     def _pilot_sample(self, sample: core.PilotInput, now: float) -> None:
         u, r = self._body_rates()
@@ -587,7 +610,7 @@ class GcsBridge:
     def _tx_sys_status(self, now: float) -> None:
         status = self.vehicle.status()
         present = SENSOR_GYRO | SENSOR_ACCEL | SENSOR_PRESSURE | SENSOR_MOTORS | SENSOR_RC
-        health = present & ~(SENSOR_RC if self.failsafe.pilot_lost else 0)
+        health = (present | SENSOR_GEOFENCE) & ~(SENSOR_RC if self.failsafe.pilot_lost else 0)
         volts = status.supply_voltage_v
         received = max(self.stats.frames_received + self.stats.bad_frames, 1)
         self.mav.sys_status_send(present, present, health, min(self.load_permille, 1000),

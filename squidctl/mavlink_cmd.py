@@ -73,10 +73,21 @@ def serve(
             note(f"serving {vehicle} as MAVLink system {system_id} (ArduSub-style submarine, "
                  f"MANUAL) on {where}; home {home_point[0]:.6f},{home_point[1]:.6f}"
                  + ("; signed" if key is not None else "") + "; Ctrl-C stops")
+            import signal
+
+            # SIGTERM (a service manager, a test harness) ends the run like Ctrl-C: the
+            # loop finishes its tick, the summary is printed, the sockets are closed
+            try:
+                previous = signal.signal(signal.SIGTERM, lambda *_: bridge.stop())
+            except ValueError:  # not the main thread (embedded use): no handler to install
+                previous = None
             try:
                 bridge.serve(duration)
             except KeyboardInterrupt:
                 pass
+            finally:
+                if previous is not None:
+                    signal.signal(signal.SIGTERM, previous)
             summary = bridge.summary()
         finally:
             link.close()

@@ -197,3 +197,26 @@ def test_signing_drops_unsigned_commands():
         assert c.conn.mav.signing.goodsig_count > 0  # the bridge signs what it sends
     finally:
         stop_bridge(s)
+
+
+def test_ground_station_housekeeping_is_answered(served):
+    """What MAVProxy and QGC ask for on connecting: each gets an answer, none a timeout."""
+    mu = mavutil()
+    c = served.client
+    c.conn.mav.command_long_send(1, 1, 512, 0, 148, 0, 0, 0, 0, 0, 0)  # REQUEST_MESSAGE
+    version = c.wait("AUTOPILOT_VERSION", 2.0)
+    assert version.capabilities & mu.mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    c.conn.mav.command_long_send(1, 1, 176, 0, 1, 0, 0, 0, 0, 0, 0)  # DO_SET_MODE STABILIZE
+    assert c.wait("COMMAND_ACK", 2.0, lambda m: m.command == 176).result == mu.mavlink.MAV_RESULT_DENIED
+    c.conn.mav.command_long_send(1, 1, 176, 0, 1, 19, 0, 0, 0, 0, 0)  # DO_SET_MODE MANUAL
+    assert c.wait("COMMAND_ACK", 2.0, lambda m: m.command == 176).result == mu.mavlink.MAV_RESULT_ACCEPTED
+    c.conn.mav.command_long_send(1, 1, 31000, 0, 0, 0, 0, 0, 0, 0, 0)  # a command we lack
+    assert c.wait("COMMAND_ACK", 2.0, lambda m: m.command == 31000).result == mu.mavlink.MAV_RESULT_UNSUPPORTED
+    c.conn.mav.mission_request_list_send(1, 1)
+    assert c.wait("MISSION_COUNT", 2.0).count == 0
+    request = [0] * 251
+    request[0:2] = [7, 0]
+    request[3] = 4  # OpenFileRO @PARAM/param.pck, as MAVProxy sends first
+    c.conn.mav.file_transfer_protocol_send(0, 1, 1, request)
+    nak = c.wait("FILE_TRANSFER_PROTOCOL", 2.0)
+    assert nak.payload[0] == 8 and nak.payload[3] == 129 and nak.payload[5] == 4
