@@ -31,7 +31,12 @@ from .commands import FinCommand, FinWave
 from .controls import OperatorControls
 from .errors import InputError
 
-STATE_COLUMNS = ("X", "Y", "Z", "phi", "theta", "psi", "u", "v", "w", "p", "q", "r")
+# The columns and units of a simulator run CSV (sim.scenario), so `squidctl sim plot` draws a
+# session; plus whether the vehicle was armed and the key pressed at that step.
+STATE_COLUMNS = ("X_m", "Y_m", "Z_m", "phi_deg", "theta_deg", "psi_deg", "u_m_s", "v_m_s",
+                 "w_m_s", "p_deg_s", "q_deg_s", "r_deg_s")
+_STATE_TO_FILE = np.array([1.0, 1.0, 1.0, *[180.0 / math.pi] * 3, 1.0, 1.0, 1.0,
+                           *[180.0 / math.pi] * 3])
 COMMAND_COLUMNS = ("right_freq_hz", "right_amplitude_deg", "right_center_deg",
                    "left_freq_hz", "left_amplitude_deg", "left_center_deg",
                    "caudal_deg", "bg_m")
@@ -133,7 +138,8 @@ class Recorder:
     def write(self, time_s: float, state: np.ndarray, command: FinCommand, armed: bool,
               key: str = "") -> None:
         # repr() keeps every bit of a float, so a replay can be compared to 1e-9 and better.
-        self._writer.writerow([repr(float(time_s))] + [repr(float(v)) for v in state]
+        self._writer.writerow([repr(float(time_s))]
+                              + [repr(float(v)) for v in np.asarray(state) * _STATE_TO_FILE]
                               + [repr(float(v)) for v in command_row(command)]
                               + [int(armed), key])
         self.rows += 1
@@ -151,7 +157,7 @@ class Recorder:
 @dataclass
 class LoggedRun:
     time_s: np.ndarray
-    states: np.ndarray  # (n, 12)
+    states: np.ndarray  # (n, 12) SI (radians), sim.sixdof.STATE_NAMES order
     commands: list[FinCommand]
     keys: list[str]
 
@@ -178,7 +184,7 @@ def read_log(path: str | Path) -> LoggedRun:
         raise InputError(f"{path}: no such log file") from None
     if not times:
         raise InputError(f"{path}: the log has no steps")
-    return LoggedRun(np.array(times), np.array(states), commands, keys)
+    return LoggedRun(np.array(times), np.array(states) / _STATE_TO_FILE, commands, keys)
 
 
 def replay(run: LoggedRun, vehicle: Vehicle,
@@ -200,7 +206,7 @@ class OperatorSession:
         self.vehicle = vehicle
         self.controls = controls
         self.recorder = recorder
-        self.state = np.zeros(len(STATE_COLUMNS))
+        self.state = np.zeros(len(STATE_COLUMNS))  # SI, sim.sixdof.STATE_NAMES order
         self.command = controls.command()
         self._pending_key = ""
 

@@ -625,10 +625,12 @@ def read_csv(path: str | Path) -> dict[str, np.ndarray]:
     missing = [c for c in ("time_s", "X_m", "Y_m", "Z_m", "psi_deg") if c not in header]
     if missing:
         raise InputError(f"{path}: not a squidctl run CSV (no column {missing[0]!r})")
+    # Numeric columns we know; others (a teleop log's pressed keys) are carried, not parsed.
+    known = [i for i, name in enumerate(header) if name in CSV_COLUMNS or name == "armed"]
     try:
-        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2, usecols=known)
     except ValueError as exc:
         raise InputError(f"{path}: malformed run CSV ({exc})") from None
-    if data.shape[1] != len(header) or data.shape[0] == 0:
-        raise InputError(f"{path}: malformed run CSV (no rows or ragged columns)")
-    return {name: data[:, i] for i, name in enumerate(header)}
+    if data.shape[0] == 0:
+        raise InputError(f"{path}: malformed run CSV (no rows)")
+    return {header[i]: data[:, k] for k, i in enumerate(known)}

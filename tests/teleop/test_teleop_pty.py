@@ -87,6 +87,10 @@ def test_headless_keys_json_and_replay(cli, tmp_path):
     assert data["final_state"]["X"] > 0.5
     replayed = json.loads(cli("teleop", "--replay", str(log), "--format", "json").stdout)
     assert replayed["steps"] == 800 and replayed["max_abs_state_difference"] <= 1e-9
+    png = tmp_path / "session.png"
+    drawn = cli("sim", "plot", str(log), "--out", str(png))  # the simulator's plot draws a session
+    assert drawn.exit_code == 0, drawn.stderr
+    assert png.stat().st_size > 20_000
 
 
 if __name__ == "__main__":  # pragma: no cover
