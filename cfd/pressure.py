@@ -3,9 +3,11 @@
 The face coefficients c_f = (V/a_P)_f · J g^{dd} (orthogonal part of the metric tensor, the
 g^11, g^22, g^33 of Eq. 2.19 times the momentum-diagonal inverse) give a symmetric positive
 (semi-)definite 7-point matrix on the structured grid.  It is solved by conjugate gradients
-preconditioned with a smoothed-aggregation algebraic multigrid V-cycle whose aggregates are
-the structured 2×2×2 boxes of the grid (coarsened only along directions with more than one
-cell), damped-Jacobi smoothing and a sparse direct solve on the coarsest level.  The work per
+preconditioned with an aggregation algebraic multigrid V-cycle (greedy aggregation on strong
+connections as in Vaněk, Mandel & Brezina 1996; piecewise-constant prolongation by default, the
+Jacobi-smoothed SA prolongator as an option — it fills in badly on the 3-D stretched grids;
+Galerkin coarse operators), damped-Jacobi smoothing and a sparse direct solve on the coarsest
+level.  Small grids (≤ 40 000 cells, e.g. the quasi-2-D flat-plate grids) use a sparse LU.  The work per
 iteration is linear in the number of cells and the iteration count grows only slowly with the
 grid, which is what "scales with grid size" means here.
 
@@ -98,35 +100,80 @@ def _assemble(ci, cj, ck, pdir, slot, data, diag_extra):
                 data[slot[r, 3]] = d
 
 
-def _aggregation(shape):
-    """Tentative prolongator of structured 2x2x2 aggregates (only where a direction has >1 cell)."""
-    ni, nj, nk = shape
-    f = [2 if m > 1 else 1 for m in shape]
-    cshape = tuple((m + a - 1) // a for m, a in zip(shape, f))
-    i, j, k = np.meshgrid(np.arange(ni) // f[0], np.arange(nj) // f[1], np.arange(nk) // f[2],
-                          indexing="ij")
-    agg = ((i * cshape[1] + j) * cshape[2] + k).ravel()
-    n, nc = ni * nj * nk, int(np.prod(cshape))
-    P = sp.csr_matrix((np.ones(n), (np.arange(n), agg)), shape=(n, nc))
-    return P, cshape
+@njit(cache=True)
+def _aggregate(indptr, indices, data, theta):
+    """Greedy standard aggregation on strong connections −a_ij >= θ sqrt(a_ii a_jj).
+
+    Strength follows the matrix, so next to the wall (tiny Δz, strong z-coupling) the
+    aggregates become lines along z — the semi-coarsening an anisotropic stretched grid needs."""
+    n = indptr.size - 1
+    diag = np.zeros(n)
+    for i in range(n):
+        for p in range(indptr[i], indptr[i + 1]):
+            if indices[p] == i:
+                diag[i] = data[p]
+    agg = -np.ones(n, dtype=np.int64)
+    nagg = 0
+    for i in range(n):                      # pass 1: whole strong neighbourhoods
+        if agg[i] >= 0:
+            continue
+        free = True
+        for p in range(indptr[i], indptr[i + 1]):
+            j = indices[p]
+            if j != i and -data[p] >= theta * np.sqrt(abs(diag[i] * diag[j])) and agg[j] >= 0:
+                free = False
+                break
+        if free:
+            agg[i] = nagg
+            for p in range(indptr[i], indptr[i + 1]):
+                j = indices[p]
+                if j != i and -data[p] >= theta * np.sqrt(abs(diag[i] * diag[j])):
+                    agg[j] = nagg
+            nagg += 1
+    out = agg.copy()
+    for i in range(n):                      # pass 2: join the strongest aggregated neighbour
+        if agg[i] < 0:
+            best = 0.0
+            for p in range(indptr[i], indptr[i + 1]):
+                j = indices[p]
+                if j != i and agg[j] >= 0 and -data[p] > best:
+                    best = -data[p]
+                    out[i] = agg[j]
+    for i in range(n):                      # pass 3: isolated points
+        if out[i] < 0:
+            out[i] = nagg
+            nagg += 1
+    return out, nagg
+
+
+def _tentative(A: sp.csr_matrix, theta: float):
+    agg, nagg = _aggregate(A.indptr.astype(np.int64), A.indices.astype(np.int64), A.data, theta)
+    n = A.shape[0]
+    return sp.csr_matrix((np.ones(n), (np.arange(n), agg)), shape=(n, nagg))
 
 
 class AMGPreconditioner:
-    """Smoothed-aggregation V-cycle (structured aggregates, damped Jacobi, direct coarsest)."""
+    """Smoothed-aggregation V-cycle (strength-based aggregates, damped Jacobi, direct coarsest)."""
 
-    def __init__(self, A: sp.csr_matrix, shape, coarse_size: int = 400, sweeps: int = 2):
+    def __init__(self, A: sp.csr_matrix, shape=None, coarse_size: int = 400, sweeps: int = 2,
+                 theta: float = 0.1, smooth_prolongator: bool = False):
         self.levels = []
+        self.smooth_prolongator = smooth_prolongator
         self.sweeps = sweeps
-        while A.shape[0] > coarse_size and max(shape) > 1:
+        while A.shape[0] > coarse_size:
             Dinv = 1.0 / A.diagonal()
-            T, cshape = _aggregation(shape)
-            # damped-Jacobi smoothing of the tentative prolongator; ω = 4/3 / ρ(D⁻¹A) with
-            # ρ bounded by 2 for these diagonally dominant M-matrices
-            P = (T - (2.0 / 3.0) * sp.diags(Dinv) @ (A @ T)).tocsr()
+            T = _tentative(A, theta)
+            if T.shape[1] > 0.8 * A.shape[0]:        # aggregation stalled: stop coarsening
+                break
+            if self.smooth_prolongator:
+                # damped-Jacobi smoothing of the tentative prolongator; ω = 4/3 / ρ(D⁻¹A)
+                # with ρ bounded by 2 for these diagonally dominant M-matrices
+                P = (T - (2.0 / 3.0) * sp.diags(Dinv) @ (A @ T)).tocsr()
+            else:
+                P = T
             R = P.T.tocsr()
             self.levels.append((A, P, R, Dinv))
             A = (R @ A @ P).tocsr()
-            shape = cshape
         self.coarse = spla.splu(A.tocsc())
         self.n = self.levels[0][0].shape[0] if self.levels else A.shape[0]
 
