@@ -15,7 +15,10 @@ variables are command settings (``right_freq``, ``left_freq``, ``freq`` for both
 ``amplitude``, ``center``, ``caudal``, ``bg``) or any real parameter of the set
 (``lift_yuv_kg_m``, ``drag_x_kg_m``, ...).
 
-A Dask-distributed backend (``--dask ADDRESS``) is not implemented yet.
+For users who outgrow one machine, ``dask_address`` sends the same chunks to a Dask
+distributed cluster (the optional ``dask`` extra): each chunk is one task running the same
+compiled kernel on a worker, gathered as they complete; the results are identical to a
+local run, row for row.
 """
 
 from __future__ import annotations
@@ -199,10 +202,45 @@ def design(grid: list[tuple[str, np.ndarray]] | None = None,
     raise InputError("nothing to sweep: give --grid NAME=start:stop:count or --range NAME=lo:hi")
 
 
+def sweep_chunk(commands, param_rows, dt, n_steps, window_steps) -> np.ndarray:
+    """One chunk of runs (a Dask task; also what a local run does chunk by chunk)."""
+    out = np.empty((commands.shape[0], _N_OUT))
+    sweep_kernel(commands, param_rows, dt, n_steps, window_steps, out)
+    return out
+
+
+def _run_on_dask(address: str, commands, param_rows, bounds, dt, n_steps, window_steps,
+                 results, progress) -> None:
+    try:
+        from distributed import Client, as_completed
+    except ImportError:
+        raise InputError("--dask needs the optional dependency: pip install 'squidctl[dask]'") \
+            from None
+    try:
+        client = Client(address, timeout="5s")
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise InputError(f"cannot reach the Dask scheduler at {address!r} ({exc})") from None
+    try:
+        futures = {client.submit(sweep_chunk, commands[a:b], param_rows[a:b], dt, n_steps,
+                                 window_steps, pure=False): (a, b)
+                   for a, b in zip(bounds[:-1], bounds[1:], strict=True)}
+        done = 0
+        for future in as_completed(futures):
+            a, b = futures[future]
+            results[a:b] = future.result()
+            done += b - a
+            if progress is not None:
+                progress(done, results.shape[0])
+    finally:
+        client.close()
+
+
 def run_sweep(names: list[str], values: np.ndarray, params: VehicleParams, chart,
               maneuver: str = "circle", duration_s: float = 60.0, dt: float = 0.01,
-              chunks: int = 1, progress=None) -> SweepResult:
-    """Run every row of ``values``; ``progress(done, total)`` is called after each chunk."""
+              chunks: int = 1, progress=None, dask_address: str | None = None) -> SweepResult:
+    """Run every row of ``values``; ``progress(done, total)`` is called after each chunk.
+
+    ``dask_address`` (``tcp://HOST:PORT``): run the chunks on that Dask cluster instead."""
     from .scenario import builtin_scenario, steady_window  # noqa: F401 (same window rule)
 
     if not (math.isfinite(duration_s) and duration_s > 0 and math.isfinite(dt) and dt > 0):
@@ -234,10 +272,14 @@ def run_sweep(names: list[str], values: np.ndarray, params: VehicleParams, chart
     results = np.empty((runs, _N_OUT))
     bounds = np.linspace(0, runs, max(1, min(chunks, runs)) + 1).astype(int)
     started = time.perf_counter()
-    for a, b in zip(bounds[:-1], bounds[1:], strict=False):
-        sweep_kernel(commands[a:b], param_rows[a:b], dt, n_steps, window_steps, results[a:b])
-        if progress is not None:
-            progress(int(b), runs)
+    if dask_address is not None:
+        _run_on_dask(dask_address, commands, param_rows, bounds, dt, n_steps, window_steps,
+                     results, progress)
+    else:
+        for a, b in zip(bounds[:-1], bounds[1:], strict=False):
+            sweep_kernel(commands[a:b], param_rows[a:b], dt, n_steps, window_steps, results[a:b])
+            if progress is not None:
+                progress(int(b), runs)
     wall = time.perf_counter() - started
     for i in (3, 4, 5, 9, 10, 11):  # angles to degrees, as every other output
         results[:, i] = np.degrees(results[:, i])

@@ -234,12 +234,15 @@ def sweep(
     out: Path = typer.Option(None, "--out", help="Write the result table as CSV."),
     json_file: Path = typer.Option(None, "--json", help="Write the result table as JSON."),
     show: int = typer.Option(20, "--show", help="Rows to print in the table view."),
+    dask: str = typer.Option(None, "--dask", help="Run on a Dask distributed cluster: the "
+                                                  "scheduler's address, tcp://HOST:PORT "
+                                                  "(needs the 'dask' extra)."),
     output: OutputFormat = FormatOpt,
 ) -> None:
     """Thousands of runs, numba-parallel over all cores; summaries only (CSV + JSON).
 
     Variables: right_freq, left_freq, freq, amplitude, center, caudal, bg, or any real
-    parameter (e.g. lift_yuv_kg_m).  A Dask backend is not implemented yet."""
+    parameter (e.g. lift_yuv_kg_m).  With --dask the same chunks run on a cluster."""
     import json as _json
 
     from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
@@ -262,9 +265,11 @@ def sweep(
         task = bar.add_task("runs", total=len(values))
         result = run_sweep(names, values, params, fin_chart, maneuver_name, duration, dt,
                            chunks=min(50, max(1, len(values) // 8)),
-                           progress=lambda done, total: bar.update(task, completed=done))
+                           progress=lambda done, total: bar.update(task, completed=done),
+                           dask_address=dask)
     data = result.to_dict()
-    data.update(chart=fin_chart.name, params=str(params_file) if params_file else params.preset)
+    data.update(chart=fin_chart.name, params=str(params_file) if params_file else params.preset,
+                backend=f"dask {dask}" if dask else "local")
     if out is not None:
         result.write_csv(out)
     if json_file is not None:
