@@ -70,6 +70,8 @@ MSG_ALL_STOP = 42104
 MSG_BOARD_STATUS = 42105
 MSG_RAY_ANGLES = 42106
 MSG_SIM_STEP = 42107
+MSG_BOARD_INFO = 42108
+MAV_CMD_REQUEST_MESSAGE = 512
 MAV_CMD_COMPONENT_ARM_DISARM = 400
 
 UINT16_MAX = 0xFFFF
@@ -257,6 +259,11 @@ _ENCODERS = {
     m.SimStep: (MSG_SIM_STEP, lambda msg, ts, tc: {
         "target_system": ts, "target_component": tc, "steps": msg.steps,
         "request_id": msg.request_id}),
+    m.BoardInfo: (MSG_BOARD_INFO, lambda msg, ts, tc: {
+        "dt": int(round(msg.dt_s * 1e6)), "model_crc": msg.model_crc or 0,
+        "servo_range": msg.servo_range_deg, "servo_rate": msg.servo_rate_deg_s,
+        "caudal_range": msg.caudal_range_deg, "rays_per_fin": msg.rays_per_fin,
+        "flags": (1 if msg.emulator else 0) | (2 if msg.physics else 0)}),
     m.Heartbeat: (MSG_HEARTBEAT, _heartbeat_fields),
     m.ArmDisarm: (MSG_COMMAND_LONG, lambda msg, ts, tc: {
         "target_system": ts, "target_component": tc, "command": MAV_CMD_COMPONENT_ARM_DISARM,
@@ -290,6 +297,9 @@ _DECODERS = {
     MSG_BOARD_STATUS: _status_from,
     MSG_RAY_ANGLES: lambda d: m.RayAngles(d["time_boot_ms"], tuple(d["angle"])),
     MSG_SIM_STEP: lambda d: m.SimStep(d["steps"], d["request_id"]),
+    MSG_BOARD_INFO: lambda d: m.BoardInfo(
+        d["dt"] / 1e6, d["model_crc"] or None, d["servo_range"], d["servo_rate"],
+        d["caudal_range"], d["rays_per_fin"], bool(d["flags"] & 1), bool(d["flags"] & 2)),
     MSG_HEARTBEAT: lambda d: m.Heartbeat(d["type"], d["autopilot"], d["base_mode"],
                                          d["custom_mode"], d["system_status"]),
     MSG_COMMAND_LONG: _command_long_from,

@@ -50,12 +50,24 @@ from .frames import sim_to_ned
 from .transport import Link
 
 MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN = 246
+MAV_RESULT_DENIED = 2
 MAV_RESULT_ACCEPTED = 0
 MAV_RESULT_UNSUPPORTED = 3
 MAV_TYPE_SUBMARINE = 12
 MAV_AUTOPILOT_INVALID = 8
 MAV_STATE_STANDBY, MAV_STATE_ACTIVE, MAV_STATE_EMERGENCY = 3, 4, 6
 FLAT = m.FinWaveSet()
+
+
+def model_fingerprint(params: VehicleParams | None = None, chart="ch4") -> int:
+    """CRC-32 of the model's packed parameter vector (``sim.sixdof.pack_params``): equal
+    fingerprints, equal model numbers.  Never 0 (0 on the wire means "unknown")."""
+    import zlib
+
+    from sim.sixdof import pack_params
+
+    vec = np.ascontiguousarray(pack_params(params, chart), dtype=np.float64)
+    return zlib.crc32(vec.tobytes()) or 1
 
 
 class BoardEmulator:
@@ -71,6 +83,7 @@ class BoardEmulator:
         # on_event(name, **info): "armed", "disarmed", "failsafe", "fins_flat", "fins_moving"
         # with a time.monotonic() stamp -- the CLI's --events log, the failsafe test's probe
         self.on_event = on_event
+        self._fingerprint: int | None = None
         self._fins_flat = True
         self.errors = 0
         self.params = load_preset() if params is None else params
@@ -206,6 +219,12 @@ class BoardEmulator:
             if cmd == MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN and msg.fields.get("param1") == 1.0:
                 self._send(m.CommandAck(cmd, MAV_RESULT_ACCEPTED))
                 self._reboot(now, keep_clock=True)
+            elif cmd == codec.MAV_CMD_REQUEST_MESSAGE:
+                if msg.fields.get("param1") == float(codec.MSG_BOARD_INFO):
+                    self._send(m.CommandAck(cmd, MAV_RESULT_ACCEPTED))
+                    self._send(self.board_info())
+                else:
+                    self._send(m.CommandAck(cmd, MAV_RESULT_DENIED))
             else:
                 self._send(m.CommandAck(int(cmd or 0), MAV_RESULT_UNSUPPORTED))
 
@@ -339,13 +358,25 @@ class BoardEmulator:
                self.encoder.encode(m.LocalPositionNed(ms, *pos))]
         self.link.write(b"".join(out))
 
+    def board_info(self) -> m.BoardInfo:
+        if self._fingerprint is None and self.sim is not None:
+            import zlib
+
+            vec = np.ascontiguousarray(self.sim.param_vector, dtype=np.float64)
+            self._fingerprint = zlib.crc32(vec.tobytes()) or 1
+        p = self.params
+        return m.BoardInfo(self.dt, self._fingerprint, float(p.servo_range_deg),
+                           float(p.servo_rate_deg_s), float(p.caudal_range_deg),
+                           int(p.rays_per_fin), emulator=True, physics=self.sim is not None)
+
     def send_heartbeat(self) -> None:
         state = (MAV_STATE_ACTIVE if self.active else MAV_STATE_EMERGENCY
                  if self.failsafe in (m.Failsafe.COMMAND_TIMEOUT, m.Failsafe.HEARTBEAT_TIMEOUT)
                  else MAV_STATE_STANDBY)
         hb = m.Heartbeat(MAV_TYPE_SUBMARINE, MAV_AUTOPILOT_INVALID, 128 if self.armed else 0, 0, state)
         self.link.write(self.encoder.encode(hb) + self.encoder.encode(
-            m.SysStatus(self.supply_voltage_v, 0, self.parser.stats.rejected)))
+            m.SysStatus(self.supply_voltage_v, 0, self.parser.stats.rejected))
+            + self.encoder.encode(self.board_info()))
 
     # --- loop -----------------------------------------------------------------------------
     def serve(self, duration_s: float | None = None) -> None:

@@ -367,6 +367,26 @@ class BoardStatus:
 
 
 @dataclass(frozen=True, slots=True)
+class BoardInfo:
+    """SQUID_BOARD_INFO: the board's step, limits and (emulator) model fingerprint."""
+
+    dt_s: float = 0.01
+    model_crc: int | None = None       # None: unknown (a real board, or no physics)
+    servo_range_deg: float = 90.0
+    servo_rate_deg_s: float = 600.0
+    caudal_range_deg: float = 45.0
+    rays_per_fin: int = N_RAYS_PER_FIN
+    emulator: bool = False
+    physics: bool = False
+
+    def problem(self) -> str | None:
+        if not (_finite(self.servo_range_deg, self.servo_rate_deg_s, self.caudal_range_deg)
+                and self.dt_s > 0):
+            return "board info with impossible values"
+        return None
+
+
+@dataclass(frozen=True, slots=True)
 class RayAngles:
     """SQUID_RAY_ANGLES: the 36 servo angles the board is driving now, centi-degrees."""
 

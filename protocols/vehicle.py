@@ -167,7 +167,7 @@ class BoardVehicle:
 
     def __init__(self, link: Link, dt: float = 0.01, signing: codec.Signing | None = None,
                  heartbeat_hz: float = 20.0, command_hz: float = 20.0, timeout_s: float = 2.0,
-                 on_close=None):
+                 on_close=None, params=None, chart="ch4", check_model: bool = True):
         if heartbeat_hz < 10.0:
             raise InputError("the board needs a heartbeat at >= 10 Hz")
         self.link = link
@@ -177,6 +177,10 @@ class BoardVehicle:
         self.parser = codec.Parser(signing=signing)
         self.seq = codec.SequenceTracker()
         self._on_close = on_close
+        # the model this client expects a lockstep emulator to run (checked on first advance)
+        self._expected_model = (params, chart) if check_model else None
+        self._model_checked = False
+        self._info: m.BoardInfo | None = None
         self._write_lock = threading.Lock()
         self._cond = threading.Condition()
         self._stop = threading.Event()
@@ -241,6 +245,8 @@ class BoardVehicle:
                         del self._rtts[:-200]  # the recent ones are the link quality now
             elif isinstance(msg, m.Heartbeat):
                 self._board_heartbeat = msg
+            elif isinstance(msg, m.BoardInfo):
+                self._info = msg
             else:
                 return
             self._cond.notify_all()
@@ -323,6 +329,33 @@ class BoardVehicle:
                     raise InputError(f"no COMMAND_ACK from {self.link.url} for arm/disarm within "
                                      f"{timeout or self.timeout_s:g} s (is the board running?)") from None
 
+    def board_info(self, timeout: float | None = None) -> m.BoardInfo:
+        """SQUID_BOARD_INFO, requested now (MAV_CMD_REQUEST_MESSAGE)."""
+        with self._cond:
+            self._info = None
+        self._command_long(codec.MAV_CMD_REQUEST_MESSAGE, float(codec.MSG_BOARD_INFO), timeout)
+        return self._wait(lambda: self._info, timeout or self.timeout_s, "SQUID_BOARD_INFO")
+
+    def _check_model(self) -> None:
+        """Before trusting lockstep numbers: the board steps our dt and runs our model."""
+        self._model_checked = True
+        try:
+            info = self.board_info()
+        except InputError:
+            raise InputError(f"the board at {self.link.url} does not answer SQUID_BOARD_INFO: "
+                             "lockstep runs (advance) need the emulator") from None
+        if abs(info.dt_s - self.dt) > 1e-9:
+            raise InputError(f"the board at {self.link.url} steps {info.dt_s:g} s, this run "
+                             f"{self.dt:g} s: start the emulator with --dt {self.dt:g}")
+        if self._expected_model is not None and info.model_crc is not None:
+            from .emulator import model_fingerprint
+
+            params, chart = self._expected_model
+            if model_fingerprint(params, chart) != info.model_crc:
+                raise InputError(f"the emulator at {self.link.url} runs other parameters or "
+                                 "another fin chart than this run: start it with the same "
+                                 "--params and --chart")
+
     def reboot(self) -> None:
         from .emulator import MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN
 
@@ -357,6 +390,8 @@ class BoardVehicle:
         steps = int(steps)
         if steps < 0:
             raise InputError("cannot advance a negative number of steps")
+        if not self._model_checked:
+            self._check_model()
         while True:
             chunk = min(steps, MAX_STEPS_PER_REQUEST)
             with self._cond:
@@ -451,7 +486,9 @@ def connect(target: str, baud: int = DEFAULT_BAUD, signing: codec.Signing | None
             emulator.stop()
             pair.close()
 
-        vehicle = BoardVehicle(pair.a, dt=dt, signing=signing, on_close=_shutdown, **kw)
+        vehicle = BoardVehicle(pair.a, dt=dt, signing=signing, on_close=_shutdown,
+                               params=params, chart=chart, **kw)
         vehicle.emulator = emulator
         return vehicle
-    return BoardVehicle(open_link(target, baud), dt=dt, signing=signing, **kw)
+    return BoardVehicle(open_link(target, baud), dt=dt, signing=signing, params=params,
+                        chart=chart, **kw)

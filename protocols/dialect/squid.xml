@@ -107,5 +107,15 @@
       <field type="uint32_t" name="steps">Model steps to advance (request) or steps since reboot (reply).</field>
       <field type="uint16_t" name="request_id">Echoed in the reply.</field>
     </message>
+    <message id="42108" name="SQUID_BOARD_INFO">
+      <description>What the board is: sent at 1 Hz and on MAV_CMD_REQUEST_MESSAGE (param1 = 42108). A controller running a lockstep schedule checks dt and the model fingerprint before trusting the numbers.</description>
+      <field type="uint32_t" name="dt" units="us">Control (and emulator model) step.</field>
+      <field type="uint32_t" name="model_crc">CRC-32 of the emulator's packed model parameters and fin chart (protocols.vehicle.model_fingerprint); 0 on a real board or without physics.</field>
+      <field type="float" name="servo_range" units="deg">Largest ray angle a servo reaches.</field>
+      <field type="float" name="servo_rate" units="deg/s">Largest ray angular speed.</field>
+      <field type="float" name="caudal_range" units="deg">Largest caudal angle.</field>
+      <field type="uint8_t" name="rays_per_fin">Servo-driven rays per side fin.</field>
+      <field type="uint8_t" name="flags" display="bitmask">1: emulator (SQUID_SIM_STEP lockstep available), 2: physics model running.</field>
+    </message>
   </messages>
 </mavlink>

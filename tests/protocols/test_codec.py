@@ -47,6 +47,9 @@ any_message = st.one_of(
     st.builds(m.Heartbeat, st.integers(0, 255), st.integers(0, 255), st.integers(0, 255),
               st.integers(0, 2**32 - 1), st.integers(0, 255)),
     st.builds(m.CommandAck, st.integers(0, 65535), st.integers(0, 255)),
+    st.builds(m.BoardInfo, st.integers(1, 10**6).map(lambda us: us / 1e6),
+              opt(st.integers(1, 2**32 - 1)), f32s(0, 180), f32s(0, 2000), f32s(0, 90),
+              st.integers(0, 255), st.booleans(), st.booleans()),
     st.builds(m.Timesync, st.integers(-2**63, 2**63 - 1), st.integers(-2**63, 2**63 - 1)),
     st.builds(m.RayAngles, st.integers(0, 2**32 - 1),
               st.lists(st.integers(-32768, 32767), min_size=36, max_size=36).map(tuple)),
@@ -260,7 +263,7 @@ def test_custom_ids_are_unused_by_pymavlink_all_xml():
     for path in all_xml:
         used |= {int(x) for x in re.findall(r'<message id="(\d+)"', path.read_text())}
     ours = {i for i in codec.specs() if 42100 <= i < 42200}
-    assert len(ours) == 8
+    assert len(ours) == 9
     assert not ours & used  # squid.xml is not among pymavlink's files: any overlap is a clash
 
 

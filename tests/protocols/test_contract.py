@@ -382,3 +382,33 @@ def test_emulator_without_physics_reports_the_origin():
     finally:
         emu.stop()
         pair.close()
+
+
+def test_lockstep_refuses_an_emulator_with_another_dt_or_model():
+    """brake/sim --target URL: numbers from an emulator running other parameters would be
+    silently wrong; SQUID_BOARD_INFO's dt and model fingerprint catch it."""
+    from protocols.emulator import BoardEmulator, model_fingerprint
+    from protocols.transport import LoopPair
+    from protocols.vehicle import BoardVehicle
+    from sim.errors import InputError
+    from sim.params import load_preset
+
+    heavy = load_preset().replace(mass_kg=70.0)
+    assert model_fingerprint(heavy) != model_fingerprint(None)
+    pair = LoopPair()
+    emu = BoardEmulator(pair.b, params=heavy).start()
+    try:
+        with BoardVehicle(pair.a) as v:  # expects the model4 preset
+            info = v.board_info()
+            assert info.emulator and info.physics and info.dt_s == 0.01
+            assert info.model_crc == model_fingerprint(heavy)
+            with pytest.raises(InputError, match="other parameters"):
+                v.advance(1)
+        with BoardVehicle(pair.a, dt=0.02, params=heavy) as v:
+            with pytest.raises(InputError, match="steps 0.01 s"):
+                v.advance(1)
+        with BoardVehicle(pair.a, params=heavy) as v:
+            assert v.advance(3) is not None  # the same model: accepted
+    finally:
+        emu.stop()
+        pair.close()
