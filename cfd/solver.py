@@ -439,7 +439,7 @@ class Solver:
     p_rtol: float = 1e-3
     p_final_rtol: float = 1e-6
     uwall: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    precond_every: int = 50
+    precond_every: int = 1          # AMG refresh (steps); 1 keeps restarts bit-identical
     pressure_method: str = "auto"
     parallel_min_cells: int = 30000
 

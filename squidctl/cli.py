@@ -27,6 +27,7 @@ SUBAPPS: list[tuple[str, str, str, str]] = [
     ("chart_cmd", "app", "chart", "Fin open charts (Kx–J): show, fit."),
     ("board_cmd", "app", "board", "Model-4 servo board: emulator, ping, status, arm, wave."),
     ("mavlink_cmd", "app", "mavlink", "MAVLink face for ground stations (QGroundControl, MAVProxy)."),
+    ("cfd_cmd", "app", "cfd", "Navier–Stokes CFD of the flat plate and undulating fins (Chapter 2)."),
 ]
 
 app = typer.Typer(
