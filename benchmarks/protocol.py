@@ -182,8 +182,8 @@ def main(argv=None) -> int:
     print(f"  ours, synchronous codec probe   {_us(sync)}")
     print(f"  ours, BoardVehicle.ping         {_us(client)}")
     print(f"  pymavlink mavutil tcp           {_us(stock)}")
-    print(f"  ratio stock/ours (sync) {statistics.median(stock) / statistics.median(sync):.2f}x; "
-          f"goal median <= 200 µs")
+    print(f"  ratio of medians stock/ours: sync probe {statistics.median(stock) / statistics.median(sync):.2f}x, "
+          f"BoardVehicle {statistics.median(stock) / statistics.median(client):.2f}x; goal median <= 200 µs")
     return 0
 
 

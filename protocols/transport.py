@@ -243,7 +243,16 @@ class SerialLink(Link):
                 ready, _, _ = select.select([fd], [], [], timeout)
                 if not ready:
                     return b""
-                data = port.read(max(1, port.in_waiting))
+                sock = getattr(port, "_socket", None) if self.kind == "socket" else None
+                if sock is not None:
+                    # straight from the socket: pyserial's read() selects again, and each
+                    # select is a few µs of the round trip
+                    try:
+                        data = sock.recv(65536)
+                    except (BlockingIOError, InterruptedError):
+                        return b""
+                else:
+                    data = port.read(max(1, port.in_waiting))
                 if not data and self.kind == "socket":
                     raise serial.SerialException("connection closed by the peer")
                 return data
