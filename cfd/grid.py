@@ -165,9 +165,11 @@ PRESETS = {
 
 
 def flat_plate_grid(preset: str = "coarse", full_span: bool = True, span: float = 0.3,
-                    domain: tuple = ((-1.0, 4.0), (0.0, 3.0), (-3.0, 3.0))) -> Grid:
+                    domain: tuple = ((-1.0, 4.0), (0.0, 3.0), (-3.0, 3.0)),
+                    scale: float = 1.0) -> Grid:
     """Algebraic grid around the flat plate (Table 2.2 for ``thesis``).
 
+    ``scale`` refines the preset systematically (grid-convergence studies).
     ``full_span``: the plate covers the whole y range (a spanwise-uniform, quasi-2-D flow: the
     setting of the Blasius check, friction per unit span).  Otherwise the plate covers
     y in [0, span] on ``ny_body`` points, clustered at its side edge.
@@ -175,6 +177,14 @@ def flat_plate_grid(preset: str = "coarse", full_span: bool = True, span: float 
     if preset not in PRESETS:
         raise InputError(f"unknown grid preset {preset!r}; choose one of {', '.join(PRESETS)}")
     nxu, nxp, nxw, ny, nyb, nzh, dz, dx = PRESETS[preset]
+    if scale != 1.0:
+        # systematic refinement of the same mapping: intervals x scale, end spacings / scale
+        def sc(n):
+            return int(round((n - 1) * scale)) + 1
+        nxu, nxp, nxw, nzh = sc(nxu), sc(nxp), sc(nxw), sc(nzh)
+        if ny > 2:
+            ny, nyb = sc(ny), sc(nyb)
+        dz, dx = dz / scale, dx / scale
     (x0, x1), (y0, y1), (z0, z1) = domain
     x = segments([x0, 0.0, 1.0, x1], [nxu, nxp, nxw], [None, dx, dx, None])
     if full_span or ny <= 2:

@@ -1,0 +1,107 @@
+"""Cost of one PISO time step on the thesis grid (Table 2.2: 90 x 40 x 51 points, 173,550 cells).
+
+Prints µs per cell per time step (momentum predictor, two PISO correctors and the pressure
+solves to the stated tolerances included), the share of the pressure solve, and the peak
+resident memory.  In the same run, when the Debian package ``openfoam`` is installed, times
+pimpleFoam on the anchor case ../shared/anchors/openfoam-flatplate (67,200 cells, PISO mode)
+and prints the ratio; otherwise says it was skipped.  A benchmark, not a test.
+
+    python benchmarks/cfd_step.py [--steps 10] [--grid thesis] [--warm 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import resource
+import shutil
+import subprocess
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ANCHOR = Path(__file__).resolve().parents[1] / ".." / "shared" / "anchors" / "openfoam-flatplate"
+
+
+def ours(grid: str, steps: int, warm: int) -> dict:
+    from cfd.cases import make_plate_solver
+
+    g, s = make_plate_solver(grid, 1.0e4, 0.01, t_ramp=1.0)
+    # start from a developed field: run the ramp a little so the pressure solve does real work
+    for _ in range(warm):
+        s.step()
+    times, ptimes, pits = [], [], []
+    solve = s.psolver.solve
+
+    def timed_solve(*a, **k):
+        t0 = time.perf_counter()
+        r = solve(*a, **k)
+        ptimes[-1] += time.perf_counter() - t0
+        pits[-1] += s.psolver.last_iterations
+        return r
+
+    s.psolver.solve = timed_solve
+    for _ in range(steps):
+        ptimes.append(0.0)
+        pits.append(0)
+        t0 = time.perf_counter()
+        info = s.step()
+        times.append(time.perf_counter() - t0)
+    n = g.n_cells
+    t = float(np.median(times))
+    return {"grid": grid, "cells": n, "s_per_step": t, "us_per_cell_step": 1e6 * t / n,
+            "pressure_share": float(np.median(ptimes)) / t, "pressure_iterations": int(np.median(pits)),
+            "pressure_method": "direct LU" if s.psolver.direct else "AMG-PCG",
+            "p_rtol": (s.p_rtol, s.p_final_rtol), "continuity": info.continuity,
+            "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0}
+
+
+def openfoam(steps: int) -> dict | None:
+    if shutil.which("pimpleFoam") is None or shutil.which("blockMesh") is None:
+        return None
+    work = Path(tempfile.mkdtemp())
+    case = work / "case"
+    shutil.copytree(ANCHOR, case)
+    env = dict(os.environ, WM_PROJECT_DIR="/usr/share/openfoam")
+    cd = (case / "system" / "controlDict").read_text()
+    cd = re.sub(r"endTime\s+[0-9.eE+-]+;", f"endTime {0.002 * steps};", cd)
+    cd = re.sub(r"writeInterval\s+[0-9.eE+-]+;", f"writeInterval {0.002 * steps};", cd)
+    (case / "system" / "controlDict").write_text(cd)
+    subprocess.run(["blockMesh"], cwd=case, env=env, capture_output=True, check=True)
+    t0 = time.perf_counter()
+    subprocess.run(["pimpleFoam"], cwd=case, env=env, capture_output=True, check=True)
+    wall = time.perf_counter() - t0
+    shutil.rmtree(work, ignore_errors=True)
+    return {"cells": 67200, "s_per_step": wall / steps, "us_per_cell_step": 1e6 * wall / steps / 67200}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--grid", default="thesis")
+    ap.add_argument("--steps", type=int, default=10)
+    ap.add_argument("--warm", type=int, default=3)
+    ap.add_argument("--foam-steps", type=int, default=100)
+    a = ap.parse_args()
+    r = ours(a.grid, a.steps, a.warm)
+    print(f"squidctl cfd, grid {r['grid']} ({r['cells']} cells), {a.steps} steps after {a.warm} warm-up:")
+    print(f"  {r['s_per_step']:.3f} s/step = {r['us_per_cell_step']:.2f} us/cell/step "
+          f"(pressure {100 * r['pressure_share']:.0f} %, {r['pressure_method']}, "
+          f"{r['pressure_iterations']} CG iterations/step to rtol {r['p_rtol'][0]:g} then "
+          f"{r['p_rtol'][1]:g}; continuity {r['continuity']:.1e})")
+    print(f"  peak RSS {r['peak_rss_mib']:.0f} MiB (goal <= 2048)   one step <= 1 s goal: "
+          f"{'met' if r['s_per_step'] <= 1.0 else 'NOT met'}")
+    f = openfoam(a.foam_steps)
+    if f is None:
+        print("pimpleFoam: skipped (OpenFOAM is not installed: apt-get install openfoam, "
+              "then WM_PROJECT_DIR=/usr/share/openfoam)")
+        return
+    print(f"pimpleFoam (anchor case, {f['cells']} cells, {a.foam_steps} steps): "
+          f"{f['us_per_cell_step']:.2f} us/cell/step")
+    print(f"ratio squidctl / pimpleFoam per cell-step: {r['us_per_cell_step'] / f['us_per_cell_step']:.2f}")
+
+
+if __name__ == "__main__":
+    main()
