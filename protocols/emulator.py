@@ -338,7 +338,9 @@ class BoardEmulator:
         n = self.n_rays
         return m.BoardStatus(
             time_boot_ms=self._time_boot_ms(), armed=self.armed, failsafe=self.failsafe,
-            applied=self._applied, caudal_deg=float(self._angles[2 * n:].mean()),
+            # what the next step drives: flat the moment a disarm, all-stop or failsafe lands
+            applied=self._applied if self.active else FLAT,
+            caudal_deg=float(self._angles[2 * n:].mean()),
             supply_voltage_v=self.supply_voltage_v, faults=self.faults,
             last_command_age_ms=age, commands_received=self.commands_received,
             commands_rejected=self.parser.stats.rejected - self.commands_rejected_base,

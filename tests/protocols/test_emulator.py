@@ -177,3 +177,73 @@ def test_board_skips_frames_addressed_to_another_system():
     assert not emu.armed and emu.parser.stats.not_for_us == 1  # heartbeat has no target
     deliver(emu, 0.0, m.ArmDisarm(True), encoder=codec.Encoder(target_system=0))  # broadcast
     assert emu.armed
+
+
+# --- the state machine under random operation (hypothesis) -----------------------------------
+from hypothesis import settings as _settings  # noqa: E402
+from hypothesis import strategies as _st  # noqa: E402
+from hypothesis.stateful import RuleBasedStateMachine, invariant, rule  # noqa: E402
+
+
+class BoardRules(RuleBasedStateMachine):
+    """Random arm/disarm/all-stop/commands/heartbeats/silence; after every step the board obeys
+    docs/protocol.md: flat unless armed without failsafe; a failsafe latches until re-armed;
+    the servos never exceed their range or rate."""
+
+    def __init__(self):
+        super().__init__()
+        self.emu = BoardEmulator(Sink(), physics=False)
+        self.now = 0.0
+        self.latched = False  # a failsafe since the last arm
+        self.prev = self.emu.ray_angles_deg()
+
+    def _deliver(self, *msgs):
+        deliver(self.emu, self.now, *msgs)
+
+    @rule()
+    def arm(self):
+        self._deliver(m.ArmDisarm(True))
+        self.latched = False
+
+    @rule()
+    def disarm(self):
+        self._deliver(m.ArmDisarm(False))
+
+    @rule()
+    def all_stop(self):
+        self._deliver(m.AllStop(0))
+
+    @rule(freq=_st.sampled_from([-2.0, -1.0, 0.0, 0.5, 1.0, 2.0]),
+          amp=_st.sampled_from([0.0, 20.0, 45.0, 60.0]), center=_st.sampled_from([-30.0, 0.0, 40.0]))
+    def command(self, freq, amp, center):
+        self._deliver(m.FinWaveSet(freq, amp, center, 1.0, -freq, amp, center, 1.0))
+
+    @rule()
+    def heartbeat(self):
+        self._deliver(m.Heartbeat())
+
+    @rule(ticks=_st.integers(1, 30))
+    def time_passes(self, ticks):
+        for _ in range(ticks):
+            self.now += self.emu.dt
+            self.emu.watchdog(self.now)
+            if self.emu.failsafe in (m.Failsafe.COMMAND_TIMEOUT, m.Failsafe.HEARTBEAT_TIMEOUT):
+                self.latched = True
+            self.emu.tick()
+            angles = self.emu.ray_angles_deg()
+            limit = self.emu.params.servo_rate_deg_s * self.emu.dt
+            assert np.abs(angles - self.prev).max() <= limit + 1e-9
+            assert np.abs(angles[:34]).max() <= self.emu.params.servo_range_deg + 1e-9
+            self.prev = angles
+
+    @invariant()
+    def flat_unless_active(self):
+        st = self.emu.status(self.now)
+        if not st.armed or st.failsafe is not m.Failsafe.NONE:
+            assert st.applied.flat and st.applied.right_amplitude_deg == 0.0
+        if self.latched:  # commands since the failsafe did not bring the fins back
+            assert st.failsafe is not m.Failsafe.NONE and st.applied.flat
+
+
+TestBoardRules = BoardRules.TestCase
+TestBoardRules.settings = _settings(max_examples=40, stateful_step_count=30, deadline=None)
