@@ -183,8 +183,11 @@ def _status_fields(msg: m.BoardStatus, ts: int, tc: int) -> dict:
             "left_freq": a.left_freq_hz, "left_amplitude": a.left_amplitude_deg,
             "left_center": a.left_center_deg, "left_wave_number": a.left_wave_number,
             "caudal": msg.caudal_deg, "supply_voltage": volt, "faults": int(msg.faults),
-            "last_command_age": age, "commands_received": msg.commands_received,
-            "commands_rejected": msg.commands_rejected, "max_ray_angle": msg.max_ray_angle_deg}
+            "last_command_age": age,
+            # counters saturate rather than overflow their wire type after years of uptime
+            "commands_received": min(msg.commands_received, UINT32_MAX),
+            "commands_rejected": min(msg.commands_rejected, UINT32_MAX),
+            "max_ray_angle": msg.max_ray_angle_deg}
 
 
 def _status_from(d: dict) -> m.BoardStatus:
@@ -231,7 +234,7 @@ def _heartbeat_fields(msg: m.Heartbeat, ts: int, tc: int) -> dict:
 def _sys_status_fields(msg: m.SysStatus, ts: int, tc: int) -> dict:
     volt = UINT16_MAX if msg.voltage_v is None else min(int(round(msg.voltage_v * 1000)), UINT16_MAX - 1)
     return {"voltage_battery": volt, "current_battery": -1, "battery_remaining": -1,
-            "load": msg.load_permille, "errors_comm": msg.errors_comm}
+            "load": min(msg.load_permille, UINT16_MAX), "errors_comm": min(msg.errors_comm, UINT16_MAX)}
 
 
 def _sys_status_from(d: dict) -> m.SysStatus:

@@ -384,15 +384,14 @@ class BoardEmulator:
     def serve(self, duration_s: float | None = None) -> None:
         """Run until :meth:`stop` (or ``duration_s`` of wall time)."""
         t0 = time.monotonic()
-        next_tick = t0
-        next_telemetry = t0
-        next_heartbeat = t0
+        self._next_tick = self._next_telemetry = self._next_heartbeat = t0
         end = None if duration_s is None else t0 + duration_s
         while not self._stop.is_set():
             now = time.monotonic()
             if end is not None and now >= end:
                 break
-            wait = min(next_telemetry, next_heartbeat, next_tick if not self.held else now + 0.02) - now
+            wait = min(self._next_telemetry, self._next_heartbeat,
+                       self._next_tick if not self.held else now + 0.02) - now
             data = self.link.read(max(0.0, min(wait, 0.02)))
             now = time.monotonic()
             if data:
@@ -405,23 +404,31 @@ class BoardEmulator:
                         self._event("error", error=f"{type(exc).__name__}: {exc}")
                 if self.parser.stats.invalid != invalid:
                     self.faults |= m.Fault.COMMAND_REJECTED
-            self.watchdog(now)
-            if self.held:
-                next_tick = now
-            else:
-                done = 0
-                while now >= next_tick and done < 20:
-                    self.tick()
-                    next_tick += self.dt
-                    done += 1
-                if now - next_tick > 0.25:  # overloaded: drop model time, stay real time
-                    next_tick = now
-            if now >= next_telemetry:
-                self.send_telemetry(now)
-                next_telemetry = max(next_telemetry + self.telemetry_period_s, now)
-            if now >= next_heartbeat:
-                self.send_heartbeat()
-                next_heartbeat = max(next_heartbeat + 1.0, now)
+            try:
+                self._periodic(now)
+            except Exception as exc:  # noqa: BLE001 - a board loop must not die; say so
+                self.errors += 1
+                self._event("error", error=f"{type(exc).__name__}: {exc}")
+                time.sleep(0.01)
+
+    def _periodic(self, now: float) -> None:
+        self.watchdog(now)
+        if self.held:
+            self._next_tick = now
+        else:
+            done = 0
+            while now >= self._next_tick and done < 20:
+                self.tick()
+                self._next_tick += self.dt
+                done += 1
+            if now - self._next_tick > 0.25:  # overloaded: drop model time, stay real time
+                self._next_tick = now
+        if now >= self._next_telemetry:
+            self.send_telemetry(now)
+            self._next_telemetry = max(self._next_telemetry + self.telemetry_period_s, now)
+        if now >= self._next_heartbeat:
+            self.send_heartbeat()
+            self._next_heartbeat = max(self._next_heartbeat + 1.0, now)
 
     def start(self) -> BoardEmulator:
         self._stop.clear()
