@@ -267,6 +267,7 @@ class BridgeStats:
     bad_frames: int = 0
     manual_controls: int = 0
     ignored_targets: int = 0
+    vehicle_errors: int = 0
     sent: dict[str, int] = field(default_factory=dict)
 
 
@@ -315,6 +316,8 @@ class GcsBridge:
         self.armed = False
         self._sent_command = None
         self._command_error: str | None = None
+        self._last_vehicle_problem: str | None = None
+        self._statustext_id = 0
         self.events: list[tuple[float, str]] = []  # (clock time, STATUSTEXT) for the operator
         self.pacer = None
         self._stop = threading.Event()
@@ -330,6 +333,7 @@ class GcsBridge:
         else:
             self.steps_per_tick = 0
             self.vehicle.release_clock()  # a board (or the emulator) runs on its own clock
+            self.vehicle.status()  # wait for the board's first status here, not in the loop
 
     # --- vehicle side ------------------------------------------------------------------------
     def _apply_vehicle_params(self, params) -> None:
@@ -343,21 +347,39 @@ class GcsBridge:
         self._sent_command = None  # re-send: the command is packed against the parameters
 
     def arm(self) -> bool:
-        ok = bool(self.vehicle.arm())
+        try:
+            ok = bool(self.vehicle.arm())
+        except InputError as exc:  # a board that does not answer: refused, loop goes on
+            self._vehicle_problem(exc)
+            ok = False
         self.armed = ok
         self._sent_command = None  # the vehicle goes flat on arming: send the sticks again
         if ok:
             self.statustext(core.SEVERITY_INFO, "Armed")
         return ok
 
+    def _vehicle_problem(self, exc: Exception) -> None:
+        """A vehicle call failed (a board link timing out): say so once, keep serving."""
+        self.stats.vehicle_errors += 1
+        text = f"Vehicle: {exc}"
+        if text != self._last_vehicle_problem:
+            self._last_vehicle_problem = text
+            self.statustext(core.SEVERITY_WARNING, text)
+
     def disarm(self, why: str = "Disarmed") -> None:
-        self.vehicle.disarm()
+        try:
+            self.vehicle.disarm()
+        except InputError as exc:
+            self._vehicle_problem(exc)
         self.armed = False
         self._sent_command = None
         self.statustext(core.SEVERITY_INFO, why)
 
     def all_stop(self) -> None:
-        self.vehicle.all_stop()
+        try:
+            self.vehicle.all_stop()
+        except InputError as exc:
+            self._vehicle_problem(exc)
         self.armed = False
         self._sent_command = None
 
@@ -385,9 +407,7 @@ class GcsBridge:
                 self.mapper.neutral()
                 self._push_command()
             if ev.action == "disarm":
-                self.vehicle.disarm()
-                self.armed = False
-                self._sent_command = None
+                self.disarm("Disarmed by failsafe")
             if ev.action == "stop":
                 self.all_stop()
             self.statustext(ev.severity, ev.text)
@@ -396,7 +416,14 @@ class GcsBridge:
         self.events.append((self.clock(), text))
         if self.on_event is not None:
             self.on_event(text)
-        self.mav.statustext_send(severity, text.encode("ascii", "replace")[:50])
+        data = text.encode("ascii", "replace")
+        if len(data) <= 50:
+            self.mav.statustext_send(severity, data)
+            return
+        # MAVLink 2 chunking: one id, numbered 50-byte pieces (MAVProxy and QGC rejoin them)
+        self._statustext_id = self._statustext_id % 0xFFFF + 1
+        for seq, start in enumerate(range(0, min(len(data), 50 * 255), 50)):
+            self.mav.statustext_send(severity, data[start:start + 50], self._statustext_id, seq)
 
     # --- GCS input ------------------------------------------------------------------------
     def _for_us(self, target_system: int, target_component: int | None = None) -> bool:
@@ -597,8 +624,12 @@ class GcsBridge:
         return int(round(self.vehicle.time * 1000)) & 0xFFFFFFFF
 
     def _send(self, name: str, now: float) -> None:
+        try:
+            getattr(self, "_tx_" + name.lower())(now)
+        except InputError as exc:  # a board's status late: skip this one, not the loop
+            self._vehicle_problem(exc)
+            return
         self.stats.sent[name] = self.stats.sent.get(name, 0) + 1
-        getattr(self, "_tx_" + name.lower())(now)
 
     def _tx_heartbeat(self, now: float) -> None:
         base = MODE_FLAG_CUSTOM | MODE_FLAG_MANUAL_INPUT | (MODE_FLAG_SAFETY_ARMED if self.armed else 0)
