@@ -14,11 +14,8 @@ import argparse
 import math
 import time
 
-import numpy as np
-
 
 def run(base: str, scale: float, t_end: float, dt: float) -> tuple[float, int, float, bool]:
-    from cfd.cases import blasius
     from cfd.grid import flat_plate_grid
     from cfd.metrics import Geometry
     from cfd.solver import Solver, flat_plate_bcs
@@ -37,7 +34,6 @@ def run(base: str, scale: float, t_end: float, dt: float) -> tuple[float, int, f
         if s.t > 3.0 and len(hist) > per_unit and abs(hist[-1] - hist[-1 - per_unit]) < 2e-4 * hist[-1]:
             converged = True
             break
-    del blasius
     return hist[-1], g.n_cells, time.perf_counter() - t0, converged
 
 
@@ -66,7 +62,6 @@ def main() -> None:
               f"({100 * (ext / bte - 1):+.2f} % vs {bte:.5f})")
     else:
         print(f"non-monotone convergence (differences {d1:.2e}, {d2:.2e}): no observed order")
-    del np
 
 
 if __name__ == "__main__":

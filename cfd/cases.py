@@ -58,7 +58,8 @@ class BlasiusResult:
         return asdict(self)
 
 
-DEFAULT_DT = {"coarse": 0.01, "medium": 0.01, "fine": 0.01, "thesis": 0.01, "small3d": 0.01}
+DEFAULT_DT = {"coarse": 0.01, "medium": 0.01, "fine": 0.01, "thesis": 0.01, "thesis2d": 0.01,
+              "small3d": 0.01}
 
 
 def make_plate_solver(preset: str, re: float, dt: float, t_ramp: float = 1.0):

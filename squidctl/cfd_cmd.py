@@ -40,7 +40,7 @@ def _plot(res, path: Path) -> None:
 
 @app.command("blasius")
 def blasius(
-    grid: str = typer.Option("coarse", "--grid", help="Grid preset: coarse, medium, fine, thesis (Table 2.2)."),
+    grid: str = typer.Option("coarse", "--grid", help="Grid preset: coarse, medium, fine, thesis (Table 2.2, 3-D), thesis2d (its x-z plane)."),
     re: float = typer.Option(1.0e4, "--re", help="Reynolds number U L / ν."),
     out: Path = typer.Option(None, "--out", help="Directory for checkpoint.npz and .vts snapshots."),
     plot: Path = typer.Option(None, "--plot", help="Write a PNG of the friction history and local c_f."),
