@@ -6,8 +6,10 @@ board firmware:
 
 1. decode the controller's frames (:class:`protocols.codec.Parser`, controller ids only);
 2. the watchdog (wall clock): armed and no valid fin command for ``command_timeout_s``
-   (0.5 s) -> SQUID_FAILSAFE_COMMAND_TIMEOUT; no controller HEARTBEAT for
-   ``heartbeat_timeout_s`` (0.5 s) -> SQUID_FAILSAFE_HEARTBEAT_TIMEOUT.  A failsafe latches:
+   (0.35 s) -> SQUID_FAILSAFE_COMMAND_TIMEOUT; no controller HEARTBEAT for
+   ``heartbeat_timeout_s`` (0.35 s) -> SQUID_FAILSAFE_HEARTBEAT_TIMEOUT.  The 0.35 s leave
+   the slowest ramp to flat (90° at 600°/s = 0.15 s) inside 0.5 s: the fins are flat at most
+   0.5 s after the controller's last frame.  A failsafe latches:
    the fins go flat (N -> 0, all rays to 0°) and stay flat until the controller re-arms and
    sends the next valid command.  Disarmed or all-stop -> flat as well;
 3. the position signal generator: ray i of 17 per fin at
@@ -70,14 +72,19 @@ def model_fingerprint(params: VehicleParams | None = None, chart="ch4") -> int:
     return zlib.crc32(vec.tobytes()) or 1
 
 
+# Watchdog: flat fins at most 0.5 s after the controller's last frame (DESIGN.md failsafes),
+# so the trip leaves room for the slowest slew to flat, 90° at 600°/s = 0.15 s.
+FAILSAFE_TIMEOUT_S = 0.35
+
+
 class BoardEmulator:
     """Model-4's board on a :class:`protocols.transport.Link`.  ``serve()`` runs the loop;
     ``start()`` runs it in a thread (``stop()`` ends it)."""
 
     def __init__(self, link: Link, params: VehicleParams | None = None, chart: str = "ch4",
                  dt: float = 0.01, physics: bool = True, signing: codec.Signing | None = None,
-                 system_id: int = 1, component_id: int = 1, command_timeout_s: float = 0.5,
-                 heartbeat_timeout_s: float = 0.5, telemetry_hz: float = 10.0,
+                 system_id: int = 1, component_id: int = 1, command_timeout_s: float = FAILSAFE_TIMEOUT_S,
+                 heartbeat_timeout_s: float = FAILSAFE_TIMEOUT_S, telemetry_hz: float = 10.0,
                  supply_voltage_v: float = 7.4, on_event=None):
         self.link = link
         # on_event(name, **info): "armed", "disarmed", "failsafe", "fins_flat", "fins_moving"

@@ -36,7 +36,7 @@ from . import messages as m
 from .frames import ned_to_sim, unwrap
 from .transport import DEFAULT_BAUD, Link, LoopPair, classify, open_link
 
-MAX_STEPS_PER_REQUEST = 250  # keeps each lockstep batch well inside the board's 0.5 s watchdog
+MAX_STEPS_PER_REQUEST = 250  # keeps each lockstep batch well inside the board's 0.35 s watchdog
 
 
 def wire_rounded(command: FinCommand) -> FinCommand:

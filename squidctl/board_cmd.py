@@ -164,13 +164,13 @@ def status(target: str = _TARGET, baud: int = _BAUD, key: Path = _KEY,
 @app.command()
 def arm(target: str = _TARGET, baud: int = _BAUD, key: Path = _KEY,
         output: OutputFormat = _FORMAT) -> None:
-    """Arm the board (it goes to failsafe 0.5 s after this controller exits, by design)."""
+    """Arm the board (it goes to failsafe 0.35 s after this controller exits, by design)."""
     with _connect(target, baud, key) as v:
         v.arm()
         st = v.wait_status(lambda s: s.armed, 2.0)
         _print_status(target, st, output)
     if output is OutputFormat.table:
-        note("armed; without a controller sending heartbeats the board fails safe in 0.5 s "
+        note("armed; without a controller sending heartbeats the board fails safe in 0.35 s "
              "(use `squidctl board wave`, which arms and streams)")
 
 

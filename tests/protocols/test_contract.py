@@ -306,12 +306,14 @@ def test_sigkill_client_emulator_fails_safe_and_fins_go_flat(emulators):
     flat = next(e for e in events if e["event"] == "fins_flat")
     t_failsafe, t_flat = failsafe["t"] - t_kill, flat["t"] - t_kill
     print(f"failsafe {failsafe['failsafe']} after {t_failsafe:.3f} s, fins flat after {t_flat:.3f} s")
-    # the heartbeat (20 Hz) or command watchdog trips 0.5 s after the last frame
+    # the heartbeat (20 Hz) or command watchdog trips 0.35 s after the last frame, which left
+    # <= 50 ms before the kill
     assert failsafe["failsafe"] in ("heartbeat_timeout", "command_timeout")
-    # the last heartbeat left <= 50 ms before the kill; + one 20 ms loop and scheduling slack
-    assert 0.40 <= t_failsafe <= 0.5 + 0.08
-    # rays slew to 0 at the servo rate (600°/s: 45° in 75 ms) once the failsafe is declared
+    assert 0.25 <= t_failsafe <= 0.35 + 0.05
+    # rays slew to 0 at the servo rate (600°/s: 45° in 75 ms) once the failsafe is declared,
+    # and the fins are flat within 0.5 s of the kill (the figure)
     assert t_flat - t_failsafe <= 0.12
+    assert t_flat <= 0.5
     # and the board says so over the protocol to the next controller
     with connect(urls["tcp"]) as v:
         st = v.status()

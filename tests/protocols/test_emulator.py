@@ -99,28 +99,31 @@ def test_watchdog_latches_and_recovers_only_after_rearm(feed, expected):
     for _ in range(20):
         emu.tick()
     assert not emu.status(0.0).fins_flat
+    timeout = emu.command_timeout_s
+    assert timeout == emu.heartbeat_timeout_s == 0.35  # 0.35 s + 0.15 s slew: flat by 0.5 s
     t = 0.0
-    while t < 0.49:  # keep one of the two alive
+    while t < timeout - 0.01:  # keep one of the two alive
         t += 0.05
         deliver(emu, t, WAVE if feed == "commands only" else m.Heartbeat())
         emu.watchdog(t)
         assert emu.failsafe is m.Failsafe.NONE
-    deliver(emu, 0.55, WAVE if feed == "commands only" else m.Heartbeat())
-    emu.watchdog(0.55)
+    t_trip = timeout + 0.05
+    deliver(emu, t_trip, WAVE if feed == "commands only" else m.Heartbeat())
+    emu.watchdog(t_trip)
     assert emu.failsafe is expected
-    for _ in range(30):  # 0.3 s: the rays slew flat at the servo rate
+    for _ in range(15):  # 0.15 s: the rays slew flat at the servo rate (90° at 600°/s)
         emu.tick()
-    st = emu.status(0.55)
+    st = emu.status(t_trip)
     assert st.armed and st.failsafe is expected and st.applied.flat and st.fins_flat
     # a fresh command alone does not move the fins: the failsafe latches ...
-    deliver(emu, 0.6, m.Heartbeat(), WAVE)
+    deliver(emu, t_trip + 0.05, m.Heartbeat(), WAVE)
     emu.tick()
-    assert emu.status(0.6).applied.flat
+    assert emu.status(t_trip + 0.05).applied.flat
     # ... re-arming and the next valid command do
-    deliver(emu, 0.65, m.ArmDisarm(True), WAVE)
-    emu.watchdog(0.65)
+    deliver(emu, t_trip + 0.1, m.ArmDisarm(True), WAVE)
+    emu.watchdog(t_trip + 0.1)
     emu.tick()
-    assert emu.status(0.65).failsafe is m.Failsafe.NONE and emu.applied_wave == WAVE
+    assert emu.status(t_trip + 0.1).failsafe is m.Failsafe.NONE and emu.applied_wave == WAVE
 
 
 def test_all_stop_and_arm_ack():
