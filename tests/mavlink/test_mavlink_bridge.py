@@ -120,10 +120,11 @@ def test_pilot_input_failsafe_fires_at_3_s_and_neutralises_the_fins(served):
     c = served.client
     c.arm()
     c.drive(1.0, x=1000)
-    last_input = time.monotonic()  # drive() sent its last MANUAL_CONTROL < 0.1 s ago
-    for _ in range(40):  # GCS heartbeats go on: only the pilot's input stops
+    c.manual(x=1000)
+    last_input = time.monotonic()  # the last pilot input, timed as it is sent
+    for _ in range(200):  # GCS heartbeats go on: only the pilot's input stops
         c.heartbeat()
-        time.sleep(0.1)
+        time.sleep(0.02)  # read often: the arrival time is what is measured
         c.pump()
         hits = [(t, m) for t, m in c.seen if m.get_type() == "STATUSTEXT"
                 and "lost manual control" in m.text]
@@ -131,7 +132,7 @@ def test_pilot_input_failsafe_fires_at_3_s_and_neutralises_the_fins(served):
             break
     assert hits, "no pilot-input failsafe STATUSTEXT"
     fired_after = hits[0][0] - last_input
-    assert 2.8 <= fired_after <= 3.2 + 0.1, fired_after  # +0.1 s: the last input's age at last_input
+    assert 2.8 <= fired_after <= 3.2, fired_after  # 3 s ± 0.2 s (ticks are 20 ms)
     # fins neutral: every ray at the centre (1500 µs), the wave stopped
     servo = c.wait("SERVO_OUTPUT_RAW", 2.0, lambda m: m.port == 0)
     assert all(getattr(servo, f"servo{i}_raw") == 1500 for i in range(1, 17))
@@ -150,9 +151,10 @@ def test_gcs_heartbeat_failsafe_stops_after_5_s():
         c.arm()
         s.bridge.failsafe.pilot_action = 0  # isolate the GCS failsafe
         c.drive(0.5, x=1000)
+        c.heartbeat()
         last_heartbeat = time.monotonic()
         msg = c.wait("STATUSTEXT", 7.0, lambda m: "GCS heartbeat lost" in m.text)
-        assert 4.8 <= time.monotonic() - last_heartbeat <= 5.3
+        assert 4.8 <= time.monotonic() - last_heartbeat <= 5.2
         assert msg.severity == mu.mavlink.MAV_SEVERITY_CRITICAL
         hb = c.wait("HEARTBEAT", 2.0)
         assert not hb.base_mode & mu.mavlink.MAV_MODE_FLAG_SAFETY_ARMED  # stopped: disarmed
