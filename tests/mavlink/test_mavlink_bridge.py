@@ -222,3 +222,21 @@ def test_ground_station_housekeeping_is_answered(served):
     c.conn.mav.file_transfer_protocol_send(0, 1, 1, request)
     nak = c.wait("FILE_TRANSFER_PROTOCOL", 2.0)
     assert nak.payload[0] == 8 and nak.payload[3] == 129 and nak.payload[5] == 4
+
+
+def test_gamepad_buttons_arm_and_brake_over_the_wire(served):
+    mu = mavutil()
+    c = served.client
+    s = served.bridge.pilot
+    c.drive(0.3, buttons=1 << s.arm_button)  # held for several messages: arms once
+    hb = c.wait("HEARTBEAT", 2.0, lambda m: m.base_mode & mu.mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+    assert hb is not None and [t for _, t in served.bridge.events].count("Armed") == 1
+    c.drive(2.0, x=1000)
+    moving = c.wait("LOCAL_POSITION_NED", 2.0)
+    assert moving.vx > 0.2
+    c.drive(0.2, x=1000, buttons=1 << s.brake_button)  # brake with the stick still forward
+    assert served.bridge.mapper.command().right.freq_hz < 0  # waves reversed
+    c.drive(2.5, x=1000)  # stick held: the brake runs to rest, then flat (no restart)
+    stopped = c.wait("LOCAL_POSITION_NED", 2.0)
+    assert abs(stopped.vx) < 0.05
+    assert served.bridge.mapper.command().right.freq_hz == 0.0
