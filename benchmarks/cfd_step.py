@@ -67,15 +67,20 @@ def openfoam(steps: int) -> dict | None:
     shutil.copytree(ANCHOR, case)
     env = dict(os.environ, WM_PROJECT_DIR="/usr/share/openfoam")
     cd = (case / "system" / "controlDict").read_text()
-    cd = re.sub(r"endTime\s+[0-9.eE+-]+;", f"endTime {0.002 * steps};", cd)
-    cd = re.sub(r"writeInterval\s+[0-9.eE+-]+;", f"writeInterval {0.002 * steps};", cd)
+    cd = re.sub(r"endTime\s+[0-9.eE+-]+;", f"endTime {0.002 * steps:g};", cd, count=1)
+    cd = re.sub(r"writeInterval\s+[0-9.eE+-]+;", "writeInterval 1000;", cd, count=1)
     (case / "system" / "controlDict").write_text(cd)
     subprocess.run(["blockMesh"], cwd=case, env=env, capture_output=True, check=True)
     t0 = time.perf_counter()
-    subprocess.run(["pimpleFoam"], cwd=case, env=env, capture_output=True, check=True)
+    r = subprocess.run(["pimpleFoam", "-noFunctionObjects"], cwd=case, env=env,
+                       capture_output=True, text=True, check=True)
     wall = time.perf_counter() - t0
     shutil.rmtree(work, ignore_errors=True)
-    return {"cells": 67200, "s_per_step": wall / steps, "us_per_cell_step": 1e6 * wall / steps / 67200}
+    # per step from OpenFOAM's own CPU clock, steps 2..N (the first carries the setup)
+    ex = [float(x) for x in re.findall(r"ExecutionTime = ([0-9.eE+-]+) s", r.stdout)]
+    cpu = (ex[-1] - ex[0]) / (len(ex) - 1)
+    return {"cells": 67200, "s_per_step": cpu, "us_per_cell_step": 1e6 * cpu / 67200,
+            "wall_incl_startup_s_per_step": wall / steps}
 
 
 def main() -> None:
@@ -98,8 +103,9 @@ def main() -> None:
         print("pimpleFoam: skipped (OpenFOAM is not installed: apt-get install openfoam, "
               "then WM_PROJECT_DIR=/usr/share/openfoam)")
         return
-    print(f"pimpleFoam (anchor case, {f['cells']} cells, {a.foam_steps} steps): "
-          f"{f['us_per_cell_step']:.2f} us/cell/step")
+    print(f"pimpleFoam (anchor case, {f['cells']} cells, {a.foam_steps} steps from the uniform "
+          f"start, serial): {f['s_per_step']:.3f} s/step = {f['us_per_cell_step']:.2f} us/cell/step "
+          f"(CPU, steps 2..N; wall incl. start-up {f['wall_incl_startup_s_per_step']:.3f} s/step)")
     print(f"ratio squidctl / pimpleFoam per cell-step: {r['us_per_cell_step'] / f['us_per_cell_step']:.2f}")
 
 
