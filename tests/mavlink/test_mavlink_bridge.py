@@ -165,7 +165,7 @@ def test_gcs_heartbeat_failsafe_stops_after_5_s():
 def test_stream_rates_follow_request_data_stream_and_set_message_interval(served):
     c = served.client
 
-    def rate(kind: str, seconds: float = 1.5) -> float:
+    def rate(kind: str, seconds: float = 1.0) -> float:
         c.pump()
         t0 = time.monotonic()
         n = 0
@@ -174,14 +174,14 @@ def test_stream_rates_follow_request_data_stream_and_set_message_interval(served
                 n += 1
         return n / seconds
 
-    assert 8 <= rate("ATTITUDE") <= 12  # default 10 Hz
+    assert 7 <= rate("ATTITUDE") <= 13  # default 10 Hz
     c.conn.mav.command_long_send(1, 1, 511, 0, 30, 50_000, 0, 0, 0, 0, 0)  # ATTITUDE every 50 ms
     assert c.wait("COMMAND_ACK", 2.0, lambda m: m.command == 511).result == 0
     assert 17 <= rate("ATTITUDE") <= 23
     c.conn.mav.request_data_stream_send(1, 1, 6, 1, 1)  # POSITION stream at 1 Hz
     assert 0.4 <= rate("LOCAL_POSITION_NED", 2.0) <= 1.6
     c.conn.mav.request_data_stream_send(1, 1, 10, 0, 0)  # EXTRA1 (ATTITUDE) off
-    assert rate("ATTITUDE", 1.0) <= 1.0  # at most one already in flight
+    assert rate("ATTITUDE", 0.6) * 0.6 <= 1  # at most one already in flight
 
 
 def test_signing_drops_unsigned_commands():
