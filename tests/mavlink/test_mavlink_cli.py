@@ -22,7 +22,7 @@ def _closed_tcp_port() -> int:
 @pytest.mark.parametrize("args, words", [
     (["--gcs", "udp:127.0.0.1:14550"], "malformed --gcs"),
     (["--gcs", "udpout:127.0.0.1:99999"], "port must be"),
-    (["--gcs", "udpout:no-such-host.invalid:14550"], "unknown host"),
+    (["--gcs", "tcpin:127.0.0.1:port"], "port must be"),
     (["--home", "34.8"], "malformed --home"),
     (["--home", "95,135"], "out of range"),
     (["--vehicle", "bogus"], "malformed target"),
