@@ -75,7 +75,9 @@ MAV_CMD_GET_MESSAGE_INTERVAL = 510
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MAV_CMD_REQUEST_MESSAGE = 512
 MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES = 520
+MAV_CMD_GET_HOME_POSITION = 410
 MSG_AUTOPILOT_VERSION = 148
+MSG_HOME_POSITION = 242
 CAPABILITIES = 2 | 8192  # MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | MAVLINK2
 
 # SYS_STATUS sensor bits we can vouch for: attitude (gyro/accel), depth (pressure),
@@ -575,11 +577,17 @@ class GcsBridge:
             if msg_id == MSG_AUTOPILOT_VERSION:
                 self._ack(cmd, MAV_RESULT_ACCEPTED)
                 self._send_autopilot_version()
+            elif msg_id == MSG_HOME_POSITION:
+                self._ack(cmd, MAV_RESULT_ACCEPTED)
+                self._send_home_position()
             elif (name := self._message_name(msg_id)) is not None:
                 self._ack(cmd, MAV_RESULT_ACCEPTED)
                 self._send(name, self.clock())
             else:
                 self._ack(cmd, MAV_RESULT_UNSUPPORTED)
+        elif cmd == MAV_CMD_GET_HOME_POSITION:  # deprecated, still sent by older GCSs
+            self._ack(cmd, MAV_RESULT_ACCEPTED)
+            self._send_home_position()
         elif cmd == MAV_CMD_DO_SET_MODE:
             ok = int(msg.param2) == CUSTOM_MODE_MANUAL
             self._ack(cmd, MAV_RESULT_ACCEPTED if ok else MAV_RESULT_DENIED)
@@ -619,6 +627,13 @@ class GcsBridge:
         sw = parts[0] << 24 | parts[1] << 16 | parts[2] << 8
         self.mav.autopilot_version_send(CAPABILITIES, sw, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8,
                                         0, 0, 0)
+
+    def _send_home_position(self) -> None:
+        """HOME_POSITION: where GLOBAL_POSITION_INT counts from (the local origin)."""
+        lat, lon, alt = self.home
+        self.mav.home_position_send(int(round(lat * 1e7)), int(round(lon * 1e7)),
+                                    int(round(alt * 1000)), 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0],
+                                    0.0, 0.0, 0.0)
 
     def _time_boot_ms(self) -> int:
         return int(round(self.vehicle.time * 1000)) & 0xFFFFFFFF

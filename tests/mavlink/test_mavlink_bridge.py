@@ -8,6 +8,7 @@ import time
 
 from conftest import mavutil, start_bridge, stop_bridge
 
+from protocols.gcs_bridge import DEFAULT_HOME
 from protocols.gcs_params import BRIDGE_PARAMS, VEHICLE_PARAM_IDS
 
 
@@ -208,6 +209,9 @@ def test_ground_station_housekeeping_is_answered(served):
     c.conn.mav.command_long_send(1, 1, 512, 0, 148, 0, 0, 0, 0, 0, 0)  # REQUEST_MESSAGE
     version = c.wait("AUTOPILOT_VERSION", 2.0)
     assert version.capabilities & mu.mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    c.conn.mav.command_long_send(1, 1, 512, 0, 242, 0, 0, 0, 0, 0, 0)  # HOME_POSITION
+    home = c.wait("HOME_POSITION", 2.0)
+    assert (home.latitude, home.longitude) == tuple(round(v * 1e7) for v in DEFAULT_HOME[:2])
     c.conn.mav.command_long_send(1, 1, 176, 0, 1, 0, 0, 0, 0, 0, 0)  # DO_SET_MODE STABILIZE
     assert c.wait("COMMAND_ACK", 2.0, lambda m: m.command == 176).result == mu.mavlink.MAV_RESULT_DENIED
     c.conn.mav.command_long_send(1, 1, 176, 0, 1, 19, 0, 0, 0, 0, 0)  # DO_SET_MODE MANUAL
