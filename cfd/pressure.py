@@ -162,8 +162,8 @@ class AMGPreconditioner:
 
     OMEGA = 2.0 / 3.0
 
-    def __init__(self, A: sp.csr_matrix, shape=None, coarse_size: int = 400, sweeps: int = 2,
-                 theta: float = 0.1, smooth_prolongator: bool = False):
+    def __init__(self, A: sp.csr_matrix, shape=None, coarse_size: int = 400, sweeps: int = 1,
+                 theta: float = 0.2, smooth_prolongator: bool = False):
         self.levels = []
         self.sweeps = sweeps
         self.smooth_prolongator = smooth_prolongator

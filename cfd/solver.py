@@ -439,7 +439,10 @@ class Solver:
     p_rtol: float = 1e-3
     p_final_rtol: float = 1e-6
     uwall: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    precond_every: int = 1          # AMG refresh (steps); 1 keeps restarts bit-identical
+    # AMG preconditioner: "grid" = built once per grid from the coefficients with rA = Δt (the
+    # state-independent part, so restarts stay bit-identical and no per-step setup is paid);
+    # "step" = rebuilt from the actual matrix every step
+    precond: str = "grid"
     pressure_method: str = "auto"
     parallel_min_cells: int = 30000
 
@@ -575,8 +578,8 @@ class Solver:
             fix_boundary_flux(*self.phi, self.hbya, *G.S, self.kind, self.blocked)
             pressure_coefficients(self.rA, *G.g, self.blocked, *self.cp)
             self._ndir_zero_coefficients()
-            if self.step_count % self.precond_every == 0 and corr == 0:
-                self.psolver.M = None          # periodic, deterministic preconditioner refresh
+            if not self.psolver.direct and corr == 0:
+                self._preconditioner(X_new is not None)
             self.psolver.assemble(*self.cp)
             op.divergence_nb(*self.phi, G.V, self.div)
             rhs = -(self.div * G.V[inner]).ravel()
@@ -604,6 +607,21 @@ class Solver:
                         float(f.pressure[0]) if f else float("nan"))
         self.history.append(info)
         return info
+
+    def _preconditioner(self, grid_moved: bool):
+        if self.precond == "step" or self.psolver.M is None or grid_moved:
+            if self.precond == "grid":
+                # coefficients with rA = Δt everywhere: depends on the grid only
+                self.rA[:] = self.dt
+                pressure_coefficients(self.rA, *self.geom.g, self.blocked, *self.cp)
+                self._ndir_zero_coefficients()
+                self.psolver.assemble(*self.cp)
+                self.psolver.rebuild()
+                compute_hbya(self.u, self.aP, self.anb, self.b, self.geom.V, self.hbya, self.rA)
+                pressure_coefficients(self.rA, *self.geom.g, self.blocked, *self.cp)
+                self._ndir_zero_coefficients()
+            else:
+                self.psolver.M = None
 
     def _ndir_zero_coefficients(self):
         """Sides with prescribed normal velocity have a fixed flux: no pressure correction."""
