@@ -101,16 +101,27 @@ def test_divergence_raises_clear_error():
         s.step()
 
 
-def test_restart_is_bit_identical():
-    _, a = plate()
+@pytest.mark.parametrize("preset, method", [("coarse", "direct"), ("small3d", "amg")])
+def test_restart_is_bit_identical(preset, method):
+    _, a = plate(preset, pressure_method=method)
     for _ in range(30):
         a.step()
     snap = {k: np.array(v, copy=True) for k, v in a.state().items()}
     for _ in range(20):
         a.step()
-    _, b = plate()
+    _, b = plate(preset, pressure_method=method)
     b.load_state(snap)
     for _ in range(20):
         b.step()
     assert b.step_count == a.step_count
     assert np.array_equal(a.u, b.u) and np.array_equal(a.p, b.p)
+
+
+def test_amg_and_direct_pressure_paths_agree():
+    """The large-grid path (AMG-PCG to its tolerances) gives the small-grid (LU) answer."""
+    _, a = plate("small3d", pressure_method="amg")
+    _, b = plate("small3d", pressure_method="direct")
+    for _ in range(30):
+        ia, ib = a.step(), b.step()
+    assert np.abs(a.u - b.u).max() < 1e-4
+    assert abs(ia.friction_x / ib.friction_x - 1.0) < 1e-4
