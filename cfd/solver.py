@@ -473,6 +473,7 @@ class Solver:
         self.hbya = np.zeros((3,) + ext)
         self.rA = np.ones(ext)
         self.div = np.empty((ni, nj, nk))
+        self.rhs3 = np.empty((ni, nj, nk))
         self.pvec = np.zeros(ni * nj * nk)
         self.kind = np.zeros((6, 3), dtype=np.bool_)
         self.base_val = np.zeros((6, 3))
@@ -547,14 +548,16 @@ class Solver:
         U = self._set_bc_values(t_new)
         self._ghosts()
         for d in range(3):
-            np.subtract(self.phi[d], self.sweep[d] / dt, out=self.frel[d])
+            np.multiply(self.sweep[d], -1.0 / dt, out=self.frel[d])   # −x_τ·S = −swept/Δt
+            np.add(self.frel[d], self.phi[d], out=self.frel[d])
         # explicit parts: cross diffusion (Eq. 2.17's g^12 ... terms) and deferred correction
         for c in range(3):
             gradient_blocked(self.u[c], *G.S, G.V, self.blocked, 1, self.uwall[c], self.gradu[c])
             op.diffusive_flux_nb(self.u[c], *G.g, *self.dwork, True)
             zero_blocked(self.dwork[2], self.blocked)
             op.divergence_nb(*self.dwork, G.V, self.cross)
-            self.src[c] = self.nu * self.cross * G.V[inner]
+            np.multiply(self.cross, G.V[inner], out=self.src[c])
+            self.src[c] *= self.nu
         deferred_correction(*self.frel, self.u, self.gradu, G.C, *G.Cf, self.blocked, self.dc)
         self.src += self.dc
         assemble_momentum(*self.frel, *G.g, G.V, self.Vold_dt, dt, self.nu, self.u, self.uold,
@@ -582,7 +585,9 @@ class Solver:
                 self._preconditioner(X_new is not None)
             self.psolver.assemble(*self.cp)
             op.divergence_nb(*self.phi, G.V, self.div)
-            rhs = -(self.div * G.V[inner]).ravel()
+            np.multiply(self.div, G.V[inner], out=self.rhs3)
+            self.rhs3 *= -1.0
+            rhs = self.rhs3.reshape(-1)
             self.pvec[:] = self.p[inner].ravel()
             last = corr == self.n_correctors - 1
             self.psolver.solve(rhs, self.pvec, rtol=self.p_final_rtol if last else self.p_rtol)
@@ -594,7 +599,8 @@ class Solver:
             correct_velocity(self.u, self.hbya, self.rA, self.gradp)
             self._ghosts()
         op.divergence_nb(*self.phi, G.V, self.div)
-        cont = float(np.abs(self.div * G.V[inner]).sum())
+        np.multiply(self.div, G.V[inner], out=self.rhs3)
+        cont = float(np.abs(self.rhs3, out=self.rhs3).sum())
         self.t = t_new
         self.step_count += 1
         if not np.isfinite(res0) or not np.isfinite(self.u).all() or np.abs(self.u).max() > 1e3:

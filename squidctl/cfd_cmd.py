@@ -50,6 +50,7 @@ def blasius(
     vtk_every: int = typer.Option(0, "--vtk-every", help="Write a .vts snapshot every K steps (0 = only none)."),
     checkpoint_every: int = typer.Option(100, "--checkpoint-every", help="Checkpoint every K steps (needs --out)."),
     resume: bool = typer.Option(False, "--resume", help="Continue the run checkpointed in --out."),
+    max_steps: int = typer.Option(None, "--max-steps", help="Stop after this many more steps (checkpointed; continue with --resume)."),
     output: OutputFormat = typer.Option(OutputFormat.table, "--format"),
 ) -> None:
     """Flat plate from rest (U ramped 0 → 1) to steady friction, against Blasius."""
@@ -64,11 +65,14 @@ def blasius(
         raise InputError(f"--t-end must be positive, got {t_end}")
     if vtk_every < 0 or checkpoint_every < 1:
         raise InputError("--vtk-every must be >= 0 and --checkpoint-every >= 1")
+    if max_steps is not None and max_steps < 1:
+        raise InputError(f"--max-steps must be >= 1, got {max_steps}")
     if vtk_every and out is None:
         raise InputError("--vtk-every needs --out DIR")
     res = _run_with_progress(run_blasius, output is OutputFormat.table, preset=grid, re=re,
                              dt=dt, t_end=t_end, tol=tol, out_dir=out, resume=resume,
-                             checkpoint_every=checkpoint_every, vtk_every=vtk_every)
+                             checkpoint_every=checkpoint_every, vtk_every=vtk_every,
+                             max_steps=max_steps)
     if plot is not None:
         _plot(res, plot)
     keys = ["friction_coefficient", "blasius", "blasius_te", "error_vs_blasius_te_pct", "grid",
