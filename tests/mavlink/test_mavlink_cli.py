@@ -10,7 +10,7 @@ import subprocess
 import sys
 
 import pytest
-from conftest import Client, free_udp_port, mavutil
+from mavlink_helpers import Client, free_udp_port, mavutil
 
 
 def _closed_tcp_port() -> int:

@@ -7,7 +7,7 @@ import socket
 import threading
 import time
 
-from conftest import Client, free_udp_port, mavutil
+from mavlink_helpers import Client, free_udp_port, mavutil
 
 from protocols.dialect_module import load
 from protocols.gcs_bridge import GcsBridge, GcsLink

@@ -1,0 +1,118 @@
+"""Helpers for the MAVLink-face tests: a bridge on 127.0.0.1 in a thread and a pymavlink
+ground station.  A module of its own (not conftest) so that its name cannot collide with
+tests/conftest.py in sys.modules.
+
+Everything binds to 127.0.0.1 on ports the kernel hands out; every bridge thread is stopped
+and joined, every socket closed, and every wait has a deadline.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import threading
+import time
+
+os.environ.setdefault("MAVLINK20", "1")  # pymavlink's mavutil reads this when picking a dialect
+
+
+def mavutil():
+    os.environ["MAVLINK20"] = "1"
+    from pymavlink import mavutil as mu
+
+    if mu.mavlink is None or mu.mavlink.WIRE_PROTOCOL_VERSION != "2.0":
+        mu.set_dialect("ardupilotmega")  # what MAVProxy and QGC speak
+    return mu
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Client:
+    """A ground station: pymavlink's mavutil listening on 127.0.0.1 (udpin), the bridge
+    sends to it (udpout), as QGroundControl and MAVProxy are usually set up."""
+
+    def __init__(self, port: int, signing_key: bytes | None = None):
+        mu = mavutil()
+        self.conn = mu.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255,
+                                          source_component=190)
+        if signing_key is not None:
+            self.conn.setup_signing(signing_key, sign_outgoing=True)
+        self.latest: dict[str, object] = {}
+        self.seen: list[tuple[float, object]] = []
+
+    def pump(self) -> None:
+        while True:
+            msg = self.conn.recv_match(blocking=False)
+            if msg is None:
+                return
+            self.latest[msg.get_type()] = msg
+            self.seen.append((time.monotonic(), msg))
+
+    def wait(self, kind: str, timeout: float = 3.0, where=lambda m: True):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            msg = self.conn.recv_match(type=kind, blocking=True,
+                                       timeout=max(0.01, min(0.2, deadline - time.monotonic())))
+            if msg is not None:
+                self.latest[kind] = msg
+                self.seen.append((time.monotonic(), msg))
+                if where(msg):
+                    return msg
+        raise AssertionError(f"no {kind} within {timeout} s")
+
+    def heartbeat(self) -> None:
+        self.conn.mav.heartbeat_send(6, 8, 0, 0, 0)  # MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID
+
+    def manual(self, x=0, y=0, z=500, r=0, buttons=0, target=1) -> None:
+        self.conn.mav.manual_control_send(target, x, y, z, r, buttons)
+
+    def drive(self, seconds: float, **sticks) -> None:
+        """Stick input and GCS heartbeats at 10 Hz for ``seconds``, as a joystick would."""
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.manual(**sticks)
+            self.heartbeat()
+            time.sleep(0.1)
+            self.pump()
+
+    def arm(self, timeout: float = 2.0):
+        self.conn.mav.command_long_send(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
+        return self.wait("COMMAND_ACK", timeout, lambda m: m.command == 400)
+
+    def close(self) -> None:
+        self.conn.close()
+
+
+class Served:
+    def __init__(self, bridge, thread, client):
+        self.bridge, self.thread, self.client = bridge, thread, client
+
+
+def start_bridge(signing_key: bytes | None = None, client_key: bytes | None = None, **kw) -> Served:
+    from protocols.gcs_bridge import GcsBridge, GcsLink
+    from protocols.vehicle import connect
+
+    port = free_udp_port()
+    client = Client(port, signing_key=client_key)
+    link = GcsLink(f"udpout:127.0.0.1:{port}")
+    bridge = GcsBridge(connect("sim"), link, signing_key=signing_key, **kw)
+    thread = threading.Thread(target=bridge.serve, kwargs={"duration_s": 60.0},
+                              name="gcs-bridge-test", daemon=True)
+    thread.start()
+    client.wait("HEARTBEAT", 3.0)  # the bridge is up; the client now knows where it is
+    return Served(bridge, thread, client)
+
+
+def stop_bridge(served: Served) -> None:
+    served.bridge.stop()
+    served.thread.join(5.0)
+    served.client.close()
+    served.bridge.close()
+    served.bridge.vehicle.close()
+    assert not served.thread.is_alive(), "the bridge loop did not stop"
+
+
