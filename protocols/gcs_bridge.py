@@ -327,7 +327,14 @@ class GcsBridge:
         self._load_window_start = None
         self.load_permille = 0
         if self.vehicle.kind == "sim":
-            self.steps_per_tick = max(1, int(round(1.0 / (self.rate_hz * self.vehicle.dt))))
+            steps = 1.0 / (self.rate_hz * self.vehicle.dt)
+            if not (math.isfinite(steps) and steps >= 1.0 - 1e-9 and abs(steps - round(steps)) < 1e-6):
+                # a whole number of model steps per tick, or model time drifts off wall time
+                model_hz = 1.0 / self.vehicle.dt
+                raise InputError(f"loop rate {self.rate_hz:g} Hz must divide the model rate "
+                                 f"{model_hz:g} Hz (e.g. {model_hz:g}, {model_hz / 2:g}, "
+                                 f"{model_hz / 4:g}, {model_hz / 5:g})")
+            self.steps_per_tick = int(round(steps))
             # the first model step loads the compiled kernels (~0.5 s): take it before the
             # real-time clock starts, then put the model back at rest at the origin
             self.vehicle.advance(1)
@@ -465,13 +472,15 @@ class GcsBridge:
             if msg.type == MAV_TYPE_GCS:
                 self._failsafe_events(self.failsafe.gcs_heartbeat(now))
         elif name == "MANUAL_CONTROL":
-            if not self._for_us(msg.target):
+            if msg.target != self.system_id:  # as ArduSub: only input addressed to us drives
+                self.stats.ignored_targets += 1
                 return
             self.stats.manual_controls += 1
             sample = core.input_from_manual_control(msg.x, msg.y, msg.z, msg.r, msg.buttons)
             self._pilot_sample(sample, now)
         elif name == "RC_CHANNELS_OVERRIDE":
-            if not self._for_us(msg.target_system, msg.target_component):
+            if msg.target_system != self.system_id:  # pilot input: never from a broadcast
+                self.stats.ignored_targets += 1
                 return
             channels = [getattr(msg, f"chan{i}_raw") for i in range(1, 9)]
             self._pilot_sample(core.input_from_rc_override(channels, self.mapper.last), now)

@@ -31,7 +31,7 @@ def serve(
     signing_key: Path | None = typer.Option(None, "--signing-key",
                                      help="MAVLink 2 signing key file (32 bytes or 64 hex digits)."),
     duration: float | None = typer.Option(None, "--duration", help="Stop after this many seconds."),
-    rate: float = typer.Option(50.0, "--rate", help="Loop rate [Hz] (the model steps at 1/dt)."),
+    rate: float = typer.Option(50.0, "--rate", help="Loop rate [Hz]; must divide the model's 100 Hz (a whole number of 0.01 s steps per tick)."),
     system_id: int = typer.Option(1, "--system-id", help="MAVLink system id of the vehicle."),
     baud: int = typer.Option(115200, "--baud", help="Serial baud rate for a board."),
     output: OutputFormat = typer.Option(OutputFormat.table, "--format",
@@ -45,8 +45,8 @@ def serve(
 
     if duration is not None and not (math.isfinite(duration) and duration > 0):
         raise InputError(f"--duration must be a positive number of seconds, got {duration:g}")
-    if not (math.isfinite(rate) and 1.0 <= rate <= 1000.0):
-        raise InputError(f"--rate must be 1-1000 Hz, got {rate:g}")
+    if not (math.isfinite(rate) and rate > 0):
+        raise InputError(f"--rate must be a positive number of Hz, got {rate:g}")
     if not 1 <= system_id <= 255:
         raise InputError(f"--system-id must be 1-255, got {system_id}")
     home_point = gcs_bridge.DEFAULT_HOME if home is None else gcs_bridge.parse_home(home)

@@ -78,10 +78,11 @@ def test_manual_control_for_another_system_is_ignored(served):
     c = served.client
     c.arm()
     p0 = _position(c)
-    c.drive(1.5, x=1000, target=42)
+    c.drive(0.8, x=1000, target=42)
+    c.drive(0.8, x=1000, target=0)  # a broadcast is not pilot input either
     p1 = _position(c)
     assert abs(p1.x - p0.x) < 0.01
-    assert served.bridge.stats.ignored_targets >= 10
+    assert served.bridge.stats.ignored_targets >= 10 and served.bridge.stats.manual_controls == 0
 
 
 def test_parameter_list_is_complete_and_param_set_round_trips(served):

@@ -27,6 +27,8 @@ def _closed_tcp_port() -> int:
     (["--home", "95,135"], "out of range"),
     (["--vehicle", "bogus"], "malformed target"),
     (["--duration", "-1"], "--duration"),
+    (["--rate", "30"], "must divide the model rate"),
+    (["--rate", "400"], "must divide the model rate"),
 ])
 def test_bad_input_is_one_line_exit_2(cli, args, words):
     result = cli("mavlink", "serve", *args)
