@@ -51,7 +51,7 @@ class BlasiusResult:
     history_t: list = field(default_factory=list)
     history_cf: list = field(default_factory=list)
     strip_x: list = field(default_factory=list)
-    strip_cf: list = field(default_factory=list)
+    strip_cf: list = field(default_factory=list)     # local c_f = τ_w/(½ρU²) per side
     checkpoint: str | None = None
 
     def to_dict(self) -> dict:

@@ -27,10 +27,11 @@ def _plot(res, path: Path) -> None:
     a.set_ylabel("$C_F = X_F/(ρU^2L^2)$ per unit span, both sides")
     a.legend()
     x = np.asarray(res.strip_x)
-    b.loglog(x, np.asarray(res.strip_cf) / 2, "o-", ms=3, label="computed (one side)")
+    # strip_cf = both sides' τ_w/(ρU²) per unit area = one side's τ_w/(½ρU²)
+    b.loglog(x, np.asarray(res.strip_cf), "o-", ms=3, label="computed")
     b.loglog(x, 0.664 / np.sqrt(res.re * x), "k--", label="Blasius 0.664/√Re$_x$")
     b.set_xlabel("x/L")
-    b.set_ylabel("local $c_f$")
+    b.set_ylabel("local $c_f = τ_w/(½ρU^2)$")
     b.legend()
     fig.suptitle(f"Flat plate, Re = {res.re:g}, grid {res.grid} ({res.cells} cells)")
     fig.tight_layout()
@@ -83,7 +84,8 @@ def blasius(
         data.update(converged=res.converged, re=res.re, dt=res.dt, time=res.time,
                     error_vs_blasius_pct=100.0 * (res.friction_coefficient / res.blasius - 1.0),
                     friction_history={"t": res.history_t, "cf": res.history_cf},
-                    local_cf={"x": res.strip_x, "cf_both_sides": res.strip_cf})
+                    local_cf={"x": res.strip_x, "cf": res.strip_cf,
+                              "definition": "tau_w/(0.5 rho U^2) per side, per plate strip"})
         if plot is not None:
             data["plot"] = str(plot)
         print_json(data)
