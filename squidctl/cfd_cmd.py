@@ -48,7 +48,7 @@ def blasius(
     dt: float = typer.Option(None, "--dt", help="Time step (L/U); default per grid."),
     t_end: float = typer.Option(10.0, "--t-end", help="Stop at this time if not converged earlier."),
     tol: float = typer.Option(5e-4, "--tol", help="Steady when C_F changes less than this (relative) per time unit."),
-    vtk_every: int = typer.Option(0, "--vtk-every", help="Write a .vts snapshot every K steps (0 = only none)."),
+    vtk_every: int = typer.Option(0, "--vtk-every", help="Write a .vts snapshot every K steps, and one at the end (0 = none; needs --out)."),
     checkpoint_every: int = typer.Option(100, "--checkpoint-every", help="Checkpoint every K steps (needs --out)."),
     resume: bool = typer.Option(False, "--resume", help="Continue the run checkpointed in --out."),
     max_steps: int = typer.Option(None, "--max-steps", help="Stop after this many more steps (checkpointed; continue with --resume)."),

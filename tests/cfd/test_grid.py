@@ -85,3 +85,19 @@ def test_elliptic_smoother_keeps_algebraic_grid_and_wall_spacing():
     Xc[i0:i1 + 1, :g.plate_j[1] + 1, k, 2] = _bumped(g, 0.021)[i0:i1 + 1, :g.plate_j[1] + 1, k, 2]
     second = sm.smooth(Xc, tol=1e-7, max_sweeps=3000, block=20)
     assert second < first
+
+
+def test_numba_smoother_solves_the_numpy_reference_equations():
+    """After the numba SOR converges on a deformed grid, the numpy TTM residual vanishes."""
+    g = flat_plate_grid("small3d", full_span=False)
+    sm = EllipticSmoother(g)
+    X = _bumped(g, 0.01)
+    sm.smooth(X, tol=1e-13, max_sweeps=6000, block=50)
+    Xm = np.concatenate([X[:, 1:2] * [1, -1, 1], X], axis=1)
+    res = elliptic_residual_np(Xm, sm.P)
+    free = ~sm.fixed[1:-1, 1:-1, 1:-1]
+    assert np.abs(res[free]).max() < 1e-9
+    # and the deformation did something: the residual of the undeformed interior is not zero
+    X0 = _bumped(g, 0.01)
+    X0m = np.concatenate([X0[:, 1:2] * [1, -1, 1], X0], axis=1)
+    assert np.abs(elliptic_residual_np(X0m, sm.P)[free]).max() > 1e-5

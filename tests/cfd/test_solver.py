@@ -125,3 +125,40 @@ def test_amg_and_direct_pressure_paths_agree():
         ia, ib = a.step(), b.step()
     assert np.abs(a.u - b.u).max() < 1e-4
     assert abs(ia.friction_x / ib.friction_x - 1.0) < 1e-4
+
+
+def test_momentum_assembly_equals_numpy_operators_on_random_grid():
+    """The numba momentum matrix (interior cells) is V/Δt + implicit upwind convection −
+    orthogonal diffusion, as built from the numpy reference operators."""
+    from cfd import operators as op
+    from cfd.solver import assemble_momentum
+
+    rng = np.random.default_rng(5)
+    n = (6, 5, 7)
+    g = box_grid(n)
+    G = Geometry.from_vertices(g.X + 0.02 * rng.standard_normal(g.X.shape))
+    ni, nj, nk = n
+    u = rng.standard_normal((3, ni + 2, nj + 2, nk + 2))
+    F = tuple(rng.standard_normal(s.shape[:3]) for s in G.S)
+    nu, dt = 0.03, 0.1
+    blocked = np.zeros((ni, nj, nk + 1), dtype=bool)
+    aP, anb = np.empty((3,) + n), np.empty((6,) + n)
+    b = np.empty((3,) + n)
+    assemble_momentum(*F, *G.g, G.V, np.zeros(n), dt, nu, u, np.zeros((3,) + n),
+                      np.zeros((6, 3), dtype=bool), np.zeros((6, 3)), blocked, np.zeros(3),
+                      np.zeros((3,) + n), aP, anb, b)
+    c = 0
+    I = (slice(1, -1),) * 3
+    Au = aP[c] * u[c][I] + (anb[0] * u[c][:-2, 1:-1, 1:-1] + anb[1] * u[c][2:, 1:-1, 1:-1]
+                            + anb[2] * u[c][1:-1, :-2, 1:-1] + anb[3] * u[c][1:-1, 2:, 1:-1]
+                            + anb[4] * u[c][1:-1, 1:-1, :-2] + anb[5] * u[c][1:-1, 1:-1, 2:])
+    # numpy: upwind face values, orthogonal part of the Laplacian (full minus cross terms)
+    ups = []
+    for d in range(3):
+        L, R = op._lr(d, ni, nj, nk)
+        ups.append(F[d] * np.where(F[d] > 0, u[c][L], u[c][R]))
+    conv = op.face_sum_np(*ups)
+    lap = (op.laplacian_np(u[c], G.g, G.V) - op.laplacian_np(u[c], G.g, G.V, cross_only=True)) * G.interior_V
+    ref = G.interior_V / dt * u[c][I] + conv - nu * lap
+    inner = (slice(1, -1),) * 3                  # boundary cells fold BCs in: compare the interior
+    assert np.allclose(Au[inner], ref[inner], rtol=1e-12, atol=1e-12)
