@@ -249,7 +249,10 @@ def elliptic_residual_np(X: np.ndarray, P: np.ndarray) -> np.ndarray:
 
 @njit(cache=True)
 def _elliptic_sweeps(X, P, fixed, sweeps, omega):
-    """Point SOR sweeps of the TTM equations (in place); returns the last max update."""
+    """Point SOR sweeps of the TTM equations (in place); returns the last max update.
+
+    Scalars only inside the loops (no small temporary arrays: they cost more than the
+    arithmetic)."""
     ni, nj, nk = X.shape[0], X.shape[1], X.shape[2]
     dmax = 0.0
     for _ in range(sweeps):
@@ -259,27 +262,36 @@ def _elliptic_sweeps(X, P, fixed, sweeps, omega):
                 for k in range(1, nk - 1):
                     if fixed[i, j, k]:
                         continue
-                    r1 = np.empty(3)
-                    r2 = np.empty(3)
-                    r3 = np.empty(3)
-                    for c in range(3):
-                        r1[c] = 0.5 * (X[i + 1, j, k, c] - X[i - 1, j, k, c])
-                        r2[c] = 0.5 * (X[i, j + 1, k, c] - X[i, j - 1, k, c])
-                        r3[c] = 0.5 * (X[i, j, k + 1, c] - X[i, j, k - 1, c])
-                    b1 = np.array([r2[1] * r3[2] - r2[2] * r3[1], r2[2] * r3[0] - r2[0] * r3[2],
-                                   r2[0] * r3[1] - r2[1] * r3[0]])
-                    b2 = np.array([r3[1] * r1[2] - r3[2] * r1[1], r3[2] * r1[0] - r3[0] * r1[2],
-                                   r3[0] * r1[1] - r3[1] * r1[0]])
-                    b3 = np.array([r1[1] * r2[2] - r1[2] * r2[1], r1[2] * r2[0] - r1[0] * r2[2],
-                                   r1[0] * r2[1] - r1[1] * r2[0]])
-                    a11 = b1[0] * b1[0] + b1[1] * b1[1] + b1[2] * b1[2]
-                    a22 = b2[0] * b2[0] + b2[1] * b2[1] + b2[2] * b2[2]
-                    a33 = b3[0] * b3[0] + b3[1] * b3[1] + b3[2] * b3[2]
-                    a12 = b1[0] * b2[0] + b1[1] * b2[1] + b1[2] * b2[2]
-                    a13 = b1[0] * b3[0] + b1[1] * b3[1] + b1[2] * b3[2]
-                    a23 = b2[0] * b3[0] + b2[1] * b3[1] + b2[2] * b3[2]
+                    x1 = 0.5 * (X[i + 1, j, k, 0] - X[i - 1, j, k, 0])
+                    y1 = 0.5 * (X[i + 1, j, k, 1] - X[i - 1, j, k, 1])
+                    z1 = 0.5 * (X[i + 1, j, k, 2] - X[i - 1, j, k, 2])
+                    x2 = 0.5 * (X[i, j + 1, k, 0] - X[i, j - 1, k, 0])
+                    y2 = 0.5 * (X[i, j + 1, k, 1] - X[i, j - 1, k, 1])
+                    z2 = 0.5 * (X[i, j + 1, k, 2] - X[i, j - 1, k, 2])
+                    x3 = 0.5 * (X[i, j, k + 1, 0] - X[i, j, k - 1, 0])
+                    y3 = 0.5 * (X[i, j, k + 1, 1] - X[i, j, k - 1, 1])
+                    z3 = 0.5 * (X[i, j, k + 1, 2] - X[i, j, k - 1, 2])
+                    # b^1 = r2 x r3, b^2 = r3 x r1, b^3 = r1 x r2 (Eq. 2.18); a_ij = b^i . b^j
+                    b1x, b1y, b1z = y2 * z3 - z2 * y3, z2 * x3 - x2 * z3, x2 * y3 - y2 * x3
+                    b2x, b2y, b2z = y3 * z1 - z3 * y1, z3 * x1 - x3 * z1, x3 * y1 - y3 * x1
+                    b3x, b3y, b3z = y1 * z2 - z1 * y2, z1 * x2 - x1 * z2, x1 * y2 - y1 * x2
+                    a11 = b1x * b1x + b1y * b1y + b1z * b1z
+                    a22 = b2x * b2x + b2y * b2y + b2z * b2z
+                    a33 = b3x * b3x + b3y * b3y + b3z * b3z
+                    a12 = b1x * b2x + b1y * b2y + b1z * b2z
+                    a13 = b1x * b3x + b1y * b3y + b1z * b3z
+                    a23 = b2x * b3x + b2y * b3y + b2z * b3z
                     diag = 2.0 * (a11 + a22 + a33)
+                    p1 = a11 * P[i - 1, j - 1, k - 1, 0]
+                    p2 = a22 * P[i - 1, j - 1, k - 1, 1]
+                    p3 = a33 * P[i - 1, j - 1, k - 1, 2]
                     for c in range(3):
+                        if c == 0:
+                            d1, d2, d3 = x1, x2, x3
+                        elif c == 1:
+                            d1, d2, d3 = y1, y2, y3
+                        else:
+                            d1, d2, d3 = z1, z2, z3
                         r12 = 0.25 * (X[i + 1, j + 1, k, c] - X[i + 1, j - 1, k, c]
                                       - X[i - 1, j + 1, k, c] + X[i - 1, j - 1, k, c])
                         r13 = 0.25 * (X[i + 1, j, k + 1, c] - X[i + 1, j, k - 1, c]
@@ -290,11 +302,8 @@ def _elliptic_sweeps(X, P, fixed, sweeps, omega):
                               + a22 * (X[i, j + 1, k, c] + X[i, j - 1, k, c])
                               + a33 * (X[i, j, k + 1, c] + X[i, j, k - 1, c])
                               + 2.0 * (a12 * r12 + a13 * r13 + a23 * r23)
-                              + a11 * P[i - 1, j - 1, k - 1, 0] * r1[c]
-                              + a22 * P[i - 1, j - 1, k - 1, 1] * r2[c]
-                              + a33 * P[i - 1, j - 1, k - 1, 2] * r3[c])
-                        new = nb / diag
-                        d = omega * (new - X[i, j, k, c])
+                              + p1 * d1 + p2 * d2 + p3 * d3)
+                        d = omega * (nb / diag - X[i, j, k, c])
                         X[i, j, k, c] += d
                         if abs(d) > dmax:
                             dmax = abs(d)
