@@ -162,3 +162,49 @@ def test_momentum_assembly_equals_numpy_operators_on_random_grid():
     ref = G.interior_V / dt * u[c][I] + conv - nu * lap
     inner = (slice(1, -1),) * 3                  # boundary cells fold BCs in: compare the interior
     assert np.allclose(Au[inner], ref[inner], rtol=1e-12, atol=1e-12)
+
+
+def _deferred_correction_np(F, u, gradu, C, Cf, blocked):
+    """numpy reference: −Σ_f F_f ∇u_U·(x_f − x_U) over interior, unblocked faces."""
+    ni, nj, nk = gradu.shape[2:]
+    out = np.zeros((3, ni, nj, nk))
+    Ci = C[1:-1, 1:-1, 1:-1]
+    for d in range(3):
+        Fd, xf = F[d], Cf[d]
+        sl_lo = [slice(None)] * 3
+        sl_hi = [slice(None)] * 3
+        sl_lo[d], sl_hi[d] = slice(0, -1), slice(1, None)
+        lo, hi = tuple(sl_lo), tuple(sl_hi)           # cells below/above each interior face
+        f = Fd[tuple(slice(1, -1) if m == d else slice(None) for m in range(3))]
+        x = xf[tuple(slice(1, -1) if m == d else slice(None) for m in range(3))]
+        ok = np.ones(f.shape, dtype=bool)
+        if d == 2:
+            ok = ~blocked[:, :, 1:-1]
+        for c in range(3):
+            gl, gh = gradu[c][(slice(None),) + lo], gradu[c][(slice(None),) + hi]
+            xl, xh = Ci[lo], Ci[hi]
+            corr_l = np.einsum("c...,...c->...", gl, x - xl)
+            corr_h = np.einsum("c...,...c->...", gh, x - xh)
+            flux = np.where(f >= 0, f * corr_l, f * corr_h) * ok
+            out[c][lo] -= flux                    # outward for the low cell
+            out[c][hi] += flux                    # inward for the high cell
+    return out
+
+
+def test_deferred_correction_equals_numpy_reference():
+    from cfd.solver import deferred_correction
+
+    rng = np.random.default_rng(7)
+    n = (5, 4, 6)
+    g = box_grid(n)
+    G = Geometry.from_vertices(g.X + 0.02 * rng.standard_normal(g.X.shape))
+    ni, nj, nk = n
+    u = rng.standard_normal((3, ni + 2, nj + 2, nk + 2))
+    gradu = rng.standard_normal((3, 3) + n)
+    F = tuple(rng.standard_normal(s.shape[:3]) for s in G.S)
+    blocked = np.zeros((ni, nj, nk + 1), dtype=bool)
+    blocked[1:4, :, 3] = True
+    out = np.empty((3,) + n)
+    deferred_correction(*F, u, gradu, G.C, *G.Cf, blocked, out)
+    ref = _deferred_correction_np(F, u, gradu, G.C, G.Cf, blocked)
+    assert np.allclose(out, ref, rtol=1e-12, atol=1e-12)
