@@ -61,11 +61,13 @@ def symmetry(axis: int):
 
 
 def flat_plate_bcs(lateral: str = "farfield") -> dict:
-    """§2.3.5 with the pressure reference at the outlet and far field (see docs/cfd.md).
+    """§2.3.5 with the pressure reference moved to the outlet (see docs/cfd.md).
 
-    inlet u = U, v = w = 0; outlet zero-gradient with p = 0; z = ±3: u = U, v = 0, w free;
-    y = 0 symmetry; y = 3: u = U, w = 0, v free ("farfield") or a symmetry plane ("symmetry",
-    for the spanwise-uniform Blasius case).
+    inlet u = U, v = w = 0, ∂p/∂n = 0; outlet zero-gradient velocity with p = 0; z = ±3:
+    u = U, v = 0, w free, ∂p/∂n = 0; y = 0 symmetry; y = 3: u = U, w = 0, v free, ∂p/∂n = 0
+    ("farfield") or a symmetry plane ("symmetry", for the spanwise-uniform Blasius case).
+    A p = 0 far field lets the start-up ramp's acceleration pressure push the inflow out
+    through z = ±3 (measured: half of it), so the far field has ∂p/∂n = 0.
     """
     far_z = SideBC((True, True, False), (1.0, 0.0, 0.0), False)
     far_y = SideBC((True, False, True), (1.0, 0.0, 0.0), False)
