@@ -322,16 +322,19 @@ def test_sigkill_client_emulator_fails_safe_and_fins_go_flat(emulators):
 
 @pytest.mark.parametrize("motion", ["translational", "rotational"])
 def test_brake_schedule_on_the_emulator_matches_sim(emulators, motion):
-    """Chapter 3's braking test as a command schedule: over TCP to the emulator in another
-    process it stops within 2 % of the in-process model (lockstep: in fact to float32)."""
-    from protocols.maneuvers import brake_run
+    """Chapter 3's braking test as a command schedule (``sim.braking.brake_on_vehicle``, what
+    ``squidctl brake --target`` runs): over TCP to the emulator in another process it stops
+    within 2 % of the in-process vehicle (lockstep: in fact to float32)."""
+    from sim.braking import brake_on_vehicle, brake_test
+    from sim.charts import load_chart
+    from sim.params import load_preset
 
     urls, _ = emulators
+    report = brake_test(motion, load_preset(), load_chart("ch4"), brake_freqs_hz=[1.0])
     with connect("sim") as v:
-        ref = brake_run(v, motion, 1.0, 1.0)
+        (ref,) = brake_on_vehicle(v, report)
     with connect(urls["tcp"]) as v:
-        got = brake_run(v, motion, 1.0, 1.0)
-        v.disarm()
+        (got,) = brake_on_vehicle(v, report)
     assert ref.travel > 0.1 and ref.stop_time_s > 0.5  # a real brake, not a no-op
     assert got.travel == pytest.approx(ref.travel, rel=0.02)
     assert got.stop_time_s == pytest.approx(ref.stop_time_s, rel=0.02)
