@@ -16,7 +16,7 @@ def vorticity(s: Solver) -> np.ndarray:
     G = s.geom
     grad = np.empty((3, 3) + G.shape)
     for c in range(3):
-        gradient_blocked(s.u[c], *G.S, G.V, s.blocked, 1, s.uwall[c], grad[c])
+        gradient_blocked(s.u[c], *G.S, G.V, s.blocked, 1, s.uwall_k[c], grad[c])
     return np.stack([grad[2, 1] - grad[1, 2], grad[0, 2] - grad[2, 0], grad[1, 0] - grad[0, 1]])
 
 

@@ -118,8 +118,8 @@ def fill_ghosts(u, kind, val):
 @njit(cache=True, parallel=True)
 def gradient_blocked(phi, Si, Sj, Sk, V, blocked, wall_mode, wall_value, out):
     """Gauss gradient (as operators.gradient_nb) with blocked k-faces: the face value there is
-    the cell's own value (wall_mode 0: zero normal gradient, pressure) or ``wall_value``
-    (wall_mode 1: no-slip velocity)."""
+    the cell's own value (wall_mode 0: zero normal gradient, pressure) or ``wall_value[i, j, k]``
+    (wall_mode 1: no-slip velocity of that face; per face because a fin moves)."""
     ni, nj, nk = phi.shape[0] - 2, phi.shape[1] - 2, phi.shape[2] - 2
     for ii in prange(ni):
         i = np.int64(ii)   # parfor index may be unsigned
@@ -134,9 +134,9 @@ def gradient_blocked(phi, Si, Sj, Sk, V, blocked, wall_mode, wall_value, out):
                 fb = 0.5 * (p + phi[I, J, K - 1])
                 ft = 0.5 * (p + phi[I, J, K + 1])
                 if blocked[i, j, k]:
-                    fb = p if wall_mode == 0 else wall_value
+                    fb = p if wall_mode == 0 else wall_value[i, j, k]
                 if blocked[i, j, k + 1]:
-                    ft = p if wall_mode == 0 else wall_value
+                    ft = p if wall_mode == 0 else wall_value[i, j, k + 1]
                 for c in range(3):
                     out[c, i, j, k] = ((fe * Si[i + 1, j, k, c] - fw * Si[i, j, k, c])
                                        + (fn * Sj[i, j + 1, k, c] - fs * Sj[i, j, k, c])
@@ -159,10 +159,24 @@ def _face(f, i, j, k, ni, nj, nk, Fi, Fj, Fk, gi, gj, gk, blocked):
     return Fk[i, j, k + 1], gk[i, j, k + 1, 2], 5 if k == nk - 1 else -1, blocked[i, j, k + 1]
 
 
-@njit(cache=True, parallel=True)
 def assemble_momentum(Fi, Fj, Fk, gi, gj, gk, V, Vold_dt, dt, nu, u, uold, kind, val, blocked,
                       uwall, src, aP, anb, b):
+    """:func:`_assemble_momentum`; ``uwall`` a 3-vector (one wall velocity for every blocked
+    face: the fixed plate) or per face (3, ni, nj, nk+1) (a moving fin)."""
+    uwall = np.asarray(uwall, dtype=float)
+    if uwall.ndim == 1:
+        ni, nj, nk = aP.shape[1:]
+        uwall = np.broadcast_to(uwall[:, None, None, None], (3, ni, nj, nk + 1)).copy()
+    _assemble_momentum(Fi, Fj, Fk, gi, gj, gk, V, Vold_dt, dt, nu, u, uold, kind, val, blocked,
+                       uwall, src, aP, anb, b)
+
+
+@njit(cache=True, parallel=True)
+def _assemble_momentum(Fi, Fj, Fk, gi, gj, gk, V, Vold_dt, dt, nu, u, uold, kind, val, blocked,
+                       uwall, src, aP, anb, b):
     """Implicit-upwind convection + orthogonal diffusion + Euler time term; BCs folded in.
+
+    uwall (3, ni, nj, nk+1): wall velocity of each blocked k-face (no-slip value).
 
     aP (3, cells) per component (boundary conditions differ by component), anb (6, cells),
     b (3, cells) = V^n/Δt u^n + src (explicit: cross diffusion, deferred correction)."""
@@ -183,10 +197,12 @@ def assemble_momentum(Fi, Fj, Fk, gi, gj, gk, V, Vold_dt, dt, nu, u, uold, kind,
                     F, g, side, blk = _face(f, i, j, k, ni, nj, nk, Fi, Fj, Fk, gi, gj, gk, blocked)
                     D = nu * g
                     if blk:
+                        # no slip: the face's own wall velocity (a moving fin: per face)
+                        kf = k if f == 4 else k + 1
                         anb[f, i, j, k] = 0.0
                         a += 2.0 * D
                         for c in range(3):
-                            b[c, i, j, k] += 2.0 * D * uwall[c]
+                            b[c, i, j, k] += 2.0 * D * uwall[c, i, j, kf]
                     elif side >= 0:
                         anb[f, i, j, k] = 0.0
                         for c in range(3):
@@ -291,17 +307,19 @@ def pressure_coefficients(rA, gi, gj, gk, blocked, ci, cj, ck):
 
 
 @njit(cache=True, parallel=True)
-def fix_boundary_flux(Fi, Fj, Fk, u, Si, Sj, Sk, kind, blocked):
+def fix_boundary_flux(Fi, Fj, Fk, u, Si, Sj, Sk, kind, blocked, wall_flux):
     """Boundary faces whose normal velocity is prescribed carry the flux of the boundary value
     (u on the face = the ghost/interior mean, exact for the Dirichlet ghost); blocked faces
-    carry none.  Zero-gradient normal velocity keeps the interpolated flux."""
+    carry the wall's own flux ``wall_flux`` = swept volume / Δt (zero for a fixed plate), so
+    that the flux relative to the moving wall, φ − x_τ·S, is zero: a moving fin pushes fluid
+    but none passes through it.  Zero-gradient normal velocity keeps the interpolated flux."""
     ni, nj, nk = u.shape[1] - 2, u.shape[2] - 2, u.shape[3] - 2
     for ii in prange(ni):
         i = np.int64(ii)   # parfor index may be unsigned
         for j in range(nj):
             for k in range(nk + 1):
                 if blocked[i, j, k]:
-                    Fk[i, j, k] = 0.0
+                    Fk[i, j, k] = wall_flux[i, j, k]
     # (for Dirichlet normal components the linear interpolation with the ghost already gives
     # the boundary value; nothing else to do — kept as a hook for moving walls)
 
@@ -494,6 +512,12 @@ class Solver:
         self.pdir = self.pkind[:, 0].copy()
         self.psolver = PressureSolver(self.geom.shape, pd, method=self.pressure_method)
         self.history: list[StepInfo] = []
+        # per blocked k-face wall velocity (no slip) and wall flux; a fixed plate has the
+        # constant ``uwall`` and no flux; a moving fin case (cfd.fins) sets uwall_k each step
+        self.uwall_k = np.empty((3, ni, nj, nk + 1))
+        self.uwall_k[:] = np.asarray(self.uwall, dtype=float)[:, None, None, None]
+        self.wall_flux = np.zeros((ni, nj, nk + 1))
+        self.moving_walls = False
 
     # -- boundary values at time t
     def _set_bc_values(self, t):
@@ -515,7 +539,8 @@ class Solver:
         self._set_bc_values(self.t)
         self._ghosts()
         op.face_flux_nb(self.u, *self.geom.S, *self.phi)
-        fix_boundary_flux(*self.phi, self.u, *self.geom.S, self.kind, self.blocked)
+        fix_boundary_flux(*self.phi, self.u, *self.geom.S, self.kind, self.blocked,
+                          self.wall_flux)
 
     # -- one time step
     def step(self, X_new: np.ndarray | None = None) -> StepInfo:
@@ -542,6 +567,10 @@ class Solver:
             self.geom = Geometry.from_vertices(X_new)
             for d, s in enumerate(self.geom.swept(old_E)):
                 self.sweep[d][:] = s
+            if self.moving_walls:
+                # the wall face moves with the grid: its flux is its swept volume per Δt
+                np.multiply(self.sweep[2], 1.0 / dt, out=self.wall_flux)
+                self.wall_flux[~self.blocked] = 0.0
         else:
             for d in range(3):
                 self.sweep[d][:] = 0.0
@@ -554,7 +583,8 @@ class Solver:
             np.add(self.frel[d], self.phi[d], out=self.frel[d])
         # explicit parts: cross diffusion (Eq. 2.17's g^12 ... terms) and deferred correction
         for c in range(3):
-            gradient_blocked(self.u[c], *G.S, G.V, self.blocked, 1, self.uwall[c], self.gradu[c])
+            gradient_blocked(self.u[c], *G.S, G.V, self.blocked, 1, self.uwall_k[c],
+                             self.gradu[c])
             op.diffusive_flux_nb(self.u[c], *G.g, *self.dwork, True)
             zero_blocked(self.dwork[2], self.blocked)
             op.divergence_nb(*self.dwork, G.V, self.cross)
@@ -562,12 +592,12 @@ class Solver:
             self.src[c] *= self.nu
         deferred_correction(*self.frel, self.u, self.gradu, G.C, *G.Cf, self.blocked, self.dc)
         self.src += self.dc
-        assemble_momentum(*self.frel, *G.g, G.V, self.Vold_dt, dt, self.nu, self.u, self.uold,
-                          self.kind, self.val, self.blocked, self.uwall, self.src, self.aP,
-                          self.anb, self.b)
+        _assemble_momentum(*self.frel, *G.g, G.V, self.Vold_dt, dt, self.nu, self.u, self.uold,
+                           self.kind, self.val, self.blocked, self.uwall_k, self.src, self.aP,
+                           self.anb, self.b)
         # momentum predictor with the old pressure gradient
         self._pghosts()
-        gradient_blocked(self.p, *G.S, G.V, self.blocked, 0, 0.0, self.gradp)
+        gradient_blocked(self.p, *G.S, G.V, self.blocked, 0, self.wall_flux, self.gradp)
         momentum_residual(self.u, self.aP, self.anb, self.b, self.gradp, G.V, self.res)
         res0 = float(np.abs(self.res).max() / max(np.abs(self.b).max(), 1e-300))
         for _ in range(self.momentum_sweeps):
@@ -580,7 +610,8 @@ class Solver:
             compute_hbya(self.u, self.aP, self.anb, self.b, G.V, self.hbya, self.rA)
             fill_ghosts(self.hbya, self.kind, self.val)
             op.face_flux_nb(self.hbya, *G.S, *self.phi)
-            fix_boundary_flux(*self.phi, self.hbya, *G.S, self.kind, self.blocked)
+            fix_boundary_flux(*self.phi, self.hbya, *G.S, self.kind, self.blocked,
+                              self.wall_flux)
             pressure_coefficients(self.rA, *G.g, self.blocked, *self.cp)
             self._ndir_zero_coefficients()
             if not self.psolver.direct and corr == 0:
@@ -597,7 +628,7 @@ class Solver:
             self.p[inner] = self.pvec.reshape(G.shape)
             self._pghosts()
             correct_flux(*self.phi, self.p, *self.cp, self.pdir, self.ndir)
-            gradient_blocked(self.p, *G.S, G.V, self.blocked, 0, 0.0, self.gradp)
+            gradient_blocked(self.p, *G.S, G.V, self.blocked, 0, self.wall_flux, self.gradp)
             correct_velocity(self.u, self.hbya, self.rA, self.gradp)
             self._ghosts()
         op.divergence_nb(*self.phi, G.V, self.div)
@@ -648,20 +679,26 @@ class Solver:
             ck[:, :, -1] = 0.0
 
     # -- forces over the plate (Eq. 2.20's X_F, X_P), over ρU²L²
-    def forces(self) -> Forces:
+    def face_forces(self):
+        """Per blocked face: (ii, jj, kk, viscous (3, m), pressure (3, m)) over ρU²L²."""
         G = self.geom
         ii, jj, kk = np.nonzero(self.blocked)
         S = G.S[2][ii, jj, kk]
         g = G.g[2][ii, jj, kk, 2]
         up = self.u[:, ii + 1, jj + 1, kk + 1]       # cell above the face
         lo = self.u[:, ii + 1, jj + 1, kk]           # cell below
-        w = self.uwall[:, None]
+        w = self.uwall_k[:, ii, jj, kk]
         # viscous force on the plate = ν · 2 J g^33 (u_cell − u_wall), per side (the same
         # half-cell wall gradient the momentum equation uses, so forces and fluxes agree)
         fv = self.nu * 2.0 * g * ((up - w) + (lo - w))
         pu = self.p[ii + 1, jj + 1, kk + 1]
         pl = self.p[ii + 1, jj + 1, kk]
         fp = (pl - pu) * S.T
+        return ii, jj, kk, fv, fp
+
+    def forces(self) -> Forces:
+        G = self.geom
+        ii, jj, kk, fv, fp = self.face_forces()
         cols = np.unique(ii)
         sx = np.array([G.Cf[2][c, 0, 0, 0] for c in cols])
         sfx = np.array([fv[0, ii == c].sum() for c in cols])

@@ -1,0 +1,356 @@
+"""Undulating side fins on the flat body (thesis §2.3.3.1, Eqs. 2.1–2.3, 2.20–2.21, §2.4.4).
+
+The flat body is the zero-thickness plate x in [0, 1], |y| <= b/2 (half domain: y >= 0 with the
+symmetry plane y = 0, so one fin).  The fin is the outer strip y in [b/2, b/2 + AR] of the
+blocked plate faces (AR = fin width / L).  Its vertices rotate about the fin root line
+(y = b/2, z = 0) by the angle of Eqs. 2.1–2.3 in non-dimensional form
+
+    θ(x, t)  = θm(x) sin(2π n t − 2π x)                          (2.1)
+    θm(x)    = arcsin[(1 − 0.905 (x − 0.5)²) sin Θ] · I(t)       (2.2)
+    I(t)     = ½ − ½ cos(π t / T_ini) for t < T_ini, then 1     (2.3)
+
+with n = N L / U and T_ini = one period 1/n (the fin forms from the flat plate during the
+first period, Fig. 2.4).  The envelope and ramp are those of ``sim.kinematics`` (same taper
+0.905, same half-cosine ramp).
+
+Grid motion per step: the fin vertices are placed exactly; every other vertex gets the fin's
+displacement blended away from the fin with smooth cosine weights in x, y and z (algebraic,
+so cells keep their near-wall shape: the first cells above the fin translate with it); the TTM
+elliptic smoother of ``cfd.grid`` then relaxes the interior, warm-started from the previous
+smoothed grid plus this step's algebraic increment (never from a grid the fin has moved
+through).  The solver gets the new vertices (swept volumes: exact GCL) and, per blocked face,
+the wall velocity (no slip) and the wall flux.
+
+Forces (over ρU²L²): X_F, X_P, X_T = X_F + X_P on body + fin (positive x = resistance, as
+Fig. 2.8), and the y and z forces.  Thrust T = −(X_T − X_T,flat), the flat-fin body's
+resistance subtracted as the thesis does (§2.4.3), per-period means; Kx = T J², J = 1/n
+(Eqs. 2.20–2.21); efficiency η = P_E / P_D with P_E = T (U = 1) and P_D the power the fin
+delivers in y and z, −Σ F·x_τ over the fin faces (§2.4.4).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from sim.errors import InputError
+from sim.kinematics import DEFAULT_TAPER, start_ramp
+
+from .grid import EllipticSmoother, Grid, fit_vinokur, segments, tensor_grid
+from .metrics import Geometry
+from .solver import DivergenceError, Solver, flat_plate_bcs
+
+# Fin grids.  x: upstream / body / wake points; y: body / fin / outside points; z: half points.
+#                nxu nxp nxw  nyb nyf nyo  nzh  dz_min  dx_edge
+FIN_PRESETS = {
+    "tiny": (6, 11, 7, 3, 4, 5, 8, 0.01, 0.04),      # tests: 22 x 10 x 14 cells
+    "coarse": (8, 17, 11, 4, 6, 7, 12, 0.006, 0.03),
+    "medium": (11, 25, 17, 5, 8, 10, 17, 0.004, 0.015),
+    "thesis": (16, 41, 35, 7, 10, 25, 26, 0.0015, 0.005),   # Table 2.2: 90 x 40 x 51 points
+}
+
+
+def fin_grid(preset: str = "coarse", ar: float = 0.1, body_half_width: float = 0.2,
+             domain: tuple = ((-1.0, 4.0), (0.0, 3.0), (-3.0, 3.0))) -> Grid:
+    """Algebraic grid of the flat body with its fin: plate vertices j = 0 .. j_tip, the fin's
+    vertices j_root .. j_tip (meta ``fin_j``), a grid line exactly on the fin root."""
+    if preset not in FIN_PRESETS:
+        raise InputError(f"unknown fin grid {preset!r}; choose one of {', '.join(FIN_PRESETS)}")
+    if not (0.0 < ar <= 0.5):
+        raise InputError(f"--ar must be in (0, 0.5], got {ar}")
+    nxu, nxp, nxw, nyb, nyf, nyo, nzh, dz, dx = FIN_PRESETS[preset]
+    (x0, x1), (y0, y1), (z0, z1) = domain
+    yr, yt = body_half_width, body_half_width + ar
+    x = segments([x0, 0.0, 1.0, x1], [nxu, nxp, nxw], [None, dx, dx, None])
+    dy_fin = min(ar / (nyf - 1), dx)          # the fin edges clustered like the plate edges
+    y = segments([y0, yr, yt, y1], [nyb, nyf, nyo], [None, dy_fin, dy_fin * 0.5, None])
+    zu = fit_vinokur(nzh, z1, dz, None)
+    z = np.concatenate([-zu[::-1], zu[1:]])
+    jr, jt = nyb - 1, nyb - 1 + nyf - 1
+    return Grid(X=tensor_grid(x, y, z), plate_i=(nxu - 1, nxu - 1 + nxp - 1), plate_j=(0, jt),
+                plate_k=nzh - 1, name=f"fin-{preset}",
+                meta={"fin_j": (jr, jt), "ar": ar, "body_half_width": body_half_width})
+
+
+def fin_angle(x: np.ndarray, t: float, n: float, theta_deg: float,
+              t_ini: float | None = None) -> np.ndarray:
+    """θ(x, t) in radians, Eqs. 2.1–2.3 (T_ini defaults to one period 1/n)."""
+    t_ini = 1.0 / n if t_ini is None else t_ini
+    env = 1.0 - DEFAULT_TAPER * (np.asarray(x) - 0.5) ** 2
+    theta_m = np.arcsin(env * np.sin(np.radians(theta_deg))) * float(start_ramp(t, t_ini))
+    return theta_m * np.sin(2.0 * np.pi * n * t - 2.0 * np.pi * np.asarray(x))
+
+
+def _cos_weight(d: np.ndarray, length: float) -> np.ndarray:
+    """1 at d = 0, 0 for d >= length, smooth (½ + ½ cos) in between."""
+    s = np.clip(d / length, 0.0, 1.0)
+    return 0.5 + 0.5 * np.cos(np.pi * s)
+
+
+class FinMotion:
+    """Moves the grid of :func:`fin_grid` with the fin (see the module docstring)."""
+
+    def __init__(self, grid: Grid, n: float, theta_deg: float, smooth_sweeps: int = 20,
+                 blend=(0.6, 1.2, 1.5)):
+        self.grid = grid
+        self.n, self.theta_deg = n, theta_deg
+        self.X0 = grid.X.copy()
+        i0, i1 = grid.plate_i
+        jr, jt = grid.meta["fin_j"]
+        kp = grid.plate_k
+        self.i0, self.i1, self.jr, self.jt, self.kp = i0, i1, jr, jt, kp
+        fin = self.X0[i0:i1 + 1, jr:jt + 1, kp]
+        self.fx = fin[..., 0]                       # x of the fin vertices
+        self.fr = fin[..., 1] - fin[0:1, 0:1, 1]    # distance from the root line
+        self.yroot = float(fin[0, 0, 1])
+        X = self.X0
+        ni, nj, nk = X.shape[:3]
+        # source fin vertex of every grid vertex (clamped index) and its blending weight:
+        # in x and y the distance outside the fin, in z the distance from the plate plane
+        ia = np.clip(np.arange(ni), i0, i1) - i0
+        ja = np.clip(np.arange(nj), jr, jt) - jr
+        xv, yv, zv = X[:, 0, 0, 0], X[0, :, 0, 1], X[0, 0, :, 2]
+        lx, ly, lz = blend
+        # domain boundaries must not move: the blending lengths stay inside the domain
+        lx = min(lx, 0.9 * (0.0 - xv[0]), 0.9 * (xv[-1] - 1.0))
+        ly = min(ly, 0.9 * (yv[-1] - yv[jt]))
+        lz = min(lz, 0.9 * zv[-1], 0.9 * -zv[0])
+        wx = _cos_weight(np.maximum(xv[i0] - xv, 0.0) + np.maximum(xv - xv[i1], 0.0), lx)
+        wy = _cos_weight(np.maximum(yv - yv[jt], 0.0), ly)
+        wz = _cos_weight(np.abs(zv - zv[kp]), lz)
+        self.W = (wx[:, None, None] * wy[None, :, None] * wz[None, None, :])[..., None]
+        self.ia, self.ja = ia, ja
+        self.smoother = EllipticSmoother(grid)
+        self.smooth_sweeps = smooth_sweeps
+        self.fixed = grid.fixed_vertices()
+        self.X_alg_prev = self.X0.copy()
+        self.X_prev = self.X0.copy()
+        self._D = np.zeros_like(self.X0)
+
+    def fin_vertices(self, t: float) -> np.ndarray:
+        """Fin vertex positions (i0..i1, jr..jt, 3) at time t: rotation about the root line."""
+        th = fin_angle(self.fx, t, self.n, self.theta_deg)
+        out = np.empty(self.fx.shape + (3,))
+        out[..., 0] = self.fx
+        out[..., 1] = self.yroot + self.fr * np.cos(th)
+        out[..., 2] = self.X0[self.i0, self.jr, self.kp, 2] + self.fr * np.sin(th)
+        return out
+
+    def algebraic(self, t: float) -> np.ndarray:
+        """Reference grid + fin displacement blended away from the fin."""
+        d = self.fin_vertices(t) - self.X0[self.i0:self.i1 + 1, self.jr:self.jt + 1, self.kp]
+        D = d[self.ia][:, self.ja]                       # (ni, nj, 3): column displacement
+        np.multiply(self.W, D[:, :, None, :], out=self._D)
+        return self.X0 + self._D
+
+    def grid_at(self, t: float) -> np.ndarray:
+        """The smoothed grid at time t (advances the warm-start state: call once per step)."""
+        Xa = self.algebraic(t)
+        # warm start: previous smoothed grid + this step's algebraic increment (never a grid
+        # that the fin has moved through), fixed vertices (boundary, plate, fin) exact
+        X = self.X_prev + (Xa - self.X_alg_prev)
+        X[self.fixed] = Xa[self.fixed]
+        if self.smooth_sweeps > 0:
+            self.smoother.smooth(X, tol=1e-9, max_sweeps=self.smooth_sweeps,
+                                 block=min(10, self.smooth_sweeps))
+        self.X_alg_prev, self.X_prev = Xa, X.copy()
+        return X
+
+
+def face_centres_k(X: np.ndarray) -> np.ndarray:
+    """Centres of the k-faces (ni-1, nj-1, nk, 3): mean of the four corners."""
+    return 0.25 * (X[:-1, :-1] + X[1:, :-1] + X[:-1, 1:] + X[1:, 1:])
+
+
+@dataclass
+class FinResult:
+    case: str
+    ar: float
+    theta_deg: float
+    n: float
+    j: float
+    kx: float
+    thrust: float
+    mean_fx: float
+    mean_fy: float
+    mean_fz: float
+    flat_fx: float
+    peak_fz: float
+    efficiency: float
+    power_delivered: float
+    grid: str
+    cells: int
+    steps: int
+    periods: int
+    steps_per_period: int
+    wall_time_s: float
+    history: dict = field(default_factory=dict)
+    checkpoint: str | None = None
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+HIST_KEYS = ("t", "theta_mid", "xf", "xp", "xt", "yf", "yp", "zf", "zp", "power")
+
+
+def _check(ar, theta, n, periods, spp):
+    if not (0.0 < ar <= 0.5):
+        raise InputError(f"--ar must be in (0, 0.5], got {ar}")
+    if not (0.0 <= theta < 90.0):
+        raise InputError(f"--theta must be in [0, 90) degrees, got {theta}")
+    if not (n > 0 and np.isfinite(n)):
+        raise InputError(f"--n must be a positive frequency (n = NL/U), got {n}")
+    if periods < 1 or spp < 4:
+        raise InputError("--periods must be >= 1 and --steps-per-period >= 4")
+
+
+def make_fin_solver(preset, ar, theta, n, spp, re=1.0e4, body_half_width=0.2,
+                    smooth_sweeps=20):
+    g = fin_grid(preset, ar, body_half_width)
+    motion = FinMotion(g, n, theta, smooth_sweeps=smooth_sweeps)
+    s = Solver(Geometry.from_vertices(g.X), g.blocked_k(), flat_plate_bcs("farfield"), re=re,
+               dt=1.0 / (n * spp), t_ramp=0.0)
+    s.moving_walls = True
+    s.set_uniform(1.0)        # impulsive start in uniform flow (the same for the flat run)
+    return g, motion, s
+
+
+def run_fins(case: str = "flat", ar: float = 0.1, theta: float = 30.0, n: float = 4.0,
+             grid: str = "coarse", periods: int = 3, steps_per_period: int = 40,
+             re: float = 1.0e4, out_dir=None, resume: bool = False, vtk_every: int = 0,
+             checkpoint_every: int = 40, progress=None, flat_reference: bool = True,
+             body_half_width: float = 0.2, smooth_sweeps: int = 20,
+             _flat_cache: dict | None = None) -> FinResult:
+    """Flat body with undulating fins for ``periods`` periods after the ramp period (the fin
+    forms in period 1, Eq. 2.3), means over the last period; thrust against the same body with
+    flat fins (run on the same grid and steps; cached in --out as flat_<grid>.npz)."""
+    if case != "flat":
+        raise InputError(f"case {case!r} is not implemented (only 'flat'; model4 is not done)")
+    _check(ar, theta, n, periods, steps_per_period)
+    from .io import load_checkpoint, save_checkpoint, write_vts
+
+    g, motion, s = make_fin_solver(grid, ar, theta, n, steps_per_period, re, body_half_width,
+                                   smooth_sweeps)
+    total = (periods + 1) * steps_per_period
+    out = Path(out_dir) if out_dir is not None else None
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+    ckpt = out / "fins_checkpoint.npz" if out is not None else None
+    meta = {"grid": grid, "ar": ar, "theta": theta, "n": n, "spp": steps_per_period, "re": re,
+            "b": body_half_width, "sweeps": smooth_sweeps}
+    hist = {k: [] for k in HIST_KEYS}
+    if resume:
+        if ckpt is None or not ckpt.exists():
+            raise InputError("--resume needs --out DIR holding a fins_checkpoint.npz")
+        st = load_checkpoint(ckpt)
+        saved = json.loads(str(st["meta"]))
+        if saved != meta:
+            raise InputError(f"checkpoint in {out} is for {saved}, not {meta}")
+        s.load_state(st)
+        motion.X_prev = st["X_prev"].copy()
+        motion.X_alg_prev = st["X_alg_prev"].copy()
+        s.geom = Geometry.from_vertices(motion.X_prev)
+        s.uwall_k[:] = st["uwall_k"]
+        hist = {k: list(st["h_" + k]) for k in HIST_KEYS}
+    t0 = time.perf_counter()
+    fin_mask = np.zeros(s.blocked.shape, dtype=bool)
+    fin_mask[g.plate_i[0]:g.plate_i[1], motion.jr:motion.jt, g.plate_k] = True
+
+    def checkpoint():
+        if ckpt is not None:
+            arrays = {k: np.asarray(v) for k, v in s.state().items()}
+            arrays.update(meta=np.array(json.dumps(meta)), X_prev=motion.X_prev,
+                          X_alg_prev=motion.X_alg_prev, uwall_k=s.uwall_k,
+                          **{"h_" + k: np.asarray(v) for k, v in hist.items()})
+            save_checkpoint(ckpt, arrays)
+
+    cf_old = face_centres_k(motion.X_prev)
+    while s.step_count < total:
+        t_new = s.t + s.dt
+        X = motion.grid_at(t_new)
+        cf_new = face_centres_k(X)
+        # no-slip wall velocity of each blocked face = its centre's velocity over the step
+        np.subtract(cf_new, cf_old, out=cf_old)
+        cf_old /= s.dt
+        s.uwall_k[:] = 0.0
+        for c in range(3):
+            s.uwall_k[c][s.blocked] = cf_old[..., c][s.blocked]
+        cf_old = cf_new
+        try:
+            s.step(X)
+        except DivergenceError as exc:
+            where = f"; last good checkpoint: {ckpt}" if ckpt is not None and ckpt.exists() else ""
+            raise DivergenceError(f"{exc}{where}") from None
+        ii, jj, kk, fv, fp = s.face_forces()
+        w = s.uwall_k[:, ii, jj, kk]
+        onfin = fin_mask[ii, jj, kk]
+        # power delivered to the fluid by the fin: −(force on the fin) · (fin velocity)
+        power = -float(((fv + fp)[1:, onfin] * w[1:, onfin]).sum())
+        for key, val in zip(HIST_KEYS, (
+                s.t, float(fin_angle(0.5, s.t, n, theta)), fv[0].sum(), fp[0].sum(),
+                fv[0].sum() + fp[0].sum(), fv[1].sum(), fp[1].sum(), fv[2].sum(), fp[2].sum(),
+                power)):
+            hist[key].append(float(val))
+        if progress is not None:
+            progress(s.step_count, total, s.t, hist["xt"][-1])
+        if out is not None and vtk_every and s.step_count % vtk_every == 0:
+            write_vts(out / f"fins_{s.step_count:06d}", s)
+        if ckpt is not None and s.step_count % checkpoint_every == 0:
+            checkpoint()
+    checkpoint()
+    wall = time.perf_counter() - t0
+    last = slice(total - steps_per_period, total)
+    mean = {k: float(np.mean(hist[k][last])) for k in HIST_KEYS}
+    flat_fx = float("nan")
+    if flat_reference:
+        flat_fx = flat_resistance(grid, ar, n, periods, steps_per_period, re, body_half_width,
+                                  out, _flat_cache)
+    thrust = -(mean["xt"] - flat_fx)
+    j = 1.0 / n
+    fz = np.asarray(hist["zf"][last]) + np.asarray(hist["zp"][last])
+    eff = thrust / mean["power"] if mean["power"] > 0 else float("nan")
+    return FinResult(
+        case=case, ar=ar, theta_deg=theta, n=n, j=j, kx=thrust * j * j, thrust=thrust,
+        mean_fx=mean["xt"], mean_fy=mean["yf"] + mean["yp"], mean_fz=mean["zf"] + mean["zp"],
+        flat_fx=flat_fx, peak_fz=float(np.abs(fz).max()), efficiency=eff,
+        power_delivered=mean["power"], grid=g.name, cells=g.n_cells, steps=s.step_count,
+        periods=periods, steps_per_period=steps_per_period, wall_time_s=wall, history=hist,
+        checkpoint=str(ckpt) if ckpt is not None else None)
+
+
+def flat_resistance(grid, ar, n, periods, spp, re=1.0e4, body_half_width=0.2, out=None,
+                    cache: dict | None = None) -> float:
+    """Mean X_T of the same body with flat fins over the same last period (same grid, Δt,
+    start), reused from ``out/flat_<key>.npz`` or ``cache`` when computed before."""
+    key = f"{grid}_ar{ar:g}_b{body_half_width:g}_n{n:g}_p{periods}_s{spp}_re{re:g}"
+    if cache is not None and key in cache:
+        return cache[key]
+    path = Path(out) / f"flat_{key}.npz" if out is not None else None
+    if path is not None and path.exists():
+        val = float(np.load(path)["mean_xt"])
+    else:
+        g, motion, s = make_fin_solver(grid, ar, 0.0, n, spp, re, body_half_width, 0)
+        total = (periods + 1) * spp
+        xt = []
+        while s.step_count < total:
+            s.step()
+            f = s.forces()
+            xt.append(float(f.friction[0] + f.pressure[0]))
+        val = float(np.mean(xt[total - spp:]))
+        if path is not None:
+            np.savez(path, mean_xt=val)
+    if cache is not None:
+        cache[key] = val
+    return val
+
+
+def write_histories_csv(res: FinResult, path: Path) -> None:
+    h = res.history
+    cols = list(HIST_KEYS)
+    arr = np.column_stack([np.asarray(h[k]) for k in cols])
+    np.savetxt(path, arr, delimiter=",", header=",".join(cols), comments="", fmt="%.9g")
