@@ -1,0 +1,104 @@
+"""Undulating side fins (cfd/fins.py): grid motion, Eq. 2.1 on the fin surface, GCL with the
+fin moving, and the §2.4 physics on the coarse ``tiny`` grid (loose bounds; figures measured on
+finer grids are in docs/notes/cfd_fins.md)."""
+
+import numpy as np
+import pytest
+
+from cfd.fins import FinMotion, fin_angle, fin_grid, run_fins
+from cfd.metrics import Geometry
+from cfd.solver import Solver, flat_plate_bcs
+from sim.errors import InputError
+from sim.kinematics import ray_amplitudes_deg, ray_stations
+
+
+def test_fin_angle_is_eq_2_1_with_the_sim_envelope_and_ramp():
+    n, theta = 4.0, 30.0
+    x = ray_stations(17)
+    t = 1.3                                           # after the ramp period 1/n
+    phase = np.sin(2 * np.pi * n * t - 2 * np.pi * x)
+    amp = fin_angle(x, t, n, theta) / phase
+    assert amp == pytest.approx(np.radians(ray_amplitudes_deg(theta, 17)), rel=1e-12)
+    # Eq. 2.3: half the amplitude half way through the first period
+    assert fin_angle(x, 0.125, n, theta) == pytest.approx(
+        0.5 * np.radians(ray_amplitudes_deg(theta, 17)) * np.sin(2 * np.pi * n * 0.125 - 2 * np.pi * x))
+
+
+def test_fin_surface_follows_eq_2_1_and_the_grid_stays_valid():
+    g = fin_grid("tiny", ar=0.1)
+    m = FinMotion(g, n=4.0, theta_deg=45.0)
+    jr, jt = g.meta["fin_j"]
+    i0, i1 = g.plate_i
+    kp = g.plate_k
+    for t in np.arange(1, 21) * 0.0125:
+        X = m.grid_at(t)
+        fin = X[i0:i1 + 1, jr:jt + 1, kp]
+        r = fin[..., 1:] - np.array([m.yroot, 0.0])
+        ang = np.arctan2(r[:, 1:, 1], r[:, 1:, 0])
+        want = fin_angle(fin[:, 0, 0], t, 4.0, 45.0)
+        assert np.abs(ang - want[:, None]).max() < 1e-12      # every fin vertex at θ(x, t)
+        assert np.hypot(r[..., 0], r[..., 1]) == pytest.approx(m.fr, abs=1e-12)  # rigid ray
+        body = X[i0:i1 + 1, :jr + 1, kp]
+        assert np.array_equal(body, g.X[i0:i1 + 1, :jr + 1, kp])  # the body does not move
+        for sl in (np.s_[0], np.s_[-1], np.s_[:, -1], np.s_[:, :, 0], np.s_[:, :, -1]):
+            assert np.array_equal(X[sl], g.X[sl])                # the domain boundary is fixed
+        assert np.abs(X[:, 0, :, 1]).max() == 0.0                # symmetry-plane vertices stay in it
+        V = Geometry.from_vertices(X).interior_V
+        assert V.min() > 0.0
+
+
+def test_free_stream_is_preserved_with_the_fin_moving():
+    # the fin's grid motion with the fin made permeable (no blocked faces): only the GCL and
+    # the grid-velocity fluxes are tested — uniform flow must stay uniform to round-off
+    g = fin_grid("tiny", ar=0.1)
+    m = FinMotion(g, n=4.0, theta_deg=45.0)
+    s = Solver(Geometry.from_vertices(g.X), np.zeros_like(g.blocked_k()), flat_plate_bcs(),
+               re=1e4, dt=1.0 / 80, t_ramp=0.0)
+    s.set_uniform(1.0)
+    for _ in range(12):
+        info = s.step(m.grid_at(s.t + s.dt))
+    inner = s.u[:, 1:-1, 1:-1, 1:-1]
+    moved = np.abs(s.geom.E[1:-1, 1:-1, 1:-1] - g.X).max()
+    assert moved > 0.03                               # the fin really moved the grid
+    assert np.abs(inner[0] - 1.0).max() < 1e-10
+    assert np.abs(inner[1:]).max() < 1e-10
+    assert info.continuity < 1e-10
+
+
+@pytest.fixture(scope="module")
+def fin_runs():
+    cache = {}
+    kw = dict(ar=0.1, n=4.0, grid="tiny", periods=2, steps_per_period=20, _flat_cache=cache)
+    return run_fins(theta=30.0, **kw), run_fins(theta=45.0, **kw)
+
+
+def test_two_x_pressure_force_peaks_per_period(fin_runs):
+    r30, _ = fin_runs
+    spp = r30.steps_per_period
+    xp = np.asarray(r30.history["xp"][-spp:])
+    a = np.abs(np.fft.rfft(xp - xp.mean()))
+    assert a[2] > 2.0 * max(a[1], a[3:].max())         # the second harmonic dominates
+    peaks = sum(xp[i] > xp[i - 1] and xp[i] >= xp[(i + 1) % spp] for i in range(spp))
+    assert peaks == 2
+
+
+def test_mean_vertical_force_is_small_and_thrust_beats_the_flat_fins(fin_runs):
+    r30, r45 = fin_runs
+    for r in (r30, r45):
+        assert abs(r.mean_fz) < 0.10 * r.peak_fz      # measured 3 % (Θ 30°) on tiny
+        assert r.thrust > 0.0 and r.kx == pytest.approx(r.thrust * r.j ** 2)
+        assert 0.0 < r.efficiency < 1.0
+    # Kx ∝ Θ² (Eq. 2.22): 2.25 for 45°/30°; loose on this coarse grid
+    ratio = r45.kx / r30.kx
+    assert 1.5 < ratio < 3.0, ratio
+
+
+def test_bad_input_is_an_input_error():
+    with pytest.raises(InputError):
+        run_fins(theta=95.0, grid="tiny")
+    with pytest.raises(InputError):
+        run_fins(n=-1.0, grid="tiny")
+    with pytest.raises(InputError):
+        run_fins(grid="nope")
+    with pytest.raises(InputError):
+        run_fins(case="model4", grid="tiny")
