@@ -1,4 +1,4 @@
-"""``squidctl cfd``: the Navier–Stokes CFD of Chapter 2 (flat plate now; undulating fins next)."""
+"""``squidctl cfd``: the Navier–Stokes CFD of Chapter 2 (flat plate vs Blasius; undulating side fins)."""
 
 from __future__ import annotations
 
@@ -133,3 +133,113 @@ def _run_with_progress(fn, show: bool, **kw):
     if not res.converged:
         note(f"C_F not steady to {kw.get('tol')} by t = {res.time:g}")
     return res
+
+
+def _plot_fins(res, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    h = {k: np.asarray(v) for k, v in res.history.items()}
+    fig, (a, b) = plt.subplots(2, 1, figsize=(9, 7), sharex=True)
+    a.plot(h["t"], h["xf"], label="$X_F$ (friction)")
+    a.plot(h["t"], h["xp"], label="$X_P$ (pressure)")
+    a.plot(h["t"], h["xt"], "k", label="$X_T$ (total)")
+    if np.isfinite(res.flat_fx):
+        a.axhline(res.flat_fx, ls=":", c="gray", label="flat fins: mean $X_T$")
+    a.set_ylabel("x force / ρU²L² (+ = resistance)")
+    a.legend(fontsize=8)
+    b.plot(h["t"], h["yf"] + h["yp"], label="y force (one fin; cancels with its mirror)")
+    b.plot(h["t"], h["zf"] + h["zp"], label="z force")
+    b.set_xlabel("t (L/U)")
+    b.set_ylabel("force / ρU²L²")
+    b.legend(fontsize=8)
+    fig.suptitle(f"Flat body + undulating fin: AR {res.ar:g}, Θ {res.theta_deg:g}°, n {res.n:g} "
+                 f"(J {res.j:.3g}), Kx {res.kx:.3g}, grid {res.grid} ({res.cells} cells)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+@app.command("run")
+def run(
+    case: str = typer.Option("flat", "--case", help="flat (the flat body of §2.3.3.1); model4 is not implemented yet."),
+    ar: float = typer.Option(0.1, "--ar", help="Fin aspect ratio: fin width / body length."),
+    theta: float = typer.Option(30.0, "--theta", help="Maximum fin angle Θ in degrees (Eq. 2.2)."),
+    n: float = typer.Option(4.0, "--n", help="Non-dimensional fin frequency n = N L / U (J = 1/n)."),
+    grid: str = typer.Option("coarse", "--grid", help="Fin grid: tiny, coarse, medium, thesis (Table 2.2 point counts)."),
+    periods: int = typer.Option(3, "--periods", help="Periods after the first (ramp) period; means over the last one."),
+    steps_per_period: int = typer.Option(40, "--steps-per-period", help="Time steps per fin period."),
+    re: float = typer.Option(1.0e4, "--re", help="Reynolds number U L / ν."),
+    out: Path = typer.Option(None, "--out", help="Directory for histories.csv, forces.png, summary.json, checkpoints, .vts."),
+    vtk_every: int = typer.Option(0, "--vtk-every", help="Write a .vts snapshot every K steps (needs --out)."),
+    resume: bool = typer.Option(False, "--resume", help="Continue the run checkpointed in --out."),
+    no_flat: bool = typer.Option(False, "--no-flat", help="Skip the flat-fin reference run (no thrust, Kx)."),
+    output: OutputFormat = typer.Option(OutputFormat.table, "--format"),
+) -> None:
+    """Flat body with undulating side fins (Eqs. 2.1–2.3): forces, thrust, Kx = T J², η."""
+    import json
+
+    from sim.errors import InputError
+
+    from cfd.fins import FIN_PRESETS, run_fins, write_histories_csv
+
+    if case != "flat":
+        raise InputError(f"--case {case!r} is not implemented; only 'flat' (model4 is not done)")
+    if grid not in FIN_PRESETS:
+        raise InputError(f"unknown fin grid {grid!r}; choose one of {', '.join(FIN_PRESETS)}")
+    if vtk_every < 0:
+        raise InputError("--vtk-every must be >= 0")
+    if (vtk_every or resume) and out is None:
+        raise InputError("--vtk-every and --resume need --out DIR")
+    if not (re > 0):
+        raise InputError(f"--re must be positive, got {re}")
+    res = _run_fins_with_progress(run_fins, output is OutputFormat.table, case=case, ar=ar,
+                                  theta=theta, n=n, grid=grid, periods=periods,
+                                  steps_per_period=steps_per_period, re=re, out_dir=out,
+                                  resume=resume, vtk_every=vtk_every,
+                                  flat_reference=not no_flat)
+    keys = ["j", "kx", "mean_fx", "mean_fy", "mean_fz", "efficiency", "grid", "wall_time_s",
+            "thrust", "flat_fx", "peak_fz", "power_delivered", "ar", "theta_deg", "n", "cells",
+            "steps", "periods", "steps_per_period"]
+    d = res.to_dict()
+    data = {k: d[k] for k in keys}
+    data["mean_fy_note"] = "one fin of the half domain; the mirrored fin cancels it"
+    if out is not None:
+        write_histories_csv(res, out / "histories.csv")
+        _plot_fins(res, out / "forces.png")
+        data.update(histories=str(out / "histories.csv"), plot=str(out / "forces.png"))
+        (out / "summary.json").write_text(json.dumps(data, indent=2))
+    if output is OutputFormat.json:
+        print_json(data)
+        return
+    rows = [[k, data[k]] for k in keys]
+    print_table(f"Undulating fins: AR {ar:g}, Θ {theta:g}°, n {n:g}", ["", "value"], rows)
+
+
+def _run_fins_with_progress(fn, show: bool, **kw):
+    """Rich progress bar on stderr, started at the first step (input errors stay one line)."""
+    if not show:
+        return fn(**kw)
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from ._output import console
+
+    state = {}
+
+    def progress(step, total, t, xt):
+        if "bar" not in state:
+            bar = Progress(TextColumn("{task.description}"), BarColumn(), TimeElapsedColumn(),
+                           console=console(stderr=True), transient=True)
+            bar.start()
+            state["bar"], state["task"] = bar, bar.add_task("fins", total=total)
+        state["bar"].update(state["task"], completed=step,
+                            description=f"step {step}/{total}  t={t:.3f}  X_T={xt:+.5f}")
+
+    try:
+        return fn(progress=progress, **kw)
+    finally:
+        if "bar" in state:
+            state["bar"].stop()

@@ -102,3 +102,39 @@ def test_bad_input_is_an_input_error():
         run_fins(grid="nope")
     with pytest.raises(InputError):
         run_fins(case="model4", grid="tiny")
+
+
+def test_cli_run_json_csv_png_and_bit_identical_resume(tmp_path):
+    import json
+
+    from typer.testing import CliRunner
+
+    from squidctl.cli import app
+
+    runner = CliRunner()
+    base = ["cfd", "run", "--case", "flat", "--ar", "0.1", "--theta", "30", "--n", "4",
+            "--grid", "tiny", "--steps-per-period", "8", "--format", "json"]
+    r = runner.invoke(app, base + ["--periods", "2", "--out", str(tmp_path / "a")])
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.stdout)
+    for k in ("j", "kx", "mean_fx", "mean_fy", "mean_fz", "efficiency", "grid", "wall_time_s"):
+        assert k in d
+    assert d["j"] == 0.25 and d["steps"] == 24
+    rows = np.loadtxt(tmp_path / "a" / "histories.csv", delimiter=",", skiprows=1)
+    assert rows.shape == (24, 10)
+    assert (tmp_path / "a" / "forces.png").stat().st_size > 1000
+    # one period, then two more by --resume: the same histories as the straight run
+    r = runner.invoke(app, base + ["--periods", "1", "--out", str(tmp_path / "b")])
+    assert r.exit_code == 0, r.output
+    r = runner.invoke(app, base + ["--periods", "2", "--out", str(tmp_path / "b"), "--resume"])
+    assert r.exit_code == 0, r.output
+    rows_b = np.loadtxt(tmp_path / "b" / "histories.csv", delimiter=",", skiprows=1)
+    assert np.array_equal(rows, rows_b)
+    import subprocess
+    import sys
+
+    for bad in (["--theta", "95"], ["--grid", "nope"], ["--case", "model4"], ["--n", "0"]):
+        p = subprocess.run([sys.executable, "-m", "squidctl", "cfd", "run", "--grid", "tiny", *bad],
+                           capture_output=True, text=True)
+        assert p.returncode == 2, (bad, p.stderr)
+        assert len(p.stderr.strip().splitlines()) == 1 and "Traceback" not in p.stderr
