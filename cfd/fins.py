@@ -354,3 +354,61 @@ def write_histories_csv(res: FinResult, path: Path) -> None:
     cols = list(HIST_KEYS)
     arr = np.column_stack([np.asarray(h[k]) for k in cols])
     np.savetxt(path, arr, delimiter=",", header=",".join(cols), comments="", fmt="%.9g")
+
+
+def _sweep_point(args):
+    ar, theta, n, kw = args
+    r = run_fins(ar=ar, theta=theta, n=n, **kw)
+    return {"J": r.j, "Kx": r.kx, "theta_deg": theta, "aspect_ratio": ar, "n": n,
+            "mean_fx": r.mean_fx, "thrust": r.thrust, "efficiency": r.efficiency,
+            "wall_time_s": r.wall_time_s,
+            "source": f"squidctl cfd sweep, flat body, grid {r.grid} ({r.cells} cells), "
+                      f"{r.periods}+1 periods x {r.steps_per_period} steps"}
+
+
+def run_sweep(ars, thetas, ns, jobs: int = 1, progress=None, **kw) -> list[dict]:
+    """Every (AR, Θ, n) point; independent points in ``jobs`` processes.  Rows for the CSV
+    that ``squidctl chart fit`` reads (J, Kx, theta_deg, aspect_ratio, source)."""
+    for ar in ars:
+        for th in thetas:
+            for n in ns:
+                _check(ar, th, n, kw.get("periods", 3), kw.get("steps_per_period", 40))
+    kw.pop("out_dir", None)
+    pts = [(ar, th, n, kw) for ar in ars for th in thetas for n in ns]
+    rows = []
+    if jobs <= 1:
+        cache: dict = {}
+        for p in pts:
+            rows.append(_sweep_point((p[0], p[1], p[2], dict(kw, _flat_cache=cache))))
+            if progress is not None:
+                progress(len(rows), len(pts))
+    else:
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(max_workers=jobs) as ex:
+            for row in ex.map(_sweep_point, pts):
+                rows.append(row)
+                if progress is not None:
+                    progress(len(rows), len(pts))
+    return rows
+
+
+CHART_COLUMNS = ("J", "Kx", "theta_deg", "aspect_ratio", "source")   # what chart fit reads
+DETAIL_COLUMNS = ("J", "Kx", "theta_deg", "aspect_ratio", "n", "mean_fx", "thrust", "efficiency",
+                  "wall_time_s", "source")
+
+
+def write_sweep_csv(rows: list[dict], path: Path) -> Path:
+    """``path``: exactly the columns ``squidctl chart fit`` accepts (it refuses unknown ones);
+    ``<stem>_details.csv`` beside it: n, mean X_T, thrust, η and wall time too."""
+    import csv
+
+    path = Path(path)
+    details = path.with_name(path.stem + "_details.csv")
+    for p, cols in ((path, CHART_COLUMNS), (details, DETAIL_COLUMNS)):
+        with open(p, "w", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=cols)
+            w.writeheader()
+            for r in rows:
+                w.writerow({k: r[k] for k in cols})
+    return details

@@ -243,3 +243,74 @@ def _run_fins_with_progress(fn, show: bool, **kw):
     finally:
         if "bar" in state:
             state["bar"].stop()
+
+
+def _floats(text: str, name: str) -> list[float]:
+    from sim.errors import InputError
+
+    try:
+        vals = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise InputError(f"{name} must be a comma-separated list of numbers, got {text!r}") from None
+    if not vals:
+        raise InputError(f"{name} needs at least one value")
+    return vals
+
+
+@app.command("sweep")
+def sweep(
+    case: str = typer.Option("flat", "--case", help="flat (model4 is not implemented yet)."),
+    ar: str = typer.Option("0.1", "--ar", help="Aspect ratios, comma-separated."),
+    theta: str = typer.Option("30", "--theta", help="Maximum fin angles Θ (deg), comma-separated."),
+    n: str = typer.Option("2.65,3.18,3.98,5.3", "--n", help="Frequencies n = NL/U, comma-separated."),
+    grid: str = typer.Option("coarse", "--grid", help="Fin grid: tiny, coarse, medium, thesis."),
+    periods: int = typer.Option(3, "--periods"),
+    steps_per_period: int = typer.Option(40, "--steps-per-period"),
+    jobs: int = typer.Option(1, "--jobs", help="Independent points in this many processes."),
+    out: Path = typer.Option(..., "--out", help="CSV for `squidctl chart fit` (J, Kx, theta_deg, aspect_ratio, source)."),
+    output: OutputFormat = typer.Option(OutputFormat.table, "--format"),
+) -> None:
+    """Open characteristics Kx(J) over AR × Θ × n (Figs. 2.18, 2.19), as a chart-fit CSV."""
+    from sim.errors import InputError
+
+    from cfd.fins import FIN_PRESETS, run_sweep, write_sweep_csv
+
+    if case != "flat":
+        raise InputError(f"--case {case!r} is not implemented; only 'flat' (model4 is not done)")
+    if grid not in FIN_PRESETS:
+        raise InputError(f"unknown fin grid {grid!r}; choose one of {', '.join(FIN_PRESETS)}")
+    if jobs < 1:
+        raise InputError(f"--jobs must be >= 1, got {jobs}")
+    ars, thetas, ns = _floats(ar, "--ar"), _floats(theta, "--theta"), _floats(n, "--n")
+    show = output is OutputFormat.table
+    state = {}
+
+    def progress(done, total):
+        if not show:
+            return
+        if "bar" not in state:
+            from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+            from ._output import console
+
+            bar = Progress(TextColumn("{task.description}"), BarColumn(), TimeElapsedColumn(),
+                           console=console(stderr=True), transient=True)
+            bar.start()
+            state["bar"], state["task"] = bar, bar.add_task("sweep", total=total)
+        state["bar"].update(state["task"], completed=done, description=f"point {done}/{total}")
+
+    try:
+        rows = run_sweep(ars, thetas, ns, jobs=jobs, progress=progress, grid=grid,
+                         periods=periods, steps_per_period=steps_per_period)
+    finally:
+        if "bar" in state:
+            state["bar"].stop()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    details = write_sweep_csv(rows, out)
+    if output is OutputFormat.json:
+        print_json({"csv": str(out), "details": str(details), "points": rows})
+        return
+    print_table(f"Fin open characteristics ({grid}) → {out}",
+                ["AR", "Θ", "n", "J", "Kx", "mean X_T"],
+                [[r["aspect_ratio"], r["theta_deg"], r["n"], r["J"], r["Kx"], r["mean_fx"]]
+                 for r in rows])

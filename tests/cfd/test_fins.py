@@ -138,3 +138,35 @@ def test_cli_run_json_csv_png_and_bit_identical_resume(tmp_path):
                            capture_output=True, text=True)
         assert p.returncode == 2, (bad, p.stderr)
         assert len(p.stderr.strip().splitlines()) == 1 and "Traceback" not in p.stderr
+
+
+def test_sweep_feeds_chart_fit_and_brake_end_to_end(tmp_path):
+    import csv
+    import json
+    import subprocess
+    import sys
+
+    from cfd.fins import run_sweep, write_sweep_csv
+
+    rows = run_sweep([0.1], [30.0, 45.0], [3.0, 4.0, 5.0], grid="tiny", periods=1,
+                     steps_per_period=8)
+    csv_path = tmp_path / "sweep.csv"
+    write_sweep_csv(rows, csv_path)
+    with open(csv_path) as fh:
+        header = next(csv.reader(fh))
+    assert header == ["J", "Kx", "theta_deg", "aspect_ratio", "source"]
+    kx = {(r["theta_deg"], r["n"]): r["Kx"] for r in rows}
+    assert all(kx[45.0, n] > kx[30.0, n] > 0 for n in (3.0, 4.0, 5.0))
+    chart = tmp_path / "chart.toml"
+
+    def cli(*args):
+        p = subprocess.run([sys.executable, "-m", "squidctl", *args, "--format", "json"],
+                           capture_output=True, text=True)
+        assert p.returncode == 0, p.stderr
+        return json.loads(p.stdout)
+
+    fit = cli("chart", "fit", str(csv_path), "--out", str(chart))
+    assert fit["chart"]["aspect_ratio_ref"] == 0.1
+    brake = cli("brake", "translational", "--chart", str(chart))
+    assert brake["chart"] == fit["chart"]["name"] and brake["steady_speed_m_s"] > 0.0
+    assert all(r["stop_time_s"] > 0 for r in brake["rows"])
