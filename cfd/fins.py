@@ -16,9 +16,10 @@ first period, Fig. 2.4).  The envelope and ramp are those of ``sim.kinematics`` 
 Grid motion per step: the fin vertices are placed exactly; every other vertex gets the fin's
 displacement blended away from the fin with smooth cosine weights in x, y and z (algebraic,
 so cells keep their near-wall shape: the first cells above the fin translate with it); the TTM
-elliptic smoother of ``cfd.grid`` then relaxes the interior, warm-started from the previous
-smoothed grid plus this step's algebraic increment (never from a grid the fin has moved
-through).  The solver gets the new vertices (swept volumes: exact GCL) and, per blocked face,
+elliptic smoother of ``cfd.grid`` then relaxes the interior with a few sweeps started from this
+step's blended grid (warm-starting from the previous smoothed grid, ``warm_from_previous``,
+lets unconverged sweeps accumulate and fold cells on the thesis grid: measured), and a smoothed
+grid worse than half the blended one's minimum volume ratio is refused.  The solver gets the new vertices (swept volumes: exact GCL) and, per blocked face,
 the wall velocity (no slip) and the wall flux.
 
 Forces (over ρU²L²): X_F, X_P, X_T = X_F + X_P on body + fin (positive x = resistance, as
@@ -41,7 +42,7 @@ from sim.errors import InputError
 from sim.kinematics import DEFAULT_TAPER, start_ramp
 
 from .grid import EllipticSmoother, Grid, fit_vinokur, segments, tensor_grid
-from .metrics import Geometry
+from .metrics import Geometry, face_vectors, volumes_from_faces
 from .solver import DivergenceError, Solver, flat_plate_bcs
 
 # Fin grids.  x: upstream / body / wake points; y: body / fin / outside points; z: half points.
@@ -94,7 +95,7 @@ def _cos_weight(d: np.ndarray, length: float) -> np.ndarray:
 class FinMotion:
     """Moves the grid of :func:`fin_grid` with the fin (see the module docstring)."""
 
-    def __init__(self, grid: Grid, n: float, theta_deg: float, smooth_sweeps: int = 20,
+    def __init__(self, grid: Grid, n: float, theta_deg: float, smooth_sweeps: int = 0,
                  blend=(0.6, 1.2, 1.5)):
         self.grid = grid
         self.n, self.theta_deg = n, theta_deg
@@ -126,10 +127,14 @@ class FinMotion:
         self.ia, self.ja = ia, ja
         self.smoother = EllipticSmoother(grid)
         self.smooth_sweeps = smooth_sweeps
+        self.warm_from_previous = False
         self.fixed = grid.fixed_vertices()
         self.X_alg_prev = self.X0.copy()
         self.X_prev = self.X0.copy()
         self._D = np.zeros_like(self.X0)
+        self.V0 = _cell_volumes(self.X0)
+        self.fallbacks = 0              # steps where the smoothed grid was refused
+        self.min_volume_ratio = 1.0     # worst min V/V0 of the grids handed to the solver
 
     def fin_vertices(self, t: float) -> np.ndarray:
         """Fin vertex positions (i0..i1, jr..jt, 3) at time t: rotation about the root line."""
@@ -150,15 +155,42 @@ class FinMotion:
     def grid_at(self, t: float) -> np.ndarray:
         """The smoothed grid at time t (advances the warm-start state: call once per step)."""
         Xa = self.algebraic(t)
-        # warm start: previous smoothed grid + this step's algebraic increment (never a grid
-        # that the fin has moved through), fixed vertices (boundary, plate, fin) exact
-        X = self.X_prev + (Xa - self.X_alg_prev)
-        X[self.fixed] = Xa[self.fixed]
+        if self.warm_from_previous:
+            # previous smoothed grid + this step's algebraic increment (never a grid that the
+            # fin has moved through), fixed vertices (boundary, plate, fin) exact
+            X = self.X_prev + (Xa - self.X_alg_prev)
+            X[self.fixed] = Xa[self.fixed]
+        else:
+            # default: start from this step's blended grid.  Warm-starting from the previous
+            # smoothed grid lets the unconverged sweeps accumulate step after step: measured on
+            # the thesis grid, min V/V0 0.72 after 10 steps, 0.35 after 20 and folded cells
+            # after 31 (Θ = 45°); 0.31 at Θ = 30°.  From the blended grid the smoothed grid is a
+            # function of t alone (no drift, no step-to-step jitter in the swept volumes).
+            X = Xa.copy()
         if self.smooth_sweeps > 0:
             self.smoother.smooth(X, tol=1e-9, max_sweeps=self.smooth_sweeps,
                                  block=min(10, self.smooth_sweeps))
+            # guard: with control functions frozen from the reference grid the smoother can
+            # squeeze and fold cells next to a strongly tilted fin (measured on the thesis grid
+            # at Θ = 45°: min V/V0 0.35 after 20 steps, folded after 31, while the blended grid
+            # alone keeps 0.70).  A smoothed grid worse than half the blended one's quality is
+            # refused: the blended grid is used and the warm start restarts from it.
+            qa = float((_cell_volumes(Xa) / self.V0).min())
+            qs = float((_cell_volumes(X) / self.V0).min())
+            if qs < 0.5 * qa:
+                X = Xa.copy()
+                qs = qa
+                self.fallbacks += 1
+        else:
+            qs = float((_cell_volumes(X) / self.V0).min())
+        self.min_volume_ratio = min(self.min_volume_ratio, qs)
         self.X_alg_prev, self.X_prev = Xa, X.copy()
         return X
+
+
+def _cell_volumes(X: np.ndarray) -> np.ndarray:
+    """Volumes of the cells of vertex array X (the exact ⅓ Σ x̄·S of cfd.metrics)."""
+    return volumes_from_faces(face_vectors(X))
 
 
 def face_centres_k(X: np.ndarray) -> np.ndarray:
@@ -182,6 +214,8 @@ class FinResult:
     peak_fz: float
     efficiency: float
     power_delivered: float
+    grid_min_volume_ratio: float       # worst min V/V0 of the moving grid
+    smoother_fallbacks: int            # steps that used the blended grid (smoother refused)
     grid: str
     cells: int
     steps: int
@@ -210,7 +244,7 @@ def _check(ar, theta, n, periods, spp):
 
 
 def make_fin_solver(preset, ar, theta, n, spp, re=1.0e4, body_half_width=0.2,
-                    smooth_sweeps=20):
+                    smooth_sweeps=0):
     g = fin_grid(preset, ar, body_half_width)
     motion = FinMotion(g, n, theta, smooth_sweeps=smooth_sweeps)
     s = Solver(Geometry.from_vertices(g.X), g.blocked_k(), flat_plate_bcs("farfield"), re=re,
@@ -224,7 +258,7 @@ def run_fins(case: str = "flat", ar: float = 0.1, theta: float = 30.0, n: float 
              grid: str = "coarse", periods: int = 3, steps_per_period: int = 40,
              re: float = 1.0e4, out_dir=None, resume: bool = False, vtk_every: int = 0,
              checkpoint_every: int = 40, progress=None, flat_reference: bool = True,
-             body_half_width: float = 0.2, smooth_sweeps: int = 20,
+             body_half_width: float = 0.2, smooth_sweeps: int = 0,
              _flat_cache: dict | None = None) -> FinResult:
     """Flat body with undulating fins for ``periods`` periods after the ramp period (the fin
     forms in period 1, Eq. 2.3), means over the last period; thrust against the same body with
@@ -256,6 +290,8 @@ def run_fins(case: str = "flat", ar: float = 0.1, theta: float = 30.0, n: float 
         motion.X_alg_prev = st["X_alg_prev"].copy()
         s.geom = Geometry.from_vertices(motion.X_prev)
         s.uwall_k[:] = st["uwall_k"]
+        motion.fallbacks = int(st["fallbacks"])
+        motion.min_volume_ratio = float(st["min_volume_ratio"])
         hist = {k: list(st["h_" + k]) for k in HIST_KEYS}
     t0 = time.perf_counter()
     fin_mask = np.zeros(s.blocked.shape, dtype=bool)
@@ -266,6 +302,8 @@ def run_fins(case: str = "flat", ar: float = 0.1, theta: float = 30.0, n: float 
             arrays = {k: np.asarray(v) for k, v in s.state().items()}
             arrays.update(meta=np.array(json.dumps(meta)), X_prev=motion.X_prev,
                           X_alg_prev=motion.X_alg_prev, uwall_k=s.uwall_k,
+                          fallbacks=np.array(motion.fallbacks),
+                          min_volume_ratio=np.array(motion.min_volume_ratio),
                           **{"h_" + k: np.asarray(v) for k, v in hist.items()})
             save_checkpoint(ckpt, arrays)
 
@@ -318,7 +356,8 @@ def run_fins(case: str = "flat", ar: float = 0.1, theta: float = 30.0, n: float 
         case=case, ar=ar, theta_deg=theta, n=n, j=j, kx=thrust * j * j, thrust=thrust,
         mean_fx=mean["xt"], mean_fy=mean["yf"] + mean["yp"], mean_fz=mean["zf"] + mean["zp"],
         flat_fx=flat_fx, peak_fz=float(np.abs(fz).max()), efficiency=eff,
-        power_delivered=mean["power"], grid=g.name, cells=g.n_cells, steps=s.step_count,
+        power_delivered=mean["power"], grid_min_volume_ratio=motion.min_volume_ratio,
+        smoother_fallbacks=motion.fallbacks, grid=g.name, cells=g.n_cells, steps=s.step_count,
         periods=periods, steps_per_period=steps_per_period, wall_time_s=wall, history=hist,
         checkpoint=str(ckpt) if ckpt is not None else None)
 

@@ -202,7 +202,8 @@ def run(
                                   resume=resume, vtk_every=vtk_every,
                                   flat_reference=not no_flat)
     keys = ["j", "kx", "mean_fx", "mean_fy", "mean_fz", "efficiency", "grid", "wall_time_s",
-            "thrust", "flat_fx", "peak_fz", "power_delivered", "ar", "theta_deg", "n", "cells",
+            "thrust", "flat_fx", "peak_fz", "power_delivered", "grid_min_volume_ratio",
+            "smoother_fallbacks", "ar", "theta_deg", "n", "cells",
             "steps", "periods", "steps_per_period"]
     d = res.to_dict()
     data = {k: d[k] for k in keys}

@@ -26,7 +26,7 @@ def test_fin_angle_is_eq_2_1_with_the_sim_envelope_and_ramp():
 
 def test_fin_surface_follows_eq_2_1_and_the_grid_stays_valid():
     g = fin_grid("tiny", ar=0.1)
-    m = FinMotion(g, n=4.0, theta_deg=45.0)
+    m = FinMotion(g, n=4.0, theta_deg=45.0, smooth_sweeps=20)     # the guarded smoother path
     jr, jt = g.meta["fin_j"]
     i0, i1 = g.plate_i
     kp = g.plate_k
@@ -78,7 +78,12 @@ def test_two_x_pressure_force_peaks_per_period(fin_runs):
     xp = np.asarray(r30.history["xp"][-spp:])
     a = np.abs(np.fft.rfft(xp - xp.mean()))
     assert a[2] > 2.0 * max(a[1], a[3:].max())         # the second harmonic dominates
-    peaks = sum(xp[i] > xp[i - 1] and xp[i] >= xp[(i + 1) % spp] for i in range(spp))
+    # maxima of the period's first four harmonics (step-to-step noise and the slow drift of the
+    # developing boundary layer do not make peaks), counted on a fine circular resampling
+    c = np.fft.rfft(xp)
+    tt = np.linspace(0.0, 1.0, 400, endpoint=False)
+    y = sum(np.abs(c[h]) * np.cos(2 * np.pi * h * tt + np.angle(c[h])) for h in range(1, 5))
+    peaks = int(np.sum((y > np.roll(y, 1)) & (y >= np.roll(y, -1))))
     assert peaks == 2
 
 
