@@ -177,6 +177,7 @@ def run(
     vtk_every: int = typer.Option(0, "--vtk-every", help="Write a .vts snapshot every K steps (needs --out)."),
     resume: bool = typer.Option(False, "--resume", help="Continue the run checkpointed in --out."),
     no_flat: bool = typer.Option(False, "--no-flat", help="Skip the flat-fin reference run (no thrust, Kx)."),
+    smooth_sweeps: int = typer.Option(0, "--smooth-sweeps", help="TTM sweeps per step after the blended grid (0 = blended only; guarded, see docs/cfd.md)."),
     output: OutputFormat = typer.Option(OutputFormat.table, "--format"),
 ) -> None:
     """Flat body with undulating side fins (Eqs. 2.1–2.3): forces, thrust, Kx = T J², η."""
@@ -196,11 +197,13 @@ def run(
         raise InputError("--vtk-every and --resume need --out DIR")
     if not (re > 0):
         raise InputError(f"--re must be positive, got {re}")
+    if smooth_sweeps < 0:
+        raise InputError(f"--smooth-sweeps must be >= 0, got {smooth_sweeps}")
     res = _run_fins_with_progress(run_fins, output is OutputFormat.table, case=case, ar=ar,
                                   theta=theta, n=n, grid=grid, periods=periods,
                                   steps_per_period=steps_per_period, re=re, out_dir=out,
                                   resume=resume, vtk_every=vtk_every,
-                                  flat_reference=not no_flat)
+                                  flat_reference=not no_flat, smooth_sweeps=smooth_sweeps)
     keys = ["j", "kx", "mean_fx", "mean_fy", "mean_fz", "efficiency", "grid", "wall_time_s",
             "thrust", "flat_fx", "peak_fz", "power_delivered", "grid_min_volume_ratio",
             "smoother_fallbacks", "ar", "theta_deg", "n", "cells",
