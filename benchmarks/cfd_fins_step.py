@@ -23,7 +23,7 @@ def main():
     ap.add_argument("--grid", default="thesis")
     ap.add_argument("--steps", type=int, default=6)
     ap.add_argument("--warm", type=int, default=2)
-    ap.add_argument("--sweeps", type=int, default=20)
+    ap.add_argument("--sweeps", type=int, default=0, help="TTM sweeps per step (0: the blended grid, the default of run_fins)")
     a = ap.parse_args()
     g, m, s = make_fin_solver(a.grid, 0.1, 30.0, 4.0, 40, smooth_sweeps=a.sweeps)
     tg, ts = [], []
