@@ -5,7 +5,8 @@ typer at import time (the libraries are imported inside the commands), so ``squi
 never loads numba, scipy or pymavlink.
 
 Errors: :class:`sim.errors.InputError` from a library and typer's own usage errors become one
-line on stderr and exit code 2, with no traceback.
+line on stderr and exit code 2, with no traceback; any other :class:`sim.errors.SquidError` (a
+run that failed by itself, such as a diverging CFD run) one line and exit code 1.
 """
 
 from __future__ import annotations
@@ -68,7 +69,7 @@ def _one_line(message: str) -> str:
 
 def main(argv: list[str] | None = None) -> None:
     """Console-script entry: run the app, turning every expected error into one line, exit 2."""
-    from sim.errors import InputError  # light: no numpy
+    from sim.errors import InputError, SquidError  # light: no numpy
 
     command = typer.main.get_command(app)
     try:
@@ -76,6 +77,9 @@ def main(argv: list[str] | None = None) -> None:
     except InputError as exc:
         sys.stderr.write(f"squidctl: error: {_one_line(exc)}\n")
         sys.exit(2)
+    except SquidError as exc:  # a run that failed on its own (e.g. a diverging CFD run)
+        sys.stderr.write(f"squidctl: failed: {_one_line(exc)}\n")
+        sys.exit(1)
     except typer.Abort:
         sys.stderr.write("squidctl: aborted\n")
         sys.exit(130)

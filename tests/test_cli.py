@@ -139,3 +139,23 @@ def test_console_script_errors_without_traceback(tmp_path):
                          capture_output=True, text=True)
     assert out.returncode == 2 and "Traceback" not in out.stderr
     assert len(out.stderr.strip().splitlines()) == 1
+
+
+def test_a_failed_run_is_one_line_exit_1(cli, monkeypatch):
+    """A library failure that is not bad input (a diverging solver) is one line, exit 1."""
+    import typer
+
+    from sim.errors import SquidError
+    from squidctl import cli as cli_module
+
+    probe = typer.Typer()
+
+    @probe.command()
+    def explode() -> None:
+        raise SquidError("the solution diverged at step 46 (last good checkpoint kept)")
+
+    monkeypatch.setattr(cli_module, "app", probe)
+    result = cli()
+    assert result.exit_code == 1
+    assert result.stderr.strip() == ("squidctl: failed: the solution diverged at step 46 "
+                                     "(last good checkpoint kept)")
