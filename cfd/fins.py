@@ -332,7 +332,7 @@ def run_fins(case: str = "flat", ar: float = 0.1, theta: float = 30.0, n: float 
         for key, val in zip(HIST_KEYS, (
                 s.t, float(fin_angle(0.5, s.t, n, theta)), fv[0].sum(), fp[0].sum(),
                 fv[0].sum() + fp[0].sum(), fv[1].sum(), fp[1].sum(), fv[2].sum(), fp[2].sum(),
-                power)):
+                power), strict=False):
             hist[key].append(float(val))
         if progress is not None:
             progress(s.step_count, total, s.t, hist["xt"][-1])

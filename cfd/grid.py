@@ -203,7 +203,7 @@ def flat_plate_grid(preset: str = "coarse", full_span: bool = True, span: float 
 
 def box_grid(n: tuple[int, int, int], lengths=(1.0, 1.0, 1.0)) -> Grid:
     """Uniform box of n cells (no plate): the cavity and Taylor–Green cases."""
-    x, y, z = (np.linspace(0.0, L, m + 1) for m, L in zip(n, lengths))
+    x, y, z = (np.linspace(0.0, L, m + 1) for m, L in zip(n, lengths, strict=False))
     return Grid(X=tensor_grid(x, y, z), plate_i=(0, 0), plate_j=(0, 0), plate_k=-1, name="box")
 
 

@@ -55,10 +55,9 @@ def blasius(
     output: OutputFormat = typer.Option(OutputFormat.table, "--format"),
 ) -> None:
     """Flat plate from rest (U ramped 0 → 1) to steady friction, against Blasius."""
-    from sim.errors import InputError
-
     from cfd.cases import run_blasius
     from cfd.grid import PRESETS
+    from sim.errors import InputError
 
     if grid not in PRESETS:
         raise InputError(f"unknown grid {grid!r}; choose one of {', '.join(PRESETS)}")
@@ -183,9 +182,8 @@ def run(
     """Flat body with undulating side fins (Eqs. 2.1–2.3): forces, thrust, Kx = T J², η."""
     import json
 
-    from sim.errors import InputError
-
     from cfd.fins import FIN_PRESETS, run_fins, write_histories_csv
+    from sim.errors import InputError
 
     if case != "flat":
         raise InputError(f"--case {case!r} is not implemented; only 'flat' (model4 is not done)")
@@ -275,9 +273,8 @@ def sweep(
     output: OutputFormat = typer.Option(OutputFormat.table, "--format"),
 ) -> None:
     """Open characteristics Kx(J) over AR × Θ × n (Figs. 2.18, 2.19), as a chart-fit CSV."""
-    from sim.errors import InputError
-
     from cfd.fins import FIN_PRESETS, run_sweep, write_sweep_csv
+    from sim.errors import InputError
 
     if case != "flat":
         raise InputError(f"--case {case!r} is not implemented; only 'flat' (model4 is not done)")

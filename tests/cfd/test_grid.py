@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from cfd.grid import EllipticSmoother, PRESETS, elliptic_residual_np, flat_plate_grid, fit_vinokur
+from cfd.grid import PRESETS, EllipticSmoother, elliptic_residual_np, fit_vinokur, flat_plate_grid
 from cfd.metrics import Geometry
 from sim.errors import InputError
 

@@ -1,7 +1,6 @@
 """Metrics (GCL) and discrete operators: numba == numpy, manufactured solutions, order."""
 
 import numpy as np
-import pytest
 
 from cfd import operators as op
 from cfd.grid import box_grid, tensor_grid
@@ -60,7 +59,7 @@ def test_numba_kernels_equal_numpy_on_random_inputs():
     F = op.face_work(G.shape)
     op.face_flux_nb(u, *G.S, *F)
     Fr = op.face_flux_np(u, G.S)
-    for a, b in zip(F, Fr):
+    for a, b in zip(F, Fr, strict=False):
         assert np.allclose(a, b, rtol=1e-13, atol=1e-14)
     out = np.empty(G.shape)
     op.divergence_nb(*F, G.V, out)
@@ -128,7 +127,7 @@ def test_uniform_flow_stays_uniform_on_grid_deformed_in_time():
         sw = G.swept(G_old.E)
         u = np.broadcast_to(u0[:, None, None, None], (3,) + G.V.shape).copy()
         U = op.face_flux_np(u, G.S)
-        Frel = tuple(Uf - s / dt for Uf, s in zip(U, sw))
+        Frel = tuple(Uf - s / dt for Uf, s in zip(U, sw, strict=False))
         phi = np.full(G.V.shape, phi_c)
         Vn, Vo = G.interior_V, G_old.interior_V
         # (V^{n+1} φ^{n+1} − V^n φ^n)/dt + Σ F φ_f = 0  solved for φ^{n+1}
