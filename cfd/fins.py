@@ -232,7 +232,12 @@ class FinResult:
 HIST_KEYS = ("t", "theta_mid", "xf", "xp", "xt", "yf", "yp", "zf", "zp", "power")
 
 
-def _check(ar, theta, n, periods, spp):
+def _check(ar, theta, n, periods, spp, case="flat", grid="coarse"):
+    """Every input of a fin run, checked before anything is computed (CLI and library alike)."""
+    if case != "flat":
+        raise InputError(f"case {case!r} is not implemented (only 'flat'; model4 is not done)")
+    if grid not in FIN_PRESETS:
+        raise InputError(f"unknown fin grid {grid!r}; choose one of {', '.join(FIN_PRESETS)}")
     if not (0.0 < ar <= 0.5):
         raise InputError(f"--ar must be in (0, 0.5], got {ar}")
     if not (0.0 <= theta < 90.0):
@@ -263,9 +268,7 @@ def run_fins(case: str = "flat", ar: float = 0.1, theta: float = 30.0, n: float 
     """Flat body with undulating fins for ``periods`` periods after the ramp period (the fin
     forms in period 1, Eq. 2.3), means over the last period; thrust against the same body with
     flat fins (run on the same grid and steps; cached in --out as flat_<grid>.npz)."""
-    if case != "flat":
-        raise InputError(f"case {case!r} is not implemented (only 'flat'; model4 is not done)")
-    _check(ar, theta, n, periods, steps_per_period)
+    _check(ar, theta, n, periods, steps_per_period, case, grid)
     from .io import load_checkpoint, save_checkpoint, write_vts
 
     g, motion, s = make_fin_solver(grid, ar, theta, n, steps_per_period, re, body_half_width,
@@ -411,7 +414,8 @@ def run_sweep(ars, thetas, ns, jobs: int = 1, progress=None, **kw) -> list[dict]
     for ar in ars:
         for th in thetas:
             for n in ns:
-                _check(ar, th, n, kw.get("periods", 3), kw.get("steps_per_period", 40))
+                _check(ar, th, n, kw.get("periods", 3), kw.get("steps_per_period", 40),
+                       kw.get("case", "flat"), kw.get("grid", "coarse"))
     kw.pop("out_dir", None)
     pts = [(ar, th, n, kw) for ar in ars for th in thetas for n in ns]
     rows = []

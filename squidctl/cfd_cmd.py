@@ -182,13 +182,9 @@ def run(
     """Flat body with undulating side fins (Eqs. 2.1–2.3): forces, thrust, Kx = T J², η."""
     import json
 
-    from cfd.fins import FIN_PRESETS, run_fins, write_histories_csv
+    from cfd.fins import run_fins, write_histories_csv
     from sim.errors import InputError
 
-    if case != "flat":
-        raise InputError(f"--case {case!r} is not implemented; only 'flat' (model4 is not done)")
-    if grid not in FIN_PRESETS:
-        raise InputError(f"unknown fin grid {grid!r}; choose one of {', '.join(FIN_PRESETS)}")
     if vtk_every < 0:
         raise InputError("--vtk-every must be >= 0")
     if (vtk_every or resume) and out is None:
@@ -273,13 +269,9 @@ def sweep(
     output: OutputFormat = typer.Option(OutputFormat.table, "--format"),
 ) -> None:
     """Open characteristics Kx(J) over AR × Θ × n (Figs. 2.18, 2.19), as a chart-fit CSV."""
-    from cfd.fins import FIN_PRESETS, run_sweep, write_sweep_csv
+    from cfd.fins import run_sweep, write_sweep_csv
     from sim.errors import InputError
 
-    if case != "flat":
-        raise InputError(f"--case {case!r} is not implemented; only 'flat' (model4 is not done)")
-    if grid not in FIN_PRESETS:
-        raise InputError(f"unknown fin grid {grid!r}; choose one of {', '.join(FIN_PRESETS)}")
     if jobs < 1:
         raise InputError(f"--jobs must be >= 1, got {jobs}")
     ars, thetas, ns = _floats(ar, "--ar"), _floats(theta, "--theta"), _floats(n, "--n")
@@ -301,7 +293,7 @@ def sweep(
         state["bar"].update(state["task"], completed=done, description=f"point {done}/{total}")
 
     try:
-        rows = run_sweep(ars, thetas, ns, jobs=jobs, progress=progress, grid=grid,
+        rows = run_sweep(ars, thetas, ns, jobs=jobs, progress=progress, case=case, grid=grid,
                          periods=periods, steps_per_period=steps_per_period)
     finally:
         if "bar" in state:
