@@ -31,19 +31,23 @@ import time
 import numpy as np
 
 
-def best_of(repeat, fn):
-    best = float("inf")
+def interleaved_best(repeat, fns):
+    """Best wall time of each function over ``repeat`` rounds, the functions taking turns in
+    every round: a burst of load from other jobs then slows all of them alike, so the ratios
+    between them hold better than with one block of repeats per function."""
+    best = [float("inf")] * len(fns)
     for _ in range(repeat):
-        started = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - started)
+        for i, fn in enumerate(fns):
+            started = time.perf_counter()
+            fn()
+            best[i] = min(best[i], time.perf_counter() - started)
     return best
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--quick", action="store_true", help="small counts (smoke run)")
-    parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--repeat", type=int, default=5)
     args = parser.parse_args()
 
     import numba
@@ -75,7 +79,6 @@ def main() -> None:
                          0, 0, previous)
 
     compiled()  # compile / load the cache
-    t_rk4 = best_of(args.repeat, compiled) / steps
 
     sim = sixdof.Simulator(params, "ch4", dt)
     api_steps = steps // 10
@@ -86,15 +89,14 @@ def main() -> None:
             sim.step(command_obj)
 
     api()
-    t_api = best_of(args.repeat, api) / api_steps
 
     commands = np.tile(command, (runs, 1))
     plist = np.tile(p, (runs, 1))
     out = np.empty((runs, 15))
     sweep_kernel(commands[:2], plist[:2], dt, 10, 5, out[:2])  # compile / load
-    t_batch = best_of(args.repeat, lambda: sweep_kernel(commands, plist, dt, batch_steps,
-                                                        batch_steps // 6, out))
-    batched_rate = runs * batch_steps / t_batch
+
+    def batched():
+        sweep_kernel(commands, plist, dt, batch_steps, batch_steps // 6, out)
 
     def rhs(t, y):
         return sixdof.derivative(y, command, p)
@@ -112,9 +114,6 @@ def main() -> None:
         calls["nfev"] = sol.nfev
         calls["steps"] = len(sol.t) - 1
 
-    t_ivp_step = best_of(args.repeat, ivp_fixed) / calls["fixed_steps"]
-    t_ivp = best_of(args.repeat, ivp_adaptive)
-    t_ivp_per_sim_step = t_ivp / (ivp_time / dt)  # per dt of simulated time
 
     def numpy_rk4():
         state = np.zeros(sixdof.N_STATE)
@@ -125,11 +124,18 @@ def main() -> None:
             k4 = sixdof.derivative_reference(state + dt * k3, command, p)
             state = state + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
 
-    t_numpy = best_of(args.repeat, numpy_rk4) / numpy_steps
+    times = interleaved_best(args.repeat, [compiled, api, batched, ivp_fixed, ivp_adaptive,
+                                           numpy_rk4])
+    t_rk4 = times[0] / steps
+    t_api = times[1] / api_steps
+    batched_rate = runs * batch_steps / times[2]
+    t_ivp_step = times[3] / calls["fixed_steps"]
+    t_ivp_per_sim_step = times[4] / (ivp_time / dt)  # per dt of simulated time
+    t_numpy = times[5] / numpy_steps
 
     threads = numba.get_num_threads()
     print(f"6-DOF model benchmark (cores {os.cpu_count()}, numba threads {threads}, dt {dt} s, "
-          f"best of {args.repeat})")
+          f"best of {args.repeat} interleaved rounds, load average {os.getloadavg()[0]:.2f})")
     print(f"  compiled RK4, one vehicle     {t_rk4 * 1e6:10.3f} µs/step   (goal ≤ 2 µs)")
     print(f"  Simulator.step (Python API)   {t_api * 1e6:10.3f} µs/call   "
           f"({t_api / t_rk4:.1f}× the compiled step)")

@@ -39,7 +39,9 @@ through :func:`pack_params`; the kernels only see flat float arrays so numba can
 
 The model is pure: :func:`derivative` returns dstate/dt and never integrates or mutates its
 inputs.  :func:`rk4_step` is the thesis's fixed-step 4th-order Runge-Kutta (§4.3.1), separate
-from the model.  :func:`derivative_reference` is a plain-numpy transcription of the same
+from the model.  The hot loops hold one command over many steps, so what depends only on the
+command (fin force factors, centre/caudal trigonometry, reciprocal masses) is computed once by
+:func:`prepare_command` and the ``*_prepared`` kernels reuse it.  :func:`derivative_reference` is a plain-numpy transcription of the same
 equations, tested equal to the compiled kernel.  :class:`Simulator` is the stable, stepping
 API other components (board emulator, teleop) build on.
 """
@@ -175,7 +177,22 @@ def pack_command(command: FinCommand, params: VehicleParams | None = None,
 
 
 # --- compiled model -----------------------------------------------------------------------
-@njit(cache=True, inline="always")
+# The kernels use numpy's error model: a division by zero gives inf/nan as the numpy
+# reference does, instead of Python's ZeroDivisionError, whose check on every division costs
+# a branch per operation on the hot path.
+_KERNEL = dict(cache=True, error_model="numpy")
+
+# Everything in the derivative that depends on the command and the parameters only, computed
+# once per step (or once per segment in :func:`integrate`) rather than in each of RK4's four
+# derivative evaluations: the fins' force factors and the trigonometry of the centre and
+# caudal angles.  Layout of the "prepared command" vector:
+(Q_FX_R, Q_FY_R, Q_INV_NFL_R, Q_FX_L, Q_FY_L, Q_INV_NFL_L, Q_SIN_CEN_R, Q_COS_CEN_R,
+ Q_SIN_CEN_L, Q_COS_CEN_L, Q_ABS_TAN_CAUDAL, Q_CAUDAL, Q_BG_MG,
+ Q_INV_MX, Q_INV_MY, Q_INV_MZ, Q_INV_IX, Q_INV_IY, Q_INV_IZ) = range(19)
+N_PREPARED = 19
+
+
+@njit(inline="always", **_KERNEL)
 def _polyval(p, first, count, x):
     acc = 0.0
     for k in range(int(count)):
@@ -183,34 +200,76 @@ def _polyval(p, first, count, x):
     return acc
 
 
-@njit(cache=True, inline="always")
-def _fin_force(n, amp, u_local, side, p):
-    """(f_xp, f_yp) of one fin (Eqs. 4.21-4.25); ``side`` +1 right, −1 left (Eq. 4.24)."""
-    if n == 0.0:  # a flat fin makes no force (§3.3.1)
-        return 0.0, 0.0
+@njit(inline="always", **_KERNEL)
+def _fin_factors(n, amp, side, p):
+    """Chart-independent factors of one fin's forces (Eqs. 4.21-4.25): ``(a_x, a_y, 1/(N fL))``
+    with f_xp = a_x·Kx(J), f_yp = a_y·Ky(J), J = u_local/(N fL).  ``side`` +1 right, −1 left
+    (Eq. 4.24).  A flat fin (N = 0) makes no force (§3.3.1): all three are 0."""
+    if n == 0.0:
+        return 0.0, 0.0, 0.0
     fl = p[P_FL]
-    j = u_local / (n * fl)  # Eq. 4.21
     ratio = amp / p[P_THETA_REF]
-    # (θm/30)² of Eqs. 4.22, 4.24; the square without pow() on the hot path
+    # (θm/30)² of Eqs. 4.22, 4.24; the square without pow() when the exponent is 2
     amp_scale = ratio * ratio if p[P_THETA_EXP] == 2.0 else ratio ** p[P_THETA_EXP]
-    scale = p[P_RHO] * (fl * fl) * (fl * fl)
-    fx = scale * p[P_KX_SCALE] * _polyval(p, P_KX0, p[P_KX_N], j) * amp_scale * n * abs(n)
-    fy = side * scale * p[P_KY_SCALE] * _polyval(p, P_KY0, p[P_KY_N], j) * amp_scale * n * n
-    return fx, fy  # thrust with N|N| (Eq. 4.23 corrected as Eq. 3.12); lateral N² (Eq. 4.25)
+    scale = p[P_RHO] * (fl * fl) * (fl * fl) * amp_scale
+    # thrust with N|N| (Eq. 4.23 corrected as Eq. 3.12); lateral N² (Eq. 4.25)
+    return (scale * p[P_KX_SCALE] * n * abs(n), side * scale * p[P_KY_SCALE] * n * n,
+            1.0 / (n * fl))
 
 
-@njit(cache=True)
-def fin_forces_into(state, command, p, out):
-    """(f_xp,r, f_yp,r, f_xp,l, f_yp,l) in N into ``out[0:4]`` (Eqs. 4.21-4.25)."""
+@njit(**_KERNEL)
+def prepare_command(command, p, prep):
+    """The command-only quantities of the derivative into ``prep`` (``N_PREPARED`` floats)."""
+    prep[Q_FX_R], prep[Q_FY_R], prep[Q_INV_NFL_R] = _fin_factors(
+        command[C_NR], command[C_AMP_R], 1.0, p)
+    prep[Q_FX_L], prep[Q_FY_L], prep[Q_INV_NFL_L] = _fin_factors(
+        command[C_NL], command[C_AMP_L], -1.0, p)
+    # Eq. 4.15 turns the lateral force by the centre angle: vertical part sin(−θc)
+    prep[Q_SIN_CEN_R] = math.sin(-command[C_CEN_R])
+    prep[Q_COS_CEN_R] = math.cos(command[C_CEN_R])
+    prep[Q_SIN_CEN_L] = math.sin(-command[C_CEN_L])
+    prep[Q_COS_CEN_L] = math.cos(command[C_CEN_L])
+    prep[Q_ABS_TAN_CAUDAL] = abs(math.tan(command[C_CAUDAL]))
+    prep[Q_CAUDAL] = command[C_CAUDAL]
+    prep[Q_BG_MG] = command[C_BG] * p[P_MASS] * p[P_G]
+    # Eqs. 4.7-4.12 divide by the masses and inertias: multiply by reciprocals instead
+    prep[Q_INV_MX] = 1.0 / p[P_MASS_X]
+    prep[Q_INV_MY] = 1.0 / p[P_MASS_Y]
+    prep[Q_INV_MZ] = 1.0 / p[P_MASS_Z]
+    prep[Q_INV_IX] = 1.0 / p[P_INERTIA_X]
+    prep[Q_INV_IY] = 1.0 / p[P_INERTIA_Y]
+    prep[Q_INV_IZ] = 1.0 / p[P_INERTIA_Z]
+    return prep
+
+
+@njit(inline="always", **_KERNEL)
+def _fin_force(prep, first, u_local, p):
+    """(f_xp, f_yp) of the fin whose prepared factors start at ``prep[first]``."""
+    j = u_local * prep[first + 2]  # Eq. 4.21
+    return (prep[first] * _polyval(p, P_KX0, p[P_KX_N], j),
+            prep[first + 1] * _polyval(p, P_KY0, p[P_KY_N], j))
+
+
+@njit(**_KERNEL)
+def fin_forces_prepared(state, prep, p, out):
+    """(f_xp,r, f_yp,r, f_xp,l, f_yp,l) in N into ``out[0:4]`` (Eqs. 4.21-4.25) from a
+    :func:`prepare_command` vector."""
     lever_r = p[P_THRUST_ARM] * state[IR]  # the right fin's root moves at u + l r (Eq. 4.21)
-    out[0], out[1] = _fin_force(command[C_NR], command[C_AMP_R], state[IU] + lever_r, 1.0, p)
-    out[2], out[3] = _fin_force(command[C_NL], command[C_AMP_L], state[IU] - lever_r, -1.0, p)
+    out[0], out[1] = _fin_force(prep, Q_FX_R, state[IU] + lever_r, p)
+    out[2], out[3] = _fin_force(prep, Q_FX_L, state[IU] - lever_r, p)
     return out
 
 
-@njit(cache=True)
-def derivative_into(state, command, p, out):
-    """dstate/dt into ``out`` (Eqs. 4.1-4.19); reads ``state``, ``command``, ``p`` only."""
+@njit(**_KERNEL)
+def fin_forces_into(state, command, p, out):
+    """(f_xp,r, f_yp,r, f_xp,l, f_yp,l) in N into ``out[0:4]`` (Eqs. 4.21-4.25)."""
+    return fin_forces_prepared(state, prepare_command(command, p, np.empty(N_PREPARED)), p, out)
+
+
+@njit(**_KERNEL)
+def derivative_prepared(state, prep, p, out):
+    """dstate/dt into ``out`` (Eqs. 4.1-4.19) from a :func:`prepare_command` vector; reads
+    ``state``, ``prep``, ``p`` only."""
     phi = state[IPHI]
     theta = state[ITHETA]
     psi = state[IPSI]
@@ -223,33 +282,38 @@ def derivative_into(state, command, p, out):
 
     # fin forces (Eqs. 4.21-4.25)
     lever_r = p[P_THRUST_ARM] * r
-    fxr, fyr = _fin_force(command[C_NR], command[C_AMP_R], u + lever_r, 1.0, p)
-    fxl, fyl = _fin_force(command[C_NL], command[C_AMP_L], u - lever_r, -1.0, p)
-
-    cen_r = command[C_CEN_R]
-    cen_l = command[C_CEN_L]
-    ang = command[C_CAUDAL]
-    bg = command[C_BG]
-    mg = p[P_MASS] * p[P_G]
+    fxr, fyr = _fin_force(prep, Q_FX_R, u + lever_r, p)
+    fxl, fyl = _fin_force(prep, Q_FX_L, u - lever_r, p)
 
     # caudal fin lift, Eq. 4.19 (degrees as printed); u² atan(w/u) → 0 as u → 0
     if u != 0.0:
-        tail = -p[P_TAIL_LIFT] * u * u * (ang + math.atan(w / u)) * RAD2DEG
+        tail = -p[P_TAIL_LIFT] * u * u * (prep[Q_CAUDAL] + math.atan(w / u)) * RAD2DEG
     else:
         tail = 0.0
     # vertical force of each fin (Eq. 4.15): the lateral force turned by the centre angle
-    fz_r = abs(fyr) * math.sin(-cen_r)
-    fz_l = abs(fyl) * math.sin(-cen_l)
+    fz_r = abs(fyr) * prep[Q_SIN_CEN_R]
+    fz_l = abs(fyl) * prep[Q_SIN_CEN_L]
+    bg_mg = prep[Q_BG_MG]
 
     fx = (fxr + fxl - p[P_CX] * u * abs(u)
-          - math.copysign(1.0, u) * abs(tail) * abs(math.tan(ang)))  # Eq. 4.13
-    fy = (fyr * math.cos(cen_r) + fyl * math.cos(cen_l)
+          - math.copysign(1.0, u) * abs(tail) * prep[Q_ABS_TAN_CAUDAL])  # Eq. 4.13
+    fy = (fyr * prep[Q_COS_CEN_R] + fyl * prep[Q_COS_CEN_L]
           - p[P_CY] * v * abs(v) - p[P_CYUV] * abs(u) * v)  # Eq. 4.14
     fz = fz_r + fz_l + tail - p[P_CZ] * w * abs(w) - p[P_CZUW] * abs(u) * w  # Eq. 4.15
+
+    cphi = math.cos(phi)
+    sphi = math.sin(phi)
+    cth = math.cos(theta)
+    sth = math.sin(theta)
+    cpsi = math.cos(psi)
+    spsi = math.sin(psi)
+    sec = 1.0 / cth
+    tth = sth * sec
+
     tx = (p[P_ROLL_ARM] * (fz_l - fz_r)  # Eq. 4.16, sign derived from the fins' positions
-          - p[P_CROLL] * pr * abs(pr) - bg * math.sin(phi) * mg)
+          - p[P_CROLL] * pr * abs(pr) - bg_mg * sphi)
     ty = (tail * p[P_TAIL_ARM] + p[P_CZUW] * u * w * p[P_ZUW_ARM]  # Eq. 4.17
-          - p[P_CPITCH] * q * abs(q) - bg * math.sin(theta) * mg)
+          - p[P_CPITCH] * q * abs(q) - bg_mg * sth)
     tz = (p[P_THRUST_ARM] * (fxr - fxl) - p[P_CYAW] * r * abs(r)  # Eq. 4.18 with C_ψ
           + p[P_YAW_LIFT_ARM] * p[P_CYUV] * u * v)
 
@@ -260,14 +324,6 @@ def derivative_into(state, command, p, out):
     iy = p[P_INERTIA_Y]
     iz = p[P_INERTIA_Z]
 
-    cphi = math.cos(phi)
-    sphi = math.sin(phi)
-    cth = math.cos(theta)
-    sth = math.sin(theta)
-    cpsi = math.cos(psi)
-    spsi = math.sin(psi)
-    tth = sth / cth
-
     out[IX] = (u * cth * cpsi + v * (sphi * sth * cpsi - cphi * spsi)
                + w * (cphi * sth * cpsi + sphi * spsi))  # Eq. 4.1
     out[IY] = (u * cth * spsi + v * (sphi * sth * spsi + cphi * cpsi)
@@ -275,45 +331,61 @@ def derivative_into(state, command, p, out):
     out[IZ] = -u * sth + v * sphi * cth + w * cphi * cth  # Eq. 4.3
     out[IPHI] = pr + q * sphi * tth + r * cphi * tth  # Eq. 4.4
     out[ITHETA] = q * cphi - r * sphi  # Eq. 4.5
-    out[IPSI] = (q * sphi + r * cphi) / cth  # Eq. 4.6
-    out[IU] = (fx - mz * q * w + my * r * v) / mx  # Eq. 4.7
-    out[IV] = (fy - mx * r * u + mz * pr * w) / my  # Eq. 4.8
-    out[IW] = (fz - my * pr * v + mx * q * u) / mz  # Eq. 4.9
-    out[IP] = (tx - (iz - iy) * q * r) / ix  # Eq. 4.10
-    out[IQ] = (ty - (ix - iz) * r * pr) / iy  # Eq. 4.11
-    out[IR] = (tz - (iy - ix) * pr * q) / iz  # Eq. 4.12
+    out[IPSI] = (q * sphi + r * cphi) * sec  # Eq. 4.6
+    out[IU] = (fx - mz * q * w + my * r * v) * prep[Q_INV_MX]  # Eq. 4.7
+    out[IV] = (fy - mx * r * u + mz * pr * w) * prep[Q_INV_MY]  # Eq. 4.8
+    out[IW] = (fz - my * pr * v + mx * q * u) * prep[Q_INV_MZ]  # Eq. 4.9
+    out[IP] = (tx - (iz - iy) * q * r) * prep[Q_INV_IX]  # Eq. 4.10
+    out[IQ] = (ty - (ix - iz) * r * pr) * prep[Q_INV_IY]  # Eq. 4.11
+    out[IR] = (tz - (iy - ix) * pr * q) * prep[Q_INV_IZ]  # Eq. 4.12
     return out
 
 
-@njit(cache=True)
+@njit(**_KERNEL)
+def derivative_into(state, command, p, out):
+    """dstate/dt into ``out`` (Eqs. 4.1-4.19); reads ``state``, ``command``, ``p`` only."""
+    return derivative_prepared(state, prepare_command(command, p, np.empty(N_PREPARED)), p, out)
+
+
+@njit(**_KERNEL)
 def derivative(state, command, p):
     """dstate/dt of the 6-DOF model (pure: a new array, inputs untouched)."""
     return derivative_into(state, command, p, np.empty(N_STATE))
 
 
-@njit(cache=True)
-def rk4_step(state, command, p, dt, out, scratch):
-    """One classical RK4 step from ``state`` into ``out`` (may be ``state`` itself).
-
-    ``scratch`` is a (5, 12) work array so the step allocates nothing."""
+@njit(**_KERNEL)
+def rk4_step_prepared(state, prep, p, dt, out, scratch):
+    """One classical RK4 step from ``state`` into ``out`` (may be ``state`` itself) holding
+    the command prepared in ``prep``.  ``scratch`` is a (5, 12) work array: no allocation."""
     k1 = scratch[0]
     k2 = scratch[1]
     k3 = scratch[2]
     k4 = scratch[3]
     tmp = scratch[4]
-    derivative_into(state, command, p, k1)
+    half = 0.5 * dt
+    derivative_prepared(state, prep, p, k1)
     for i in range(N_STATE):
-        tmp[i] = state[i] + 0.5 * dt * k1[i]
-    derivative_into(tmp, command, p, k2)
+        tmp[i] = state[i] + half * k1[i]
+    derivative_prepared(tmp, prep, p, k2)
     for i in range(N_STATE):
-        tmp[i] = state[i] + 0.5 * dt * k2[i]
-    derivative_into(tmp, command, p, k3)
+        tmp[i] = state[i] + half * k2[i]
+    derivative_prepared(tmp, prep, p, k3)
     for i in range(N_STATE):
         tmp[i] = state[i] + dt * k3[i]
-    derivative_into(tmp, command, p, k4)
+    derivative_prepared(tmp, prep, p, k4)
+    sixth = dt / 6.0
     for i in range(N_STATE):
-        out[i] = state[i] + dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+        out[i] = state[i] + sixth * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
     return out
+
+
+@njit(**_KERNEL)
+def rk4_step(state, command, p, dt, out, scratch):
+    """One classical RK4 step (the thesis's integrator, §4.3.1) from ``state`` into ``out``
+    (may be ``state`` itself) holding ``command``.  ``scratch`` is a (5, 12) work array."""
+    prep = np.empty(N_PREPARED)
+    prepare_command(command, p, prep)
+    return rk4_step_prepared(state, prep, p, dt, out, scratch)
 
 
 # Stop conditions for :func:`integrate` (checked after every step).
@@ -324,7 +396,7 @@ STOP_R_BELOW = 3  # stop once r <= value (rotational brake of a left turn)
 STOP_R_ABOVE = 4  # stop once r >= value (rotational brake of a right turn)
 
 
-@njit(cache=True)
+@njit(**_KERNEL)
 def integrate(state, command, p, dt, n_steps, stop_kind, stop_value, log_states, log_forces,
               log_first, log_every, previous):
     """Advance ``state`` in place by up to ``n_steps`` RK4 steps at constant ``command``.
@@ -336,15 +408,16 @@ def integrate(state, command, p, dt, n_steps, stop_kind, stop_value, log_states,
     number of steps taken."""
     scratch = np.empty((5, N_STATE))
     forces = np.empty(4)
+    prep = prepare_command(command, p, np.empty(N_PREPARED))  # the command holds: once
     row = log_first
     for k in range(n_steps):
         for i in range(N_STATE):
             previous[i] = state[i]
-        rk4_step(state, command, p, dt, state, scratch)
+        rk4_step_prepared(state, prep, p, dt, state, scratch)
         if log_every > 0 and (k + 1) % log_every == 0 and row < log_states.shape[0]:
             for i in range(N_STATE):
                 log_states[row, i] = state[i]
-            fin_forces_into(state, command, p, forces)
+            fin_forces_prepared(state, prep, p, forces)
             for i in range(4):
                 log_forces[row, i] = forces[i]
             row += 1
@@ -508,6 +581,8 @@ class Simulator:
         self._scratch = np.empty((5, N_STATE))
         self._forces = np.zeros(4)
         self._command_vec = pack_command(FinCommand(), self.params)
+        self._prepared = prepare_command(self._command_vec, self.param_vector,
+                                         np.empty(N_PREPARED))
         self._last_command: FinCommand | None = None
         self._steps = 0
 
@@ -531,10 +606,11 @@ class Simulator:
         """Advance one step of ``dt`` holding ``command``; returns the new state (a copy)."""
         if command is not self._last_command:
             pack_command(command, self.params, out=self._command_vec)
+            prepare_command(self._command_vec, self.param_vector, self._prepared)
             self._last_command = command
-        rk4_step(self._state, self._command_vec, self.param_vector, self.dt, self._state,
-                 self._scratch)
-        fin_forces_into(self._state, self._command_vec, self.param_vector, self._forces)
+        rk4_step_prepared(self._state, self._prepared, self.param_vector, self.dt, self._state,
+                          self._scratch)
+        fin_forces_prepared(self._state, self._prepared, self.param_vector, self._forces)
         self._steps += 1
         return self._state.copy()
 

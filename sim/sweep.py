@@ -58,13 +58,14 @@ def run_summary(command, p, dt, n_steps, window_steps, out):
     """One run from rest: final state and the summary figures into ``out[0:15]``."""
     state = np.zeros(sixdof.N_STATE)
     scratch = np.empty((5, sixdof.N_STATE))
+    prep = sixdof.prepare_command(command, p, np.empty(sixdof.N_PREPARED))  # once per run
     speed_sum = 0.0
     z_start = 0.0
     first = n_steps - window_steps
     for k in range(n_steps):
         if k == first:
             z_start = state[sixdof.IZ]
-        sixdof.rk4_step(state, command, p, dt, state, scratch)
+        sixdof.rk4_step_prepared(state, prep, p, dt, state, scratch)
         if k >= first:
             speed_sum += math.sqrt(state[sixdof.IU] ** 2 + state[sixdof.IV] ** 2
                                    + state[sixdof.IW] ** 2)

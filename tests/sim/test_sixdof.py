@@ -84,6 +84,29 @@ def test_fin_forces_match_the_chart_module():
             assert fy == pytest.approx(float(ref_y), rel=1e-12, abs=1e-12)
 
 
+def test_prepared_paths_equal_the_command_paths():
+    """The hot loops prepare the command once (``prepare_command``) and reuse it; stepping that
+    way is bit-identical to stepping from the command vector each time."""
+    from sim.sixdof import (
+        N_PREPARED,
+        derivative_prepared,
+        fin_forces_prepared,
+        prepare_command,
+        rk4_step_prepared,
+    )
+
+    p = pack_params(PARAMS_LIFT)
+    scratch = np.empty((5, N_STATE))
+    for state, command in random_cases(seed=13, count=50):
+        prep = prepare_command(command, p, np.empty(N_PREPARED))
+        assert np.array_equal(derivative_prepared(state, prep, p, np.empty(N_STATE)),
+                              derivative(state, command, p))
+        assert np.array_equal(fin_forces_prepared(state, prep, p, np.empty(4)),
+                              fin_forces_into(state, command, p, np.empty(4)))
+        assert np.array_equal(rk4_step_prepared(state, prep, p, 0.01, np.empty(N_STATE), scratch),
+                              rk4_step(state, command, p, 0.01, np.empty(N_STATE), scratch))
+
+
 def test_derivative_is_pure():
     p = pack_params(PARAMS_LIFT)
     for state, command in random_cases(seed=9, count=5):
