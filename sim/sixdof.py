@@ -266,7 +266,9 @@ def fin_forces_into(state, command, p, out):
     return fin_forces_prepared(state, prepare_command(command, p, np.empty(N_PREPARED)), p, out)
 
 
-@njit(**_KERNEL)
+# inline="always" (numba IR inlining into rk4_step_prepared's four calls) measured
+# 332 -> 237 ns per RK4 step, interleaved A/B in one process; LLVM alone does not inline it.
+@njit(inline="always", **_KERNEL)
 def derivative_prepared(state, prep, p, out):
     """dstate/dt into ``out`` (Eqs. 4.1-4.19) from a :func:`prepare_command` vector; reads
     ``state``, ``prep``, ``p`` only."""
