@@ -210,32 +210,6 @@ def sweep_chunk(commands, param_rows, dt, n_steps, window_steps) -> np.ndarray:
     return out
 
 
-def _run_on_dask(address: str, commands, param_rows, bounds, dt, n_steps, window_steps,
-                 results, progress) -> None:
-    try:
-        from distributed import Client, as_completed
-    except ImportError:
-        raise InputError("--dask needs the optional dependency: pip install 'squidctl[dask]'") \
-            from None
-    try:
-        client = Client(address, timeout="5s")
-    except (OSError, TimeoutError, ValueError) as exc:
-        raise InputError(f"cannot reach the Dask scheduler at {address!r} ({exc})") from None
-    try:
-        futures = {client.submit(sweep_chunk, commands[a:b], param_rows[a:b], dt, n_steps,
-                                 window_steps, pure=False): (a, b)
-                   for a, b in zip(bounds[:-1], bounds[1:], strict=True)}
-        done = 0
-        for future in as_completed(futures):
-            a, b = futures[future]
-            results[a:b] = future.result()
-            done += b - a
-            if progress is not None:
-                progress(done, results.shape[0])
-    finally:
-        client.close()
-
-
 def run_sweep(names: list[str], values: np.ndarray, params: VehicleParams, chart,
               maneuver: str = "circle", duration_s: float = 60.0, dt: float = 0.01,
               chunks: int = 1, progress=None, dask_address: str | None = None) -> SweepResult:
@@ -274,8 +248,17 @@ def run_sweep(names: list[str], values: np.ndarray, params: VehicleParams, chart
     bounds = np.linspace(0, runs, max(1, min(chunks, runs)) + 1).astype(int)
     started = time.perf_counter()
     if dask_address is not None:
-        _run_on_dask(dask_address, commands, param_rows, bounds, dt, n_steps, window_steps,
-                     results, progress)
+        from .distributed import map_on_dask
+
+        pairs = list(zip(bounds[:-1], bounds[1:], strict=True))
+        # progress in runs, as the local path reports it (the chunks are equal to ±1 run)
+        chunks_out = map_on_dask(
+            dask_address, sweep_chunk,
+            [(commands[a:b], param_rows[a:b], dt, n_steps, window_steps) for a, b in pairs],
+            None if progress is None else
+            (lambda finished, total: progress(int(round(finished / total * runs)), runs)))
+        for (a, b), chunk in zip(pairs, chunks_out, strict=True):
+            results[a:b] = chunk
     else:
         for a, b in zip(bounds[:-1], bounds[1:], strict=False):
             sweep_kernel(commands[a:b], param_rows[a:b], dt, n_steps, window_steps, results[a:b])
