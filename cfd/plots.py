@@ -70,6 +70,24 @@ def surface_snapshot(solver, X0: np.ndarray, n: float) -> SurfaceSnapshot:
                            dp=dp, thrust=thrust)
 
 
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _finish(plt, fig, title: str, path) -> Path:
+    if title:
+        fig.suptitle(title)
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def _symmetric_limit(fields) -> float:
     finite = np.concatenate([f[np.isfinite(f)].ravel() for f in fields])
     lim = float(np.percentile(np.abs(finite), 99)) if finite.size else 1.0
@@ -80,11 +98,7 @@ def plot_fin_distributions(snapshots: list[SurfaceSnapshot], path, title: str = 
                            fin_root_y: float | None = None) -> Path:
     """Fig. 2.17: p_upper − p_lower (top row) and thrust per area (bottom row) on the surface
     at each snapshot; one colour scale per row, symmetric about zero."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = _pyplot()
     if not snapshots:
         raise ValueError("no snapshots to draw")
     cols = len(snapshots)
@@ -110,12 +124,7 @@ def plot_fin_distributions(snapshots: list[SurfaceSnapshot], path, title: str = 
                 ax.set_ylabel("y / L")
             ax.set_aspect("equal")
         fig.colorbar(mesh, ax=list(axes[r]), label=label, shrink=0.9)
-    if title:
-        fig.suptitle(title)
-    path = Path(path)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _finish(plt, fig, title, path)
 
 
 def _series(rows):
@@ -129,11 +138,7 @@ def _series(rows):
 def plot_open_characteristics(rows: list[dict], path, title: str = "") -> Path:
     """Kx–J per (case, AR, Θ) series; η–J where the rows carry ``efficiency``; and Kx/(Θ²AR³)
     normalised to the first series (Eq. 2.22's scaling makes the series collapse)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = _pyplot()
     groups = _series(rows)
     if not groups:
         raise ValueError("no sweep points to draw")
@@ -163,9 +168,4 @@ def plot_open_characteristics(rows: list[dict], path, title: str = "") -> Path:
         ax.axhline(0.0, color="0.6", lw=0.6)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
-    if title:
-        fig.suptitle(title)
-    path = Path(path)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _finish(plt, fig, title, path)
