@@ -4,10 +4,12 @@ The face coefficients c_f = (V/a_P)_f · J g^{dd} (orthogonal part of the metric
 g^11, g^22, g^33 of Eq. 2.19 times the momentum-diagonal inverse) give a symmetric positive
 (semi-)definite 7-point matrix on the structured grid.  It is solved by conjugate gradients
 preconditioned with an aggregation algebraic multigrid V-cycle (greedy aggregation on strong
-connections as in Vaněk, Mandel & Brezina 1996; piecewise-constant prolongation by default, the
-Jacobi-smoothed SA prolongator as an option — it fills in badly on the 3-D stretched grids;
-Galerkin coarse operators), damped-Jacobi smoothing and a sparse direct solve on the coarsest
-level.  Small grids (≤ 40 000 cells, e.g. the quasi-2-D flat-plate grids) use a sparse LU.  The work per
+connections as in Vaněk, Mandel & Brezina 1996; piecewise-constant prolongation — the
+Jacobi-smoothed SA prolongator filled in badly on the 3-D stretched grids; Galerkin coarse
+operators), one forward Gauss–Seidel sweep before and one backward sweep after the coarse
+correction, and an explicit inverse on the coarsest level (a few hundred unknowns).  The V-cycle
+and CG run on serial numba kernels, the finest level in stencil form (no index arrays).
+Small grids (≤ 40 000 cells, e.g. the quasi-2-D flat-plate grids) use a sparse LU.  The work per
 iteration is linear in the number of cells and the iteration count grows only slowly with the
 grid, which is what "scales with grid size" means here.
 
@@ -55,8 +57,11 @@ def _pattern(shape):
 
 
 @njit(cache=True, parallel=True)
-def _assemble(ci, cj, ck, pdir, slot, data, diag_extra):
-    """Fill CSR data from face coefficients; pdir[side]=1 where p is Dirichlet on that side."""
+def _assemble(ci, cj, ck, pdir, slot, data, diag_extra, st):
+    """Fill CSR data from face coefficients; pdir[side]=1 where p is Dirichlet on that side.
+
+    ``st`` gets the same matrix in stencil form (see ``_st_matvec_dot``): diagonal and the
+    couplings to the i-, j-, k- neighbours (0 on the low domain sides)."""
     ni, nj, nk = ck.shape[0], ci.shape[1], ci.shape[2]
     for i in prange(ni):
         for j in range(nj):
@@ -98,6 +103,10 @@ def _assemble(ci, cj, ck, pdir, slot, data, diag_extra):
                 elif pdir[5]:
                     d += 2.0 * ct
                 data[slot[r, 3]] = d
+                st[0, r] = d
+                st[1, r] = cw if i > 0 else 0.0
+                st[2, r] = cs if j > 0 else 0.0
+                st[3, r] = cb if k > 0 else 0.0
 
 
 @njit(cache=True)
@@ -146,60 +155,303 @@ def _aggregate(indptr, indices, data, theta):
     return out, nagg
 
 
-def _tentative(A: sp.csr_matrix, theta: float):
-    agg, nagg = _aggregate(A.indptr.astype(np.int64), A.indices.astype(np.int64), A.data, theta)
-    n = A.shape[0]
-    return sp.csr_matrix((np.ones(n), (np.arange(n), agg)), shape=(n, nagg))
+# ---------------------------------------------------------------------------------------------
+# Kernels of the V-cycle and of CG.  All serial: a parallel numba launch costs 0.3-4 ms on the
+# busy 2-core machine and a V-cycle makes ~20 calls.  The finest level is the structured 7-point
+# matrix in stencil form st = (diagonal, coupling to i-1, to j-1, to k-1[, 1/diagonal]) (the
+# matrix is symmetric, so the couplings to i+1, ... are those of the neighbour): no index arrays
+# to load, measured 0.39 ms per product on the thesis grid against 0.83 ms for scipy's CSR.  The
+# coarse levels are CSR with uint32 index arrays (signed int32 indices cost numba a wrap-around
+# check per load: 1.5 ms against 1.0 ms with uint32, scipy 0.8-1.7 ms, same run).  Each kernel
+# has a plain numpy/scipy reference in tests/cfd/test_pressure.py.
+
+
+@njit(cache=True)
+def _st_matvec_dot(st, ni, nj, nk, x, y):
+    """y = A x for the 7-point matrix in stencil form; returns x·y (CG's d·Ad for free)."""
+    si = nj * nk
+    t = 0.0
+    for i in range(ni):
+        for j in range(nj):
+            r0 = (i * nj + j) * nk
+            for k in range(nk):
+                r = r0 + k
+                v = st[0, r] * x[r]
+                if k > 0:
+                    v -= st[3, r] * x[r - 1]
+                if k < nk - 1:
+                    v -= st[3, r + 1] * x[r + 1]
+                if j > 0:
+                    v -= st[2, r] * x[r - nk]
+                if j < nj - 1:
+                    v -= st[2, r + nk] * x[r + nk]
+                if i > 0:
+                    v -= st[1, r] * x[r - si]
+                if i < ni - 1:
+                    v -= st[1, r + si] * x[r + si]
+                y[r] = v
+                t += v * x[r]
+    return t
+
+
+@njit(cache=True)
+def _st_gs_forward_zero_restrict(st, ni, nj, nk, agg, b, x, rc):
+    """One forward (lexicographic) Gauss-Seidel sweep from x = 0, x = (D − L)⁻¹ b, fused with
+    the restriction of its residual, rc = Pᵀ (b − A x) (P piecewise constant on ``agg``).
+
+    From zero only the already-updated lower neighbours enter, so x need not be zeroed.  After
+    the sweep row m's residual is exactly its upper neighbours' part, Σ_{n>m} c_mn x_n, so each
+    new x_n is scattered to its lower neighbours' aggregates at once: no second pass over the
+    matrix (the matrix is symmetric: c_mn is stored at n).  The neighbour along k (the one just
+    updated) is added last: the sweep is a dependency chain and that shortens it."""
+    rc[:] = 0.0
+    si = nj * nk
+    for i in range(ni):
+        for j in range(nj):
+            r0 = (i * nj + j) * nk
+            for k in range(nk):
+                r = r0 + k
+                v = b[r]
+                if i > 0:
+                    v += st[1, r] * x[r - si]
+                if j > 0:
+                    v += st[2, r] * x[r - nk]
+                if k > 0:
+                    v += st[3, r] * x[r - 1]
+                xr = v * st[4, r]
+                x[r] = xr
+                if i > 0:
+                    rc[agg[r - si]] += st[1, r] * xr
+                if j > 0:
+                    rc[agg[r - nk]] += st[2, r] * xr
+                if k > 0:
+                    rc[agg[r - 1]] += st[3, r] * xr
+
+
+@njit(cache=True)
+def _st_gs_backward(st, ni, nj, nk, b, x):
+    """One backward Gauss-Seidel sweep in place: x = (D − U)⁻¹ (b + L x); the adjoint of the
+    forward sweep, so that pre- and post-smoothing together keep the V-cycle symmetric.  The
+    just-updated k+1 neighbour is added last (shorter dependency chain: 1.6 → 1.0 ms on the
+    thesis grid)."""
+    si = nj * nk
+    for i in range(ni - 1, -1, -1):
+        for j in range(nj - 1, -1, -1):
+            r0 = (i * nj + j) * nk
+            for k in range(nk - 1, -1, -1):
+                r = r0 + k
+                v = b[r]
+                if i > 0:
+                    v += st[1, r] * x[r - si]
+                if i < ni - 1:
+                    v += st[1, r + si] * x[r + si]
+                if j > 0:
+                    v += st[2, r] * x[r - nk]
+                if j < nj - 1:
+                    v += st[2, r + nk] * x[r + nk]
+                if k > 0:
+                    v += st[3, r] * x[r - 1]
+                if k < nk - 1:
+                    v += st[3, r + 1] * x[r + 1]
+                x[r] = v * st[4, r]
+
+
+@njit(cache=True)
+def _csr_gs_forward_zero_restrict(indptr, indices, data, dinv, agg, b, x, rc):
+    """CSR forward Gauss-Seidel sweep from x = 0 fused with rc = Pᵀ (b − A x), as
+    ``_st_gs_forward_zero_restrict`` (symmetric A: the lower entries of row i are the upper
+    ones of the rows they name)."""
+    rc[:] = 0.0
+    for i in range(indptr.size - 1):
+        v = b[i]
+        for p in range(indptr[i], indptr[i + 1]):
+            j = indices[p]
+            if j < i:
+                v -= data[p] * x[j]
+        xi = v * dinv[i]
+        x[i] = xi
+        for p in range(indptr[i], indptr[i + 1]):
+            j = indices[p]
+            if j < i:
+                rc[agg[j]] -= data[p] * xi
+
+
+@njit(cache=True)
+def _csr_gs_backward(indptr, indices, data, dinv, b, x):
+    """CSR backward Gauss-Seidel sweep in place (the row read backwards: the nearest, just
+    updated, column comes last)."""
+    for i in range(indptr.size - 2, -1, -1):
+        v = b[i]
+        for p in range(indptr[i + 1] - 1, indptr[i] - 1, -1):
+            j = indices[p]
+            if j != i:
+                v -= data[p] * x[j]
+        x[i] = v * dinv[i]
+
+
+@njit(cache=True)
+def _prolong_add(agg, xc, x):
+    """x += P xc."""
+    for i in range(x.size):
+        x[i] += xc[agg[i]]
+
+
+@njit(cache=True)
+def _dense_matvec(Ainv, b, x):
+    """x = Ainv b (the coarsest level's explicit inverse: a few hundred unknowns)."""
+    n = b.size
+    for i in range(n):
+        v = 0.0
+        for j in range(n):
+            v += Ainv[i, j] * b[j]
+        x[i] = v
+
+
+@njit(cache=True)
+def _cg_update(x, r, d, q, alpha):
+    """x += α d, r −= α q; returns r·r."""
+    t = 0.0
+    for i in range(x.size):
+        x[i] += alpha * d[i]
+        r[i] -= alpha * q[i]
+        t += r[i] * r[i]
+    return t
+
+
+@njit(cache=True)
+def _cg_direction(d, z, beta):
+    """d = z + β d."""
+    for i in range(d.size):
+        d[i] = z[i] + beta * d[i]
+
+
+@njit(cache=True)
+def _dot(a, b):
+    t = 0.0
+    for i in range(a.size):
+        t += a[i] * b[i]
+    return t
+
+
+def stencil_from_csr(A: sp.csr_matrix, shape) -> np.ndarray:
+    """(5, n) stencil form (diagonal, couplings to i-1, j-1, k-1, 1/diagonal) of a 7-point
+    matrix on a structured grid in C order; the couplings are −A[r, r − offset]."""
+    ni, nj, nk = shape
+    n = ni * nj * nk
+    st = np.zeros((5, n))
+    st[0] = A.diagonal()
+    for row, off in ((1, nj * nk), (2, nk), (3, 1)):
+        if off < n:
+            st[row, off:] = -A.diagonal(-off)
+    st[2].reshape(shape)[:, 0, :] = 0.0      # the flat diagonals run across grid lines
+    st[3].reshape(shape)[:, :, 0] = 0.0
+    st[4] = 1.0 / st[0]
+    return st
 
 
 class AMGPreconditioner:
-    """Aggregation V-cycle (strength-based aggregates, damped Jacobi, direct coarsest).
+    """Aggregation V-cycle: strength-based aggregates, piecewise-constant prolongation,
+    Galerkin coarse operators, one forward Gauss-Seidel sweep before and one backward sweep
+    after the coarse correction, dense explicit inverse on the coarsest level.
 
-    The cycle is symmetric (same smoother before and after, R = Pᵀ), so it is a valid CG
-    preconditioner.  Its operations are scipy CSR products: fused serial numba CSR kernels were
-    measured 1.2–1.9x slower here, and parallel ones far slower on a busy 2-core machine
-    (a launch costs 0.3–4 ms and a V-cycle makes ~10 per level)."""
+    The cycle is symmetric (the backward sweep is the forward one's adjoint, R = Pᵀ, exact
+    coarsest solve), so it is a valid CG preconditioner.  Symmetric Gauss-Seidel was measured
+    against the earlier damped Jacobi on the thesis-grid systems: 15 + 19 CG iterations against
+    17 + 26 for the two correctors at the same cost per sweep.  ``shape`` (a structured 7-point
+    matrix): the finest level runs the stencil kernels.  ``theta``: strength threshold on the
+    finest level; coarser levels use ``theta_coarse`` (the aggregates there are already lines,
+    θ = 0.2 stalls at a few thousand unknowns: 5363 → 3570).  Nothing is allocated per cycle
+    except by ``__call__`` (use ``apply``)."""
 
-    OMEGA = 2.0 / 3.0
-
-    def __init__(self, A: sp.csr_matrix, shape=None, coarse_size: int = 400, sweeps: int = 1,
-                 theta: float = 0.2, smooth_prolongator: bool = False):
-        self.levels = []
-        self.sweeps = sweeps
-        self.smooth_prolongator = smooth_prolongator
+    def __init__(self, A: sp.csr_matrix, shape=None, coarse_size: int = 400, theta: float = 0.2,
+                 theta_coarse: float = 0.1):
+        A = sp.csr_matrix(A)
+        A.sum_duplicates()
+        A.sort_indices()
+        self.shape = tuple(int(s) for s in shape) if shape is not None else None
+        self.levels = []      # (A csr, agg, dinv) per level, for the reference cycle and stats
+        self._lv = []         # kernel arguments per level
+        theta_l = theta
         while A.shape[0] > coarse_size:
-            Dinv = 1.0 / A.diagonal()
-            T = _tentative(A, theta)
-            if T.shape[1] > 0.8 * A.shape[0]:        # aggregation stalled: stop coarsening
+            agg, nagg = _aggregate(A.indptr.astype(np.int64), A.indices.astype(np.int64),
+                                   A.data, theta_l)
+            if nagg > 0.8 * A.shape[0]:        # aggregation stalled: stop coarsening
                 break
-            if self.smooth_prolongator:
-                # damped-Jacobi smoothing of the tentative prolongator; ω = 4/3 / ρ(D⁻¹A)
-                # with ρ bounded by 2 for these diagonally dominant M-matrices
-                P = (T - (2.0 / 3.0) * sp.diags(Dinv) @ (A @ T)).tocsr()
+            n = A.shape[0]
+            P = sp.csr_matrix((np.ones(n), (np.arange(n), agg)), shape=(n, nagg))
+            dinv = 1.0 / A.diagonal()
+            self.levels.append((A, agg, dinv))
+            b, x = np.zeros(n), np.zeros(n)
+            if not self._lv and self.shape is not None:
+                self._lv.append(("st", stencil_from_csr(A, self.shape), agg, b, x))
             else:
-                P = T.tocsr()
-            R = P.T.tocsr()
-            self.levels.append((A, P, R, Dinv))
-            A = (R @ A @ P).tocsr()
-        self.coarse = spla.splu(A.tocsc())
+                self._lv.append(("csr", (A.indptr.astype(np.uint32), A.indices.astype(np.uint32),
+                                         A.data.copy(), dinv), agg, b, x))
+            A = (P.T @ A @ P).tocsr()
+            A.sort_indices()
+            theta_l = theta_coarse
+        self.coarse_A = A
+        # coarsest level: explicit inverse (SPD; a dense product costs nc² ≈ 0.2 M flops)
+        self.coarse_inv = np.ascontiguousarray(np.linalg.inv(A.toarray()))
+        self._bc = np.zeros(A.shape[0])
+        self._xc = np.zeros(A.shape[0])
         self.n = self.levels[0][0].shape[0] if self.levels else A.shape[0]
 
-    def _smooth(self, A, Dinv, x, b):
-        for _ in range(self.sweeps):
-            x += self.OMEGA * Dinv * (b - A @ x)
-        return x
+    def complexity(self) -> float:
+        """Operator complexity Σ nnz / nnz(finest)."""
+        nnz = [lv[0].nnz for lv in self.levels] + [self.coarse_A.nnz]
+        return sum(nnz) / nnz[0]
 
-    def _vcycle(self, lev, b):
-        if lev == len(self.levels):
-            return self.coarse.solve(b)
-        A, P, R, Dinv = self.levels[lev]
-        x = self.OMEGA * Dinv * b
-        x = self._smooth(A, Dinv, x, b)
-        x += P @ self._vcycle(lev + 1, R @ (b - A @ x))
-        return self._smooth(A, Dinv, x, b)
+    def apply(self, r: np.ndarray, z: np.ndarray) -> np.ndarray:
+        """z = M r (no allocation: every level's vectors are kept)."""
+        L = len(self._lv)
+        if L == 0:
+            _dense_matvec(self.coarse_inv, r, z)
+            return z
+        for lev in range(L):
+            kind, m, agg, b, x = self._lv[lev]
+            if lev == 0:
+                b, x = r, z
+            rc = self._lv[lev + 1][3] if lev + 1 < L else self._bc
+            if kind == "st":
+                ni, nj, nk = self.shape
+                _st_gs_forward_zero_restrict(m, ni, nj, nk, agg, b, x, rc)
+            else:
+                _csr_gs_forward_zero_restrict(m[0], m[1], m[2], m[3], agg, b, x, rc)
+        _dense_matvec(self.coarse_inv, self._bc, self._xc)
+        xc = self._xc
+        for lev in range(L - 1, -1, -1):
+            kind, m, agg, b, x = self._lv[lev]
+            if lev == 0:
+                b, x = r, z
+            _prolong_add(agg, xc, x)
+            if kind == "st":
+                ni, nj, nk = self.shape
+                _st_gs_backward(m, ni, nj, nk, b, x)
+            else:
+                _csr_gs_backward(m[0], m[1], m[2], m[3], b, x)
+            xc = x
+        return z
 
     def __call__(self, b):
-        return self._vcycle(0, b)
+        return self.apply(np.ascontiguousarray(b, dtype=float), np.empty(self.n))
+
+    def reference(self, b: np.ndarray) -> np.ndarray:
+        """The same cycle with scipy/numpy operations (tests compare it with ``apply``)."""
+        return self._reference(0, np.asarray(b, dtype=float))
+
+    def _reference(self, lev, b):
+        if lev == len(self.levels):
+            return self.coarse_inv @ b
+        A = self.levels[lev][0]
+        agg = self.levels[lev][1]
+        Dl = sp.tril(A, 0, format="csr")
+        Du = sp.triu(A, 0, format="csr")
+        x = spla.spsolve_triangular(Dl, b, lower=True)                  # forward GS from 0
+        rc = np.bincount(agg, b - A @ x, minlength=int(agg.max()) + 1)
+        x = x + self._reference(lev + 1, rc)[agg]
+        Lo = sp.tril(A, -1, format="csr")
+        return spla.spsolve_triangular(Du, b - Lo @ x, lower=False)     # backward GS
 
 
 class PressureSolver:
@@ -220,6 +472,7 @@ class PressureSolver:
         self.data = np.zeros(indices.size)
         self.A = sp.csr_matrix((self.data, indices, indptr), shape=(self.n, self.n))
         self.A.data = self.data      # share the buffer (scipy may have copied)
+        self.st = np.zeros((4, self.n))   # the same matrix in stencil form (CG's products)
         self.pdir = np.array([bool(p_dirichlet[s]) for s in SIDES], dtype=np.bool_)
         self.diag_extra = np.zeros(self.n)
         if not self.pdir.any():
@@ -239,7 +492,7 @@ class PressureSolver:
         if self._pin:
             # pin p at cell 0 to 0 by a ghost-Dirichlet-like term of the cell's own size
             self.diag_extra[0] = ci[1, 0, 0] + cj[0, 1 if cj.shape[1] > 1 else 0, 0] + ck[0, 0, 1]
-        _assemble(ci, cj, ck, self.pdir, self.slot, self.data, self.diag_extra)
+        _assemble(ci, cj, ck, self.pdir, self.slot, self.data, self.diag_extra, self.st)
         if self.direct:
             self.lu = spla.splu(self.A.tocsc(), permc_spec="MMD_AT_PLUS_A",
                                 options={"SymmetricMode": True})
@@ -247,40 +500,44 @@ class PressureSolver:
             self.rebuild()
 
     def rebuild(self):
-        self.M = AMGPreconditioner(self.A)
+        self.M = AMGPreconditioner(self.A, shape=self.shape)
 
     def solve(self, b: np.ndarray, x: np.ndarray, rtol: float = 1e-8, atol: float = 0.0,
               maxiter: int = 500) -> np.ndarray:
-        """Preconditioned CG from the initial guess x (updated in place, flattened view)."""
+        """Preconditioned CG from the initial guess x (updated in place, flattened view).
+
+        Stops when ‖b − A x‖₂ ≤ max(rtol ‖b‖₂, atol).  No allocation per iteration: the
+        products run on the stencil form, the vector updates are fused kernels."""
         if self.direct:
             x[:] = self.lu.solve(b)
             self.last_iterations = 1
             nb = np.linalg.norm(b)
             self.last_residual = float(np.linalg.norm(b - self.A @ x) / nb) if nb > 0 else 0.0
             return x
-        A, M = self.A, self.M
-        r, q, d = self._r, self._q, self._d
-        r[:] = b - A @ x
-        bnorm = np.linalg.norm(b)
+        M = self.M
+        st = self.st
+        ni, nj, nk = self.shape
+        r, q, d, z = self._r, self._q, self._d, self._z
+        b = np.ascontiguousarray(b, dtype=float)
+        _st_matvec_dot(st, ni, nj, nk, x, q)
+        np.subtract(b, q, out=r)
+        bnorm = np.sqrt(_dot(b, b))
         target = max(rtol * bnorm, atol)
-        z = M(r)
-        d[:] = z
-        rz = r @ z
         it = 0
-        res = np.linalg.norm(r)
+        res = np.sqrt(_dot(r, r))
+        if res > target:
+            M.apply(r, z)
+            d[:] = z
+            rz = _dot(r, z)
         while res > target and it < maxiter:
-            q[:] = A @ d
-            alpha = rz / (d @ q)
-            x += alpha * d
-            r -= alpha * q
-            res = np.linalg.norm(r)
+            alpha = rz / _st_matvec_dot(st, ni, nj, nk, d, q)
+            res = np.sqrt(_cg_update(x, r, d, q, alpha))
             it += 1
             if res <= target:
                 break
-            z = M(r)
-            rz_new = r @ z
-            d *= rz_new / rz
-            d += z
+            M.apply(r, z)
+            rz_new = _dot(r, z)
+            _cg_direction(d, z, rz_new / rz)
             rz = rz_new
         self.last_iterations = it
         self.last_residual = res / bnorm if bnorm > 0 else 0.0

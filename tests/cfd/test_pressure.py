@@ -62,3 +62,118 @@ def test_pure_neumann_problem_is_pinned_and_solvable():
     x = np.zeros(ps.n)
     ps.solve(b, x, rtol=1e-10)
     assert ps.last_residual < 1e-10
+
+
+# -- numba kernels against their plain numpy/scipy references (random inputs) ------------------
+
+import scipy.sparse as sp  # noqa: E402
+import scipy.sparse.linalg as spla  # noqa: E402
+
+from cfd import pressure as P  # noqa: E402
+
+
+def _random_7point(shape, seed=1):
+    """A random symmetric diagonally dominant 7-point matrix via the solver's own assembly."""
+    rng = np.random.default_rng(seed)
+    ni, nj, nk = shape
+    ci = rng.uniform(0.1, 2.0, (ni + 1, nj, nk))
+    cj = rng.uniform(0.1, 2.0, (ni, nj + 1, nk))
+    ck = rng.uniform(0.1, 2.0, (ni, nj, nk + 1))
+    ck[1, 1, 2] = 0.0                          # a blocked face
+    ps = PressureSolver(shape, dict(xmin=0, xmax=1, ymin=0, ymax=0, zmin=1, zmax=0), method="amg")
+    ps.assemble(ci, cj, ck)
+    return ps
+
+
+def test_assembly_writes_the_same_matrix_in_stencil_form():
+    ps = _random_7point((5, 4, 6))
+    st = P.stencil_from_csr(ps.A, ps.shape)
+    assert np.array_equal(st[:4], ps.st)
+    assert np.allclose(st[4] * st[0], 1.0)
+
+
+def test_stencil_kernels_equal_their_references():
+    shape = (5, 4, 6)
+    ps = _random_7point(shape)
+    A = ps.A.tocsr()
+    n = A.shape[0]
+    st = P.stencil_from_csr(A, shape)
+    rng = np.random.default_rng(2)
+    x, b = rng.standard_normal(n), rng.standard_normal(n)
+    agg = rng.integers(0, 7, n)
+    y = np.empty(n)
+    t = P._st_matvec_dot(st, *shape, x, y)
+    assert np.allclose(y, A @ x, rtol=0, atol=1e-13) and np.isclose(t, x @ (A @ x))
+    # forward GS from zero and its residual restricted to the aggregates
+    xg, rc = np.full(n, np.nan), np.full(7, np.nan)
+    xg[:] = 7.0                                 # ignored: the sweep starts from zero
+    P._st_gs_forward_zero_restrict(st, *shape, agg, b, xg, rc)
+    xr = spla.spsolve_triangular(sp.tril(A, 0, format="csr"), b, lower=True)
+    assert np.allclose(xg, xr, rtol=0, atol=1e-12)
+    assert np.allclose(rc, np.bincount(agg, b - A @ xr, minlength=7), rtol=0, atol=1e-12)
+    # backward GS in place
+    xb = x.copy()
+    P._st_gs_backward(st, *shape, b, xb)
+    ref = spla.spsolve_triangular(sp.triu(A, 0, format="csr"), b - sp.tril(A, -1) @ x, lower=False)
+    assert np.allclose(xb, ref, rtol=0, atol=1e-12)
+
+
+def test_csr_and_vector_kernels_equal_their_references():
+    rng = np.random.default_rng(3)
+    n = 60
+    R = sp.random(n, n, density=0.1, random_state=4, format="csr")
+    S = -(R + R.T)
+    S.data = -np.abs(S.data)
+    A = (S + sp.diags(1.0 - np.asarray(S.sum(axis=1)).ravel())).tocsr()   # SPD M-matrix
+    A.sort_indices()
+    ip, ix = A.indptr.astype(np.uint32), A.indices.astype(np.uint32)
+    dinv = 1.0 / A.diagonal()
+    x, b = rng.standard_normal(n), rng.standard_normal(n)
+    agg = rng.integers(0, 9, n)
+    xg, rc = np.full(n, 5.0), np.empty(9)
+    P._csr_gs_forward_zero_restrict(ip, ix, A.data, dinv, agg, b, xg, rc)
+    xr = spla.spsolve_triangular(sp.tril(A, 0, format="csr"), b, lower=True)
+    assert np.allclose(xg, xr, rtol=0, atol=1e-12)
+    assert np.allclose(rc, np.bincount(agg, b - A @ xr, minlength=9), rtol=0, atol=1e-12)
+    xb = x.copy()
+    P._csr_gs_backward(ip, ix, A.data, dinv, b, xb)
+    ref = spla.spsolve_triangular(sp.triu(A, 0, format="csr"), b - sp.tril(A, -1) @ x, lower=False)
+    assert np.allclose(xb, ref, rtol=0, atol=1e-12)
+    # prolongation, dense coarse product, CG vector updates
+    xc = rng.standard_normal(9)
+    xp = x.copy()
+    P._prolong_add(agg, xc, xp)
+    assert np.allclose(xp, x + xc[agg], rtol=0, atol=1e-15)
+    D = rng.standard_normal((9, 9))
+    out = np.empty(9)
+    P._dense_matvec(D, xc, out)
+    assert np.allclose(out, D @ xc)
+    d, q = rng.standard_normal(n), rng.standard_normal(n)
+    xx, rr = x.copy(), b.copy()
+    rr2 = P._cg_update(xx, rr, d, q, 0.3)
+    assert np.allclose(xx, x + 0.3 * d) and np.allclose(rr, b - 0.3 * q)
+    assert np.isclose(rr2, rr @ rr)
+    dd = d.copy()
+    P._cg_direction(dd, q, 0.7)
+    assert np.allclose(dd, q + 0.7 * d)
+    assert np.isclose(P._dot(x, b), x @ b)
+
+
+def test_vcycle_equals_its_scipy_reference_and_is_symmetric():
+    shape = (12, 10, 14)
+    ps = _random_7point(shape, seed=5)
+    M = P.AMGPreconditioner(ps.A, shape=shape, coarse_size=50)
+    assert len(M.levels) >= 2 and M._lv[0][0] == "st" and M._lv[1][0] == "csr"
+    rng = np.random.default_rng(6)
+    u, v = rng.standard_normal(ps.n), rng.standard_normal(ps.n)
+    Mu = M.apply(u, np.empty(ps.n))
+    assert np.allclose(Mu, M.reference(u), rtol=0, atol=1e-12 * np.abs(Mu).max())
+    Mv = M(v)
+    # a CG preconditioner must be symmetric positive definite
+    assert np.isclose(v @ Mu, u @ Mv, rtol=1e-12)
+    assert u @ Mu > 0 and v @ Mv > 0
+    # and CG with it converges to the direct solution
+    x = np.zeros(ps.n)
+    ps.solve(u, x, rtol=1e-10)
+    assert ps.last_residual < 1e-10
+    assert np.allclose(x, spla.spsolve(ps.A.tocsc(), u), rtol=0, atol=1e-8 * np.abs(x).max())
