@@ -109,6 +109,9 @@ class Grid:
     plate_k: int                       # vertex plane index k of the plate (z = 0)
     name: str = "custom"
     meta: dict = field(default_factory=dict)
+    # thick bodies: blocked index boxes of solid cells, ((i0, i1), (j0, j1), (k0, k1)) each
+    # (cells i0 <= i < i1 ...; Model-4's body, issue 7)
+    boxes: list = field(default_factory=list)
 
     @property
     def shape_points(self) -> tuple[int, int, int]:
@@ -132,8 +135,18 @@ class Grid:
             m[self.plate_i[0]:self.plate_i[1], self.plate_j[0]:self.plate_j[1], self.plate_k] = True
         return m
 
+    def solid_cells(self) -> np.ndarray | None:
+        """Boolean mask (ni-1, nj-1, nk-1) of the cells inside the thick bodies (None if none)."""
+        if not self.boxes:
+            return None
+        m = np.zeros(self.shape_cells, dtype=np.bool_)
+        for (i0, i1), (j0, j1), (k0, k1) in self.boxes:
+            m[i0:i1, j0:j1, k0:k1] = True
+        return m
+
     def fixed_vertices(self) -> np.ndarray:
-        """Vertices the elliptic smoother must not move: the domain boundary and the plate."""
+        """Vertices the elliptic smoother must not move: the domain boundary, the plate and
+        the thick bodies (their surface and inside)."""
         ni, nj, nk = self.shape_points
         f = np.zeros((ni, nj, nk), dtype=np.bool_)
         f[0], f[-1], f[:, 0], f[:, -1], f[:, :, 0], f[:, :, -1] = (True,) * 6
@@ -141,6 +154,8 @@ class Grid:
             i0, i1 = self.plate_i
             j0, j1 = self.plate_j
             f[i0:i1 + 1, j0:j1 + 1, self.plate_k] = True
+        for (i0, i1), (j0, j1), (k0, k1) in self.boxes:
+            f[i0:i1 + 1, j0:j1 + 1, k0:k1 + 1] = True
         return f
 
 
@@ -338,6 +353,8 @@ class EllipticSmoother:
             i0, i1 = grid.plate_i
             j0, j1 = grid.plate_j
             fixed[i0:i1 + 1, j0:j1 + 1, grid.plate_k] = True
+        for (i0, i1), (j0, j1), (k0, k1) in grid.boxes:     # a thick body never moves
+            fixed[i0:i1 + 1, j0:j1 + 1, k0:k1 + 1] = True
         self.fixed = np.zeros((ni, nj + 1, nk), dtype=np.bool_)
         self.fixed[:, 1:] = fixed
         self.omega = omega

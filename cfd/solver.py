@@ -143,40 +143,89 @@ def gradient_blocked(phi, Si, Sj, Sk, V, blocked, wall_mode, wall_value, out):
                                        + (ft * Sk[i, j, k + 1, c] - fb * Sk[i, j, k, c])) / V[I, J, K]
 
 
+@njit(cache=True, parallel=True)
+def gradient_walls(phi, Si, Sj, Sk, V, wi, wj, wk, solid, wall_mode, wall_value, out):
+    """Gauss gradient with wall faces in every direction (a thick body's box as well as the
+    plate): on a wall face (wi, wj, wk) the face value is the cell's own value (wall_mode 0:
+    zero normal gradient, pressure) or the no-slip value (wall_mode 1: ``wall_value[i, j, k]``
+    on k-faces, the moving plate/fin; 0 on i- and j-faces, the fixed body).  Solid cells get a
+    zero gradient: they are not part of the flow (their momentum rows are identities)."""
+    ni, nj, nk = phi.shape[0] - 2, phi.shape[1] - 2, phi.shape[2] - 2
+    for ii in prange(ni):
+        i = np.int64(ii)   # parfor index may be unsigned
+        for j in range(nj):
+            for k in range(nk):
+                if solid[i, j, k]:
+                    for c in range(3):
+                        out[c, i, j, k] = 0.0
+                    continue
+                I, J, K = i + 1, j + 1, k + 1
+                p = phi[I, J, K]
+                fw = 0.5 * (p + phi[I - 1, J, K])
+                fe = 0.5 * (p + phi[I + 1, J, K])
+                fs = 0.5 * (p + phi[I, J - 1, K])
+                fn = 0.5 * (p + phi[I, J + 1, K])
+                fb = 0.5 * (p + phi[I, J, K - 1])
+                ft = 0.5 * (p + phi[I, J, K + 1])
+                if wi[i, j, k]:
+                    fw = p if wall_mode == 0 else 0.0
+                if wi[i + 1, j, k]:
+                    fe = p if wall_mode == 0 else 0.0
+                if wj[i, j, k]:
+                    fs = p if wall_mode == 0 else 0.0
+                if wj[i, j + 1, k]:
+                    fn = p if wall_mode == 0 else 0.0
+                if wk[i, j, k]:
+                    fb = p if wall_mode == 0 else wall_value[i, j, k]
+                if wk[i, j, k + 1]:
+                    ft = p if wall_mode == 0 else wall_value[i, j, k + 1]
+                for c in range(3):
+                    out[c, i, j, k] = ((fe * Si[i + 1, j, k, c] - fw * Si[i, j, k, c])
+                                       + (fn * Sj[i, j + 1, k, c] - fs * Sj[i, j, k, c])
+                                       + (ft * Sk[i, j, k + 1, c] - fb * Sk[i, j, k, c])) / V[I, J, K]
+
+
 @njit(cache=True)
-def _face(f, i, j, k, ni, nj, nk, Fi, Fj, Fk, gi, gj, gk, blocked):
-    """Outward flux, orthogonal metric J g^dd, domain side (-1: none) and blocked flag."""
+def _face(f, i, j, k, ni, nj, nk, Fi, Fj, Fk, gi, gj, gk, wi, wj, blocked):
+    """Outward flux, orthogonal metric J g^dd, domain side (-1: none) and wall flag (the
+    i- and j-walls of a thick body, the blocked k-faces of the plate/fin and the body)."""
     if f == 0:
-        return -Fi[i, j, k], gi[i, j, k, 0], 0 if i == 0 else -1, False
+        return -Fi[i, j, k], gi[i, j, k, 0], 0 if i == 0 else -1, wi[i, j, k]
     if f == 1:
-        return Fi[i + 1, j, k], gi[i + 1, j, k, 0], 1 if i == ni - 1 else -1, False
+        return Fi[i + 1, j, k], gi[i + 1, j, k, 0], 1 if i == ni - 1 else -1, wi[i + 1, j, k]
     if f == 2:
-        return -Fj[i, j, k], gj[i, j, k, 1], 2 if j == 0 else -1, False
+        return -Fj[i, j, k], gj[i, j, k, 1], 2 if j == 0 else -1, wj[i, j, k]
     if f == 3:
-        return Fj[i, j + 1, k], gj[i, j + 1, k, 1], 3 if j == nj - 1 else -1, False
+        return Fj[i, j + 1, k], gj[i, j + 1, k, 1], 3 if j == nj - 1 else -1, wj[i, j + 1, k]
     if f == 4:
         return -Fk[i, j, k], gk[i, j, k, 2], 4 if k == 0 else -1, blocked[i, j, k]
     return Fk[i, j, k + 1], gk[i, j, k + 1, 2], 5 if k == nk - 1 else -1, blocked[i, j, k + 1]
 
 
 def assemble_momentum(Fi, Fj, Fk, gi, gj, gk, V, Vold_dt, dt, nu, u, uold, kind, val, blocked,
-                      uwall, src, aP, anb, b):
+                      uwall, src, aP, anb, b, wi=None, wj=None, solid=None):
     """:func:`_assemble_momentum`; ``uwall`` a 3-vector (one wall velocity for every blocked
-    face: the fixed plate) or per face (3, ni, nj, nk+1) (a moving fin)."""
+    face: the fixed plate) or per face (3, ni, nj, nk+1) (a moving fin).  ``wi``, ``wj``,
+    ``solid``: the i-/j-walls and solid cells of a thick body (none by default)."""
     uwall = np.asarray(uwall, dtype=float)
+    ni, nj, nk = aP.shape[1:]
     if uwall.ndim == 1:
-        ni, nj, nk = aP.shape[1:]
         uwall = np.broadcast_to(uwall[:, None, None, None], (3, ni, nj, nk + 1)).copy()
-    _assemble_momentum(Fi, Fj, Fk, gi, gj, gk, V, Vold_dt, dt, nu, u, uold, kind, val, blocked,
-                       uwall, src, aP, anb, b)
+    wi = np.zeros((ni + 1, nj, nk), dtype=np.bool_) if wi is None else wi
+    wj = np.zeros((ni, nj + 1, nk), dtype=np.bool_) if wj is None else wj
+    solid = np.zeros((ni, nj, nk), dtype=np.bool_) if solid is None else solid
+    _assemble_momentum(Fi, Fj, Fk, gi, gj, gk, V, Vold_dt, dt, nu, u, uold, kind, val, wi, wj,
+                       blocked, solid, uwall, src, aP, anb, b)
 
 
 @njit(cache=True, parallel=True)
-def _assemble_momentum(Fi, Fj, Fk, gi, gj, gk, V, Vold_dt, dt, nu, u, uold, kind, val, blocked,
-                       uwall, src, aP, anb, b):
+def _assemble_momentum(Fi, Fj, Fk, gi, gj, gk, V, Vold_dt, dt, nu, u, uold, kind, val, wi, wj,
+                       blocked, solid, uwall, src, aP, anb, b):
     """Implicit-upwind convection + orthogonal diffusion + Euler time term; BCs folded in.
 
-    uwall (3, ni, nj, nk+1): wall velocity of each blocked k-face (no-slip value).
+    uwall (3, ni, nj, nk+1): wall velocity of each blocked k-face (no-slip value); the i- and
+    j-walls ``wi``, ``wj`` of a thick body are fixed (no-slip value 0).  Solid cells (inside a
+    thick body) get the identity row (V/Δt) u = 0: they stay at rest and out of the flow.
 
     aP (3, cells) per component (boundary conditions differ by component), anb (6, cells),
     b (3, cells) = V^n/Δt u^n + src (explicit: cross diffusion, deferred correction)."""
@@ -187,6 +236,13 @@ def _assemble_momentum(Fi, Fj, Fk, gi, gj, gk, V, Vold_dt, dt, nu, u, uold, kind
             for k in range(nk):
                 I, J, K = i + 1, j + 1, k + 1
                 vdt = V[I, J, K] / dt
+                if solid[i, j, k]:
+                    for c in range(3):
+                        aP[c, i, j, k] = vdt
+                        b[c, i, j, k] = 0.0
+                    for f in range(6):
+                        anb[f, i, j, k] = 0.0
+                    continue
                 a = vdt
                 ac0 = 0.0
                 ac1 = 0.0
@@ -194,15 +250,18 @@ def _assemble_momentum(Fi, Fj, Fk, gi, gj, gk, V, Vold_dt, dt, nu, u, uold, kind
                 for c in range(3):
                     b[c, i, j, k] = Vold_dt[i, j, k] * uold[c, i, j, k] + src[c, i, j, k]
                 for f in range(6):
-                    F, g, side, blk = _face(f, i, j, k, ni, nj, nk, Fi, Fj, Fk, gi, gj, gk, blocked)
+                    F, g, side, blk = _face(f, i, j, k, ni, nj, nk, Fi, Fj, Fk, gi, gj, gk,
+                                            wi, wj, blocked)
                     D = nu * g
                     if blk:
-                        # no slip: the face's own wall velocity (a moving fin: per face)
-                        kf = k if f == 4 else k + 1
+                        # no slip: the face's own wall velocity (a moving fin: per k-face; the
+                        # i-/j-walls of the thick body are fixed: value 0, nothing to add)
                         anb[f, i, j, k] = 0.0
                         a += 2.0 * D
-                        for c in range(3):
-                            b[c, i, j, k] += 2.0 * D * uwall[c, i, j, kf]
+                        if f >= 4:
+                            kf = k if f == 4 else k + 1
+                            for c in range(3):
+                                b[c, i, j, k] += 2.0 * D * uwall[c, i, j, kf]
                     elif side >= 0:
                         anb[f, i, j, k] = 0.0
                         for c in range(3):
@@ -288,8 +347,14 @@ def compute_hbya(u, aP, anb, b, V, hbya, rA):
 
 
 @njit(cache=True, parallel=True)
-def pressure_coefficients(rA, gi, gj, gk, blocked, ci, cj, ck):
-    """c_f = rA_f J g^dd on every face (domain-side faces use the interior cell's rA)."""
+def pressure_coefficients(rA, gi, gj, gk, blocked, wi, wj, wk, eps, ci, cj, ck):
+    """c_f = rA_f J g^dd on every face (domain-side faces use the interior cell's rA); zero on
+    the plate's blocked k-faces (fluid on both sides).  A thick body's walls ``wi``, ``wj``,
+    ``wk`` (fluid on one side, a solid cell on the other) get ``eps`` times the coefficient:
+    the solid cells form an island of the pressure matrix, and that weak link keeps the matrix
+    definite (a pure-Neumann island would make it singular) while the pressure flux through a
+    wall, eps c Δp, stays ~1e-9 of a face's (the wall fluxes are reset to zero after every
+    corrector; see docs/cfd.md)."""
     ni, nj, nk = rA.shape[0] - 2, rA.shape[1] - 2, rA.shape[2] - 2
     for ii in prange(ni + 1):
         i = np.int64(ii)   # parfor index may be unsigned
@@ -297,29 +362,39 @@ def pressure_coefficients(rA, gi, gj, gk, blocked, ci, cj, ck):
             for k in range(nk + 1):
                 if j < nj and k < nk:
                     ra = (rA[max(i, 1), j + 1, k + 1] + rA[min(i + 1, ni), j + 1, k + 1]) * 0.5
-                    ci[i, j, k] = ra * gi[i, j, k, 0]
+                    ci[i, j, k] = ra * gi[i, j, k, 0] * (eps if wi[i, j, k] else 1.0)
                 if i < ni and k < nk:
                     ra = (rA[i + 1, max(j, 1), k + 1] + rA[i + 1, min(j + 1, nj), k + 1]) * 0.5
-                    cj[i, j, k] = ra * gj[i, j, k, 1]
+                    cj[i, j, k] = ra * gj[i, j, k, 1] * (eps if wj[i, j, k] else 1.0)
                 if i < ni and j < nj:
                     ra = (rA[i + 1, j + 1, max(k, 1)] + rA[i + 1, j + 1, min(k + 1, nk)]) * 0.5
-                    ck[i, j, k] = 0.0 if blocked[i, j, k] else ra * gk[i, j, k, 2]
+                    ck[i, j, k] = (0.0 if blocked[i, j, k]
+                                   else ra * gk[i, j, k, 2] * (eps if wk[i, j, k] else 1.0))
 
 
 @njit(cache=True, parallel=True)
-def fix_boundary_flux(Fi, Fj, Fk, u, Si, Sj, Sk, kind, blocked, wall_flux):
+def fix_boundary_flux(Fi, Fj, Fk, u, Si, Sj, Sk, kind, blocked, wall_flux, ci_, cj_, ck_):
     """Boundary faces whose normal velocity is prescribed carry the flux of the boundary value
     (u on the face = the ghost/interior mean, exact for the Dirichlet ghost); blocked faces
     carry the wall's own flux ``wall_flux`` = swept volume / Δt (zero for a fixed plate), so
     that the flux relative to the moving wall, φ − x_τ·S, is zero: a moving fin pushes fluid
-    but none passes through it.  Zero-gradient normal velocity keeps the interpolated flux."""
+    but none passes through it.  Zero-gradient normal velocity keeps the interpolated flux.
+    ``ci_``, ``cj_``, ``ck_``: the faces closed by a thick body (a solid cell on at least one
+    side: its walls and its inside), which carry no flux (the body is fixed)."""
     ni, nj, nk = u.shape[1] - 2, u.shape[2] - 2, u.shape[3] - 2
-    for ii in prange(ni):
+    for ii in prange(ni + 1):
         i = np.int64(ii)   # parfor index may be unsigned
-        for j in range(nj):
+        for j in range(nj + 1):
             for k in range(nk + 1):
-                if blocked[i, j, k]:
-                    Fk[i, j, k] = wall_flux[i, j, k]
+                if j < nj and k < nk and ci_[i, j, k]:
+                    Fi[i, j, k] = 0.0
+                if i < ni and k < nk and cj_[i, j, k]:
+                    Fj[i, j, k] = 0.0
+                if i < ni and j < nj:
+                    if blocked[i, j, k]:
+                        Fk[i, j, k] = wall_flux[i, j, k]
+                    elif ck_[i, j, k]:
+                        Fk[i, j, k] = 0.0
     # (for Dirichlet normal components the linear interpolation with the ghost already gives
     # the boundary value; nothing else to do — kept as a hook for moving walls)
 
@@ -465,6 +540,8 @@ class Solver:
     precond: str = "grid"
     pressure_method: str = "auto"
     parallel_min_cells: int = 30000
+    # cells inside a thick body (a blocked index box, Model-4): (ni, nj, nk) bool, or None
+    solid: np.ndarray | None = None
 
     def __post_init__(self):
         ni, nj, nk = self.geom.shape
@@ -518,6 +595,70 @@ class Solver:
         self.uwall_k[:] = np.asarray(self.uwall, dtype=float)[:, None, None, None]
         self.wall_flux = np.zeros((ni, nj, nk + 1))
         self.moving_walls = False
+        self._walls(ni, nj, nk)
+
+    # -- thick body: walls of the solid cells
+    WALL_EPS = 1e-9     # pressure coupling of a wall face relative to a fluid face's
+
+    def _walls(self, ni, nj, nk):
+        """Face masks of a thick body (``solid`` cells): walls (fluid on one side, solid on the
+        other: no slip, no flux, ∂p/∂n = 0, forces integrated) and closed faces (a solid cell
+        on at least one side: zero flux).  Without a body every mask is empty and the step is
+        the plate-only one."""
+        sol = (np.zeros((ni, nj, nk), dtype=np.bool_) if self.solid is None
+               else np.ascontiguousarray(self.solid, dtype=np.bool_))
+        if sol.shape != (ni, nj, nk):
+            raise ValueError(f"solid mask has shape {sol.shape}, the grid has {(ni, nj, nk)} cells")
+        self.solid = sol
+        self.has_solid = bool(sol.any())
+        self.wall_i = np.zeros((ni + 1, nj, nk), dtype=np.bool_)
+        self.wall_j = np.zeros((ni, nj + 1, nk), dtype=np.bool_)
+        self.wall_kb = np.zeros((ni, nj, nk + 1), dtype=np.bool_)
+        self.wall_i[1:-1] = sol[1:] ^ sol[:-1]
+        self.wall_j[:, 1:-1] = sol[:, 1:] ^ sol[:, :-1]
+        self.wall_kb[:, :, 1:-1] = sol[:, :, 1:] ^ sol[:, :, :-1]
+        self.closed_i = np.zeros_like(self.wall_i)
+        self.closed_j = np.zeros_like(self.wall_j)
+        self.closed_k = np.zeros_like(self.wall_kb)
+        self.closed_i[1:] |= sol
+        self.closed_i[:-1] |= sol
+        self.closed_j[:, 1:] |= sol
+        self.closed_j[:, :-1] |= sol
+        self.closed_k[:, :, 1:] |= sol
+        self.closed_k[:, :, :-1] |= sol
+        if (self.blocked & self.closed_k).any():
+            raise ValueError("blocked plate faces inside or on a solid body")
+        # the k-faces with no slip: the plate/fin's and the body's top and bottom
+        self.wall_k = self.blocked | self.wall_kb
+        self._solid_idx = np.nonzero(sol)
+        # wall faces of the body for the forces: fluid cell, area vector sign, metric index
+        self._body_faces = []
+        for d, w in enumerate((self.wall_i, self.wall_j, self.wall_kb)):
+            fi, fj, fk = np.nonzero(w)
+            lo = [fi, fj, fk]
+            lo[d] = lo[d] - 1                   # cell on the low side of face index f is f - 1
+            lo_solid = sol[lo[0], lo[1], lo[2]]
+            # the fluid cell: the high-side cell (index f) when the low side is solid
+            ci = [a.copy() for a in lo]
+            ci[d] = np.where(lo_solid, lo[d] + 1, lo[d])
+            # force on the body = p_fluid S_out, S_out the area vector pointing into the body:
+            # +S when the body is on the high side, −S when it is on the low side
+            sign = np.where(lo_solid, -1.0, 1.0)
+            self._body_faces.append((d, (fi, fj, fk), tuple(ci), sign))
+        self._wall_metrics()
+
+    def _wall_metrics(self):
+        """On the body's walls the no-slip term's J g^dd is taken with the fluid cell's own
+        volume, S·S/V_P (the distance to the wall is half the fluid cell), not the face mean
+        of the fluid and the solid cell's volumes: the solid cell is not fluid, and on a
+        stretched grid the mean would misplace the wall distance (the plate keeps the mean:
+        it has fluid cells of equal size on both sides)."""
+        if not self.has_solid:
+            return
+        G = self.geom
+        for d, (fi, fj, fk), (ci, cj, ck), _ in self._body_faces:
+            S = G.S[d][fi, fj, fk]
+            G.g[d][fi, fj, fk, d] = (S * S).sum(-1) / G.V[ci + 1, cj + 1, ck + 1]
 
     # -- boundary values at time t
     def _set_bc_values(self, t):
@@ -536,11 +677,21 @@ class Solver:
         """Initial field u = (U, 0, 0) (at rest if U = 0), consistent fluxes."""
         self.u[:] = 0.0
         self.u[0] = U
+        if self.has_solid:
+            si, sj, sk = self._solid_idx
+            self.u[:, si + 1, sj + 1, sk + 1] = 0.0     # a thick body's cells are at rest
         self._set_bc_values(self.t)
         self._ghosts()
         op.face_flux_nb(self.u, *self.geom.S, *self.phi)
-        fix_boundary_flux(*self.phi, self.u, *self.geom.S, self.kind, self.blocked,
-                          self.wall_flux)
+        self._fix_flux(self.u)
+
+    def _fix_flux(self, u):
+        fix_boundary_flux(*self.phi, u, *self.geom.S, self.kind, self.blocked, self.wall_flux,
+                          self.closed_i, self.closed_j, self.closed_k)
+
+    def _pcoef(self, G):
+        pressure_coefficients(self.rA, *G.g, self.blocked, self.wall_i, self.wall_j,
+                              self.wall_kb, self.WALL_EPS, *self.cp)
 
     # -- one time step
     def step(self, X_new: np.ndarray | None = None) -> StepInfo:
@@ -565,6 +716,7 @@ class Solver:
             # new metrics (allocates: the moving-grid path rebuilds its geometry each step)
             old_E = self.geom.E
             self.geom = Geometry.from_vertices(X_new)
+            self._wall_metrics()
             for d, s in enumerate(self.geom.swept(old_E)):
                 self.sweep[d][:] = s
             if self.moving_walls:
@@ -583,21 +735,24 @@ class Solver:
             np.add(self.frel[d], self.phi[d], out=self.frel[d])
         # explicit parts: cross diffusion (Eq. 2.17's g^12 ... terms) and deferred correction
         for c in range(3):
-            gradient_blocked(self.u[c], *G.S, G.V, self.blocked, 1, self.uwall_k[c],
-                             self.gradu[c])
+            gradient_walls(self.u[c], *G.S, G.V, self.wall_i, self.wall_j, self.wall_k,
+                           self.solid, 1, self.uwall_k[c], self.gradu[c])
             op.diffusive_flux_nb(self.u[c], *G.g, *self.dwork, True)
-            zero_blocked(self.dwork[2], self.blocked)
+            zero_blocked(self.dwork[2], self.wall_k)
+            if self.has_solid:
+                zero_blocked(self.dwork[0], self.wall_i)
+                zero_blocked(self.dwork[1], self.wall_j)
             op.divergence_nb(*self.dwork, G.V, self.cross)
             np.multiply(self.cross, G.V[inner], out=self.src[c])
             self.src[c] *= self.nu
         deferred_correction(*self.frel, self.u, self.gradu, G.C, *G.Cf, self.blocked, self.dc)
         self.src += self.dc
         _assemble_momentum(*self.frel, *G.g, G.V, self.Vold_dt, dt, self.nu, self.u, self.uold,
-                           self.kind, self.val, self.blocked, self.uwall_k, self.src, self.aP,
-                           self.anb, self.b)
+                           self.kind, self.val, self.wall_i, self.wall_j, self.wall_k,
+                           self.solid, self.uwall_k, self.src, self.aP, self.anb, self.b)
         # momentum predictor with the old pressure gradient
         self._pghosts()
-        gradient_blocked(self.p, *G.S, G.V, self.blocked, 0, self.wall_flux, self.gradp)
+        self._grad_p(G)
         momentum_residual(self.u, self.aP, self.anb, self.b, self.gradp, G.V, self.res)
         res0 = float(np.abs(self.res).max() / max(np.abs(self.b).max(), 1e-300))
         for _ in range(self.momentum_sweeps):
@@ -610,9 +765,8 @@ class Solver:
             compute_hbya(self.u, self.aP, self.anb, self.b, G.V, self.hbya, self.rA)
             fill_ghosts(self.hbya, self.kind, self.val)
             op.face_flux_nb(self.hbya, *G.S, *self.phi)
-            fix_boundary_flux(*self.phi, self.hbya, *G.S, self.kind, self.blocked,
-                              self.wall_flux)
-            pressure_coefficients(self.rA, *G.g, self.blocked, *self.cp)
+            self._fix_flux(self.hbya)
+            self._pcoef(G)
             self._ndir_zero_coefficients()
             if not self.psolver.direct and corr == 0:
                 self._preconditioner(X_new is not None)
@@ -628,7 +782,10 @@ class Solver:
             self.p[inner] = self.pvec.reshape(G.shape)
             self._pghosts()
             correct_flux(*self.phi, self.p, *self.cp, self.pdir, self.ndir)
-            gradient_blocked(self.p, *G.S, G.V, self.blocked, 0, self.wall_flux, self.gradp)
+            if self.has_solid:
+                # the walls' weak pressure link (WALL_EPS) must not leave flux in the body
+                self._fix_flux(self.hbya)
+            self._grad_p(G)
             correct_velocity(self.u, self.hbya, self.rA, self.gradp)
             self._ghosts()
         op.divergence_nb(*self.phi, G.V, self.div)
@@ -640,24 +797,33 @@ class Solver:
             raise DivergenceError(
                 f"solution diverged at step {self.step_count} (t = {self.t:.4g}): "
                 "non-finite or unbounded velocity; reduce the time step")
-        f = self.forces() if self.blocked.any() else None
+        f = self.forces() if (self.blocked.any() or self.has_solid) else None
         info = StepInfo(self.step_count, self.t, U, res0, cont, pits,
                         float(f.friction[0]) if f else float("nan"),
                         float(f.pressure[0]) if f else float("nan"))
         self.history.append(info)
         return info
 
+    def set_vertices(self, X: np.ndarray) -> None:
+        """Put the solver on the vertices X without a time step (a resumed moving-grid run)."""
+        self.geom = Geometry.from_vertices(X)
+        self._wall_metrics()
+
+    def _grad_p(self, G):
+        gradient_walls(self.p, *G.S, G.V, self.wall_i, self.wall_j, self.wall_k, self.solid, 0,
+                       self.wall_flux, self.gradp)
+
     def _preconditioner(self, grid_moved: bool):
         if self.precond == "step" or self.psolver.M is None or grid_moved:
             if self.precond == "grid":
                 # coefficients with rA = Δt everywhere: depends on the grid only
                 self.rA[:] = self.dt
-                pressure_coefficients(self.rA, *self.geom.g, self.blocked, *self.cp)
+                self._pcoef(self.geom)
                 self._ndir_zero_coefficients()
                 self.psolver.assemble(*self.cp)
                 self.psolver.rebuild()
                 compute_hbya(self.u, self.aP, self.anb, self.b, self.geom.V, self.hbya, self.rA)
-                pressure_coefficients(self.rA, *self.geom.g, self.blocked, *self.cp)
+                self._pcoef(self.geom)
                 self._ndir_zero_coefficients()
             else:
                 self.psolver.M = None
@@ -696,9 +862,34 @@ class Solver:
         fp = (pl - pu) * S.T
         return ii, jj, kk, fv, fp
 
+    def body_face_forces(self):
+        """Per wall face of the thick body: (i column of the fluid cell, viscous (3, m),
+        pressure (3, m)) over ρU²L²; the same half-cell wall gradient ν · 2 J g^dd (u − 0) as the
+        momentum equation's no-slip term (the body is fixed) and p of the fluid cell on the
+        wall's area vector pointing into the body."""
+        G = self.geom
+        cols, fvs, fps = [], [], []
+        for d, (fi, fj, fk), (ci, cj, ck), sign in self._body_faces:
+            S = G.S[d][fi, fj, fk]
+            g = G.g[d][fi, fj, fk, d]
+            uf = self.u[:, ci + 1, cj + 1, ck + 1]
+            fvs.append(self.nu * 2.0 * g * uf)
+            fps.append(sign * self.p[ci + 1, cj + 1, ck + 1] * S.T)
+            cols.append(ci)
+        if not cols:
+            return np.zeros(0, dtype=np.int64), np.zeros((3, 0)), np.zeros((3, 0))
+        return np.concatenate(cols), np.concatenate(fvs, 1), np.concatenate(fps, 1)
+
     def forces(self) -> Forces:
+        """Totals and strips over every wall: the plate's (or fin's) blocked faces from both
+        sides, and a thick body's walls (strips by the i column of the fluid cell)."""
         G = self.geom
         ii, jj, kk, fv, fp = self.face_forces()
+        if self.has_solid:
+            bi, bv, bp = self.body_face_forces()
+            ii = np.concatenate([ii, bi])
+            fv = np.concatenate([fv, bv], 1)
+            fp = np.concatenate([fp, bp], 1)
         cols = np.unique(ii)
         sx = np.array([G.Cf[2][c, 0, 0, 0] for c in cols])
         sfx = np.array([fv[0, ii == c].sum() for c in cols])
