@@ -85,8 +85,12 @@ class BoardEmulator:
                  dt: float = 0.01, physics: bool = True, signing: codec.Signing | None = None,
                  system_id: int = 1, component_id: int = 1, command_timeout_s: float = FAILSAFE_TIMEOUT_S,
                  heartbeat_timeout_s: float = FAILSAFE_TIMEOUT_S, telemetry_hz: float = 10.0,
-                 supply_voltage_v: float = 7.4, on_event=None):
+                 supply_voltage_v: float = 7.4, on_event=None, lockstep: bool = True):
         self.link = link
+        # lockstep=False behaves as the board firmware does: its own real-time clock only,
+        # SQUID_SIM_STEP ignored, BOARD_INFO without the emulator flag or a model fingerprint
+        # -- so a client's real-hardware path can be tested without hardware
+        self.lockstep = lockstep
         # on_event(name, **info): "armed", "disarmed", "failsafe", "fins_flat", "fins_moving"
         # with a time.monotonic() stamp -- the CLI's --events log, the failsafe test's probe
         self.on_event = on_event
@@ -236,6 +240,8 @@ class BoardEmulator:
                 self._send(m.CommandAck(int(cmd or 0), MAV_RESULT_UNSUPPORTED))
 
     def _sim_step(self, msg: m.SimStep, now: float) -> None:
+        if not self.lockstep:  # the firmware has no SIM_STEP: no reply, the clock runs on
+            return
         if msg.steps == m.SimStep.RELEASE:
             self.held = False
         else:
@@ -374,9 +380,10 @@ class BoardEmulator:
             vec = np.ascontiguousarray(self.sim.param_vector, dtype=np.float64)
             self._fingerprint = zlib.crc32(vec.tobytes()) or 1
         p = self.params
-        return m.BoardInfo(self.dt, self._fingerprint, float(p.servo_range_deg),
-                           float(p.servo_rate_deg_s), float(p.caudal_range_deg),
-                           int(p.rays_per_fin), emulator=True, physics=self.sim is not None)
+        return m.BoardInfo(self.dt, self._fingerprint if self.lockstep else None,
+                           float(p.servo_range_deg), float(p.servo_rate_deg_s),
+                           float(p.caudal_range_deg), int(p.rays_per_fin),
+                           emulator=self.lockstep, physics=self.sim is not None)
 
     def send_heartbeat(self) -> None:
         state = (MAV_STATE_ACTIVE if self.active else MAV_STATE_EMERGENCY

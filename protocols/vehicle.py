@@ -108,6 +108,9 @@ class SimVehicle:
             # bg_m None = "keep": the moving weight stays where the last set-point put it
             self._applied = replace(self._command, bg_m=self._bg_m)
 
+    def supports_lockstep(self) -> bool:
+        return True  # the in-process model steps only when asked
+
     def release_clock(self) -> None:
         pass
 
@@ -180,6 +183,7 @@ class BoardVehicle:
         # the model this client expects a lockstep emulator to run (checked on first advance)
         self._expected_model = (params, chart) if check_model else None
         self._model_checked = False
+        self._lockstep: bool | None = None  # asked once (supports_lockstep)
         self._info: m.BoardInfo | None = None
         self._write_lock = threading.Lock()
         self._cond = threading.Condition()
@@ -336,14 +340,24 @@ class BoardVehicle:
         self._command_long(codec.MAV_CMD_REQUEST_MESSAGE, float(codec.MSG_BOARD_INFO), timeout)
         return self._wait(lambda: self._info, timeout or self.timeout_s, "SQUID_BOARD_INFO")
 
+    def supports_lockstep(self) -> bool:
+        """Whether the board can hand its model clock over (SQUID_SIM_STEP): the emulator
+        can, the real board's firmware cannot -- it runs on its own real-time clock."""
+        if self._lockstep is None:
+            try:
+                self._lockstep = bool(self.board_info().emulator)
+            except InputError:
+                self._lockstep = False  # no SQUID_BOARD_INFO at all: not the emulator
+        return self._lockstep
+
     def _check_model(self) -> None:
         """Before trusting lockstep numbers: the board steps our dt and runs our model."""
         self._model_checked = True
-        try:
-            info = self.board_info()
-        except InputError:
-            raise InputError(f"the board at {self.link.url} does not answer SQUID_BOARD_INFO: "
-                             "lockstep runs (advance) need the emulator") from None
+        if not self.supports_lockstep():
+            raise InputError(f"the board at {self.link.url} runs on its own clock (it is not the "
+                             "emulator): lockstep runs (advance, replay) need "
+                             "`squidctl board emulate`")
+        info = self.board_info()
         if abs(info.dt_s - self.dt) > 1e-9:
             raise InputError(f"the board at {self.link.url} steps {info.dt_s:g} s, this run "
                              f"{self.dt:g} s: start the emulator with --dt {self.dt:g}")
@@ -360,6 +374,15 @@ class BoardVehicle:
         from .emulator import MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN
 
         self._command = None
+        if not self.supports_lockstep():
+            # the real board: reboot, then wait for telemetry sent after its ACK (frames
+            # arrive in order, so those describe the fresh boot: at rest, clock near 0)
+            self._command_long(MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, 1.0)
+            with self._cond:
+                self._status = None
+                self._state_ms = -1
+            self._wait(lambda: self._state_ms >= 0 or None, self.timeout_s, "state telemetry")
+            return
         self.advance(0)  # hold the clock first: the emulator keeps a held clock over a reboot
         self._command_long(MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, 1.0)
         with self._cond:

@@ -143,8 +143,13 @@ def run_live(rate: float, target: str, baud: int, params_file, chart, record,
 
 
 def warm_up(vehicle) -> None:
-    """Load the compiled model before the clock starts, so the first paced steps are not late."""
+    """Load the compiled model before the clock starts, so the first paced steps are not late.
+    Only the in-process model compiles here; a board (or the emulator's process) does not, and
+    a real board must not swim a warm-up stroke."""
     from sim.commands import FinCommand
+
+    if getattr(vehicle, "target", "sim") != "sim":
+        return
 
     vehicle.step(FinCommand.both(1.0))
     vehicle.reset()

@@ -89,6 +89,7 @@ def emulate(
     chart: str = typer.Option("ch4", "--chart", help="Fin chart preset or file."),
     dt: float = typer.Option(0.01, "--dt", help="Model step [s]."),
     events: bool = typer.Option(False, "--events", help="Log arm/failsafe/fins-flat events as JSON lines on stderr."),
+    lockstep: bool = typer.Option(True, "--lockstep/--no-lockstep", help="--no-lockstep: behave as the real board (own real-time clock only, no SQUID_SIM_STEP), to test a client's hardware path."),
 ) -> None:
     """Run a board emulator: the protocol, wave generator, servo limits, failsafes, the 6-DOF model."""
     import signal
@@ -112,7 +113,7 @@ def emulate(
     link = PtyLink() if pty else listen_on(listen)
     emulator = BoardEmulator(link, params=resolve_params(params_file), chart=chart, dt=dt,
                              physics=physics, signing=_signing(key, accept_unsigned=False),
-                             on_event=_log if events else None)
+                             on_event=_log if events else None, lockstep=lockstep)
 
     def _stop(signum, frame):  # SIGTERM/SIGINT: leave the loop, close the link
         emulator._stop.set()

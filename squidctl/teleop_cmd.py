@@ -57,17 +57,18 @@ class SteppedVehicle:
     """The protocols' vehicle interface seen as ``step(command) -> state`` for the session.
 
     In-process and against the emulator the model advances in lockstep, one step per call,
-    so a run is deterministic and the same on every target.  A real board keeps its own
-    clock: each call sends the command (the client streams it and the heartbeat) and returns
-    the latest telemetry state."""
+    so a run is deterministic and the same on every target.  A real board (or the emulator
+    started with ``--no-lockstep``) keeps its own clock: each call sends the command (the
+    client streams it and the heartbeat) and returns the latest telemetry state, so the
+    session must be paced to the wall clock."""
 
     def __init__(self, vehicle, params):
         self.vehicle = vehicle
         self.params = params
         self.target = getattr(vehicle, "kind", "board")
+        self.lockstep = vehicle.supports_lockstep()
         vehicle.reboot()
         vehicle.arm()
-        self.lockstep = True
 
     def step(self, command):
         self.vehicle.set_command(command)
@@ -129,6 +130,12 @@ def _headless(keys, duration, realtime, rate, target, baud, params_file, chart, 
     length = duration if duration is not None else (events[-1][0] + 5.0 if events else 5.0)
     vehicle = _vehicle(rate, target, baud, params_file, chart)
     try:
+        if not vehicle.lockstep and not realtime:
+            from ._output import note
+
+            note(f"{target} keeps its own clock (not the lockstep emulator): the key script "
+                 "is paced to the wall clock")
+            realtime = True
         if realtime:
             from ._teleop_live import warm_up
 
@@ -195,6 +202,9 @@ def _replay(path, target, baud, params_file, chart, output):
         raise InputError(f"{path}: the log's time step is not constant from t = 0")
     vehicle = _vehicle(1.0 / dt, target, baud, params_file, chart, dt=dt)
     try:
+        if not vehicle.lockstep:  # step-for-step comparison needs the model clock in hand
+            raise InputError(f"{target} runs on its own clock (it is not the lockstep "
+                             "emulator): a replay needs --target sim or `squidctl board emulate`")
         states = replay(run, vehicle)
     finally:
         vehicle.safe_stop()

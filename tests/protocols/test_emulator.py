@@ -174,6 +174,20 @@ def test_physics_moves_the_model_forward():
     assert state[6] > 0.05 and state[0] > 0.0  # u > 0, X > 0 after 1 s at 1 Hz
 
 
+def test_without_lockstep_the_board_keeps_its_clock_and_says_it_is_no_emulator():
+    """``lockstep=False`` is the firmware's behaviour: SQUID_SIM_STEP gets no reply and does
+    not step the model; BOARD_INFO carries no emulator flag and no model fingerprint."""
+    emu = BoardEmulator(Sink(), physics=True, lockstep=False)
+    deliver(emu, 0.0, m.Heartbeat(), m.ArmDisarm(True), WAVE, m.SimStep(50, 7))
+    assert emu.steps == 0 and not emu.held
+    assert not any(isinstance(x, m.SimStep) for x in emu.link.sent())
+    info = emu.board_info()
+    assert info.emulator is False and info.model_crc is None and info.physics is True
+    lockstep = BoardEmulator(Sink(), physics=True)
+    deliver(lockstep, 0.0, m.SimStep(50, 7))
+    assert lockstep.steps == 50 and lockstep.board_info().emulator is True
+
+
 def test_board_skips_frames_addressed_to_another_system():
     emu = BoardEmulator(Sink(), physics=False)
     deliver(emu, 0.0, m.Heartbeat(), m.ArmDisarm(True), encoder=codec.Encoder(target_system=7))

@@ -164,3 +164,43 @@ def test_unreachable_or_malformed_target(cli, tmp_path, target, words):
     result = cli("teleop", "--keys", str(keys), "--target", target)
     assert result.exit_code == 2 and words in result.stderr
     assert len(result.stderr.strip().splitlines()) == 1
+
+
+def test_teleop_drives_a_board_on_its_own_clock(cli, tmp_path):
+    """The real board's path: the emulator with --no-lockstep runs on its wall clock and
+    ignores SQUID_SIM_STEP, as the firmware does.  The key script is paced to the wall clock
+    (a note says so), the vehicle swims, the session ends with flat fins, and a replay -- which
+    needs lockstep -- is refused in one line."""
+    import json
+    import subprocess
+
+    keys = tmp_path / "k.txt"
+    keys.write_text("0 w\n0 w\n0 w\n0 w\n")
+    emulator = subprocess.Popen([SQUIDCTL or "squidctl", "board", "emulate", "--listen",
+                                 "socket://127.0.0.1:0", "--duration", "60", "--no-lockstep",
+                                 "--events"],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        url = emulator.stdout.readline().strip()
+        assert url.startswith("socket://127.0.0.1:")
+        log = tmp_path / "board.csv"
+        result = cli("teleop", "--keys", str(keys), "--duration", "3", "--target", url,
+                     "--record", str(log), "--format", "json")
+        assert result.exit_code == 0, result.stderr
+        assert "own clock" in result.stderr
+        summary = json.loads(result.stdout)
+        # paced: the 3 s script took about 3 s of wall time, and the board's clock ran with it
+        assert 2.9 < summary["wall_time_s"] < 4.5
+        assert summary["sim_time_s"] > 2.0
+        assert summary["final_state"]["u"] > 0.05  # it swam forward on the board's model
+        sim_log = tmp_path / "sim.csv"  # a lockstep recording, replayed on the board
+        assert cli("teleop", "--keys", str(keys), "--duration", "1", "--record",
+                   str(sim_log)).exit_code == 0
+        replay = cli("teleop", "--replay", str(sim_log), "--target", url)
+        assert replay.exit_code == 2 and "own clock" in replay.stderr
+        assert len(replay.stderr.strip().splitlines()) == 1
+    finally:
+        emulator.terminate()
+        _, events = emulator.communicate(timeout=10)
+    names = [json.loads(line)["event"] for line in events.splitlines() if line.startswith("{")]
+    assert "armed" in names and names[-1] in ("disarmed", "fins_flat")
