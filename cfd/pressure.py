@@ -308,6 +308,27 @@ def _dense_matvec(Ainv, b, x):
 
 
 @njit(cache=True)
+def _spd_inverse(A):
+    """Inverse of a symmetric positive definite matrix by Gauss-Jordan elimination without
+    pivoting (safe for SPD: every pivot is a Schur complement's diagonal, positive)."""
+    n = A.shape[0]
+    M = A.copy()
+    X = np.eye(n)
+    for k in range(n):
+        piv = 1.0 / M[k, k]
+        for j in range(n):
+            M[k, j] *= piv
+            X[k, j] *= piv
+        for i in range(n):
+            f = M[i, k]
+            if i != k and f != 0.0:
+                for j in range(n):
+                    M[i, j] -= f * M[k, j]
+                    X[i, j] -= f * X[k, j]
+    return X
+
+
+@njit(cache=True)
 def _cg_update(x, r, d, q, alpha):
     """x += α d, r −= α q; returns r·r."""
     t = 0.0
@@ -391,8 +412,10 @@ class AMGPreconditioner:
             A.sort_indices()
             theta_l = theta_coarse
         self.coarse_A = A
-        # coarsest level: explicit inverse (SPD; a dense product costs nc² ≈ 0.2 M flops)
-        self.coarse_inv = np.ascontiguousarray(np.linalg.inv(A.toarray()))
+        # coarsest level: explicit inverse (SPD; a dense product costs nc² ≈ 0.2 M flops), by
+        # a serial kernel: numpy's inv and scipy's Cholesky took 80-160 ms for 138 unknowns
+        # inside the setup on the busy machine (threaded OpenBLAS waking up; 0.5 ms alone)
+        self.coarse_inv = _spd_inverse(A.toarray())
         self._bc = np.zeros(A.shape[0])
         self._xc = np.zeros(A.shape[0])
         self.n = self.levels[0][0].shape[0] if self.levels else A.shape[0]

@@ -148,6 +148,8 @@ def test_csr_and_vector_kernels_equal_their_references():
     out = np.empty(9)
     P._dense_matvec(D, xc, out)
     assert np.allclose(out, D @ xc)
+    S = D @ D.T + 9 * np.eye(9)
+    assert np.allclose(P._spd_inverse(S), np.linalg.inv(S), rtol=0, atol=1e-13)
     d, q = rng.standard_normal(n), rng.standard_normal(n)
     xx, rr = x.copy(), b.copy()
     rr2 = P._cg_update(xx, rr, d, q, 0.3)
