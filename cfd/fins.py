@@ -1,4 +1,5 @@
-"""Undulating side fins on the flat body (thesis §2.3.3.1, Eqs. 2.1–2.3, 2.20–2.21, §2.4.4).
+"""Undulating side fins on the flat body (thesis §2.3.3.1, Eqs. 2.1–2.3, 2.20–2.21, §2.4.4)
+and on the thick Model-4 body (§2.3.3.2, §2.5: ``case="model4"``, grid of :mod:`cfd.model4`).
 
 The flat body is the zero-thickness plate x in [0, 1], |y| <= b/2 (half domain: y >= 0 with the
 symmetry plane y = 0, so one fin).  The fin is the outer strip y in [b/2, b/2 + AR] of the
@@ -27,6 +28,11 @@ Fig. 2.8), and the y and z forces.  Thrust T = −(X_T − X_T,flat), the flat-f
 resistance subtracted as the thesis does (§2.4.3), per-period means; Kx = T J², J = 1/n
 (Eqs. 2.20–2.21); efficiency η = P_E / P_D with P_E = T (U = 1) and P_D the power the fin
 delivers in y and z, −Σ F·x_τ over the fin faces (§2.4.4).
+
+Case (b), Model-4 (§2.5): the same fin motion and forces on the grid of :mod:`cfd.model4`; the
+forces add the thick body's walls (the solver's ``body_face_forces``), the flat-fin reference is
+the same thick body with flat fins (§2.5.3), and an optional gap between the body side and the
+fin root (``gap``, open to flow) is the §2.5.3 / Fig. 2.37 question.
 """
 
 from __future__ import annotations
@@ -43,7 +49,11 @@ from sim.kinematics import DEFAULT_TAPER, start_ramp
 
 from .grid import EllipticSmoother, Grid, fit_vinokur, segments, tensor_grid
 from .metrics import Geometry, face_vectors, volumes_from_faces
+from .model4 import BODY_LENGTH, MODEL4_AR, MODEL4_PRESETS, model4_grid
 from .solver import DivergenceError, Solver, flat_plate_bcs
+
+CASES = ("flat", "model4")
+DEFAULT_AR = {"flat": 0.1, "model4": MODEL4_AR}
 
 # Fin grids.  x: upstream / body / wake points; y: body / fin / outside points; z: half points.
 #                nxu nxp nxw  nyb nyf nyo  nzh  dz_min  dx_edge
@@ -224,20 +234,32 @@ class FinResult:
     wall_time_s: float
     history: dict = field(default_factory=dict)
     checkpoint: str | None = None
+    gap: float = 0.0                   # model4: body side to fin root (fin lengths)
+    mean_fx_fin: float = float("nan")  # mean X_T of the fin's faces alone (Fig. 2.27)
+    mean_fx_body: float = float("nan")  # mean X_T of the rest (plate body / thick body)
+    # J and Kx on the body length L_b (model4: L_f/L_b = 0.641; flat: L_b = L_f, the same)
+    j_body_length: float = float("nan")
+    kx_body_length: float = float("nan")
 
     def to_dict(self) -> dict:
         return asdict(self)
 
 
 HIST_KEYS = ("t", "theta_mid", "xf", "xp", "xt", "yf", "yp", "zf", "zp", "power")
+MODEL4_HIST_KEYS = ("xt_fin",)     # the fin's faces alone (Fig. 2.27); xt is body + fin
 
 
-def _check(ar, theta, n, periods, spp, case="flat", grid="coarse"):
+def _check(ar, theta, n, periods, spp, case="flat", grid="coarse", gap=0.0):
     """Every input of a fin run, checked before anything is computed (CLI and library alike)."""
-    if case != "flat":
-        raise InputError(f"case {case!r} is not implemented (only 'flat'; model4 is not done)")
-    if grid not in FIN_PRESETS:
-        raise InputError(f"unknown fin grid {grid!r}; choose one of {', '.join(FIN_PRESETS)}")
+    if case not in CASES:
+        raise InputError(f"unknown case {case!r}; choose one of {', '.join(CASES)}")
+    presets = FIN_PRESETS if case == "flat" else MODEL4_PRESETS
+    if grid not in presets:
+        raise InputError(f"unknown {case} grid {grid!r}; choose one of {', '.join(presets)}")
+    if case == "flat" and gap != 0.0:
+        raise InputError("--gap is for --case model4 (the flat body has no body side)")
+    if not (0.0 <= gap <= 0.1):
+        raise InputError(f"--gap must be in [0, 0.1] fin lengths, got {gap}")
     if not (0.0 < ar <= 0.5):
         raise InputError(f"--ar must be in (0, 0.5], got {ar}")
     if not (0.0 <= theta < 90.0):
@@ -248,31 +270,41 @@ def _check(ar, theta, n, periods, spp, case="flat", grid="coarse"):
         raise InputError("--periods must be >= 1 and --steps-per-period >= 4")
 
 
+def case_grid(case, preset, ar, body_half_width=0.2, gap=0.0) -> Grid:
+    """The grid of a case: the flat body's (:func:`fin_grid`) or Model-4's (``cfd.model4``)."""
+    if case == "model4":
+        return model4_grid(preset, ar, gap)
+    return fin_grid(preset, ar, body_half_width)
+
+
 def make_fin_solver(preset, ar, theta, n, spp, re=1.0e4, body_half_width=0.2,
-                    smooth_sweeps=0):
-    g = fin_grid(preset, ar, body_half_width)
+                    smooth_sweeps=0, case="flat", gap=0.0):
+    g = case_grid(case, preset, ar, body_half_width, gap)
     motion = FinMotion(g, n, theta, smooth_sweeps=smooth_sweeps)
     s = Solver(Geometry.from_vertices(g.X), g.blocked_k(), flat_plate_bcs("farfield"), re=re,
-               dt=1.0 / (n * spp), t_ramp=0.0)
+               dt=1.0 / (n * spp), t_ramp=0.0, solid=g.solid_cells())
     s.moving_walls = True
     s.set_uniform(1.0)        # impulsive start in uniform flow (the same for the flat run)
     return g, motion, s
 
 
-def run_fins(case: str = "flat", ar: float = 0.1, theta: float = 30.0, n: float = 4.0,
+def run_fins(case: str = "flat", ar: float | None = None, theta: float = 30.0, n: float = 4.0,
              grid: str = "coarse", periods: int = 3, steps_per_period: int = 40,
              re: float = 1.0e4, out_dir=None, resume: bool = False, vtk_every: int = 0,
              checkpoint_every: int = 40, progress=None, flat_reference: bool = True,
-             body_half_width: float = 0.2, smooth_sweeps: int = 0,
+             body_half_width: float = 0.2, smooth_sweeps: int = 0, gap: float = 0.0,
              _flat_cache: dict | None = None) -> FinResult:
-    """Flat body with undulating fins for ``periods`` periods after the ramp period (the fin
-    forms in period 1, Eq. 2.3), means over the last period; thrust against the same body with
-    flat fins (run on the same grid and steps; cached in --out as flat_<grid>.npz)."""
-    _check(ar, theta, n, periods, steps_per_period, case, grid)
+    """A body with undulating fins (``case`` "flat": §2.3.3.1's flat body; "model4": the thick
+    Model-4 body of §2.3.3.2, optionally with a body–fin ``gap``) for ``periods`` periods after
+    the ramp period (the fin forms in period 1, Eq. 2.3), means over the last period; thrust
+    against the same body with flat fins (run on the same grid and steps; cached in --out as
+    flat_<key>.npz).  ``ar`` defaults to the case's (0.1 flat, 0.09 Model-4)."""
+    ar = DEFAULT_AR.get(case, 0.1) if ar is None else ar
+    _check(ar, theta, n, periods, steps_per_period, case, grid, gap)
     from .io import load_checkpoint, save_checkpoint, write_vts
 
     g, motion, s = make_fin_solver(grid, ar, theta, n, steps_per_period, re, body_half_width,
-                                   smooth_sweeps)
+                                   smooth_sweeps, case, gap)
     total = (periods + 1) * steps_per_period
     out = Path(out_dir) if out_dir is not None else None
     if out is not None:
@@ -280,7 +312,11 @@ def run_fins(case: str = "flat", ar: float = 0.1, theta: float = 30.0, n: float 
     ckpt = out / "fins_checkpoint.npz" if out is not None else None
     meta = {"grid": grid, "ar": ar, "theta": theta, "n": n, "spp": steps_per_period, "re": re,
             "b": body_half_width, "sweeps": smooth_sweeps}
-    hist = {k: [] for k in HIST_KEYS}
+    keys = HIST_KEYS
+    if case != "flat":
+        meta.update(case=case, gap=gap)
+        keys = HIST_KEYS + MODEL4_HIST_KEYS
+    hist = {k: [] for k in keys}
     if resume:
         if ckpt is None or not ckpt.exists():
             raise InputError("--resume needs --out DIR holding a fins_checkpoint.npz")
@@ -291,11 +327,11 @@ def run_fins(case: str = "flat", ar: float = 0.1, theta: float = 30.0, n: float 
         s.load_state(st)
         motion.X_prev = st["X_prev"].copy()
         motion.X_alg_prev = st["X_alg_prev"].copy()
-        s.geom = Geometry.from_vertices(motion.X_prev)
+        s.set_vertices(motion.X_prev)
         s.uwall_k[:] = st["uwall_k"]
         motion.fallbacks = int(st["fallbacks"])
         motion.min_volume_ratio = float(st["min_volume_ratio"])
-        hist = {k: list(st["h_" + k]) for k in HIST_KEYS}
+        hist = {k: list(st["h_" + k]) for k in keys}
     t0 = time.perf_counter()
     fin_mask = np.zeros(s.blocked.shape, dtype=bool)
     fin_mask[g.plate_i[0]:g.plate_i[1], motion.jr:motion.jt, g.plate_k] = True
@@ -332,10 +368,16 @@ def run_fins(case: str = "flat", ar: float = 0.1, theta: float = 30.0, n: float 
         onfin = fin_mask[ii, jj, kk]
         # power delivered to the fluid by the fin: −(force on the fin) · (fin velocity)
         power = -float(((fv + fp)[1:, onfin] * w[1:, onfin]).sum())
-        for key, val in zip(HIST_KEYS, (
-                s.t, float(fin_angle(0.5, s.t, n, theta)), fv[0].sum(), fp[0].sum(),
-                fv[0].sum() + fp[0].sum(), fv[1].sum(), fp[1].sum(), fv[2].sum(), fp[2].sum(),
-                power), strict=False):
+        fvt, fpt = fv.sum(1), fp.sum(1)
+        if s.has_solid:
+            # the thick body's walls (friction and pressure, Model-4)
+            _, bv, bp = s.body_face_forces()
+            fvt, fpt = fvt + bv.sum(1), fpt + bp.sum(1)
+        vals = [s.t, float(fin_angle(0.5, s.t, n, theta)), fvt[0], fpt[0], fvt[0] + fpt[0],
+                fvt[1], fpt[1], fvt[2], fpt[2], power]
+        if case != "flat":
+            vals.append((fv[0, onfin] + fp[0, onfin]).sum())          # xt_fin
+        for key, val in zip(keys, vals, strict=True):
             hist[key].append(float(val))
         if progress is not None:
             progress(s.step_count, total, s.t, hist["xt"][-1])
@@ -346,13 +388,14 @@ def run_fins(case: str = "flat", ar: float = 0.1, theta: float = 30.0, n: float 
     checkpoint()
     wall = time.perf_counter() - t0
     last = slice(total - steps_per_period, total)
-    mean = {k: float(np.mean(hist[k][last])) for k in HIST_KEYS}
+    mean = {k: float(np.mean(hist[k][last])) for k in keys}
     flat_fx = float("nan")
     if flat_reference:
         flat_fx = flat_resistance(grid, ar, n, periods, steps_per_period, re, body_half_width,
-                                  out, _flat_cache)
+                                  out, _flat_cache, case, gap)
     thrust = -(mean["xt"] - flat_fx)
     j = 1.0 / n
+    lf = 1.0 / BODY_LENGTH if case == "model4" else 1.0      # L_f / L_b
     fz = np.asarray(hist["zf"][last]) + np.asarray(hist["zp"][last])
     eff = thrust / mean["power"] if mean["power"] > 0 else float("nan")
     return FinResult(
@@ -362,21 +405,26 @@ def run_fins(case: str = "flat", ar: float = 0.1, theta: float = 30.0, n: float 
         power_delivered=mean["power"], grid_min_volume_ratio=motion.min_volume_ratio,
         smoother_fallbacks=motion.fallbacks, grid=g.name, cells=g.n_cells, steps=s.step_count,
         periods=periods, steps_per_period=steps_per_period, wall_time_s=wall, history=hist,
-        checkpoint=str(ckpt) if ckpt is not None else None)
+        checkpoint=str(ckpt) if ckpt is not None else None, gap=gap,
+        mean_fx_fin=mean.get("xt_fin", float("nan")),
+        mean_fx_body=mean["xt"] - mean["xt_fin"] if "xt_fin" in mean else float("nan"),
+        j_body_length=j * lf, kx_body_length=thrust * j * j * lf ** 4)
 
 
 def flat_resistance(grid, ar, n, periods, spp, re=1.0e4, body_half_width=0.2, out=None,
-                    cache: dict | None = None) -> float:
+                    cache: dict | None = None, case: str = "flat", gap: float = 0.0) -> float:
     """Mean X_T of the same body with flat fins over the same last period (same grid, Δt,
     start), reused from ``out/flat_<key>.npz`` or ``cache`` when computed before."""
     key = f"{grid}_ar{ar:g}_b{body_half_width:g}_n{n:g}_p{periods}_s{spp}_re{re:g}"
+    if case != "flat":
+        key = f"{case}_gap{gap:g}_{key}"
     if cache is not None and key in cache:
         return cache[key]
     path = Path(out) / f"flat_{key}.npz" if out is not None else None
     if path is not None and path.exists():
         val = float(np.load(path)["mean_xt"])
     else:
-        g, motion, s = make_fin_solver(grid, ar, 0.0, n, spp, re, body_half_width, 0)
+        g, motion, s = make_fin_solver(grid, ar, 0.0, n, spp, re, body_half_width, 0, case, gap)
         total = (periods + 1) * spp
         xt = []
         while s.step_count < total:
@@ -393,7 +441,7 @@ def flat_resistance(grid, ar, n, periods, spp, re=1.0e4, body_half_width=0.2, ou
 
 def write_histories_csv(res: FinResult, path: Path) -> None:
     h = res.history
-    cols = list(HIST_KEYS)
+    cols = list(HIST_KEYS) + [k for k in MODEL4_HIST_KEYS if k in h]
     arr = np.column_stack([np.asarray(h[k]) for k in cols])
     np.savetxt(path, arr, delimiter=",", header=",".join(cols), comments="", fmt="%.9g")
 
@@ -401,21 +449,26 @@ def write_histories_csv(res: FinResult, path: Path) -> None:
 def _sweep_point(args):
     ar, theta, n, kw = args
     r = run_fins(ar=ar, theta=theta, n=n, **kw)
+    body = ("flat body" if r.case == "flat"
+            else f"Model-4 body (gap {r.gap:g})" if r.gap > 0 else "Model-4 body")
     return {"J": r.j, "Kx": r.kx, "theta_deg": theta, "aspect_ratio": ar, "n": n,
             "mean_fx": r.mean_fx, "thrust": r.thrust, "efficiency": r.efficiency,
             "wall_time_s": r.wall_time_s,
-            "source": f"squidctl cfd sweep, flat body, grid {r.grid} ({r.cells} cells), "
+            "source": f"squidctl cfd sweep, {body}, grid {r.grid} ({r.cells} cells), "
                       f"{r.periods}+1 periods x {r.steps_per_period} steps"}
 
 
 def run_sweep(ars, thetas, ns, jobs: int = 1, progress=None, **kw) -> list[dict]:
     """Every (AR, Θ, n) point; independent points in ``jobs`` processes.  Rows for the CSV
-    that ``squidctl chart fit`` reads (J, Kx, theta_deg, aspect_ratio, source)."""
+    that ``squidctl chart fit`` reads (J, Kx, theta_deg, aspect_ratio, source).  ``ars`` None:
+    the case's default aspect ratio."""
+    if ars is None:
+        ars = [DEFAULT_AR.get(kw.get("case", "flat"), 0.1)]
     for ar in ars:
         for th in thetas:
             for n in ns:
                 _check(ar, th, n, kw.get("periods", 3), kw.get("steps_per_period", 40),
-                       kw.get("case", "flat"), kw.get("grid", "coarse"))
+                       kw.get("case", "flat"), kw.get("grid", "coarse"), kw.get("gap", 0.0))
     kw.pop("out_dir", None)
     pts = [(ar, th, n, kw) for ar in ars for th in thetas for n in ns]
     rows = []

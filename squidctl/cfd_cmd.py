@@ -155,7 +155,8 @@ def _plot_fins(res, path: Path) -> None:
     b.set_xlabel("t (L/U)")
     b.set_ylabel("force / ρU²L²")
     b.legend(fontsize=8)
-    fig.suptitle(f"Flat body + undulating fin: AR {res.ar:g}, Θ {res.theta_deg:g}°, n {res.n:g} "
+    body = "Flat body" if res.case == "flat" else "Model-4 body"
+    fig.suptitle(f"{body} + undulating fin: AR {res.ar:g}, Θ {res.theta_deg:g}°, n {res.n:g} "
                  f"(J {res.j:.3g}), Kx {res.kx:.3g}, grid {res.grid} ({res.cells} cells)")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -164,11 +165,12 @@ def _plot_fins(res, path: Path) -> None:
 
 @app.command("run")
 def run(
-    case: str = typer.Option("flat", "--case", help="flat (the flat body of §2.3.3.1); model4 is not implemented yet."),
-    ar: float = typer.Option(0.1, "--ar", help="Fin aspect ratio: fin width / body length."),
+    case: str = typer.Option("flat", "--case", help="flat (the flat body of §2.3.3.1) or model4 (the thick Model-4 body of §2.3.3.2)."),
+    ar: float = typer.Option(None, "--ar", help="Fin aspect ratio: fin width / fin length (default 0.1 flat, 0.09 model4)."),
+    gap: float = typer.Option(0.0, "--gap", help="model4: spanwise gap between the body side and the fin root, open to flow (fin lengths; §2.5.3)."),
     theta: float = typer.Option(30.0, "--theta", help="Maximum fin angle Θ in degrees (Eq. 2.2)."),
     n: float = typer.Option(4.0, "--n", help="Non-dimensional fin frequency n = N L / U (J = 1/n)."),
-    grid: str = typer.Option("coarse", "--grid", help="Fin grid: tiny, coarse, medium, thesis (Table 2.2 point counts)."),
+    grid: str = typer.Option("coarse", "--grid", help="Fin grid: tiny, coarse, medium, thesis (Table 2.2 point counts; model4: Table 2.3)."),
     periods: int = typer.Option(3, "--periods", help="Periods after the first (ramp) period; means over the last one."),
     steps_per_period: int = typer.Option(40, "--steps-per-period", help="Time steps per fin period."),
     re: float = typer.Option(1.0e4, "--re", help="Reynolds number U L / ν."),
@@ -179,7 +181,7 @@ def run(
     smooth_sweeps: int = typer.Option(0, "--smooth-sweeps", help="TTM sweeps per step after the blended grid (0 = blended only; guarded, see docs/cfd.md)."),
     output: OutputFormat = typer.Option(OutputFormat.table, "--format"),
 ) -> None:
-    """Flat body with undulating side fins (Eqs. 2.1–2.3): forces, thrust, Kx = T J², η."""
+    """A body with undulating side fins (Eqs. 2.1–2.3): forces, thrust, Kx = T J², η."""
     import json
 
     from cfd.fins import run_fins, write_histories_csv
@@ -197,11 +199,14 @@ def run(
                                   theta=theta, n=n, grid=grid, periods=periods,
                                   steps_per_period=steps_per_period, re=re, out_dir=out,
                                   resume=resume, vtk_every=vtk_every,
-                                  flat_reference=not no_flat, smooth_sweeps=smooth_sweeps)
+                                  flat_reference=not no_flat, smooth_sweeps=smooth_sweeps,
+                                  gap=gap)
     keys = ["j", "kx", "mean_fx", "mean_fy", "mean_fz", "efficiency", "grid", "wall_time_s",
             "thrust", "flat_fx", "peak_fz", "power_delivered", "grid_min_volume_ratio",
             "smoother_fallbacks", "ar", "theta_deg", "n", "cells",
             "steps", "periods", "steps_per_period"]
+    if res.case != "flat":
+        keys += ["case", "gap", "mean_fx_fin", "mean_fx_body", "j_body_length", "kx_body_length"]
     d = res.to_dict()
     data = {k: d[k] for k in keys}
     data["mean_fy_note"] = "one fin of the half domain; the mirrored fin cancels it"
@@ -214,7 +219,8 @@ def run(
         print_json(data)
         return
     rows = [[k, data[k]] for k in keys]
-    print_table(f"Undulating fins: AR {ar:g}, Θ {theta:g}°, n {n:g}", ["", "value"], rows)
+    print_table(f"Undulating fins ({res.case}): AR {res.ar:g}, Θ {theta:g}°, n {n:g}",
+                ["", "value"], rows)
 
 
 def _run_fins_with_progress(fn, show: bool, **kw):
@@ -257,8 +263,9 @@ def _floats(text: str, name: str) -> list[float]:
 
 @app.command("sweep")
 def sweep(
-    case: str = typer.Option("flat", "--case", help="flat (model4 is not implemented yet)."),
-    ar: str = typer.Option("0.1", "--ar", help="Aspect ratios, comma-separated."),
+    case: str = typer.Option("flat", "--case", help="flat or model4 (the thick Model-4 body)."),
+    ar: str = typer.Option(None, "--ar", help="Aspect ratios, comma-separated (default 0.1 flat, 0.09 model4)."),
+    gap: float = typer.Option(0.0, "--gap", help="model4: body–fin gap (fin lengths)."),
     theta: str = typer.Option("30", "--theta", help="Maximum fin angles Θ (deg), comma-separated."),
     n: str = typer.Option("2.65,3.18,3.98,5.3", "--n", help="Frequencies n = NL/U, comma-separated."),
     grid: str = typer.Option("coarse", "--grid", help="Fin grid: tiny, coarse, medium, thesis."),
@@ -274,7 +281,8 @@ def sweep(
 
     if jobs < 1:
         raise InputError(f"--jobs must be >= 1, got {jobs}")
-    ars, thetas, ns = _floats(ar, "--ar"), _floats(theta, "--theta"), _floats(n, "--n")
+    ars = None if ar is None else _floats(ar, "--ar")
+    thetas, ns = _floats(theta, "--theta"), _floats(n, "--n")
     show = output is OutputFormat.table
     state = {}
 
@@ -294,7 +302,7 @@ def sweep(
 
     try:
         rows = run_sweep(ars, thetas, ns, jobs=jobs, progress=progress, case=case, grid=grid,
-                         periods=periods, steps_per_period=steps_per_period)
+                         periods=periods, steps_per_period=steps_per_period, gap=gap)
     finally:
         if "bar" in state:
             state["bar"].stop()
@@ -303,7 +311,7 @@ def sweep(
     if output is OutputFormat.json:
         print_json({"csv": str(out), "details": str(details), "points": rows})
         return
-    print_table(f"Fin open characteristics ({grid}) → {out}",
+    print_table(f"Fin open characteristics ({case}, {grid}) → {out}",
                 ["AR", "Θ", "n", "J", "Kx", "mean X_T"],
                 [[r["aspect_ratio"], r["theta_deg"], r["n"], r["J"], r["Kx"], r["mean_fx"]]
                  for r in rows])

@@ -106,7 +106,11 @@ def test_bad_input_is_an_input_error():
     with pytest.raises(InputError):
         run_fins(grid="nope")
     with pytest.raises(InputError):
-        run_fins(case="model4", grid="tiny")
+        run_fins(case="nope", grid="tiny")
+    with pytest.raises(InputError):
+        run_fins(case="flat", grid="tiny", gap=0.01)       # a gap needs the Model-4 body side
+    with pytest.raises(InputError):
+        run_fins(case="model4", grid="tiny", gap=0.5)
 
 
 def test_cli_run_json_csv_png_and_bit_identical_resume(tmp_path):
@@ -138,7 +142,8 @@ def test_cli_run_json_csv_png_and_bit_identical_resume(tmp_path):
     import subprocess
     import sys
 
-    for bad in (["--theta", "95"], ["--grid", "nope"], ["--case", "model4"], ["--n", "0"]):
+    for bad in (["--theta", "95"], ["--grid", "nope"], ["--case", "nope"], ["--n", "0"],
+                ["--gap", "0.01"]):
         p = subprocess.run([sys.executable, "-m", "squidctl", "cfd", "run", "--grid", "tiny", *bad],
                            capture_output=True, text=True)
         assert p.returncode == 2, (bad, p.stderr)
