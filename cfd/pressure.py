@@ -505,6 +505,13 @@ class PressureSolver:
         self.M = None
         self.last_iterations = 0
         self.last_residual = 0.0
+        # hierarchy reuse on moving grids (``needs_rebuild``): CG's mean log residual reduction
+        # per iteration, per tolerance, measured right after the last rebuild, and whether a
+        # later solve fell below it by more than ``refresh_factor``
+        self.refresh_factor = 1.25
+        self._rate_ref: dict = {}
+        self._degraded = False
+        self.rebuilds = 0
         self._r = np.empty(self.n)
         self._z = np.empty(self.n)
         self._q = np.empty(self.n)
@@ -524,6 +531,19 @@ class PressureSolver:
 
     def rebuild(self):
         self.M = AMGPreconditioner(self.A, shape=self.shape)
+        self._rate_ref = {}
+        self._degraded = False
+        self.rebuilds += 1
+
+    def needs_rebuild(self) -> bool:
+        """Whether a caller that may reuse the hierarchy (a moving grid) should rebuild it now:
+        there is none, or a solve since the last rebuild needed more than ``refresh_factor``
+        times the iterations per decade of residual that the same tolerance needed right after
+        it.  Reusing an older hierarchy is always safe for CG (it is a fixed SPD operator);
+        it only costs iterations as the matrix drifts away from the one it was built from.
+        Measured on the thesis fin grid: 12 steps rebuilt every step and reused gave the same
+        iterations (64 ... 46), 1.32 against 0.98 s per step (docs/notes/cfd.md)."""
+        return self.M is None or self._degraded
 
     def solve(self, b: np.ndarray, x: np.ndarray, rtol: float = 1e-8, atol: float = 0.0,
               maxiter: int = 500) -> np.ndarray:
@@ -547,7 +567,7 @@ class PressureSolver:
         bnorm = np.sqrt(_dot(b, b))
         target = max(rtol * bnorm, atol)
         it = 0
-        res = np.sqrt(_dot(r, r))
+        res = res0 = np.sqrt(_dot(r, r))
         if res > target:
             M.apply(r, z)
             d[:] = z
@@ -564,4 +584,9 @@ class PressureSolver:
             rz = rz_new
         self.last_iterations = it
         self.last_residual = res / bnorm if bnorm > 0 else 0.0
+        if it > 0 and res > 0.0 and res0 > 0.0:
+            rate = np.log(res0 / res) / it          # log residual reduction per iteration
+            ref = self._rate_ref.setdefault(rtol, rate)
+            if rate * self.refresh_factor < ref:
+                self._degraded = True
         return x

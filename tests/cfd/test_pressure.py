@@ -179,3 +179,31 @@ def test_vcycle_equals_its_scipy_reference_and_is_symmetric():
     ps.solve(u, x, rtol=1e-10)
     assert ps.last_residual < 1e-10
     assert np.allclose(x, spla.spsolve(ps.A.tocsc(), u), rtol=0, atol=1e-8 * np.abs(x).max())
+
+
+def test_reused_hierarchy_still_converges_and_asks_for_a_rebuild_when_it_degrades():
+    shape = (12, 10, 14)
+    ps = _random_7point(shape, seed=7)
+    assert ps.needs_rebuild() is False and ps.rebuilds == 1      # assemble built it
+    rng = np.random.default_rng(8)
+    b = rng.standard_normal(ps.n)
+    x = np.zeros(ps.n)
+    ps.solve(b, x, rtol=1e-8)
+    it0 = ps.last_iterations
+    assert not ps.needs_rebuild()
+    # a strongly changed matrix (as after a large grid motion): the old hierarchy is still a
+    # valid SPD preconditioner, CG converges, but it needs more iterations: rebuild requested
+    rngc = np.random.default_rng(9)
+    ci = rngc.uniform(0.1, 2.0, (13, 10, 14)) * np.exp(rngc.uniform(-4, 4, (13, 10, 14)))
+    cj = rngc.uniform(0.1, 2.0, (12, 11, 14))
+    ck = rngc.uniform(0.1, 2.0, (12, 10, 15)) * 1e3
+    ps.assemble(ci, cj, ck)
+    x[:] = 0.0
+    ps.solve(b, x, rtol=1e-8)
+    assert ps.last_residual < 1e-8 and ps.last_iterations > 1.25 * it0
+    assert ps.needs_rebuild()
+    ps.rebuild()
+    assert not ps.needs_rebuild() and ps.rebuilds == 2
+    x[:] = 0.0
+    ps.solve(b, x, rtol=1e-8)
+    assert ps.last_residual < 1e-8
