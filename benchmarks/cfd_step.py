@@ -6,7 +6,13 @@ resident memory.  In the same run, when the Debian package ``openfoam`` is insta
 pimpleFoam on the anchor case ../shared/anchors/openfoam-flatplate (67,200 cells, PISO mode)
 and prints the ratio; otherwise says it was skipped.  A benchmark, not a test.
 
-    python benchmarks/cfd_step.py [--steps 10] [--grid thesis] [--warm 3]
+    python benchmarks/cfd_step.py [--steps 10] [--grid thesis] [--warm 3] [--foam-steps 100]
+        [--first-rtol 1e-2] [--serial]
+
+``--first-rtol`` sets the non-final correctors' CG tolerance (the solver's default otherwise;
+pimpleFoam's anchor uses relTol 0.01 there), ``--serial`` runs every kernel on one thread
+(``Solver.parallel_min_cells``): on this busy 2-core machine numba's parallel launches cost
+more than they gain (see docs/notes/cfd.md).
 """
 
 from __future__ import annotations
@@ -26,10 +32,17 @@ import numpy as np
 ANCHOR = Path(__file__).resolve().parents[1] / ".." / "shared" / "anchors" / "openfoam-flatplate"
 
 
-def ours(grid: str, steps: int, warm: int) -> dict:
+def ours(grid: str, steps: int, warm: int, first_rtol: float | None = None,
+         serial: bool = False) -> dict:
+    import numba
+
     from cfd.cases import make_plate_solver
 
     g, s = make_plate_solver(grid, 1.0e4, 0.01, t_ramp=1.0)
+    if first_rtol is not None:
+        s.p_rtol = first_rtol
+    if serial:
+        s.parallel_min_cells = 1 << 62
     # start from a developed field: run the ramp a little so the pressure solve does real work
     for _ in range(warm):
         s.step()
@@ -56,6 +69,7 @@ def ours(grid: str, steps: int, warm: int) -> dict:
             "pressure_share": float(np.median(ptimes)) / t, "pressure_iterations": int(np.median(pits)),
             "pressure_method": "direct LU" if s.psolver.direct else "AMG-PCG",
             "p_rtol": (s.p_rtol, s.p_final_rtol), "continuity": info.continuity,
+            "threads": 1 if s.geom.V.size < s.parallel_min_cells else numba.get_num_threads(),
             "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0}
 
 
@@ -89,9 +103,13 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=10)
     ap.add_argument("--warm", type=int, default=3)
     ap.add_argument("--foam-steps", type=int, default=100)
+    ap.add_argument("--first-rtol", type=float, default=None,
+                    help="CG tolerance of the non-final PISO correctors (default: the solver's)")
+    ap.add_argument("--serial", action="store_true", help="all kernels on one thread")
     a = ap.parse_args()
-    r = ours(a.grid, a.steps, a.warm)
-    print(f"squidctl cfd, grid {r['grid']} ({r['cells']} cells), {a.steps} steps after {a.warm} warm-up:")
+    r = ours(a.grid, a.steps, a.warm, a.first_rtol, a.serial)
+    print(f"squidctl cfd, grid {r['grid']} ({r['cells']} cells), {a.steps} steps after {a.warm} "
+          f"warm-up, {r['threads']} thread(s), load average {os.getloadavg()[0]:.2f}:")
     print(f"  {r['s_per_step']:.3f} s/step = {r['us_per_cell_step']:.2f} us/cell/step "
           f"(pressure {100 * r['pressure_share']:.0f} %, {r['pressure_method']}, "
           f"{r['pressure_iterations']} CG iterations/step to rtol {r['p_rtol'][0]:g} then "
