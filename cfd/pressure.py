@@ -24,7 +24,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
-from numba import njit, prange
+from numba import njit
 
 # side order: x-, x+, y-, y+, z-, z+
 SIDES = ("xmin", "xmax", "ymin", "ymax", "zmin", "zmax")
@@ -56,14 +56,15 @@ def _pattern(shape):
     return indptr, cols.astype(np.int64), slot
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True)
 def _assemble(ci, cj, ck, pdir, slot, data, diag_extra, st):
     """Fill CSR data from face coefficients; pdir[side]=1 where p is Dirichlet on that side.
 
     ``st`` gets the same matrix in stencil form (see ``_st_matvec_dot``): diagonal and the
-    couplings to the i-, j-, k- neighbours (0 on the low domain sides)."""
+    couplings to the i-, j-, k- neighbours (0 on the low domain sides).  Serial: ~3 ms on the
+    thesis grid, less than a parallel launch can cost on the busy 2-core machine."""
     ni, nj, nk = ck.shape[0], ci.shape[1], ci.shape[2]
-    for i in prange(ni):
+    for i in range(ni):
         for j in range(nj):
             for k in range(nk):
                 r = (i * nj + j) * nk + k
