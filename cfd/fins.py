@@ -50,6 +50,7 @@ from sim.kinematics import DEFAULT_TAPER, start_ramp
 from .grid import EllipticSmoother, Grid, fit_vinokur, segments, tensor_grid
 from .metrics import Geometry, face_vectors, volumes_from_faces
 from .model4 import BODY_LENGTH, MODEL4_AR, MODEL4_PRESETS, model4_grid
+from .plots import SurfaceSnapshot, surface_snapshot
 from .solver import DivergenceError, Solver, flat_plate_bcs
 
 CASES = ("flat", "model4")
@@ -240,12 +241,22 @@ class FinResult:
     # J and Kx on the body length L_b (model4: L_f/L_b = 0.641; flat: L_b = L_f, the same)
     j_body_length: float = float("nan")
     kx_body_length: float = float("nan")
+    # the x pressure force on the fin's faces alone, mean over the last period, as thrust:
+    # Eq. 2.22's Θ²·AR³ law is derived for this part (the Cp integral), without the friction
+    pressure_thrust: float = float("nan")
+    kx_pressure: float = float("nan")
+    fin_root_y: float = float("nan")
+    # Fig. 2.17: p_upper − p_lower and thrust per area at 1/4, 2/4, 3/4, 4/4 of the last period
+    surface: list = field(default_factory=list)
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        d = asdict(self)
+        d.pop("surface")  # arrays: drawn by cfd.plots, not printed
+        return d
 
 
-HIST_KEYS = ("t", "theta_mid", "xf", "xp", "xt", "yf", "yp", "zf", "zp", "power")
+HIST_KEYS = ("t", "theta_mid", "xf", "xp", "xt", "yf", "yp", "zf", "zp", "power", "xp_fin")
+SNAPSHOTS_PER_PERIOD = 4  # Fig. 2.17's four instants
 MODEL4_HIST_KEYS = ("xt_fin",)     # the fin's faces alone (Fig. 2.27); xt is body + fin
 
 
@@ -317,6 +328,8 @@ def run_fins(case: str = "flat", ar: float | None = None, theta: float = 30.0, n
         meta.update(case=case, gap=gap)
         keys = HIST_KEYS + MODEL4_HIST_KEYS
     hist = {k: [] for k in keys}
+    surface: list[SurfaceSnapshot] = []
+    snap_every = max(1, steps_per_period // SNAPSHOTS_PER_PERIOD)
     if resume:
         if ckpt is None or not ckpt.exists():
             raise InputError("--resume needs --out DIR holding a fins_checkpoint.npz")
@@ -332,6 +345,12 @@ def run_fins(case: str = "flat", ar: float | None = None, theta: float = 30.0, n
         motion.fallbacks = int(st["fallbacks"])
         motion.min_volume_ratio = float(st["min_volume_ratio"])
         hist = {k: list(st["h_" + k]) for k in keys}
+        # the snapshots belong to the last period: a run resumed to more periods drops the
+        # ones its earlier chunk took in what is no longer the last period
+        last_start = (total - steps_per_period) * s.dt
+        surface = [snap for snap in (SurfaceSnapshot.from_arrays(st, f"surf{k}_")
+                                     for k in range(SNAPSHOTS_PER_PERIOD) if f"surf{k}_t" in st)
+                   if snap.t > last_start + 0.5 * s.dt]
     t0 = time.perf_counter()
     fin_mask = np.zeros(s.blocked.shape, dtype=bool)
     fin_mask[g.plate_i[0]:g.plate_i[1], motion.jr:motion.jt, g.plate_k] = True
@@ -344,6 +363,8 @@ def run_fins(case: str = "flat", ar: float | None = None, theta: float = 30.0, n
                           fallbacks=np.array(motion.fallbacks),
                           min_volume_ratio=np.array(motion.min_volume_ratio),
                           **{"h_" + k: np.asarray(v) for k, v in hist.items()})
+            for k, snap in enumerate(surface):
+                arrays.update(snap.to_arrays(f"surf{k}_"))
             save_checkpoint(ckpt, arrays)
 
     cf_old = face_centres_k(motion.X_prev)
@@ -374,11 +395,15 @@ def run_fins(case: str = "flat", ar: float | None = None, theta: float = 30.0, n
             _, bv, bp = s.body_face_forces()
             fvt, fpt = fvt + bv.sum(1), fpt + bp.sum(1)
         vals = [s.t, float(fin_angle(0.5, s.t, n, theta)), fvt[0], fpt[0], fvt[0] + fpt[0],
-                fvt[1], fpt[1], fvt[2], fpt[2], power]
+                fvt[1], fpt[1], fvt[2], fpt[2], power, fp[0, onfin].sum()]
         if case != "flat":
             vals.append((fv[0, onfin] + fp[0, onfin]).sum())          # xt_fin
         for key, val in zip(keys, vals, strict=True):
             hist[key].append(float(val))
+        into_last = s.step_count - (total - steps_per_period)
+        if (into_last > 0 and into_last % snap_every == 0
+                and len(surface) < SNAPSHOTS_PER_PERIOD):
+            surface.append(surface_snapshot(s, motion.X0, n))
         if progress is not None:
             progress(s.step_count, total, s.t, hist["xt"][-1])
         if out is not None and vtk_every and s.step_count % vtk_every == 0:
@@ -408,7 +433,9 @@ def run_fins(case: str = "flat", ar: float | None = None, theta: float = 30.0, n
         checkpoint=str(ckpt) if ckpt is not None else None, gap=gap,
         mean_fx_fin=mean.get("xt_fin", float("nan")),
         mean_fx_body=mean["xt"] - mean["xt_fin"] if "xt_fin" in mean else float("nan"),
-        j_body_length=j * lf, kx_body_length=thrust * j * j * lf ** 4)
+        j_body_length=j * lf, kx_body_length=thrust * j * j * lf ** 4,
+        pressure_thrust=-mean["xp_fin"], kx_pressure=-mean["xp_fin"] * j * j,
+        fin_root_y=float(motion.X0[motion.i0, motion.jr, motion.kp, 1]), surface=surface)
 
 
 def flat_resistance(grid, ar, n, periods, spp, re=1.0e4, body_half_width=0.2, out=None,
@@ -453,15 +480,16 @@ def _sweep_point(args):
             else f"Model-4 body (gap {r.gap:g})" if r.gap > 0 else "Model-4 body")
     return {"J": r.j, "Kx": r.kx, "theta_deg": theta, "aspect_ratio": ar, "n": n,
             "mean_fx": r.mean_fx, "thrust": r.thrust, "efficiency": r.efficiency,
-            "wall_time_s": r.wall_time_s,
+            "kx_pressure": r.kx_pressure, "wall_time_s": r.wall_time_s,
             "source": f"squidctl cfd sweep, {body}, grid {r.grid} ({r.cells} cells), "
                       f"{r.periods}+1 periods x {r.steps_per_period} steps"}
 
 
-def run_sweep(ars, thetas, ns, jobs: int = 1, progress=None, **kw) -> list[dict]:
-    """Every (AR, Θ, n) point; independent points in ``jobs`` processes.  Rows for the CSV
-    that ``squidctl chart fit`` reads (J, Kx, theta_deg, aspect_ratio, source).  ``ars`` None:
-    the case's default aspect ratio."""
+def run_sweep(ars, thetas, ns, jobs: int = 1, progress=None, dask_address: str | None = None,
+              **kw) -> list[dict]:
+    """Every (AR, Θ, n) point; independent points in ``jobs`` processes, or one task each on
+    the Dask cluster at ``dask_address``.  Rows for the CSV that ``squidctl chart fit`` reads
+    (J, Kx, theta_deg, aspect_ratio, source).  ``ars`` None: the case's default aspect ratio."""
     if ars is None:
         ars = [DEFAULT_AR.get(kw.get("case", "flat"), 0.1)]
     for ar in ars:
@@ -472,6 +500,11 @@ def run_sweep(ars, thetas, ns, jobs: int = 1, progress=None, **kw) -> list[dict]
     kw.pop("out_dir", None)
     pts = [(ar, th, n, kw) for ar in ars for th in thetas for n in ns]
     rows = []
+    if dask_address is not None:
+        from sim.distributed import map_on_dask
+
+        # each task computes its own flat-fin reference (workers share no cache)
+        return map_on_dask(dask_address, _sweep_point, [(p,) for p in pts], progress)
     if jobs <= 1:
         cache: dict = {}
         for p in pts:
@@ -491,7 +524,7 @@ def run_sweep(ars, thetas, ns, jobs: int = 1, progress=None, **kw) -> list[dict]
 
 CHART_COLUMNS = ("J", "Kx", "theta_deg", "aspect_ratio", "source")   # what chart fit reads
 DETAIL_COLUMNS = ("J", "Kx", "theta_deg", "aspect_ratio", "n", "mean_fx", "thrust", "efficiency",
-                  "wall_time_s", "source")
+                  "kx_pressure", "wall_time_s", "source")
 
 
 def write_sweep_csv(rows: list[dict], path: Path) -> Path:

@@ -202,7 +202,8 @@ def run(
                                   flat_reference=not no_flat, smooth_sweeps=smooth_sweeps,
                                   gap=gap)
     keys = ["j", "kx", "mean_fx", "mean_fy", "mean_fz", "efficiency", "grid", "wall_time_s",
-            "thrust", "flat_fx", "peak_fz", "power_delivered", "grid_min_volume_ratio",
+            "thrust", "flat_fx", "kx_pressure", "pressure_thrust", "peak_fz", "power_delivered",
+            "grid_min_volume_ratio",
             "smoother_fallbacks", "ar", "theta_deg", "n", "cells",
             "steps", "periods", "steps_per_period"]
     if res.case != "flat":
@@ -211,9 +212,17 @@ def run(
     data = {k: d[k] for k in keys}
     data["mean_fy_note"] = "one fin of the half domain; the mirrored fin cancels it"
     if out is not None:
+        from cfd.plots import plot_fin_distributions
+
         write_histories_csv(res, out / "histories.csv")
         _plot_fins(res, out / "forces.png")
         data.update(histories=str(out / "histories.csv"), plot=str(out / "forces.png"))
+        if res.surface:
+            plot_fin_distributions(
+                res.surface, out / "surface.png", fin_root_y=res.fin_root_y,
+                title=f"{res.case} body: AR {res.ar:g}, Θ {res.theta_deg:g}°, n {res.n:g} — "
+                      "last period (Fig. 2.17)")
+            data["surface_plot"] = str(out / "surface.png")
         (out / "summary.json").write_text(json.dumps(data, indent=2))
     if output is OutputFormat.json:
         print_json(data)
@@ -272,7 +281,9 @@ def sweep(
     periods: int = typer.Option(3, "--periods"),
     steps_per_period: int = typer.Option(40, "--steps-per-period"),
     jobs: int = typer.Option(1, "--jobs", help="Independent points in this many processes."),
+    dask: str = typer.Option(None, "--dask", help="Run the points on a Dask distributed cluster: the scheduler's tcp://HOST:PORT (needs the 'dask' extra)."),
     out: Path = typer.Option(..., "--out", help="CSV for `squidctl chart fit` (J, Kx, theta_deg, aspect_ratio, source)."),
+    plot: Path = typer.Option(None, "--plot", help="PNG of the open characteristics Kx–J, the Θ²·AR³ collapse and η–J (Figs. 2.18–2.21)."),
     output: OutputFormat = typer.Option(OutputFormat.table, "--format"),
 ) -> None:
     """Open characteristics Kx(J) over AR × Θ × n (Figs. 2.18, 2.19), as a chart-fit CSV."""
@@ -302,14 +313,23 @@ def sweep(
 
     try:
         rows = run_sweep(ars, thetas, ns, jobs=jobs, progress=progress, case=case, grid=grid,
-                         periods=periods, steps_per_period=steps_per_period, gap=gap)
+                         periods=periods, steps_per_period=steps_per_period, gap=gap,
+                         dask_address=dask)
     finally:
         if "bar" in state:
             state["bar"].stop()
     out.parent.mkdir(parents=True, exist_ok=True)
     details = write_sweep_csv(rows, out)
+    result = {"csv": str(out), "details": str(details), "backend": f"dask {dask}" if dask
+              else f"{jobs} process{'es' if jobs > 1 else ''}", "points": rows}
+    if plot is not None:
+        from cfd.plots import plot_open_characteristics
+
+        plot_open_characteristics([dict(r, case=case) for r in rows], plot,
+                                  title=f"{case} body, grid {grid}")
+        result["plot"] = str(plot)
     if output is OutputFormat.json:
-        print_json({"csv": str(out), "details": str(details), "points": rows})
+        print_json(result)
         return
     print_table(f"Fin open characteristics ({case}, {grid}) → {out}",
                 ["AR", "Θ", "n", "J", "Kx", "mean X_T"],

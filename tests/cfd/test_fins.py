@@ -113,6 +113,32 @@ def test_bad_input_is_an_input_error():
         run_fins(case="model4", grid="tiny", gap=0.5)
 
 
+def test_surface_pressure_difference_follows_the_fin_motion(fin_runs):
+    """Fig. 2.17 / §2.4.2: "positive pressure is seen at the side of the fin's moving
+    direction" -- p_upper − p_lower > 0 where the fin moves up.  Four instants of the last
+    period, on the fin's faces (y beyond the root), against the fin's vertical velocity
+    r·∂θ/∂t from Eq. 2.1; and the pressure part of the thrust is positive."""
+    from cfd.fins import fin_angle
+
+    for r in fin_runs:
+        assert len(r.surface) == 4
+        assert sorted(round(s.phase * 4) % 4 for s in r.surface) == [0, 1, 2, 3]
+        dps, ws = [], []
+        for snap in r.surface:
+            xc = 0.25 * (snap.xv[:-1, :-1] + snap.xv[1:, :-1] + snap.xv[:-1, 1:] + snap.xv[1:, 1:])
+            yc = 0.25 * (snap.yv[:-1, :-1] + snap.yv[1:, :-1] + snap.yv[:-1, 1:] + snap.yv[1:, 1:])
+            h = 1e-4
+            dtheta = (fin_angle(xc, snap.t + h, r.n, r.theta_deg)
+                      - fin_angle(xc, snap.t - h, r.n, r.theta_deg)) / (2 * h)
+            on_fin = (yc > r.fin_root_y) & np.isfinite(snap.dp)
+            dps.append(snap.dp[on_fin])
+            ws.append(((yc - r.fin_root_y) * dtheta)[on_fin])
+        corr = np.corrcoef(np.concatenate(dps), np.concatenate(ws))[0, 1]
+        assert corr > 0.5, corr                          # measured 0.79 (30°), 0.82 (45°) on tiny
+        assert r.pressure_thrust > 0.0 and r.kx_pressure == pytest.approx(
+            r.pressure_thrust * r.j ** 2)
+
+
 def test_cli_run_json_csv_png_and_bit_identical_resume(tmp_path):
     import json
 
@@ -130,8 +156,11 @@ def test_cli_run_json_csv_png_and_bit_identical_resume(tmp_path):
         assert k in d
     assert d["j"] == 0.25 and d["steps"] == 24
     rows = np.loadtxt(tmp_path / "a" / "histories.csv", delimiter=",", skiprows=1)
-    assert rows.shape == (24, 10)
+    assert rows.shape == (24, 11)
     assert (tmp_path / "a" / "forces.png").stat().st_size > 1000
+    assert d["surface_plot"].endswith("surface.png")   # Fig. 2.17 of the last period
+    assert (tmp_path / "a" / "surface.png").stat().st_size > 1000
+    assert d["kx_pressure"] > 0.0
     # one period, then two more by --resume: the same histories as the straight run
     r = runner.invoke(app, base + ["--periods", "1", "--out", str(tmp_path / "b")])
     assert r.exit_code == 0, r.output
@@ -139,6 +168,13 @@ def test_cli_run_json_csv_png_and_bit_identical_resume(tmp_path):
     assert r.exit_code == 0, r.output
     rows_b = np.loadtxt(tmp_path / "b" / "histories.csv", delimiter=",", skiprows=1)
     assert np.array_equal(rows, rows_b)
+    # the resumed run's surface snapshots are of its own last period, as the straight run's
+    from cfd.io import load_checkpoint
+
+    a, b = (load_checkpoint(tmp_path / x / "fins_checkpoint.npz") for x in ("a", "b"))
+    for k in range(4):
+        assert a[f"surf{k}_t"] == b[f"surf{k}_t"] > 0.5  # last period: t in (0.5, 0.75]
+        assert np.array_equal(a[f"surf{k}_dp"], b[f"surf{k}_dp"], equal_nan=True)
     import subprocess
     import sys
 

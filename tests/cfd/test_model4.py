@@ -112,7 +112,7 @@ def test_cli_model4_run_and_sweep(tmp_path):
     for k in ("kx", "mean_fx_fin", "mean_fx_body", "j_body_length", "kx_body_length"):
         assert np.isfinite(d[k])
     rows = np.loadtxt(tmp_path / "m" / "histories.csv", delimiter=",", skiprows=1)
-    assert rows.shape == (16, 11)                           # + the fin-only x force
+    assert rows.shape == (16, 12)                           # + the fin-only x force
     rows = run_sweep(None, [30.0], [4.0], case="model4", grid="tiny", periods=1,
                      steps_per_period=8)
     assert rows[0]["aspect_ratio"] == MODEL4_AR and "Model-4" in rows[0]["source"]
