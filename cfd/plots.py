@@ -102,7 +102,10 @@ def plot_fin_distributions(snapshots: list[SurfaceSnapshot], path, title: str = 
     if not snapshots:
         raise ValueError("no snapshots to draw")
     cols = len(snapshots)
-    fig, axes = plt.subplots(2, cols, figsize=(3.2 * cols + 1.2, 5.6), squeeze=False,
+    first = snapshots[0]
+    aspect = float(np.ptp(first.yv) / max(np.ptp(first.xv), 1e-12))  # panels drawn to scale
+    fig, axes = plt.subplots(2, cols, figsize=(3.2 * cols + 1.2, 2 * (3.2 * aspect + 0.9) + 0.5),
+                             squeeze=False,
                              sharex=True, sharey=True, constrained_layout=True)
     rows = (("dp", r"$p_{upper}-p_{lower}$ / $\rho U^2$"),
             ("thrust", r"thrust per area $-f_x/|S|$ / $\rho U^2$"))
