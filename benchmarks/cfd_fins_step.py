@@ -24,8 +24,10 @@ def main():
     ap.add_argument("--steps", type=int, default=6)
     ap.add_argument("--warm", type=int, default=2)
     ap.add_argument("--sweeps", type=int, default=0, help="TTM sweeps per step (0: the blended grid, the default of run_fins)")
+    ap.add_argument("--refresh-every", type=int, default=40, help="AMG hierarchy rebuilt every K moving steps, and when CG slows (run_fins: gcd(steps per period, checkpoint interval) = 40); 1 = every step")
     a = ap.parse_args()
     g, m, s = make_fin_solver(a.grid, 0.1, 30.0, 4.0, 40, smooth_sweeps=a.sweeps)
+    s.precond_refresh_every = a.refresh_every
     tg, ts = [], []
     cf_old = face_centres_k(m.X_prev)
     for k in range(a.warm + a.steps):

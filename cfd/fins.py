@@ -38,6 +38,7 @@ fin root (``gap``, open to flow) is the §2.5.3 / Fig. 2.37 question.
 from __future__ import annotations
 
 import json
+import math
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -289,11 +290,12 @@ def case_grid(case, preset, ar, body_half_width=0.2, gap=0.0) -> Grid:
 
 
 def make_fin_solver(preset, ar, theta, n, spp, re=1.0e4, body_half_width=0.2,
-                    smooth_sweeps=0, case="flat", gap=0.0):
+                    smooth_sweeps=0, case="flat", gap=0.0, pressure_method="auto"):
     g = case_grid(case, preset, ar, body_half_width, gap)
     motion = FinMotion(g, n, theta, smooth_sweeps=smooth_sweeps)
     s = Solver(Geometry.from_vertices(g.X), g.blocked_k(), flat_plate_bcs("farfield"), re=re,
-               dt=1.0 / (n * spp), t_ramp=0.0, solid=g.solid_cells())
+               dt=1.0 / (n * spp), t_ramp=0.0, solid=g.solid_cells(),
+               pressure_method=pressure_method)
     s.moving_walls = True
     s.set_uniform(1.0)        # impulsive start in uniform flow (the same for the flat run)
     return g, motion, s
@@ -304,7 +306,7 @@ def run_fins(case: str = "flat", ar: float | None = None, theta: float = 30.0, n
              re: float = 1.0e4, out_dir=None, resume: bool = False, vtk_every: int = 0,
              checkpoint_every: int = 40, progress=None, flat_reference: bool = True,
              body_half_width: float = 0.2, smooth_sweeps: int = 0, gap: float = 0.0,
-             _flat_cache: dict | None = None) -> FinResult:
+             pressure_method: str = "auto", _flat_cache: dict | None = None) -> FinResult:
     """A body with undulating fins (``case`` "flat": §2.3.3.1's flat body; "model4": the thick
     Model-4 body of §2.3.3.2, optionally with a body–fin ``gap``) for ``periods`` periods after
     the ramp period (the fin forms in period 1, Eq. 2.3), means over the last period; thrust
@@ -315,7 +317,7 @@ def run_fins(case: str = "flat", ar: float | None = None, theta: float = 30.0, n
     from .io import load_checkpoint, save_checkpoint, write_vts
 
     g, motion, s = make_fin_solver(grid, ar, theta, n, steps_per_period, re, body_half_width,
-                                   smooth_sweeps, case, gap)
+                                   smooth_sweeps, case, gap, pressure_method)
     total = (periods + 1) * steps_per_period
     out = Path(out_dir) if out_dir is not None else None
     if out is not None:
@@ -351,6 +353,9 @@ def run_fins(case: str = "flat", ar: float | None = None, theta: float = 30.0, n
         surface = [snap for snap in (SurfaceSnapshot.from_arrays(st, f"surf{k}_")
                                      for k in range(SNAPSHOTS_PER_PERIOD) if f"surf{k}_t" in st)
                    if snap.t > last_start + 0.5 * s.dt]
+    # keep the AMG hierarchy between rebuilds on a schedule that checkpoints fall on, so that
+    # --resume stays bit-identical (Solver.precond_refresh_every)
+    s.precond_refresh_every = math.gcd(steps_per_period, checkpoint_every)
     t0 = time.perf_counter()
     fin_mask = np.zeros(s.blocked.shape, dtype=bool)
     fin_mask[g.plate_i[0]:g.plate_i[1], motion.jr:motion.jt, g.plate_k] = True

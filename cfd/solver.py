@@ -538,6 +538,13 @@ class Solver:
     # state-independent part, so restarts stay bit-identical and no per-step setup is paid);
     # "step" = rebuilt from the actual matrix every step
     precond: str = "grid"
+    # moving grid: rebuild the hierarchy on every step whose count is a multiple of this (1 =
+    # every step) and, between, only when CG slows down (PressureSolver.needs_rebuild).  The
+    # schedule depends on the step count alone, so a run resumed from a checkpoint taken on a
+    # multiple of it is bit-identical to an unbroken one (run_fins sets it to
+    # gcd(steps per period, checkpoint interval)).  Thesis fin grid, one period: 1 rebuild and
+    # the iterations of rebuilding every step, 0.98 against 1.32 s per step (notes/cfd.md).
+    precond_refresh_every: int = 1
     pressure_method: str = "auto"
     parallel_min_cells: int = 30000
     # cells inside a thick body (a blocked index box, Model-4): (ni, nj, nk) bool, or None
@@ -814,7 +821,9 @@ class Solver:
                        self.wall_flux, self.gradp)
 
     def _preconditioner(self, grid_moved: bool):
-        if self.precond == "step" or self.psolver.M is None or grid_moved:
+        refresh = grid_moved and (self.step_count % max(1, self.precond_refresh_every) == 0
+                                  or self.psolver.needs_rebuild())
+        if self.precond == "step" or self.psolver.M is None or refresh:
             if self.precond == "grid":
                 # coefficients with rA = Δt everywhere: depends on the grid only
                 self.rA[:] = self.dt

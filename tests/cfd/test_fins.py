@@ -216,3 +216,17 @@ def test_sweep_feeds_chart_fit_and_brake_end_to_end(tmp_path):
     brake = cli("brake", "translational", "--chart", str(chart))
     assert brake["chart"] == fit["chart"]["name"] and brake["steady_speed_m_s"] > 0.0
     assert all(r["stop_time_s"] > 0 for r in brake["rows"])
+
+
+def test_resume_is_bit_identical_on_the_amg_path_with_a_reused_hierarchy(tmp_path):
+    """A moving grid keeps its AMG hierarchy between scheduled rebuilds (Solver.
+    precond_refresh_every = gcd(steps per period, checkpoint interval)); a run stopped after
+    one period and resumed gives the unbroken run's histories bit for bit.  (The fin grids
+    below 40,000 cells use the direct solver by default: AMG is forced here.)"""
+    kw = dict(grid="tiny", theta=30.0, n=4.0, steps_per_period=8, flat_reference=False,
+              checkpoint_every=8, pressure_method="amg")
+    straight = run_fins(periods=3, out_dir=tmp_path / "a", **kw)
+    run_fins(periods=1, out_dir=tmp_path / "b", **kw)
+    resumed = run_fins(periods=3, out_dir=tmp_path / "b", resume=True, **kw)
+    for key, values in straight.history.items():
+        assert np.array_equal(np.asarray(values), np.asarray(resumed.history[key])), key
