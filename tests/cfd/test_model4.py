@@ -113,6 +113,17 @@ def test_cli_model4_run_and_sweep(tmp_path):
         assert np.isfinite(d[k])
     rows = np.loadtxt(tmp_path / "m" / "histories.csv", delimiter=",", skiprows=1)
     assert rows.shape == (16, 12)                           # + the fin-only x force
+    # a resumed Model-4 run (the body's wall metrics rebuilt on the checkpointed grid) is the
+    # straight run, bit for bit
+    base = ["cfd", "run", "--case", "model4", "--theta", "30", "--n", "4", "--grid", "tiny",
+            "--steps-per-period", "8", "--gap", "0.01", "--no-flat", "--format", "json"]
+    r = runner.invoke(app, base + ["--periods", "2", "--out", str(tmp_path / "a")])
+    assert r.exit_code == 0, r.output
+    r = runner.invoke(app, base + ["--periods", "2", "--out", str(tmp_path / "m"), "--resume"])
+    assert r.exit_code == 0, r.output
+    a = np.loadtxt(tmp_path / "a" / "histories.csv", delimiter=",", skiprows=1)
+    b = np.loadtxt(tmp_path / "m" / "histories.csv", delimiter=",", skiprows=1)
+    assert a.shape == (24, 12) and np.array_equal(a, b)
     rows = run_sweep(None, [30.0], [4.0], case="model4", grid="tiny", periods=1,
                      steps_per_period=8)
     assert rows[0]["aspect_ratio"] == MODEL4_AR and "Model-4" in rows[0]["source"]
