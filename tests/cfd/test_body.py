@@ -202,7 +202,7 @@ def test_symmetric_box_has_zero_mean_lift_and_both_pressure_paths_agree():
     f = b.forces()
     fx = f.friction[0] + f.pressure[0]
     # the body is symmetric about z = 0 on a z-symmetric grid: no lift but round-off
-    # (the red–black sweeps are not mirror-symmetric: measured ~1e-6 of the drag)
+    # (the red–black sweeps are not mirror-symmetric: measured 4e-8 of the drag)
     assert fx > 0.0
     assert abs(np.mean(fz)) < 1e-4 * fx
     # the AMG-PCG path (large grids, Model-4's thesis grid) gives the LU path's answer with
@@ -210,3 +210,53 @@ def test_symmetric_box_has_zero_mean_lift_and_both_pressure_paths_agree():
     assert np.abs(a.u - b.u).max() < 1e-4
     fa = a.forces()
     assert abs((fa.friction[0] + fa.pressure[0]) / fx - 1.0) < 1e-4
+
+
+def test_momentum_rows_of_walls_and_solid_cells():
+    """Against the assembly without a body: a solid cell's row is (V/Δt) u = 0; a fluid
+    cell's i/j wall face (zero flux) drops its neighbour and adds ν J g^dd once more to a_P
+    (no slip at 2 ν J g^dd instead of the interior ν J g^dd), with nothing in b (fixed wall)."""
+    from cfd.solver import assemble_momentum
+
+    rng = np.random.default_rng(7)
+    n = (6, 5, 7)
+    ni, nj, nk = n
+    g = box_grid(n)
+    G = Geometry.from_vertices(g.X + 0.02 * rng.standard_normal(g.X.shape))
+    u = rng.standard_normal((3, ni + 2, nj + 2, nk + 2))
+    solid = np.zeros(n, dtype=bool)
+    solid[2:4, 1:3, 2:5] = True
+    wi = np.zeros((ni + 1, nj, nk), dtype=bool)
+    wj = np.zeros((ni, nj + 1, nk), dtype=bool)
+    wi[1:-1] = solid[1:] ^ solid[:-1]
+    wj[:, 1:-1] = solid[:, 1:] ^ solid[:, :-1]
+    F = [rng.standard_normal(s.shape[:3]) for s in G.S]
+    F[0][wi] = 0.0
+    F[1][wj] = 0.0
+    nu, dt = 0.03, 0.1
+    blocked = np.zeros((ni, nj, nk + 1), dtype=bool)
+    args = (*F, *G.g, G.V, np.ones(n), dt, nu, u, rng.standard_normal((3,) + n),
+            np.zeros((6, 3), dtype=bool), np.zeros((6, 3)), blocked, np.zeros(3),
+            rng.standard_normal((3,) + n))
+    out0 = [np.empty((3,) + n), np.empty((6,) + n), np.empty((3,) + n)]
+    out1 = [np.empty((3,) + n), np.empty((6,) + n), np.empty((3,) + n)]
+    assemble_momentum(*args, *out0)
+    assemble_momentum(*args, *out1, wi=wi, wj=wj, solid=solid)
+    (aP0, anb0, b0), (aP1, anb1, b1) = out0, out1
+    V = G.interior_V
+    assert np.array_equal(aP1[:, solid], np.broadcast_to(V[solid] / dt, (3, solid.sum())))
+    assert not anb1[:, solid].any() and not b1[:, solid].any()
+    fluid = ~solid
+    extra = np.zeros(n)
+    drop = np.zeros((6,) + n, dtype=bool)
+    extra += nu * G.g[0][:-1, ..., 0] * wi[:-1]       # the cell's low i-face is a wall
+    extra += nu * G.g[0][1:, ..., 0] * wi[1:]
+    extra += nu * G.g[1][:, :-1, :, 1] * wj[:, :-1]
+    extra += nu * G.g[1][:, 1:, :, 1] * wj[:, 1:]
+    drop[0], drop[1], drop[2], drop[3] = wi[:-1], wi[1:], wj[:, :-1], wj[:, 1:]
+    for c in range(3):
+        assert np.allclose(aP1[c][fluid], (aP0[c] + extra)[fluid], rtol=1e-13, atol=0)
+    assert np.array_equal(b1[:, fluid], b0[:, fluid])
+    assert not anb1[drop].any()
+    keep = ~drop & fluid[None]
+    assert np.array_equal(anb1[keep], anb0[keep])
