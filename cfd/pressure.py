@@ -9,7 +9,8 @@ Jacobi-smoothed SA prolongator filled in badly on the 3-D stretched grids; Galer
 operators), one forward Gauss–Seidel sweep before and one backward sweep after the coarse
 correction, and an explicit inverse on the coarsest level (a few hundred unknowns).  The V-cycle
 and CG run on serial numba kernels, the finest level in stencil form (no index arrays).
-Small grids (≤ 40 000 cells, e.g. the quasi-2-D flat-plate grids) use a sparse LU.  The work per
+Small grids (≤ ``DIRECT_MAX_CELLS`` = 5 000 cells: the quasi-2-D flat-plate grids, the test
+grids) use a sparse LU.  The work per
 iteration is linear in the number of cells and the iteration count grows only slowly with the
 grid, which is what "scales with grid size" means here.
 
@@ -478,6 +479,13 @@ class AMGPreconditioner:
         return spla.spsolve_triangular(Du, b - Lo @ x, lower=False)     # backward GS
 
 
+# The LU is kept for grids up to this size: the quasi-2-D plate grids (thesis2d 4450 cells) and
+# the tiny test grids stay on it.  Above, the AMG-PCG is faster since its numba V-cycle: a
+# coarse fin run (10,164 cells, 80 moving steps) took 24.2 s on the LU and 3.8 s on AMG-PCG,
+# mean X_T equal to 1e-4 relative (40,000 before that V-cycle).
+DIRECT_MAX_CELLS = 5000
+
+
 class PressureSolver:
     """Fixed-pattern 7-point pressure matrix + AMG-preconditioned CG.
 
@@ -485,11 +493,12 @@ class PressureSolver:
     if none, the singular Neumann problem is made definite by pinning cell 0.
     """
 
-    def __init__(self, shape, p_dirichlet, method: str = "auto", direct_max: int = 40000):
+    def __init__(self, shape, p_dirichlet, method: str = "auto", direct_max: int = DIRECT_MAX_CELLS):
         self.shape = tuple(shape)
         self.n = int(np.prod(shape))
-        # small (and quasi-2-D) grids: a sparse LU per assembly is cheaper than any iteration;
-        # large 3-D grids: AMG-preconditioned CG (LU fill-in grows like n^(4/3) there)
+        # small grids: a sparse LU per assembly is cheaper than any iteration; larger ones:
+        # AMG-preconditioned CG (LU fill-in grows like n^(4/3) in 3-D, and a moving grid
+        # refactors every step)
         self.direct = method == "direct" or (method == "auto" and self.n <= direct_max)
         self.lu = None
         indptr, indices, self.slot = _pattern(self.shape)

@@ -531,7 +531,7 @@ class Solver:
     t_ramp: float = 1.0
     n_correctors: int = 2
     momentum_sweeps: int = 4
-    p_rtol: float = 1e-3
+    p_rtol: float = 1e-3          # non-final correctors (pimpleFoam's anchor: relTol 0.01)
     p_final_rtol: float = 1e-6
     uwall: np.ndarray = field(default_factory=lambda: np.zeros(3))
     # AMG preconditioner: "grid" = built once per grid from the coefficients with rA = Δt (the

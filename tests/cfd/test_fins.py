@@ -222,7 +222,7 @@ def test_resume_is_bit_identical_on_the_amg_path_with_a_reused_hierarchy(tmp_pat
     """A moving grid keeps its AMG hierarchy between scheduled rebuilds (Solver.
     precond_refresh_every = gcd(steps per period, checkpoint interval)); a run stopped after
     one period and resumed gives the unbroken run's histories bit for bit.  (The fin grids
-    below 40,000 cells use the direct solver by default: AMG is forced here.)"""
+    of 5,000 cells and fewer, as tiny, use the direct solver by default: AMG is forced here.)"""
     kw = dict(grid="tiny", theta=30.0, n=4.0, steps_per_period=8, flat_reference=False,
               checkpoint_every=8, pressure_method="amg")
     straight = run_fins(periods=3, out_dir=tmp_path / "a", **kw)
