@@ -8,15 +8,17 @@ from pathlib import Path
 import numpy as np
 
 from .metrics import Geometry
-from .solver import Solver, gradient_blocked
+from .solver import Solver, gradient_walls
 
 
 def vorticity(s: Solver) -> np.ndarray:
-    """ω = ∇ × u at the cell centres (Gauss gradients, no-slip on the plate)."""
+    """ω = ∇ × u at the cell centres (Gauss gradients with the no-slip value on every wall
+    face: the plate or fin, and a thick body's box; zero inside the body)."""
     G = s.geom
     grad = np.empty((3, 3) + G.shape)
     for c in range(3):
-        gradient_blocked(s.u[c], *G.S, G.V, s.blocked, 1, s.uwall_k[c], grad[c])
+        gradient_walls(s.u[c], *G.S, G.V, s.wall_i, s.wall_j, s.wall_k, s.solid, 1,
+                       s.uwall_k[c], grad[c])
     return np.stack([grad[2, 1] - grad[1, 2], grad[0, 2] - grad[2, 0], grad[1, 0] - grad[0, 1]])
 
 

@@ -116,34 +116,6 @@ def fill_ghosts(u, kind, val):
 
 
 @njit(cache=True, parallel=True)
-def gradient_blocked(phi, Si, Sj, Sk, V, blocked, wall_mode, wall_value, out):
-    """Gauss gradient (as operators.gradient_nb) with blocked k-faces: the face value there is
-    the cell's own value (wall_mode 0: zero normal gradient, pressure) or ``wall_value[i, j, k]``
-    (wall_mode 1: no-slip velocity of that face; per face because a fin moves)."""
-    ni, nj, nk = phi.shape[0] - 2, phi.shape[1] - 2, phi.shape[2] - 2
-    for ii in prange(ni):
-        i = np.int64(ii)   # parfor index may be unsigned
-        for j in range(nj):
-            for k in range(nk):
-                I, J, K = i + 1, j + 1, k + 1
-                p = phi[I, J, K]
-                fw = 0.5 * (p + phi[I - 1, J, K])
-                fe = 0.5 * (p + phi[I + 1, J, K])
-                fs = 0.5 * (p + phi[I, J - 1, K])
-                fn = 0.5 * (p + phi[I, J + 1, K])
-                fb = 0.5 * (p + phi[I, J, K - 1])
-                ft = 0.5 * (p + phi[I, J, K + 1])
-                if blocked[i, j, k]:
-                    fb = p if wall_mode == 0 else wall_value[i, j, k]
-                if blocked[i, j, k + 1]:
-                    ft = p if wall_mode == 0 else wall_value[i, j, k + 1]
-                for c in range(3):
-                    out[c, i, j, k] = ((fe * Si[i + 1, j, k, c] - fw * Si[i, j, k, c])
-                                       + (fn * Sj[i, j + 1, k, c] - fs * Sj[i, j, k, c])
-                                       + (ft * Sk[i, j, k + 1, c] - fb * Sk[i, j, k, c])) / V[I, J, K]
-
-
-@njit(cache=True, parallel=True)
 def gradient_walls(phi, Si, Sj, Sk, V, wi, wj, wk, solid, wall_mode, wall_value, out):
     """Gauss gradient with wall faces in every direction (a thick body's box as well as the
     plate): on a wall face (wi, wj, wk) the face value is the cell's own value (wall_mode 0:
