@@ -294,6 +294,9 @@ def sweep(
         raise InputError(f"--jobs must be >= 1, got {jobs}")
     ars = None if ar is None else _floats(ar, "--ar")
     thetas, ns = _floats(theta, "--theta"), _floats(n, "--n")
+    for path in (out, plot):  # before a long sweep, not after it
+        if path is not None:
+            path.parent.mkdir(parents=True, exist_ok=True)
     show = output is OutputFormat.table
     state = {}
 

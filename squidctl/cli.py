@@ -89,4 +89,10 @@ def main(argv: list[str] | None = None) -> None:
         sys.exit(getattr(exc, "exit_code", 2) or 2)
     except BrokenPipeError:
         sys.exit(1)
+    except (FileNotFoundError, FileExistsError, PermissionError, IsADirectoryError,
+            NotADirectoryError) as exc:
+        # a path the user gave that cannot be read or written: bad input, one line
+        where = f": {exc.filename}" if exc.filename else ""
+        sys.stderr.write(f"squidctl: error: {_one_line(exc.strerror or exc)}{where}\n")
+        sys.exit(2)
     sys.exit(rc if isinstance(rc, int) else 0)

@@ -159,3 +159,13 @@ def test_a_failed_run_is_one_line_exit_1(cli, monkeypatch):
     assert result.exit_code == 1
     assert result.stderr.strip() == ("squidctl: failed: the solution diverged at step 46 "
                                      "(last good checkpoint kept)")
+
+
+def test_an_unwritable_output_path_is_one_line_before_any_work(cli, tmp_path):
+    """A plot or CSV path under a regular file: refused before the sweep runs, one line."""
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    result = cli("cfd", "sweep", "--grid", "tiny", "--n", "4", "--periods", "1",
+                 "--out", str(tmp_path / "points.csv"), "--plot", str(blocker / "kxj.png"))
+    _assert_one_line_error(result, str(blocker))
+    assert not (tmp_path / "points.csv").exists()  # nothing was run
