@@ -23,7 +23,7 @@ import numpy as np
 from sim.errors import InputError
 
 from .grid import PRESETS, flat_plate_grid
-from .io import load_checkpoint, save_checkpoint, write_vts
+from .io import resume_checkpoint, save_checkpoint, write_vts
 from .metrics import Geometry
 from .solver import DivergenceError, Solver, flat_plate_bcs
 
@@ -92,12 +92,7 @@ def run_blasius(preset: str = "coarse", re: float = 1.0e4, dt: float | None = No
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
     if resume:
-        if ckpt is None or not ckpt.exists():
-            raise InputError("--resume needs --out DIR holding a checkpoint.npz from an earlier run")
-        st = load_checkpoint(ckpt)
-        saved = json.loads(str(st["meta"]))
-        if saved != meta:
-            raise InputError(f"checkpoint in {out} is for {saved}, not {meta}")
+        st = resume_checkpoint(ckpt, meta)
         s.load_state(st)
         hist_t, hist_cf = list(st["hist_t"]), list(st["hist_cf"])
     n_total = int(round(t_end / dt))

@@ -314,7 +314,7 @@ def run_fins(case: str = "flat", ar: float | None = None, theta: float = 30.0, n
     flat_<key>.npz).  ``ar`` defaults to the case's (0.1 flat, 0.09 Model-4)."""
     ar = DEFAULT_AR.get(case, 0.1) if ar is None else ar
     _check(ar, theta, n, periods, steps_per_period, case, grid, gap)
-    from .io import load_checkpoint, save_checkpoint, write_vts
+    from .io import resume_checkpoint, save_checkpoint, write_vts
 
     g, motion, s = make_fin_solver(grid, ar, theta, n, steps_per_period, re, body_half_width,
                                    smooth_sweeps, case, gap, pressure_method)
@@ -333,12 +333,7 @@ def run_fins(case: str = "flat", ar: float | None = None, theta: float = 30.0, n
     surface: list[SurfaceSnapshot] = []
     snap_every = max(1, steps_per_period // SNAPSHOTS_PER_PERIOD)
     if resume:
-        if ckpt is None or not ckpt.exists():
-            raise InputError("--resume needs --out DIR holding a fins_checkpoint.npz")
-        st = load_checkpoint(ckpt)
-        saved = json.loads(str(st["meta"]))
-        if saved != meta:
-            raise InputError(f"checkpoint in {out} is for {saved}, not {meta}")
+        st = resume_checkpoint(ckpt, meta)
         s.load_state(st)
         motion.X_prev = st["X_prev"].copy()
         motion.X_alg_prev = st["X_alg_prev"].copy()

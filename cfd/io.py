@@ -52,3 +52,20 @@ def save_checkpoint(path: str | Path, arrays: dict) -> None:
 def load_checkpoint(path: str | Path) -> dict:
     with np.load(path) as z:
         return {k: z[k] for k in z.files}
+
+
+def resume_checkpoint(path: Path | None, meta: dict) -> dict:
+    """The checkpoint at ``path`` for ``--resume``, after checking that it exists and was
+    written by a run with the same settings ``meta`` (stored in it as JSON)."""
+    import json
+
+    from sim.errors import InputError
+
+    if path is None or not path.exists():
+        where = f" holding {path.name}" if path is not None else ""
+        raise InputError(f"--resume needs --out DIR{where} from an earlier run")
+    st = load_checkpoint(path)
+    saved = json.loads(str(st["meta"]))
+    if saved != meta:
+        raise InputError(f"checkpoint in {path.parent} is for {saved}, not {meta}")
+    return st
