@@ -103,8 +103,10 @@ def plot_fin_distributions(snapshots: list[SurfaceSnapshot], path, title: str = 
         raise ValueError("no snapshots to draw")
     cols = len(snapshots)
     first = snapshots[0]
-    aspect = float(np.ptp(first.yv) / max(np.ptp(first.xv), 1e-12))  # panels drawn to scale
-    fig, axes = plt.subplots(2, cols, figsize=(3.2 * cols + 1.2, 2 * (3.2 * aspect + 0.9) + 0.5),
+    aspect = float(np.ptp(first.yv) / max(np.ptp(first.xv), 1e-12))
+    to_scale = aspect >= 0.2   # a narrow strip (the Model-4 fin alone) is stretched to be seen
+    panel_h = 3.2 * max(aspect, 0.2)
+    fig, axes = plt.subplots(2, cols, figsize=(3.2 * cols + 1.6, 2 * (panel_h + 0.9) + 0.5),
                              squeeze=False,
                              sharex=True, sharey=True, constrained_layout=True)
     rows = (("dp", r"$p_{upper}-p_{lower}$ / $\rho U^2$"),
@@ -119,13 +121,14 @@ def plot_fin_distributions(snapshots: list[SurfaceSnapshot], path, title: str = 
                                  shading="flat")
             if fin_root_y is not None:
                 ax.axhline(fin_root_y, color="k", lw=0.6, ls="--")
-            if r == 0:
-                ax.set_title(f"t/T = {snap.phase:.2f}")
+            if r == 0:  # the end of the period reads 1.00, not 0.00
+                ax.set_title(f"t/T = {snap.phase if snap.phase > 1e-6 else 1.0:.2f}")
             if r == 1:
                 ax.set_xlabel("x / L")
             if c == 0:
                 ax.set_ylabel("y / L")
-            ax.set_aspect("equal")
+            if to_scale:
+                ax.set_aspect("equal")
         fig.colorbar(mesh, ax=list(axes[r]), label=label, shrink=0.9)
     return _finish(plt, fig, title, path)
 

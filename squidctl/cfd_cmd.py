@@ -220,7 +220,7 @@ def run(
         if res.surface:
             plot_fin_distributions(
                 res.surface, out / "surface.png", fin_root_y=res.fin_root_y,
-                title=f"{res.case} body: AR {res.ar:g}, Θ {res.theta_deg:g}°, n {res.n:g} — "
+                title=f"{res.case} body: AR {res.ar:.3g}, Θ {res.theta_deg:g}°, n {res.n:g} — "
                       "last period (Fig. 2.17)")
             data["surface_plot"] = str(out / "surface.png")
         (out / "summary.json").write_text(json.dumps(data, indent=2))
