@@ -40,10 +40,17 @@ def test_udpin_answers_the_last_sender():
         mav = d.MAVLink(None, srcSystem=255, srcComponent=190)
         target = ("127.0.0.1", bridge.link.local_port)
         seen = set()
-        deadline = time.monotonic() + 4.0
+        # the vehicle's HEARTBEAT comes at 1 Hz between 10-50 Hz telemetry: send our heartbeat
+        # and the arm command at 5 Hz (not once per datagram received, which floods the
+        # bridge with commands and its answers on a loaded machine) and keep reading
+        deadline = time.monotonic() + 8.0
+        next_send = 0.0
         while time.monotonic() < deadline and not {"HEARTBEAT", "COMMAND_ACK"} <= seen:
-            sock.sendto(mav.heartbeat_encode(6, 8, 0, 0, 0).pack(mav), target)
-            sock.sendto(mav.command_long_encode(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0).pack(mav), target)
+            if time.monotonic() >= next_send:
+                sock.sendto(mav.heartbeat_encode(6, 8, 0, 0, 0).pack(mav), target)
+                sock.sendto(mav.command_long_encode(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0).pack(mav),
+                            target)
+                next_send = time.monotonic() + 0.2
             try:
                 data = sock.recv(65536)
             except TimeoutError:
