@@ -67,6 +67,7 @@ class Pacer:
         self.dropped = 0
         self._start = 0.0
         self._next = 0.0
+        self._served = 0.0
 
     def start(self) -> None:
         self._start = self.clock()
@@ -87,14 +88,18 @@ class Pacer:
         self.lateness[self.ticks % len(self.lateness)] = late
         self.ticks += 1
         self._next += self.period
+        self._served = now
         return late
 
     def elapsed(self) -> float:
         return self.clock() - self._start
 
     def realtime_factor(self) -> float:
-        wall = self.elapsed()
-        return (self.ticks * self.period / wall) if wall > 0 else 1.0
+        """Simulated over wall time, up to the last tick served: measured to "now" instead,
+        the first second would read below 1 between ticks (k ticks in (k + 1) periods) and
+        the screen would say BEHIND REAL TIME at every start."""
+        wall = self._served - self._start
+        return (self.ticks * self.period / wall) if self.ticks and wall > 0 else 1.0
 
     def lateness_percentile(self, q: float) -> float:
         n = min(self.ticks, len(self.lateness))

@@ -85,7 +85,11 @@ def test_pacer_schedule_with_a_fake_clock():
     now = [0.0]
     pacer = Pacer(100.0, clock=lambda: now[0], sleep=lambda s: now.__setitem__(0, now[0] + s))
     pacer.start()
-    for _ in range(100):
+    assert pacer.realtime_factor() == 1.0  # nothing served yet: not "behind"
+    pacer.wait()
+    now[0] += 0.009  # the screen samples just before the next tick is due
+    assert pacer.realtime_factor() == pytest.approx(1.0, abs=1e-9)  # not 1/2 on tick 1
+    for _ in range(99):
         pacer.wait()
     assert pacer.realtime_factor() == pytest.approx(1.0, abs=0.01)
     assert pacer.lateness_percentile(99) < 1e-3
