@@ -7,6 +7,8 @@
   pressure difference on the tilted surface element projected on x, plus its friction).
 * :func:`plot_fin_distributions` — those fields over the body's plan (x, y of the undeformed
   surface) at several instants of one period, one column each (Fig. 2.17).
+* :func:`plot_blasius` — the flat plate's friction history and local c_f (Fig. 2.7's check);
+  :func:`plot_fin_forces` — the fin runs' force histories (Figs. 2.8, 2.10).
 * :func:`plot_open_characteristics` — Kx against J per (AR, Θ) series (Figs. 2.18, 2.19, 2.33),
   the efficiency η against J (Fig. 2.20) and Kx divided by Θ²·AR³, normalised to the first
   series, which collapses the curves where Eq. 2.22's scaling holds (Fig. 2.21).
@@ -79,11 +81,11 @@ def _pyplot():
     return plt
 
 
-def _finish(plt, fig, title: str, path) -> Path:
+def _finish(plt, fig, title: str, path, dpi: int = 110) -> Path:
     if title:
         fig.suptitle(title)
     path = Path(path)
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=dpi)
     plt.close(fig)
     return path
 
@@ -175,3 +177,51 @@ def plot_open_characteristics(rows: list[dict], path, title: str = "") -> Path:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     return _finish(plt, fig, title, path)
+
+
+def plot_blasius(res, path) -> Path:
+    """The flat plate: C_F history beside Blasius (with the trailing-edge term) and the local
+    c_f along the plate beside 0.664/√Re_x (``cfd.cases.BlasiusResult``)."""
+    plt = _pyplot()
+    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4))
+    a.plot(res.history_t, res.history_cf, label="computed")
+    a.axhline(res.blasius, ls="--", c="k", label="Blasius 1.328/√Re")
+    a.axhline(res.blasius_te, ls=":", c="r", label="+ trailing-edge 2.661 Re$^{-7/8}$")
+    a.set_ylim(0, 3 * res.blasius_te)
+    a.set_xlabel("t (L/U)")
+    a.set_ylabel("$C_F = X_F/(ρU^2L^2)$ per unit span, both sides")
+    a.legend()
+    x = np.asarray(res.strip_x)
+    # strip_cf = both sides' τ_w/(ρU²) per unit area = one side's τ_w/(½ρU²)
+    b.loglog(x, np.asarray(res.strip_cf), "o-", ms=3, label="computed")
+    b.loglog(x, 0.664 / np.sqrt(res.re * x), "k--", label="Blasius 0.664/√Re$_x$")
+    b.set_xlabel("x/L")
+    b.set_ylabel("local $c_f = τ_w/(½ρU^2)$")
+    b.legend()
+    fig.suptitle(f"Flat plate, Re = {res.re:g}, grid {res.grid} ({res.cells} cells)")
+    fig.tight_layout()
+    return _finish(plt, fig, "", path, dpi=120)
+
+
+def plot_fin_forces(res, path) -> Path:
+    """Fig. 2.8: X_F, X_P, X_T histories (and the flat fins' mean X_T), y and z forces."""
+    plt = _pyplot()
+    h = {k: np.asarray(v) for k, v in res.history.items()}
+    fig, (a, b) = plt.subplots(2, 1, figsize=(9, 7), sharex=True)
+    a.plot(h["t"], h["xf"], label="$X_F$ (friction)")
+    a.plot(h["t"], h["xp"], label="$X_P$ (pressure)")
+    a.plot(h["t"], h["xt"], "k", label="$X_T$ (total)")
+    if np.isfinite(res.flat_fx):
+        a.axhline(res.flat_fx, ls=":", c="gray", label="flat fins: mean $X_T$")
+    a.set_ylabel("x force / ρU²L² (+ = resistance)")
+    a.legend(fontsize=8)
+    b.plot(h["t"], h["yf"] + h["yp"], label="y force (one fin; cancels with its mirror)")
+    b.plot(h["t"], h["zf"] + h["zp"], label="z force")
+    b.set_xlabel("t (L/U)")
+    b.set_ylabel("force / ρU²L²")
+    b.legend(fontsize=8)
+    body = "Flat body" if res.case == "flat" else "Model-4 body"
+    fig.suptitle(f"{body} + undulating fin: AR {res.ar:g}, Θ {res.theta_deg:g}°, n {res.n:g} "
+                 f"(J {res.j:.3g}), Kx {res.kx:.3g}, grid {res.grid} ({res.cells} cells)")
+    fig.tight_layout()
+    return _finish(plt, fig, "", path, dpi=110)

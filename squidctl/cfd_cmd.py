@@ -11,34 +11,6 @@ from ._output import OutputFormat, note, print_json, print_table
 app = typer.Typer(no_args_is_help=True)
 
 
-def _plot(res, path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import numpy as np
-
-    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4))
-    a.plot(res.history_t, res.history_cf, label="computed")
-    a.axhline(res.blasius, ls="--", c="k", label="Blasius 1.328/√Re")
-    a.axhline(res.blasius_te, ls=":", c="r", label="+ trailing-edge 2.661 Re$^{-7/8}$")
-    a.set_ylim(0, 3 * res.blasius_te)
-    a.set_xlabel("t (L/U)")
-    a.set_ylabel("$C_F = X_F/(ρU^2L^2)$ per unit span, both sides")
-    a.legend()
-    x = np.asarray(res.strip_x)
-    # strip_cf = both sides' τ_w/(ρU²) per unit area = one side's τ_w/(½ρU²)
-    b.loglog(x, np.asarray(res.strip_cf), "o-", ms=3, label="computed")
-    b.loglog(x, 0.664 / np.sqrt(res.re * x), "k--", label="Blasius 0.664/√Re$_x$")
-    b.set_xlabel("x/L")
-    b.set_ylabel("local $c_f = τ_w/(½ρU^2)$")
-    b.legend()
-    fig.suptitle(f"Flat plate, Re = {res.re:g}, grid {res.grid} ({res.cells} cells)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-
-
 @app.command("blasius")
 def blasius(
     grid: str = typer.Option("coarse", "--grid", help="Grid preset: coarse, medium, fine, thesis (Table 2.2, 3-D), thesis2d (its x-z plane)."),
@@ -74,7 +46,9 @@ def blasius(
                              checkpoint_every=checkpoint_every, vtk_every=vtk_every,
                              max_steps=max_steps)
     if plot is not None:
-        _plot(res, plot)
+        from cfd.plots import plot_blasius
+
+        plot_blasius(res, plot)
     keys = ["friction_coefficient", "blasius", "blasius_te", "error_vs_blasius_te_pct", "grid",
             "cells", "steps", "wall_time_s"]
     if output is OutputFormat.json:
@@ -134,35 +108,6 @@ def _run_with_progress(fn, show: bool, **kw):
     return res
 
 
-def _plot_fins(res, path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import numpy as np
-
-    h = {k: np.asarray(v) for k, v in res.history.items()}
-    fig, (a, b) = plt.subplots(2, 1, figsize=(9, 7), sharex=True)
-    a.plot(h["t"], h["xf"], label="$X_F$ (friction)")
-    a.plot(h["t"], h["xp"], label="$X_P$ (pressure)")
-    a.plot(h["t"], h["xt"], "k", label="$X_T$ (total)")
-    if np.isfinite(res.flat_fx):
-        a.axhline(res.flat_fx, ls=":", c="gray", label="flat fins: mean $X_T$")
-    a.set_ylabel("x force / ρU²L² (+ = resistance)")
-    a.legend(fontsize=8)
-    b.plot(h["t"], h["yf"] + h["yp"], label="y force (one fin; cancels with its mirror)")
-    b.plot(h["t"], h["zf"] + h["zp"], label="z force")
-    b.set_xlabel("t (L/U)")
-    b.set_ylabel("force / ρU²L²")
-    b.legend(fontsize=8)
-    body = "Flat body" if res.case == "flat" else "Model-4 body"
-    fig.suptitle(f"{body} + undulating fin: AR {res.ar:g}, Θ {res.theta_deg:g}°, n {res.n:g} "
-                 f"(J {res.j:.3g}), Kx {res.kx:.3g}, grid {res.grid} ({res.cells} cells)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-
-
 @app.command("run")
 def run(
     case: str = typer.Option("flat", "--case", help="flat (the flat body of §2.3.3.1) or model4 (the thick Model-4 body of §2.3.3.2)."),
@@ -212,10 +157,10 @@ def run(
     data = {k: d[k] for k in keys}
     data["mean_fy_note"] = "one fin of the half domain; the mirrored fin cancels it"
     if out is not None:
-        from cfd.plots import plot_fin_distributions
+        from cfd.plots import plot_fin_distributions, plot_fin_forces
 
         write_histories_csv(res, out / "histories.csv")
-        _plot_fins(res, out / "forces.png")
+        plot_fin_forces(res, out / "forces.png")
         data.update(histories=str(out / "histories.csv"), plot=str(out / "forces.png"))
         if res.surface:
             plot_fin_distributions(
