@@ -261,8 +261,10 @@ SNAPSHOTS_PER_PERIOD = 4  # Fig. 2.17's four instants
 MODEL4_HIST_KEYS = ("xt_fin",)     # the fin's faces alone (Fig. 2.27); xt is body + fin
 
 
-def _check(ar, theta, n, periods, spp, case="flat", grid="coarse", gap=0.0):
+def _check(ar, theta, n, periods, spp, case="flat", grid="coarse", gap=0.0, nonorth=0):
     """Every input of a fin run, checked before anything is computed (CLI and library alike)."""
+    if not (isinstance(nonorth, int | np.integer) and 0 <= nonorth <= 4):
+        raise InputError(f"--nonorth-correctors must be an integer in 0..4, got {nonorth}")
     if case not in CASES:
         raise InputError(f"unknown case {case!r}; choose one of {', '.join(CASES)}")
     presets = FIN_PRESETS if case == "flat" else MODEL4_PRESETS
@@ -290,12 +292,13 @@ def case_grid(case, preset, ar, body_half_width=0.2, gap=0.0) -> Grid:
 
 
 def make_fin_solver(preset, ar, theta, n, spp, re=1.0e4, body_half_width=0.2,
-                    smooth_sweeps=0, case="flat", gap=0.0, pressure_method="auto"):
+                    smooth_sweeps=0, case="flat", gap=0.0, pressure_method="auto",
+                    nonorthogonal_correctors=0):
     g = case_grid(case, preset, ar, body_half_width, gap)
     motion = FinMotion(g, n, theta, smooth_sweeps=smooth_sweeps)
     s = Solver(Geometry.from_vertices(g.X), g.blocked_k(), flat_plate_bcs("farfield"), re=re,
                dt=1.0 / (n * spp), t_ramp=0.0, solid=g.solid_cells(),
-               pressure_method=pressure_method)
+               pressure_method=pressure_method, nonorthogonal_correctors=nonorthogonal_correctors)
     s.moving_walls = True
     s.set_uniform(1.0)        # impulsive start in uniform flow (the same for the flat run)
     return g, motion, s
@@ -306,18 +309,20 @@ def run_fins(case: str = "flat", ar: float | None = None, theta: float = 30.0, n
              re: float = 1.0e4, out_dir=None, resume: bool = False, vtk_every: int = 0,
              checkpoint_every: int = 40, progress=None, flat_reference: bool = True,
              body_half_width: float = 0.2, smooth_sweeps: int = 0, gap: float = 0.0,
-             pressure_method: str = "auto", _flat_cache: dict | None = None) -> FinResult:
+             pressure_method: str = "auto", nonorthogonal_correctors: int = 0,
+             _flat_cache: dict | None = None) -> FinResult:
     """A body with undulating fins (``case`` "flat": §2.3.3.1's flat body; "model4": the thick
     Model-4 body of §2.3.3.2, optionally with a body–fin ``gap``) for ``periods`` periods after
     the ramp period (the fin forms in period 1, Eq. 2.3), means over the last period; thrust
     against the same body with flat fins (run on the same grid and steps; cached in --out as
     flat_<key>.npz).  ``ar`` defaults to the case's (0.1 flat, 0.09 Model-4)."""
     ar = DEFAULT_AR.get(case, 0.1) if ar is None else ar
-    _check(ar, theta, n, periods, steps_per_period, case, grid, gap)
+    _check(ar, theta, n, periods, steps_per_period, case, grid, gap, nonorthogonal_correctors)
     from .io import resume_checkpoint, save_checkpoint, write_vts
 
     g, motion, s = make_fin_solver(grid, ar, theta, n, steps_per_period, re, body_half_width,
-                                   smooth_sweeps, case, gap, pressure_method)
+                                   smooth_sweeps, case, gap, pressure_method,
+                                   nonorthogonal_correctors)
     total = (periods + 1) * steps_per_period
     out = Path(out_dir) if out_dir is not None else None
     if out is not None:
@@ -326,6 +331,8 @@ def run_fins(case: str = "flat", ar: float | None = None, theta: float = 30.0, n
     meta = {"grid": grid, "ar": ar, "theta": theta, "n": n, "spp": steps_per_period, "re": re,
             "b": body_half_width, "sweeps": smooth_sweeps}
     keys = HIST_KEYS
+    if nonorthogonal_correctors:
+        meta.update(nonorth=nonorthogonal_correctors)     # absent: the compact form (older runs)
     if case != "flat":
         meta.update(case=case, gap=gap)
         keys = HIST_KEYS + MODEL4_HIST_KEYS
@@ -496,7 +503,8 @@ def run_sweep(ars, thetas, ns, jobs: int = 1, progress=None, dask_address: str |
         for th in thetas:
             for n in ns:
                 _check(ar, th, n, kw.get("periods", 3), kw.get("steps_per_period", 40),
-                       kw.get("case", "flat"), kw.get("grid", "coarse"), kw.get("gap", 0.0))
+                       kw.get("case", "flat"), kw.get("grid", "coarse"), kw.get("gap", 0.0),
+                       kw.get("nonorthogonal_correctors", 0))
     kw.pop("out_dir", None)
     pts = [(ar, th, n, kw) for ar in ars for th in thetas for n in ns]
     rows = []

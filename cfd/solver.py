@@ -12,7 +12,9 @@ the thesis):
 2. two PISO correctors: HbyA = H/a_P, face flux of HbyA (linear), the pressure equation
    −Σ (V/a_P)_f J g^dd (p_N − p_P) = −Σ HbyA_f·S (the Rhie–Chow-type compact Laplacian
    that keeps collocated pressure free of checkerboarding), conservative face fluxes
-   φ = φ_HbyA − (V/a_P)_f J g^dd Δp, cell velocity u = HbyA − (V/a_P) ∇p.
+   φ = φ_HbyA − (V/a_P)_f J g^dd Δp, cell velocity u = HbyA − (V/a_P) ∇p.  Optionally
+   (``nonorthogonal_correctors``) the pressure's cross terms of Eq. 2.17 (g^12 ...) enter the
+   face flux explicitly, iterated within each corrector (``nonorthogonal_flux``).
 
 Boundary conditions (§2.3.5) per side of the box: each velocity component Dirichlet or
 zero-gradient, pressure Dirichlet (0) or zero-gradient; values scale with the ramped inflow
@@ -395,6 +397,77 @@ def correct_flux(Fi, Fj, Fk, p, ci, cj, ck, pdir, ndir):
 
 
 @njit(cache=True, parallel=True)
+def nonorthogonal_flux(Fi, Fj, Fk, gradp, C, Si, Sj, Sk, gi, gj, gk, rA, blocked,
+                       ci_, cj_, ck_):
+    """The explicit non-orthogonal part of the face pressure flux (Eq. 2.17's g^12, g^13, g^23
+    terms for the pressure; OpenFOAM's "corrected" surface-normal gradient):
+
+        φ_f −= (V/a_P)_f ∇p_f · (S_f − J g^dd_f (C_N − C_P)),  ∇p_f = mean of the two cells'.
+
+    The compact part J g^dd (p_N − p_P) stays implicit in the pressure equation, so for a
+    linear p the two parts together are exactly (V/a_P)_f ∇p·S on any grid; on an orthogonal
+    grid S ∥ C_N − C_P with J g^dd = |S|/|C_N − C_P| and the term vanishes.  Without it the
+    flux through a face sheared by the moving fin (cells tilted by up to Θ) misses the
+    pressure gradient along the fin.  Interior faces only; the fin's blocked faces and a thick
+    body's closed faces keep their wall flux; the cell gradients next to a wall use ∂p/∂n = 0
+    on it (``gradient_walls``), so no stencil reaches across the fin."""
+    ni, nj, nk = gradp.shape[1], gradp.shape[2], gradp.shape[3]
+    for ii in prange(ni + 1):
+        i = np.int64(ii)   # parfor index may be unsigned
+        for j in range(nj + 1):
+            for k in range(nk + 1):
+                if j < nj and k < nk and 0 < i < ni and not ci_[i, j, k]:
+                    s = 0.0
+                    for c in range(3):
+                        kv = Si[i, j, k, c] - gi[i, j, k, 0] * (C[i + 1, j + 1, k + 1, c]
+                                                                - C[i, j + 1, k + 1, c])
+                        s += 0.5 * (gradp[c, i - 1, j, k] + gradp[c, i, j, k]) * kv
+                    Fi[i, j, k] -= 0.5 * (rA[i, j + 1, k + 1] + rA[i + 1, j + 1, k + 1]) * s
+                if i < ni and k < nk and 0 < j < nj and not cj_[i, j, k]:
+                    s = 0.0
+                    for c in range(3):
+                        kv = Sj[i, j, k, c] - gj[i, j, k, 1] * (C[i + 1, j + 1, k + 1, c]
+                                                                - C[i + 1, j, k + 1, c])
+                        s += 0.5 * (gradp[c, i, j - 1, k] + gradp[c, i, j, k]) * kv
+                    Fj[i, j, k] -= 0.5 * (rA[i + 1, j, k + 1] + rA[i + 1, j + 1, k + 1]) * s
+                if (i < ni and j < nj and 0 < k < nk and not blocked[i, j, k]
+                        and not ck_[i, j, k]):
+                    s = 0.0
+                    for c in range(3):
+                        kv = Sk[i, j, k, c] - gk[i, j, k, 2] * (C[i + 1, j + 1, k + 1, c]
+                                                                - C[i + 1, j + 1, k, c])
+                        s += 0.5 * (gradp[c, i, j, k - 1] + gradp[c, i, j, k]) * kv
+                    Fk[i, j, k] -= 0.5 * (rA[i + 1, j + 1, k] + rA[i + 1, j + 1, k + 1]) * s
+
+
+def nonorthogonal_flux_np(F, gradp, C, S, g, rA, blocked, closed):
+    """Plain-numpy reference of :func:`nonorthogonal_flux` (returns new face arrays)."""
+    out = [f.copy() for f in F]
+    ni, nj, nk = gradp.shape[1:]
+    for d in range(3):
+        n = (ni, nj, nk)[d]
+        inner = [slice(None)] * 3
+        inner[d] = slice(1, n)                       # interior faces of direction d
+        inner = tuple(inner)
+        lo = [slice(1, ni + 1), slice(1, nj + 1), slice(1, nk + 1)]
+        hi = list(lo)
+        lo[d] = slice(1, n)                          # extended index of the low cell
+        hi[d] = slice(2, n + 1)
+        glo = [slice(None)] * 4
+        ghi = [slice(None)] * 4
+        glo[d + 1] = slice(0, n - 1)
+        ghi[d + 1] = slice(1, n)
+        dC = C[tuple(hi)] - C[tuple(lo)]
+        kv = S[d][inner] - g[d][inner][..., d, None] * dC
+        gp = 0.5 * (gradp[tuple(glo)] + gradp[tuple(ghi)])
+        s = np.einsum("c...,...c->...", gp, kv)
+        ra = 0.5 * (rA[tuple(lo)] + rA[tuple(hi)])
+        skip = closed[d][inner] | (blocked[inner] if d == 2 else False)
+        out[d][inner] -= np.where(skip, 0.0, ra * s)
+    return tuple(out)
+
+
+@njit(cache=True, parallel=True)
 def correct_velocity(u, hbya, rA, gradp):
     ni, nj, nk = u.shape[1] - 2, u.shape[2] - 2, u.shape[3] - 2
     for ii in prange(ni):
@@ -521,6 +594,16 @@ class Solver:
     parallel_min_cells: int = 30000
     # cells inside a thick body (a blocked index box, Model-4): (ni, nj, nk) bool, or None
     solid: np.ndarray | None = None
+    # non-orthogonal correctors (OpenFOAM's nNonOrthogonalCorrectors, but 0 means none): 0 =
+    # the compact orthogonal pressure Laplacian alone; K >= 1 = the explicit non-orthogonal
+    # part of the face pressure flux (``nonorthogonal_flux``) is added and each PISO corrector
+    # solves the pressure K + 1 times, that part from the previous solve's pressure.  Lagging
+    # it by a whole corrector instead (one solve) is unstable: a lid-driven cavity on a grid
+    # 53° non-orthogonal grew a smooth pressure mode 3x a step.  K = 1 was stable on every grid
+    # tried (the fin grids reach 44° at Θ 45°, the cavity 53° and 74°); at 74°, K = 2 and 4
+    # diverged (beyond the ~70° where explicit corrections are known to fail).  See
+    # docs/notes/cfd.md.
+    nonorthogonal_correctors: int = 0
 
     def __post_init__(self):
         ni, nj, nk = self.geom.shape
@@ -743,23 +826,33 @@ class Solver:
         for corr in range(self.n_correctors):
             compute_hbya(self.u, self.aP, self.anb, self.b, G.V, self.hbya, self.rA)
             fill_ghosts(self.hbya, self.kind, self.val)
-            op.face_flux_nb(self.hbya, *G.S, *self.phi)
-            self._fix_flux(self.hbya)
-            self._pcoef(G)
-            self._ndir_zero_coefficients()
-            if not self.psolver.direct and corr == 0:
-                self._preconditioner(X_new is not None)
-            self.psolver.assemble(*self.cp)
-            op.divergence_nb(*self.phi, G.V, self.div)
-            np.multiply(self.div, G.V[inner], out=self.rhs3)
-            self.rhs3 *= -1.0
-            rhs = self.rhs3.reshape(-1)
-            self.pvec[:] = self.p[inner].ravel()
             last = corr == self.n_correctors - 1
-            self.psolver.solve(rhs, self.pvec, rtol=self.p_final_rtol if last else self.p_rtol)
-            pits += self.psolver.last_iterations
-            self.p[inner] = self.pvec.reshape(G.shape)
-            self._pghosts()
+            for north in range(self.nonorthogonal_correctors + 1):
+                op.face_flux_nb(self.hbya, *G.S, *self.phi)
+                self._fix_flux(self.hbya)
+                if self.nonorthogonal_correctors:
+                    if north:
+                        self._grad_p(G)
+                    nonorthogonal_flux(*self.phi, self.gradp, G.C, *G.S, *G.g, self.rA,
+                                       self.blocked, self.closed_i, self.closed_j,
+                                       self.closed_k)
+                if north == 0:
+                    self._pcoef(G)
+                    self._ndir_zero_coefficients()
+                    if not self.psolver.direct and corr == 0:
+                        self._preconditioner(X_new is not None)
+                    self.psolver.assemble(*self.cp)
+                op.divergence_nb(*self.phi, G.V, self.div)
+                np.multiply(self.div, G.V[inner], out=self.rhs3)
+                self.rhs3 *= -1.0
+                rhs = self.rhs3.reshape(-1)
+                self.pvec[:] = self.p[inner].ravel()
+                final = last and north == self.nonorthogonal_correctors
+                self.psolver.solve(rhs, self.pvec,
+                                   rtol=self.p_final_rtol if final else self.p_rtol)
+                pits += self.psolver.last_iterations
+                self.p[inner] = self.pvec.reshape(G.shape)
+                self._pghosts()
             correct_flux(*self.phi, self.p, *self.cp, self.pdir, self.ndir)
             if self.has_solid:
                 # the walls' weak pressure link (WALL_EPS) must not leave flux in the body

@@ -124,6 +124,7 @@ def run(
     resume: bool = typer.Option(False, "--resume", help="Continue the run checkpointed in --out."),
     no_flat: bool = typer.Option(False, "--no-flat", help="Skip the flat-fin reference run (no thrust, Kx)."),
     smooth_sweeps: int = typer.Option(0, "--smooth-sweeps", help="TTM sweeps per step after the blended grid (0 = blended only; guarded, see docs/cfd.md)."),
+    nonorth: int = typer.Option(0, "--nonorth-correctors", help="Non-orthogonal correctors per PISO corrector: 0 = compact pressure Laplacian; 1 = the pressure's cross terms too (two pressure solves; the fin tilts cells by up to Θ; see docs/cfd.md)."),
     output: OutputFormat = typer.Option(OutputFormat.table, "--format"),
 ) -> None:
     """A body with undulating side fins (Eqs. 2.1–2.3): forces, thrust, Kx = T J², η."""
@@ -145,7 +146,7 @@ def run(
                                   steps_per_period=steps_per_period, re=re, out_dir=out,
                                   resume=resume, vtk_every=vtk_every,
                                   flat_reference=not no_flat, smooth_sweeps=smooth_sweeps,
-                                  gap=gap)
+                                  gap=gap, nonorthogonal_correctors=nonorth)
     keys = ["j", "kx", "mean_fx", "mean_fy", "mean_fz", "efficiency", "grid", "wall_time_s",
             "thrust", "flat_fx", "kx_pressure", "pressure_thrust", "peak_fz", "power_delivered",
             "grid_min_volume_ratio",
@@ -229,6 +230,7 @@ def sweep(
     dask: str = typer.Option(None, "--dask", help="Run the points on a Dask distributed cluster: the scheduler's tcp://HOST:PORT (needs the 'dask' extra)."),
     out: Path = typer.Option(..., "--out", help="CSV for `squidctl chart fit` (J, Kx, theta_deg, aspect_ratio, source)."),
     plot: Path = typer.Option(None, "--plot", help="PNG of the open characteristics Kx–J, the Θ²·AR³ collapse and η–J (Figs. 2.18–2.21)."),
+    nonorth: int = typer.Option(0, "--nonorth-correctors", help="Non-orthogonal correctors per PISO corrector: 0 = compact pressure Laplacian; 1 = the pressure's cross terms too (two pressure solves; the fin tilts cells by up to Θ; see docs/cfd.md)."),
     output: OutputFormat = typer.Option(OutputFormat.table, "--format"),
 ) -> None:
     """Open characteristics Kx(J) over AR × Θ × n (Figs. 2.18, 2.19), as a chart-fit CSV."""
@@ -262,7 +264,7 @@ def sweep(
     try:
         rows = run_sweep(ars, thetas, ns, jobs=jobs, progress=progress, case=case, grid=grid,
                          periods=periods, steps_per_period=steps_per_period, gap=gap,
-                         dask_address=dask)
+                         dask_address=dask, nonorthogonal_correctors=nonorth)
     finally:
         if "bar" in state:
             state["bar"].stop()

@@ -111,6 +111,21 @@ def test_bad_input_is_an_input_error():
         run_fins(case="flat", grid="tiny", gap=0.01)       # a gap needs the Model-4 body side
     with pytest.raises(InputError):
         run_fins(case="model4", grid="tiny", gap=0.5)
+    with pytest.raises(InputError):
+        run_fins(grid="tiny", nonorthogonal_correctors=5)
+
+
+def test_nonorthogonal_correction_is_wired_and_moves_kx_little(fin_runs):
+    """The fin tilts the cells next to it by up to Θ (44° at Θ 45° on the thesis grid); the
+    pressure's cross terms change the mean x force by 1.9 % here (tiny, Θ 45°) and Kx by 1.5–1.7 %
+    on the coarse grid (docs/notes/cfd_fins.md)."""
+    plain = fin_runs[1]
+    corrected = run_fins(ar=0.1, theta=45.0, n=4.0, grid="tiny", periods=2,
+                         steps_per_period=20, nonorthogonal_correctors=1, flat_reference=False)
+    xt0 = np.asarray(plain.history["xt"])
+    xt1 = np.asarray(corrected.history["xt"])
+    assert np.abs(xt1 - xt0).max() > 1e-6                     # the option took effect
+    assert abs(corrected.mean_fx / plain.mean_fx - 1.0) < 0.05
 
 
 def test_surface_pressure_difference_follows_the_fin_motion(fin_runs):
@@ -179,7 +194,7 @@ def test_cli_run_json_csv_png_and_bit_identical_resume(tmp_path):
     import sys
 
     for bad in (["--theta", "95"], ["--grid", "nope"], ["--case", "nope"], ["--n", "0"],
-                ["--gap", "0.01"]):
+                ["--gap", "0.01"], ["--nonorth-correctors", "-1"]):
         p = subprocess.run([sys.executable, "-m", "squidctl", "cfd", "run", "--grid", "tiny", *bad],
                            capture_output=True, text=True)
         assert p.returncode == 2, (bad, p.stderr)
