@@ -599,10 +599,9 @@ class Solver:
     # part of the face pressure flux (``nonorthogonal_flux``) is added and each PISO corrector
     # solves the pressure K + 1 times, that part from the previous solve's pressure.  Lagging
     # it by a whole corrector instead (one solve) is unstable: a lid-driven cavity on a grid
-    # 53° non-orthogonal grew a smooth pressure mode 3x a step.  K = 1 was stable on every grid
-    # tried (the fin grids reach 44° at Θ 45°, the cavity 53° and 74°); at 74°, K = 2 and 4
-    # diverged (beyond the ~70° where explicit corrections are known to fail).  See
-    # docs/notes/cfd.md.
+    # 53° non-orthogonal grew a smooth pressure mode 3x a step, where K = 1, 2, 3 run and agree.
+    # The fin grids reach 44° at Θ 45°.  At 74° (beyond the ~70° where explicit corrections are
+    # known to fail) every variant diverged, the compact one too.  See docs/cfd.md.
     nonorthogonal_correctors: int = 0
 
     def __post_init__(self):
