@@ -247,6 +247,9 @@ class FinResult:
     pressure_thrust: float = float("nan")
     kx_pressure: float = float("nan")
     fin_root_y: float = float("nan")
+    # Fig. 2.8's parts of the mean total X_T (+ = resistance): friction X_F and pressure X_P
+    mean_friction_x: float = float("nan")
+    mean_pressure_x: float = float("nan")
     # Fig. 2.17: p_upper − p_lower and thrust per area at 1/4, 2/4, 3/4, 4/4 of the last period
     surface: list = field(default_factory=list)
 
@@ -442,7 +445,8 @@ def run_fins(case: str = "flat", ar: float | None = None, theta: float = 30.0, n
         mean_fx_body=mean["xt"] - mean["xt_fin"] if "xt_fin" in mean else float("nan"),
         j_body_length=j * lf, kx_body_length=thrust * j * j * lf ** 4,
         pressure_thrust=-mean["xp_fin"], kx_pressure=-mean["xp_fin"] * j * j,
-        fin_root_y=float(motion.X0[motion.i0, motion.jr, motion.kp, 1]), surface=surface)
+        fin_root_y=float(motion.X0[motion.i0, motion.jr, motion.kp, 1]), surface=surface,
+        mean_friction_x=mean["xf"], mean_pressure_x=mean["xp"])
 
 
 def flat_resistance(grid, ar, n, periods, spp, re=1.0e4, body_half_width=0.2, out=None,

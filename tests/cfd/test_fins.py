@@ -176,6 +176,9 @@ def test_cli_run_json_csv_png_and_bit_identical_resume(tmp_path):
     assert d["surface_plot"].endswith("surface.png")   # Fig. 2.17 of the last period
     assert (tmp_path / "a" / "surface.png").stat().st_size > 1000
     assert d["kx_pressure"] > 0.0
+    # Fig. 2.8's decomposition: X_T = X_F + X_P, friction resists, the fin's pressure pushes
+    assert d["mean_friction_x"] + d["mean_pressure_x"] == pytest.approx(d["mean_fx"], rel=1e-12)
+    assert d["mean_friction_x"] > 0.0 > d["mean_pressure_x"]
     # one period, then two more by --resume: the same histories as the straight run
     r = runner.invoke(app, base + ["--periods", "1", "--out", str(tmp_path / "b")])
     assert r.exit_code == 0, r.output
