@@ -286,3 +286,46 @@ def sweep(
                 ["AR", "Θ", "n", "J", "Kx", "mean X_T"],
                 [[r["aspect_ratio"], r["theta_deg"], r["n"], r["J"], r["Kx"], r["mean_fx"]]
                  for r in rows])
+
+
+@app.command("validate")
+def validate(
+    level: str = typer.Option("quick", "--level", help="quick: operators, GCL, cavity, coarse plate (≈ 10 s); full: also the skewed cavity and the thesis and finest plate grids (≈ 40 s)."),
+    output: OutputFormat = typer.Option(OutputFormat.table, "--format"),
+) -> None:
+    """The CFD solver against known answers: manufactured solution order, free stream on moving
+    grids, Ghia's cavity, Blasius.  Exit 1 if a check fails."""
+    from cfd.validate import LEVELS, run_validation
+    from sim.errors import InputError, SquidError
+
+    if level not in LEVELS:
+        raise InputError(f"unknown --level {level!r}; choose one of {', '.join(LEVELS)}")
+    status = None
+    if output is OutputFormat.table:
+        from ._output import console
+
+        status = console(stderr=True).status("validating")
+        status.start()
+
+    def progress(k, total, name):
+        if status is not None:
+            status.update(f"check {k + 1}/{total}: {name.replace('_', ' ')}")
+
+    try:
+        checks = run_validation(level, progress)
+    finally:
+        if status is not None:
+            status.stop()
+    failed = [c.name for c in checks if not c.passed]
+    if output is OutputFormat.json:
+        print_json({"level": level, "passed": not failed, "checks": [c.to_dict() for c in checks]})
+    else:
+        print_table(f"CFD validation ({level}): {len(checks) - len(failed)} of {len(checks)} pass",
+                    ["check", "quantity", "measured", "reference", "tolerance", "result", "s",
+                     "note"],
+                    [[c.name, c.quantity, c.measured, c.reference, c.tolerance,
+                      "pass" if c.passed else "FAIL", round(c.seconds, 1), c.source]
+                     for c in checks])
+    if failed:
+        raise SquidError(f"{len(failed)} of {len(checks)} validation checks failed: "
+                         + ", ".join(failed))

@@ -7,7 +7,7 @@ import pytest
 
 from cfd.fins import FinMotion, fin_angle, fin_grid, run_fins
 from cfd.metrics import Geometry
-from cfd.solver import Solver, flat_plate_bcs
+from cfd.validate import run_free_stream_fin_grid
 from sim.errors import InputError
 from sim.kinematics import ray_amplitudes_deg, ray_stations
 
@@ -50,15 +50,8 @@ def test_fin_surface_follows_eq_2_1_and_the_grid_stays_valid():
 def test_free_stream_is_preserved_with_the_fin_moving():
     # the fin's grid motion with the fin made permeable (no blocked faces): only the GCL and
     # the grid-velocity fluxes are tested — uniform flow must stay uniform to round-off
-    g = fin_grid("tiny", ar=0.1)
-    m = FinMotion(g, n=4.0, theta_deg=45.0)
-    s = Solver(Geometry.from_vertices(g.X), np.zeros_like(g.blocked_k()), flat_plate_bcs(),
-               re=1e4, dt=1.0 / 80, t_ramp=0.0)
-    s.set_uniform(1.0)
-    for _ in range(12):
-        info = s.step(m.grid_at(s.t + s.dt))
+    s, info, moved = run_free_stream_fin_grid(steps=12, theta=45.0)
     inner = s.u[:, 1:-1, 1:-1, 1:-1]
-    moved = np.abs(s.geom.E[1:-1, 1:-1, 1:-1] - g.X).max()
     assert moved > 0.03                               # the fin really moved the grid
     assert np.abs(inner[0] - 1.0).max() < 1e-10
     assert np.abs(inner[1:]).max() < 1e-10

@@ -3,23 +3,9 @@
 import numpy as np
 
 from cfd import operators as op
-from cfd.grid import box_grid, tensor_grid
+from cfd.grid import box_grid
 from cfd.metrics import Geometry, swept_volumes
-
-
-def mapped_vertices(n, ghost=True, t=0.0):
-    """A smoothly distorted unit cube (n cells a side); with ghost=True one extra vertex
-    layer from the same mapping, so the ghost cells lie on the smooth map too."""
-    h = 1.0 / n
-    m = np.arange(-1, n + 2) if ghost else np.arange(n + 1)
-    s = m * h
-    X = tensor_grid(s, s, s)
-    xi, eta, zeta = X[..., 0].copy(), X[..., 1].copy(), X[..., 2].copy()
-    a = 0.06 * (1.0 + t)
-    X[..., 0] = xi + a * np.sin(2 * np.pi * eta) * np.sin(2 * np.pi * zeta) + 0.05 * np.sin(np.pi * xi)
-    X[..., 1] = eta + a * np.sin(2 * np.pi * zeta) * np.sin(2 * np.pi * xi)
-    X[..., 2] = zeta + a * np.sin(2 * np.pi * xi) * np.sin(2 * np.pi * eta) + 0.04 * zeta ** 2
-    return X
+from cfd.validate import mapped_vertices, mms_errors
 
 
 def random_geometry(rng, n=(5, 4, 6)):
@@ -75,40 +61,8 @@ def test_numba_kernels_equal_numpy_on_random_inputs():
         assert np.allclose(out, op.laplacian_np(phi, G.g, G.V, cross), rtol=1e-12, atol=1e-12)
 
 
-def _mms_errors(n):
-    G = Geometry.from_vertices(mapped_vertices(n), extended=True)
-    x, y, z = G.C[..., 0], G.C[..., 1], G.C[..., 2]
-    phi = np.sin(x) * np.cos(y) * np.exp(z)
-    inner = (slice(1, -1),) * 3
-    xi, yi, zi = x[inner], y[inner], z[inner]
-    ex_phi = phi[inner]
-    errs = {}
-    # laplacian: (−1 −1 +1) phi
-    out = np.empty(G.shape)
-    op.laplacian_nb(phi, G.g, G.V, out, op.face_work(G.shape))
-    errs["laplacian"] = np.abs(out + ex_phi).max()
-    # gradient
-    grad = np.empty((3,) + G.shape)
-    op.gradient_nb(phi, *G.S, G.V, grad)
-    ex = np.stack([np.cos(xi) * np.cos(yi) * np.exp(zi), -np.sin(xi) * np.sin(yi) * np.exp(zi), ex_phi])
-    errs["gradient"] = np.abs(grad - ex).max()
-    # divergence of the face flux of u = (cos y, sin z, cos x) z-weighted: div u = analytic
-    u = np.stack([np.sin(x) * np.cos(z), np.sin(y) * x, np.cos(z) * y])
-    F = op.face_work(G.shape)
-    op.face_flux_nb(u, *G.S, *F)
-    op.divergence_nb(*F, G.V, out)
-    divu = np.cos(xi) * np.cos(zi) + np.cos(yi) * xi - np.sin(zi) * yi
-    errs["divergence"] = np.abs(out - divu).max()
-    # convection div(u phi) with the face fluxes of u
-    op.convection_nb(*F, phi, G.V, out)
-    uf = u[(slice(None),) + inner]
-    conv = (uf * ex).sum(0) + ex_phi * divu
-    errs["convection"] = np.abs(out - conv).max()
-    return errs
-
-
 def test_manufactured_solution_second_order_on_distorted_grid():
-    e1, e2 = _mms_errors(16), _mms_errors(32)
+    e1, e2 = mms_errors(16), mms_errors(32)
     for name in e1:
         order = np.log2(e1[name] / e2[name])
         assert order > 1.8, f"{name}: observed order {order:.2f} ({e1[name]:.2e} -> {e2[name]:.2e})"

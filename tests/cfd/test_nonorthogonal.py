@@ -4,12 +4,12 @@ pressure on a distorted grid, zero on an orthogonal one, and a lid-driven cavity
 skewed grid brought closer to Ghia's solution."""
 
 import numpy as np
-from test_solver import GHIA_RE100  # same folder: pytest puts it on sys.path
 
 from cfd import operators as op
 from cfd.grid import box_grid
 from cfd.metrics import Geometry
-from cfd.solver import Solver, nonorthogonal_flux, nonorthogonal_flux_np, symmetry, wall
+from cfd.solver import nonorthogonal_flux, nonorthogonal_flux_np
+from cfd.validate import cavity_error_vs_ghia, lid_driven_cavity
 
 
 def _distorted(n, seed=3, amp=0.03):
@@ -83,27 +83,10 @@ def test_nonorthogonal_part_vanishes_on_an_orthogonal_stretched_grid():
 
 
 def _skewed_cavity(K, amp, n=32, steps=900, dt=0.02):
-    """Ghia's Re-100 cavity on a grid whose interior lines are sheared (boundary fixed);
-    u on the vertical line x = 0.5 sampled at Ghia's points."""
-    from scipy.interpolate import griddata
-
-    g = box_grid((n, 1, n), (1.0, 0.1, 1.0))
-    X = g.X.copy()
-    s, z = g.X[..., 0], g.X[..., 2]
-    X[..., 0] += amp * np.sin(2 * np.pi * z) * np.sin(np.pi * s)
-    X[..., 2] += amp * np.sin(2 * np.pi * s) * np.sin(np.pi * z)
-    bcs = dict(xmin=wall(), xmax=wall(), ymin=symmetry(1), ymax=symmetry(1), zmin=wall(),
-               zmax=wall((1.0, 0.0, 0.0)))
-    sv = Solver(Geometry.from_vertices(X), np.zeros((n, 1, n + 1), dtype=bool), bcs, re=100.0,
-                dt=dt, t_ramp=0.0, nonorthogonal_correctors=K)
-    sv.set_uniform(0.0)
+    sv = lid_driven_cavity(n, dt=dt, skew=amp, nonorthogonal_correctors=K)
     for _ in range(steps):
         sv.step()
-    C = sv.geom.C[1:-1, 1, 1:-1]
-    u = griddata((C[..., 0].ravel(), C[..., 2].ravel()), sv.u[0, 1:-1, 1, 1:-1].ravel(),
-                 (np.full(len(GHIA_RE100), 0.5), GHIA_RE100[:, 0]), method="cubic")
-    err = np.abs(u - GHIA_RE100[:, 1])
-    return err[np.isfinite(err)].max()       # Ghia's points inside the cell centres' hull
+    return cavity_error_vs_ghia(sv)
 
 
 def test_cavity_on_a_skewed_grid_is_closer_to_ghia_with_the_correction():

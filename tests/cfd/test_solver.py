@@ -6,24 +6,12 @@ import pytest
 
 from cfd.grid import box_grid, flat_plate_grid
 from cfd.metrics import Geometry
-from cfd.solver import DivergenceError, Solver, flat_plate_bcs, symmetry, wall
-
-# Ghia, Ghia & Shin (1982), J. Comput. Phys. 48, Table I: u on the vertical centreline, Re = 100
-GHIA_RE100 = np.array([
-    [0.9766, 0.84123], [0.9688, 0.78871], [0.9609, 0.73722], [0.9531, 0.68717],
-    [0.8516, 0.23151], [0.7344, 0.00332], [0.6172, -0.13641], [0.5000, -0.20581],
-    [0.4531, -0.21090], [0.2813, -0.15662], [0.1719, -0.10150], [0.1016, -0.06434],
-    [0.0703, -0.04775], [0.0625, -0.04192], [0.0547, -0.03717]])
+from cfd.solver import DivergenceError, Solver, flat_plate_bcs
+from cfd.validate import GHIA_RE100, lid_driven_cavity, run_free_stream_moving_grid
 
 
 def cavity(n=32, re=100.0, dt=0.02):
-    g = box_grid((n, 1, n), (1.0, 0.1, 1.0))         # x–z plane, one cell spanwise
-    G = Geometry.from_vertices(g.X)
-    bcs = dict(xmin=wall(), xmax=wall(), ymin=symmetry(1), ymax=symmetry(1), zmin=wall(),
-               zmax=wall((1.0, 0.0, 0.0)))
-    s = Solver(G, np.zeros((n, 1, n + 1), dtype=bool), bcs, re=re, dt=dt, t_ramp=0.0)
-    s.set_uniform(0.0)
-    return s
+    return lid_driven_cavity(n, re, dt)
 
 
 def test_lid_driven_cavity_matches_ghia_centreline():
@@ -40,25 +28,8 @@ def test_lid_driven_cavity_matches_ghia_centreline():
     assert err.max() < 0.01, err
 
 
-def _wavy(X, t):
-    """Interior vertices displaced smoothly in time; the boundary stays put."""
-    Y = X.copy()
-    lo, hi = X.min(axis=(0, 1, 2)), X.max(axis=(0, 1, 2))
-    s = (X - lo) / (hi - lo)
-    bump = np.sin(np.pi * s[..., 0]) * np.sin(np.pi * s[..., 2])
-    Y[..., 0] += 0.05 * np.sin(3.0 * t) * bump
-    Y[..., 2] += 0.04 * np.sin(2.0 * t) * bump * np.cos(np.pi * s[..., 0])
-    return Y
-
-
 def test_free_stream_is_preserved_on_a_grid_moving_in_time():
-    g = box_grid((10, 3, 8), (2.0, 0.5, 1.5))
-    bcs = flat_plate_bcs("symmetry")
-    s = Solver(Geometry.from_vertices(g.X), np.zeros((10, 3, 9), dtype=bool), bcs, re=100.0,
-               dt=0.05, t_ramp=0.0)
-    s.set_uniform(1.0)
-    for n in range(1, 11):
-        info = s.step(_wavy(g.X, n * s.dt))
+    s, info = run_free_stream_moving_grid(steps=10)
     inner = s.u[:, 1:-1, 1:-1, 1:-1]
     assert np.abs(inner[0] - 1.0).max() < 1e-12
     assert np.abs(inner[1:]).max() < 1e-12
