@@ -189,10 +189,13 @@ def test_teleop_drives_a_board_on_its_own_clock(cli, tmp_path):
         assert result.exit_code == 0, result.stderr
         assert "own clock" in result.stderr
         summary = json.loads(result.stdout)
-        # paced: the 3 s script took about 3 s of wall time, and the board's clock ran with it
-        assert 2.9 < summary["wall_time_s"] < 4.5
-        assert summary["sim_time_s"] > 2.0
-        assert summary["final_state"]["u"] > 0.05  # it swam forward on the board's model
+        # paced: the 3 s script took about 3 s of wall time (unpaced it takes ~0.2 s), and the
+        # board's clock ran with it.  Measured 2.91–2.98 s (the pacer catches up after a late
+        # tick, so a loaded machine ends a little early: 2.9 was a flaky bound in one of ~8
+        # runs of the teleop, mavlink and protocol tests beside two CPU hogs)
+        assert 2.5 < summary["wall_time_s"] < 5.0, summary
+        assert summary["sim_time_s"] > 2.0, summary
+        assert summary["final_state"]["u"] > 0.05, summary  # it swam on the board's model
         sim_log = tmp_path / "sim.csv"  # a lockstep recording, replayed on the board
         assert cli("teleop", "--keys", str(keys), "--duration", "1", "--record",
                    str(sim_log)).exit_code == 0
@@ -203,4 +206,4 @@ def test_teleop_drives_a_board_on_its_own_clock(cli, tmp_path):
         emulator.terminate()
         _, events = emulator.communicate(timeout=10)
     names = [json.loads(line)["event"] for line in events.splitlines() if line.startswith("{")]
-    assert "armed" in names and names[-1] in ("disarmed", "fins_flat")
+    assert "armed" in names and names[-1] in ("disarmed", "fins_flat"), names
