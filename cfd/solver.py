@@ -614,6 +614,8 @@ class Solver:
         self.uold = np.zeros((3, ni, nj, nk))
         self.p = np.zeros(ext)
         self.phi = op.face_work(self.geom.shape)          # absolute volume fluxes U·S
+        # φ_HbyA of the current corrector, for the non-orthogonal correctors' repeated solves
+        self.phi_hbya = op.face_work(self.geom.shape) if self.nonorthogonal_correctors else None
         self.frel = op.face_work(self.geom.shape)         # relative to the grid motion
         self.sweep = op.face_work(self.geom.shape)        # swept volumes (zero: fixed grid)
         self.dwork = op.face_work(self.geom.shape)
@@ -827,9 +829,16 @@ class Solver:
             fill_ghosts(self.hbya, self.kind, self.val)
             last = corr == self.n_correctors - 1
             for north in range(self.nonorthogonal_correctors + 1):
-                op.face_flux_nb(self.hbya, *G.S, *self.phi)
-                self._fix_flux(self.hbya)
+                if north == 0:
+                    op.face_flux_nb(self.hbya, *G.S, *self.phi)
+                    self._fix_flux(self.hbya)
                 if self.nonorthogonal_correctors:
+                    # φ_HbyA is kept for the corrector's later solves (HbyA does not change)
+                    for d in range(3):
+                        if north == 0:
+                            np.copyto(self.phi_hbya[d], self.phi[d])
+                        else:
+                            np.copyto(self.phi[d], self.phi_hbya[d])
                     if north:
                         self._grad_p(G)
                     nonorthogonal_flux(*self.phi, self.gradp, G.C, *G.S, *G.g, self.rA,
