@@ -154,20 +154,28 @@ def plot_open_characteristics(rows: list[dict], path, title: str = "") -> Path:
     panels = 3 if has_eff else 2
     fig, axes = plt.subplots(1, panels, figsize=(5.0 * panels, 4.2), constrained_layout=True)
     (case0, ar0, th0) = next(iter(groups))
+    with_pressure = False
     for (case, ar, th), pts in groups.items():
         j = np.array([float(p["J"]) for p in pts])
         kx = np.array([float(p["Kx"]) for p in pts])
         label = f"{case + ', ' if case else ''}AR {ar:g}, Θ {th:g}°"
         axes[0].plot(j, kx, "o-", label=label)
         scale = (th / th0) ** 2 * (ar / ar0) ** 3
-        axes[1].plot(j, kx / scale, "o-", label=label)
+        (line,) = axes[1].plot(j, kx / scale, "o-", label=label)
+        kxp = np.array([float(p.get("kx_pressure", np.nan)) for p in pts])
+        if np.isfinite(kxp).any():
+            # the fin's pressure part: the integral Eq. 2.22 is derived from
+            axes[1].plot(j, kxp / scale, "s--", ms=3, color=line.get_color(), alpha=0.7)
+            with_pressure = True
         if has_eff:
             eff = np.array([float(p.get("efficiency", np.nan)) for p in pts])
             axes[2].plot(j, eff, "o-", label=label)
     axes[0].set_ylabel("Kx = T J²")
     axes[0].set_title("fin open characteristics")
     axes[1].set_ylabel(f"Kx / [(Θ/{th0:g}°)² (AR/{ar0:g})³]")
-    axes[1].set_title("Eq. 2.22 scaling: the series collapse where it holds")
+    axes[1].set_title("Eq. 2.22 scaling: the series collapse where it holds"
+                      + ("\n(solid: net Kx; dashed: the fin's pressure part)" if with_pressure
+                         else ""), fontsize=10)
     if has_eff:
         axes[2].set_ylabel("η = P_E / P_D")
         axes[2].set_title("efficiency")
