@@ -20,18 +20,14 @@ import time
 
 import numpy as np
 
-from cfd import fins
 from cfd.fins import run_fins
 
 
 def grid_name(arg: str) -> str:
     if arg.startswith("w") and arg[1:].isdigit():
-        from cfd_fins_wall_study import max_ratio, z_points  # same folder
+        from cfd_fins_wall_study import wall_preset  # same folder
 
-        dz = float("0." + arg[1:])
-        base = fins.FIN_PRESETS["coarse"]
-        assert max_ratio(base[6], base[7]) > 1.3
-        fins.FIN_PRESETS[arg] = base[:6] + (z_points(dz, 1.3), dz, base[8])
+        wall_preset("coarse", float("0." + arg[1:]), name=arg)
     return arg
 
 

@@ -41,6 +41,18 @@ def z_points(dz: float, ratio: float, z1: float = 3.0) -> int:
         n += 1
 
 
+WALL_RATIO = 1.3    # the thesis grid's z stretching is 1.33 (coarse's 1.84)
+
+
+def wall_preset(preset: str, dz: float, name: str | None = None) -> str:
+    """Register (in ``cfd.fins.FIN_PRESETS``) ``preset`` with wall spacing ``dz`` and as many z
+    points as keep the stretching at or below ``WALL_RATIO``; returns the new preset's name."""
+    base = fins.FIN_PRESETS[preset]
+    name = name or f"_wall_{preset}_{dz:g}"
+    fins.FIN_PRESETS[name] = base[:6] + (z_points(dz, WALL_RATIO), dz, base[8])
+    return name
+
+
 def main():
     args = sys.argv[1:]
     preset = args[0] if args else "coarse"
@@ -48,16 +60,14 @@ def main():
     spp = int(args[2]) if len(args) > 2 else 40
     periods = int(args[3]) if len(args) > 3 else 2
     dzs = [float(a) for a in args[4:]] or [0.006, 0.003, 0.0015, 0.00075]
-    base = fins.FIN_PRESETS[preset]
-    ratio = 1.3          # the thesis grid's z stretching is 1.33 (coarse's 1.84)
+    ratio = WALL_RATIO
     print(f"preset {preset} (x/y points kept), n {n}, {spp} steps/period, ramp + {periods} "
           f"periods; z stretching <= {ratio:.3f}; Stokes layer sqrt(2 nu/omega) = {np.sqrt(2e-4 / (2 * np.pi * n)):.4f}")
     print("dz        nz  cells | X_F flat  X_F 30   X_F 45   | Tp 30    Tp 45    T 30     T 45"
           "     | Θ net  Θ p   | AR net AR p  | wall s")
     for dz in dzs:
-        nzh = z_points(dz, ratio)
-        name = f"_wall_{dz:g}"
-        fins.FIN_PRESETS[name] = base[:6] + (nzh, dz, base[8])
+        name = wall_preset(preset, dz)
+        nzh = fins.FIN_PRESETS[name][6]
         t0 = time.perf_counter()
         cache = {}
         r = {}

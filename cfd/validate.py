@@ -94,8 +94,9 @@ def wavy_vertices(X: np.ndarray, t: float) -> np.ndarray:
 
 
 def lid_driven_cavity(n: int = 32, re: float = 100.0, dt: float = 0.02, skew: float = 0.0,
-                      nonorthogonal_correctors: int = 0) -> Solver:
-    """Unit cavity in the x–z plane (one cell spanwise), lid u = 1 at z = 1, at rest.  ``skew``
+                      nonorthogonal_correctors: int = 0, steps: int = 0) -> Solver:
+    """Unit cavity in the x–z plane (one cell spanwise), lid u = 1 at z = 1, started at rest and
+    advanced ``steps`` time steps (900 of Δt 0.02 on 32²: t = 18, steady to < 1e-5).  ``skew``
     shears the interior grid lines (boundary fixed): 0.04 → 28°, 0.08 → 53° from orthogonal."""
     g = box_grid((n, 1, n), (1.0, 0.1, 1.0))
     X = g.X.copy()
@@ -108,6 +109,8 @@ def lid_driven_cavity(n: int = 32, re: float = 100.0, dt: float = 0.02, skew: fl
     sv = Solver(Geometry.from_vertices(X), np.zeros((n, 1, n + 1), dtype=bool), bcs, re=re,
                 dt=dt, t_ramp=0.0, nonorthogonal_correctors=nonorthogonal_correctors)
     sv.set_uniform(0.0)
+    for _ in range(steps):
+        sv.step()
     return sv
 
 
@@ -211,10 +214,7 @@ def free_stream_fin_grid() -> Check:
 
 
 def _cavity_check(n: int, dt: float, steps: int, bound: float) -> Check:
-    sv = lid_driven_cavity(n, dt=dt)
-    for _ in range(steps):
-        sv.step()
-    err = cavity_error_vs_ghia(sv)
+    err = cavity_error_vs_ghia(lid_driven_cavity(n, dt=dt, steps=steps))
     return Check(f"cavity {n}x{n}, Re 100", "max |u − Ghia| on x = 0.5 (lid = 1)", err,
                  "Ghia, Ghia & Shin 1982, Table I (129² cells)", f"< {bound:g}", err < bound,
                  0.0, "lid-driven cavity, steady by t = 18")
@@ -229,12 +229,8 @@ def cavity() -> Check:
 @_timed
 def cavity_skewed() -> Check:
     """The cavity on a grid sheared up to 53°, with and without the non-orthogonal correction."""
-    errs = []
-    for k in (0, 1):
-        sv = lid_driven_cavity(32, skew=0.08, nonorthogonal_correctors=k)
-        for _ in range(900):
-            sv.step()
-        errs.append(cavity_error_vs_ghia(sv))
+    errs = [cavity_error_vs_ghia(lid_driven_cavity(32, skew=0.08, nonorthogonal_correctors=k,
+                                                   steps=900)) for k in (0, 1)]
     return Check("cavity, 53° skewed grid", "max |u − Ghia|, one non-orthogonal corrector",
                  errs[1], f"without the correction: {errs[0]:.4f}", "< 0.004 and < without",
                  errs[1] < 0.004 and errs[1] < errs[0], 0.0, "docs/cfd.md, non-orthogonal part")

@@ -83,10 +83,8 @@ def test_nonorthogonal_part_vanishes_on_an_orthogonal_stretched_grid():
 
 
 def _skewed_cavity(K, amp, n=32, steps=900, dt=0.02):
-    sv = lid_driven_cavity(n, dt=dt, skew=amp, nonorthogonal_correctors=K)
-    for _ in range(steps):
-        sv.step()
-    return cavity_error_vs_ghia(sv)
+    return cavity_error_vs_ghia(lid_driven_cavity(n, dt=dt, skew=amp,
+                                                  nonorthogonal_correctors=K, steps=steps))
 
 
 def test_cavity_on_a_skewed_grid_is_closer_to_ghia_with_the_correction():

@@ -10,16 +10,10 @@ from cfd.solver import DivergenceError, Solver, flat_plate_bcs
 from cfd.validate import GHIA_RE100, lid_driven_cavity, run_free_stream_moving_grid
 
 
-def cavity(n=32, re=100.0, dt=0.02):
-    return lid_driven_cavity(n, re, dt)
-
-
 def test_lid_driven_cavity_matches_ghia_centreline():
     n = 32
-    s = cavity(n)
-    for _ in range(900):                              # t = 18: steady to < 1e-5
-        info = s.step()
-    assert info.continuity < 1e-8
+    s = lid_driven_cavity(n, steps=900)               # t = 18: steady to < 1e-5
+    assert s.history[-1].continuity < 1e-8
     G = s.geom
     z = G.C[n // 2, 1, 1:-1, 2]
     u = 0.5 * (s.u[0, n // 2, 1, 1:-1] + s.u[0, n // 2 + 1, 1, 1:-1])   # x = 0.5
