@@ -409,6 +409,24 @@ class RawMessage:
         return None
 
 
+@dataclass(frozen=True, slots=True)
+class BoardBusy:
+    """SQUID_BOARD_BUSY (board -> a second controller): the board serves another controller
+    and closes this connection; nothing this controller sent is applied.  The codec decodes
+    it as a :class:`RawMessage` with ``msg_id`` :data:`MSG_BOARD_BUSY` and fields
+    ``served_ms``, ``reason`` (:data:`BUSY_ANOTHER_CONTROLLER`)."""
+
+    served_ms: int = 0
+    reason: int = 1
+
+    def problem(self) -> str | None:
+        return None
+
+
+MSG_BOARD_BUSY = 42109
+BUSY_ANOTHER_CONTROLLER = 1
+BUSY_TEXT = "board busy: another controller is connected"
+
 COMMAND_TYPES = (FinWaveSet, RaySetpoints, CaudalAngles, Trim)
 
 

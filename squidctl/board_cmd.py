@@ -92,18 +92,21 @@ def emulate(
     lockstep: bool = typer.Option(True, "--lockstep/--no-lockstep", help="--no-lockstep: behave as the real board (own real-time clock only, no SQUID_SIM_STEP), to test a client's hardware path."),
 ) -> None:
     """Run a board emulator: the protocol, wave generator, servo limits, failsafes, the 6-DOF model."""
+    import math
     import signal
     import sys
 
     from sim.errors import InputError
 
+    if not (math.isfinite(duration) and duration >= 0):
+        raise InputError(f"--duration must be a finite number of seconds >= 0, got {duration:g}")
     if (listen is None) == (not pty):
         raise InputError("give exactly one of --listen socket://HOST:PORT or --pty")
     import json
 
+    from protocols.board.link import listen as listen_on
     from protocols.emulator import BoardEmulator
     from protocols.transport import PtyLink
-    from protocols.transport import listen as listen_on
     from sim.params import resolve_params
 
     def _log(name, **info):  # time.monotonic() is system-wide: another process can compare
@@ -120,6 +123,9 @@ def emulate(
 
     signal.signal(signal.SIGTERM, _stop)
     signal.signal(signal.SIGINT, _stop)
+    # ready means ready: compile the model's kernels (seconds with an empty numba cache)
+    # and every telemetry path before saying where to connect
+    emulator.warm_up()
     # the one line a script waits for: where to connect
     sys.stdout.write((link.slave_path if pty else link.url) + "\n")
     sys.stdout.flush()

@@ -117,5 +117,10 @@
       <field type="uint8_t" name="rays_per_fin">Servo-driven rays per side fin.</field>
       <field type="uint8_t" name="flags" display="bitmask">1: emulator (SQUID_SIM_STEP lockstep available), 2: physics model running.</field>
     </message>
+    <message id="42109" name="SQUID_BOARD_BUSY">
+      <description>Sent by a board (over TCP: the XPort or squidctl board serve/emulate) to a second controller that connects while it serves one; the board then closes that connection without reading a byte of it. A controller reports "board busy: another controller is connected".</description>
+      <field type="uint32_t" name="served_ms" units="ms">How long the board has served its current controller.</field>
+      <field type="uint8_t" name="reason">1: another controller is connected.</field>
+    </message>
   </messages>
 </mavlink>

@@ -263,7 +263,7 @@ def test_custom_ids_are_unused_by_pymavlink_all_xml():
     for path in all_xml:
         used |= {int(x) for x in re.findall(r'<message id="(\d+)"', path.read_text())}
     ours = {i for i in codec.specs() if 42100 <= i < 42200}
-    assert len(ours) == 9
+    assert len(ours) == 10  # 42100-42109
     assert not ours & used  # squid.xml is not among pymavlink's files: any overlap is a clash
 
 

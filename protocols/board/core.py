@@ -1,0 +1,524 @@
+"""The board core: what Model-4's servo board does with the controller's frames, with no
+opinion about what moves (simulated servos and the 6-DOF model in ``board emulate``, a real
+servo controller in ``board serve``) or what clock drives it.
+
+Every control step (``dt``), as docs/protocol.md sec. 6 specifies for the board firmware:
+
+1. decode the controller's frames (:class:`protocols.codec.Parser`, controller ids only,
+   signatures checked when keyed); a frame whose values break the command envelope is
+   rejected whole (counted, never applied);
+2. the watchdog (wall clock): armed and no valid fin command for ``command_timeout_s``
+   (0.35 s) -> SQUID_FAILSAFE_COMMAND_TIMEOUT; no controller HEARTBEAT for
+   ``heartbeat_timeout_s`` (0.35 s) -> SQUID_FAILSAFE_HEARTBEAT_TIMEOUT.  The 0.35 s leave
+   the slowest ramp to flat (90° at 600°/s = 0.15 s) inside 0.5 s: the fins are flat at most
+   0.5 s after the controller's last frame.  A failsafe latches: fins flat (N -> 0, every ray
+   to 0°) until the controller re-arms and sends the next valid command.  Boot, disarm and
+   all-stop are flat as well: **the board starts disarmed**;
+3. the position signal generator: ray i of 17 per fin at
+   θ_i = θc + Θ(s_i) sin(2π K s_i − 2π φ), φ the wave's phase in cycles, integrated as
+   dφ/dt = N so that a change of N never jumps the rays (Eqs. 3.1, 3.2, 4.20 -- the envelope
+   ``sim.kinematics.ray_amplitudes_deg`` gives; tested equal to ``sim.kinematics.ray_angles_deg``);
+4. servo limits: every angle clipped to ±``servo_range_deg`` (caudal ±``caudal_range_deg``)
+   and to the calibration's hard limits where a calibration is given, then slewed at most
+   ``servo_rate_deg_s``·dt per step; both raise a fault bit;
+5. the servo sink (``sink.write(angles_deg, pistons_ml)``) gets the 36 servo angles and the
+   two ballast piston set-points.
+
+Telemetry at ``telemetry_hz`` (10 Hz): SQUID_BOARD_STATUS, SQUID_RAY_ANGLES and whatever
+:meth:`BoardCore.state_telemetry` adds (the emulator: ATTITUDE and LOCAL_POSITION_NED of its
+model; a real board: what its sensors measure, nothing when it has none); HEARTBEAT
+(MAV_TYPE_SUBMARINE), SYS_STATUS and SQUID_BOARD_INFO at 1 Hz.
+
+The clock: ``clock`` (default ``time.monotonic``) stamps frames and runs the watchdog;
+:meth:`serve` ticks at ``dt`` of it in one loop with the link (the emulator), and
+:class:`protocols.board.runtime.BoardRuntime` ticks in a servo thread of its own so that the
+network side never delays a servo write.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+
+import numpy as np
+
+from .. import codec
+from .. import messages as m
+from ..transport import Link
+
+MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN = 246
+MAV_RESULT_ACCEPTED = 0
+MAV_RESULT_TEMPORARILY_REJECTED = 1
+MAV_RESULT_DENIED = 2
+MAV_RESULT_UNSUPPORTED = 3
+MAV_TYPE_SUBMARINE = 12
+MAV_AUTOPILOT_INVALID = 8
+MAV_STATE_STANDBY, MAV_STATE_ACTIVE, MAV_STATE_EMERGENCY = 3, 4, 6
+FLAT = m.FinWaveSet()
+N_PISTONS = 2
+
+# Watchdog: flat fins at most 0.5 s after the controller's last frame (DESIGN.md failsafes),
+# so the trip leaves room for the slowest slew to flat, 90° at 600°/s = 0.15 s.
+FAILSAFE_TIMEOUT_S = 0.35
+
+# The reply a board sends a second TCP controller while it serves one (docs/protocol.md
+# sec. 1, "One controller at a time"), then it closes that connection.
+BUSY_TEXT = m.BUSY_TEXT
+
+
+def busy_frame(encoder: codec.Encoder, served_ms: int) -> bytes:
+    """SQUID_BOARD_BUSY from ``encoder`` (signed when it signs), packed with the dialect's
+    generated layout (the codec binds no dataclass to it: a client sees a RawMessage)."""
+    spec = codec.specs()[m.MSG_BOARD_BUSY]
+    fields = {"served_ms": max(0, min(int(served_ms), 0xFFFFFFFF)),
+              "reason": m.BUSY_ANOTHER_CONTROLLER}
+    return encoder.frame(m.MSG_BOARD_BUSY, spec.packer.pack(*[fields[n] for n in spec.names]))
+
+
+class NullSink:
+    """A servo sink that drives nothing (the emulator's simulated servos are the core's own
+    angle state)."""
+
+    def write(self, angles_deg: np.ndarray, pistons_ml: np.ndarray) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+class BoardCore:
+    """Model-4's board behaviour on a :class:`protocols.transport.Link`.
+
+    ``angle_limits``: optional (low, high) arrays of 36 angles (deg) the calibration allows
+    (``protocols.servos.calibration.Calibration.angle_limits``); the core clips to them as it
+    clips to the servo range, so it never commands a servo beyond its hard stops.
+    ``piston_limits``: (low, high) of the two ballast set-points (mL), likewise."""
+
+    board_name = "board"
+
+    def __init__(self, link: Link, params=None, dt: float = 0.01,
+                 signing: codec.Signing | None = None, system_id: int = 1, component_id: int = 1,
+                 command_timeout_s: float = FAILSAFE_TIMEOUT_S,
+                 heartbeat_timeout_s: float = FAILSAFE_TIMEOUT_S, telemetry_hz: float = 10.0,
+                 supply_voltage_v: float | None = 7.4, on_event=None, sink=None,
+                 angle_limits=None, piston_limits=None, clock=time.monotonic):
+        from sim.params import load_preset
+
+        self.link = link
+        self.clock = clock
+        # on_event(name, **info): "armed", "disarmed", "failsafe", "fins_flat", "fins_moving",
+        # "session", "busy" with a time.monotonic() stamp -- the CLI's --events log, the
+        # failsafe tests' probe
+        self.on_event = on_event
+        self.sink = sink if sink is not None else NullSink()
+        self._fins_flat = True
+        self.errors = 0
+        self.params = load_preset() if params is None else params
+        self.dt = float(dt)
+        self.command_timeout_s = command_timeout_s
+        self.heartbeat_timeout_s = heartbeat_timeout_s
+        self.telemetry_period_s = 1.0 / telemetry_hz
+        self.supply_voltage_v = supply_voltage_v
+        self.encoder = codec.Encoder(system_id, component_id, signing=signing)
+        self.parser = codec.Parser(signing=signing, ids=set(codec.CONTROLLER_IDS),
+                                   system_id=system_id)
+        self.rejected_by_board = 0  # well-formed frames the envelope refused (not the codec)
+        self._lock = threading.RLock()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._session_t: float | None = None
+        if hasattr(link, "set_session_hooks"):  # a TCP server: one controller at a time
+            link.set_session_hooks(self._on_session, self._busy_frame, self._on_busy)
+
+        n = int(self.params.rays_per_fin)
+        self.n_rays = n
+        self.n_servos = 2 * n + 2
+        self._s = np.linspace(0.0, 1.0, n)  # s_i / fL (sim.kinematics.ray_stations)
+        self._angles = np.zeros(self.n_servos)   # what the servos are at now, deg
+        self._target = np.zeros(self.n_servos)
+        self._scratch = np.empty(n)
+        self._step = np.empty(self.n_servos)
+        self._work = np.empty(self.n_servos)
+        self._env_cache: dict[float, np.ndarray] = {}
+        self._max_step_deg = float(self.params.servo_rate_deg_s) * self.dt
+        self._hi = np.full(self.n_servos, float(self.params.servo_range_deg))
+        self._hi[2 * n:] = float(self.params.caudal_range_deg)
+        self._lo = -self._hi
+        if angle_limits is not None:
+            lo, hi = (np.asarray(a, dtype=float) for a in angle_limits)
+            self._lo = np.maximum(self._lo, lo)
+            self._hi = np.minimum(self._hi, hi)
+            # a servo whose calibrated range does not contain 0° cannot be made flat: refuse
+            if np.any(self._lo > 0.0) or np.any(self._hi < 0.0):
+                from sim.errors import InputError
+
+                bad = int(np.flatnonzero((self._lo > 0.0) | (self._hi < 0.0))[0])
+                raise InputError(f"servo {bad}: its calibrated range does not contain 0° "
+                                 "(the flat fin); fix the calibration's min/max")
+        self._piston_lo = np.full(N_PISTONS, -1e4)
+        self._piston_hi = np.full(N_PISTONS, 1e4)
+        if piston_limits is not None:
+            self._piston_lo = np.maximum(self._piston_lo, np.asarray(piston_limits[0], float))
+            self._piston_hi = np.minimum(self._piston_hi, np.asarray(piston_limits[1], float))
+        self.pistons_ml = np.zeros(N_PISTONS)
+        self._mask = np.empty(self.n_servos, dtype=bool)
+        self.boot_t = self.clock()
+        self._reboot(self.boot_t)
+
+    # --- state ----------------------------------------------------------------------------
+    def _reboot(self, now: float, keep_clock: bool = False) -> None:
+        self.armed = False
+        self.failsafe = m.Failsafe.DISARMED
+        self.wave = FLAT
+        self.ray_setpoints: m.RaySetpoints | None = None
+        self.caudal_deg = 0.0
+        self.bg_m: float | None = None
+        self.last_command_t: float | None = None
+        self.last_heartbeat_t: float | None = None
+        self.commands_received = 0
+        self.commands_rejected_base = self.parser.stats.rejected + self.rejected_by_board
+        self.faults = m.Fault(0)
+        self.steps = 0
+        self.boot_t = now
+        self._phase = [0.0, 0.0]  # wave phase in cycles, right and left
+        self._angles[:] = 0.0
+        self.pistons_ml[:] = np.clip(0.0, self._piston_lo, self._piston_hi)
+        self._applied = FLAT
+
+    @property
+    def applied_wave(self) -> m.FinWaveSet:
+        return self._applied
+
+    @property
+    def active(self) -> bool:
+        return self.armed and self.failsafe is m.Failsafe.NONE
+
+    def ray_angles_deg(self) -> np.ndarray:
+        with self._lock:
+            return self._angles.copy()
+
+    def _time_boot_ms(self) -> int:
+        return int(round(self.steps * self.dt * 1000.0)) & 0xFFFFFFFF
+
+    # --- sessions (a TCP server link) -----------------------------------------------------
+    def _on_session(self, number: int) -> None:
+        """A new controller took the link: nothing of the last one's byte stream is parsed
+        into the new one's (a half frame of the departed controller is dropped)."""
+        with self._lock:
+            self.parser.reset()
+            self._session_t = time.monotonic()
+        self._event("session", number=number)
+
+    def _busy_frame(self) -> bytes:
+        with self._lock:
+            served = 0 if self._session_t is None else (time.monotonic() - self._session_t) * 1e3
+            return busy_frame(self.encoder, int(served))
+
+    def _on_busy(self) -> None:
+        self._event("busy")
+
+    # --- messages in ----------------------------------------------------------------------
+    def _send(self, msg) -> None:
+        self.link.write(self.encoder.encode(msg))
+
+    def _reject(self) -> None:
+        """A frame that decoded but that the board refuses whole (its envelope)."""
+        self.rejected_by_board += 1
+        self.faults |= m.Fault.COMMAND_REJECTED
+
+    def command_problem(self, msg) -> str | None:
+        """Why the board refuses a decoded command frame whole, beyond the codec's value checks
+        (docs/protocol.md sec. 5); None: apply it."""
+        return None
+
+    def handle(self, received: codec.Received, now: float) -> None:
+        with self._lock:
+            self._handle(received, now)
+
+    def _handle(self, received: codec.Received, now: float) -> None:
+        msg = received.msg
+        if isinstance(msg, m.Heartbeat):
+            self.last_heartbeat_t = now
+        elif isinstance(msg, m.COMMAND_TYPES):
+            if self.command_problem(msg) is not None:
+                self._reject()
+                return
+            self.commands_received += 1
+            if not self.active:
+                return  # counted, not applied: flat until re-armed
+            self.last_command_t = now
+            if isinstance(msg, m.FinWaveSet):
+                self.wave = msg
+                self.ray_setpoints = None
+            elif isinstance(msg, m.RaySetpoints):
+                self.ray_setpoints = msg
+            elif isinstance(msg, m.CaudalAngles):
+                self.caudal_deg = msg.mean_deg
+            elif isinstance(msg, m.Trim):
+                if msg.bg_mm is not None:
+                    self.bg_m = msg.bg_mm / 1000.0
+                for i, v in enumerate((msg.piston_fore_ml, msg.piston_aft_ml)):
+                    if v is not None:
+                        self.pistons_ml[i] = min(max(v, self._piston_lo[i]), self._piston_hi[i])
+        elif isinstance(msg, m.ArmDisarm):
+            if msg.arm:
+                self.armed = True
+                self.failsafe = m.Failsafe.NONE
+                self.last_command_t = self.last_heartbeat_t = now
+                self._event("armed")
+            else:
+                self.armed = False
+                self.failsafe = m.Failsafe.DISARMED
+                self._event("disarmed")
+            self.wave, self.ray_setpoints, self.caudal_deg = FLAT, None, 0.0
+            self._send(m.CommandAck(codec.MAV_CMD_COMPONENT_ARM_DISARM, MAV_RESULT_ACCEPTED))
+        elif isinstance(msg, m.AllStop):
+            self.armed = False
+            self.failsafe = m.Failsafe.ALL_STOP
+            self._event("failsafe", failsafe="all_stop")
+            self.wave, self.ray_setpoints, self.caudal_deg = FLAT, None, 0.0
+        elif isinstance(msg, m.Timesync):
+            if msg.tc1 == 0:  # a request: answer with our clock and its ts1 (RTT probe)
+                self._send(m.Timesync(time.monotonic_ns(), msg.ts1))
+        elif isinstance(msg, m.SimStep):
+            self.sim_step(msg, now)
+        elif isinstance(msg, m.RawMessage) and msg.name == "COMMAND_LONG":
+            cmd = msg.fields.get("command")
+            if cmd == MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN and msg.fields.get("param1") == 1.0:
+                self._send(m.CommandAck(cmd, MAV_RESULT_ACCEPTED))
+                self.reboot(now)
+            elif cmd == codec.MAV_CMD_REQUEST_MESSAGE:
+                if msg.fields.get("param1") == float(codec.MSG_BOARD_INFO):
+                    self._send(m.CommandAck(cmd, MAV_RESULT_ACCEPTED))
+                    self._send(self.board_info())
+                else:
+                    self._send(m.CommandAck(cmd, MAV_RESULT_DENIED))
+            else:
+                self._send(m.CommandAck(int(cmd or 0), MAV_RESULT_UNSUPPORTED))
+
+    def reboot(self, now: float) -> None:
+        self._reboot(now)
+
+    def sim_step(self, msg: m.SimStep, now: float) -> None:
+        """The board firmware has no SQUID_SIM_STEP: no reply, its clock runs on."""
+
+    def watchdog(self, now: float) -> None:
+        with self._lock:
+            if not self.active:
+                return
+            if self.last_heartbeat_t is None or now - self.last_heartbeat_t > self.heartbeat_timeout_s:
+                self.failsafe = m.Failsafe.HEARTBEAT_TIMEOUT
+            elif self.last_command_t is None or now - self.last_command_t > self.command_timeout_s:
+                self.failsafe = m.Failsafe.COMMAND_TIMEOUT
+            else:
+                return
+            self.wave, self.ray_setpoints, self.caudal_deg = FLAT, None, 0.0
+            self._on_failsafe()
+        self._event("failsafe", failsafe=self.failsafe.name.lower())
+
+    def _on_failsafe(self) -> None:
+        """Hook: what else a failsafe changes (the emulator gives its clock back)."""
+
+    def _event(self, name: str, **info) -> None:
+        if self.on_event is not None:
+            self.on_event(name, t=time.monotonic(), **info)
+
+    # --- one control step -----------------------------------------------------------------
+    def _envelope(self, amplitude_deg: float) -> np.ndarray:
+        env = self._env_cache.get(amplitude_deg)
+        if env is None:
+            from sim.kinematics import ray_amplitudes_deg
+
+            env = ray_amplitudes_deg(amplitude_deg, self.n_rays, float(self.params.amplitude_taper))
+            if len(self._env_cache) > 64:
+                self._env_cache.clear()
+            self._env_cache[amplitude_deg] = env
+        return env
+
+    def _fin_targets(self, side: int, freq: float, amp: float, center: float, k: float,
+                     out: np.ndarray) -> None:
+        self._phase[side] = (self._phase[side] + freq * self.dt) % 1.0
+        if freq == 0.0:
+            out[:] = center  # N = 0 is a flat fin at θc (thesis §3.3.1)
+            return
+        np.multiply(self._s, 2.0 * math.pi * k, out=self._scratch)
+        self._scratch -= 2.0 * math.pi * self._phase[side]
+        np.sin(self._scratch, out=self._scratch)
+        np.multiply(self._envelope(amp), self._scratch, out=out)
+        out += center
+
+    def tick(self) -> None:
+        """One control step: targets, servo range and rate, then the servo sink."""
+        with self._lock:
+            self._tick()
+            angles, pistons = self._angles, self.pistons_ml
+            self.sink.write(angles, pistons)
+
+    def compute_tick(self) -> tuple[np.ndarray, np.ndarray]:
+        """One control step without the sink: copies of the angles and piston set-points for
+        a servo thread to write outside the core's lock."""
+        with self._lock:
+            self._tick()
+            return self._angles.copy(), self.pistons_ml.copy()
+
+    def _tick(self) -> None:
+        n = self.n_rays
+        wave = self.wave if self.active else FLAT
+        self._applied = wave if self.ray_setpoints is None else FLAT
+        tgt = self._target
+        if self.active and self.ray_setpoints is not None:
+            sp = self.ray_setpoints
+            for i, a in enumerate(sp.angles_cdeg):
+                if sp.valid_mask >> i & 1:
+                    tgt[i] = a / 100.0
+        else:
+            self._fin_targets(0, wave.right_freq_hz, wave.right_amplitude_deg,
+                              wave.right_center_deg, wave.right_wave_number, tgt[:n])
+            self._fin_targets(1, wave.left_freq_hz, wave.left_amplitude_deg,
+                              wave.left_center_deg, wave.left_wave_number, tgt[n:2 * n])
+            tgt[2 * n:] = self.caudal_deg if self.active else 0.0
+        # servo range (and calibration), then servo rate, in preallocated buffers
+        if np.greater(tgt, self._hi, out=self._mask).any() or np.less(tgt, self._lo, out=self._mask).any():
+            self.faults |= m.Fault.RANGE_CLIPPED
+            np.clip(tgt, self._lo, self._hi, out=tgt)
+        step = self._step
+        work = self._work
+        np.subtract(tgt, self._angles, out=step)
+        np.abs(step, out=work)
+        if work.max() > self._max_step_deg + 1e-9:
+            self.faults |= m.Fault.RATE_LIMITED
+            np.clip(step, -self._max_step_deg, self._max_step_deg, out=step)
+        self._angles += step
+        np.abs(self._angles, out=work)
+        flat = bool(work[:2 * n].max() < 0.5)
+        if flat != self._fins_flat:
+            self._fins_flat = flat
+            self._event("fins_flat" if flat else "fins_moving")
+        self._after_tick()
+        self.steps += 1
+
+    def _after_tick(self) -> None:
+        """Hook: the emulator steps its 6-DOF model here."""
+
+    # --- telemetry out --------------------------------------------------------------------
+    def status(self, now: float | None = None) -> m.BoardStatus:
+        now = self.clock() if now is None else now
+        age = None if self.last_command_t is None else max(0, int((now - self.last_command_t) * 1000))
+        n = self.n_rays
+        return m.BoardStatus(
+            time_boot_ms=self._time_boot_ms(), armed=self.armed, failsafe=self.failsafe,
+            # what the next step drives: flat the moment a disarm, all-stop or failsafe lands
+            applied=self._applied if self.active else FLAT,
+            caudal_deg=float(self._angles[2 * n:].mean()),
+            supply_voltage_v=self.supply_voltage_v, faults=self.faults,
+            last_command_age_ms=age, commands_received=self.commands_received,
+            commands_rejected=(self.parser.stats.rejected + self.rejected_by_board
+                               - self.commands_rejected_base),
+            max_ray_angle_deg=float(np.abs(self._angles[:2 * n]).max()))
+
+    def state_telemetry(self, ms: int) -> list:
+        """Messages describing the vehicle's state (attitude, position) at ``ms``; a board
+        with no sensor has none to send (it never passes a made-up state off as measured)."""
+        return []
+
+    def send_telemetry(self, now: float | None = None) -> None:
+        with self._lock:
+            status = self.status(now)
+            self.faults = m.Fault(0)
+            angles = tuple(int(round(a * 100.0)) for a in self._angles)
+            ms = status.time_boot_ms
+            state = self.state_telemetry(ms)
+        out = [self.encoder.encode(status), self.encoder.encode(m.RayAngles(ms, angles))]
+        out += [self.encoder.encode(x) for x in state]
+        self.link.write(b"".join(out))
+
+    def board_info(self) -> m.BoardInfo:
+        p = self.params
+        return m.BoardInfo(self.dt, None, float(p.servo_range_deg), float(p.servo_rate_deg_s),
+                           float(p.caudal_range_deg), int(p.rays_per_fin), emulator=False,
+                           physics=False)
+
+    def send_heartbeat(self) -> None:
+        with self._lock:
+            state = (MAV_STATE_ACTIVE if self.active else MAV_STATE_EMERGENCY
+                     if self.failsafe in (m.Failsafe.COMMAND_TIMEOUT, m.Failsafe.HEARTBEAT_TIMEOUT)
+                     else MAV_STATE_STANDBY)
+            hb = m.Heartbeat(MAV_TYPE_SUBMARINE, MAV_AUTOPILOT_INVALID, 128 if self.armed else 0,
+                             0, state)
+            data = (self.encoder.encode(hb) + self.encoder.encode(
+                m.SysStatus(self.supply_voltage_v, 0, self.parser.stats.rejected + self.rejected_by_board))
+                + self.encoder.encode(self.board_info()))
+        self.link.write(data)
+
+    # --- receiving --------------------------------------------------------------------------
+    def receive(self, data: bytes, now: float) -> None:
+        """Feed link bytes to the parser and act on every frame."""
+        invalid = self.parser.stats.invalid
+        for received in self.parser.feed(data):
+            try:
+                self.handle(received, now)
+            except Exception as exc:  # noqa: BLE001 - a board loop must not die
+                self.errors += 1
+                self._event("error", error=f"{type(exc).__name__}: {exc}")
+        if self.parser.stats.invalid != invalid:
+            self.faults |= m.Fault.COMMAND_REJECTED
+
+    # --- the one-thread loop (the emulator) -------------------------------------------------
+    def serve(self, duration_s: float | None = None) -> None:
+        """Run until :meth:`stop` (or ``duration_s`` of wall time): link, watchdog, ticks and
+        telemetry in one loop."""
+        t0 = self.clock()
+        self._next_tick = self._next_telemetry = self._next_heartbeat = t0
+        end = None if duration_s is None else t0 + duration_s
+        while not self._stop.is_set():
+            now = self.clock()
+            if end is not None and now >= end:
+                break
+            wait = min(self._next_telemetry, self._next_heartbeat,
+                       self._next_tick if self.ticks_on_clock() else now + 0.02) - now
+            data = self.link.read(max(0.0, min(wait, 0.02)))
+            now = self.clock()
+            if data:
+                self.receive(data, now)
+            try:
+                self._periodic(now)
+            except Exception as exc:  # noqa: BLE001 - a board loop must not die; say so
+                self.errors += 1
+                self._event("error", error=f"{type(exc).__name__}: {exc}")
+                time.sleep(0.01)
+
+    def ticks_on_clock(self) -> bool:
+        """Whether the loop ticks on its clock now (the emulator's controller may hold it)."""
+        return True
+
+    def _periodic(self, now: float) -> None:
+        self.watchdog(now)
+        if not self.ticks_on_clock():
+            self._next_tick = now
+        else:
+            done = 0
+            while now >= self._next_tick and done < 20:
+                self.tick()
+                self._next_tick += self.dt
+                done += 1
+            if now - self._next_tick > 0.25:  # overloaded: drop model time, stay real time
+                self._next_tick = now
+        if now >= self._next_telemetry:
+            self.send_telemetry(now)
+            self._next_telemetry = max(self._next_telemetry + self.telemetry_period_s, now)
+        if now >= self._next_heartbeat:
+            self.send_heartbeat()
+            self._next_heartbeat = max(self._next_heartbeat + 1.0, now)
+
+    def start(self):
+        self._stop.clear()
+        self._thread = threading.Thread(target=self.serve, name=f"{self.board_name}-loop", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self, timeout: float = 2.0) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout)
+            self._thread = None
