@@ -417,6 +417,10 @@ class BoardCore:
                                - self.commands_rejected_base),
             max_ray_angle_deg=float(np.abs(self._angles[:2 * n]).max()))
 
+    def ray_angle_telemetry(self) -> tuple[int, ...]:
+        """SQUID_RAY_ANGLES' 36 values (cdeg): the angles driven now."""
+        return tuple(int(round(a * 100.0)) for a in self._angles)
+
     def state_telemetry(self, ms: int) -> list:
         """Messages describing the vehicle's state (attitude, position) at ``ms``; a board
         with no sensor has none to send (it never passes a made-up state off as measured)."""
@@ -426,7 +430,7 @@ class BoardCore:
         with self._lock:
             status = self.status(now)
             self.faults = m.Fault(0)
-            angles = tuple(int(round(a * 100.0)) for a in self._angles)
+            angles = self.ray_angle_telemetry()
             ms = status.time_boot_ms
             state = self.state_telemetry(ms)
         out = [self.encoder.encode(status), self.encoder.encode(m.RayAngles(ms, angles))]

@@ -1,0 +1,107 @@
+"""Calibration: the documented default, the TOML file, and the board core never commanding
+a servo beyond its calibrated hard limits."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from protocols import codec
+from protocols import messages as m
+from protocols.servos.calibration import OUTPUT_NAMES, Calibration, index_of
+from sim.errors import InputError
+
+
+def test_the_documented_default():
+    cal = Calibration.default()
+    assert list(cal.channels) == list(range(38))
+    assert OUTPUT_NAMES[0] == "right.r1" and OUTPUT_NAMES[16] == "right.r17"
+    assert OUTPUT_NAMES[17] == "left.r1" and OUTPUT_NAMES[33] == "left.r17"
+    assert OUTPUT_NAMES[34:36] == ("caudal.upper", "caudal.lower")
+    assert OUTPUT_NAMES[36:] == ("ballast.fore", "ballast.aft")
+    out = cal.to_outputs(np.full(36, 10.0), np.array([5.0, -5.0]))
+    assert np.all(out[:36] == 1600.0) and list(out[36:]) == [1550.0, 1450.0]  # 1500 + 10/deg
+    lo, hi = cal.angle_limits()
+    assert np.allclose(lo, -90.0) and np.allclose(hi, 90.0)
+    pos = Calibration.default("position")
+    assert pos.to_outputs(np.zeros(36), np.zeros(2))[0] == 2048.0
+    assert pos.to_outputs(np.full(36, 90.0), np.zeros(2))[0] == pytest.approx(3072.0)
+
+
+def test_file_round_trip_and_partial_file(tmp_path):
+    cal = Calibration.default().with_output(index_of("left.r3"), direction=-1, neutral=1520.0,
+                                            min=700.0, max=2300.0)
+    path = tmp_path / "servos.toml"
+    cal.save(path)
+    back = Calibration.load(path)
+    assert back.outputs == cal.outputs
+    # a file naming only one servo keeps the default for the other 37
+    path.write_text('units = "us"\n[servo."right.r1"]\nneutral = 1490.0\n')
+    part = Calibration.load(path)
+    assert part.outputs[0].neutral == 1490.0 and part.outputs[1:] == Calibration.default().outputs[1:]
+
+
+@pytest.mark.parametrize("text, message", [
+    ('[servo."right.r1"]\nchannel = 1\n', "channel 1 is used by right.r1 and right.r2"),
+    ('[servo."right.r18"]\nneutral = 1500.0\n', "unknown output 'right.r18'"),
+    ('[servo."left.r1"]\ndirection = 2\n', "direction must be 1 or -1"),
+    ('[servo."left.r1"]\nneutral = 3000.0\n', "outside min..max"),
+    ('[servo."left.r1"]\ngain = 3.0\n', "unknown keys gain"),
+    ('units = "position"\n', "the driver needs 'us'"),
+    ("not toml [", "not valid TOML"),
+])
+def test_bad_files_are_one_line(tmp_path, text, message):
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(InputError, match=message):
+        Calibration.load(path, units="us")
+
+
+def test_binary_file_is_one_line(tmp_path):
+    path = tmp_path / "bad.toml"
+    path.write_bytes(b"\xff\xfe\x00binary")
+    with pytest.raises(InputError, match="not a UTF-8"):
+        Calibration.load(path)
+
+
+def test_core_never_commands_beyond_the_calibration():
+    """right.r9 may go only to +20° / −30° (hard stops at 1700 / 1200 µs, reversed): a 60°
+    wave drives it to its stops and no further, and says RANGE_CLIPPED."""
+    from tests_helpers import Sink
+
+    from protocols.board.core import BoardCore
+    from protocols.servos.base import CalibratedSink
+    from protocols.servos.sim import SimDriver
+
+    i = index_of("right.r9")
+    cal = Calibration.default().with_output(i, direction=-1, min=1300.0, max=1800.0)
+    lo, hi = cal.angle_limits()
+    assert (lo[i], hi[i]) == (-30.0, 20.0)
+    driver = SimDriver(cal).open()
+    core = BoardCore(Sink(), sink=CalibratedSink(driver), angle_limits=cal.angle_limits(),
+                     piston_limits=cal.piston_limits())
+    enc = codec.Encoder()
+    for r in core.parser.feed(enc.encode(m.Heartbeat()) + enc.encode(m.ArmDisarm(True))
+                              + enc.encode(m.FinWaveSet(1.0, 60.0, 0.0, 1.0, 1.0, 60.0, 0.0, 1.0))):
+        core.handle(r, 0.0)
+    seen = []
+    for _ in range(200):
+        core.tick()
+        seen.append(driver.last.copy())
+    seen = np.array(seen)
+    assert seen[:, i].min() >= 1300.0 - 1e-9 and seen[:, i].max() <= 1800.0 + 1e-9
+    assert seen[:, i].min() == pytest.approx(1300.0) and seen[:, i].max() == pytest.approx(1800.0)
+    assert np.abs(seen[:, 0] - 1500.0).max() > 400.0  # right.r1 swings free (Θ(root) = 42°)
+    assert m.Fault.RANGE_CLIPPED in core.status(0.0).faults
+    # every output always inside its hard limits
+    assert np.all(seen >= cal.min - 1e-9) and np.all(seen <= cal.max + 1e-9)
+
+
+def test_limits_without_the_flat_fin_are_refused():
+    """The board must always be able to go flat (0°): limits that exclude it are refused."""
+    from tests_helpers import Sink
+
+    from protocols.board.core import BoardCore
+
+    with pytest.raises(InputError, match="does not contain 0°"):
+        BoardCore(Sink(), angle_limits=(np.full(36, 10.0), np.full(36, 90.0)))
