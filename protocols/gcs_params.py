@@ -62,6 +62,9 @@ VEHICLE_PARAM_IDS: dict[str, str] = {
     "lift_zuw_kg_m": "HYD_LIFT_ZUW",
     "tail_lift_kg_m_deg": "HYD_TAIL_LIFT",
     "yaw_lift_arm_body_lengths": "HYD_YAW_LIFT_ARM",
+    "bg_min_m": "BODY_BG_MIN",
+    "bg_max_m": "BODY_BG_MAX",
+    "max_freq_hz": "FIN_MAX_HZ",
 }
 
 # Coefficients a running simulator cannot take: the fin charts hold for K·fL = 1 (Eq. 3.1)

@@ -23,12 +23,15 @@ from dataclasses import dataclass, field
 from enum import IntEnum, IntFlag
 
 from sim.commands import FinCommand, FinWave
+from sim.envelope import DEFAULT as ENVELOPE
 
 # --- limits the board enforces (docs/protocol.md, "Limits") -------------------------------
-MAX_FREQ_HZ = 5.0          # |N|; Model-4's servos cannot follow more (2 Hz at 45° is 565°/s)
-MAX_AMPLITUDE_DEG = 89.0   # Eq. 3.2 takes asin(sin θmax · envelope): θmax < 90°
+# A frame outside these field limits is malformed for every board; the board core then holds
+# a well-formed command against its own vehicle's envelope (sim.envelope, from its parameters).
+MAX_FREQ_HZ = ENVELOPE.max_freq_hz
+MAX_AMPLITUDE_DEG = ENVELOPE.max_amplitude_deg
 MAX_CENTER_DEG = 90.0
-MAX_WAVE_NUMBER = 4.0      # K·fL; Model-4 runs 1.0
+MAX_WAVE_NUMBER = ENVELOPE.max_wave_number
 MAX_RAY_CDEG = 9000        # ±90° in centi-degrees
 MAX_CAUDAL_DEG = 90.0
 N_RAYS_PER_FIN = 17

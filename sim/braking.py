@@ -235,6 +235,8 @@ def parse_frequency_list(text: str, what: str = "brake frequency") -> list[float
             raise InputError(f"{what} {item!r} is not a number") from None
         if not math.isfinite(value) or value <= 0:
             raise InputError(f"{what} must be a positive number of Hz, got {item!r}")
+        if value in values:
+            raise InputError(f"{what} {value:g} Hz is given twice")
         values.append(value)
     return values
 
@@ -413,18 +415,29 @@ def brake_test(
     """Run the Chapter 3 braking test for every strategy and brake frequency."""
     if start_freq_hz <= 0 or not math.isfinite(start_freq_hz):
         raise InputError(f"start frequency must be a positive number of Hz, got {start_freq_hz!r}")
-    if not (0 < dt_s <= 0.1):
-        raise InputError(f"time step must be in (0, 0.1] s, got {dt_s!r}")
+    from .envelope import envelope_for
+
+    envelope = envelope_for(params)
+    envelope.check_dt(dt_s, "time step")
     if not (0 < coast_stop_fraction < 1):
         raise InputError(f"coast stop fraction must be in (0, 1), got {coast_stop_fraction!r}")
-    from .kinematics import check_servo_range
-
-    check_servo_range(amplitude_deg, 0.0, params.servo_range_deg)
     if not brake_freqs_hz:
         raise InputError("empty brake frequency list")
+    if len(set(brake_freqs_hz)) != len(brake_freqs_hz):
+        twice = next(f for f in brake_freqs_hz if brake_freqs_hz.count(f) > 1)
+        raise InputError(f"brake frequency {twice:g} Hz is given twice")
     for f in brake_freqs_hz:
         if not (math.isfinite(f) and f > 0):
             raise InputError(f"brake frequency must be a positive number of Hz, got {f!r}")
+    for label, f in (("start", start_freq_hz), *(("brake", f) for f in brake_freqs_hz)):
+        problem = envelope.wave_problem(label, f, amplitude_deg, 0.0)
+        if problem:
+            raise InputError(problem.replace(f"{label} fin", f"{label} wave", 1))
+    # the histories are preallocated: a tiny step shortens the longest run instead of
+    # allocating gigabytes (dt 1e-4 s still allows 200 s, far beyond any stop)
+    from .envelope import MAX_RUN_STEPS
+
+    max_time_s = min(max_time_s, MAX_RUN_STEPS * dt_s)
     model = OneDofModel.build(motion, params, chart, amplitude_deg)
     run_up = _run_up(model, start_freq_hz, dt_s, max_time_s)
     x0, v0, t0 = float(run_up.position[-1]), float(run_up.velocity[-1]), float(run_up.time[-1])

@@ -14,7 +14,6 @@ import math
 from dataclasses import dataclass, field, replace
 
 from .errors import InputError
-from .kinematics import check_servo_range
 
 
 @dataclass(frozen=True)
@@ -70,16 +69,3 @@ class FinCommand:
     def mirrored(self) -> FinCommand:
         """Left and right swapped (the mirror image about the xz-plane)."""
         return replace(self, right=self.left, left=self.right)
-
-    def check(self, servo_range_deg: float, caudal_range_deg: float | None = None) -> FinCommand:
-        """Raise :class:`InputError` if a servo could not follow this command."""
-        for side, wave in (("right", self.right), ("left", self.left)):
-            try:
-                check_servo_range(wave.amplitude_deg, wave.center_deg, servo_range_deg)
-            except InputError as exc:
-                raise InputError(f"{side} fin: {exc}") from None
-        if caudal_range_deg is not None and abs(self.caudal_deg) > caudal_range_deg:
-            raise InputError(
-                f"caudal angle {self.caudal_deg:g}° exceeds the range ±{caudal_range_deg:g}°"
-            )
-        return self

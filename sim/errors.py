@@ -31,3 +31,7 @@ def read_toml(path, what: str) -> dict:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise InputError(f"{path}: malformed TOML ({exc})") from None
+
+
+class SquidWarning(UserWarning):
+    """A legal but odd input, or a result to read with care; the CLI shows it as one line."""

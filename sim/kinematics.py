@@ -49,19 +49,14 @@ def start_ramp(t: np.ndarray | float, ramp_s: float) -> np.ndarray:
 
 
 def check_servo_range(amplitude_deg: float, center_deg: float, servo_range_deg: float) -> None:
-    """Refuse a wave the servos cannot follow rather than clipping it silently."""
-    if not np.isfinite(amplitude_deg) or not np.isfinite(center_deg):
-        raise InputError("amplitude and centre of oscillation must be finite")
-    if amplitude_deg < 0:
-        raise InputError(f"amplitude must be >= 0 deg, got {amplitude_deg:g}")
-    if amplitude_deg >= 90:
-        raise InputError(f"amplitude must be < 90 deg (Eq. 3.2 takes asin), got {amplitude_deg:g}")
-    reach = amplitude_deg + abs(center_deg)
-    if reach > servo_range_deg + 1e-9:
-        raise InputError(
-            f"amplitude {amplitude_deg:g}° + |centre| {abs(center_deg):g}° = {reach:g}° "
-            f"exceeds the servo range ±{servo_range_deg:g}°"
-        )
+    """Refuse a wave the servos cannot follow rather than clipping it silently (the limits
+    are :mod:`sim.envelope`'s)."""
+    from .envelope import CommandEnvelope
+
+    problem = CommandEnvelope(servo_range_deg=servo_range_deg).wave_problem(
+        "the", 0.0, amplitude_deg, center_deg)
+    if problem:
+        raise InputError(problem)
 
 
 def ray_angles_deg(

@@ -74,6 +74,8 @@ SPECS: tuple[ParamSpec, ...] = (
     _s("body", "tail_length_m", float, "m", "caudal (tail) fin length tL"),
     _s("body", "bg_m", float, "m", "vertical distance BG from centre of gravity to buoyancy",
        positive=False, nonnegative=True),
+    _s("body", "bg_min_m", float, "m", "smallest BG set-point the movable weight reaches"),
+    _s("body", "bg_max_m", float, "m", "largest BG set-point the movable weight reaches"),
     # fin ----------------------------------------------------------------------------------
     _s("fin", "fin_length_m", float, "m", "side-fin length fL"),
     _s("fin", "fin_breadth_m", float, "m", "side-fin breadth fB"),
@@ -83,6 +85,7 @@ SPECS: tuple[ParamSpec, ...] = (
     _s("fin", "servo_range_deg", float, "deg", "largest |ray angle| a servo reaches"),
     _s("fin", "servo_rate_deg_s", float, "deg/s", "largest ray angular speed a servo reaches"),
     _s("fin", "caudal_range_deg", float, "deg", "largest |caudal fin angle|"),
+    _s("fin", "max_freq_hz", float, "Hz", "largest |N| a command may ask for"),
     # inertia ------------------------------------------------------------------------------
     _s("inertia", "added_mass_x_kg", float, "kg", "added mass Mx"),
     _s("inertia", "added_mass_y_kg", float, "kg", "added mass My"),
@@ -121,6 +124,8 @@ _MODEL4: dict[str, tuple[float | int, str]] = {
     "body_thickness_m": (0.1, "Table 2.1"),
     "tail_length_m": (0.22, "Table 2.1 (tail fin length tL)"),
     "bg_m": (0.003, "Fig. 4.17 default (Table 2.1: adjustable 0.0002-0.003 m)"),
+    "bg_min_m": (0.0002, "Table 2.1 (BG adjustable 0.0002-0.003 m)"),
+    "bg_max_m": (0.003, "Table 2.1 (BG adjustable 0.0002-0.003 m)"),
     "fin_length_m": (0.87, "§3.3.2 (fL); Table 2.1 gives 0.874 outside / 0.833 inside"),
     "fin_breadth_m": (0.12, "§3.3.2 (fB), as the braking model used it; Table 2.1 lists 0.075"),
     "rays_per_fin": (17, "§2.3.2 (17 servo units per side); Eq. 3.2 (i = 1..17)"),
@@ -131,6 +136,9 @@ _MODEL4: dict[str, tuple[float | int, str]] = {
     "servo_rate_deg_s": (600.0, "assumed: a 0.10 s/60° servo; not in the thesis "
                                 "(2 Hz at 45° needs 565°/s at mid-fin)"),
     "caudal_range_deg": (45.0, "assumed: not in the thesis; §4.4.3 uses 30°"),
+    "max_freq_hz": (5.0, "assumed: the board protocol's limit (docs/protocol.md); the thesis "
+                         "runs |N| <= 2 Hz, and above 2 Hz at 45 deg a 600 deg/s servo cannot "
+                         "follow (a warning says so)"),
     "added_mass_x_kg": (5.975, "§3.3.2 (Mx); Table 4.1 prints 5.957"),
     "added_mass_y_kg": (14.552, "Table 4.1"),
     "added_mass_z_kg": (397.6, "Table 4.1"),

@@ -323,11 +323,11 @@ def builtin_scenario(name: str, right_hz: float | None = None, left_hz: float | 
         spec = MANEUVERS[name]
     except KeyError:
         raise InputError(f"unknown maneuver {name!r} (known: {', '.join(MANEUVERS)})") from None
-    if not (math.isfinite(dt) and dt > 0):
-        raise InputError(f"--dt must be > 0 s, got {dt!r}")
-    duration = spec.duration_s if duration_s is None else duration_s
-    if not (math.isfinite(duration) and duration > 0):
-        raise InputError(f"--duration must be > 0 s, got {duration!r}")
+    from .envelope import DEFAULT
+
+    DEFAULT.check_dt(dt, "--dt")
+    duration = DEFAULT.check_duration(spec.duration_s if duration_s is None else duration_s, dt,
+                                      "--duration")
     right = spec.right_hz if right_hz is None else right_hz
     left = spec.left_hz if left_hz is None else left_hz
     command = FinCommand.differential(
@@ -373,6 +373,22 @@ class RunResult:
         write_csv(self, path)
 
 
+def check_scenario(scenario: Scenario, params) -> Scenario:
+    """Hold a scenario against the command envelope of ``params`` (:mod:`sim.envelope`):
+    every segment's command, the time step, each segment's and the whole run's length.
+    Called by every runner, so a file, a built-in and a sweep are refused alike."""
+    from .envelope import envelope_for
+
+    envelope = envelope_for(params)
+    envelope.check_dt(scenario.dt, f"{scenario.name}: dt")
+    for index, seg in enumerate(scenario.segments):
+        where = f"{scenario.name}: segment {index + 1}" + (f" ({seg.label})" if seg.label else "")
+        envelope.check_command(seg.command, where)
+        envelope.check_duration(seg.duration_s, name=f"{where}: duration")
+    envelope.check_duration(scenario.max_duration_s, scenario.dt, f"{scenario.name}: run length")
+    return scenario
+
+
 def run_scenario(scenario: Scenario, params=None, chart=None) -> RunResult:
     """Run every segment in order with fixed-step RK4 (the compiled kernel)."""
     from . import sixdof
@@ -380,6 +396,7 @@ def run_scenario(scenario: Scenario, params=None, chart=None) -> RunResult:
     from .params import resolve_params
 
     params = params if params is not None else resolve_params(scenario.params_file)
+    check_scenario(scenario, params)
     chart = chart if chart is not None else load_chart(scenario.chart)
     p = sixdof.pack_params(params, chart)
     dt = scenario.dt
@@ -473,6 +490,7 @@ def run_scenario_on_vehicle(scenario: Scenario, vehicle, params=None, chart=None
     from .params import resolve_params
 
     params = params if params is not None else resolve_params(scenario.params_file)
+    check_scenario(scenario, params)
     chart = chart if chart is not None else load_chart(scenario.chart)
     dt = float(vehicle.dt)
     if abs(dt - scenario.dt) > 1e-12:

@@ -203,6 +203,23 @@ def design(grid: list[tuple[str, np.ndarray]] | None = None,
     raise InputError("nothing to sweep: give --grid NAME=start:stop:count or --range NAME=lo:hi")
 
 
+def check_sweep_commands(commands: np.ndarray, envelope) -> None:
+    """Every run's command inside the envelope (:mod:`sim.envelope`), or the first run that is
+    not, named: a sweep is refused exactly as the same command given alone would be."""
+    from .commands import FinCommand, FinWave
+
+    rows, first = np.unique(commands, axis=0, return_index=True)
+    for row, run in sorted(zip(rows, first, strict=True), key=lambda pair: pair[1]):
+        deg = math.degrees
+        command = FinCommand(
+            right=FinWave(row[sixdof.C_NR], deg(row[sixdof.C_AMP_R]), deg(row[sixdof.C_CEN_R])),
+            left=FinWave(row[sixdof.C_NL], deg(row[sixdof.C_AMP_L]), deg(row[sixdof.C_CEN_L])),
+            caudal_deg=deg(row[sixdof.C_CAUDAL]), bg_m=float(row[sixdof.C_BG]))
+        problem = envelope.command_problem(command)
+        if problem:
+            raise InputError(f"sweep run {run + 1}: {problem}")
+
+
 def sweep_chunk(commands, param_rows, dt, n_steps, window_steps) -> np.ndarray:
     """One chunk of runs (a Dask task; also what a local run does chunk by chunk)."""
     out = np.empty((commands.shape[0], _N_OUT))
@@ -218,8 +235,11 @@ def run_sweep(names: list[str], values: np.ndarray, params: VehicleParams, chart
     ``dask_address`` (``tcp://HOST:PORT``): run the chunks on that Dask cluster instead."""
     from .scenario import builtin_scenario, steady_window  # noqa: F401 (same window rule)
 
-    if not (math.isfinite(duration_s) and duration_s > 0 and math.isfinite(dt) and dt > 0):
-        raise InputError("duration and dt must be > 0 s")
+    from .envelope import envelope_for
+
+    envelope = envelope_for(params)
+    envelope.check_dt(dt, "dt")
+    envelope.check_duration(duration_s, dt)
     n_steps = int(round(duration_s / dt))
     if n_steps < 1:
         raise InputError("the duration is shorter than one time step")
@@ -235,6 +255,7 @@ def run_sweep(names: list[str], values: np.ndarray, params: VehicleParams, chart
             indices, factor = COMMAND_VARIABLES[name]
             for index in indices:
                 commands[:, index] = values[:, j] * factor
+    check_sweep_commands(commands, envelope)
     if param_columns:
         cache: dict[tuple, np.ndarray] = {}
         for i in range(runs):

@@ -209,16 +209,16 @@ def wave(
     import time
 
     from sim.commands import FinCommand
+    from sim.envelope import envelope_for
     from sim.errors import InputError
     from sim.params import load_preset
 
     if not 0 < duration <= 3600:
         raise InputError("--duration must be in (0, 3600] s")
     params = load_preset()
-    cmd = FinCommand.differential(freq if right_freq is None else right_freq,
-                                  freq if left_freq is None else left_freq, amplitude, center,
-                                  caudal_deg=caudal).check(params.servo_range_deg,
-                                                           params.caudal_range_deg)
+    cmd = envelope_for(params).check_command(FinCommand.differential(
+        freq if right_freq is None else right_freq, freq if left_freq is None else left_freq,
+        amplitude, center, caudal_deg=caudal))
     with _connect(target, baud, key) as v:
         v.arm()
         v.set_command(cmd)

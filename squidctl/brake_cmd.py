@@ -15,7 +15,7 @@ STRATEGY_HELP = ("Braking strategy, comma list or 'all': reverse (reversed wave 
                  "|N| ≤ brake frequency).")
 
 
-def _run(motion: str, start_freq: float, amplitude: float, brake_freq: str, strategy: str,
+def _run(motion: str, start_freq: float, amplitude: float, brake_freq: list[str], strategy: str,
          chart: str, params_file: Path | None, dt: float, coast_fraction: float,
          plot: Path | None, output: OutputFormat, target: str | None = None,
          baud: int = 115200) -> None:
@@ -23,7 +23,7 @@ def _run(motion: str, start_freq: float, amplitude: float, brake_freq: str, stra
     from sim.charts import load_chart
     from sim.params import resolve_params
 
-    freqs = parse_frequency_list(brake_freq)
+    freqs = parse_frequency_list(",".join(brake_freq))
     strategies = parse_strategies(strategy)
     params = resolve_params(params_file)
     fin_chart = load_chart(chart)
@@ -116,8 +116,9 @@ def _command(motion: str):
     def command(
         start_freq: float = typer.Option(1.0, "--start-freq", help="Frequency before braking [Hz]."),
         amplitude: float = typer.Option(45.0, "--amplitude", help="Ray amplitude θmax [deg]."),
-        brake_freq: str = typer.Option("0.5,1,1.25,1.5,2", "--brake-freq",
-                                       help="Brake frequencies [Hz], comma separated."),
+        brake_freq: list[str] = typer.Option(["0.5,1,1.25,1.5,2"], "--brake-freq",
+                                             help="Brake frequencies [Hz], comma separated "
+                                                  "(or the option repeated)."),
         strategy: str = typer.Option("reverse", "--strategy", help=STRATEGY_HELP),
         chart: str = typer.Option("ch4", "--chart", help="Fin chart: ch4, ch3 or a chart TOML file."),
         params_file: Path = typer.Option(None, "--params", help="Parameter TOML file."),

@@ -67,10 +67,30 @@ def _one_line(message: str) -> str:
     return " ".join(str(message).split())
 
 
+def _warnings_as_lines() -> None:
+    """A library's :class:`sim.errors.SquidWarning` (a legal but odd value, a chart used outside
+    its fitted range) is one line on stderr, like an error, and each is said once."""
+    import warnings
+
+    from sim.errors import SquidWarning
+
+    shown = warnings.showwarning
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        if issubclass(category, SquidWarning):
+            sys.stderr.write(f"squidctl: warning: {_one_line(message)}\n")
+        else:
+            shown(message, category, filename, lineno, file, line)
+
+    warnings.showwarning = show
+    warnings.simplefilter("default", SquidWarning)
+
+
 def main(argv: list[str] | None = None) -> None:
     """Console-script entry: run the app, turning every expected error into one line, exit 2."""
     from sim.errors import InputError, SquidError  # light: no numpy
 
+    _warnings_as_lines()
     command = typer.main.get_command(app)
     try:
         rc = command.main(args=argv, prog_name="squidctl", standalone_mode=False)

@@ -25,13 +25,21 @@ def rays(
     """Ray angles θ_i(t) of one fin, i = 1 (leading edge) .. 17 (trailing edge)."""
     import numpy as np
 
-    from sim.kinematics import check_servo_range, ray_angles_deg, ray_stations
+    from sim.envelope import envelope_for
+    from sim.errors import InputError
+    from sim.kinematics import ray_angles_deg, ray_stations
     from sim.params import resolve_params
 
     params = resolve_params(params_file)
-    check_servo_range(amplitude, center, params.servo_range_deg)
     k = params.wave_number_x_fin_length if wave_number is None else wave_number
+    problem = envelope_for(params).wave_problem("the", freq, amplitude, center, k)
+    if problem:
+        raise InputError(problem)
+    if not (np.isfinite(ramp) and ramp >= 0):
+        raise InputError(f"--ramp must be >= 0 s, got {ramp:g}")
     times = np.asarray(time, dtype=float)
+    if not np.all(np.isfinite(times)):
+        raise InputError("--time must be finite")
     angles = ray_angles_deg(times, freq, amplitude, center, k, params.rays_per_fin,
                             params.amplitude_taper, ramp)
     stations = ray_stations(params.rays_per_fin) * params.fin_length_m

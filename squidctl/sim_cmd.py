@@ -136,8 +136,6 @@ def maneuver(
                                 duration, dt, brake_freq, chart or "ch4",
                                 str(params_file) if params_file else None)
     params, fin_chart = _resolve(params_file, chart, scenario)
-    for segment in scenario.segments:
-        segment.command.check(params.servo_range_deg, params.caudal_range_deg)
     _report(run_scenario(scenario, params=params, chart=fin_chart), out, plot, output)
 
 
