@@ -113,6 +113,26 @@ PWM_CENTER_US = 1500.0
 PWM_US_PER_DEG = 500.0 / 90.0
 
 
+def _verifying_first(mavlink_class):
+    """pymavlink's MAVLink with the signature checked before the replay guard is touched.
+
+    pymavlink's ``check_signature`` records a new stream's timestamp before it compares the
+    signature, so one forged frame with the timestamp 2⁴⁸ − 100 made every later frame of that
+    stream "old": the ground station was locked out for good.  Here a frame whose signature
+    is wrong is refused first and changes nothing; pymavlink's own rules then run as before
+    (``protocols.codec.Signing`` does the same on the board link)."""
+    import hashlib
+
+    class VerifyingFirst(mavlink_class):
+        def check_signature(self, msgbuf, src_system, src_component):
+            expected = hashlib.sha256(self.signing.secret_key + bytes(msgbuf[:-6])).digest()[:6]
+            if expected != bytes(msgbuf[-6:]):
+                return False
+            return super().check_signature(msgbuf, src_system, src_component)
+
+    return VerifyingFirst
+
+
 # --- GCS links ------------------------------------------------------------------------------
 _GCS_URL = re.compile(r"^(?P<kind>udpout|udpin|tcpin):(?:(?P<host>[A-Za-z0-9_.\-]*):)?(?P<port>[^:]*)$")
 
@@ -295,7 +315,8 @@ class GcsBridge:
         self.frames_sent = 0
         self.stats = BridgeStats()
         self.d = load()
-        self.mav = self.d.MAVLink(_Writer(self), srcSystem=system_id, srcComponent=component_id)
+        self.mav = _verifying_first(self.d.MAVLink)(_Writer(self), srcSystem=system_id,
+                                                    srcComponent=component_id)
         self.mav.robust_parsing = True  # a bad frame is counted and dropped, never raised
         if signing_key is not None:
             self.mav.signing.secret_key = bytes(signing_key)

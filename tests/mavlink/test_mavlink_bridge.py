@@ -245,3 +245,23 @@ def test_gamepad_buttons_arm_and_brake_over_the_wire(served):
     stopped = c.wait("LOCAL_POSITION_NED", 2.0)
     assert abs(stopped.vx) < 0.05
     assert served.bridge.mapper.command().right.freq_hz == 0.0
+
+
+def test_a_forged_timestamp_does_not_lock_the_ground_station_out():
+    """One frame with a bad signature and the timestamp 2⁴⁸ − 100 (pymavlink records a new
+    stream's timestamp before checking the signature): the real ground station, on the same
+    stream with the right key, must still be heard."""
+    key = bytes(range(32))
+    s = start_bridge(signing_key=key, client_key=key)
+    try:
+        c = s.client
+        signing = c.conn.mav.signing
+        saved = signing.secret_key, signing.timestamp
+        signing.secret_key, signing.timestamp = bytes(32), (1 << 48) - 100  # wrong key, far future
+        c.conn.mav.command_long_send(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
+        signing.secret_key, signing.timestamp = saved  # the real station again
+        time.sleep(0.3)
+        assert not s.bridge.armed
+        assert c.arm().result == 0 and s.bridge.armed
+    finally:
+        stop_bridge(s)
