@@ -53,6 +53,7 @@ from sim.errors import InputError
 from . import gcs_core as core
 from .frames import sim_to_ned
 from .gcs_params import ParamTable
+from .vehicle import STALE_AFTER_S, LinkLostError
 
 # Osaka University's towing tank (Department of Naval Architecture and Ocean Engineering,
 # Suita campus, building S3; 100 m x 7.8 m x 4.35 m).  Approximate: the campus is at about
@@ -684,7 +685,7 @@ class GcsBridge:
                                 CUSTOM_MODE_MANUAL, state, 3)
 
     def _tx_sys_status(self, now: float) -> None:
-        status = self.vehicle.status()
+        status = self.vehicle.status(timeout=0.0)  # never stall the loop; stale raises
         present = SENSOR_GYRO | SENSOR_ACCEL | SENSOR_PRESSURE | SENSOR_MOTORS | SENSOR_RC
         health = (present | SENSOR_GEOFENCE) & ~(SENSOR_RC if self.failsafe.pilot_lost else 0)
         volts = status.supply_voltage_v
@@ -695,6 +696,10 @@ class GcsBridge:
                                  min(self.stats.bad_frames, 0xFFFF), 0, 0, 0, 0)
 
     def _ned(self):
+        silent = self.vehicle.silent_s()
+        if silent is None or silent > STALE_AFTER_S:  # a silent board's last state is not now
+            raise LinkLostError("no state from the board" if silent is None else
+                                f"the board stopped answering {silent:.1f} s ago")
         return sim_to_ned(self.vehicle.state)
 
     def _tx_attitude(self, now: float) -> None:
@@ -730,7 +735,7 @@ class GcsBridge:
         """The 34 ray angles (right fin rays 1-17, left 1-17) and both caudal servos, now."""
         from sim.kinematics import ray_angles_deg
 
-        status = self.vehicle.status()
+        status = self.vehicle.status(timeout=0.0)
         a = status.applied
         t = self.vehicle.time
         n = int(self.param_table.params.rays_per_fin)

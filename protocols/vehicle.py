@@ -29,6 +29,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from sim.commands import FinCommand
+from sim.envelope import MAX_STEPS_PER_REQUEST
 from sim.errors import InputError
 
 from . import codec
@@ -36,7 +37,16 @@ from . import messages as m
 from .frames import ned_to_sim, unwrap
 from .transport import DEFAULT_BAUD, Link, LoopPair, classify, open_link
 
-MAX_STEPS_PER_REQUEST = 250  # keeps each lockstep batch well inside the board's 0.35 s watchdog
+# How old telemetry may be and still be "now" (docs/protocol.md, sec. 3: SQUID_BOARD_STATUS
+# and the state at 10 Hz).  Three periods missed and a status is stale: never returned as
+# current.  Half a second of silence and the operator is told LINK LOST (within 1 s).
+STATUS_PERIOD_S = 0.1
+STALE_AFTER_S = 3 * STATUS_PERIOD_S
+LINK_LOST_AFTER_S = 0.5
+
+
+class LinkLostError(InputError):
+    """The board has gone silent (or never answered): nothing it said is current."""
 
 
 def wire_rounded(command: FinCommand) -> FinCommand:
@@ -45,6 +55,39 @@ def wire_rounded(command: FinCommand) -> FinCommand:
     wave, caudal = msgs[0], msgs[1]
     bg = msgs[2].bg_mm / 1000.0 if len(msgs) > 2 else None
     return wave.to_fin_command(caudal_deg=caudal.mean_deg, bg_m=bg)
+
+
+@dataclass(frozen=True)
+class LinkState:
+    """What the operator must know about the link *now* (no round trip to find out).
+
+    ``silent_s``: seconds since the board's last frame (None: never heard).  ``lost``: silent
+    for more than :data:`LINK_LOST_AFTER_S`.  ``frames_lost`` counts sequence gaps plus, while
+    the board is silent, the telemetry frames that should have arrived, so the counter keeps
+    rising during an outage.  ``failsafe``/``armed`` come from a status younger than
+    :data:`STALE_AFTER_S`, else None: a stale state is never shown as current."""
+
+    target: str
+    lost: bool = False
+    silent_s: float | None = 0.0
+    frames_lost: int = 0
+    loss_fraction: float = 0.0
+    rtt_median_s: float | None = None
+    failsafe: str | None = None
+    armed: bool | None = None
+    reconnects: int = 0
+    in_process: bool = False
+
+    def text(self) -> str:
+        if self.in_process:
+            return "in-process simulator"
+        if self.silent_s is None:
+            return f"NO ANSWER from {self.target}"
+        rtt = f"{self.rtt_median_s * 1e3:.2f} ms" if self.rtt_median_s else "—"
+        tail = (f"loss {self.frames_lost} ({self.loss_fraction:.1%}), reconnects {self.reconnects}")
+        if self.lost:
+            return f"LINK LOST {self.silent_s:.1f} s, {tail}, failsafe unknown"
+        return f"rtt {rtt}, {tail}, failsafe {self.failsafe or 'no status'}"
 
 
 @dataclass
@@ -117,7 +160,7 @@ class SimVehicle:
     def ping(self, count: int = 1, timeout: float | None = None) -> list[float]:
         return [0.0] * count  # no wire
 
-    def advance(self, steps: int) -> np.ndarray:
+    def advance(self, steps: int, timeout: float | None = None) -> np.ndarray:
         for _ in range(int(steps)):
             self.sim.step(self._applied)
         return self.sim.state
@@ -130,7 +173,7 @@ class SimVehicle:
     def time(self) -> float:
         return self.sim.time
 
-    def status(self) -> m.BoardStatus:
+    def status(self, timeout: float | None = None) -> m.BoardStatus:
         a = m.fin_wave_from_command(self._applied)
         failsafe = (m.Failsafe.NONE if self.armed else
                     m.Failsafe.ALL_STOP if self._stopped else m.Failsafe.DISARMED)
@@ -146,6 +189,13 @@ class SimVehicle:
 
     def link_stats(self) -> LinkStats:
         return LinkStats()
+
+    def silent_s(self) -> float:
+        return 0.0  # in-process: the model is always "heard"
+
+    def link_state(self) -> LinkState:
+        status = self.status()
+        return LinkState("sim", failsafe=status.failsafe.name, armed=self.armed, in_process=True)
 
     def close(self) -> None:
         pass
@@ -200,6 +250,10 @@ class BoardVehicle:
         self._rtts: list[float] = []
         self._rtt_count = 0
         self._board_heartbeat: m.Heartbeat | None = None
+        self._last_rx: float | None = None    # monotonic time of the board's last frame
+        self._status_rx: float | None = None  # ... of its last SQUID_BOARD_STATUS
+        self._heard_signed = False             # the board signs: it expects signed frames
+        self._checked_reconnects = 0
         self._heartbeat_period = 1.0 / heartbeat_hz
         self._command_period = 1.0 / command_hz
         self._reader = threading.Thread(target=self._read_loop, name="board-reader", daemon=True)
@@ -224,12 +278,15 @@ class BoardVehicle:
                 continue
             for r in self.parser.feed(data):
                 self.seq.update(r.sysid, r.compid, r.seq)
+                self._last_rx = time.monotonic()
+                self._heard_signed |= r.signed
                 self._handle(r.msg)
 
     def _handle(self, msg) -> None:
         with self._cond:
             if isinstance(msg, m.BoardStatus):
                 self._status = msg
+                self._status_rx = self._last_rx
             elif isinstance(msg, m.Attitude):
                 self._attitude = msg
                 self._update_state()
@@ -302,9 +359,35 @@ class BoardVehicle:
                     return value
                 left = deadline - time.monotonic()
                 if left <= 0:
-                    raise InputError(f"no {what} from {self.link.url} within {timeout:g} s "
-                                     "(is the board/emulator running and the baud rate right?)")
+                    raise self._no_answer(what, timeout)
                 self._cond.wait(left)
+
+    def silent_s(self) -> float | None:
+        """Seconds since the board's last frame; None if it never answered."""
+        last = self._last_rx
+        return None if last is None else time.monotonic() - last
+
+    def _no_answer(self, what: str, timeout: float) -> InputError:
+        """The real reason nothing came: silence, a dead board, or a board that talks but
+        will not take our frames."""
+        url = self.link.url
+        silent = self.silent_s()
+        if silent is None:
+            hint = ("is the board powered, on this port, and the baud rate right?"
+                    if classify(url) == "serial" else
+                    "is the board or `squidctl board emulate` running there?")
+            return LinkLostError(f"no answer from {url} within {timeout:g} s ({hint})")
+        if silent > STALE_AFTER_S:
+            return LinkLostError(f"the board at {url} stopped answering {silent:.1f} s ago "
+                                 f"(waiting for {what})")
+        if self._heard_signed and self.encoder.signing is None:
+            return InputError(f"no {what} from {url}: the board signs its frames and expects "
+                              "signed frames (give the key with --key FILE)")
+        if self.parser.stats.bad_signature:
+            return InputError(f"no {what} from {url}: its frames fail our signature check "
+                              "(another signing key?)")
+        return InputError(f"no {what} from {url} within {timeout:g} s (the board is sending "
+                          "telemetry but did not answer)")
 
     # --- interface ------------------------------------------------------------------------
     def _command_long(self, command: int, param1: float, timeout: float | None = None) -> int:
@@ -346,13 +429,17 @@ class BoardVehicle:
         if self._lockstep is None:
             try:
                 self._lockstep = bool(self.board_info().emulator)
+            except LinkLostError:
+                raise  # a board that does not answer at all is not "a board on its own clock"
             except InputError:
-                self._lockstep = False  # no SQUID_BOARD_INFO at all: not the emulator
+                self._lockstep = False  # it answers, but not SQUID_BOARD_INFO: not the emulator
         return self._lockstep
 
     def _check_model(self) -> None:
-        """Before trusting lockstep numbers: the board steps our dt and runs our model."""
+        """Before trusting lockstep numbers: the board steps our dt and runs our model (again
+        after every reconnect: another board, or a restarted emulator, may be there now)."""
         self._model_checked = True
+        self._checked_reconnects = getattr(self.link, "reconnects", 0)
         if not self.supports_lockstep():
             raise InputError(f"the board at {self.link.url} runs on its own clock (it is not the "
                              "emulator): lockstep runs (advance, replay) need "
@@ -408,29 +495,35 @@ class BoardVehicle:
         self._command = command
         self._send(*msgs)
 
-    def advance(self, steps: int) -> np.ndarray:
-        """Lockstep: the board advances exactly ``steps`` model steps (emulator only)."""
+    def advance(self, steps: int, timeout: float | None = None) -> np.ndarray:
+        """Lockstep: the board advances exactly ``steps`` model steps (emulator only).
+        ``timeout``: how long to wait for each reply (default the client's ``timeout_s``);
+        a silent board raises :class:`LinkLostError`."""
         steps = int(steps)
         if steps < 0:
             raise InputError("cannot advance a negative number of steps")
+        if getattr(self.link, "reconnects", 0) != self._checked_reconnects:
+            self._model_checked = False  # reconnected: check step size and model again
+            self._lockstep = None
         if not self._model_checked:
             self._check_model()
+        wait = self.timeout_s if timeout is None else timeout
         while True:
             chunk = min(steps, MAX_STEPS_PER_REQUEST)
             with self._cond:
                 self._request_id = (self._request_id + 1) & 0xFFFF
                 rid = self._request_id
             self._send(m.SimStep(chunk, rid))
-            total = self._wait(lambda rid=rid: self._steps_done.pop(rid, None), self.timeout_s + chunk * 0.01,
+            total = self._wait(lambda rid=rid: self._steps_done.pop(rid, None), wait + chunk * 0.01,
                                "SQUID_SIM_STEP reply (lockstep needs the emulator)")
             steps -= chunk
             if steps <= 0:
                 break
-        return self._wait_state(int(round(total * self.dt * 1000)) & 0xFFFFFFFF)
+        return self._wait_state(int(round(total * self.dt * 1000)) & 0xFFFFFFFF, wait)
 
-    def _wait_state(self, ms: int) -> np.ndarray:
+    def _wait_state(self, ms: int, timeout: float | None = None) -> np.ndarray:
         return self._wait(lambda: self._state.copy() if self._state_ms == ms else None,
-                          self.timeout_s, "state telemetry")
+                          self.timeout_s if timeout is None else timeout, "state telemetry")
 
     def release_clock(self) -> None:
         """Give the model clock back to the board (real time)."""
@@ -446,8 +539,17 @@ class BoardVehicle:
         return max(self._state_ms, 0) / 1000.0
 
     def status(self, timeout: float | None = None) -> m.BoardStatus:
-        """The latest BOARD_STATUS (waits for the first one)."""
-        return self._wait(lambda: self._status, timeout or self.timeout_s, "SQUID_BOARD_STATUS")
+        """The board's status *now*: the latest SQUID_BOARD_STATUS if it is younger than
+        :data:`STALE_AFTER_S`, else waits up to ``timeout`` for a fresh one and raises
+        :class:`LinkLostError` ("the board stopped answering 2.3 s ago") -- an old status is
+        never returned as current."""
+        return self._wait(lambda: self._status if self.status_age_s() <= STALE_AFTER_S else None,
+                          self.timeout_s if timeout is None else timeout, "SQUID_BOARD_STATUS")
+
+    def status_age_s(self) -> float:
+        """Seconds since the latest SQUID_BOARD_STATUS arrived (inf: none yet)."""
+        received = self._status_rx
+        return float("inf") if received is None else time.monotonic() - received
 
     def wait_status(self, predicate, timeout: float) -> m.BoardStatus:
         """Wait until a received BOARD_STATUS satisfies ``predicate``."""
@@ -468,6 +570,24 @@ class BoardVehicle:
             with self._cond:
                 out.append(self._rtts[-1])
         return out
+
+    def link_state(self) -> LinkState:
+        """The link now, without a round trip (cheap enough for every screen refresh)."""
+        silent = self.silent_s()
+        lost = silent is None or silent > LINK_LOST_AFTER_S
+        with self._cond:
+            rtts = sorted(self._rtts)
+            status = self._status if self.status_age_s() <= STALE_AFTER_S else None
+        # while silent, every telemetry period without a frame is a frame lost
+        missed = int(silent / STATUS_PERIOD_S) if silent is not None and silent > STALE_AFTER_S else 0
+        lost_frames = self.seq.lost + missed
+        expected = self.seq.received + lost_frames
+        return LinkState(self.link.url, lost, silent, lost_frames,
+                         lost_frames / expected if expected else 0.0,
+                         rtts[len(rtts) // 2] if rtts else None,
+                         status.failsafe.name if status is not None else None,
+                         bool(status.armed) if status is not None else None,
+                         getattr(self.link, "reconnects", 0))
 
     def link_stats(self) -> LinkStats:
         with self._cond:

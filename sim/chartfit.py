@@ -34,6 +34,7 @@ import numpy as np
 
 from .charts import FinChart
 from .errors import InputError
+from .resultfile import save_figure
 
 REQUIRED = ("J", "Kx")
 OPTIONAL = ("Ky", "theta_deg", "aspect_ratio", "source")
@@ -256,11 +257,8 @@ def plot_chart(charts: list[FinChart], path: str | Path, theta_deg: float = 30.0
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=8)
     fig.tight_layout()
-    path = Path(path)
     try:
-        fig.savefig(path, dpi=90)
-    except (OSError, ValueError) as exc:
-        raise InputError(f"{path}: cannot write the plot ({exc})") from None
+        path = save_figure(fig, path, dpi=90)
     finally:
         plt.close(fig)
     return path

@@ -41,6 +41,8 @@ KEYS_HELP: tuple[tuple[str, str], ...] = (
 )
 
 ALIASES = {"up": "w", "down": "s", "left": "a", "right": "d", " ": "space"}
+# every key press() acts on (after ALIASES); a key script naming another is refused
+KNOWN_KEYS = frozenset("wsadzcrftg[]bnxmq") | {"space"}
 
 
 @dataclass
@@ -57,13 +59,23 @@ class ControlSettings:
     caudal_range_deg: float = 45.0
     bg_range_m: tuple[float, float] = (0.0002, 0.003)  # Table 2.1
 
+    @classmethod
+    def for_envelope(cls, envelope, **kw) -> ControlSettings:
+        """The operator's limits from the vehicle's command envelope (``sim.envelope``):
+        servo and caudal range, BG range; the surge limit is the smaller of teleop's 2 Hz
+        and the envelope's |N| max."""
+        return cls(max_freq_hz=min(cls.max_freq_hz, envelope.max_freq_hz),
+                   servo_range_deg=envelope.servo_range_deg,
+                   caudal_range_deg=envelope.caudal_range_deg,
+                   bg_range_m=(envelope.bg_min_m, envelope.bg_max_m), **kw)
+
 
 class OperatorControls:
     """The operator's set-points and the FinCommand they make.  Call :meth:`press` for each
     key, :meth:`update` once per physics step with the vehicle's body velocities."""
 
     def __init__(self, settings: ControlSettings | None = None, amplitude_deg: float = 45.0,
-                 bg_m: float = 0.003, armed: bool = True):
+                 bg_m: float = 0.003, armed: bool = False):
         self.settings = settings or ControlSettings()
         self.surge_hz = 0.0
         self.turn_hz = 0.0  # > 0: right fin faster, turns left (r > 0)

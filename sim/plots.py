@@ -9,6 +9,7 @@ import math
 from pathlib import Path
 
 from .braking import TRANSLATIONAL, BrakeReport
+from .resultfile import save_figure
 
 
 def _label(row) -> str:
@@ -85,7 +86,8 @@ def plot_braking(report: BrakeReport, path: str | Path) -> Path:
                  f"{report.amplitude_deg:g}°, chart {report.chart.name} ({report.chart.source})",
                  fontsize=10)
     fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    try:
+        path = save_figure(fig, path, dpi=110)
+    finally:
+        plt.close(fig)
     return path

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError
+from .resultfile import save_figure
 
 _MIN_SPAN_M = 0.1  # m: position axes never zoom in further (round-off must not fill a panel)
 
@@ -113,13 +113,8 @@ def plot_run(columns: dict[str, np.ndarray], path: str | Path, title: str = "") 
     ax.grid(True, alpha=0.3)
 
     fig.tight_layout()
-    path = Path(path)
     try:
-        fig.savefig(path, dpi=90)
-    except OSError as exc:
-        raise InputError(f"{path}: cannot write the plot ({exc.strerror})") from None
-    except ValueError as exc:  # an unknown image extension
-        raise InputError(f"{path}: cannot write the plot ({exc})") from None
+        path = save_figure(fig, path, dpi=90)
     finally:
         plt.close(fig)
     return path

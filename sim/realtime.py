@@ -40,14 +40,24 @@ _STATE_TO_FILE = np.array([1.0, 1.0, 1.0, *[180.0 / math.pi] * 3, 1.0, 1.0, 1.0,
 COMMAND_COLUMNS = ("right_freq_hz", "right_amplitude_deg", "right_center_deg",
                    "left_freq_hz", "left_amplitude_deg", "left_center_deg",
                    "caudal_deg", "bg_m")
-LOG_COLUMNS = ("time_s",) + STATE_COLUMNS + COMMAND_COLUMNS + ("armed", "key")
+# time_s is the vehicle's (model or telemetry) clock; session_time_s counts the session's
+# steps, so a log recorded against a board on its own clock (telemetry at 10 Hz, the same
+# time_s on several rows) still replays at the rate it was driven.
+LOG_COLUMNS = ("time_s",) + STATE_COLUMNS + COMMAND_COLUMNS + ("armed", "key", "session_time_s")
 
 
 class Vehicle(Protocol):
+    """What a session drives.  A vehicle that arms (``protocols.operator.SteppedVehicle``)
+    also has ``set_armed(bool) -> bool``; a bare model (``sim.sixdof.Simulator``) has no
+    arming of its own, and the controls' flat command is then the whole of "disarmed"."""
+
     def step(self, command: FinCommand) -> np.ndarray: ...
 
     @property
     def time(self) -> float: ...
+
+    @property
+    def dt(self) -> float: ...
 
 
 class Pacer:
@@ -124,39 +134,38 @@ def command_from_row(values: dict[str, str]) -> FinCommand:
 
 
 class Recorder:
-    """CSV log of every step; flushed at least every ``flush_s`` of wall time."""
+    """CSV log of every step, streamed (:class:`sim.resultfile.StreamedFile`): flushed at
+    least every ``flush_s`` of wall time into ``PATH.partial``, renamed to ``PATH`` with an end
+    line by :meth:`close`; a crash loses at most a second and never passes for complete."""
 
     def __init__(self, path: str | Path, flush_s: float = 1.0,
                  clock: Callable[[], float] = time.monotonic):
+        from .resultfile import StreamedFile
+
         self.path = Path(path)
-        try:
-            self._file = self.path.open("w", newline="", encoding="utf-8")
-        except OSError as exc:
-            raise InputError(f"{path}: cannot write the log ({exc.strerror})") from None
-        self._writer = csv.writer(self._file)
+        self._file = StreamedFile(path, flush_s, clock)
+        self._writer = csv.writer(self._file.stream)
         self._writer.writerow(LOG_COLUMNS)
-        self._clock = clock
-        self._flush_s = flush_s
-        self._last_flush = clock()
         self.rows = 0
 
     def write(self, time_s: float, state: np.ndarray, command: FinCommand, armed: bool,
-              key: str = "") -> None:
+              key: str = "", session_time_s: float | None = None) -> None:
         # repr() keeps every bit of a float, so a replay can be compared to 1e-9 and better.
         self._writer.writerow([repr(float(time_s))]
                               + [repr(float(v)) for v in np.asarray(state) * _STATE_TO_FILE]
                               + [repr(float(v)) for v in command_row(command)]
-                              + [int(armed), key])
+                              + [int(armed), key,
+                                 repr(float(time_s if session_time_s is None else session_time_s))])
         self.rows += 1
-        now = self._clock()
-        if now - self._last_flush >= self._flush_s:
-            self._file.flush()
-            self._last_flush = now
+        self._file.tick()
 
     def close(self) -> None:
-        if not self._file.closed:
-            self._file.flush()
-            self._file.close()
+        """The log is complete: end line and rename."""
+        self._file.commit()
+
+    def abort(self) -> None:
+        """The session failed: keep ``PATH.partial`` as it is (no end line)."""
+        self._file.abort()
 
 
 @dataclass
@@ -165,38 +174,63 @@ class LoggedRun:
     states: np.ndarray  # (n, 12) SI (radians), sim.sixdof.STATE_NAMES order
     commands: list[FinCommand]
     keys: list[str]
+    armed: list[bool] | None = None  # None: a log without the column (taken as armed)
+    session_time_s: np.ndarray | None = None
+
+    def step_s(self) -> float:
+        """The session's step: from ``session_time_s`` (row k at (k + 1)·dt), else from
+        ``time_s``; :class:`InputError` if the log was not stepped at a constant rate."""
+        times = self.session_time_s if self.session_time_s is not None else self.time_s
+        dt = float(times[0])
+        expected = dt * np.arange(1, len(times) + 1)
+        if not dt > 0 or np.max(np.abs(times - expected)) > 1e-9 * max(expected[-1], 1.0):
+            raise InputError("the log's time step is not constant from t = 0")
+        return dt
 
 
 def read_log(path: str | Path) -> LoggedRun:
+    import io
+
+    from .resultfile import read_text, require_complete
+
     path = Path(path)
-    try:
-        with path.open(newline="", encoding="utf-8") as handle:
-            reader = csv.DictReader(handle)
-            missing = [c for c in ("time_s",) + STATE_COLUMNS + COMMAND_COLUMNS
-                       if c not in (reader.fieldnames or [])]
-            if missing:
-                raise InputError(f"{path}: not a teleop log (missing column {missing[0]!r})")
-            times, states, commands, keys = [], [], [], []
-            for line, row in enumerate(reader, start=2):
-                try:
-                    times.append(float(row["time_s"]))
-                    states.append([float(row[c]) for c in STATE_COLUMNS])
-                    commands.append(command_from_row(row))
-                except (TypeError, ValueError) as exc:
-                    raise InputError(f"{path}:{line}: bad value ({exc})") from None
-                keys.append(row.get("key", ""))
-    except FileNotFoundError:
-        raise InputError(f"{path}: no such log file") from None
+    text = read_text(path, "teleop log")
+    reader = csv.DictReader(io.StringIO(text))
+    missing = [c for c in ("time_s",) + STATE_COLUMNS + COMMAND_COLUMNS
+               if c not in (reader.fieldnames or [])]
+    if missing:
+        raise InputError(f"{path}: not a teleop log (missing column {missing[0]!r})")
+    reader = csv.DictReader(io.StringIO(require_complete(path, text, "teleop log")))
+    times, states, commands, keys, armed, session = [], [], [], [], [], []
+    has_armed = "armed" in reader.fieldnames
+    has_session = "session_time_s" in reader.fieldnames
+    for line, row in enumerate(reader, start=2):
+        try:
+            times.append(float(row["time_s"]))
+            states.append([float(row[c]) for c in STATE_COLUMNS])
+            commands.append(command_from_row(row))
+            if has_armed:
+                armed.append(bool(int(row["armed"])))
+            if has_session:
+                session.append(float(row["session_time_s"]))
+        except (TypeError, ValueError) as exc:
+            raise InputError(f"{path}:{line}: bad value ({exc})") from None
+        keys.append(row.get("key", "") or "")
     if not times:
         raise InputError(f"{path}: the log has no steps")
-    return LoggedRun(np.array(times), np.array(states) / _STATE_TO_FILE, commands, keys)
+    return LoggedRun(np.array(times), np.array(states) / _STATE_TO_FILE, commands, keys,
+                     armed if has_armed else None,
+                     np.array(session) if has_session else None)
 
 
 def replay(run: LoggedRun, vehicle: Vehicle,
            on_step: Callable[[int, np.ndarray], None] | None = None) -> np.ndarray:
-    """Feed the logged commands to ``vehicle`` in order; returns the states it produced."""
+    """Feed the logged commands (and arming) to ``vehicle`` in order; returns its states."""
     out = np.empty_like(run.states)
+    set_armed = getattr(vehicle, "set_armed", None)
     for i, command in enumerate(run.commands):
+        if set_armed is not None:
+            set_armed(True if run.armed is None else run.armed[i])
         out[i] = vehicle.step(command)
         if on_step is not None:
             on_step(i, out[i])
@@ -204,7 +238,12 @@ def replay(run: LoggedRun, vehicle: Vehicle,
 
 
 class OperatorSession:
-    """One operator session: controls -> command -> vehicle -> state -> recorder."""
+    """One operator session: controls -> command -> vehicle -> state -> recorder.
+
+    The vehicle is armed only while the operator has it armed (``m``): the controls start
+    disarmed, and every step first brings the vehicle's arming in line with them.  If the
+    vehicle refuses to arm (a board that does not answer), the controls fall back to
+    disarmed and :attr:`events` says why."""
 
     def __init__(self, vehicle: Vehicle, controls: OperatorControls,
                  recorder: Recorder | None = None):
@@ -213,33 +252,92 @@ class OperatorSession:
         self.recorder = recorder
         self.state = np.zeros(len(STATE_COLUMNS))  # SI, sim.sixdof.STATE_NAMES order
         self.command = controls.command()
+        self.steps = 0
+        self.ever_armed = False
+        self.events: list[str] = []
         self._pending_key = ""
+
+    @property
+    def session_time_s(self) -> float:
+        return self.steps * float(self.vehicle.dt)
 
     def press(self, key: str, now_s: float) -> None:
         self.controls.press(key, now_s, surge_speed=float(self.state[6]),
                             yaw_rate=float(self.state[11]))
         self._pending_key = self.controls.last_key
 
+    def _sync_arming(self) -> None:
+        set_armed = getattr(self.vehicle, "set_armed", None)
+        if set_armed is None:
+            self.ever_armed |= self.controls.armed
+            return
+        wanted = self.controls.armed
+        if set_armed(wanted) != wanted:
+            self.controls.armed = False
+            why = getattr(self.vehicle, "link_error", None)
+            self.events.append("the vehicle did not arm" + (f": {why}" if why else ""))
+        self.ever_armed |= self.controls.armed
+
     def step(self) -> np.ndarray:
         now = self.vehicle.time
         self.controls.update(now, float(self.state[6]), float(self.state[11]))
+        self._sync_arming()
         self.command = self.controls.command()
         self.state = self.vehicle.step(self.command)
+        self.steps += 1
         if self.recorder is not None:
             self.recorder.write(self.vehicle.time, self.state, self.command, self.controls.armed,
-                                self._pending_key)
+                                self._pending_key, self.session_time_s)
         self._pending_key = ""
         return self.state
 
 
+_STATE_KEYS = ("X", "Y", "Z", "phi", "theta", "psi", "u", "v", "w", "p", "q", "r")
+
+
+def session_summary(session: OperatorSession, wall_s: float, pacer: Pacer | None = None,
+                    record: str | Path | None = None, stopped_by: str | None = None,
+                    stop_problem: str | None = None) -> dict:
+    """What a session did, for the CLI's table or JSON: time, final state, arming (a session
+    that never armed says so), the link's last word and the pacing figures."""
+    state = session.state
+    vehicle = session.vehicle
+    out = {
+        "target": getattr(vehicle, "target", "sim"),
+        "sim_time_s": vehicle.time,
+        "session_time_s": session.session_time_s,
+        "wall_time_s": wall_s,
+        "final_state": dict(zip(_STATE_KEYS, (float(v) for v in state), strict=True)),
+        "final_heading_deg": math.degrees(float(state[5])),
+        "armed": session.controls.armed,
+        "arming": "armed during the session" if session.ever_armed else
+                  "never armed (nothing moved: press m to arm)",
+        "stopped_by": stopped_by or ("q" if session.controls.quit else "end of script"),
+        "safe_stop": "confirmed: flat fins, disarmed" if stop_problem is None else
+                     f"NOT CONFIRMED: {stop_problem}",
+        "events": list(session.events),
+        "log": str(record) if record else None,
+    }
+    link_state = getattr(vehicle, "link_state", None)
+    if link_state is not None:
+        out["link"] = link_state().text()
+    if pacer is not None:
+        out.update(realtime_factor=pacer.realtime_factor(),
+                   lateness_p50_ms=1e3 * pacer.lateness_percentile(50),
+                   lateness_p99_ms=1e3 * pacer.lateness_percentile(99),
+                   dropped_steps=pacer.dropped)
+    return out
+
+
 def parse_key_script(path: str | Path) -> list[tuple[float, str]]:
     """Lines ``SECONDS KEY`` (``#`` comments allowed); KEY is a character or a name
-    (space, up, down, left, right)."""
+    (space, up, down, left, right) of :data:`sim.controls.KNOWN_KEYS`."""
+    from .controls import ALIASES, KNOWN_KEYS
+    from .envelope import MAX_DURATION_S
+    from .resultfile import read_text
+
     path = Path(path)
-    try:
-        lines = path.read_text(encoding="utf-8").splitlines()
-    except FileNotFoundError:
-        raise InputError(f"{path}: no such key script") from None
+    lines = read_text(path, "key script").splitlines()
     events: list[tuple[float, str]] = []
     for number, line in enumerate(lines, start=1):
         text = line.split("#", 1)[0].strip() if not line.strip().startswith("#") else ""
@@ -254,8 +352,14 @@ def parse_key_script(path: str | Path) -> list[tuple[float, str]]:
             raise InputError(f"{path}:{number}: {parts[0]!r} is not a time in seconds") from None
         if not math.isfinite(at) or at < 0:
             raise InputError(f"{path}:{number}: time must be >= 0 s")
+        if at > MAX_DURATION_S:
+            raise InputError(f"{path}:{number}: time {at:g} s is beyond the longest session "
+                             f"({MAX_DURATION_S:g} s)")
         if events and at < events[-1][0]:
             raise InputError(f"{path}:{number}: times must not decrease")
+        if ALIASES.get(parts[1], parts[1]) not in KNOWN_KEYS:
+            raise InputError(f"{path}:{number}: unknown key {parts[1]!r} (keys: "
+                             f"{' '.join(sorted(KNOWN_KEYS))})")
         events.append((at, parts[1]))
     return events
 
@@ -280,3 +384,80 @@ def run_scripted(session: OperatorSession, events: Iterable[tuple[float, str]],
         session.step()
         if on_step is not None:
             on_step(session)
+
+
+class PhysicsLoop:
+    """A session's physics in its own thread, at a fixed rate locked to the wall clock.
+
+    Every input device feeds it through one interface, :meth:`key` and :meth:`axis` (a
+    keyboard, a gamepad, a key script, a ground station's pilot input): thread-safe, applied
+    at the start of the next step.  :meth:`snapshot` is what a screen draws, taken under the
+    same lock.  The track keeps ``track_hz`` points a second (a ring of 65,536)."""
+
+    def __init__(self, session: OperatorSession, pacer: Pacer, track_hz: float = 10.0):
+        import threading
+        from collections import deque
+
+        self.session = session
+        self.pacer = pacer
+        self._pending: deque[tuple[str, str, float]] = deque()
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._track = np.zeros((1 << 16, 2))
+        self._track_len = 0
+        self._decimate = max(1, int(round(1.0 / (pacer.period * track_hz))))
+        self._thread = threading.Thread(target=self._run, name="squidctl-physics", daemon=True)
+
+    # --- inputs ------------------------------------------------------------------------
+    def key(self, name: str) -> None:
+        with self._lock:
+            self._pending.append(("key", name, 1.0))
+
+    def axis(self, name: str, value: float) -> None:
+        with self._lock:
+            self._pending.append(("axis", name, value))
+
+    # --- the thread --------------------------------------------------------------------
+    def start(self) -> None:
+        self._thread.start()
+
+    @property
+    def running(self) -> bool:
+        return self._thread.is_alive() and not self._stop.is_set()
+
+    def stop(self, timeout: float = 2.0) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout)
+
+    def _run(self) -> None:
+        session = self.session
+        self.pacer.start()
+        while not self._stop.is_set() and not session.controls.quit:
+            self.pacer.wait()
+            with self._lock:
+                while self._pending:
+                    kind, name, value = self._pending.popleft()
+                    if kind == "key":
+                        session.press(name, session.vehicle.time)
+                    else:
+                        session.controls.axis(name, value)
+                state = session.step()
+                if self.pacer.ticks % self._decimate == 0:
+                    self._track[self._track_len % len(self._track)] = state[0], state[1]
+                    self._track_len += 1
+
+    def final_step(self) -> None:
+        """After :meth:`stop`: one last step disarmed, flat fins (recorded as such)."""
+        with self._lock:
+            self.session.controls.armed = False
+            self.session.step()
+
+    def snapshot(self) -> tuple[np.ndarray, FinCommand, OperatorControls, np.ndarray]:
+        """(state, command, controls, track xy) as one consistent picture."""
+        import copy
+
+        with self._lock:
+            n = min(self._track_len, len(self._track))
+            return (self.session.state.copy(), self.session.command,
+                    copy.copy(self.session.controls), self._track[:n].copy())

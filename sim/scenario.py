@@ -389,8 +389,35 @@ def check_scenario(scenario: Scenario, params) -> Scenario:
     return scenario
 
 
-def run_scenario(scenario: Scenario, params=None, chart=None) -> RunResult:
-    """Run every segment in order with fixed-step RK4 (the compiled kernel)."""
+def run_scenario(scenario: Scenario, params=None, chart=None,
+                 out: str | Path | None = None) -> RunResult:
+    """Run every segment in order with fixed-step RK4 (the compiled kernel).
+
+    ``out``: stream the time series to this CSV as it is computed (:class:`RunCsvWriter`)."""
+    return _streamed(out, _run_scenario, scenario, params, chart)
+
+
+def _streamed(out, run, *args) -> RunResult:
+    """``run(*args, writer)`` with the writer committed on success and left partial on any
+    exception (KeyboardInterrupt included)."""
+    writer = RunCsvWriter(out) if out is not None else None
+    try:
+        result = run(*args, writer)
+    except BaseException:
+        if writer is not None:
+            writer.abort()
+        raise
+    if writer is not None:
+        writer.commit()
+    return result
+
+
+# steps per kernel call: a long segment is integrated in pieces so its rows reach the
+# file (and the flush) while it runs
+_CHUNK_STEPS = 20_000
+
+
+def _run_scenario(scenario: Scenario, params, chart, writer: RunCsvWriter | None) -> RunResult:
     from . import sixdof
     from .charts import load_chart
     from .params import resolve_params
@@ -432,14 +459,23 @@ def run_scenario(scenario: Scenario, params=None, chart=None) -> RunResult:
         if seg.until is not None and sixdof.stop_margin(state, stop_kind, stop_value) <= 0.0:
             taken, stopped, step_time = 0, True, 0.0  # already met: the segment is empty
         else:
-            taken = sixdof.integrate(state, command_vec, p, dt, n_full, stop_kind, stop_value,
-                                     states, forces, row, every, previous)
-            logged = taken // every
-            for k in range(logged):
-                times[row + k] = clock + (k + 1) * every * dt
-            commands[row:row + logged] = command_vec
-            seg_index[row:row + logged] = index
-            row += logged
+            taken = 0
+            chunk = max(every, _CHUNK_STEPS // every * every)  # whole logging periods
+            while True:
+                n = min(chunk, n_full - taken)
+                got = sixdof.integrate(state, command_vec, p, dt, n, stop_kind, stop_value,
+                                       states, forces, row, every, previous)
+                logged = got // every
+                for k in range(logged):
+                    times[row + k] = clock + (taken + (k + 1) * every) * dt
+                commands[row:row + logged] = command_vec
+                seg_index[row:row + logged] = index
+                row += logged
+                taken += got
+                if got < n or taken >= n_full:
+                    break
+                if writer is not None:  # the last row may still be replaced by a located stop
+                    writer.rows(times, states, commands, forces, seg_index, row - 1)
             step_time = taken * dt
             if seg.until is not None and sixdof.stop_margin(state, stop_kind, stop_value) <= 0.0:
                 stopped = True
@@ -471,13 +507,22 @@ def run_scenario(scenario: Scenario, params=None, chart=None) -> RunResult:
             "stopped_by_condition": stopped if seg.until else None,
         })
         clock += step_time
+        if writer is not None:
+            writer.rows(times, states, commands, forces, seg_index, row)
     wall = time.perf_counter() - started
     return RunResult(scenario, chart.name, params.preset, times[:row].copy(), states[:row].copy(),
                      commands[:row].copy(), forces[:row].copy(), seg_index[:row].copy(),
                      segment_times, wall)
 
 
-def run_scenario_on_vehicle(scenario: Scenario, vehicle, params=None, chart=None) -> RunResult:
+def run_scenario_on_vehicle(scenario: Scenario, vehicle, params=None, chart=None,
+                            out: str | Path | None = None) -> RunResult:
+    """:func:`_run_on_vehicle`, streaming the rows to ``out`` as they arrive."""
+    return _streamed(out, _run_on_vehicle, scenario, vehicle, params, chart)
+
+
+def _run_on_vehicle(scenario: Scenario, vehicle, params, chart,
+                    writer: RunCsvWriter | None) -> RunResult:
     """The same command schedule sent to a vehicle (``protocols.vehicle``: the in-process
     model, the board emulator or the board), logged from its telemetry.
 
@@ -503,6 +548,7 @@ def run_scenario_on_vehicle(scenario: Scenario, vehicle, params=None, chart=None
     commands = np.zeros((capacity, sixdof.N_COMMAND))
     times = np.zeros(capacity)
     seg_index = np.full(capacity, -1, dtype=np.int64)
+    forces = np.full((capacity, 4), np.nan)
     vehicle.reboot()
     vehicle.arm()
     states[0] = vehicle.advance(0)
@@ -526,6 +572,8 @@ def run_scenario_on_vehicle(scenario: Scenario, vehicle, params=None, chart=None
             row += 1
             stopped = seg.until is not None and sixdof.stop_margin(states[row - 1], stop_kind,
                                                                     stop_value) <= 0.0
+            if writer is not None:
+                writer.rows(times, states, commands, forces, seg_index, row)
         segment_times.append({
             "label": seg.label or f"segment {index + 1}",
             "start_s": clock, "end_s": clock + taken * dt, "duration_s": taken * dt,
@@ -535,9 +583,9 @@ def run_scenario_on_vehicle(scenario: Scenario, vehicle, params=None, chart=None
         clock += taken * dt
     vehicle.all_stop()
     wall = time.perf_counter() - started
-    forces = np.full((row, 4), np.nan)
     return RunResult(scenario, chart.name, params.preset, times[:row].copy(), states[:row].copy(),
-                     commands[:row].copy(), forces, seg_index[:row].copy(), segment_times, wall)
+                     commands[:row].copy(), forces[:row].copy(), seg_index[:row].copy(),
+                     segment_times, wall)
 
 
 # --- summaries ----------------------------------------------------------------------------
@@ -600,53 +648,91 @@ def summarize(result: RunResult) -> dict:
     }
 
 
-def run_columns(result: RunResult) -> dict[str, np.ndarray]:
-    """The log as named columns in file units (what :func:`read_csv` gives back)."""
+def _columns(times, states, commands, forces, segment) -> dict[str, np.ndarray]:
     from .sixdof import C_AMP_L, C_AMP_R, C_CAUDAL, C_CEN_L, C_CEN_R, STATE_NAMES
 
-    columns = {"time_s": result.time_s}
+    columns = {"time_s": times}
     for i, (column, name) in enumerate(zip(CSV_STATE_COLUMNS, STATE_NAMES, strict=False)):
-        values = result.states[:, i]
+        values = states[:, i]
         columns[column] = np.degrees(values) if name in _ANGULAR else values
     in_degrees = {C_AMP_R, C_CEN_R, C_AMP_L, C_CEN_L, C_CAUDAL}
     for i, column in enumerate(CSV_COMMAND_COLUMNS):
-        values = result.commands[:, i]
+        values = commands[:, i]
         columns[column] = np.degrees(values) if i in in_degrees else values
     for i, column in enumerate(CSV_FORCE_COLUMNS):
-        columns[column] = result.forces[:, i]
-    columns["segment"] = result.segment + 1  # 1-based as in the file; 0 = the initial row
+        columns[column] = forces[:, i]
+    columns["segment"] = segment + 1  # 1-based as in the file; 0 = the initial row
     return columns
+
+
+def run_columns(result: RunResult) -> dict[str, np.ndarray]:
+    """The log as named columns in file units (what :func:`read_csv` gives back)."""
+    return _columns(result.time_s, result.states, result.commands, result.forces, result.segment)
+
+
+_CSV_FORMAT = ["%.6f"] + ["%.9g"] * (len(CSV_COLUMNS) - 2) + ["%d"]
+
+
+class RunCsvWriter:
+    """A run's time series streamed to CSV as it is computed (:class:`sim.resultfile.
+    StreamedFile`: ``PATH.partial``, flushed every second, renamed to ``PATH`` with an end
+    line when the run finishes; an interrupted run never replaces an earlier ``PATH``)."""
+
+    def __init__(self, path: str | Path):
+        from .resultfile import StreamedFile
+
+        self.file = StreamedFile(path)
+        self.file.write(",".join(CSV_COLUMNS) + "\n")
+        self.written = 0
+
+    def rows(self, times, states, commands, forces, segment, upto: int) -> None:
+        """Write the rows from the last written one up to (not including) ``upto``."""
+        a = self.written
+        if upto <= a:
+            return
+        columns = _columns(times[a:upto], states[a:upto], commands[a:upto], forces[a:upto],
+                           segment[a:upto])
+        np.savetxt(self.file.stream, np.column_stack([columns[n] for n in CSV_COLUMNS]),
+                   delimiter=",", fmt=_CSV_FORMAT)
+        self.file.tick()
+        self.written = upto
+
+    def commit(self) -> None:
+        self.file.commit()
+
+    def abort(self) -> None:
+        self.file.abort()
 
 
 def write_csv(result: RunResult, path: str | Path) -> None:
     """The time series: time, states (angles in deg), commands (deg), fin forces, segment."""
-    columns = run_columns(result)
-    table = np.column_stack([columns[name] for name in CSV_COLUMNS])
-    fmt = ["%.6f"] + ["%.9g"] * (table.shape[1] - 2) + ["%d"]
+    writer = RunCsvWriter(path)
     try:
-        np.savetxt(path, table, delimiter=",", header=",".join(CSV_COLUMNS), comments="",
-                   fmt=fmt)
-    except OSError as exc:
-        raise InputError(f"{path}: cannot write ({exc.strerror})") from None
+        writer.rows(result.time_s, result.states, result.commands, result.forces,
+                    result.segment, len(result.time_s))
+    except BaseException:
+        writer.abort()
+        raise
+    writer.commit()
 
 
 def read_csv(path: str | Path) -> dict[str, np.ndarray]:
     """A run written by :func:`write_csv`, as columns (errors name the file)."""
+    import io
+
+    from .resultfile import read_text, require_complete
+
     path = Path(path)
-    try:
-        with path.open(encoding="utf-8") as handle:
-            header = handle.readline().strip().split(",")
-    except FileNotFoundError:
-        raise InputError(f"{path}: no such run file") from None
-    except OSError as exc:
-        raise InputError(f"{path}: cannot read ({exc.strerror})") from None
+    text = read_text(path, "run file")
+    header = text.split("\n", 1)[0].strip().split(",")
     missing = [c for c in ("time_s", "X_m", "Y_m", "Z_m", "psi_deg") if c not in header]
     if missing:
         raise InputError(f"{path}: not a squidctl run CSV (no column {missing[0]!r})")
+    text = require_complete(path, text, "run CSV")
     # Numeric columns we know; others (a teleop log's pressed keys) are carried, not parsed.
     known = [i for i, name in enumerate(header) if name in CSV_COLUMNS or name == "armed"]
     try:
-        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2, usecols=known)
+        data = np.loadtxt(io.StringIO(text), delimiter=",", skiprows=1, ndmin=2, usecols=known)
     except ValueError as exc:
         raise InputError(f"{path}: malformed run CSV ({exc})") from None
     if data.shape[0] == 0:

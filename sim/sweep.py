@@ -116,11 +116,14 @@ class SweepResult:
         header = ["run", *self.variables, *RESULT_COLUMNS]
         table = np.column_stack([np.arange(1, self.results.shape[0] + 1), self.values,
                                  self.results])
-        try:
-            np.savetxt(path, table, delimiter=",", header=",".join(header), comments="",
-                       fmt=["%d"] + ["%.9g"] * (table.shape[1] - 1))
-        except OSError as exc:
-            raise InputError(f"{path}: cannot write ({exc.strerror})") from None
+        import io
+
+        from .resultfile import write_atomic
+
+        text = io.StringIO()
+        np.savetxt(text, table, delimiter=",", header=",".join(header), comments="",
+                   fmt=["%d"] + ["%.9g"] * (table.shape[1] - 1))
+        write_atomic(path, text.getvalue())
 
     def to_dict(self, with_rows: bool = True) -> dict:
         data = {"maneuver": self.maneuver, "runs": int(self.results.shape[0]),
@@ -233,9 +236,8 @@ def run_sweep(names: list[str], values: np.ndarray, params: VehicleParams, chart
     """Run every row of ``values``; ``progress(done, total)`` is called after each chunk.
 
     ``dask_address`` (``tcp://HOST:PORT``): run the chunks on that Dask cluster instead."""
-    from .scenario import builtin_scenario, steady_window  # noqa: F401 (same window rule)
-
     from .envelope import envelope_for
+    from .scenario import builtin_scenario, steady_window  # noqa: F401 (same window rule)
 
     envelope = envelope_for(params)
     envelope.check_dt(dt, "dt")

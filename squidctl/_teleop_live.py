@@ -14,10 +14,8 @@ import select
 import signal
 import sys
 import termios
-import threading
 import time
 import tty
-from collections import deque
 
 import numpy as np
 
@@ -45,47 +43,24 @@ def run_live(rate: float, target: str, baud: int, params_file, chart, record,
     from rich.live import Live
 
     from sim.controls import KEYS_HELP
-    from sim.realtime import OperatorSession, Pacer, Recorder
+    from sim.realtime import Pacer, PhysicsLoop, session_summary
 
     from ._teleop_view import render
-    from .teleop_cmd import _controls, _summary, _vehicle
+    from .teleop_cmd import open_session
 
     joystick = None
     if joystick_path:
         from ._joystick import Joystick
 
         joystick = Joystick(joystick_path)
-    vehicle = _vehicle(rate, target, baud, params_file, chart)
+    vehicle, session = open_session(rate, target, baud, params_file, chart, record)
     warm_up(vehicle)
-    recorder = Recorder(record) if record else None
-    session = OperatorSession(vehicle, _controls(vehicle), recorder)
     pacer = Pacer(rate)
-    stop = threading.Event()
-    pending: deque[tuple[str, str, float]] = deque()  # ("key", key, 1) or ("axis", name, x)
-    lock = threading.Lock()
-    track = np.zeros((1 << 16, 2))
-    track_len = [0]
-
-    def physics() -> None:
-        pacer.start()
-        decimate = max(1, int(rate // 10))  # the track keeps 10 points a second
-        while not stop.is_set() and not session.controls.quit:
-            pacer.wait()
-            with lock:
-                while pending:
-                    kind, name, value = pending.popleft()
-                    if kind == "key":
-                        session.press(name, vehicle.time)
-                    else:
-                        session.controls.axis(name, value)
-                state = session.step()
-                if pacer.ticks % decimate == 0:
-                    n = track_len[0] % len(track)
-                    track[n] = state[0], state[1]
-                    track_len[0] += 1
+    loop = PhysicsLoop(session, pacer)
+    stopped_by: list[str] = []
 
     def on_signal(signum, frame):  # SIGTERM, SIGHUP: the same orderly stop as q
-        stop.set()
+        stopped_by.append(signal.Signals(signum).name)
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGTERM, signal.SIGHUP)}
     # Rendering holds the GIL for milliseconds at a time; a short switch interval lets the
@@ -94,52 +69,47 @@ def run_live(rate: float, target: str, baud: int, params_file, chart, record,
     sys.setswitchinterval(0.0005)
     fd = sys.stdin.fileno()
     saved = termios.tcgetattr(fd)
-    worker = threading.Thread(target=physics, name="squidctl-physics", daemon=True)
     console = Console()
+    finished = False
     started = time.perf_counter()
     try:
         tty.setcbreak(fd)  # keys arrive one by one; ISIG stays on so Ctrl-C is SIGINT
-        worker.start()
+        loop.start()
         with Live(console=console, screen=True, auto_refresh=False, transient=True) as live:
-            next_frame = next_link = 0.0
-            link = [""]
-            while not stop.is_set() and not session.controls.quit and worker.is_alive():
+            next_frame = 0.0
+            while not stopped_by and loop.running:
                 sources = [fd] + ([joystick.fileno()] if joystick else [])
                 ready, _, _ = select.select(sources, [], [], 0.01)
                 if fd in ready:
-                    data = os.read(fd, 64).decode(errors="ignore")
-                    with lock:
-                        pending.extend(("key", k, 1.0) for k in decode_keys(data))
+                    for key in decode_keys(os.read(fd, 64).decode(errors="ignore")):
+                        loop.key(key)
                 if joystick is not None and joystick.fileno() in ready:
-                    with lock:
-                        pending.extend(joystick.read())
+                    for kind, name, value in joystick.read():
+                        loop.key(name) if kind == "key" else loop.axis(name, value)
                 now = time.perf_counter()
                 if now >= next_frame:
                     next_frame = now + 0.05
-                    if now >= next_link:  # link figures once a second: they cost a round trip
-                        next_link = now + 1.0
-                        link[0] = vehicle.link_text()
-                    live.update(_screen(render, session, pacer, track, track_len, lock,
-                                        KEYS_HELP, link), refresh=True)
+                    # the link's state costs no round trip: read it every frame, so a
+                    # silent board shows as LINK LOST within a frame of the 0.5 s mark
+                    live.update(_screen(render, loop, pacer, vehicle, KEYS_HELP), refresh=True)
+        finished = True
     except KeyboardInterrupt:
-        pass
+        stopped_by.append("SIGINT")
+        finished = True
     finally:
-        stop.set()
-        worker.join(timeout=2.0)
-        with lock:
-            # Leave the vehicle safe: disarmed, flat fins (recorded as the last step).
-            session.controls.armed = False
-            session.step()
-        if recorder is not None:
-            recorder.close()
-        vehicle.safe_stop()
+        loop.stop()
+        loop.final_step()  # disarmed, flat fins, recorded as the last step
+        if session.recorder is not None:
+            session.recorder.close() if finished else session.recorder.abort()
+        problem = vehicle.safe_stop()
         if joystick is not None:
             joystick.close()
         termios.tcsetattr(fd, termios.TCSADRAIN, saved)
         for s, handler in previous.items():
             signal.signal(s, handler)
         sys.setswitchinterval(switch_interval)
-    return _summary(session, time.perf_counter() - started, pacer, record)
+    return session_summary(session, time.perf_counter() - started, pacer, record,
+                           stopped_by[0] if stopped_by else None, problem)
 
 
 def warm_up(vehicle) -> None:
@@ -155,25 +125,22 @@ def warm_up(vehicle) -> None:
     vehicle.reset()
 
 
-def _screen(render, session, pacer, track, track_len, lock, keys_help, link):
-    with lock:
-        state = session.state.copy()
-        cmd = session.command
-        controls = session.controls
-        n = min(track_len[0], len(track))
-        xy = track[:n].copy()
-    names = ("X", "Y", "Z", "phi", "theta", "psi", "u", "v", "w", "p", "q", "r")
-    snap = dict(zip(names, (float(v) for v in state), strict=True))
+def _screen(render, loop, pacer, vehicle, keys_help):
+    from sim.realtime import _STATE_KEYS
+
+    state, cmd, controls, xy = loop.snapshot()
+    link = vehicle.link_state()
+    snap = dict(zip(_STATE_KEYS, (float(v) for v in state), strict=True))
     mode = ("BRAKING" if controls.braking else "turn in place" if controls.spin
             else "cruise" if (cmd.right.freq_hz or cmd.left.freq_hz) else "flat fins")
     snap.update(
-        time=session.vehicle.time, rtf=pacer.realtime_factor(),
+        time=vehicle.time, rtf=pacer.realtime_factor(),
         late_p99_ms=1e3 * pacer.lateness_percentile(99),
         right=f"{cmd.right.freq_hz:+.2f} Hz / {cmd.right.amplitude_deg:.0f}° / {cmd.right.center_deg:+.0f}°",
         left=f"{cmd.left.freq_hz:+.2f} Hz / {cmd.left.amplitude_deg:.0f}° / {cmd.left.center_deg:+.0f}°",
         caudal_deg=cmd.caudal_deg, bg_m=cmd.bg_m or 0.0, armed=controls.armed, mode=mode,
-        link=link[0],
+        link=link.text(), link_lost=link.lost, events=list(loop.session.events[-1:]),
     )
-    if n == 0:
+    if len(xy) == 0:
         xy = np.array([[state[0], state[1]]])
     return render(snap, xy[:, 0], xy[:, 1], keys_help)

@@ -69,7 +69,10 @@ def render(snapshot: dict, track_x: np.ndarray, track_y: np.ndarray, keys_help) 
     t.add_column(justify="left", style="bold")
     t.add_column(justify="right")
     rtf = snapshot["rtf"]
-    rtf_text = f"{rtf:.2f}" + ("  BEHIND REAL TIME" if rtf < 0.99 else "")
+    lost = snapshot.get("link_lost", False)
+    # behind real time only when this machine is the cause: a silent board stalls the steps
+    # too, and then the screen says LINK LOST instead
+    rtf_text = f"{rtf:.2f}" + ("  BEHIND REAL TIME" if rtf < 0.99 and not lost else "")
     for label, value in (
         ("time", f"{snapshot['time']:.1f} s"),
         ("real-time factor", rtf_text),
@@ -83,12 +86,15 @@ def render(snapshot: dict, track_x: np.ndarray, track_y: np.ndarray, keys_help) 
         ("left fin N/θmax/θc", snapshot["left"]),
         ("caudal", f"{snapshot['caudal_deg']:+.0f}°"),
         ("BG", f"{snapshot['bg_m'] * 1000:.1f} mm"),
-        ("armed", "ARMED" if snapshot["armed"] else "disarmed"),
         ("mode", snapshot["mode"]),
-        ("link", snapshot["link"]),
     ):
         t.add_row(label, value)
-    telemetry = Panel(t, title="Model-4", width=44)
+    armed = Text(" ARMED " if snapshot["armed"] else " DISARMED — press m to arm ",
+                 style="bold white on red" if snapshot["armed"] else "bold black on yellow")
+    link = Text(snapshot["link"], style="bold white on red" if lost else "")
+    events = [Text(e, style="yellow") for e in snapshot.get("events", [])]
+    telemetry = Panel(Group(armed, t, Text("link", style="bold"), link, *events),
+                      title="Model-4", width=44)
     top = Table.grid()
     top.add_row(track, gauge, telemetry)
     help_line = Text("  ".join(f"{k} {v}" for k, v in keys_help), style="dim")

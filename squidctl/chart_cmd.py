@@ -68,16 +68,14 @@ def fit(
 ) -> None:
     """Fit the chart polynomial (Eqs. 3.10/4.22) with Θ² and AR³ scaling (Eq. 2.22)."""
     from sim.chartfit import fit_chart, plot_chart, read_chart_data
-    from sim.errors import InputError
 
     data = read_chart_data(data_file)
     result = fit_chart(data, degree, theta_ref, theta_exponent, aspect_ratio_ref,
                        aspect_ratio_exponent, name)
     if out is not None:
-        try:
-            out.write_text(result.toml(), encoding="utf-8")
-        except OSError as exc:
-            raise InputError(f"{out}: cannot write ({exc.strerror})") from None
+        from sim.resultfile import write_atomic
+
+        write_atomic(out, result.toml())
     if plot is not None:
         plot_chart([result.chart], plot, theta_ref, (min(-0.5, float(data.j.min()) - 0.25),
                                                      max(1.0, float(data.j.max()) + 0.25)),

@@ -23,8 +23,7 @@ def _report(result, out: Path | None, plot: Path | None, output: OutputFormat) -
     from sim.scenario import run_columns
 
     summary = result.summary()
-    if out is not None:
-        result.write_csv(out)
+    if out is not None:  # streamed by the run itself (complete once it is here)
         summary["csv"] = str(out)
     if plot is not None:
         from sim.plots_sixdof import plot_run
@@ -85,14 +84,15 @@ def run(
     scenario = load_scenario(scenario_file)
     params, fin_chart = _resolve(params_file, chart, scenario)
     if target is None:
-        result = run_scenario(scenario, params=params, chart=fin_chart)
+        result = run_scenario(scenario, params=params, chart=fin_chart, out=out)
     else:
         from protocols.vehicle import connect
         from sim.scenario import run_scenario_on_vehicle
 
         with connect(target, baud=baud, params=params, chart=chart or scenario.chart,
                      dt=scenario.dt) as vehicle:
-            result = run_scenario_on_vehicle(scenario, vehicle, params=params, chart=fin_chart)
+            result = run_scenario_on_vehicle(scenario, vehicle, params=params, chart=fin_chart,
+                                             out=out)
     _report(result, out, plot, output)
 
 
@@ -136,7 +136,7 @@ def maneuver(
                                 duration, dt, brake_freq, chart or "ch4",
                                 str(params_file) if params_file else None)
     params, fin_chart = _resolve(params_file, chart, scenario)
-    _report(run_scenario(scenario, params=params, chart=fin_chart), out, plot, output)
+    _report(run_scenario(scenario, params=params, chart=fin_chart, out=out), out, plot, output)
 
 
 @app.command("plot")
@@ -174,6 +174,7 @@ def calibrate(
     from sim.charts import load_chart
     from sim.errors import InputError
     from sim.params import dumps_toml, resolve_params
+    from sim.resultfile import write_atomic
 
     if list_targets:
         print_table("Calibration targets", ["name", "unit", "thesis value", "what"],
@@ -189,10 +190,7 @@ def calibrate(
     params = resolve_params(params_file)
     result = fit(params, load_chart(chart), list(coefficient), targets, dt)
     if out is not None:
-        try:
-            out.write_text(dumps_toml(result.params), encoding="utf-8")
-        except OSError as exc:
-            raise InputError(f"{out}: cannot write ({exc.strerror})") from None
+        write_atomic(out, dumps_toml(result.params))
     data = result.to_dict()
     if out is not None:
         data["params_file"] = str(out)
@@ -248,6 +246,7 @@ def sweep(
     from sim.charts import load_chart
     from sim.errors import InputError
     from sim.params import resolve_params
+    from sim.resultfile import write_atomic
     from sim.sweep import RESULT_COLUMNS, design, parse_grid, parse_range, run_sweep
 
     names, values = design([parse_grid(g) for g in grid or []] or None,
@@ -271,11 +270,7 @@ def sweep(
     if out is not None:
         result.write_csv(out)
     if json_file is not None:
-        try:
-            json_file.write_text(_json.dumps(data, indent=1, ensure_ascii=False, allow_nan=False),
-                                 encoding="utf-8")
-        except OSError as exc:
-            raise InputError(f"{json_file}: cannot write ({exc.strerror})") from None
+        write_atomic(json_file, _json.dumps(data, indent=1, ensure_ascii=False, allow_nan=False))
     if output is OutputFormat.json:
         print_json(data)
         return

@@ -1,4 +1,8 @@
-"""``squidctl teleop``: the operator's real-time terminal simulator (thesis §4.4.5)."""
+"""``squidctl teleop``: the operator's real-time terminal simulator (thesis §4.4.5).
+
+Every mode starts disarmed: ``m`` (or the gamepad's Start) arms.  The session, its vehicle and
+its loop are libraries (``sim.realtime``, ``protocols.operator``); this module parses, wires
+them together and renders the summary."""
 
 from __future__ import annotations
 
@@ -22,7 +26,8 @@ def teleop(
     record: Path = typer.Option(None, "--record", help="Write every step's command and state (CSV)."),
     rate: float = typer.Option(100.0, "--rate", help="Physics rate [Hz]."),
     keys: Path = typer.Option(None, "--keys", help="Headless: a key script, lines 'SECONDS KEY'."),
-    duration: float = typer.Option(None, "--duration", help="Headless run length [s] (default: last key + 5 s)."),
+    duration: float = typer.Option(None, "--duration",
+                                   help="Headless run length [s] (default: last key + 5 s)."),
     realtime: bool = typer.Option(False, "--realtime/--fast", help="Headless: pace to the wall clock."),
     replay_log: Path = typer.Option(None, "--replay", help="Replay a recorded log's commands."),
     joystick: str = typer.Option(None, "--joystick",
@@ -30,7 +35,8 @@ def teleop(
                                       "right stick depth, A brake, B stop, Start arm)."),
     output: OutputFormat = typer.Option(OutputFormat.table, "--format"),
 ) -> None:
-    """Drive Model-4 from the keyboard: live top view, depth, attitude, fins, real-time factor."""
+    """Drive Model-4 from the keyboard (starts disarmed: m arms): live top view, depth,
+    attitude, fins, link state, real-time factor."""
     import math
 
     from sim.errors import InputError
@@ -38,97 +44,73 @@ def teleop(
     if not (math.isfinite(rate) and 1.0 <= rate <= 1000.0):
         raise InputError(f"--rate must be between 1 and 1000 Hz, got {rate:g}")
     if replay_log is not None:
+        for flag, given in (("--record", record), ("--keys", keys), ("--joystick", joystick),
+                            ("--duration", duration)):
+            if given is not None:
+                raise InputError(f"--replay takes no {flag}: a replay runs the logged commands")
         _replay(replay_log, target, baud, params_file, chart, output)
         return
     if keys is not None:
-        _headless(keys, duration, realtime, rate, target, baud, params_file, chart, record, output)
+        if joystick is not None:
+            raise InputError("--joystick drives a live session; a --keys script runs headless")
+        _headless(keys, duration, realtime, rate, target, baud, params_file, chart, record,
+                  output)
         return
+    if duration is not None:
+        raise InputError("--duration is for a headless --keys run")
     import sys
 
     if not (sys.stdin.isatty() and sys.stdout.isatty()):
         raise InputError("teleop needs a terminal; use --keys FILE to run headless")
     from ._teleop_live import run_live
 
-    summary = run_live(rate, target, baud, params_file, chart, record, joystick)
-    _report(summary, output)
+    _report(run_live(rate, target, baud, params_file, chart, record, joystick), output)
 
 
-class SteppedVehicle:
-    """The protocols' vehicle interface seen as ``step(command) -> state`` for the session.
-
-    In-process and against the emulator the model advances in lockstep, one step per call,
-    so a run is deterministic and the same on every target.  A real board (or the emulator
-    started with ``--no-lockstep``) keeps its own clock: each call sends the command (the
-    client streams it and the heartbeat) and returns the latest telemetry state, so the
-    session must be paced to the wall clock."""
-
-    def __init__(self, vehicle, params):
-        self.vehicle = vehicle
-        self.params = params
-        self.target = getattr(vehicle, "kind", "board")
-        self.lockstep = vehicle.supports_lockstep()
-        vehicle.reboot()
-        vehicle.arm()
-
-    def step(self, command):
-        self.vehicle.set_command(command)
-        if self.lockstep:
-            return self.vehicle.advance(1)
-        return self.vehicle.state
-
-    @property
-    def time(self) -> float:
-        return self.vehicle.time
-
-    def reset(self) -> None:
-        self.vehicle.reboot()
-        self.vehicle.arm()
-
-    def link_text(self) -> str:
-        if self.target == "sim":
-            return "in-process simulator"
-        stats = self.vehicle.link_stats()
-        rtt = f"{stats.rtt_median_s * 1e3:.2f} ms" if stats.rtt_median_s else "—"
-        try:
-            failsafe = self.vehicle.status(timeout=0.05).failsafe.name
-        except Exception:  # noqa: BLE001 - a status that is late is shown as such, not raised
-            failsafe = "no status"
-        return f"rtt {rtt}, loss {stats.loss_fraction:.1%}, failsafe {failsafe}"
-
-    def safe_stop(self) -> None:
-        """Flat fins and disarmed, whatever state the session ended in."""
-        try:
-            self.vehicle.all_stop()
-            self.vehicle.disarm()
-        finally:
-            self.vehicle.close()
-
-
-def _vehicle(rate, target, baud, params_file, chart, dt=None):
-    from protocols.vehicle import connect
+def open_session(rate, target, baud, params_file, chart, record=None, dt=None):
+    """(vehicle, session) for ``target``: the operator's controls from the vehicle's command
+    envelope, disarmed; a recorder if asked."""
+    from protocols.operator import open_stepped
+    from sim.controls import ControlSettings, OperatorControls
+    from sim.envelope import envelope_for
     from sim.params import resolve_params
+    from sim.realtime import OperatorSession, Recorder
 
     params = resolve_params(params_file)
-    dt = 1.0 / rate if dt is None else dt
-    return SteppedVehicle(connect(target, baud=baud, params=params, chart=chart, dt=dt), params)
-
-
-def _controls(vehicle):
-    from sim.controls import ControlSettings, OperatorControls
-
-    p = vehicle.params
-    settings = ControlSettings(servo_range_deg=p.servo_range_deg, caudal_range_deg=p.caudal_range_deg)
-    return OperatorControls(settings, bg_m=p.bg_m)
+    vehicle = open_stepped(target, rate, params, chart, baud, dt=dt)
+    try:
+        controls = OperatorControls(ControlSettings.for_envelope(envelope_for(params)),
+                                    bg_m=params.bg_m)
+        recorder = Recorder(record) if record else None
+    except BaseException:
+        vehicle.safe_stop()
+        raise
+    return vehicle, OperatorSession(vehicle, controls, recorder)
 
 
 def _headless(keys, duration, realtime, rate, target, baud, params_file, chart, record, output):
+    import signal
     import time
 
-    from sim.realtime import OperatorSession, Pacer, Recorder, parse_key_script, run_scripted
+    from sim.envelope import DEFAULT
+    from sim.realtime import Pacer, parse_key_script, run_scripted, session_summary
 
     events = parse_key_script(keys)
     length = duration if duration is not None else (events[-1][0] + 5.0 if events else 5.0)
-    vehicle = _vehicle(rate, target, baud, params_file, chart)
+    DEFAULT.check_duration(length, 1.0 / rate, "--duration" if duration is not None
+                           else "the key script's length (last key + 5 s)")
+    vehicle, session = open_session(rate, target, baud, params_file, chart, record)
+    stopped_by: list[str] = []
+
+    def on_signal(signum, frame):  # the same orderly stop as the live screen's
+        stopped_by.append(signal.Signals(signum).name)
+        session.controls.quit = True
+
+    previous = {s: signal.signal(s, on_signal)
+                for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
+    pacer = None
+    finished = False
+    started = time.perf_counter()
     try:
         if not vehicle.lockstep and not realtime:
             from ._output import note
@@ -140,50 +122,30 @@ def _headless(keys, duration, realtime, rate, target, baud, params_file, chart, 
             from ._teleop_live import warm_up
 
             warm_up(vehicle)
-        recorder = Recorder(record) if record else None
-        session = OperatorSession(vehicle, _controls(vehicle), recorder)
         pacer = Pacer(rate) if realtime else None
-        started = time.perf_counter()
-        try:
-            run_scripted(session, events, length, pacer)
-        finally:
-            if recorder is not None:
-                recorder.close()
-        wall = time.perf_counter() - started
-        summary = _summary(session, wall, pacer, record)
+        run_scripted(session, events, length, pacer)
+        if stopped_by:  # cut short: one last step disarmed, flat fins, recorded as such
+            session.controls.armed = False
+            session.step()
+        finished = True
     finally:
-        vehicle.safe_stop()
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+        if session.recorder is not None:  # a session that failed leaves LOG.partial only
+            session.recorder.close() if finished else session.recorder.abort()
+        problem = vehicle.safe_stop()
+    summary = session_summary(session, time.perf_counter() - started, pacer, record,
+                              stopped_by[0] if stopped_by else None, problem)
     _report(summary, output)
-
-
-def _summary(session, wall_s, pacer, record):
-    import math
-
-    state = session.state
-    out = {
-        "target": session.vehicle.target,
-        "sim_time_s": session.vehicle.time,
-        "wall_time_s": wall_s,
-        "final_state": dict(zip(("X", "Y", "Z", "phi", "theta", "psi", "u", "v", "w", "p", "q", "r"),
-                                (float(v) for v in state), strict=True)),
-        "final_heading_deg": math.degrees(float(state[5])),
-        "armed": session.controls.armed,
-        "log": str(record) if record else None,
-    }
-    if pacer is not None:
-        out.update(realtime_factor=pacer.realtime_factor(),
-                   lateness_p50_ms=1e3 * pacer.lateness_percentile(50),
-                   lateness_p99_ms=1e3 * pacer.lateness_percentile(99),
-                   dropped_steps=pacer.dropped)
-    return out
 
 
 def _report(summary, output):
     if output is OutputFormat.json:
         print_json(summary)
         return
-    rows = [[k, v] for k, v in summary.items() if k != "final_state"]
+    rows = [[k, v] for k, v in summary.items() if k not in ("final_state", "events")]
     rows += [[f"final {k}", v] for k, v in summary["final_state"].items()]
+    rows += [["event", e] for e in summary.get("events", [])]
     print_table("Teleop session", ["quantity", "value"], rows, justify_numbers=False)
 
 
@@ -194,23 +156,22 @@ def _replay(path, target, baud, params_file, chart, output):
     from sim.realtime import read_log, replay
 
     run = read_log(path)
-    # Row k is the state after step k + 1, at time (k + 1)·dt, so the first row holds dt
-    # exactly as the recording simulator had it (differences of later times would not).
-    dt = float(run.time_s[0])
-    expected = dt * np.arange(1, len(run.time_s) + 1)
-    if not dt > 0 or np.max(np.abs(run.time_s - expected)) > 1e-9 * max(expected[-1], 1.0):
-        raise InputError(f"{path}: the log's time step is not constant from t = 0")
-    vehicle = _vehicle(1.0 / dt, target, baud, params_file, chart, dt=dt)
+    try:
+        dt = run.step_s()
+    except InputError as exc:
+        raise InputError(f"{path}: {exc}") from None
+    vehicle, _ = open_session(1.0 / dt, target, baud, params_file, chart, dt=dt)
     try:
         if not vehicle.lockstep:  # step-for-step comparison needs the model clock in hand
             raise InputError(f"{target} runs on its own clock (it is not the lockstep "
                              "emulator): a replay needs --target sim or `squidctl board emulate`")
         states = replay(run, vehicle)
     finally:
-        vehicle.safe_stop()
+        problem = vehicle.safe_stop()
     error = float(np.max(np.abs(states - run.states)))
     summary = {"log": str(path), "target": target, "steps": len(run.commands), "dt_s": dt,
                "max_abs_state_difference": error,
+               "safe_stop": "confirmed" if problem is None else f"NOT CONFIRMED: {problem}",
                "final_state": dict(zip(("X", "Y", "Z", "phi", "theta", "psi", "u", "v", "w", "p",
                                         "q", "r"), (float(v) for v in states[-1]), strict=True))}
     if output is OutputFormat.json:

@@ -18,7 +18,7 @@ from sim.sixdof import Simulator
 
 
 def test_latching_surge_and_turn_steps():
-    c = OperatorControls()
+    c = OperatorControls(armed=True)  # the motion logic; arming has its own tests
     for _ in range(4):
         c.press("w", 0.0)
     c.press("a", 0.0)
@@ -30,7 +30,7 @@ def test_latching_surge_and_turn_steps():
 
 
 def test_held_turn_in_place_never_flickers_between_repeats():
-    c = OperatorControls()
+    c = OperatorControls(armed=True)  # the motion logic; arming has its own tests
     t = 0.0
     c.press("z", t)
     # A terminal's auto-repeat: first repeat after 0.5 s, then every 33 ms.
@@ -50,7 +50,7 @@ def test_held_turn_in_place_never_flickers_between_repeats():
 
 
 def test_brake_reverses_then_goes_flat_at_rest():
-    c = OperatorControls()
+    c = OperatorControls(armed=True)  # the motion logic; arming has its own tests
     for _ in range(4):
         c.press("w", 0.0)
     c.press("space", 1.0, surge_speed=0.2)
@@ -62,7 +62,7 @@ def test_brake_reverses_then_goes_flat_at_rest():
 
 
 def test_disarm_and_all_stop_give_flat_fins():
-    c = OperatorControls()
+    c = OperatorControls(armed=True)  # the motion logic; arming has its own tests
     c.press("w", 0.0)
     c.press("m", 0.0)
     assert not c.armed and c.command().right.freq_hz == 0.0
@@ -73,7 +73,7 @@ def test_disarm_and_all_stop_give_flat_fins():
 
 
 def test_depth_amplitude_and_limits():
-    c = OperatorControls()
+    c = OperatorControls(armed=True)  # the motion logic; arming has its own tests
     c.press("f", 0.0)
     assert c.command().right.center_deg == 5.0  # dive: centre of oscillation up (§4.3.2)
     for _ in range(40):
@@ -101,12 +101,13 @@ def test_pacer_schedule_with_a_fake_clock():
 
 def test_scripted_run_records_and_replays_exactly(tmp_path):
     keys = tmp_path / "k.txt"
-    keys.write_text("0 w\n0 w\n0 w\n0 w\n10 a\n15 space\n")
+    keys.write_text("0 m\n0 w\n0 w\n0 w\n0 w\n10 a\n15 space\n")
     log = tmp_path / "log.csv"
     sim = Simulator(dt=0.01)
     recorder = Recorder(log)
     session = OperatorSession(sim, OperatorControls(), recorder)
     run_scripted(session, parse_key_script(keys), 25.0)
+    assert session.ever_armed
     recorder.close()
     run = read_log(log)
     assert len(run.commands) == 2500
@@ -127,4 +128,26 @@ def test_bad_key_scripts(tmp_path, text):
     path = tmp_path / "k.txt"
     path.write_text(text)
     with pytest.raises(InputError, match="k.txt"):
+        parse_key_script(path)
+
+
+def test_controls_start_disarmed_and_a_session_that_never_arms_moves_nothing(tmp_path):
+    c = OperatorControls()
+    assert not c.armed
+    for _ in range(4):
+        c.press("w", 0.0)
+    assert c.command().right.freq_hz == c.command().left.freq_hz == 0.0
+    keys = tmp_path / "k.txt"
+    keys.write_text("0 w\n0 w\n1 a\n")
+    session = OperatorSession(Simulator(dt=0.01), OperatorControls())
+    run_scripted(session, parse_key_script(keys), 3.0)
+    assert not session.ever_armed and np.all(session.state == 0.0)
+
+
+@pytest.mark.parametrize("text, words", [("0 w\n1 k\n", "unknown key 'k'"),
+                                         ("1e9 w\n", "beyond the longest session")])
+def test_key_script_keys_and_times_are_checked(tmp_path, text, words):
+    path = tmp_path / "k.txt"
+    path.write_text(text)
+    with pytest.raises(InputError, match=words):
         parse_key_script(path)

@@ -30,7 +30,7 @@ def test_events_from_a_device_map_to_setpoints(tmp_path):
     assert events[3] == ("axis", "depth", 0.0)
     assert events[4] == ("key", "space", 1.0) and len(events) == 5
 
-    controls = OperatorControls()
+    controls = OperatorControls(armed=True)  # the mapping; arming is tested elsewhere
     controls.axis("surge", 1.0)
     controls.axis("turn", -0.5)
     cmd = controls.command()

@@ -35,7 +35,9 @@ def test_operator_session_in_a_terminal(tmp_path):
     child = pexpect.spawn("/bin/sh", ["-c", script], dimensions=(40, 140), timeout=30,
                           encoding="utf-8", env=env)
     try:
-        child.expect("Model-4")  # the live view is up
+        child.expect("DISARMED")  # the live view is up, disarmed
+        child.send("m")  # arm
+        child.expect(" ARMED ")
         for _ in range(4):
             child.send("w")  # four surge steps: 1 Hz on both fins
         _watch(child, 4.0)
@@ -60,7 +62,7 @@ def test_operator_session_in_a_terminal(tmp_path):
     assert run.commands[keys["space"]].right.freq_hz < 0  # brake = reversed wave
     assert abs(u[keys["x"]]) < 0.02  # stopped by the brake
     assert run.commands[-1].right.freq_hz == 0.0 and run.commands[-1].left.freq_hz == 0.0
-    assert not bool(run.states is None) and "m" not in keys
+    assert not any(run.armed[:keys["m"]]) and run.armed[keys["m"]] and not run.armed[-1]
     # The terminal is handed back as it was found (canonical mode and echo restored).
     modes = lambda text: {w for w in text.split() if w.lstrip("-") in ("icanon", "echo")}  # noqa: E731
     assert modes(after.read_text()) == modes(before.read_text()) == {"icanon", "echo"}
@@ -77,7 +79,7 @@ def test_headless_keys_json_and_replay(cli, tmp_path):
     import json
 
     keys = tmp_path / "k.txt"
-    keys.write_text("0 w\n0 w\n0 w\n0 w\n5 z\n5.5 z\n")
+    keys.write_text("0 m\n0 w\n0 w\n0 w\n0 w\n5 z\n5.5 z\n")
     log = tmp_path / "log.csv"
     result = cli("teleop", "--keys", str(keys), "--record", str(log), "--duration", "8",
                  "--format", "json")
@@ -93,8 +95,6 @@ def test_headless_keys_json_and_replay(cli, tmp_path):
     assert png.stat().st_size > 20_000
 
 
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(pytest.main([__file__, "-q"]))
 
 
 @pytest.mark.skipif(SQUIDCTL is None, reason="the squidctl console script is not installed")
@@ -110,7 +110,8 @@ def test_signals_leave_the_vehicle_flat_and_the_terminal_restored(tmp_path, sign
                                       f"stty -a > {after}"],
                           dimensions=(40, 140), timeout=30, encoding="utf-8", env=env)
     try:
-        child.expect("Model-4")
+        child.expect("DISARMED")
+        child.send("m")
         for _ in range(4):
             child.send("w")
         _watch(child, 1.5)
@@ -135,7 +136,7 @@ def test_same_keys_on_the_emulator_over_tcp_give_the_same_track(cli, tmp_path):
     import numpy as np
 
     keys = tmp_path / "k.txt"
-    keys.write_text("0 w\n0 w\n0 w\n0 w\n4 a\n7 space\n")
+    keys.write_text("0 m\n0 w\n0 w\n0 w\n0 w\n4 a\n7 space\n")
     emulator = subprocess.Popen([SQUIDCTL or "squidctl", "board", "emulate", "--listen",
                                  "socket://127.0.0.1:0", "--duration", "60"],
                                 stdout=subprocess.PIPE, text=True)
@@ -175,7 +176,7 @@ def test_teleop_drives_a_board_on_its_own_clock(cli, tmp_path):
     import subprocess
 
     keys = tmp_path / "k.txt"
-    keys.write_text("0 w\n0 w\n0 w\n0 w\n")
+    keys.write_text("0 m\n0 w\n0 w\n0 w\n0 w\n")
     emulator = subprocess.Popen([SQUIDCTL or "squidctl", "board", "emulate", "--listen",
                                  "socket://127.0.0.1:0", "--duration", "60", "--no-lockstep",
                                  "--events"],
@@ -207,3 +208,75 @@ def test_teleop_drives_a_board_on_its_own_clock(cli, tmp_path):
         _, events = emulator.communicate(timeout=10)
     names = [json.loads(line)["event"] for line in events.splitlines() if line.startswith("{")]
     assert "armed" in names and names[-1] in ("disarmed", "fins_flat"), names
+
+
+def test_a_key_script_that_never_arms_moves_nothing_and_says_so(cli, tmp_path):
+    """Disarmed at start: the log's armed column is 0 until m, the fins stay flat before it,
+    and a script without m ends 'never armed' at the origin."""
+    import json
+
+    keys = tmp_path / "k.txt"
+    keys.write_text("0 w\n0 w\n2 m\n2.5 w\n")
+    log = tmp_path / "log.csv"
+    result = cli("teleop", "--keys", str(keys), "--duration", "4", "--record", str(log))
+    assert result.exit_code == 0, result.stderr
+    run = read_log(log)
+    first_armed = run.armed.index(True)
+    assert run.keys[first_armed] == "m" and run.time_s[first_armed] == pytest.approx(2.01)
+    assert all(c.right.freq_hz == 0.0 for c in run.commands[:first_armed])
+    assert run.states[first_armed - 1, 6] == 0.0  # nothing moved before m
+    assert run.commands[first_armed + 1].right.freq_hz > 0.0  # the latched 0.5 Hz from t = 0
+    keys.write_text("0 w\n0 w\n1 a\n")
+    never = json.loads(cli("teleop", "--keys", str(keys), "--format", "json").stdout)
+    assert never["arming"].startswith("never armed") and never["final_state"]["X"] == 0.0
+
+
+def _emulator(*extra):
+    import subprocess
+
+    process = subprocess.Popen([SQUIDCTL or "squidctl", "board", "emulate", "--listen",
+                                "socket://127.0.0.1:0", "--duration", "60", *extra],
+                               stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    url = process.stdout.readline().strip()
+    assert url.startswith("socket://127.0.0.1:"), url
+    return process, url
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(SQUIDCTL is None, reason="the squidctl console script is not installed")
+@pytest.mark.parametrize("mode", [(), ("--no-lockstep",)], ids=["lockstep", "own-clock"])
+def test_the_screen_says_link_lost_within_a_second_of_the_board_dying(tmp_path, mode):
+    import re
+    import signal
+
+    emulator, url = _emulator(*mode)
+    env = {k: v for k, v in os.environ.items() if k not in ("COLUMNS", "LINES")}
+    child = pexpect.spawn(SQUIDCTL, ["teleop", "--target", url], dimensions=(40, 140),
+                          timeout=30, encoding="utf-8", env=env)
+    try:
+        child.expect("DISARMED")
+        child.send("m")
+        child.expect(" ARMED ")
+        child.send("w")
+        _watch(child, 1.0)
+        assert "LINK LOST" not in child.before
+        os.kill(emulator.pid, signal.SIGKILL)
+        killed = time.monotonic()
+        child.expect("LINK LOST", timeout=5)
+        seen = time.monotonic() - killed
+        child.expect(r"LINK LOST (\d+\.\d) s, loss (\d+)")
+        first = (float(child.match.group(1)), int(child.match.group(2)))
+        _watch(child, 1.0)
+        child.expect(r"LINK LOST (\d+\.\d) s, loss (\d+)")
+        later = (float(child.match.group(1)), int(child.match.group(2)))
+        screen = child.before
+        child.send("q")
+        child.expect(pexpect.EOF, timeout=15)
+    finally:
+        child.close(force=True)
+        emulator.kill()
+        emulator.wait(timeout=10)
+    assert seen < 1.0, f"LINK LOST shown {seen:.2f} s after the board died"
+    assert later[0] > first[0] and later[1] > first[1]  # seconds and lost frames keep rising
+    assert "BEHIND REAL TIME" not in screen  # the machine is not the cause
+    assert re.search(r"failsafe unknown", screen)
