@@ -46,6 +46,7 @@ import time
 import numpy as np
 
 from sim.commands import FinCommand, FinWave
+from sim.envelope import MAX_STEPS_PER_REQUEST
 from sim.params import VehicleParams
 
 from . import codec
@@ -73,9 +74,10 @@ __all__ = ["BoardEmulator", "model_fingerprint", "FAILSAFE_TIMEOUT_S", "FLAT",
            "MAV_STATE_STANDBY", "MAV_STATE_ACTIVE", "MAV_STATE_EMERGENCY",
            "MAX_SIM_STEPS_PER_FRAME"]
 
-# The most model steps one SQUID_SIM_STEP may ask for (10 s of model time at dt 0.01 s);
-# the client asks for at most 250 per frame (protocols.vehicle.MAX_STEPS_PER_REQUEST).
-MAX_SIM_STEPS_PER_FRAME = 1000
+# The most model steps one SQUID_SIM_STEP may ask for: the command envelope's bound on a
+# lockstep request (sim.envelope.MAX_STEPS_PER_REQUEST, 250 = 2.5 s of model time at 10 ms;
+# the client asks for at most that many per frame)
+MAX_SIM_STEPS_PER_FRAME = MAX_STEPS_PER_REQUEST
 # while a SIM_STEP runs, the link is read and the watchdog run every this many steps
 _WATCH_EVERY_STEPS = 8
 

@@ -115,6 +115,9 @@ class BoardCore:
         self._fins_flat = True
         self.errors = 0
         self.params = load_preset() if params is None else params
+        from sim.envelope import envelope_for
+
+        self.envelope = envelope_for(self.params)
         self.dt = float(dt)
         self.command_timeout_s = command_timeout_s
         self.heartbeat_timeout_s = heartbeat_timeout_s
@@ -228,8 +231,26 @@ class BoardCore:
         self.faults |= m.Fault.COMMAND_REJECTED
 
     def command_problem(self, msg) -> str | None:
-        """Why the board refuses a decoded command frame whole, beyond the codec's value checks
-        (docs/protocol.md sec. 5); None: apply it."""
+        """Why the board refuses a decoded command frame whole: the vehicle's command envelope
+        (:mod:`sim.envelope`, from the board's parameter set -- the same limits and words as
+        the CLI's), beyond the codec's field checks (docs/protocol.md sec. 5); None: apply."""
+        env = self.envelope
+        if isinstance(msg, m.FinWaveSet):
+            return (env.wave_problem("right", msg.right_freq_hz, msg.right_amplitude_deg,
+                                     msg.right_center_deg, msg.right_wave_number)
+                    or env.wave_problem("left", msg.left_freq_hz, msg.left_amplitude_deg,
+                                        msg.left_center_deg, msg.left_wave_number))
+        if isinstance(msg, m.CaudalAngles):
+            return env.caudal_problem(msg.upper_deg) or env.caudal_problem(msg.lower_deg)
+        if isinstance(msg, m.Trim):
+            return None if msg.bg_mm is None else env.bg_problem(msg.bg_mm / 1000.0)
+        if isinstance(msg, m.RaySetpoints):
+            n = 2 * self.n_rays
+            for i, a in enumerate(msg.angles_cdeg):
+                if msg.valid_mask >> i & 1:
+                    limit = env.servo_range_deg if i < n else env.caudal_range_deg
+                    if abs(a) > limit * 100.0 + 1e-6:
+                        return f"ray set-point {i} {a / 100:g}° beyond the servo range ±{limit:g}°"
         return None
 
     def handle(self, received: codec.Received, now: float) -> None:

@@ -71,13 +71,37 @@ def test_servo_rate_limit_and_fault():
     assert m.Fault.RATE_LIMITED in emu.status(0.0).faults
 
 
-def test_servo_range_clip():
+@pytest.mark.parametrize("frame, words", [
+    (m.FinWaveSet(1.0, 60.0, 80.0, 1.0, 0.0, 0.0, 0.0, 1.0), "exceeds the servo range"),
+    (m.FinWaveSet(1.0, 30.0, 0.0, 1.0, -1.0, 30.0, -65.0, 1.0), "left fin amplitude"),
+    (m.CaudalAngles(50.0, 0.0), "caudal angle 50° exceeds the range ±45°"),
+    (m.Trim(bg_mm=5.0), "BG 5 mm outside the adjustable range"),
+    (m.RaySetpoints((0,) * 34 + (5000, 0)), "beyond the servo range ±45°"),
+    (m.SimStep(251, 1), None),
+])
+def test_wire_commands_outside_the_envelope_are_rejected_whole(frame, words):
+    """The board holds every wire command to the vehicle's envelope (sim.envelope), the same
+    limits and words as the CLI: a frame outside is refused whole, counted, never applied."""
+    from sim.envelope import envelope_for
+
     emu = armed_emulator(servo_rate_deg_s=1e9)
-    deliver(emu, 0.0, m.FinWaveSet(1.0, 60.0, 80.0, 1.0, 0.0, 0.0, 0.0, 1.0))
-    for _ in range(30):
+    for _ in range(5):
         emu.tick()
-        assert np.abs(emu.ray_angles_deg()[:34]).max() <= load_preset().servo_range_deg + 1e-9
-    assert m.Fault.RANGE_CLIPPED in emu.status(0.0).faults
+    before = (emu.applied_wave, emu.caudal_deg, emu.bg_m, emu.ray_setpoints, emu.steps)
+    if words is not None:
+        assert words in emu.command_problem(frame)
+    deliver(emu, 0.0, frame)
+    assert (emu.applied_wave, emu.caudal_deg, emu.bg_m, emu.ray_setpoints, emu.steps) == before
+    st = emu.status(0.0)
+    assert st.commands_rejected == 1 and m.Fault.COMMAND_REJECTED in st.faults
+    if isinstance(frame, m.FinWaveSet):  # the CLI's check says the same thing
+        from sim.errors import InputError
+
+        env = envelope_for(emu.params)
+        with pytest.raises(InputError, match=words):
+            env.check_command(frame.to_fin_command())
+    if isinstance(frame, m.SimStep):
+        assert not any(isinstance(x, m.SimStep) for x in emu.link.sent())  # no reply
 
 
 def test_disarmed_board_ignores_commands_and_stays_flat():
