@@ -239,3 +239,98 @@ def wave(
         v.disarm()
     extra = {"duration_s": duration, "u_m_s": float(state[6]), "r_rad_s": float(state[11])}
     _print_status(target, st, output, extra)
+
+
+_SERVOS_HELP = ("Servo driver: sim[:LOG] | maestro:PORT[,PORT2][@BAUD] | pca9685:BUS:ADDR[,ADDR…] | "
+                "dynamixel:PORT[@BAUD].")
+
+
+@app.command()
+def serve(
+    listen: str = typer.Option(..., "--listen", help="socket://HOST:PORT (TCP, one controller at a time) or a serial device (/dev/ttyAMA0)."),
+    servos: str = typer.Option(..., "--servos", help=_SERVOS_HELP),
+    baud: int = typer.Option(115200, "--baud", help="Baud rate when --listen is a serial device."),
+    calibration: Path = typer.Option(None, "--calibration", help="Servo calibration (TOML; default: channels 0-37, 1500 µs, 10 µs/deg)."),
+    sensors: str = typer.Option(None, "--sensors", help="Sensors, e.g. depth=ms5837:1,imu=bno055:1 (I²C bus numbers)."),
+    key: Path = _KEY,
+    rate: float = typer.Option(50.0, "--rate", help="Servo update rate [Hz]."),
+    params_file: Path = typer.Option(None, "--params", help="Parameter file (TOML): servo range and rate, envelope."),
+    duration: float = typer.Option(0.0, "--duration", help="Stop after this many seconds (0: until SIGTERM/Ctrl-C)."),
+    events: bool = typer.Option(False, "--events", help="Log arm/failsafe/fins-flat events as JSON lines on stderr."),
+    output: OutputFormat = _FORMAT,
+) -> None:
+    """Run the board on real servos: the board core + a servo driver (+ sensors) on the wall
+    clock.  Prints the URL it answers on once the servos are at neutral and it answers;
+    under systemd (Type=notify) it then sends READY=1.  On exit: the servos to neutral, and
+    the servo loop's measured rate, jitter and latency."""
+    import json
+    import math
+    import os
+    import signal
+    import sys
+
+    from protocols.board.runtime import BoardRuntime
+    from protocols.servos import load_calibration, make_driver, parse_spec
+    from sim.errors import InputError
+    from sim.params import resolve_params
+
+    if not (math.isfinite(duration) and duration >= 0):
+        raise InputError(f"--duration must be a finite number of seconds >= 0, got {duration:g}")
+    spec = parse_spec(servos)
+    cal = load_calibration(spec, calibration)
+    driver = make_driver(spec, cal)
+    sensor_set = None
+    if sensors:
+        from protocols.sensors import open_sensors
+
+        sensor_set = open_sensors(sensors)
+    if listen.lower().startswith("socket://"):
+        from protocols.board.link import listen as listen_on
+
+        link = listen_on(listen)
+    else:
+        from protocols.transport import SerialLink, classify
+
+        if classify(listen) != "serial":
+            raise InputError(f"--listen takes socket://HOST:PORT or a serial device, got {listen!r}")
+        link = SerialLink(listen, baud, reconnect=False)
+
+    def _log(name, **info):
+        sys.stderr.write(json.dumps({"event": name, **info}) + "\n")
+        sys.stderr.flush()
+
+    runtime = BoardRuntime(link, driver, rate_hz=rate, params=resolve_params(params_file),
+                           signing=_signing(key, accept_unsigned=False), sensors=sensor_set,
+                           on_event=_log if events else None)
+    signal.signal(signal.SIGTERM, lambda *_: runtime.request_stop())
+    signal.signal(signal.SIGINT, lambda *_: runtime.request_stop())
+    try:
+        runtime.start()  # driver open, servos at neutral, both loops running: it answers
+        sys.stdout.write(link.url + "\n")
+        sys.stdout.flush()
+        if os.environ.get("NOTIFY_SOCKET"):
+            _sd_notify("READY=1\nSTATUS=answering on " + link.url)
+        runtime.serve(duration_s=duration or None)
+    finally:
+        runtime.stop()
+        link.close()
+    summary = {"listen": link.url, "servos": servos, "rate_hz_set": rate,
+               "bytes_per_update": driver.bytes_per_update, **runtime.stats.summary(),
+               "errors": runtime.errors[:10]}
+    if output is OutputFormat.json:
+        print_json(summary)
+    else:
+        print_table(f"board serve {servos}", ["figure", "value"],
+                    [[k, v] for k, v in summary.items() if k != "errors"], justify_numbers=False)
+        for err in runtime.errors[:10]:
+            note(f"error: {err}")
+
+
+def _sd_notify(state: str) -> None:
+    """Tell systemd (Type=notify) through the ``sdnotify`` package (extra ``systemd``)."""
+    try:
+        import sdnotify
+    except ImportError:
+        note("NOTIFY_SOCKET is set but sdnotify is not installed (pip install 'squidctl[systemd]')")
+        return
+    sdnotify.SystemdNotifier().notify(state)

@@ -1,0 +1,166 @@
+"""``squidctl board serve``: the board core on a real servo driver in another process.
+
+The failsafe through a real driver: a controller waving the fins is killed by its PID; the
+Maestro's far side (a pty decoding the Pololu bytes the driver sends) sees every ray's
+target back at neutral -- the flat fin -- within 0.5 s.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import select
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import numpy as np
+import pytest
+from robot_fakes import MaestroPty
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+CLIENT = textwrap.dedent("""
+    import sys, time
+    from protocols.vehicle import connect
+    from sim.commands import FinCommand
+    v = connect(sys.argv[1])
+    assert v.arm()
+    v.set_command(FinCommand.both(1.0, 45.0))
+    v.wait_status(lambda s: s.max_ray_angle_deg > 20.0, 5.0)
+    print("RUNNING", flush=True)
+    time.sleep(60)
+""")
+
+
+def _serve(*args):
+    return subprocess.Popen([sys.executable, "-m", "squidctl", "board", "serve", "--listen",
+                             "socket://127.0.0.1:0", *args, "--duration", "60", "--format", "json"],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _line(proc, timeout=30.0) -> str:
+    ready, _, _ = select.select([proc.stdout], [], [], timeout)
+    if not ready:
+        proc.kill()
+        raise RuntimeError("no line: " + (proc.stderr.read() if proc.poll() is not None else ""))
+    return proc.stdout.readline().strip()
+
+
+def _stop(proc) -> dict:
+    proc.send_signal(signal.SIGTERM)
+    out, err = proc.communicate(timeout=10)
+    assert proc.returncode == 0, err
+    return json.loads(out)
+
+
+def test_kill_the_controller_targets_reach_neutral_within_half_a_second_at_the_driver():
+    far = MaestroPty().start()
+    board = _serve("--servos", f"maestro:{far.path}")
+    client = None
+    try:
+        url = _line(board)
+        assert url.startswith("socket://127.0.0.1:")
+        # ready means the servos are already at neutral: 1500 µs on every channel
+        assert all(far.pulse_us(dev, ch) == 1500.0 for dev, ch in far.targets)
+        client = subprocess.Popen([sys.executable, "-c", CLIENT, url], cwd=ROOT,
+                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        assert _line(client, 30.0) == "RUNNING"
+        time.sleep(0.3)  # waving: streaming commands and heartbeats
+
+        def ray_deviation_us(entry):  # the largest |target − neutral| of the 34 ray channels
+            _, dev, first, values = entry
+            rays = []
+            for k, q in enumerate(values):
+                out = (0 if dev == 12 else 24) + first + k
+                if out < 34:
+                    rays.append(abs(q / 4.0 - 1500.0))
+            return max(rays) if rays else 0.0
+
+        with far.lock:
+            assert max(ray_deviation_us(e) for e in far.log[-10:]) > 200.0  # > 20° now
+        t_kill = time.monotonic()
+        os.kill(client.pid, signal.SIGKILL)
+        client.wait(5)
+        time.sleep(1.0)
+        with far.lock:
+            after = [e for e in far.log if e[0] > t_kill]
+        # per update (one command per board), when did every ray reach neutral (< 0.5° off)?
+        t_flat = None
+        state = {12: None, 13: None}
+        for e in after:
+            state[e[1]] = ray_deviation_us(e)
+            if all(v is not None and v < 5.0 for v in state.values()):
+                t_flat = e[0]
+                break
+        assert t_flat is not None, "the rays never reached neutral"
+        print(f"failsafe through the Maestro driver: every ray at neutral "
+              f"{t_flat - t_kill:.3f} s after the kill")
+        assert t_flat - t_kill <= 0.5
+        # and they stay there
+        assert all(ray_deviation_us(e) < 5.0 for e in after if e[0] > t_flat + 0.05)
+    finally:
+        if client is not None and client.poll() is None:
+            client.kill()
+            client.wait(5)
+        summary = _stop(board)
+        far.close()
+    assert summary["rate_hz"] == pytest.approx(50.0, rel=0.1)
+    assert summary["bytes_per_update"] == 86
+
+
+def test_serve_sim_answers_board_commands_and_never_reports_a_made_up_state(tmp_path):
+    log = tmp_path / "servos.jsonl"
+    board = _serve("--servos", f"sim:{log}", "--rate", "50")
+    try:
+        url = _line(board)
+        env = dict(os.environ)
+        st = subprocess.run([sys.executable, "-m", "squidctl", "board", "status", "--target", url,
+                             "--format", "json"], cwd=ROOT, env=env, capture_output=True,
+                            text=True, timeout=60)
+        assert st.returncode == 0, st.stderr
+        status = json.loads(st.stdout)
+        assert status["armed"] is False and status["failsafe"] == "disarmed"  # starts disarmed
+        from protocols import codec
+        from protocols.vehicle import connect
+        from sim.commands import FinCommand
+
+        with connect(url) as v:
+            info = v.board_info()
+            assert not info.emulator and not info.physics and info.dt_s == pytest.approx(0.02)
+            assert v.arm()
+            v.set_command(FinCommand.both(1.0, 30.0))
+            assert v.wait_status(lambda s: s.max_ray_angle_deg > 10.0, 3.0)
+        # the board sent no ATTITUDE / LOCAL_POSITION_NED: it has no sensor to measure them
+        import socket
+
+        sock = socket.create_connection(("127.0.0.1", int(url.rsplit(":", 1)[1])), timeout=2)
+        time.sleep(0.6)  # the last controller is gone: this one is served
+        data = b""
+        deadline = time.monotonic() + 1.5
+        while time.monotonic() < deadline:
+            ready, _, _ = select.select([sock], [], [], 0.1)
+            if ready:
+                data += sock.recv(65536)
+        sock.close()
+        got = [r.msg for r in codec.Parser().feed(data)]
+        names = {type(x).__name__ for x in got}
+        assert "BoardStatus" in names and "RayAngles" in names
+        assert "Attitude" not in names and "LocalPositionNed" not in names
+    finally:
+        summary = _stop(board)
+    lines = [json.loads(x) for x in log.read_text().splitlines()]
+    outputs = np.array([x["outputs"] for x in lines])
+    assert outputs.shape[1] == 38 and np.abs(outputs[:, :34] - 1500).max() > 100  # it waved
+    assert np.all(outputs[-1] == 1500.0)  # and ended at neutral
+    assert summary["rate_hz"] == pytest.approx(50.0, rel=0.1)
+
+
+def test_bad_servo_spec_is_one_line_exit_2():
+    r = subprocess.run([sys.executable, "-m", "squidctl", "board", "serve", "--listen",
+                        "socket://127.0.0.1:0", "--servos", "maestro:/dev/ttyNOPE7"], cwd=ROOT,
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and "/dev/ttyNOPE7" in r.stderr
