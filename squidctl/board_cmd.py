@@ -334,3 +334,28 @@ def _sd_notify(state: str) -> None:
         note("NOTIFY_SOCKET is set but sdnotify is not installed (pip install 'squidctl[systemd]')")
         return
     sdnotify.SystemdNotifier().notify(state)
+
+
+@app.command()
+def conformance(target: str = _TARGET, baud: int = _BAUD, key: Path = _KEY,
+                output: OutputFormat = _FORMAT) -> None:
+    """Run the protocol contract against whatever board answers at --target: identity,
+    every message and its reply, limits rejected whole, resync, counting, the failsafe (fins
+    flat ≤ 0.5 s, from the board's own status), signing (with --key), busy/takeover.  It moves
+    the fins.  A pass/fail table with the measured figures; exit 1 on any failure."""
+    from protocols.codec import load_key
+    from protocols.conformance import run
+
+    checks = run(target, None if key is None else load_key(key), baud)
+    failed = [c for c in checks if c.passed is False]
+    if output is OutputFormat.json:
+        print_json({"target": target, "passed": not failed,
+                    "checks": [c.to_dict() for c in checks]})
+    else:
+        print_table(f"Conformance of {target}", ["check", "result", "measured", "detail"],
+                    [[c.name, c.result, c.figure, c.detail] for c in checks],
+                    caption=f"{len(checks) - len(failed)} of {len(checks)} pass or skip"
+                            + (f"; FAILED: {', '.join(c.name for c in failed)}" if failed else ""),
+                    justify_numbers=False)
+    if failed:
+        raise typer.Exit(1)
