@@ -359,3 +359,123 @@ def conformance(target: str = _TARGET, baud: int = _BAUD, key: Path = _KEY,
                     justify_numbers=False)
     if failed:
         raise typer.Exit(1)
+
+
+def _open_servos(servos: str, calibration: Path | None):
+    from protocols.servos import load_calibration, make_driver, parse_spec
+
+    spec = parse_spec(servos)
+    return make_driver(spec, load_calibration(spec, calibration)).open()
+
+
+@app.command("servo-test")
+def servo_test(
+    servos: str = typer.Option(..., "--servos", help=_SERVOS_HELP),
+    calibration: Path = typer.Option(None, "--calibration", help="Servo calibration (TOML)."),
+    ray: str = typer.Option("all", "--ray", help="all, 1..17 (both fins), right.rN, left.rN, caudal.upper, right, left, caudal, ballast."),
+    amplitude: float = typer.Option(15.0, "--amplitude", help="Sweep amplitude [deg] (mL for a piston), at most 30."),
+    period: float = typer.Option(2.0, "--period", help="Sweep period [s] (peak speed at most 90°/s)."),
+    cycles: int = typer.Option(1, "--cycles", help="Sweeps per servo."),
+    output: OutputFormat = _FORMAT,
+) -> None:
+    """Sweep each servo slowly, one at a time, at a safe amplitude, every other servo at
+    neutral: the first thing a builder runs.  Ends with every servo at neutral."""
+    from protocols.servos.calibration import OUTPUT_NAMES
+    from protocols.servos.tools import select_outputs
+    from protocols.servos.tools import servo_test as run_test
+
+    outputs = select_outputs(ray)
+    driver = _open_servos(servos, calibration)
+    talk = output is OutputFormat.table
+
+    def _say(i):
+        if talk:
+            note(f"moving {OUTPUT_NAMES[i]} (channel {int(driver.calibration.channels[i])})")
+
+    try:
+        results = run_test(driver, outputs, amplitude, period, cycles, on_output=_say)
+    finally:
+        driver.close()
+    rows = [{"output": r.name, "channel": r.channel, "neutral": r.neutral, "lowest": r.lowest,
+             "highest": r.highest, "updates": r.updates} for r in results]
+    if output is OutputFormat.json:
+        print_json({"servos": servos, "units": driver.calibration.units,
+                    "amplitude": amplitude, "period_s": period, "outputs": rows})
+        return
+    unit = "µs" if driver.calibration.units == "us" else "ticks"
+    print_table(f"servo-test {servos}", ["output", "channel", f"neutral [{unit}]",
+                                         f"lowest [{unit}]", f"highest [{unit}]", "updates"],
+                [list(r.values()) for r in rows])
+
+
+@app.command()
+def calibrate(
+    servos: str = typer.Option(..., "--servos", help=_SERVOS_HELP),
+    out: Path = typer.Option(..., "--out", help="Calibration file to write (TOML)."),
+    calibration: Path = typer.Option(None, "--calibration", help="Start from this calibration (default: the documented default)."),
+    ray: str = typer.Option("all", "--ray", help="Which outputs to go through (as servo-test --ray)."),
+) -> None:
+    """Interactive: one servo at a time to neutral, direction and stops; writes --out.
+    Keys (then Enter): + / - small step, ++ / -- large step, n set neutral here, t show +10°
+    (check the direction), r reverse direction, min / max set the stop here, next, prev, save, quit."""
+    import sys
+
+    from rich.prompt import Prompt
+
+    from protocols.servos.calibration import OUTPUT_NAMES
+    from protocols.servos.tools import CalibrationSession, select_outputs
+    from sim.errors import InputError
+
+    order = select_outputs(ray)
+    driver = _open_servos(servos, calibration)
+    session = CalibrationSession(driver, driver.calibration)
+    from ._output import console
+
+    con = console(stderr=True)
+    small, large = (5.0, 25.0) if session.cal.units == "us" else (5.0, 50.0)
+    k = 0
+    saved = False
+    try:
+        session.select(order[k])
+        while True:
+            o = session.output
+            con.print(f"[bold]{OUTPUT_NAMES[session.index]}[/] channel {o.channel}: at "
+                      f"{session.position:g}, neutral {o.neutral:g}, direction {o.direction:+d}, "
+                      f"min {o.min:g}, max {o.max:g}")
+            try:
+                key = Prompt.ask("[+ - ++ -- n t r min max next prev save quit]", console=con,
+                                 default="next")
+            except EOFError:
+                key = "quit"
+            try:
+                if key in ("+", "-", "++", "--"):
+                    step = large if len(key) == 2 else small
+                    session.nudge(step if key[0] == "+" else -step)
+                elif key == "n":
+                    session.set_neutral()
+                elif key == "t":
+                    session.show_positive()
+                elif key == "r":
+                    session.flip()
+                elif key in ("min", "max"):
+                    session.set_stop(key)
+                elif key in ("next", "prev"):
+                    k = min(len(order) - 1, k + 1) if key == "next" else max(0, k - 1)
+                    if key == "next" and k == len(order) - 1 and session.index == order[k]:
+                        con.print("last output; 'save' to write the file")
+                    session.select(order[k])
+                elif key == "save":
+                    session.finish().save(out)
+                    saved = True
+                    con.print(f"written {out}")
+                elif key == "quit":
+                    break
+                else:
+                    con.print(f"unknown key {key!r}")
+            except InputError as exc:
+                con.print(f"[red]{exc}[/]")
+    finally:
+        session.finish()
+        driver.close()
+    if not saved:
+        sys.stderr.write(f"quit without saving: {out} not written\n")
