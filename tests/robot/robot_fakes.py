@@ -72,7 +72,7 @@ class _PtyFar:
             if not ready:
                 continue
             try:
-                data = os.read(self.master, 4096)
+                data = os.read(self.master, 256)  # small reads: fine-grained pacing
             except OSError:
                 time.sleep(0.005)
                 continue
