@@ -76,6 +76,18 @@ def busy_frame(encoder: codec.Encoder, served_ms: int) -> bytes:
     return encoder.frame(m.MSG_BOARD_BUSY, spec.packer.pack(*[fields[n] for n in spec.names]))
 
 
+class RawFrame:
+    """A message of the dialect the codec binds no dataclass to (STATUSTEXT's kin:
+    SCALED_PRESSURE, SQUID_BOARD_BUSY), packed with the generated layout."""
+
+    def __init__(self, msg_id: int, fields: dict):
+        self.msg_id, self.fields = msg_id, fields
+
+    def encode(self, encoder: codec.Encoder) -> bytes:
+        spec = codec.specs()[self.msg_id]
+        return encoder.frame(self.msg_id, spec.packer.pack(*[self.fields.get(n, 0) for n in spec.names]))
+
+
 class NullSink:
     """A servo sink that drives nothing (the emulator's simulated servos are the core's own
     angle state)."""
@@ -312,7 +324,7 @@ class BoardCore:
             elif cmd == codec.MAV_CMD_REQUEST_MESSAGE:
                 if msg.fields.get("param1") == float(codec.MSG_BOARD_INFO):
                     self._send(m.CommandAck(cmd, MAV_RESULT_ACCEPTED))
-                    self._send(self.board_info())
+                    self.link.write(self.board_info_frame())
                 else:
                     self._send(m.CommandAck(cmd, MAV_RESULT_DENIED))
             else:
@@ -454,8 +466,9 @@ class BoardCore:
             angles = self.ray_angle_telemetry()
             ms = status.time_boot_ms
             state = self.state_telemetry(ms)
-        out = [self.encoder.encode(status), self.encoder.encode(m.RayAngles(ms, angles))]
-        out += [self.encoder.encode(x) for x in state]
+        enc = self.encoder
+        out = [enc.encode(status), enc.encode(m.RayAngles(ms, angles))]
+        out += [x.encode(enc) if isinstance(x, RawFrame) else enc.encode(x) for x in state]
         self.link.write(b"".join(out))
 
     def board_info(self) -> m.BoardInfo:
@@ -463,6 +476,9 @@ class BoardCore:
         return m.BoardInfo(self.dt, None, float(p.servo_range_deg), float(p.servo_rate_deg_s),
                            float(p.caudal_range_deg), int(p.rays_per_fin), emulator=False,
                            physics=False)
+
+    def board_info_frame(self) -> bytes:
+        return self.encoder.encode(self.board_info())
 
     def send_heartbeat(self) -> None:
         with self._lock:
@@ -473,7 +489,7 @@ class BoardCore:
                              0, state)
             data = (self.encoder.encode(hb) + self.encoder.encode(
                 m.SysStatus(self.supply_voltage_v, 0, self.parser.stats.rejected + self.rejected_by_board))
-                + self.encoder.encode(self.board_info()))
+                + self.board_info_frame())
         self.link.write(data)
 
     # --- receiving --------------------------------------------------------------------------

@@ -46,6 +46,19 @@ class ServedBoard(BoardCore):
         self.measured_angles: np.ndarray | None = None  # from the driver, deg
         self.measured_t: float | None = None
 
+    def board_info_frame(self) -> bytes:
+        """SQUID_BOARD_INFO with the sensor flags (4 depth, 8 IMU) beside the codec's two."""
+        from .. import codec as _codec
+        from .core import RawFrame
+
+        info = self.board_info()
+        flags = self.sensors.flags if self.sensors is not None else 0
+        return RawFrame(_codec.MSG_BOARD_INFO, {
+            "dt": int(round(info.dt_s * 1e6)), "model_crc": 0,
+            "servo_range": info.servo_range_deg, "servo_rate": info.servo_rate_deg_s,
+            "caudal_range": info.caudal_range_deg, "rays_per_fin": info.rays_per_fin,
+            "flags": flags}).encode(self.encoder)
+
     def _time_boot_ms(self) -> int:
         return int((self.clock() - self.boot_t) * 1000.0) & 0xFFFFFFFF
 

@@ -365,3 +365,64 @@ class FakeI2CBus:
         on, off = self.on_off(address, channel)
         period_us = 1e6 / self.frequency_hz(address, oscillator_hz)
         return ((off - on) % 4096) * period_us / 4096.0
+
+
+# --- MS5837 on SMBus ------------------------------------------------------------------------
+class FakeMS5837Bus:
+    """What ``smbus2.SMBus`` offers (write_byte, read_word_data, read_i2c_block_data) with an
+    MS5837 at 0x76: its PROM (word 0's CRC-4 filled in) and the D1/D2 it will convert to."""
+
+    def __init__(self, prom, d1, d2, address=0x76):
+        from protocols.sensors.ms5837 import crc4
+
+        prom = list(prom)
+        prom[0] = (prom[0] & 0x0FFF) | crc4(prom) << 12
+        self.prom, self.d1, self.d2, self.address = prom, d1, d2, address
+        self._adc = 0
+        self.commands: list[int] = []
+
+    def _check(self, address):
+        if address != self.address:
+            raise OSError(121, "Remote I/O error")
+
+    def write_byte(self, address, value):
+        self._check(address)
+        self.commands.append(value)
+        if 0x40 <= value <= 0x4A:
+            self._adc = self.d1
+        elif 0x50 <= value <= 0x5A:
+            self._adc = self.d2
+
+    def read_word_data(self, address, register):
+        self._check(address)
+        w = self.prom[(register - 0xA0) // 2]
+        return ((w & 0xFF) << 8) | (w >> 8)  # SMBus: low byte first
+
+    def read_i2c_block_data(self, address, register, length):
+        self._check(address)
+        v, self._adc = self._adc, 0
+        return [(v >> 16) & 0xFF, (v >> 8) & 0xFF, v & 0xFF][:length]
+
+
+class FakeBNO055Bus(FakeI2CBus):
+    """A BNO055 at 0x28 (chip id 0xA0) behind the busio-style bus; ``set_euler`` and
+    ``set_gyro`` put raw counts where Adafruit's driver reads them."""
+
+    def __init__(self, address=0x28):
+        super().__init__((address,))
+        self.address = address
+        self.regs[address][:] = bytes(256)
+        self.regs[address][0x00] = 0xA0
+
+    def set_euler(self, heading_deg, roll_deg, pitch_deg):
+        import struct
+
+        self.regs[self.address][0x1A:0x20] = struct.pack(
+            "<hhh", round(heading_deg * 16), round(roll_deg * 16), round(pitch_deg * 16))
+
+    def set_gyro(self, x, y, z):  # rad/s; the chip counts 1/16 °/s
+        import math
+        import struct
+
+        self.regs[self.address][0x14:0x1A] = struct.pack(
+            "<hhh", *[round(math.degrees(v) * 16) for v in (x, y, z)])

@@ -1,0 +1,141 @@
+"""Optional sensors of ``board serve`` (``--sensors depth=ms5837:1,imu=bno055:1``): a depth /
+pressure sensor (MS5837: Bar30, or Bar02 with ``ms5837:1:02BA``) and an IMU (BNO055).
+
+A poll thread reads them at ``rate_hz`` (10 Hz, the telemetry rate) and keeps the latest
+reading with its time; :meth:`SensorSet.telemetry` turns a reading younger than
+``max_age_s`` into telemetry -- ATTITUDE from the IMU, SCALED_PRESSURE (absolute pressure,
+pressure above the surface's, water temperature) from the depth sensor -- and a stale one
+into nothing: the board never passes an old measurement off as current.  Without sensors
+the board sends neither, and SQUID_BOARD_INFO's flags say which it has (4 depth, 8 IMU).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+from sim.errors import InputError
+
+MSG_SCALED_PRESSURE = 29
+
+
+class SensorSet:
+    def __init__(self, depth=None, imu=None, rate_hz: float = 10.0, max_age_s: float = 0.5):
+        self.depth, self.imu = depth, imu
+        self.period = 1.0 / rate_hz
+        self.max_age_s = max_age_s
+        self._lock = threading.Lock()
+        self._pressure = None   # (t, Reading, depth_m)
+        self._attitude = None   # (t, tuple)
+        self.errors = 0
+        self._stop = threading.Event()
+        self._thread = None
+
+    @property
+    def flags(self) -> int:
+        return (4 if self.depth is not None else 0) | (8 if self.imu is not None else 0)
+
+    def start(self) -> None:
+        if self.depth is not None and self.depth.prom is None:
+            self.depth.init()
+        if self.imu is not None and self.imu._dev is None:
+            self.imu.init()
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, name="sensors", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(2)
+
+    def poll(self) -> None:
+        """One reading of each sensor (the thread's step; tests call it directly)."""
+        if self.depth is not None:
+            try:
+                r = self.depth.read()
+                with self._lock:
+                    self._pressure = (time.monotonic(), r, self.depth.depth_m(r))
+            except OSError:
+                self.errors += 1
+        if self.imu is not None:
+            try:
+                a = self.imu.read()
+                if a is not None:
+                    with self._lock:
+                        self._attitude = (time.monotonic(), a)
+            except OSError:
+                self.errors += 1
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            t0 = time.monotonic()
+            self.poll()
+            self._stop.wait(max(0.0, self.period - (time.monotonic() - t0)))
+
+    def latest(self):
+        """(pressure entry or None, attitude entry or None), each only if fresh."""
+        now = time.monotonic()
+        with self._lock:
+            p, a = self._pressure, self._attitude
+        p = p if p is not None and now - p[0] <= self.max_age_s else None
+        a = a if a is not None and now - a[0] <= self.max_age_s else None
+        return p, a
+
+    def telemetry(self, ms: int) -> list:
+        from .. import messages as m
+        from ..board.core import RawFrame
+
+        out = []
+        p, a = self.latest()
+        if a is not None:
+            out.append(m.Attitude(ms, *a[1]))
+        if p is not None:
+            reading = p[1]  # (p[2]: depth in m, for a client that wants it computed here)
+            surface = self.depth.surface_mbar or reading.pressure_mbar
+            out.append(RawFrame(MSG_SCALED_PRESSURE, {
+                "time_boot_ms": ms, "press_abs": reading.pressure_mbar,   # hPa = mbar
+                "press_diff": reading.pressure_mbar - surface,
+                "temperature": int(round(reading.temperature_c * 100)),   # cdegC
+                "temperature_press_diff": 0}))
+        return out
+
+
+def open_sensors(text: str) -> SensorSet:
+    """``depth=ms5837:BUS[:30BA|02BA],imu=bno055:BUS[:ADDR]`` -> an unstarted SensorSet."""
+    depth = imu = None
+    for item in text.split(","):
+        role, _, spec = item.partition("=")
+        kind, _, rest = spec.partition(":")
+        bus_text, _, opt = rest.partition(":")
+        if not bus_text.isdigit():
+            raise InputError(f"--sensors {item!r}: ROLE=KIND:BUS, e.g. depth=ms5837:1 or imu=bno055:1")
+        bus = int(bus_text)
+        if role == "depth" and kind == "ms5837":
+            try:
+                from smbus2 import SMBus
+            except ImportError:
+                raise InputError("the MS5837 needs the extra: pip install 'squidctl[sensors]'") from None
+            from .ms5837 import MS5837
+
+            try:
+                handle = SMBus(bus)
+            except OSError as exc:
+                raise InputError(f"cannot open I²C bus {bus} (/dev/i2c-{bus}): {exc.strerror}") from None
+            depth = MS5837(handle, model=(opt or "30BA").upper())
+        elif role == "imu" and kind == "bno055":
+            try:
+                from adafruit_extended_bus import ExtendedI2C
+            except ImportError:
+                raise InputError("the BNO055 needs the extra: pip install 'squidctl[sensors]'") from None
+            from .bno055 import BNO055
+
+            try:
+                i2c = ExtendedI2C(bus)
+            except (ValueError, OSError) as exc:
+                raise InputError(f"cannot open I²C bus {bus}: {exc}") from None
+            imu = BNO055(i2c, int(opt, 0) if opt else 0x28)
+        else:
+            raise InputError(f"--sensors {item!r}: known sensors are depth=ms5837:BUS and "
+                             "imu=bno055:BUS")
+    return SensorSet(depth, imu)
