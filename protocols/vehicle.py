@@ -413,8 +413,8 @@ class BoardVehicle:
                                   f"COMMAND_ACK for command {command}")
             except InputError:
                 if time.monotonic() >= deadline:
-                    raise InputError(f"no COMMAND_ACK from {self.link.url} for arm/disarm within "
-                                     f"{timeout or self.timeout_s:g} s (is the board running?)") from None
+                    raise self._no_answer("COMMAND_ACK for arm/disarm",
+                                          timeout or self.timeout_s) from None
 
     def board_info(self, timeout: float | None = None) -> m.BoardInfo:
         """SQUID_BOARD_INFO, requested now (MAV_CMD_REQUEST_MESSAGE)."""

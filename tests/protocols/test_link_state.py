@@ -1,0 +1,63 @@
+"""The link's true state on the client side: how old the board's word is, and errors that name
+the real cause.  In-process emulators over pyserial's loop:// pair; every wait is bounded."""
+
+import time
+
+import pytest
+
+from protocols import codec
+from protocols.emulator import BoardEmulator
+from protocols.transport import LoopPair
+from protocols.vehicle import LINK_LOST_AFTER_S, BoardVehicle, LinkLostError, connect
+from sim.errors import InputError
+
+
+def test_a_silent_board_is_reported_lost_never_current():
+    with connect("loop://") as v:
+        v.arm()
+        assert v.wait_status(lambda s: s.armed, 1.0).armed
+        assert not v.link_state().lost and v.link_state().failsafe == "NONE"
+        v.emulator.stop()  # the board dies: no more frames
+        time.sleep(LINK_LOST_AFTER_S + 0.1)
+        state = v.link_state()
+        assert state.lost and state.silent_s > LINK_LOST_AFTER_S
+        assert state.failsafe is None and state.armed is None  # nothing stale shown as now
+        assert "LINK LOST" in state.text() and "failsafe unknown" in state.text()
+        first = state.frames_lost
+        time.sleep(0.3)
+        assert v.link_state().frames_lost > first  # the loss counter keeps rising
+        with pytest.raises(LinkLostError, match=r"stopped answering \d+\.\d s ago"):
+            v.status(timeout=0.2)
+        with pytest.raises(LinkLostError, match="stopped answering"):
+            v.advance(1, timeout=0.2)
+
+
+def test_no_answer_at_all_names_no_baud_rate_on_a_tcp_link():
+    pair = LoopPair()  # nothing on the far side
+    pair.a.url = "socket://127.0.0.1:10001"
+    v = BoardVehicle(pair.a, timeout_s=0.3)
+    try:
+        with pytest.raises(LinkLostError) as err:
+            v.status()
+        assert "no answer from socket://127.0.0.1:10001" in str(err.value)
+        assert "baud" not in str(err.value)
+        with pytest.raises(LinkLostError):  # not "runs on its own clock"
+            v.supports_lockstep()
+    finally:
+        v.close()
+        pair.close()
+
+
+def test_an_unsigned_client_of_a_signing_board_is_told_so():
+    key = bytes(range(32))
+    pair = LoopPair()
+    board = BoardEmulator(pair.b, signing=codec.Signing(key), physics=False).start()
+    v = BoardVehicle(pair.a, timeout_s=0.5)
+    try:
+        time.sleep(0.3)  # the board's signed telemetry arrives
+        with pytest.raises(InputError, match="expects signed frames"):
+            v.arm()
+    finally:
+        v.close()
+        board.stop()
+        pair.close()
