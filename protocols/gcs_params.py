@@ -179,6 +179,23 @@ class ParamTable:
     def entries(self) -> list[ParamEntry]:
         return [self.entry(i) for i in range(len(self._ids))]
 
+    def _envelope_problem(self, param_id: str, value: float) -> str | None:
+        """The pilot's settings against the vehicle's command envelope (sim.envelope): the
+        same limits as a CLI flag or a scenario file."""
+        from sim.envelope import envelope_for
+
+        envelope = envelope_for(self.params)
+        if param_id in ("PILOT_MAX_HZ", "PILOT_YAW_HZ") and value > envelope.max_freq_hz:
+            return f"{param_id} above the |N| limit {envelope.max_freq_hz:g} Hz"
+        if param_id in ("PILOT_AMP_DEG", "PILOT_CTR_DEG"):
+            pilot = self.bridge.pilot
+            amplitude = value if param_id == "PILOT_AMP_DEG" else pilot.amplitude_deg
+            center = value if param_id == "PILOT_CTR_DEG" else pilot.max_center_deg
+            if envelope.wave_problem("pilot", 0.0, amplitude, center):  # short: a STATUSTEXT
+                return (f"{param_id}: {amplitude:g}+{center:g} deg beyond servo range "
+                        f"{envelope.servo_range_deg:g}")
+        return None
+
     def set(self, param_id: str, value: float) -> tuple[ParamEntry | None, str | None]:
         """Write ``value``; returns (the entry now, None) or (the unchanged entry, why not)."""
         current = self.entry(param_id)
@@ -194,6 +211,9 @@ class ParamTable:
                 value = int(round(value))
             if not spec.lo <= value <= spec.hi:
                 return current, f"{param_id} must be in {spec.lo:g}..{spec.hi:g}"
+            problem = self._envelope_problem(param_id, value)
+            if problem:
+                return current, problem[:50]
             group, name = spec.attr.split(".")
             setattr(getattr(self.bridge, group), name, value)
             return self.entry(param_id), None

@@ -174,3 +174,16 @@ def test_gcs_urls_and_home_points():
             parse_home(bad)
     lat, lon, alt = ned_to_global((34.8, 135.5, 0.0), 111.32, 0.0, 2.0)
     assert lat - 34.8 == pytest.approx(0.001, rel=1e-3) and lon == 135.5 and alt == -2.0
+
+
+def test_pilot_parameters_are_held_against_the_command_envelope():
+    """The same limits as a CLI flag: |N| max of the parameter set, θmax + θc within the
+    servo range."""
+    params = load_preset().replace(max_freq_hz=3.0)
+    table = ParamTable(params, _Bridge())
+    assert table.set("PILOT_MAX_HZ", 3.0)[1] is None
+    assert "above the |N| limit 3 Hz" in table.set("PILOT_MAX_HZ", 4.0)[1]
+    assert table.entry("PILOT_MAX_HZ").value == 3.0
+    assert "servo range" in table.set("PILOT_AMP_DEG", 70.0)[1]  # 70 + 30 > 90
+    assert table.set("PILOT_AMP_DEG", 60.0)[1] is None
+    assert "servo range" in table.set("PILOT_CTR_DEG", 35.0)[1]
