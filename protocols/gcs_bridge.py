@@ -781,7 +781,9 @@ class GcsBridge:
     def _sleep(self, seconds: float) -> None:
         self.poll(seconds) if seconds > 0 else self.poll(0.0)
 
-    def serve(self, duration_s: float | None = None) -> None:
+    def serve(self, duration_s: float | None = None, on_ready=None) -> None:
+        """Run the loop; ``on_ready()`` is called once after the first tick has sent the
+        first HEARTBEAT (so a "ready" line is printed only when the vehicle answers)."""
         from sim.realtime import Pacer
 
         self.pacer = Pacer(self.rate_hz, clock=self.clock, sleep=self._sleep)
@@ -795,6 +797,9 @@ class GcsBridge:
             self.pacer.wait()
             t0 = self.clock()
             self.tick()
+            if on_ready is not None:
+                on_ready()
+                on_ready = None
             t1 = self.clock()
             busy += t1 - t0
             if t1 - window >= 1.0:

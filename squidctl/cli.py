@@ -115,4 +115,7 @@ def main(argv: list[str] | None = None) -> None:
         where = f": {exc.filename}" if exc.filename else ""
         sys.stderr.write(f"squidctl: error: {_one_line(exc.strerror or exc)}{where}\n")
         sys.exit(2)
+    if rc == 130:  # typer turns Ctrl-C into a silent exit code 130
+        sys.stderr.write("squidctl: aborted (interrupted); a result file being written is "
+                         "left as NAME.partial, an earlier NAME untouched\n")
     sys.exit(rc if isinstance(rc, int) else 0)

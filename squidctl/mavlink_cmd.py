@@ -70,9 +70,10 @@ def serve(
                                           on_event=lambda text: note(f"STATUSTEXT: {text}"))
             where = f"{link.kind}:{link.sock.getsockname()[0]}:{link.local_port}" \
                 if link.kind != "udpout" else gcs
-            note(f"serving {vehicle} as MAVLink system {system_id} (ArduSub-style submarine, "
-                 f"MANUAL) on {where}; home {home_point[0]:.6f},{home_point[1]:.6f}"
-                 + ("; signed" if key is not None else "") + "; Ctrl-C stops")
+            ready = (f"serving {vehicle} as MAVLink system {system_id} (ArduSub-style "
+                     f"submarine, MANUAL, disarmed) on {where}; home {home_point[0]:.6f},"
+                     f"{home_point[1]:.6f}" + ("; signed" if key is not None else "")
+                     + "; Ctrl-C stops")
             import signal
 
             # SIGTERM (a service manager, a test harness) ends the run like Ctrl-C: the
@@ -82,7 +83,7 @@ def serve(
             except ValueError:  # not the main thread (embedded use): no handler to install
                 previous = None
             try:
-                bridge.serve(duration)
+                bridge.serve(duration, on_ready=lambda: note(ready))
             except KeyboardInterrupt:
                 pass
             finally:

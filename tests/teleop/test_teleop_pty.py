@@ -196,6 +196,15 @@ def test_teleop_drives_a_board_on_its_own_clock(cli, tmp_path):
         assert 2.5 < summary["wall_time_s"] < 5.0, summary
         assert summary["sim_time_s"] > 2.0, summary
         assert summary["final_state"]["u"] > 0.05, summary  # it swam on the board's model
+        # the board's log (telemetry at 10 Hz: time_s repeats) replays on the model, step by
+        # step at the rate it was driven
+        board_log = read_log(log)
+        assert len(set(board_log.time_s)) < len(board_log.time_s) / 2
+        replayed = cli("teleop", "--replay", str(log), "--format", "json")
+        assert replayed.exit_code == 0, replayed.stderr
+        replayed = json.loads(replayed.stdout)
+        assert replayed["steps"] == len(board_log.time_s) and replayed["dt_s"] == 0.01
+        assert replayed["final_state"]["u"] > 0.05
         sim_log = tmp_path / "sim.csv"  # a lockstep recording, replayed on the board
         assert cli("teleop", "--keys", str(keys), "--duration", "1", "--record",
                    str(sim_log)).exit_code == 0
