@@ -137,11 +137,15 @@ def equilibrium_velocity(model: OneDofModel, n: float) -> float:
     change = np.nonzero(np.sign(acc[:-1]) != np.sign(acc[1:]))[0]
     if len(change) == 0:
         quantity = "speed" if model.motion == TRANSLATIONAL else "yaw rate"
+        where = (f"chart {model.chart.name} ({model.chart.source}) has no equilibrium "
+                 f"{quantity} at {n:g} Hz, {model.amplitude_deg:g}°")
+        if acc[0] * direction <= 0.0:
+            raise NoEquilibriumError(f"{where}: the fins give no thrust there, so the vehicle "
+                                     "never moves (a larger amplitude or frequency?)")
+        hint = "" if model.chart.name == "ch4" else " (chart ch4 balances it)"
         raise NoEquilibriumError(
-            f"chart {model.chart.name} ({model.chart.source}) has no equilibrium {quantity} at "
-            f"{n:g} Hz, {model.amplitude_deg:g}°: the fin thrust exceeds the drag at every "
-            f"{quantity}, so the vehicle would accelerate without bound (use chart ch4)"
-        )
+            f"{where}: the fin thrust exceeds the drag at every {quantity}, so the vehicle "
+            f"would accelerate without bound{hint}")
     i = change[0]
     return brentq(lambda v: model.acceleration(v, n_right, n_left), grid[i], grid[i + 1],
                   xtol=1e-14, rtol=1e-14)

@@ -46,6 +46,15 @@ class Target:
     default: float | None
     description: str
     metric: Callable[[VehicleParams, FinChart, float], tuple[float, float]]
+    positive: bool = False  # a diameter: only > 0 is a target at all
+
+
+# What calibration may move: the hydrodynamic coefficients and the added masses, which the
+# thesis estimates or leaves out.  The body's and fins' dimensions, its mass and the servo
+# limits are measured properties: fitting them to a turning circle would hide a model error
+# behind a wrong mass.
+CALIBRATABLE_SECTIONS = ("hydro", "inertia")
+NOT_CALIBRATABLE = frozenset({"density_kg_m3", "gravity_m_s2"})  # physics, not the vehicle
 
 
 def _final(params: VehicleParams, chart: FinChart, dt: float, maneuver: str, **overrides):
@@ -109,7 +118,7 @@ def _vertical_balance(params, chart, dt):
 TARGETS: dict[str, Target] = {t.name: t for t in (
     Target("circle_diameter_m", "m", 1.34,
            "steady turning diameter, 1 Hz right / 0.5 Hz left, 45°, θc 0 (§4.4.1, Fig. 4.5)",
-           _circle_diameter),
+           _circle_diameter, positive=True),
     Target("vertical_depth_rate_m_s", "m/s", None,
            "steady dZ/dt (z up), both fins 1 Hz, 45°, θc +30° (§4.4.2, Fig. 4.7)",
            _depth_rate("vertical")),
@@ -121,7 +130,7 @@ TARGETS: dict[str, Target] = {t.name: t for t in (
            _depth_rate("straight", caudal_deg=30.0)),
     Target("spiral_diameter_m", "m", None,
            "steady horizontal diameter of the side-fin spiral, 1 Hz / 0.5 Hz, 45°, θc +15° "
-           "(§4.4.4, Fig. 4.14a)", _spiral_diameter),
+           "(§4.4.4, Fig. 4.14a)", _spiral_diameter, positive=True),
     Target("spiral_depth_rate_m_s", "m/s", None,
            "steady dZ/dt of the side-fin spiral (§4.4.4, Fig. 4.15)", _depth_rate("spiral")),
     Target("vertical_balance_m_s", "m/s", 0.0,
@@ -143,6 +152,9 @@ def parse_target(text: str) -> tuple[str, float]:
             raise InputError(f"target {name}: {value!r} is not a number") from None
         if not math.isfinite(number):
             raise InputError(f"target {name}: value must be finite")
+        if TARGETS[name].positive and number <= 0:
+            raise InputError(f"target {name}: a diameter must be > 0 {TARGETS[name].unit}, "
+                             f"got {number:g}")
         return name, number
     if TARGETS[name].default is None:
         raise InputError(f"target {name} has no thesis value: give one as {name}=VALUE "
@@ -198,6 +210,12 @@ def calibrate(params: VehicleParams, chart: FinChart, coefficients: list[str],
     for name in coefficients:
         if name not in SPEC_BY_NAME or SPEC_BY_NAME[name].kind is not float:
             raise InputError(f"cannot calibrate {name!r}: not a real-valued parameter")
+        section = SPEC_BY_NAME[name].section
+        if section not in CALIBRATABLE_SECTIONS or name in NOT_CALIBRATABLE:
+            raise InputError(
+                f"cannot calibrate {name!r}: a measured [{section}] property "
+                f"({SPEC_BY_NAME[name].description}), not a model coefficient; calibrate "
+                f"[{'] or ['.join(CALIBRATABLE_SECTIONS)}] coefficients, e.g. lift_yuv_kg_m")
     if len(set(coefficients)) != len(coefficients):
         raise InputError("a coefficient is named twice")
     if not (math.isfinite(dt) and dt > 0):

@@ -63,13 +63,10 @@ def _float(text: str, where: str) -> float:
 
 def read_chart_data(path: str | Path) -> ChartData:
     """Read a chart-data CSV; errors name the file, the row and the column."""
+    from .resultfile import read_text
+
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputError(f"{path}: no such data file") from None
-    except OSError as exc:
-        raise InputError(f"{path}: cannot read ({exc.strerror})") from None
+    text = read_text(path, "data file")
     lines = [line for line in text.splitlines() if line.strip() and not line.lstrip().startswith("#")]
     reader = csv.DictReader(lines)
     header = [h.strip() for h in (reader.fieldnames or [])]

@@ -14,13 +14,21 @@ from collections.abc import Callable, Sequence
 from .errors import InputError
 
 
-def connect(address: str, timeout: str = "5s"):
-    """A ``distributed.Client`` for the scheduler at ``address`` (``tcp://HOST:PORT``)."""
+def require_dask() -> None:
+    """:class:`InputError` at once if the ``dask`` extra is not installed (call it before
+    starting a progress bar or any work)."""
     try:
-        from distributed import Client
+        import distributed  # noqa: F401
     except ImportError:
         raise InputError("--dask needs the optional dependency: pip install 'squidctl[dask]'") \
             from None
+
+
+def connect(address: str, timeout: str = "5s"):
+    """A ``distributed.Client`` for the scheduler at ``address`` (``tcp://HOST:PORT``)."""
+    require_dask()
+    from distributed import Client
+
     try:
         return Client(address, timeout=timeout)
     except (OSError, TimeoutError, ValueError) as exc:
@@ -33,9 +41,9 @@ def map_on_dask(address: str, fn: Callable, arg_tuples: Sequence[tuple],
 
     ``progress(done, total)`` is called after each task; a task's exception is raised here
     (the first one to finish failing) and the client is closed either way."""
+    client = connect(address)  # first: without the extra this is the one-line error
     from distributed import as_completed
 
-    client = connect(address)
     try:
         futures = {client.submit(fn, *args, pure=False): index
                    for index, args in enumerate(arg_tuples)}

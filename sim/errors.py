@@ -20,13 +20,9 @@ def read_toml(path, what: str) -> dict:
     import tomllib
     from pathlib import Path
 
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputError(f"{path}: no such {what}") from None
-    except OSError as exc:
-        raise InputError(f"{path}: cannot read ({exc.strerror})") from None
+    from .resultfile import read_text
+
+    text = read_text(Path(path), what)
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

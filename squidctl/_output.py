@@ -75,3 +75,33 @@ def note(message: str) -> None:
     from rich.markup import escape
 
     console(stderr=True).print(escape(message))
+
+
+class progress_bar:
+    """A rich progress bar on stderr that appears with the first update, as a context manager
+    yielding ``update(done, total)``.  Started lazily, so an error raised before any work
+    is done prints its one line alone (no empty line left by a transient bar)."""
+
+    def __init__(self, label: str):
+        self.label = label
+        self._bar = None
+        self._task = None
+
+    def update(self, done: int, total: int) -> None:
+        if self._bar is None:
+            from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+            self._bar = Progress(TextColumn(self.label), BarColumn(),
+                                 TextColumn("{task.completed}/{task.total}"),
+                                 TimeRemainingColumn(), console=console(stderr=True),
+                                 transient=True)
+            self._bar.start()
+            self._task = self._bar.add_task(self.label, total=total)
+        self._bar.update(self._task, completed=done, total=total)
+
+    def __enter__(self):
+        return self.update
+
+    def __exit__(self, *exc) -> None:
+        if self._bar is not None:
+            self._bar.stop()

@@ -21,9 +21,17 @@ def _run(motion: str, start_freq: float, amplitude: float, brake_freq: list[str]
          baud: int = 115200) -> None:
     from sim.braking import brake_test, parse_frequency_list, parse_strategies
     from sim.charts import load_chart
+    from sim.errors import InputError
     from sim.params import resolve_params
 
-    freqs = parse_frequency_list(",".join(brake_freq))
+    if len(brake_freq) > 1:  # typer would silently keep the last one
+        raise InputError("--brake-freq is given more than once: give the list once, comma "
+                         "separated (--brake-freq 0.5,1,2)")
+    if plot is not None:
+        from sim.resultfile import check_png_path
+
+        check_png_path(plot)  # before the run, not after it
+    freqs = parse_frequency_list(brake_freq[0])
     strategies = parse_strategies(strategy)
     params = resolve_params(params_file)
     fin_chart = load_chart(chart)
@@ -117,8 +125,7 @@ def _command(motion: str):
         start_freq: float = typer.Option(1.0, "--start-freq", help="Frequency before braking [Hz]."),
         amplitude: float = typer.Option(45.0, "--amplitude", help="Ray amplitude θmax [deg]."),
         brake_freq: list[str] = typer.Option(["0.5,1,1.25,1.5,2"], "--brake-freq",
-                                             help="Brake frequencies [Hz], comma separated "
-                                                  "(or the option repeated)."),
+                                             help="Brake frequencies [Hz], comma separated."),
         strategy: str = typer.Option("reverse", "--strategy", help=STRATEGY_HELP),
         chart: str = typer.Option("ch4", "--chart", help="Fin chart: ch4, ch3 or a chart TOML file."),
         params_file: Path = typer.Option(None, "--params", help="Parameter TOML file."),

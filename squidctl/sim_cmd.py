@@ -79,8 +79,11 @@ def run(
     output: OutputFormat = FormatOpt,
 ) -> None:
     """Run a scenario file: segments of fin commands, fixed or until a condition holds."""
+    from sim.resultfile import check_png_path
     from sim.scenario import load_scenario, run_scenario
 
+    if plot is not None:
+        check_png_path(plot)  # before the run, not after it
     scenario = load_scenario(scenario_file)
     params, fin_chart = _resolve(params_file, chart, scenario)
     if target is None:
@@ -130,8 +133,11 @@ def maneuver(
     output: OutputFormat = FormatOpt,
 ) -> None:
     """Run a built-in maneuver of the thesis, with any of its settings changed."""
+    from sim.resultfile import check_png_path
     from sim.scenario import builtin_scenario, run_scenario
 
+    if plot is not None:
+        check_png_path(plot)
     scenario = builtin_scenario(name, right_freq, left_freq, amplitude, center, caudal, bg,
                                 duration, dt, brake_freq, chart or "ch4",
                                 str(params_file) if params_file else None)
@@ -241,8 +247,6 @@ def sweep(
     parameter (e.g. lift_yuv_kg_m).  With --dask the same chunks run on a cluster."""
     import json as _json
 
-    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
-
     from sim.charts import load_chart
     from sim.errors import InputError
     from sim.params import resolve_params
@@ -255,14 +259,15 @@ def sweep(
         raise InputError(f"{len(values)} runs is more than this command runs at once (10⁶)")
     params = resolve_params(params_file)
     fin_chart = load_chart(chart)
-    from ._output import console
+    if dask is not None:
+        from sim.distributed import require_dask
 
-    with Progress(TextColumn("sweep"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
-                  TimeRemainingColumn(), console=console(stderr=True), transient=True) as bar:
-        task = bar.add_task("runs", total=len(values))
+        require_dask()
+    from ._output import progress_bar
+
+    with progress_bar("sweep") as update:
         result = run_sweep(names, values, params, fin_chart, maneuver_name, duration, dt,
-                           chunks=min(50, max(1, len(values) // 8)),
-                           progress=lambda done, total: bar.update(task, completed=done),
+                           chunks=min(50, max(1, len(values) // 8)), progress=update,
                            dask_address=dask)
     data = result.to_dict()
     data.update(chart=fin_chart.name, params=str(params_file) if params_file else params.preset,
