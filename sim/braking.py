@@ -104,6 +104,14 @@ class OneDofModel:
             force = (f_right - f_left) * self.lever_m
         return (force - self.drag * velocity * abs(velocity)) / self.inertia
 
+    def advance_coefficients(self, history: History) -> np.ndarray:
+        """J = u_local / (N fL) of the right fin at every step with a moving fin (Eq. 3.9;
+        turning in place the left fin's is the same)."""
+        n = history.freq_right
+        moving = n != 0.0
+        u = history.velocity[moving] * (1.0 if self.motion == TRANSLATIONAL else self.lever_m)
+        return u / (n[moving] * self.fin_length_m)
+
     def wave(self, n: float) -> tuple[float, float]:
         """(N_r, N_l) for a signed frequency: both fins, or opposite waves to turn in place."""
         return (n, n) if self.motion == TRANSLATIONAL else (n, -n)
@@ -457,6 +465,9 @@ def brake_test(
             rows.append(BrakeRow(name, f, stop_time, travel,
                                  reference[0] if reference else None,
                                  reference[1] if reference else None, history))
+    chart.check_range(np.concatenate([model.advance_coefficients(h)
+                                      for h in [run_up] + [r.history for r in rows]]),
+                      f"brake {motion}")
     return BrakeReport(motion, chart, params, start_freq_hz, amplitude_deg, v0, run_up, rows,
                        dt_s, coast_stop_fraction)
 

@@ -118,6 +118,7 @@ class ChartFit:
     ky: FitStats | None
     data: ChartData
     degree: int
+    assumptions: tuple[str, ...] = ()
 
     def toml(self) -> str:
         lines = [self.chart.to_toml().rstrip("\n"), "", "[fit]",
@@ -137,6 +138,8 @@ class ChartFit:
                       "aspect_ratio_ref": self.chart.aspect_ratio_ref,
                       "aspect_ratio_exponent": self.chart.aspect_ratio_exponent},
             "degree": self.degree, "rows": int(len(self.data.j)),
+            "j_range": [self.chart.j_min, self.chart.j_max],
+            "assumptions": list(self.assumptions),
             "kx": {"r2": self.kx.r2, "rms": self.kx.rms, "residuals": self.kx.residuals.tolist()},
         }
         if self.ky is not None:
@@ -196,18 +199,33 @@ def fit_chart(data: ChartData, degree: int = 2, theta_ref_deg: float = 30.0,
     kx = _fit(data.j, data.kx, scale, degree)
     ky = _fit(data.j, data.ky, scale, degree) if data.ky is not None else None
     stem = Path(data.path).stem
+    # what the fit took for granted, said in the chart's source and to the user
+    assumptions = []
+    if data.theta_deg is None:
+        assumptions.append(f"no theta_deg column: every row taken at Θ_ref {theta_ref_deg:g}°")
+    if data.aspect_ratio is None:
+        assumptions.append("no aspect_ratio column: no AR scaling")
+    if ky is None:
+        assumptions.append("no Ky column: the lateral force is Eq. 4.24's (ch4), not fitted")
     source = f"fit: {data.path}, degree {degree}, Θ^{theta_exponent:g}"
     if aspect_ratio_ref is not None:
         source += f", AR^{aspect_ratio_exponent:g} about AR {aspect_ratio_ref:g}"
-    source += f", R² {kx.r2:.6f} (Eqs. 3.10/4.22, 2.22)"
+    source += f", R² {kx.r2:.6f}, J {float(data.j.min()):.4g}..{float(data.j.max()):.4g}"
+    source += " (Eqs. 3.10/4.22, 2.22)"
+    if assumptions:
+        source += "; " + "; ".join(assumptions)
     if data.sources:
         source += "; data: " + "; ".join(data.sources)
-    chart = FinChart(name=name or stem, source=source, kx=kx.coefficients,
-                     ky=ky.coefficients if ky is not None else (0.0,),
+    from .charts import CHARTS
+
+    lateral = ({"ky": ky.coefficients} if ky is not None else
+               {"ky": CHARTS["ch4"].ky, "ky_scale": CHARTS["ch4"].ky_scale})
+    chart = FinChart(name=name or stem, source=source, kx=kx.coefficients, **lateral,
                      theta_ref_deg=theta_ref_deg, theta_exponent=theta_exponent,
                      aspect_ratio_ref=aspect_ratio_ref,
-                     aspect_ratio_exponent=aspect_ratio_exponent)
-    return ChartFit(chart, kx, ky, data, degree)
+                     aspect_ratio_exponent=aspect_ratio_exponent,
+                     j_min=float(data.j.min()), j_max=float(data.j.max()))
+    return ChartFit(chart, kx, ky, data, degree, tuple(assumptions))
 
 
 def chart_table(chart: FinChart, j_values: np.ndarray, theta_deg: float) -> list[dict]:
@@ -234,17 +252,28 @@ def plot_chart(charts: list[FinChart], path: str | Path, theta_deg: float = 30.0
     j = np.linspace(j_range[0], j_range[1], 301)
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.8))
     for chart in charts:
-        axes[0].plot(j, chart.kx_coefficient(j, theta_deg), label=f"{chart.name}")
-        axes[1].plot(j, chart.ky_coefficient(j, theta_deg, RIGHT), label=f"{chart.name}")
+        fitted_ky = fitted is None or fitted.ky is not None or chart is not fitted.chart
+        label = chart.name if fitted is None or chart is not fitted.chart else \
+            f"{chart.name}: degree-{fitted.degree} fit, R² {fitted.kx.r2:.4f}"
+        axes[0].plot(j, chart.kx_coefficient(j, theta_deg), label=label)
+        axes[1].plot(j, chart.ky_coefficient(j, theta_deg, RIGHT),
+                     label=chart.name if fitted_ky else f"{chart.name}: Eq. 4.24 (not fitted)")
+        if chart.j_min is not None:  # where the chart has data; outside it extrapolates
+            for ax in axes:
+                ax.axvspan(chart.j_min, chart.j_max, color="C2", alpha=0.08)
     if data is not None:
         # data points brought to the plotted amplitude (and reference AR) by Eq. 2.22
         ref = fitted.chart if fitted is not None else charts[0]
         scale = scaling(data, ref.theta_ref_deg, ref.theta_exponent, ref.aspect_ratio_ref,
                         ref.aspect_ratio_exponent)
         to_plot = (theta_deg / ref.theta_ref_deg) ** ref.theta_exponent / scale
-        axes[0].plot(data.j, data.kx * to_plot, "ko", ms=4, label="data (scaled to θ)")
+        brought = f"data at θmax {theta_deg:g}°" + (
+            f", AR {ref.aspect_ratio_ref:g}" if ref.aspect_ratio_ref is not None
+            and data.aspect_ratio is not None else "") + (
+            " (Eq. 2.22)" if data.theta_deg is not None or data.aspect_ratio is not None else "")
+        axes[0].plot(data.j, data.kx * to_plot, "ko", ms=4, label=brought)
         if data.ky is not None:
-            axes[1].plot(data.j, data.ky * to_plot, "ko", ms=4, label="data (scaled to θ)")
+            axes[1].plot(data.j, data.ky * to_plot, "ko", ms=4, label=brought)
     for ax, label in ((axes[0], "Kx"), (axes[1], "Ky (right fin)")):
         ax.axhline(0, color="0.6", lw=0.8)
         ax.axvline(0, color="0.6", lw=0.8)

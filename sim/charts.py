@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError, read_toml
+from .errors import InputError, SquidWarning, read_toml
 
 RIGHT = 1
 LEFT = -1
@@ -56,9 +56,37 @@ class FinChart:
     theta_exponent: float = 2.0
     aspect_ratio_ref: float | None = None  # None: no aspect-ratio scaling
     aspect_ratio_exponent: float = 3.0
+    # the J range the chart was fitted on (a `chart fit` file); None: the thesis's printed
+    # polynomials, which §3.3.1 evaluates in both quadrants
+    j_min: float | None = None
+    j_max: float | None = None
 
     def describe(self) -> str:
         return f"{self.name} ({self.source})"
+
+    def check_range(self, j, where: str = "") -> None:
+        """Warn (once per chart) if any advance coefficient in ``j`` lies outside the range
+        the chart was fitted on: a polynomial outside its data is a guess."""
+        if self.j_min is None or self.j_max is None:
+            return
+        j = np.asarray(j, dtype=float)
+        j = j[np.isfinite(j)]
+        if j.size == 0:
+            return
+        low, high = float(j.min()), float(j.max())
+        margin = 1e-9 * max(1.0, abs(self.j_max - self.j_min))
+        if low >= self.j_min - margin and high <= self.j_max + margin:
+            return
+        if self.name in _WARNED:
+            return
+        _WARNED.add(self.name)
+        import warnings
+
+        outside = np.mean((j < self.j_min - margin) | (j > self.j_max + margin))
+        warnings.warn(ChartRangeWarning(
+            f"{where + ': ' if where else ''}chart {self.name} is used at J {low:.3g}..{high:.3g} "
+            f"({outside:.0%} of the steps), outside the J {self.j_min:.3g}..{self.j_max:.3g} it "
+            "was fitted on: its forces there are an extrapolation"), stacklevel=2)
 
     def _scale(self, theta_max_deg, aspect_ratio):
         scale = (np.asarray(theta_max_deg, dtype=float) / self.theta_ref_deg) ** self.theta_exponent
@@ -111,6 +139,13 @@ class FinChart:
             else:
                 lines.append(f"{key} = {float(value)!r}")
         return "\n".join(lines) + "\n"
+
+
+class ChartRangeWarning(SquidWarning):
+    """A chart evaluated outside the J range of its data."""
+
+
+_WARNED: set[str] = set()  # charts already warned about in this process
 
 
 def _quote(text: str) -> str:

@@ -510,9 +510,23 @@ def _run_scenario(scenario: Scenario, params, chart, writer: RunCsvWriter | None
         if writer is not None:
             writer.rows(times, states, commands, forces, seg_index, row)
     wall = time.perf_counter() - started
+    chart.check_range(advance_coefficients(states[:row], commands[:row], params), scenario.name)
     return RunResult(scenario, chart.name, params.preset, times[:row].copy(), states[:row].copy(),
                      commands[:row].copy(), forces[:row].copy(), seg_index[:row].copy(),
                      segment_times, wall)
+
+
+def advance_coefficients(states: np.ndarray, commands: np.ndarray, params) -> np.ndarray:
+    """Every fin's J = (u ± l0 r)/(N fL) (Eq. 4.21) over a run's rows with a moving fin."""
+    from .sixdof import C_NL, C_NR, IR, IU
+
+    lever = params.fin_lever_arm_m
+    out = []
+    for n, sign in ((commands[:, C_NR], 1.0), (commands[:, C_NL], -1.0)):
+        moving = n != 0.0
+        u_local = states[moving, IU] + sign * lever * states[moving, IR]
+        out.append(u_local / (n[moving] * params.fin_length_m))
+    return np.concatenate(out)
 
 
 def run_scenario_on_vehicle(scenario: Scenario, vehicle, params=None, chart=None,

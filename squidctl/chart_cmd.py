@@ -72,6 +72,8 @@ def fit(
     data = read_chart_data(data_file)
     result = fit_chart(data, degree, theta_ref, theta_exponent, aspect_ratio_ref,
                        aspect_ratio_exponent, name)
+    for assumption in result.assumptions:
+        note(f"assumed: {assumption}")
     if out is not None:
         from sim.resultfile import write_atomic
 

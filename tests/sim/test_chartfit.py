@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from sim.chartfit import fit_chart, read_chart_data
-from sim.charts import RIGHT, load_chart
+from sim.charts import CHARTS, RIGHT, load_chart
 from sim.errors import InputError
 
 
@@ -63,7 +63,8 @@ def test_noisy_data_gives_r2_below_one_and_close_coefficients(tmp_path):
     data = read_chart_data(write_points(tmp_path / "d.csv", ch4, noise=0.02, seed=4, ky=False))
     result = fit_chart(data)
     assert 0.95 < result.kx.r2 < 1.0
-    assert result.ky is None and result.chart.ky == (0.0,)
+    assert result.ky is None and result.chart.ky == CHARTS["ch4"].ky  # Eq. 4.24 kept, said so
+    assert any("no Ky column" in a for a in result.assumptions)
     np.testing.assert_allclose(result.chart.kx, 0.5 * np.array([0.0132, -0.015, 0.005]),
                                rtol=0.15, atol=2e-4)
 
