@@ -295,6 +295,21 @@ class BrakeReport:
     def steady_yaw_rate_deg_s(self) -> float:
         return math.degrees(self.steady_velocity)
 
+    def min_time_note(self) -> str | None:
+        """Why min-time equals (or beats) reverse, when both ran: measured, not assumed."""
+        reverse = {r.brake_freq_hz: r.stop_time_s for r in self.rows if r.strategy == "reverse"}
+        fastest = {r.brake_freq_hz: r.stop_time_s for r in self.rows if r.strategy == "min-time"}
+        common = sorted(set(reverse) & set(fastest))
+        if not common:
+            return None
+        gain = max(1.0 - fastest[f] / reverse[f] for f in common)
+        if gain <= 1e-6:
+            return (f"min-time equals reverse on chart {self.chart.name}: at every speed the "
+                    "braking force grows with the reversed |N|, so the hardest deceleration "
+                    "within the limit is the full reversed wave (found step by step, not assumed)")
+        return (f"min-time stops up to {gain:.1%} sooner than reverse on chart "
+                f"{self.chart.name}: a weaker or forward wave decelerates harder at some speeds")
+
     def to_dict(self) -> dict:
         """The JSON shape of ``squidctl brake --format json``."""
         body_length = self.params.overall_length_m
@@ -306,6 +321,7 @@ class BrakeReport:
             "start_freq_hz": self.start_freq_hz,
             "amplitude_deg": self.amplitude_deg,
             "dt_s": self.dt_s,
+            "min_time_vs_reverse": self.min_time_note(),
         }
         if self.motion == TRANSLATIONAL:
             out["steady_speed_m_s"] = self.steady_velocity

@@ -77,6 +77,8 @@ def _run(motion: str, start_freq: float, amplitude: float, brake_freq: list[str]
                + f"; thesis values from {table} (reverse strategy, start 1 Hz, 45°)")
     if "coast" in strategies:
         caption += f"; coast 'stops' at {coast_fraction:.0%} of the steady speed"
+    if report.min_time_note():
+        caption += f"; {report.min_time_note()}"
     print_table(f"Braking, {motion}: start {start_freq:g} Hz, θmax {amplitude:g}°, {steady}",
                 ["strategy", "brake [Hz]", "stop time [s]", "thesis [s]", "dev"] + travel,
                 rows, caption=caption)
