@@ -104,6 +104,14 @@ class OneDofModel:
             force = (f_right - f_left) * self.lever_m
         return (force - self.drag * velocity * abs(velocity)) / self.inertia
 
+    def advance_coefficients(self, history: History) -> np.ndarray:
+        """J = u_local / (N fL) of the right fin at every step with a moving fin (Eq. 3.9;
+        turning in place the left fin's is the same)."""
+        n = history.freq_right
+        moving = n != 0.0
+        u = history.velocity[moving] * (1.0 if self.motion == TRANSLATIONAL else self.lever_m)
+        return u / (n[moving] * self.fin_length_m)
+
     def wave(self, n: float) -> tuple[float, float]:
         """(N_r, N_l) for a signed frequency: both fins, or opposite waves to turn in place."""
         return (n, n) if self.motion == TRANSLATIONAL else (n, -n)
@@ -137,11 +145,15 @@ def equilibrium_velocity(model: OneDofModel, n: float) -> float:
     change = np.nonzero(np.sign(acc[:-1]) != np.sign(acc[1:]))[0]
     if len(change) == 0:
         quantity = "speed" if model.motion == TRANSLATIONAL else "yaw rate"
+        where = (f"chart {model.chart.name} ({model.chart.source}) has no equilibrium "
+                 f"{quantity} at {n:g} Hz, {model.amplitude_deg:g}°")
+        if acc[0] * direction <= 0.0:
+            raise NoEquilibriumError(f"{where}: the fins give no thrust there, so the vehicle "
+                                     "never moves (a larger amplitude or frequency?)")
+        hint = "" if model.chart.name == "ch4" else " (chart ch4 balances it)"
         raise NoEquilibriumError(
-            f"chart {model.chart.name} ({model.chart.source}) has no equilibrium {quantity} at "
-            f"{n:g} Hz, {model.amplitude_deg:g}°: the fin thrust exceeds the drag at every "
-            f"{quantity}, so the vehicle would accelerate without bound (use chart ch4)"
-        )
+            f"{where}: the fin thrust exceeds the drag at every {quantity}, so the vehicle "
+            f"would accelerate without bound{hint}")
     i = change[0]
     return brentq(lambda v: model.acceleration(v, n_right, n_left), grid[i], grid[i + 1],
                   xtol=1e-14, rtol=1e-14)
@@ -283,6 +295,21 @@ class BrakeReport:
     def steady_yaw_rate_deg_s(self) -> float:
         return math.degrees(self.steady_velocity)
 
+    def min_time_note(self) -> str | None:
+        """Why min-time equals (or beats) reverse, when both ran: measured, not assumed."""
+        reverse = {r.brake_freq_hz: r.stop_time_s for r in self.rows if r.strategy == "reverse"}
+        fastest = {r.brake_freq_hz: r.stop_time_s for r in self.rows if r.strategy == "min-time"}
+        common = sorted(set(reverse) & set(fastest))
+        if not common:
+            return None
+        gain = max(1.0 - fastest[f] / reverse[f] for f in common)
+        if gain <= 1e-6:
+            return (f"min-time equals reverse on chart {self.chart.name}: at every speed the "
+                    "braking force grows with the reversed |N|, so the hardest deceleration "
+                    "within the limit is the full reversed wave (found step by step, not assumed)")
+        return (f"min-time stops up to {gain:.1%} sooner than reverse on chart "
+                f"{self.chart.name}: a weaker or forward wave decelerates harder at some speeds")
+
     def to_dict(self) -> dict:
         """The JSON shape of ``squidctl brake --format json``."""
         body_length = self.params.overall_length_m
@@ -294,6 +321,7 @@ class BrakeReport:
             "start_freq_hz": self.start_freq_hz,
             "amplitude_deg": self.amplitude_deg,
             "dt_s": self.dt_s,
+            "min_time_vs_reverse": self.min_time_note(),
         }
         if self.motion == TRANSLATIONAL:
             out["steady_speed_m_s"] = self.steady_velocity
@@ -453,6 +481,9 @@ def brake_test(
             rows.append(BrakeRow(name, f, stop_time, travel,
                                  reference[0] if reference else None,
                                  reference[1] if reference else None, history))
+    chart.check_range(np.concatenate([model.advance_coefficients(h)
+                                      for h in [run_up] + [r.history for r in rows]]),
+                      f"brake {motion}")
     return BrakeReport(motion, chart, params, start_freq_hz, amplitude_deg, v0, run_up, rows,
                        dt_s, coast_stop_fraction)
 
