@@ -164,3 +164,81 @@ def test_bad_servo_spec_is_one_line_exit_2():
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "Traceback" not in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1 and "/dev/ttyNOPE7" in r.stderr
+
+
+def test_servo_loop_keeps_its_rate_while_a_controller_floods_and_never_reads():
+    """The network side never delays a servo write: a controller sending 2000 frames/s and
+    reading nothing (its receive window fills, the board's telemetry writes fail) leaves
+    the 50 Hz servo loop at 50 Hz."""
+    import socket
+
+    from protocols import codec
+    from protocols import messages as m
+    from protocols.board.link import SessionServerLink
+    from protocols.board.runtime import BoardRuntime
+    from protocols.servos.calibration import Calibration
+    from protocols.servos.sim import SimDriver
+
+    link = SessionServerLink("127.0.0.1", 0)
+    runtime = BoardRuntime(link, SimDriver(Calibration.default()), rate_hz=50.0).start()
+    sock = socket.create_connection(("127.0.0.1", link.port), timeout=2)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+    enc = codec.Encoder()
+    try:
+        time.sleep(0.1)
+        sock.sendall(enc.encode(m.Heartbeat()) + enc.encode(m.ArmDisarm(True)))
+        updates0 = runtime.stats.updates
+        t0 = time.monotonic()
+        sent = 0
+        while time.monotonic() - t0 < 2.0:
+            burst = b"".join(enc.encode(x) for x in (m.Heartbeat(), m.FinWaveSet(
+                1.0, 30.0, 0.0, 1.0, 1.0, 30.0, 0.0, 1.0)) for _ in range(10))
+            sock.sendall(burst)
+            sent += 20
+            time.sleep(0.01)
+        span = time.monotonic() - t0
+        rate = (runtime.stats.updates - updates0) / span
+        summary = runtime.stats.summary()
+    finally:
+        sock.close()
+        runtime.stop()
+        link.close()
+    print(f"{sent / span:.0f} frames/s in, servo loop {rate:.1f} Hz, period p99 "
+          f"{summary['period_p99_ms']:.1f} ms")
+    assert sent / span > 1000
+    assert rate == pytest.approx(50.0, rel=0.06)
+    assert runtime.core.commands_received > 1000  # it did read and apply the flood
+
+
+def test_serve_on_a_serial_port():
+    """``--listen /dev/ttyAMA0``: the board on a UART (here a pty); a controller arms it."""
+    import os as _os
+    import tty
+
+    from protocols import codec
+    from protocols import messages as m
+    from protocols.board.runtime import BoardRuntime
+    from protocols.servos.calibration import Calibration
+    from protocols.servos.sim import SimDriver
+    from protocols.transport import SerialLink
+
+    master, slave = _os.openpty()
+    tty.setraw(master)
+    link = SerialLink(_os.ttyname(slave), 115200, reconnect=False)
+    runtime = BoardRuntime(link, SimDriver(Calibration.default())).start()
+    try:
+        enc = codec.Encoder()
+        _os.write(master, enc.encode(m.Heartbeat()) + enc.encode(m.ArmDisarm(True)))
+        parser = codec.Parser()
+        got = []
+        deadline = time.monotonic() + 2.0
+        while time.monotonic() < deadline and not any(isinstance(x, m.CommandAck) for x in got):
+            ready, _, _ = select.select([master], [], [], 0.1)
+            if ready:
+                got += [r.msg for r in parser.feed(_os.read(master, 4096))]
+        assert m.CommandAck(400, 0) in got and runtime.core.armed
+    finally:
+        runtime.stop()
+        link.close()
+        _os.close(master)
+        _os.close(slave)
