@@ -8,7 +8,7 @@ from pathlib import Path
 
 import typer
 
-from ._output import print_json, print_table
+from ._output import OutputFormat, print_json, print_table
 
 app = typer.Typer(no_args_is_help=True)
 
@@ -53,9 +53,13 @@ def export(preset: str = PresetOpt, params_file: Path = ParamsFileOpt) -> None:
 
 
 @app.command("presets")
-def presets() -> None:
+def presets(output: OutputFormat = typer.Option(OutputFormat.table, "--format",
+                                              help="table or json.")) -> None:
     """List the built-in parameter sets."""
     from sim.params import preset_names
 
+    if output is OutputFormat.json:
+        print_json({"presets": preset_names()})
+        return
     for name in preset_names():
         typer.echo(name)

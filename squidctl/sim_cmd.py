@@ -100,10 +100,16 @@ def run(
 
 
 @app.command("maneuvers")
-def maneuvers() -> None:
+def maneuvers(output: OutputFormat = FormatOpt) -> None:
     """List the built-in maneuvers and their defaults."""
     from sim.scenario import MANEUVERS
 
+    if output is OutputFormat.json:
+        print_json({"maneuvers": [{"name": m.name, "right_hz": m.right_hz, "left_hz": m.left_hz,
+                                   "amplitude_deg": m.amplitude_deg, "center_deg": m.center_deg,
+                                   "caudal_deg": m.caudal_deg, "duration_s": m.duration_s,
+                                   "description": m.description} for m in MANEUVERS.values()]})
+        return
     print_table("Built-in maneuvers", ["name", "right [Hz]", "left [Hz]", "θc [deg]",
                                        "caudal [deg]", "duration [s]", "what"],
                 [[m.name, m.right_hz, m.left_hz, m.center_deg, m.caudal_deg, m.duration_s,
@@ -149,6 +155,7 @@ def maneuver(
 def plot(
     run_csv: Path = typer.Argument(..., help="A run written with --out."),
     out: Path = typer.Option(None, "--out", help="PNG to write (default: RUN.png beside the CSV)."),
+    output: OutputFormat = FormatOpt,
 ) -> None:
     """Redraw a saved run: XY/YZ/ZX and 3-D tracks, X/Y/Z/heading against time."""
     from sim.plots_sixdof import plot_run
@@ -157,6 +164,9 @@ def plot(
     columns = read_csv(run_csv)
     target = out if out is not None else run_csv.with_suffix(".png")
     plot_run(columns, target, title=run_csv.name)
+    if output is OutputFormat.json:
+        print_json({"run": str(run_csv), "rows": int(len(columns["time_s"])), "plot": str(target)})
+        return
     typer.echo(str(target))
 
 
