@@ -113,8 +113,12 @@ def emulate(
         sys.stderr.write(json.dumps({"event": name, **info}) + "\n")
         sys.stderr.flush()
 
+    from sim.envelope import envelope_for
+
+    params = resolve_params(params_file)
+    envelope_for(params).check_dt(dt, "--dt")
     link = PtyLink() if pty else listen_on(listen)
-    emulator = BoardEmulator(link, params=resolve_params(params_file), chart=chart, dt=dt,
+    emulator = BoardEmulator(link, params=params, chart=chart, dt=dt,
                              physics=physics, signing=_signing(key, accept_unsigned=False),
                              on_event=_log if events else None, lockstep=lockstep)
 
