@@ -80,16 +80,33 @@ class Setup:
             return len(self.far.log)
         return self.driver.writes
 
-    def output0(self) -> float | None:
-        """The far side's current target of output 0 (right.r1), in output units."""
+    def arrival(self, t_in: float, want: float, tol: float) -> float | None:
+        """When the far side first held output 0 at ``want`` after ``t_in`` (its own stamps:
+        no polling, so the figure has no sampling error)."""
         if self.kind == "maestro":
-            q = self.far.targets.get((12, 0))
-            return None if q is None else q / 4.0
-        if self.kind == "pca9685":
-            return round(self.far.pulse_us(0x40, 0), 1)
-        if self.kind == "dynamixel":
-            return float(self.far.goal[1])
-        return float(self.driver.last[0])
+            with self.far.lock:
+                log = list(self.far.log)
+            for t, dev, first, values in log:
+                if t >= t_in and dev == 12 and first == 0 and abs(values[0] / 4.0 - want) <= tol:
+                    return t
+        elif self.kind == "pca9685":
+            period_us = 1e6 / self.far.frequency_hz(0x40)
+            for t, addr, reg, data in list(self.far.writes):
+                if t >= t_in and addr == 0x40 and reg == 0x06:
+                    off = data[2] | data[3] << 8
+                    if abs(off * period_us / 4096 - want) <= tol:
+                        return t
+        elif self.kind == "dynamixel":
+            with self.far.lock:
+                log = list(self.far.log)
+            for t, _, goals in log:
+                if t >= t_in and 1 in goals and abs(goals[1] - want) <= tol:
+                    return t
+        else:
+            for t, out in list(self.driver.history):
+                if t >= t_in and abs(out[0] - want) <= tol:
+                    return t
+        return None
 
     def close(self):
         self.driver.close()
@@ -162,6 +179,7 @@ def latency(kind: str, samples: int, rate_hz: float) -> dict:
         hb.start()
         time.sleep(0.2)
         lat = []
+        missed = 0
         angle = 5.0
         neutral = float(s.cal.neutral[0])
         per = float(s.cal.per_unit[0])
@@ -169,16 +187,15 @@ def latency(kind: str, samples: int, rate_hz: float) -> dict:
             angle = -angle  # ±5°: one step at the servo rate (600°/s · 20 ms = 12°)
             want = neutral + per * angle
             t_in = send(m.RaySetpoints(tuple([int(angle * 100)] + [0] * 35)))
-            deadline = t_in + 1.0
-            while time.monotonic() < deadline:
-                got = s.output0()
-                if got is not None and abs(got - want) < max(0.6, per * 0.6):
-                    lat.append(time.monotonic() - t_in)
-                    break
-                time.sleep(0.0002)
-            time.sleep(random.uniform(0.03, 0.07))
+            time.sleep(random.uniform(0.06, 0.1))  # then look it up in the far side's log
+            t_out = s.arrival(t_in, want, max(0.6, per * 0.6))
+            if t_out is not None:
+                lat.append(t_out - t_in)
+            else:
+                missed += 1
         stats = runtime.stats.summary()
-        return {"driver": kind, "rate_hz_set": rate_hz, "samples": len(lat),
+        return {"driver": kind, "rate_hz_set": rate_hz, "samples": len(lat), "missed": missed,
+                "errors": runtime.errors[:3],
                 "latency_median_ms": float(np.median(lat)) * 1e3 if lat else None,
                 "latency_p99_ms": float(np.percentile(lat, 99)) * 1e3 if lat else None,
                 "board_latency_median_ms": stats["latency_median_ms"],
@@ -247,9 +264,11 @@ def main() -> None:
         r = latency(kind, args.samples, args.rate)
         report["latency"].append(r)
         print(f"{kind:9} frame-in -> far side: median {r['latency_median_ms']:.2f} ms, p99 "
-              f"{r['latency_p99_ms']:.2f} ms ({r['samples']} samples, {args.rate:g} Hz loop); "
+              f"{r['latency_p99_ms']:.2f} ms ({r['samples']} samples, {r['missed']} missed, "
+              f"{args.rate:g} Hz loop); "
               f"driver write median {r['write_median_ms']:.2f} ms p99 {r['write_p99_ms']:.2f} ms; "
-              f"loop {r['loop_rate_hz']:.1f} Hz, overruns {r['overruns']}")
+              f"loop {r['loop_rate_hz']:.1f} Hz, overruns {r['overruns']}"
+              + (f"; errors {r['errors']}" if r["errors"] else ""))
     r = loop_under_load(args.rate, 5.0, args.hogs)
     report["loop_under_load"] = r
     for label, v in r.items():
