@@ -142,6 +142,7 @@ class BoardRuntime:
         self.read_every = (max(1, round(self.rate_hz / 10.0)) if read_every is None else read_every)
         self.stats = LoopStats()
         self._stop = threading.Event()
+        self._stop_requested = threading.Event()
         self._threads: list[threading.Thread] = []
         self._pending_in: float | None = None  # arrival of the oldest command not yet written
         self._pending_lock = threading.Lock()
@@ -165,6 +166,20 @@ class BoardRuntime:
         return self
 
     def stop(self) -> None:
+        """Disarm, let the servo loop slew the fins flat at the servo rate (≤ 0.3 s), then
+        stop both loops and write neutral once more."""
+        if self._threads:
+            with self.core._lock:
+                if self.core.armed:
+                    self.core.armed = False
+                    self.core.failsafe = m.Failsafe.DISARMED
+                    self.core.wave, self.core.ray_setpoints, self.core.caudal_deg = \
+                        m.FinWaveSet(), None, 0.0
+            deadline = time.monotonic() + 0.3
+            while time.monotonic() < deadline and self._servo_alive():
+                if np.abs(self.core.ray_angles_deg()).max() < 0.5:
+                    break
+                time.sleep(self.dt)
         self._stop.set()
         for t in self._threads:
             t.join(2.0)
@@ -178,16 +193,20 @@ class BoardRuntime:
         if self.sensors is not None:
             self.sensors.stop()
 
+    def _servo_alive(self) -> bool:
+        return bool(self._threads) and self._threads[0].is_alive()
+
     def serve(self, duration_s: float | None = None) -> None:
         """Block until stopped (or ``duration_s``); the threads must be started."""
         end = None if duration_s is None else time.monotonic() + duration_s
-        while not self._stop.is_set():
+        while not self._stop.is_set() and not self._stop_requested.is_set():
             if end is not None and time.monotonic() >= end:
                 break
-            self._stop.wait(0.1)
+            self._stop_requested.wait(0.1)
 
     def request_stop(self) -> None:
-        self._stop.set()
+        """From a signal handler: :meth:`serve` returns, the caller then calls :meth:`stop`."""
+        self._stop_requested.set()
 
     # --- servo thread -------------------------------------------------------------------------
     def _servo_loop(self) -> None:

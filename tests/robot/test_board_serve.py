@@ -242,3 +242,34 @@ def test_serve_on_a_serial_port():
         link.close()
         _os.close(master)
         _os.close(slave)
+
+
+def test_stopping_board_serve_slews_the_fins_flat_first():
+    """SIGTERM while waving: the board disarms and the servo loop brings the rays to
+    neutral at the servo rate (no jump from 45° straight to neutral), then exits."""
+    from protocols import codec
+    from protocols import messages as m
+    from protocols.board.runtime import BoardRuntime
+    from protocols.servos.calibration import Calibration
+    from protocols.servos.sim import SimDriver
+    from protocols.transport import LoopPair
+
+    pair = LoopPair()
+    driver = SimDriver(Calibration.default())
+    runtime = BoardRuntime(pair.b, driver, rate_hz=50.0).start()
+    enc = codec.Encoder()
+    try:
+        for _ in range(20):
+            pair.a.write(enc.encode(m.Heartbeat()) + enc.encode(m.ArmDisarm(True)) if _ == 0 else
+                         enc.encode(m.Heartbeat()) + enc.encode(m.FinWaveSet(
+                             1.0, 45.0, 0.0, 1.0, 1.0, 45.0, 0.0, 1.0)))
+            time.sleep(0.05)
+        assert np.abs(driver.last[:34] - 1500).max() > 300
+    finally:
+        runtime.stop()
+        pair.close()
+    hist = np.array([o for _, o in driver.history])
+    steps = np.abs(np.diff(hist[:, :34], axis=0)).max(axis=1)
+    # every update moved a ray by at most the servo rate: 600°/s · 20 ms = 12° = 120 µs
+    assert steps.max() <= 120.0 + 1e-6
+    assert np.all(hist[-1] == 1500.0)
