@@ -173,6 +173,12 @@ def latency(kind: str, samples: int, rate_hz: float) -> dict:
             send(m.Heartbeat())
             stop.wait(0.05)
 
+    def drain():  # read the board's telemetry, as a controller does (loop:// holds 4 KB)
+        while not stop.is_set():
+            pair.a.read(0.05)
+
+    threading.Thread(target=drain, daemon=True).start()
+
     try:
         send(m.Heartbeat(), m.ArmDisarm(True))
         hb = threading.Thread(target=heartbeats, daemon=True)

@@ -139,6 +139,8 @@ class BoardCore:
         self.parser = codec.Parser(signing=signing, ids=set(codec.CONTROLLER_IDS),
                                    system_id=system_id)
         self.rejected_by_board = 0  # well-formed frames the envelope refused (not the codec)
+        self._handling = False      # inside handle(): link writes go to the outbox
+        self._outbox: list[bytes] = []
         self._lock = threading.RLock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -235,7 +237,16 @@ class BoardCore:
 
     # --- messages in ----------------------------------------------------------------------
     def _send(self, msg) -> None:
-        self.link.write(self.encoder.encode(msg))
+        self._emit(self.encoder.encode(msg))
+
+    def _emit(self, data: bytes) -> None:
+        """Bytes to the link -- never while holding the core's lock: what a frame's handling
+        answers (ACKs, replies) waits in an outbox written after the lock is released, so a
+        slow link cannot stall the servo thread waiting for the lock."""
+        if self._handling:
+            self._outbox.append(data)
+        else:
+            self.link.write(data)
 
     def _reject(self) -> None:
         """A frame that decoded but that the board refuses whole (its envelope)."""
@@ -267,7 +278,17 @@ class BoardCore:
 
     def handle(self, received: codec.Received, now: float) -> None:
         with self._lock:
-            self._handle(received, now)
+            outer = self._handling
+            self._handling = True
+            try:
+                self._handle(received, now)
+            finally:
+                self._handling = outer
+                out = b"" if outer else b"".join(self._outbox)
+                if not outer:
+                    self._outbox.clear()
+        if out:
+            self.link.write(out)
 
     def _handle(self, received: codec.Received, now: float) -> None:
         msg = received.msg
@@ -324,7 +345,7 @@ class BoardCore:
             elif cmd == codec.MAV_CMD_REQUEST_MESSAGE:
                 if msg.fields.get("param1") == float(codec.MSG_BOARD_INFO):
                     self._send(m.CommandAck(cmd, MAV_RESULT_ACCEPTED))
-                    self.link.write(self.board_info_frame())
+                    self._emit(self.board_info_frame())
                 else:
                     self._send(m.CommandAck(cmd, MAV_RESULT_DENIED))
             else:
@@ -469,7 +490,7 @@ class BoardCore:
         enc = self.encoder
         out = [enc.encode(status), enc.encode(m.RayAngles(ms, angles))]
         out += [x.encode(enc) if isinstance(x, RawFrame) else enc.encode(x) for x in state]
-        self.link.write(b"".join(out))
+        self._emit(b"".join(out))
 
     def board_info(self) -> m.BoardInfo:
         p = self.params

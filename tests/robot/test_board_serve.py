@@ -247,6 +247,8 @@ def test_serve_on_a_serial_port():
 def test_stopping_board_serve_slews_the_fins_flat_first():
     """SIGTERM while waving: the board disarms and the servo loop brings the rays to
     neutral at the servo rate (no jump from 45° straight to neutral), then exits."""
+    import threading
+
     from protocols import codec
     from protocols import messages as m
     from protocols.board.runtime import BoardRuntime
@@ -258,6 +260,13 @@ def test_stopping_board_serve_slews_the_fins_flat_first():
     driver = SimDriver(Calibration.default())
     runtime = BoardRuntime(pair.b, driver, rate_hz=50.0).start()
     enc = codec.Encoder()
+    done = threading.Event()
+
+    def drain():  # the controller reads the board's telemetry (loop:// holds only 4 KB)
+        while not done.is_set():
+            pair.a.read(0.05)
+
+    threading.Thread(target=drain, daemon=True).start()
     try:
         for _ in range(20):
             pair.a.write(enc.encode(m.Heartbeat()) + enc.encode(m.ArmDisarm(True)) if _ == 0 else
@@ -267,6 +276,7 @@ def test_stopping_board_serve_slews_the_fins_flat_first():
         assert np.abs(driver.last[:34] - 1500).max() > 300
     finally:
         runtime.stop()
+        done.set()
         pair.close()
     hist = np.array([o for _, o in driver.history])
     steps = np.abs(np.diff(hist[:, :34], axis=0)).max(axis=1)
