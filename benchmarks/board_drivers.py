@@ -149,6 +149,33 @@ def max_rate(kind: str, seconds: float) -> dict:
         s.close()
 
 
+def paced_rate(kind: str, seconds: float) -> dict:
+    """Updates a second through a fake paced to the real bus, for the drivers whose every
+    transfer waits for the bus (I²C transactions; a Dynamixel Sync Write then Sync Read):
+    the rate reached on that bus, against the bound from the bytes."""
+    s = Setup(kind, paced=True)
+    try:
+        s.driver.open()
+        k, t0 = 0, time.monotonic()
+        while time.monotonic() - t0 < seconds:
+            angles = np.full(36, 40.0 * np.sin(k * 0.05)) + (k % 2) * 0.5
+            s.driver.write(s.cal.to_outputs(angles, np.zeros(2)))
+            if kind == "dynamixel":
+                assert s.driver.read_outputs() is not None
+            k += 1
+        rate = k / (time.monotonic() - t0)
+        if kind == "dynamixel":
+            bytes_per = s.driver.bytes_per_update + s.driver.bytes_per_read
+        else:
+            bytes_per = s.driver.bytes_per_update
+        bound = s.driver.bus_bytes_per_s / bytes_per
+        return {"driver": kind, "what": "sync write + sync read" if kind == "dynamixel" else
+                "38 channels changed", "bytes": bytes_per, "bound_hz": bound, "reached_hz": rate,
+                "ratio": rate / bound}
+    finally:
+        s.close()
+
+
 def latency(kind: str, samples: int, rate_hz: float) -> dict:
     from protocols.board.runtime import BoardRuntime
     from protocols.transport import LoopPair
@@ -266,6 +293,12 @@ def main() -> None:
         print(f"{kind:9} {r['bytes_per_update']:4d} B/update  bus bound {bound:>6} Hz  "
               f"driver {r['driver_hz']:8.0f} updates/s (ratio to bus bound {ratio})  "
               f"-> reached {r['reached_hz']:.0f} Hz, bound by the {r['bound_by']}")
+    report["paced"] = []
+    for kind in ("pca9685", "dynamixel"):
+        r = paced_rate(kind, args.seconds)
+        report["paced"].append(r)
+        print(f"{kind:9} on the paced bus ({r['what']}, {r['bytes']} B): {r['reached_hz']:.0f} "
+              f"updates/s against the bound {r['bound_hz']:.0f} Hz (ratio {r['ratio']:.2f})")
     for kind in ("maestro", "pca9685", "dynamixel", "sim"):
         r = latency(kind, args.samples, args.rate)
         report["latency"].append(r)

@@ -140,6 +140,17 @@ class BoardRuntime:
         self.sink = CalibratedSink(driver)
         self.sensors = sensors
         self.read_every = (max(1, round(self.rate_hz / 10.0)) if read_every is None else read_every)
+        read_hz = (self.rate_hz / self.read_every
+                   if self.read_every and driver.reads_positions else 0.0)
+        bound = driver.max_rate_hz(read_hz)
+        if bound is not None and self.rate_hz > 0.9 * bound:
+            from sim.errors import InputError
+
+            raise InputError(
+                f"--rate {self.rate_hz:g} Hz is more than {driver.name} carries: "
+                f"{driver.bytes_per_update} bytes an update at {driver.bus_bytes_per_s:g} bytes/s "
+                f"is at most {bound:.0f} Hz (keep 10 % margin: --rate {0.9 * bound:.0f} or less); "
+                "a faster loop would queue updates and delay the failsafe")
         self.stats = LoopStats()
         self._stop = threading.Event()
         self._stop_requested = threading.Event()

@@ -23,6 +23,7 @@ class ServoDriver:
 
     name = "driver"
     units = "us"  # what write() takes: "us" pulse widths or "position" ticks
+    reads_positions = False  # read_outputs() reports the servos' true positions
 
     def __init__(self, calibration: Calibration):
         self.calibration = calibration
@@ -38,6 +39,14 @@ class ServoDriver:
     def bus_bytes_per_s(self) -> float | None:
         """The bus's payload capacity (bytes/s), for the update-rate bound; None unknown."""
         return None
+
+    def max_rate_hz(self, read_hz: float = 0.0) -> float | None:
+        """The most updates a second the bus carries (None: no bus limit).  A board asking
+        for more would queue updates in the serial buffer and fall ever further behind --
+        the fins' failsafe with them -- so ``board serve`` refuses such a ``--rate``."""
+        if not self.bus_bytes_per_s or not self.bytes_per_update:
+            return None
+        return self.bus_bytes_per_s / self.bytes_per_update
 
     def open(self) -> ServoDriver:
         return self

@@ -30,6 +30,7 @@ STATUS_OVERHEAD = 11       # FF FF FD 00 ID LEN(2) 0x55 ERR CRC(2)
 class DynamixelDriver(ServoDriver):
     name = "dynamixel"
     units = "position"
+    reads_positions = True
 
     def __init__(self, calibration: Calibration, port: str, baud: int = 1_000_000,
                  protocol: float = 2.0):
@@ -58,6 +59,10 @@ class DynamixelDriver(ServoDriver):
     @property
     def bus_bytes_per_s(self) -> float:
         return self.baud / 10.0
+
+    def max_rate_hz(self, read_hz: float = 0.0) -> float:
+        """Sync Writes a second that fit beside ``read_hz`` Sync Reads."""
+        return (self.bus_bytes_per_s - read_hz * self.bytes_per_read) / self.bytes_per_update
 
     def open(self) -> DynamixelDriver:
         try:

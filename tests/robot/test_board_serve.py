@@ -283,3 +283,16 @@ def test_stopping_board_serve_slews_the_fins_flat_first():
     # every update moved a ray by at most the servo rate: 600°/s · 20 ms = 12° = 120 µs
     assert steps.max() <= 120.0 + 1e-6
     assert np.all(hist[-1] == 1500.0)
+
+
+@pytest.mark.parametrize("servos, rate, words", [
+    ("maestro:/dev/null", "130", "at most 134 Hz"),
+    ("dynamixel:/dev/null@57600", "50", "at most"),
+])
+def test_a_rate_the_bus_cannot_carry_is_refused(servos, rate, words):
+    """Updates faster than the bus would queue in the serial buffer and delay the failsafe."""
+    r = subprocess.run([sys.executable, "-m", "squidctl", "board", "serve", "--listen",
+                        "socket://127.0.0.1:0", "--servos", servos, "--rate", rate], cwd=ROOT,
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and words in r.stderr and "delay the failsafe" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
