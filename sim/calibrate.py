@@ -144,7 +144,7 @@ def parse_target(text: str) -> tuple[str, float]:
     name, _, value = text.partition("=")
     name = name.strip()
     if name not in TARGETS:
-        raise InputError(f"unknown calibration target {name!r} (known: {', '.join(TARGETS)})")
+        raise InputError(f"unknown calibration goal {name!r} (known: {', '.join(TARGETS)})")
     if value.strip():
         try:
             number = float(value)

@@ -167,7 +167,7 @@ _MODEL4: dict[str, tuple[float | int, str]] = {
                              "both at 1 Hz, 45°; fitted so the climb equals the descent "
                              "(0.0180 m/s, mean over 60-120 s); both hold for 18.0 < C_zuw < "
                              "124.6 (`squidctl sim calibrate --coefficient lift_zuw_kg_m "
-                             "--target vertical_balance_m_s`)"),
+                             "--goal vertical_balance_m_s`)"),
     "tail_lift_kg_m_deg": (0.161, "Eq. 4.19"),
     "yaw_lift_arm_body_lengths": (0.2, "Eq. 4.18 (0.2·bL)"),
 }

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import typer
 
+from ._options import baud_option, chart_option, format_option, params_option
 from ._output import OutputFormat, fmt, note, print_json, print_table
 
 app = typer.Typer(no_args_is_help=True)
@@ -129,8 +130,8 @@ def _command(motion: str):
         brake_freq: list[str] = typer.Option(["0.5,1,1.25,1.5,2"], "--brake-freq",
                                              help="Brake frequencies [Hz], comma separated."),
         strategy: str = typer.Option("reverse", "--strategy", help=STRATEGY_HELP),
-        chart: str = typer.Option("ch4", "--chart", help="Fin chart: ch4, ch3 or a chart TOML file."),
-        params_file: Path = typer.Option(None, "--params", help="Parameter TOML file."),
+        chart: str = chart_option(),
+        params_file: Path = params_option(),
         dt: float = typer.Option(0.01, "--dt", help="RK4 time step [s]."),
         coast_fraction: float = typer.Option(0.01, "--coast-fraction",
                                              help="Coast: stopped at this fraction of the steady speed."),
@@ -139,8 +140,8 @@ def _command(motion: str):
                                    help="Run the command schedule on a vehicle: sim (in-process "
                                         "6-DOF) or a board URL (socket://HOST:PORT, /dev/ttyUSB0, "
                                         "loop://). Default: the 1-DOF model only."),
-        baud: int = typer.Option(115200, "--baud", help="Serial baud rate for a device target."),
-        output: OutputFormat = typer.Option(OutputFormat.table, "--format"),
+        baud: int = baud_option(),
+        output: OutputFormat = format_option(),
     ) -> None:
         _run(motion, start_freq, amplitude, brake_freq, strategy, chart, params_file, dt,
              coast_fraction, plot, output, target, baud)
@@ -157,7 +158,7 @@ app.command("rotational", short_help="Yaw braking turning in place, Table 3.2 (E
 
 
 @app.command("strategies")
-def strategies(output: OutputFormat = typer.Option(OutputFormat.table, "--format")) -> None:
+def strategies(output: OutputFormat = format_option()) -> None:
     """List the braking strategies."""
     from sim.braking import STRATEGIES
 

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import typer
 
+from ._options import format_option
 from ._output import OutputFormat, note, print_json, print_table
 
 app = typer.Typer(no_args_is_help=True)
@@ -19,7 +20,7 @@ def show(
     j_max: float = typer.Option(1.5, "--j-max", help="Largest J."),
     step: float = typer.Option(0.25, "--step", help="J step of the table."),
     plot: Path = typer.Option(None, "--plot", help="Draw Kx–J and Ky–J to a PNG."),
-    output: OutputFormat = typer.Option(OutputFormat.table, "--format"),
+    output: OutputFormat = format_option(),
 ) -> None:
     """Tabulate (and plot) a chart over both quadrants of J."""
     import numpy as np
@@ -64,7 +65,7 @@ def fit(
     name: str = typer.Option(None, "--name", help="Chart name (default: the data file's stem)."),
     out: Path = typer.Option(None, "--out", help="Write the chart TOML (for --chart FILE)."),
     plot: Path = typer.Option(None, "--plot", help="Draw Kx–J with the data points to a PNG."),
-    output: OutputFormat = typer.Option(OutputFormat.table, "--format"),
+    output: OutputFormat = format_option(),
 ) -> None:
     """Fit the chart polynomial (Eqs. 3.10/4.22) with Θ² and AR³ scaling (Eq. 2.22)."""
     from sim.chartfit import fit_chart, plot_chart, read_chart_data

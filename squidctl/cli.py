@@ -21,12 +21,12 @@ from . import __version__
 # (module under squidctl/, attribute holding the typer app, command name, help)
 SUBAPPS: list[tuple[str, str, str, str]] = [
     ("params_cmd", "app", "params", "Vehicle parameter sets: show, export."),
-    ("fin_cmd", "app", "fin", "Fin-ray kinematics (Eqs 3.1, 3.2, 4.20)."),
+    ("fin_cmd", "app", "fin", "Fin-ray kinematics (Eqs. 3.1, 3.2, 4.20)."),
     ("brake_cmd", "app", "brake", "Braking tests of Chapter 3 (translational, rotational)."),
     ("teleop_cmd", "app", "teleop", "Real-time operator mode in the terminal (§4.4.5)."),
     ("sim_cmd", "app", "sim", "6-DOF maneuvering simulator (Chapter 4)."),
     ("chart_cmd", "app", "chart", "Fin open charts (Kx–J): show, fit."),
-    ("board_cmd", "app", "board", "Model-4 servo board: emulator, ping, status, arm, wave."),
+    ("board_cmd", "app", "board", "Model-4's servo board: serve, emulate, conformance, ping, status, arm, wave."),
     ("mavlink_cmd", "app", "mavlink", "MAVLink face for ground stations (QGroundControl, MAVProxy)."),
     ("cfd_cmd", "app", "cfd", "Navier–Stokes CFD of the flat plate and undulating fins (Chapter 2)."),
 ]
@@ -60,11 +60,43 @@ def _root(
 
 for _module, _attr, _name, _help in SUBAPPS:
     app.add_typer(getattr(importlib.import_module(f".{_module}", __package__), _attr),
-                  name=_name, help=_help)
+                  name=_name, help=_help, short_help=_help)
+
+
+def _tidy_help(command) -> None:
+    """Every command's one-liner is its docstring's first paragraph, whole (click would cut it
+    at 45 characters or at the first ". ", as in "Eqs."), and help shows no markdown
+    backticks (rich markup is off, so they would print raw)."""
+    if command.help:
+        command.help = command.help.replace("`", "")
+        if not command.short_help:
+            command.short_help = " ".join(command.help.strip().split("\n\n")[0].split())
+    for sub in getattr(command, "commands", {}).values():
+        _tidy_help(sub)
+    for param in command.params:
+        if getattr(param, "help", None):
+            param.help = param.help.replace("`", "")
 
 
 def _one_line(message: str) -> str:
     return " ".join(str(message).split())
+
+
+# typer's validation speaks pydantic ("Input should be a valid number, unable to parse string
+# as a number"); say it as a person would
+_PLAIN_WORDS = (
+    ("Input should be a valid number, unable to parse string as a number", "not a number"),
+    ("Input should be a valid integer, unable to parse string as an integer", "not an integer"),
+    ("Input should be a valid integer", "not an integer"),
+    ("Input should be a valid number", "not a number"),
+    ("Input should be a valid boolean", "not yes/no (true, false, 1, 0)"),
+)
+
+
+def _plain(message: str) -> str:
+    for pydantic, plain in _PLAIN_WORDS:
+        message = message.replace(pydantic, plain)
+    return message
 
 
 def _warnings_as_lines() -> None:
@@ -92,6 +124,7 @@ def main(argv: list[str] | None = None) -> None:
 
     _warnings_as_lines()
     command = typer.main.get_command(app)
+    _tidy_help(command)
     try:
         rc = command.main(args=argv, prog_name="squidctl", standalone_mode=False)
     except InputError as exc:
@@ -104,8 +137,11 @@ def main(argv: list[str] | None = None) -> None:
         sys.stderr.write("squidctl: aborted\n")
         sys.exit(130)
     except typer.TyperException as exc:  # typer's usage errors (bad option, missing argument)
+        if type(exc).__name__ == "NoArgsIsHelpError":  # bare `squidctl` or `squidctl GROUP`
+            sys.stdout.write(exc.ctx.get_help() + "\n")
+            sys.exit(0)
         message = exc.format_message() if hasattr(exc, "format_message") else str(exc)
-        sys.stderr.write(f"squidctl: error: {_one_line(message)}\n")
+        sys.stderr.write(f"squidctl: error: {_plain(_one_line(message))}\n")
         sys.exit(getattr(exc, "exit_code", 2) or 2)
     except BrokenPipeError:
         sys.exit(1)

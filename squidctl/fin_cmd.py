@@ -6,6 +6,7 @@ from pathlib import Path
 
 import typer
 
+from ._options import format_option, params_option
 from ._output import OutputFormat, print_json, print_table
 
 app = typer.Typer(no_args_is_help=True)
@@ -19,8 +20,8 @@ def rays(
     time: list[float] = typer.Option([0.0], "--time", help="Time(s) [s]; repeat for several."),
     wave_number: float = typer.Option(None, "--wave-number", help="K·fL (default: the preset's)."),
     ramp: float = typer.Option(0.0, "--ramp", help="Start-ramp length T_ini [s] (Eq. 2.3); 0 = none."),
-    params_file: Path = typer.Option(None, "--params", help="Parameter TOML file."),
-    output: OutputFormat = typer.Option(OutputFormat.table, "--format"),
+    params_file: Path = params_option(),
+    output: OutputFormat = format_option(),
 ) -> None:
     """Ray angles θ_i(t) of one fin, i = 1 (leading edge) .. 17 (trailing edge)."""
     import numpy as np

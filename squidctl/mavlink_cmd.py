@@ -11,6 +11,7 @@ from pathlib import Path
 
 import typer
 
+from ._options import baud_option, format_option, key_option, target_option
 from ._output import OutputFormat, note, print_json, print_table
 
 app = typer.Typer(no_args_is_help=True)
@@ -18,9 +19,7 @@ app = typer.Typer(no_args_is_help=True)
 
 @app.command("serve")
 def serve(
-    vehicle: str = typer.Option("sim", "--vehicle", "-v",
-                                help="sim (in-process model), loop:// (in-process board emulator) "
-                                     "or a board URL: socket://HOST:PORT, /dev/ttyUSB0, COM3."),
+    vehicle: str = target_option("sim", "The vehicle to serve:"),
     gcs: str = typer.Option("udpout:127.0.0.1:14550", "--gcs",
                             help="Ground-station link: udpout:HOST:PORT (QGC/MAVProxy listen on "
                                  "14550), udpin:HOST:PORT or tcpin:HOST:PORT. HOST defaults to "
@@ -28,14 +27,12 @@ def serve(
     home: str | None = typer.Option(None, "--home",
                              help="Home point LAT,LON[,ALT] for GLOBAL_POSITION_INT (default: "
                                   "Osaka University towing tank, 34.8220,135.5215,0)."),
-    signing_key: Path | None = typer.Option(None, "--signing-key",
-                                     help="MAVLink 2 signing key file (32 bytes or 64 hex digits)."),
+    signing_key: Path | None = key_option(),
     duration: float | None = typer.Option(None, "--duration", help="Stop after this many seconds."),
     rate: float = typer.Option(50.0, "--rate", help="Loop rate [Hz]; must divide the model's 100 Hz (a whole number of 0.01 s steps per tick)."),
     system_id: int = typer.Option(1, "--system-id", help="MAVLink system id of the vehicle."),
-    baud: int = typer.Option(115200, "--baud", help="Serial baud rate for a board."),
-    output: OutputFormat = typer.Option(OutputFormat.table, "--format",
-                                        help="Summary at exit: table or json."),
+    baud: int = baud_option(),
+    output: OutputFormat = format_option("Summary at exit: table or json."),
 ) -> None:
     """Serve the vehicle to a ground station until Ctrl-C (or --duration)."""
     import math

@@ -8,15 +8,16 @@ from pathlib import Path
 
 import typer
 
+from ._options import baud_option, chart_option, format_option, params_option, target_option
 from ._output import OutputFormat, fmt, note, print_json, print_table
 
 app = typer.Typer(no_args_is_help=True)
 
-ParamsOpt = typer.Option(None, "--params", help="Parameter TOML file (default: the model4 preset).")
-ChartOpt = typer.Option(None, "--chart", help="Fin chart: ch4 (default), ch3 or a chart TOML file.")
+ParamsOpt = params_option()
+ChartOpt = chart_option(None)
 OutOpt = typer.Option(None, "--out", help="Write the time series to this CSV file.")
 PlotOpt = typer.Option(None, "--plot", help="Draw the thesis's views (Figs. 4.5, 4.13-4.15) to a PNG.")
-FormatOpt = typer.Option(OutputFormat.table, "--format", help="table or json.")
+FormatOpt = format_option()
 
 
 def _report(result, out: Path | None, plot: Path | None, output: OutputFormat) -> None:
@@ -71,11 +72,9 @@ def run(
     chart: str = ChartOpt,
     out: Path = OutOpt,
     plot: Path = PlotOpt,
-    target: str = typer.Option(None, "--target",
-                               help="Send the schedule to a vehicle: sim (in-process, through "
-                                    "the vehicle interface) or a board URL (socket://HOST:PORT, "
-                                    "/dev/ttyUSB0, loop://). Default: the model directly."),
-    baud: int = typer.Option(115200, "--baud", help="Serial baud rate for a device target."),
+    target: str = target_option(None, "Send the schedule to a vehicle (default: the model "
+                                      "directly):"),
+    baud: int = baud_option(),
     output: OutputFormat = FormatOpt,
 ) -> None:
     """Run a scenario file: segments of fin commands, fixed or until a condition holds."""
@@ -174,14 +173,15 @@ def plot(
 def calibrate(
     coefficient: list[str] = typer.Option(["lift_yuv_kg_m"], "--coefficient",
                                           help="Parameter to fit; repeat for several."),
-    target: list[str] = typer.Option(["circle_diameter_m"], "--target",
-                                     help="NAME or NAME=VALUE; repeat for several "
-                                          "(circle_diameter_m defaults to 1.34 m, §4.4.1)."),
+    target: list[str] = typer.Option(["circle_diameter_m"], "--goal", metavar="NAME[=VALUE]",
+                                     help="What to fit to: NAME or NAME=VALUE; repeat for "
+                                          "several (circle_diameter_m defaults to 1.34 m, "
+                                          "§4.4.1; --list-goals)."),
     params_file: Path = ParamsOpt,
-    chart: str = typer.Option("ch4", "--chart", help="Fin chart: ch4, ch3 or a chart file."),
+    chart: str = chart_option(),
     dt: float = typer.Option(0.01, "--dt", help="RK4 time step [s]."),
     out: Path = typer.Option(None, "--out", help="Write the calibrated parameter set (TOML)."),
-    list_targets: bool = typer.Option(False, "--list-targets", help="List the targets and exit."),
+    list_targets: bool = typer.Option(False, "--list-goals", help="List the goals and exit."),
     output: OutputFormat = FormatOpt,
 ) -> None:
     """Fit coefficients (C_yuv, C_zuw, ...) to thesis figures by least squares."""
@@ -242,7 +242,7 @@ def sweep(
     duration: float = typer.Option(60.0, "--duration", help="Length of every run [s]."),
     dt: float = typer.Option(0.01, "--dt", help="RK4 time step [s]."),
     params_file: Path = ParamsOpt,
-    chart: str = typer.Option("ch4", "--chart", help="Fin chart: ch4, ch3 or a chart file."),
+    chart: str = chart_option(),
     out: Path = typer.Option(None, "--out", help="Write the result table as CSV."),
     json_file: Path = typer.Option(None, "--json", help="Write the result table as JSON."),
     show: int = typer.Option(20, "--show", help="Rows to print in the table view."),

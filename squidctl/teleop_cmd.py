@@ -10,6 +10,7 @@ from pathlib import Path
 
 import typer
 
+from ._options import baud_option, chart_option, format_option, params_option, target_option
 from ._output import OutputFormat, print_json, print_table
 
 app = typer.Typer(invoke_without_command=True)
@@ -17,12 +18,10 @@ app = typer.Typer(invoke_without_command=True)
 
 @app.callback(invoke_without_command=True)
 def teleop(
-    target: str = typer.Option("sim", "--target",
-                               help="sim (in-process model) or a board URL: socket://HOST:PORT, "
-                                    "/dev/ttyUSB0, COM3, rfc2217://HOST:PORT, loop://."),
-    baud: int = typer.Option(115200, "--baud", help="Serial baud rate for a device target."),
-    params_file: Path = typer.Option(None, "--params", help="Parameter TOML file."),
-    chart: str = typer.Option("ch4", "--chart", help="Fin chart: ch4, ch3 or a chart TOML file."),
+    target: str = target_option("sim", "The vehicle:"),
+    baud: int = baud_option(),
+    params_file: Path = params_option(),
+    chart: str = chart_option(),
     record: Path = typer.Option(None, "--record", help="Write every step's command and state (CSV)."),
     rate: float = typer.Option(100.0, "--rate", help="Physics rate [Hz]."),
     keys: Path = typer.Option(None, "--keys", help="Headless: a key script, lines 'SECONDS KEY'."),
@@ -33,7 +32,7 @@ def teleop(
     joystick: str = typer.Option(None, "--joystick",
                                  help="Linux gamepad, e.g. /dev/input/js0 (left stick surge/turn, "
                                       "right stick depth, A brake, B stop, Start arm)."),
-    output: OutputFormat = typer.Option(OutputFormat.table, "--format"),
+    output: OutputFormat = format_option(),
 ) -> None:
     """Drive Model-4 from the keyboard (starts disarmed: m arms): live top view, depth,
     attitude, fins, link state, real-time factor."""

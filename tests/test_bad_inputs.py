@@ -44,7 +44,7 @@ CASES = [
     ("fin rays --freq nan", ["fin", "rays", "--freq", "nan"], "non-finite"),
     ("fin rays --freq inf", ["fin", "rays", "--freq", "inf"], "non-finite"),
     ("fin rays --ramp -1", ["fin", "rays", "--ramp", "-1"], "--ramp must be >= 0"),
-    ("calibrate target -1", ["sim", "calibrate", "--target", "circle_diameter_m=-1"], "> 0 m"),
+    ("calibrate target -1", ["sim", "calibrate", "--goal", "circle_diameter_m=-1"], "> 0 m"),
     ("calibrate --coefficient mass_kg", ["sim", "calibrate", "--coefficient", "mass_kg"],
      "measured [body] property"),
     ("--record with --replay", ["teleop", "--replay", "{k}", "--record", "{dir}/x.csv"],

@@ -62,8 +62,8 @@ def test_maneuver_options_change_the_run(cli):
     (("sim", "maneuver", "circle", "--chart", "nochart.toml"), "unknown chart"),
     (("sim", "run", "missing.toml"), "no such scenario file"),
     (("sim", "plot", "missing.csv"), "no such run file"),
-    (("sim", "calibrate", "--target", "vertical_depth_rate_m_s"), "has no thesis value"),
-    (("sim", "calibrate", "--target", "nonsense"), "unknown calibration target"),
+    (("sim", "calibrate", "--goal", "vertical_depth_rate_m_s"), "has no thesis value"),
+    (("sim", "calibrate", "--goal", "nonsense"), "unknown calibration goal"),
     (("sim", "calibrate", "--coefficient", "rays_per_fin"), "cannot calibrate"),
 ])
 def test_errors_are_one_line_with_exit_code_2(cli, args, expected):
@@ -92,7 +92,7 @@ def test_run_scenario_file_and_bad_file(cli, tmp_path):
 
 def test_calibrate_writes_a_parameter_file_the_simulator_reads(cli, tmp_path):
     out = tmp_path / "calibrated.toml"
-    result = cli("sim", "calibrate", "--coefficient", "lift_yuv_kg_m", "--target",
+    result = cli("sim", "calibrate", "--coefficient", "lift_yuv_kg_m", "--goal",
                  "circle_diameter_m=1.40", "--out", str(out), "--format", "json")
     assert result.exit_code == 0, result.stderr
     data = json.loads(result.stdout)
@@ -147,5 +147,5 @@ def test_listings(cli):
     assert listed.exit_code == 0
     for name in ("straight", "turn-in-place", "circle", "vertical", "spiral", "brake"):
         assert name in listed.stdout
-    targets = cli("sim", "calibrate", "--list-targets")
+    targets = cli("sim", "calibrate", "--list-goals")
     assert targets.exit_code == 0 and "circle_diameter_m" in targets.stdout

@@ -25,7 +25,7 @@ def _closed_tcp_port() -> int:
     (["--gcs", "tcpin:127.0.0.1:port"], "port must be"),
     (["--home", "34.8"], "malformed --home"),
     (["--home", "95,135"], "out of range"),
-    (["--vehicle", "bogus"], "malformed target"),
+    (["--target", "bogus"], "malformed target"),
     (["--duration", "-1"], "--duration"),
     (["--rate", "30"], "must divide the model rate"),
     (["--rate", "400"], "must divide the model rate"),
@@ -38,7 +38,7 @@ def test_bad_input_is_one_line_exit_2(cli, args, words):
 
 
 def test_unreachable_vehicle_is_one_line_exit_2(cli):
-    result = cli("mavlink", "serve", "--vehicle", f"socket://127.0.0.1:{_closed_tcp_port()}",
+    result = cli("mavlink", "serve", "--target", f"socket://127.0.0.1:{_closed_tcp_port()}",
                  "--duration", "1")
     assert result.exit_code == 2
     lines = result.stderr.strip().splitlines()
@@ -59,7 +59,7 @@ def test_console_script_serves_a_ground_station():
     mu = mavutil()
     port = free_udp_port()
     client = Client(port)
-    proc = subprocess.Popen([shutil.which("squidctl"), "mavlink", "serve", "--vehicle", "sim",
+    proc = subprocess.Popen([shutil.which("squidctl"), "mavlink", "serve", "--target", "sim",
                              "--gcs", f"udpout:127.0.0.1:{port}", "--duration", "4",
                              "--format", "json"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

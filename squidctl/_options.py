@@ -1,0 +1,43 @@
+"""The options every group shares, defined once: the same name, metavar and help for the same
+thing in every command (``--params``, ``--chart``, ``--target``, ``--baud``, ``--key``,
+``--format``).  Import-light: typer only."""
+
+from __future__ import annotations
+
+import typer
+
+from ._output import OutputFormat
+
+TARGETS = ("sim (in-process model), loop:// (an in-process board emulator) or a board URL: "
+           "socket://HOST:PORT (Model-4's XPort, an emulator), /dev/ttyUSB0, COM3, "
+           "rfc2217://HOST:PORT")
+
+
+def params_option():
+    return typer.Option(None, "--params", metavar="FILE.toml",
+                        help="Parameter TOML file (default: the model4 preset).")
+
+
+def chart_option(default: str | None = "ch4"):
+    return typer.Option(default, "--chart", metavar="ch4|ch3|FILE.toml",
+                        help="Fin chart: ch4 (default), ch3 or a chart TOML file "
+                             "(`squidctl chart fit --out`).")
+
+
+def target_option(default: str | None, what: str = ""):
+    return typer.Option(default, "--target", metavar="URL",
+                        help=(what + " " if what else "") + TARGETS + ".")
+
+
+def baud_option():
+    return typer.Option(115200, "--baud", metavar="BAUD",
+                        help="Serial baud rate of a device target (ignored on TCP).")
+
+
+def key_option():
+    return typer.Option(None, "--key", metavar="FILE",
+                        help="MAVLink 2 signing key file (32 bytes or 64 hex digits).")
+
+
+def format_option(what: str = "table or json."):
+    return typer.Option(OutputFormat.table, "--format", metavar="table|json", help=what)
