@@ -42,3 +42,26 @@ def run_cli(*args: str) -> CliResult:
 @pytest.fixture
 def cli():
     return run_cli
+
+
+# The inner loop is `pytest -m "not slow"` (under a minute); CI runs everything.  Slow are the
+# CFD tests and every test that starts processes or terminals -- marked here by module, so a
+# new test in one of them is slow without anyone remembering to mark it.
+SLOW_MODULES = {
+    "tests/mavlink/test_mavlink_cli.py", "tests/protocols/test_contract.py",
+    "tests/protocols/test_transport.py", "tests/sim/test_brake_on_vehicle.py",
+    "tests/teleop/test_teleop_pty.py", "tests/test_bad_inputs.py",
+    "tests/test_result_files.py", "tests/mavlink/test_mavlink_links.py",
+    "tests/mavlink/test_mavlink_bridge.py", "tests/protocols/test_fuzz.py",
+}
+SLOW_FOLDERS = ("tests/cfd/", "tests/robot/")
+
+
+def pytest_collection_modifyitems(config, items):
+    from pathlib import Path
+
+    root = Path(config.rootpath)
+    for item in items:
+        where = Path(item.fspath).resolve().relative_to(root).as_posix()
+        if where in SLOW_MODULES or where.startswith(SLOW_FOLDERS):
+            item.add_marker(pytest.mark.slow)

@@ -35,7 +35,7 @@ def test_circle_maneuver_json(cli, tmp_path):
     assert summary["turning_diameter_m"] == pytest.approx(1.34, rel=0.03)
     assert summary["chart"] == "ch4" and summary["depth_rate_m_s"] == pytest.approx(0.0, abs=1e-12)
     assert set(summary["final_state"]) >= {"X_m", "psi_deg", "r_deg_s"}
-    assert summary["wall_time_s"] >= 0
+    assert 0.0 < summary["wall_time_s"] < 30.0  # measured around the run, not a placeholder
     header = csv.read_text().splitlines()[0].split(",")
     assert header[0] == "time_s" and "right_fx_n" in header and "left_center_deg" in header
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
