@@ -30,11 +30,10 @@ import numpy as np
 from .commands import FinCommand, FinWave
 from .controls import OperatorControls
 from .errors import InputError
+from .states import STATE_COLUMNS, STATE_NAMES
 
 # The columns and units of a simulator run CSV (sim.scenario), so `squidctl sim plot` draws a
 # session; plus whether the vehicle was armed and the key pressed at that step.
-STATE_COLUMNS = ("X_m", "Y_m", "Z_m", "phi_deg", "theta_deg", "psi_deg", "u_m_s", "v_m_s",
-                 "w_m_s", "p_deg_s", "q_deg_s", "r_deg_s")
 _STATE_TO_FILE = np.array([1.0, 1.0, 1.0, *[180.0 / math.pi] * 3, 1.0, 1.0, 1.0,
                            *[180.0 / math.pi] * 3])
 COMMAND_COLUMNS = ("right_freq_hz", "right_amplitude_deg", "right_center_deg",
@@ -292,7 +291,7 @@ class OperatorSession:
         return self.state
 
 
-_STATE_KEYS = ("X", "Y", "Z", "phi", "theta", "psi", "u", "v", "w", "p", "q", "r")
+_STATE_KEYS = STATE_NAMES
 
 
 def session_summary(session: OperatorSession, wall_s: float, pacer: Pacer | None = None,

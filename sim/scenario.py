@@ -56,14 +56,13 @@ import numpy as np
 
 from .commands import FinCommand, FinWave
 from .errors import InputError, read_toml
+from .states import ANGULAR, STATE_COLUMNS, STATE_NAMES
 
 _EPS_T = 1e-9  # s: tolerance when comparing segment boundaries written in a file
 
-STATE_FILE_KEYS = ("X", "Y", "Z", "phi", "theta", "psi", "u", "v", "w", "p", "q", "r")
-_ANGULAR = {"phi", "theta", "psi", "p", "q", "r"}  # degrees (rates deg/s) in files and CSV
-
-CSV_STATE_COLUMNS = ("X_m", "Y_m", "Z_m", "phi_deg", "theta_deg", "psi_deg", "u_m_s", "v_m_s",
-                     "w_m_s", "p_deg_s", "q_deg_s", "r_deg_s")
+STATE_FILE_KEYS = STATE_NAMES
+_ANGULAR = ANGULAR  # degrees (rates deg/s) in files and CSV
+CSV_STATE_COLUMNS = STATE_COLUMNS
 CSV_COMMAND_COLUMNS = ("right_freq_hz", "right_amplitude_deg", "right_center_deg",
                        "left_freq_hz", "left_amplitude_deg", "left_center_deg", "caudal_deg",
                        "bg_m")

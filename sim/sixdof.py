@@ -57,11 +57,9 @@ from numba import njit
 from .charts import FinChart, load_chart
 from .commands import FinCommand
 from .params import VehicleParams, load_preset
+from .states import N_STATE, STATE_NAMES, STATE_UNITS  # noqa: F401  (re-exported: one place)
 
 # --- state layout -------------------------------------------------------------------------
-STATE_NAMES = ("X", "Y", "Z", "phi", "theta", "psi", "u", "v", "w", "p", "q", "r")
-STATE_UNITS = ("m", "m", "m", "rad", "rad", "rad", "m/s", "m/s", "m/s", "rad/s", "rad/s", "rad/s")
-N_STATE = 12
 IX, IY, IZ, IPHI, ITHETA, IPSI, IU, IV, IW, IP, IQ, IR = range(N_STATE)
 
 # --- command layout -----------------------------------------------------------------------

@@ -33,6 +33,7 @@ from numba import njit, prange
 from . import sixdof
 from .errors import InputError
 from .params import SPEC_BY_NAME, VehicleParams
+from .states import STATE_COLUMNS
 
 COMMAND_VARIABLES = {  # name -> (command-vector indices, to SI)
     "right_freq": ((sixdof.C_NR,), 1.0),
@@ -46,9 +47,7 @@ COMMAND_VARIABLES = {  # name -> (command-vector indices, to SI)
 UNITS = {"right_freq": "Hz", "left_freq": "Hz", "freq": "Hz", "amplitude": "deg",
          "center": "deg", "caudal": "deg", "bg": "m"}
 
-RESULT_COLUMNS = ("X_m", "Y_m", "Z_m", "phi_deg", "theta_deg", "psi_deg", "u_m_s", "v_m_s",
-                  "w_m_s", "p_deg_s", "q_deg_s", "r_deg_s", "steady_speed_m_s",
-                  "turning_diameter_m", "depth_rate_m_s")
+RESULT_COLUMNS = STATE_COLUMNS + ("steady_speed_m_s", "turning_diameter_m", "depth_rate_m_s")
 _N_OUT = 15
 _MIN_TURN_RATE = math.radians(0.01)  # rad/s: slower than this is "not turning"
 

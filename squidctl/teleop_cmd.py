@@ -153,6 +153,7 @@ def _replay(path, target, baud, params_file, chart, output):
 
     from sim.errors import InputError
     from sim.realtime import read_log, replay
+    from sim.states import STATE_NAMES
 
     run = read_log(path)
     try:
@@ -171,8 +172,7 @@ def _replay(path, target, baud, params_file, chart, output):
     summary = {"log": str(path), "target": target, "steps": len(run.commands), "dt_s": dt,
                "max_abs_state_difference": error,
                "safe_stop": "confirmed" if problem is None else f"NOT CONFIRMED: {problem}",
-               "final_state": dict(zip(("X", "Y", "Z", "phi", "theta", "psi", "u", "v", "w", "p",
-                                        "q", "r"), (float(v) for v in states[-1]), strict=True))}
+               "final_state": dict(zip(STATE_NAMES, (float(v) for v in states[-1]), strict=True))}
     if output is OutputFormat.json:
         print_json(summary)
     else:
