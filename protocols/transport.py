@@ -30,6 +30,8 @@ import select
 import socket
 import threading
 import time
+from collections.abc import Callable
+from dataclasses import dataclass
 
 from sim.errors import InputError
 
@@ -88,23 +90,64 @@ def check_baud(baud: int) -> int:
     return baud
 
 
-def classify(url: str) -> str:
-    """'sim', 'socket', 'rfc2217', 'loop' or 'serial'; InputError for anything else."""
-    if url == "sim":
-        return "sim"
-    if "://" in url:
-        scheme = url.split("://", 1)[0].lower()
-        if scheme in ("socket", "rfc2217"):
-            parse_host_port(url)
+@dataclass(frozen=True)
+class Scheme:
+    """One kind of target: how its URL is recognised and what the client link does with it
+    (python-can's interface registry is the model: a new kind is one registration, not a
+    branch in every function that looks at a URL)."""
+
+    name: str
+    matches: Callable[[str], bool]
+    example: str
+    wire: bool = True          # False: in-process, no link of its own (protocols.vehicle.connect)
+    reconnects: bool = False   # a dropped link is reopened with backoff (TCP)
+    checks_baud: bool = False  # a real UART: the baud rate must be one the board runs at
+    check: Callable[[str], object] | None = None  # raises InputError for a malformed URL
+
+
+SCHEMES: list[Scheme] = []
+
+
+def register_scheme(scheme: Scheme) -> Scheme:
+    """Add a kind of target (first match wins, in registration order)."""
+    SCHEMES.append(scheme)
+    return scheme
+
+
+def _url_scheme(url: str) -> str | None:
+    return url.split("://", 1)[0].lower() if "://" in url else None
+
+
+for _scheme in (
+    Scheme("sim", lambda u: u == "sim", "sim", wire=False),
+    Scheme("socket", lambda u: _url_scheme(u) == "socket", "socket://HOST:PORT",
+           reconnects=True, check=parse_host_port),
+    Scheme("rfc2217", lambda u: _url_scheme(u) == "rfc2217", "rfc2217://HOST:PORT",
+           reconnects=True, check=parse_host_port),
+    Scheme("loop", lambda u: _url_scheme(u) == "loop", "loop://", wire=False),
+    Scheme("serial", lambda u: _url_scheme(u) is None and (
+        re.fullmatch(r"COM\d+", u, re.IGNORECASE) is not None or u.startswith("/dev/")
+        or u.startswith("\\\\.\\")), "/dev/ttyUSB0 or COM3", checks_baud=True),
+):
+    register_scheme(_scheme)
+
+
+def scheme_for(url: str) -> Scheme:
+    """The registered :class:`Scheme` of ``url``; InputError naming the known ones."""
+    for scheme in SCHEMES:
+        if scheme.matches(url):
+            if scheme.check is not None:
+                scheme.check(url)
             return scheme
-        if scheme == "loop":
-            return "loop"
-        raise InputError(f"unsupported URL scheme {scheme!r} in {url!r} (use sim, a device path, "
-                         "COMn, socket://HOST:PORT, rfc2217://HOST:PORT or loop://)")
-    if re.fullmatch(r"COM\d+", url, re.IGNORECASE) or url.startswith("/dev/") or url.startswith("\\\\.\\"):
-        return "serial"
-    raise InputError(f"malformed target {url!r}: not 'sim', a device path (/dev/ttyUSB0), a COM "
-                     "port, socket://HOST:PORT, rfc2217://HOST:PORT or loop://")
+    known = ", ".join(s.example for s in SCHEMES)
+    if _url_scheme(url) is not None:
+        raise InputError(f"unsupported URL scheme {_url_scheme(url)!r} in {url!r} (use {known})")
+    raise InputError(f"malformed target {url!r}: not one of {known}")
+
+
+def classify(url: str) -> str:
+    """The name of ``url``'s scheme: 'sim', 'socket', 'rfc2217', 'loop', 'serial', ..."""
+    return scheme_for(url).name
 
 
 def _open_error(url: str, exc: Exception) -> InputError:
@@ -144,11 +187,12 @@ class SerialLink(Link):
     def __init__(self, url: str, baud: int = DEFAULT_BAUD, reconnect: bool = True,
                  backoff_s: tuple[float, float] = (0.05, 2.0)):
         self.url = url
-        self.kind = classify(url)
-        if self.kind in ("sim", "loop"):
+        scheme = scheme_for(url)
+        self.kind = scheme.name
+        if not scheme.wire:
             raise InputError(f"{url} has no wire of its own (use protocols.vehicle.connect)")
-        self.baud = check_baud(baud) if self.kind == "serial" else baud
-        self.reconnect = reconnect and self.kind in ("socket", "rfc2217")
+        self.baud = check_baud(baud) if scheme.checks_baud else baud
+        self.reconnect = reconnect and scheme.reconnects
         self._backoff = backoff_s
         self._delay = backoff_s[0]
         self._next_try = 0.0

@@ -35,7 +35,7 @@ from sim.errors import InputError
 from . import codec
 from . import messages as m
 from .frames import ned_to_sim, unwrap
-from .transport import DEFAULT_BAUD, Link, LoopPair, classify, open_link
+from .transport import DEFAULT_BAUD, Link, LoopPair, classify, open_link, scheme_for
 
 # How old telemetry may be and still be "now" (docs/protocol.md, sec. 3: SQUID_BOARD_STATUS
 # and the state at 10 Hz).  Three periods missed and a status is stale: never returned as
@@ -612,26 +612,37 @@ class BoardVehicle:
         self.close()
 
 
+def _in_process_emulator(target, baud, signing, params, chart, dt, **kw):
+    """``loop://``: a board emulator in this process over a pyserial loop:// pair."""
+    from .emulator import BoardEmulator
+
+    pair = LoopPair()
+    emulator = BoardEmulator(pair.b, params=params, chart=chart, dt=dt, signing=signing).start()
+
+    def _shutdown():
+        emulator.stop()
+        pair.close()
+
+    vehicle = BoardVehicle(pair.a, dt=dt, signing=signing, on_close=_shutdown,
+                           params=params, chart=chart, **kw)
+    vehicle.emulator = emulator
+    return vehicle
+
+
+# the vehicle behind each in-process scheme (protocols.transport.SCHEMES); every scheme with a
+# wire is a board client over its link
+IN_PROCESS_VEHICLES = {
+    "sim": lambda target, baud, signing, params, chart, dt, **kw: SimVehicle(params, chart, dt),
+    "loop": _in_process_emulator,
+}
+
+
 def connect(target: str, baud: int = DEFAULT_BAUD, signing: codec.Signing | None = None,
             params=None, chart: str = "ch4", dt: float = 0.01, **kw):
     """A vehicle for ``target``: 'sim' (in-process model), 'loop://' (an in-process emulator
     over a pyserial loop:// pair), or any transport URL (a board or an emulator)."""
-    kind = classify(target)
-    if kind == "sim":
-        return SimVehicle(params, chart, dt)
-    if kind == "loop":
-        from .emulator import BoardEmulator
-
-        pair = LoopPair()
-        emulator = BoardEmulator(pair.b, params=params, chart=chart, dt=dt, signing=signing).start()
-
-        def _shutdown():
-            emulator.stop()
-            pair.close()
-
-        vehicle = BoardVehicle(pair.a, dt=dt, signing=signing, on_close=_shutdown,
-                               params=params, chart=chart, **kw)
-        vehicle.emulator = emulator
-        return vehicle
+    scheme = scheme_for(target)
+    if not scheme.wire:
+        return IN_PROCESS_VEHICLES[scheme.name](target, baud, signing, params, chart, dt, **kw)
     return BoardVehicle(open_link(target, baud), dt=dt, signing=signing, params=params,
                         chart=chart, **kw)
