@@ -1,6 +1,6 @@
 """The simulator's frames <-> MAVLink's NED/FRD frames (ATTITUDE, LOCAL_POSITION_NED).
 
-The simulator (DESIGN.md, sim.sixdof) uses a z-up space frame and a body frame with x
+The simulator (docs/design.md, sim.sixdof) uses a z-up space frame and a body frame with x
 forward, y to port, z up; θ > 0 is nose down and r > 0 turns left.  MAVLink uses a z-down
 world frame (NED: x north, y east, z down) and an FRD body (x forward, y right, z down).
 The two are the same axes turned 180° about x, so:

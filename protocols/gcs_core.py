@@ -11,7 +11,7 @@ Pilot input follows ArduSub's MANUAL_CONTROL conventions (docs/mavlink.md):
 * ``r`` (yaw, ±1000, > 0 turns right/clockwise seen from above, as in NED) -> a frequency
   difference: right fin N − y, left fin N + y with y = r/1000 · PILOT_YAW_HZ.  With x = 0 this
   is the thesis's turn in place (opposite waves, §3.3.1); with x > 0 a differential turn.
-  The model's r > 0 turns *left* (DESIGN.md), so a pilot's right turn speeds the left fin;
+  The model's r > 0 turns *left* (docs/design.md), so a pilot's right turn speeds the left fin;
 * ``z`` (0..1000, 500 neutral) -> the centre of oscillation of both fins:
   θc = (500 − z)/500 · PILOT_CTR_DEG.  Below 500 goes deeper: θc > 0 descends (Fig. 4.7);
 * ``y`` (lateral) has no actuator on Model-4 (the fins make no side force of their own) and

@@ -11,7 +11,7 @@ amplitude θmax_S:
 
 Thrust follows the wave direction through N|N| (Eq. 4.23 prints N², which would push forward
 while braking); the lateral force keeps N² as Eq. 4.25 prints it, because reversing the wave
-mirrors the flow fore and aft: thrust flips, the inward lateral force does not (DESIGN.md).
+mirrors the flow fore and aft: thrust flips, the inward lateral force does not (docs/design.md).
 N = 0 is a flat fin and gives no force.  Both quadrants are covered: braking (N < 0 while
 moving forward) gives J < 0, where the polynomials are evaluated as printed (§3.3.1).
 

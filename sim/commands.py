@@ -1,7 +1,7 @@
 """The fin command: one description of what the fins should do, for every target.
 
 The same :class:`FinCommand` drives the in-process simulator, the board emulator and the real
-servo board (DESIGN.md, "common fin-command protocol layer").  Per fin: the signed wave
+servo board (docs/design.md, "The data's path").  Per fin: the signed wave
 frequency N (Hz; > 0 pushes forward, < 0 reverses the wave, 0 is a flat fin), the ray
 amplitude θmax and the centre of oscillation θc (degrees, Eq. 4.20), and the wave number
 K·fL (Eq. 3.1).  Plus the caudal fin angle (Eq. 4.19's ``ang``) and, optionally, a BG

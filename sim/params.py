@@ -3,7 +3,7 @@
 The ``model4`` preset collects Model-4's numbers from the thesis: Table 2.1 (principal
 particulars), §3.3.2 (Eqs. 3.3-3.13, the 1-DOF braking model), Table 4.1 (added masses and
 inertias) and Eq. 4.26 (drag constants).  Where the thesis prints two values the one that
-reproduces its own results is kept and the other is named in the source (see DESIGN.md's
+reproduces its own results is kept and the other is named in the source (see docs/design.md's
 errata).  Numbers the thesis does not give are marked ``assumed:`` or ``uncalibrated:`` so
 nobody mistakes them for measurements.
 
@@ -222,7 +222,7 @@ class VehicleParams:
         """Lateral distance of a fin's thrust line from the centre line: bB/2 + fB.
 
         Eqs. 4.18/4.21 print bB/2 + fB, Eq. 3.8 prints bB/2 + fB/2; Table 3.2 is reproduced
-        only with the former (DESIGN.md, errata)."""
+        only with the former (docs/design.md, errata)."""
         return self.body_breadth_m / 2 + self.fin_breadth_m
 
     @property

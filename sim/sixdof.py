@@ -17,7 +17,7 @@ What is computed, equation by equation:
   J_S = (u ± (bB/2 + fB) r)/(N_S fL) (Eq. 4.21, + right fin), thrust
   f_xp = ρ Kx N|N| fL⁴ (Eq. 4.23 corrected to N|N| as Eq. 3.12, so a reversed wave brakes),
   lateral f_yp = ρ Ky N² fL⁴ (Eq. 4.25 as printed; reversing the wave does not flip it).
-* Forces and moments, Eqs. 4.13-4.19, with these corrections (DESIGN.md errata):
+* Forces and moments, Eqs. 4.13-4.19, with these corrections (docs/design.md, errata):
 
   - yaw damping is C_ψ (Eq. 4.26), not the C_Mx printed in Eq. 4.18;
   - the thrust lever is bB/2 + fB (Eqs. 4.18/4.21), ``VehicleParams.fin_lever_arm_m``;

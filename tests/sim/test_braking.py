@@ -2,7 +2,7 @@
 
 Tolerances: the issue asks 1% on the distances of Table 3.1 and on the stopping times of
 Table 3.2, which this model reproduces (largest deviations measured: 0.15% and 0.26%).  The
-other two columns are not consistent with the same model (DESIGN.md): Table 3.1's times are
+other two columns are not consistent with the same model (docs/design.md): Table 3.1's times are
 ~8.3% longer than its distances imply, and Table 3.2's heading changes scatter (−0.2% to +24%)
 while its times agree to 0.3%; those are asserted as the deviations we measure, not tuned.
 """
@@ -45,7 +45,7 @@ def test_translational_distances_match_table_3_1(translational):
     for f, (thesis_time, thesis_cm) in THESIS_TABLE["translational"].items():
         distance_cm = 100 * rows[f].travel
         assert distance_cm == pytest.approx(thesis_cm, rel=0.01), f
-        # The thesis's times are ~8-9% longer than its own distances imply (DESIGN.md).
+        # The thesis's times are ~8-9% longer than its own distances imply (docs/design.md).
         assert -0.10 < rows[f].stop_time_s / thesis_time - 1 < -0.07, f
 
 
