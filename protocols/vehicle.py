@@ -253,6 +253,7 @@ class BoardVehicle:
         self._last_rx: float | None = None    # monotonic time of the board's last frame
         self._status_rx: float | None = None  # ... of its last SQUID_BOARD_STATUS
         self._heard_signed = False             # the board signs: it expects signed frames
+        self._busy_ms: int | None = None       # SQUID_BOARD_BUSY: another controller is served
         self._checked_reconnects = 0
         self._heartbeat_period = 1.0 / heartbeat_hz
         self._command_period = 1.0 / command_hz
@@ -308,6 +309,8 @@ class BoardVehicle:
                 self._board_heartbeat = msg
             elif isinstance(msg, m.BoardInfo):
                 self._info = msg
+            elif isinstance(msg, m.RawMessage) and msg.msg_id == m.MSG_BOARD_BUSY:
+                self._busy_ms = int(msg.fields.get("served_ms", 0))
             else:
                 return
             self._cond.notify_all()
@@ -372,6 +375,9 @@ class BoardVehicle:
         will not take our frames."""
         url = self.link.url
         silent = self.silent_s()
+        if self._busy_ms is not None:
+            return InputError(f"{m.BUSY_TEXT} at {url} (serving it for "
+                              f"{self._busy_ms / 1000:.1f} s); no {what}")
         if silent is None:
             hint = ("is the board powered, on this port, and the baud rate right?"
                     if classify(url) == "serial" else

@@ -61,3 +61,25 @@ def test_an_unsigned_client_of_a_signing_board_is_told_so():
         v.close()
         board.stop()
         pair.close()
+
+
+def test_a_second_controller_is_told_the_board_is_busy():
+    from protocols.board.link import SessionServerLink
+    from protocols.emulator import BoardEmulator
+
+    link = SessionServerLink("127.0.0.1", 0)
+    board = BoardEmulator(link, physics=False).start()
+    first = connect(f"socket://127.0.0.1:{link.port}", timeout_s=1.0)
+    try:
+        assert first.arm()
+        second = connect(f"socket://127.0.0.1:{link.port}", timeout_s=0.8)
+        try:
+            with pytest.raises(InputError, match="board busy: another controller is connected"):
+                second.arm()
+        finally:
+            second.close()
+        assert board.armed and first.status().armed  # the first is still served, undisturbed
+    finally:
+        first.close()
+        board.stop()
+        link.close()
