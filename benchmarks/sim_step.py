@@ -6,7 +6,12 @@ Measured (after compilation, best of ``--repeat``):
    scenario runs use) on the side-fin spiral (all six degrees of freedom move).
 2. **Simulator.step**: µs per call of the Python stepping API (what teleop and the board
    emulator call once per tick).
-3. **Batched**: vehicle-steps/s of ``sim.sweep.sweep_kernel`` (numba prange, all cores).
+3. **Batched**: vehicle-steps/s of ``sim.sweep.sweep_kernel`` (numba prange, all cores),
+   beside the same runs on one core (``sweep_kernel_serial``), and of ``replay_kernel`` (the
+   logged-command replays system identification runs, ``sim.identify``) beside its serial
+   twin.  The ratio "× one vehicle" is the batched rate over the rate of (1) measured in the
+   same interleaved rounds; the issue's goal is ≥ 1.8× on 2 cores.  On a shared machine the
+   parallel gain is what the other jobs leave: the load average is printed before and after.
 4. **solve_ivp (RK45)** on the same compiled derivative: (a) with ``max_step = dt``, the same
    step size as the fixed RK4 (the per-step comparison), and (b) adaptive at rtol 1e-6,
    which on this smooth model takes steps of ~0.1-0.3 s, for the same simulated time.
@@ -56,7 +61,8 @@ def main() -> None:
     from sim import sixdof
     from sim.commands import FinCommand
     from sim.params import load_preset
-    from sim.sweep import sweep_kernel
+    from sim.sweep import (replay_kernel, replay_kernel_serial, sweep_kernel,
+                           sweep_kernel_serial)
 
     params = load_preset()
     p = sixdof.pack_params(params, "ch4")
@@ -95,8 +101,35 @@ def main() -> None:
     out = np.empty((runs, 15))
     sweep_kernel(commands[:2], plist[:2], dt, 10, 5, out[:2])  # compile / load
 
+    sweep_kernel_serial(commands[:2], plist[:2], dt, 10, 5, out[:2])
+
     def batched():
         sweep_kernel(commands, plist, dt, batch_steps, batch_steps // 6, out)
+
+    def batched_serial():
+        sweep_kernel_serial(commands, plist, dt, batch_steps, batch_steps // 6, out)
+
+    # replays: `runs` segments of batch_steps // 10 logged rows at 10 steps per row
+    rows = batch_steps // 10
+    log_commands = np.tile(command, (runs * rows, 1))
+    starts = np.arange(runs) * rows
+    stops = starts + rows
+    x0 = np.zeros((runs, sixdof.N_STATE))
+    replay_out = np.empty((1, runs * rows, sixdof.N_STATE))
+    run_set = np.zeros(runs, dtype=np.int64)
+    run_segment = np.arange(runs)
+    p_rows = p[None, :]
+
+    def replay():
+        replay_kernel(x0, starts, stops, log_commands, p_rows, run_set, run_segment, dt, 10,
+                      replay_out)
+
+    def replay_serial():
+        replay_kernel_serial(x0, starts, stops, log_commands, p_rows, run_set, run_segment, dt,
+                             10, replay_out)
+
+    replay()
+    replay_serial()
 
     def rhs(t, y):
         return sixdof.derivative(y, command, p)
@@ -124,24 +157,37 @@ def main() -> None:
             k4 = sixdof.derivative_reference(state + dt * k3, command, p)
             state = state + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
 
+    load_before = os.getloadavg()[0]
     times = interleaved_best(args.repeat, [compiled, api, batched, ivp_fixed, ivp_adaptive,
-                                           numpy_rk4])
+                                           numpy_rk4, batched_serial, replay, replay_serial])
     t_rk4 = times[0] / steps
     t_api = times[1] / api_steps
     batched_rate = runs * batch_steps / times[2]
     t_ivp_step = times[3] / calls["fixed_steps"]
     t_ivp_per_sim_step = times[4] / (ivp_time / dt)  # per dt of simulated time
     t_numpy = times[5] / numpy_steps
+    serial_rate = runs * batch_steps / times[6]
+    replay_steps = runs * (rows - 1) * 10
+    replay_rate = replay_steps / times[7]
+    replay_serial_rate = replay_steps / times[8]
 
     threads = numba.get_num_threads()
     print(f"6-DOF model benchmark (cores {os.cpu_count()}, numba threads {threads}, dt {dt} s, "
-          f"best of {args.repeat} interleaved rounds, load average {os.getloadavg()[0]:.2f})")
+          f"best of {args.repeat} interleaved rounds, 1-min load average {load_before:.2f} before, "
+          f"{os.getloadavg()[0]:.2f} after)")
     print(f"  compiled RK4, one vehicle     {t_rk4 * 1e6:10.3f} µs/step   (goal ≤ 2 µs)")
     print(f"  Simulator.step (Python API)   {t_api * 1e6:10.3f} µs/call   "
           f"({t_api / t_rk4:.1f}× the compiled step)")
     print(f"  batched sweep kernel          {batched_rate:10.3g} vehicle-steps/s "
           f"({runs} vehicles × {batch_steps} steps; goal ≥ 1e6)  "
-          f"= {batched_rate * t_rk4:.2f}× one vehicle")
+          f"= {batched_rate * t_rk4:.2f}× one vehicle (goal ≥ 1.8×)")
+    print(f"  batched sweep, one core       {serial_rate:10.3g} vehicle-steps/s "
+          f"= {serial_rate * t_rk4:.2f}× one vehicle; parallel gain "
+          f"{batched_rate / serial_rate:.2f}× on {threads} threads")
+    print(f"  batched replay kernel         {replay_rate:10.3g} vehicle-steps/s "
+          f"({runs} segments × {rows} logged rows × 10 steps) = {replay_rate * t_rk4:.2f}× one "
+          f"vehicle; one core {replay_serial_rate:.3g} ({replay_rate / replay_serial_rate:.2f}× "
+          f"parallel gain)")
     print(f"  solve_ivp RK45, max_step = dt {t_ivp_step * 1e6:10.3f} µs/step   "
           f"→ compiled RK4 is {t_ivp_step / t_rk4:.0f}× faster per step (goal ≥ 100×)")
     print(f"  solve_ivp RK45, adaptive      {t_ivp_per_sim_step * 1e6:10.3f} µs per {dt} s "

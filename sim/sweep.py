@@ -87,6 +87,57 @@ def sweep_kernel(commands, params, dt, n_steps, window_steps, out):
         run_summary(commands[i], params[i], dt, n_steps, window_steps, out[i])
 
 
+@njit(cache=True, nogil=True)
+def sweep_kernel_serial(commands, params, dt, n_steps, window_steps, out):
+    """:func:`sweep_kernel` on one core: the baseline it is tested equal to and timed against."""
+    for i in range(commands.shape[0]):
+        run_summary(commands[i], params[i], dt, n_steps, window_steps, out[i])
+
+
+# --- batched replays of logged commands (system identification, ``sim.identify``) ---------
+@njit(cache=True, error_model="numpy")
+def replay_segment(x0, commands, p, dt, substeps, out):
+    """One run through logged commands: ``out[0] = x0``; row k (k >= 1) is the state after
+    ``substeps`` RK4 steps of ``dt`` holding ``commands[k]`` from row k − 1 (a log's command
+    row is the command held over the interval that ends at that row)."""
+    state = np.empty(sixdof.N_STATE)
+    scratch = np.empty((5, sixdof.N_STATE))
+    prep = np.empty(sixdof.N_PREPARED)
+    for i in range(sixdof.N_STATE):
+        state[i] = x0[i]
+        out[0, i] = x0[i]
+    for k in range(1, commands.shape[0]):
+        sixdof.prepare_command(commands[k], p, prep)
+        for _ in range(substeps):
+            sixdof.rk4_step_prepared(state, prep, p, dt, state, scratch)
+        for i in range(sixdof.N_STATE):
+            out[k, i] = state[i]
+
+
+@njit(cache=True, parallel=True)
+def replay_kernel(x0, starts, stops, commands, params, run_set, run_segment, dt, substeps, out):
+    """Many replays in parallel: run k replays segment ``run_segment[k]`` (log rows
+    ``starts[s]:stops[s]`` of ``commands``) from ``x0[k]`` with parameter row
+    ``params[run_set[k]]`` into ``out[run_set[k], starts[s]:stops[s]]``.  Runs of one
+    parameter set write disjoint rows, so they can run at once."""
+    for k in prange(x0.shape[0]):
+        s = run_segment[k]
+        j = run_set[k]
+        replay_segment(x0[k], commands[starts[s]:stops[s]], params[j], dt, substeps,
+                       out[j, starts[s]:stops[s]])
+
+
+@njit(cache=True, nogil=True)
+def replay_kernel_serial(x0, starts, stops, commands, params, run_set, run_segment, dt,
+                         substeps, out):
+    """:func:`replay_kernel` on one core (the reference it is tested equal to)."""
+    for k in range(x0.shape[0]):
+        s = run_segment[k]
+        j = run_set[k]
+        replay_segment(x0[k], commands[starts[s]:stops[s]], params[j], dt, substeps,
+                       out[j, starts[s]:stops[s]])
+
+
 @dataclass
 class SweepResult:
     variables: list[str]

@@ -77,3 +77,61 @@ def test_sweep_cli_writes_csv_and_json(cli, tmp_path):
     assert data["runs"] == 3 and [r["left_freq"] for r in data["rows"]] == [0.5, 0.75, 1.0]
     bad = cli("sim", "sweep", "--grid", "wobble=1:2:2")
     assert bad.exit_code == 2 and "unknown sweep variable" in bad.stderr
+
+
+def _batch_inputs(runs=12):
+    from sim import sixdof
+
+    rng = np.random.default_rng(3)
+    base = sixdof.pack_params(PARAMS, CHART)
+    commands = np.zeros((runs, sixdof.N_COMMAND))
+    commands[:, sixdof.C_NR] = rng.uniform(-1.5, 1.5, runs)
+    commands[:, sixdof.C_NL] = rng.uniform(-1.5, 1.5, runs)
+    commands[:, [sixdof.C_AMP_R, sixdof.C_AMP_L]] = np.radians(rng.uniform(20, 45, (runs, 2)))
+    commands[:, [sixdof.C_CEN_R, sixdof.C_CEN_L]] = np.radians(rng.uniform(-30, 30, (runs, 2)))
+    commands[:, sixdof.C_CAUDAL] = np.radians(rng.uniform(-30, 30, runs))
+    commands[:, sixdof.C_BG] = PARAMS.bg_m
+    params = np.tile(base, (runs, 1))
+    params[:, sixdof.P_CX] *= rng.uniform(0.7, 1.3, runs)
+    return commands, params
+
+
+def test_parallel_sweep_kernel_equals_serial_kernel():
+    from sim.sweep import sweep_kernel, sweep_kernel_serial
+
+    commands, params = _batch_inputs()
+    parallel, serial = np.empty((12, 15)), np.empty((12, 15))
+    sweep_kernel(commands, params, 0.01, 500, 100, parallel)
+    sweep_kernel_serial(commands, params, 0.01, 500, 100, serial)
+    assert np.array_equal(parallel, serial, equal_nan=True)
+
+
+def test_replay_kernel_equals_serial_and_the_scenario_integrator():
+    """A replay of logged rows at 10 steps per row is the scenario integrator's run, and the
+    parallel batch is the serial one bit for bit."""
+    from sim import sixdof
+    from sim.sweep import replay_kernel, replay_kernel_serial
+
+    commands, params = _batch_inputs(6)
+    rows = 40
+    log_commands = np.repeat(commands, rows, axis=0)  # segment s holds command s
+    starts = np.arange(6) * rows
+    stops = starts + rows
+    x0 = np.zeros((12, sixdof.N_STATE))  # 2 parameter sets × 6 segments
+    x0[:, sixdof.IU] = 0.1
+    run_set = np.repeat([0, 1], 6)
+    run_segment = np.tile(np.arange(6), 2)
+    parallel = np.empty((2, 6 * rows, sixdof.N_STATE))
+    serial = np.empty_like(parallel)
+    replay_kernel(x0, starts, stops, log_commands, params[:2], run_set, run_segment, 0.01, 10,
+                  parallel)
+    replay_kernel_serial(x0, starts, stops, log_commands, params[:2], run_set, run_segment,
+                         0.01, 10, serial)
+    assert np.array_equal(parallel, serial)
+    for s in range(6):
+        state = x0[s].copy()
+        logged = np.empty((rows - 1, sixdof.N_STATE))
+        sixdof.integrate(state, commands[s], params[1], 0.01, (rows - 1) * 10, sixdof.STOP_NONE,
+                         0.0, logged, np.empty((rows - 1, 4)), 0, 10, np.empty(sixdof.N_STATE))
+        np.testing.assert_allclose(parallel[1, starts[s] + 1:stops[s]], logged, rtol=1e-12,
+                                   atol=1e-12)
