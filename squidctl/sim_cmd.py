@@ -8,6 +8,7 @@ from pathlib import Path
 
 import typer
 
+from . import sim_identify_cmd
 from ._output import OutputFormat, fmt, note, print_json, print_table
 
 app = typer.Typer(no_args_is_help=True)
@@ -294,3 +295,7 @@ def sweep(
     for label, path in (("csv", out), ("json", json_file)):
         if path is not None:
             note(f"{label} written to {path}")
+
+
+app.command("identify")(sim_identify_cmd.identify)  # system identification
+app.command("excite")(sim_identify_cmd.excite)

@@ -1,0 +1,267 @@
+"""Excitation plans for system identification: a scenario that moves every coefficient.
+
+``squidctl sim excite`` writes a scenario file (``sim.scenario`` format) of stepped segments,
+each one of a kind that drives one part of the model (Chapter 4):
+
+* ``surge``  — both fins at one frequency: thrust against Cx·u|u| and the Kx chart scale
+  (Eqs. 4.13, 4.22-4.23);
+* ``brake``  — both waves reversed (§3.3.1): the thrust chart at negative advance ratio;
+* ``coast``  — flat fins: the free decay of every velocity, pure drag and damping
+  (Cx … Cψ, Eq. 4.26);
+* ``turn``   — differential frequencies (turning in place included): Cψ, the thrust lever,
+  sway with C_yuv·|u|v and Cy·v|v| (Eqs. 4.14, 4.18);
+* ``heave``  — both centres θc up or down: vertical fin force against Cz·w|w| and C_zuw·|u|w
+  (Eq. 4.15) and the pitch moment C_zuw·u·w·bL/4 (Eq. 4.17);
+* ``roll``   — opposite centres on the two fins: the roll moment of the vertical fin forces
+  against Cφ·p|p| and BG (Eq. 4.16);
+* ``pitch``  — the caudal fin: tail lift (Eq. 4.19) against Cθ·q|q| and BG (Eq. 4.17);
+* ``mixed``  — everything drawn at once.
+
+The kinds come in a seeded random order, each kind once per cycle, with seeded random
+settings and durations.  Every command is checked against the vehicle's limits (servo range
+θmax + |θc|, caudal range, servo rate 2π|N|θmax).  To stay in the tank, each segment is chosen
+from a few seeded candidates by simulating them on the base model (one batched call of
+``sim.sweep.replay_kernel``) from the state the plan has reached, followed by 10 s of flat
+fins: a candidate must keep the whole track a margin inside ``box`` (centred on the start
+point); of those, the one whose track stays furthest from the walls is taken.  Heave comes
+twice per cycle and lasts longer: with the heave added mass (Table 4.1) it is the slowest
+motion, and the one that parts Cz from C_zuw (heaving while turning in place, u ≈ 0).  A real vehicle differs from the base
+model, so the margin (default 0.5 m) is there for that.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import sixdof
+from .commands import FinCommand, FinWave
+from .errors import InputError
+from .params import VehicleParams
+
+KINDS = ("surge", "brake", "coast", "turn", "heave", "roll", "pitch", "mixed", "heave")
+_DURATIONS = {"surge": (6, 12), "brake": (2, 4), "coast": (4, 8), "turn": (5, 10),
+              "heave": (8, 16), "roll": (4, 8), "pitch": (6, 12), "mixed": (5, 10)}
+SAMPLE_S = 0.1  # segment durations are whole multiples of this (a 10 Hz log sees each change)
+
+
+@dataclass(frozen=True)
+class PlannedSegment:
+    kind: str
+    command: FinCommand
+    duration_s: float
+
+
+@dataclass
+class ExcitationPlan:
+    segments: list[PlannedSegment]
+    box_m: tuple[float, float, float]
+    seed: int
+    min_margin_m: float  # smallest distance of the base model's track from a wall
+    track: np.ndarray  # (n, 12) the base model's states at SAMPLE_S
+
+    @property
+    def duration_s(self) -> float:
+        return sum(s.duration_s for s in self.segments)
+
+    def to_toml(self, dt: float = 0.01, log_every: int = 10, params_file: str | None = None,
+                name: str = "excite") -> str:
+        lines = [f'name = "{name}"',
+                 f'description = "identification excitation, seed {self.seed}, box '
+                 f'{self.box_m[0]:g}x{self.box_m[1]:g}x{self.box_m[2]:g} m, '
+                 f'{self.duration_s:g} s (squidctl sim excite)"',
+                 f"dt = {dt!r}", f"log_every = {log_every}"]
+        if params_file:
+            lines.append(f'params = "{params_file}"')
+        for seg in self.segments:
+            c = seg.command
+            lines += ["", "[[segment]]", f"duration = {seg.duration_s:.1f}",
+                      f'label = "{seg.kind}"',
+                      f"right = {{ freq_hz = {c.right.freq_hz:.3f}, amplitude_deg = "
+                      f"{c.right.amplitude_deg:.2f}, center_deg = {c.right.center_deg:.2f} }}",
+                      f"left = {{ freq_hz = {c.left.freq_hz:.3f}, amplitude_deg = "
+                      f"{c.left.amplitude_deg:.2f}, center_deg = {c.left.center_deg:.2f} }}",
+                      f"caudal_deg = {c.caudal_deg:.2f}"]
+        return "\n".join(lines) + "\n"
+
+
+def parse_box(text: str) -> tuple[float, float, float]:
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        values = ()
+    if len(values) != 3 or not all(math.isfinite(v) and v > 0 for v in values):
+        raise InputError(f"--box {text!r}: write LENGTH,WIDTH,DEPTH in m, e.g. 8,4,4")
+    return values  # type: ignore[return-value]
+
+
+def _draw(kind: str, rng: np.random.Generator, max_freq: float, max_amp: float,
+          max_center: float, max_caudal: float) -> FinCommand:
+    def amp():
+        return float(rng.uniform(0.6, 1.0) * max_amp)
+
+    def freq(low=0.5):
+        return float(rng.uniform(low, max_freq))
+
+    def sign():
+        return float(rng.choice([-1.0, 1.0]))
+
+    if kind == "surge":
+        a = amp()
+        return FinCommand.both(freq(), a)
+    if kind == "brake":
+        return FinCommand.both(-freq(), amp())
+    if kind == "coast":
+        return FinCommand()
+    if kind == "turn":
+        right = sign() * freq(0.3)
+        left = right
+        while abs(left - right) < 0.5:  # a turn, not straight running
+            left = float(rng.uniform(-max_freq, max_freq))
+        return FinCommand(FinWave(right, amp()), FinWave(left, amp()))
+    if kind == "heave":  # moving, or turning in place (w at u ≈ 0 parts Cz from C_zuw)
+        c = sign() * float(rng.uniform(0.5, 1.0) * max_center)
+        a, f = amp(), freq()
+        left = f if rng.random() < 0.5 else -f
+        return FinCommand(FinWave(f, a, c), FinWave(left, a, c))
+    if kind == "roll":
+        c = sign() * float(rng.uniform(0.5, 1.0) * max_center)
+        f, a = freq(), amp()
+        return FinCommand(FinWave(f, a, c), FinWave(f, a, -c))
+    if kind == "pitch":
+        f, a = freq(), amp()
+        return FinCommand.both(f, a, caudal_deg=sign() * float(rng.uniform(0.5, 1.0)
+                                                               * max_caudal))
+    return FinCommand(
+        FinWave(float(rng.uniform(-max_freq, max_freq)), amp(),
+                float(rng.uniform(-max_center, max_center))),
+        FinWave(float(rng.uniform(-max_freq, max_freq)), amp(),
+                float(rng.uniform(-max_center, max_center))),
+        caudal_deg=float(rng.uniform(-max_caudal, max_caudal)))
+
+
+def check_command(command: FinCommand, params: VehicleParams) -> None:
+    """The vehicle's limits: servo range (θmax + |θc|), caudal range, servo rate."""
+    command.check(params.servo_range_deg, params.caudal_range_deg)
+    for side, wave in (("right", command.right), ("left", command.left)):
+        peak = 2 * math.pi * abs(wave.freq_hz) * wave.amplitude_deg
+        if peak > params.servo_rate_deg_s * (1 + 1e-9):
+            raise InputError(f"{side} fin: peak ray speed {peak:.0f}°/s exceeds the servo rate "
+                             f"{params.servo_rate_deg_s:g}°/s")
+
+
+def _margin(track: np.ndarray, box: tuple[float, float, float]) -> float:
+    """Smallest distance of the track (earth X, Y, Z) from the box's walls: the box is
+    centred on the start (0, 0, 0)."""
+    half = np.array(box) / 2
+    return float(np.min(half - np.abs(track[:, :3])))
+
+
+def plan_excitation(params: VehicleParams, chart, duration_s: float = 300.0, seed: int = 1,
+                    box_m: tuple[float, float, float] = (8.0, 4.0, 4.0),
+                    margin_m: float = 0.5, candidates: int = 12,
+                    max_freq_hz: float = 1.5, max_amplitude_deg: float = 45.0,
+                    max_center_deg: float = 30.0, max_caudal_deg: float = 30.0,
+                    coast_check_s: float = 10.0) -> ExcitationPlan:
+    """A seeded stepped plan of ``duration_s`` seconds inside ``box_m`` (see the docstring)."""
+    from .sweep import replay_kernel
+
+    if not (math.isfinite(duration_s) and 10.0 <= duration_s <= 24 * 3600):
+        raise InputError(f"--duration must be 10 s .. 24 h, got {duration_s!r}")
+    if min(box_m) <= 2 * margin_m:
+        raise InputError(f"--box {box_m}: every side must be longer than twice the margin "
+                         f"({2 * margin_m:g} m)")
+    # the limits themselves, so each drawn command is legal; the rate caps the frequency
+    max_amp = min(max_amplitude_deg, params.servo_range_deg - max_center_deg)
+    max_freq = min(max_freq_hz, params.servo_rate_deg_s / (2 * math.pi * max_amp))
+    max_caudal = min(max_caudal_deg, params.caudal_range_deg)
+    rng = np.random.default_rng(seed)
+    p = sixdof.pack_params(params, chart)
+    dt, substeps = 0.01, int(round(SAMPLE_S / 0.01))
+    state = np.zeros(sixdof.N_STATE)
+    track = [state.copy()]
+    segments: list[PlannedSegment] = []
+    order: list[str] = []
+    clock = 0.0
+    coast_rows = int(round(coast_check_s / SAMPLE_S))
+    worst = math.inf
+    flat = sixdof.pack_command(FinCommand(), params)
+    while clock < duration_s - 1e-9:
+        if not order:
+            order = list(rng.permutation(KINDS))
+        kind = order.pop()
+        low, high = _DURATIONS[kind]
+        options = []
+        for _ in range(candidates):
+            command = _draw(kind, rng, max_freq, max_amp, max_center_deg, max_caudal)
+            check_command(command, params)
+            duration = round(float(rng.uniform(low, high)) / SAMPLE_S) * SAMPLE_S
+            duration = min(duration, round((duration_s - clock) / SAMPLE_S) * SAMPLE_S)
+            options.append((command, max(duration, SAMPLE_S)))
+        rows = [int(round(d / SAMPLE_S)) + 1 for _, d in options]
+        length = max(rows) + coast_rows
+        log = np.tile(flat, (len(options) * length, 1))
+        for i, ((command, _), n) in enumerate(zip(options, rows, strict=True)):
+            log[i * length + 1:i * length + n] = sixdof.pack_command(command, params)
+        starts = np.arange(len(options)) * length
+        out = np.empty((1, len(options) * length, sixdof.N_STATE))
+        replay_kernel(np.tile(state, (len(options), 1)), starts, starts + length, log,
+                      p[None, :], np.zeros(len(options), dtype=np.int64),
+                      np.arange(len(options)), dt, substeps, out)
+        margins = [_margin(out[0, a:a + length], box_m) for a in starts]
+        best = int(np.argmax(margins))
+        command, duration = options[best]
+        if margins[best] < margin_m:  # nothing keeps clear: coast instead, then go on
+            command, duration, kind = FinCommand(), float(rng.uniform(4, 8)), "coast"
+            duration = round(duration / SAMPLE_S) * SAMPLE_S
+            duration = max(SAMPLE_S, min(duration, round((duration_s - clock) / SAMPLE_S)
+                                         * SAMPLE_S))
+            n = int(round(duration / SAMPLE_S)) + 1
+            seg_log = np.tile(flat, (n, 1))
+            seg_out = np.empty((1, n, sixdof.N_STATE))
+            replay_kernel(state[None, :], np.array([0]), np.array([n]), seg_log, p[None, :],
+                          np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.int64), dt,
+                          substeps, seg_out)
+            chosen = seg_out[0]
+        else:
+            a = starts[best]
+            chosen = out[0, a:a + rows[best]]
+        worst = min(worst, _margin(chosen, box_m))
+        track.extend(chosen[1:])
+        state = chosen[-1].copy()
+        segments.append(PlannedSegment(kind, command, float(duration)))
+        clock += duration
+    return ExcitationPlan(segments, tuple(box_m), seed, worst, np.array(track))
+
+
+def scenario_of(plan: ExcitationPlan, dt: float = 0.01, log_every: int = 10):
+    """The plan as a :class:`sim.scenario.Scenario` (the same one its TOML file gives)."""
+    from .scenario import Scenario, Segment
+
+    return Scenario("excite", tuple(Segment(s.command, s.duration_s, label=s.kind)
+                                    for s in plan.segments), dt, log_every=log_every)
+
+
+def plan_log(plan: ExcitationPlan, params: VehicleParams):
+    """The base model's track of the plan as a :class:`sim.flightlog.FlightLog` (10 Hz)."""
+    from .flightlog import FlightLog
+
+    commands = [sixdof.pack_command(plan.segments[0].command, params)]
+    for seg in plan.segments:
+        rows = int(round(seg.duration_s / SAMPLE_S))
+        commands += [sixdof.pack_command(seg.command, params)] * rows
+    commands = np.array(commands)
+    n = min(len(commands), len(plan.track))
+    return FlightLog("plan", np.arange(n) * SAMPLE_S, plan.track[:n, :6].copy(), commands[:n],
+                     plan.track[:n, 6:].copy())
+
+
+def kind_summary(plan: ExcitationPlan) -> dict[str, dict]:
+    out: dict[str, dict] = {}
+    for seg in plan.segments:
+        entry = out.setdefault(seg.kind, {"segments": 0, "seconds": 0.0})
+        entry["segments"] += 1
+        entry["seconds"] += seg.duration_s
+    return out

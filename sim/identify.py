@@ -1,0 +1,553 @@
+"""System identification: the Chapter 4 model's coefficients from flight logs.
+
+Given logs of the commands sent and the pose the vehicle took (``sim.flightlog``), estimate the
+chosen coefficients of the 6-DOF model (``sim.sixdof``, Eqs. 4.1-4.26) in two stages:
+
+1. **Equation error** (a start): the model's accelerations, Eqs. 4.7-4.12, are affine in every
+   drag and lift coefficient and in the chart scales of Kx and Ky (Eqs. 4.13-4.25), so with
+   the states and accelerations of the smoothed log (Savitzky–Golay, ``sim.flightlog``) they
+   are one bounded linear least-squares problem (``scipy.optimize.lsq_linear``); each column
+   is the model's own response to a unit change of that coefficient, so no equation is written
+   twice.  Rows within a smoothing window of a command change are left out (a smoothed
+   derivative there blends two regimes).
+2. **Output error** (the estimate): the logged commands are replayed through the model and the
+   error between the replayed and the logged poses (X, Y, Z, φ, θ, ψ, each over its noise σ) is
+   minimised with ``scipy.optimize.least_squares``.  The logs are cut into segments
+   (``segment_s``); each segment's initial state is estimated with the coefficients (12
+   nuisance parameters per segment), so an error does not grow over a whole log and no
+   smoothed state biases the fit.  Every Jacobian is one batched, parallel call of
+   ``sim.sweep.replay_kernel``: the nominal replay, one replay per coefficient, and twelve
+   that perturb one initial-state component in all segments at once (the segments are
+   independent, so twelve runs give all 12·S initial-state columns).
+
+The noise σ of each pose channel is re-estimated from the output-error residuals and the fit
+repeated once with those weights.  Intervals are 95% (±1.96 σ) from the Gauss–Newton covariance
+s²(JᵀJ)⁻¹ at the optimum, marginal over the initial states; the correlation matrix of the
+estimates flags pairs the data cannot separate (|ρ| > 0.95).  The replay error of a log is the
+RMS position (and attitude) error of the log replayed in pieces of 60 s, each model from
+the initial states that fit it best (:func:`replay_error`).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from numba import njit
+
+from . import sixdof
+from .errors import InputError
+from .flightlog import FlightLog, smooth_log
+from .params import VehicleParams
+
+# Estimable coefficients: name -> (index in the packed parameter vector, what is added to the
+# value there).  The added masses and inertias enter as M + Mx etc. (Eqs. 4.7-4.12).
+_DIRECT = {
+    "drag_x_kg_m": sixdof.P_CX, "drag_y_kg_m": sixdof.P_CY, "drag_z_kg_m": sixdof.P_CZ,
+    "roll_damping_kg_m2": sixdof.P_CROLL, "pitch_damping_kg_m2": sixdof.P_CPITCH,
+    "yaw_damping_kg_m2": sixdof.P_CYAW, "lift_yuv_kg_m": sixdof.P_CYUV,
+    "lift_zuw_kg_m": sixdof.P_CZUW, "tail_lift_kg_m_deg": sixdof.P_TAIL_LIFT,
+    "kx_scale": sixdof.P_KX_SCALE, "ky_scale": sixdof.P_KY_SCALE,
+}
+_ADDED = {
+    "added_mass_x_kg": (sixdof.P_MASS_X, "mass_kg"),
+    "added_mass_y_kg": (sixdof.P_MASS_Y, "mass_kg"),
+    "added_mass_z_kg": (sixdof.P_MASS_Z, "mass_kg"),
+    "added_inertia_xx_kg_m2": (sixdof.P_INERTIA_X, "inertia_xx_kg_m2"),
+    "added_inertia_yy_kg_m2": (sixdof.P_INERTIA_Y, "inertia_yy_kg_m2"),
+    "added_inertia_zz_kg_m2": (sixdof.P_INERTIA_Z, "inertia_zz_kg_m2"),
+}
+CHART_KEYS = ("kx_scale", "ky_scale")  # these live in the fin chart, not the parameter set
+ESTIMABLE = tuple(_DIRECT) + tuple(_ADDED)
+ALL_HYDRO = ("drag_x_kg_m", "drag_y_kg_m", "drag_z_kg_m", "roll_damping_kg_m2",
+             "pitch_damping_kg_m2", "yaw_damping_kg_m2", "lift_yuv_kg_m", "lift_zuw_kg_m",
+             "tail_lift_kg_m_deg", "kx_scale", "ky_scale")
+DRAG_KEYS = ALL_HYDRO[:6]
+UNITS = {"kx_scale": "1", "ky_scale": "1"}
+# A value's typical size where the base value is 0 (C_yuv of the model4 preset): the
+# scale the optimiser works in and the step of the finite differences.
+_FALLBACK_SCALE = {"lift_yuv_kg_m": 10.0, "lift_zuw_kg_m": 10.0}
+POSE_LABELS = ("X", "Y", "Z", "phi", "theta", "psi")
+INSEPARABLE = 0.95  # |correlation| above which two estimates are flagged
+
+
+def parse_keys(text: str | None) -> list[str]:
+    """``all-hydro`` (default) or a comma-separated list of :data:`ESTIMABLE` names."""
+    if text is None or text.strip() in ("", "all-hydro"):
+        return list(ALL_HYDRO)
+    keys = [k.strip() for k in text.split(",") if k.strip()]
+    for key in keys:
+        if key not in ESTIMABLE:
+            raise InputError(f"--estimate: {key!r} is not an estimable coefficient (one of: "
+                             f"all-hydro, {', '.join(ESTIMABLE)})")
+    if len(set(keys)) != len(keys):
+        raise InputError("--estimate: a coefficient is named twice")
+    return keys
+
+
+def base_value(key: str, params: VehicleParams, chart) -> float:
+    return float(getattr(chart, key)) if key in CHART_KEYS else float(getattr(params, key))
+
+
+def unit_of(key: str) -> str:
+    from .params import SPEC_BY_NAME
+
+    return UNITS.get(key) or SPEC_BY_NAME[key].unit
+
+
+def apply_values(p: np.ndarray, keys: list[str], values: np.ndarray,
+                 params: VehicleParams) -> np.ndarray:
+    """A copy of the packed vector ``p`` with the coefficients ``keys`` set to ``values``."""
+    out = p.copy()
+    for key, value in zip(keys, values, strict=True):
+        if key in _DIRECT:
+            out[_DIRECT[key]] = value
+        else:
+            index, rigid = _ADDED[key]
+            out[index] = getattr(params, rigid) + value
+    return out
+
+
+@njit(cache=True)
+def _derivatives_kernel(states, commands, p, out):
+    for k in range(states.shape[0]):
+        sixdof.derivative_into(states[k], commands[k], p, out[k])
+    return out
+
+
+def _derivatives_along(states, commands, p):
+    """The model's dstate/dt at every row (compiled loop over ``sixdof.derivative_into``)."""
+    return _derivatives_kernel(np.ascontiguousarray(states), np.ascontiguousarray(commands), p,
+                               np.empty_like(states))
+
+
+# --- the data, cut into segments ----------------------------------------------------------
+@dataclass
+class _Data:
+    logs: list[FlightLog]
+    pose: np.ndarray  # (N, 6) measured, all logs stacked
+    commands: np.ndarray  # (N, 8)
+    smoothed: np.ndarray  # (N, 12)
+    accelerations: np.ndarray  # (N, 6)
+    usable: np.ndarray  # (N,) rows for the equation error
+    starts: np.ndarray  # (S,) segment rows [start, stop)
+    stops: np.ndarray
+    dt: float
+    substeps: int
+    stride: int  # compare every stride-th row (≈ 10 Hz) in the output error
+    noise: np.ndarray  # (6,) σ of the pose channels
+
+
+def _substeps(sample_s: float, max_dt: float = 0.01) -> tuple[float, int]:
+    substeps = max(1, int(math.ceil(sample_s / max_dt - 1e-9)))
+    return sample_s / substeps, substeps
+
+
+def _prepare(logs: list[FlightLog], segment_s: float, smooth_s: float) -> _Data:
+    sample = logs[0].sample_s
+    for log in logs[1:]:
+        if abs(log.sample_s - sample) > 1e-6 * sample:
+            raise InputError(f"{log.name}: sampled every {log.sample_s:g} s, {logs[0].name} "
+                             f"every {sample:g} s; give logs of one rate")
+    dt, substeps = _substeps(sample)
+    stride = max(1, int(round(0.1 / sample)))
+    pose, commands, smoothed, acc, usable, starts, stops, noise = [], [], [], [], [], [], [], []
+    offset = 0
+    per_segment = max(10, int(round(segment_s / sample)))
+    for log in logs:
+        smooth = smooth_log(log, smooth_s)
+        n = len(log.time_s)
+        pose.append(log.pose)
+        commands.append(log.commands)
+        smoothed.append(smooth.states)
+        acc.append(smooth.accelerations)
+        noise.append(smooth.noise)
+        change = np.zeros(n, dtype=bool)
+        change[1:] = np.any(log.commands[1:] != log.commands[:-1], axis=1)
+        near = np.convolve(change.astype(float), np.ones(smooth.window + 2), mode="same") > 0
+        ok = ~near
+        ok[:smooth.window] = False
+        ok[-smooth.window:] = False
+        usable.append(ok)
+        bounds = list(range(0, n, per_segment))
+        if n - bounds[-1] < per_segment // 2 and len(bounds) > 1:
+            bounds.pop()  # a short tail joins the segment before it
+        for a, b in zip(bounds, bounds[1:] + [n], strict=True):
+            starts.append(offset + a)
+            stops.append(offset + b)
+        offset += n
+    return _Data(logs, np.vstack(pose), np.vstack(commands), np.vstack(smoothed), np.vstack(acc),
+                 np.concatenate(usable), np.array(starts), np.array(stops), dt, substeps, stride,
+                 np.median(np.vstack(noise), axis=0))
+
+
+# --- stage 1: equation error --------------------------------------------------------------
+def equation_error(data: _Data, keys: list[str], start: np.ndarray, scales: np.ndarray,
+                   p0: np.ndarray, params: VehicleParams, lower: np.ndarray) -> np.ndarray:
+    """Bounded linear least squares on the smoothed accelerations (see the module docstring)."""
+    from scipy.optimize import lsq_linear
+
+    rows = data.usable
+    if rows.sum() < 10 * len(keys):
+        return start.copy()
+    states = data.smoothed[rows]
+    # the command held over the interval that starts at a row is the next row's
+    next_rows = np.minimum(np.nonzero(rows)[0] + 1, len(rows) - 1)
+    commands = data.commands[next_rows]
+    base = _derivatives_along(states, commands, apply_values(p0, keys, start, params))[:, 6:]
+    columns = []
+    for i in range(len(keys)):
+        trial = start.copy()
+        trial[i] += scales[i]
+        moved = _derivatives_along(states, commands, apply_values(p0, keys, trial, params))
+        columns.append((moved[:, 6:] - base) / scales[i])
+    design = np.stack(columns, axis=-1)  # (n, 6, k)
+    target = data.accelerations[rows] - base
+    active = np.any(np.abs(design) > 0, axis=(0, 2))  # the equations a coefficient enters
+    design, target = design[:, active], target[:, active]
+    weight = 1.0 / np.maximum(target.std(axis=0), 1e-12)
+    for _ in range(2):  # reweight each equation by its residual spread
+        a = (design * weight[None, :, None]).reshape(-1, len(keys)) * scales
+        b = (target * weight).ravel()
+        solution = lsq_linear(a, b, bounds=((lower - start) / scales, np.inf))
+        step = solution.x * scales
+        residual = target - design @ step
+        weight = 1.0 / np.maximum(residual.std(axis=0), 1e-12)
+    return start + step
+
+
+# --- stage 2: output error ----------------------------------------------------------------
+class _Replayer:
+    """The output-error residuals and their Jacobian, on the batched replay kernel."""
+
+    def __init__(self, data: _Data, keys: list[str], scales: np.ndarray, p0: np.ndarray,
+                 params: VehicleParams):
+        self.data, self.keys, self.scales, self.p0, self.params = data, keys, scales, p0, params
+        self.n_keys = len(keys)
+        self.n_segments = len(data.starts)
+        n = len(data.pose)
+        compare = np.zeros(n, dtype=bool)
+        for a, b in zip(data.starts, data.stops, strict=True):
+            compare[a:b:data.stride] = True
+        self.compare = compare
+        self.x0_scale = np.array([0.01] * 3 + [0.01] * 3 + [0.01] * 3 + [0.01] * 3)
+        self.segment_of_row = np.empty(n, dtype=np.int64)
+        for s, (a, b) in enumerate(zip(data.starts, data.stops, strict=True)):
+            self.segment_of_row[a:b] = s
+        self.weights = 1.0 / data.noise
+        self.evaluations = 0
+
+    def split(self, z):
+        values = z[:self.n_keys] * self.scales
+        x0 = z[self.n_keys:].reshape(self.n_segments, sixdof.N_STATE) * self.x0_scale
+        return values, x0
+
+    def pack(self, values, x0):
+        return np.concatenate([values / self.scales, (x0 / self.x0_scale).ravel()])
+
+    def _replay(self, param_rows, x0_runs, run_set):
+        from .sweep import replay_kernel
+
+        d = self.data
+        run_segment = np.tile(np.arange(self.n_segments), len(x0_runs) // self.n_segments)
+        out = np.empty((param_rows.shape[0], len(d.pose), sixdof.N_STATE))
+        replay_kernel(np.ascontiguousarray(x0_runs), d.starts, d.stops, d.commands,
+                      np.ascontiguousarray(param_rows), run_set, run_segment, d.dt, d.substeps,
+                      out)
+        self.evaluations += len(x0_runs)
+        return out
+
+    def residual_of(self, poses):
+        r = (poses[self.compare, :6] - self.data.pose[self.compare]) * self.weights
+        return r.ravel()
+
+    def residuals(self, z):
+        values, x0 = self.split(z)
+        p = apply_values(self.p0, self.keys, values, self.params)[None, :]
+        out = self._replay(p, x0, np.zeros(self.n_segments, dtype=np.int64))
+        return self.residual_of(out[0])
+
+    def jacobian(self, z):
+        """Forward differences, all replays of one Jacobian in one parallel kernel call."""
+        values, x0 = self.split(z)
+        k, s = self.n_keys, self.n_segments
+        rows = [apply_values(self.p0, self.keys, values, self.params)]
+        steps = 1e-6 * np.maximum(np.abs(z[:k]), 1.0)
+        for i in range(k):
+            trial = values.copy()
+            trial[i] += steps[i] * self.scales[i]
+            rows.append(apply_values(self.p0, self.keys, trial, self.params))
+        x0_step = 1e-6
+        x0_runs = [x0] * (k + 1)
+        for c in range(sixdof.N_STATE):
+            moved = x0.copy()
+            moved[:, c] += x0_step * self.x0_scale[c]
+            x0_runs.append(moved)
+        n_sets = k + 1 + sixdof.N_STATE
+        param_rows = np.array(rows + [rows[0]] * sixdof.N_STATE)
+        run_set = np.repeat(np.arange(n_sets), s)
+        out = self._replay(param_rows, np.vstack(x0_runs), run_set)
+        base = self.residual_of(out[0])
+        jac = np.zeros((base.size, k + sixdof.N_STATE * s))
+        for i in range(k):
+            jac[:, i] = (self.residual_of(out[1 + i]) - base) / steps[i]
+        # the rows of segment s move only with segment s's initial state
+        row_segment = np.repeat(self.segment_of_row[self.compare], 6)
+        for c in range(sixdof.N_STATE):
+            delta = (self.residual_of(out[k + 1 + c]) - base) / x0_step
+            jac[np.arange(base.size), k + row_segment * sixdof.N_STATE + c] = delta
+        self._last_base = base
+        return jac
+
+
+@dataclass
+class ReplayError:
+    log: str
+    base_position_rms_m: float
+    fitted_position_rms_m: float
+    base_attitude_rms_deg: float
+    fitted_attitude_rms_deg: float
+    converged: bool = True  # both initial-state fits ended on a tolerance, not the limit
+    time_s: np.ndarray | None = field(default=None, repr=False)
+    logged: np.ndarray | None = field(default=None, repr=False)  # (n, 6) pose
+    base_track: np.ndarray | None = field(default=None, repr=False)  # (n, 6) replayed pose
+    fitted_track: np.ndarray | None = field(default=None, repr=False)
+
+    @property
+    def ratio(self) -> float:
+        return (self.fitted_position_rms_m / self.base_position_rms_m
+                if self.base_position_rms_m > 0 else math.nan)
+
+
+@dataclass
+class IdentifyResult:
+    keys: list[str]
+    units: list[str]
+    base: np.ndarray
+    equation_error: np.ndarray
+    estimate: np.ndarray
+    std: np.ndarray
+    correlation: np.ndarray
+    fit_errors: list[ReplayError]
+    holdout_errors: list[ReplayError]
+    noise: np.ndarray  # (6,) σ of X, Y, Z [m], φ, θ, ψ [rad] from the output-error residuals
+    samples: int
+    segments: int
+    evaluations: int
+    iterations: int
+    wall_time_s: float
+    message: str
+    logs: list[str]
+    params: VehicleParams  # the fitted set (sources: "identified from ...")
+    chart: object  # the fitted chart (kx/ky scale when estimated)
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def ci95(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.estimate - 1.96 * self.std, self.estimate + 1.96 * self.std
+
+    def to_dict(self) -> dict:
+        low, high = self.ci95
+        coefficients = {}
+        for i, key in enumerate(self.keys):
+            coefficients[key] = {
+                "estimate": float(self.estimate[i]), "unit": self.units[i],
+                "ci95": [float(low[i]), float(high[i])], "std": float(self.std[i]),
+                "base": float(self.base[i]), "equation_error": float(self.equation_error[i]),
+            }
+
+        def errors(items):
+            return [{"log": e.log, "base_position_rms_m": e.base_position_rms_m,
+                     "fitted_position_rms_m": e.fitted_position_rms_m,
+                     "base_attitude_rms_deg": e.base_attitude_rms_deg,
+                     "fitted_attitude_rms_deg": e.fitted_attitude_rms_deg,
+                     "fitted_over_base": e.ratio, "converged": e.converged} for e in items]
+
+        return {
+            "logs": self.logs, "coefficients": coefficients,
+            "correlation": {"keys": self.keys, "matrix": self.correlation.tolist()},
+            "warnings": self.warnings, "fit_replay": errors(self.fit_errors),
+            "holdout_replay": errors(self.holdout_errors),
+            "noise_sigma": {"position_m": self.noise[:3].tolist(),
+                            "attitude_deg": np.degrees(self.noise[3:]).tolist()},
+            "samples": self.samples, "segments": self.segments,
+            "replays": self.evaluations, "iterations": self.iterations,
+            "wall_time_s": self.wall_time_s, "message": self.message,
+        }
+
+
+def replay_error(logs: list[FlightLog], p_base: np.ndarray, p_fitted: np.ndarray,
+                 params: VehicleParams, replay_s: float = 60.0,
+                 smooth_s: float = 1.5) -> list[ReplayError]:
+    """RMS pose errors of each log replayed with the base and with the fitted coefficients.
+
+    The log is cut into pieces of ``replay_s``; each model replays each piece through its
+    logged commands from the initial state that fits that piece best (its own fit, the
+    coefficients held): the simulation error of the model, as the output error measures it.
+    Not from a smoothed state: yaw damping is quadratic, so a small yaw-rate error of the
+    first state is hardly pulled back and drifts the heading (5 mrad/s, what smoothing 0.5°
+    noise leaves, is 17° after a minute) whatever the model.  The fitted model's fit starts
+    from the smoothed states, the base model's from the fitted model's initial states (the
+    closest start there is; a start changes how fast the fit converges, not where)."""
+    from scipy.optimize import least_squares
+
+    errors = []
+    for log in logs:
+        data = _prepare([log], replay_s, smooth_s)
+        x0 = data.smoothed[data.starts]
+        figures = {}
+        tracks = {}
+        converged = True
+        for name, p in (("fitted", p_fitted), ("base", p_base)):
+            replayer = _Replayer(data, [], np.zeros(0), p, params)
+            solution = least_squares(replayer.residuals, replayer.pack(np.zeros(0), x0),
+                                     jac=replayer.jacobian, method="trf", x_scale="jac",
+                                     max_nfev=100)
+            converged = converged and solution.status > 0
+            _, x0 = replayer.split(solution.x)
+            out = replayer._replay(p[None, :], x0, np.zeros(len(x0), dtype=np.int64))[0]
+            error = out[:, :6] - log.pose
+            tracks[name] = out[:, :6]
+            figures[name] = (float(np.sqrt(np.mean(np.sum(error[:, :3] ** 2, axis=1)))),
+                             float(np.degrees(np.sqrt(np.mean(np.sum(error[:, 3:] ** 2,
+                                                                     axis=1))))))
+        errors.append(ReplayError(log.name, figures["base"][0], figures["fitted"][0],
+                                  figures["base"][1], figures["fitted"][1], converged,
+                                  log.time_s, log.pose, tracks["base"], tracks["fitted"]))
+    return errors
+
+
+def identify(logs: list[FlightLog], params: VehicleParams, chart, keys: list[str],
+             holdout: list[FlightLog] | None = None, segment_s: float = 30.0,
+             smooth_s: float = 1.5, replay_s: float = 60.0, progress: Callable[[str, float], None] | None = None,
+             max_iterations: int = 60) -> IdentifyResult:
+    """Estimate ``keys`` from ``logs`` (see the module docstring); ``progress(stage, fraction)``
+    is called as the work proceeds."""
+    from scipy.optimize import least_squares
+
+    from .params import SPEC_BY_NAME
+
+    if not logs:
+        raise InputError("give at least one log")
+    if not keys:
+        raise InputError("nothing to estimate")
+    started = time.perf_counter()
+    say = progress or (lambda stage, fraction: None)
+    say("smoothing the logs", 0.0)
+    data = _prepare(logs, segment_s, smooth_s)
+    p0 = sixdof.pack_params(params, chart)
+    base = np.array([base_value(k, params, chart) for k in keys])
+    scales = np.array([abs(b) if b != 0 else _FALLBACK_SCALE.get(k, 1.0)
+                       for k, b in zip(keys, base, strict=True)])
+    lower = np.array([0.0 for _ in keys])
+    strict = np.array([k in CHART_KEYS or SPEC_BY_NAME[k].positive for k in keys])
+
+    say("equation error", 0.05)
+    stage1 = equation_error(data, keys, base, scales, p0, params, lower)
+    # a start the output error can work from: within a factor 3 of the base value
+    start = np.clip(stage1, np.where(strict, scales / 3, 0.0), 3 * scales + base)
+
+    replayer = _Replayer(data, keys, scales, p0, params)
+    x0 = data.smoothed[data.starts].copy()
+    z = replayer.pack(start, x0)
+    lower_z = np.concatenate([np.where(strict, 1e-3, 0.0), np.full(z.size - len(keys), -np.inf)])
+    iterations = 0
+    message = ""
+    for round_ in range(2):  # second round: weights from the first round's residuals
+        say(f"output error, round {round_ + 1} of 2", 0.1 + 0.4 * round_)
+
+        def jac(zz, _r=round_):
+            nonlocal iterations
+            iterations += 1
+            say(f"output error, round {_r + 1} of 2 (iteration {iterations})",
+                min(0.1 + 0.4 * _r + 0.4 * (iterations / (max_iterations * 0.3)), 0.5 + 0.4 * _r))
+            return replayer.jacobian(zz)
+
+        solution = least_squares(replayer.residuals, z, jac=jac, bounds=(lower_z, np.inf),
+                                 x_scale="jac", max_nfev=max_iterations, method="trf")
+        z = solution.x
+        message = solution.message
+        residual = solution.fun.reshape(-1, 6) / replayer.weights
+        replayer.weights = 1.0 / np.maximum(residual.std(axis=0), 1e-9)
+    say("intervals and replays", 0.92)
+    jac_final = replayer.jacobian(z)
+    residual = replayer.residuals(z)
+    dof = max(1, residual.size - z.size)
+    s2 = float(residual @ residual) / dof
+    _, sv, vt = np.linalg.svd(jac_final, full_matrices=False)
+    keep = sv > sv[0] * 1e-12
+    cov_z = (vt[keep].T / sv[keep] ** 2) @ vt[keep] * s2
+    cov = cov_z[:len(keys), :len(keys)] * np.outer(scales, scales)
+    std = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        correlation = cov / np.outer(std, std)
+    values, _ = replayer.split(z)
+    warnings = []
+    for i in range(len(keys)):
+        for j in range(i + 1, len(keys)):
+            if abs(correlation[i, j]) > INSEPARABLE:
+                warnings.append(f"{keys[i]} and {keys[j]} are correlated {correlation[i, j]:+.3f}:"
+                                " these logs cannot separate them (add excitation, "
+                                "`squidctl sim excite`, or fix one)")
+    for i, key in enumerate(keys):
+        if std[i] > 0.5 * max(abs(values[i]), 1e-12):
+            warnings.append(f"{key} is barely determined by these logs (±{1.96 * std[i]:.3g} at "
+                            f"95%)")
+    names = ", ".join(Path(log.name).name for log in logs)
+    fitted_params, fitted_chart = fitted_sets(params, chart, keys, values, std, names)
+    p_fit = apply_values(p0, keys, values, params)
+    fit_errors = replay_error(logs, p0, p_fit, params, replay_s, smooth_s)
+    holdout_errors = replay_error(holdout or [], p0, p_fit, params, replay_s, smooth_s)
+    say("done", 1.0)
+    return IdentifyResult(
+        keys, [unit_of(k) for k in keys], base, stage1, values, std, correlation, fit_errors,
+        holdout_errors, 1.0 / replayer.weights, int(replayer.compare.sum()), len(data.starts),
+        replayer.evaluations, iterations, time.perf_counter() - started, message,
+        [log.name for log in logs], fitted_params, fitted_chart, warnings)
+
+
+def fitted_sets(params: VehicleParams, chart, keys: list[str], values: np.ndarray,
+                std: np.ndarray, log_names: str):
+    """The parameter set and chart with the estimates, each source naming the logs."""
+    from dataclasses import replace
+
+    updated = params
+    for key, value, sigma in zip(keys, values, std, strict=True):
+        if key in CHART_KEYS:
+            continue
+        updated = updated.replace(
+            source=f"identified from {log_names} (output error; ±{1.96 * sigma:.3g} at 95%)",
+            **{key: float(value)})
+    chart_changes = {k: float(v) for k, v in zip(keys, values, strict=True) if k in CHART_KEYS}
+    fitted_chart = chart
+    if chart_changes:
+        fitted_chart = replace(chart, name=f"{chart.name}-identified",
+                               source=f"{chart.source}; {', '.join(chart_changes)} identified "
+                                      f"from {log_names}", **chart_changes)
+    return updated, fitted_chart
+
+
+def predicted_precision(log: FlightLog, params: VehicleParams, chart, keys: list[str],
+                        sigma_position_m: float = 0.005, sigma_angle_deg: float = 0.5,
+                        segment_s: float = 30.0) -> np.ndarray:
+    """The 95% half-widths the output error would give for ``keys`` from a noise-free
+    ``log`` of the base model with this noise (the Cramér–Rao bound of the design): how
+    well a plan excites each coefficient, before anyone runs it."""
+    data = _prepare([log], segment_s, 1.5)
+    data.noise = np.array([sigma_position_m] * 3 + [math.radians(sigma_angle_deg)] * 3)
+    data.smoothed = np.column_stack([log.pose, log.velocities]) if log.velocities is not None \
+        else data.smoothed
+    p0 = sixdof.pack_params(params, chart)
+    base = np.array([base_value(k, params, chart) for k in keys])
+    scales = np.array([abs(b) if b != 0 else _FALLBACK_SCALE.get(k, 1.0)
+                       for k, b in zip(keys, base, strict=True)])
+    replayer = _Replayer(data, keys, scales, p0, params)
+    jac = replayer.jacobian(replayer.pack(base, data.smoothed[data.starts]))
+    _, sv, vt = np.linalg.svd(jac, full_matrices=False)
+    keep = sv > sv[0] * 1e-12
+    cov = ((vt[keep].T / sv[keep] ** 2) @ vt[keep])[:len(keys), :len(keys)]
+    return 1.96 * np.sqrt(np.maximum(np.diag(cov), 0.0)) * scales

@@ -1,0 +1,184 @@
+"""``squidctl sim identify`` and ``squidctl sim excite``: the model's coefficients from flight
+logs, and a scenario that excites them.  The work is in ``sim.identify``, ``sim.flightlog``
+and ``sim.excite``; this module parses, calls and renders."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from ._output import OutputFormat, console, fmt, note, print_json, print_table
+
+_SHORT = {"drag_x_kg_m": "Cx", "drag_y_kg_m": "Cy", "drag_z_kg_m": "Cz",
+          "roll_damping_kg_m2": "Cφ", "pitch_damping_kg_m2": "Cθ", "yaw_damping_kg_m2": "Cψ",
+          "lift_yuv_kg_m": "C_yuv", "lift_zuw_kg_m": "C_zuw", "tail_lift_kg_m_deg": "tail",
+          "kx_scale": "Kx×", "ky_scale": "Ky×", "added_mass_x_kg": "Mx", "added_mass_y_kg": "My",
+          "added_mass_z_kg": "Mz", "added_inertia_xx_kg_m2": "Jxx",
+          "added_inertia_yy_kg_m2": "Jyy", "added_inertia_zz_kg_m2": "Jzz"}
+
+
+def _write(path: Path, text: str) -> None:
+    from sim.errors import InputError
+
+    try:
+        path.write_text(text, encoding="utf-8")
+    except OSError as exc:
+        raise InputError(f"{path}: cannot write ({exc.strerror})") from None
+
+
+def identify(
+    logs: list[Path] = typer.Argument(..., help="Flight logs: teleop records, `sim run --out` "
+                                                "files or plain CSV (docs/identify.md)."),
+    params_file: Path = typer.Option(None, "--params", help="Base parameter TOML (default: "
+                                                            "the model4 preset)."),
+    chart: str = typer.Option("ch4", "--chart", help="Fin chart: ch4, ch3 or a chart file."),
+    estimate: str = typer.Option("all-hydro", "--estimate",
+                                 help="all-hydro (Cx..Cψ, C_yuv, C_zuw, tail lift, Kx and Ky "
+                                      "scale) or a comma-separated list of coefficients."),
+    holdout: list[Path] = typer.Option(None, "--holdout", help="A log kept out of the fit, "
+                                                               "replayed to validate it "
+                                                               "(repeatable)."),
+    out: Path = typer.Option(None, "--out", help="Write the fitted parameter set (TOML); with "
+                                                 "Kx/Ky scale also OUT.chart.toml."),
+    plot: Path = typer.Option(None, "--plot", help="Draw logged vs replayed tracks to a PNG."),
+    segment: float = typer.Option(30.0, "--segment", help="Output-error segment length [s]."),
+    smooth: float = typer.Option(1.5, "--smooth", help="Savitzky–Golay window [s]."),
+    output: OutputFormat = typer.Option(OutputFormat.table, "--format", help="table or json."),
+) -> None:
+    """Estimate the 6-DOF model's coefficients from logs (equation error, then output error)."""
+    import math
+
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from sim.charts import load_chart
+    from sim.errors import InputError
+    from sim.flightlog import read_flight_log
+    from sim.identify import CHART_KEYS, parse_keys
+    from sim.identify import identify as run_identify
+    from sim.params import dumps_toml, resolve_params
+
+    if not (math.isfinite(segment) and segment >= 2.0):
+        raise InputError(f"--segment must be >= 2 s, got {segment!r}")
+    if not (math.isfinite(smooth) and smooth > 0):
+        raise InputError(f"--smooth must be > 0 s, got {smooth!r}")
+    keys = parse_keys(estimate)
+    params = resolve_params(params_file)
+    fin_chart = load_chart(chart)
+    fit_logs = [read_flight_log(path, params.bg_m) for path in logs]
+    held = [read_flight_log(path, params.bg_m) for path in holdout or []]
+    with Progress(TextColumn("identify"), BarColumn(), TextColumn("{task.description}"),
+                  TimeElapsedColumn(), console=console(stderr=True), transient=True) as bar:
+        task = bar.add_task("", total=1.0)
+        result = run_identify(fit_logs, params, fin_chart, keys, held, segment_s=segment,
+                              smooth_s=smooth,
+                              progress=lambda stage, done: bar.update(task, completed=done,
+                                                                      description=stage))
+    data = result.to_dict()
+    if out is not None:
+        _write(out, dumps_toml(result.params))
+        data["params_file"] = str(out)
+        if any(k in CHART_KEYS for k in keys):
+            chart_path = out.with_suffix(".chart.toml")
+            _write(chart_path, result.chart.to_toml())
+            data["chart_file"] = str(chart_path)
+    if plot is not None:
+        from sim.plots_identify import plot_fit
+
+        plot_fit(result, plot)
+        data["plot"] = str(plot)
+    if output is OutputFormat.json:
+        print_json(data)
+        return
+    low, high = result.ci95
+    rows = []
+    for i, key in enumerate(result.keys):
+        value = result.estimate[i]
+        rel = 1.96 * result.std[i] / abs(value) * 100 if value else math.inf
+        rows.append([key, result.units[i], result.base[i], result.equation_error[i], value,
+                     f"[{fmt(low[i])}, {fmt(high[i])}]", f"±{rel:.2g}%"])
+    print_table(f"Identified coefficients ({result.samples} samples in {result.segments} "
+                f"segments, {len(result.logs)} log(s))",
+                ["coefficient", "unit", "base", "equation error", "estimate", "95% interval",
+                 "±"], rows,
+                caption=f"{result.iterations} Jacobians, {result.evaluations} replays, "
+                        f"{result.wall_time_s:.1f} s; {result.message}")
+    labels = [_SHORT.get(k, k) for k in result.keys]
+    print_table("Correlation of the estimates", ["", *labels],
+                [[labels[i], *[f"{result.correlation[i, j]:+.2f}" for j in range(len(labels))]]
+                 for i in range(len(labels))])
+    replay_rows = [[Path(e.log).name, kind, e.base_position_rms_m, e.fitted_position_rms_m,
+                    e.ratio, e.base_attitude_rms_deg, e.fitted_attitude_rms_deg]
+                   for kind, items in (("fit", result.fit_errors),
+                                       ("hold-out", result.holdout_errors)) for e in items]
+    print_table("Replay error (RMS over the log, 60 s pieces from their best initial states)",
+                ["log", "", "base pos [m]", "fitted pos [m]", "fitted/base", "base att [deg]",
+                 "fitted att [deg]"], replay_rows)
+    noise = result.noise
+    note(f"noise σ from the residuals: position {', '.join(f'{v * 1000:.2f}' for v in noise[:3])}"
+         f" mm, attitude {', '.join(f'{math.degrees(v):.2f}' for v in noise[3:])}°")
+    for warning in result.warnings:
+        note(f"warning: {warning}")
+    for key in ("params_file", "chart_file", "plot"):
+        if key in data:
+            note(f"{key.replace('_', ' ')} written to {data[key]}")
+
+
+def excite(
+    duration: float = typer.Option(300.0, "--duration", help="Length of the plan [s]."),
+    seed: int = typer.Option(1, "--seed", help="Random seed."),
+    box: str = typer.Option("8,4,4", "--box", help="Tank size LENGTH,WIDTH,DEPTH [m], centred "
+                                                   "on the start."),
+    margin: float = typer.Option(0.5, "--margin", help="Keep the base model's track this far "
+                                                       "from every wall [m]."),
+    out: Path = typer.Option(..., "--out", help="Scenario TOML to write (run it with `sim run`)."),
+    params_file: Path = typer.Option(None, "--params", help="Base parameter TOML."),
+    chart: str = typer.Option("ch4", "--chart", help="Fin chart: ch4, ch3 or a chart file."),
+    output: OutputFormat = typer.Option(OutputFormat.table, "--format", help="table or json."),
+) -> None:
+    """A stepped excitation scenario (surge, brake, coast, turn, heave, roll, pitch) for
+    `sim identify`, inside the command limits and the tank."""
+    import math
+
+    import numpy as np
+
+    from sim.charts import load_chart
+    from sim.errors import InputError
+    from sim.excite import kind_summary, parse_box, plan_excitation, plan_log
+    from sim.identify import ALL_HYDRO, base_value, predicted_precision
+    from sim.params import resolve_params
+
+    if not (math.isfinite(margin) and margin >= 0):
+        raise InputError(f"--margin must be >= 0 m, got {margin!r}")
+    box_m = parse_box(box)
+    params = resolve_params(params_file)
+    fin_chart = load_chart(chart)
+    plan = plan_excitation(params, fin_chart, duration, seed, box_m, margin)
+    _write(out, plan.to_toml(params_file=str(params_file.resolve()) if params_file else None))
+    half = predicted_precision(plan_log(plan, params), params, fin_chart,
+                                          list(ALL_HYDRO))
+    precision = {}
+    for key, width in zip(ALL_HYDRO, half, strict=True):
+        value = base_value(key, params, fin_chart)
+        precision[key] = {"ci95_half_width": float(width),
+                          "relative": float(width / abs(value)) if value else None}
+    extent = np.abs(plan.track[:, :3]).max(axis=0)
+    data = {"scenario_file": str(out), "duration_s": plan.duration_s, "seed": seed,
+            "box_m": list(box_m), "segments": len(plan.segments), "kinds": kind_summary(plan),
+            "min_wall_margin_m": plan.min_margin_m, "max_abs_xyz_m": extent.tolist(),
+            "predicted_ci95_at_5mm_0.5deg": precision}
+    if output is OutputFormat.json:
+        print_json(data)
+        return
+    print_table(f"Excitation plan: {plan.duration_s:g} s, {len(plan.segments)} segments, seed "
+                f"{seed}", ["kind", "segments", "seconds"],
+                [[k, v["segments"], v["seconds"]] for k, v in data["kinds"].items()],
+                caption=f"base model's track: |X|,|Y|,|Z| ≤ {fmt(extent[0], 3)}, "
+                        f"{fmt(extent[1], 3)}, {fmt(extent[2], 3)} m; closest wall "
+                        f"{plan.min_margin_m:.2f} m (box {box})")
+    print_table("Predicted 95% intervals (base model, noise 5 mm / 0.5°, output error)",
+                ["coefficient", "base", "± (95%)", "relative"],
+                [[k, base_value(k, params, fin_chart), v["ci95_half_width"],
+                  "—" if v["relative"] is None else f"±{v['relative'] * 100:.2g}%"]
+                 for k, v in precision.items()])
+    note(f"scenario written to {out}: squidctl sim run {out} --out log.csv")
