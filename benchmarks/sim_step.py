@@ -61,8 +61,7 @@ def main() -> None:
     from sim import sixdof
     from sim.commands import FinCommand
     from sim.params import load_preset
-    from sim.sweep import (replay_kernel, replay_kernel_serial, sweep_kernel,
-                           sweep_kernel_serial)
+    from sim.sweep import replay_kernel, replay_kernel_serial, sweep_kernel, sweep_kernel_serial
 
     params = load_preset()
     p = sixdof.pack_params(params, "ch4")

@@ -23,7 +23,10 @@ settings and durations.  Every command is checked against the vehicle's limits (
 from a few seeded candidates by simulating them on the base model (one batched call of
 ``sim.sweep.replay_kernel``) from the state the plan has reached, followed by 10 s of flat
 fins: a candidate must keep the whole track a margin inside ``box`` (centred on the start
-point); of those, the one whose track stays furthest from the walls is taken.  Heave comes
+point); of those, the one whose track stays furthest from the walls is taken.  Each candidate is simulated on three
+models at once — the base and the base with every drag and lift coefficient ×0.7 and ×1.3 —
+and must keep all three inside: the plan is for a vehicle whose coefficients are not known
+yet.  Heave comes
 twice per cycle and lasts longer: with the heave added mass (Table 4.1) it is the slowest
 motion, and the one that parts Cz from C_zuw (heaving while turning in place, u ≈ 0).  A real vehicle differs from the base
 model, so the margin (default 0.5 m) is there for that.
@@ -59,7 +62,7 @@ class ExcitationPlan:
     segments: list[PlannedSegment]
     box_m: tuple[float, float, float]
     seed: int
-    min_margin_m: float  # smallest distance of the base model's track from a wall
+    min_margin_m: float  # smallest distance of any variant's track from a wall
     track: np.ndarray  # (n, 12) the base model's states at SAMPLE_S
 
     @property
@@ -142,6 +145,18 @@ def _draw(kind: str, rng: np.random.Generator, max_freq: float, max_amp: float,
         caudal_deg=float(rng.uniform(-max_caudal, max_caudal)))
 
 
+def _rounded(command: FinCommand) -> FinCommand:
+    """The command as the scenario file writes it (0.001 Hz, 0.01°), so the file's run is
+    the plan's track exactly.  Rounding towards zero keeps it inside the limits."""
+    def wave(w: FinWave) -> FinWave:
+        return FinWave(math.trunc(w.freq_hz * 1000) / 1000,
+                       math.trunc(w.amplitude_deg * 100) / 100,
+                       math.trunc(w.center_deg * 100) / 100)
+
+    return FinCommand(wave(command.right), wave(command.left),
+                      math.trunc(command.caudal_deg * 100) / 100, command.bg_m)
+
+
 def check_command(command: FinCommand, params: VehicleParams) -> None:
     """The vehicle's limits: servo range (θmax + |θc|), caudal range, servo rate."""
     command.check(params.servo_range_deg, params.caudal_range_deg)
@@ -164,7 +179,8 @@ def plan_excitation(params: VehicleParams, chart, duration_s: float = 300.0, see
                     margin_m: float = 0.5, candidates: int = 12,
                     max_freq_hz: float = 1.5, max_amplitude_deg: float = 45.0,
                     max_center_deg: float = 30.0, max_caudal_deg: float = 30.0,
-                    coast_check_s: float = 10.0) -> ExcitationPlan:
+                    coast_check_s: float = 10.0,
+                    model_factors: tuple[float, ...] = (0.7, 1.3)) -> ExcitationPlan:
     """A seeded stepped plan of ``duration_s`` seconds inside ``box_m`` (see the docstring)."""
     from .sweep import replay_kernel
 
@@ -178,59 +194,69 @@ def plan_excitation(params: VehicleParams, chart, duration_s: float = 300.0, see
     max_freq = min(max_freq_hz, params.servo_rate_deg_s / (2 * math.pi * max_amp))
     max_caudal = min(max_caudal_deg, params.caudal_range_deg)
     rng = np.random.default_rng(seed)
-    p = sixdof.pack_params(params, chart)
+    # the base model and two with every drag and lift coefficient ×0.7 and ×1.3: the plan must
+    # keep all three inside the box, since the vehicle is not the base model
+    hydro = ("drag_x_kg_m", "drag_y_kg_m", "drag_z_kg_m", "roll_damping_kg_m2",
+             "pitch_damping_kg_m2", "yaw_damping_kg_m2", "lift_yuv_kg_m", "lift_zuw_kg_m",
+             "tail_lift_kg_m_deg")
+    variants = [params] + [params.replace(source="excite: robustness variant",
+                                          **{k: getattr(params, k) * factor for k in hydro})
+                           for factor in model_factors]
+    p_rows = np.array([sixdof.pack_params(v, chart) for v in variants])
+    n_var = len(variants)
     dt, substeps = 0.01, int(round(SAMPLE_S / 0.01))
-    state = np.zeros(sixdof.N_STATE)
-    track = [state.copy()]
+    states = np.zeros((n_var, sixdof.N_STATE))
+    track = [states[0].copy()]
     segments: list[PlannedSegment] = []
     order: list[str] = []
     clock = 0.0
     coast_rows = int(round(coast_check_s / SAMPLE_S))
     worst = math.inf
     flat = sixdof.pack_command(FinCommand(), params)
-    while clock < duration_s - 1e-9:
-        if not order:
-            order = list(rng.permutation(KINDS))
-        kind = order.pop()
-        low, high = _DURATIONS[kind]
-        options = []
-        for _ in range(candidates):
-            command = _draw(kind, rng, max_freq, max_amp, max_center_deg, max_caudal)
-            check_command(command, params)
-            duration = round(float(rng.uniform(low, high)) / SAMPLE_S) * SAMPLE_S
-            duration = min(duration, round((duration_s - clock) / SAMPLE_S) * SAMPLE_S)
-            options.append((command, max(duration, SAMPLE_S)))
+
+    def simulate(options):
+        """Each option, then flat fins, from every variant's state: (margins, outputs)."""
         rows = [int(round(d / SAMPLE_S)) + 1 for _, d in options]
         length = max(rows) + coast_rows
         log = np.tile(flat, (len(options) * length, 1))
         for i, ((command, _), n) in enumerate(zip(options, rows, strict=True)):
             log[i * length + 1:i * length + n] = sixdof.pack_command(command, params)
         starts = np.arange(len(options)) * length
-        out = np.empty((1, len(options) * length, sixdof.N_STATE))
-        replay_kernel(np.tile(state, (len(options), 1)), starts, starts + length, log,
-                      p[None, :], np.zeros(len(options), dtype=np.int64),
-                      np.arange(len(options)), dt, substeps, out)
-        margins = [_margin(out[0, a:a + length], box_m) for a in starts]
+        out = np.empty((n_var, len(options) * length, sixdof.N_STATE))
+        replay_kernel(np.repeat(states, len(options), axis=0), starts, starts + length, log,
+                      p_rows, np.repeat(np.arange(n_var), len(options)),
+                      np.tile(np.arange(len(options)), n_var), dt, substeps, out)
+        margins = [min(_margin(out[v, a:a + length], box_m) for v in range(n_var))
+                   for a in starts]
+        return margins, out, starts, rows
+
+    while clock < duration_s - 1e-9:
+        if not order:
+            order = list(rng.permutation(KINDS))
+        kind = order.pop()
+        low, high = _DURATIONS[kind]
+        left_s = round((duration_s - clock) / SAMPLE_S) * SAMPLE_S
+        options = []
+        for _ in range(candidates):
+            command = _rounded(_draw(kind, rng, max_freq, max_amp, max_center_deg,
+                                     max_caudal))
+            check_command(command, params)
+            duration = round(float(rng.uniform(low, high)) / SAMPLE_S) * SAMPLE_S
+            options.append((command, max(SAMPLE_S, min(duration, left_s))))
+        margins, out, starts, rows = simulate(options)
         best = int(np.argmax(margins))
-        command, duration = options[best]
         if margins[best] < margin_m:  # nothing keeps clear: coast instead, then go on
-            command, duration, kind = FinCommand(), float(rng.uniform(4, 8)), "coast"
-            duration = round(duration / SAMPLE_S) * SAMPLE_S
-            duration = max(SAMPLE_S, min(duration, round((duration_s - clock) / SAMPLE_S)
-                                         * SAMPLE_S))
-            n = int(round(duration / SAMPLE_S)) + 1
-            seg_log = np.tile(flat, (n, 1))
-            seg_out = np.empty((1, n, sixdof.N_STATE))
-            replay_kernel(state[None, :], np.array([0]), np.array([n]), seg_log, p[None, :],
-                          np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.int64), dt,
-                          substeps, seg_out)
-            chosen = seg_out[0]
-        else:
-            a = starts[best]
-            chosen = out[0, a:a + rows[best]]
-        worst = min(worst, _margin(chosen, box_m))
-        track.extend(chosen[1:])
-        state = chosen[-1].copy()
+            kind = "coast"
+            duration = round(float(rng.uniform(4, 8)) / SAMPLE_S) * SAMPLE_S
+            options = [(FinCommand(), max(SAMPLE_S, min(duration, left_s)))]
+            margins, out, starts, rows = simulate(options)
+            best = 0
+        command, duration = options[best]
+        a = starts[best]
+        chosen = out[:, a:a + rows[best]]
+        worst = min(worst, min(_margin(chosen[v], box_m) for v in range(n_var)))
+        track.extend(chosen[0, 1:])
+        states = chosen[:, -1].copy()
         segments.append(PlannedSegment(kind, command, float(duration)))
         clock += duration
     return ExcitationPlan(segments, tuple(box_m), seed, worst, np.array(track))

@@ -38,6 +38,7 @@ from pathlib import Path
 
 import numpy as np
 from numba import njit
+from scipy.sparse import csr_matrix
 
 from . import sixdof
 from .errors import InputError
@@ -292,16 +293,39 @@ class _Replayer:
         run_set = np.repeat(np.arange(n_sets), s)
         out = self._replay(param_rows, np.vstack(x0_runs), run_set)
         base = self.residual_of(out[0])
-        jac = np.zeros((base.size, k + sixdof.N_STATE * s))
+        size = base.size
+        # sparse: the coefficient columns are full, the rows of segment s move only with
+        # segment s's initial state (12 nonzeros per row); least_squares then solves with
+        # LSMR instead of an SVD of the whole (rows × (k + 12·S)) matrix
+        coefficient_block = np.empty((size, k))
         for i in range(k):
-            jac[:, i] = (self.residual_of(out[1 + i]) - base) / steps[i]
-        # the rows of segment s move only with segment s's initial state
+            coefficient_block[:, i] = (self.residual_of(out[1 + i]) - base) / steps[i]
         row_segment = np.repeat(self.segment_of_row[self.compare], 6)
+        x0_block = np.empty((size, sixdof.N_STATE))
         for c in range(sixdof.N_STATE):
-            delta = (self.residual_of(out[k + 1 + c]) - base) / x0_step
-            jac[np.arange(base.size), k + row_segment * sixdof.N_STATE + c] = delta
-        self._last_base = base
-        return jac
+            x0_block[:, c] = (self.residual_of(out[k + 1 + c]) - base) / x0_step
+        rows = np.concatenate([np.repeat(np.arange(size), k),
+                               np.repeat(np.arange(size), sixdof.N_STATE)])
+        cols = np.concatenate([np.tile(np.arange(k), size),
+                               (k + row_segment[:, None] * sixdof.N_STATE
+                                + np.arange(sixdof.N_STATE)[None, :]).ravel()])
+        values = np.concatenate([coefficient_block.ravel(), x0_block.ravel()])
+        return csr_matrix((values, (rows, cols)), shape=(size, k + sixdof.N_STATE * s))
+
+
+def _covariance(jac, residual: np.ndarray, n_params: int) -> np.ndarray:
+    """s²(JᵀJ)⁻¹ (pseudo-inverse) at the optimum."""
+    dof = max(1, residual.size - n_params)
+    s2 = float(residual @ residual) / dof
+    normal = (jac.T @ jac)
+    normal = normal.toarray() if hasattr(normal, "toarray") else np.asarray(normal)
+    eigenvalues, vectors = np.linalg.eigh(normal)
+    keep = eigenvalues > eigenvalues.max() * 1e-14
+    cov = (vectors[:, keep] / eigenvalues[keep]) @ vectors[:, keep].T * s2
+    # a direction the data do not see at all: whatever loads on it is undetermined
+    blind = np.any(np.abs(vectors[:, ~keep]) > 1e-6, axis=1)
+    cov[blind, blind] = np.inf
+    return cov
 
 
 @dataclass
@@ -406,7 +430,7 @@ def replay_error(logs: list[FlightLog], p_base: np.ndarray, p_fitted: np.ndarray
             replayer = _Replayer(data, [], np.zeros(0), p, params)
             solution = least_squares(replayer.residuals, replayer.pack(np.zeros(0), x0),
                                      jac=replayer.jacobian, method="trf", x_scale="jac",
-                                     max_nfev=100)
+                                     tr_solver="lsmr", max_nfev=100)
             converged = converged and solution.status > 0
             _, x0 = replayer.split(solution.x)
             out = replayer._replay(p[None, :], x0, np.zeros(len(x0), dtype=np.int64))[0]
@@ -468,7 +492,8 @@ def identify(logs: list[FlightLog], params: VehicleParams, chart, keys: list[str
             return replayer.jacobian(zz)
 
         solution = least_squares(replayer.residuals, z, jac=jac, bounds=(lower_z, np.inf),
-                                 x_scale="jac", max_nfev=max_iterations, method="trf")
+                                 x_scale="jac", max_nfev=max_iterations, method="trf",
+                                 tr_solver="lsmr")
         z = solution.x
         message = solution.message
         residual = solution.fun.reshape(-1, 6) / replayer.weights
@@ -476,12 +501,8 @@ def identify(logs: list[FlightLog], params: VehicleParams, chart, keys: list[str
     say("intervals and replays", 0.92)
     jac_final = replayer.jacobian(z)
     residual = replayer.residuals(z)
-    dof = max(1, residual.size - z.size)
-    s2 = float(residual @ residual) / dof
-    _, sv, vt = np.linalg.svd(jac_final, full_matrices=False)
-    keep = sv > sv[0] * 1e-12
-    cov_z = (vt[keep].T / sv[keep] ** 2) @ vt[keep] * s2
-    cov = cov_z[:len(keys), :len(keys)] * np.outer(scales, scales)
+    cov = _covariance(jac_final, residual, z.size)[:len(keys), :len(keys)] * np.outer(scales,
+                                                                                      scales)
     std = np.sqrt(np.maximum(np.diag(cov), 0.0))
     with np.errstate(invalid="ignore", divide="ignore"):
         correlation = cov / np.outer(std, std)
@@ -546,8 +567,7 @@ def predicted_precision(log: FlightLog, params: VehicleParams, chart, keys: list
     scales = np.array([abs(b) if b != 0 else _FALLBACK_SCALE.get(k, 1.0)
                        for k, b in zip(keys, base, strict=True)])
     replayer = _Replayer(data, keys, scales, p0, params)
-    jac = replayer.jacobian(replayer.pack(base, data.smoothed[data.starts]))
-    _, sv, vt = np.linalg.svd(jac, full_matrices=False)
-    keep = sv > sv[0] * 1e-12
-    cov = ((vt[keep].T / sv[keep] ** 2) @ vt[keep])[:len(keys), :len(keys)]
+    z = replayer.pack(base, data.smoothed[data.starts])
+    jac = replayer.jacobian(z)
+    cov = _covariance(jac, np.ones(jac.shape[0]), 0)[:len(keys), :len(keys)]
     return 1.96 * np.sqrt(np.maximum(np.diag(cov), 0.0)) * scales

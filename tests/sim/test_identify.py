@@ -1,0 +1,174 @@
+"""System identification: log readers, the smoother, and small fits against a known truth.
+
+The fits here are short (40-60 s of 10 Hz log, two or three coefficients) so the suite stays
+fast; the full check (10 min of logs, every coefficient, three seeds) is
+``benchmarks/identify_truth.py``."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from sim import sixdof
+from sim.charts import load_chart
+from sim.commands import FinCommand, FinWave
+from sim.errors import InputError
+from sim.flightlog import FlightLog, body_rates, read_flight_log, smooth_log
+from sim.identify import identify, parse_keys
+from sim.params import load_params, load_preset
+from sim.scenario import Scenario, Segment, run_scenario
+
+PARAMS = load_preset()
+CHART = load_chart("ch4")
+TRUTH = PARAMS.replace(source="test truth", drag_x_kg_m=PARAMS.drag_x_kg_m * 1.2,
+                       yaw_damping_kg_m2=PARAMS.yaw_damping_kg_m2 * 0.8,
+                       lift_zuw_kg_m=PARAMS.lift_zuw_kg_m * 1.15)
+
+
+def _scenario(log_every=10):
+    """Surge, a turn, heave with the centres, coasting: 48 s at 10 Hz."""
+    segments = [
+        Segment(FinCommand.both(1.2, 45.0), 8.0, label="surge"),
+        Segment(FinCommand.differential(1.2, -0.4, 40.0), 6.0, label="turn"),
+        Segment(FinCommand.both(1.0, 40.0, 25.0), 10.0, label="heave"),
+        Segment(FinCommand(), 6.0, label="coast"),
+        Segment(FinCommand(FinWave(-0.6, 40.0, -20.0), FinWave(1.4, 45.0, -20.0)), 8.0,
+                label="turn-heave"),
+        Segment(FinCommand.both(0.8, 45.0, caudal_deg=20.0), 10.0, label="pitch"),
+    ]
+    return Scenario("test", tuple(segments), 0.01, log_every=log_every)
+
+
+def _noisy(result, seed=0, sigma_m=0.005, sigma_deg=0.5):
+    rng = np.random.default_rng(seed)
+    pose = result.states[:, :6].copy()
+    pose[:, :3] += rng.normal(0, sigma_m, (len(pose), 3))
+    pose[:, 3:] += rng.normal(0, math.radians(sigma_deg), (len(pose), 3))
+    return FlightLog("synthetic", result.time_s.copy(), pose, result.commands.copy())
+
+
+def _write_plain(path, log):
+    header = "time_s,X_m,Y_m,Z_m,phi_deg,theta_deg,psi_deg,right_freq_hz,right_amplitude_deg," \
+             "right_center_deg,left_freq_hz,left_amplitude_deg,left_center_deg,caudal_deg"
+    c = log.commands
+    table = np.column_stack([log.time_s, log.pose[:, :3], np.degrees(log.pose[:, 3:]),
+                             c[:, 0], np.degrees(c[:, 1:3]), c[:, 3], np.degrees(c[:, 4:7])])
+    np.savetxt(path, table, delimiter=",", header=header, comments="", fmt="%.10g")
+
+
+def test_sim_run_csv_reads_back_as_a_flight_log(tmp_path):
+    result = run_scenario(_scenario(), params=PARAMS, chart=CHART)
+    result.write_csv(tmp_path / "run.csv")
+    log = read_flight_log(tmp_path / "run.csv", PARAMS.bg_m)
+    assert log.sample_s == pytest.approx(0.1)
+    np.testing.assert_allclose(log.pose, result.states[:, :6], rtol=1e-8, atol=1e-9)
+    np.testing.assert_allclose(log.velocities, result.states[:, 6:], rtol=1e-8, atol=1e-9)
+    np.testing.assert_allclose(log.commands, result.commands, rtol=1e-8, atol=1e-12)
+
+
+def test_plain_csv_without_velocities_or_bg_takes_the_sets_bg(tmp_path):
+    result = run_scenario(_scenario(), params=PARAMS, chart=CHART)
+    _write_plain(tmp_path / "plain.csv", _noisy(result, sigma_m=0.0, sigma_deg=0.0))
+    log = read_flight_log(tmp_path / "plain.csv", default_bg_m=0.002)
+    assert log.velocities is None
+    assert np.all(log.commands[:, sixdof.C_BG] == 0.002)
+    np.testing.assert_allclose(log.commands[:, :7], result.commands[:, :7], atol=1e-9)
+
+
+def test_teleop_record_is_a_flight_log(tmp_path):
+    from sim.realtime import Recorder
+
+    sim = sixdof.Simulator(PARAMS, CHART, dt=0.01)
+    recorder = Recorder(tmp_path / "teleop.csv")
+    command = FinCommand.differential(1.0, 0.5, 45.0)
+    for _ in range(50):
+        state = sim.step(command)
+        recorder.write(sim.time, state, command, armed=True, key="")
+    recorder.close()
+    log = read_flight_log(tmp_path / "teleop.csv", PARAMS.bg_m)
+    assert len(log.time_s) == 50 and log.sample_s == pytest.approx(0.01)
+    assert np.all(log.commands[:, sixdof.C_BG] == PARAMS.bg_m)  # the record's BG is NaN
+    np.testing.assert_allclose(log.pose[-1], state[:6], rtol=1e-12)
+
+
+@pytest.mark.parametrize("edit, message", [
+    (lambda text: text.replace("psi_deg", "heading"), "no column 'psi_deg'"),
+    (lambda text: text.replace("\n0.2", "\n0.25", 1), "not equally spaced"),
+    (lambda text: "\n".join(text.splitlines()[:5]), "too short"),
+])
+def test_bad_logs_are_one_line_errors(tmp_path, edit, message):
+    result = run_scenario(_scenario(), params=PARAMS, chart=CHART)
+    _write_plain(tmp_path / "plain.csv", _noisy(result, sigma_m=0.0, sigma_deg=0.0))
+    bad = tmp_path / "bad.csv"
+    bad.write_text(edit((tmp_path / "plain.csv").read_text()))
+    with pytest.raises(InputError, match=message):
+        read_flight_log(bad, PARAMS.bg_m)
+
+
+def test_body_rates_invert_the_kinematics_and_the_smoother_recovers_velocities():
+    result = run_scenario(_scenario(), params=PARAMS, chart=CHART)
+    states = result.states
+    rates = np.array([sixdof.derivative_reference(s, c, sixdof.pack_params(PARAMS, CHART))[:6]
+                      for s, c in zip(states, result.commands, strict=True)])
+    np.testing.assert_allclose(body_rates(states[:, :6], rates), states[:, 6:], atol=1e-12)
+    smooth = smooth_log(FlightLog("exact", result.time_s, states[:, :6], result.commands))
+    inner = slice(20, -20)
+    assert np.max(np.abs(smooth.states[inner, 6:9] - states[inner, 6:9])) < 0.01  # m/s
+
+
+def test_identify_recovers_three_coefficients_from_a_noisy_positions_only_log():
+    truth_run = run_scenario(_scenario(), params=TRUTH, chart=CHART)
+    log = _noisy(truth_run, seed=4)
+    keys = ["drag_x_kg_m", "yaw_damping_kg_m2", "lift_zuw_kg_m"]
+    result = identify([log], PARAMS, CHART, keys, segment_s=20.0)
+    for i, key in enumerate(keys):
+        truth = getattr(TRUTH, key)
+        assert result.estimate[i] == pytest.approx(truth, rel=0.05), key
+        # within 3σ: a 95% interval misses one truth in twenty by design, so one fixed
+        # seed checks the interval's size, and the benchmark counts the misses over seeds
+        assert abs(result.estimate[i] - truth) <= 3 * result.std[i], key
+        assert result.std[i] < 0.02 * truth, key
+    assert result.noise[:3] == pytest.approx([0.005] * 3, rel=0.15)
+    assert np.allclose(np.diag(result.correlation), 1.0)
+    fit = result.fit_errors[0]
+    assert fit.fitted_position_rms_m < 0.5 * fit.base_position_rms_m
+    source = result.params.coefficient("drag_x_kg_m").source
+    assert source.startswith("identified from synthetic")
+    assert result.params.coefficient("drag_y_kg_m").source == PARAMS.coefficient(
+        "drag_y_kg_m").source
+
+
+def test_parse_keys():
+    assert "kx_scale" in parse_keys("all-hydro") and len(parse_keys(None)) == 11
+    assert parse_keys("drag_x_kg_m, added_mass_z_kg") == ["drag_x_kg_m", "added_mass_z_kg"]
+    with pytest.raises(InputError, match="not an estimable"):
+        parse_keys("drag_x_kg_m,mass_kg")
+
+
+def test_identify_cli_writes_a_parameter_file_with_identified_sources(cli, tmp_path):
+    truth_run = run_scenario(_scenario(), params=TRUTH, chart=CHART)
+    _write_plain(tmp_path / "fit.csv", _noisy(truth_run, seed=1))
+    _write_plain(tmp_path / "hold.csv", _noisy(truth_run, seed=2))
+    out = tmp_path / "fitted.toml"
+    result = cli("sim", "identify", str(tmp_path / "fit.csv"), "--holdout",
+                 str(tmp_path / "hold.csv"), "--estimate", "drag_x_kg_m,yaw_damping_kg_m2",
+                 "--segment", "20", "--out", str(out), "--format", "json")
+    assert result.exit_code == 0, result.stderr
+    data = json.loads(result.stdout)
+    assert set(data["coefficients"]) == {"drag_x_kg_m", "yaw_damping_kg_m2"}
+    assert len(data["holdout_replay"]) == 1 and data["params_file"] == str(out)
+    fitted = load_params(out)
+    assert fitted.drag_x_kg_m == pytest.approx(data["coefficients"]["drag_x_kg_m"]["estimate"])
+    assert "identified from fit.csv" in fitted.coefficient("drag_x_kg_m").source
+
+
+def test_identify_cli_bad_input_is_one_line_exit_2(cli, tmp_path):
+    missing = cli("sim", "identify", str(tmp_path / "nope.csv"))
+    assert missing.exit_code == 2 and "no such log file" in missing.stderr
+    assert len(missing.stderr.strip().splitlines()) == 1
+    (tmp_path / "x.csv").write_text("a,b\n1,2\n")
+    bad = cli("sim", "identify", str(tmp_path / "x.csv"), "--estimate", "wobble")
+    assert bad.exit_code == 2 and "not an estimable coefficient" in bad.stderr
