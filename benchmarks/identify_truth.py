@@ -2,14 +2,15 @@
 
 For each seed:
 
-1. a "truth" parameter file: every hydrodynamic coefficient of the model4 preset
-   (Cx, Cy, Cz, Cφ, Cθ, Cψ, C_yuv, C_zuw, the tail-lift slope) scaled by a seeded factor in
-   0.7-1.3.  The preset's C_yuv is 0 (calibrated onto its bound), which no factor moves, so
-   its truth is the factor times 10 kg/m;
+1. a "truth" parameter file and chart: every coefficient ``--estimate all-hydro`` fits (Cx,
+   Cy, Cz, Cφ, Cθ, Cψ, C_yuv, C_zuw of the model4 preset, the Kx and Ky scales of chart ch4)
+   scaled by a seeded factor in 0.7-1.3.  The preset's C_yuv is 0 (calibrated onto its
+   bound), which no factor moves, so its truth is the factor times 10 kg/m.  The tail-lift
+   slope stays at Eq. 4.19's 0.161 (it is not in all-hydro);
 2. three excitation plans from ``squidctl sim excite`` (300 s each, box 8×4×4 m, designed on
    the *base* model as a user would): two to fit (10 min of logs), one held out;
-3. ``squidctl sim run PLAN --params truth.toml --out raw.csv`` (10 Hz: the plans log every
-   10th 0.01 s step);
+3. ``squidctl sim run PLAN --params truth.toml --chart truth_chart.toml --out raw.csv``
+   (10 Hz: the plans log every 10th 0.01 s step);
 4. positions-only logs: time, X, Y, Z, φ, θ, ψ and the commands, with Gaussian noise of
    σ 5 mm on the positions and 0.5° on the angles (velocity columns dropped);
 5. ``squidctl sim identify FIT1 FIT2 --holdout HOLD --estimate all-hydro --format json``
@@ -42,8 +43,8 @@ from pathlib import Path
 import numpy as np
 
 HYDRO = ("drag_x_kg_m", "drag_y_kg_m", "drag_z_kg_m", "roll_damping_kg_m2",
-         "pitch_damping_kg_m2", "yaw_damping_kg_m2", "lift_yuv_kg_m", "lift_zuw_kg_m",
-         "tail_lift_kg_m_deg")
+         "pitch_damping_kg_m2", "yaw_damping_kg_m2", "lift_yuv_kg_m", "lift_zuw_kg_m")
+CHART_SCALES = ("kx_scale", "ky_scale")
 DRAG = HYDRO[:6]
 LIFT = ("lift_yuv_kg_m", "lift_zuw_kg_m")
 C_YUV_REFERENCE = 10.0  # kg/m: the truth's C_yuv is factor × this (the preset has 0)
@@ -61,20 +62,27 @@ def squidctl(*args: str) -> str:
     return done.stdout
 
 
-def truth_file(path: Path, seed: int) -> dict[str, float]:
+def truth_files(params_path: Path, chart_path: Path, seed: int) -> dict[str, float]:
+    from dataclasses import replace
+
+    from sim.charts import load_chart
     from sim.params import dumps_toml, load_preset
 
     base = load_preset()
+    chart = load_chart("ch4")
     rng = np.random.default_rng(1000 + seed)
-    factors = rng.uniform(0.7, 1.3, len(HYDRO))
+    factors = rng.uniform(0.7, 1.3, len(HYDRO) + len(CHART_SCALES))
     values = {}
-    for key, factor in zip(HYDRO, factors, strict=True):
+    for key, factor in zip(HYDRO, factors, strict=False):
         reference = getattr(base, key) or C_YUV_REFERENCE
         values[key] = float(reference * factor)
-    truth = base.replace(source=f"synthetic truth, seed {seed} (benchmarks/identify_truth.py)",
-                         **values)
-    path.write_text(dumps_toml(truth), encoding="utf-8")
-    return values
+    source = f"synthetic truth, seed {seed} (benchmarks/identify_truth.py)"
+    params_path.write_text(dumps_toml(base.replace(source=source, **values)), encoding="utf-8")
+    scales = {key: float(getattr(chart, key) * factor)
+              for key, factor in zip(CHART_SCALES, factors[len(HYDRO):], strict=True)}
+    chart_path.write_text(replace(chart, name="truth", source=source, **scales).to_toml(),
+                          encoding="utf-8")
+    return {**values, **scales}
 
 
 def noisy_log(raw: Path, out: Path, rng: np.random.Generator) -> float:
@@ -92,7 +100,7 @@ def noisy_log(raw: Path, out: Path, rng: np.random.Generator) -> float:
 
 def run_seed(seed: int, work: Path, duration: float) -> dict:
     work.mkdir(parents=True, exist_ok=True)
-    truth = truth_file(work / "truth.toml", seed)
+    truth = truth_files(work / "truth.toml", work / "truth_chart.toml", seed)
     rng = np.random.default_rng(2000 + seed)
     logs, extents = [], []
     for k, role in enumerate(("fit1", "fit2", "holdout")):
@@ -100,8 +108,8 @@ def run_seed(seed: int, work: Path, duration: float) -> dict:
         squidctl("sim", "excite", "--duration", f"{duration:g}", "--seed", str(10 * seed + k),
                  "--out", str(plan), "--format", "json")
         raw = work / f"{role}_raw.csv"
-        squidctl("sim", "run", str(plan), "--params", str(work / "truth.toml"), "--out",
-                 str(raw), "--format", "json")
+        squidctl("sim", "run", str(plan), "--params", str(work / "truth.toml"), "--chart",
+                 str(work / "truth_chart.toml"), "--out", str(raw), "--format", "json")
         log = work / f"{role}.csv"
         extents.append(noisy_log(raw, log, rng))
         logs.append(log)
@@ -120,10 +128,6 @@ def main() -> None:
     parser.add_argument("--duration", type=float, default=300.0, help="each log [s]")
     parser.add_argument("--keep", type=Path, help="keep the files under this folder")
     args = parser.parse_args()
-    from sim.charts import load_chart
-
-    chart = load_chart("ch4")
-    base_truth = {"kx_scale": chart.kx_scale, "ky_scale": chart.ky_scale}
     root = args.keep or Path(tempfile.mkdtemp(prefix="identify_truth_"))
     print(f"identification against a known truth (load average {os.getloadavg()[0]:.2f}, "
           f"{os.cpu_count()} cores); logs 2 × {args.duration:g} s fit + {args.duration:g} s "
@@ -140,7 +144,7 @@ def main() -> None:
                   f"{'95% interval':>24s}  inside  criterion")
             ok = True
             for key, entry in result["coefficients"].items():
-                truth = run["truth"].get(key, base_truth.get(key))
+                truth = run["truth"][key]
                 estimate = entry["estimate"]
                 low, high = entry["ci95"]
                 error = estimate / truth - 1

@@ -64,9 +64,12 @@ _ADDED = {
 }
 CHART_KEYS = ("kx_scale", "ky_scale")  # these live in the fin chart, not the parameter set
 ESTIMABLE = tuple(_DIRECT) + tuple(_ADDED)
+# the list: the drag constants of Eq. 4.26, the two lifts without thesis values and
+# the chart scales.  The tail-lift slope (0.161, Eq. 4.19) is estimable by name; it is weakly
+# excited (the caudal fin acts only through u²) and correlates with Cz and C_zuw.
 ALL_HYDRO = ("drag_x_kg_m", "drag_y_kg_m", "drag_z_kg_m", "roll_damping_kg_m2",
              "pitch_damping_kg_m2", "yaw_damping_kg_m2", "lift_yuv_kg_m", "lift_zuw_kg_m",
-             "tail_lift_kg_m_deg", "kx_scale", "ky_scale")
+             "kx_scale", "ky_scale")
 DRAG_KEYS = ALL_HYDRO[:6]
 UNITS = {"kx_scale": "1", "ky_scale": "1"}
 # A value's typical size where the base value is 0 (C_yuv of the model4 preset): the
@@ -74,6 +77,7 @@ UNITS = {"kx_scale": "1", "ky_scale": "1"}
 _FALLBACK_SCALE = {"lift_yuv_kg_m": 10.0, "lift_zuw_kg_m": 10.0}
 POSE_LABELS = ("X", "Y", "Z", "phi", "theta", "psi")
 INSEPARABLE = 0.95  # |correlation| above which two estimates are flagged
+_LSMR = {"atol": 1e-12, "btol": 1e-12, "maxiter": 5000}
 
 
 def parse_keys(text: str | None) -> list[str]:
@@ -430,7 +434,7 @@ def replay_error(logs: list[FlightLog], p_base: np.ndarray, p_fitted: np.ndarray
             replayer = _Replayer(data, [], np.zeros(0), p, params)
             solution = least_squares(replayer.residuals, replayer.pack(np.zeros(0), x0),
                                      jac=replayer.jacobian, method="trf", x_scale="jac",
-                                     tr_solver="lsmr", max_nfev=100)
+                                     tr_solver="lsmr", tr_options=_LSMR, max_nfev=100)
             converged = converged and solution.status > 0
             _, x0 = replayer.split(solution.x)
             out = replayer._replay(p[None, :], x0, np.zeros(len(x0), dtype=np.int64))[0]
@@ -491,9 +495,12 @@ def identify(logs: list[FlightLog], params: VehicleParams, chart, keys: list[str
                 min(0.1 + 0.4 * _r + 0.4 * (iterations / (max_iterations * 0.3)), 0.5 + 0.4 * _r))
             return replayer.jacobian(zz)
 
+        # LSMR on the sparse Jacobian, solved tightly: with its default tolerances the
+        # inexact steps stop on ftol before the weakly excited coefficients have converged;
+        # an exact step (SVD of the dense rows × (k + 12·S) matrix) costs seconds each
         solution = least_squares(replayer.residuals, z, jac=jac, bounds=(lower_z, np.inf),
                                  x_scale="jac", max_nfev=max_iterations, method="trf",
-                                 tr_solver="lsmr")
+                                 tr_solver="lsmr", tr_options=_LSMR)
         z = solution.x
         message = solution.message
         residual = solution.fun.reshape(-1, 6) / replayer.weights

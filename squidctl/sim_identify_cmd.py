@@ -34,8 +34,8 @@ def identify(
                                                             "the model4 preset)."),
     chart: str = typer.Option("ch4", "--chart", help="Fin chart: ch4, ch3 or a chart file."),
     estimate: str = typer.Option("all-hydro", "--estimate",
-                                 help="all-hydro (Cx..Cψ, C_yuv, C_zuw, tail lift, Kx and Ky "
-                                      "scale) or a comma-separated list of coefficients."),
+                                 help="all-hydro (Cx..Cψ, C_yuv, C_zuw, Kx and Ky chart scale) "
+                                      "or a comma-separated list of coefficients."),
     holdout: list[Path] = typer.Option(None, "--holdout", help="A log kept out of the fit, "
                                                                "replayed to validate it "
                                                                "(repeatable)."),

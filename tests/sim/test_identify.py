@@ -142,7 +142,7 @@ def test_identify_recovers_three_coefficients_from_a_noisy_positions_only_log():
 
 
 def test_parse_keys():
-    assert "kx_scale" in parse_keys("all-hydro") and len(parse_keys(None)) == 11
+    assert "kx_scale" in parse_keys("all-hydro") and len(parse_keys(None)) == 10
     assert parse_keys("drag_x_kg_m, added_mass_z_kg") == ["drag_x_kg_m", "added_mass_z_kg"]
     with pytest.raises(InputError, match="not an estimable"):
         parse_keys("drag_x_kg_m,mass_kg")
