@@ -31,6 +31,12 @@ What is computed, equation by equation:
   - the tail lift of Eq. 4.19 has u²·atan(w/u) → 0 as u → 0; u = 0 gives F_tail = 0.
 
 * BG restoring moments −BG·M·g·sin φ and −BG·M·g·sin θ as printed in Eqs. 4.16-4.17.
+* Ocean current (not in the thesis; ``sim.current``): the water moves at V_c (earth frame),
+  written into the parameter vector by :func:`set_current`.  The fin charts (J), drag, the
+  C_yuv/C_zuw lift and the tail lift use the relative velocity ν_r = ν − Rᵀ V_c; Eqs.
+  4.7-4.9 become M ν̇_r + ω × (M ν_r) = F(ν_r) (uniform current, Fossen 2011 §10.3) with
+  ν̇ = ν̇_r − ω × ν_c + Rᵀ dV_c/dt; the kinematics use ν.  With zero current the kernels take
+  the code path of the model without it, so every earlier result is unchanged to the bit.
 * C_yuv and C_zuw (Eqs. 4.14, 4.15, 4.17, 4.18) have no thesis values; their values and
   sources come from the parameter set (``squidctl sim calibrate``).
 
@@ -92,7 +98,13 @@ _PARAM_FIELDS = (
 P = {name: i for i, name in enumerate(_PARAM_FIELDS)}
 P_KX0 = len(_PARAM_FIELDS)
 P_KY0 = P_KX0 + MAX_POLY
-N_PARAM = P_KY0 + MAX_POLY
+# Ocean current (earth frame, z up) and its rate of change, written by :func:`set_current`,
+# not by :func:`pack_params` (the current is the water's, not the vehicle's): a flag that
+# makes zero current run exactly the code path (and the numbers) of the model without it.
+P_CURRENT_ON = P_KY0 + MAX_POLY
+P_CURRENT0 = P_CURRENT_ON + 1  # V_c: 3 floats, m/s
+P_CURRENT_RATE0 = P_CURRENT0 + 3  # dV_c/dt: 3 floats, m/s²
+N_PARAM = P_CURRENT_RATE0 + 3
 
 (P_MASS, P_MASS_X, P_MASS_Y, P_MASS_Z, P_INERTIA_X, P_INERTIA_Y, P_INERTIA_Z, P_RHO, P_G,
  P_CX, P_CY, P_CZ, P_CROLL, P_CPITCH, P_CYAW, P_CYUV, P_CZUW, P_TAIL_LIFT, P_YAW_LIFT_ARM,
@@ -144,6 +156,25 @@ def pack_params(params: VehicleParams | None = None, chart: FinChart | str = "ch
     p[P_KY_N] = len(chart.ky)
     p[P_KX0:P_KX0 + len(chart.kx)] = chart.kx
     p[P_KY0:P_KY0 + len(chart.ky)] = chart.ky
+    return p
+
+
+def set_current(p: np.ndarray, velocity=(0.0, 0.0, 0.0), rate=(0.0, 0.0, 0.0)) -> np.ndarray:
+    """Write the ocean current into a packed parameter vector (in place; returns ``p``).
+
+    ``velocity`` is the water's velocity V_c in the earth frame (x, y, z up; m/s), ``rate`` its
+    time derivative (m/s²; 0 for a constant current).  A zero velocity and rate clear the flag,
+    so the kernels take the no-current path and give the same numbers as before currents
+    existed."""
+    vel = np.asarray(velocity, dtype=float).reshape(3)
+    acc = np.asarray(rate, dtype=float).reshape(3)
+    if not (np.all(np.isfinite(vel)) and np.all(np.isfinite(acc))):
+        from .errors import InputError
+
+        raise InputError(f"an ocean current must be finite, got {vel.tolist()} m/s")
+    p[P_CURRENT0:P_CURRENT0 + 3] = vel
+    p[P_CURRENT_RATE0:P_CURRENT_RATE0 + 3] = acc
+    p[P_CURRENT_ON] = 1.0 if (np.any(vel != 0.0) or np.any(acc != 0.0)) else 0.0
     return p
 
 
@@ -250,13 +281,25 @@ def _fin_force(prep, first, u_local, p):
             prep[first + 1] * _polyval(p, P_KY0, p[P_KY_N], j))
 
 
+@njit(inline="always", **_KERNEL)
+def _surge_through_water(state, p):
+    """u_r = u − (Rᵀ V_c)_x: the surge speed relative to the water (u without a current)."""
+    if p[P_CURRENT_ON] == 0.0:
+        return state[IU]
+    cth = math.cos(state[ITHETA])
+    uc = (cth * math.cos(state[IPSI]) * p[P_CURRENT0] + cth * math.sin(state[IPSI])
+          * p[P_CURRENT0 + 1] - math.sin(state[ITHETA]) * p[P_CURRENT0 + 2])
+    return state[IU] - uc
+
+
 @njit(**_KERNEL)
 def fin_forces_prepared(state, prep, p, out):
     """(f_xp,r, f_yp,r, f_xp,l, f_yp,l) in N into ``out[0:4]`` (Eqs. 4.21-4.25) from a
     :func:`prepare_command` vector."""
     lever_r = p[P_THRUST_ARM] * state[IR]  # the right fin's root moves at u + l r (Eq. 4.21)
-    out[0], out[1] = _fin_force(prep, Q_FX_R, state[IU] + lever_r, p)
-    out[2], out[3] = _fin_force(prep, Q_FX_L, state[IU] - lever_r, p)
+    u_r = _surge_through_water(state, p)
+    out[0], out[1] = _fin_force(prep, Q_FX_R, u_r + lever_r, p)
+    out[2], out[3] = _fin_force(prep, Q_FX_L, u_r - lever_r, p)
     return out
 
 
@@ -282,27 +325,6 @@ def derivative_prepared(state, prep, p, out):
     q = state[IQ]
     r = state[IR]
 
-    # fin forces (Eqs. 4.21-4.25)
-    lever_r = p[P_THRUST_ARM] * r
-    fxr, fyr = _fin_force(prep, Q_FX_R, u + lever_r, p)
-    fxl, fyl = _fin_force(prep, Q_FX_L, u - lever_r, p)
-
-    # caudal fin lift, Eq. 4.19 (degrees as printed); u² atan(w/u) → 0 as u → 0
-    if u != 0.0:
-        tail = -p[P_TAIL_LIFT] * u * u * (prep[Q_CAUDAL] + math.atan(w / u)) * RAD2DEG
-    else:
-        tail = 0.0
-    # vertical force of each fin (Eq. 4.15): the lateral force turned by the centre angle
-    fz_r = abs(fyr) * prep[Q_SIN_CEN_R]
-    fz_l = abs(fyl) * prep[Q_SIN_CEN_L]
-    bg_mg = prep[Q_BG_MG]
-
-    fx = (fxr + fxl - p[P_CX] * u * abs(u)
-          - math.copysign(1.0, u) * abs(tail) * prep[Q_ABS_TAN_CAUDAL])  # Eq. 4.13
-    fy = (fyr * prep[Q_COS_CEN_R] + fyl * prep[Q_COS_CEN_L]
-          - p[P_CY] * v * abs(v) - p[P_CYUV] * abs(u) * v)  # Eq. 4.14
-    fz = fz_r + fz_l + tail - p[P_CZ] * w * abs(w) - p[P_CZUW] * abs(u) * w  # Eq. 4.15
-
     cphi = math.cos(phi)
     sphi = math.sin(phi)
     cth = math.cos(theta)
@@ -312,12 +334,63 @@ def derivative_prepared(state, prep, p, out):
     sec = 1.0 / cth
     tth = sth * sec
 
+    # The water's velocity in the body frame, ν_c = Rᵀ V_c: the hydrodynamic terms (fin
+    # charts, drag, lift, tail) see the relative velocity ν_r = ν − ν_c, the kinematics the
+    # absolute ν.  Without a current ν_r is ν itself (not ν − 0, which could flip a zero's sign).
+    current = p[P_CURRENT_ON] != 0.0
+    if current:
+        r00 = cth * cpsi
+        r01 = sphi * sth * cpsi - cphi * spsi
+        r02 = cphi * sth * cpsi + sphi * spsi
+        r10 = cth * spsi
+        r11 = sphi * sth * spsi + cphi * cpsi
+        r12 = cphi * sth * spsi - sphi * cpsi
+        r20 = -sth
+        r21 = sphi * cth
+        r22 = cphi * cth
+        vx = p[P_CURRENT0]
+        vy = p[P_CURRENT0 + 1]
+        vz = p[P_CURRENT0 + 2]
+        uc = r00 * vx + r10 * vy + r20 * vz
+        vc = r01 * vx + r11 * vy + r21 * vz
+        wc = r02 * vx + r12 * vy + r22 * vz
+        ur = u - uc
+        vr = v - vc
+        wr = w - wc
+    else:
+        r00 = r01 = r02 = r10 = r11 = r12 = r20 = r21 = r22 = 0.0
+        uc = vc = wc = 0.0
+        ur = u
+        vr = v
+        wr = w
+
+    # fin forces (Eqs. 4.21-4.25), at the fins' advance through the water
+    lever_r = p[P_THRUST_ARM] * r
+    fxr, fyr = _fin_force(prep, Q_FX_R, ur + lever_r, p)
+    fxl, fyl = _fin_force(prep, Q_FX_L, ur - lever_r, p)
+
+    # caudal fin lift, Eq. 4.19 (degrees as printed); u² atan(w/u) → 0 as u → 0
+    if ur != 0.0:
+        tail = -p[P_TAIL_LIFT] * ur * ur * (prep[Q_CAUDAL] + math.atan(wr / ur)) * RAD2DEG
+    else:
+        tail = 0.0
+    # vertical force of each fin (Eq. 4.15): the lateral force turned by the centre angle
+    fz_r = abs(fyr) * prep[Q_SIN_CEN_R]
+    fz_l = abs(fyl) * prep[Q_SIN_CEN_L]
+    bg_mg = prep[Q_BG_MG]
+
+    fx = (fxr + fxl - p[P_CX] * ur * abs(ur)
+          - math.copysign(1.0, ur) * abs(tail) * prep[Q_ABS_TAN_CAUDAL])  # Eq. 4.13
+    fy = (fyr * prep[Q_COS_CEN_R] + fyl * prep[Q_COS_CEN_L]
+          - p[P_CY] * vr * abs(vr) - p[P_CYUV] * abs(ur) * vr)  # Eq. 4.14
+    fz = fz_r + fz_l + tail - p[P_CZ] * wr * abs(wr) - p[P_CZUW] * abs(ur) * wr  # Eq. 4.15
+
     tx = (p[P_ROLL_ARM] * (fz_l - fz_r)  # Eq. 4.16, sign derived from the fins' positions
           - p[P_CROLL] * pr * abs(pr) - bg_mg * sphi)
-    ty = (tail * p[P_TAIL_ARM] + p[P_CZUW] * u * w * p[P_ZUW_ARM]  # Eq. 4.17
+    ty = (tail * p[P_TAIL_ARM] + p[P_CZUW] * ur * wr * p[P_ZUW_ARM]  # Eq. 4.17
           - p[P_CPITCH] * q * abs(q) - bg_mg * sth)
     tz = (p[P_THRUST_ARM] * (fxr - fxl) - p[P_CYAW] * r * abs(r)  # Eq. 4.18 with C_ψ
-          + p[P_YAW_LIFT_ARM] * p[P_CYUV] * u * v)
+          + p[P_YAW_LIFT_ARM] * p[P_CYUV] * ur * vr)
 
     mx = p[P_MASS_X]
     my = p[P_MASS_Y]
@@ -334,9 +407,21 @@ def derivative_prepared(state, prep, p, out):
     out[IPHI] = pr + q * sphi * tth + r * cphi * tth  # Eq. 4.4
     out[ITHETA] = q * cphi - r * sphi  # Eq. 4.5
     out[IPSI] = (q * sphi + r * cphi) * sec  # Eq. 4.6
-    out[IU] = (fx - mz * q * w + my * r * v) * prep[Q_INV_MX]  # Eq. 4.7
-    out[IV] = (fy - mx * r * u + mz * pr * w) * prep[Q_INV_MY]  # Eq. 4.8
-    out[IW] = (fz - my * pr * v + mx * q * u) * prep[Q_INV_MZ]  # Eq. 4.9
+    # Eqs. 4.7-4.9 in the relative velocity: M ν̇_r + ω × (M ν_r) = F(ν_r).  For a uniform
+    # (irrotational) current that holds for the rigid body and the added mass alike (Fossen
+    # 2011, Property 10.1; a neutrally buoyant body's Froude-Krylov force cancels the rigid
+    # body's share of the water's acceleration), and ν̇ = ν̇_r + ν̇_c with
+    # ν̇_c = −ω × ν_c + Rᵀ dV_c/dt.
+    out[IU] = (fx - mz * q * wr + my * r * vr) * prep[Q_INV_MX]  # Eq. 4.7
+    out[IV] = (fy - mx * r * ur + mz * pr * wr) * prep[Q_INV_MY]  # Eq. 4.8
+    out[IW] = (fz - my * pr * vr + mx * q * ur) * prep[Q_INV_MZ]  # Eq. 4.9
+    if current:
+        ax = p[P_CURRENT_RATE0]
+        ay = p[P_CURRENT_RATE0 + 1]
+        az = p[P_CURRENT_RATE0 + 2]
+        out[IU] += -(q * wc - r * vc) + (r00 * ax + r10 * ay + r20 * az)
+        out[IV] += -(r * uc - pr * wc) + (r01 * ax + r11 * ay + r21 * az)
+        out[IW] += -(pr * vc - q * uc) + (r02 * ax + r12 * ay + r22 * az)
     out[IP] = (tx - (iz - iy) * q * r) * prep[Q_INV_IX]  # Eq. 4.10
     out[IQ] = (ty - (ix - iz) * r * pr) * prep[Q_INV_IY]  # Eq. 4.11
     out[IR] = (tz - (iy - ix) * pr * q) * prep[Q_INV_IZ]  # Eq. 4.12
@@ -471,12 +556,13 @@ def locate_stop(previous, command, p, dt, stop_kind, stop_value, out=None):
 
 
 # --- plain-numpy reference (tested equal to the kernels) ----------------------------------
-def _fin_forces_reference(state, command, p):
+def _fin_forces_reference(state, command, p, u_through_water=None):
     fl = p[P_FL]
+    u_r = state[IU] if u_through_water is None else u_through_water
     out = []
     for n, amp, u_local, sign in (
-        (command[C_NR], command[C_AMP_R], state[IU] + p[P_THRUST_ARM] * state[IR], 1.0),
-        (command[C_NL], command[C_AMP_L], state[IU] - p[P_THRUST_ARM] * state[IR], -1.0),
+        (command[C_NR], command[C_AMP_R], u_r + p[P_THRUST_ARM] * state[IR], 1.0),
+        (command[C_NL], command[C_AMP_L], u_r - p[P_THRUST_ARM] * state[IR], -1.0),
     ):
         if n == 0.0:
             out += [0.0, 0.0]
@@ -497,13 +583,29 @@ def derivative_reference(state, command, p):
     phi, theta, psi = state[3:6]
     nu = state[6:9]
     omega = state[9:12]
-    u, v, w = nu
-    fxr, fyr, fxl, fyl = _fin_forces_reference(state, command, p)
+    # Eqs. 4.1-4.6: position rate = R(φ, θ, ψ) ν, Euler rates = T(φ, θ) ω
+    cph, sph, cth, sth, cps, sps = (np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta),
+                                    np.cos(psi), np.sin(psi))
+    rotation = np.array([
+        [cth * cps, sph * sth * cps - cph * sps, cph * sth * cps + sph * sps],
+        [cth * sps, sph * sth * sps + cph * cps, cph * sth * sps - sph * cps],
+        [-sth, sph * cth, cph * cth],
+    ])
+    euler_rates = np.array([
+        [1.0, sph * sth / cth, cph * sth / cth],
+        [0.0, cph, -sph],
+        [0.0, sph / cth, cph / cth],
+    ])
+    # the hydrodynamic terms see the velocity through the water, ν_r = ν − Rᵀ V_c
+    nu_c = rotation.T @ p[P_CURRENT0:P_CURRENT0 + 3]
+    nu_r = nu - nu_c
+    u, v, w = nu_r
+    fxr, fyr, fxl, fyl = _fin_forces_reference(state, command, p, u_through_water=u)
     cen = np.array([command[C_CEN_R], command[C_CEN_L]])
     ang = command[C_CAUDAL]
     tail = 0.0 if u == 0 else -p[P_TAIL_LIFT] * u**2 * np.degrees(ang + np.arctan(w / u))
     fz_fins = np.abs([fyr, fyl]) * np.sin(-cen)
-    drag = np.array([p[P_CX], p[P_CY], p[P_CZ]]) * nu * np.abs(nu)
+    drag = np.array([p[P_CX], p[P_CY], p[P_CZ]]) * nu_r * np.abs(nu_r)
     force = np.array([
         fxr + fxl - np.sign(u) * abs(tail) * abs(np.tan(ang)),
         np.dot([fyr, fyl], np.cos(cen)) - p[P_CYUV] * abs(u) * v,
@@ -519,22 +621,11 @@ def derivative_reference(state, command, p):
     ]) - np.array([p[P_CROLL], p[P_CPITCH], p[P_CYAW]]) * omega * np.abs(omega)
     mass = np.array([p[P_MASS_X], p[P_MASS_Y], p[P_MASS_Z]])
     inertia = np.array([p[P_INERTIA_X], p[P_INERTIA_Y], p[P_INERTIA_Z]])
-    # Eqs. 4.7-4.12 are m_i ν̇_i = F_i − (ω × (m ν))_i and I_i ω̇_i = T_i − (ω × (I ω))_i
-    nu_dot = (force - np.cross(omega, mass * nu)) / mass
+    # Eqs. 4.7-4.12 in the relative velocity: M ν̇_r + ω × (M ν_r) = F(ν_r), I ω̇ + ω × (I ω) = T;
+    # the water's own acceleration seen in the body frame is ν̇_c = −ω × ν_c + Rᵀ dV_c/dt
+    nu_c_dot = -np.cross(omega, nu_c) + rotation.T @ p[P_CURRENT_RATE0:P_CURRENT_RATE0 + 3]
+    nu_dot = (force - np.cross(omega, mass * nu_r)) / mass + nu_c_dot
     omega_dot = (moment - np.cross(omega, inertia * omega)) / inertia
-    # Eqs. 4.1-4.6: position rate = R(φ, θ, ψ) ν, Euler rates = T(φ, θ) ω
-    cph, sph, cth, sth, cps, sps = (np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta),
-                                    np.cos(psi), np.sin(psi))
-    rotation = np.array([
-        [cth * cps, sph * sth * cps - cph * sps, cph * sth * cps + sph * sps],
-        [cth * sps, sph * sth * sps + cph * cps, cph * sth * sps - sph * cps],
-        [-sth, sph * cth, cph * cth],
-    ])
-    euler_rates = np.array([
-        [1.0, sph * sth / cth, cph * sth / cth],
-        [0.0, cph, -sph],
-        [0.0, sph / cth, cph / cth],
-    ])
     return np.concatenate([rotation @ nu, euler_rates @ omega, nu_dot, omega_dot])
 
 
@@ -559,8 +650,11 @@ class Simulator:
 
     Stable API (the board emulator and teleop build on it):
 
-    * ``Simulator(params=None, chart="ch4", dt=0.01)`` — params: a VehicleParams (default
-      the ``model4`` preset); chart: a preset name, a chart file path or a FinChart.
+    * ``Simulator(params=None, chart="ch4", dt=0.01, current=None)`` — params: a
+      VehicleParams (default the ``model4`` preset); chart: a preset name, a chart file path
+      or a FinChart; current: a :class:`sim.current.OceanCurrent` or an earth-frame
+      (x, y, z) m/s vector (default none).  A varying current is evaluated at the start of
+      every step and held over it.
     * ``reset(state=None)`` — back to rest at the origin, or to a given 12-vector; time 0.
     * ``step(command: FinCommand) -> state`` — one RK4 step of ``dt`` seconds holding the
       command; returns a copy of the new state.
@@ -570,7 +664,8 @@ class Simulator:
     """
 
     def __init__(self, params: VehicleParams | None = None, chart: FinChart | str = "ch4",
-                 dt: float = 0.01):
+                 dt: float = 0.01, current=None):
+        from .current import OceanCurrent, parse_current
         from .errors import InputError
 
         if not (isinstance(dt, int | float) and math.isfinite(dt) and dt > 0):
@@ -579,6 +674,8 @@ class Simulator:
         self.chart = load_chart(chart) if isinstance(chart, str) else chart
         self.dt = float(dt)
         self.param_vector = pack_params(self.params, self.chart)
+        self.current = current if isinstance(current, OceanCurrent) else parse_current(current)
+        self._apply_current(0.0)
         self._state = np.zeros(N_STATE)
         self._scratch = np.empty((5, N_STATE))
         self._forces = np.zeros(4)
@@ -604,8 +701,14 @@ class Simulator:
         self._last_command = None
         return self.state
 
+    def _apply_current(self, time_s: float) -> None:
+        velocity, rate = self.current.at(time_s)
+        set_current(self.param_vector, velocity, rate)
+
     def step(self, command: FinCommand) -> np.ndarray:
         """Advance one step of ``dt`` holding ``command``; returns the new state (a copy)."""
+        if not self.current.steady:
+            self._apply_current(self.time)
         if command is not self._last_command:
             pack_command(command, self.params, out=self._command_vec)
             prepare_command(self._command_vec, self.param_vector, self._prepared)
