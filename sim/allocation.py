@@ -319,7 +319,7 @@ class FinAllocator:
                 plan_notes.append(f"surge: {delta:+.3f} N added so the fins can give heave")
             fx = fx + delta / 2
         if not sway:
-            return self._plan_without_sway(fx, fz, u_fin, plan_notes)
+            return self._plan_without_sway(fx, fz, u_fin, y_dem, plan_notes)
         # 4. lateral parts: F_y,r − F_y,l = Y within each fin's range, else as small as possible
         lo = np.zeros(2)
         hi = np.zeros(2)
@@ -381,38 +381,55 @@ class FinAllocator:
         return {"n": n_out, "theta": theta_out, "center": center_out, "scale": worst,
                 "notes": plan_notes}
 
-    def _plan_without_sway(self, fx, fz, u_fin, plan_notes):
-        """Each fin on its own: the frequency that needs the least of its amplitude range for
-        f_x while its lateral force F still reaches |F_z| within the centre-angle limit; the
-        lateral part is what it then is (sway given up)."""
-        n_out, theta_out, center_out = [0.0, 0.0], [0.0, 0.0], [0.0, 0.0]
-        worst = 1.0
+    def _plan_without_sway(self, fx, fz, u_fin, y_dem, plan_notes):
+        """Both fins over their frequency grids at once: every pair that keeps within the
+        amplitude limits while giving f_x and F_z exactly, and of those the one whose lateral
+        forces come nearest the sway demand (sway is what is given up, as little as may be)."""
         tilt = math.sin(math.radians(self.limits.max_center_deg))
         exp = self.theta_exp
+        options = []
         for s in range(2):
             if abs(fx[s]) < 1e-12 and abs(fz[s]) < 1e-12:
+                options.append(None)
                 continue
             sign = 1.0 if fx[s] >= 0 else -1.0
             n, ratio, fx_unit = self._usable(u_fin[s], sign)
             if n.size == 0:
-                worst = 0.0
-                continue
+                return {"n": [0.0, 0.0], "theta": [0.0, 0.0], "center": [0.0, 0.0],
+                        "scale": 0.0, "notes": plan_notes}
             theta = self.theta_ref * (abs(fx[s]) / fx_unit) ** (1.0 / exp)
             force = abs(fx[s]) / ratio
-            reach = force * tilt >= abs(fz[s]) - 1e-12
-            if not np.any(reach):
-                reach = force >= force.max()
-                plan_notes.append("heave: a fin's lateral force is too small for it")
             center = -np.degrees(np.arcsin(np.clip(fz[s] / force, -1.0, 1.0)))
-            use = np.where(reach, theta / self._theta_limit(n, 0.0) , np.inf)
-            use = np.maximum(use, np.where(reach, theta / np.maximum(
-                self.limits.servo_range_deg - np.abs(center), 1e-9), np.inf))
-            k = int(np.argmin(use))
-            n_out[s], center_out[s] = float(n[k]), float(center[k])
-            limit = float(self._theta_limit(n[k], center[k]))
-            theta_out[s] = min(float(theta[k]), limit)
-            if theta[k] > limit:
-                worst = min(worst, (limit / float(theta[k])) ** exp)
+            lateral = np.sqrt(np.maximum(force ** 2 - fz[s] ** 2, 0.0))
+            use = theta / self._theta_limit(n, center)
+            use = np.where(force * tilt >= abs(fz[s]) - 1e-12, use, np.inf)
+            options.append((n, theta, center, lateral, use))
+        if options[0] is None and options[1] is None:
+            return {"n": [0.0, 0.0], "theta": [0.0, 0.0], "center": [0.0, 0.0], "scale": 1.0,
+                    "notes": plan_notes}
+        flat = (np.zeros(1), np.zeros(1), np.zeros(1), np.zeros(1), np.zeros(1))
+        right = options[0] or flat
+        left = options[1] or flat
+        use = np.maximum(right[4][:, None], left[4][None, :])
+        lateral_y = right[3][:, None] - left[3][None, :]
+        fits = use <= 1.0
+        if np.any(fits):
+            score = np.where(fits, np.abs(lateral_y - y_dem), np.inf)
+            i, k = np.unravel_index(int(np.argmin(score)), score.shape)
+            worst = 1.0
+        else:
+            i, k = np.unravel_index(int(np.argmin(use)), use.shape)
+            worst = float((1.0 / use[i, k]) ** exp) if math.isfinite(use[i, k]) else 0.0
+        if not math.isfinite(float(use[i, k])):
+            plan_notes.append("heave: a fin's lateral force is too small for it")
+        n_out, theta_out, center_out = [0.0, 0.0], [0.0, 0.0], [0.0, 0.0]
+        for s, (option, j) in enumerate(((options[0], i), (options[1], k))):
+            if option is None:
+                continue
+            n, theta, center, _, _ = option
+            limit = float(self._theta_limit(n[j], center[j]))
+            n_out[s], center_out[s] = float(n[j]), float(center[j])
+            theta_out[s] = min(float(theta[j]), limit)
         return {"n": n_out, "theta": theta_out, "center": center_out, "scale": worst,
                 "notes": plan_notes}
 

@@ -283,6 +283,7 @@ def _checked_value(spec: ParamSpec, value: Any, where: str) -> float | int:
 def params_from_mapping(data: dict[str, Any], where: str) -> VehicleParams:
     """Build a parameter set from parsed TOML (see the module docstring for the layout)."""
     data = dict(data)
+    data.pop("control", None)  # the controller gains' table: read by load_control_gains
     preset = data.pop("preset", "model4")
     if not isinstance(preset, str):
         raise InputError(f"{where}: preset must be a string, got {preset!r}")
@@ -360,3 +361,132 @@ def dumps_toml(params: VehicleParams) -> str:
                 f"source = {_toml_value(c.source)} }}"
             )
     return "\n".join(lines) + "\n"
+
+
+# --- controller gains (sim.control) ----------------------------------------------------------
+# The assisted-control loops (sim.control) take their PID gains from the model, linearised
+# about the operating point (sim.control.linearise); what is tunable is the closed loop each
+# is placed at: a bandwidth ω [rad/s], a damping ratio ζ and the integral pole as a fraction
+# of ω, plus the reference generators' rate and acceleration limits and the guidance
+# settings.  They live in a ``[control]`` table of the parameter file, with the same
+# ``name = value`` or ``name = { value, unit, source }`` forms; :func:`load_control_gains`
+# reads it (the vehicle's coefficients ignore it), and a missing key keeps the default below.
+CONTROL_SPECS: tuple[ParamSpec, ...] = (
+    _s("control", "control_period_s", float, "s", "controller update period"),
+    _s("control", "heading_bandwidth_rad_s", float, "rad/s", "heading loop: closed-loop ω"),
+    _s("control", "heading_damping", float, "1", "heading loop: damping ratio ζ"),
+    _s("control", "heading_rate_max_deg_s", float, "deg/s", "heading reference: largest turn rate"),
+    _s("control", "heading_accel_max_deg_s2", float, "deg/s²",
+       "heading reference: largest yaw acceleration"),
+    _s("control", "depth_bandwidth_rad_s", float, "rad/s", "depth loop: closed-loop ω"),
+    _s("control", "depth_damping", float, "1", "depth loop: damping ratio ζ"),
+    _s("control", "depth_rate_max_m_s", float, "m/s", "depth reference: largest vertical speed"),
+    _s("control", "depth_accel_max_m_s2", float, "m/s²",
+       "depth reference: largest vertical acceleration"),
+    _s("control", "speed_bandwidth_rad_s", float, "rad/s", "surge-speed loop: closed-loop ω"),
+    _s("control", "speed_accel_max_m_s2", float, "m/s²", "speed reference: largest acceleration"),
+    _s("control", "position_bandwidth_rad_s", float, "rad/s", "station keeping: closed-loop ω"),
+    _s("control", "position_damping", float, "1", "station keeping: damping ratio ζ"),
+    _s("control", "attitude_bandwidth_rad_s", float, "rad/s", "roll/pitch loops: closed-loop ω"),
+    _s("control", "attitude_damping", float, "1", "roll/pitch loops: damping ratio ζ"),
+    _s("control", "integral_ratio", float, "1", "integral pole as a fraction of the bandwidth",
+       positive=False, nonnegative=True),
+    _s("control", "los_lookahead_m", float, "m", "line-of-sight guidance: lookahead distance Δ"),
+    _s("control", "waypoint_acceptance_m", float, "m", "waypoint reached within this radius"),
+    _s("control", "brake_freq_hz", float, "Hz", "auto-brake: frequency limit of the min-time strategy"),
+    _s("control", "brake_amplitude_deg", float, "deg", "auto-brake: ray amplitude θmax"),
+)
+CONTROL_SPEC_BY_NAME: dict[str, ParamSpec] = {spec.name: spec for spec in CONTROL_SPECS}
+
+_MODEL4_CONTROL: dict[str, tuple[float, str]] = {
+    "control_period_s": (0.1, "design: 10 Hz, 5x the fastest wave (2 Hz); docs/assist.md"),
+    "heading_bandwidth_rad_s": (0.8, "design: docs/assist.md (90° in < 15 s at 0.2 m/s)"),
+    "heading_damping": (1.0, "design: critically damped, no overshoot"),
+    "heading_rate_max_deg_s": (15.0, "design: a 90° turn in ~7 s; Table 3.2 turns at 40°/s"),
+    "heading_accel_max_deg_s2": (6.0, "design: well inside the fins' yaw moment at 0.2 m/s"),
+    "depth_bandwidth_rad_s": (0.25, "design: docs/assist.md"),
+    "depth_damping": (1.0, "design: critically damped, no overshoot"),
+    "depth_rate_max_m_s": (0.04, "design: Fig. 4.7 descends at ~0.02 m/s with θc 30°"),
+    "depth_accel_max_m_s2": (0.002, "design: ~1 N on M + Mz = 460 kg, half the fins' heave at "
+                                    "0.2 m/s"),
+    "speed_bandwidth_rad_s": (0.6, "design: docs/assist.md"),
+    "speed_accel_max_m_s2": (0.02, "design: ~1.4 N on M + Mx = 68.8 kg"),
+    "position_bandwidth_rad_s": (0.35, "design: docs/assist.md"),
+    "position_damping": (1.0, "design: critically damped"),
+    "attitude_bandwidth_rad_s": (0.6, "design: docs/assist.md"),
+    "attitude_damping": (0.9, "design"),
+    "integral_ratio": (0.25, "design: integral pole at ω/4"),
+    "los_lookahead_m": (1.0, "design: Δ ≈ 0.7 body lengths (Fossen 2011 §10.3.2: 1.5-2.5 L is "
+                             "usual for ships; a 4 m square needs less)"),
+    "waypoint_acceptance_m": (0.15, "design"),
+    "brake_freq_hz": (2.0, "Table 3.1's hardest brake; 2π·2 Hz·45° = 565°/s < servo rate"),
+    "brake_amplitude_deg": (45.0, "Table 3.1 (θmax 45°)"),
+}
+
+
+class ControlGains:
+    """The controller settings (``CONTROL_SPECS``) with their sources; ``gains.heading_damping``."""
+
+    __slots__ = ("_coefficients",)
+
+    def __init__(self, coefficients: dict[str, Coefficient] | None = None):
+        base = {name: Coefficient(CONTROL_SPEC_BY_NAME[name], value, source)
+                for name, (value, source) in _MODEL4_CONTROL.items()}
+        base.update(coefficients or {})
+        object.__setattr__(self, "_coefficients", base)
+
+    def __getattr__(self, name: str) -> Any:
+        try:
+            return self._coefficients[name].value
+        except KeyError:
+            raise AttributeError(name) from None
+
+    def __setattr__(self, name, value):  # pragma: no cover - immutability guard
+        raise AttributeError("ControlGains is immutable; use replace()")
+
+    def coefficients(self) -> list[Coefficient]:
+        return [self._coefficients[spec.name] for spec in CONTROL_SPECS]
+
+    def replace(self, source: str = "override", **values: float) -> ControlGains:
+        updated = dict(self._coefficients)
+        for name, value in values.items():
+            spec = CONTROL_SPEC_BY_NAME.get(name)
+            if spec is None:
+                raise InputError(f"replace(): unknown controller setting {name!r}")
+            updated[name] = Coefficient(spec, _checked_value(spec, value, "replace()"), source)
+        return ControlGains(updated)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {c.name: {"value": c.value, "unit": c.unit, "source": c.source,
+                         "description": c.spec.description} for c in self.coefficients()}
+
+
+def control_gains_from_mapping(data: dict[str, Any], where: str) -> ControlGains:
+    """The ``[control]`` table of a parsed parameter file (absent: the defaults)."""
+    table = data.get("control", {})
+    if not isinstance(table, dict):
+        raise InputError(f"{where}: [control] must be a table")
+    coefficients = {}
+    for name, entry in table.items():
+        spec = CONTROL_SPEC_BY_NAME.get(name)
+        if spec is None:
+            raise InputError(f"{where}: unknown parameter control.{name}")
+        source = f"file: {where}"
+        if isinstance(entry, dict):
+            if "value" not in entry or set(entry) - {"value", "unit", "source", "description"}:
+                raise InputError(f"{where}: control.{name} must be a number or "
+                                 "{ value = ..., unit = ..., source = ... }")
+            if "unit" in entry and entry["unit"] != spec.unit:
+                raise InputError(f"{where}: control.{name} is in {spec.unit}, the file says "
+                                 f"{entry['unit']!r}")
+            source = entry.get("source", source)
+            entry = entry["value"]
+        coefficients[name] = Coefficient(spec, _checked_value(spec, entry, where), source)
+    return ControlGains(coefficients)
+
+
+def load_control_gains(path: str | Path | None = None) -> ControlGains:
+    """The controller settings of a parameter file's ``[control]`` table (None: defaults)."""
+    if path is None:
+        return ControlGains()
+    return control_gains_from_mapping(read_toml(path, "parameter file"), str(path))
