@@ -120,6 +120,8 @@ class FinAllocator:
         self.fl = float(p[sixdof.P_FL])
         self.kx = p[sixdof.P_KX0:sixdof.P_KX0 + int(p[sixdof.P_KX_N])].copy()
         self.ky = p[sixdof.P_KY0:sixdof.P_KY0 + int(p[sixdof.P_KY_N])].copy()
+        self._kx_list = [float(c) for c in self.kx]
+        self._ky_list = [float(c) for c in self.ky]
         self.base = float(p[sixdof.P_RHO]) * self.fl ** 4
         self.kx_scale = float(p[sixdof.P_KX_SCALE])
         self.ky_scale = float(p[sixdof.P_KY_SCALE])
@@ -196,17 +198,28 @@ class FinAllocator:
             return n_c, theta, 1.0, use
         return n_c, limit, (limit / theta) ** exp, use
 
+    def _ratio_scalar(self, u_local: float, n: float) -> float:
+        """|f_x|/F at one frequency, in plain floats (the root finder's hot path; the same
+        polynomials as :meth:`_per_theta`)."""
+        j = u_local / (n * self.fl)
+        px = 0.0
+        for c in self._kx_list:
+            px = px * j + c
+        py = 0.0
+        for c in self._ky_list:
+            py = py * j + c
+        return abs(self.kx_scale * px) / (self.ky_scale * py)
+
     def _refine(self, u_local, a, b, target):
         from scipy.optimize import brentq
 
         def gap(n):
-            fx, fy, _ = self._per_theta(u_local, n)
-            return abs(float(fx)) / float(fy) - target
+            return self._ratio_scalar(u_local, n) - target
 
         try:
             return float(brentq(gap, a, b, xtol=1e-12, rtol=1e-12))
-        except ValueError:
-            return float(a)
+        except ValueError:  # the root is an end of the bracket (to round-off): the nearer one
+            return float(a) if abs(gap(a)) <= abs(gap(b)) else float(b)
 
     # --- the whole vehicle ------------------------------------------------------------------
     def allocate(self, demand, state) -> Allocation:
@@ -401,7 +414,7 @@ class FinAllocator:
             force = abs(fx[s]) / ratio
             center = -np.degrees(np.arcsin(np.clip(fz[s] / force, -1.0, 1.0)))
             lateral = np.sqrt(np.maximum(force ** 2 - fz[s] ** 2, 0.0))
-            use = theta / self._theta_limit(n, center)
+            use = theta / np.maximum(self._theta_limit(n, center), 1e-9)
             use = np.where(force * tilt >= abs(fz[s]) - 1e-12, use, np.inf)
             options.append((n, theta, center, lateral, use))
         if options[0] is None and options[1] is None:

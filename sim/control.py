@@ -84,7 +84,7 @@ def linearise(p: np.ndarray, bg_m: float, speed_m_s: float = 0.0) -> list[AxisPl
     plants = []
     for axis in range(6):
         index = sixdof.IU + axis
-        h = 1e-4 if axis < 3 else 1e-4
+        h = 1e-7  # small: the quadratic drags give h·C of error at 0 (|x| is not smooth)
         plus, minus = base.copy(), base.copy()
         plus[index] += h
         minus[index] -= h
@@ -122,6 +122,12 @@ class PID:
         kp = max(m * (bandwidth ** 2 + 2 * damping * bandwidth * wi) - k, 0.0)
         ki = m * bandwidth ** 2 * wi
         return cls(kp, ki, kd)
+
+    @classmethod
+    def placed_rate(cls, plant: AxisPlant, bandwidth: float, damping: float) -> PID:
+        """PI on a rate (m v̇ + d v = τ): m s² + (d + K_p) s + K_i = m (s² + 2ζω s + ω²)."""
+        m, d = plant.inertia, plant.damping
+        return cls(max(2 * damping * bandwidth * m - d, 0.0), m * bandwidth ** 2, 0.0)
 
     def output(self, error: float, error_rate: float, dt: float, hold: bool = False,
                integral_limit: float = math.inf) -> float:
@@ -216,13 +222,17 @@ class BrakePredictor:
         self.strategy = STRATEGIES["min-time"]
         self.limit_hz = limit_hz
         self.amplitude_deg = amplitude_deg
-        speeds = np.linspace(0.0, top_speed_m_s, 61)
+        speeds = np.linspace(0.0, top_speed_m_s, 121)
+        # the strategy's choice at each tabulated speed (it maximises the deceleration
+        # numerically, sim.braking._min_time), interpolated in between
+        self.speeds = speeds
+        self.freqs = np.array([self.strategy.frequency(self.model, float(v), limit_hz)
+                               if v > 0 else -limit_hz for v in speeds])
         distances, times = [0.0], [0.0]
         for v in speeds[1:]:
             d, t = self._simulate(float(v), dt)
             distances.append(d)
             times.append(t)
-        self.speeds = speeds
         self.distances = np.array(distances)
         self.times = np.array(times)
 
@@ -240,7 +250,7 @@ class BrakePredictor:
         return x, t
 
     def frequency(self, speed: float) -> float:
-        return self.strategy.frequency(self.model, speed, self.limit_hz)
+        return float(np.interp(speed, self.speeds, self.freqs))
 
     def distance(self, speed: float) -> float:
         return float(np.interp(speed, self.speeds, self.distances))
@@ -291,8 +301,7 @@ class Autopilot:
         plants = linearise(self.p, self.bg_m, speed_m_s)
         ratio = g.integral_ratio
         return {
-            "surge": PID.placed(AxisPlant(plants[AXIS_SURGE].inertia, plants[AXIS_SURGE].damping),
-                                g.speed_bandwidth_rad_s, 1.0, 0.0),
+            "surge": PID.placed_rate(plants[AXIS_SURGE], g.speed_bandwidth_rad_s, 1.0),
             "heading": PID.placed(plants[AXIS_YAW], g.heading_bandwidth_rad_s, g.heading_damping,
                                   ratio),
             "depth": PID.placed(plants[AXIS_HEAVE], g.depth_bandwidth_rad_s, g.depth_damping,
@@ -417,14 +426,19 @@ class Autopilot:
                 return None  # keep swimming: the loops hold speed and heading
         if self._brake_phase == "brake":
             if u <= 0.0:
-                report.stop_time_s = time_s
-                report.stop_xy = (float(state[sixdof.IX]), float(state[sixdof.IY]))
+                # the stop lies between the last step and this one: linearly in u
+                t0, u0, x0, y0 = self._brake_last
+                share = u0 / (u0 - u) if u0 > u else 1.0
+                report.stop_time_s = t0 + (time_s - t0) * share
+                report.stop_xy = (x0 + (float(state[sixdof.IX]) - x0) * share,
+                                  y0 + (float(state[sixdof.IY]) - y0) * share)
                 self._brake_phase = "hold"
                 self.station = True  # then hold the commanded point
                 self.heading_target = self.brake_heading
                 self.pid = self.design(0.0)
                 self._next_update = -math.inf
                 return None
+            self._brake_last = (time_s, u, float(state[sixdof.IX]), float(state[sixdof.IY]))
             n = predictor.frequency(u)
             return FinCommand.both(n, predictor.amplitude_deg, bg_m=self.bg_m)
         return None

@@ -113,6 +113,7 @@ class Segment:
     duration_s: float
     until: Until | None = None
     label: str = ""
+    control: Any = None  # sim.assist.ControlSegment: a closed-loop mode and its set-points
 
 
 @dataclass(frozen=True)
@@ -125,6 +126,7 @@ class Scenario:
     initial_state: tuple[float, ...] | None = None  # SI, sixdof.STATE_NAMES order
     log_every: int = 1
     description: str = ""
+    current: Any = None  # sim.current.OceanCurrent (None: still water)
 
     @property
     def max_duration_s(self) -> float:
@@ -132,9 +134,13 @@ class Scenario:
 
 
 # --- file parsing -------------------------------------------------------------------------
-_TOP_KEYS = {"name", "description", "dt", "chart", "params", "log_every", "initial", "segment"}
+_TOP_KEYS = {"name", "description", "dt", "chart", "params", "log_every", "initial", "segment",
+             "current"}
 _SEGMENT_KEYS = {"start", "end", "duration", "until", "max_duration", "label", "freq_hz",
-                 "amplitude_deg", "center_deg", "caudal_deg", "bg_m", "right", "left"}
+                 "amplitude_deg", "center_deg", "caudal_deg", "bg_m", "right", "left",
+                 # closed-loop segments (sim.assist): a mode and its set-points
+                 "mode", "heading_deg", "depth_m", "speed_m_s", "stop_at_m", "waypoints",
+                 "position_xy"}
 _WAVE_KEYS = {"freq_hz", "amplitude_deg", "center_deg", "wave_number"}
 
 
@@ -207,6 +213,9 @@ def scenario_from_mapping(data: dict, where: str, base_dir: Path | None = None) 
         if not isinstance(raw, dict):
             raise InputError(f"{key} must be a table")
         _unknown(raw, _SEGMENT_KEYS, key)
+        from .assist import control_from_mapping
+
+        control = control_from_mapping(raw, key)
         start = _number(raw["start"], f"{key}.start", nonnegative=True) if "start" in raw else None
         if start is not None:
             if clock is None:
@@ -261,11 +270,17 @@ def scenario_from_mapping(data: dict, where: str, base_dir: Path | None = None) 
         bg = _number(raw["bg_m"], f"{key}.bg_m", nonnegative=True) if "bg_m" in raw else command.bg_m
         command = FinCommand(right=right, left=left, caudal_deg=caudal, bg_m=bg)
         label = _string(raw.get("label", ""), f"{key}.label")
-        segments.append(Segment(command, duration, until, label))
+        segments.append(Segment(command, duration, until, label, control=control))
         clock = None if (until is not None or clock is None) else clock + duration
     name = _string(data.get("name", Path(where).stem), f"{where}: name")
     description = _string(data.get("description", ""), f"{where}: description")
-    return Scenario(name, tuple(segments), dt, chart, params_file, initial, log_every, description)
+    current = None
+    if "current" in data:
+        from .current import current_from_mapping
+
+        current = current_from_mapping(data["current"], f"{where}: current")
+    return Scenario(name, tuple(segments), dt, chart, params_file, initial, log_every, description,
+                    current)
 
 
 def load_scenario(path: str | Path) -> Scenario:
@@ -308,6 +323,18 @@ MANEUVERS: dict[str, ManeuverSpec] = {m.name: m for m in (
 )}
 
 
+def _assisted_specs() -> dict[str, ManeuverSpec]:
+    """The closed-loop built-ins (sim.assist), listed with the thesis's maneuvers; their fin
+    columns are 0: the autopilot sets the fins."""
+    from .assist import ASSISTED_MANEUVERS
+
+    return {m.name: ManeuverSpec(m.name, m.description, 0.0, 0.0, duration_s=m.duration_s)
+            for m in ASSISTED_MANEUVERS.values()}
+
+
+MANEUVERS.update(_assisted_specs())
+
+
 def maneuver_names() -> list[str]:
     return list(MANEUVERS)
 
@@ -319,6 +346,17 @@ def builtin_scenario(name: str, right_hz: float | None = None, left_hz: float | 
                      brake_hz: float | None = None, chart: str = "ch4",
                      params_file: str | None = None) -> Scenario:
     """A built-in maneuver with any of its defaults overridden (None keeps the default)."""
+    from .assist import ASSISTED_MANEUVERS, assisted_scenario
+
+    if name in ASSISTED_MANEUVERS:
+        fin_options = {"--right-freq": right_hz, "--left-freq": left_hz, "--amplitude": amplitude_deg,
+                       "--center": center_deg, "--caudal": caudal_deg, "--bg": bg_m,
+                       "--brake-freq": brake_hz}
+        given = [option for option, value in fin_options.items() if value is not None]
+        if given:
+            raise InputError(f"{given[0]}: maneuver {name} is closed loop, the autopilot sets "
+                             "the fins")
+        return assisted_scenario(name, duration_s, dt, chart, params_file)
     try:
         spec = MANEUVERS[name]
     except KeyError:
@@ -376,12 +414,17 @@ class RunResult:
 def run_scenario(scenario: Scenario, params=None, chart=None) -> RunResult:
     """Run every segment in order with fixed-step RK4 (the compiled kernel)."""
     from . import sixdof
+    from .assist import needs_stepping, run_assisted
     from .charts import load_chart
     from .params import resolve_params
 
+    if needs_stepping(scenario):  # closed-loop segments or a varying current
+        return run_assisted(scenario, params, chart)
     params = params if params is not None else resolve_params(scenario.params_file)
     chart = chart if chart is not None else load_chart(scenario.chart)
     p = sixdof.pack_params(params, chart)
+    if scenario.current is not None:
+        sixdof.set_current(p, scenario.current.velocity_m_s)
     dt = scenario.dt
     every = scenario.log_every
     capacity = 2  # initial row + a possible refined stop row per segment
@@ -472,6 +515,11 @@ def run_scenario_on_vehicle(scenario: Scenario, vehicle, params=None, chart=None
     from .charts import load_chart
     from .params import resolve_params
 
+    if any(seg.control is not None for seg in scenario.segments):
+        raise InputError("closed-loop segments (mode = ...) run on the in-process model only "
+                         "for now: leave out --target")
+    if scenario.current is not None and not scenario.current.zero:
+        raise InputError("a target has its own water: remove current to run this scenario on it")
     params = params if params is not None else resolve_params(scenario.params_file)
     chart = chart if chart is not None else load_chart(scenario.chart)
     dt = float(vehicle.dt)
@@ -579,6 +627,9 @@ def summarize(result: RunResult) -> dict:
         "depth_rate_m_s": depth_rate,
         "segments": result.segment_times,
         "wall_time_s": result.wall_time_s,
+        **({"current": result.scenario.current.to_dict()}
+           if getattr(result.scenario, "current", None) is not None else {}),
+        **({"assist": result.assist} if getattr(result, "assist", None) else {}),
     }
 
 
