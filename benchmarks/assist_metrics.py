@@ -45,6 +45,7 @@ def cases():
     station_oblique = assisted_scenario(
         "station-keep", current=(-CURRENT * math.cos(math.radians(30)),
                                  -CURRENT * math.sin(math.radians(30)), 0.0))
+    station_side = assisted_scenario("station-keep", current=(0.0, -CURRENT, 0.0))
     brake = assisted_scenario("auto-brake")
     square = assisted_scenario("waypoints", duration_s=260.0)
     return [
@@ -74,7 +75,13 @@ def cases():
             ("max heading error [deg]",
              lambda a: last(a)["position"]["max_heading_error_deg"], 3.0),
         ]),
-        ("auto-brake from 0.23 m/s, 0.5 m ahead", brake, [
+        # not a figure the issue asks for: the limit of what the fins can do (docs/assist.md)
+        ("station keeping, 0.05 m/s current from the side (limit)", station_side, [
+            ("max drift after 30 s [m]", lambda a: last(a)["position"]["max_drift_m"], None),
+            ("max heading error [deg]",
+             lambda a: last(a)["position"]["max_heading_error_deg"], None),
+        ]),
+        ("auto-brake from 0.23 m/s, 2 m ahead", brake, [
             ("stop error [cm]", lambda a: 100 * last(a)["brake"]["stop_error_m"], 2.0),
             ("brake time [s]", lambda a: last(a)["brake"]["brake_duration_s"], None),
             ("min-time predicted [s]", lambda a: last(a)["brake"]["predicted_time_s"], None),

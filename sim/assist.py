@@ -394,7 +394,7 @@ ASSISTED_MANEUVERS: dict[str, AssistedManeuver] = {m.name: m for m in (
     AssistedManeuver("station-keep", "closed loop: hold x, y, ψ at rest against a 0.05 m/s "
                      "current from ahead", 150.0, (-0.05, 0.0, 0.0)),
     AssistedManeuver("auto-brake", "closed loop: swimming straight at 0.23 m/s, auto-brake "
-                     "to stop 0.5 m ahead (min-time reversed wave), then hold", 20.0),
+                     "to stop 2 m ahead (min-time reversed wave), then hold", 20.0),
     AssistedManeuver("waypoints", "closed loop: a 4 m × 4 m square of waypoints at 0.2 m/s "
                      "(line-of-sight guidance; stop and turn at the corners)", 200.0),
 )}
@@ -444,7 +444,7 @@ def assisted_scenario(name: str, duration_s: float | None = None, dt: float = 0.
     elif name == "auto-brake":
         cruise = 0.23 if speed is None else speed
         initial = _cruising(cruise)
-        segments = [seg("auto-brake", "auto_brake", stop_at_m=setpoints.pop("stop_at_m", 0.5),
+        segments = [seg("auto-brake", "auto_brake", stop_at_m=setpoints.pop("stop_at_m", 2.0),
                         speed_m_s=cruise)]
     else:  # waypoints
         cruise = 0.2 if speed is None else speed

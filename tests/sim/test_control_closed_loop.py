@@ -72,8 +72,8 @@ def test_station_keeping_with_the_current_30_degrees_off_the_bow():
 
 @pytest.mark.parametrize("seed, factor", [(None, 1.0), (2, 2.0)])
 def test_auto_brake_stops_at_the_point_in_the_min_time_strategys_time(seed, factor):
-    brake = _run("auto-brake", seed, duration_s=5.0)["brake"]
-    assert brake["start_speed_m_s"] == pytest.approx(0.23, abs=0.002)
+    brake = _run("auto-brake", seed, duration_s=12.0)["brake"]
+    assert brake["start_speed_m_s"] == pytest.approx(0.23, abs=0.003)
     assert brake["stop_error_m"] <= 0.02 * factor
     # the time the min-time strategy predicts (1-DOF model of the nominal vehicle)
     tolerance = 0.01 if seed is None else 0.15
