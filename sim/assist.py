@@ -349,9 +349,12 @@ def assist_metrics(result, reports, settings: MetricSettings = MetricSettings())
             if guide.done:
                 # the figures cover the path up to the last waypoint's arrival
                 last = np.array(guide.final_xy)
-                near = np.nonzero(np.hypot(s[:, sixdof.IX] - last[0],
-                                           s[:, sixdof.IY] - last[1])
-                                  <= guide.acceptance)[0]
+                distance = np.hypot(s[:, sixdof.IX] - last[0], s[:, sixdof.IY] - last[1])
+                # arrival: the first time within the acceptance radius after having left it
+                # (a closed path ends where it starts)
+                away = np.nonzero(distance > 2 * guide.acceptance)[0]
+                start = away[0] if away.size else 0
+                near = start + np.nonzero(distance[start:] <= guide.acceptance)[0]
                 if near.size:
                     done_at = float(t[near[0]] - t[0])
                     following = t <= t[near[0]]
@@ -396,7 +399,7 @@ ASSISTED_MANEUVERS: dict[str, AssistedManeuver] = {m.name: m for m in (
     AssistedManeuver("auto-brake", "closed loop: swimming straight at 0.23 m/s, auto-brake "
                      "to stop 2 m ahead (min-time reversed wave), then hold", 20.0),
     AssistedManeuver("waypoints", "closed loop: a 4 m × 4 m square of waypoints at 0.2 m/s "
-                     "(line-of-sight guidance; stop and turn at the corners)", 200.0),
+                     "(line-of-sight guidance; stop and turn at the corners)", 260.0),
 )}
 
 
