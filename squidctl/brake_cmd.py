@@ -6,6 +6,7 @@ from pathlib import Path
 
 import typer
 
+from ._options import baud_option, chart_option, format_option, params_option
 from ._output import OutputFormat, fmt, note, print_json, print_table
 
 app = typer.Typer(no_args_is_help=True)
@@ -15,15 +16,23 @@ STRATEGY_HELP = ("Braking strategy, comma list or 'all': reverse (reversed wave 
                  "|N| ≤ brake frequency).")
 
 
-def _run(motion: str, start_freq: float, amplitude: float, brake_freq: str, strategy: str,
+def _run(motion: str, start_freq: float, amplitude: float, brake_freq: list[str], strategy: str,
          chart: str, params_file: Path | None, dt: float, coast_fraction: float,
          plot: Path | None, output: OutputFormat, target: str | None = None,
          baud: int = 115200) -> None:
     from sim.braking import brake_test, parse_frequency_list, parse_strategies
     from sim.charts import load_chart
+    from sim.errors import InputError
     from sim.params import resolve_params
 
-    freqs = parse_frequency_list(brake_freq)
+    if len(brake_freq) > 1:  # typer would silently keep the last one
+        raise InputError("--brake-freq is given more than once: give the list once, comma "
+                         "separated (--brake-freq 0.5,1,2)")
+    if plot is not None:
+        from sim.resultfile import check_png_path
+
+        check_png_path(plot)  # before the run, not after it
+    freqs = parse_frequency_list(brake_freq[0])
     strategies = parse_strategies(strategy)
     params = resolve_params(params_file)
     fin_chart = load_chart(chart)
@@ -69,6 +78,8 @@ def _run(motion: str, start_freq: float, amplitude: float, brake_freq: str, stra
                + f"; thesis values from {table} (reverse strategy, start 1 Hz, 45°)")
     if "coast" in strategies:
         caption += f"; coast 'stops' at {coast_fraction:.0%} of the steady speed"
+    if report.min_time_note():
+        caption += f"; {report.min_time_note()}"
     print_table(f"Braking, {motion}: start {start_freq:g} Hz, θmax {amplitude:g}°, {steady}",
                 ["strategy", "brake [Hz]", "stop time [s]", "thesis [s]", "dev"] + travel,
                 rows, caption=caption)
@@ -116,11 +127,11 @@ def _command(motion: str):
     def command(
         start_freq: float = typer.Option(1.0, "--start-freq", help="Frequency before braking [Hz]."),
         amplitude: float = typer.Option(45.0, "--amplitude", help="Ray amplitude θmax [deg]."),
-        brake_freq: str = typer.Option("0.5,1,1.25,1.5,2", "--brake-freq",
-                                       help="Brake frequencies [Hz], comma separated."),
+        brake_freq: list[str] = typer.Option(["0.5,1,1.25,1.5,2"], "--brake-freq",
+                                             help="Brake frequencies [Hz], comma separated."),
         strategy: str = typer.Option("reverse", "--strategy", help=STRATEGY_HELP),
-        chart: str = typer.Option("ch4", "--chart", help="Fin chart: ch4, ch3 or a chart TOML file."),
-        params_file: Path = typer.Option(None, "--params", help="Parameter TOML file."),
+        chart: str = chart_option(),
+        params_file: Path = params_option(),
         dt: float = typer.Option(0.01, "--dt", help="RK4 time step [s]."),
         coast_fraction: float = typer.Option(0.01, "--coast-fraction",
                                              help="Coast: stopped at this fraction of the steady speed."),
@@ -129,8 +140,8 @@ def _command(motion: str):
                                    help="Run the command schedule on a vehicle: sim (in-process "
                                         "6-DOF) or a board URL (socket://HOST:PORT, /dev/ttyUSB0, "
                                         "loop://). Default: the 1-DOF model only."),
-        baud: int = typer.Option(115200, "--baud", help="Serial baud rate for a device target."),
-        output: OutputFormat = typer.Option(OutputFormat.table, "--format"),
+        baud: int = baud_option(),
+        output: OutputFormat = format_option(),
     ) -> None:
         _run(motion, start_freq, amplitude, brake_freq, strategy, chart, params_file, dt,
              coast_fraction, plot, output, target, baud)
@@ -147,7 +158,7 @@ app.command("rotational", short_help="Yaw braking turning in place, Table 3.2 (E
 
 
 @app.command("strategies")
-def strategies(output: OutputFormat = typer.Option(OutputFormat.table, "--format")) -> None:
+def strategies(output: OutputFormat = format_option()) -> None:
     """List the braking strategies."""
     from sim.braking import STRATEGIES
 
