@@ -75,9 +75,16 @@ class AllocationLimits:
 
     @classmethod
     def from_params(cls, params: VehicleParams, **overrides) -> AllocationLimits:
-        values = dict(servo_range_deg=params.servo_range_deg,
-                      servo_rate_deg_s=params.servo_rate_deg_s,
-                      caudal_range_deg=min(30.0, params.caudal_range_deg))
+        """The vehicle's command envelope (``sim.envelope``, the one place for its limits),
+        narrowed where the allocator keeps a margin (2 Hz, 60°, caudal 30°)."""
+        from .envelope import envelope_for
+
+        env = envelope_for(params)
+        values = dict(max_freq_hz=min(2.0, env.max_freq_hz),
+                      max_amplitude_deg=min(60.0, env.max_amplitude_deg),
+                      servo_range_deg=env.servo_range_deg,
+                      servo_rate_deg_s=env.servo_rate_deg_s,
+                      caudal_range_deg=min(30.0, env.caudal_range_deg))
         values.update(overrides)
         return cls(**values)
 

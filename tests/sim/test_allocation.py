@@ -56,6 +56,9 @@ def test_round_trip_allocation_then_model_gives_the_demand_within_one_percent():
 
 
 def test_the_command_respects_the_envelope():
+    from sim.envelope import envelope_for
+
+    envelope = envelope_for(PARAMS)
     lim = ALLOCATOR.limits
     rng = np.random.default_rng(2)
     for _ in range(150):
@@ -63,7 +66,8 @@ def test_the_command_respects_the_envelope():
         state[sixdof.IU] = rng.uniform(0.0, 0.25)
         demand = rng.normal(size=6) * np.array([3, 1, 1, 0.3, 0.1, 1])
         command = ALLOCATOR.allocate(demand, state).command
-        command.check(PARAMS.servo_range_deg, PARAMS.caudal_range_deg)
+        envelope.check_command(command)  # the vehicle's own envelope (sim.envelope) accepts it
+        assert envelope.command_problem(command) is None
         for wave in (command.right, command.left):
             assert abs(wave.freq_hz) <= lim.max_freq_hz + 1e-9
             assert wave.amplitude_deg <= lim.max_amplitude_deg + 1e-6
