@@ -291,6 +291,7 @@ class Autopilot:
         self.command = FinCommand()
         self.last_allocation = None
         self.brake: BrakeReport | None = None
+        self.manual_heave_n: float | None = None  # STABILIZE: the pilot's heave, no depth loop
         self._next_update = -math.inf
         self._last_time: float | None = None
 
@@ -474,6 +475,8 @@ class Autopilot:
                       + pid["depth"].output(dref.value - depth, dref.velocity - depth_rate, dt,
                                             AXIS_HEAVE in saturated))
         demand[AXIS_HEAVE] = -force_down / max(math.cos(phi) * math.cos(theta), 0.5)
+        if self.manual_heave_n is not None:
+            demand[AXIS_HEAVE] = self.manual_heave_n
         # attitude: roll and pitch to level (K from the fins' θc, M from the caudal fin)
         demand[AXIS_ROLL] = pid["roll"].output(-phi, -p_rate, dt, AXIS_ROLL in saturated)
         demand[AXIS_PITCH] = pid["pitch"].output(-theta, -q_rate, dt, AXIS_PITCH in saturated)

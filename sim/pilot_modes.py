@@ -1,0 +1,154 @@
+"""ArduSub's flight modes on Model-4: what a ground station's mode and sticks mean to the
+autopilot (``sim.control``), with no wire code (``protocols.gcs_bridge`` decodes MAVLink and
+calls this).
+
+ArduSub's custom modes and the meaning of the pilot's sticks in each (ArduSub's own
+documentation: "Flight Modes"; MANUAL_CONTROL x forward, y right, z throttle, r yaw right,
+here normalised to −1..1 with throttle 0 at its centre and + up):
+
+============  ====  ==========================================================================
+mode          num   the fins do
+============  ====  ==========================================================================
+MANUAL        19    what the sticks say, open loop (the bridge's own mapping; :meth:`command`
+                    returns None)
+STABILIZE     0     roll and pitch held level; yaw stick turns the heading set-point, forward
+                    stick sets the speed, throttle is a heave force (no depth hold)
+ALT_HOLD      2     as STABILIZE, but throttle moves the depth set-point (centred: holds depth)
+POSHOLD       16    x, y and ψ held (station keeping); forward/lateral sticks move the held
+                    point, yaw stick the heading, throttle the depth
+GUIDED        4     goes to the point of SET_POSITION_TARGET_LOCAL_NED (:meth:`go_to`) along a
+                    line of sight and holds it there; sticks ignored, as ArduSub does
+============  ====  ==========================================================================
+
+Other ArduSub modes (ACRO 1, AUTO 3, CIRCLE 7, SURFACE 9) are refused with a reason.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import sixdof
+from .commands import FinCommand
+from .control import Autopilot, wrap_angle
+
+ARDUSUB_MODES = {"STABILIZE": 0, "ALT_HOLD": 2, "GUIDED": 4, "POSHOLD": 16, "MANUAL": 19}
+ARDUSUB_MODE_NAMES = {number: name for name, number in ARDUSUB_MODES.items()}
+REFUSED = {1: "ACRO", 3: "AUTO", 7: "CIRCLE", 9: "SURFACE"}
+
+
+@dataclass(frozen=True)
+class Sticks:
+    """The pilot's input, each −1..1: forward, lateral (+ right), throttle (+ up, 0 centred),
+    yaw (+ right turn)."""
+
+    forward: float = 0.0
+    lateral: float = 0.0
+    throttle: float = 0.0
+    yaw: float = 0.0
+
+    def clipped(self) -> Sticks:
+        return Sticks(*(max(-1.0, min(1.0, float(v))) if math.isfinite(v) else 0.0
+                        for v in (self.forward, self.lateral, self.throttle, self.yaw)))
+
+
+@dataclass(frozen=True)
+class StickScale:
+    """What full stick means in each mode."""
+
+    speed_m_s: float = 0.2  # forward stick → surge speed set-point
+    yaw_rate_deg_s: float = 15.0  # yaw stick → heading set-point rate
+    depth_rate_m_s: float = 0.04  # throttle → depth set-point rate (ALT_HOLD, POSHOLD)
+    heave_n: float = 1.0  # throttle → heave force (STABILIZE)
+    position_rate_m_s: float = 0.05  # POSHOLD: sticks move the held point
+    deadband: float = 0.05  # |stick| below this is centred
+
+
+class ArduSubModes:
+    """The mode state of one vehicle: :meth:`set_mode`, :meth:`sticks`, :meth:`go_to`,
+    :meth:`command` (every model step or bridge tick)."""
+
+    def __init__(self, autopilot: Autopilot | None = None, scale: StickScale | None = None):
+        self.autopilot = autopilot or Autopilot()
+        self.scale = scale or StickScale()
+        self.mode = "MANUAL"
+        self.input = Sticks()
+        self._last_time: float | None = None
+
+    @property
+    def custom_mode(self) -> int:
+        return ARDUSUB_MODES[self.mode]
+
+    def set_mode(self, custom_mode: int, state, time_s: float) -> str | None:
+        """Switch to ArduSub custom mode ``custom_mode`` at ``state``; None when accepted, else
+        why not (one line for a STATUSTEXT)."""
+        name = ARDUSUB_MODE_NAMES.get(int(custom_mode))
+        if name is None:
+            known = ", ".join(f"{n} ({k})" for n, k in ARDUSUB_MODES.items())
+            what = REFUSED.get(int(custom_mode), f"mode {custom_mode}")
+            return f"{what} is not available on Model-4 (modes: {known})"
+        pilot = self.autopilot
+        self.mode = name
+        self._last_time = time_s
+        if name == "MANUAL":
+            pilot.mode = None
+        elif name in ("STABILIZE", "ALT_HOLD"):
+            pilot.engage("depth_hold", state, time_s)
+        else:  # POSHOLD, GUIDED: hold the point where the mode engaged
+            pilot.engage("station_keep", state, time_s)
+        pilot.manual_heave_n = None
+        return None
+
+    def sticks(self, sticks: Sticks) -> None:
+        """The pilot's latest input (held until the next)."""
+        self.input = sticks.clipped()
+
+    def go_to(self, north_m: float, east_m: float, down_m: float, state, time_s: float
+              ) -> str | None:
+        """GUIDED's target (SET_POSITION_TARGET_LOCAL_NED; NED → the model's x, −y, −z)."""
+        if self.mode != "GUIDED":
+            return "a position target needs GUIDED mode"
+        if not all(math.isfinite(v) for v in (north_m, east_m, down_m)):
+            return "position target must be finite"
+        self.autopilot.engage("waypoints", state, time_s,
+                              waypoints=[(float(north_m), -float(east_m), -float(down_m))],
+                              speed_m_s=self.scale.speed_m_s)
+        return None
+
+    def command(self, time_s: float, state) -> FinCommand | None:
+        """The fin command for this step; None in MANUAL (the bridge maps the sticks)."""
+        if self.mode == "MANUAL":
+            return None
+        pilot = self.autopilot
+        state = np.asarray(state, dtype=float)
+        dt = 0.0 if self._last_time is None else max(time_s - self._last_time, 0.0)
+        self._last_time = time_s
+        s = self.input
+        k = self.scale
+
+        def live(value):
+            return 0.0 if abs(value) < k.deadband else value
+
+        if self.mode in ("STABILIZE", "ALT_HOLD", "POSHOLD"):
+            pilot.heading_target = wrap_angle(pilot.heading_target + live(s.yaw) * math.radians(
+                k.yaw_rate_deg_s) * dt * -1.0)  # yaw right: ψ decreases (z up, ψ to the left)
+        if self.mode in ("STABILIZE", "ALT_HOLD"):
+            pilot.speed_target = live(s.forward) * k.speed_m_s
+            pilot.cruise_speed = pilot.speed_target
+        if self.mode == "ALT_HOLD" or self.mode == "POSHOLD":
+            pilot.depth_target = max(pilot.depth_target - live(s.throttle) * k.depth_rate_m_s * dt,
+                                     -10.0)
+        if self.mode == "STABILIZE":
+            pilot.manual_heave_n = live(s.throttle) * k.heave_n
+            pilot.depth_target = -float(state[sixdof.IZ])
+        if self.mode == "POSHOLD" and (live(s.forward) or live(s.lateral)):
+            psi = float(state[sixdof.IPSI])
+            # forward along the heading; lateral + right, i.e. −y in the body frame
+            fx = live(s.forward) * k.position_rate_m_s * dt
+            fy = -live(s.lateral) * k.position_rate_m_s * dt
+            x, y = pilot.position_target
+            pilot.position_target = (x + fx * math.cos(psi) - fy * math.sin(psi),
+                                     y + fx * math.sin(psi) + fy * math.cos(psi))
+        return pilot.update(time_s, state)
