@@ -699,6 +699,14 @@ class Simulator:
         self._last_command = None
         return self.state
 
+    def set_params(self, params: VehicleParams) -> None:
+        """Take a new parameter set at once (keeping the state, the time and the current):
+        ``param_vector[:] = pack_params(...)`` alone would drop the current's slots."""
+        self.params = params
+        self.param_vector[:] = pack_params(params, self.chart)
+        self._apply_current(self.time)
+        self._last_command = None  # re-prepare the command with the new coefficients
+
     def _apply_current(self, time_s: float) -> None:
         velocity, rate = self.current.at(time_s)
         set_current(self.param_vector, velocity, rate)

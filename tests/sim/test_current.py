@@ -162,3 +162,16 @@ def test_current_parsing_and_errors():
         current_from_mapping({"velocty": [0, 0, 0]}, "f")
     with pytest.raises(InputError):
         current_from_mapping("0.05", "f")
+
+
+def test_set_params_keeps_the_current():
+    sim = Simulator(current=(0.05, 0.0, 0.0))
+    sim.set_params(load_preset().replace(drag_x_kg_m=50.0))
+    assert sim.param_vector[sixdof_current_slot()] == 0.05
+    assert sim.params.drag_x_kg_m == 50.0
+
+
+def sixdof_current_slot():
+    from sim.sixdof import P_CURRENT0
+
+    return P_CURRENT0
