@@ -27,14 +27,20 @@ def blasius(
     output: OutputFormat = typer.Option(OutputFormat.table, "--format"),
 ) -> None:
     """Flat plate from rest (U ramped 0 → 1) to steady friction, against Blasius."""
+    import math
+
     from cfd.cases import run_blasius
     from cfd.grid import PRESETS
     from sim.errors import InputError
 
     if grid not in PRESETS:
         raise InputError(f"unknown grid {grid!r}; choose one of {', '.join(PRESETS)}")
-    if t_end <= 0:
+    if not (math.isfinite(t_end) and t_end > 0):
         raise InputError(f"--t-end must be positive, got {t_end}")
+    if not (math.isfinite(tol) and 0 < tol < 1):
+        raise InputError(f"--tol is a relative change per time unit: 0 < tol < 1, got {tol:g}")
+    if not (math.isfinite(re) and re > 0):
+        raise InputError(f"--re must be positive, got {re:g}")
     if vtk_every < 0 or checkpoint_every < 1:
         raise InputError("--vtk-every must be >= 0 and --checkpoint-every >= 1")
     if max_steps is not None and max_steps < 1:

@@ -59,6 +59,9 @@ CASES = [
     ("sim maneuver --bg 5", ["sim", "maneuver", "straight", "--bg", "5"], "adjustable range"),
     ("sweep amplitude to 112°", ["sim", "sweep", "--range", "amplitude=40:112", "--random", "20",
                                  "--duration", "2"], "outside 0..89°"),
+    ("cfd blasius --tol -1", ["cfd", "blasius", "--tol", "-1"], "0 < tol < 1"),
+    ("board emulate --duration -1", ["board", "emulate", "--listen", "socket://127.0.0.1:0",
+                                     "--duration", "-1"], "--duration must be"),
     ("board wave --freq 100", ["board", "wave", "--target", "sim", "--freq", "100"],
      "exceeds the limit 5 Hz"),
 ]
