@@ -35,7 +35,7 @@ from sim.errors import InputError
 from . import codec
 from . import messages as m
 from .frames import ned_to_sim, unwrap
-from .transport import DEFAULT_BAUD, Link, LoopPair, classify, open_link
+from .transport import DEFAULT_BAUD, Link, LoopPair, classify, open_link, scheme_for
 
 # How old telemetry may be and still be "now" (docs/protocol.md, sec. 3: SQUID_BOARD_STATUS
 # and the state at 10 Hz).  Three periods missed and a status is stale: never returned as
@@ -253,6 +253,7 @@ class BoardVehicle:
         self._last_rx: float | None = None    # monotonic time of the board's last frame
         self._status_rx: float | None = None  # ... of its last SQUID_BOARD_STATUS
         self._heard_signed = False             # the board signs: it expects signed frames
+        self._busy_ms: int | None = None       # SQUID_BOARD_BUSY: another controller is served
         self._checked_reconnects = 0
         self._heartbeat_period = 1.0 / heartbeat_hz
         self._command_period = 1.0 / command_hz
@@ -308,6 +309,8 @@ class BoardVehicle:
                 self._board_heartbeat = msg
             elif isinstance(msg, m.BoardInfo):
                 self._info = msg
+            elif isinstance(msg, m.RawMessage) and msg.msg_id == m.MSG_BOARD_BUSY:
+                self._busy_ms = int(msg.fields.get("served_ms", 0))
             else:
                 return
             self._cond.notify_all()
@@ -372,6 +375,9 @@ class BoardVehicle:
         will not take our frames."""
         url = self.link.url
         silent = self.silent_s()
+        if self._busy_ms is not None:
+            return InputError(f"{m.BUSY_TEXT} at {url} (serving it for "
+                              f"{self._busy_ms / 1000:.1f} s); no {what}")
         if silent is None:
             hint = ("is the board powered, on this port, and the baud rate right?"
                     if classify(url) == "serial" else
@@ -612,26 +618,37 @@ class BoardVehicle:
         self.close()
 
 
+def _in_process_emulator(target, baud, signing, params, chart, dt, **kw):
+    """``loop://``: a board emulator in this process over a pyserial loop:// pair."""
+    from .emulator import BoardEmulator
+
+    pair = LoopPair()
+    emulator = BoardEmulator(pair.b, params=params, chart=chart, dt=dt, signing=signing).start()
+
+    def _shutdown():
+        emulator.stop()
+        pair.close()
+
+    vehicle = BoardVehicle(pair.a, dt=dt, signing=signing, on_close=_shutdown,
+                           params=params, chart=chart, **kw)
+    vehicle.emulator = emulator
+    return vehicle
+
+
+# the vehicle behind each in-process scheme (protocols.transport.SCHEMES); every scheme with a
+# wire is a board client over its link
+IN_PROCESS_VEHICLES = {
+    "sim": lambda target, baud, signing, params, chart, dt, **kw: SimVehicle(params, chart, dt),
+    "loop": _in_process_emulator,
+}
+
+
 def connect(target: str, baud: int = DEFAULT_BAUD, signing: codec.Signing | None = None,
             params=None, chart: str = "ch4", dt: float = 0.01, **kw):
     """A vehicle for ``target``: 'sim' (in-process model), 'loop://' (an in-process emulator
     over a pyserial loop:// pair), or any transport URL (a board or an emulator)."""
-    kind = classify(target)
-    if kind == "sim":
-        return SimVehicle(params, chart, dt)
-    if kind == "loop":
-        from .emulator import BoardEmulator
-
-        pair = LoopPair()
-        emulator = BoardEmulator(pair.b, params=params, chart=chart, dt=dt, signing=signing).start()
-
-        def _shutdown():
-            emulator.stop()
-            pair.close()
-
-        vehicle = BoardVehicle(pair.a, dt=dt, signing=signing, on_close=_shutdown,
-                               params=params, chart=chart, **kw)
-        vehicle.emulator = emulator
-        return vehicle
+    scheme = scheme_for(target)
+    if not scheme.wire:
+        return IN_PROCESS_VEHICLES[scheme.name](target, baud, signing, params, chart, dt, **kw)
     return BoardVehicle(open_link(target, baud), dt=dt, signing=signing, params=params,
                         chart=chart, **kw)

@@ -44,7 +44,7 @@ CASES = [
     ("fin rays --freq nan", ["fin", "rays", "--freq", "nan"], "non-finite"),
     ("fin rays --freq inf", ["fin", "rays", "--freq", "inf"], "non-finite"),
     ("fin rays --ramp -1", ["fin", "rays", "--ramp", "-1"], "--ramp must be >= 0"),
-    ("calibrate target -1", ["sim", "calibrate", "--target", "circle_diameter_m=-1"], "> 0 m"),
+    ("calibrate target -1", ["sim", "calibrate", "--goal", "circle_diameter_m=-1"], "> 0 m"),
     ("calibrate --coefficient mass_kg", ["sim", "calibrate", "--coefficient", "mass_kg"],
      "measured [body] property"),
     ("--record with --replay", ["teleop", "--replay", "{k}", "--record", "{dir}/x.csv"],
@@ -59,6 +59,9 @@ CASES = [
     ("sim maneuver --bg 5", ["sim", "maneuver", "straight", "--bg", "5"], "adjustable range"),
     ("sweep amplitude to 112°", ["sim", "sweep", "--range", "amplitude=40:112", "--random", "20",
                                  "--duration", "2"], "outside 0..89°"),
+    ("cfd blasius --tol -1", ["cfd", "blasius", "--tol", "-1"], "0 < tol < 1"),
+    ("board emulate --duration -1", ["board", "emulate", "--listen", "socket://127.0.0.1:0",
+                                     "--duration", "-1"], "--duration must be"),
     ("board wave --freq 100", ["board", "wave", "--target", "sim", "--freq", "100"],
      "exceeds the limit 5 Hz"),
 ]
