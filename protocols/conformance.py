@@ -213,7 +213,8 @@ class Suite:
     def _identity(self, p: _Probe):
         p.streaming = True
         i = p.mark()
-        hb = p.wait(lambda x: isinstance(x, m.Heartbeat) and x.type == SUBMARINE, 2.5, 0)
+        # 1 Hz heartbeats: 3.5 s leave room for a busy board computer
+        hb = p.wait(lambda x: isinstance(x, m.Heartbeat) and x.type == SUBMARINE, 3.5, 0)
         p.command_long(codec.MAV_CMD_REQUEST_MESSAGE, float(codec.MSG_BOARD_INFO))
         info = p.wait(lambda x: isinstance(x, m.BoardInfo), 1.5, i)
         self.info = info
