@@ -8,10 +8,11 @@ served and were applied, ARM included, the moment the first left.  Here:
 * while a controller is served, a new connection is accepted at once, sent one
   SQUID_BOARD_BUSY (42109; signed when the board signs) and closed -- its bytes are never
   read.  (Not STATUSTEXT: its char[50] field is not one our codec's clients decode.)
-* a connection accepted as the new session (the last one has gone) has whatever it sent
-  before the accept discarded: bytes queued while the board served someone else, or before
-  it looked, never count.  A controller retries what matters (arm, BOARD_INFO requests) and
-  streams the rest, so it loses nothing by this;
+* a takeover -- a connection found waiting at the moment the served controller is found
+  gone -- has whatever it sent before the accept discarded: it may have connected while the
+  other was served.  A controller retries what matters (COMMAND_LONG until COMMAND_ACK) and
+  streams the rest, so it loses nothing by this.  A connection to an idle board, or one
+  replacing a connect-and-close probe that sent nothing, keeps its first bytes;
 * which of "the current one has gone" and "a new one is waiting" came first is decided by
   peeking at the current connection (``MSG_PEEK``): an end-of-stream there frees the board
   for the newcomer; anything else keeps the newcomer out.
@@ -38,6 +39,7 @@ class SessionServerLink(TcpServerLink):
         self._on_busy = None
         self.refused = 0
         self.discarded_bytes = 0
+        self._session_bytes = 0  # bytes the current controller has sent
 
     def set_session_hooks(self, on_session, busy_frame, on_busy=None) -> None:
         """``on_session(n)``: a new controller is served (the board resets its parser);
@@ -61,11 +63,15 @@ class SessionServerLink(TcpServerLink):
         if self._client is not None and not self._current_gone():
             self._refuse(client)
             return
-        if self._client is not None:  # it left: the newcomer takes over
+        # a takeover: the newcomer was waiting when a controller (one that had sent frames,
+        # not a bare connect-and-close probe) left -- it may have connected while that one
+        # was served, so what it sent before this accept is discarded
+        takeover = self._client is not None and self._session_bytes > 0
+        if self._client is not None:
             self._drop()
         client.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         client.setblocking(False)
-        while True:  # what it sent before we served it: discarded, never parsed
+        while takeover:  # what it sent before we served it: discarded, never parsed
             try:
                 data = client.recv(65536)
             except (BlockingIOError, InterruptedError):
@@ -77,6 +83,7 @@ class SessionServerLink(TcpServerLink):
                 return
             self.discarded_bytes += len(data)
         self._client = client
+        self._session_bytes = 0
         self.connections += 1
         if self._on_session is not None:
             self._on_session(self.connections)
@@ -115,6 +122,7 @@ class SessionServerLink(TcpServerLink):
             data = b""
         if not data:
             self._drop()  # the controller went away: wait for the next one
+        self._session_bytes += len(data)
         return data
 
 

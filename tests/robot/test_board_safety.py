@@ -188,3 +188,59 @@ def test_ready_line_only_when_the_emulator_answers(tmp_path):
     finally:
         emu.terminate()
         emu.wait(10)
+
+
+def test_takeover_discards_what_the_newcomer_sent_before_it_was_served():
+    """The race refuse-busy cannot see: the served controller's end-of-stream and a waiting
+    newcomer are found in the same look.  The newcomer may have connected while the other
+    was served, so its queued ARM is discarded; what it sends after the accept counts."""
+    from protocols.emulator import BoardEmulator
+
+    link = SessionServerLink("127.0.0.1", 0)
+    board = BoardEmulator(link, physics=False)  # the loop is driven by hand below
+
+    def pump(seconds):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            data = link.read(0.02)
+            if data:
+                board.receive(data, time.monotonic())
+
+    try:
+        first = socket.create_connection(("127.0.0.1", link.port), timeout=2)
+        pump(0.1)
+        first.sendall(_frames(m.Heartbeat()))
+        pump(0.1)
+        assert link.connected
+        first.close()
+        second = socket.create_connection(("127.0.0.1", link.port), timeout=2)
+        second.sendall(_frames(m.Heartbeat(), m.ArmDisarm(True)))
+        time.sleep(0.1)  # both are waiting now: the first's EOF and the second's connect
+        pump(0.3)
+        assert not board.armed and link.discarded_bytes > 0 and link.connected
+        second.sendall(_frames(m.Heartbeat(), m.ArmDisarm(True)))  # sent while served: counts
+        pump(0.3)
+        assert board.armed
+        second.close()
+    finally:
+        link.close()
+
+
+def test_a_connection_to_an_idle_board_keeps_its_first_frames():
+    from protocols.emulator import BoardEmulator
+
+    link = SessionServerLink("127.0.0.1", 0)
+    board = BoardEmulator(link, physics=False)
+    try:
+        sock = socket.create_connection(("127.0.0.1", link.port), timeout=2)
+        sock.sendall(_frames(m.Heartbeat(), m.ArmDisarm(True)))  # before the board looked
+        time.sleep(0.1)
+        end = time.monotonic() + 0.3
+        while time.monotonic() < end:
+            data = link.read(0.02)
+            if data:
+                board.receive(data, time.monotonic())
+        assert board.armed and link.discarded_bytes == 0
+        sock.close()
+    finally:
+        link.close()
