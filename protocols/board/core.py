@@ -77,8 +77,9 @@ def busy_frame(encoder: codec.Encoder, served_ms: int) -> bytes:
 
 
 class RawFrame:
-    """A message of the dialect the codec binds no dataclass to (STATUSTEXT's kin:
-    SCALED_PRESSURE, SQUID_BOARD_BUSY), packed with the generated layout."""
+    """A message of the dialect the codec binds no dataclass to (SCALED_PRESSURE, or one
+    whose dataclass drops fields: SQUID_BOARD_INFO's sensor flags), packed with the generated
+    layout."""
 
     def __init__(self, msg_id: int, fields: dict):
         self.msg_id, self.fields = msg_id, fields
