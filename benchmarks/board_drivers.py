@@ -204,7 +204,8 @@ def latency(kind: str, samples: int, rate_hz: float) -> dict:
         while not stop.is_set():
             pair.a.read(0.05)
 
-    threading.Thread(target=drain, daemon=True).start()
+    drainer = threading.Thread(target=drain, daemon=True)
+    drainer.start()
 
     try:
         send(m.Heartbeat(), m.ArmDisarm(True))
@@ -239,6 +240,7 @@ def latency(kind: str, samples: int, rate_hz: float) -> dict:
     finally:
         stop.set()
         runtime.stop()
+        drainer.join(2)
         pair.close()
         s.close()
 

@@ -266,7 +266,8 @@ def test_stopping_board_serve_slews_the_fins_flat_first():
         while not done.is_set():
             pair.a.read(0.05)
 
-    threading.Thread(target=drain, daemon=True).start()
+    drainer = threading.Thread(target=drain, daemon=True)
+    drainer.start()
     try:
         for _ in range(20):
             pair.a.write(enc.encode(m.Heartbeat()) + enc.encode(m.ArmDisarm(True)) if _ == 0 else
@@ -277,6 +278,7 @@ def test_stopping_board_serve_slews_the_fins_flat_first():
     finally:
         runtime.stop()
         done.set()
+        drainer.join(2)
         pair.close()
     hist = np.array([o for _, o in driver.history])
     steps = np.abs(np.diff(hist[:, :34], axis=0)).max(axis=1)
