@@ -109,3 +109,17 @@ def test_board_sends_measured_state_only_while_fresh(imu):
     names = {type(x).__name__ for x in link.sent()}
     assert "Attitude" not in names and not any(
         isinstance(x, m.RawMessage) and x.msg_id == MSG_SCALED_PRESSURE for x in link.sent())
+
+
+@pytest.mark.parametrize("text, words", [
+    ("depth=ms5837:99", "cannot open I²C bus 99"),
+    ("imu=bno055:99", "cannot open I²C bus 99"),
+    ("depth=bar30:1", "known sensors are"),
+    ("depth=ms5837:x", "ROLE=KIND:BUS"),
+])
+def test_sensor_specs_fail_in_one_line(text, words):
+    from protocols.sensors import open_sensors
+    from sim.errors import InputError
+
+    with pytest.raises(InputError, match=words):
+        open_sensors(text)
