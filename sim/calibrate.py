@@ -149,15 +149,15 @@ def parse_target(text: str) -> tuple[str, float]:
         try:
             number = float(value)
         except ValueError:
-            raise InputError(f"target {name}: {value!r} is not a number") from None
+            raise InputError(f"goal {name}: {value!r} is not a number") from None
         if not math.isfinite(number):
-            raise InputError(f"target {name}: value must be finite")
+            raise InputError(f"goal {name}: value must be finite")
         if TARGETS[name].positive and number <= 0:
-            raise InputError(f"target {name}: a diameter must be > 0 {TARGETS[name].unit}, "
+            raise InputError(f"goal {name}: a diameter must be > 0 {TARGETS[name].unit}, "
                              f"got {number:g}")
         return name, number
     if TARGETS[name].default is None:
-        raise InputError(f"target {name} has no thesis value: give one as {name}=VALUE "
+        raise InputError(f"goal {name} has no thesis value: give one as {name}=VALUE "
                          f"[{TARGETS[name].unit}]")
     return name, float(TARGETS[name].default)
 
