@@ -23,7 +23,7 @@ import numpy as np
 
 from sim.errors import InputError
 
-from .vehicle import LinkLostError, LinkState, connect
+from .vehicle import LinkState, connect
 
 
 class SteppedVehicle:
@@ -69,8 +69,9 @@ class SteppedVehicle:
             else:
                 self._state = self.vehicle.state
             self.link_error = None
-        except LinkLostError as exc:
-            self.link_error = str(exc)  # keep the last state; the screen says LINK LOST
+        except InputError as exc:  # LinkLostError above all: the board went silent
+            # keep the last state (the link state says how old it is); never crash the loop
+            self.link_error = str(exc)
         return self._state
 
     @property

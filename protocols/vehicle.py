@@ -383,7 +383,7 @@ class BoardVehicle:
                     if classify(url) == "serial" else
                     "is the board or `squidctl board emulate` running there?")
             return LinkLostError(f"no answer from {url} within {timeout:g} s ({hint})")
-        if silent > STALE_AFTER_S:
+        if silent > min(STALE_AFTER_S, 0.9 * timeout):  # nothing at all came while we waited
             return LinkLostError(f"the board at {url} stopped answering {silent:.1f} s ago "
                                  f"(waiting for {what})")
         if self._heard_signed and self.encoder.signing is None:

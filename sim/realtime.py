@@ -441,16 +441,18 @@ class PhysicsLoop:
                         session.press(name, session.vehicle.time)
                     else:
                         session.controls.axis(name, value)
-                state = session.step()
-                if self.pacer.ticks % self._decimate == 0:
+            # the step itself runs outside the lock: a board that has gone silent makes a
+            # lockstep step wait (up to its timeout), and the screen must keep drawing
+            state = session.step()
+            if self.pacer.ticks % self._decimate == 0:
+                with self._lock:
                     self._track[self._track_len % len(self._track)] = state[0], state[1]
                     self._track_len += 1
 
     def final_step(self) -> None:
         """After :meth:`stop`: one last step disarmed, flat fins (recorded as such)."""
-        with self._lock:
-            self.session.controls.armed = False
-            self.session.step()
+        self.session.controls.armed = False
+        self.session.step()
 
     def snapshot(self) -> tuple[np.ndarray, FinCommand, OperatorControls, np.ndarray]:
         """(state, command, controls, track xy) as one consistent picture."""

@@ -284,7 +284,10 @@ def test_the_screen_says_link_lost_within_a_second_of_the_board_dying(tmp_path, 
         child.close(force=True)
         emulator.kill()
         emulator.wait(timeout=10)
+    print(f"LINK LOST on screen {seen:.3f} s after SIGKILL ({mode or 'lockstep'}); "
+          f"then {first} -> {later} (seconds, frames lost)")
     assert seen < 1.0, f"LINK LOST shown {seen:.2f} s after the board died"
     assert later[0] > first[0] and later[1] > first[1]  # seconds and lost frames keep rising
+    assert later[0] - first[0] < 2.5  # the screen keeps drawing (it froze for 4 s once)
     assert "BEHIND REAL TIME" not in screen  # the machine is not the cause
     assert re.search(r"failsafe unknown", screen)
