@@ -397,30 +397,36 @@ class BoardVehicle:
 
     # --- interface ------------------------------------------------------------------------
     def _command_long(self, command: int, param1: float, timeout: float | None = None) -> int:
+        """Send a command and wait for its COMMAND_ACK, resending every 0.3 s until then, as
+        MAVLink's command protocol does (a board that has just accepted the connection
+        discards what arrived before it, so one send can be lost)."""
         with self._cond:
             self._acks.pop(command, None)
         if command == codec.MAV_CMD_COMPONENT_ARM_DISARM:
-            msg = m.ArmDisarm(param1 == 1.0)
+            def frame() -> bytes:
+                return self.encoder.encode(m.ArmDisarm(param1 == 1.0))
+            what = "COMMAND_ACK for arm/disarm"
         else:
             spec = codec.specs()[codec.MSG_COMMAND_LONG]
             values = {"target_system": self.encoder.target_system,
                       "target_component": self.encoder.target_component,
                       "command": command, "param1": param1}
             payload = spec.packer.pack(*codec._flatten(spec, values))
-            with self._write_lock:
-                self.link.write(self.encoder.frame(codec.MSG_COMMAND_LONG, payload))
-            return self._wait(lambda: self._acks.get(command), timeout or self.timeout_s,
-                              f"COMMAND_ACK for command {command}")
-        deadline = time.monotonic() + (timeout or self.timeout_s)
-        while True:  # COMMAND_LONG is retried until acknowledged, as MAVLink's command protocol
-            self._send(msg)
+
+            def frame() -> bytes:
+                return self.encoder.frame(codec.MSG_COMMAND_LONG, payload)
+            what = f"COMMAND_ACK for command {command}"
+        wait = timeout or self.timeout_s
+        deadline = time.monotonic() + wait
+        while True:
+            with self._write_lock:  # each resend is a new frame with its own sequence number
+                self.link.write(frame())
             try:
-                return self._wait(lambda: self._acks.get(command), min(0.3, max(0.01, deadline - time.monotonic())),
-                                  f"COMMAND_ACK for command {command}")
+                return self._wait(lambda: self._acks.get(command),
+                                  min(0.3, max(0.01, deadline - time.monotonic())), what)
             except InputError:
                 if time.monotonic() >= deadline:
-                    raise self._no_answer("COMMAND_ACK for arm/disarm",
-                                          timeout or self.timeout_s) from None
+                    raise self._no_answer(what, wait) from None
 
     def board_info(self, timeout: float | None = None) -> m.BoardInfo:
         """SQUID_BOARD_INFO, requested now (MAV_CMD_REQUEST_MESSAGE)."""

@@ -83,3 +83,35 @@ def test_a_second_controller_is_told_the_board_is_busy():
         first.close()
         board.stop()
         link.close()
+
+
+def test_after_a_reconnect_the_client_checks_step_and_model_again():
+    """The emulator behind the URL is replaced by one with another step: the client's next
+    lockstep step says so instead of running on it."""
+    from protocols.board.link import SessionServerLink
+    from protocols.emulator import BoardEmulator
+
+    link = SessionServerLink("127.0.0.1", 0)
+    port = link.port
+    board = BoardEmulator(link, dt=0.01).start()
+    v = connect(f"socket://127.0.0.1:{port}", timeout_s=1.0, dt=0.01)
+    try:
+        v.advance(5)
+        board.stop()
+        link.close()
+        link = SessionServerLink("127.0.0.1", port)
+        board = BoardEmulator(link, dt=0.02).start()  # another board there now
+        deadline = time.monotonic() + 10
+        while v.link.reconnects == 0 and time.monotonic() < deadline:
+            time.sleep(0.05)
+            try:
+                v.ping(timeout=0.2)
+            except InputError:
+                pass
+        assert v.link.reconnects >= 1
+        with pytest.raises(InputError, match="steps 0.02 s, this run 0.01 s"):
+            v.advance(1)
+    finally:
+        v.close()
+        board.stop()
+        link.close()
