@@ -115,3 +115,11 @@ def test_after_a_reconnect_the_client_checks_step_and_model_again():
         v.close()
         board.stop()
         link.close()
+
+
+def test_both_vehicles_implement_the_one_vehicle_interface():
+    from protocols.vehicle import Vehicle
+
+    with connect("sim") as sim, connect("loop://") as board:
+        for vehicle in (sim, board):
+            assert isinstance(vehicle, Vehicle), type(vehicle).__name__
