@@ -454,6 +454,31 @@ def _streamed(out, run, *args) -> RunResult:
 _CHUNK_STEPS = 20_000
 
 
+class _RunLog:
+    """A run's preallocated log: rows of time, state, command, fin forces and segment."""
+
+    def __init__(self, capacity: int):
+        from .sixdof import N_COMMAND, N_STATE
+
+        self.states = np.zeros((capacity, N_STATE))
+        self.forces = np.zeros((capacity, 4))
+        self.commands = np.zeros((capacity, N_COMMAND))
+        self.times = np.zeros(capacity)
+        self.segment = np.full(capacity, -1, dtype=np.int64)
+        self.row = 0
+
+    def stream(self, writer: RunCsvWriter | None, upto: int | None = None) -> None:
+        if writer is not None:
+            writer.rows(self.times, self.states, self.commands, self.forces, self.segment,
+                        self.row if upto is None else upto)
+
+    def result(self, scenario, chart, params, segment_times, wall) -> RunResult:
+        n = self.row
+        return RunResult(scenario, chart.name, params.preset, self.times[:n].copy(),
+                         self.states[:n].copy(), self.commands[:n].copy(),
+                         self.forces[:n].copy(), self.segment[:n].copy(), segment_times, wall)
+
+
 def _run_scenario(scenario: Scenario, params, chart, writer: RunCsvWriter | None) -> RunResult:
     from . import sixdof
     from .assist import needs_stepping, run_assisted
@@ -461,87 +486,36 @@ def _run_scenario(scenario: Scenario, params, chart, writer: RunCsvWriter | None
     from .params import resolve_params
 
     if needs_stepping(scenario):  # closed-loop segments or a varying current
-        return run_assisted(scenario, params, chart)
+        result = run_assisted(scenario, params, chart)
+        if writer is not None:
+            writer.rows(result.time_s, result.states, result.commands, result.forces,
+                        result.segment, len(result.time_s))
+        return result
     params = params if params is not None else resolve_params(scenario.params_file)
     check_scenario(scenario, params)
     chart = chart if chart is not None else load_chart(scenario.chart)
     p = sixdof.pack_params(params, chart)
     if scenario.current is not None:
         sixdof.set_current(p, scenario.current.velocity_m_s)
-    dt = scenario.dt
-    every = scenario.log_every
     capacity = 2  # initial row + a possible refined stop row per segment
     for seg in scenario.segments:
-        capacity += int(math.floor(seg.duration_s / dt + _EPS_T)) // every + 2
-    states = np.zeros((capacity, sixdof.N_STATE))
-    forces = np.zeros((capacity, 4))
-    commands = np.zeros((capacity, sixdof.N_COMMAND))
-    times = np.zeros(capacity)
-    seg_index = np.full(capacity, -1, dtype=np.int64)
+        capacity += int(math.floor(seg.duration_s / scenario.dt + _EPS_T)) // scenario.log_every + 2
+    log = _RunLog(capacity)
     state = np.zeros(sixdof.N_STATE)
     if scenario.initial_state is not None:
         state[:] = scenario.initial_state
-    previous = np.zeros(sixdof.N_STATE)
-    scratch = np.empty((5, sixdof.N_STATE))
-    states[0] = state
+    log.states[0] = state
     command_vec = sixdof.pack_command(scenario.segments[0].command, params)
-    sixdof.fin_forces_into(state, command_vec, p, forces[0])
-    commands[0] = command_vec
-    row = 1
+    sixdof.fin_forces_into(state, command_vec, p, log.forces[0])
+    log.commands[0] = command_vec
+    log.row = 1
     clock = 0.0
     segment_times = []
     started = time.perf_counter()
     for index, seg in enumerate(scenario.segments):
         sixdof.pack_command(seg.command, params, out=command_vec)
-        n_full = int(math.floor(seg.duration_s / dt + _EPS_T))
-        remainder = seg.duration_s - n_full * dt
-        stop_kind, stop_value = (seg.until.kernel_args() if seg.until is not None
-                                 else (sixdof.STOP_NONE, 0.0))
-        stopped = False
-        if seg.until is not None and sixdof.stop_margin(state, stop_kind, stop_value) <= 0.0:
-            taken, stopped, step_time = 0, True, 0.0  # already met: the segment is empty
-        else:
-            taken = 0
-            chunk = max(every, _CHUNK_STEPS // every * every)  # whole logging periods
-            while True:
-                n = min(chunk, n_full - taken)
-                got = sixdof.integrate(state, command_vec, p, dt, n, stop_kind, stop_value,
-                                       states, forces, row, every, previous)
-                logged = got // every
-                for k in range(logged):
-                    times[row + k] = clock + (taken + (k + 1) * every) * dt
-                commands[row:row + logged] = command_vec
-                seg_index[row:row + logged] = index
-                row += logged
-                taken += got
-                if got < n or taken >= n_full:
-                    break
-                if writer is not None:  # the last row may still be replaced by a located stop
-                    writer.rows(times, states, commands, forces, seg_index, row - 1)
-            step_time = taken * dt
-            if seg.until is not None and sixdof.stop_margin(state, stop_kind, stop_value) <= 0.0:
-                stopped = True
-                h, _ = sixdof.locate_stop(previous, command_vec, p, dt, stop_kind, stop_value,
-                                          out=state)
-                step_time = (taken - 1) * dt + h
-                if taken % every == 0:
-                    row -= 1  # replace the logged overshooting row by the located stop
-            elif remainder > _EPS_T * dt:
-                previous[:] = state
-                sixdof.rk4_step(previous, command_vec, p, remainder, state, scratch)
-                step_time += remainder
-                if seg.until is not None and sixdof.stop_margin(state, stop_kind, stop_value) <= 0:
-                    stopped = True
-                    h, _ = sixdof.locate_stop(previous, command_vec, p, remainder, stop_kind,
-                                              stop_value, out=state)
-                    step_time += h - remainder
-            if step_time > (taken // every) * every * dt + _EPS_T or stopped:
-                states[row] = state
-                sixdof.fin_forces_into(state, command_vec, p, forces[row])
-                times[row] = clock + step_time
-                commands[row] = command_vec
-                seg_index[row] = index
-                row += 1
+        step_time, stopped = _integrate_segment(seg, index, state, command_vec, p, scenario.dt,
+                                                scenario.log_every, clock, log, writer)
         segment_times.append({
             "label": seg.label or f"segment {index + 1}",
             "start_s": clock, "end_s": clock + step_time, "duration_s": step_time,
@@ -549,13 +523,70 @@ def _run_scenario(scenario: Scenario, params, chart, writer: RunCsvWriter | None
             "stopped_by_condition": stopped if seg.until else None,
         })
         clock += step_time
-        if writer is not None:
-            writer.rows(times, states, commands, forces, seg_index, row)
+        log.stream(writer)
     wall = time.perf_counter() - started
-    chart.check_range(advance_coefficients(states[:row], commands[:row], params), scenario.name)
-    return RunResult(scenario, chart.name, params.preset, times[:row].copy(), states[:row].copy(),
-                     commands[:row].copy(), forces[:row].copy(), seg_index[:row].copy(),
-                     segment_times, wall)
+    chart.check_range(advance_coefficients(log.states[:log.row], log.commands[:log.row], params),
+                      scenario.name)
+    return log.result(scenario, chart, params, segment_times, wall)
+
+
+def _integrate_segment(seg: Segment, index: int, state, command_vec, p, dt: float, every: int,
+                       clock: float, log: _RunLog, writer) -> tuple[float, bool]:
+    """One segment from ``state`` (advanced in place), logged every ``every`` steps, in
+    kernel calls of at most :data:`_CHUNK_STEPS` (rows reach the file while it runs); an
+    ``until`` stop is located inside its step.  Returns (the segment's time, stopped)."""
+    from . import sixdof
+
+    n_full = int(math.floor(seg.duration_s / dt + _EPS_T))
+    remainder = seg.duration_s - n_full * dt
+    stop_kind, stop_value = (seg.until.kernel_args() if seg.until is not None
+                             else (sixdof.STOP_NONE, 0.0))
+    if seg.until is not None and sixdof.stop_margin(state, stop_kind, stop_value) <= 0.0:
+        return 0.0, True  # already met: the segment is empty
+    previous = np.zeros(sixdof.N_STATE)
+    stopped = False
+    taken = 0
+    chunk = max(every, _CHUNK_STEPS // every * every)  # whole logging periods
+    while True:
+        n = min(chunk, n_full - taken)
+        got = sixdof.integrate(state, command_vec, p, dt, n, stop_kind, stop_value,
+                               log.states, log.forces, log.row, every, previous)
+        logged = got // every
+        row = log.row
+        for k in range(logged):
+            log.times[row + k] = clock + (taken + (k + 1) * every) * dt
+        log.commands[row:row + logged] = command_vec
+        log.segment[row:row + logged] = index
+        log.row += logged
+        taken += got
+        if got < n or taken >= n_full:
+            break
+        log.stream(writer, log.row - 1)  # the last row may still become a located stop
+    step_time = taken * dt
+    if seg.until is not None and sixdof.stop_margin(state, stop_kind, stop_value) <= 0.0:
+        stopped = True
+        h, _ = sixdof.locate_stop(previous, command_vec, p, dt, stop_kind, stop_value, out=state)
+        step_time = (taken - 1) * dt + h
+        if taken % every == 0:
+            log.row -= 1  # replace the logged overshooting row by the located stop
+    elif remainder > _EPS_T * dt:
+        previous[:] = state
+        sixdof.rk4_step(previous, command_vec, p, remainder, state, np.empty((5, sixdof.N_STATE)))
+        step_time += remainder
+        if seg.until is not None and sixdof.stop_margin(state, stop_kind, stop_value) <= 0:
+            stopped = True
+            h, _ = sixdof.locate_stop(previous, command_vec, p, remainder, stop_kind,
+                                      stop_value, out=state)
+            step_time += h - remainder
+    if step_time > (taken // every) * every * dt + _EPS_T or stopped:
+        row = log.row
+        log.states[row] = state
+        sixdof.fin_forces_into(state, command_vec, p, log.forces[row])
+        log.times[row] = clock + step_time
+        log.commands[row] = command_vec
+        log.segment[row] = index
+        log.row += 1
+    return step_time, stopped
 
 
 def advance_coefficients(states: np.ndarray, commands: np.ndarray, params) -> np.ndarray:

@@ -68,3 +68,17 @@ def test_sigint_during_sim_run_keeps_the_old_file_and_leaves_no_complete_partial
                            str(tmp_path / "p.png")], capture_output=True, text=True)
     assert plot.returncode == 2 and "incomplete" in plot.stderr
     assert os.path.getsize(out) == len(before)
+
+
+def test_a_closed_loop_run_streams_its_rows_too(tmp_path):
+    """The assisted runner (closed-loop segments) writes the same complete CSV."""
+    from sim.scenario import scenario_from_mapping
+
+    scenario = scenario_from_mapping({"segment": [
+        {"duration": 3.0, "freq_hz": 1.0},
+        {"duration": 3.0, "mode": "heading_hold", "heading_deg": 10.0, "speed_m_s": 0.2},
+    ]}, "hold.toml")
+    out = tmp_path / "hold.csv"
+    result = run_scenario(scenario, out=out)
+    columns = read_csv(out)
+    assert len(columns["time_s"]) == len(result.time_s) > 500
