@@ -11,8 +11,6 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError
-
 
 def plot_assisted(result, path: str | Path, title: str | None = None) -> Path:
     import matplotlib
@@ -76,11 +74,10 @@ def plot_assisted(result, path: str | Path, title: str | None = None) -> Path:
     axis.grid(alpha=0.3)
     fig.suptitle(title or f"{result.scenario.name}: {result.scenario.description}", fontsize=10)
     fig.tight_layout()
-    path = Path(path)
+    from .resultfile import save_figure
+
     try:
-        fig.savefig(path, dpi=90)
-    except OSError as exc:
-        raise InputError(f"{path}: cannot write ({exc.strerror})") from None
+        path = save_figure(fig, path, dpi=90)
     finally:
         plt.close(fig)
     return path

@@ -168,15 +168,12 @@ class Calibration:
                           for name, o in zip(OUTPUT_NAMES, self.outputs, strict=True)}}
 
     def save(self, path: str | Path) -> None:
-        """Write the file (to a temporary name, then renamed: never half a calibration)."""
-        import os
-
+        """Write the file whole (sim.resultfile.write_atomic: never half a calibration)."""
         import tomli_w
 
-        p = Path(path)
-        tmp = p.with_name(f".{p.name}.partial")
-        tmp.write_text(tomli_w.dumps(self.to_toml()), encoding="utf-8")
-        os.replace(tmp, p)
+        from sim.resultfile import write_atomic
+
+        write_atomic(path, tomli_w.dumps(self.to_toml()))
 
     def with_output(self, index: int, **changes) -> Calibration:
         outputs = list(self.outputs)
