@@ -166,7 +166,15 @@ class BoardRuntime:
         answers."""
         self.driver.open()
         self._opened = True
-        self.sink.neutral()
+        try:
+            self.sink.neutral()
+        except Exception as exc:  # noqa: BLE001 - one line, not a traceback
+            from sim.errors import InputError
+
+            self.driver.close()
+            self._opened = False
+            raise InputError(f"the {self.driver.name} servo controller did not take its first "
+                             f"update (neutral): {type(exc).__name__}: {exc}") from None
         if self.sensors is not None:
             self.sensors.start()
         self._stop.clear()
@@ -198,6 +206,9 @@ class BoardRuntime:
         if self._opened:
             try:
                 self.sink.neutral()  # leave the fins flat
+            except Exception as exc:  # noqa: BLE001 - a dead controller: say so, still close
+                if len(self.errors) < 100:
+                    self.errors.append(f"neutral at stop: {type(exc).__name__}: {exc}")
             finally:
                 self.driver.close()
                 self._opened = False

@@ -298,3 +298,39 @@ def test_a_rate_the_bus_cannot_carry_is_refused(servos, rate, words):
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and words in r.stderr and "delay the failsafe" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
+
+
+def test_a_servo_controller_that_fails_mid_run_disarms_the_board():
+    """Unplugging the Maestro (its port starts failing) while armed: the board disarms --
+    flat fins on any doubt -- says why in its errors, and keeps serving its controller."""
+    from protocols import codec
+    from protocols import messages as m
+    from protocols.board.runtime import BoardRuntime
+    from protocols.servos.calibration import Calibration
+    from protocols.servos.maestro import MaestroDriver
+    from protocols.transport import LoopPair
+
+    far = MaestroPty().start()
+    pair = LoopPair()
+    driver = MaestroDriver(Calibration.default(), [far.path])
+    runtime = BoardRuntime(pair.b, driver, rate_hz=50.0).start()
+    enc = codec.Encoder()
+    events = []
+    runtime.core.on_event = lambda name, **info: events.append(name)
+    try:
+        pair.a.write(enc.encode(m.Heartbeat()) + enc.encode(m.ArmDisarm(True)))
+        time.sleep(0.1)
+        assert runtime.core.armed
+        ports = driver._ports
+        for port in ports:  # the USB cable is pulled: every write now fails
+            port.write = lambda data: (_ for _ in ()).throw(OSError(5, "Input/output error"))
+        for _ in range(5):
+            pair.a.write(enc.encode(m.Heartbeat()))
+            pair.a.read(0.05)
+        assert not runtime.core.armed and runtime.core.failsafe is m.Failsafe.DISARMED
+        assert any("Input/output error" in e for e in runtime.errors) and "error" in events
+        assert runtime._servo_alive()  # the loop lives on, writing neutral when it can
+    finally:
+        runtime.stop()
+        pair.close()
+        far.close()
