@@ -53,7 +53,7 @@ def _stop(proc) -> dict:
     proc.send_signal(signal.SIGTERM)
     out, err = proc.communicate(timeout=10)
     assert proc.returncode == 0, err
-    return json.loads(out)
+    return json.loads(out[out.index("{"):])  # after the URL line, if still unread
 
 
 def test_kill_the_controller_targets_reach_neutral_within_half_a_second_at_the_driver():
@@ -333,4 +333,34 @@ def test_a_servo_controller_that_fails_mid_run_disarms_the_board():
     finally:
         runtime.stop()
         pair.close()
+        far.close()
+
+
+def test_systemd_ready_only_when_the_board_answers(tmp_path):
+    """Under systemd (Type=notify): READY=1 arrives on NOTIFY_SOCKET once the servos are at
+    neutral and the board answers -- a controller arms it right after."""
+    import socket
+
+    path = str(tmp_path / "notify.sock")
+    sd = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    sd.bind(path)
+    sd.settimeout(60)
+    far = MaestroPty().start()
+    env = dict(os.environ, NOTIFY_SOCKET=path)
+    board = subprocess.Popen([sys.executable, "-m", "squidctl", "board", "serve", "--listen",
+                              "socket://127.0.0.1:0", "--servos", f"maestro:{far.path}",
+                              "--duration", "60", "--format", "json"], cwd=ROOT, env=env,
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        message = sd.recv(4096).decode()
+        assert "READY=1" in message and "answering on socket://127.0.0.1:" in message
+        assert all(q == 6000 for q in far.targets.values()) and len(far.targets) == 38
+        url = message.split("answering on ", 1)[1].strip()
+        arm = subprocess.run([sys.executable, "-m", "squidctl", "board", "arm", "--target", url,
+                              "--format", "json"], cwd=ROOT, capture_output=True, text=True,
+                             timeout=60)
+        assert arm.returncode == 0 and '"armed": true' in arm.stdout, arm.stderr
+    finally:
+        _stop(board)
+        sd.close()
         far.close()
