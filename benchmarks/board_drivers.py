@@ -156,12 +156,12 @@ def paced_rate(kind: str, seconds: float) -> dict:
     s = Setup(kind, paced=True)
     try:
         s.driver.open()
-        k, t0 = 0, time.monotonic()
+        k, failed, t0 = 0, 0, time.monotonic()
         while time.monotonic() - t0 < seconds:
             angles = np.full(36, 40.0 * np.sin(k * 0.05)) + (k % 2) * 0.5
             s.driver.write(s.cal.to_outputs(angles, np.zeros(2)))
-            if kind == "dynamixel":
-                assert s.driver.read_outputs() is not None
+            if kind == "dynamixel" and s.driver.read_outputs() is None:
+                failed += 1  # the SDK's packet timeout (40 ms) ran out: a lost read
             k += 1
         rate = k / (time.monotonic() - t0)
         if kind == "dynamixel":
@@ -171,7 +171,7 @@ def paced_rate(kind: str, seconds: float) -> dict:
         bound = s.driver.bus_bytes_per_s / bytes_per
         return {"driver": kind, "what": "sync write + sync read" if kind == "dynamixel" else
                 "38 channels changed", "bytes": bytes_per, "bound_hz": bound, "reached_hz": rate,
-                "ratio": rate / bound}
+                "ratio": rate / bound, "failed_reads": failed, "updates": k}
     finally:
         s.close()
 
@@ -300,7 +300,8 @@ def main() -> None:
         r = paced_rate(kind, args.seconds)
         report["paced"].append(r)
         print(f"{kind:9} on the paced bus ({r['what']}, {r['bytes']} B): {r['reached_hz']:.0f} "
-              f"updates/s against the bound {r['bound_hz']:.0f} Hz (ratio {r['ratio']:.2f})")
+              f"updates/s against the bound {r['bound_hz']:.0f} Hz (ratio {r['ratio']:.2f})"
+              + (f", {r['failed_reads']} of {r['updates']} reads lost" if r["failed_reads"] else ""))
     for kind in ("maestro", "pca9685", "dynamixel", "sim"):
         r = latency(kind, args.samples, args.rate)
         report["latency"].append(r)
