@@ -24,8 +24,8 @@ from a few seeded candidates by simulating them on the base model (one batched c
 ``sim.sweep.replay_kernel``) from the state the plan has reached, followed by 10 s of flat
 fins: a candidate must keep the whole track a margin inside ``box`` (centred on the start
 point); of those, the one whose track stays furthest from the walls is taken.  Each candidate is simulated on three
-models at once — the base and the base with every drag and lift coefficient ×0.7 and ×1.3 —
-and must keep all three inside: the plan is for a vehicle whose coefficients are not known
+models at once — the base, a fast variant (every drag and lift coefficient ×0.8, the Kx and
+Ky chart scales ×1.2) and a slow one (×1.2, ×0.8) — and must keep all three inside: the plan is for a vehicle whose coefficients are not known
 yet.  Heave comes
 twice per cycle and lasts longer: with the heave added mass (Table 4.1) it is the slowest
 motion, and the one that parts Cz from C_zuw (heaving while turning in place, u ≈ 0).  A real vehicle differs from the base
@@ -180,7 +180,7 @@ def plan_excitation(params: VehicleParams, chart, duration_s: float = 300.0, see
                     max_freq_hz: float = 1.5, max_amplitude_deg: float = 45.0,
                     max_center_deg: float = 30.0, max_caudal_deg: float = 30.0,
                     coast_check_s: float = 10.0,
-                    model_factors: tuple[float, ...] = (0.7, 1.3)) -> ExcitationPlan:
+                    model_factors: tuple[float, ...] = (0.8, 1.2)) -> ExcitationPlan:
     """A seeded stepped plan of ``duration_s`` seconds inside ``box_m`` (see the docstring)."""
     from .sweep import replay_kernel
 
@@ -194,15 +194,22 @@ def plan_excitation(params: VehicleParams, chart, duration_s: float = 300.0, see
     max_freq = min(max_freq_hz, params.servo_rate_deg_s / (2 * math.pi * max_amp))
     max_caudal = min(max_caudal_deg, params.caudal_range_deg)
     rng = np.random.default_rng(seed)
-    # the base model and two with every drag and lift coefficient ×0.7 and ×1.3: the plan must
-    # keep all three inside the box, since the vehicle is not the base model
+    # the base model, a fast one (every drag and lift coefficient ×0.8, the Kx and Ky chart
+    # scales ×1.2) and a slow one (×1.2 and ×0.8): the plan must keep all three inside the
+    # box, since the vehicle is not the base model
     hydro = ("drag_x_kg_m", "drag_y_kg_m", "drag_z_kg_m", "roll_damping_kg_m2",
              "pitch_damping_kg_m2", "yaw_damping_kg_m2", "lift_yuv_kg_m", "lift_zuw_kg_m",
              "tail_lift_kg_m_deg")
-    variants = [params] + [params.replace(source="excite: robustness variant",
-                                          **{k: getattr(params, k) * factor for k in hydro})
-                           for factor in model_factors]
-    p_rows = np.array([sixdof.pack_params(v, chart) for v in variants])
+    rows = [sixdof.pack_params(params, chart)]
+    for factor in model_factors:
+        variant = sixdof.pack_params(params.replace(
+            source="excite: robustness variant",
+            **{k: getattr(params, k) * factor for k in hydro}), chart)
+        variant[sixdof.P_KX_SCALE] *= 2 - factor  # less drag, more thrust: the fast one
+        variant[sixdof.P_KY_SCALE] *= 2 - factor
+        rows.append(variant)
+    p_rows = np.array(rows)
+    variants = rows
     n_var = len(variants)
     dt, substeps = 0.01, int(round(SAMPLE_S / 0.01))
     states = np.zeros((n_var, sixdof.N_STATE))
@@ -243,14 +250,19 @@ def plan_excitation(params: VehicleParams, chart, duration_s: float = 300.0, see
             check_command(command, params)
             duration = round(float(rng.uniform(low, high)) / SAMPLE_S) * SAMPLE_S
             options.append((command, max(SAMPLE_S, min(duration, left_s))))
+        # flat fins and a brake (both waves reversed) are always candidates too: when no
+        # command of this kind keeps every model clear, whichever does best is taken
+        coast = round(float(rng.uniform(4, 8)) / SAMPLE_S) * SAMPLE_S
+        brake = round(float(rng.uniform(2, 4)) / SAMPLE_S) * SAMPLE_S
+        options.append((FinCommand(), max(SAMPLE_S, min(coast, left_s))))
+        options.append((_rounded(_draw("brake", rng, max_freq, max_amp, max_center_deg,
+                                       max_caudal)), max(SAMPLE_S, min(brake, left_s))))
         margins, out, starts, rows = simulate(options)
-        best = int(np.argmax(margins))
-        if margins[best] < margin_m:  # nothing keeps clear: coast instead, then go on
-            kind = "coast"
-            duration = round(float(rng.uniform(4, 8)) / SAMPLE_S) * SAMPLE_S
-            options = [(FinCommand(), max(SAMPLE_S, min(duration, left_s)))]
-            margins, out, starts, rows = simulate(options)
-            best = 0
+        clear = [i for i, m in enumerate(margins[:-2]) if m >= margin_m]
+        best = (clear[int(np.argmax([margins[i] for i in clear]))] if clear
+                else int(np.argmax(margins)))
+        if best >= len(options) - 2:
+            kind = ("coast", "brake")[best - (len(options) - 2)]
         command, duration = options[best]
         a = starts[best]
         chosen = out[:, a:a + rows[best]]

@@ -13,16 +13,21 @@ chosen coefficients of the 6-DOF model (``sim.sixdof``, Eqs. 4.1-4.26) in two st
 2. **Output error** (the estimate): the logged commands are replayed through the model and the
    error between the replayed and the logged poses (X, Y, Z, φ, θ, ψ, each over its noise σ) is
    minimised with ``scipy.optimize.least_squares``.  The logs are cut into segments
-   (``segment_s``); each segment's initial state is estimated with the coefficients (12
-   nuisance parameters per segment), so an error does not grow over a whole log and no
-   smoothed state biases the fit.  Every Jacobian is one batched, parallel call of
-   ``sim.sweep.replay_kernel``: the nominal replay, one replay per coefficient, and twelve
-   that perturb one initial-state component in all segments at once (the segments are
-   independent, so twelve runs give all 12·S initial-state columns).
+   (``segment_s``); each segment's initial state is estimated too (12 nuisance parameters per
+   segment), so an error does not grow over a whole log and no smoothed state biases the
+   fit.  The initial states are projected out (variable projection, Golub–Pereyra with
+   Kaufman's Jacobian): for each trial of the coefficients every segment's initial state is
+   fitted by Gauss–Newton on its own 12 × 12 normal equations, and ``least_squares`` sees
+   only the k coefficients — an (rows × k) Jacobian instead of (rows × (k + 12·S)), whose
+   exact trust-region steps cost seconds each.  Every replay batch is one parallel call of
+   ``sim.sweep.replay_kernel``: a coefficient Jacobian is the nominal replay and one per
+   coefficient; an initial-state Jacobian is twelve replays that each move one component in
+   all segments at once (the segments are independent).  The replays step RK4 at ≤ 0.02 s.
 
 The noise σ of each pose channel is re-estimated from the output-error residuals and the fit
 repeated once with those weights.  Intervals are 95% (±1.96 σ) from the Gauss–Newton covariance
-s²(JᵀJ)⁻¹ at the optimum, marginal over the initial states; the correlation matrix of the
+s²(JᵀJ)⁻¹ of the projected Jacobian at the optimum (the covariance marginal over the
+initial states); the correlation matrix of the
 estimates flags pairs the data cannot separate (|ρ| > 0.95).  The replay error of a log is the
 RMS position (and attitude) error of the log replayed in pieces of 60 s, each model from
 the initial states that fit it best (:func:`replay_error`).
@@ -38,7 +43,6 @@ from pathlib import Path
 
 import numpy as np
 from numba import njit
-from scipy.sparse import csr_matrix
 
 from . import sixdof
 from .errors import InputError
@@ -77,7 +81,6 @@ UNITS = {"kx_scale": "1", "ky_scale": "1"}
 _FALLBACK_SCALE = {"lift_yuv_kg_m": 10.0, "lift_zuw_kg_m": 10.0}
 POSE_LABELS = ("X", "Y", "Z", "phi", "theta", "psi")
 INSEPARABLE = 0.95  # |correlation| above which two estimates are flagged
-_LSMR = {"atol": 1e-12, "btol": 1e-12, "maxiter": 5000}
 
 
 def parse_keys(text: str | None) -> list[str]:
@@ -147,7 +150,7 @@ class _Data:
     noise: np.ndarray  # (6,) σ of the pose channels
 
 
-def _substeps(sample_s: float, max_dt: float = 0.01) -> tuple[float, int]:
+def _substeps(sample_s: float, max_dt: float = 0.02) -> tuple[float, int]:
     substeps = max(1, int(math.ceil(sample_s / max_dt - 1e-9)))
     return sample_s / substeps, substeps
 
@@ -227,7 +230,10 @@ def equation_error(data: _Data, keys: list[str], start: np.ndarray, scales: np.n
 
 # --- stage 2: output error ----------------------------------------------------------------
 class _Replayer:
-    """The output-error residuals and their Jacobian, on the batched replay kernel."""
+    """Output-error residuals on the batched replay kernel, with the segments' initial states
+    projected out (variable projection): for given coefficients each segment's 12 initial-state
+    components are fitted by Gauss–Newton, segment by segment (the blocks are independent), so
+    the optimiser sees only the k coefficients and an (rows × k) Jacobian."""
 
     def __init__(self, data: _Data, keys: list[str], scales: np.ndarray, p0: np.ndarray,
                  params: VehicleParams):
@@ -239,20 +245,21 @@ class _Replayer:
         for a, b in zip(data.starts, data.stops, strict=True):
             compare[a:b:data.stride] = True
         self.compare = compare
-        self.x0_scale = np.array([0.01] * 3 + [0.01] * 3 + [0.01] * 3 + [0.01] * 3)
-        self.segment_of_row = np.empty(n, dtype=np.int64)
+        self.x0_scale = np.full(sixdof.N_STATE, 0.01)  # m, rad, m/s, rad/s
+        segment_of_row = np.empty(n, dtype=np.int64)
         for s, (a, b) in enumerate(zip(data.starts, data.stops, strict=True)):
-            self.segment_of_row[a:b] = s
+            segment_of_row[a:b] = s
+        # residual rows (6 per compared sample) of each segment: contiguous slices
+        rows_segment = np.repeat(segment_of_row[compare], 6)
+        edges = np.searchsorted(rows_segment, np.arange(self.n_segments + 1))
+        self.row_slices = [slice(edges[s], edges[s + 1]) for s in range(self.n_segments)]
         self.weights = 1.0 / data.noise
+        self.x0 = data.smoothed[data.starts].copy()
         self.evaluations = 0
+        self.x0_jacobian = None
 
-    def split(self, z):
-        values = z[:self.n_keys] * self.scales
-        x0 = z[self.n_keys:].reshape(self.n_segments, sixdof.N_STATE) * self.x0_scale
-        return values, x0
-
-    def pack(self, values, x0):
-        return np.concatenate([values / self.scales, (x0 / self.x0_scale).ravel()])
+    def coefficients_p(self, values: np.ndarray) -> np.ndarray:
+        return apply_values(self.p0, self.keys, values, self.params)
 
     def _replay(self, param_rows, x0_runs, run_set):
         from .sweep import replay_kernel
@@ -267,54 +274,99 @@ class _Replayer:
         return out
 
     def residual_of(self, poses):
-        r = (poses[self.compare, :6] - self.data.pose[self.compare]) * self.weights
-        return r.ravel()
+        return ((poses[self.compare, :6] - self.data.pose[self.compare]) * self.weights).ravel()
 
+    def _segment_costs(self, r):
+        return np.array([r[sl] @ r[sl] for sl in self.row_slices])
+
+    def _x0_jacobian(self, p, x0):
+        """Residual at ``x0`` and its derivative by each segment's own initial state, as an
+        (rows × 12) array (row i belongs to one segment; that segment's 12 columns)."""
+        s = self.n_segments
+        x0_runs = [x0]
+        for c in range(sixdof.N_STATE):
+            moved = x0.copy()
+            moved[:, c] += 1e-6 * self.x0_scale[c]
+            x0_runs.append(moved)
+        out = self._replay(np.tile(p, (1 + sixdof.N_STATE, 1)), np.vstack(x0_runs),
+                           np.repeat(np.arange(1 + sixdof.N_STATE), s))
+        r = self.residual_of(out[0])
+        jac = np.empty((r.size, sixdof.N_STATE))
+        for c in range(sixdof.N_STATE):
+            jac[:, c] = (self.residual_of(out[1 + c]) - r) / (1e-6 * self.x0_scale[c])
+        return r, jac
+
+    def fit_x0(self, p, x0, max_iterations: int = 8, tolerance: float = 1e-7):
+        """Gauss–Newton on every segment's initial state at once (block-diagonal normal
+        equations, 12 × 12 per segment), a step halved where a segment's cost rose.  Returns
+        (x0, residual, ∂residual/∂x0, converged)."""
+        r, jac = self._x0_jacobian(p, x0)
+        cost = self._segment_costs(r)
+        converged = False
+        for _ in range(max_iterations):
+            step = np.zeros_like(x0)
+            for s, sl in enumerate(self.row_slices):
+                a = jac[sl].T @ jac[sl]
+                a[np.diag_indices_from(a)] *= 1 + 1e-10
+                step[s] = -np.linalg.lstsq(a, jac[sl].T @ r[sl], rcond=1e-13)[0]
+            factor = np.ones(self.n_segments)
+            for _ in range(6):
+                trial = x0 + step * factor[:, None]
+                out = self._replay(p[None, :], trial, np.zeros(self.n_segments, dtype=np.int64))
+                r_trial = self.residual_of(out[0])
+                cost_trial = self._segment_costs(r_trial)
+                worse = cost_trial > cost * (1 + 1e-12)
+                if not worse.any():
+                    break
+                factor[worse] *= 0.5  # only the segments whose cost rose
+            else:
+                trial = np.where(worse[:, None], x0, trial)
+            gain = float(cost.sum() - np.minimum(cost_trial, cost).sum())
+            x0 = np.where((cost_trial <= cost)[:, None], trial, x0)
+            previous = cost.sum()
+            r, jac = self._x0_jacobian(p, x0)
+            cost = self._segment_costs(r)
+            if gain <= tolerance * max(previous, 1e-300):
+                converged = True
+                break
+        return x0, r, jac, converged
+
+    def reduce(self, jac_theta, jac_x0):
+        """The Jacobian of the projected residual (Kaufman's variable projection): each
+        segment's rows minus their projection on that segment's initial-state columns."""
+        out = jac_theta.copy()
+        for sl in self.row_slices:
+            jx = jac_x0[sl]
+            coefficients = np.linalg.lstsq(jx, jac_theta[sl], rcond=1e-13)[0]
+            out[sl] -= jx @ coefficients
+        return out
+
+    # --- what least_squares sees (z: coefficients over their scales) ----------------------
     def residuals(self, z):
-        values, x0 = self.split(z)
-        p = apply_values(self.p0, self.keys, values, self.params)[None, :]
-        out = self._replay(p, x0, np.zeros(self.n_segments, dtype=np.int64))
-        return self.residual_of(out[0])
+        p = self.coefficients_p(z * self.scales)
+        self.x0, r, self.x0_jacobian, _ = self.fit_x0(p, self.x0)
+        self._at = z.copy()
+        return r
 
     def jacobian(self, z):
-        """Forward differences, all replays of one Jacobian in one parallel kernel call."""
-        values, x0 = self.split(z)
-        k, s = self.n_keys, self.n_segments
-        rows = [apply_values(self.p0, self.keys, values, self.params)]
-        steps = 1e-6 * np.maximum(np.abs(z[:k]), 1.0)
+        if self.x0_jacobian is None or not np.array_equal(z, getattr(self, "_at", None)):
+            self.residuals(z)
+        values = z * self.scales
+        k = self.n_keys
+        steps = 1e-6 * np.maximum(np.abs(z), 1.0)
+        rows = [self.coefficients_p(values)]
         for i in range(k):
             trial = values.copy()
             trial[i] += steps[i] * self.scales[i]
-            rows.append(apply_values(self.p0, self.keys, trial, self.params))
-        x0_step = 1e-6
-        x0_runs = [x0] * (k + 1)
-        for c in range(sixdof.N_STATE):
-            moved = x0.copy()
-            moved[:, c] += x0_step * self.x0_scale[c]
-            x0_runs.append(moved)
-        n_sets = k + 1 + sixdof.N_STATE
-        param_rows = np.array(rows + [rows[0]] * sixdof.N_STATE)
-        run_set = np.repeat(np.arange(n_sets), s)
-        out = self._replay(param_rows, np.vstack(x0_runs), run_set)
+            rows.append(self.coefficients_p(trial))
+        s = self.n_segments
+        out = self._replay(np.array(rows), np.tile(self.x0, (k + 1, 1)),
+                           np.repeat(np.arange(k + 1), s))
         base = self.residual_of(out[0])
-        size = base.size
-        # sparse: the coefficient columns are full, the rows of segment s move only with
-        # segment s's initial state (12 nonzeros per row); least_squares then solves with
-        # LSMR instead of an SVD of the whole (rows × (k + 12·S)) matrix
-        coefficient_block = np.empty((size, k))
+        jac_theta = np.empty((base.size, k))
         for i in range(k):
-            coefficient_block[:, i] = (self.residual_of(out[1 + i]) - base) / steps[i]
-        row_segment = np.repeat(self.segment_of_row[self.compare], 6)
-        x0_block = np.empty((size, sixdof.N_STATE))
-        for c in range(sixdof.N_STATE):
-            x0_block[:, c] = (self.residual_of(out[k + 1 + c]) - base) / x0_step
-        rows = np.concatenate([np.repeat(np.arange(size), k),
-                               np.repeat(np.arange(size), sixdof.N_STATE)])
-        cols = np.concatenate([np.tile(np.arange(k), size),
-                               (k + row_segment[:, None] * sixdof.N_STATE
-                                + np.arange(sixdof.N_STATE)[None, :]).ravel()])
-        values = np.concatenate([coefficient_block.ravel(), x0_block.ravel()])
-        return csr_matrix((values, (rows, cols)), shape=(size, k + sixdof.N_STATE * s))
+            jac_theta[:, i] = (self.residual_of(out[1 + i]) - base) / steps[i]
+        return self.reduce(jac_theta, self.x0_jacobian)
 
 
 def _covariance(jac, residual: np.ndarray, n_params: int) -> np.ndarray:
@@ -421,8 +473,6 @@ def replay_error(logs: list[FlightLog], p_base: np.ndarray, p_fitted: np.ndarray
     noise leaves, is 17° after a minute) whatever the model.  The fitted model's fit starts
     from the smoothed states, the base model's from the fitted model's initial states (the
     closest start there is; a start changes how fast the fit converges, not where)."""
-    from scipy.optimize import least_squares
-
     errors = []
     for log in logs:
         data = _prepare([log], replay_s, smooth_s)
@@ -432,11 +482,8 @@ def replay_error(logs: list[FlightLog], p_base: np.ndarray, p_fitted: np.ndarray
         converged = True
         for name, p in (("fitted", p_fitted), ("base", p_base)):
             replayer = _Replayer(data, [], np.zeros(0), p, params)
-            solution = least_squares(replayer.residuals, replayer.pack(np.zeros(0), x0),
-                                     jac=replayer.jacobian, method="trf", x_scale="jac",
-                                     tr_solver="lsmr", tr_options=_LSMR, max_nfev=100)
-            converged = converged and solution.status > 0
-            _, x0 = replayer.split(solution.x)
+            x0, _, _, ok = replayer.fit_x0(p, x0, max_iterations=30)
+            converged = converged and ok
             out = replayer._replay(p[None, :], x0, np.zeros(len(x0), dtype=np.int64))[0]
             error = out[:, :6] - log.pose
             tracks[name] = out[:, :6]
@@ -480,9 +527,8 @@ def identify(logs: list[FlightLog], params: VehicleParams, chart, keys: list[str
     start = np.clip(stage1, np.where(strict, scales / 3, 0.0), 3 * scales + base)
 
     replayer = _Replayer(data, keys, scales, p0, params)
-    x0 = data.smoothed[data.starts].copy()
-    z = replayer.pack(start, x0)
-    lower_z = np.concatenate([np.where(strict, 1e-3, 0.0), np.full(z.size - len(keys), -np.inf)])
+    z = start / scales
+    lower_z = np.where(strict, 1e-3, 0.0)
     iterations = 0
     message = ""
     for round_ in range(2):  # second round: weights from the first round's residuals
@@ -492,28 +538,24 @@ def identify(logs: list[FlightLog], params: VehicleParams, chart, keys: list[str
             nonlocal iterations
             iterations += 1
             say(f"output error, round {_r + 1} of 2 (iteration {iterations})",
-                min(0.1 + 0.4 * _r + 0.4 * (iterations / (max_iterations * 0.3)), 0.5 + 0.4 * _r))
+                min(0.1 + 0.4 * _r + 0.04 * iterations, 0.5 + 0.4 * _r))
             return replayer.jacobian(zz)
 
-        # LSMR on the sparse Jacobian, solved tightly: with its default tolerances the
-        # inexact steps stop on ftol before the weakly excited coefficients have converged;
-        # an exact step (SVD of the dense rows × (k + 12·S) matrix) costs seconds each
         solution = least_squares(replayer.residuals, z, jac=jac, bounds=(lower_z, np.inf),
-                                 x_scale="jac", max_nfev=max_iterations, method="trf",
-                                 tr_solver="lsmr", tr_options=_LSMR)
+                                 x_scale="jac", max_nfev=max_iterations, method="trf")
         z = solution.x
         message = solution.message
-        residual = solution.fun.reshape(-1, 6) / replayer.weights
+        residual = replayer.residuals(z).reshape(-1, 6) / replayer.weights
         replayer.weights = 1.0 / np.maximum(residual.std(axis=0), 1e-9)
     say("intervals and replays", 0.92)
-    jac_final = replayer.jacobian(z)
     residual = replayer.residuals(z)
-    cov = _covariance(jac_final, residual, z.size)[:len(keys), :len(keys)] * np.outer(scales,
-                                                                                      scales)
+    jac_final = replayer.jacobian(z)
+    n_fitted = len(keys) + sixdof.N_STATE * replayer.n_segments
+    cov = _covariance(jac_final, residual, n_fitted) * np.outer(scales, scales)
     std = np.sqrt(np.maximum(np.diag(cov), 0.0))
     with np.errstate(invalid="ignore", divide="ignore"):
         correlation = cov / np.outer(std, std)
-    values, _ = replayer.split(z)
+    values = z * scales
     warnings = []
     for i in range(len(keys)):
         for j in range(i + 1, len(keys)):
@@ -567,14 +609,15 @@ def predicted_precision(log: FlightLog, params: VehicleParams, chart, keys: list
     well a plan excites each coefficient, before anyone runs it."""
     data = _prepare([log], segment_s, 1.5)
     data.noise = np.array([sigma_position_m] * 3 + [math.radians(sigma_angle_deg)] * 3)
-    data.smoothed = np.column_stack([log.pose, log.velocities]) if log.velocities is not None \
-        else data.smoothed
+    if log.velocities is not None:  # the plan's own states: exact initial states
+        data.smoothed = np.column_stack([log.pose, log.velocities])
     p0 = sixdof.pack_params(params, chart)
     base = np.array([base_value(k, params, chart) for k in keys])
     scales = np.array([abs(b) if b != 0 else _FALLBACK_SCALE.get(k, 1.0)
                        for k, b in zip(keys, base, strict=True)])
     replayer = _Replayer(data, keys, scales, p0, params)
-    z = replayer.pack(base, data.smoothed[data.starts])
-    jac = replayer.jacobian(z)
-    cov = _covariance(jac, np.ones(jac.shape[0]), 0)[:len(keys), :len(keys)]
+    jac = replayer.jacobian(base / scales)
+    n_fitted = len(keys) + sixdof.N_STATE * replayer.n_segments
+    cov = _covariance(jac, np.full(jac.shape[0], math.sqrt((jac.shape[0] - n_fitted)
+                                                          / jac.shape[0])), n_fitted)
     return 1.96 * np.sqrt(np.maximum(np.diag(cov), 0.0)) * scales
