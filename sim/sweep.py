@@ -15,6 +15,12 @@ variables are command settings (``right_freq``, ``left_freq``, ``freq`` for both
 ``amplitude``, ``center``, ``caudal``, ``bg``) or any real parameter of the set
 (``lift_yuv_kg_m``, ``drag_x_kg_m``, ...).
 
+The same kernels replay logged commands for system identification (``sim.identify``):
+:func:`replay_kernel` runs many (segment, parameter set, initial state) replays in parallel,
+each writing the states at the log's rows; :func:`sweep_kernel_serial` and
+:func:`replay_kernel_serial` are the one-core twins the parallel kernels are tested equal to
+(bit for bit) and timed against (``benchmarks/sim_step.py``).
+
 For users who outgrow one machine, ``dask_address`` sends the same chunks to a Dask
 distributed cluster (the optional ``dask`` extra): each chunk is one task running the same
 compiled kernel on a worker, gathered as they complete; the results are identical to a
