@@ -53,6 +53,7 @@ from sim.errors import InputError
 from . import gcs_core as core
 from .frames import sim_to_ned
 from .gcs_params import ParamTable
+from .vehicle import STALE_AFTER_S, LinkLostError
 
 # Osaka University's towing tank (Department of Naval Architecture and Ocean Engineering,
 # Suita campus, building S3; 100 m x 7.8 m x 4.35 m).  Approximate: the campus is at about
@@ -111,6 +112,26 @@ MAX_RATE_HZ = 50.0  # the loop's own rate: faster streams would repeat the same 
 # servo PWM for a ray angle: ±90° <-> 1000..2000 µs around 1500 (SERVO_OUTPUT_RAW)
 PWM_CENTER_US = 1500.0
 PWM_US_PER_DEG = 500.0 / 90.0
+
+
+def _verifying_first(mavlink_class):
+    """pymavlink's MAVLink with the signature checked before the replay guard is touched.
+
+    pymavlink's ``check_signature`` records a new stream's timestamp before it compares the
+    signature, so one forged frame with the timestamp 2⁴⁸ − 100 made every later frame of that
+    stream "old": the ground station was locked out for good.  Here a frame whose signature
+    is wrong is refused first and changes nothing; pymavlink's own rules then run as before
+    (``protocols.codec.Signing`` does the same on the board link)."""
+    import hashlib
+
+    class VerifyingFirst(mavlink_class):
+        def check_signature(self, msgbuf, src_system, src_component):
+            expected = hashlib.sha256(self.signing.secret_key + bytes(msgbuf[:-6])).digest()[:6]
+            if expected != bytes(msgbuf[-6:]):
+                return False
+            return super().check_signature(msgbuf, src_system, src_component)
+
+    return VerifyingFirst
 
 
 # --- GCS links ------------------------------------------------------------------------------
@@ -295,7 +316,8 @@ class GcsBridge:
         self.frames_sent = 0
         self.stats = BridgeStats()
         self.d = load()
-        self.mav = self.d.MAVLink(_Writer(self), srcSystem=system_id, srcComponent=component_id)
+        self.mav = _verifying_first(self.d.MAVLink)(_Writer(self), srcSystem=system_id,
+                                                    srcComponent=component_id)
         self.mav.robust_parsing = True  # a bad frame is counted and dropped, never raised
         if signing_key is not None:
             self.mav.signing.secret_key = bytes(signing_key)
@@ -663,7 +685,7 @@ class GcsBridge:
                                 CUSTOM_MODE_MANUAL, state, 3)
 
     def _tx_sys_status(self, now: float) -> None:
-        status = self.vehicle.status()
+        status = self.vehicle.status(timeout=0.0)  # never stall the loop; stale raises
         present = SENSOR_GYRO | SENSOR_ACCEL | SENSOR_PRESSURE | SENSOR_MOTORS | SENSOR_RC
         health = (present | SENSOR_GEOFENCE) & ~(SENSOR_RC if self.failsafe.pilot_lost else 0)
         volts = status.supply_voltage_v
@@ -674,6 +696,10 @@ class GcsBridge:
                                  min(self.stats.bad_frames, 0xFFFF), 0, 0, 0, 0)
 
     def _ned(self):
+        silent = self.vehicle.silent_s()
+        if silent is None or silent > STALE_AFTER_S:  # a silent board's last state is not now
+            raise LinkLostError("no state from the board" if silent is None else
+                                f"the board stopped answering {silent:.1f} s ago")
         return sim_to_ned(self.vehicle.state)
 
     def _tx_attitude(self, now: float) -> None:
@@ -709,7 +735,7 @@ class GcsBridge:
         """The 34 ray angles (right fin rays 1-17, left 1-17) and both caudal servos, now."""
         from sim.kinematics import ray_angles_deg
 
-        status = self.vehicle.status()
+        status = self.vehicle.status(timeout=0.0)
         a = status.applied
         t = self.vehicle.time
         n = int(self.param_table.params.rays_per_fin)
@@ -755,7 +781,9 @@ class GcsBridge:
     def _sleep(self, seconds: float) -> None:
         self.poll(seconds) if seconds > 0 else self.poll(0.0)
 
-    def serve(self, duration_s: float | None = None) -> None:
+    def serve(self, duration_s: float | None = None, on_ready=None) -> None:
+        """Run the loop; ``on_ready()`` is called once after the first tick has sent the
+        first HEARTBEAT (so a "ready" line is printed only when the vehicle answers)."""
         from sim.realtime import Pacer
 
         self.pacer = Pacer(self.rate_hz, clock=self.clock, sleep=self._sleep)
@@ -769,6 +797,9 @@ class GcsBridge:
             self.pacer.wait()
             t0 = self.clock()
             self.tick()
+            if on_ready is not None:
+                on_ready()
+                on_ready = None
             t1 = self.clock()
             busy += t1 - t0
             if t1 - window >= 1.0:

@@ -23,12 +23,15 @@ from dataclasses import dataclass, field
 from enum import IntEnum, IntFlag
 
 from sim.commands import FinCommand, FinWave
+from sim.envelope import DEFAULT as ENVELOPE
 
 # --- limits the board enforces (docs/protocol.md, "Limits") -------------------------------
-MAX_FREQ_HZ = 5.0          # |N|; Model-4's servos cannot follow more (2 Hz at 45° is 565°/s)
-MAX_AMPLITUDE_DEG = 89.0   # Eq. 3.2 takes asin(sin θmax · envelope): θmax < 90°
+# A frame outside these field limits is malformed for every board; the board core then holds
+# a well-formed command against its own vehicle's envelope (sim.envelope, from its parameters).
+MAX_FREQ_HZ = ENVELOPE.max_freq_hz
+MAX_AMPLITUDE_DEG = ENVELOPE.max_amplitude_deg
 MAX_CENTER_DEG = 90.0
-MAX_WAVE_NUMBER = 4.0      # K·fL; Model-4 runs 1.0
+MAX_WAVE_NUMBER = ENVELOPE.max_wave_number
 MAX_RAY_CDEG = 9000        # ±90° in centi-degrees
 MAX_CAUDAL_DEG = 90.0
 N_RAYS_PER_FIN = 17
@@ -408,6 +411,24 @@ class RawMessage:
     def problem(self) -> str | None:
         return None
 
+
+@dataclass(frozen=True, slots=True)
+class BoardBusy:
+    """SQUID_BOARD_BUSY (board -> a second controller): the board serves another controller
+    and closes this connection; nothing this controller sent is applied.  The codec decodes
+    it as a :class:`RawMessage` with ``msg_id`` :data:`MSG_BOARD_BUSY` and fields
+    ``served_ms``, ``reason`` (:data:`BUSY_ANOTHER_CONTROLLER`)."""
+
+    served_ms: int = 0
+    reason: int = 1
+
+    def problem(self) -> str | None:
+        return None
+
+
+MSG_BOARD_BUSY = 42109
+BUSY_ANOTHER_CONTROLLER = 1
+BUSY_TEXT = "board busy: another controller is connected"
 
 COMMAND_TYPES = (FinWaveSet, RaySetpoints, CaudalAngles, Trim)
 

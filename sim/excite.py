@@ -158,10 +158,16 @@ def _rounded(command: FinCommand) -> FinCommand:
 
 
 def check_command(command: FinCommand, params: VehicleParams) -> None:
-    """The vehicle's limits: servo range (θmax + |θc|), caudal range, servo rate."""
-    command.check(params.servo_range_deg, params.caudal_range_deg)
+    """The vehicle's command envelope (sim.envelope), and stricter: an excitation plan keeps
+    inside the servo rate too, so the real fins follow the logged commands exactly."""
+    from .envelope import envelope_for
+
+    envelope = envelope_for(params)
+    problem = envelope.command_problem(command)
+    if problem:
+        raise InputError(problem)
     for side, wave in (("right", command.right), ("left", command.left)):
-        peak = 2 * math.pi * abs(wave.freq_hz) * wave.amplitude_deg
+        peak = envelope.peak_ray_speed_deg_s(wave.freq_hz, wave.amplitude_deg)
         if peak > params.servo_rate_deg_s * (1 + 1e-9):
             raise InputError(f"{side} fin: peak ray speed {peak:.0f}°/s exceeds the servo rate "
                              f"{params.servo_rate_deg_s:g}°/s")
@@ -189,10 +195,15 @@ def plan_excitation(params: VehicleParams, chart, duration_s: float = 300.0, see
     if min(box_m) <= 2 * margin_m:
         raise InputError(f"--box {box_m}: every side must be longer than twice the margin "
                          f"({2 * margin_m:g} m)")
-    # the limits themselves, so each drawn command is legal; the rate caps the frequency
-    max_amp = min(max_amplitude_deg, params.servo_range_deg - max_center_deg)
-    max_freq = min(max_freq_hz, params.servo_rate_deg_s / (2 * math.pi * max_amp))
-    max_caudal = min(max_caudal_deg, params.caudal_range_deg)
+    # the envelope's limits (sim.envelope), so each drawn command is legal; the servo rate
+    # caps the frequency at the largest amplitude
+    from .envelope import envelope_for
+
+    envelope = envelope_for(params)
+    max_amp = min(max_amplitude_deg, envelope.servo_range_deg - max_center_deg)
+    max_freq = min(max_freq_hz, envelope.max_freq_hz,
+                   envelope.servo_rate_deg_s / envelope.peak_ray_speed_deg_s(1.0, max_amp))
+    max_caudal = min(max_caudal_deg, envelope.caudal_range_deg)
     rng = np.random.default_rng(seed)
     # the base model, a fast one (every drag and lift coefficient ×0.8, the Kx and Ky chart
     # scales ×1.2) and a slow one (×1.2 and ×0.8): the plan must keep all three inside the

@@ -65,16 +65,17 @@ class FlightLog:
 
 def read_flight_log(path: str | Path, default_bg_m: float) -> FlightLog:
     """Read a log (see the module docstring); errors are one line naming the file."""
+    import io
+
     from . import sixdof
+    from .resultfile import read_text, require_complete
 
     path = Path(path)
-    try:
-        with path.open(encoding="utf-8") as handle:
-            header = [name.strip() for name in handle.readline().strip().split(",")]
-    except FileNotFoundError:
-        raise InputError(f"{path}: no such log file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"{path}: cannot read ({exc})") from None
+    text = read_text(path, "log file")
+    header = [name.strip() for name in text.split("\n", 1)[0].strip().split(",")]
+    if "segment" in header or "session_time_s" in header:
+        # a run or a teleop log that squidctl wrote: refused if the run did not finish
+        text = require_complete(path, text, "log")
     missing = [c for c in ("time_s", *POSE_COLUMNS, *COMMAND_COLUMNS) if c not in header]
     if missing:
         raise InputError(f"{path}: not a flight log (no column {missing[0]!r}; see "
@@ -85,7 +86,7 @@ def read_flight_log(path: str | Path, default_bg_m: float) -> FlightLog:
               *(VELOCITY_COLUMNS if has_velocity else ())]
     index = {name: header.index(name) for name in wanted}
     try:
-        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2,
+        data = np.loadtxt(io.StringIO(text), delimiter=",", skiprows=1, ndmin=2,
                           usecols=[index[c] for c in wanted])
     except ValueError as exc:
         raise InputError(f"{path}: malformed log ({exc})") from None

@@ -56,14 +56,13 @@ import numpy as np
 
 from .commands import FinCommand, FinWave
 from .errors import InputError, read_toml
+from .states import ANGULAR, STATE_COLUMNS, STATE_NAMES
 
 _EPS_T = 1e-9  # s: tolerance when comparing segment boundaries written in a file
 
-STATE_FILE_KEYS = ("X", "Y", "Z", "phi", "theta", "psi", "u", "v", "w", "p", "q", "r")
-_ANGULAR = {"phi", "theta", "psi", "p", "q", "r"}  # degrees (rates deg/s) in files and CSV
-
-CSV_STATE_COLUMNS = ("X_m", "Y_m", "Z_m", "phi_deg", "theta_deg", "psi_deg", "u_m_s", "v_m_s",
-                     "w_m_s", "p_deg_s", "q_deg_s", "r_deg_s")
+STATE_FILE_KEYS = STATE_NAMES
+_ANGULAR = ANGULAR  # degrees (rates deg/s) in files and CSV
+CSV_STATE_COLUMNS = STATE_COLUMNS
 CSV_COMMAND_COLUMNS = ("right_freq_hz", "right_amplitude_deg", "right_center_deg",
                        "left_freq_hz", "left_amplitude_deg", "left_center_deg", "caudal_deg",
                        "bg_m")
@@ -113,6 +112,7 @@ class Segment:
     duration_s: float
     until: Until | None = None
     label: str = ""
+    control: Any = None  # sim.assist.ControlSegment: a closed-loop mode and its set-points
 
 
 @dataclass(frozen=True)
@@ -125,6 +125,7 @@ class Scenario:
     initial_state: tuple[float, ...] | None = None  # SI, sixdof.STATE_NAMES order
     log_every: int = 1
     description: str = ""
+    current: Any = None  # sim.current.OceanCurrent (None: still water)
 
     @property
     def max_duration_s(self) -> float:
@@ -132,9 +133,13 @@ class Scenario:
 
 
 # --- file parsing -------------------------------------------------------------------------
-_TOP_KEYS = {"name", "description", "dt", "chart", "params", "log_every", "initial", "segment"}
+_TOP_KEYS = {"name", "description", "dt", "chart", "params", "log_every", "initial", "segment",
+             "current"}
 _SEGMENT_KEYS = {"start", "end", "duration", "until", "max_duration", "label", "freq_hz",
-                 "amplitude_deg", "center_deg", "caudal_deg", "bg_m", "right", "left"}
+                 "amplitude_deg", "center_deg", "caudal_deg", "bg_m", "right", "left",
+                 # closed-loop segments (sim.assist): a mode and its set-points
+                 "mode", "heading_deg", "depth_m", "speed_m_s", "stop_at_m", "waypoints",
+                 "position_xy"}
 _WAVE_KEYS = {"freq_hz", "amplitude_deg", "center_deg", "wave_number"}
 
 
@@ -207,6 +212,9 @@ def scenario_from_mapping(data: dict, where: str, base_dir: Path | None = None) 
         if not isinstance(raw, dict):
             raise InputError(f"{key} must be a table")
         _unknown(raw, _SEGMENT_KEYS, key)
+        from .assist import control_from_mapping
+
+        control = control_from_mapping(raw, key)
         start = _number(raw["start"], f"{key}.start", nonnegative=True) if "start" in raw else None
         if start is not None:
             if clock is None:
@@ -261,11 +269,17 @@ def scenario_from_mapping(data: dict, where: str, base_dir: Path | None = None) 
         bg = _number(raw["bg_m"], f"{key}.bg_m", nonnegative=True) if "bg_m" in raw else command.bg_m
         command = FinCommand(right=right, left=left, caudal_deg=caudal, bg_m=bg)
         label = _string(raw.get("label", ""), f"{key}.label")
-        segments.append(Segment(command, duration, until, label))
+        segments.append(Segment(command, duration, until, label, control=control))
         clock = None if (until is not None or clock is None) else clock + duration
     name = _string(data.get("name", Path(where).stem), f"{where}: name")
     description = _string(data.get("description", ""), f"{where}: description")
-    return Scenario(name, tuple(segments), dt, chart, params_file, initial, log_every, description)
+    current = None
+    if "current" in data:
+        from .current import current_from_mapping
+
+        current = current_from_mapping(data["current"], f"{where}: current")
+    return Scenario(name, tuple(segments), dt, chart, params_file, initial, log_every, description,
+                    current)
 
 
 def load_scenario(path: str | Path) -> Scenario:
@@ -308,6 +322,18 @@ MANEUVERS: dict[str, ManeuverSpec] = {m.name: m for m in (
 )}
 
 
+def _assisted_specs() -> dict[str, ManeuverSpec]:
+    """The closed-loop built-ins (sim.assist), listed with the thesis's maneuvers; their fin
+    columns are 0: the autopilot sets the fins."""
+    from .assist import ASSISTED_MANEUVERS
+
+    return {m.name: ManeuverSpec(m.name, m.description, 0.0, 0.0, duration_s=m.duration_s)
+            for m in ASSISTED_MANEUVERS.values()}
+
+
+MANEUVERS.update(_assisted_specs())
+
+
 def maneuver_names() -> list[str]:
     return list(MANEUVERS)
 
@@ -319,15 +345,26 @@ def builtin_scenario(name: str, right_hz: float | None = None, left_hz: float | 
                      brake_hz: float | None = None, chart: str = "ch4",
                      params_file: str | None = None) -> Scenario:
     """A built-in maneuver with any of its defaults overridden (None keeps the default)."""
+    from .assist import ASSISTED_MANEUVERS, assisted_scenario
+
+    if name in ASSISTED_MANEUVERS:
+        fin_options = {"--right-freq": right_hz, "--left-freq": left_hz, "--amplitude": amplitude_deg,
+                       "--center": center_deg, "--caudal": caudal_deg, "--bg": bg_m,
+                       "--brake-freq": brake_hz}
+        given = [option for option, value in fin_options.items() if value is not None]
+        if given:
+            raise InputError(f"{given[0]}: maneuver {name} is closed loop, the autopilot sets "
+                             "the fins")
+        return assisted_scenario(name, duration_s, dt, chart, params_file)
     try:
         spec = MANEUVERS[name]
     except KeyError:
         raise InputError(f"unknown maneuver {name!r} (known: {', '.join(MANEUVERS)})") from None
-    if not (math.isfinite(dt) and dt > 0):
-        raise InputError(f"--dt must be > 0 s, got {dt!r}")
-    duration = spec.duration_s if duration_s is None else duration_s
-    if not (math.isfinite(duration) and duration > 0):
-        raise InputError(f"--duration must be > 0 s, got {duration!r}")
+    from .envelope import DEFAULT
+
+    DEFAULT.check_dt(dt, "--dt")
+    duration = DEFAULT.check_duration(spec.duration_s if duration_s is None else duration_s, dt,
+                                      "--duration")
     right = spec.right_hz if right_hz is None else right_hz
     left = spec.left_hz if left_hz is None else left_hz
     command = FinCommand.differential(
@@ -373,15 +410,64 @@ class RunResult:
         write_csv(self, path)
 
 
-def run_scenario(scenario: Scenario, params=None, chart=None) -> RunResult:
-    """Run every segment in order with fixed-step RK4 (the compiled kernel)."""
+def check_scenario(scenario: Scenario, params) -> Scenario:
+    """Hold a scenario against the command envelope of ``params`` (:mod:`sim.envelope`):
+    every segment's command, the time step, each segment's and the whole run's length.
+    Called by every runner, so a file, a built-in and a sweep are refused alike."""
+    from .envelope import envelope_for
+
+    envelope = envelope_for(params)
+    envelope.check_dt(scenario.dt, f"{scenario.name}: dt")
+    for index, seg in enumerate(scenario.segments):
+        where = f"{scenario.name}: segment {index + 1}" + (f" ({seg.label})" if seg.label else "")
+        envelope.check_command(seg.command, where)
+        envelope.check_duration(seg.duration_s, name=f"{where}: duration")
+    envelope.check_duration(scenario.max_duration_s, scenario.dt, f"{scenario.name}: run length")
+    return scenario
+
+
+def run_scenario(scenario: Scenario, params=None, chart=None,
+                 out: str | Path | None = None) -> RunResult:
+    """Run every segment in order with fixed-step RK4 (the compiled kernel).
+
+    ``out``: stream the time series to this CSV as it is computed (:class:`RunCsvWriter`)."""
+    return _streamed(out, _run_scenario, scenario, params, chart)
+
+
+def _streamed(out, run, *args) -> RunResult:
+    """``run(*args, writer)`` with the writer committed on success and left partial on any
+    exception (KeyboardInterrupt included)."""
+    writer = RunCsvWriter(out) if out is not None else None
+    try:
+        result = run(*args, writer)
+    except BaseException:
+        if writer is not None:
+            writer.abort()
+        raise
+    if writer is not None:
+        writer.commit()
+    return result
+
+
+# steps per kernel call: a long segment is integrated in pieces so its rows reach the
+# file (and the flush) while it runs
+_CHUNK_STEPS = 20_000
+
+
+def _run_scenario(scenario: Scenario, params, chart, writer: RunCsvWriter | None) -> RunResult:
     from . import sixdof
+    from .assist import needs_stepping, run_assisted
     from .charts import load_chart
     from .params import resolve_params
 
+    if needs_stepping(scenario):  # closed-loop segments or a varying current
+        return run_assisted(scenario, params, chart)
     params = params if params is not None else resolve_params(scenario.params_file)
+    check_scenario(scenario, params)
     chart = chart if chart is not None else load_chart(scenario.chart)
     p = sixdof.pack_params(params, chart)
+    if scenario.current is not None:
+        sixdof.set_current(p, scenario.current.velocity_m_s)
     dt = scenario.dt
     every = scenario.log_every
     capacity = 2  # initial row + a possible refined stop row per segment
@@ -415,14 +501,23 @@ def run_scenario(scenario: Scenario, params=None, chart=None) -> RunResult:
         if seg.until is not None and sixdof.stop_margin(state, stop_kind, stop_value) <= 0.0:
             taken, stopped, step_time = 0, True, 0.0  # already met: the segment is empty
         else:
-            taken = sixdof.integrate(state, command_vec, p, dt, n_full, stop_kind, stop_value,
-                                     states, forces, row, every, previous)
-            logged = taken // every
-            for k in range(logged):
-                times[row + k] = clock + (k + 1) * every * dt
-            commands[row:row + logged] = command_vec
-            seg_index[row:row + logged] = index
-            row += logged
+            taken = 0
+            chunk = max(every, _CHUNK_STEPS // every * every)  # whole logging periods
+            while True:
+                n = min(chunk, n_full - taken)
+                got = sixdof.integrate(state, command_vec, p, dt, n, stop_kind, stop_value,
+                                       states, forces, row, every, previous)
+                logged = got // every
+                for k in range(logged):
+                    times[row + k] = clock + (taken + (k + 1) * every) * dt
+                commands[row:row + logged] = command_vec
+                seg_index[row:row + logged] = index
+                row += logged
+                taken += got
+                if got < n or taken >= n_full:
+                    break
+                if writer is not None:  # the last row may still be replaced by a located stop
+                    writer.rows(times, states, commands, forces, seg_index, row - 1)
             step_time = taken * dt
             if seg.until is not None and sixdof.stop_margin(state, stop_kind, stop_value) <= 0.0:
                 stopped = True
@@ -454,13 +549,36 @@ def run_scenario(scenario: Scenario, params=None, chart=None) -> RunResult:
             "stopped_by_condition": stopped if seg.until else None,
         })
         clock += step_time
+        if writer is not None:
+            writer.rows(times, states, commands, forces, seg_index, row)
     wall = time.perf_counter() - started
+    chart.check_range(advance_coefficients(states[:row], commands[:row], params), scenario.name)
     return RunResult(scenario, chart.name, params.preset, times[:row].copy(), states[:row].copy(),
                      commands[:row].copy(), forces[:row].copy(), seg_index[:row].copy(),
                      segment_times, wall)
 
 
-def run_scenario_on_vehicle(scenario: Scenario, vehicle, params=None, chart=None) -> RunResult:
+def advance_coefficients(states: np.ndarray, commands: np.ndarray, params) -> np.ndarray:
+    """Every fin's J = (u ± l0 r)/(N fL) (Eq. 4.21) over a run's rows with a moving fin."""
+    from .sixdof import C_NL, C_NR, IR, IU
+
+    lever = params.fin_lever_arm_m
+    out = []
+    for n, sign in ((commands[:, C_NR], 1.0), (commands[:, C_NL], -1.0)):
+        moving = n != 0.0
+        u_local = states[moving, IU] + sign * lever * states[moving, IR]
+        out.append(u_local / (n[moving] * params.fin_length_m))
+    return np.concatenate(out)
+
+
+def run_scenario_on_vehicle(scenario: Scenario, vehicle, params=None, chart=None,
+                            out: str | Path | None = None) -> RunResult:
+    """:func:`_run_on_vehicle`, streaming the rows to ``out`` as they arrive."""
+    return _streamed(out, _run_on_vehicle, scenario, vehicle, params, chart)
+
+
+def _run_on_vehicle(scenario: Scenario, vehicle, params, chart,
+                    writer: RunCsvWriter | None) -> RunResult:
     """The same command schedule sent to a vehicle (``protocols.vehicle``: the in-process
     model, the board emulator or the board), logged from its telemetry.
 
@@ -472,7 +590,13 @@ def run_scenario_on_vehicle(scenario: Scenario, vehicle, params=None, chart=None
     from .charts import load_chart
     from .params import resolve_params
 
+    if any(seg.control is not None for seg in scenario.segments):
+        raise InputError("closed-loop segments (mode = ...) run on the in-process model only "
+                         "for now: leave out --target")
+    if scenario.current is not None and not scenario.current.zero:
+        raise InputError("a target has its own water: remove current to run this scenario on it")
     params = params if params is not None else resolve_params(scenario.params_file)
+    check_scenario(scenario, params)
     chart = chart if chart is not None else load_chart(scenario.chart)
     dt = float(vehicle.dt)
     if abs(dt - scenario.dt) > 1e-12:
@@ -485,6 +609,7 @@ def run_scenario_on_vehicle(scenario: Scenario, vehicle, params=None, chart=None
     commands = np.zeros((capacity, sixdof.N_COMMAND))
     times = np.zeros(capacity)
     seg_index = np.full(capacity, -1, dtype=np.int64)
+    forces = np.full((capacity, 4), np.nan)
     vehicle.reboot()
     vehicle.arm()
     states[0] = vehicle.advance(0)
@@ -508,6 +633,8 @@ def run_scenario_on_vehicle(scenario: Scenario, vehicle, params=None, chart=None
             row += 1
             stopped = seg.until is not None and sixdof.stop_margin(states[row - 1], stop_kind,
                                                                     stop_value) <= 0.0
+            if writer is not None:
+                writer.rows(times, states, commands, forces, seg_index, row)
         segment_times.append({
             "label": seg.label or f"segment {index + 1}",
             "start_s": clock, "end_s": clock + taken * dt, "duration_s": taken * dt,
@@ -517,9 +644,9 @@ def run_scenario_on_vehicle(scenario: Scenario, vehicle, params=None, chart=None
         clock += taken * dt
     vehicle.all_stop()
     wall = time.perf_counter() - started
-    forces = np.full((row, 4), np.nan)
     return RunResult(scenario, chart.name, params.preset, times[:row].copy(), states[:row].copy(),
-                     commands[:row].copy(), forces, seg_index[:row].copy(), segment_times, wall)
+                     commands[:row].copy(), forces[:row].copy(), seg_index[:row].copy(),
+                     segment_times, wall)
 
 
 # --- summaries ----------------------------------------------------------------------------
@@ -579,56 +706,97 @@ def summarize(result: RunResult) -> dict:
         "depth_rate_m_s": depth_rate,
         "segments": result.segment_times,
         "wall_time_s": result.wall_time_s,
+        **({"current": result.scenario.current.to_dict()}
+           if getattr(result.scenario, "current", None) is not None else {}),
+        **({"assist": result.assist} if getattr(result, "assist", None) else {}),
     }
+
+
+def _columns(times, states, commands, forces, segment) -> dict[str, np.ndarray]:
+    from .sixdof import C_AMP_L, C_AMP_R, C_CAUDAL, C_CEN_L, C_CEN_R, STATE_NAMES
+
+    columns = {"time_s": times}
+    for i, (column, name) in enumerate(zip(CSV_STATE_COLUMNS, STATE_NAMES, strict=False)):
+        values = states[:, i]
+        columns[column] = np.degrees(values) if name in _ANGULAR else values
+    in_degrees = {C_AMP_R, C_CEN_R, C_AMP_L, C_CEN_L, C_CAUDAL}
+    for i, column in enumerate(CSV_COMMAND_COLUMNS):
+        values = commands[:, i]
+        columns[column] = np.degrees(values) if i in in_degrees else values
+    for i, column in enumerate(CSV_FORCE_COLUMNS):
+        columns[column] = forces[:, i]
+    columns["segment"] = segment + 1  # 1-based as in the file; 0 = the initial row
+    return columns
 
 
 def run_columns(result: RunResult) -> dict[str, np.ndarray]:
     """The log as named columns in file units (what :func:`read_csv` gives back)."""
-    from .sixdof import C_AMP_L, C_AMP_R, C_CAUDAL, C_CEN_L, C_CEN_R, STATE_NAMES
+    return _columns(result.time_s, result.states, result.commands, result.forces, result.segment)
 
-    columns = {"time_s": result.time_s}
-    for i, (column, name) in enumerate(zip(CSV_STATE_COLUMNS, STATE_NAMES, strict=False)):
-        values = result.states[:, i]
-        columns[column] = np.degrees(values) if name in _ANGULAR else values
-    in_degrees = {C_AMP_R, C_CEN_R, C_AMP_L, C_CEN_L, C_CAUDAL}
-    for i, column in enumerate(CSV_COMMAND_COLUMNS):
-        values = result.commands[:, i]
-        columns[column] = np.degrees(values) if i in in_degrees else values
-    for i, column in enumerate(CSV_FORCE_COLUMNS):
-        columns[column] = result.forces[:, i]
-    columns["segment"] = result.segment + 1  # 1-based as in the file; 0 = the initial row
-    return columns
+
+_CSV_FORMAT = ["%.6f"] + ["%.9g"] * (len(CSV_COLUMNS) - 2) + ["%d"]
+
+
+class RunCsvWriter:
+    """A run's time series streamed to CSV as it is computed (:class:`sim.resultfile.
+    StreamedFile`: ``PATH.partial``, flushed every second, renamed to ``PATH`` with an end
+    line when the run finishes; an interrupted run never replaces an earlier ``PATH``)."""
+
+    def __init__(self, path: str | Path):
+        from .resultfile import StreamedFile
+
+        self.file = StreamedFile(path)
+        self.file.write(",".join(CSV_COLUMNS) + "\n")
+        self.written = 0
+
+    def rows(self, times, states, commands, forces, segment, upto: int) -> None:
+        """Write the rows from the last written one up to (not including) ``upto``."""
+        a = self.written
+        if upto <= a:
+            return
+        columns = _columns(times[a:upto], states[a:upto], commands[a:upto], forces[a:upto],
+                           segment[a:upto])
+        np.savetxt(self.file.stream, np.column_stack([columns[n] for n in CSV_COLUMNS]),
+                   delimiter=",", fmt=_CSV_FORMAT)
+        self.file.tick()
+        self.written = upto
+
+    def commit(self) -> None:
+        self.file.commit()
+
+    def abort(self) -> None:
+        self.file.abort()
 
 
 def write_csv(result: RunResult, path: str | Path) -> None:
     """The time series: time, states (angles in deg), commands (deg), fin forces, segment."""
-    columns = run_columns(result)
-    table = np.column_stack([columns[name] for name in CSV_COLUMNS])
-    fmt = ["%.6f"] + ["%.9g"] * (table.shape[1] - 2) + ["%d"]
+    writer = RunCsvWriter(path)
     try:
-        np.savetxt(path, table, delimiter=",", header=",".join(CSV_COLUMNS), comments="",
-                   fmt=fmt)
-    except OSError as exc:
-        raise InputError(f"{path}: cannot write ({exc.strerror})") from None
+        writer.rows(result.time_s, result.states, result.commands, result.forces,
+                    result.segment, len(result.time_s))
+    except BaseException:
+        writer.abort()
+        raise
+    writer.commit()
 
 
 def read_csv(path: str | Path) -> dict[str, np.ndarray]:
     """A run written by :func:`write_csv`, as columns (errors name the file)."""
+    import io
+
+    from .resultfile import read_text, require_complete
+
     path = Path(path)
-    try:
-        with path.open(encoding="utf-8") as handle:
-            header = handle.readline().strip().split(",")
-    except FileNotFoundError:
-        raise InputError(f"{path}: no such run file") from None
-    except OSError as exc:
-        raise InputError(f"{path}: cannot read ({exc.strerror})") from None
+    text = read_text(path, "run file")
+    header = text.split("\n", 1)[0].strip().split(",")
     missing = [c for c in ("time_s", "X_m", "Y_m", "Z_m", "psi_deg") if c not in header]
     if missing:
         raise InputError(f"{path}: not a squidctl run CSV (no column {missing[0]!r})")
+    text = require_complete(path, text, "run CSV")
     # Numeric columns we know; others (a teleop log's pressed keys) are carried, not parsed.
     known = [i for i, name in enumerate(header) if name in CSV_COLUMNS or name == "armed"]
     try:
-        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2, usecols=known)
+        data = np.loadtxt(io.StringIO(text), delimiter=",", skiprows=1, ndmin=2, usecols=known)
     except ValueError as exc:
         raise InputError(f"{path}: malformed run CSV ({exc})") from None
     if data.shape[0] == 0:

@@ -39,6 +39,7 @@ from numba import njit, prange
 from . import sixdof
 from .errors import InputError
 from .params import SPEC_BY_NAME, VehicleParams
+from .states import STATE_COLUMNS
 
 COMMAND_VARIABLES = {  # name -> (command-vector indices, to SI)
     "right_freq": ((sixdof.C_NR,), 1.0),
@@ -52,9 +53,7 @@ COMMAND_VARIABLES = {  # name -> (command-vector indices, to SI)
 UNITS = {"right_freq": "Hz", "left_freq": "Hz", "freq": "Hz", "amplitude": "deg",
          "center": "deg", "caudal": "deg", "bg": "m"}
 
-RESULT_COLUMNS = ("X_m", "Y_m", "Z_m", "phi_deg", "theta_deg", "psi_deg", "u_m_s", "v_m_s",
-                  "w_m_s", "p_deg_s", "q_deg_s", "r_deg_s", "steady_speed_m_s",
-                  "turning_diameter_m", "depth_rate_m_s")
+RESULT_COLUMNS = STATE_COLUMNS + ("steady_speed_m_s", "turning_diameter_m", "depth_rate_m_s")
 _N_OUT = 15
 _MIN_TURN_RATE = math.radians(0.01)  # rad/s: slower than this is "not turning"
 
@@ -173,11 +172,14 @@ class SweepResult:
         header = ["run", *self.variables, *RESULT_COLUMNS]
         table = np.column_stack([np.arange(1, self.results.shape[0] + 1), self.values,
                                  self.results])
-        try:
-            np.savetxt(path, table, delimiter=",", header=",".join(header), comments="",
-                       fmt=["%d"] + ["%.9g"] * (table.shape[1] - 1))
-        except OSError as exc:
-            raise InputError(f"{path}: cannot write ({exc.strerror})") from None
+        import io
+
+        from .resultfile import write_atomic
+
+        text = io.StringIO()
+        np.savetxt(text, table, delimiter=",", header=",".join(header), comments="",
+                   fmt=["%d"] + ["%.9g"] * (table.shape[1] - 1))
+        write_atomic(path, text.getvalue())
 
     def to_dict(self, with_rows: bool = True) -> dict:
         data = {"maneuver": self.maneuver, "runs": int(self.results.shape[0]),
@@ -260,6 +262,23 @@ def design(grid: list[tuple[str, np.ndarray]] | None = None,
     raise InputError("nothing to sweep: give --grid NAME=start:stop:count or --range NAME=lo:hi")
 
 
+def check_sweep_commands(commands: np.ndarray, envelope) -> None:
+    """Every run's command inside the envelope (:mod:`sim.envelope`), or the first run that is
+    not, named: a sweep is refused exactly as the same command given alone would be."""
+    from .commands import FinCommand, FinWave
+
+    rows, first = np.unique(commands, axis=0, return_index=True)
+    for row, run in sorted(zip(rows, first, strict=True), key=lambda pair: pair[1]):
+        deg = math.degrees
+        command = FinCommand(
+            right=FinWave(row[sixdof.C_NR], deg(row[sixdof.C_AMP_R]), deg(row[sixdof.C_CEN_R])),
+            left=FinWave(row[sixdof.C_NL], deg(row[sixdof.C_AMP_L]), deg(row[sixdof.C_CEN_L])),
+            caudal_deg=deg(row[sixdof.C_CAUDAL]), bg_m=float(row[sixdof.C_BG]))
+        problem = envelope.command_problem(command)
+        if problem:
+            raise InputError(f"sweep run {run + 1}: {problem}")
+
+
 def sweep_chunk(commands, param_rows, dt, n_steps, window_steps) -> np.ndarray:
     """One chunk of runs (a Dask task; also what a local run does chunk by chunk)."""
     out = np.empty((commands.shape[0], _N_OUT))
@@ -273,10 +292,12 @@ def run_sweep(names: list[str], values: np.ndarray, params: VehicleParams, chart
     """Run every row of ``values``; ``progress(done, total)`` is called after each chunk.
 
     ``dask_address`` (``tcp://HOST:PORT``): run the chunks on that Dask cluster instead."""
+    from .envelope import envelope_for
     from .scenario import builtin_scenario, steady_window  # noqa: F401 (same window rule)
 
-    if not (math.isfinite(duration_s) and duration_s > 0 and math.isfinite(dt) and dt > 0):
-        raise InputError("duration and dt must be > 0 s")
+    envelope = envelope_for(params)
+    envelope.check_dt(dt, "dt")
+    envelope.check_duration(duration_s, dt)
     n_steps = int(round(duration_s / dt))
     if n_steps < 1:
         raise InputError("the duration is shorter than one time step")
@@ -292,6 +313,7 @@ def run_sweep(names: list[str], values: np.ndarray, params: VehicleParams, chart
             indices, factor = COMMAND_VARIABLES[name]
             for index in indices:
                 commands[:, index] = values[:, j] * factor
+    check_sweep_commands(commands, envelope)
     if param_columns:
         cache: dict[tuple, np.ndarray] = {}
         for i in range(runs):

@@ -9,23 +9,23 @@ from pathlib import Path
 import typer
 
 from . import sim_identify_cmd
+from ._options import baud_option, chart_option, format_option, params_option, target_option
 from ._output import OutputFormat, fmt, note, print_json, print_table
 
 app = typer.Typer(no_args_is_help=True)
 
-ParamsOpt = typer.Option(None, "--params", help="Parameter TOML file (default: the model4 preset).")
-ChartOpt = typer.Option(None, "--chart", help="Fin chart: ch4 (default), ch3 or a chart TOML file.")
+ParamsOpt = params_option()
+ChartOpt = chart_option(None)
 OutOpt = typer.Option(None, "--out", help="Write the time series to this CSV file.")
 PlotOpt = typer.Option(None, "--plot", help="Draw the thesis's views (Figs. 4.5, 4.13-4.15) to a PNG.")
-FormatOpt = typer.Option(OutputFormat.table, "--format", help="table or json.")
+FormatOpt = format_option()
 
 
 def _report(result, out: Path | None, plot: Path | None, output: OutputFormat) -> None:
     from sim.scenario import run_columns
 
     summary = result.summary()
-    if out is not None:
-        result.write_csv(out)
+    if out is not None:  # streamed by the run itself (complete once it is here)
         summary["csv"] = str(out)
     if plot is not None:
         from sim.plots_sixdof import plot_run
@@ -73,35 +73,43 @@ def run(
     chart: str = ChartOpt,
     out: Path = OutOpt,
     plot: Path = PlotOpt,
-    target: str = typer.Option(None, "--target",
-                               help="Send the schedule to a vehicle: sim (in-process, through "
-                                    "the vehicle interface) or a board URL (socket://HOST:PORT, "
-                                    "/dev/ttyUSB0, loop://). Default: the model directly."),
-    baud: int = typer.Option(115200, "--baud", help="Serial baud rate for a device target."),
+    target: str = target_option(None, "Send the schedule to a vehicle (default: the model "
+                                      "directly):"),
+    baud: int = baud_option(),
     output: OutputFormat = FormatOpt,
 ) -> None:
     """Run a scenario file: segments of fin commands, fixed or until a condition holds."""
+    from sim.resultfile import check_png_path
     from sim.scenario import load_scenario, run_scenario
 
+    if plot is not None:
+        check_png_path(plot)  # before the run, not after it
     scenario = load_scenario(scenario_file)
     params, fin_chart = _resolve(params_file, chart, scenario)
     if target is None:
-        result = run_scenario(scenario, params=params, chart=fin_chart)
+        result = run_scenario(scenario, params=params, chart=fin_chart, out=out)
     else:
         from protocols.vehicle import connect
         from sim.scenario import run_scenario_on_vehicle
 
         with connect(target, baud=baud, params=params, chart=chart or scenario.chart,
                      dt=scenario.dt) as vehicle:
-            result = run_scenario_on_vehicle(scenario, vehicle, params=params, chart=fin_chart)
+            result = run_scenario_on_vehicle(scenario, vehicle, params=params, chart=fin_chart,
+                                             out=out)
     _report(result, out, plot, output)
 
 
 @app.command("maneuvers")
-def maneuvers() -> None:
+def maneuvers(output: OutputFormat = FormatOpt) -> None:
     """List the built-in maneuvers and their defaults."""
     from sim.scenario import MANEUVERS
 
+    if output is OutputFormat.json:
+        print_json({"maneuvers": [{"name": m.name, "right_hz": m.right_hz, "left_hz": m.left_hz,
+                                   "amplitude_deg": m.amplitude_deg, "center_deg": m.center_deg,
+                                   "caudal_deg": m.caudal_deg, "duration_s": m.duration_s,
+                                   "description": m.description} for m in MANEUVERS.values()]})
+        return
     print_table("Built-in maneuvers", ["name", "right [Hz]", "left [Hz]", "θc [deg]",
                                        "caudal [deg]", "duration [s]", "what"],
                 [[m.name, m.right_hz, m.left_hz, m.center_deg, m.caudal_deg, m.duration_s,
@@ -131,21 +139,23 @@ def maneuver(
     output: OutputFormat = FormatOpt,
 ) -> None:
     """Run a built-in maneuver of the thesis, with any of its settings changed."""
+    from sim.resultfile import check_png_path
     from sim.scenario import builtin_scenario, run_scenario
 
+    if plot is not None:
+        check_png_path(plot)
     scenario = builtin_scenario(name, right_freq, left_freq, amplitude, center, caudal, bg,
                                 duration, dt, brake_freq, chart or "ch4",
                                 str(params_file) if params_file else None)
     params, fin_chart = _resolve(params_file, chart, scenario)
-    for segment in scenario.segments:
-        segment.command.check(params.servo_range_deg, params.caudal_range_deg)
-    _report(run_scenario(scenario, params=params, chart=fin_chart), out, plot, output)
+    _report(run_scenario(scenario, params=params, chart=fin_chart, out=out), out, plot, output)
 
 
 @app.command("plot")
 def plot(
     run_csv: Path = typer.Argument(..., help="A run written with --out."),
     out: Path = typer.Option(None, "--out", help="PNG to write (default: RUN.png beside the CSV)."),
+    output: OutputFormat = FormatOpt,
 ) -> None:
     """Redraw a saved run: XY/YZ/ZX and 3-D tracks, X/Y/Z/heading against time."""
     from sim.plots_sixdof import plot_run
@@ -154,6 +164,9 @@ def plot(
     columns = read_csv(run_csv)
     target = out if out is not None else run_csv.with_suffix(".png")
     plot_run(columns, target, title=run_csv.name)
+    if output is OutputFormat.json:
+        print_json({"run": str(run_csv), "rows": int(len(columns["time_s"])), "plot": str(target)})
+        return
     typer.echo(str(target))
 
 
@@ -161,14 +174,15 @@ def plot(
 def calibrate(
     coefficient: list[str] = typer.Option(["lift_yuv_kg_m"], "--coefficient",
                                           help="Parameter to fit; repeat for several."),
-    target: list[str] = typer.Option(["circle_diameter_m"], "--target",
-                                     help="NAME or NAME=VALUE; repeat for several "
-                                          "(circle_diameter_m defaults to 1.34 m, §4.4.1)."),
+    target: list[str] = typer.Option(["circle_diameter_m"], "--goal", metavar="NAME[=VALUE]",
+                                     help="What to fit to: NAME or NAME=VALUE; repeat for "
+                                          "several (circle_diameter_m defaults to 1.34 m, "
+                                          "§4.4.1; --list-goals)."),
     params_file: Path = ParamsOpt,
-    chart: str = typer.Option("ch4", "--chart", help="Fin chart: ch4, ch3 or a chart file."),
+    chart: str = chart_option(),
     dt: float = typer.Option(0.01, "--dt", help="RK4 time step [s]."),
     out: Path = typer.Option(None, "--out", help="Write the calibrated parameter set (TOML)."),
-    list_targets: bool = typer.Option(False, "--list-targets", help="List the targets and exit."),
+    list_targets: bool = typer.Option(False, "--list-goals", help="List the goals and exit."),
     output: OutputFormat = FormatOpt,
 ) -> None:
     """Fit coefficients (C_yuv, C_zuw, ...) to thesis figures by least squares."""
@@ -177,6 +191,7 @@ def calibrate(
     from sim.charts import load_chart
     from sim.errors import InputError
     from sim.params import dumps_toml, resolve_params
+    from sim.resultfile import write_atomic
 
     if list_targets:
         print_table("Calibration targets", ["name", "unit", "thesis value", "what"],
@@ -192,10 +207,7 @@ def calibrate(
     params = resolve_params(params_file)
     result = fit(params, load_chart(chart), list(coefficient), targets, dt)
     if out is not None:
-        try:
-            out.write_text(dumps_toml(result.params), encoding="utf-8")
-        except OSError as exc:
-            raise InputError(f"{out}: cannot write ({exc.strerror})") from None
+        write_atomic(out, dumps_toml(result.params))
     data = result.to_dict()
     if out is not None:
         data["params_file"] = str(out)
@@ -231,7 +243,7 @@ def sweep(
     duration: float = typer.Option(60.0, "--duration", help="Length of every run [s]."),
     dt: float = typer.Option(0.01, "--dt", help="RK4 time step [s]."),
     params_file: Path = ParamsOpt,
-    chart: str = typer.Option("ch4", "--chart", help="Fin chart: ch4, ch3 or a chart file."),
+    chart: str = chart_option(),
     out: Path = typer.Option(None, "--out", help="Write the result table as CSV."),
     json_file: Path = typer.Option(None, "--json", help="Write the result table as JSON."),
     show: int = typer.Option(20, "--show", help="Rows to print in the table view."),
@@ -246,11 +258,10 @@ def sweep(
     parameter (e.g. lift_yuv_kg_m).  With --dask the same chunks run on a cluster."""
     import json as _json
 
-    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
-
     from sim.charts import load_chart
     from sim.errors import InputError
     from sim.params import resolve_params
+    from sim.resultfile import write_atomic
     from sim.sweep import RESULT_COLUMNS, design, parse_grid, parse_range, run_sweep
 
     names, values = design([parse_grid(g) for g in grid or []] or None,
@@ -259,14 +270,15 @@ def sweep(
         raise InputError(f"{len(values)} runs is more than this command runs at once (10⁶)")
     params = resolve_params(params_file)
     fin_chart = load_chart(chart)
-    from ._output import console
+    if dask is not None:
+        from sim.distributed import require_dask
 
-    with Progress(TextColumn("sweep"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
-                  TimeRemainingColumn(), console=console(stderr=True), transient=True) as bar:
-        task = bar.add_task("runs", total=len(values))
+        require_dask()
+    from ._output import progress_bar
+
+    with progress_bar("sweep") as update:
         result = run_sweep(names, values, params, fin_chart, maneuver_name, duration, dt,
-                           chunks=min(50, max(1, len(values) // 8)),
-                           progress=lambda done, total: bar.update(task, completed=done),
+                           chunks=min(50, max(1, len(values) // 8)), progress=update,
                            dask_address=dask)
     data = result.to_dict()
     data.update(chart=fin_chart.name, params=str(params_file) if params_file else params.preset,
@@ -274,11 +286,7 @@ def sweep(
     if out is not None:
         result.write_csv(out)
     if json_file is not None:
-        try:
-            json_file.write_text(_json.dumps(data, indent=1, ensure_ascii=False, allow_nan=False),
-                                 encoding="utf-8")
-        except OSError as exc:
-            raise InputError(f"{json_file}: cannot write ({exc.strerror})") from None
+        write_atomic(json_file, _json.dumps(data, indent=1, ensure_ascii=False, allow_nan=False))
     if output is OutputFormat.json:
         print_json(data)
         return
