@@ -563,6 +563,12 @@ def identify(logs: list[FlightLog], params: VehicleParams, chart, keys: list[str
                 warnings.append(f"{keys[i]} and {keys[j]} are correlated {correlation[i, j]:+.3f}:"
                                 " these logs cannot separate them (add excitation, "
                                 "`squidctl sim excite`, or fix one)")
+    ratio = (1.0 / replayer.weights) / np.maximum(data.noise, 1e-12)
+    if np.any(ratio > 2.0):
+        worst = int(np.argmax(ratio))
+        warnings.append(f"the replay misses the {POSE_LABELS[worst]} log by {ratio[worst]:.1f}× its "
+                        "noise (the smoother's estimate): the model lacks something these logs "
+                        "show — estimate more coefficients, or check the log")
     for i, key in enumerate(keys):
         if std[i] > 0.5 * max(abs(values[i]), 1e-12):
             warnings.append(f"{key} is barely determined by these logs (±{1.96 * std[i]:.3g} at "

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError
+from .resultfile import save_figure
 
 
 def plot_fit(result, path: str | Path) -> Path:
@@ -51,9 +51,6 @@ def plot_fit(result, path: str | Path) -> Path:
         axes[row, 0].legend(fontsize=8)
     fig.tight_layout()
     try:
-        fig.savefig(path, dpi=90)
-    except OSError as exc:
-        raise InputError(f"{path}: cannot write ({exc.strerror})") from None
+        return save_figure(fig, path, dpi=90)
     finally:
         plt.close(fig)
-    return Path(path)

@@ -19,12 +19,9 @@ _SHORT = {"drag_x_kg_m": "Cx", "drag_y_kg_m": "Cy", "drag_z_kg_m": "Cz",
 
 
 def _write(path: Path, text: str) -> None:
-    from sim.errors import InputError
+    from sim.resultfile import write_atomic
 
-    try:
-        path.write_text(text, encoding="utf-8")
-    except OSError as exc:
-        raise InputError(f"{path}: cannot write ({exc.strerror})") from None
+    write_atomic(path, text)
 
 
 def identify(
@@ -63,6 +60,10 @@ def identify(
     if not (math.isfinite(smooth) and smooth > 0):
         raise InputError(f"--smooth must be > 0 s, got {smooth!r}")
     keys = parse_keys(estimate)
+    if plot is not None:
+        from sim.resultfile import check_png_path
+
+        check_png_path(plot)  # before the work, not after it
     params = resolve_params(params_file)
     fin_chart = load_chart(chart)
     fit_logs = [read_flight_log(path, params.bg_m) for path in logs]
