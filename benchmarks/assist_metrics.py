@@ -38,9 +38,11 @@ def cases():
 
     heading = assisted_scenario("heading-step")
     depth = assisted_scenario("depth-step", duration_s=200.0)
-    # depth hold in a current across the track at 45°: the step, then 120 s+ held
+    # depth hold while swimming at 0.2 m/s in a current at 45° to the track (the current
+    # starts at t = 0; the figure is the largest depth error over the last 120 s of 150 s)
     c = CURRENT / math.sqrt(2)
-    depth_current = assisted_scenario("depth-step", duration_s=200.0, current=(c, c, 0.0))
+    depth_current = assisted_scenario("depth-step", duration_s=150.0, current=(c, c, 0.0),
+                                      depth_m=0.0)
     station = assisted_scenario("station-keep")  # 0.05 m/s from ahead
     station_oblique = assisted_scenario(
         "station-keep", current=(-CURRENT * math.cos(math.radians(30)),
@@ -60,8 +62,8 @@ def cases():
             ("steady error [cm]", lambda a: 100 * abs(last(a)["depth_m"]["steady_error"]), 1.0),
             ("settling 2% [s]", lambda a: last(a)["depth_m"]["settling_time_s"], None),
         ]),
-        ("depth hold, 0.05 m/s current at 45°", depth_current, [
-            ("held ±, after settling [cm]",
+        ("depth hold at 0.2 m/s, 0.05 m/s current at 45°", depth_current, [
+            ("held ± over the last 120 s [cm]",
              lambda a: 100 * last(a)["depth_m"]["held_max_error"], 2.0),
             ("held for [s]", lambda a: last(a)["depth_m"]["held_for_s"], None),
         ]),
@@ -113,7 +115,7 @@ def main():
         params, factors = perturbed_params(nominal, seed)
         sets.append((f"seed {seed}", params, factors))
     results = {"uptime": os.getloadavg(), "cases": []}
-    for name, scenario, figures in cases():
+    for case_index, (name, scenario, figures) in enumerate(cases()):
         duration = scenario.max_duration_s
         started = time.perf_counter()
         run_scenario(builtin_scenario("straight", duration_s=duration))
@@ -130,7 +132,7 @@ def main():
                 from sim.plots_assist import plot_assisted
 
                 os.makedirs(args.plots, exist_ok=True)
-                path = os.path.join(args.plots, scenario.name + ".png")
+                path = os.path.join(args.plots, f"{case_index + 1:02d}-{scenario.name}.png")
                 plot_assisted(result, path)
         for fig_label, extract, bound in figures:
             values = {}
