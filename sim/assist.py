@@ -155,19 +155,19 @@ def run_assisted(scenario, params=None, chart=None, gains=None, autopilot=None):
     states[0] = sim.state
     commands[0] = sixdof.pack_command(scenario.segments[0].command, params)
     row = 1
-    clock_steps = 0
+    clock = 0.0  # s: where the segment starts (a located stop ends one between steps)
     segment_times = []
     reports = []
     started = time.perf_counter()
     for index, (seg, n_steps) in enumerate(zip(scenario.segments, steps, strict=True)):
         control = getattr(seg, "control", None)
-        t_start = clock_steps * dt
+        t_start = clock
         if control is not None:
             pilot.engage(control.mode, sim.state, t_start, **control.setpoints())
         stopped = None
         previous = sim.state
         for k in range(n_steps):
-            t = (clock_steps + k) * dt
+            t = clock + k * dt
             command = pilot.update(t, sim.state) if control is not None else seg.command
             previous = sim.state
             state = sim.step(command)
@@ -177,7 +177,7 @@ def run_assisted(scenario, params=None, chart=None, gains=None, autopilot=None):
                     vec = sixdof.pack_command(command, params)
                     h, located = sixdof.locate_stop(previous, vec, sim.param_vector, dt, kind,
                                                     value)
-                    sim.reset(located)
+                    sim.reset(located, keep_time=True)
                     stopped = (k, h)
                     break
             if (k + 1) % every == 0 or k + 1 == n_steps:
@@ -200,11 +200,10 @@ def run_assisted(scenario, params=None, chart=None, gains=None, autopilot=None):
             times[row] = t_start + taken_time
             seg_index[row] = index
             row += 1
-            clock_steps += k + 1  # the clock keeps whole steps; the log has the located stop
-            sim._steps = clock_steps  # noqa: SLF001 (resume the stepping clock after reset)
+            clock += taken_time
         else:
             taken_time = n_steps * dt
-            clock_steps += n_steps
+            clock += taken_time
         segment_times.append({
             "label": seg.label or (control.mode if control else f"segment {index + 1}"),
             "start_s": t_start, "end_s": t_start + taken_time, "duration_s": taken_time,

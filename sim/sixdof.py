@@ -683,8 +683,10 @@ class Simulator:
         self._last_command: FinCommand | None = None
         self._steps = 0
 
-    def reset(self, state=None) -> np.ndarray:
-        """Rest at the origin (or ``state``); time back to 0; returns the state."""
+    def reset(self, state=None, keep_time: bool = False) -> np.ndarray:
+        """Rest at the origin (or ``state``); time back to 0 (unless ``keep_time``: a stepping
+        loop that moved the state to a located stop goes on with its clock); returns the
+        state."""
         from .errors import InputError
 
         if state is None:
@@ -694,7 +696,8 @@ class Simulator:
             if arr.shape != (N_STATE,) or not np.all(np.isfinite(arr)):
                 raise InputError(f"a state is {N_STATE} finite numbers ({', '.join(STATE_NAMES)})")
             self._state[:] = arr
-        self._steps = 0
+        if not keep_time:
+            self._steps = 0
         self._forces[:] = 0.0
         self._last_command = None
         return self.state
