@@ -36,7 +36,7 @@ speed it hands to the allocator (the fin charts depend on the speed through the 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -590,12 +590,3 @@ class Autopilot:
             if abs(a.demand[axis] - a.achieved[axis]) > 0.02 * scale + 1e-4:
                 out.add(axis)
         return out
-
-
-@dataclass
-class ControlLog:
-    """What a closed-loop run logs beside the states (per simulation step)."""
-
-    heading_ref_rad: list[float] = field(default_factory=list)
-    depth_ref_m: list[float] = field(default_factory=list)
-    saturated: list[bool] = field(default_factory=list)
