@@ -43,6 +43,9 @@ def cases():
     c = CURRENT / math.sqrt(2)
     depth_current = assisted_scenario("depth-step", duration_s=150.0, current=(c, c, 0.0),
                                       depth_m=0.0)
+    # the same current during a 1 m depth step: the largest error over the last 120 s of
+    # 200 s (from 80 s, after the 2 % settling at ~40 s)
+    depth_step_current = assisted_scenario("depth-step", duration_s=200.0, current=(c, c, 0.0))
     station = assisted_scenario("station-keep")  # 0.05 m/s from ahead
     station_oblique = assisted_scenario(
         "station-keep", current=(-CURRENT * math.cos(math.radians(30)),
@@ -66,6 +69,12 @@ def cases():
             ("held ± over the last 120 s [cm]",
              lambda a: 100 * last(a)["depth_m"]["held_max_error"], 2.0),
             ("held for [s]", lambda a: last(a)["depth_m"]["held_for_s"], None),
+        ]),
+        ("depth step 1 m at 0.2 m/s, 0.05 m/s current at 45°", depth_step_current, [
+            ("held ± over the last 120 s [cm]",
+             lambda a: 100 * last(a)["depth_m"]["held_max_error"], 2.0),
+            ("overshoot [%]", lambda a: last(a)["depth_m"]["overshoot_pct"], 5.0),
+            ("steady error [cm]", lambda a: 100 * abs(last(a)["depth_m"]["steady_error"]), 1.0),
         ]),
         ("station keeping, 0.05 m/s current ahead", station, [
             ("max drift after 30 s [m]", lambda a: last(a)["position"]["max_drift_m"], 0.10),
@@ -106,6 +115,7 @@ def main():
     parser.add_argument("--json")
     parser.add_argument("--md")
     parser.add_argument("--plots")
+    parser.add_argument("--only", help="run only the cases whose name contains this")
     args = parser.parse_args()
     seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
     nominal = load_preset()
@@ -116,6 +126,8 @@ def main():
         sets.append((f"seed {seed}", params, factors))
     results = {"uptime": os.getloadavg(), "cases": []}
     for case_index, (name, scenario, figures) in enumerate(cases()):
+        if args.only and args.only not in name:
+            continue
         duration = scenario.max_duration_s
         started = time.perf_counter()
         run_scenario(builtin_scenario("straight", duration_s=duration))
