@@ -92,26 +92,33 @@ def emulate(
     lockstep: bool = typer.Option(True, "--lockstep/--no-lockstep", help="--no-lockstep: behave as the real board (own real-time clock only, no SQUID_SIM_STEP), to test a client's hardware path."),
 ) -> None:
     """Run a board emulator: the protocol, wave generator, servo limits, failsafes, the 6-DOF model."""
+    import math
     import signal
     import sys
 
     from sim.errors import InputError
 
+    if not (math.isfinite(duration) and duration >= 0):
+        raise InputError(f"--duration must be a finite number of seconds >= 0, got {duration:g}")
     if (listen is None) == (not pty):
         raise InputError("give exactly one of --listen socket://HOST:PORT or --pty")
     import json
 
+    from protocols.board.link import listen as listen_on
     from protocols.emulator import BoardEmulator
     from protocols.transport import PtyLink
-    from protocols.transport import listen as listen_on
     from sim.params import resolve_params
 
     def _log(name, **info):  # time.monotonic() is system-wide: another process can compare
         sys.stderr.write(json.dumps({"event": name, **info}) + "\n")
         sys.stderr.flush()
 
+    from sim.envelope import envelope_for
+
+    params = resolve_params(params_file)
+    envelope_for(params).check_dt(dt, "--dt")
     link = PtyLink() if pty else listen_on(listen)
-    emulator = BoardEmulator(link, params=resolve_params(params_file), chart=chart, dt=dt,
+    emulator = BoardEmulator(link, params=params, chart=chart, dt=dt,
                              physics=physics, signing=_signing(key, accept_unsigned=False),
                              on_event=_log if events else None, lockstep=lockstep)
 
@@ -120,6 +127,9 @@ def emulate(
 
     signal.signal(signal.SIGTERM, _stop)
     signal.signal(signal.SIGINT, _stop)
+    # ready means ready: compile the model's kernels (seconds with an empty numba cache)
+    # and every telemetry path before saying where to connect
+    emulator.warm_up()
     # the one line a script waits for: where to connect
     sys.stdout.write((link.slave_path if pty else link.url) + "\n")
     sys.stdout.flush()
@@ -233,3 +243,243 @@ def wave(
         v.disarm()
     extra = {"duration_s": duration, "u_m_s": float(state[6]), "r_rad_s": float(state[11])}
     _print_status(target, st, output, extra)
+
+
+_SERVOS_HELP = ("Servo driver: sim[:LOG] | maestro:PORT[,PORT2][@BAUD] | pca9685:BUS:ADDR[,ADDR…] | "
+                "dynamixel:PORT[@BAUD].")
+
+
+@app.command()
+def serve(
+    listen: str = typer.Option(..., "--listen", help="socket://HOST:PORT (TCP, one controller at a time) or a serial device (/dev/ttyAMA0)."),
+    servos: str = typer.Option(..., "--servos", help=_SERVOS_HELP),
+    baud: int = typer.Option(115200, "--baud", help="Baud rate when --listen is a serial device."),
+    calibration: Path = typer.Option(None, "--calibration", help="Servo calibration (TOML; default: channels 0-37, 1500 µs, 10 µs/deg)."),
+    sensors: str = typer.Option(None, "--sensors", help="Sensors, e.g. depth=ms5837:1,imu=bno055:1 (I²C bus numbers)."),
+    key: Path = _KEY,
+    rate: float = typer.Option(50.0, "--rate", help="Servo update rate [Hz]."),
+    params_file: Path = typer.Option(None, "--params", help="Parameter file (TOML): servo range and rate, envelope."),
+    duration: float = typer.Option(0.0, "--duration", help="Stop after this many seconds (0: until SIGTERM/Ctrl-C)."),
+    events: bool = typer.Option(False, "--events", help="Log arm/failsafe/fins-flat events as JSON lines on stderr."),
+    output: OutputFormat = _FORMAT,
+) -> None:
+    """Run the board on real servos: the board core + a servo driver (+ sensors) on the wall
+    clock.  Prints the URL it answers on once the servos are at neutral and it answers;
+    under systemd (Type=notify) it then sends READY=1.  On exit: the servos to neutral, and
+    the servo loop's measured rate, jitter and latency."""
+    import json
+    import math
+    import os
+    import signal
+    import sys
+
+    from protocols.board.runtime import BoardRuntime
+    from protocols.servos import load_calibration, make_driver, parse_spec
+    from sim.errors import InputError
+    from sim.params import resolve_params
+
+    if not (math.isfinite(duration) and duration >= 0):
+        raise InputError(f"--duration must be a finite number of seconds >= 0, got {duration:g}")
+    spec = parse_spec(servos)
+    cal = load_calibration(spec, calibration)
+    driver = make_driver(spec, cal)
+    sensor_set = None
+    if sensors:
+        from protocols.sensors import open_sensors
+
+        sensor_set = open_sensors(sensors)
+    if listen.lower().startswith("socket://"):
+        from protocols.board.link import listen as listen_on
+
+        link = listen_on(listen)
+    else:
+        from protocols.transport import SerialLink, classify
+
+        if classify(listen) != "serial":
+            raise InputError(f"--listen takes socket://HOST:PORT or a serial device, got {listen!r}")
+        link = SerialLink(listen, baud, reconnect=False)
+
+    def _log(name, **info):
+        sys.stderr.write(json.dumps({"event": name, **info}) + "\n")
+        sys.stderr.flush()
+
+    runtime = BoardRuntime(link, driver, rate_hz=rate, params=resolve_params(params_file),
+                           signing=_signing(key, accept_unsigned=False), sensors=sensor_set,
+                           on_event=_log if events else None)
+    signal.signal(signal.SIGTERM, lambda *_: runtime.request_stop())
+    signal.signal(signal.SIGINT, lambda *_: runtime.request_stop())
+    try:
+        runtime.start()  # driver open, servos at neutral, both loops running: it answers
+        sys.stdout.write(link.url + "\n")
+        sys.stdout.flush()
+        if os.environ.get("NOTIFY_SOCKET"):
+            _sd_notify("READY=1\nSTATUS=answering on " + link.url)
+        runtime.serve(duration_s=duration or None)
+    finally:
+        runtime.stop()
+        link.close()
+    summary = {"listen": link.url, "servos": servos, "rate_hz_set": rate,
+               "bytes_per_update": driver.bytes_per_update, **runtime.stats.summary(),
+               "errors": runtime.errors[:10]}
+    if output is OutputFormat.json:
+        print_json(summary)
+    else:
+        print_table(f"board serve {servos}", ["figure", "value"],
+                    [[k, v] for k, v in summary.items() if k != "errors"], justify_numbers=False)
+        for err in runtime.errors[:10]:
+            note(f"error: {err}")
+
+
+def _sd_notify(state: str) -> None:
+    """Tell systemd (Type=notify) through the ``sdnotify`` package (extra ``systemd``)."""
+    try:
+        import sdnotify
+    except ImportError:
+        note("NOTIFY_SOCKET is set but sdnotify is not installed (pip install 'squidctl[systemd]')")
+        return
+    sdnotify.SystemdNotifier().notify(state)
+
+
+@app.command()
+def conformance(target: str = _TARGET, baud: int = _BAUD, key: Path = _KEY,
+                output: OutputFormat = _FORMAT) -> None:
+    """Run the protocol contract against whatever board answers at --target: identity,
+    every message and its reply, limits rejected whole, resync, counting, the failsafe (fins
+    flat ≤ 0.5 s, from the board's own status), signing (with --key), busy/takeover.  It moves
+    the fins.  A pass/fail table with the measured figures; exit 1 on any failure."""
+    from protocols.codec import load_key
+    from protocols.conformance import run
+
+    checks = run(target, None if key is None else load_key(key), baud)
+    failed = [c for c in checks if c.passed is False]
+    if output is OutputFormat.json:
+        print_json({"target": target, "passed": not failed,
+                    "checks": [c.to_dict() for c in checks]})
+    else:
+        print_table(f"Conformance of {target}", ["check", "result", "measured", "detail"],
+                    [[c.name, c.result, c.figure, c.detail] for c in checks],
+                    caption=f"{len(checks) - len(failed)} of {len(checks)} pass or skip"
+                            + (f"; FAILED: {', '.join(c.name for c in failed)}" if failed else ""),
+                    justify_numbers=False)
+    if failed:
+        raise typer.Exit(1)
+
+
+def _open_servos(servos: str, calibration: Path | None):
+    from protocols.servos import load_calibration, make_driver, parse_spec
+
+    spec = parse_spec(servos)
+    return make_driver(spec, load_calibration(spec, calibration)).open()
+
+
+@app.command("servo-test")
+def servo_test(
+    servos: str = typer.Option(..., "--servos", help=_SERVOS_HELP),
+    calibration: Path = typer.Option(None, "--calibration", help="Servo calibration (TOML)."),
+    ray: str = typer.Option("all", "--ray", help="all, 1..17 (both fins), right.rN, left.rN, caudal.upper, right, left, caudal, ballast."),
+    amplitude: float = typer.Option(15.0, "--amplitude", help="Sweep amplitude [deg] (mL for a piston), at most 30."),
+    period: float = typer.Option(2.0, "--period", help="Sweep period [s] (peak speed at most 90°/s)."),
+    cycles: int = typer.Option(1, "--cycles", help="Sweeps per servo."),
+    output: OutputFormat = _FORMAT,
+) -> None:
+    """Sweep each servo slowly, one at a time, at a safe amplitude, every other servo at
+    neutral: the first thing a builder runs.  Ends with every servo at neutral."""
+    from protocols.servos.calibration import OUTPUT_NAMES
+    from protocols.servos.tools import select_outputs
+    from protocols.servos.tools import servo_test as run_test
+
+    outputs = select_outputs(ray)
+    driver = _open_servos(servos, calibration)
+    talk = output is OutputFormat.table
+
+    def _say(i):
+        if talk:
+            note(f"moving {OUTPUT_NAMES[i]} (channel {int(driver.calibration.channels[i])})")
+
+    try:
+        results = run_test(driver, outputs, amplitude, period, cycles, on_output=_say)
+    finally:
+        driver.close()
+    rows = [{"output": r.name, "channel": r.channel, "neutral": r.neutral, "lowest": r.lowest,
+             "highest": r.highest, "updates": r.updates} for r in results]
+    if output is OutputFormat.json:
+        print_json({"servos": servos, "units": driver.calibration.units,
+                    "amplitude": amplitude, "period_s": period, "outputs": rows})
+        return
+    unit = "µs" if driver.calibration.units == "us" else "ticks"
+    print_table(f"servo-test {servos}", ["output", "channel", f"neutral [{unit}]",
+                                         f"lowest [{unit}]", f"highest [{unit}]", "updates"],
+                [list(r.values()) for r in rows])
+
+
+@app.command()
+def calibrate(
+    servos: str = typer.Option(..., "--servos", help=_SERVOS_HELP),
+    out: Path = typer.Option(..., "--out", help="Calibration file to write (TOML)."),
+    calibration: Path = typer.Option(None, "--calibration", help="Start from this calibration (default: the documented default)."),
+    ray: str = typer.Option("all", "--ray", help="Which outputs to go through (as servo-test --ray)."),
+) -> None:
+    """Interactive: one servo at a time to neutral, direction and stops; writes --out.
+    Keys (then Enter): + / - small step, ++ / -- large step, n set neutral here, t show +10°
+    (check the direction), r reverse direction, min / max set the stop here, next, prev, save, quit."""
+    import sys
+
+    from rich.prompt import Prompt
+
+    from protocols.servos.calibration import OUTPUT_NAMES
+    from protocols.servos.tools import CalibrationSession, select_outputs
+    from sim.errors import InputError
+
+    order = select_outputs(ray)
+    driver = _open_servos(servos, calibration)
+    session = CalibrationSession(driver, driver.calibration)
+    from ._output import console
+
+    con = console(stderr=True)
+    small, large = (5.0, 25.0) if session.cal.units == "us" else (5.0, 50.0)
+    k = 0
+    saved = False
+    try:
+        session.select(order[k])
+        while True:
+            o = session.output
+            con.print(f"[bold]{OUTPUT_NAMES[session.index]}[/] channel {o.channel}: at "
+                      f"{session.position:g}, neutral {o.neutral:g}, direction {o.direction:+d}, "
+                      f"min {o.min:g}, max {o.max:g}")
+            try:
+                key = Prompt.ask("[+ - ++ -- n t r min max next prev save quit]", console=con,
+                                 default="next")
+            except EOFError:
+                key = "quit"
+            try:
+                if key in ("+", "-", "++", "--"):
+                    step = large if len(key) == 2 else small
+                    session.nudge(step if key[0] == "+" else -step)
+                elif key == "n":
+                    session.set_neutral()
+                elif key == "t":
+                    session.show_positive()
+                elif key == "r":
+                    session.flip()
+                elif key in ("min", "max"):
+                    session.set_stop(key)
+                elif key in ("next", "prev"):
+                    k = min(len(order) - 1, k + 1) if key == "next" else max(0, k - 1)
+                    if key == "next" and k == len(order) - 1 and session.index == order[k]:
+                        con.print("last output; 'save' to write the file")
+                    session.select(order[k])
+                elif key == "save":
+                    session.finish().save(out)
+                    saved = True
+                    con.print(f"written {out}")
+                elif key == "quit":
+                    break
+                else:
+                    con.print(f"unknown key {key!r}")
+            except InputError as exc:
+                con.print(f"[red]{exc}[/]")
+    finally:
+        session.finish()
+        driver.close()
+    if not saved:
+        sys.stderr.write(f"quit without saving: {out} not written\n")

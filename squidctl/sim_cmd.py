@@ -8,6 +8,7 @@ from pathlib import Path
 
 import typer
 
+from . import sim_identify_cmd
 from ._options import baud_option, chart_option, format_option, params_option, target_option
 from ._output import OutputFormat, fmt, note, print_json, print_table
 
@@ -302,3 +303,7 @@ def sweep(
     for label, path in (("csv", out), ("json", json_file)):
         if path is not None:
             note(f"{label} written to {path}")
+
+
+app.command("identify")(sim_identify_cmd.identify)  # system identification
+app.command("excite")(sim_identify_cmd.excite)
