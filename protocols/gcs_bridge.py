@@ -9,7 +9,10 @@ core in :mod:`protocols.gcs_core` and :mod:`protocols.gcs_params`:
   and ArduSub's custom mode 19 (MANUAL).  Both MAVProxy and QGroundControl name modes from
   the ArduPilot tables keyed by vehicle type, so they show "MANUAL" and use ArduSub's
   joystick workflow; with MAV_AUTOPILOT_GENERIC QGC's generic plugin shows no mode name and
-  MAVProxy prints ``Mode(0x...)``.  Only MANUAL is offered; other modes are refused;
+  MAVProxy prints ``Mode(0x...)``.  ArduSub's MANUAL (19), STABILIZE (0), ALT_HOLD (2),
+  POSHOLD (16) and GUIDED (4) are offered (``sim.pilot_modes``: the sticks' meaning in each,
+  the assisted-control loops of ``sim.control``); other modes are refused with a reason;
+  SET_POSITION_TARGET_LOCAL_NED gives GUIDED its point;
 * telemetry at default rates like ArduSub's stream rates (HEARTBEAT 1 Hz, SYS_STATUS 1 Hz,
   ATTITUDE 10 Hz, LOCAL_POSITION_NED / GLOBAL_POSITION_INT 5 Hz, VFR_HUD 4 Hz,
   SERVO_OUTPUT_RAW 2 Hz on 3 ports = the 34 ray angles + 2 caudal servos), changed by
@@ -67,6 +70,9 @@ MAV_AUTOPILOT_ARDUPILOTMEGA = 3
 CUSTOM_MODE_MANUAL = 19  # ArduSub's MANUAL
 MODE_FLAG_CUSTOM = 1
 MODE_FLAG_MANUAL_INPUT = 64
+MODE_FLAG_STABILIZE = 16  # MAV_MODE_FLAG_STABILIZE_ENABLED: set by ArduSub outside MANUAL
+MODE_FLAG_GUIDED = 8  # MAV_MODE_FLAG_GUIDED_ENABLED
+MAV_FRAME_LOCAL_NED = 1
 MODE_FLAG_SAFETY_ARMED = 128
 MAV_STATE_STANDBY, MAV_STATE_ACTIVE, MAV_STATE_CRITICAL = 3, 4, 5
 MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_RESULT_UNSUPPORTED, MAV_RESULT_FAILED = 0, 2, 3, 4
@@ -332,6 +338,8 @@ class GcsBridge:
         sim_model = getattr(vehicle, "sim", None)
         base_params = params if params is not None else (
             sim_model.params if sim_model is not None else load_preset())
+        self._chart = sim_model.chart if sim_model is not None else "ch4"
+        self.modes = self._new_modes(base_params)
         self.pilot.servo_range_deg = base_params.servo_range_deg
         self.param_table = ParamTable(base_params, self, writable_vehicle=sim_model is not None,
                                       on_vehicle_change=self._apply_vehicle_params)
@@ -367,14 +375,22 @@ class GcsBridge:
             self.vehicle.status()  # wait for the board's first status here, not in the loop
 
     # --- vehicle side ------------------------------------------------------------------------
-    def _apply_vehicle_params(self, params) -> None:
-        """PARAM_SET on a coefficient: the in-process model takes the new set at once."""
-        from sim.sixdof import pack_params
+    def _new_modes(self, params):
+        """ArduSub's modes over an autopilot designed on ``params`` (sim.pilot_modes)."""
+        from sim.control import Autopilot
+        from sim.pilot_modes import ArduSubModes
 
+        return ArduSubModes(Autopilot(params, self._chart))
+
+    def _apply_vehicle_params(self, params) -> None:
+        """PARAM_SET on a coefficient: the in-process model takes the new set at once (with
+        its current), and the autopilot is designed again on it, in the same mode."""
         model = self.vehicle.sim
-        model.params = params
-        model.param_vector[:] = pack_params(params, model.chart)
+        model.set_params(params)
         self.pilot.servo_range_deg = params.servo_range_deg
+        mode = self.modes.custom_mode
+        self.modes = self._new_modes(params)
+        self.modes.set_mode(mode, self.vehicle.state, self.vehicle.time)
         self._sent_command = None  # re-send: the command is packed against the parameters
 
     def arm(self) -> bool:
@@ -419,7 +435,12 @@ class GcsBridge:
         return float(s[6]), float(s[11])  # u, r in the model frame
 
     def _push_command(self) -> None:
-        command = self.mapper.command()
+        command = None
+        if self.armed and self.modes.mode != "MANUAL":
+            # an assisted mode: the autopilot's command (disarmed, the sticks' flat fins)
+            command = self.modes.command(self.vehicle.time, self.vehicle.state)
+        if command is None:
+            command = self.mapper.command()
         if command == self._sent_command:
             return
         try:
@@ -436,6 +457,7 @@ class GcsBridge:
         for ev in events:
             if ev.action in ("neutral", "disarm"):
                 self.mapper.neutral()
+                self._mode_sticks(0, 0, 500, 0)  # an assisted mode then holds where it is
                 self._push_command()
             if ev.action == "disarm":
                 self.disarm("Disarmed by failsafe")
@@ -511,8 +533,10 @@ class GcsBridge:
                 self._command_long(msg)
         elif name == "SET_MODE":
             if self._for_us(msg.target_system):
-                if msg.custom_mode != CUSTOM_MODE_MANUAL:
-                    self.statustext(core.SEVERITY_WARNING, "Only MANUAL mode is available")
+                self._set_mode(msg.custom_mode)
+        elif name == "SET_POSITION_TARGET_LOCAL_NED":
+            if self._for_us(msg.target_system, msg.target_component):
+                self._position_target(msg)
         elif name == "REQUEST_DATA_STREAM":
             if self._for_us(msg.target_system, msg.target_component):
                 self._request_data_stream(msg.req_stream_id, msg.req_message_rate, msg.start_stop)
@@ -559,6 +583,7 @@ class GcsBridge:
                                              list(reply))
 
     def _pilot_sample(self, sample: core.PilotInput, now: float) -> None:
+        self._mode_sticks(sample.x, sample.y, sample.z, sample.r)  # an assisted mode's sticks
         u, r = self._body_rates()
         for action in self.mapper.input(sample, self.vehicle.time, u, r):
             if action == "arm":
@@ -567,6 +592,41 @@ class GcsBridge:
                 self.disarm()
         self._failsafe_events(self.failsafe.pilot_input(now))
         self._push_command()
+
+    # --- ArduSub modes (sim.pilot_modes) ------------------------------------------------------
+    def _set_mode(self, custom_mode: int) -> bool:
+        problem = self.modes.set_mode(int(custom_mode), self.vehicle.state, self.vehicle.time)
+        if problem is not None:
+            self.statustext(core.SEVERITY_WARNING, problem)
+            return False
+        self._sent_command = None
+        self.statustext(core.SEVERITY_INFO, f"Mode {self.modes.mode}")
+        return True
+
+    def _mode_sticks(self, x: int, y: int, z: int, r: int) -> None:
+        """MANUAL_CONTROL's axes (x, y, r ±1000, z 0..1000 with 500 neutral) as the modes'
+        sticks (ArduSub's meaning in each mode)."""
+        from sim.pilot_modes import Sticks
+
+        def axis(value, centre=0.0, span=1000.0):
+            return 0.0 if value in (None, 0x7FFF) else (float(value) - centre) / span
+
+        self.modes.sticks(Sticks(axis(x), axis(y), axis(z, 500.0, 500.0), axis(r)))
+
+    def _position_target(self, msg) -> None:
+        """SET_POSITION_TARGET_LOCAL_NED: GUIDED's point (the position fields; a type mask that
+        ignores the position is not a point to go to)."""
+        if msg.coordinate_frame != MAV_FRAME_LOCAL_NED or msg.type_mask & 0b111:
+            self.statustext(core.SEVERITY_WARNING,
+                            "Position target: LOCAL_NED positions only")
+            return
+        problem = self.modes.go_to(msg.x, msg.y, msg.z, self.vehicle.state, self.vehicle.time)
+        if problem is not None:
+            self.statustext(core.SEVERITY_WARNING, problem)
+        else:
+            self._sent_command = None
+            self.statustext(core.SEVERITY_INFO, f"Guided to N {msg.x:.2f} E {msg.y:.2f} "
+                                                f"D {msg.z:.2f}")
 
     def _ack(self, command: int, result: int) -> None:
         self.mav.command_ack_send(command, result)
@@ -620,10 +680,8 @@ class GcsBridge:
             self._ack(cmd, MAV_RESULT_ACCEPTED)
             self._send_home_position()
         elif cmd == MAV_CMD_DO_SET_MODE:
-            ok = int(msg.param2) == CUSTOM_MODE_MANUAL
+            ok = self._set_mode(int(msg.param2))
             self._ack(cmd, MAV_RESULT_ACCEPTED if ok else MAV_RESULT_DENIED)
-            if not ok:
-                self.statustext(core.SEVERITY_WARNING, "Only MANUAL mode is available")
         else:
             self._ack(cmd, MAV_RESULT_UNSUPPORTED)
 
@@ -679,10 +737,15 @@ class GcsBridge:
 
     def _tx_heartbeat(self, now: float) -> None:
         base = MODE_FLAG_CUSTOM | MODE_FLAG_MANUAL_INPUT | (MODE_FLAG_SAFETY_ARMED if self.armed else 0)
+        mode = self.modes.mode
+        if mode != "MANUAL":
+            base |= MODE_FLAG_STABILIZE
+        if mode == "GUIDED":
+            base |= MODE_FLAG_GUIDED
         state = (MAV_STATE_CRITICAL if self.failsafe.active and self.armed
                  else MAV_STATE_ACTIVE if self.armed else MAV_STATE_STANDBY)
         self.mav.heartbeat_send(MAV_TYPE_SUBMARINE, MAV_AUTOPILOT_ARDUPILOTMEGA, base,
-                                CUSTOM_MODE_MANUAL, state, 3)
+                                self.modes.custom_mode, state, 3)
 
     def _tx_sys_status(self, now: float) -> None:
         status = self.vehicle.status(timeout=0.0)  # never stall the loop; stale raises

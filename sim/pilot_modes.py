@@ -85,10 +85,9 @@ class ArduSubModes:
         """Switch to ArduSub custom mode ``custom_mode`` at ``state``; None when accepted, else
         why not (one line for a STATUSTEXT)."""
         name = ARDUSUB_MODE_NAMES.get(int(custom_mode))
-        if name is None:
-            known = ", ".join(f"{n} ({k})" for n, k in ARDUSUB_MODES.items())
+        if name is None:  # short: a STATUSTEXT carries 50 characters in one frame
             what = REFUSED.get(int(custom_mode), f"mode {custom_mode}")
-            return f"{what} is not available on Model-4 (modes: {known})"
+            return f"{what} is not available on Model-4"
         pilot = self.autopilot
         self.mode = name
         self._last_time = time_s

@@ -213,7 +213,7 @@ def test_ground_station_housekeeping_is_answered(served):
     c.conn.mav.command_long_send(1, 1, 512, 0, 242, 0, 0, 0, 0, 0, 0)  # HOME_POSITION
     home = c.wait("HOME_POSITION", 2.0)
     assert (home.latitude, home.longitude) == tuple(round(v * 1e7) for v in DEFAULT_HOME[:2])
-    c.conn.mav.command_long_send(1, 1, 176, 0, 1, 0, 0, 0, 0, 0, 0)  # DO_SET_MODE STABILIZE
+    c.conn.mav.command_long_send(1, 1, 176, 0, 1, 1, 0, 0, 0, 0, 0)  # DO_SET_MODE ACRO: not offered
     assert c.wait("COMMAND_ACK", 2.0, lambda m: m.command == 176).result == mu.mavlink.MAV_RESULT_DENIED
     c.conn.mav.command_long_send(1, 1, 176, 0, 1, 19, 0, 0, 0, 0, 0)  # DO_SET_MODE MANUAL
     assert c.wait("COMMAND_ACK", 2.0, lambda m: m.command == 176).result == mu.mavlink.MAV_RESULT_ACCEPTED
