@@ -11,8 +11,15 @@ from mavlink_helpers import mavutil
 
 
 def _set_mode(client, number):
-    client.conn.mav.command_long_send(1, 1, 176, 0, 1, number, 0, 0, 0, 0, 0)  # DO_SET_MODE
-    return client.wait("COMMAND_ACK", 2.0, lambda m: m.command == 176)
+    """DO_SET_MODE, resent as a ground station does (MAVLink's command protocol): on a loaded
+    machine one UDP command can go unanswered within the first wait."""
+    for attempt in range(3):
+        client.conn.mav.command_long_send(1, 1, 176, 0, 1, number, 0, 0, 0, 0, 0)
+        try:
+            return client.wait("COMMAND_ACK", 2.0, lambda m: m.command == 176)
+        except AssertionError:
+            if attempt == 2:
+                raise
 
 
 def _position(client):
