@@ -51,6 +51,8 @@ def cases():
         "station-keep", current=(-CURRENT * math.cos(math.radians(30)),
                                  -CURRENT * math.sin(math.radians(30)), 0.0))
     station_side = assisted_scenario("station-keep", current=(0.0, -CURRENT, 0.0))
+    station_vane = assisted_scenario("station-keep", current=(0.0, -CURRENT, 0.0),
+                                     weathervane=True)
     brake = assisted_scenario("auto-brake")
     square = assisted_scenario("waypoints", duration_s=260.0)
     return [
@@ -91,6 +93,10 @@ def cases():
             ("max drift after 30 s [m]", lambda a: last(a)["position"]["max_drift_m"], None),
             ("max heading error [deg]",
              lambda a: last(a)["position"]["max_heading_error_deg"], None),
+        ]),
+        # ... and with the heading turned into the current (weathervane = true)
+        ("station keeping, side current, weathervane", station_vane, [
+            ("max drift after 30 s [m]", lambda a: last(a)["position"]["max_drift_m"], 0.10),
         ]),
         ("auto-brake from 0.23 m/s, 2 m ahead", brake, [
             ("stop error [cm]", lambda a: 100 * last(a)["brake"]["stop_error_m"], 2.0),

@@ -34,7 +34,7 @@ from .current import OceanCurrent
 from .errors import InputError
 
 MODE_KEYS = ("mode", "heading_deg", "depth_m", "speed_m_s", "stop_at_m", "waypoints",
-             "position_xy")
+             "position_xy", "weathervane")
 
 
 @dataclass(frozen=True)
@@ -48,9 +48,12 @@ class ControlSegment:
     stop_at_m: float | None = None
     waypoints: tuple[tuple[float, ...], ...] | None = None
     position_xy: tuple[float, float] | None = None
+    weathervane: bool | None = None
 
     def setpoints(self) -> dict:
         out = {}
+        if self.weathervane:
+            out["weathervane"] = True
         if self.heading_deg is not None:
             out["heading_rad"] = math.radians(self.heading_deg)
         for key in ("depth_m", "speed_m_s", "stop_at_m", "position_xy"):
@@ -92,6 +95,12 @@ def control_from_mapping(raw: dict, where: str) -> ControlSegment | None:
             values[key] = float(value)
     if values.get("stop_at_m", 0.0) < 0:
         raise InputError(f"{where}.stop_at_m must be >= 0 m (a distance ahead)")
+    if "weathervane" in raw:
+        if not isinstance(raw["weathervane"], bool):
+            raise InputError(f"{where}.weathervane must be true or false")
+        if mode != "station_keep":
+            raise InputError(f"{where}.weathervane is for mode 'station_keep'")
+        values["weathervane"] = raw["weathervane"]
     if "position_xy" in raw:
         values["position_xy"] = tuple(_points([raw["position_xy"]], f"{where}.position_xy", 2)[0])
     if "waypoints" in raw:
@@ -442,7 +451,8 @@ def assisted_scenario(name: str, duration_s: float | None = None, dt: float = 0.
                         speed_m_s=cruise)]
     elif name == "station-keep":
         segments = [seg("station keeping", "station_keep",
-                        heading_deg=setpoints.pop("heading_deg", None))]
+                        heading_deg=setpoints.pop("heading_deg", None),
+                        weathervane=setpoints.pop("weathervane", None))]
     elif name == "auto-brake":
         cruise = 0.23 if speed is None else speed
         initial = _cruising(cruise)

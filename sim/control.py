@@ -47,6 +47,7 @@ from .params import ControlGains, VehicleParams
 
 AXIS_SURGE, AXIS_SWAY, AXIS_HEAVE, AXIS_ROLL, AXIS_PITCH, AXIS_YAW = range(6)
 
+WEATHERVANE_MIN_N = 0.01  # station keeping turns into the current once its drag is this
 CENTRIPETAL_BUDGET_N = 1.0  # waypoint turns: (M + Mx)·u·r the fins are asked for at most
 MAX_CURRENT_M_S = 0.15
 CORNER_DECEL_M_S2 = 0.02  # waypoints: the position hold at a corner starts this far ahead
@@ -182,6 +183,7 @@ class Setpoints:
     position_xy: tuple[float, float] | None = None
     stop_at_m: float | None = None
     waypoints: list[tuple[float, float, float]] | None = None
+    weathervane: bool = False  # station keeping: turn the heading into the current
 
 
 @dataclass
@@ -369,6 +371,7 @@ class Autopilot:
         self.speed_ref = Reference(cruise, math.inf, g.speed_accel_max_m_s2,
                                    g.speed_bandwidth_rad_s)
         self.station = mode == "station_keep"
+        self.weathervane = bool(sp.weathervane)
         self.brake = None
         self.guidance = None
         self._corner = None
@@ -503,6 +506,10 @@ class Autopilot:
             iy_f = y_pid.ki * y_pid.integral
             body_x = c * ix_f + s * iy_f
             body_y = -s * ix_f + c * iy_f
+            if self.weathervane and math.hypot(ix_f, iy_f) > WEATHERVANE_MIN_N:
+                # the integral pushes against the current's drag, i.e. upstream: face it, so
+                # the fins hold the point with thrust (they cannot push sideways at rest)
+                self.heading_target = math.atan2(iy_f, ix_f)
             water[0] = -math.copysign(math.sqrt(abs(body_x) / self.p[sixdof.P_CX]), body_x)
             water[1] = -math.copysign(math.sqrt(abs(body_y) / self.p[sixdof.P_CY]), body_y)
         else:

@@ -139,7 +139,7 @@ _SEGMENT_KEYS = {"start", "end", "duration", "until", "max_duration", "label", "
                  "amplitude_deg", "center_deg", "caudal_deg", "bg_m", "right", "left",
                  # closed-loop segments (sim.assist): a mode and its set-points
                  "mode", "heading_deg", "depth_m", "speed_m_s", "stop_at_m", "waypoints",
-                 "position_xy"}
+                 "position_xy", "weathervane"}
 _WAVE_KEYS = {"freq_hz", "amplitude_deg", "center_deg", "wave_number"}
 
 

@@ -91,3 +91,15 @@ def test_a_4_m_square_of_waypoints_at_0_2_m_s():
     result = _run("waypoints", duration_s=260.0)["waypoints"]
     assert result["reached_all"]
     assert result["cross_track_rms_m"] <= 0.10
+
+
+@pytest.mark.parametrize("seed", [None, 4])
+def test_a_side_current_is_held_only_by_turning_into_it(seed):
+    side = (0.0, -0.05, 0.0)
+    held = _run("station-keep", seed, duration_s=80.0, current=side, weathervane=True)
+    assert held["position"]["max_drift_m"] <= 0.02
+    # the heading ends up facing the water (it comes from −y: ψ = +90°)
+    assert held["setpoints"]["weathervane"] is True
+    if seed is None:
+        lost = _run("station-keep", seed, duration_s=80.0, current=side)
+        assert lost["position"]["max_drift_m"] > 1.0  # no sway at rest (sim/allocation.py)
