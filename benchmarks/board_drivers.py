@@ -80,16 +80,33 @@ class Setup:
             return len(self.far.log)
         return self.driver.writes
 
-    def output0(self) -> float | None:
-        """The far side's current target of output 0 (right.r1), in output units."""
+    def arrival(self, t_in: float, want: float, tol: float) -> float | None:
+        """When the far side first held output 0 at ``want`` after ``t_in`` (its own stamps:
+        no polling, so the figure has no sampling error)."""
         if self.kind == "maestro":
-            q = self.far.targets.get((12, 0))
-            return None if q is None else q / 4.0
-        if self.kind == "pca9685":
-            return round(self.far.pulse_us(0x40, 0), 1)
-        if self.kind == "dynamixel":
-            return float(self.far.goal[1])
-        return float(self.driver.last[0])
+            with self.far.lock:
+                log = list(self.far.log)
+            for t, dev, first, values in log:
+                if t >= t_in and dev == 12 and first == 0 and abs(values[0] / 4.0 - want) <= tol:
+                    return t
+        elif self.kind == "pca9685":
+            period_us = 1e6 / self.far.frequency_hz(0x40)
+            for t, addr, reg, data in list(self.far.writes):
+                if t >= t_in and addr == 0x40 and reg == 0x06:
+                    off = data[2] | data[3] << 8
+                    if abs(off * period_us / 4096 - want) <= tol:
+                        return t
+        elif self.kind == "dynamixel":
+            with self.far.lock:
+                log = list(self.far.log)
+            for t, _, goals in log:
+                if t >= t_in and 1 in goals and abs(goals[1] - want) <= tol:
+                    return t
+        else:
+            for t, out in list(self.driver.history):
+                if t >= t_in and abs(out[0] - want) <= tol:
+                    return t
+        return None
 
     def close(self):
         self.driver.close()
@@ -132,6 +149,33 @@ def max_rate(kind: str, seconds: float) -> dict:
         s.close()
 
 
+def paced_rate(kind: str, seconds: float) -> dict:
+    """Updates a second through a fake paced to the real bus, for the drivers whose every
+    transfer waits for the bus (I²C transactions; a Dynamixel Sync Write then Sync Read):
+    the rate reached on that bus, against the bound from the bytes."""
+    s = Setup(kind, paced=True)
+    try:
+        s.driver.open()
+        k, failed, t0 = 0, 0, time.monotonic()
+        while time.monotonic() - t0 < seconds:
+            angles = np.full(36, 40.0 * np.sin(k * 0.05)) + (k % 2) * 0.5
+            s.driver.write(s.cal.to_outputs(angles, np.zeros(2)))
+            if kind == "dynamixel" and s.driver.read_outputs() is None:
+                failed += 1  # the SDK's packet timeout (40 ms) ran out: a lost read
+            k += 1
+        rate = k / (time.monotonic() - t0)
+        if kind == "dynamixel":
+            bytes_per = s.driver.bytes_per_update + s.driver.bytes_per_read
+        else:
+            bytes_per = s.driver.bytes_per_update
+        bound = s.driver.bus_bytes_per_s / bytes_per
+        return {"driver": kind, "what": "sync write + sync read" if kind == "dynamixel" else
+                "38 channels changed", "bytes": bytes_per, "bound_hz": bound, "reached_hz": rate,
+                "ratio": rate / bound, "failed_reads": failed, "updates": k}
+    finally:
+        s.close()
+
+
 def latency(kind: str, samples: int, rate_hz: float) -> dict:
     from protocols.board.runtime import BoardRuntime
     from protocols.transport import LoopPair
@@ -156,12 +200,20 @@ def latency(kind: str, samples: int, rate_hz: float) -> dict:
             send(m.Heartbeat())
             stop.wait(0.05)
 
+    def drain():  # read the board's telemetry, as a controller does (loop:// holds 4 KB)
+        while not stop.is_set():
+            pair.a.read(0.05)
+
+    drainer = threading.Thread(target=drain, daemon=True)
+    drainer.start()
+
     try:
         send(m.Heartbeat(), m.ArmDisarm(True))
         hb = threading.Thread(target=heartbeats, daemon=True)
         hb.start()
         time.sleep(0.2)
         lat = []
+        missed = 0
         angle = 5.0
         neutral = float(s.cal.neutral[0])
         per = float(s.cal.per_unit[0])
@@ -169,16 +221,15 @@ def latency(kind: str, samples: int, rate_hz: float) -> dict:
             angle = -angle  # ±5°: one step at the servo rate (600°/s · 20 ms = 12°)
             want = neutral + per * angle
             t_in = send(m.RaySetpoints(tuple([int(angle * 100)] + [0] * 35)))
-            deadline = t_in + 1.0
-            while time.monotonic() < deadline:
-                got = s.output0()
-                if got is not None and abs(got - want) < max(0.6, per * 0.6):
-                    lat.append(time.monotonic() - t_in)
-                    break
-                time.sleep(0.0002)
-            time.sleep(random.uniform(0.03, 0.07))
+            time.sleep(random.uniform(0.06, 0.1))  # then look it up in the far side's log
+            t_out = s.arrival(t_in, want, max(0.6, per * 0.6))
+            if t_out is not None:
+                lat.append(t_out - t_in)
+            else:
+                missed += 1
         stats = runtime.stats.summary()
-        return {"driver": kind, "rate_hz_set": rate_hz, "samples": len(lat),
+        return {"driver": kind, "rate_hz_set": rate_hz, "samples": len(lat), "missed": missed,
+                "errors": runtime.errors[:3],
                 "latency_median_ms": float(np.median(lat)) * 1e3 if lat else None,
                 "latency_p99_ms": float(np.percentile(lat, 99)) * 1e3 if lat else None,
                 "board_latency_median_ms": stats["latency_median_ms"],
@@ -189,6 +240,7 @@ def latency(kind: str, samples: int, rate_hz: float) -> dict:
     finally:
         stop.set()
         runtime.stop()
+        drainer.join(2)
         pair.close()
         s.close()
 
@@ -243,13 +295,22 @@ def main() -> None:
         print(f"{kind:9} {r['bytes_per_update']:4d} B/update  bus bound {bound:>6} Hz  "
               f"driver {r['driver_hz']:8.0f} updates/s (ratio to bus bound {ratio})  "
               f"-> reached {r['reached_hz']:.0f} Hz, bound by the {r['bound_by']}")
+    report["paced"] = []
+    for kind in ("pca9685", "dynamixel"):
+        r = paced_rate(kind, args.seconds)
+        report["paced"].append(r)
+        print(f"{kind:9} on the paced bus ({r['what']}, {r['bytes']} B): {r['reached_hz']:.0f} "
+              f"updates/s against the bound {r['bound_hz']:.0f} Hz (ratio {r['ratio']:.2f})"
+              + (f", {r['failed_reads']} of {r['updates']} reads lost" if r["failed_reads"] else ""))
     for kind in ("maestro", "pca9685", "dynamixel", "sim"):
         r = latency(kind, args.samples, args.rate)
         report["latency"].append(r)
         print(f"{kind:9} frame-in -> far side: median {r['latency_median_ms']:.2f} ms, p99 "
-              f"{r['latency_p99_ms']:.2f} ms ({r['samples']} samples, {args.rate:g} Hz loop); "
+              f"{r['latency_p99_ms']:.2f} ms ({r['samples']} samples, {r['missed']} missed, "
+              f"{args.rate:g} Hz loop); "
               f"driver write median {r['write_median_ms']:.2f} ms p99 {r['write_p99_ms']:.2f} ms; "
-              f"loop {r['loop_rate_hz']:.1f} Hz, overruns {r['overruns']}")
+              f"loop {r['loop_rate_hz']:.1f} Hz, overruns {r['overruns']}"
+              + (f"; errors {r['errors']}" if r["errors"] else ""))
     r = loop_under_load(args.rate, 5.0, args.hogs)
     report["loop_under_load"] = r
     for label, v in r.items():

@@ -53,7 +53,7 @@ def _stop(proc) -> dict:
     proc.send_signal(signal.SIGTERM)
     out, err = proc.communicate(timeout=10)
     assert proc.returncode == 0, err
-    return json.loads(out)
+    return json.loads(out[out.index("{"):])  # after the URL line, if still unread
 
 
 def test_kill_the_controller_targets_reach_neutral_within_half_a_second_at_the_driver():
@@ -242,3 +242,125 @@ def test_serve_on_a_serial_port():
         link.close()
         _os.close(master)
         _os.close(slave)
+
+
+def test_stopping_board_serve_slews_the_fins_flat_first():
+    """SIGTERM while waving: the board disarms and the servo loop brings the rays to
+    neutral at the servo rate (no jump from 45° straight to neutral), then exits."""
+    import threading
+
+    from protocols import codec
+    from protocols import messages as m
+    from protocols.board.runtime import BoardRuntime
+    from protocols.servos.calibration import Calibration
+    from protocols.servos.sim import SimDriver
+    from protocols.transport import LoopPair
+
+    pair = LoopPair()
+    driver = SimDriver(Calibration.default())
+    runtime = BoardRuntime(pair.b, driver, rate_hz=50.0).start()
+    enc = codec.Encoder()
+    done = threading.Event()
+
+    def drain():  # the controller reads the board's telemetry (loop:// holds only 4 KB)
+        while not done.is_set():
+            pair.a.read(0.05)
+
+    drainer = threading.Thread(target=drain, daemon=True)
+    drainer.start()
+    try:
+        for _ in range(20):
+            pair.a.write(enc.encode(m.Heartbeat()) + enc.encode(m.ArmDisarm(True)) if _ == 0 else
+                         enc.encode(m.Heartbeat()) + enc.encode(m.FinWaveSet(
+                             1.0, 45.0, 0.0, 1.0, 1.0, 45.0, 0.0, 1.0)))
+            time.sleep(0.05)
+        assert np.abs(driver.last[:34] - 1500).max() > 300
+    finally:
+        runtime.stop()
+        done.set()
+        drainer.join(2)
+        pair.close()
+    hist = np.array([o for _, o in driver.history])
+    steps = np.abs(np.diff(hist[:, :34], axis=0)).max(axis=1)
+    # every update moved a ray by at most the servo rate: 600°/s · 20 ms = 12° = 120 µs
+    assert steps.max() <= 120.0 + 1e-6
+    assert np.all(hist[-1] == 1500.0)
+
+
+@pytest.mark.parametrize("servos, rate, words", [
+    ("maestro:/dev/null", "130", "at most 134 Hz"),
+    ("dynamixel:/dev/null@57600", "50", "at most"),
+])
+def test_a_rate_the_bus_cannot_carry_is_refused(servos, rate, words):
+    """Updates faster than the bus would queue in the serial buffer and delay the failsafe."""
+    r = subprocess.run([sys.executable, "-m", "squidctl", "board", "serve", "--listen",
+                        "socket://127.0.0.1:0", "--servos", servos, "--rate", rate], cwd=ROOT,
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and words in r.stderr and "delay the failsafe" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+
+
+def test_a_servo_controller_that_fails_mid_run_disarms_the_board():
+    """Unplugging the Maestro (its port starts failing) while armed: the board disarms --
+    flat fins on any doubt -- says why in its errors, and keeps serving its controller."""
+    from protocols import codec
+    from protocols import messages as m
+    from protocols.board.runtime import BoardRuntime
+    from protocols.servos.calibration import Calibration
+    from protocols.servos.maestro import MaestroDriver
+    from protocols.transport import LoopPair
+
+    far = MaestroPty().start()
+    pair = LoopPair()
+    driver = MaestroDriver(Calibration.default(), [far.path])
+    runtime = BoardRuntime(pair.b, driver, rate_hz=50.0).start()
+    enc = codec.Encoder()
+    events = []
+    runtime.core.on_event = lambda name, **info: events.append(name)
+    try:
+        pair.a.write(enc.encode(m.Heartbeat()) + enc.encode(m.ArmDisarm(True)))
+        time.sleep(0.1)
+        assert runtime.core.armed
+        ports = driver._ports
+        for port in ports:  # the USB cable is pulled: every write now fails
+            port.write = lambda data: (_ for _ in ()).throw(OSError(5, "Input/output error"))
+        for _ in range(5):
+            pair.a.write(enc.encode(m.Heartbeat()))
+            pair.a.read(0.05)
+        assert not runtime.core.armed and runtime.core.failsafe is m.Failsafe.DISARMED
+        assert any("Input/output error" in e for e in runtime.errors) and "error" in events
+        assert runtime._servo_alive()  # the loop lives on, writing neutral when it can
+    finally:
+        runtime.stop()
+        pair.close()
+        far.close()
+
+
+def test_systemd_ready_only_when_the_board_answers(tmp_path):
+    """Under systemd (Type=notify): READY=1 arrives on NOTIFY_SOCKET once the servos are at
+    neutral and the board answers -- a controller arms it right after."""
+    import socket
+
+    path = str(tmp_path / "notify.sock")
+    sd = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    sd.bind(path)
+    sd.settimeout(60)
+    far = MaestroPty().start()
+    env = dict(os.environ, NOTIFY_SOCKET=path)
+    board = subprocess.Popen([sys.executable, "-m", "squidctl", "board", "serve", "--listen",
+                              "socket://127.0.0.1:0", "--servos", f"maestro:{far.path}",
+                              "--duration", "60", "--format", "json"], cwd=ROOT, env=env,
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        message = sd.recv(4096).decode()
+        assert "READY=1" in message and "answering on socket://127.0.0.1:" in message
+        assert all(q == 6000 for q in far.targets.values()) and len(far.targets) == 38
+        url = message.split("answering on ", 1)[1].strip()
+        arm = subprocess.run([sys.executable, "-m", "squidctl", "board", "arm", "--target", url,
+                              "--format", "json"], cwd=ROOT, capture_output=True, text=True,
+                             timeout=60)
+        assert arm.returncode == 0 and '"armed": true' in arm.stdout, arm.stderr
+    finally:
+        _stop(board)
+        sd.close()
+        far.close()
