@@ -103,11 +103,12 @@ class SteppedVehicle:
 
 
 def open_stepped(target: str, rate_hz: float, params, chart="ch4", baud: int = 115200,
-                 dt: float | None = None, signing=None) -> SteppedVehicle:
+                 dt: float | None = None, signing=None, current=None) -> SteppedVehicle:
     """The vehicle behind ``target`` (``sim``, ``loop://``, a board URL), stepping at
-    ``1/rate_hz`` (or ``dt``)."""
+    ``1/rate_hz`` (or ``dt``); ``current``: an ocean current for the in-process model."""
     dt = 1.0 / rate_hz if dt is None else dt
-    vehicle = connect(target, baud=baud, params=params, chart=chart, dt=dt, signing=signing)
+    vehicle = connect(target, baud=baud, params=params, chart=chart, dt=dt, signing=signing,
+                      current=current)
     try:
         return SteppedVehicle(vehicle, params)
     except BaseException:

@@ -137,10 +137,10 @@ class SimVehicle:
 
     kind = "sim"
 
-    def __init__(self, params=None, chart: str = "ch4", dt: float = 0.01):
+    def __init__(self, params=None, chart: str = "ch4", dt: float = 0.01, current=None):
         from sim.sixdof import Simulator
 
-        self.sim = Simulator(params, chart, dt)
+        self.sim = Simulator(params, chart, dt, current=current)  # current: sim.current
         self.dt = self.sim.dt
         self.armed = False
         self._bg_m = None
@@ -674,7 +674,8 @@ def _in_process_emulator(target, baud, signing, params, chart, dt, **kw):
 # the vehicle behind each in-process scheme (protocols.transport.SCHEMES); every scheme with a
 # wire is a board client over its link
 IN_PROCESS_VEHICLES = {
-    "sim": lambda target, baud, signing, params, chart, dt, **kw: SimVehicle(params, chart, dt),
+    "sim": lambda target, baud, signing, params, chart, dt, current=None, **kw:
+        SimVehicle(params, chart, dt, current),
     "loop": _in_process_emulator,
 }
 
@@ -682,8 +683,16 @@ IN_PROCESS_VEHICLES = {
 def connect(target: str, baud: int = DEFAULT_BAUD, signing: codec.Signing | None = None,
             params=None, chart: str = "ch4", dt: float = 0.01, **kw):
     """A vehicle for ``target``: 'sim' (in-process model), 'loop://' (an in-process emulator
-    over a pyserial loop:// pair), or any transport URL (a board or an emulator)."""
+    over a pyserial loop:// pair), or any transport URL (a board or an emulator).
+    ``current=`` (a :class:`sim.current.OceanCurrent`) is for the in-process model only: a
+    board swims in real water."""
     scheme = scheme_for(target)
+    current = kw.pop("current", None)
+    if current is not None and scheme.name != "sim":
+        raise InputError("--current is for the in-process simulator (--target sim): a board "
+                         "swims in the water it is in")
+    if scheme.name == "sim":
+        kw["current"] = current
     if not scheme.wire:
         return IN_PROCESS_VEHICLES[scheme.name](target, baud, signing, params, chart, dt, **kw)
     return BoardVehicle(open_link(target, baud), dt=dt, signing=signing, params=params,

@@ -37,12 +37,18 @@ KEYS_HELP: tuple[tuple[str, str], ...] = (
     ("SPACE", "brake (reverse wave, flat at rest)"),
     ("x", "all stop (flat fins)"),
     ("m", "arm / disarm"),
+    ("h / j / k", "assist: heading hold / depth hold / station keeping on-off"),
     ("q", "quit"),
 )
+# With assist on, the same keys move the autopilot's set-points instead of the fins
+# (sim.control.Autopilot): heading/depth hold: a/d heading ±15°, w/s speed ±0.05 m/s, r/f depth
+# ∓0.1 m; station keeping: w/s/a/d move the held point 0.25 m ahead/back/left/right; SPACE is
+# the auto-brake (stop at this point) whenever an autopilot is there.
+ASSIST_KEYS = {"h": "heading_hold", "j": "depth_hold", "k": "station_keep"}
 
 ALIASES = {"up": "w", "down": "s", "left": "a", "right": "d", " ": "space"}
 # every key press() acts on (after ALIASES); a key script naming another is refused
-KNOWN_KEYS = frozenset("wsadzcrftg[]bnxmq") | {"space"}
+KNOWN_KEYS = frozenset("wsadzcrftg[]bnxmqhjk") | {"space"}
 
 
 @dataclass
@@ -58,6 +64,11 @@ class ControlSettings:
     servo_range_deg: float = 90.0
     caudal_range_deg: float = 45.0
     bg_range_m: tuple[float, float] = (0.0002, 0.003)  # Table 2.1
+    assist: bool = False  # an autopilot is there: h/j/k and SPACE's auto-brake are live
+    heading_step_deg: float = 15.0
+    speed_step_m_s: float = 0.05
+    depth_step_m: float = 0.1
+    point_step_m: float = 0.25
 
     @classmethod
     def for_envelope(cls, envelope, **kw) -> ControlSettings:
@@ -91,6 +102,9 @@ class OperatorControls:
         self._brake_sign: tuple[float, float] = (0.0, 0.0)
         self.quit = False
         self.last_key = ""
+        # assist (sim.realtime.OperatorSession engages sim.control.Autopilot from these):
+        self.assist: str | None = None  # the autopilot mode asked for, None: manual
+        self.nudges: list[tuple[str, float]] = []  # set-point moves since the last step
 
     # --- input ---------------------------------------------------------------------------
     def press(self, key: str, now_s: float, surge_speed: float = 0.0,
@@ -104,8 +118,19 @@ class OperatorControls:
             self.armed = not self.armed
             if not self.armed:
                 self._clear_motion()
+                self.assist = None
         elif key == "x":
             self._clear_motion()
+            self.assist = None
+        elif s.assist and key in ASSIST_KEYS:
+            mode = ASSIST_KEYS[key]
+            self.assist = None if self.assist == mode else mode
+            self._clear_motion()  # the autopilot takes over from here (or flat fins)
+        elif s.assist and key == "space":
+            self.assist = "auto_brake"
+            self._clear_motion()
+        elif self.assist is not None and self._nudge(key):
+            pass
         elif key == "space":
             self._start_brake(surge_speed, yaw_rate)
         elif key in ("w", "s"):
@@ -134,6 +159,24 @@ class OperatorControls:
         elif key in ("b", "n"):
             step = -s.bg_step_m if key == "b" else s.bg_step_m
             self.bg_m = _clamp(round(self.bg_m + step, 9), *s.bg_range_m)
+
+    def _nudge(self, key: str) -> bool:
+        """With assist on, a motion key moves a set-point; False if it ends the assist."""
+        s = self.settings
+        if self.assist == "auto_brake":
+            if key in ("w", "s", "a", "d", "z", "c"):
+                self.assist = None  # the operator swims on: manual again
+            return False
+        station = self.assist == "station_keep"
+        moves = {"a": ("y" if station else "heading", s.point_step_m if station else s.heading_step_deg),
+                 "d": ("y" if station else "heading", -(s.point_step_m if station else s.heading_step_deg)),
+                 "w": ("x" if station else "speed", s.point_step_m if station else s.speed_step_m_s),
+                 "s": ("x" if station else "speed", -(s.point_step_m if station else s.speed_step_m_s)),
+                 "r": ("depth", -s.depth_step_m), "f": ("depth", s.depth_step_m)}
+        if key not in moves:
+            return False
+        self.nudges.append(moves[key])
+        return True
 
     # --- gamepad -------------------------------------------------------------------------
     def axis(self, name: str, value: float) -> None:

@@ -245,10 +245,15 @@ class OperatorSession:
     disarmed and :attr:`events` says why."""
 
     def __init__(self, vehicle: Vehicle, controls: OperatorControls,
-                 recorder: Recorder | None = None):
+                 recorder: Recorder | None = None, autopilot=None):
         self.vehicle = vehicle
         self.controls = controls
         self.recorder = recorder
+        # sim.control.Autopilot: with one, h/j/k and SPACE engage its modes (controls.assist)
+        self.autopilot = autopilot
+        if autopilot is not None:
+            controls.settings.assist = True
+        self.assist_mode: str | None = None  # the mode the autopilot runs now
         self.state = np.zeros(len(STATE_COLUMNS))  # SI, sim.sixdof.STATE_NAMES order
         self.command = controls.command()
         self.steps = 0
@@ -277,11 +282,61 @@ class OperatorSession:
             self.events.append("the vehicle did not arm" + (f": {why}" if why else ""))
         self.ever_armed |= self.controls.armed
 
+    def _assist(self, now: float) -> None:
+        """Bring the autopilot in line with the operator: engage, disengage, nudge."""
+        import math
+
+        pilot, wanted = self.autopilot, self.controls.assist if self.controls.armed else None
+        if wanted != self.assist_mode:
+            if wanted is None:
+                pilot.mode = None
+            else:
+                speed = max(float(self.state[6]), 0.0)
+                setpoints = {"speed_m_s": speed} if wanted in ("heading_hold", "depth_hold") else {}
+                pilot.engage(wanted, self.state, now, **setpoints)
+                self.events.append(f"assist: {wanted.replace('_', ' ')}")
+            self.assist_mode = wanted
+        nudges, self.controls.nudges = self.controls.nudges, []
+        if pilot.mode is None:
+            return
+        for what, amount in nudges:
+            if what == "heading":
+                pilot.heading_target += math.radians(amount)
+            elif what == "speed":
+                pilot.speed_target = min(max(pilot.speed_target + amount, 0.0), 0.3)
+            elif what == "depth":
+                pilot.depth_target = max(pilot.depth_target + amount, 0.0)
+            else:  # the held point, moved along the body's axes
+                psi = float(self.state[5])
+                ahead, left = (amount, 0.0) if what == "x" else (0.0, amount)
+                x, y = pilot.position_target
+                pilot.position_target = (x + ahead * math.cos(psi) - left * math.sin(psi),
+                                         y + ahead * math.sin(psi) + left * math.cos(psi))
+
+    def assist_text(self) -> str:
+        """The autopilot's mode and set-points, for the screen."""
+        import math
+
+        pilot = self.autopilot
+        if pilot is None or pilot.mode is None:
+            return "manual"
+        if pilot.mode == "station_keep" or getattr(pilot, "station", False):
+            x, y = pilot.position_target
+            return (f"{pilot.mode.replace('_', ' ')}: X {x:+.2f} m, Y {y:+.2f} m, ψ "
+                    f"{math.degrees(pilot.heading_target) % 360:.0f}°, depth {pilot.depth_target:.2f} m")
+        return (f"{pilot.mode.replace('_', ' ')}: ψ {math.degrees(pilot.heading_target) % 360:.0f}°,"
+                f" depth {pilot.depth_target:.2f} m, speed {pilot.speed_target:.2f} m/s")
+
     def step(self) -> np.ndarray:
         now = self.vehicle.time
         self.controls.update(now, float(self.state[6]), float(self.state[11]))
         self._sync_arming()
-        self.command = self.controls.command()
+        if self.autopilot is not None:
+            self._assist(now)
+        if self.assist_mode is not None:  # armed, assisted: the autopilot sets the fins
+            self.command = self.autopilot.update(now, self.state)
+        else:
+            self.command = self.controls.command()
         self.state = self.vehicle.step(self.command)
         self.steps += 1
         if self.recorder is not None:

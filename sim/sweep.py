@@ -302,6 +302,11 @@ def run_sweep(names: list[str], values: np.ndarray, params: VehicleParams, chart
     if n_steps < 1:
         raise InputError("the duration is shorter than one time step")
     window_steps = max(1, int(round(min(10.0, 0.25 * duration_s) / dt)))
+    from .assist import ASSISTED_MANEUVERS
+
+    if maneuver in ASSISTED_MANEUVERS:
+        raise InputError(f"--maneuver {maneuver} is closed-loop: a sweep holds one open-loop "
+                         "command per run (sweep its set-points with a scenario per run)")
     scenario = builtin_scenario(maneuver, duration_s=duration_s, dt=dt)
     base_command = sixdof.pack_command(scenario.segments[0].command, params)
     runs = values.shape[0]

@@ -38,7 +38,7 @@ def decode_keys(data: str) -> list[str]:
 
 
 def run_live(rate: float, target: str, baud: int, params_file, chart, record,
-             joystick_path: str | None = None) -> dict:
+             joystick_path: str | None = None, current: str | None = None) -> dict:
     from rich.console import Console
     from rich.live import Live
 
@@ -53,7 +53,8 @@ def run_live(rate: float, target: str, baud: int, params_file, chart, record,
         from ._joystick import Joystick
 
         joystick = Joystick(joystick_path)
-    vehicle, session = open_session(rate, target, baud, params_file, chart, record)
+    vehicle, session = open_session(rate, target, baud, params_file, chart, record,
+                                    current=current)
     warm_up(vehicle)
     pacer = Pacer(rate)
     loop = PhysicsLoop(session, pacer)
@@ -133,13 +134,17 @@ def _screen(render, loop, pacer, vehicle, keys_help):
     snap = dict(zip(_STATE_KEYS, (float(v) for v in state), strict=True))
     mode = ("BRAKING" if controls.braking else "turn in place" if controls.spin
             else "cruise" if (cmd.right.freq_hz or cmd.left.freq_hz) else "flat fins")
+    session = loop.session
+    if session.assist_mode is not None:
+        mode = "AUTO-BRAKE" if session.assist_mode == "auto_brake" else "ASSIST"
     snap.update(
         time=vehicle.time, rtf=pacer.realtime_factor(),
         late_p99_ms=1e3 * pacer.lateness_percentile(99),
         right=f"{cmd.right.freq_hz:+.2f} Hz / {cmd.right.amplitude_deg:.0f}° / {cmd.right.center_deg:+.0f}°",
         left=f"{cmd.left.freq_hz:+.2f} Hz / {cmd.left.amplitude_deg:.0f}° / {cmd.left.center_deg:+.0f}°",
         caudal_deg=cmd.caudal_deg, bg_m=cmd.bg_m or 0.0, armed=controls.armed, mode=mode,
-        link=link.text(), link_lost=link.lost, events=list(loop.session.events[-1:]),
+        link=link.text(), link_lost=link.lost, events=list(session.events[-1:]),
+        assist=session.assist_text(),
     )
     if len(xy) == 0:
         xy = np.array([[state[0], state[1]]])

@@ -87,6 +87,7 @@ def render(snapshot: dict, track_x: np.ndarray, track_y: np.ndarray, keys_help) 
         ("caudal", f"{snapshot['caudal_deg']:+.0f}°"),
         ("BG", f"{snapshot['bg_m'] * 1000:.1f} mm"),
         ("mode", snapshot["mode"]),
+        ("assist", snapshot.get("assist", "manual")),
     ):
         t.add_row(label, value)
     armed = Text(" ARMED " if snapshot["armed"] else " DISARMED — press m to arm ",

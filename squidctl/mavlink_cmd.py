@@ -32,6 +32,9 @@ def serve(
     rate: float = typer.Option(50.0, "--rate", help="Loop rate [Hz]; must divide the model's 100 Hz (a whole number of 0.01 s steps per tick)."),
     system_id: int = typer.Option(1, "--system-id", help="MAVLink system id of the vehicle."),
     baud: int = baud_option(),
+    current: str | None = typer.Option(None, "--current", metavar="VX,VY[,VZ]",
+                                       help="A constant ocean current [m/s], earth frame "
+                                            "(--target sim only)."),
     output: OutputFormat = format_option("Summary at exit: table or json."),
 ) -> None:
     """Serve the vehicle to a ground station until Ctrl-C (or --duration)."""
@@ -56,7 +59,12 @@ def serve(
 
     from protocols.vehicle import connect
 
-    target = connect(vehicle, baud=baud)
+    water = None
+    if current is not None:
+        from sim.current import parse_current
+
+        water = parse_current(current)
+    target = connect(vehicle, baud=baud, current=water)
     try:
         if target.kind != "sim":
             target.status()  # an unreachable board fails here, with one line

@@ -28,10 +28,15 @@ def _report(result, out: Path | None, plot: Path | None, output: OutputFormat) -
     if out is not None:  # streamed by the run itself (complete once it is here)
         summary["csv"] = str(out)
     if plot is not None:
-        from sim.plots_sixdof import plot_run
+        if summary.get("assist"):  # closed-loop segments: the responses against set-points
+            from sim.plots_assist import plot_assisted
 
-        plot_run(run_columns(result), plot,
-                 title=f"{result.scenario.name}: {result.scenario.description}".rstrip(": "))
+            plot_assisted(result, plot)
+        else:
+            from sim.plots_sixdof import plot_run
+
+            plot_run(run_columns(result), plot,
+                     title=f"{result.scenario.name}: {result.scenario.description}".rstrip(": "))
         summary["plot"] = str(plot)
     if output is OutputFormat.json:
         print_json(summary)
@@ -47,6 +52,7 @@ def _report(result, out: Path | None, plot: Path | None, output: OutputFormat) -
     rows += [[f"segment '{s['label']}' [s]", f"{s['start_s']:.4f} → {s['end_s']:.4f}"
               + (f" (until {s['until']}: {'met' if s['stopped_by_condition'] else 'not met'})"
                  if s["until"] else "")] for s in summary["segments"]]
+    rows += _assist_rows(summary.get("assist", []))
     rows.append(["wall time [s]", summary["wall_time_s"]])
     print_table(f"6-DOF run: {summary['scenario']} (chart {summary['chart']}, params "
                 f"{summary['params']}, dt {summary['dt_s']:g} s)", ["quantity", "value"], rows,
@@ -55,6 +61,46 @@ def _report(result, out: Path | None, plot: Path | None, output: OutputFormat) -
     for key in ("csv", "plot"):
         if key in summary:
             note(f"{key} written to {summary[key]}")
+
+
+def _assist_rows(responses: list[dict]) -> list[list]:
+    """One row per closed-loop segment's response that moved (rise, settling to 2 %,
+    overshoot, steady error) or held (its worst error), and its position, brake and track
+    figures."""
+    rows = []
+    for item in responses:
+        label = f"'{item['label']}' ({item['mode']})"
+        for name, r in item.items():
+            if not isinstance(r, dict) or name == "setpoints":
+                continue
+            if "steady_error" not in r:  # position, brake, waypoints: their scalar figures
+                rows += [[f"{label} {name} {key}", value] for key, value in r.items()
+                         if isinstance(value, int | float) and not isinstance(value, bool)]
+            elif r.get("step"):
+                rows.append([f"{label} {name}: {fmt(r['start'])} → {fmt(r['target'])}",
+                             f"rise {fmt(r['rise_time_s'])} s, settling {fmt(r['settling_time_s'])}"
+                             f" s, overshoot {fmt(r['overshoot_pct'])} %, steady error "
+                             f"{fmt(r['steady_error'])}"])
+            else:
+                rows.append([f"{label} {name} held at {fmt(r['target'])}",
+                             f"worst error {fmt(r['held_max_error'])} over {fmt(r['held_for_s'])} s"])
+    return rows
+
+
+def _with_current(scenario, current: str | None):
+    """The scenario in a constant ocean current ``X,Y,Z`` m/s (earth frame), if given."""
+    if current is None:
+        return scenario
+    from dataclasses import replace
+
+    from sim.current import parse_current
+
+    return replace(scenario, current=parse_current(current))
+
+
+CurrentOpt = typer.Option(None, "--current", metavar="VX,VY[,VZ]",
+                          help="A constant ocean current [m/s], earth frame (x north... as the "
+                               "model: X forward at start, Y to port, Z up), e.g. 0.05,0,0.")
 
 
 def _resolve(params_file: Path | None, chart: str | None, scenario):
@@ -76,6 +122,7 @@ def run(
     target: str = target_option(None, "Send the schedule to a vehicle (default: the model "
                                       "directly):"),
     baud: int = baud_option(),
+    current: str = CurrentOpt,
     output: OutputFormat = FormatOpt,
 ) -> None:
     """Run a scenario file: segments of fin commands, fixed or until a condition holds."""
@@ -84,7 +131,7 @@ def run(
 
     if plot is not None:
         check_png_path(plot)  # before the run, not after it
-    scenario = load_scenario(scenario_file)
+    scenario = _with_current(load_scenario(scenario_file), current)
     params, fin_chart = _resolve(params_file, chart, scenario)
     if target is None:
         result = run_scenario(scenario, params=params, chart=fin_chart, out=out)
@@ -118,8 +165,11 @@ def maneuvers(output: OutputFormat = FormatOpt) -> None:
 
 @app.command("maneuver")
 def maneuver(
-    name: str = typer.Argument(..., help="straight, turn-in-place, circle, vertical, spiral, "
-                                          "spiral-caudal, brake, brake-turn (see `sim maneuvers`)."),
+    name: str = typer.Argument(..., metavar="MANEUVER",
+                               help="straight, turn-in-place, circle, vertical, spiral, "
+                                    "spiral-caudal, brake, brake-turn; closed loop: "
+                                    "heading-step, depth-step, station-keep, auto-brake, "
+                                    "waypoints (see `sim maneuvers`)."),
     right_freq: float = typer.Option(None, "--right-freq", help="Right fin frequency N_r [Hz]."),
     left_freq: float = typer.Option(None, "--left-freq", help="Left fin frequency N_l [Hz]."),
     amplitude: float = typer.Option(None, "--amplitude", help="Ray amplitude θmax, both fins [deg]."),
@@ -136,17 +186,20 @@ def maneuver(
     chart: str = ChartOpt,
     out: Path = OutOpt,
     plot: Path = PlotOpt,
+    current: str = CurrentOpt,
     output: OutputFormat = FormatOpt,
 ) -> None:
-    """Run a built-in maneuver of the thesis, with any of its settings changed."""
+    """Run a built-in maneuver (the thesis's, or a closed-loop one), any setting changed."""
     from sim.resultfile import check_png_path
     from sim.scenario import builtin_scenario, run_scenario
 
     if plot is not None:
         check_png_path(plot)
-    scenario = builtin_scenario(name, right_freq, left_freq, amplitude, center, caudal, bg,
-                                duration, dt, brake_freq, chart or "ch4",
-                                str(params_file) if params_file else None)
+    scenario = _with_current(builtin_scenario(name, right_freq, left_freq, amplitude, center,
+                                              caudal, bg, duration, dt, brake_freq,
+                                              chart or "ch4",
+                                              str(params_file) if params_file else None),
+                             current)
     params, fin_chart = _resolve(params_file, chart, scenario)
     _report(run_scenario(scenario, params=params, chart=fin_chart, out=out), out, plot, output)
 

@@ -32,6 +32,9 @@ def teleop(
     joystick: str = typer.Option(None, "--joystick",
                                  help="Linux gamepad, e.g. /dev/input/js0 (left stick surge/turn, "
                                       "right stick depth, A brake, B stop, Start arm)."),
+    current: str = typer.Option(None, "--current", metavar="VX,VY[,VZ]",
+                                help="A constant ocean current [m/s], earth frame (--target "
+                                     "sim only)."),
     output: OutputFormat = format_option(),
 ) -> None:
     """Drive Model-4 from the keyboard (starts disarmed: m arms): live top view, depth,
@@ -47,13 +50,15 @@ def teleop(
                             ("--duration", duration)):
             if given is not None:
                 raise InputError(f"--replay takes no {flag}: a replay runs the logged commands")
+        if current is not None:
+            raise InputError("--replay takes no --current: a replay runs the logged commands")
         _replay(replay_log, target, baud, params_file, chart, output)
         return
     if keys is not None:
         if joystick is not None:
             raise InputError("--joystick drives a live session; a --keys script runs headless")
         _headless(keys, duration, realtime, rate, target, baud, params_file, chart, record,
-                  output)
+                  output, current)
         return
     if duration is not None:
         raise InputError("--duration is for a headless --keys run")
@@ -63,31 +68,46 @@ def teleop(
         raise InputError("teleop needs a terminal; use --keys FILE to run headless")
     from ._teleop_live import run_live
 
-    _report(run_live(rate, target, baud, params_file, chart, record, joystick), output)
+    _report(run_live(rate, target, baud, params_file, chart, record, joystick, current), output)
 
 
-def open_session(rate, target, baud, params_file, chart, record=None, dt=None):
+def open_session(rate, target, baud, params_file, chart, record=None, dt=None, current=None,
+                 assist: bool = True):
     """(vehicle, session) for ``target``: the operator's controls from the vehicle's command
-    envelope, disarmed; a recorder if asked."""
+    envelope, disarmed; the autopilot (h/j/k, SPACE's auto-brake) on the vehicle's model and
+    the parameter file's [control] gains; a recorder if asked."""
     from protocols.operator import open_stepped
     from sim.controls import ControlSettings, OperatorControls
     from sim.envelope import envelope_for
-    from sim.params import resolve_params
+    from sim.params import load_control_gains, resolve_params
     from sim.realtime import OperatorSession, Recorder
 
     params = resolve_params(params_file)
-    vehicle = open_stepped(target, rate, params, chart, baud, dt=dt)
+    vehicle = open_stepped(target, rate, params, chart, baud, dt=dt,
+                           current=None if current is None else _current(current))
     try:
         controls = OperatorControls(ControlSettings.for_envelope(envelope_for(params)),
                                     bg_m=params.bg_m)
+        autopilot = None
+        if assist:
+            from sim.control import Autopilot
+
+            autopilot = Autopilot(params, chart, load_control_gains(params_file))
         recorder = Recorder(record) if record else None
     except BaseException:
         vehicle.safe_stop()
         raise
-    return vehicle, OperatorSession(vehicle, controls, recorder)
+    return vehicle, OperatorSession(vehicle, controls, recorder, autopilot)
 
 
-def _headless(keys, duration, realtime, rate, target, baud, params_file, chart, record, output):
+def _current(text: str):
+    from sim.current import parse_current
+
+    return parse_current(text)
+
+
+def _headless(keys, duration, realtime, rate, target, baud, params_file, chart, record, output,
+              current=None):
     import signal
     import time
 
@@ -98,7 +118,8 @@ def _headless(keys, duration, realtime, rate, target, baud, params_file, chart, 
     length = duration if duration is not None else (events[-1][0] + 5.0 if events else 5.0)
     DEFAULT.check_duration(length, 1.0 / rate, "--duration" if duration is not None
                            else "the key script's length (last key + 5 s)")
-    vehicle, session = open_session(rate, target, baud, params_file, chart, record)
+    vehicle, session = open_session(rate, target, baud, params_file, chart, record,
+                                    current=current)
     stopped_by: list[str] = []
 
     def on_signal(signum, frame):  # the same orderly stop as the live screen's
@@ -160,7 +181,7 @@ def _replay(path, target, baud, params_file, chart, output):
         dt = run.step_s()
     except InputError as exc:
         raise InputError(f"{path}: {exc}") from None
-    vehicle, _ = open_session(1.0 / dt, target, baud, params_file, chart, dt=dt)
+    vehicle, _ = open_session(1.0 / dt, target, baud, params_file, chart, dt=dt, assist=False)
     try:
         if not vehicle.lockstep:  # step-for-step comparison needs the model clock in hand
             raise InputError(f"{target} runs on its own clock (it is not the lockstep "

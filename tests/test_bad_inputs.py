@@ -36,7 +36,7 @@ CASES = [
      "pip install 'squidctl[dask]'"),
     ("key script 1e9 w", ["teleop", "--keys", "{k_big}"], "beyond the longest session"),
     ("teleop --duration 1e9", ["teleop", "--keys", "{k}", "--duration", "1e9"], "24 h"),
-    ("unknown key in a script", ["teleop", "--keys", "{k_bad}"], "unknown key 'k'"),
+    ("unknown key in a script", ["teleop", "--keys", "{k_bad}"], "unknown key 'v'"),
     ("teleop --duration -5", ["teleop", "--keys", "{k}", "--duration", "-5"], "> 0 s"),
     ("teleop --duration nan", ["teleop", "--keys", "{k}", "--duration", "nan"], "finite"),
     ("sim maneuver --duration -5", ["sim", "maneuver", "straight", "--duration", "-5"], "> 0 s"),
@@ -74,7 +74,7 @@ def _files(folder: Path) -> dict[str, str]:
         "amp_toml": "[[segment]]\nduration = 5.0\nfreq_hz = 1.0\namplitude_deg = 120.0\n",
         "k": "0 w\n",
         "k_big": "1e9 w\n",
-        "k_bad": "0 w\n1 k\n",
+        "k_bad": "0 w\n1 v\n",
     }
     names = {"dir": str(folder)}
     for name, content in files.items():

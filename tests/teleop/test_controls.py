@@ -144,10 +144,57 @@ def test_controls_start_disarmed_and_a_session_that_never_arms_moves_nothing(tmp
     assert not session.ever_armed and np.all(session.state == 0.0)
 
 
-@pytest.mark.parametrize("text, words", [("0 w\n1 k\n", "unknown key 'k'"),
+@pytest.mark.parametrize("text, words", [("0 w\n1 v\n", "unknown key 'v'"),
                                          ("1e9 w\n", "beyond the longest session")])
 def test_key_script_keys_and_times_are_checked(tmp_path, text, words):
     path = tmp_path / "k.txt"
     path.write_text(text)
     with pytest.raises(InputError, match=words):
         parse_key_script(path)
+
+
+def _assisted_session(current=None):
+    from sim.control import Autopilot
+
+    return OperatorSession(Simulator(dt=0.01, current=current), OperatorControls(),
+                           autopilot=Autopilot())
+
+
+def test_heading_hold_keys_turn_the_setpoint_and_space_is_a_true_auto_brake(tmp_path):
+    """h holds heading, depth and speed; a/d then move the heading set-point 15° a press;
+    SPACE brakes to a stop at the point where it was pressed (the autopilot's min-time brake,
+    then it holds the point)."""
+    import math
+
+    session = _assisted_session()
+    script = [(0.0, "m")] + [(0.0, "w")] * 4 + [(10.0, "h")] + [(10.0, "a")] * 6
+    run_scripted(session, script, 40.0)
+    assert session.assist_mode == "heading_hold"
+    assert math.degrees(session.state[5]) == pytest.approx(90.0, abs=3.0)
+    assert "ψ 90°" in session.assist_text()
+    pressed_at = session.state[:2].copy()
+    assert session.state[6] > 0.15  # still swimming at the held speed
+    run_scripted(session, [(40.0, "space")], 50.0)
+    assert session.assist_mode == "auto_brake"
+    assert abs(session.state[6]) < 0.005
+    assert np.hypot(*(session.state[:2] - pressed_at)) < 0.02  # stopped within 2 cm of it
+
+
+def test_station_keeping_from_the_keyboard_holds_against_a_current():
+    from sim.current import parse_current
+
+    session = _assisted_session(current=parse_current("0.05,0,0"))
+    run_scripted(session, [(0.0, "m"), (0.0, "k")], 60.0)
+    assert session.assist_mode == "station_keep"
+    assert np.hypot(*session.state[:2]) < 0.10
+    run_scripted(session, [(60.0, "k")], 61.0)  # k again: manual (flat fins)
+    assert session.assist_mode is None and session.command.right.freq_hz == 0.0
+
+
+def test_disarm_ends_the_assist_and_without_an_autopilot_h_does_nothing():
+    session = _assisted_session()
+    run_scripted(session, [(0.0, "m"), (0.0, "h"), (1.0, "m")], 2.0)
+    assert session.assist_mode is None and not session.controls.armed
+    plain = OperatorSession(Simulator(dt=0.01), OperatorControls())
+    run_scripted(plain, [(0.0, "m"), (0.0, "h"), (0.0, "w")], 1.0)
+    assert plain.controls.assist is None and plain.command.right.freq_hz == 0.25
