@@ -106,7 +106,10 @@ def specs() -> dict[int, MsgSpec]:
         out = {}
         for msg_id, cls in mod.mavlink_map.items():
             names = tuple(cls.ordered_fieldnames)
-            lengths = tuple(cls.array_lengths)
+            # a char[N] field packs as one "Ns" value (bytes), not N values
+            types = dict(zip(cls.fieldnames, cls.fieldtypes, strict=True))
+            lengths = tuple(0 if types.get(name) == "char" else n
+                            for name, n in zip(names, cls.array_lengths, strict=True))
             target_index, flat = -1, 0
             for name, count in zip(names, lengths, strict=True):
                 if name == "target_system":
@@ -266,7 +269,8 @@ _ENCODERS = {
         "dt": int(round(msg.dt_s * 1e6)), "model_crc": msg.model_crc or 0,
         "servo_range": msg.servo_range_deg, "servo_rate": msg.servo_rate_deg_s,
         "caudal_range": msg.caudal_range_deg, "rays_per_fin": msg.rays_per_fin,
-        "flags": (1 if msg.emulator else 0) | (2 if msg.physics else 0)}),
+        "flags": ((1 if msg.emulator else 0) | (2 if msg.physics else 0)
+                  | (4 if msg.has_depth else 0) | (8 if msg.has_imu else 0))}),
     m.Heartbeat: (MSG_HEARTBEAT, _heartbeat_fields),
     m.ArmDisarm: (MSG_COMMAND_LONG, lambda msg, ts, tc: {
         "target_system": ts, "target_component": tc, "command": MAV_CMD_COMPONENT_ARM_DISARM,
@@ -302,7 +306,8 @@ _DECODERS = {
     MSG_SIM_STEP: lambda d: m.SimStep(d["steps"], d["request_id"]),
     MSG_BOARD_INFO: lambda d: m.BoardInfo(
         d["dt"] / 1e6, d["model_crc"] or None, d["servo_range"], d["servo_rate"],
-        d["caudal_range"], d["rays_per_fin"], bool(d["flags"] & 1), bool(d["flags"] & 2)),
+        d["caudal_range"], d["rays_per_fin"], bool(d["flags"] & 1), bool(d["flags"] & 2),
+        bool(d["flags"] & 4), bool(d["flags"] & 8)),
     MSG_HEARTBEAT: lambda d: m.Heartbeat(d["type"], d["autopilot"], d["base_mode"],
                                          d["custom_mode"], d["system_status"]),
     MSG_COMMAND_LONG: _command_long_from,
@@ -641,8 +646,8 @@ class Parser:
                 fields = _unflatten(spec, values)
                 decode = _DECODERS.get(spec.msg_id)
                 msg = decode(fields) if decode else m.RawMessage(spec.msg_id, spec.name, fields)
-        except (ValueError, KeyError, TypeError, struct.error):
-            return None
+        except (ValueError, KeyError, TypeError, IndexError, struct.error):
+            return None  # counted as invalid by the caller; never an exception on the link
         return None if msg.problem() is not None else msg
 
 

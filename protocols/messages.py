@@ -381,6 +381,8 @@ class BoardInfo:
     rays_per_fin: int = N_RAYS_PER_FIN
     emulator: bool = False
     physics: bool = False
+    has_depth: bool = False   # flags bit 4: a depth sensor (SCALED_PRESSURE)
+    has_imu: bool = False     # flags bit 8: an IMU (ATTITUDE)
 
     def problem(self) -> str | None:
         if not (_finite(self.servo_range_deg, self.servo_rate_deg_s, self.caudal_range_deg)

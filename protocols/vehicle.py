@@ -107,6 +107,7 @@ class LinkState:
     armed: bool | None = None
     reconnects: int = 0
     in_process: bool = False
+    measured: bool = True  # the state is the board's measurement (False: no state telemetry)
 
     def text(self) -> str:
         if self.in_process:
@@ -117,7 +118,8 @@ class LinkState:
         tail = (f"loss {self.frames_lost} ({self.loss_fraction:.1%}), reconnects {self.reconnects}")
         if self.lost:
             return f"LINK LOST {self.silent_s:.1f} s, {tail}, failsafe unknown"
-        return f"rtt {rtt}, {tail}, failsafe {self.failsafe or 'no status'}"
+        text = f"rtt {rtt}, {tail}, failsafe {self.failsafe or 'no status'}"
+        return text if self.measured else text + "; state NOT MEASURED (no sensors)"
 
 
 @dataclass
@@ -223,6 +225,8 @@ class SimVehicle:
     def silent_s(self) -> float:
         return 0.0  # in-process: the model is always "heard"
 
+    state_measured = True  # the model's state is the state
+
     def link_state(self) -> LinkState:
         status = self.status()
         return LinkState("sim", failsafe=status.failsafe.name, armed=self.armed, in_process=True)
@@ -284,6 +288,7 @@ class BoardVehicle:
         self._status_rx: float | None = None  # ... of its last SQUID_BOARD_STATUS
         self._heard_signed = False             # the board signs: it expects signed frames
         self._busy_ms: int | None = None       # SQUID_BOARD_BUSY: another controller is served
+        self._state_rx: float | None = None    # when the last measured state arrived
         self._checked_reconnects = 0
         self._heartbeat_period = 1.0 / heartbeat_hz
         self._command_period = 1.0 / command_hz
@@ -355,6 +360,7 @@ class BoardVehicle:
                     state[i] = unwrap(state[i], self._state[i])
             self._state = np.array(state)
             self._state_ms = a.time_boot_ms
+            self._state_rx = self._last_rx
 
     def _send_loop(self) -> None:
         now = time.monotonic()
@@ -504,13 +510,16 @@ class BoardVehicle:
 
         self._command = None
         if not self.supports_lockstep():
-            # the real board: reboot, then wait for telemetry sent after its ACK (frames
-            # arrive in order, so those describe the fresh boot: at rest, clock near 0)
+            # the real board: reboot, then wait for the status sent after its ACK (frames
+            # arrive in order, so it describes the fresh boot).  A board without sensors
+            # sends no state at all: its state stays "not measured" (state_measured)
             self._command_long(MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, 1.0)
             with self._cond:
                 self._status = None
                 self._state_ms = -1
-            self._wait(lambda: self._state_ms >= 0 or None, self.timeout_s, "state telemetry")
+                self._state_rx = None
+                self._state = np.zeros(12)
+            self._wait(lambda: self._status, self.timeout_s, "SQUID_BOARD_STATUS")
             return
         self.advance(0)  # hold the clock first: the emulator keeps a held clock over a reboot
         self._command_long(MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, 1.0)
@@ -578,6 +587,10 @@ class BoardVehicle:
 
     @property
     def time(self) -> float:
+        """The board's clock: from its state telemetry, or from its status where it sends no
+        state (a board without sensors)."""
+        if self._state_ms < 0 and self._status is not None:
+            return self._status.time_boot_ms / 1000.0
         return max(self._state_ms, 0) / 1000.0
 
     def status(self, timeout: float | None = None) -> m.BoardStatus:
@@ -613,6 +626,13 @@ class BoardVehicle:
                 out.append(self._rtts[-1])
         return out
 
+    @property
+    def state_measured(self) -> bool:
+        """Whether :attr:`state` is a measurement younger than :data:`STALE_AFTER_S` (a board
+        without sensors never sends one: its state is not known, not zero)."""
+        received = self._state_rx
+        return received is not None and time.monotonic() - received <= STALE_AFTER_S
+
     def link_state(self) -> LinkState:
         """The link now, without a round trip (cheap enough for every screen refresh)."""
         silent = self.silent_s()
@@ -629,7 +649,7 @@ class BoardVehicle:
                          rtts[len(rtts) // 2] if rtts else None,
                          status.failsafe.name if status is not None else None,
                          bool(status.armed) if status is not None else None,
-                         getattr(self.link, "reconnects", 0))
+                         getattr(self.link, "reconnects", 0), measured=self.state_measured)
 
     def link_stats(self) -> LinkStats:
         with self._cond:

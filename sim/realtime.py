@@ -426,8 +426,10 @@ def run_scripted(session: OperatorSession, events: Iterable[tuple[float, str]],
     index = 0
     if pacer is not None:
         pacer.start()
-    while session.vehicle.time < duration_s - 1e-12 and not session.controls.quit:
-        now = session.vehicle.time
+    # the script's clock is the session's own (steps × dt): the same as the model's in
+    # lockstep, and still running against a board whose telemetry carries no clock of ours
+    while session.session_time_s < duration_s - 1e-12 and not session.controls.quit:
+        now = session.session_time_s
         while index < len(queue) and queue[index][0] <= now + 1e-12:
             session.press(queue[index][1], now)
             index += 1

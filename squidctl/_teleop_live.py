@@ -143,7 +143,7 @@ def _screen(render, loop, pacer, vehicle, keys_help):
         right=f"{cmd.right.freq_hz:+.2f} Hz / {cmd.right.amplitude_deg:.0f}° / {cmd.right.center_deg:+.0f}°",
         left=f"{cmd.left.freq_hz:+.2f} Hz / {cmd.left.amplitude_deg:.0f}° / {cmd.left.center_deg:+.0f}°",
         caudal_deg=cmd.caudal_deg, bg_m=cmd.bg_m or 0.0, armed=controls.armed, mode=mode,
-        link=link.text(), link_lost=link.lost, events=list(session.events[-1:]),
+        link=link.text(), link_lost=link.lost, measured=link.measured, events=list(session.events[-1:]),
         assist=session.assist_text(),
     )
     if len(xy) == 0:

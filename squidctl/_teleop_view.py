@@ -73,15 +73,21 @@ def render(snapshot: dict, track_x: np.ndarray, track_y: np.ndarray, keys_help) 
     # behind real time only when this machine is the cause: a silent board stalls the steps
     # too, and then the screen says LINK LOST instead
     rtf_text = f"{rtf:.2f}" + ("  BEHIND REAL TIME" if rtf < 0.99 and not lost else "")
+    measured = snapshot.get("measured", True)
+
+    def m(text: str) -> str:  # a board without sensors: its state is not known, not zero
+        return text if measured else "not measured"
+
     for label, value in (
         ("time", f"{snapshot['time']:.1f} s"),
         ("real-time factor", rtf_text),
         ("step lateness p99", f"{snapshot['late_p99_ms']:.2f} ms"),
-        ("speed u", f"{snapshot['u']:+.3f} m/s"),
-        ("depth", f"{depth:+.3f} m"),
-        ("heading ψ", f"{math.degrees(snapshot['psi']) % 360:6.1f}°"),
-        ("roll φ / pitch θ", f"{math.degrees(snapshot['phi']):+.1f}° / {math.degrees(snapshot['theta']):+.1f}°"),
-        ("yaw rate r", f"{math.degrees(snapshot['r']):+.1f}°/s"),
+        ("speed u", m(f"{snapshot['u']:+.3f} m/s")),
+        ("depth", m(f"{depth:+.3f} m")),
+        ("heading ψ", m(f"{math.degrees(snapshot['psi']) % 360:6.1f}°")),
+        ("roll φ / pitch θ", m(f"{math.degrees(snapshot['phi']):+.1f}° / "
+                               f"{math.degrees(snapshot['theta']):+.1f}°")),
+        ("yaw rate r", m(f"{math.degrees(snapshot['r']):+.1f}°/s")),
         ("right fin N/θmax/θc", snapshot["right"]),
         ("left fin N/θmax/θc", snapshot["left"]),
         ("caudal", f"{snapshot['caudal_deg']:+.0f}°"),

@@ -296,3 +296,15 @@ def test_a_new_stream_more_than_a_minute_old_is_refused(monkeypatch):
     assert rx.feed(frame) == [] and rx.stats.bad_signature == 1
     monkeypatch.setattr(codec.time, "time", lambda: 1_700_000_000.0 + 30.0)
     assert len(codec.Parser(signing=codec.Signing(KEY)).feed(frame)) == 1
+
+
+def test_a_char_array_message_decodes_instead_of_killing_the_reader():
+    """STATUSTEXT's char[50] packs as one "50s" value; the codec took it for 50 values and
+    raised IndexError in the client's reader thread on the first STATUSTEXT."""
+    from protocols import codec
+
+    spec = codec.specs()[253]
+    payload = spec.packer.pack(*codec._flatten(spec, {"severity": 6, "text": b"Armed"}))
+    (received,) = list(codec.Parser().feed(codec.Encoder().frame(253, payload)))
+    assert received.msg.name == "STATUSTEXT"
+    assert received.msg.fields["text"].rstrip(b"\0") == b"Armed"
