@@ -250,6 +250,10 @@ class FinResult:
     # Fig. 2.8's parts of the mean total X_T (+ = resistance): friction X_F and pressure X_P
     mean_friction_x: float = float("nan")
     mean_pressure_x: float = float("nan")
+    # the moving fin's friction rise: mean X_F − the flat-fin reference's mean X_F (same grid,
+    # Δt, start; + = more resistance); the quantity compared with OpenFOAM (issue 17)
+    flat_friction_x: float = float("nan")
+    friction_rise: float = float("nan")
     # Fig. 2.17: p_upper − p_lower and thrust per area at 1/4, 2/4, 3/4, 4/4 of the last period
     surface: list = field(default_factory=list)
 
@@ -424,10 +428,10 @@ def run_fins(case: str = "flat", ar: float | None = None, theta: float = 30.0, n
     wall = time.perf_counter() - t0
     last = slice(total - steps_per_period, total)
     mean = {k: float(np.mean(hist[k][last])) for k in keys}
-    flat_fx = float("nan")
+    flat_fx = flat_xf = float("nan")
     if flat_reference:
-        flat_fx = flat_resistance(grid, ar, n, periods, steps_per_period, re, body_half_width,
-                                  out, _flat_cache, case, gap)
+        flat_fx, flat_xf = flat_reference_forces(grid, ar, n, periods, steps_per_period, re,
+                                                 body_half_width, out, _flat_cache, case, gap)
     thrust = -(mean["xt"] - flat_fx)
     j = 1.0 / n
     lf = 1.0 / BODY_LENGTH if case == "model4" else 1.0      # L_f / L_b
@@ -446,32 +450,44 @@ def run_fins(case: str = "flat", ar: float | None = None, theta: float = 30.0, n
         j_body_length=j * lf, kx_body_length=thrust * j * j * lf ** 4,
         pressure_thrust=-mean["xp_fin"], kx_pressure=-mean["xp_fin"] * j * j,
         fin_root_y=float(motion.X0[motion.i0, motion.jr, motion.kp, 1]), surface=surface,
-        mean_friction_x=mean["xf"], mean_pressure_x=mean["xp"])
+        mean_friction_x=mean["xf"], mean_pressure_x=mean["xp"], flat_friction_x=flat_xf,
+        friction_rise=mean["xf"] - flat_xf)
 
 
 def flat_resistance(grid, ar, n, periods, spp, re=1.0e4, body_half_width=0.2, out=None,
                     cache: dict | None = None, case: str = "flat", gap: float = 0.0) -> float:
-    """Mean X_T of the same body with flat fins over the same last period (same grid, Δt,
-    start), reused from ``out/flat_<key>.npz`` or ``cache`` when computed before."""
+    """Mean X_T of the same body with flat fins (:func:`flat_reference_forces`)."""
+    return flat_reference_forces(grid, ar, n, periods, spp, re, body_half_width, out, cache,
+                                 case, gap)[0]
+
+
+def flat_reference_forces(grid, ar, n, periods, spp, re=1.0e4, body_half_width=0.2, out=None,
+                          cache: dict | None = None, case: str = "flat",
+                          gap: float = 0.0) -> tuple[float, float]:
+    """(mean X_T, mean X_F) of the same body with flat fins over the same last period (same
+    grid, Δt, start), reused from ``out/flat_<key>.npz`` or ``cache`` when computed before.
+    A cache file of an older version holds X_T alone: it is recomputed."""
     key = f"{grid}_ar{ar:g}_b{body_half_width:g}_n{n:g}_p{periods}_s{spp}_re{re:g}"
     if case != "flat":
         key = f"{case}_gap{gap:g}_{key}"
     if cache is not None and key in cache:
         return cache[key]
     path = Path(out) / f"flat_{key}.npz" if out is not None else None
-    if path is not None and path.exists():
-        val = float(np.load(path)["mean_xt"])
+    stored = np.load(path) if path is not None and path.exists() else None
+    if stored is not None and "mean_xf" in stored:
+        val = (float(stored["mean_xt"]), float(stored["mean_xf"]))
     else:
         g, motion, s = make_fin_solver(grid, ar, 0.0, n, spp, re, body_half_width, 0, case, gap)
         total = (periods + 1) * spp
-        xt = []
+        xt, xf = [], []
         while s.step_count < total:
             s.step()
             f = s.forces()
             xt.append(float(f.friction[0] + f.pressure[0]))
-        val = float(np.mean(xt[total - spp:]))
+            xf.append(float(f.friction[0]))
+        val = (float(np.mean(xt[total - spp:])), float(np.mean(xf[total - spp:])))
         if path is not None:
-            np.savez(path, mean_xt=val)
+            np.savez(path, mean_xt=val[0], mean_xf=val[1])
     if cache is not None:
         cache[key] = val
     return val
@@ -491,7 +507,8 @@ def _sweep_point(args):
             else f"Model-4 body (gap {r.gap:g})" if r.gap > 0 else "Model-4 body")
     return {"J": r.j, "Kx": r.kx, "theta_deg": theta, "aspect_ratio": ar, "n": n,
             "mean_fx": r.mean_fx, "thrust": r.thrust, "efficiency": r.efficiency,
-            "kx_pressure": r.kx_pressure, "wall_time_s": r.wall_time_s,
+            "kx_pressure": r.kx_pressure, "pressure_thrust": r.pressure_thrust,
+            "friction_rise": r.friction_rise, "wall_time_s": r.wall_time_s,
             "source": f"squidctl cfd sweep, {body}, grid {r.grid} ({r.cells} cells), "
                       f"{r.periods}+1 periods x {r.steps_per_period} steps"}
 
@@ -536,7 +553,7 @@ def run_sweep(ars, thetas, ns, jobs: int = 1, progress=None, dask_address: str |
 
 CHART_COLUMNS = ("J", "Kx", "theta_deg", "aspect_ratio", "source")   # what chart fit reads
 DETAIL_COLUMNS = ("J", "Kx", "theta_deg", "aspect_ratio", "n", "mean_fx", "thrust", "efficiency",
-                  "kx_pressure", "wall_time_s", "source")
+                  "kx_pressure", "pressure_thrust", "friction_rise", "wall_time_s", "source")
 
 
 def write_sweep_csv(rows: list[dict], path: Path) -> Path:

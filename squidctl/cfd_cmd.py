@@ -148,7 +148,8 @@ def run(
                                   flat_reference=not no_flat, smooth_sweeps=smooth_sweeps,
                                   gap=gap, nonorthogonal_correctors=nonorth)
     keys = ["j", "kx", "mean_fx", "mean_fy", "mean_fz", "efficiency", "grid", "wall_time_s",
-            "thrust", "flat_fx", "mean_friction_x", "mean_pressure_x", "kx_pressure",
+            "thrust", "flat_fx", "mean_friction_x", "mean_pressure_x", "flat_friction_x",
+            "friction_rise", "kx_pressure",
             "pressure_thrust", "peak_fz", "power_delivered",
             "grid_min_volume_ratio",
             "smoother_fallbacks", "ar", "theta_deg", "n", "cells",

@@ -172,6 +172,14 @@ def test_cli_run_json_csv_png_and_bit_identical_resume(tmp_path):
     # Fig. 2.8's decomposition: X_T = X_F + X_P, friction resists, the fin's pressure pushes
     assert d["mean_friction_x"] + d["mean_pressure_x"] == pytest.approx(d["mean_fx"], rel=1e-12)
     assert d["mean_friction_x"] > 0.0 > d["mean_pressure_x"]
+    # issue 17: the friction rise against the flat-fin reference, beside the pressure thrust;
+    # on the flat body the only x pressure force is the fin's (the plate's faces have no x
+    # normal) and the flat fins have none, so T = pressure thrust − friction rise exactly
+    assert d["friction_rise"] == pytest.approx(d["mean_friction_x"] - d["flat_friction_x"],
+                                               rel=1e-12)
+    assert d["flat_friction_x"] == pytest.approx(d["flat_fx"], rel=1e-12)
+    assert d["thrust"] == pytest.approx(d["pressure_thrust"] - d["friction_rise"], abs=1e-12)
+    assert d["friction_rise"] > 0.0          # the moving fin rubs harder (notes/cfd_fins.md)
     # one period, then two more by --resume: the same histories as the straight run
     r = runner.invoke(app, base + ["--periods", "1", "--out", str(tmp_path / "b")])
     assert r.exit_code == 0, r.output
