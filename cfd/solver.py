@@ -603,6 +603,11 @@ class Solver:
     # The fin grids reach 44° at Θ 45°.  At 74° (beyond the ~70° where explicit corrections are
     # known to fail) every variant diverged, the compact one too.  See docs/cfd.md.
     nonorthogonal_correctors: int = 0
+    # PIMPLE outer passes per step (OpenFOAM's nOuterCorrectors): 1 = PISO (the thesis's)
+    n_outer: int = 1
+    continuity_fix: bool = True
+    time_scheme: str = "euler"
+    convecting_flux: str = "relative"
 
     def __post_init__(self):
         ni, nj, nk = self.geom.shape
@@ -618,6 +623,7 @@ class Solver:
         self.phi_hbya = op.face_work(self.geom.shape) if self.nonorthogonal_correctors else None
         self.frel = op.face_work(self.geom.shape)         # relative to the grid motion
         self.sweep = op.face_work(self.geom.shape)        # swept volumes (zero: fixed grid)
+        self.sweep_old = op.face_work(self.geom.shape)    # the previous step's
         self.dwork = op.face_work(self.geom.shape)
         self.cp = op.face_work(self.geom.shape)
         self.Vold_dt = np.empty((ni, nj, nk))
@@ -748,6 +754,14 @@ class Solver:
         op.face_flux_nb(self.u, *self.geom.S, *self.phi)
         self._fix_flux(self.u)
 
+    def set_velocity(self, u_cells: np.ndarray):
+        """Initial field: cell velocities (3, ni, nj, nk), consistent fluxes."""
+        self.u[(slice(None),) + (slice(1, -1),) * 3] = u_cells
+        self._set_bc_values(self.t)
+        self._ghosts()
+        op.face_flux_nb(self.u, *self.geom.S, *self.phi)
+        self._fix_flux(self.u)
+
     def _fix_flux(self, u):
         fix_boundary_flux(*self.phi, u, *self.geom.S, self.kind, self.blocked, self.wall_flux,
                           self.closed_i, self.closed_j, self.closed_k)
@@ -775,6 +789,8 @@ class Solver:
         inner = (slice(1, -1),) * 3
         self.uold[:] = self.u[(slice(None),) + inner]
         self.Vold_dt[:] = self.geom.V[inner] / dt
+        for d in range(3):
+            np.copyto(self.sweep_old[d], self.sweep[d])
         if X_new is not None:
             # new metrics (allocates: the moving-grid path rebuilds its geometry each step)
             old_E = self.geom.E
@@ -793,81 +809,96 @@ class Solver:
         t_new = self.t + dt
         U = self._set_bc_values(t_new)
         self._ghosts()
-        for d in range(3):
-            np.multiply(self.sweep[d], -1.0 / dt, out=self.frel[d])   # −x_τ·S = −swept/Δt
-            np.add(self.frel[d], self.phi[d], out=self.frel[d])
-        # explicit parts: cross diffusion (Eq. 2.17's g^12 ... terms) and deferred correction
-        for c in range(3):
-            gradient_walls(self.u[c], *G.S, G.V, self.wall_i, self.wall_j, self.wall_k,
-                           self.solid, 1, self.uwall_k[c], self.gradu[c])
-            op.diffusive_flux_nb(self.u[c], *G.g, *self.dwork, True)
-            zero_blocked(self.dwork[2], self.wall_k)
-            if self.has_solid:
-                zero_blocked(self.dwork[0], self.wall_i)
-                zero_blocked(self.dwork[1], self.wall_j)
-            op.divergence_nb(*self.dwork, G.V, self.cross)
-            np.multiply(self.cross, G.V[inner], out=self.src[c])
-            self.src[c] *= self.nu
-        deferred_correction(*self.frel, self.u, self.gradu, G.C, *G.Cf, self.blocked, self.dc)
-        self.src += self.dc
-        _assemble_momentum(*self.frel, *G.g, G.V, self.Vold_dt, dt, self.nu, self.u, self.uold,
-                           self.kind, self.val, self.wall_i, self.wall_j, self.wall_k,
-                           self.solid, self.uwall_k, self.src, self.aP, self.anb, self.b)
-        # momentum predictor with the old pressure gradient
-        self._pghosts()
-        self._grad_p(G)
-        momentum_residual(self.u, self.aP, self.anb, self.b, self.gradp, G.V, self.res)
-        res0 = float(np.abs(self.res).max() / max(np.abs(self.b).max(), 1e-300))
-        for _ in range(self.momentum_sweeps):
-            rb_gauss_seidel(self.u, self.aP, self.anb, self.b, self.gradp, G.V, 0)
-            rb_gauss_seidel(self.u, self.aP, self.anb, self.b, self.gradp, G.V, 1)
-        self._ghosts()
-        # PISO correctors
         pits = 0
-        for corr in range(self.n_correctors):
-            compute_hbya(self.u, self.aP, self.anb, self.b, G.V, self.hbya, self.rA)
-            fill_ghosts(self.hbya, self.kind, self.val)
-            last = corr == self.n_correctors - 1
-            for north in range(self.nonorthogonal_correctors + 1):
-                if north == 0:
-                    op.face_flux_nb(self.hbya, *G.S, *self.phi)
-                    self._fix_flux(self.hbya)
-                if self.nonorthogonal_correctors:
-                    # φ_HbyA is kept for the corrector's later solves (HbyA does not change)
-                    for d in range(3):
-                        if north == 0:
-                            np.copyto(self.phi_hbya[d], self.phi[d])
-                        else:
-                            np.copyto(self.phi[d], self.phi_hbya[d])
-                    if north:
-                        self._grad_p(G)
-                    nonorthogonal_flux(*self.phi, self.gradp, G.C, *G.S, *G.g, self.rA,
-                                       self.blocked, self.closed_i, self.closed_j,
-                                       self.closed_k)
-                if north == 0:
-                    self._pcoef(G)
-                    self._ndir_zero_coefficients()
-                    if not self.psolver.direct and corr == 0:
-                        self._preconditioner(X_new is not None)
-                    self.psolver.assemble(*self.cp)
-                op.divergence_nb(*self.phi, G.V, self.div)
-                np.multiply(self.div, G.V[inner], out=self.rhs3)
-                self.rhs3 *= -1.0
-                rhs = self.rhs3.reshape(-1)
-                self.pvec[:] = self.p[inner].ravel()
-                final = last and north == self.nonorthogonal_correctors
-                self.psolver.solve(rhs, self.pvec,
-                                   rtol=self.p_final_rtol if final else self.p_rtol)
-                pits += self.psolver.last_iterations
-                self.p[inner] = self.pvec.reshape(G.shape)
-                self._pghosts()
-            correct_flux(*self.phi, self.p, *self.cp, self.pdir, self.ndir)
-            if self.has_solid:
-                # the walls' weak pressure link (WALL_EPS) must not leave flux in the body
-                self._fix_flux(self.hbya)
+        for outer in range(self.n_outer):
+            # PIMPLE: the outer passes re-assemble the momentum equation with the latest
+            # conservative fluxes and velocity (the first pass is plain PISO)
+            final_outer = outer == self.n_outer - 1
+            # the convecting flux relative to the moving grid, φ − x_τ·S = φ − swept/Δt.  The
+            # first pass has only last step's φⁿ: lagging the relative flux φⁿ − sweptⁿ/Δt
+            # (``convecting_flux`` "relative") keeps it zero through a moving wall and across
+            # the cells that move with the wall; lagging the absolute flux ("absolute", before
+            # issue 17) makes fluid cross them at the wall's acceleration × Δt/2 (measured:
+            # −26 % wall-shear amplitude on the heaving Stokes plate, cfd.stokes)
+            sw = (self.sweep_old if outer == 0 and self.convecting_flux == "relative"
+                  else self.sweep)
+            for d in range(3):
+                np.multiply(sw[d], -1.0 / dt, out=self.frel[d])   # −x_τ·S = −swept/Δt
+                np.add(self.frel[d], self.phi[d], out=self.frel[d])
+            # explicit parts: cross diffusion (Eq. 2.17's g^12 ... terms) and deferred correction
+            for c in range(3):
+                gradient_walls(self.u[c], *G.S, G.V, self.wall_i, self.wall_j, self.wall_k,
+                               self.solid, 1, self.uwall_k[c], self.gradu[c])
+                op.diffusive_flux_nb(self.u[c], *G.g, *self.dwork, True)
+                zero_blocked(self.dwork[2], self.wall_k)
+                if self.has_solid:
+                    zero_blocked(self.dwork[0], self.wall_i)
+                    zero_blocked(self.dwork[1], self.wall_j)
+                op.divergence_nb(*self.dwork, G.V, self.cross)
+                np.multiply(self.cross, G.V[inner], out=self.src[c])
+                self.src[c] *= self.nu
+            deferred_correction(*self.frel, self.u, self.gradu, G.C, *G.Cf, self.blocked, self.dc)
+            self.src += self.dc
+            _assemble_momentum(*self.frel, *G.g, G.V, self.Vold_dt, dt, self.nu, self.u, self.uold,
+                               self.kind, self.val, self.wall_i, self.wall_j, self.wall_k,
+                               self.solid, self.uwall_k, self.src, self.aP, self.anb, self.b)
+            if X_new is not None and outer == 0 and self.continuity_fix:
+                self._drop_flux_imbalance(G)
+            # momentum predictor with the old pressure gradient
+            self._pghosts()
             self._grad_p(G)
-            correct_velocity(self.u, self.hbya, self.rA, self.gradp)
+            if outer == 0:
+                momentum_residual(self.u, self.aP, self.anb, self.b, self.gradp, G.V, self.res)
+                res0 = float(np.abs(self.res).max() / max(np.abs(self.b).max(), 1e-300))
+            for _ in range(self.momentum_sweeps):
+                rb_gauss_seidel(self.u, self.aP, self.anb, self.b, self.gradp, G.V, 0)
+                rb_gauss_seidel(self.u, self.aP, self.anb, self.b, self.gradp, G.V, 1)
             self._ghosts()
+            # PISO correctors
+            for corr in range(self.n_correctors):
+                compute_hbya(self.u, self.aP, self.anb, self.b, G.V, self.hbya, self.rA)
+                fill_ghosts(self.hbya, self.kind, self.val)
+                last = corr == self.n_correctors - 1
+                for north in range(self.nonorthogonal_correctors + 1):
+                    if north == 0:
+                        op.face_flux_nb(self.hbya, *G.S, *self.phi)
+                        self._fix_flux(self.hbya)
+                    if self.nonorthogonal_correctors:
+                        # φ_HbyA is kept for the corrector's later solves (HbyA does not change)
+                        for d in range(3):
+                            if north == 0:
+                                np.copyto(self.phi_hbya[d], self.phi[d])
+                            else:
+                                np.copyto(self.phi[d], self.phi_hbya[d])
+                        if north:
+                            self._grad_p(G)
+                        nonorthogonal_flux(*self.phi, self.gradp, G.C, *G.S, *G.g, self.rA,
+                                           self.blocked, self.closed_i, self.closed_j,
+                                           self.closed_k)
+                    if north == 0:
+                        self._pcoef(G)
+                        self._ndir_zero_coefficients()
+                        if not self.psolver.direct and corr == 0 and outer == 0:
+                            self._preconditioner(X_new is not None)
+                        self.psolver.assemble(*self.cp)
+                    op.divergence_nb(*self.phi, G.V, self.div)
+                    np.multiply(self.div, G.V[inner], out=self.rhs3)
+                    self.rhs3 *= -1.0
+                    rhs = self.rhs3.reshape(-1)
+                    self.pvec[:] = self.p[inner].ravel()
+                    final = final_outer and last and north == self.nonorthogonal_correctors
+                    self.psolver.solve(rhs, self.pvec,
+                                       rtol=self.p_final_rtol if final else self.p_rtol)
+                    pits += self.psolver.last_iterations
+                    self.p[inner] = self.pvec.reshape(G.shape)
+                    self._pghosts()
+                correct_flux(*self.phi, self.p, *self.cp, self.pdir, self.ndir)
+                if self.has_solid:
+                    # the walls' weak pressure link (WALL_EPS) must not leave flux in the body
+                    self._fix_flux(self.hbya)
+                self._grad_p(G)
+                correct_velocity(self.u, self.hbya, self.rA, self.gradp)
+                self._ghosts()
         op.divergence_nb(*self.phi, G.V, self.div)
         np.multiply(self.div, G.V[inner], out=self.rhs3)
         cont = float(np.abs(self.rhs3, out=self.rhs3).sum())
@@ -883,6 +914,24 @@ class Solver:
                         float(f.pressure[0]) if f else float("nan"))
         self.history.append(info)
         return info
+
+    def _drop_flux_imbalance(self, G):
+        """The first pass convects with a lagged flux whose divergence is not this step's
+        −ΔV/Δt (the GCL balance the time term needs): lagged relative fluxes carry last step's
+        volume change, lagged absolute ones pass through the moving wall (the assembly drops
+        the wall faces).  A uniform velocity is then no longer kept.  The implicit
+        −(Σ_f F_f + ΔV/Δt) u_P over the faces the assembly convects through restores that (the
+        non-conservative form; zero once the fluxes are consistent)."""
+        inner = (slice(1, -1),) * 3
+        fk = self.frel[2]
+        saved = fk[self.wall_k].copy()
+        fk[self.wall_k] = 0.0
+        op.divergence_nb(*self.frel, G.V, self.div)
+        fk[self.wall_k] = saved
+        imb = self.div * G.V[inner] + (G.V[inner] / self.dt - self.Vold_dt)
+        if self.has_solid:
+            imb[self.solid] = 0.0
+        self.aP -= imb[None]
 
     def set_vertices(self, X: np.ndarray) -> None:
         """Put the solver on the vertices X without a time step (a resumed moving-grid run)."""
@@ -981,13 +1030,18 @@ class Solver:
     # -- checkpoints (bit-identical resume)
     def state(self) -> dict:
         return {"u": self.u, "p": self.p, "phi_i": self.phi[0], "phi_j": self.phi[1],
-                "phi_k": self.phi[2], "t": np.array(self.t), "step": np.array(self.step_count)}
+                "phi_k": self.phi[2], "t": np.array(self.t), "step": np.array(self.step_count),
+                "sweep_i": self.sweep[0], "sweep_j": self.sweep[1], "sweep_k": self.sweep[2]}
 
     def load_state(self, st: dict):
         self.u[:] = st["u"]
         self.p[:] = st["p"]
         for d, key in enumerate(("phi_i", "phi_j", "phi_k")):
             self.phi[d][:] = st[key]
+        for d, key in enumerate(("sweep_i", "sweep_j", "sweep_k")):
+            # the last step's swept volumes (the next step's lagged relative flux); a checkpoint
+            # of an older version has none: a static grid's zero
+            self.sweep[d][:] = st[key] if key in st else 0.0
         self.t = float(st["t"])
         self.step_count = int(st["step"])
         self._set_bc_values(self.t)

@@ -1,0 +1,163 @@
+"""Stokes' second problem on a moving, deforming grid: a moving-wall case with an exact answer.
+
+An infinite zero-thickness plate (both sides wetted) oscillates in its own plane with the
+velocity u_w(t) = U_f + U_0 cos ωt and heaves normal to itself, z_p(t) = A sin ωt, while the
+whole fluid also moves at U_f in x (a Galilean frame velocity: the fin's situation, a wall
+moving through a stream).  In the plate's heaving frame ζ = z − z_p(t) the heave is a uniform
+motion of the whole fluid (w = ż_p everywhere, the pressure gradient −z̈_p ρ accelerates it) and
+the x-momentum equation is Stokes' (1851) ∂u/∂t = ν ∂²u/∂ζ², so exactly
+
+    u(ζ, t) = U_f + U_0 e^{−|ζ|/δ} cos(ωt − |ζ|/δ),   δ = √(2ν/ω),
+    τ_w(t)  = ν ∂u/∂|ζ| (0, t) = ν U_0 (sin ωt − cos ωt)/δ    per side (x-force on the plate),
+
+so the x friction on the plate of area A_p (both sides) is 2 A_p τ_w: its mean is zero and its
+amplitude √2·2 A_p ν U_0/δ.  Neither U_f nor the heave changes it.
+
+The grid heaves with the plate and deforms: z(t) = z0 + z_p(t)(1 + β sin(π z0/H)), the domain's
+z sides moving with the plate (the fluid there enters and leaves at ż_p) and the cells between
+stretched and squeezed periodically by up to ``stretch`` (the fin grid's near-wall cells
+likewise move with the wall).  Boundaries: x sides zero-gradient (the flow is uniform in x),
+y sides symmetry, z = ±H: u = (U_f, 0, free), p = 0 (each half of the domain needs its own
+pressure level: the plate spans the whole box; the fluid columns heave with it).
+
+At the fin's parameters (Re 10⁴, n = ω/2π = 4, fin-tip heave A = 0.05, stream U_f = 1) this
+is the layer the moving fin carries (δ = 0.0028, notes/cfd_fins.md); the check of issue 17.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from .grid import fit_vinokur, tensor_grid
+from .metrics import Geometry
+from .solver import SideBC, Solver, symmetry
+
+
+@dataclass
+class StokesResult:
+    re: float
+    n: float
+    delta: float                      # Stokes-layer thickness √(2ν/ω)
+    dz_wall: float
+    cells: int
+    steps_per_period: int
+    periods: int
+    heave: float
+    frame_velocity: float
+    amplitude_exact: float            # of the plate's x friction, both sides
+    amplitude_error_pct: float        # first harmonic of the last period against the exact
+    phase_error_deg: float
+    mean_over_amplitude: float        # mean x friction over the last period / exact amplitude
+    rms_error_over_amplitude: float   # rms(X_F − exact) over the last period / amplitude
+    wall_time_s: float
+    continuity_fix: bool
+    convecting_flux: str
+    time_scheme: str
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def stokes_velocity(zeta, t, re, n, u_osc=1.0, frame=0.0):
+    """Exact u_x of Stokes' second problem at distance ζ from the plate."""
+    w = 2.0 * np.pi * n
+    d = np.sqrt(2.0 / (re * w))
+    a = np.abs(zeta) / d
+    return frame + u_osc * np.exp(-a) * np.cos(w * t - a)
+
+
+def stokes_friction(t, re, n, area, u_osc=1.0):
+    """Exact x friction on both sides of the plate (area ``area``), over ρ."""
+    w = 2.0 * np.pi * n
+    d = np.sqrt(2.0 / (re * w))
+    return 2.0 * area * (u_osc / re) * (np.sin(w * t) - np.cos(w * t)) / d
+
+
+def oscillating_plate(re: float = 1.0e4, n: float = 4.0, u_osc: float = 1.0,
+                      frame_velocity: float = 1.0, heave: float = 0.05, stretch: float = 0.3,
+                      cells_per_delta: float = 4.0, nz_half: int = 24, height_deltas: float = 12.0,
+                      steps_per_period: int = 40, periods: int = 3,
+                      continuity_fix: bool = True, time_scheme: str = "euler",
+                      n_outer: int = 1, nx: int = 1, convecting_flux: str = "relative") -> StokesResult:
+    """Run the case of the module docstring from the exact solution at t = 0 for ``periods``
+    periods; the last one's x friction against the exact answer.  ``cells_per_delta``: δ over
+    the first cell's height at the plate."""
+    w = 2.0 * np.pi * n
+    delta = float(np.sqrt(2.0 / (re * w)))
+    H = height_deltas * delta
+    dz = delta / cells_per_delta
+    zu = fit_vinokur(nz_half + 1, H, dz, None)
+    z0 = np.concatenate([-zu[::-1], zu[1:]])
+    L = 1.0                       # one cell in x and y: the flow is uniform in both
+    x0 = np.linspace(0.0, L, nx + 1)
+    y0 = np.array([0.0, L])
+    X0 = tensor_grid(x0, y0, z0)
+    # heave with a deformation: 1 + β sin(π z0/H), β chosen for the requested largest stretch
+    beta = 0.0
+    if heave > 0.0 and stretch > 0.0:
+        beta = stretch / (heave * np.pi / H)
+    shape = 1.0 + beta * np.sin(np.pi * X0[..., 2] / H)
+
+    def z_plate(t):
+        return heave * np.sin(w * t)
+
+    def vertices(t):
+        X = X0.copy()
+        X[..., 2] += z_plate(t) * shape
+        return X
+
+    kp = nz_half
+    blocked = np.zeros((nx, 1, 2 * nz_half + 1), dtype=bool)
+    blocked[:, :, kp] = True
+    dt = 1.0 / (n * steps_per_period)
+    bcs = {
+        "xmin": SideBC((False, False, False), (0.0, 0.0, 0.0), False, False),
+        "xmax": SideBC((False, False, False), (0.0, 0.0, 0.0), False, False),
+        "ymin": symmetry(1),
+        "ymax": symmetry(1),
+        "zmin": SideBC((True, True, False), (frame_velocity, 0.0, 0.0), True, False),
+        "zmax": SideBC((True, True, False), (frame_velocity, 0.0, 0.0), True, False),
+    }
+    s = Solver(Geometry.from_vertices(X0), blocked, bcs, re=re, dt=dt, t_ramp=0.0,
+               continuity_fix=continuity_fix, time_scheme=time_scheme, n_outer=n_outer,
+               convecting_flux=convecting_flux)
+    s.moving_walls = True
+    # the exact state at t = 0 (uniform heave velocity ż_p(0) = A ω)
+    C = s.geom.C[1:-1, 1:-1, 1:-1]
+    u0 = np.zeros((3,) + C.shape[:3])
+    u0[0] = stokes_velocity(C[..., 2], 0.0, re, n, u_osc, frame_velocity)
+    u0[2] = heave * w
+    s.set_velocity(u0)
+    area = L * L
+    total = periods * steps_per_period
+    t0 = time.perf_counter()
+    hist_t, hist_f = [], []
+    for _ in range(total):
+        t_old, t_new = s.t, s.t + dt
+        wz = (z_plate(t_new) - z_plate(t_old)) / dt   # the faces' own motion over the step
+        s.uwall_k[:] = 0.0
+        s.uwall_k[0][blocked] = frame_velocity + u_osc * np.cos(w * t_new)
+        s.uwall_k[2][blocked] = wz
+        s.step(vertices(t_new))
+        hist_t.append(s.t)
+        hist_f.append(float(s.forces().friction[0]))
+    wall = time.perf_counter() - t0
+    t = np.array(hist_t[-steps_per_period:])
+    f = np.array(hist_f[-steps_per_period:])
+    fe = stokes_friction(t, re, n, area, u_osc)
+    amp = 2.0 * area * (u_osc / re) * np.sqrt(2.0) / delta
+    # first harmonic over the last (whole) period
+    e = np.exp(-1j * w * t)
+    c_num, c_ex = 2.0 * np.mean(f * e), 2.0 * np.mean(fe * e)
+    return StokesResult(
+        re=re, n=n, delta=delta, dz_wall=float(dz), cells=s.geom.V[1:-1, 1:-1, 1:-1].size,
+        steps_per_period=steps_per_period, periods=periods, heave=heave,
+        frame_velocity=frame_velocity, amplitude_exact=float(amp),
+        amplitude_error_pct=float(100.0 * (abs(c_num) / abs(c_ex) - 1.0)),
+        phase_error_deg=float(np.degrees(np.angle(c_num / c_ex))),
+        mean_over_amplitude=float(np.mean(f) / amp),
+        rms_error_over_amplitude=float(np.sqrt(np.mean((f - fe) ** 2)) / amp),
+        wall_time_s=wall, continuity_fix=continuity_fix, convecting_flux=convecting_flux, time_scheme=time_scheme)
