@@ -298,14 +298,23 @@ def case_grid(case, preset, ar, body_half_width=0.2, gap=0.0) -> Grid:
     return fin_grid(preset, ar, body_half_width)
 
 
+# numerics a fin run may choose (Solver fields); their defaults are the Solver's
+SCHEME_OPTIONS = ("time_scheme", "n_outer", "convecting_flux", "continuity_fix")
+
+
 def make_fin_solver(preset, ar, theta, n, spp, re=1.0e4, body_half_width=0.2,
                     smooth_sweeps=0, case="flat", gap=0.0, pressure_method="auto",
-                    nonorthogonal_correctors=0):
+                    nonorthogonal_correctors=0, scheme: dict | None = None):
     g = case_grid(case, preset, ar, body_half_width, gap)
     motion = FinMotion(g, n, theta, smooth_sweeps=smooth_sweeps)
+    scheme = dict(scheme or {})
+    unknown = set(scheme) - set(SCHEME_OPTIONS)
+    if unknown:
+        raise InputError(f"unknown scheme option(s) {', '.join(sorted(unknown))}")
     s = Solver(Geometry.from_vertices(g.X), g.blocked_k(), flat_plate_bcs("farfield"), re=re,
                dt=1.0 / (n * spp), t_ramp=0.0, solid=g.solid_cells(),
-               pressure_method=pressure_method, nonorthogonal_correctors=nonorthogonal_correctors)
+               pressure_method=pressure_method, nonorthogonal_correctors=nonorthogonal_correctors,
+               **scheme)
     s.moving_walls = True
     s.set_uniform(1.0)        # impulsive start in uniform flow (the same for the flat run)
     return g, motion, s
@@ -317,6 +326,7 @@ def run_fins(case: str = "flat", ar: float | None = None, theta: float = 30.0, n
              checkpoint_every: int = 40, progress=None, flat_reference: bool = True,
              body_half_width: float = 0.2, smooth_sweeps: int = 0, gap: float = 0.0,
              pressure_method: str = "auto", nonorthogonal_correctors: int = 0,
+             scheme: dict | None = None, grid_motion=None,
              _flat_cache: dict | None = None) -> FinResult:
     """A body with undulating fins (``case`` "flat": §2.3.3.1's flat body; "model4": the thick
     Model-4 body of §2.3.3.2, optionally with a body–fin ``gap``) for ``periods`` periods after
@@ -329,7 +339,8 @@ def run_fins(case: str = "flat", ar: float | None = None, theta: float = 30.0, n
 
     g, motion, s = make_fin_solver(grid, ar, theta, n, steps_per_period, re, body_half_width,
                                    smooth_sweeps, case, gap, pressure_method,
-                                   nonorthogonal_correctors)
+                                   nonorthogonal_correctors, scheme)
+    grid_at = motion.grid_at if grid_motion is None else grid_motion
     total = (periods + 1) * steps_per_period
     out = Path(out_dir) if out_dir is not None else None
     if out is not None:
@@ -340,6 +351,8 @@ def run_fins(case: str = "flat", ar: float | None = None, theta: float = 30.0, n
     keys = HIST_KEYS
     if nonorthogonal_correctors:
         meta.update(nonorth=nonorthogonal_correctors)     # absent: the compact form (older runs)
+    if scheme:
+        meta.update(scheme=dict(sorted(scheme.items())))  # absent: the defaults
     if case != "flat":
         meta.update(case=case, gap=gap)
         keys = HIST_KEYS + MODEL4_HIST_KEYS
@@ -372,6 +385,8 @@ def run_fins(case: str = "flat", ar: float | None = None, theta: float = 30.0, n
     def checkpoint():
         if ckpt is not None:
             arrays = {k: np.asarray(v) for k, v in s.state().items()}
+            if bdf2 and cf_old2 is not None:
+                arrays.update(cf_old2=cf_old2)
             arrays.update(meta=np.array(json.dumps(meta)), X_prev=motion.X_prev,
                           X_alg_prev=motion.X_alg_prev, uwall_k=s.uwall_k,
                           fallbacks=np.array(motion.fallbacks),
@@ -382,17 +397,22 @@ def run_fins(case: str = "flat", ar: float | None = None, theta: float = 30.0, n
             save_checkpoint(ckpt, arrays)
 
     cf_old = face_centres_k(motion.X_prev)
+    bdf2 = s.time_scheme == "bdf2"
+    cf_old2 = st["cf_old2"].copy() if resume and bdf2 and "cf_old2" in st else None
     while s.step_count < total:
         t_new = s.t + s.dt
-        X = motion.grid_at(t_new)
+        X = grid_at(t_new)
         cf_new = face_centres_k(X)
-        # no-slip wall velocity of each blocked face = its centre's velocity over the step
-        np.subtract(cf_new, cf_old, out=cf_old)
-        cf_old /= s.dt
+        # no-slip wall velocity of each blocked face = its centre's velocity: over the step
+        # (Euler), or BDF2's (3c^{n+1} − 4cⁿ + c^{n-1})/2Δt from the second step on
+        if bdf2 and cf_old2 is not None:
+            vel = (1.5 * cf_new - 2.0 * cf_old + 0.5 * cf_old2) / s.dt
+        else:
+            vel = (cf_new - cf_old) / s.dt
         s.uwall_k[:] = 0.0
         for c in range(3):
-            s.uwall_k[c][s.blocked] = cf_old[..., c][s.blocked]
-        cf_old = cf_new
+            s.uwall_k[c][s.blocked] = vel[..., c][s.blocked]
+        cf_old2, cf_old = cf_old, cf_new
         try:
             s.step(X)
         except DivergenceError as exc:
@@ -431,7 +451,8 @@ def run_fins(case: str = "flat", ar: float | None = None, theta: float = 30.0, n
     flat_fx = flat_xf = float("nan")
     if flat_reference:
         flat_fx, flat_xf = flat_reference_forces(grid, ar, n, periods, steps_per_period, re,
-                                                 body_half_width, out, _flat_cache, case, gap)
+                                                 body_half_width, out, _flat_cache, case, gap,
+                                                 scheme)
     thrust = -(mean["xt"] - flat_fx)
     j = 1.0 / n
     lf = 1.0 / BODY_LENGTH if case == "model4" else 1.0      # L_f / L_b
@@ -463,13 +484,17 @@ def flat_resistance(grid, ar, n, periods, spp, re=1.0e4, body_half_width=0.2, ou
 
 def flat_reference_forces(grid, ar, n, periods, spp, re=1.0e4, body_half_width=0.2, out=None,
                           cache: dict | None = None, case: str = "flat",
-                          gap: float = 0.0) -> tuple[float, float]:
+                          gap: float = 0.0, scheme: dict | None = None) -> tuple[float, float]:
     """(mean X_T, mean X_F) of the same body with flat fins over the same last period (same
     grid, Δt, start), reused from ``out/flat_<key>.npz`` or ``cache`` when computed before.
     A cache file of an older version holds X_T alone: it is recomputed."""
     key = f"{grid}_ar{ar:g}_b{body_half_width:g}_n{n:g}_p{periods}_s{spp}_re{re:g}"
     if case != "flat":
         key = f"{case}_gap{gap:g}_{key}"
+    # the options that change a fixed-grid run (the convecting flux acts on moving grids only)
+    for k, v in sorted((scheme or {}).items()):
+        if k in ("time_scheme", "n_outer"):
+            key += f"_{k}{v}"
     if cache is not None and key in cache:
         return cache[key]
     path = Path(out) / f"flat_{key}.npz" if out is not None else None
@@ -477,7 +502,8 @@ def flat_reference_forces(grid, ar, n, periods, spp, re=1.0e4, body_half_width=0
     if stored is not None and "mean_xf" in stored:
         val = (float(stored["mean_xt"]), float(stored["mean_xf"]))
     else:
-        g, motion, s = make_fin_solver(grid, ar, 0.0, n, spp, re, body_half_width, 0, case, gap)
+        g, motion, s = make_fin_solver(grid, ar, 0.0, n, spp, re, body_half_width, 0, case, gap,
+                                       scheme=scheme)
         total = (periods + 1) * spp
         xt, xf = [], []
         while s.step_count < total:

@@ -38,6 +38,9 @@ from .metrics import Geometry
 from .pressure import SIDES, PressureSolver
 
 
+TIME_SCHEMES = ("euler", "bdf2")
+
+
 class DivergenceError(SquidError):
     """The solution blew up (NaN or unbounded); the last good checkpoint is kept."""
 
@@ -606,6 +609,8 @@ class Solver:
     # PIMPLE outer passes per step (OpenFOAM's nOuterCorrectors): 1 = PISO (the thesis's)
     n_outer: int = 1
     continuity_fix: bool = True
+    # "euler": implicit Euler (the thesis's); "bdf2": second-order backward differences with
+    # the GCL-consistent grid flux (3/2 swept^{n+1} − 1/2 sweptⁿ)/Δt (issue 17)
     time_scheme: str = "euler"
     convecting_flux: str = "relative"
 
@@ -624,9 +629,21 @@ class Solver:
         self.frel = op.face_work(self.geom.shape)         # relative to the grid motion
         self.sweep = op.face_work(self.geom.shape)        # swept volumes (zero: fixed grid)
         self.sweep_old = op.face_work(self.geom.shape)    # the previous step's
+        self.gflux = op.face_work(self.geom.shape)        # grid flux x_τ·S of this step
+        self.gflux_old = op.face_work(self.geom.shape)
+        if self.time_scheme not in TIME_SCHEMES:
+            raise ValueError(f"time_scheme must be one of {TIME_SCHEMES}, got {self.time_scheme!r}")
+        if self.convecting_flux not in ("relative", "absolute"):
+            raise ValueError(f"convecting_flux must be relative or absolute, got "
+                             f"{self.convecting_flux!r}")
+        self.uprev = np.zeros((3, ni, nj, nk))            # BDF2: u^{n-1}, V^{n-1}/Δt
+        self.Vprev_dt = np.zeros((ni, nj, nk))
+        self.Vtime = np.zeros((ni, nj, nk))
+        self.Vtime_sum = np.zeros((ni, nj, nk))
+        self._have_prev = False
         self.dwork = op.face_work(self.geom.shape)
         self.cp = op.face_work(self.geom.shape)
-        self.Vold_dt = np.empty((ni, nj, nk))
+        self.Vold_dt = np.zeros((ni, nj, nk))
         self.aP = np.empty((3, ni, nj, nk))
         self.anb = np.empty((6, ni, nj, nk))
         self.b = np.empty((3, ni, nj, nk))
@@ -787,10 +804,16 @@ class Solver:
     def _step(self, X_new) -> StepInfo:
         dt = self.dt
         inner = (slice(1, -1),) * 3
+        # BDF2 from the second step on (the first has no u^{n-1}: Euler)
+        bdf2 = self.time_scheme == "bdf2" and self._have_prev
+        if self.time_scheme == "bdf2":
+            np.copyto(self.uprev, self.uold)            # u^{n-1}, V^{n-1}/Δt
+            np.copyto(self.Vprev_dt, self.Vold_dt)
         self.uold[:] = self.u[(slice(None),) + inner]
         self.Vold_dt[:] = self.geom.V[inner] / dt
         for d in range(3):
             np.copyto(self.sweep_old[d], self.sweep[d])
+            np.copyto(self.gflux_old[d], self.gflux[d])
         if X_new is not None:
             # new metrics (allocates: the moving-grid path rebuilds its geometry each step)
             old_E = self.geom.E
@@ -798,13 +821,32 @@ class Solver:
             self._wall_metrics()
             for d, s in enumerate(self.geom.swept(old_E)):
                 self.sweep[d][:] = s
+                # the grid flux x_τ·S the time scheme's GCL needs: swept/Δt (Euler) or
+                # (3/2 swept^{n+1} − 1/2 sweptⁿ)/Δt (BDF2: Σ_f = (3V^{n+1} − 4Vⁿ + V^{n-1})/2Δt)
+                if bdf2:
+                    np.multiply(self.sweep[d], 1.5 / dt, out=self.gflux[d])
+                    self.gflux[d][...] -= (0.5 / dt) * self.sweep_old[d]
+                else:
+                    np.multiply(self.sweep[d], 1.0 / dt, out=self.gflux[d])
             if self.moving_walls:
-                # the wall face moves with the grid: its flux is its swept volume per Δt
-                np.multiply(self.sweep[2], 1.0 / dt, out=self.wall_flux)
+                # the wall face moves with the grid: its flux is its grid flux
+                np.copyto(self.wall_flux, self.gflux[2])
                 self.wall_flux[~self.blocked] = 0.0
         else:
             for d in range(3):
                 self.sweep[d][:] = 0.0
+                self.gflux[d][:] = 0.0
+        # the time term: Euler (V^{n+1}u^{n+1} − Vⁿuⁿ)/Δt, or BDF2
+        # (3V^{n+1}u^{n+1} − 4Vⁿuⁿ + V^{n-1}u^{n-1})/2Δt: the diagonal V/dt_eff, the old levels
+        # in b (Vⁿ/Δt·uⁿ through the kernel, the rest in src)
+        dt_eff = 2.0 * dt / 3.0 if bdf2 else dt
+        if bdf2:
+            np.multiply(self.Vold_dt, 2.0, out=self.Vtime)
+            np.multiply(self.Vprev_dt, -0.5, out=self.Vtime_sum)
+            self.Vtime_sum += self.Vtime                # Σ of the old levels' volumes / Δt
+        else:
+            np.copyto(self.Vtime, self.Vold_dt)
+            np.copyto(self.Vtime_sum, self.Vold_dt)
         G = self.geom
         t_new = self.t + dt
         U = self._set_bc_values(t_new)
@@ -820,11 +862,10 @@ class Solver:
             # the cells that move with the wall; lagging the absolute flux ("absolute", before
             # issue 17) makes fluid cross them at the wall's acceleration × Δt/2 (measured:
             # −26 % wall-shear amplitude on the heaving Stokes plate, cfd.stokes)
-            sw = (self.sweep_old if outer == 0 and self.convecting_flux == "relative"
-                  else self.sweep)
+            gf = (self.gflux_old if outer == 0 and self.convecting_flux == "relative"
+                  else self.gflux)
             for d in range(3):
-                np.multiply(sw[d], -1.0 / dt, out=self.frel[d])   # −x_τ·S = −swept/Δt
-                np.add(self.frel[d], self.phi[d], out=self.frel[d])
+                np.subtract(self.phi[d], gf[d], out=self.frel[d])   # φ − x_τ·S
             # explicit parts: cross diffusion (Eq. 2.17's g^12 ... terms) and deferred correction
             for c in range(3):
                 gradient_walls(self.u[c], *G.S, G.V, self.wall_i, self.wall_j, self.wall_k,
@@ -839,11 +880,14 @@ class Solver:
                 self.src[c] *= self.nu
             deferred_correction(*self.frel, self.u, self.gradu, G.C, *G.Cf, self.blocked, self.dc)
             self.src += self.dc
-            _assemble_momentum(*self.frel, *G.g, G.V, self.Vold_dt, dt, self.nu, self.u, self.uold,
+            if bdf2:
+                self.src -= (0.5 * self.Vprev_dt)[None] * self.uprev
+            _assemble_momentum(*self.frel, *G.g, G.V, self.Vtime, dt_eff, self.nu, self.u,
+                               self.uold,
                                self.kind, self.val, self.wall_i, self.wall_j, self.wall_k,
                                self.solid, self.uwall_k, self.src, self.aP, self.anb, self.b)
             if X_new is not None and outer == 0 and self.continuity_fix:
-                self._drop_flux_imbalance(G)
+                self._drop_flux_imbalance(G, dt_eff)
             # momentum predictor with the old pressure gradient
             self._pghosts()
             self._grad_p(G)
@@ -904,6 +948,7 @@ class Solver:
         cont = float(np.abs(self.rhs3, out=self.rhs3).sum())
         self.t = t_new
         self.step_count += 1
+        self._have_prev = True
         if not np.isfinite(res0) or not np.isfinite(self.u).all() or np.abs(self.u).max() > 1e3:
             raise DivergenceError(
                 f"solution diverged at step {self.step_count} (t = {self.t:.4g}): "
@@ -915,7 +960,7 @@ class Solver:
         self.history.append(info)
         return info
 
-    def _drop_flux_imbalance(self, G):
+    def _drop_flux_imbalance(self, G, dt_eff):
         """The first pass convects with a lagged flux whose divergence is not this step's
         −ΔV/Δt (the GCL balance the time term needs): lagged relative fluxes carry last step's
         volume change, lagged absolute ones pass through the moving wall (the assembly drops
@@ -928,7 +973,7 @@ class Solver:
         fk[self.wall_k] = 0.0
         op.divergence_nb(*self.frel, G.V, self.div)
         fk[self.wall_k] = saved
-        imb = self.div * G.V[inner] + (G.V[inner] / self.dt - self.Vold_dt)
+        imb = self.div * G.V[inner] + (G.V[inner] / dt_eff - self.Vtime_sum)
         if self.has_solid:
             imb[self.solid] = 0.0
         self.aP -= imb[None]
@@ -1031,7 +1076,9 @@ class Solver:
     def state(self) -> dict:
         return {"u": self.u, "p": self.p, "phi_i": self.phi[0], "phi_j": self.phi[1],
                 "phi_k": self.phi[2], "t": np.array(self.t), "step": np.array(self.step_count),
-                "sweep_i": self.sweep[0], "sweep_j": self.sweep[1], "sweep_k": self.sweep[2]}
+                "sweep_i": self.sweep[0], "sweep_j": self.sweep[1], "sweep_k": self.sweep[2],
+                "gflux_i": self.gflux[0], "gflux_j": self.gflux[1], "gflux_k": self.gflux[2],
+                "uold": self.uold, "Vold_dt": self.Vold_dt}
 
     def load_state(self, st: dict):
         self.u[:] = st["u"]
@@ -1042,6 +1089,12 @@ class Solver:
             # the last step's swept volumes (the next step's lagged relative flux); a checkpoint
             # of an older version has none: a static grid's zero
             self.sweep[d][:] = st[key] if key in st else 0.0
+        for d, key in enumerate(("gflux_i", "gflux_j", "gflux_k")):
+            self.gflux[d][:] = st[key] if key in st else self.sweep[d] / self.dt
+        self._have_prev = "uold" in st and int(st["step"]) > 0
+        if "uold" in st:
+            self.uold[:] = st["uold"]
+            self.Vold_dt[:] = st["Vold_dt"]
         self.t = float(st["t"])
         self.step_count = int(st["step"])
         self._set_bc_values(self.t)

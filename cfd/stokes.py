@@ -56,9 +56,14 @@ class StokesResult:
     continuity_fix: bool
     convecting_flux: str
     time_scheme: str
+    times: list                       # the last period's step times and x friction
+    friction: list
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        d = asdict(self)
+        d.pop("times")
+        d.pop("friction")
+        return d
 
 
 def stokes_velocity(zeta, t, re, n, u_osc=1.0, frame=0.0):
@@ -137,7 +142,10 @@ def oscillating_plate(re: float = 1.0e4, n: float = 4.0, u_osc: float = 1.0,
     hist_t, hist_f = [], []
     for _ in range(total):
         t_old, t_new = s.t, s.t + dt
-        wz = (z_plate(t_new) - z_plate(t_old)) / dt   # the faces' own motion over the step
+        if time_scheme == "bdf2" and s.step_count > 0:   # the faces' own motion: BDF2's
+            wz = (1.5 * z_plate(t_new) - 2.0 * z_plate(t_old) + 0.5 * z_plate(t_old - dt)) / dt
+        else:                                             # ... or over the step (Euler)
+            wz = (z_plate(t_new) - z_plate(t_old)) / dt
         s.uwall_k[:] = 0.0
         s.uwall_k[0][blocked] = frame_velocity + u_osc * np.cos(w * t_new)
         s.uwall_k[2][blocked] = wz
@@ -160,4 +168,23 @@ def oscillating_plate(re: float = 1.0e4, n: float = 4.0, u_osc: float = 1.0,
         phase_error_deg=float(np.degrees(np.angle(c_num / c_ex))),
         mean_over_amplitude=float(np.mean(f) / amp),
         rms_error_over_amplitude=float(np.sqrt(np.mean((f - fe) ** 2)) / amp),
-        wall_time_s=wall, continuity_fix=continuity_fix, convecting_flux=convecting_flux, time_scheme=time_scheme)
+        wall_time_s=wall, continuity_fix=continuity_fix, convecting_flux=convecting_flux,
+        time_scheme=time_scheme, times=t.tolist(), friction=f.tolist())
+
+
+def temporal_order(time_scheme: str = "bdf2", steps=(20, 40, 80), **kw) -> dict:
+    """Observed temporal order on the heaving grid: the x friction over the last period at
+    the coarsest run's instants, differences of successive runs (the spatial error, the same in
+    every run, cancels): p = log2(|F_1 − F_2| / |F_2 − F_3|) in the rms over those instants.
+    Also each run's rms error against the exact answer, over the amplitude."""
+    runs = [oscillating_plate(steps_per_period=m, time_scheme=time_scheme, **kw) for m in steps]
+    base = steps[0]
+    picks = [np.asarray(r.friction)[(m // base) - 1::m // base] for r, m in zip(runs, steps,
+                                                                                strict=True)]
+    d12 = float(np.sqrt(np.mean((picks[0] - picks[1]) ** 2)))
+    d23 = float(np.sqrt(np.mean((picks[1] - picks[2]) ** 2)))
+    ratio = steps[1] / steps[0]
+    return {"time_scheme": time_scheme, "steps_per_period": list(steps),
+            "order": float(np.log(d12 / d23) / np.log(ratio)),
+            "rms_error_over_amplitude": [r.rms_error_over_amplitude for r in runs],
+            "cells": runs[0].cells}

@@ -12,6 +12,9 @@ and the tolerance it is held to:
 * the lid-driven cavity at Re 100 against Ghia, Ghia & Shin (1982), Table I;
 * the flat plate of §2.3.3.1 from rest to steady friction against Blasius with the
   trailing-edge term of Jobe & Burggraf (1974) (Fig. 2.7: "agreed well");
+* Stokes' second problem on a heaving, deforming grid (:mod:`cfd.stokes`): the wall shear of
+  a plate oscillating in its plane while it heaves through a stream, against the exact
+  answer, with the lagged absolute flux of before issue 17 beside it;
 * (full) the cavity on a grid sheared 53° from orthogonal with the non-orthogonal correction,
   and the plate's friction on the thesis grid's x–z plane and on the finest preset.
 """
@@ -213,6 +216,22 @@ def free_stream_fin_grid() -> Check:
                  "< 1e-10", dev < 1e-10, 0.0, "grid moved by Eqs. 2.1–2.3")
 
 
+@_timed
+def stokes_moving_wall() -> Check:
+    """Stokes' second problem at the fin's Re, frequency and tip heave, on a heaving grid."""
+    from .stokes import oscillating_plate
+
+    r = oscillating_plate()
+    old = oscillating_plate(convecting_flux="absolute", continuity_fix=False)
+    ok = r.rms_error_over_amplitude < 0.06 and abs(r.mean_over_amplitude) < 0.01
+    return Check("Stokes plate, heaving grid", "rms(X_F − exact)/amplitude, last period",
+                 r.rms_error_over_amplitude, "0 (Stokes 1851: exact wall shear)",
+                 "< 0.06, |mean|/amplitude < 0.01", ok, 0.0,
+                 f"amplitude {r.amplitude_error_pct:+.1f} %, phase {r.phase_error_deg:+.1f}°, "
+                 f"mean {r.mean_over_amplitude:+.4f}; Euler, {r.steps_per_period} steps a period; "
+                 f"absolute-flux lag (before issue 17): {old.rms_error_over_amplitude:.3f}")
+
+
 def _cavity_check(n: int, dt: float, steps: int, bound: float) -> Check:
     err = cavity_error_vs_ghia(lid_driven_cavity(n, dt=dt, steps=steps))
     return Check(f"cavity {n}x{n}, Re 100", "max |u − Ghia| on x = 0.5 (lid = 1)", err,
@@ -266,10 +285,10 @@ def blasius_fine() -> Check:
 
 
 LEVELS = {
-    "quick": (operator_order, free_stream_moving_grid, free_stream_fin_grid, cavity,
-              blasius_coarse),
-    "full": (operator_order, free_stream_moving_grid, free_stream_fin_grid, cavity,
-             cavity_skewed, blasius_coarse, blasius_thesis2d, blasius_fine),
+    "quick": (operator_order, free_stream_moving_grid, free_stream_fin_grid,
+              stokes_moving_wall, cavity, blasius_coarse),
+    "full": (operator_order, free_stream_moving_grid, free_stream_fin_grid,
+             stokes_moving_wall, cavity, cavity_skewed, blasius_coarse, blasius_thesis2d, blasius_fine),
 }
 
 

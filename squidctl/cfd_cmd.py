@@ -125,6 +125,8 @@ def run(
     no_flat: bool = typer.Option(False, "--no-flat", help="Skip the flat-fin reference run (no thrust, Kx)."),
     smooth_sweeps: int = typer.Option(0, "--smooth-sweeps", help="TTM sweeps per step after the blended grid (0 = blended only; guarded, see docs/cfd.md)."),
     nonorth: int = typer.Option(0, "--nonorth-correctors", help="Non-orthogonal correctors per PISO corrector: 0 = compact pressure Laplacian; 1 = the pressure's cross terms too (two pressure solves; the fin tilts cells by up to Θ; see docs/cfd.md)."),
+    time_scheme: str = typer.Option("euler", "--time-scheme", help="euler (implicit Euler, the thesis's) or bdf2 (second order, GCL-consistent grid flux; see docs/cfd.md)."),
+    outer: int = typer.Option(None, "--outer-correctors", help="PIMPLE outer passes per step (1 = PISO; default 1 for euler, 2 for bdf2, whose second order needs one outer pass; OpenFOAM's anchor uses 3)."),
     output: OutputFormat = typer.Option(OutputFormat.table, "--format"),
 ) -> None:
     """A body with undulating side fins (Eqs. 2.1–2.3): forces, thrust, Kx = T J², η."""
@@ -146,7 +148,8 @@ def run(
                                   steps_per_period=steps_per_period, re=re, out_dir=out,
                                   resume=resume, vtk_every=vtk_every,
                                   flat_reference=not no_flat, smooth_sweeps=smooth_sweeps,
-                                  gap=gap, nonorthogonal_correctors=nonorth)
+                                  gap=gap, nonorthogonal_correctors=nonorth,
+                                  scheme=_scheme(time_scheme, outer))
     keys = ["j", "kx", "mean_fx", "mean_fy", "mean_fz", "efficiency", "grid", "wall_time_s",
             "thrust", "flat_fx", "mean_friction_x", "mean_pressure_x", "flat_friction_x",
             "friction_rise", "kx_pressure",
@@ -159,6 +162,8 @@ def run(
     d = res.to_dict()
     data = {k: d[k] for k in keys}
     data["mean_fy_note"] = "one fin of the half domain; the mirrored fin cancels it"
+    sch = _scheme(time_scheme, outer) or {}
+    data.update(time_scheme=sch.get("time_scheme", "euler"), outer_correctors=sch.get("n_outer", 1))
     if out is not None:
         from cfd.plots import plot_fin_distributions, plot_fin_forces
 
@@ -178,6 +183,26 @@ def run(
     rows = [[k, data[k]] for k in keys]
     print_table(f"Undulating fins ({res.case}): AR {res.ar:g}, Θ {theta:g}°, n {n:g}",
                 ["", "value"], rows)
+
+
+def _scheme(time_scheme: str, outer: int | None) -> dict | None:
+    """The fin run's numerics (cfd.fins.SCHEME_OPTIONS) from the CLI options; None = defaults."""
+    from cfd.solver import TIME_SCHEMES
+    from sim.errors import InputError
+
+    if time_scheme not in TIME_SCHEMES:
+        raise InputError(f"unknown --time-scheme {time_scheme!r}; choose one of "
+                         f"{', '.join(TIME_SCHEMES)}")
+    if outer is None:
+        outer = 2 if time_scheme == "bdf2" else 1
+    if not (1 <= outer <= 10):
+        raise InputError(f"--outer-correctors must be in 1..10, got {outer}")
+    scheme = {}
+    if time_scheme != "euler":
+        scheme["time_scheme"] = time_scheme
+    if outer != 1:
+        scheme["n_outer"] = outer
+    return scheme or None
 
 
 def _run_fins_with_progress(fn, show: bool, **kw):
@@ -233,6 +258,8 @@ def sweep(
     out: Path = typer.Option(..., "--out", help="CSV for `squidctl chart fit` (J, Kx, theta_deg, aspect_ratio, source)."),
     plot: Path = typer.Option(None, "--plot", help="PNG of the open characteristics Kx–J, the Θ²·AR³ collapse and η–J (Figs. 2.18–2.21)."),
     nonorth: int = typer.Option(0, "--nonorth-correctors", help="Non-orthogonal correctors per PISO corrector: 0 = compact pressure Laplacian; 1 = the pressure's cross terms too (two pressure solves; the fin tilts cells by up to Θ; see docs/cfd.md)."),
+    time_scheme: str = typer.Option("euler", "--time-scheme", help="euler (implicit Euler, the thesis's) or bdf2 (second order, GCL-consistent grid flux; see docs/cfd.md)."),
+    outer: int = typer.Option(None, "--outer-correctors", help="PIMPLE outer passes per step (1 = PISO; default 1 for euler, 2 for bdf2, whose second order needs one outer pass; OpenFOAM's anchor uses 3)."),
     output: OutputFormat = typer.Option(OutputFormat.table, "--format"),
 ) -> None:
     """Open characteristics Kx(J) over AR × Θ × n (Figs. 2.18, 2.19), as a chart-fit CSV."""
@@ -266,7 +293,8 @@ def sweep(
     try:
         rows = run_sweep(ars, thetas, ns, jobs=jobs, progress=progress, case=case, grid=grid,
                          periods=periods, steps_per_period=steps_per_period, gap=gap,
-                         dask_address=dask, nonorthogonal_correctors=nonorth)
+                         dask_address=dask, nonorthogonal_correctors=nonorth,
+                         scheme=_scheme(time_scheme, outer))
     finally:
         if "bar" in state:
             state["bar"].stop()

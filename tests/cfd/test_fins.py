@@ -180,6 +180,7 @@ def test_cli_run_json_csv_png_and_bit_identical_resume(tmp_path):
     assert d["flat_friction_x"] == pytest.approx(d["flat_fx"], rel=1e-12)
     assert d["thrust"] == pytest.approx(d["pressure_thrust"] - d["friction_rise"], abs=1e-12)
     assert d["friction_rise"] > 0.0          # the moving fin rubs harder (notes/cfd_fins.md)
+    assert d["time_scheme"] == "euler" and d["outer_correctors"] == 1
     # one period, then two more by --resume: the same histories as the straight run
     r = runner.invoke(app, base + ["--periods", "1", "--out", str(tmp_path / "b")])
     assert r.exit_code == 0, r.output
@@ -249,3 +250,19 @@ def test_resume_is_bit_identical_on_the_amg_path_with_a_reused_hierarchy(tmp_pat
     resumed = run_fins(periods=3, out_dir=tmp_path / "b", resume=True, **kw)
     for key, values in straight.history.items():
         assert np.array_equal(np.asarray(values), np.asarray(resumed.history[key])), key
+
+
+def test_bdf2_run_resumes_bit_identically_and_moves_kx_little(tmp_path):
+    """BDF2 (issue 17) keeps u^{n-1}, V^{n-1}, the grid flux and the faces' old centres in the
+    checkpoint: a resumed run equals the unbroken one bit for bit, and the scheme took effect."""
+    kw = dict(grid="tiny", theta=30.0, n=4.0, steps_per_period=8, flat_reference=False,
+              checkpoint_every=8, scheme={"time_scheme": "bdf2", "n_outer": 2})
+    straight = run_fins(periods=2, out_dir=tmp_path / "a", **kw)
+    run_fins(periods=1, out_dir=tmp_path / "b", **kw)
+    resumed = run_fins(periods=2, out_dir=tmp_path / "b", resume=True, **kw)
+    for key, values in straight.history.items():
+        assert np.array_equal(np.asarray(values), np.asarray(resumed.history[key])), key
+    euler = run_fins(periods=2, grid="tiny", theta=30.0, n=4.0, steps_per_period=8,
+                     flat_reference=False)
+    assert straight.mean_fx != euler.mean_fx
+    assert straight.pressure_thrust > 0.0 and euler.pressure_thrust > 0.0

@@ -18,10 +18,12 @@ def test_validate_quick_passes_every_check_with_measured_values():
     assert d["level"] == "quick" and d["passed"] is True
     names = [c["name"] for c in d["checks"]]
     assert names == ["operator order", "free stream, moving grid", "free stream, fin grid",
-                     "cavity 32x32, Re 100", "flat plate, grid coarse"]
+                     "Stokes plate, heaving grid", "cavity 32x32, Re 100",
+                     "flat plate, grid coarse"]
     by = {c["name"]: c for c in d["checks"]}
     assert 1.8 <= by["operator order"]["measured"] <= 2.2          # measured 1.89
     assert by["cavity 32x32, Re 100"]["measured"] < 0.01             # measured 0.0030
+    assert by["Stokes plate, heaving grid"]["measured"] < 0.06      # measured 0.042
     assert by["flat plate, grid coarse"]["measured"] == pytest.approx(0.01348, rel=0.01)
     assert all(c["seconds"] > 0 for c in d["checks"])
 
