@@ -21,7 +21,7 @@ def read_foam_points(path) -> np.ndarray:
     """The (n, 3) array of an OpenFOAM ``points`` file, ascii or binary (little-endian
     doubles, as written by ``writeFormat binary``)."""
     raw = Path(path).read_bytes()
-    m = re.search(rb"\n(\d+)\s*\n\(", raw)
+    m = re.search(rb"(?:^|\n)(\d+)\s*\n\(", raw)
     if m is None:
         raise InputError(f"{path}: not an OpenFOAM points file")
     n, start = int(m.group(1)), m.end()
@@ -69,3 +69,332 @@ class FoamGridMotion:
         if self.exact is not None:
             X = self.exact(t, X)
         return X
+
+
+# ----------------------------------------------------------------------------- export-foam
+FOAM_CASES = ("flat", "model4", "blasius")
+_HEADER = ("FoamFile\n{{\n    version 2.0;\n    format ascii;\n    class {cls};\n"
+           "    object {obj};\n}}\n")
+
+
+def _write(path: Path, cls: str, obj: str, body: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(_HEADER.format(cls=cls, obj=obj) + body)
+
+
+def _vlist(v) -> str:
+    return "%d\n(\n" % len(v) + "\n".join("(%.15g %.15g %.15g)" % tuple(q) for q in v) + "\n)\n"
+
+
+def poly_mesh(X: np.ndarray, blocked: np.ndarray, solid: np.ndarray | None,
+              wall_patch_of_blocked) -> dict:
+    """The polyMesh of our structured grid: cells = the fluid cells (i fastest, then j, k, as
+    blockMesh numbers them), internal faces in upper-triangular order, then the boundary
+    patches.  ``blocked`` k-faces become baffles (two wall faces, one per side, in the patch
+    ``wall_patch_of_blocked(i, j)`` names); faces between a fluid and a ``solid`` cell go to
+    the patch ``body``; faces with no fluid cell are dropped and unused points removed.
+    Domain sides: inlet/outlet (x), sym/side (y), bottom/top (z)."""
+    Ni, Nj, Nk = X.shape[:3]
+    ni, nj, nk = Ni - 1, Nj - 1, Nk - 1
+    fluid = np.ones((ni, nj, nk), bool) if solid is None else ~np.asarray(solid, bool)
+    cid = np.full((ni, nj, nk), -1, np.int64)
+    order = np.nonzero(fluid.transpose(2, 1, 0).ravel())[0]          # i fastest
+    flat = np.full(ni * nj * nk, -1, np.int64)
+    flat[order] = np.arange(len(order))
+    cid[:] = flat.reshape(nk, nj, ni).transpose(2, 1, 0)
+
+    def P(i, j, k):
+        return i + Ni * (j + Nj * k)
+
+    internal, bnd = [], {}
+
+    def add_b(name, owner, quads):
+        bnd.setdefault(name, []).append((owner, quads))
+
+    # quads with the +d normal for the faces of direction d at face index (i, j, k)
+    def quads(d, i, j, k):
+        if d == 0:
+            return np.stack([P(i, j, k), P(i, j + 1, k), P(i, j + 1, k + 1), P(i, j, k + 1)], -1)
+        if d == 1:
+            return np.stack([P(i, j, k), P(i, j, k + 1), P(i + 1, j, k + 1), P(i + 1, j, k)], -1)
+        return np.stack([P(i, j, k), P(i + 1, j, k), P(i + 1, j + 1, k), P(i, j + 1, k)], -1)
+
+    sides = (("inlet", "outlet"), ("sym", "side"), ("bottom", "top"))
+    for d in range(3):
+        shape = [ni, nj, nk]
+        shape[d] += 1
+        fi, fj, fk = (a.ravel() for a in np.meshgrid(*(np.arange(s) for s in shape),
+                                                      indexing="ij"))
+        f = [fi, fj, fk]
+        q = quads(d, fi, fj, fk)
+        lo = [a.copy() for a in f]
+        lo[d] = f[d] - 1
+        n = shape[d] - 1
+        lo_ok = lo[d] >= 0
+        hi_ok = f[d] < n
+        c_lo = np.where(lo_ok, cid[np.clip(lo[0], 0, ni - 1), np.clip(lo[1], 0, nj - 1),
+                                   np.clip(lo[2], 0, nk - 1)], -1)
+        c_hi = np.where(hi_ok, cid[np.clip(f[0], 0, ni - 1), np.clip(f[1], 0, nj - 1),
+                                   np.clip(f[2], 0, nk - 1)], -1)
+        blk = np.zeros_like(fi, bool)
+        if d == 2:
+            blk = blocked[np.clip(fi, 0, ni - 1), np.clip(fj, 0, nj - 1), fk] & lo_ok & hi_ok
+        both = (c_lo >= 0) & (c_hi >= 0)
+        m = both & ~blk
+        internal.append((c_lo[m], c_hi[m], q[m]))
+        # baffles: the plate/fin faces, one wall face per side
+        for idx in np.nonzero(both & blk)[0]:
+            name = wall_patch_of_blocked(fi[idx], fj[idx])
+            add_b(name, np.array([c_lo[idx]]), q[idx:idx + 1])            # outward +z
+            add_b(name, np.array([c_hi[idx]]), q[idx:idx + 1, ::-1])      # outward −z
+        # domain sides
+        m = ~lo_ok & (c_hi >= 0)
+        add_b(sides[d][0], c_hi[m], q[m][:, ::-1])
+        m = ~hi_ok & (c_lo >= 0)
+        add_b(sides[d][1], c_lo[m], q[m])
+        # the thick body's walls (fluid on one side, solid on the other)
+        m = lo_ok & hi_ok & (c_lo >= 0) & (c_hi < 0)
+        add_b("body", c_lo[m], q[m])
+        m = lo_ok & hi_ok & (c_lo < 0) & (c_hi >= 0)
+        add_b("body", c_hi[m], q[m][:, ::-1])
+    own = np.concatenate([a for a, _, _ in internal])
+    nei = np.concatenate([b for _, b, _ in internal])
+    fq = np.concatenate([c for _, _, c in internal])
+    srt = np.lexsort((nei, own))
+    own, nei, fq = own[srt], nei[srt], fq[srt]
+    patch_order = ["inlet", "outlet", "sym", "side", "bottom", "top"] + sorted(
+        k for k in bnd if k not in ("inlet", "outlet", "sym", "side", "bottom", "top"))
+    patches, b_own, b_q = [], [], []
+    start = len(own)
+    for name in patch_order:
+        if name not in bnd:
+            continue
+        o = np.concatenate([a for a, _ in bnd[name]])
+        qq = np.concatenate([b for _, b in bnd[name]])
+        if not len(o):
+            continue                            # (a thin-plate grid has no thick-body walls)
+        s = np.argsort(o, kind="stable")
+        b_own.append(o[s])
+        b_q.append(qq[s])
+        patches.append((name, start, len(o)))
+        start += len(o)
+    faces = np.concatenate([fq] + b_q)
+    owner = np.concatenate([own] + b_own)
+    pts = X.transpose(2, 1, 0, 3).reshape(-1, 3)                     # P(i, j, k) order
+    used = np.zeros(len(pts), bool)
+    used[faces.ravel()] = True
+    remap = np.cumsum(used) - 1
+    return {"points": pts[used], "point_index": np.nonzero(used)[0], "faces": remap[faces],
+            "owner": owner, "neighbour": nei, "patches": patches, "n_cells": len(order),
+            "cell_ijk": np.argwhere(fluid.transpose(2, 1, 0))[:, ::-1]}
+
+
+def write_poly_mesh(case: Path, mesh: dict, types: dict) -> None:
+    d = case / "constant" / "polyMesh"
+    n_int = len(mesh["neighbour"])
+    note = (f'    note "nPoints:{len(mesh["points"])} nCells:{mesh["n_cells"]} '
+            f'nFaces:{len(mesh["faces"])} nInternalFaces:{n_int}";\n')
+    _write(d / "points", "vectorField", "points", _vlist(mesh["points"]))
+    faces = mesh["faces"]
+    _write(d / "faces", "faceList", "faces", "%d\n(\n" % len(faces)
+           + "\n".join("4(%d %d %d %d)" % tuple(f) for f in faces) + "\n)\n")
+    for name, arr in (("owner", mesh["owner"]), ("neighbour", mesh["neighbour"])):
+        body = "%d\n(\n" % len(arr) + "\n".join(map(str, arr.tolist())) + "\n)\n"
+        text = _HEADER.format(cls="labelList", obj=name).replace("}\n", note + "}\n", 1)
+        (d / name).write_text(text + body)
+    lines = [f"{len(mesh['patches'])}\n("]
+    for name, start, n in mesh["patches"]:
+        t = types.get(name, "patch")
+        grp = f"        inGroups List<word> 1({t});\n" if t in ("wall", "symmetryPlane") else ""
+        lines.append(f"    {name}\n    {{\n        type {t};\n{grp}        nFaces {n};\n"
+                     f"        startFace {start};\n    }}")
+    lines.append(")\n")
+    _write(d / "boundary", "polyBoundaryMesh", "boundary", "\n".join(lines))
+
+
+def export_case(out_dir, case: str = "flat", grid: str = "coarse", ar: float | None = None,
+                theta: float = 30.0, n: float = 4.0, periods: int = 3,
+                steps_per_period: int = 40, re: float = 1.0e4, gap: float = 0.0,
+                time_scheme: str = "euler", outer_correctors: int = 1,
+                nonorthogonal_correctors: int = 0, dt: float | None = None,
+                t_end: float = 10.0, steps: int | None = None) -> dict:
+    """Write a ready OpenFOAM (v1912, pimpleFoam) case of one of our cases on our vertices.
+
+    ``flat``/``model4``: the fin run of ``squidctl cfd run`` (impulsive start in uniform
+    flow, the fin's motion of Eqs. 2.1–2.3 as point displacement tabulated every step on the
+    fin patch, displacementLaplacian for the rest of the grid, movingWallVelocity on the fin),
+    forces function objects on ``body`` and ``fin``.  ``blasius``: the flat plate of ``cfd
+    blasius`` (inflow ramped 0 → 1 over t = 1, patch ``plate``), forces on ``plate``.  Far
+    field as docs/cfd.md.  ``steps`` cuts the run short (a timing or a smoke test)."""
+    from .cases import DEFAULT_DT
+    from .fins import DEFAULT_AR, FinMotion, _check, case_grid
+    from .grid import flat_plate_grid
+    from .solver import TIME_SCHEMES
+
+    if case not in FOAM_CASES:
+        raise InputError(f"unknown case {case!r}; choose one of {', '.join(FOAM_CASES)}")
+    if time_scheme not in TIME_SCHEMES:
+        raise InputError(f"unknown --time-scheme {time_scheme!r}")
+    out = Path(out_dir)
+    nu = 1.0 / re
+    if case == "blasius":
+        from .grid import PRESETS
+
+        if grid not in PRESETS:
+            raise InputError(f"unknown grid {grid!r}; choose one of {', '.join(PRESETS)}")
+        g = flat_plate_grid(grid, full_span=True)
+        dt = DEFAULT_DT.get(grid, 0.01) if dt is None else dt
+        nsteps = int(round(t_end / dt))
+        write_every = max(1, int(round(1.0 / dt)))
+        moving = False
+
+        def wall_of(i, j):
+            return "plate"
+        walls = ("plate",)
+    else:
+        ar = DEFAULT_AR.get(case, 0.1) if ar is None else ar
+        _check(ar, theta, n, periods, steps_per_period, case, grid, gap, nonorthogonal_correctors)
+        g = case_grid(case, grid, ar, 0.2, gap)
+        dt = 1.0 / (n * steps_per_period)
+        nsteps = (periods + 1) * steps_per_period
+        write_every = steps_per_period
+        moving = theta != 0.0
+        i0, i1 = g.plate_i
+        jr, jt = g.meta["fin_j"]
+
+        def wall_of(i, j):
+            return "fin" if (i0 <= i < i1 and jr <= j < jt) else "body"
+        walls = ("body", "fin")
+    if steps is not None:
+        nsteps = min(nsteps, int(steps))
+    mesh = poly_mesh(g.X, g.blocked_k(), g.solid_cells(), wall_of)
+    names = [p[0] for p in mesh["patches"]]
+    lateral_sym = case == "blasius"
+    types = {"sym": "symmetryPlane", **{w: "wall" for w in walls}}
+    if lateral_sym:
+        types["side"] = "symmetryPlane"
+    write_poly_mesh(out, mesh, types)
+    # ---- fields
+    u_in = "    inlet  { type fixedValue; value uniform (1 0 0); }\n"
+    if case == "blasius":
+        # U(t) = ½ − ½ cos(π t) for t < 1, then 1 (cfd.solver.ramp), tabulated
+        tt = np.linspace(0.0, 1.0, 41)
+        tab = " ".join("(%.6g (%.12g 0 0))" % (t, 0.5 - 0.5 * np.cos(np.pi * t)) for t in tt)
+        u_in = (f"    inlet  {{ type uniformFixedValue; uniformValue table ({tab} "
+                f"(1e9 (1 0 0))); value uniform (0 0 0); }}\n")
+    far = (u_in + "    outlet { type zeroGradient; }\n    sym    { type symmetryPlane; }\n")
+    if lateral_sym:
+        far += "    side   { type symmetryPlane; }\n"
+    else:
+        far += ("    side   { type directionMixed; refValue uniform (1 0 0); refGradient uniform "
+                "(0 0 0); valueFraction uniform (1 0 0 0 0 1); value uniform (1 0 0); }\n")
+    # z = ±3: u = U, v = 0 fixed, w free (the ramped inflow speed on the Blasius case)
+    ramp_ref = "uniform (1 0 0)"
+    far += ("    top    { type directionMixed; refValue %s; refGradient uniform (0 0 0); "
+            "valueFraction uniform (1 0 0 1 0 0); value %s; }\n    bottom { $top; }\n"
+            % (ramp_ref, ramp_ref))
+    wall_u = "".join(f"    {w} {{ type {'movingWallVelocity; value uniform (0 0 0)' if w == 'fin' and moving else 'noSlip'}; }}\n"
+                     for w in walls if w in names)
+    u0 = "(0 0 0)" if case == "blasius" else "(1 0 0)"
+    _write(out / "0.orig" / "U", "volVectorField", "U",
+           f"dimensions [0 1 -1 0 0 0 0];\ninternalField uniform {u0};\nboundaryField\n{{\n"
+           + far + wall_u + "}\n")
+    p_b = ("    inlet { type zeroGradient; }\n    outlet { type fixedValue; value uniform 0; }\n"
+           "    sym { type symmetryPlane; }\n"
+           + ("    side { type symmetryPlane; }\n" if lateral_sym
+              else "    side { type zeroGradient; }\n")
+           + "    top { type zeroGradient; }\n    bottom { type zeroGradient; }\n"
+           + "".join(f"    {w} {{ type zeroGradient; }}\n" for w in walls if w in names))
+    _write(out / "0.orig" / "p", "volScalarField", "p",
+           "dimensions [0 2 -2 0 0 0 0];\ninternalField uniform 0;\nboundaryField\n{\n"
+           + p_b + "}\n")
+    _write(out / "constant" / "transportProperties", "dictionary", "transportProperties",
+           f"transportModel Newtonian;\nnu {nu:.10g};\n")
+    _write(out / "constant" / "turbulenceProperties", "dictionary", "turbulenceProperties",
+           "simulationType laminar;\n")
+    if moving:
+        _write(out / "constant" / "dynamicMeshDict", "dictionary", "dynamicMeshDict",
+               "dynamicFvMesh dynamicMotionSolverFvMesh;\nmotionSolverLibs (fvMotionSolvers);\n"
+               "motionSolver displacementLaplacian;\n"
+               "displacementLaplacianCoeffs { diffusivity quadratic inverseDistance (fin); }\n")
+        motion = FinMotion(g, n, theta)
+        fin0 = motion.X0[motion.i0:motion.i1 + 1, motion.jr:motion.jt + 1, motion.kp]
+        fin0 = fin0.reshape(-1, 3)
+        bd = out / "constant" / "boundaryData" / "fin"
+        bd.mkdir(parents=True, exist_ok=True)
+        (bd / "points").write_text(_vlist(fin0))
+        for k in range(nsteps + 1):
+            t = k * dt
+            disp = motion.fin_vertices(t).reshape(-1, 3) - fin0
+            (bd / ("%.10g" % t)).mkdir(exist_ok=True)
+            (bd / ("%.10g" % t) / "pointDisplacement").write_text(_vlist(disp))
+        pd = "".join(f"    {nm} {{ type fixedValue; value uniform (0 0 0); }}\n"
+                     for nm in names if nm not in ("sym", "fin"))
+        pd += "    sym { type symmetryPlane; }\n"
+        pd += ("    fin { type timeVaryingMappedFixedValue; mapMethod nearest; setAverage false; "
+               "offset (0 0 0); value uniform (0 0 0); }\n")
+        _write(out / "0.orig" / "pointDisplacement", "pointVectorField", "pointDisplacement",
+               "dimensions [0 1 0 0 0 0 0];\ninternalField uniform (0 0 0);\nboundaryField\n"
+               "{\n" + pd + "}\n")
+    else:
+        _write(out / "constant" / "dynamicMeshDict", "dictionary", "dynamicMeshDict",
+               "dynamicFvMesh staticFvMesh;\n")
+    # ---- system
+    fo = "".join(f"    forces_{w} {{ type forces; libs (forces); writeControl timeStep; "
+                 f"writeInterval 1; patches ({w}); rho rhoInf; rhoInf 1; CofR (0 0 0); "
+                 f"log false; }}\n" for w in walls if w in names)
+    _write(out / "system" / "controlDict", "dictionary", "controlDict",
+           f"application pimpleFoam;\nstartFrom startTime;\nstartTime 0;\nstopAt endTime;\n"
+           f"endTime {nsteps * dt!r};\ndeltaT {dt!r};\nwriteControl timeStep;\n"
+           f"writeInterval {write_every};\npurgeWrite 0;\nwriteFormat ascii;\n"
+           f"writePrecision 10;\ntimeFormat general;\ntimePrecision 10;\n"
+           f"runTimeModifiable false;\nadjustTimeStep no;\nfunctions\n{{\n{fo}}}\n")
+    ddt = "backward" if time_scheme == "bdf2" else "Euler"
+    _write(out / "system" / "fvSchemes", "dictionary", "fvSchemes",
+           f"ddtSchemes {{ default {ddt}; }}\ngradSchemes {{ default Gauss linear; }}\n"
+           "divSchemes { default none; div(phi,U) Gauss linearUpwind grad(U); "
+           "div((nuEff*dev2(T(grad(U))))) Gauss linear; }\n"
+           "laplacianSchemes { default Gauss linear corrected; }\n"
+           "interpolationSchemes { default linear; }\nsnGradSchemes { default corrected; }\n")
+    _write(out / "system" / "fvSolution", "dictionary", "fvSolution",
+           "solvers\n{\n"
+           "    p { solver GAMG; smoother DICGaussSeidel; tolerance 1e-7; relTol 0.01; "
+           "nCellsInCoarsestLevel 50; }\n    pFinal { $p; relTol 0; }\n"
+           "    pcorr { $p; tolerance 1e-6; relTol 0; }\n    pcorrFinal { $pcorr; }\n"
+           "    \"(U|UFinal)\" { solver smoothSolver; smoother symGaussSeidel; tolerance 1e-9; "
+           "relTol 0; }\n"
+           "    \"cellDisplacement.*\" { solver GAMG; smoother GaussSeidel; tolerance 1e-9; "
+           "relTol 0; }\n}\n"
+           f"PIMPLE\n{{\n    momentumPredictor yes;\n    nOuterCorrectors {outer_correctors};\n"
+           f"    nCorrectors 2;\n    nNonOrthogonalCorrectors {nonorthogonal_correctors};\n"
+           "    correctPhi yes;\n    moveMeshOuterCorrectors no;\n    checkMeshCourantNo no;\n"
+           "    pRefCell 0;\n    pRefValue 0;\n}\n")
+    allrun = out / "Allrun"
+    allrun.write_text(
+        "#!/bin/sh\n# squidctl cfd export-foam: check the mesh and run pimpleFoam\n"
+        'cd "${0%/*}" || exit 1\n'
+        "[ -n \"$WM_PROJECT_DIR\" ] || export WM_PROJECT_DIR=/usr/share/openfoam\n"
+        "rm -rf 0 && cp -r 0.orig 0\n"
+        "checkMesh > log.checkMesh 2>&1 || { echo 'checkMesh failed: log.checkMesh'; exit 1; }\n"
+        "pimpleFoam > log.pimpleFoam 2>&1 || { echo 'pimpleFoam failed: log.pimpleFoam'; "
+        "exit 1; }\n"
+        "echo 'forces: postProcessing/forces_*/0/force.dat'\n")
+    allrun.chmod(0o755)
+    info = {"case": case, "dir": str(out), "grid": g.name, "cells": mesh["n_cells"],
+            "faces": len(mesh["faces"]), "internal_faces": len(mesh["neighbour"]),
+            "points": len(mesh["points"]),
+            "patches": {nm: cnt for nm, _, cnt in mesh["patches"]}, "dt": dt, "steps": nsteps,
+            "time_scheme": time_scheme, "outer_correctors": outer_correctors,
+            "moving": moving, "nu": nu}
+    (out / "squidctl_case.json").write_text(__import__("json").dumps(info, indent=1))
+    return info
+
+
+def read_forces(path) -> np.ndarray:
+    """Rows (t, total xyz, pressure xyz, viscous xyz) of a forces function object's force.dat."""
+    rows = []
+    for line in Path(path).read_text().splitlines():
+        if line.startswith("#") or not line.strip():
+            continue
+        rows.append([float(v) for v in re.sub(r"[()]", " ", line).split()])
+    return np.array(rows)

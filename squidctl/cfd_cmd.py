@@ -317,6 +317,52 @@ def sweep(
                  for r in rows])
 
 
+@app.command("export-foam")
+def export_foam(
+    case: str = typer.Option("flat", "--case", help="flat, model4 (the fin runs of `cfd run`) or blasius (the plate of `cfd blasius`)."),
+    ar: float = typer.Option(None, "--ar", help="Fin aspect ratio (default 0.1 flat, 0.09 model4)."),
+    gap: float = typer.Option(0.0, "--gap", help="model4: body–fin gap (fin lengths)."),
+    theta: float = typer.Option(30.0, "--theta", help="Maximum fin angle Θ in degrees (0: a fixed mesh)."),
+    n: float = typer.Option(4.0, "--n", help="Fin frequency n = N L / U."),
+    grid: str = typer.Option("coarse", "--grid", help="Grid preset of the case (fins: tiny, coarse, medium, thesis; blasius: coarse, medium, fine, thesis, thesis2d)."),
+    periods: int = typer.Option(3, "--periods", help="Periods after the ramp period."),
+    steps_per_period: int = typer.Option(40, "--steps-per-period"),
+    re: float = typer.Option(1.0e4, "--re", help="Reynolds number U L / ν."),
+    time_scheme: str = typer.Option("euler", "--time-scheme", help="euler (OpenFOAM Euler) or bdf2 (backward)."),
+    outer: int = typer.Option(None, "--outer-correctors", help="PIMPLE nOuterCorrectors (default as `cfd run`: 1 for euler, 2 for bdf2)."),
+    nonorth: int = typer.Option(0, "--nonorth-correctors", help="nNonOrthogonalCorrectors."),
+    dt: float = typer.Option(None, "--dt", help="blasius: time step (default as `cfd blasius`)."),
+    t_end: float = typer.Option(10.0, "--t-end", help="blasius: end time."),
+    steps: int = typer.Option(None, "--steps", help="Stop after this many steps (a smoke test or a timing)."),
+    out: Path = typer.Option(..., "--out", help="Case directory to write (created; files in it are replaced)."),
+    output: OutputFormat = typer.Option(OutputFormat.table, "--format"),
+) -> None:
+    """An OpenFOAM (pimpleFoam) case on our own vertices: polyMesh with the plate/fin as baffles,
+    boundary conditions, fvSchemes/fvSolution, the fin's tabulated point displacement, forces
+    function objects and an Allrun, to cross-check a result in OpenFOAM."""
+    from cfd.foam import export_case
+    from sim.errors import InputError
+
+    if not (re > 0):
+        raise InputError(f"--re must be positive, got {re}")
+    if steps is not None and steps < 1:
+        raise InputError(f"--steps must be >= 1, got {steps}")
+    if dt is not None and not dt > 0:
+        raise InputError(f"--dt must be positive, got {dt}")
+    sch = _scheme(time_scheme, outer) or {}
+    info = export_case(out, case=case, grid=grid, ar=ar, theta=theta, n=n, periods=periods,
+                       steps_per_period=steps_per_period, re=re, gap=gap,
+                       time_scheme=time_scheme, outer_correctors=sch.get("n_outer", 1),
+                       nonorthogonal_correctors=nonorth, dt=dt, t_end=t_end, steps=steps)
+    if output is OutputFormat.json:
+        print_json(info)
+        return
+    rows = [[k, info[k]] for k in ("case", "grid", "cells", "faces", "points", "dt", "steps",
+                                   "time_scheme", "outer_correctors", "moving")]
+    rows += [[f"patch {k}", v] for k, v in info["patches"].items()]
+    print_table(f"OpenFOAM case → {info['dir']} (run ./Allrun)", ["", "value"], rows)
+
+
 @app.command("validate")
 def validate(
     level: str = typer.Option("quick", "--level", help="quick: operators, GCL, cavity, coarse plate (≈ 10 s); full: also the skewed cavity and the thesis and finest plate grids (≈ 40 s)."),

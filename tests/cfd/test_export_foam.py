@@ -1,0 +1,150 @@
+"""`squidctl cfd export-foam`: an OpenFOAM case on our own vertices (issue 17).  The mesh is
+checked here without OpenFOAM (closed cells, face orientation, baffles, volumes equal ours);
+where the `openfoam` package is installed, checkMesh and a few pimpleFoam steps run too."""
+
+import json
+import os
+import re
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+
+from cfd.foam import export_case, read_foam_points, read_forces
+
+HAVE_FOAM = shutil.which("pimpleFoam") is not None and shutil.which("checkMesh") is not None
+
+
+def _labels(path):
+    text = path.read_text()
+    body = text[text.index("\n(", text.index("}")) + 2:text.rindex(")")]
+    return np.array(body.split(), dtype=np.int64)
+
+
+def _faces(path):
+    text = path.read_text()
+    return np.array([[int(v) for v in m.split()] for m in re.findall(r"4\(([^)]*)\)", text)])
+
+
+def _mesh(case):
+    d = case / "constant" / "polyMesh"
+    pts = read_foam_points(d / "points")
+    faces = _faces(d / "faces")
+    own, nei = _labels(d / "owner"), _labels(d / "neighbour")
+    bnd = {m.group(1): (int(m.group(3)), int(m.group(2))) for m in re.finditer(
+        r"(\w+)\s*\{[^}]*?nFaces (\d+);\s*startFace (\d+);", (d / "boundary").read_text())}
+    return pts, faces, own, nei, bnd
+
+
+def _check_mesh(case, n_cells):
+    pts, faces, own, nei, bnd = _mesh(case)
+    q = pts[faces]
+    S = 0.5 * np.cross(q[:, 2] - q[:, 0], q[:, 3] - q[:, 1])       # area vectors
+    fc = q.mean(1)
+    assert own.max() == n_cells - 1 and len(own) == len(faces)
+    # closed cells: the outward area vectors of every cell sum to zero
+    tot = np.zeros((n_cells, 3))
+    np.add.at(tot, own, S)
+    np.add.at(tot, nei, -S[:len(nei)])
+    assert np.abs(tot).max() < 1e-12
+    # cell volumes (⅓ Σ x_f·S_f) all positive: every face points out of its owner
+    vol = np.zeros(n_cells)
+    np.add.at(vol, own, (fc * S).sum(1) / 3)
+    np.add.at(vol, nei, -(fc[:len(nei)] * S[:len(nei)]).sum(1) / 3)
+    assert vol.min() > 0
+    # internal faces in upper-triangular order
+    assert (own[:len(nei)] < nei).all()
+    key = own[:len(nei)] * n_cells + nei
+    assert (np.diff(key) > 0).all()
+    # patches contiguous after the internal faces, covering every boundary face
+    starts = sorted(bnd.values())
+    assert starts[0][0] == len(nei) and sum(n for _, n in starts) == len(faces) - len(nei)
+    return vol, bnd, pts
+
+
+def test_flat_fin_case_mesh_baffles_and_fin_motion(tmp_path):
+    from cfd.fins import FinMotion, fin_grid
+    from cfd.metrics import Geometry
+
+    info = export_case(tmp_path, case="flat", grid="tiny", theta=30.0, steps_per_period=8,
+                       periods=1)
+    g = fin_grid("tiny", 0.1)
+    vol, bnd, pts = _check_mesh(tmp_path, info["cells"])
+    assert info["cells"] == g.n_cells
+    # the same cells as ours, in blockMesh's order (i fastest)
+    ours = Geometry.from_vertices(g.X).V[1:-1, 1:-1, 1:-1].transpose(2, 1, 0).ravel()
+    np.testing.assert_allclose(vol, ours, rtol=1e-12)
+    # the plate and fin as baffles: two wall faces per blocked face
+    nb = int(g.blocked_k().sum())
+    assert bnd["body"][1] + bnd["fin"][1] == 2 * nb
+    jr, jt = g.meta["fin_j"]
+    assert bnd["fin"][1] == 2 * (g.plate_i[1] - g.plate_i[0]) * (jt - jr)
+    # the fin's tabulated displacement is Eqs. 2.1–2.3's rotation
+    m = FinMotion(g, 4.0, 30.0)
+    bd = tmp_path / "constant" / "boundaryData" / "fin"
+    times = sorted(float(p.name) for p in bd.iterdir() if p.is_dir())
+    assert len(times) == info["steps"] + 1 == 17
+    t = times[5]
+    disp = read_foam_points(bd / ("%.10g" % t) / "pointDisplacement")
+    fin0 = read_foam_points(bd / "points")
+    np.testing.assert_allclose(fin0 + disp, m.fin_vertices(t).reshape(-1, 3), atol=1e-12)
+    for f in ("Allrun", "system/fvSchemes", "system/fvSolution", "system/controlDict",
+              "0.orig/U", "0.orig/p", "0.orig/pointDisplacement", "constant/dynamicMeshDict"):
+        assert (tmp_path / f).exists(), f
+    assert os.access(tmp_path / "Allrun", os.X_OK)
+    ctl = (tmp_path / "system" / "controlDict").read_text()
+    assert "forces_fin" in ctl and "forces_body" in ctl
+    assert "movingWallVelocity" in (tmp_path / "0.orig" / "U").read_text()
+
+
+def test_model4_drops_the_body_cells_and_bdf2_is_backward(tmp_path):
+    from cfd.model4 import model4_grid
+
+    info = export_case(tmp_path, case="model4", grid="tiny", time_scheme="bdf2",
+                       outer_correctors=2, steps=2)
+    g = model4_grid("tiny")
+    assert info["cells"] == g.n_cells - int(g.solid_cells().sum())
+    vol, bnd, pts = _check_mesh(tmp_path, info["cells"])
+    assert bnd["body"][1] > 0 and bnd["fin"][1] > 0
+    assert len(pts) < g.X[..., 0].size               # the points inside the body are gone
+    assert "backward" in (tmp_path / "system" / "fvSchemes").read_text()
+    assert "nOuterCorrectors 2" in (tmp_path / "system" / "fvSolution").read_text()
+    assert json.loads((tmp_path / "squidctl_case.json").read_text())["cells"] == info["cells"]
+
+
+def test_cli_export_foam_json_and_bad_input(tmp_path):
+    from typer.testing import CliRunner
+
+    from squidctl.cli import app
+
+    r = CliRunner().invoke(app, ["cfd", "export-foam", "--case", "blasius", "--grid", "coarse",
+                                 "--steps", "3", "--out", str(tmp_path / "b"),
+                                 "--format", "json"])
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.stdout)
+    assert d["patches"]["plate"] == 2 * 20 and "fin" not in d["patches"]
+    assert d["steps"] == 3 and d["moving"] is False
+    import sys
+
+    bad = subprocess.run([sys.executable, "-m", "squidctl", "cfd", "export-foam", "--case",
+                          "nope", "--out", str(tmp_path / "x")], capture_output=True, text=True)
+    assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "nope" in bad.stderr
+
+
+@pytest.mark.skipif(not HAVE_FOAM, reason="OpenFOAM (Debian package openfoam) not installed")
+@pytest.mark.parametrize("case,grid", [("flat", "tiny"), ("model4", "tiny"),
+                                       ("blasius", "coarse")])
+def test_checkmesh_clean_and_pimplefoam_runs(tmp_path, case, grid):
+    info = export_case(tmp_path, case=case, grid=grid, steps=3)
+    env = dict(os.environ, WM_PROJECT_DIR=os.environ.get("WM_PROJECT_DIR",
+                                                          "/usr/share/openfoam"))
+    p = subprocess.run(["./Allrun"], cwd=tmp_path, env=env, capture_output=True, text=True,
+                       timeout=300)
+    log = (tmp_path / "log.checkMesh").read_text()
+    assert "Mesh OK." in log and "***" not in log, log[-2000:]
+    assert p.returncode == 0, (tmp_path / "log.pimpleFoam").read_text()[-3000:]
+    assert (tmp_path / "log.pimpleFoam").read_text().rstrip().endswith("End")
+    wall = "plate" if case == "blasius" else "fin"
+    f = read_forces(tmp_path / "postProcessing" / f"forces_{wall}" / "0" / "force.dat")
+    assert f.shape == (info["steps"], 10) and np.isfinite(f).all()
