@@ -32,6 +32,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from cfd.fins import FinMotion, fin_grid, run_fins  # noqa: E402
 from cfd.foam import FoamGridMotion  # noqa: E402
 
+
 def _anchor_dir() -> Path:
     if "FOAM_ANCHOR" in os.environ:
         return Path(os.environ["FOAM_ANCHOR"])

@@ -83,7 +83,8 @@ def _write(path: Path, cls: str, obj: str, body: str) -> None:
 
 
 def _vlist(v) -> str:
-    return "%d\n(\n" % len(v) + "\n".join("(%.15g %.15g %.15g)" % tuple(q) for q in v) + "\n)\n"
+    rows = "\n".join(f"({q[0]:.15g} {q[1]:.15g} {q[2]:.15g})" for q in v)
+    return f"{len(v)}\n(\n{rows}\n)\n"
 
 
 def poly_mesh(X: np.ndarray, blocked: np.ndarray, solid: np.ndarray | None,
@@ -196,10 +197,10 @@ def write_poly_mesh(case: Path, mesh: dict, types: dict) -> None:
             f'nFaces:{len(mesh["faces"])} nInternalFaces:{n_int}";\n')
     _write(d / "points", "vectorField", "points", _vlist(mesh["points"]))
     faces = mesh["faces"]
-    _write(d / "faces", "faceList", "faces", "%d\n(\n" % len(faces)
-           + "\n".join("4(%d %d %d %d)" % tuple(f) for f in faces) + "\n)\n")
+    rows = "\n".join(f"4({f[0]} {f[1]} {f[2]} {f[3]})" for f in faces.tolist())
+    _write(d / "faces", "faceList", "faces", f"{len(faces)}\n(\n{rows}\n)\n")
     for name, arr in (("owner", mesh["owner"]), ("neighbour", mesh["neighbour"])):
-        body = "%d\n(\n" % len(arr) + "\n".join(map(str, arr.tolist())) + "\n)\n"
+        body = f"{len(arr)}\n(\n" + "\n".join(map(str, arr.tolist())) + "\n)\n"
         text = _HEADER.format(cls="labelList", obj=name).replace("}\n", note + "}\n", 1)
         (d / name).write_text(text + body)
     lines = [f"{len(mesh['patches'])}\n("]
@@ -279,7 +280,7 @@ def export_case(out_dir, case: str = "flat", grid: str = "coarse", ar: float | N
     if case == "blasius":
         # U(t) = ½ − ½ cos(π t) for t < 1, then 1 (cfd.solver.ramp), tabulated
         tt = np.linspace(0.0, 1.0, 41)
-        tab = " ".join("(%.6g (%.12g 0 0))" % (t, 0.5 - 0.5 * np.cos(np.pi * t)) for t in tt)
+        tab = " ".join(f"({t:.6g} ({0.5 - 0.5 * np.cos(np.pi * t):.12g} 0 0))" for t in tt)
         u_in = (f"    inlet  {{ type uniformFixedValue; uniformValue table ({tab} "
                 f"(1e9 (1 0 0))); value uniform (0 0 0); }}\n")
     far = (u_in + "    outlet { type zeroGradient; }\n    sym    { type symmetryPlane; }\n")
@@ -290,9 +291,8 @@ def export_case(out_dir, case: str = "flat", grid: str = "coarse", ar: float | N
                 "(0 0 0); valueFraction uniform (1 0 0 0 0 1); value uniform (1 0 0); }\n")
     # z = ±3: u = U, v = 0 fixed, w free (the ramped inflow speed on the Blasius case)
     ramp_ref = "uniform (1 0 0)"
-    far += ("    top    { type directionMixed; refValue %s; refGradient uniform (0 0 0); "
-            "valueFraction uniform (1 0 0 1 0 0); value %s; }\n    bottom { $top; }\n"
-            % (ramp_ref, ramp_ref))
+    far += (f"    top    {{ type directionMixed; refValue {ramp_ref}; refGradient uniform (0 0 0); "
+            f"valueFraction uniform (1 0 0 1 0 0); value {ramp_ref}; }}\n    bottom {{ $top; }}\n")
     wall_u = "".join(f"    {w} {{ type {'movingWallVelocity; value uniform (0 0 0)' if w == 'fin' and moving else 'noSlip'}; }}\n"
                      for w in walls if w in names)
     u0 = "(0 0 0)" if case == "blasius" else "(1 0 0)"
@@ -326,8 +326,8 @@ def export_case(out_dir, case: str = "flat", grid: str = "coarse", ar: float | N
         for k in range(nsteps + 1):
             t = k * dt
             disp = motion.fin_vertices(t).reshape(-1, 3) - fin0
-            (bd / ("%.10g" % t)).mkdir(exist_ok=True)
-            (bd / ("%.10g" % t) / "pointDisplacement").write_text(_vlist(disp))
+            (bd / (f"{t:.10g}")).mkdir(exist_ok=True)
+            (bd / (f"{t:.10g}") / "pointDisplacement").write_text(_vlist(disp))
         pd = "".join(f"    {nm} {{ type fixedValue; value uniform (0 0 0); }}\n"
                      for nm in names if nm not in ("sym", "fin"))
         pd += "    sym { type symmetryPlane; }\n"

@@ -37,7 +37,6 @@ from . import operators as op
 from .metrics import Geometry
 from .pressure import SIDES, PressureSolver
 
-
 TIME_SCHEMES = ("euler", "bdf2")
 
 

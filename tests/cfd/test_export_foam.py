@@ -86,7 +86,7 @@ def test_flat_fin_case_mesh_baffles_and_fin_motion(tmp_path):
     times = sorted(float(p.name) for p in bd.iterdir() if p.is_dir())
     assert len(times) == info["steps"] + 1 == 17
     t = times[5]
-    disp = read_foam_points(bd / ("%.10g" % t) / "pointDisplacement")
+    disp = read_foam_points(bd / (f"{t:.10g}") / "pointDisplacement")
     fin0 = read_foam_points(bd / "points")
     np.testing.assert_allclose(fin0 + disp, m.fin_vertices(t).reshape(-1, 3), atol=1e-12)
     for f in ("Allrun", "system/fvSchemes", "system/fvSolution", "system/controlDict",
