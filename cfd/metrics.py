@@ -29,6 +29,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit, prange
 
 
 def extend_vertices(X: np.ndarray) -> np.ndarray:
@@ -95,6 +96,71 @@ def swept_volumes(E_old: np.ndarray, E_new: np.ndarray):
     return out
 
 
+@njit(cache=True, inline="always")
+def _quad_moment(a0, a1, a2, b0, b1, b2, c0, c1, c2, d0, d1, d2):
+    """(½ (p2 − p0) × (p3 − p1)) · ¼ (p0 + p1 + p2 + p3) of the quad p0 p1 p2 p3 (``_quad``)."""
+    u0, u1, u2 = c0 - a0, c1 - a1, c2 - a2
+    v0, v1, v2 = d0 - b0, d1 - b1, d2 - b2
+    s0 = 0.5 * (u1 * v2 - u2 * v1)
+    s1 = 0.5 * (u2 * v0 - u0 * v2)
+    s2 = 0.5 * (u0 * v1 - u1 * v0)
+    m0 = 0.25 * ((a0 + c0) + (b0 + d0))
+    m1 = 0.25 * ((a1 + c1) + (b1 + d1))
+    m2 = 0.25 * ((a2 + c2) + (b2 + d2))
+    return s0 * m0 + s1 * m1 + s2 * m2
+
+
+@njit(cache=True, parallel=True)
+def _swept_interior_nb(Eo, En, d, out):
+    """``swept_volumes`` of the interior d-faces (out: (ni+1, nj, nk) for d = 0, ...), one face
+    per iteration: its new and old quads and the four edge quads, the same formula for every
+    quad, so a shared edge quad cancels between neighbouring faces exactly (the GCL)."""
+    n0, n1, n2 = out.shape
+    P = np.empty((4, 3), dtype=np.int64)
+    # corner offsets (loop order, normal along +xi_d), as _face_corners
+    if d == 0:
+        off = ((0, 0, 0), (0, 1, 0), (0, 1, 1), (0, 0, 1))
+    elif d == 1:
+        off = ((0, 0, 0), (0, 0, 1), (1, 0, 1), (1, 0, 0))
+    else:
+        off = ((0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0))
+    for a in range(4):
+        for c in range(3):
+            P[a, c] = off[a][c]
+    for ii in prange(n0):
+        i = np.int64(ii)
+        for j in range(n1):
+            for k in range(n2):
+                I, J, K = i + 1, j + 1, k + 1
+                po = np.empty((4, 3))
+                pn = np.empty((4, 3))
+                for a in range(4):
+                    for c in range(3):
+                        po[a, c] = Eo[I + P[a, 0], J + P[a, 1], K + P[a, 2], c]
+                        pn[a, c] = En[I + P[a, 0], J + P[a, 1], K + P[a, 2], c]
+                qn = _quad_moment(pn[0, 0], pn[0, 1], pn[0, 2], pn[1, 0], pn[1, 1], pn[1, 2],
+                                  pn[2, 0], pn[2, 1], pn[2, 2], pn[3, 0], pn[3, 1], pn[3, 2])
+                qo = _quad_moment(po[0, 0], po[0, 1], po[0, 2], po[1, 0], po[1, 1], po[1, 2],
+                                  po[2, 0], po[2, 1], po[2, 2], po[3, 0], po[3, 1], po[3, 2])
+                tot = qn - qo
+                for a in range(4):
+                    b = (a + 1) % 4
+                    tot += _quad_moment(po[a, 0], po[a, 1], po[a, 2], po[b, 0], po[b, 1],
+                                        po[b, 2], pn[b, 0], pn[b, 1], pn[b, 2], pn[a, 0],
+                                        pn[a, 1], pn[a, 2])
+                out[i, j, k] = tot / 3.0
+
+
+def swept_interior(E_old: np.ndarray, E_new: np.ndarray) -> tuple:
+    """Interior-face swept volumes (numba; :func:`swept_volumes` is its numpy reference)."""
+    ni, nj, nk = E_new.shape[0] - 3, E_new.shape[1] - 3, E_new.shape[2] - 3
+    out = (np.empty((ni + 1, nj, nk)), np.empty((ni, nj + 1, nk)), np.empty((ni, nj, nk + 1)))
+    Eo, En = np.ascontiguousarray(E_old), np.ascontiguousarray(E_new)
+    for d in range(3):
+        _swept_interior_nb(Eo, En, d, out[d])
+    return out
+
+
 @dataclass
 class Geometry:
     """Cell volumes/centres (extended), interior-face area vectors and metric coefficients."""
@@ -149,8 +215,7 @@ class Geometry:
 
     def swept(self, E_old: np.ndarray) -> tuple:
         """Interior-face swept volumes from E_old (extended) to this geometry's vertices."""
-        sw = swept_volumes(E_old, self.E)
-        return tuple(np.ascontiguousarray(s[1:-1, 1:-1, 1:-1]) for s in sw)
+        return swept_interior(E_old, self.E)
 
     @property
     def interior_V(self) -> np.ndarray:

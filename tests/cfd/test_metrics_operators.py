@@ -34,6 +34,13 @@ def test_closed_cells_and_gcl_on_random_moving_grid():
     sw = swept_volumes(G0.E, G1.E)
     total = (sw[0][1:] - sw[0][:-1]) + (sw[1][:, 1:] - sw[1][:, :-1]) + (sw[2][:, :, 1:] - sw[2][:, :, :-1])
     assert np.abs(total - (G1.V - G0.V)).max() < 1e-15
+    # the numba kernel of the solver's moving grids equals this numpy reference
+    from cfd.metrics import swept_interior
+
+    for a, b in zip(sw, swept_interior(G0.E, G1.E), strict=True):
+        np.testing.assert_allclose(b, a[1:-1, 1:-1, 1:-1], rtol=0, atol=1e-17)
+    assert all(np.array_equal(a, b) for a, b in zip(G1.swept(G0.E), swept_interior(G0.E, G1.E),
+                                                     strict=True))
 
 
 def test_numba_kernels_equal_numpy_on_random_inputs():
