@@ -1,7 +1,7 @@
 """The moving fin's friction rise and Kx, ours beside OpenFOAM's on the same vertices (issue 17).
 
     python benchmarks/cfd_fins_foam_table.py [--grids coarse,medium] [--ars 0.1,0.075]
-        [--foam-cases DIR] [--outer]
+        [--foam-cases DIR [--run-foam]] [--outer]
 
 OpenFOAM's side is the anchor's measured table (``shared/anchors/openfoam-fin``:
 pimpleFoam, PIMPLE 3 outer, Laplacian grid motion, Euler, Δt = T/40, ramp + 3 periods).  Ours,
@@ -11,7 +11,10 @@ same grid, Δt, start and periods, in up to four variants:
 * ``new``: the lagged relative flux with the continuity fix (today's default; PISO);
 * ``new, OF motion``: the same on OpenFOAM's own moving vertices, read from ``--foam-cases
   DIR/<grid>_pts_ar<AR>_t<Θ>/<time>/polyMesh/points`` (an anchor case run with writeInterval 1
-  and binary output); the grid motion is then no longer a difference;
+  and binary output); the grid motion is then no longer a difference.  ``--run-foam`` makes
+  those cases first (``cfd export-foam`` of the anchor's setting — PIMPLE 3 outer, one
+  non-orthogonal corrector — with the points of every step; it reproduces the anchor's mesh
+  and forces), where they are missing and OpenFOAM is installed;
 * ``--outer``: also ``new`` with 3 PIMPLE outer passes on OpenFOAM's motion (its setting).
 
 Prints ΔX_F = X_F − X_F,flat, the fin's pressure thrust Tp, T and Kx = T J² per row, each
@@ -55,6 +58,23 @@ def anchor_rows(path: Path) -> dict:
     return out
 
 
+def make_foam_points(case: Path, grid: str, ar: float, theta: float) -> None:
+    """The anchor's OpenFOAM run, exported by ``cfd export-foam``, points written every step."""
+    import shutil
+    import subprocess
+
+    from cfd.foam import export_case
+
+    if shutil.which("pimpleFoam") is None:
+        raise SystemExit("--run-foam: pimpleFoam not found (apt-get install openfoam)")
+    export_case(case, case="flat", grid=grid, ar=ar, theta=theta, n=N, periods=PERIODS,
+                steps_per_period=SPP, outer_correctors=3, nonorthogonal_correctors=1,
+                write_interval=1, write_format="binary")
+    env = dict(os.environ, WM_PROJECT_DIR=os.environ.get("WM_PROJECT_DIR",
+                                                          "/usr/share/openfoam"))
+    subprocess.run(["./Allrun"], cwd=case, env=env, check=True)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--grids", default="coarse,medium")
@@ -63,6 +83,8 @@ def main():
     ap.add_argument("--foam-cases", type=Path, default=None)
     ap.add_argument("--anchor", type=Path, default=ANCHOR / "results_foam.jsonl")
     ap.add_argument("--outer", action="store_true")
+    ap.add_argument("--run-foam", action="store_true",
+                    help="make the --foam-cases runs that are missing (needs pimpleFoam)")
     a = ap.parse_args()
     of = anchor_rows(a.anchor)
     th = a.theta
@@ -83,6 +105,8 @@ def main():
                                                        continuity_fix=False), None),
                         ("ours new", {}, None)]
             case = (a.foam_cases / f"{grid}_pts_ar{ar:g}_t{th:g}") if a.foam_cases else None
+            if case is not None and a.run_foam and not case.exists():
+                make_foam_points(case, grid, ar, th)
             if case is not None and case.exists():
                 g = fin_grid(grid, ar)
                 fm = FinMotion(g, N, th)

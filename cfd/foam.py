@@ -218,7 +218,8 @@ def export_case(out_dir, case: str = "flat", grid: str = "coarse", ar: float | N
                 steps_per_period: int = 40, re: float = 1.0e4, gap: float = 0.0,
                 time_scheme: str = "euler", outer_correctors: int = 1,
                 nonorthogonal_correctors: int = 0, dt: float | None = None,
-                t_end: float = 10.0, steps: int | None = None) -> dict:
+                t_end: float = 10.0, steps: int | None = None,
+                write_interval: int | None = None, write_format: str = "ascii") -> dict:
     """Write a ready OpenFOAM (v1912, pimpleFoam) case of one of our cases on our vertices.
 
     ``flat``/``model4``: the fin run of ``squidctl cfd run`` (impulsive start in uniform
@@ -268,6 +269,10 @@ def export_case(out_dir, case: str = "flat", grid: str = "coarse", ar: float | N
         walls = ("body", "fin")
     if steps is not None:
         nsteps = min(nsteps, int(steps))
+    if write_interval is not None:
+        write_every = int(write_interval)       # 1: the moving points of every step, too
+    if write_format not in ("ascii", "binary"):
+        raise InputError(f"write_format must be ascii or binary, got {write_format!r}")
     mesh = poly_mesh(g.X, g.blocked_k(), g.solid_cells(), wall_of)
     names = [p[0] for p in mesh["patches"]]
     lateral_sym = case == "blasius"
@@ -346,7 +351,7 @@ def export_case(out_dir, case: str = "flat", grid: str = "coarse", ar: float | N
     _write(out / "system" / "controlDict", "dictionary", "controlDict",
            f"application pimpleFoam;\nstartFrom startTime;\nstartTime 0;\nstopAt endTime;\n"
            f"endTime {nsteps * dt!r};\ndeltaT {dt!r};\nwriteControl timeStep;\n"
-           f"writeInterval {write_every};\npurgeWrite 0;\nwriteFormat ascii;\n"
+           f"writeInterval {write_every};\npurgeWrite 0;\nwriteFormat {write_format};\n"
            f"writePrecision 10;\ntimeFormat general;\ntimePrecision 10;\n"
            f"runTimeModifiable false;\nadjustTimeStep no;\nfunctions\n{{\n{fo}}}\n")
     ddt = "backward" if time_scheme == "bdf2" else "Euler"
