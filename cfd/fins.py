@@ -250,6 +250,10 @@ class FinResult:
     # Fig. 2.8's parts of the mean total X_T (+ = resistance): friction X_F and pressure X_P
     mean_friction_x: float = float("nan")
     mean_pressure_x: float = float("nan")
+    # the moving fin's friction rise: mean X_F − the flat-fin reference's mean X_F (same grid,
+    # Δt, start; + = more resistance); the quantity compared with OpenFOAM (issue 17)
+    flat_friction_x: float = float("nan")
+    friction_rise: float = float("nan")
     # Fig. 2.17: p_upper − p_lower and thrust per area at 1/4, 2/4, 3/4, 4/4 of the last period
     surface: list = field(default_factory=list)
 
@@ -294,14 +298,23 @@ def case_grid(case, preset, ar, body_half_width=0.2, gap=0.0) -> Grid:
     return fin_grid(preset, ar, body_half_width)
 
 
+# numerics a fin run may choose (Solver fields); their defaults are the Solver's
+SCHEME_OPTIONS = ("time_scheme", "n_outer", "convecting_flux", "continuity_fix")
+
+
 def make_fin_solver(preset, ar, theta, n, spp, re=1.0e4, body_half_width=0.2,
                     smooth_sweeps=0, case="flat", gap=0.0, pressure_method="auto",
-                    nonorthogonal_correctors=0):
+                    nonorthogonal_correctors=0, scheme: dict | None = None):
     g = case_grid(case, preset, ar, body_half_width, gap)
     motion = FinMotion(g, n, theta, smooth_sweeps=smooth_sweeps)
+    scheme = dict(scheme or {})
+    unknown = set(scheme) - set(SCHEME_OPTIONS)
+    if unknown:
+        raise InputError(f"unknown scheme option(s) {', '.join(sorted(unknown))}")
     s = Solver(Geometry.from_vertices(g.X), g.blocked_k(), flat_plate_bcs("farfield"), re=re,
                dt=1.0 / (n * spp), t_ramp=0.0, solid=g.solid_cells(),
-               pressure_method=pressure_method, nonorthogonal_correctors=nonorthogonal_correctors)
+               pressure_method=pressure_method, nonorthogonal_correctors=nonorthogonal_correctors,
+               **scheme)
     s.moving_walls = True
     s.set_uniform(1.0)        # impulsive start in uniform flow (the same for the flat run)
     return g, motion, s
@@ -313,6 +326,7 @@ def run_fins(case: str = "flat", ar: float | None = None, theta: float = 30.0, n
              checkpoint_every: int = 40, progress=None, flat_reference: bool = True,
              body_half_width: float = 0.2, smooth_sweeps: int = 0, gap: float = 0.0,
              pressure_method: str = "auto", nonorthogonal_correctors: int = 0,
+             scheme: dict | None = None, grid_motion=None,
              _flat_cache: dict | None = None) -> FinResult:
     """A body with undulating fins (``case`` "flat": §2.3.3.1's flat body; "model4": the thick
     Model-4 body of §2.3.3.2, optionally with a body–fin ``gap``) for ``periods`` periods after
@@ -325,7 +339,8 @@ def run_fins(case: str = "flat", ar: float | None = None, theta: float = 30.0, n
 
     g, motion, s = make_fin_solver(grid, ar, theta, n, steps_per_period, re, body_half_width,
                                    smooth_sweeps, case, gap, pressure_method,
-                                   nonorthogonal_correctors)
+                                   nonorthogonal_correctors, scheme)
+    grid_at = motion.grid_at if grid_motion is None else grid_motion
     total = (periods + 1) * steps_per_period
     out = Path(out_dir) if out_dir is not None else None
     if out is not None:
@@ -336,6 +351,8 @@ def run_fins(case: str = "flat", ar: float | None = None, theta: float = 30.0, n
     keys = HIST_KEYS
     if nonorthogonal_correctors:
         meta.update(nonorth=nonorthogonal_correctors)     # absent: the compact form (older runs)
+    if scheme:
+        meta.update(scheme=dict(sorted(scheme.items())))  # absent: the defaults
     if case != "flat":
         meta.update(case=case, gap=gap)
         keys = HIST_KEYS + MODEL4_HIST_KEYS
@@ -368,6 +385,8 @@ def run_fins(case: str = "flat", ar: float | None = None, theta: float = 30.0, n
     def checkpoint():
         if ckpt is not None:
             arrays = {k: np.asarray(v) for k, v in s.state().items()}
+            if bdf2 and cf_old2 is not None:
+                arrays.update(cf_old2=cf_old2)
             arrays.update(meta=np.array(json.dumps(meta)), X_prev=motion.X_prev,
                           X_alg_prev=motion.X_alg_prev, uwall_k=s.uwall_k,
                           fallbacks=np.array(motion.fallbacks),
@@ -378,17 +397,22 @@ def run_fins(case: str = "flat", ar: float | None = None, theta: float = 30.0, n
             save_checkpoint(ckpt, arrays)
 
     cf_old = face_centres_k(motion.X_prev)
+    bdf2 = s.time_scheme == "bdf2"
+    cf_old2 = st["cf_old2"].copy() if resume and bdf2 and "cf_old2" in st else None
     while s.step_count < total:
         t_new = s.t + s.dt
-        X = motion.grid_at(t_new)
+        X = grid_at(t_new)
         cf_new = face_centres_k(X)
-        # no-slip wall velocity of each blocked face = its centre's velocity over the step
-        np.subtract(cf_new, cf_old, out=cf_old)
-        cf_old /= s.dt
+        # no-slip wall velocity of each blocked face = its centre's velocity: over the step
+        # (Euler), or BDF2's (3c^{n+1} − 4cⁿ + c^{n-1})/2Δt from the second step on
+        if bdf2 and cf_old2 is not None:
+            vel = (1.5 * cf_new - 2.0 * cf_old + 0.5 * cf_old2) / s.dt
+        else:
+            vel = (cf_new - cf_old) / s.dt
         s.uwall_k[:] = 0.0
         for c in range(3):
-            s.uwall_k[c][s.blocked] = cf_old[..., c][s.blocked]
-        cf_old = cf_new
+            s.uwall_k[c][s.blocked] = vel[..., c][s.blocked]
+        cf_old2, cf_old = cf_old, cf_new
         try:
             s.step(X)
         except DivergenceError as exc:
@@ -424,10 +448,11 @@ def run_fins(case: str = "flat", ar: float | None = None, theta: float = 30.0, n
     wall = time.perf_counter() - t0
     last = slice(total - steps_per_period, total)
     mean = {k: float(np.mean(hist[k][last])) for k in keys}
-    flat_fx = float("nan")
+    flat_fx = flat_xf = float("nan")
     if flat_reference:
-        flat_fx = flat_resistance(grid, ar, n, periods, steps_per_period, re, body_half_width,
-                                  out, _flat_cache, case, gap)
+        flat_fx, flat_xf = flat_reference_forces(grid, ar, n, periods, steps_per_period, re,
+                                                 body_half_width, out, _flat_cache, case, gap,
+                                                 scheme)
     thrust = -(mean["xt"] - flat_fx)
     j = 1.0 / n
     lf = 1.0 / BODY_LENGTH if case == "model4" else 1.0      # L_f / L_b
@@ -446,32 +471,49 @@ def run_fins(case: str = "flat", ar: float | None = None, theta: float = 30.0, n
         j_body_length=j * lf, kx_body_length=thrust * j * j * lf ** 4,
         pressure_thrust=-mean["xp_fin"], kx_pressure=-mean["xp_fin"] * j * j,
         fin_root_y=float(motion.X0[motion.i0, motion.jr, motion.kp, 1]), surface=surface,
-        mean_friction_x=mean["xf"], mean_pressure_x=mean["xp"])
+        mean_friction_x=mean["xf"], mean_pressure_x=mean["xp"], flat_friction_x=flat_xf,
+        friction_rise=mean["xf"] - flat_xf)
 
 
 def flat_resistance(grid, ar, n, periods, spp, re=1.0e4, body_half_width=0.2, out=None,
                     cache: dict | None = None, case: str = "flat", gap: float = 0.0) -> float:
-    """Mean X_T of the same body with flat fins over the same last period (same grid, Δt,
-    start), reused from ``out/flat_<key>.npz`` or ``cache`` when computed before."""
+    """Mean X_T of the same body with flat fins (:func:`flat_reference_forces`)."""
+    return flat_reference_forces(grid, ar, n, periods, spp, re, body_half_width, out, cache,
+                                 case, gap)[0]
+
+
+def flat_reference_forces(grid, ar, n, periods, spp, re=1.0e4, body_half_width=0.2, out=None,
+                          cache: dict | None = None, case: str = "flat",
+                          gap: float = 0.0, scheme: dict | None = None) -> tuple[float, float]:
+    """(mean X_T, mean X_F) of the same body with flat fins over the same last period (same
+    grid, Δt, start), reused from ``out/flat_<key>.npz`` or ``cache`` when computed before.
+    A cache file of an older version holds X_T alone: it is recomputed."""
     key = f"{grid}_ar{ar:g}_b{body_half_width:g}_n{n:g}_p{periods}_s{spp}_re{re:g}"
     if case != "flat":
         key = f"{case}_gap{gap:g}_{key}"
+    # the options that change a fixed-grid run (the convecting flux acts on moving grids only)
+    for k, v in sorted((scheme or {}).items()):
+        if k in ("time_scheme", "n_outer"):
+            key += f"_{k}{v}"
     if cache is not None and key in cache:
         return cache[key]
     path = Path(out) / f"flat_{key}.npz" if out is not None else None
-    if path is not None and path.exists():
-        val = float(np.load(path)["mean_xt"])
+    stored = np.load(path) if path is not None and path.exists() else None
+    if stored is not None and "mean_xf" in stored:
+        val = (float(stored["mean_xt"]), float(stored["mean_xf"]))
     else:
-        g, motion, s = make_fin_solver(grid, ar, 0.0, n, spp, re, body_half_width, 0, case, gap)
+        g, motion, s = make_fin_solver(grid, ar, 0.0, n, spp, re, body_half_width, 0, case, gap,
+                                       scheme=scheme)
         total = (periods + 1) * spp
-        xt = []
+        xt, xf = [], []
         while s.step_count < total:
             s.step()
             f = s.forces()
             xt.append(float(f.friction[0] + f.pressure[0]))
-        val = float(np.mean(xt[total - spp:]))
+            xf.append(float(f.friction[0]))
+        val = (float(np.mean(xt[total - spp:])), float(np.mean(xf[total - spp:])))
         if path is not None:
-            np.savez(path, mean_xt=val)
+            np.savez(path, mean_xt=val[0], mean_xf=val[1])
     if cache is not None:
         cache[key] = val
     return val
@@ -491,7 +533,8 @@ def _sweep_point(args):
             else f"Model-4 body (gap {r.gap:g})" if r.gap > 0 else "Model-4 body")
     return {"J": r.j, "Kx": r.kx, "theta_deg": theta, "aspect_ratio": ar, "n": n,
             "mean_fx": r.mean_fx, "thrust": r.thrust, "efficiency": r.efficiency,
-            "kx_pressure": r.kx_pressure, "wall_time_s": r.wall_time_s,
+            "kx_pressure": r.kx_pressure, "pressure_thrust": r.pressure_thrust,
+            "friction_rise": r.friction_rise, "wall_time_s": r.wall_time_s,
             "source": f"squidctl cfd sweep, {body}, grid {r.grid} ({r.cells} cells), "
                       f"{r.periods}+1 periods x {r.steps_per_period} steps"}
 
@@ -536,7 +579,7 @@ def run_sweep(ars, thetas, ns, jobs: int = 1, progress=None, dask_address: str |
 
 CHART_COLUMNS = ("J", "Kx", "theta_deg", "aspect_ratio", "source")   # what chart fit reads
 DETAIL_COLUMNS = ("J", "Kx", "theta_deg", "aspect_ratio", "n", "mean_fx", "thrust", "efficiency",
-                  "kx_pressure", "wall_time_s", "source")
+                  "kx_pressure", "pressure_thrust", "friction_rise", "wall_time_s", "source")
 
 
 def write_sweep_csv(rows: list[dict], path: Path) -> Path:

@@ -37,6 +37,8 @@ from . import operators as op
 from .metrics import Geometry
 from .pressure import SIDES, PressureSolver
 
+TIME_SCHEMES = ("euler", "bdf2")
+
 
 class DivergenceError(SquidError):
     """The solution blew up (NaN or unbounded); the last good checkpoint is kept."""
@@ -603,6 +605,13 @@ class Solver:
     # The fin grids reach 44° at Θ 45°.  At 74° (beyond the ~70° where explicit corrections are
     # known to fail) every variant diverged, the compact one too.  See docs/cfd.md.
     nonorthogonal_correctors: int = 0
+    # PIMPLE outer passes per step (OpenFOAM's nOuterCorrectors): 1 = PISO (the thesis's)
+    n_outer: int = 1
+    continuity_fix: bool = True
+    # "euler": implicit Euler (the thesis's); "bdf2": second-order backward differences with
+    # the GCL-consistent grid flux (3/2 swept^{n+1} − 1/2 sweptⁿ)/Δt (issue 17)
+    time_scheme: str = "euler"
+    convecting_flux: str = "relative"
 
     def __post_init__(self):
         ni, nj, nk = self.geom.shape
@@ -618,9 +627,22 @@ class Solver:
         self.phi_hbya = op.face_work(self.geom.shape) if self.nonorthogonal_correctors else None
         self.frel = op.face_work(self.geom.shape)         # relative to the grid motion
         self.sweep = op.face_work(self.geom.shape)        # swept volumes (zero: fixed grid)
+        self.sweep_old = op.face_work(self.geom.shape)    # the previous step's
+        self.gflux = op.face_work(self.geom.shape)        # grid flux x_τ·S of this step
+        self.gflux_old = op.face_work(self.geom.shape)
+        if self.time_scheme not in TIME_SCHEMES:
+            raise ValueError(f"time_scheme must be one of {TIME_SCHEMES}, got {self.time_scheme!r}")
+        if self.convecting_flux not in ("relative", "absolute"):
+            raise ValueError(f"convecting_flux must be relative or absolute, got "
+                             f"{self.convecting_flux!r}")
+        self.uprev = np.zeros((3, ni, nj, nk))            # BDF2: u^{n-1}, V^{n-1}/Δt
+        self.Vprev_dt = np.zeros((ni, nj, nk))
+        self.Vtime = np.zeros((ni, nj, nk))
+        self.Vtime_sum = np.zeros((ni, nj, nk))
+        self._have_prev = False
         self.dwork = op.face_work(self.geom.shape)
         self.cp = op.face_work(self.geom.shape)
-        self.Vold_dt = np.empty((ni, nj, nk))
+        self.Vold_dt = np.zeros((ni, nj, nk))
         self.aP = np.empty((3, ni, nj, nk))
         self.anb = np.empty((6, ni, nj, nk))
         self.b = np.empty((3, ni, nj, nk))
@@ -748,6 +770,14 @@ class Solver:
         op.face_flux_nb(self.u, *self.geom.S, *self.phi)
         self._fix_flux(self.u)
 
+    def set_velocity(self, u_cells: np.ndarray):
+        """Initial field: cell velocities (3, ni, nj, nk), consistent fluxes."""
+        self.u[(slice(None),) + (slice(1, -1),) * 3] = u_cells
+        self._set_bc_values(self.t)
+        self._ghosts()
+        op.face_flux_nb(self.u, *self.geom.S, *self.phi)
+        self._fix_flux(self.u)
+
     def _fix_flux(self, u):
         fix_boundary_flux(*self.phi, u, *self.geom.S, self.kind, self.blocked, self.wall_flux,
                           self.closed_i, self.closed_j, self.closed_k)
@@ -773,8 +803,16 @@ class Solver:
     def _step(self, X_new) -> StepInfo:
         dt = self.dt
         inner = (slice(1, -1),) * 3
+        # BDF2 from the second step on (the first has no u^{n-1}: Euler)
+        bdf2 = self.time_scheme == "bdf2" and self._have_prev
+        if self.time_scheme == "bdf2":
+            np.copyto(self.uprev, self.uold)            # u^{n-1}, V^{n-1}/Δt
+            np.copyto(self.Vprev_dt, self.Vold_dt)
         self.uold[:] = self.u[(slice(None),) + inner]
         self.Vold_dt[:] = self.geom.V[inner] / dt
+        for d in range(3):
+            np.copyto(self.sweep_old[d], self.sweep[d])
+            np.copyto(self.gflux_old[d], self.gflux[d])
         if X_new is not None:
             # new metrics (allocates: the moving-grid path rebuilds its geometry each step)
             old_E = self.geom.E
@@ -782,97 +820,134 @@ class Solver:
             self._wall_metrics()
             for d, s in enumerate(self.geom.swept(old_E)):
                 self.sweep[d][:] = s
+                # the grid flux x_τ·S the time scheme's GCL needs: swept/Δt (Euler) or
+                # (3/2 swept^{n+1} − 1/2 sweptⁿ)/Δt (BDF2: Σ_f = (3V^{n+1} − 4Vⁿ + V^{n-1})/2Δt)
+                if bdf2:
+                    np.multiply(self.sweep[d], 1.5 / dt, out=self.gflux[d])
+                    self.gflux[d][...] -= (0.5 / dt) * self.sweep_old[d]
+                else:
+                    np.multiply(self.sweep[d], 1.0 / dt, out=self.gflux[d])
             if self.moving_walls:
-                # the wall face moves with the grid: its flux is its swept volume per Δt
-                np.multiply(self.sweep[2], 1.0 / dt, out=self.wall_flux)
+                # the wall face moves with the grid: its flux is its grid flux
+                np.copyto(self.wall_flux, self.gflux[2])
                 self.wall_flux[~self.blocked] = 0.0
         else:
             for d in range(3):
                 self.sweep[d][:] = 0.0
+                self.gflux[d][:] = 0.0
+        # the time term: Euler (V^{n+1}u^{n+1} − Vⁿuⁿ)/Δt, or BDF2
+        # (3V^{n+1}u^{n+1} − 4Vⁿuⁿ + V^{n-1}u^{n-1})/2Δt: the diagonal V/dt_eff, the old levels
+        # in b (Vⁿ/Δt·uⁿ through the kernel, the rest in src)
+        dt_eff = 2.0 * dt / 3.0 if bdf2 else dt
+        if bdf2:
+            np.multiply(self.Vold_dt, 2.0, out=self.Vtime)
+            np.multiply(self.Vprev_dt, -0.5, out=self.Vtime_sum)
+            self.Vtime_sum += self.Vtime                # Σ of the old levels' volumes / Δt
+        else:
+            np.copyto(self.Vtime, self.Vold_dt)
+            np.copyto(self.Vtime_sum, self.Vold_dt)
         G = self.geom
         t_new = self.t + dt
         U = self._set_bc_values(t_new)
         self._ghosts()
-        for d in range(3):
-            np.multiply(self.sweep[d], -1.0 / dt, out=self.frel[d])   # −x_τ·S = −swept/Δt
-            np.add(self.frel[d], self.phi[d], out=self.frel[d])
-        # explicit parts: cross diffusion (Eq. 2.17's g^12 ... terms) and deferred correction
-        for c in range(3):
-            gradient_walls(self.u[c], *G.S, G.V, self.wall_i, self.wall_j, self.wall_k,
-                           self.solid, 1, self.uwall_k[c], self.gradu[c])
-            op.diffusive_flux_nb(self.u[c], *G.g, *self.dwork, True)
-            zero_blocked(self.dwork[2], self.wall_k)
-            if self.has_solid:
-                zero_blocked(self.dwork[0], self.wall_i)
-                zero_blocked(self.dwork[1], self.wall_j)
-            op.divergence_nb(*self.dwork, G.V, self.cross)
-            np.multiply(self.cross, G.V[inner], out=self.src[c])
-            self.src[c] *= self.nu
-        deferred_correction(*self.frel, self.u, self.gradu, G.C, *G.Cf, self.blocked, self.dc)
-        self.src += self.dc
-        _assemble_momentum(*self.frel, *G.g, G.V, self.Vold_dt, dt, self.nu, self.u, self.uold,
-                           self.kind, self.val, self.wall_i, self.wall_j, self.wall_k,
-                           self.solid, self.uwall_k, self.src, self.aP, self.anb, self.b)
-        # momentum predictor with the old pressure gradient
-        self._pghosts()
-        self._grad_p(G)
-        momentum_residual(self.u, self.aP, self.anb, self.b, self.gradp, G.V, self.res)
-        res0 = float(np.abs(self.res).max() / max(np.abs(self.b).max(), 1e-300))
-        for _ in range(self.momentum_sweeps):
-            rb_gauss_seidel(self.u, self.aP, self.anb, self.b, self.gradp, G.V, 0)
-            rb_gauss_seidel(self.u, self.aP, self.anb, self.b, self.gradp, G.V, 1)
-        self._ghosts()
-        # PISO correctors
         pits = 0
-        for corr in range(self.n_correctors):
-            compute_hbya(self.u, self.aP, self.anb, self.b, G.V, self.hbya, self.rA)
-            fill_ghosts(self.hbya, self.kind, self.val)
-            last = corr == self.n_correctors - 1
-            for north in range(self.nonorthogonal_correctors + 1):
-                if north == 0:
-                    op.face_flux_nb(self.hbya, *G.S, *self.phi)
-                    self._fix_flux(self.hbya)
-                if self.nonorthogonal_correctors:
-                    # φ_HbyA is kept for the corrector's later solves (HbyA does not change)
-                    for d in range(3):
-                        if north == 0:
-                            np.copyto(self.phi_hbya[d], self.phi[d])
-                        else:
-                            np.copyto(self.phi[d], self.phi_hbya[d])
-                    if north:
-                        self._grad_p(G)
-                    nonorthogonal_flux(*self.phi, self.gradp, G.C, *G.S, *G.g, self.rA,
-                                       self.blocked, self.closed_i, self.closed_j,
-                                       self.closed_k)
-                if north == 0:
-                    self._pcoef(G)
-                    self._ndir_zero_coefficients()
-                    if not self.psolver.direct and corr == 0:
-                        self._preconditioner(X_new is not None)
-                    self.psolver.assemble(*self.cp)
-                op.divergence_nb(*self.phi, G.V, self.div)
-                np.multiply(self.div, G.V[inner], out=self.rhs3)
-                self.rhs3 *= -1.0
-                rhs = self.rhs3.reshape(-1)
-                self.pvec[:] = self.p[inner].ravel()
-                final = last and north == self.nonorthogonal_correctors
-                self.psolver.solve(rhs, self.pvec,
-                                   rtol=self.p_final_rtol if final else self.p_rtol)
-                pits += self.psolver.last_iterations
-                self.p[inner] = self.pvec.reshape(G.shape)
-                self._pghosts()
-            correct_flux(*self.phi, self.p, *self.cp, self.pdir, self.ndir)
-            if self.has_solid:
-                # the walls' weak pressure link (WALL_EPS) must not leave flux in the body
-                self._fix_flux(self.hbya)
+        for outer in range(self.n_outer):
+            # PIMPLE: the outer passes re-assemble the momentum equation with the latest
+            # conservative fluxes and velocity (the first pass is plain PISO)
+            final_outer = outer == self.n_outer - 1
+            # the convecting flux relative to the moving grid, φ − x_τ·S = φ − swept/Δt.  The
+            # first pass has only last step's φⁿ: lagging the relative flux φⁿ − sweptⁿ/Δt
+            # (``convecting_flux`` "relative") keeps it zero through a moving wall and across
+            # the cells that move with the wall; lagging the absolute flux ("absolute", before
+            # issue 17) makes fluid cross them at the wall's acceleration × Δt/2 (measured:
+            # −26 % wall-shear amplitude on the heaving Stokes plate, cfd.stokes)
+            gf = (self.gflux_old if outer == 0 and self.convecting_flux == "relative"
+                  else self.gflux)
+            for d in range(3):
+                np.subtract(self.phi[d], gf[d], out=self.frel[d])   # φ − x_τ·S
+            # explicit parts: cross diffusion (Eq. 2.17's g^12 ... terms) and deferred correction
+            for c in range(3):
+                gradient_walls(self.u[c], *G.S, G.V, self.wall_i, self.wall_j, self.wall_k,
+                               self.solid, 1, self.uwall_k[c], self.gradu[c])
+                op.diffusive_flux_nb(self.u[c], *G.g, *self.dwork, True)
+                zero_blocked(self.dwork[2], self.wall_k)
+                if self.has_solid:
+                    zero_blocked(self.dwork[0], self.wall_i)
+                    zero_blocked(self.dwork[1], self.wall_j)
+                op.divergence_nb(*self.dwork, G.V, self.cross)
+                np.multiply(self.cross, G.V[inner], out=self.src[c])
+                self.src[c] *= self.nu
+            deferred_correction(*self.frel, self.u, self.gradu, G.C, *G.Cf, self.blocked, self.dc)
+            self.src += self.dc
+            if bdf2:
+                self.src -= (0.5 * self.Vprev_dt)[None] * self.uprev
+            _assemble_momentum(*self.frel, *G.g, G.V, self.Vtime, dt_eff, self.nu, self.u,
+                               self.uold,
+                               self.kind, self.val, self.wall_i, self.wall_j, self.wall_k,
+                               self.solid, self.uwall_k, self.src, self.aP, self.anb, self.b)
+            if X_new is not None and outer == 0 and self.continuity_fix:
+                self._drop_flux_imbalance(G, dt_eff)
+            # momentum predictor with the old pressure gradient
+            self._pghosts()
             self._grad_p(G)
-            correct_velocity(self.u, self.hbya, self.rA, self.gradp)
+            if outer == 0:
+                momentum_residual(self.u, self.aP, self.anb, self.b, self.gradp, G.V, self.res)
+                res0 = float(np.abs(self.res).max() / max(np.abs(self.b).max(), 1e-300))
+            for _ in range(self.momentum_sweeps):
+                rb_gauss_seidel(self.u, self.aP, self.anb, self.b, self.gradp, G.V, 0)
+                rb_gauss_seidel(self.u, self.aP, self.anb, self.b, self.gradp, G.V, 1)
             self._ghosts()
+            # PISO correctors
+            for corr in range(self.n_correctors):
+                compute_hbya(self.u, self.aP, self.anb, self.b, G.V, self.hbya, self.rA)
+                fill_ghosts(self.hbya, self.kind, self.val)
+                last = corr == self.n_correctors - 1
+                for north in range(self.nonorthogonal_correctors + 1):
+                    if north == 0:
+                        op.face_flux_nb(self.hbya, *G.S, *self.phi)
+                        self._fix_flux(self.hbya)
+                    if self.nonorthogonal_correctors:
+                        # φ_HbyA is kept for the corrector's later solves (HbyA does not change)
+                        for d in range(3):
+                            if north == 0:
+                                np.copyto(self.phi_hbya[d], self.phi[d])
+                            else:
+                                np.copyto(self.phi[d], self.phi_hbya[d])
+                        if north:
+                            self._grad_p(G)
+                        nonorthogonal_flux(*self.phi, self.gradp, G.C, *G.S, *G.g, self.rA,
+                                           self.blocked, self.closed_i, self.closed_j,
+                                           self.closed_k)
+                    if north == 0:
+                        self._pcoef(G)
+                        self._ndir_zero_coefficients()
+                        if not self.psolver.direct and corr == 0 and outer == 0:
+                            self._preconditioner(X_new is not None)
+                        self.psolver.assemble(*self.cp)
+                    op.divergence_nb(*self.phi, G.V, self.div)
+                    np.multiply(self.div, G.V[inner], out=self.rhs3)
+                    self.rhs3 *= -1.0
+                    rhs = self.rhs3.reshape(-1)
+                    self.pvec[:] = self.p[inner].ravel()
+                    final = final_outer and last and north == self.nonorthogonal_correctors
+                    self.psolver.solve(rhs, self.pvec,
+                                       rtol=self.p_final_rtol if final else self.p_rtol)
+                    pits += self.psolver.last_iterations
+                    self.p[inner] = self.pvec.reshape(G.shape)
+                    self._pghosts()
+                correct_flux(*self.phi, self.p, *self.cp, self.pdir, self.ndir)
+                if self.has_solid:
+                    # the walls' weak pressure link (WALL_EPS) must not leave flux in the body
+                    self._fix_flux(self.hbya)
+                self._grad_p(G)
+                correct_velocity(self.u, self.hbya, self.rA, self.gradp)
+                self._ghosts()
         op.divergence_nb(*self.phi, G.V, self.div)
         np.multiply(self.div, G.V[inner], out=self.rhs3)
         cont = float(np.abs(self.rhs3, out=self.rhs3).sum())
         self.t = t_new
         self.step_count += 1
+        self._have_prev = True
         if not np.isfinite(res0) or not np.isfinite(self.u).all() or np.abs(self.u).max() > 1e3:
             raise DivergenceError(
                 f"solution diverged at step {self.step_count} (t = {self.t:.4g}): "
@@ -883,6 +958,24 @@ class Solver:
                         float(f.pressure[0]) if f else float("nan"))
         self.history.append(info)
         return info
+
+    def _drop_flux_imbalance(self, G, dt_eff):
+        """The first pass convects with a lagged flux whose divergence is not this step's
+        −ΔV/Δt (the GCL balance the time term needs): lagged relative fluxes carry last step's
+        volume change, lagged absolute ones pass through the moving wall (the assembly drops
+        the wall faces).  A uniform velocity is then no longer kept.  The implicit
+        −(Σ_f F_f + ΔV/Δt) u_P over the faces the assembly convects through restores that (the
+        non-conservative form; zero once the fluxes are consistent)."""
+        inner = (slice(1, -1),) * 3
+        fk = self.frel[2]
+        saved = fk[self.wall_k].copy()
+        fk[self.wall_k] = 0.0
+        op.divergence_nb(*self.frel, G.V, self.div)
+        fk[self.wall_k] = saved
+        imb = self.div * G.V[inner] + (G.V[inner] / dt_eff - self.Vtime_sum)
+        if self.has_solid:
+            imb[self.solid] = 0.0
+        self.aP -= imb[None]
 
     def set_vertices(self, X: np.ndarray) -> None:
         """Put the solver on the vertices X without a time step (a resumed moving-grid run)."""
@@ -981,13 +1074,26 @@ class Solver:
     # -- checkpoints (bit-identical resume)
     def state(self) -> dict:
         return {"u": self.u, "p": self.p, "phi_i": self.phi[0], "phi_j": self.phi[1],
-                "phi_k": self.phi[2], "t": np.array(self.t), "step": np.array(self.step_count)}
+                "phi_k": self.phi[2], "t": np.array(self.t), "step": np.array(self.step_count),
+                "sweep_i": self.sweep[0], "sweep_j": self.sweep[1], "sweep_k": self.sweep[2],
+                "gflux_i": self.gflux[0], "gflux_j": self.gflux[1], "gflux_k": self.gflux[2],
+                "uold": self.uold, "Vold_dt": self.Vold_dt}
 
     def load_state(self, st: dict):
         self.u[:] = st["u"]
         self.p[:] = st["p"]
         for d, key in enumerate(("phi_i", "phi_j", "phi_k")):
             self.phi[d][:] = st[key]
+        for d, key in enumerate(("sweep_i", "sweep_j", "sweep_k")):
+            # the last step's swept volumes (the next step's lagged relative flux); a checkpoint
+            # of an older version has none: a static grid's zero
+            self.sweep[d][:] = st[key] if key in st else 0.0
+        for d, key in enumerate(("gflux_i", "gflux_j", "gflux_k")):
+            self.gflux[d][:] = st[key] if key in st else self.sweep[d] / self.dt
+        self._have_prev = "uold" in st and int(st["step"]) > 0
+        if "uold" in st:
+            self.uold[:] = st["uold"]
+            self.Vold_dt[:] = st["Vold_dt"]
         self.t = float(st["t"])
         self.step_count = int(st["step"])
         self._set_bc_values(self.t)

@@ -131,6 +131,8 @@ def run(
     no_flat: bool = typer.Option(False, "--no-flat", help="Skip the flat-fin reference run (no thrust, Kx)."),
     smooth_sweeps: int = typer.Option(0, "--smooth-sweeps", help="TTM sweeps per step after the blended grid (0 = blended only; guarded, see docs/cfd.md)."),
     nonorth: int = typer.Option(0, "--nonorth-correctors", help="Non-orthogonal correctors per PISO corrector: 0 = compact pressure Laplacian; 1 = the pressure's cross terms too (two pressure solves; the fin tilts cells by up to Θ; see docs/cfd.md)."),
+    time_scheme: str = typer.Option("euler", "--time-scheme", help="euler (implicit Euler, the thesis's) or bdf2 (second order, GCL-consistent grid flux; see docs/cfd.md)."),
+    outer: int = typer.Option(None, "--outer-correctors", help="PIMPLE outer passes per step (1 = PISO; default 1 for euler, 2 for bdf2, whose second order needs one outer pass; OpenFOAM's anchor uses 3)."),
     output: OutputFormat = typer.Option(OutputFormat.table, "--format"),
 ) -> None:
     """A body with undulating side fins (Eqs. 2.1–2.3): forces, thrust, Kx = T J², η."""
@@ -152,9 +154,11 @@ def run(
                                   steps_per_period=steps_per_period, re=re, out_dir=out,
                                   resume=resume, vtk_every=vtk_every,
                                   flat_reference=not no_flat, smooth_sweeps=smooth_sweeps,
-                                  gap=gap, nonorthogonal_correctors=nonorth)
+                                  gap=gap, nonorthogonal_correctors=nonorth,
+                                  scheme=_scheme(time_scheme, outer))
     keys = ["j", "kx", "mean_fx", "mean_fy", "mean_fz", "efficiency", "grid", "wall_time_s",
-            "thrust", "flat_fx", "mean_friction_x", "mean_pressure_x", "kx_pressure",
+            "thrust", "flat_fx", "mean_friction_x", "mean_pressure_x", "flat_friction_x",
+            "friction_rise", "kx_pressure",
             "pressure_thrust", "peak_fz", "power_delivered",
             "grid_min_volume_ratio",
             "smoother_fallbacks", "ar", "theta_deg", "n", "cells",
@@ -164,6 +168,8 @@ def run(
     d = res.to_dict()
     data = {k: d[k] for k in keys}
     data["mean_fy_note"] = "one fin of the half domain; the mirrored fin cancels it"
+    sch = _scheme(time_scheme, outer) or {}
+    data.update(time_scheme=sch.get("time_scheme", "euler"), outer_correctors=sch.get("n_outer", 1))
     if out is not None:
         from cfd.plots import plot_fin_distributions, plot_fin_forces
 
@@ -183,6 +189,26 @@ def run(
     rows = [[k, data[k]] for k in keys]
     print_table(f"Undulating fins ({res.case}): AR {res.ar:g}, Θ {theta:g}°, n {n:g}",
                 ["", "value"], rows)
+
+
+def _scheme(time_scheme: str, outer: int | None) -> dict | None:
+    """The fin run's numerics (cfd.fins.SCHEME_OPTIONS) from the CLI options; None = defaults."""
+    from cfd.solver import TIME_SCHEMES
+    from sim.errors import InputError
+
+    if time_scheme not in TIME_SCHEMES:
+        raise InputError(f"unknown --time-scheme {time_scheme!r}; choose one of "
+                         f"{', '.join(TIME_SCHEMES)}")
+    if outer is None:
+        outer = 2 if time_scheme == "bdf2" else 1
+    if not (1 <= outer <= 10):
+        raise InputError(f"--outer-correctors must be in 1..10, got {outer}")
+    scheme = {}
+    if time_scheme != "euler":
+        scheme["time_scheme"] = time_scheme
+    if outer != 1:
+        scheme["n_outer"] = outer
+    return scheme or None
 
 
 def _run_fins_with_progress(fn, show: bool, **kw):
@@ -238,6 +264,8 @@ def sweep(
     out: Path = typer.Option(..., "--out", help="CSV for `squidctl chart fit` (J, Kx, theta_deg, aspect_ratio, source)."),
     plot: Path = typer.Option(None, "--plot", help="PNG of the open characteristics Kx–J, the Θ²·AR³ collapse and η–J (Figs. 2.18–2.21)."),
     nonorth: int = typer.Option(0, "--nonorth-correctors", help="Non-orthogonal correctors per PISO corrector: 0 = compact pressure Laplacian; 1 = the pressure's cross terms too (two pressure solves; the fin tilts cells by up to Θ; see docs/cfd.md)."),
+    time_scheme: str = typer.Option("euler", "--time-scheme", help="euler (implicit Euler, the thesis's) or bdf2 (second order, GCL-consistent grid flux; see docs/cfd.md)."),
+    outer: int = typer.Option(None, "--outer-correctors", help="PIMPLE outer passes per step (1 = PISO; default 1 for euler, 2 for bdf2, whose second order needs one outer pass; OpenFOAM's anchor uses 3)."),
     output: OutputFormat = typer.Option(OutputFormat.table, "--format"),
 ) -> None:
     """Open characteristics Kx(J) over AR × Θ × n (Figs. 2.18, 2.19), as a chart-fit CSV."""
@@ -271,7 +299,8 @@ def sweep(
     try:
         rows = run_sweep(ars, thetas, ns, jobs=jobs, progress=progress, case=case, grid=grid,
                          periods=periods, steps_per_period=steps_per_period, gap=gap,
-                         dask_address=dask, nonorthogonal_correctors=nonorth)
+                         dask_address=dask, nonorthogonal_correctors=nonorth,
+                         scheme=_scheme(time_scheme, outer))
     finally:
         if "bar" in state:
             state["bar"].stop()
@@ -292,6 +321,52 @@ def sweep(
                 ["AR", "Θ", "n", "J", "Kx", "mean X_T"],
                 [[r["aspect_ratio"], r["theta_deg"], r["n"], r["J"], r["Kx"], r["mean_fx"]]
                  for r in rows])
+
+
+@app.command("export-foam")
+def export_foam(
+    case: str = typer.Option("flat", "--case", help="flat, model4 (the fin runs of `cfd run`) or blasius (the plate of `cfd blasius`)."),
+    ar: float = typer.Option(None, "--ar", help="Fin aspect ratio (default 0.1 flat, 0.09 model4)."),
+    gap: float = typer.Option(0.0, "--gap", help="model4: body–fin gap (fin lengths)."),
+    theta: float = typer.Option(30.0, "--theta", help="Maximum fin angle Θ in degrees (0: a fixed mesh)."),
+    n: float = typer.Option(4.0, "--n", help="Fin frequency n = N L / U."),
+    grid: str = typer.Option("coarse", "--grid", help="Grid preset of the case (fins: tiny, coarse, medium, thesis; blasius: coarse, medium, fine, thesis, thesis2d)."),
+    periods: int = typer.Option(3, "--periods", help="Periods after the ramp period."),
+    steps_per_period: int = typer.Option(40, "--steps-per-period"),
+    re: float = typer.Option(1.0e4, "--re", help="Reynolds number U L / ν."),
+    time_scheme: str = typer.Option("euler", "--time-scheme", help="euler (OpenFOAM Euler) or bdf2 (backward)."),
+    outer: int = typer.Option(None, "--outer-correctors", help="PIMPLE nOuterCorrectors (default as `cfd run`: 1 for euler, 2 for bdf2)."),
+    nonorth: int = typer.Option(0, "--nonorth-correctors", help="nNonOrthogonalCorrectors."),
+    dt: float = typer.Option(None, "--dt", help="blasius: time step (default as `cfd blasius`)."),
+    t_end: float = typer.Option(10.0, "--t-end", help="blasius: end time."),
+    steps: int = typer.Option(None, "--steps", help="Stop after this many steps (a smoke test or a timing)."),
+    out: Path = typer.Option(..., "--out", help="Case directory to write (created; files in it are replaced)."),
+    output: OutputFormat = typer.Option(OutputFormat.table, "--format"),
+) -> None:
+    """An OpenFOAM (pimpleFoam) case on our own vertices: polyMesh with the plate/fin as baffles,
+    boundary conditions, fvSchemes/fvSolution, the fin's tabulated point displacement, forces
+    function objects and an Allrun, to cross-check a result in OpenFOAM."""
+    from cfd.foam import export_case
+    from sim.errors import InputError
+
+    if not (re > 0):
+        raise InputError(f"--re must be positive, got {re}")
+    if steps is not None and steps < 1:
+        raise InputError(f"--steps must be >= 1, got {steps}")
+    if dt is not None and not dt > 0:
+        raise InputError(f"--dt must be positive, got {dt}")
+    sch = _scheme(time_scheme, outer) or {}
+    info = export_case(out, case=case, grid=grid, ar=ar, theta=theta, n=n, periods=periods,
+                       steps_per_period=steps_per_period, re=re, gap=gap,
+                       time_scheme=time_scheme, outer_correctors=sch.get("n_outer", 1),
+                       nonorthogonal_correctors=nonorth, dt=dt, t_end=t_end, steps=steps)
+    if output is OutputFormat.json:
+        print_json(info)
+        return
+    rows = [[k, info[k]] for k in ("case", "grid", "cells", "faces", "points", "dt", "steps",
+                                   "time_scheme", "outer_correctors", "moving")]
+    rows += [[f"patch {k}", v] for k, v in info["patches"].items()]
+    print_table(f"OpenFOAM case → {info['dir']} (run ./Allrun)", ["", "value"], rows)
 
 
 @app.command("validate")
