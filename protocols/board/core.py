@@ -58,7 +58,7 @@ MAV_STATE_STANDBY, MAV_STATE_ACTIVE, MAV_STATE_EMERGENCY = 3, 4, 6
 FLAT = m.FinWaveSet()
 N_PISTONS = 2
 
-# Watchdog: flat fins at most 0.5 s after the controller's last frame (DESIGN.md failsafes),
+# Watchdog: flat fins at most 0.5 s after the controller's last frame (docs/design.md, safety rules),
 # so the trip leaves room for the slowest slew to flat, 90° at 600°/s = 0.15 s.
 FAILSAFE_TIMEOUT_S = 0.35
 
