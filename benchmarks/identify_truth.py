@@ -30,7 +30,6 @@ Not a test.
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import os
 import shutil
@@ -87,9 +86,10 @@ def truth_files(params_path: Path, chart_path: Path, seed: int) -> dict[str, flo
 
 def noisy_log(raw: Path, out: Path, rng: np.random.Generator) -> float:
     """Positions-only copy of ``raw`` with the issue's noise; returns max |X|, |Y|, |Z|."""
-    with raw.open(encoding="utf-8") as handle:
-        rows = list(csv.DictReader(handle))
-    table = np.array([[float(r[c]) for c in KEEP_COLUMNS] for r in rows])
+    from sim.scenario import read_csv  # the run file's own reader (end-of-file line and all)
+
+    columns = read_csv(raw)
+    table = np.column_stack([columns[c] for c in KEEP_COLUMNS])
     extent = np.abs(table[:, 1:4]).max(axis=0)
     table[:, 1:4] += rng.normal(0.0, 0.005, (len(table), 3))
     table[:, 4:7] += rng.normal(0.0, 0.5, (len(table), 3))
