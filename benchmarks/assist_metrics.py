@@ -38,14 +38,21 @@ def cases():
 
     heading = assisted_scenario("heading-step")
     depth = assisted_scenario("depth-step", duration_s=200.0)
-    # depth hold in a current across the track at 45°: the step, then 120 s+ held
+    # depth hold while swimming at 0.2 m/s in a current at 45° to the track (the current
+    # starts at t = 0; the figure is the largest depth error over the last 120 s of 150 s)
     c = CURRENT / math.sqrt(2)
-    depth_current = assisted_scenario("depth-step", duration_s=200.0, current=(c, c, 0.0))
+    depth_current = assisted_scenario("depth-step", duration_s=150.0, current=(c, c, 0.0),
+                                      depth_m=0.0)
+    # the same current during a 1 m depth step: the largest error over the last 120 s of
+    # 200 s (from 80 s, after the 2 % settling at ~40 s)
+    depth_step_current = assisted_scenario("depth-step", duration_s=200.0, current=(c, c, 0.0))
     station = assisted_scenario("station-keep")  # 0.05 m/s from ahead
     station_oblique = assisted_scenario(
         "station-keep", current=(-CURRENT * math.cos(math.radians(30)),
                                  -CURRENT * math.sin(math.radians(30)), 0.0))
     station_side = assisted_scenario("station-keep", current=(0.0, -CURRENT, 0.0))
+    station_vane = assisted_scenario("station-keep", current=(0.0, -CURRENT, 0.0),
+                                     weathervane=True)
     brake = assisted_scenario("auto-brake")
     square = assisted_scenario("waypoints", duration_s=260.0)
     return [
@@ -60,10 +67,16 @@ def cases():
             ("steady error [cm]", lambda a: 100 * abs(last(a)["depth_m"]["steady_error"]), 1.0),
             ("settling 2% [s]", lambda a: last(a)["depth_m"]["settling_time_s"], None),
         ]),
-        ("depth hold, 0.05 m/s current at 45°", depth_current, [
-            ("held ±, after settling [cm]",
+        ("depth hold at 0.2 m/s, 0.05 m/s current at 45°", depth_current, [
+            ("held ± over the last 120 s [cm]",
              lambda a: 100 * last(a)["depth_m"]["held_max_error"], 2.0),
             ("held for [s]", lambda a: last(a)["depth_m"]["held_for_s"], None),
+        ]),
+        ("depth step 1 m at 0.2 m/s, 0.05 m/s current at 45°", depth_step_current, [
+            ("held ± over the last 120 s [cm]",
+             lambda a: 100 * last(a)["depth_m"]["held_max_error"], 2.0),
+            ("overshoot [%]", lambda a: last(a)["depth_m"]["overshoot_pct"], 5.0),
+            ("steady error [cm]", lambda a: 100 * abs(last(a)["depth_m"]["steady_error"]), 1.0),
         ]),
         ("station keeping, 0.05 m/s current ahead", station, [
             ("max drift after 30 s [m]", lambda a: last(a)["position"]["max_drift_m"], 0.10),
@@ -80,6 +93,10 @@ def cases():
             ("max drift after 30 s [m]", lambda a: last(a)["position"]["max_drift_m"], None),
             ("max heading error [deg]",
              lambda a: last(a)["position"]["max_heading_error_deg"], None),
+        ]),
+        # ... and with the heading turned into the current (weathervane = true)
+        ("station keeping, side current, weathervane", station_vane, [
+            ("max drift after 30 s [m]", lambda a: last(a)["position"]["max_drift_m"], 0.10),
         ]),
         ("auto-brake from 0.23 m/s, 2 m ahead", brake, [
             ("stop error [cm]", lambda a: 100 * last(a)["brake"]["stop_error_m"], 2.0),
@@ -104,6 +121,7 @@ def main():
     parser.add_argument("--json")
     parser.add_argument("--md")
     parser.add_argument("--plots")
+    parser.add_argument("--only", help="run only the cases whose name contains this")
     args = parser.parse_args()
     seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
     nominal = load_preset()
@@ -113,7 +131,9 @@ def main():
         params, factors = perturbed_params(nominal, seed)
         sets.append((f"seed {seed}", params, factors))
     results = {"uptime": os.getloadavg(), "cases": []}
-    for name, scenario, figures in cases():
+    for case_index, (name, scenario, figures) in enumerate(cases()):
+        if args.only and args.only not in name:
+            continue
         duration = scenario.max_duration_s
         started = time.perf_counter()
         run_scenario(builtin_scenario("straight", duration_s=duration))
@@ -130,7 +150,7 @@ def main():
                 from sim.plots_assist import plot_assisted
 
                 os.makedirs(args.plots, exist_ok=True)
-                path = os.path.join(args.plots, scenario.name + ".png")
+                path = os.path.join(args.plots, f"{case_index + 1:02d}-{scenario.name}.png")
                 plot_assisted(result, path)
         for fig_label, extract, bound in figures:
             values = {}

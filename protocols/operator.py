@@ -23,7 +23,7 @@ import numpy as np
 
 from sim.errors import InputError
 
-from .vehicle import LinkLostError, LinkState, connect
+from .vehicle import LinkState, connect
 
 
 class SteppedVehicle:
@@ -69,8 +69,9 @@ class SteppedVehicle:
             else:
                 self._state = self.vehicle.state
             self.link_error = None
-        except LinkLostError as exc:
-            self.link_error = str(exc)  # keep the last state; the screen says LINK LOST
+        except InputError as exc:  # LinkLostError above all: the board went silent
+            # keep the last state (the link state says how old it is); never crash the loop
+            self.link_error = str(exc)
         return self._state
 
     @property
@@ -102,11 +103,12 @@ class SteppedVehicle:
 
 
 def open_stepped(target: str, rate_hz: float, params, chart="ch4", baud: int = 115200,
-                 dt: float | None = None, signing=None) -> SteppedVehicle:
+                 dt: float | None = None, signing=None, current=None) -> SteppedVehicle:
     """The vehicle behind ``target`` (``sim``, ``loop://``, a board URL), stepping at
-    ``1/rate_hz`` (or ``dt``)."""
+    ``1/rate_hz`` (or ``dt``); ``current``: an ocean current for the in-process model."""
     dt = 1.0 / rate_hz if dt is None else dt
-    vehicle = connect(target, baud=baud, params=params, chart=chart, dt=dt, signing=signing)
+    vehicle = connect(target, baud=baud, params=params, chart=chart, dt=dt, signing=signing,
+                      current=current)
     try:
         return SteppedVehicle(vehicle, params)
     except BaseException:

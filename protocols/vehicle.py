@@ -25,6 +25,7 @@ from __future__ import annotations
 import threading
 import time
 from dataclasses import dataclass, replace
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
@@ -55,6 +56,35 @@ def wire_rounded(command: FinCommand) -> FinCommand:
     wave, caudal = msgs[0], msgs[1]
     bg = msgs[2].bg_mm / 1000.0 if len(msgs) > 2 else None
     return wave.to_fin_command(caudal_deg=caudal.mean_deg, bg_m=bg)
+
+
+@runtime_checkable
+class Vehicle(Protocol):
+    """The one vehicle interface: what scenarios (``sim.scenario.run_scenario_on_vehicle``),
+    braking (``sim.braking.brake_on_vehicle``), the operator's session
+    (``protocols.operator.SteppedVehicle``) and the ground-station bridge
+    (``protocols.gcs_bridge``) call.  :class:`SimVehicle` (the model in-process) and
+    :class:`BoardVehicle` (the board or its emulator over any link) implement it."""
+
+    kind: str
+    dt: float
+
+    def reboot(self) -> None: ...
+    def arm(self) -> bool: ...
+    def disarm(self) -> None: ...
+    def all_stop(self) -> None: ...
+    def set_command(self, command: FinCommand) -> None: ...
+    def supports_lockstep(self) -> bool: ...
+    def release_clock(self) -> None: ...
+    def advance(self, steps: int, timeout: float | None = None) -> np.ndarray: ...
+    @property
+    def state(self) -> np.ndarray: ...
+    @property
+    def time(self) -> float: ...
+    def status(self, timeout: float | None = None) -> m.BoardStatus: ...
+    def silent_s(self) -> float | None: ...
+    def link_state(self) -> LinkState: ...
+    def close(self) -> None: ...
 
 
 @dataclass(frozen=True)
@@ -107,10 +137,10 @@ class SimVehicle:
 
     kind = "sim"
 
-    def __init__(self, params=None, chart: str = "ch4", dt: float = 0.01):
+    def __init__(self, params=None, chart: str = "ch4", dt: float = 0.01, current=None):
         from sim.sixdof import Simulator
 
-        self.sim = Simulator(params, chart, dt)
+        self.sim = Simulator(params, chart, dt, current=current)  # current: sim.current
         self.dt = self.sim.dt
         self.armed = False
         self._bg_m = None
@@ -383,7 +413,7 @@ class BoardVehicle:
                     if classify(url) == "serial" else
                     "is the board or `squidctl board emulate` running there?")
             return LinkLostError(f"no answer from {url} within {timeout:g} s ({hint})")
-        if silent > STALE_AFTER_S:
+        if silent > min(STALE_AFTER_S, 0.9 * timeout):  # nothing at all came while we waited
             return LinkLostError(f"the board at {url} stopped answering {silent:.1f} s ago "
                                  f"(waiting for {what})")
         if self._heard_signed and self.encoder.signing is None:
@@ -397,30 +427,36 @@ class BoardVehicle:
 
     # --- interface ------------------------------------------------------------------------
     def _command_long(self, command: int, param1: float, timeout: float | None = None) -> int:
+        """Send a command and wait for its COMMAND_ACK, resending every 0.3 s until then, as
+        MAVLink's command protocol does (a board that has just accepted the connection
+        discards what arrived before it, so one send can be lost)."""
         with self._cond:
             self._acks.pop(command, None)
         if command == codec.MAV_CMD_COMPONENT_ARM_DISARM:
-            msg = m.ArmDisarm(param1 == 1.0)
+            def frame() -> bytes:
+                return self.encoder.encode(m.ArmDisarm(param1 == 1.0))
+            what = "COMMAND_ACK for arm/disarm"
         else:
             spec = codec.specs()[codec.MSG_COMMAND_LONG]
             values = {"target_system": self.encoder.target_system,
                       "target_component": self.encoder.target_component,
                       "command": command, "param1": param1}
             payload = spec.packer.pack(*codec._flatten(spec, values))
-            with self._write_lock:
-                self.link.write(self.encoder.frame(codec.MSG_COMMAND_LONG, payload))
-            return self._wait(lambda: self._acks.get(command), timeout or self.timeout_s,
-                              f"COMMAND_ACK for command {command}")
-        deadline = time.monotonic() + (timeout or self.timeout_s)
-        while True:  # COMMAND_LONG is retried until acknowledged, as MAVLink's command protocol
-            self._send(msg)
+
+            def frame() -> bytes:
+                return self.encoder.frame(codec.MSG_COMMAND_LONG, payload)
+            what = f"COMMAND_ACK for command {command}"
+        wait = timeout or self.timeout_s
+        deadline = time.monotonic() + wait
+        while True:
+            with self._write_lock:  # each resend is a new frame with its own sequence number
+                self.link.write(frame())
             try:
-                return self._wait(lambda: self._acks.get(command), min(0.3, max(0.01, deadline - time.monotonic())),
-                                  f"COMMAND_ACK for command {command}")
+                return self._wait(lambda: self._acks.get(command),
+                                  min(0.3, max(0.01, deadline - time.monotonic())), what)
             except InputError:
                 if time.monotonic() >= deadline:
-                    raise self._no_answer("COMMAND_ACK for arm/disarm",
-                                          timeout or self.timeout_s) from None
+                    raise self._no_answer(what, wait) from None
 
     def board_info(self, timeout: float | None = None) -> m.BoardInfo:
         """SQUID_BOARD_INFO, requested now (MAV_CMD_REQUEST_MESSAGE)."""
@@ -638,7 +674,8 @@ def _in_process_emulator(target, baud, signing, params, chart, dt, **kw):
 # the vehicle behind each in-process scheme (protocols.transport.SCHEMES); every scheme with a
 # wire is a board client over its link
 IN_PROCESS_VEHICLES = {
-    "sim": lambda target, baud, signing, params, chart, dt, **kw: SimVehicle(params, chart, dt),
+    "sim": lambda target, baud, signing, params, chart, dt, current=None, **kw:
+        SimVehicle(params, chart, dt, current),
     "loop": _in_process_emulator,
 }
 
@@ -646,8 +683,16 @@ IN_PROCESS_VEHICLES = {
 def connect(target: str, baud: int = DEFAULT_BAUD, signing: codec.Signing | None = None,
             params=None, chart: str = "ch4", dt: float = 0.01, **kw):
     """A vehicle for ``target``: 'sim' (in-process model), 'loop://' (an in-process emulator
-    over a pyserial loop:// pair), or any transport URL (a board or an emulator)."""
+    over a pyserial loop:// pair), or any transport URL (a board or an emulator).
+    ``current=`` (a :class:`sim.current.OceanCurrent`) is for the in-process model only: a
+    board swims in real water."""
     scheme = scheme_for(target)
+    current = kw.pop("current", None)
+    if current is not None and scheme.name != "sim":
+        raise InputError("--current is for the in-process simulator (--target sim): a board "
+                         "swims in the water it is in")
+    if scheme.name == "sim":
+        kw["current"] = current
     if not scheme.wire:
         return IN_PROCESS_VEHICLES[scheme.name](target, baud, signing, params, chart, dt, **kw)
     return BoardVehicle(open_link(target, baud), dt=dt, signing=signing, params=params,

@@ -34,7 +34,7 @@ from .current import OceanCurrent
 from .errors import InputError
 
 MODE_KEYS = ("mode", "heading_deg", "depth_m", "speed_m_s", "stop_at_m", "waypoints",
-             "position_xy")
+             "position_xy", "weathervane")
 
 
 @dataclass(frozen=True)
@@ -48,9 +48,12 @@ class ControlSegment:
     stop_at_m: float | None = None
     waypoints: tuple[tuple[float, ...], ...] | None = None
     position_xy: tuple[float, float] | None = None
+    weathervane: bool | None = None
 
     def setpoints(self) -> dict:
         out = {}
+        if self.weathervane:
+            out["weathervane"] = True
         if self.heading_deg is not None:
             out["heading_rad"] = math.radians(self.heading_deg)
         for key in ("depth_m", "speed_m_s", "stop_at_m", "position_xy"):
@@ -92,6 +95,12 @@ def control_from_mapping(raw: dict, where: str) -> ControlSegment | None:
             values[key] = float(value)
     if values.get("stop_at_m", 0.0) < 0:
         raise InputError(f"{where}.stop_at_m must be >= 0 m (a distance ahead)")
+    if "weathervane" in raw:
+        if not isinstance(raw["weathervane"], bool):
+            raise InputError(f"{where}.weathervane must be true or false")
+        if mode != "station_keep":
+            raise InputError(f"{where}.weathervane is for mode 'station_keep'")
+        values["weathervane"] = raw["weathervane"]
     if "position_xy" in raw:
         values["position_xy"] = tuple(_points([raw["position_xy"]], f"{where}.position_xy", 2)[0])
     if "waypoints" in raw:
@@ -155,19 +164,19 @@ def run_assisted(scenario, params=None, chart=None, gains=None, autopilot=None):
     states[0] = sim.state
     commands[0] = sixdof.pack_command(scenario.segments[0].command, params)
     row = 1
-    clock_steps = 0
+    clock = 0.0  # s: where the segment starts (a located stop ends one between steps)
     segment_times = []
     reports = []
     started = time.perf_counter()
     for index, (seg, n_steps) in enumerate(zip(scenario.segments, steps, strict=True)):
         control = getattr(seg, "control", None)
-        t_start = clock_steps * dt
+        t_start = clock
         if control is not None:
             pilot.engage(control.mode, sim.state, t_start, **control.setpoints())
         stopped = None
         previous = sim.state
         for k in range(n_steps):
-            t = (clock_steps + k) * dt
+            t = clock + k * dt
             command = pilot.update(t, sim.state) if control is not None else seg.command
             previous = sim.state
             state = sim.step(command)
@@ -177,7 +186,7 @@ def run_assisted(scenario, params=None, chart=None, gains=None, autopilot=None):
                     vec = sixdof.pack_command(command, params)
                     h, located = sixdof.locate_stop(previous, vec, sim.param_vector, dt, kind,
                                                     value)
-                    sim.reset(located)
+                    sim.reset(located, keep_time=True)
                     stopped = (k, h)
                     break
             if (k + 1) % every == 0 or k + 1 == n_steps:
@@ -200,11 +209,10 @@ def run_assisted(scenario, params=None, chart=None, gains=None, autopilot=None):
             times[row] = t_start + taken_time
             seg_index[row] = index
             row += 1
-            clock_steps += k + 1  # the clock keeps whole steps; the log has the located stop
-            sim._steps = clock_steps  # noqa: SLF001 (resume the stepping clock after reset)
+            clock += taken_time
         else:
             taken_time = n_steps * dt
-            clock_steps += n_steps
+            clock += taken_time
         segment_times.append({
             "label": seg.label or (control.mode if control else f"segment {index + 1}"),
             "start_s": t_start, "end_s": t_start + taken_time, "duration_s": taken_time,
@@ -443,7 +451,8 @@ def assisted_scenario(name: str, duration_s: float | None = None, dt: float = 0.
                         speed_m_s=cruise)]
     elif name == "station-keep":
         segments = [seg("station keeping", "station_keep",
-                        heading_deg=setpoints.pop("heading_deg", None))]
+                        heading_deg=setpoints.pop("heading_deg", None),
+                        weathervane=setpoints.pop("weathervane", None))]
     elif name == "auto-brake":
         cruise = 0.23 if speed is None else speed
         initial = _cruising(cruise)
