@@ -339,6 +339,18 @@ class Autopilot:
                                                    self.gains.brake_amplitude_deg)
         return self._brake_predictor
 
+    def warm_up(self) -> Autopilot:
+        """Compile and tabulate what the first engage and auto-brake would (about 1.8 s), so a
+        real-time session does not stall its physics when the operator first asks for them;
+        leaves the autopilot disengaged."""
+        _ = self.brake_predictor
+        state = np.zeros(sixdof.N_STATE)
+        state[sixdof.IU] = 0.2
+        self.engage("heading_hold", state, 0.0, speed_m_s=0.2)
+        self.update(0.0, state)
+        self.mode = None
+        return self
+
     # --- modes -------------------------------------------------------------------------------
     def engage(self, mode: str, state, time_s: float = 0.0, **setpoints) -> None:
         """Switch to ``mode`` at ``state``; set-points not given hold what the state has."""

@@ -92,7 +92,8 @@ def open_session(rate, target, baud, params_file, chart, record=None, dt=None, c
         if assist:
             from sim.control import Autopilot
 
-            autopilot = Autopilot(params, chart, load_control_gains(params_file))
+            # warmed before the clock starts: its first engage compiles (~1.8 s)
+            autopilot = Autopilot(params, chart, load_control_gains(params_file)).warm_up()
         recorder = Recorder(record) if record else None
     except BaseException:
         vehicle.safe_stop()
