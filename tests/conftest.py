@@ -53,6 +53,8 @@ SLOW_MODULES = {
     "tests/teleop/test_teleop_pty.py", "tests/test_bad_inputs.py",
     "tests/test_result_files.py", "tests/mavlink/test_mavlink_links.py",
     "tests/mavlink/test_mavlink_bridge.py", "tests/protocols/test_fuzz.py",
+    "tests/mavlink/test_mavlink_modes.py", "tests/sim/test_sweep_dask.py",
+    "tests/sim/test_scenario_on_vehicle.py", "tests/protocols/test_link_state.py",
 }
 SLOW_FOLDERS = ("tests/cfd/", "tests/robot/")
 
