@@ -402,6 +402,11 @@ class TcpServerLink(Link):
             self._client = client
             self.connections += 1
             return b""
+        return self._receive(sock)
+
+    def _receive(self, sock) -> bytes:
+        """What the controller sent ("" if nothing yet); a closed or broken connection is
+        dropped, and the next controller may connect."""
         try:
             data = sock.recv(65536)
         except (BlockingIOError, InterruptedError):

@@ -114,14 +114,7 @@ class SessionServerLink(TcpServerLink):
         sock = self._client
         if sock is None:
             return b""
-        try:
-            data = sock.recv(65536)
-        except (BlockingIOError, InterruptedError):
-            return b""
-        except OSError:
-            data = b""
-        if not data:
-            self._drop()  # the controller went away: wait for the next one
+        data = self._receive(sock)
         self._session_bytes += len(data)
         return data
 

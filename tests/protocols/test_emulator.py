@@ -2,33 +2,21 @@
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from protocols import codec
 from protocols import messages as m
 from protocols.emulator import BoardEmulator
-from protocols.transport import Link
 from sim.kinematics import ray_angles_deg
 from sim.params import load_preset
 
-
-class Sink(Link):
-    """A link that records what the emulator writes and never delivers anything."""
-
-    url = "sink://"
-
-    def __init__(self):
-        self.written = bytearray()
-
-    def write(self, data):
-        self.written += data
-
-    def read(self, timeout):
-        return b""
-
-    def sent(self):
-        return [r.msg for r in codec.Parser().feed(bytes(self.written))]
+# the recording link the robot-side tests use too (one copy)
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "robot"))
+from tests_helpers import Sink  # noqa: E402
 
 
 def deliver(emu, now, *msgs, encoder=None):
