@@ -763,7 +763,7 @@ class GcsBridge:
         if silent is None or silent > STALE_AFTER_S:  # a silent board's last state is not now
             raise LinkLostError("no state from the board" if silent is None else
                                 f"the board stopped answering {silent:.1f} s ago")
-        if not getattr(self.vehicle, "state_measured", True):  # a board without sensors
+        if not self.vehicle.state_measured:  # a board without sensors
             raise InputError("the board measures no state (no sensors): no position sent")
         return sim_to_ned(self.vehicle.state)
 
