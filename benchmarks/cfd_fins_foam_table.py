@@ -32,7 +32,9 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from cfd.fins import FinMotion, fin_grid, run_fins  # noqa: E402
+from cfd.fin_grid import fin_grid  # noqa: E402
+from cfd.fin_motion import FinMotion  # noqa: E402
+from cfd.fins import run_fins  # noqa: E402
 from cfd.foam import FoamGridMotion  # noqa: E402
 
 

@@ -15,7 +15,8 @@ import time
 
 import numpy as np
 
-from cfd.fins import face_centres_k, make_fin_solver
+from cfd.fin_motion import face_centres_k
+from cfd.fins import make_fin_solver
 
 
 def main():

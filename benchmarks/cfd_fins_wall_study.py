@@ -18,7 +18,8 @@ import time
 
 import numpy as np
 
-from cfd import fins
+from cfd.fin_cases import register_preset
+from cfd.fin_grid import FIN_PRESETS
 from cfd.fins import run_fins
 from cfd.grid import fit_vinokur
 
@@ -45,11 +46,11 @@ WALL_RATIO = 1.3    # the thesis grid's z stretching is 1.33 (coarse's 1.84)
 
 
 def wall_preset(preset: str, dz: float, name: str | None = None) -> str:
-    """Register (in ``cfd.fins.FIN_PRESETS``) ``preset`` with wall spacing ``dz`` and as many z
-    points as keep the stretching at or below ``WALL_RATIO``; returns the new preset's name."""
-    base = fins.FIN_PRESETS[preset]
+    """Register (``cfd.fin_cases.register_preset``) ``preset`` with wall spacing ``dz`` and as
+    many z points as keep the stretching at or below ``WALL_RATIO``; returns the new name."""
     name = name or f"_wall_{preset}_{dz:g}"
-    fins.FIN_PRESETS[name] = base[:6] + (z_points(dz, WALL_RATIO), dz, base[8])
+    register_preset("flat", name, FIN_PRESETS[preset]._replace(
+        nz_half=z_points(dz, WALL_RATIO), dz_min=dz))
     return name
 
 
@@ -67,7 +68,7 @@ def main():
           "     | Θ net  Θ p   | AR net AR p  | wall s")
     for dz in dzs:
         name = wall_preset(preset, dz)
-        nzh = fins.FIN_PRESETS[name][6]
+        nzh = FIN_PRESETS[name].nz_half
         t0 = time.perf_counter()
         cache = {}
         r = {}

@@ -14,7 +14,8 @@ import sys
 
 import numpy as np
 
-from cfd.fins import face_centres_k, make_fin_solver
+from cfd.fin_motion import face_centres_k
+from cfd.fins import make_fin_solver
 
 grid, spp, periods, t0 = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), float(sys.argv[4])
 pts = json.loads(sys.argv[5])

@@ -44,7 +44,7 @@ def main() -> None:
     ap.add_argument("--t-end", type=float, default=10.0)
     ap.add_argument("--dt", type=float, default=0.01)
     a = ap.parse_args()
-    from cfd.cases import blasius
+    from cfd.blasius import blasius
 
     b, bte = blasius(1e4)
     f = []

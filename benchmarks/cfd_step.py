@@ -39,7 +39,7 @@ def ours(grid: str, steps: int, warm: int, first_rtol: float | None = None,
          serial: bool = False) -> dict:
     import numba
 
-    from cfd.cases import make_plate_solver
+    from cfd.blasius import make_plate_solver
 
     g, s = make_plate_solver(grid, 1.0e4, 0.01, t_ramp=1.0)
     if first_rtol is not None:
@@ -109,7 +109,7 @@ def blasius_both(grid: str, t_end: float) -> dict:
     """C_F of the plate of ``cfd blasius --grid GRID`` from ours (run to steady state) and from
     pimpleFoam on the exported case to ``t_end`` (viscous x force on the plate, both sides,
     per unit span, as ours)."""
-    from cfd.cases import run_blasius
+    from cfd.blasius import run_blasius
     from cfd.foam import export_case, read_forces
 
     r = run_blasius(grid, re=1.0e4)

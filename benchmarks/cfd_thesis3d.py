@@ -14,7 +14,7 @@ import numpy as np
 
 
 def history(grid: str, steps: int):
-    from cfd.cases import make_plate_solver
+    from cfd.blasius import make_plate_solver
 
     g, s = make_plate_solver(grid, 1.0e4, 0.01)
     span = g.X[0, -1, 0, 1] - g.X[0, 0, 0, 1]

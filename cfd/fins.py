@@ -1,26 +1,9 @@
-"""Undulating side fins on the flat body (thesis §2.3.3.1, Eqs. 2.1–2.3, 2.20–2.21, §2.4.4)
-and on the thick Model-4 body (§2.3.3.2, §2.5: ``case="model4"``, grid of :mod:`cfd.model4`).
+"""A run of a body with undulating side fins: thrust, Kx, η (thesis §2.3.3, Eqs. 2.20–2.21,
+§2.4.4, §2.5).  The bodies are the cases of :mod:`cfd.fin_cases` (the flat body of §2.3.3.1,
+Model-4 of §2.3.3.2), the fin's motion and moving grid :mod:`cfd.fin_motion` (Eqs. 2.1–2.3),
+sweeps over AR × Θ × n :mod:`cfd.fin_sweep`.
 
-The flat body is the zero-thickness plate x in [0, 1], |y| <= b/2 (half domain: y >= 0 with the
-symmetry plane y = 0, so one fin).  The fin is the outer strip y in [b/2, b/2 + AR] of the
-blocked plate faces (AR = fin width / L).  Its vertices rotate about the fin root line
-(y = b/2, z = 0) by the angle of Eqs. 2.1–2.3 in non-dimensional form
-
-    θ(x, t)  = θm(x) sin(2π n t − 2π x)                          (2.1)
-    θm(x)    = arcsin[(1 − 0.905 (x − 0.5)²) sin Θ] · I(t)       (2.2)
-    I(t)     = ½ − ½ cos(π t / T_ini) for t < T_ini, then 1     (2.3)
-
-with n = N L / U and T_ini = one period 1/n (the fin forms from the flat plate during the
-first period, Fig. 2.4).  The envelope and ramp are those of ``sim.kinematics`` (same taper
-0.905, same half-cosine ramp).
-
-Grid motion per step: the fin vertices are placed exactly; every other vertex gets the fin's
-displacement blended away from the fin with smooth cosine weights in x, y and z (algebraic,
-so cells keep their near-wall shape: the first cells above the fin translate with it); the TTM
-elliptic smoother of ``cfd.grid`` then relaxes the interior with a few sweeps started from this
-step's blended grid (warm-starting from the previous smoothed grid, ``warm_from_previous``,
-lets unconverged sweeps accumulate and fold cells on the thesis grid: measured), and a smoothed
-grid worse than half the blended one's minimum volume ratio is refused.  The solver gets the new vertices (swept volumes: exact GCL) and, per blocked face,
+The solver gets the new vertices each step (swept volumes: exact GCL) and, per blocked face,
 the wall velocity (no slip) and the wall flux.
 
 Forces (over ρU²L²): X_F, X_P, X_T = X_F + X_P on body + fin (positive x = resistance, as
@@ -29,10 +12,10 @@ resistance subtracted as the thesis does (§2.4.3), per-period means; Kx = T J²
 (Eqs. 2.20–2.21); efficiency η = P_E / P_D with P_E = T (U = 1) and P_D the power the fin
 delivers in y and z, −Σ F·x_τ over the fin faces (§2.4.4).
 
-Case (b), Model-4 (§2.5): the same fin motion and forces on the grid of :mod:`cfd.model4`; the
-forces add the thick body's walls (the solver's ``body_face_forces``), the flat-fin reference is
-the same thick body with flat fins (§2.5.3), and an optional gap between the body side and the
-fin root (``gap``, open to flow) is the §2.5.3 / Fig. 2.37 question.
+Model-4 (§2.5): the same fin motion and forces on the grid of :mod:`cfd.model4`; the forces add
+the thick body's walls (the solver's ``body_face_forces``), the flat-fin reference is the same
+thick body with flat fins (§2.5.3), and an optional gap between the body side and the fin root
+(``gap``, open to flow) is the §2.5.3 / Fig. 2.37 question.
 """
 
 from __future__ import annotations
@@ -46,168 +29,13 @@ from pathlib import Path
 import numpy as np
 
 from sim.errors import InputError
-from sim.kinematics import DEFAULT_TAPER, start_ramp
 
-from .grid import EllipticSmoother, Grid, fit_vinokur, segments, tensor_grid
-from .metrics import Geometry, face_vectors, volumes_from_faces
-from .model4 import BODY_LENGTH, MODEL4_AR, MODEL4_PRESETS, model4_grid
+from .fin_cases import fin_case
+from .fin_motion import FinMotion, face_centres_k, fin_angle
+from .grid import Grid
+from .metrics import Geometry
 from .plots import SurfaceSnapshot, surface_snapshot
 from .solver import DivergenceError, Solver, flat_plate_bcs
-
-CASES = ("flat", "model4")
-DEFAULT_AR = {"flat": 0.1, "model4": MODEL4_AR}
-
-# Fin grids.  x: upstream / body / wake points; y: body / fin / outside points; z: half points.
-#                nxu nxp nxw  nyb nyf nyo  nzh  dz_min  dx_edge
-FIN_PRESETS = {
-    "tiny": (6, 11, 7, 3, 4, 5, 8, 0.01, 0.04),      # tests: 22 x 10 x 14 cells
-    "coarse": (8, 17, 11, 4, 6, 7, 12, 0.006, 0.03),
-    "medium": (11, 25, 17, 5, 8, 10, 17, 0.004, 0.015),
-    "thesis": (16, 41, 35, 7, 10, 25, 26, 0.0015, 0.005),   # Table 2.2: 90 x 40 x 51 points
-}
-
-
-def fin_grid(preset: str = "coarse", ar: float = 0.1, body_half_width: float = 0.2,
-             domain: tuple = ((-1.0, 4.0), (0.0, 3.0), (-3.0, 3.0))) -> Grid:
-    """Algebraic grid of the flat body with its fin: plate vertices j = 0 .. j_tip, the fin's
-    vertices j_root .. j_tip (meta ``fin_j``), a grid line exactly on the fin root."""
-    if preset not in FIN_PRESETS:
-        raise InputError(f"unknown fin grid {preset!r}; choose one of {', '.join(FIN_PRESETS)}")
-    if not (0.0 < ar <= 0.5):
-        raise InputError(f"--ar must be in (0, 0.5], got {ar}")
-    nxu, nxp, nxw, nyb, nyf, nyo, nzh, dz, dx = FIN_PRESETS[preset]
-    (x0, x1), (y0, y1), (z0, z1) = domain
-    yr, yt = body_half_width, body_half_width + ar
-    x = segments([x0, 0.0, 1.0, x1], [nxu, nxp, nxw], [None, dx, dx, None])
-    dy_fin = min(ar / (nyf - 1), dx)          # the fin edges clustered like the plate edges
-    y = segments([y0, yr, yt, y1], [nyb, nyf, nyo], [None, dy_fin, dy_fin * 0.5, None])
-    zu = fit_vinokur(nzh, z1, dz, None)
-    z = np.concatenate([-zu[::-1], zu[1:]])
-    jr, jt = nyb - 1, nyb - 1 + nyf - 1
-    return Grid(X=tensor_grid(x, y, z), plate_i=(nxu - 1, nxu - 1 + nxp - 1), plate_j=(0, jt),
-                plate_k=nzh - 1, name=f"fin-{preset}",
-                meta={"fin_j": (jr, jt), "ar": ar, "body_half_width": body_half_width})
-
-
-def fin_angle(x: np.ndarray, t: float, n: float, theta_deg: float,
-              t_ini: float | None = None) -> np.ndarray:
-    """θ(x, t) in radians, Eqs. 2.1–2.3 (T_ini defaults to one period 1/n)."""
-    t_ini = 1.0 / n if t_ini is None else t_ini
-    env = 1.0 - DEFAULT_TAPER * (np.asarray(x) - 0.5) ** 2
-    theta_m = np.arcsin(env * np.sin(np.radians(theta_deg))) * float(start_ramp(t, t_ini))
-    return theta_m * np.sin(2.0 * np.pi * n * t - 2.0 * np.pi * np.asarray(x))
-
-
-def _cos_weight(d: np.ndarray, length: float) -> np.ndarray:
-    """1 at d = 0, 0 for d >= length, smooth (½ + ½ cos) in between."""
-    s = np.clip(d / length, 0.0, 1.0)
-    return 0.5 + 0.5 * np.cos(np.pi * s)
-
-
-class FinMotion:
-    """Moves the grid of :func:`fin_grid` with the fin (see the module docstring)."""
-
-    def __init__(self, grid: Grid, n: float, theta_deg: float, smooth_sweeps: int = 0,
-                 blend=(0.6, 1.2, 1.5)):
-        self.grid = grid
-        self.n, self.theta_deg = n, theta_deg
-        self.X0 = grid.X.copy()
-        i0, i1 = grid.plate_i
-        jr, jt = grid.meta["fin_j"]
-        kp = grid.plate_k
-        self.i0, self.i1, self.jr, self.jt, self.kp = i0, i1, jr, jt, kp
-        fin = self.X0[i0:i1 + 1, jr:jt + 1, kp]
-        self.fx = fin[..., 0]                       # x of the fin vertices
-        self.fr = fin[..., 1] - fin[0:1, 0:1, 1]    # distance from the root line
-        self.yroot = float(fin[0, 0, 1])
-        X = self.X0
-        ni, nj, nk = X.shape[:3]
-        # source fin vertex of every grid vertex (clamped index) and its blending weight:
-        # in x and y the distance outside the fin, in z the distance from the plate plane
-        ia = np.clip(np.arange(ni), i0, i1) - i0
-        ja = np.clip(np.arange(nj), jr, jt) - jr
-        xv, yv, zv = X[:, 0, 0, 0], X[0, :, 0, 1], X[0, 0, :, 2]
-        lx, ly, lz = blend
-        # domain boundaries must not move: the blending lengths stay inside the domain
-        lx = min(lx, 0.9 * (0.0 - xv[0]), 0.9 * (xv[-1] - 1.0))
-        ly = min(ly, 0.9 * (yv[-1] - yv[jt]))
-        lz = min(lz, 0.9 * zv[-1], 0.9 * -zv[0])
-        wx = _cos_weight(np.maximum(xv[i0] - xv, 0.0) + np.maximum(xv - xv[i1], 0.0), lx)
-        wy = _cos_weight(np.maximum(yv - yv[jt], 0.0), ly)
-        wz = _cos_weight(np.abs(zv - zv[kp]), lz)
-        self.W = (wx[:, None, None] * wy[None, :, None] * wz[None, None, :])[..., None]
-        self.ia, self.ja = ia, ja
-        self.smoother = EllipticSmoother(grid)
-        self.smooth_sweeps = smooth_sweeps
-        self.warm_from_previous = False
-        self.fixed = grid.fixed_vertices()
-        self.X_alg_prev = self.X0.copy()
-        self.X_prev = self.X0.copy()
-        self._D = np.zeros_like(self.X0)
-        self.V0 = _cell_volumes(self.X0)
-        self.fallbacks = 0              # steps where the smoothed grid was refused
-        self.min_volume_ratio = 1.0     # worst min V/V0 of the grids handed to the solver
-
-    def fin_vertices(self, t: float) -> np.ndarray:
-        """Fin vertex positions (i0..i1, jr..jt, 3) at time t: rotation about the root line."""
-        th = fin_angle(self.fx, t, self.n, self.theta_deg)
-        out = np.empty(self.fx.shape + (3,))
-        out[..., 0] = self.fx
-        out[..., 1] = self.yroot + self.fr * np.cos(th)
-        out[..., 2] = self.X0[self.i0, self.jr, self.kp, 2] + self.fr * np.sin(th)
-        return out
-
-    def algebraic(self, t: float) -> np.ndarray:
-        """Reference grid + fin displacement blended away from the fin."""
-        d = self.fin_vertices(t) - self.X0[self.i0:self.i1 + 1, self.jr:self.jt + 1, self.kp]
-        D = d[self.ia][:, self.ja]                       # (ni, nj, 3): column displacement
-        np.multiply(self.W, D[:, :, None, :], out=self._D)
-        return self.X0 + self._D
-
-    def grid_at(self, t: float) -> np.ndarray:
-        """The smoothed grid at time t (advances the warm-start state: call once per step)."""
-        Xa = self.algebraic(t)
-        if self.warm_from_previous:
-            # previous smoothed grid + this step's algebraic increment (never a grid that the
-            # fin has moved through), fixed vertices (boundary, plate, fin) exact
-            X = self.X_prev + (Xa - self.X_alg_prev)
-            X[self.fixed] = Xa[self.fixed]
-        else:
-            # default: start from this step's blended grid.  Warm-starting from the previous
-            # smoothed grid lets the unconverged sweeps accumulate step after step: measured on
-            # the thesis grid, min V/V0 0.72 after 10 steps, 0.35 after 20 and folded cells
-            # after 31 (Θ = 45°); 0.31 at Θ = 30°.  From the blended grid the smoothed grid is a
-            # function of t alone (no drift, no step-to-step jitter in the swept volumes).
-            X = Xa.copy()
-        if self.smooth_sweeps > 0:
-            self.smoother.smooth(X, tol=1e-9, max_sweeps=self.smooth_sweeps,
-                                 block=min(10, self.smooth_sweeps))
-            # guard: with control functions frozen from the reference grid the smoother can
-            # squeeze and fold cells next to a strongly tilted fin (measured on the thesis grid
-            # at Θ = 45°: min V/V0 0.35 after 20 steps, folded after 31, while the blended grid
-            # alone keeps 0.70).  A smoothed grid worse than half the blended one's quality is
-            # refused: the blended grid is used and the warm start restarts from it.
-            qa = float((_cell_volumes(Xa) / self.V0).min())
-            qs = float((_cell_volumes(X) / self.V0).min())
-            if qs < 0.5 * qa:
-                X = Xa.copy()
-                qs = qa
-                self.fallbacks += 1
-        else:
-            qs = float((_cell_volumes(X) / self.V0).min())
-        self.min_volume_ratio = min(self.min_volume_ratio, qs)
-        self.X_alg_prev, self.X_prev = Xa, X.copy()
-        return X
-
-
-def _cell_volumes(X: np.ndarray) -> np.ndarray:
-    """Volumes of the cells of vertex array X (the exact ⅓ Σ x̄·S of cfd.metrics)."""
-    return volumes_from_faces(face_vectors(X))
-
-
-def face_centres_k(X: np.ndarray) -> np.ndarray:
-    """Centres of the k-faces (ni-1, nj-1, nk, 3): mean of the four corners."""
-    return 0.25 * (X[:-1, :-1] + X[1:, :-1] + X[:-1, 1:] + X[1:, 1:])
 
 
 @dataclass
@@ -265,20 +93,17 @@ class FinResult:
 
 HIST_KEYS = ("t", "theta_mid", "xf", "xp", "xt", "yf", "yp", "zf", "zp", "power", "xp_fin")
 SNAPSHOTS_PER_PERIOD = 4  # Fig. 2.17's four instants
-MODEL4_HIST_KEYS = ("xt_fin",)     # the fin's faces alone (Fig. 2.27); xt is body + fin
 
 
-def _check(ar, theta, n, periods, spp, case="flat", grid="coarse", gap=0.0, nonorth=0):
+def check_fin_inputs(ar, theta, n, periods, spp, case="flat", grid="coarse", gap=0.0, nonorth=0):
     """Every input of a fin run, checked before anything is computed (CLI and library alike)."""
     if not (isinstance(nonorth, int | np.integer) and 0 <= nonorth <= 4):
         raise InputError(f"--nonorth-correctors must be an integer in 0..4, got {nonorth}")
-    if case not in CASES:
-        raise InputError(f"unknown case {case!r}; choose one of {', '.join(CASES)}")
-    presets = FIN_PRESETS if case == "flat" else MODEL4_PRESETS
-    if grid not in presets:
-        raise InputError(f"unknown {case} grid {grid!r}; choose one of {', '.join(presets)}")
-    if case == "flat" and gap != 0.0:
-        raise InputError("--gap is for --case model4 (the flat body has no body side)")
+    spec = fin_case(case)
+    if grid not in spec.presets:
+        raise InputError(f"unknown {case} grid {grid!r}; choose one of {', '.join(spec.presets)}")
+    if not spec.takes_gap and gap != 0.0:
+        raise InputError(f"--gap is for a body with a side (the {spec.label} has none)")
     if not (0.0 <= gap <= 0.1):
         raise InputError(f"--gap must be in [0, 0.1] fin lengths, got {gap}")
     if not (0.0 < ar <= 0.5):
@@ -292,10 +117,8 @@ def _check(ar, theta, n, periods, spp, case="flat", grid="coarse", gap=0.0, nono
 
 
 def case_grid(case, preset, ar, body_half_width=0.2, gap=0.0) -> Grid:
-    """The grid of a case: the flat body's (:func:`fin_grid`) or Model-4's (``cfd.model4``)."""
-    if case == "model4":
-        return model4_grid(preset, ar, gap)
-    return fin_grid(preset, ar, body_half_width)
+    """The grid of a registered case (:mod:`cfd.fin_cases`)."""
+    return fin_case(case).grid(preset, ar, body_half_width, gap)
 
 
 # numerics a fin run may choose (Solver fields); their defaults are the Solver's
@@ -333,8 +156,9 @@ def run_fins(case: str = "flat", ar: float | None = None, theta: float = 30.0, n
     the ramp period (the fin forms in period 1, Eq. 2.3), means over the last period; thrust
     against the same body with flat fins (run on the same grid and steps; cached in --out as
     flat_<key>.npz).  ``ar`` defaults to the case's (0.1 flat, 0.09 Model-4)."""
-    ar = DEFAULT_AR.get(case, 0.1) if ar is None else ar
-    _check(ar, theta, n, periods, steps_per_period, case, grid, gap, nonorthogonal_correctors)
+    spec = fin_case(case)
+    ar = spec.default_ar if ar is None else ar
+    check_fin_inputs(ar, theta, n, periods, steps_per_period, case, grid, gap, nonorthogonal_correctors)
     from .io import resume_checkpoint, save_checkpoint, write_vts
 
     g, motion, s = make_fin_solver(grid, ar, theta, n, steps_per_period, re, body_half_width,
@@ -353,9 +177,9 @@ def run_fins(case: str = "flat", ar: float | None = None, theta: float = 30.0, n
         meta.update(nonorth=nonorthogonal_correctors)     # absent: the compact form (older runs)
     if scheme:
         meta.update(scheme=dict(sorted(scheme.items())))  # absent: the defaults
-    if case != "flat":
+    if spec.records_case:
         meta.update(case=case, gap=gap)
-        keys = HIST_KEYS + MODEL4_HIST_KEYS
+    keys = HIST_KEYS + spec.history_keys
     hist = {k: [] for k in keys}
     surface: list[SurfaceSnapshot] = []
     snap_every = max(1, steps_per_period // SNAPSHOTS_PER_PERIOD)
@@ -430,8 +254,8 @@ def run_fins(case: str = "flat", ar: float | None = None, theta: float = 30.0, n
             fvt, fpt = fvt + bv.sum(1), fpt + bp.sum(1)
         vals = [s.t, float(fin_angle(0.5, s.t, n, theta)), fvt[0], fpt[0], fvt[0] + fpt[0],
                 fvt[1], fpt[1], fvt[2], fpt[2], power, fp[0, onfin].sum()]
-        if case != "flat":
-            vals.append((fv[0, onfin] + fp[0, onfin]).sum())          # xt_fin
+        extra = {"xt_fin": (fv[0, onfin] + fp[0, onfin]).sum()}   # the case picks its columns
+        vals += [extra[k] for k in spec.history_keys]
         for key, val in zip(keys, vals, strict=True):
             hist[key].append(float(val))
         into_last = s.step_count - (total - steps_per_period)
@@ -455,7 +279,7 @@ def run_fins(case: str = "flat", ar: float | None = None, theta: float = 30.0, n
                                                  scheme)
     thrust = -(mean["xt"] - flat_fx)
     j = 1.0 / n
-    lf = 1.0 / BODY_LENGTH if case == "model4" else 1.0      # L_f / L_b
+    lf = 1.0 / spec.body_length      # L_f / L_b
     fz = np.asarray(hist["zf"][last]) + np.asarray(hist["zp"][last])
     eff = thrust / mean["power"] if mean["power"] > 0 else float("nan")
     return FinResult(
@@ -489,7 +313,7 @@ def flat_reference_forces(grid, ar, n, periods, spp, re=1.0e4, body_half_width=0
     grid, Δt, start), reused from ``out/flat_<key>.npz`` or ``cache`` when computed before.
     A cache file of an older version holds X_T alone: it is recomputed."""
     key = f"{grid}_ar{ar:g}_b{body_half_width:g}_n{n:g}_p{periods}_s{spp}_re{re:g}"
-    if case != "flat":
+    if fin_case(case).records_case:
         key = f"{case}_gap{gap:g}_{key}"
     # the options that change a fixed-grid run (the convecting flux acts on moving grids only)
     for k, v in sorted((scheme or {}).items()):
@@ -521,78 +345,6 @@ def flat_reference_forces(grid, ar, n, periods, spp, re=1.0e4, body_half_width=0
 
 def write_histories_csv(res: FinResult, path: Path) -> None:
     h = res.history
-    cols = list(HIST_KEYS) + [k for k in MODEL4_HIST_KEYS if k in h]
+    cols = list(HIST_KEYS) + [k for k in h if k not in HIST_KEYS]    # the case's own columns
     arr = np.column_stack([np.asarray(h[k]) for k in cols])
     np.savetxt(path, arr, delimiter=",", header=",".join(cols), comments="", fmt="%.9g")
-
-
-def _sweep_point(args):
-    ar, theta, n, kw = args
-    r = run_fins(ar=ar, theta=theta, n=n, **kw)
-    body = ("flat body" if r.case == "flat"
-            else f"Model-4 body (gap {r.gap:g})" if r.gap > 0 else "Model-4 body")
-    return {"J": r.j, "Kx": r.kx, "theta_deg": theta, "aspect_ratio": ar, "n": n,
-            "mean_fx": r.mean_fx, "thrust": r.thrust, "efficiency": r.efficiency,
-            "kx_pressure": r.kx_pressure, "pressure_thrust": r.pressure_thrust,
-            "friction_rise": r.friction_rise, "wall_time_s": r.wall_time_s,
-            "source": f"squidctl cfd sweep, {body}, grid {r.grid} ({r.cells} cells), "
-                      f"{r.periods}+1 periods x {r.steps_per_period} steps"}
-
-
-def run_sweep(ars, thetas, ns, jobs: int = 1, progress=None, dask_address: str | None = None,
-              **kw) -> list[dict]:
-    """Every (AR, Θ, n) point; independent points in ``jobs`` processes, or one task each on
-    the Dask cluster at ``dask_address``.  Rows for the CSV that ``squidctl chart fit`` reads
-    (J, Kx, theta_deg, aspect_ratio, source).  ``ars`` None: the case's default aspect ratio."""
-    if ars is None:
-        ars = [DEFAULT_AR.get(kw.get("case", "flat"), 0.1)]
-    for ar in ars:
-        for th in thetas:
-            for n in ns:
-                _check(ar, th, n, kw.get("periods", 3), kw.get("steps_per_period", 40),
-                       kw.get("case", "flat"), kw.get("grid", "coarse"), kw.get("gap", 0.0),
-                       kw.get("nonorthogonal_correctors", 0))
-    kw.pop("out_dir", None)
-    pts = [(ar, th, n, kw) for ar in ars for th in thetas for n in ns]
-    rows = []
-    if dask_address is not None:
-        from sim.distributed import map_on_dask
-
-        # each task computes its own flat-fin reference (workers share no cache)
-        return map_on_dask(dask_address, _sweep_point, [(p,) for p in pts], progress)
-    if jobs <= 1:
-        cache: dict = {}
-        for p in pts:
-            rows.append(_sweep_point((p[0], p[1], p[2], dict(kw, _flat_cache=cache))))
-            if progress is not None:
-                progress(len(rows), len(pts))
-    else:
-        from concurrent.futures import ProcessPoolExecutor
-
-        with ProcessPoolExecutor(max_workers=jobs) as ex:
-            for row in ex.map(_sweep_point, pts):
-                rows.append(row)
-                if progress is not None:
-                    progress(len(rows), len(pts))
-    return rows
-
-
-CHART_COLUMNS = ("J", "Kx", "theta_deg", "aspect_ratio", "source")   # what chart fit reads
-DETAIL_COLUMNS = ("J", "Kx", "theta_deg", "aspect_ratio", "n", "mean_fx", "thrust", "efficiency",
-                  "kx_pressure", "pressure_thrust", "friction_rise", "wall_time_s", "source")
-
-
-def write_sweep_csv(rows: list[dict], path: Path) -> Path:
-    """``path``: exactly the columns ``squidctl chart fit`` accepts (it refuses unknown ones);
-    ``<stem>_details.csv`` beside it: n, mean X_T, thrust, η and wall time too."""
-    import csv
-
-    path = Path(path)
-    details = path.with_name(path.stem + "_details.csv")
-    for p, cols in ((path, CHART_COLUMNS), (details, DETAIL_COLUMNS)):
-        with open(p, "w", newline="") as fh:
-            w = csv.DictWriter(fh, fieldnames=cols)
-            w.writeheader()
-            for r in rows:
-                w.writerow({k: r[k] for k in cols})
-    return details

@@ -228,8 +228,10 @@ def export_case(out_dir, case: str = "flat", grid: str = "coarse", ar: float | N
     forces function objects on ``body`` and ``fin``.  ``blasius``: the flat plate of ``cfd
     blasius`` (inflow ramped 0 → 1 over t = 1, patch ``plate``), forces on ``plate``.  Far
     field as docs/cfd.md.  ``steps`` cuts the run short (a timing or a smoke test)."""
-    from .cases import DEFAULT_DT
-    from .fins import DEFAULT_AR, FinMotion, _check, case_grid
+    from .blasius import DEFAULT_DT
+    from .fin_cases import fin_case
+    from .fin_motion import FinMotion
+    from .fins import case_grid, check_fin_inputs
     from .grid import flat_plate_grid
     from .solver import TIME_SCHEMES
 
@@ -254,8 +256,9 @@ def export_case(out_dir, case: str = "flat", grid: str = "coarse", ar: float | N
             return "plate"
         walls = ("plate",)
     else:
-        ar = DEFAULT_AR.get(case, 0.1) if ar is None else ar
-        _check(ar, theta, n, periods, steps_per_period, case, grid, gap, nonorthogonal_correctors)
+        ar = fin_case(case).default_ar if ar is None else ar
+        check_fin_inputs(ar, theta, n, periods, steps_per_period, case, grid, gap,
+                         nonorthogonal_correctors)
         g = case_grid(case, grid, ar, 0.2, gap)
         dt = 1.0 / (n * steps_per_period)
         nsteps = (periods + 1) * steps_per_period

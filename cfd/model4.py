@@ -4,7 +4,7 @@ Case (b) of issue 8: a thick body, slightly asymmetric about the xy-plane, with 
 than the body (AR 0.09), half domain y >= 0.  The body is a blocked index box of solid cells
 (``Grid.boxes``; the solver makes its cells identity rows and its faces no-slip walls), the fin
 the strip of blocked k-faces on the z = 0 vertex plane beside it, moved by the same
-Eqs. 2.1–2.3 as the flat case (``cfd.fins.FinMotion``).  An optional spanwise gap between the
+Eqs. 2.1–2.3 as the flat case (``cfd.fin_motion.FinMotion``).  An optional spanwise gap between the
 body side and the fin root is open to flow (§2.5.3, Fig. 2.37).
 
 Non-dimensionalisation (a choice; the thesis is ambiguous): lengths over the fin (root)
@@ -30,14 +30,25 @@ minimum spacing 0.005 in x and 0.0015 in y and z; ``tiny`` (tests), ``coarse``, 
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 from sim.errors import InputError
+from sim.params import VehicleParams, load_preset
 
 from .grid import Grid, segments, tensor_grid
 
-# Table 2.1 (m)
-BODY_LENGTH_M = 1.3
-BODY_WIDTH_M = 0.714
-BODY_THICKNESS_M = 0.1
+
+def body_dimensions_m(params: VehicleParams) -> tuple[float, float, float]:
+    """(length, breadth, thickness) of the body in metres, from a vehicle parameter set (the
+    same ``body_length_m``, ``body_breadth_m``, ``body_thickness_m`` the 6-DOF model reads)."""
+    return params.body_length_m, params.body_breadth_m, params.body_thickness_m
+
+
+# Table 2.1 (m): the body from the Model-4 parameter set (1.3 x 0.714 x 0.1 m).  The fin's
+# dimensions stay here: the CFD's unit length is Table 2.1's inside (root) length 0.833 m and its
+# width 0.075 m, while the parameter set's fin_length_m (0.87) and fin_breadth_m (0.12) are the
+# §3.3.2 values the braking and 6-DOF models use (see sim/params.py's sources).
+BODY_LENGTH_M, BODY_WIDTH_M, BODY_THICKNESS_M = body_dimensions_m(load_preset("model4"))
 FIN_LENGTH_INSIDE_M = 0.833
 FIN_LENGTH_OUTSIDE_M = 0.874
 FIN_WIDTH_M = 0.075
@@ -51,13 +62,21 @@ BODY_TOP_FRACTION = 0.55      # assumed: the body's top is 55 % of its thickness
 # points per segment.  x: upstream, nose (body ahead of the fin), fin, tail, wake;
 # y: body, gap (only with a gap: nyg − 1 more points), fin, outside; z: below, body below the fin plane,
 # body above it, above; then the minimum spacings dz (y, z) and dx (x).
-MODEL4_PRESETS = {
-    #            x                     y              z                dz      dx
-    "tiny": ((5, 3, 9, 3, 6), (4, 3, 4, 5), (6, 3, 3, 6), 0.01, 0.04),
-    "coarse": ((7, 5, 13, 5, 9), (5, 3, 6, 7), (9, 5, 5, 9), 0.006, 0.03),
-    "medium": ((11, 9, 21, 9, 17), (9, 3, 7, 13), (12, 8, 8, 12), 0.003, 0.012),
+class Model4Preset(NamedTuple):
+    """Points per segment (x, y, z as above) and the smallest spacings of a Model-4 grid."""
+    x: tuple[int, int, int, int, int]      # upstream, nose, fin, tail, wake
+    y: tuple[int, int, int, int]           # body, gap, fin, outside
+    z: tuple[int, int, int, int]           # below, body below the fin plane, body above, above
+    dz_min: float                          # smallest y and z spacing (fin lengths)
+    dx_edge: float                         # smallest x spacing
+
+
+MODEL4_PRESETS: dict[str, Model4Preset] = {
+    "tiny": Model4Preset((5, 3, 9, 3, 6), (4, 3, 4, 5), (6, 3, 3, 6), 0.01, 0.04),
+    "coarse": Model4Preset((7, 5, 13, 5, 9), (5, 3, 6, 7), (9, 5, 5, 9), 0.006, 0.03),
+    "medium": Model4Preset((11, 9, 21, 9, 17), (9, 3, 7, 13), (12, 8, 8, 12), 0.003, 0.012),
     # Table 2.3: 126 x 50 x 50 points, body 74 x 16, fin 34 x 10 (x, y)
-    "thesis": ((20, 21, 34, 21, 34), (16, 4, 10, 26), (16, 10, 11, 16), 0.0015, 0.005),
+    "thesis": Model4Preset((20, 21, 34, 21, 34), (16, 4, 10, 26), (16, 10, 11, 16), 0.0015, 0.005),
 }
 DOMAIN = ((-2.0, 3.0), (0.0, 2.0), (-3.0, 3.0))      # Table 2.3, in fin lengths
 

@@ -189,7 +189,7 @@ def plot_open_characteristics(rows: list[dict], path, title: str = "") -> Path:
 
 def plot_blasius(res, path) -> Path:
     """The flat plate: C_F history beside Blasius (with the trailing-edge term) and the local
-    c_f along the plate beside 0.664/√Re_x (``cfd.cases.BlasiusResult``)."""
+    c_f along the plate beside 0.664/√Re_x (``cfd.blasius.BlasiusResult``)."""
     plt = _pyplot()
     fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4))
     a.plot(res.history_t, res.history_cf, label="computed")
@@ -228,7 +228,10 @@ def plot_fin_forces(res, path) -> Path:
     b.set_xlabel("t (L/U)")
     b.set_ylabel("force / ρU²L²")
     b.legend(fontsize=8)
-    body = "Flat body" if res.case == "flat" else "Model-4 body"
+    from .fin_cases import fin_case
+
+    label = fin_case(res.case).label
+    body = label[0].upper() + label[1:]
     fig.suptitle(f"{body} + undulating fin: AR {res.ar:g}, Θ {res.theta_deg:g}°, n {res.n:g} "
                  f"(J {res.j:.3g}), Kx {res.kx:.3g}, grid {res.grid} ({res.cells} cells)")
     fig.tight_layout()

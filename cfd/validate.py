@@ -183,7 +183,8 @@ def run_free_stream_fin_grid(steps: int = 12, theta: float = 45.0):
     """Uniform flow through the tiny fin grid moved by the fin (Eqs. 2.1–2.3), the fin made
     permeable (no blocked faces): only the GCL and the grid fluxes act.  (solver, last
     StepInfo, largest vertex displacement)."""
-    from .fins import FinMotion, fin_grid
+    from .fin_grid import fin_grid
+    from .fin_motion import FinMotion
 
     g = fin_grid("tiny", ar=0.1)
     m = FinMotion(g, n=4.0, theta_deg=theta)
@@ -256,7 +257,7 @@ def cavity_skewed() -> Check:
 
 
 def _blasius_check(grid: str, bound_pct: float) -> Check:
-    from .cases import run_blasius
+    from .blasius import run_blasius
 
     r = run_blasius(grid, re=1.0e4)
     err = r.error_vs_blasius_te_pct

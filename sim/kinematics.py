@@ -30,13 +30,22 @@ def ray_stations(n_rays: int = DEFAULT_RAYS) -> np.ndarray:
     return np.linspace(0.0, 1.0, n_rays)
 
 
+def amplitude_envelope_rad(
+    s: np.ndarray | float, amplitude_deg: float, taper: float = DEFAULT_TAPER
+) -> np.ndarray:
+    """Θ(s) in radians (Eq. 3.2; Eq. 2.2's θm without the ramp) at stations ``s`` = position
+    along the fin / fL (any array): θmax at mid-fin, smaller towards both ends.  The one
+    place the envelope is written: the rays, the board and the CFD fin (``cfd.fin_motion``)
+    all take it from here."""
+    envelope = 1.0 - taper * (np.asarray(s, dtype=float) - 0.5) ** 2
+    return np.arcsin(envelope * np.sin(np.radians(amplitude_deg)))
+
+
 def ray_amplitudes_deg(
     amplitude_deg: float, n_rays: int = DEFAULT_RAYS, taper: float = DEFAULT_TAPER
 ) -> np.ndarray:
-    """Θ(s_i) in degrees (Eq. 3.2): θmax at mid-fin, smaller towards both ends."""
-    s = ray_stations(n_rays)
-    envelope = 1.0 - taper * (s - 0.5) ** 2
-    return np.degrees(np.arcsin(envelope * np.sin(np.radians(amplitude_deg))))
+    """Θ(s_i) in degrees (Eq. 3.2) at the rays' stations."""
+    return np.degrees(amplitude_envelope_rad(ray_stations(n_rays), amplitude_deg, taper))
 
 
 def start_ramp(t: np.ndarray | float, ramp_s: float) -> np.ndarray:

@@ -29,7 +29,7 @@ def blasius(
     """Flat plate from rest (U ramped 0 → 1) to steady friction, against Blasius."""
     import math
 
-    from cfd.cases import run_blasius
+    from cfd.blasius import run_blasius
     from cfd.grid import PRESETS
     from sim.errors import InputError
 
@@ -138,6 +138,7 @@ def run(
     """A body with undulating side fins (Eqs. 2.1–2.3): forces, thrust, Kx = T J², η."""
     import json
 
+    from cfd.fin_cases import fin_case
     from cfd.fins import run_fins, write_histories_csv
     from sim.errors import InputError
 
@@ -163,8 +164,7 @@ def run(
             "grid_min_volume_ratio",
             "smoother_fallbacks", "ar", "theta_deg", "n", "cells",
             "steps", "periods", "steps_per_period"]
-    if res.case != "flat":
-        keys += ["case", "gap", "mean_fx_fin", "mean_fx_body", "j_body_length", "kx_body_length"]
+    keys += list(fin_case(res.case).summary_keys)       # the case's own figures
     d = res.to_dict()
     data = {k: d[k] for k in keys}
     data["mean_fy_note"] = "one fin of the half domain; the mirrored fin cancels it"
@@ -269,7 +269,7 @@ def sweep(
     output: OutputFormat = typer.Option(OutputFormat.table, "--format"),
 ) -> None:
     """Open characteristics Kx(J) over AR × Θ × n (Figs. 2.18, 2.19), as a chart-fit CSV."""
-    from cfd.fins import run_sweep, write_sweep_csv
+    from cfd.fin_sweep import run_sweep, write_sweep_csv
     from sim.errors import InputError
 
     if jobs < 1:

@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import typer.testing
 
-from cfd.cases import run_blasius
+from cfd.blasius import run_blasius
 from cfd.io import load_checkpoint
 
 

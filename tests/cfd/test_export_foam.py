@@ -64,7 +64,8 @@ def _check_mesh(case, n_cells):
 
 
 def test_flat_fin_case_mesh_baffles_and_fin_motion(tmp_path):
-    from cfd.fins import FinMotion, fin_grid
+    from cfd.fin_grid import fin_grid
+    from cfd.fin_motion import FinMotion
     from cfd.metrics import Geometry
 
     info = export_case(tmp_path, case="flat", grid="tiny", theta=30.0, steps_per_period=8,

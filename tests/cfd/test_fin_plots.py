@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from cfd.cases import make_plate_solver
+from cfd.blasius import make_plate_solver
 from cfd.plots import (
     SurfaceSnapshot,
     plot_fin_distributions,

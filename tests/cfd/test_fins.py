@@ -1,11 +1,13 @@
-"""Undulating side fins (cfd/fins.py): grid motion, Eq. 2.1 on the fin surface, GCL with the
+"""Undulating side fins (cfd/fin_motion.py, cfd/fins.py): grid motion, Eq. 2.1 on the fin surface, GCL with the
 fin moving, and the §2.4 physics on the coarse ``tiny`` grid (loose bounds; figures measured on
 finer grids are in docs/notes/cfd_fins.md)."""
 
 import numpy as np
 import pytest
 
-from cfd.fins import FinMotion, fin_angle, fin_grid, run_fins
+from cfd.fin_grid import fin_grid
+from cfd.fin_motion import FinMotion, fin_angle
+from cfd.fins import run_fins
 from cfd.metrics import Geometry
 from cfd.validate import run_free_stream_fin_grid
 from sim.errors import InputError
@@ -126,7 +128,7 @@ def test_surface_pressure_difference_follows_the_fin_motion(fin_runs):
     direction" -- p_upper − p_lower > 0 where the fin moves up.  Four instants of the last
     period, on the fin's faces (y beyond the root), against the fin's vertical velocity
     r·∂θ/∂t from Eq. 2.1; and the pressure part of the thrust is positive."""
-    from cfd.fins import fin_angle
+    from cfd.fin_motion import fin_angle
 
     for r in fin_runs:
         assert len(r.surface) == 4
@@ -212,7 +214,7 @@ def test_sweep_feeds_chart_fit_and_brake_end_to_end(tmp_path):
     import subprocess
     import sys
 
-    from cfd.fins import run_sweep, write_sweep_csv
+    from cfd.fin_sweep import run_sweep, write_sweep_csv
 
     rows = run_sweep([0.1], [30.0, 45.0], [3.0, 4.0, 5.0], grid="tiny", periods=1,
                      steps_per_period=8)

@@ -7,7 +7,9 @@ import json
 import numpy as np
 import pytest
 
-from cfd.fins import FinMotion, fin_angle, run_fins, run_sweep
+from cfd.fin_motion import FinMotion, fin_angle
+from cfd.fin_sweep import run_sweep
+from cfd.fins import run_fins
 from cfd.metrics import Geometry
 from cfd.model4 import (
     BODY_HALF_WIDTH,

@@ -1,0 +1,83 @@
+"""Sweeps of fin runs over AR × Θ × n: the open characteristics Kx(J) of Figs. 2.18–2.21,
+as the CSV ``squidctl chart fit`` reads (one row per point: J, Kx, Θ, AR, source) and its
+details beside it.  Independent points run in processes or as Dask tasks
+(``sim.distributed``); in one process the flat-fin references are shared between points.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from .fin_cases import fin_case
+from .fins import check_fin_inputs, run_fins
+
+
+def _sweep_point(args):
+    ar, theta, n, kw = args
+    r = run_fins(ar=ar, theta=theta, n=n, **kw)
+    body = fin_case(r.case).body_label(r.gap)
+    return {"J": r.j, "Kx": r.kx, "theta_deg": theta, "aspect_ratio": ar, "n": n,
+            "mean_fx": r.mean_fx, "thrust": r.thrust, "efficiency": r.efficiency,
+            "kx_pressure": r.kx_pressure, "pressure_thrust": r.pressure_thrust,
+            "friction_rise": r.friction_rise, "wall_time_s": r.wall_time_s,
+            "source": f"squidctl cfd sweep, {body}, grid {r.grid} ({r.cells} cells), "
+                      f"{r.periods}+1 periods x {r.steps_per_period} steps"}
+
+
+def run_sweep(ars, thetas, ns, jobs: int = 1, progress=None, dask_address: str | None = None,
+              **kw) -> list[dict]:
+    """Every (AR, Θ, n) point; independent points in ``jobs`` processes, or one task each on
+    the Dask cluster at ``dask_address``.  Rows for the CSV that ``squidctl chart fit`` reads
+    (J, Kx, theta_deg, aspect_ratio, source).  ``ars`` None: the case's default aspect ratio."""
+    if ars is None:
+        ars = [fin_case(kw.get("case", "flat")).default_ar]
+    for ar in ars:
+        for th in thetas:
+            for n in ns:
+                check_fin_inputs(ar, th, n, kw.get("periods", 3), kw.get("steps_per_period", 40),
+                       kw.get("case", "flat"), kw.get("grid", "coarse"), kw.get("gap", 0.0),
+                       kw.get("nonorthogonal_correctors", 0))
+    kw.pop("out_dir", None)
+    pts = [(ar, th, n, kw) for ar in ars for th in thetas for n in ns]
+    rows = []
+    if dask_address is not None:
+        from sim.distributed import map_on_dask
+
+        # each task computes its own flat-fin reference (workers share no cache)
+        return map_on_dask(dask_address, _sweep_point, [(p,) for p in pts], progress)
+    if jobs <= 1:
+        cache: dict = {}
+        for p in pts:
+            rows.append(_sweep_point((p[0], p[1], p[2], dict(kw, _flat_cache=cache))))
+            if progress is not None:
+                progress(len(rows), len(pts))
+    else:
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(max_workers=jobs) as ex:
+            for row in ex.map(_sweep_point, pts):
+                rows.append(row)
+                if progress is not None:
+                    progress(len(rows), len(pts))
+    return rows
+
+
+CHART_COLUMNS = ("J", "Kx", "theta_deg", "aspect_ratio", "source")   # what chart fit reads
+DETAIL_COLUMNS = ("J", "Kx", "theta_deg", "aspect_ratio", "n", "mean_fx", "thrust", "efficiency",
+                  "kx_pressure", "pressure_thrust", "friction_rise", "wall_time_s", "source")
+
+
+def write_sweep_csv(rows: list[dict], path: Path) -> Path:
+    """``path``: exactly the columns ``squidctl chart fit`` accepts (it refuses unknown ones);
+    ``<stem>_details.csv`` beside it: n, mean X_T, thrust, η and wall time too."""
+    import csv
+
+    path = Path(path)
+    details = path.with_name(path.stem + "_details.csv")
+    for p, cols in ((path, CHART_COLUMNS), (details, DETAIL_COLUMNS)):
+        with open(p, "w", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=cols)
+            w.writeheader()
+            for r in rows:
+                w.writerow({k: r[k] for k in cols})
+    return details
