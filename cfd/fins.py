@@ -30,7 +30,7 @@ import numpy as np
 
 from sim.errors import InputError
 
-from .fin_cases import fin_case
+from .fin_cases import FinCase, fin_case
 from .fin_motion import FinMotion, face_centres_k, fin_angle
 from .grid import Grid
 from .metrics import Geometry
@@ -143,6 +143,84 @@ def make_fin_solver(preset, ar, theta, n, spp, re=1.0e4, body_half_width=0.2,
     return g, motion, s
 
 
+class _History:
+    """The per-step force history of a fin run and the last period's surface snapshots."""
+
+    def __init__(self, s: Solver, g: Grid, motion: FinMotion, spec: FinCase, n: float,
+                 theta: float, total: int, steps_per_period: int):
+        self.keys = HIST_KEYS + spec.history_keys
+        self.spec, self.n, self.theta, self.X0 = spec, n, theta, motion.X0
+        self.values: dict[str, list] = {k: [] for k in self.keys}
+        self.surface: list[SurfaceSnapshot] = []
+        self.total, self.spp = total, steps_per_period
+        self.snap_every = max(1, steps_per_period // SNAPSHOTS_PER_PERIOD)
+        self.fin_mask = np.zeros(s.blocked.shape, dtype=bool)
+        self.fin_mask[g.plate_i[0]:g.plate_i[1], motion.jr:motion.jt, g.plate_k] = True
+
+    def restore(self, st: dict, dt: float) -> None:
+        self.values = {k: list(st["h_" + k]) for k in self.keys}
+        # the snapshots belong to the last period: a run resumed to more periods drops the
+        # ones its earlier chunk took in what is no longer the last period
+        last_start = (self.total - self.spp) * dt
+        snaps = (SurfaceSnapshot.from_arrays(st, f"surf{k}_")
+                 for k in range(SNAPSHOTS_PER_PERIOD) if f"surf{k}_t" in st)
+        self.surface = [snap for snap in snaps if snap.t > last_start + 0.5 * dt]
+
+    def arrays(self) -> dict:
+        arrays = {"h_" + k: np.asarray(v) for k, v in self.values.items()}
+        for k, snap in enumerate(self.surface):
+            arrays.update(snap.to_arrays(f"surf{k}_"))
+        return arrays
+
+    def record(self, s: Solver) -> None:
+        """This step's forces (body + fin, the fin alone, the power it delivers)."""
+        ii, jj, kk, fv, fp = s.face_forces()
+        w = s.uwall_k[:, ii, jj, kk]
+        onfin = self.fin_mask[ii, jj, kk]
+        # power delivered to the fluid by the fin: −(force on the fin) · (fin velocity)
+        power = -float(((fv + fp)[1:, onfin] * w[1:, onfin]).sum())
+        fvt, fpt = fv.sum(1), fp.sum(1)
+        if s.has_solid:
+            # the thick body's walls (friction and pressure, Model-4)
+            _, bv, bp = s.body_face_forces()
+            fvt, fpt = fvt + bv.sum(1), fpt + bp.sum(1)
+        vals = [s.t, float(fin_angle(0.5, s.t, self.n, self.theta)), fvt[0], fpt[0],
+                fvt[0] + fpt[0], fvt[1], fpt[1], fvt[2], fpt[2], power, fp[0, onfin].sum()]
+        extra = {"xt_fin": (fv[0, onfin] + fp[0, onfin]).sum()}   # the case picks its columns
+        vals += [extra[k] for k in self.spec.history_keys]
+        for key, val in zip(self.keys, vals, strict=True):
+            self.values[key].append(float(val))
+        into_last = s.step_count - (self.total - self.spp)
+        if (into_last > 0 and into_last % self.snap_every == 0
+                and len(self.surface) < SNAPSHOTS_PER_PERIOD):
+            self.surface.append(surface_snapshot(s, self.X0, self.n))
+
+    def last_period_means(self) -> dict[str, float]:
+        last = slice(self.total - self.spp, self.total)
+        return {k: float(np.mean(self.values[k][last])) for k in self.keys}
+
+
+class _WallVelocity:
+    """The no-slip velocity of every blocked face: its centre's velocity over the step (Euler),
+    or BDF2's (3c^{n+1} − 4cⁿ + c^{n-1})/2Δt from the second step on."""
+
+    def __init__(self, X_start: np.ndarray, bdf2: bool, cf_old2: np.ndarray | None = None):
+        self.bdf2 = bdf2
+        self.cf_old = face_centres_k(X_start)
+        self.cf_old2 = cf_old2
+
+    def set(self, s: Solver, X: np.ndarray) -> None:
+        cf_new = face_centres_k(X)
+        if self.bdf2 and self.cf_old2 is not None:
+            vel = (1.5 * cf_new - 2.0 * self.cf_old + 0.5 * self.cf_old2) / s.dt
+        else:
+            vel = (cf_new - self.cf_old) / s.dt
+        s.uwall_k[:] = 0.0
+        for c in range(3):
+            s.uwall_k[c][s.blocked] = vel[..., c][s.blocked]
+        self.cf_old2, self.cf_old = self.cf_old, cf_new
+
+
 def run_fins(case: str = "flat", ar: float | None = None, theta: float = 30.0, n: float = 4.0,
              grid: str = "coarse", periods: int = 3, steps_per_period: int = 40,
              re: float = 1.0e4, out_dir=None, resume: bool = False, vtk_every: int = 0,
@@ -158,7 +236,8 @@ def run_fins(case: str = "flat", ar: float | None = None, theta: float = 30.0, n
     flat_<key>.npz).  ``ar`` defaults to the case's (0.1 flat, 0.09 Model-4)."""
     spec = fin_case(case)
     ar = spec.default_ar if ar is None else ar
-    check_fin_inputs(ar, theta, n, periods, steps_per_period, case, grid, gap, nonorthogonal_correctors)
+    check_fin_inputs(ar, theta, n, periods, steps_per_period, case, grid, gap,
+                     nonorthogonal_correctors)
     from .io import resume_checkpoint, save_checkpoint, write_vts
 
     g, motion, s = make_fin_solver(grid, ar, theta, n, steps_per_period, re, body_half_width,
@@ -170,133 +249,108 @@ def run_fins(case: str = "flat", ar: float | None = None, theta: float = 30.0, n
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
     ckpt = out / "fins_checkpoint.npz" if out is not None else None
-    meta = {"grid": grid, "ar": ar, "theta": theta, "n": n, "spp": steps_per_period, "re": re,
-            "b": body_half_width, "sweeps": smooth_sweeps}
-    keys = HIST_KEYS
-    if nonorthogonal_correctors:
-        meta.update(nonorth=nonorthogonal_correctors)     # absent: the compact form (older runs)
-    if scheme:
-        meta.update(scheme=dict(sorted(scheme.items())))  # absent: the defaults
-    if spec.records_case:
-        meta.update(case=case, gap=gap)
-    keys = HIST_KEYS + spec.history_keys
-    hist = {k: [] for k in keys}
-    surface: list[SurfaceSnapshot] = []
-    snap_every = max(1, steps_per_period // SNAPSHOTS_PER_PERIOD)
-    if resume:
-        st = resume_checkpoint(ckpt, meta)
-        s.load_state(st)
-        motion.X_prev = st["X_prev"].copy()
-        motion.X_alg_prev = st["X_alg_prev"].copy()
-        s.set_vertices(motion.X_prev)
-        s.uwall_k[:] = st["uwall_k"]
-        motion.fallbacks = int(st["fallbacks"])
-        motion.min_volume_ratio = float(st["min_volume_ratio"])
-        hist = {k: list(st["h_" + k]) for k in keys}
-        # the snapshots belong to the last period: a run resumed to more periods drops the
-        # ones its earlier chunk took in what is no longer the last period
-        last_start = (total - steps_per_period) * s.dt
-        surface = [snap for snap in (SurfaceSnapshot.from_arrays(st, f"surf{k}_")
-                                     for k in range(SNAPSHOTS_PER_PERIOD) if f"surf{k}_t" in st)
-                   if snap.t > last_start + 0.5 * s.dt]
+    meta = _checkpoint_meta(spec, grid, ar, theta, n, steps_per_period, re, body_half_width,
+                            smooth_sweeps, nonorthogonal_correctors, scheme, gap)
+    hist = _History(s, g, motion, spec, n, theta, total, steps_per_period)
+    bdf2 = s.time_scheme == "bdf2"
+    st = resume_checkpoint(ckpt, meta) if resume else None
+    if st is not None:
+        _restore(st, s, motion, hist)
+    wall = _WallVelocity(motion.X_prev, bdf2,
+                         st["cf_old2"].copy() if st is not None and bdf2 and "cf_old2" in st
+                         else None)
     # keep the AMG hierarchy between rebuilds on a schedule that checkpoints fall on, so that
     # --resume stays bit-identical (Solver.precond_refresh_every)
     s.precond_refresh_every = math.gcd(steps_per_period, checkpoint_every)
     t0 = time.perf_counter()
-    fin_mask = np.zeros(s.blocked.shape, dtype=bool)
-    fin_mask[g.plate_i[0]:g.plate_i[1], motion.jr:motion.jt, g.plate_k] = True
 
     def checkpoint():
         if ckpt is not None:
             arrays = {k: np.asarray(v) for k, v in s.state().items()}
-            if bdf2 and cf_old2 is not None:
-                arrays.update(cf_old2=cf_old2)
+            if bdf2 and wall.cf_old2 is not None:
+                arrays.update(cf_old2=wall.cf_old2)
             arrays.update(meta=np.array(json.dumps(meta)), X_prev=motion.X_prev,
                           X_alg_prev=motion.X_alg_prev, uwall_k=s.uwall_k,
                           fallbacks=np.array(motion.fallbacks),
-                          min_volume_ratio=np.array(motion.min_volume_ratio),
-                          **{"h_" + k: np.asarray(v) for k, v in hist.items()})
-            for k, snap in enumerate(surface):
-                arrays.update(snap.to_arrays(f"surf{k}_"))
+                          min_volume_ratio=np.array(motion.min_volume_ratio), **hist.arrays())
             save_checkpoint(ckpt, arrays)
 
-    cf_old = face_centres_k(motion.X_prev)
-    bdf2 = s.time_scheme == "bdf2"
-    cf_old2 = st["cf_old2"].copy() if resume and bdf2 and "cf_old2" in st else None
     while s.step_count < total:
-        t_new = s.t + s.dt
-        X = grid_at(t_new)
-        cf_new = face_centres_k(X)
-        # no-slip wall velocity of each blocked face = its centre's velocity: over the step
-        # (Euler), or BDF2's (3c^{n+1} − 4cⁿ + c^{n-1})/2Δt from the second step on
-        if bdf2 and cf_old2 is not None:
-            vel = (1.5 * cf_new - 2.0 * cf_old + 0.5 * cf_old2) / s.dt
-        else:
-            vel = (cf_new - cf_old) / s.dt
-        s.uwall_k[:] = 0.0
-        for c in range(3):
-            s.uwall_k[c][s.blocked] = vel[..., c][s.blocked]
-        cf_old2, cf_old = cf_old, cf_new
+        X = grid_at(s.t + s.dt)
+        wall.set(s, X)
         try:
             s.step(X)
         except DivergenceError as exc:
             where = f"; last good checkpoint: {ckpt}" if ckpt is not None and ckpt.exists() else ""
             raise DivergenceError(f"{exc}{where}") from None
-        ii, jj, kk, fv, fp = s.face_forces()
-        w = s.uwall_k[:, ii, jj, kk]
-        onfin = fin_mask[ii, jj, kk]
-        # power delivered to the fluid by the fin: −(force on the fin) · (fin velocity)
-        power = -float(((fv + fp)[1:, onfin] * w[1:, onfin]).sum())
-        fvt, fpt = fv.sum(1), fp.sum(1)
-        if s.has_solid:
-            # the thick body's walls (friction and pressure, Model-4)
-            _, bv, bp = s.body_face_forces()
-            fvt, fpt = fvt + bv.sum(1), fpt + bp.sum(1)
-        vals = [s.t, float(fin_angle(0.5, s.t, n, theta)), fvt[0], fpt[0], fvt[0] + fpt[0],
-                fvt[1], fpt[1], fvt[2], fpt[2], power, fp[0, onfin].sum()]
-        extra = {"xt_fin": (fv[0, onfin] + fp[0, onfin]).sum()}   # the case picks its columns
-        vals += [extra[k] for k in spec.history_keys]
-        for key, val in zip(keys, vals, strict=True):
-            hist[key].append(float(val))
-        into_last = s.step_count - (total - steps_per_period)
-        if (into_last > 0 and into_last % snap_every == 0
-                and len(surface) < SNAPSHOTS_PER_PERIOD):
-            surface.append(surface_snapshot(s, motion.X0, n))
+        hist.record(s)
         if progress is not None:
-            progress(s.step_count, total, s.t, hist["xt"][-1])
+            progress(s.step_count, total, s.t, hist.values["xt"][-1])
         if out is not None and vtk_every and s.step_count % vtk_every == 0:
             write_vts(out / f"fins_{s.step_count:06d}", s)
         if ckpt is not None and s.step_count % checkpoint_every == 0:
             checkpoint()
     checkpoint()
-    wall = time.perf_counter() - t0
-    last = slice(total - steps_per_period, total)
-    mean = {k: float(np.mean(hist[k][last])) for k in keys}
-    flat_fx = flat_xf = float("nan")
+    wall_s = time.perf_counter() - t0
+    flat = (float("nan"), float("nan"))
     if flat_reference:
-        flat_fx, flat_xf = flat_reference_forces(grid, ar, n, periods, steps_per_period, re,
-                                                 body_half_width, out, _flat_cache, case, gap,
-                                                 scheme)
+        flat = flat_reference_forces(grid, ar, n, periods, steps_per_period, re,
+                                     body_half_width, out, _flat_cache, case, gap, scheme)
+    return _fin_result(spec, g, s, motion, hist, flat, ar, theta, n, periods,
+                       steps_per_period, wall_s, ckpt, gap)
+
+
+def _checkpoint_meta(spec, grid, ar, theta, n, spp, re, body_half_width, smooth_sweeps,
+                     nonorth, scheme, gap) -> dict:
+    """The settings a checkpoint must match to be resumed (older runs' keys kept)."""
+    meta = {"grid": grid, "ar": ar, "theta": theta, "n": n, "spp": spp, "re": re,
+            "b": body_half_width, "sweeps": smooth_sweeps}
+    if nonorth:
+        meta.update(nonorth=nonorth)                    # absent: the compact form (older runs)
+    if scheme:
+        meta.update(scheme=dict(sorted(scheme.items())))  # absent: the defaults
+    if spec.records_case:
+        meta.update(case=spec.name, gap=gap)
+    return meta
+
+
+def _restore(st: dict, s: Solver, motion: FinMotion, hist: _History) -> None:
+    s.load_state(st)
+    motion.X_prev = st["X_prev"].copy()
+    motion.X_alg_prev = st["X_alg_prev"].copy()
+    s.set_vertices(motion.X_prev)
+    s.uwall_k[:] = st["uwall_k"]
+    motion.fallbacks = int(st["fallbacks"])
+    motion.min_volume_ratio = float(st["min_volume_ratio"])
+    hist.restore(st, s.dt)
+
+
+def _fin_result(spec, g, s, motion, hist, flat, ar, theta, n, periods, spp, wall_s, ckpt,
+                gap) -> FinResult:
+    """Means over the last period → thrust, Kx, η and the parts (module docstring)."""
+    flat_fx, flat_xf = flat
+    mean = hist.last_period_means()
+    last = slice(hist.total - spp, hist.total)
     thrust = -(mean["xt"] - flat_fx)
     j = 1.0 / n
     lf = 1.0 / spec.body_length      # L_f / L_b
-    fz = np.asarray(hist["zf"][last]) + np.asarray(hist["zp"][last])
+    fz = np.asarray(hist.values["zf"][last]) + np.asarray(hist.values["zp"][last])
     eff = thrust / mean["power"] if mean["power"] > 0 else float("nan")
     return FinResult(
-        case=case, ar=ar, theta_deg=theta, n=n, j=j, kx=thrust * j * j, thrust=thrust,
+        case=spec.name, ar=ar, theta_deg=theta, n=n, j=j, kx=thrust * j * j, thrust=thrust,
         mean_fx=mean["xt"], mean_fy=mean["yf"] + mean["yp"], mean_fz=mean["zf"] + mean["zp"],
         flat_fx=flat_fx, peak_fz=float(np.abs(fz).max()), efficiency=eff,
         power_delivered=mean["power"], grid_min_volume_ratio=motion.min_volume_ratio,
         smoother_fallbacks=motion.fallbacks, grid=g.name, cells=g.n_cells, steps=s.step_count,
-        periods=periods, steps_per_period=steps_per_period, wall_time_s=wall, history=hist,
+        periods=periods, steps_per_period=spp, wall_time_s=wall_s, history=hist.values,
         checkpoint=str(ckpt) if ckpt is not None else None, gap=gap,
         mean_fx_fin=mean.get("xt_fin", float("nan")),
         mean_fx_body=mean["xt"] - mean["xt_fin"] if "xt_fin" in mean else float("nan"),
         j_body_length=j * lf, kx_body_length=thrust * j * j * lf ** 4,
         pressure_thrust=-mean["xp_fin"], kx_pressure=-mean["xp_fin"] * j * j,
-        fin_root_y=float(motion.X0[motion.i0, motion.jr, motion.kp, 1]), surface=surface,
-        mean_friction_x=mean["xf"], mean_pressure_x=mean["xp"], flat_friction_x=flat_xf,
-        friction_rise=mean["xf"] - flat_xf)
+        fin_root_y=float(motion.X0[motion.i0, motion.jr, motion.kp, 1]),
+        surface=hist.surface, mean_friction_x=mean["xf"], mean_pressure_x=mean["xp"],
+        flat_friction_x=flat_xf, friction_rise=mean["xf"] - flat_xf)
 
 
 def flat_resistance(grid, ar, n, periods, spp, re=1.0e4, body_half_width=0.2, out=None,

@@ -10,6 +10,7 @@ them), so the mapping holds after the plate and fin are made walls.
 from __future__ import annotations
 
 import re
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -228,11 +229,6 @@ def export_case(out_dir, case: str = "flat", grid: str = "coarse", ar: float | N
     forces function objects on ``body`` and ``fin``.  ``blasius``: the flat plate of ``cfd
     blasius`` (inflow ramped 0 → 1 over t = 1, patch ``plate``), forces on ``plate``.  Far
     field as docs/cfd.md.  ``steps`` cuts the run short (a timing or a smoke test)."""
-    from .blasius import DEFAULT_DT
-    from .fin_cases import fin_case
-    from .fin_motion import FinMotion
-    from .fins import case_grid, check_fin_inputs
-    from .grid import flat_plate_grid
     from .solver import TIME_SCHEMES
 
     if case not in FOAM_CASES:
@@ -242,50 +238,84 @@ def export_case(out_dir, case: str = "flat", grid: str = "coarse", ar: float | N
     out = Path(out_dir)
     nu = 1.0 / re
     if case == "blasius":
-        from .grid import PRESETS
-
-        if grid not in PRESETS:
-            raise InputError(f"unknown grid {grid!r}; choose one of {', '.join(PRESETS)}")
-        g = flat_plate_grid(grid, full_span=True)
-        dt = DEFAULT_DT.get(grid, 0.01) if dt is None else dt
-        nsteps = int(round(t_end / dt))
-        write_every = max(1, int(round(1.0 / dt)))
-        moving = False
-
-        def wall_of(i, j):
-            return "plate"
-        walls = ("plate",)
+        setup = _plate_setup(grid, dt, t_end)
     else:
-        ar = fin_case(case).default_ar if ar is None else ar
-        check_fin_inputs(ar, theta, n, periods, steps_per_period, case, grid, gap,
-                         nonorthogonal_correctors)
-        g = case_grid(case, grid, ar, 0.2, gap)
-        dt = 1.0 / (n * steps_per_period)
-        nsteps = (periods + 1) * steps_per_period
-        write_every = steps_per_period
-        moving = theta != 0.0
-        i0, i1 = g.plate_i
-        jr, jt = g.meta["fin_j"]
-
-        def wall_of(i, j):
-            return "fin" if (i0 <= i < i1 and jr <= j < jt) else "body"
-        walls = ("body", "fin")
+        setup = _fin_setup(case, grid, ar, theta, n, periods, steps_per_period, gap,
+                           nonorthogonal_correctors)
     if steps is not None:
-        nsteps = min(nsteps, int(steps))
+        setup.nsteps = min(setup.nsteps, int(steps))
     if write_interval is not None:
-        write_every = int(write_interval)       # 1: the moving points of every step, too
+        setup.write_every = int(write_interval)       # 1: the moving points of every step, too
     if write_format not in ("ascii", "binary"):
         raise InputError(f"write_format must be ascii or binary, got {write_format!r}")
-    mesh = poly_mesh(g.X, g.blocked_k(), g.solid_cells(), wall_of)
+    mesh = poly_mesh(setup.grid.X, setup.grid.blocked_k(), setup.grid.solid_cells(),
+                     setup.wall_of)
     names = [p[0] for p in mesh["patches"]]
-    lateral_sym = case == "blasius"
-    types = {"sym": "symmetryPlane", **{w: "wall" for w in walls}}
-    if lateral_sym:
+    types = {"sym": "symmetryPlane", **{w: "wall" for w in setup.walls}}
+    if setup.plate:
         types["side"] = "symmetryPlane"
     write_poly_mesh(out, mesh, types)
-    # ---- fields
+    _write_fields(out, setup, names, nu)
+    _write_motion(out, setup, names, n, theta)
+    _write_system(out, setup, names, time_scheme, outer_correctors, nonorthogonal_correctors,
+                  write_format)
+    _write_allrun(out)
+    info = {"case": case, "dir": str(out), "grid": setup.grid.name, "cells": mesh["n_cells"],
+            "faces": len(mesh["faces"]), "internal_faces": len(mesh["neighbour"]),
+            "points": len(mesh["points"]),
+            "patches": {nm: cnt for nm, _, cnt in mesh["patches"]}, "dt": setup.dt,
+            "steps": setup.nsteps, "time_scheme": time_scheme,
+            "outer_correctors": outer_correctors, "moving": setup.moving, "nu": nu}
+    (out / "squidctl_case.json").write_text(__import__("json").dumps(info, indent=1))
+    return info
+
+
+@dataclass
+class _CaseSetup:
+    """What an exported case is: its grid, time steps, which blocked faces are which wall."""
+    grid: object
+    dt: float
+    nsteps: int
+    write_every: int
+    moving: bool
+    walls: tuple[str, ...]
+    wall_of: object              # (i, j) of a blocked k-face -> its patch name
+    plate: bool = False          # the Blasius plate: lateral symmetry, the ramped inflow
+
+
+def _plate_setup(grid: str, dt: float | None, t_end: float) -> _CaseSetup:
+    from .blasius import DEFAULT_DT
+    from .grid import PRESETS, flat_plate_grid
+
+    if grid not in PRESETS:
+        raise InputError(f"unknown grid {grid!r}; choose one of {', '.join(PRESETS)}")
+    g = flat_plate_grid(grid, full_span=True)
+    dt = DEFAULT_DT.get(grid, 0.01) if dt is None else dt
+    return _CaseSetup(g, dt, int(round(t_end / dt)), max(1, int(round(1.0 / dt))), False,
+                      ("plate",), lambda i, j: "plate", plate=True)
+
+
+def _fin_setup(case, grid, ar, theta, n, periods, spp, gap, nonorth) -> _CaseSetup:
+    from .fin_cases import fin_case
+    from .fins import case_grid, check_fin_inputs
+
+    ar = fin_case(case).default_ar if ar is None else ar
+    check_fin_inputs(ar, theta, n, periods, spp, case, grid, gap, nonorth)
+    g = case_grid(case, grid, ar, 0.2, gap)
+    i0, i1 = g.plate_i
+    jr, jt = g.meta["fin_j"]
+
+    def wall_of(i, j):
+        return "fin" if (i0 <= i < i1 and jr <= j < jt) else "body"
+    return _CaseSetup(g, 1.0 / (n * spp), (periods + 1) * spp, spp, theta != 0.0,
+                      ("body", "fin"), wall_of)
+
+
+def _write_fields(out: Path, setup: _CaseSetup, names: list[str], nu: float) -> None:
+    """0.orig/U and p, the transport and turbulence properties."""
+    walls, lateral_sym = setup.walls, setup.plate
     u_in = "    inlet  { type fixedValue; value uniform (1 0 0); }\n"
-    if case == "blasius":
+    if setup.plate:
         # U(t) = ½ − ½ cos(π t) for t < 1, then 1 (cfd.solver.ramp), tabulated
         tt = np.linspace(0.0, 1.0, 41)
         tab = " ".join(f"({t:.6g} ({0.5 - 0.5 * np.cos(np.pi * t):.12g} 0 0))" for t in tt)
@@ -301,9 +331,9 @@ def export_case(out_dir, case: str = "flat", grid: str = "coarse", ar: float | N
     ramp_ref = "uniform (1 0 0)"
     far += (f"    top    {{ type directionMixed; refValue {ramp_ref}; refGradient uniform (0 0 0); "
             f"valueFraction uniform (1 0 0 1 0 0); value {ramp_ref}; }}\n    bottom {{ $top; }}\n")
-    wall_u = "".join(f"    {w} {{ type {'movingWallVelocity; value uniform (0 0 0)' if w == 'fin' and moving else 'noSlip'}; }}\n"
+    wall_u = "".join(f"    {w} {{ type {'movingWallVelocity; value uniform (0 0 0)' if w == 'fin' and setup.moving else 'noSlip'}; }}\n"
                      for w in walls if w in names)
-    u0 = "(0 0 0)" if case == "blasius" else "(1 0 0)"
+    u0 = "(0 0 0)" if setup.plate else "(1 0 0)"
     _write(out / "0.orig" / "U", "volVectorField", "U",
            f"dimensions [0 1 -1 0 0 0 0];\ninternalField uniform {u0};\nboundaryField\n{{\n"
            + far + wall_u + "}\n")
@@ -320,34 +350,48 @@ def export_case(out_dir, case: str = "flat", grid: str = "coarse", ar: float | N
            f"transportModel Newtonian;\nnu {nu:.10g};\n")
     _write(out / "constant" / "turbulenceProperties", "dictionary", "turbulenceProperties",
            "simulationType laminar;\n")
-    if moving:
-        _write(out / "constant" / "dynamicMeshDict", "dictionary", "dynamicMeshDict",
-               "dynamicFvMesh dynamicMotionSolverFvMesh;\nmotionSolverLibs (fvMotionSolvers);\n"
-               "motionSolver displacementLaplacian;\n"
-               "displacementLaplacianCoeffs { diffusivity quadratic inverseDistance (fin); }\n")
-        motion = FinMotion(g, n, theta)
-        fin0 = motion.X0[motion.i0:motion.i1 + 1, motion.jr:motion.jt + 1, motion.kp]
-        fin0 = fin0.reshape(-1, 3)
-        bd = out / "constant" / "boundaryData" / "fin"
-        bd.mkdir(parents=True, exist_ok=True)
-        (bd / "points").write_text(_vlist(fin0))
-        for k in range(nsteps + 1):
-            t = k * dt
-            disp = motion.fin_vertices(t).reshape(-1, 3) - fin0
-            (bd / (f"{t:.10g}")).mkdir(exist_ok=True)
-            (bd / (f"{t:.10g}") / "pointDisplacement").write_text(_vlist(disp))
-        pd = "".join(f"    {nm} {{ type fixedValue; value uniform (0 0 0); }}\n"
-                     for nm in names if nm not in ("sym", "fin"))
-        pd += "    sym { type symmetryPlane; }\n"
-        pd += ("    fin { type timeVaryingMappedFixedValue; mapMethod nearest; setAverage false; "
-               "offset (0 0 0); value uniform (0 0 0); }\n")
-        _write(out / "0.orig" / "pointDisplacement", "pointVectorField", "pointDisplacement",
-               "dimensions [0 1 0 0 0 0 0];\ninternalField uniform (0 0 0);\nboundaryField\n"
-               "{\n" + pd + "}\n")
-    else:
+
+
+def _write_motion(out: Path, setup: _CaseSetup, names: list[str], n: float,
+                  theta: float) -> None:
+    """constant/dynamicMeshDict and, on a moving case, the fin's tabulated displacement."""
+    from .fin_motion import FinMotion
+
+    if not setup.moving:
         _write(out / "constant" / "dynamicMeshDict", "dictionary", "dynamicMeshDict",
                "dynamicFvMesh staticFvMesh;\n")
-    # ---- system
+        return
+    g, dt, nsteps = setup.grid, setup.dt, setup.nsteps
+    _write(out / "constant" / "dynamicMeshDict", "dictionary", "dynamicMeshDict",
+           "dynamicFvMesh dynamicMotionSolverFvMesh;\nmotionSolverLibs (fvMotionSolvers);\n"
+           "motionSolver displacementLaplacian;\n"
+           "displacementLaplacianCoeffs { diffusivity quadratic inverseDistance (fin); }\n")
+    motion = FinMotion(g, n, theta)
+    fin0 = motion.X0[motion.i0:motion.i1 + 1, motion.jr:motion.jt + 1, motion.kp]
+    fin0 = fin0.reshape(-1, 3)
+    bd = out / "constant" / "boundaryData" / "fin"
+    bd.mkdir(parents=True, exist_ok=True)
+    (bd / "points").write_text(_vlist(fin0))
+    for k in range(nsteps + 1):
+        t = k * dt
+        disp = motion.fin_vertices(t).reshape(-1, 3) - fin0
+        (bd / (f"{t:.10g}")).mkdir(exist_ok=True)
+        (bd / (f"{t:.10g}") / "pointDisplacement").write_text(_vlist(disp))
+    pd = "".join(f"    {nm} {{ type fixedValue; value uniform (0 0 0); }}\n"
+                 for nm in names if nm not in ("sym", "fin"))
+    pd += "    sym { type symmetryPlane; }\n"
+    pd += ("    fin { type timeVaryingMappedFixedValue; mapMethod nearest; setAverage false; "
+           "offset (0 0 0); value uniform (0 0 0); }\n")
+    _write(out / "0.orig" / "pointDisplacement", "pointVectorField", "pointDisplacement",
+           "dimensions [0 1 0 0 0 0 0];\ninternalField uniform (0 0 0);\nboundaryField\n"
+           "{\n" + pd + "}\n")
+
+
+def _write_system(out: Path, setup: _CaseSetup, names: list[str], time_scheme: str,
+                  outer_correctors: int, nonorthogonal_correctors: int,
+                  write_format: str) -> None:
+    """system/controlDict (with the forces function objects), fvSchemes, fvSolution."""
+    walls, nsteps, dt, write_every = setup.walls, setup.nsteps, setup.dt, setup.write_every
     fo = "".join(f"    forces_{w} {{ type forces; libs (forces); writeControl timeStep; "
                  f"writeInterval 1; patches ({w}); rho rhoInf; rhoInf 1; CofR (0 0 0); "
                  f"log false; }}\n" for w in walls if w in names)
@@ -377,6 +421,9 @@ def export_case(out_dir, case: str = "flat", grid: str = "coarse", ar: float | N
            f"    nCorrectors 2;\n    nNonOrthogonalCorrectors {nonorthogonal_correctors};\n"
            "    correctPhi yes;\n    moveMeshOuterCorrectors no;\n    checkMeshCourantNo no;\n"
            "    pRefCell 0;\n    pRefValue 0;\n}\n")
+
+
+def _write_allrun(out: Path) -> None:
     allrun = out / "Allrun"
     allrun.write_text(
         "#!/bin/sh\n# squidctl cfd export-foam: check the mesh and run pimpleFoam\n"
@@ -388,14 +435,6 @@ def export_case(out_dir, case: str = "flat", grid: str = "coarse", ar: float | N
         "exit 1; }\n"
         "echo 'forces: postProcessing/forces_*/0/force.dat'\n")
     allrun.chmod(0o755)
-    info = {"case": case, "dir": str(out), "grid": g.name, "cells": mesh["n_cells"],
-            "faces": len(mesh["faces"]), "internal_faces": len(mesh["neighbour"]),
-            "points": len(mesh["points"]),
-            "patches": {nm: cnt for nm, _, cnt in mesh["patches"]}, "dt": dt, "steps": nsteps,
-            "time_scheme": time_scheme, "outer_correctors": outer_correctors,
-            "moving": moving, "nu": nu}
-    (out / "squidctl_case.json").write_text(__import__("json").dumps(info, indent=1))
-    return info
 
 
 def read_forces(path) -> np.ndarray:
