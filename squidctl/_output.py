@@ -87,17 +87,19 @@ class progress_bar:
         self._bar = None
         self._task = None
 
-    def update(self, done: int, total: int) -> None:
+    def update(self, done: int, total: int, description: str | None = None) -> None:
+        """``description``: a line of live figures beside the bar (a solver's step, residuals)."""
         if self._bar is None:
             from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
-            self._bar = Progress(TextColumn(self.label), BarColumn(),
+            self._bar = Progress(TextColumn("{task.description}"), BarColumn(),
                                  TextColumn("{task.completed}/{task.total}"),
                                  TimeRemainingColumn(), console=console(stderr=True),
                                  transient=True)
             self._bar.start()
             self._task = self._bar.add_task(self.label, total=total)
-        self._bar.update(self._task, completed=done, total=total)
+        self._bar.update(self._task, completed=done, total=total,
+                         description=self.label if description is None else description)
 
     def __enter__(self):
         return self.update

@@ -6,15 +6,91 @@ from pathlib import Path
 
 import typer
 
-from ._output import OutputFormat, note, print_json, print_table
+from ._options import format_option
+from ._output import OutputFormat, note, print_json, print_table, progress_bar
 
 app = typer.Typer(no_args_is_help=True)
+
+# The options `cfd run`, `cfd sweep` and `cfd export-foam` share: one name, metavar and help
+# each (sweep takes lists of the same quantities; its help says so).
+_SCHEME_HELP = {
+    "time": "euler (implicit Euler, the thesis's; OpenFOAM Euler) or bdf2 (second order, "
+            "GCL-consistent grid flux; OpenFOAM backward; see docs/cfd.md).",
+    "outer": "PIMPLE outer passes per step (1 = PISO; default 1 for euler, 2 for bdf2, whose "
+             "second order needs one outer pass; OpenFOAM's anchor uses 3).",
+    "nonorth": "Non-orthogonal correctors per PISO corrector: 0 = compact pressure Laplacian; "
+               "1 = the pressure's cross terms too (two pressure solves; the fin tilts cells "
+               "by up to Θ; see docs/cfd.md).",
+}
+
+
+def _case_option(extra: str = ""):
+    return typer.Option("flat", "--case", metavar="flat|model4" + ("|blasius" if extra else ""),
+                        help="flat (the flat body of §2.3.3.1) or model4 (the thick Model-4 body "
+                             "of §2.3.3.2)" + extra + ".")
+
+
+def _ar_option(many: bool = False):
+    return typer.Option(None, "--ar", metavar="AR,..." if many else "AR",
+                        help=("Fin aspect ratios, comma-separated" if many else "Fin aspect ratio")
+                             + ": fin width / fin length (default 0.1 flat, 0.09 model4).")
+
+
+def _gap_option():
+    return typer.Option(0.0, "--gap", metavar="W",
+                        help="model4: spanwise gap between the body side and the fin root, open "
+                             "to flow (fin lengths; §2.5.3).")
+
+
+def _theta_option(many: bool = False):
+    return typer.Option("30" if many else 30.0, "--theta", metavar="DEG,..." if many else "DEG",
+                        help=("Maximum fin angles Θ in degrees (Eq. 2.2), comma-separated."
+                              if many else "Maximum fin angle Θ in degrees (Eq. 2.2)."))
+
+
+def _n_option(many: bool = False):
+    return typer.Option("2.65,3.18,3.98,5.3" if many else 4.0, "--n",
+                        metavar="N,..." if many else "N",
+                        help=("Non-dimensional fin frequencies, comma-separated" if many
+                              else "Non-dimensional fin frequency") + ": n = N L / U (J = 1/n).")
+
+
+def _grid_option(extra: str = ""):
+    return typer.Option("coarse", "--grid", metavar="NAME",
+                        help="Fin grid: tiny, coarse, medium, thesis (Table 2.2 point counts; "
+                             "model4: Table 2.3)" + extra + ".")
+
+
+def _periods_option():
+    return typer.Option(3, "--periods", metavar="P",
+                        help="Periods after the first (ramp) period; means over the last one.")
+
+
+def _spp_option():
+    return typer.Option(40, "--steps-per-period", metavar="K", help="Time steps per fin period.")
+
+
+def _re_option():
+    return typer.Option(1.0e4, "--re", metavar="RE", help="Reynolds number U L / ν.")
+
+
+def _time_scheme_option():
+    return typer.Option("euler", "--time-scheme", metavar="euler|bdf2", help=_SCHEME_HELP["time"])
+
+
+def _outer_option():
+    return typer.Option(None, "--outer-correctors", metavar="K", help=_SCHEME_HELP["outer"])
+
+
+def _nonorth_option():
+    return typer.Option(0, "--nonorth-correctors", metavar="K", help=_SCHEME_HELP["nonorth"])
+
 
 
 @app.command("blasius")
 def blasius(
     grid: str = typer.Option("coarse", "--grid", help="Grid preset: coarse, medium, fine, thesis (Table 2.2, 3-D), thesis2d (its x-z plane)."),
-    re: float = typer.Option(1.0e4, "--re", help="Reynolds number U L / ν."),
+    re: float = _re_option(),
     out: Path = typer.Option(None, "--out", help="Directory for checkpoint.npz and .vts snapshots."),
     plot: Path = typer.Option(None, "--plot", help="Write a PNG of the friction history and local c_f."),
     dt: float = typer.Option(None, "--dt", help="Time step (L/U); default per grid."),
@@ -24,7 +100,7 @@ def blasius(
     checkpoint_every: int = typer.Option(100, "--checkpoint-every", help="Checkpoint every K steps (needs --out)."),
     resume: bool = typer.Option(False, "--resume", help="Continue the run checkpointed in --out."),
     max_steps: int = typer.Option(None, "--max-steps", help="Stop after this many more steps (checkpointed; continue with --resume)."),
-    output: OutputFormat = typer.Option(OutputFormat.table, "--format"),
+    output: OutputFormat = format_option(),
 ) -> None:
     """Flat plate from rest (U ramped 0 → 1) to steady friction, against Blasius."""
     import math
@@ -84,31 +160,14 @@ def blasius(
 
 
 def _run_with_progress(fn, show: bool, **kw):
-    """Run with a rich progress bar on stderr (step, time, residuals, friction).  The bar starts
-    at the first step, so input errors raised before it stay one clean line."""
+    """Run with a progress bar on stderr (step, time, residuals, friction), started at the first
+    step, so input errors raised before it stay one clean line."""
     if not show:
         return fn(**kw)
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-
-    from ._output import console
-
-    state = {}
-
-    def progress(info, cf, total):
-        if "bar" not in state:
-            bar = Progress(TextColumn("{task.description}"), BarColumn(), TimeElapsedColumn(),
-                           console=console(stderr=True), transient=True)
-            bar.start()
-            state["bar"], state["task"] = bar, bar.add_task("cfd", total=total)
-        state["bar"].update(state["task"], total=total, completed=info.step, description=(
+    with progress_bar("cfd") as update:
+        res = fn(progress=lambda info, cf, total: update(info.step, total, (
             f"step {info.step}  t={info.time:.3f}  U={info.U:.3f}  "
-            f"res={info.momentum_residual:.1e}  div={info.continuity:.1e}  C_F={cf:.5f}"))
-
-    try:
-        res = fn(progress=progress, **kw)
-    finally:
-        if "bar" in state:
-            state["bar"].stop()
+            f"res={info.momentum_residual:.1e}  div={info.continuity:.1e}  C_F={cf:.5f}")), **kw)
     if not res.converged:
         note(f"C_F not steady to {kw.get('tol')} by t = {res.time:g}")
     return res
@@ -116,24 +175,24 @@ def _run_with_progress(fn, show: bool, **kw):
 
 @app.command("run")
 def run(
-    case: str = typer.Option("flat", "--case", help="flat (the flat body of §2.3.3.1) or model4 (the thick Model-4 body of §2.3.3.2)."),
-    ar: float = typer.Option(None, "--ar", help="Fin aspect ratio: fin width / fin length (default 0.1 flat, 0.09 model4)."),
-    gap: float = typer.Option(0.0, "--gap", help="model4: spanwise gap between the body side and the fin root, open to flow (fin lengths; §2.5.3)."),
-    theta: float = typer.Option(30.0, "--theta", help="Maximum fin angle Θ in degrees (Eq. 2.2)."),
-    n: float = typer.Option(4.0, "--n", help="Non-dimensional fin frequency n = N L / U (J = 1/n)."),
-    grid: str = typer.Option("coarse", "--grid", help="Fin grid: tiny, coarse, medium, thesis (Table 2.2 point counts; model4: Table 2.3)."),
-    periods: int = typer.Option(3, "--periods", help="Periods after the first (ramp) period; means over the last one."),
-    steps_per_period: int = typer.Option(40, "--steps-per-period", help="Time steps per fin period."),
-    re: float = typer.Option(1.0e4, "--re", help="Reynolds number U L / ν."),
+    case: str = _case_option(),
+    ar: float = _ar_option(),
+    gap: float = _gap_option(),
+    theta: float = _theta_option(),
+    n: float = _n_option(),
+    grid: str = _grid_option(),
+    periods: int = _periods_option(),
+    steps_per_period: int = _spp_option(),
+    re: float = _re_option(),
     out: Path = typer.Option(None, "--out", help="Directory for histories.csv, forces.png, summary.json, checkpoints, .vts."),
     vtk_every: int = typer.Option(0, "--vtk-every", help="Write a .vts snapshot every K steps (needs --out)."),
     resume: bool = typer.Option(False, "--resume", help="Continue the run checkpointed in --out."),
     no_flat: bool = typer.Option(False, "--no-flat", help="Skip the flat-fin reference run (no thrust, Kx)."),
     smooth_sweeps: int = typer.Option(0, "--smooth-sweeps", help="TTM sweeps per step after the blended grid (0 = blended only; guarded, see docs/cfd.md)."),
-    nonorth: int = typer.Option(0, "--nonorth-correctors", help="Non-orthogonal correctors per PISO corrector: 0 = compact pressure Laplacian; 1 = the pressure's cross terms too (two pressure solves; the fin tilts cells by up to Θ; see docs/cfd.md)."),
-    time_scheme: str = typer.Option("euler", "--time-scheme", help="euler (implicit Euler, the thesis's) or bdf2 (second order, GCL-consistent grid flux; see docs/cfd.md)."),
-    outer: int = typer.Option(None, "--outer-correctors", help="PIMPLE outer passes per step (1 = PISO; default 1 for euler, 2 for bdf2, whose second order needs one outer pass; OpenFOAM's anchor uses 3)."),
-    output: OutputFormat = typer.Option(OutputFormat.table, "--format"),
+    nonorth: int = _nonorth_option(),
+    time_scheme: str = _time_scheme_option(),
+    outer: int = _outer_option(),
+    output: OutputFormat = format_option(),
 ) -> None:
     """A body with undulating side fins (Eqs. 2.1–2.3): forces, thrust, Kx = T J², η."""
     import json
@@ -212,29 +271,12 @@ def _scheme(time_scheme: str, outer: int | None) -> dict | None:
 
 
 def _run_fins_with_progress(fn, show: bool, **kw):
-    """Rich progress bar on stderr, started at the first step (input errors stay one line)."""
+    """A progress bar on stderr, started at the first step (input errors stay one line)."""
     if not show:
         return fn(**kw)
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-
-    from ._output import console
-
-    state = {}
-
-    def progress(step, total, t, xt):
-        if "bar" not in state:
-            bar = Progress(TextColumn("{task.description}"), BarColumn(), TimeElapsedColumn(),
-                           console=console(stderr=True), transient=True)
-            bar.start()
-            state["bar"], state["task"] = bar, bar.add_task("fins", total=total)
-        state["bar"].update(state["task"], completed=step,
-                            description=f"step {step}/{total}  t={t:.3f}  X_T={xt:+.5f}")
-
-    try:
-        return fn(progress=progress, **kw)
-    finally:
-        if "bar" in state:
-            state["bar"].stop()
+    with progress_bar("fins") as update:
+        return fn(progress=lambda step, total, t, xt: update(
+            step, total, f"step {step}/{total}  t={t:.3f}  X_T={xt:+.5f}"), **kw)
 
 
 def _floats(text: str, name: str) -> list[float]:
@@ -251,22 +293,22 @@ def _floats(text: str, name: str) -> list[float]:
 
 @app.command("sweep")
 def sweep(
-    case: str = typer.Option("flat", "--case", help="flat or model4 (the thick Model-4 body)."),
-    ar: str = typer.Option(None, "--ar", help="Aspect ratios, comma-separated (default 0.1 flat, 0.09 model4)."),
-    gap: float = typer.Option(0.0, "--gap", help="model4: body–fin gap (fin lengths)."),
-    theta: str = typer.Option("30", "--theta", help="Maximum fin angles Θ (deg), comma-separated."),
-    n: str = typer.Option("2.65,3.18,3.98,5.3", "--n", help="Frequencies n = NL/U, comma-separated."),
-    grid: str = typer.Option("coarse", "--grid", help="Fin grid: tiny, coarse, medium, thesis."),
-    periods: int = typer.Option(3, "--periods"),
-    steps_per_period: int = typer.Option(40, "--steps-per-period"),
+    case: str = _case_option(),
+    ar: str = _ar_option(many=True),
+    gap: float = _gap_option(),
+    theta: str = _theta_option(many=True),
+    n: str = _n_option(many=True),
+    grid: str = _grid_option(),
+    periods: int = _periods_option(),
+    steps_per_period: int = _spp_option(),
     jobs: int = typer.Option(1, "--jobs", help="Independent points in this many processes."),
     dask: str = typer.Option(None, "--dask", help="Run the points on a Dask distributed cluster: the scheduler's tcp://HOST:PORT (needs the 'dask' extra)."),
     out: Path = typer.Option(..., "--out", help="CSV for `squidctl chart fit` (J, Kx, theta_deg, aspect_ratio, source)."),
     plot: Path = typer.Option(None, "--plot", help="PNG of the open characteristics Kx–J, the Θ²·AR³ collapse and η–J (Figs. 2.18–2.21)."),
-    nonorth: int = typer.Option(0, "--nonorth-correctors", help="Non-orthogonal correctors per PISO corrector: 0 = compact pressure Laplacian; 1 = the pressure's cross terms too (two pressure solves; the fin tilts cells by up to Θ; see docs/cfd.md)."),
-    time_scheme: str = typer.Option("euler", "--time-scheme", help="euler (implicit Euler, the thesis's) or bdf2 (second order, GCL-consistent grid flux; see docs/cfd.md)."),
-    outer: int = typer.Option(None, "--outer-correctors", help="PIMPLE outer passes per step (1 = PISO; default 1 for euler, 2 for bdf2, whose second order needs one outer pass; OpenFOAM's anchor uses 3)."),
-    output: OutputFormat = typer.Option(OutputFormat.table, "--format"),
+    nonorth: int = _nonorth_option(),
+    time_scheme: str = _time_scheme_option(),
+    outer: int = _outer_option(),
+    output: OutputFormat = format_option(),
 ) -> None:
     """Open characteristics Kx(J) over AR × Θ × n (Figs. 2.18, 2.19), as a chart-fit CSV."""
     from cfd.fin_sweep import run_sweep, write_sweep_csv
@@ -279,31 +321,13 @@ def sweep(
     for path in (out, plot):  # before a long sweep, not after it
         if path is not None:
             path.parent.mkdir(parents=True, exist_ok=True)
-    show = output is OutputFormat.table
-    state = {}
-
-    def progress(done, total):
-        if not show:
-            return
-        if "bar" not in state:
-            from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-
-            from ._output import console
-
-            bar = Progress(TextColumn("{task.description}"), BarColumn(), TimeElapsedColumn(),
-                           console=console(stderr=True), transient=True)
-            bar.start()
-            state["bar"], state["task"] = bar, bar.add_task("sweep", total=total)
-        state["bar"].update(state["task"], completed=done, description=f"point {done}/{total}")
-
-    try:
-        rows = run_sweep(ars, thetas, ns, jobs=jobs, progress=progress, case=case, grid=grid,
-                         periods=periods, steps_per_period=steps_per_period, gap=gap,
-                         dask_address=dask, nonorthogonal_correctors=nonorth,
+    with progress_bar("sweep") as update:
+        rows = run_sweep(ars, thetas, ns, jobs=jobs,
+                         progress=(lambda done, total: update(done, total, f"point {done}/{total}"))
+                         if output is OutputFormat.table else None,
+                         case=case, grid=grid, periods=periods, steps_per_period=steps_per_period,
+                         gap=gap, dask_address=dask, nonorthogonal_correctors=nonorth,
                          scheme=_scheme(time_scheme, outer))
-    finally:
-        if "bar" in state:
-            state["bar"].stop()
     out.parent.mkdir(parents=True, exist_ok=True)
     details = write_sweep_csv(rows, out)
     result = {"csv": str(out), "details": str(details), "backend": f"dask {dask}" if dask
@@ -325,23 +349,23 @@ def sweep(
 
 @app.command("export-foam")
 def export_foam(
-    case: str = typer.Option("flat", "--case", help="flat, model4 (the fin runs of `cfd run`) or blasius (the plate of `cfd blasius`)."),
-    ar: float = typer.Option(None, "--ar", help="Fin aspect ratio (default 0.1 flat, 0.09 model4)."),
-    gap: float = typer.Option(0.0, "--gap", help="model4: body–fin gap (fin lengths)."),
-    theta: float = typer.Option(30.0, "--theta", help="Maximum fin angle Θ in degrees (0: a fixed mesh)."),
-    n: float = typer.Option(4.0, "--n", help="Fin frequency n = N L / U."),
-    grid: str = typer.Option("coarse", "--grid", help="Grid preset of the case (fins: tiny, coarse, medium, thesis; blasius: coarse, medium, fine, thesis, thesis2d)."),
-    periods: int = typer.Option(3, "--periods", help="Periods after the ramp period."),
-    steps_per_period: int = typer.Option(40, "--steps-per-period"),
-    re: float = typer.Option(1.0e4, "--re", help="Reynolds number U L / ν."),
-    time_scheme: str = typer.Option("euler", "--time-scheme", help="euler (OpenFOAM Euler) or bdf2 (backward)."),
-    outer: int = typer.Option(None, "--outer-correctors", help="PIMPLE nOuterCorrectors (default as `cfd run`: 1 for euler, 2 for bdf2)."),
-    nonorth: int = typer.Option(0, "--nonorth-correctors", help="nNonOrthogonalCorrectors."),
+    case: str = _case_option(" as `cfd run`, or blasius (the plate of `cfd blasius`)"),
+    ar: float = _ar_option(),
+    gap: float = _gap_option(),
+    theta: float = _theta_option(),
+    n: float = _n_option(),
+    grid: str = _grid_option("; blasius: coarse, medium, fine, thesis, thesis2d"),
+    periods: int = _periods_option(),
+    steps_per_period: int = _spp_option(),
+    re: float = _re_option(),
+    time_scheme: str = _time_scheme_option(),
+    outer: int = _outer_option(),
+    nonorth: int = _nonorth_option(),
     dt: float = typer.Option(None, "--dt", help="blasius: time step (default as `cfd blasius`)."),
     t_end: float = typer.Option(10.0, "--t-end", help="blasius: end time."),
     steps: int = typer.Option(None, "--steps", help="Stop after this many steps (a smoke test or a timing)."),
     out: Path = typer.Option(..., "--out", help="Case directory to write (created; files in it are replaced)."),
-    output: OutputFormat = typer.Option(OutputFormat.table, "--format"),
+    output: OutputFormat = format_option(),
 ) -> None:
     """An OpenFOAM (pimpleFoam) case on our own vertices: polyMesh with the plate/fin as baffles,
     boundary conditions, fvSchemes/fvSolution, the fin's tabulated point displacement, forces
@@ -372,7 +396,7 @@ def export_foam(
 @app.command("validate")
 def validate(
     level: str = typer.Option("quick", "--level", help="quick: operators, GCL, cavity, coarse plate (≈ 10 s); full: also the skewed cavity and the thesis and finest plate grids (≈ 40 s)."),
-    output: OutputFormat = typer.Option(OutputFormat.table, "--format"),
+    output: OutputFormat = format_option(),
 ) -> None:
     """The CFD solver against known answers: manufactured solution order, free stream on moving
     grids, Ghia's cavity, Blasius.  Exit 1 if a check fails."""
