@@ -1,0 +1,105 @@
+"""Behaviour unchanged across a refactoring: the same figures from an older commit and from
+this tree, measured in one run on one machine (the redesign issue's evidence).
+
+For each check the older tree and this one run alternately (before, after), so a busy machine
+slows both alike; timings are the benchmarks' own lines, figures are compared exactly:
+
+* ``squidctl brake translational|rotational --format json`` — Tables 3.1/3.2 (every row);
+* ``squidctl sim maneuver circle --format json`` — the 1.345 m steady circle (§4.4.1);
+* ``squidctl cfd validate --level full --format json`` — every check's measured value;
+* ``benchmarks/sim_step.py --quick`` and ``benchmarks/protocol.py`` — their timing lines.
+
+    python benchmarks/before_after.py [REV]     # REV default 4d224a2 (before issue 18), ~6 min
+
+The older commit is checked out with ``git worktree`` into a temporary directory and installed
+(``pip install -e . --no-deps``) into a venv that sees this machine's packages.  Not a test.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parents[1]
+
+
+def _figures(group: str, d: dict) -> dict:
+    """The compared figures of one command's JSON, flat: name -> value."""
+    if group == "brake":
+        keys = ("stop_time_s", "distance_cm", "heading_change_deg")
+        return {f"{r['strategy']} {r['brake_freq_hz']} Hz {k}": r[k]
+                for r in d["rows"] for k in keys if k in r}
+    if group == "sim":
+        return {k: d[k] for k in ("turning_diameter_m", "steady_speed_m_s", "depth_rate_m_s")}
+    return {c["name"]: c["measured"] for c in d["checks"]}
+
+
+def _venv(tree: Path) -> Path:
+    venv = tree / ".venv-before"
+    subprocess.run([sys.executable, "-m", "venv", "--system-site-packages", str(venv)], check=True)
+    subprocess.run([str(venv / "bin" / "pip"), "install", "-q", "-e", str(tree), "--no-deps"],
+                   check=True, stdout=subprocess.DEVNULL)
+    return venv / "bin"
+
+
+def _run(bin_dir: Path | None, tree: Path, args: list[str]) -> tuple[str, float]:
+    env = dict(os.environ)
+    if bin_dir is not None:
+        env["PATH"] = f"{bin_dir}:{env['PATH']}"
+        env["VIRTUAL_ENV"] = str(bin_dir.parent)
+    exe = [str(bin_dir / "python")] if bin_dir is not None else [sys.executable]
+    cmd = exe + ["-m", "squidctl"] + args[1:] if args[0] == "squidctl" else exe + args
+    t0 = time.perf_counter()
+    out = subprocess.run(cmd, cwd=tree, env=env, capture_output=True, text=True)
+    if out.returncode != 0:
+        raise SystemExit(f"{' '.join(args)} failed in {tree}:\n{out.stderr[-2000:]}")
+    return out.stdout, time.perf_counter() - t0
+
+
+def main(argv: list[str]) -> int:
+    rev = argv[0] if argv else "4d224a2"
+    tmp = Path(tempfile.mkdtemp(prefix="before_after_"))
+    old = tmp / "tree"
+    subprocess.run(["git", "-C", str(HERE), "worktree", "add", "-q", "--detach", str(old), rev],
+                   check=True)
+    try:
+        old_bin = _venv(old)
+        head = subprocess.run(["git", "-C", str(HERE), "rev-parse", "--short", "HEAD"],
+                              capture_output=True, text=True).stdout.strip()
+        print(f"before: {rev}   after: {head} (+ working tree)   load {os.getloadavg()[0]:.1f}")
+        same = True
+        for args in (["squidctl", "brake", "translational", "--format", "json"],
+                     ["squidctl", "brake", "rotational", "--format", "json"],
+                     ["squidctl", "sim", "maneuver", "circle", "--format", "json"],
+                     ["squidctl", "cfd", "validate", "--level", "full", "--format", "json"]):
+            (b, tb), (a, ta) = _run(old_bin, old, args), _run(None, HERE, args)
+            db, da = _figures(args[1], json.loads(b)), _figures(args[1], json.loads(a))
+            # a check or a key added since REV has nothing to be compared with
+            ok = all(db[k] == da[k] for k in db if k in da)
+            same &= ok
+            print(f"\n$ {' '.join(args)}   ({tb:.1f} s before, {ta:.1f} s after): "
+                  f"{'identical' if ok else 'DIFFERENT'}")
+            for k, v in da.items():
+                print(f"    {k:<40} {v!r:<24} before {db.get(k, '(new)')!r}")
+            if not ok:
+                print("    before:", json.dumps(db)[:800], "\n    after: ", json.dumps(da)[:800])
+        for args in (["benchmarks/sim_step.py", "--quick"],
+                     ["benchmarks/protocol.py", "--frames", "50000", "--pings", "500"]):
+            for label, bin_dir, tree in (("before", old_bin, old), ("after", None, HERE)):
+                out, t = _run(bin_dir, tree, args)
+                print(f"\n$ python {' '.join(args)}   [{label}, {t:.1f} s, load "
+                      f"{os.getloadavg()[0]:.1f}]")
+                print("\n".join("    " + ln for ln in out.strip().splitlines()))
+        print("\nfigures identical before and after" if same else "\nSOME FIGURES DIFFER")
+        return 0 if same else 1
+    finally:
+        subprocess.run(["git", "-C", str(HERE), "worktree", "remove", "--force", str(old)])
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
