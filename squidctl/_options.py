@@ -13,9 +13,8 @@ TARGETS = ("sim (in-process model), loop:// (an in-process board emulator) or a 
            "rfc2217://HOST:PORT")
 
 
-def params_option():
-    return typer.Option(None, "--params", metavar="FILE.toml",
-                        help="Parameter TOML file (default: the model4 preset).")
+def params_option(what: str = "Parameter TOML file (default: the model4 preset)."):
+    return typer.Option(None, "--params", metavar="FILE.toml", help=what)
 
 
 def chart_option(default: str | None = "ch4"):
@@ -24,14 +23,14 @@ def chart_option(default: str | None = "ch4"):
                              "(`squidctl chart fit --out`).")
 
 
-def target_option(default: str | None, what: str = ""):
-    return typer.Option(default, "--target", metavar="URL",
-                        help=(what + " " if what else "") + TARGETS + ".")
+def target_option(default, what: str = "", targets: str = TARGETS, short: bool = False):
+    names = ("--target", "-t") if short else ("--target",)
+    return typer.Option(default, *names, metavar="URL",
+                        help=(what + " " if what else "") + targets + ".")
 
 
-def baud_option():
-    return typer.Option(115200, "--baud", metavar="BAUD",
-                        help="Serial baud rate of a device target (ignored on TCP).")
+def baud_option(what: str = "Serial baud rate of a device target (ignored on TCP)."):
+    return typer.Option(115200, "--baud", metavar="BAUD", help=what)
 
 
 def key_option():
@@ -39,5 +38,6 @@ def key_option():
                         help="MAVLink 2 signing key file (32 bytes or 64 hex digits).")
 
 
-def format_option(what: str = "table or json."):
-    return typer.Option(OutputFormat.table, "--format", metavar="table|json", help=what)
+def format_option(what: str = "table or json.", default=OutputFormat.table,
+                  metavar: str = "table|json"):
+    return typer.Option(default, "--format", metavar=metavar, help=what)

@@ -11,6 +11,14 @@ from pathlib import Path
 
 import typer
 
+from ._options import (
+    baud_option,
+    chart_option,
+    format_option,
+    key_option,
+    params_option,
+    target_option,
+)
 from ._output import OutputFormat, fmt, note, print_json, print_table
 
 app = typer.Typer(no_args_is_help=True)
@@ -72,10 +80,10 @@ def _print_status(target: str, status, output: OutputFormat, extra: dict | None 
     print_table(f"Board {target}", ["field", "value"], rows, justify_numbers=False)
 
 
-_TARGET = typer.Option(..., "--target", "-t", help=TARGET_HELP)
-_BAUD = typer.Option(115200, "--baud", help="Serial baud rate (device paths and COM ports).")
-_KEY = typer.Option(None, "--key", help="MAVLink 2 signing key file (32 bytes or 64 hex digits).")
-_FORMAT = typer.Option(OutputFormat.table, "--format", help="table or json.")
+_TARGET = target_option(..., targets=TARGET_HELP.rstrip("."), short=True)
+_BAUD = baud_option()
+_KEY = key_option()
+_FORMAT = format_option()
 
 
 @app.command()
@@ -85,8 +93,8 @@ def emulate(
     physics: bool = typer.Option(True, "--physics/--no-physics", help="Run the 6-DOF model."),
     duration: float = typer.Option(0.0, "--duration", help="Stop after this many seconds (0: until Ctrl-C)."),
     key: Path = _KEY,
-    params_file: Path = typer.Option(None, "--params", help="Parameter file (TOML)."),
-    chart: str = typer.Option("ch4", "--chart", help="Fin chart preset or file."),
+    params_file: Path = params_option(),
+    chart: str = chart_option(),
     dt: float = typer.Option(0.01, "--dt", help="Model step [s]."),
     events: bool = typer.Option(False, "--events", help="Log arm/failsafe/fins-flat events as JSON lines on stderr."),
     lockstep: bool = typer.Option(True, "--lockstep/--no-lockstep", help="--no-lockstep: behave as the real board (own real-time clock only, no SQUID_SIM_STEP), to test a client's hardware path."),
@@ -253,12 +261,13 @@ _SERVOS_HELP = ("Servo driver: sim[:LOG] | maestro:PORT[,PORT2][@BAUD] | pca9685
 def serve(
     listen: str = typer.Option(..., "--listen", help="socket://HOST:PORT (TCP, one controller at a time) or a serial device (/dev/ttyAMA0)."),
     servos: str = typer.Option(..., "--servos", help=_SERVOS_HELP),
-    baud: int = typer.Option(115200, "--baud", help="Baud rate when --listen is a serial device."),
+    baud: int = baud_option("Baud rate when --listen is a serial device."),
     calibration: Path = typer.Option(None, "--calibration", help="Servo calibration (TOML; default: channels 0-37, 1500 µs, 10 µs/deg)."),
     sensors: str = typer.Option(None, "--sensors", help="Sensors, e.g. depth=ms5837:1,imu=bno055:1 (I²C bus numbers)."),
     key: Path = _KEY,
     rate: float = typer.Option(50.0, "--rate", help="Servo update rate [Hz]."),
-    params_file: Path = typer.Option(None, "--params", help="Parameter file (TOML): servo range and rate, envelope."),
+    params_file: Path = params_option("Parameter TOML file: servo range and rate, the command "
+                                      "envelope (default: the model4 preset)."),
     duration: float = typer.Option(0.0, "--duration", help="Stop after this many seconds (0: until SIGTERM/Ctrl-C)."),
     events: bool = typer.Option(False, "--events", help="Log arm/failsafe/fins-flat events as JSON lines on stderr."),
     output: OutputFormat = _FORMAT,

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from ._options import baud_option, chart_option, format_option, params_option
+from ._options import baud_option, chart_option, format_option, params_option, target_option
 from ._output import OutputFormat, fmt, note, print_json, print_table
 
 app = typer.Typer(no_args_is_help=True)
@@ -136,10 +136,8 @@ def _command(motion: str):
         coast_fraction: float = typer.Option(0.01, "--coast-fraction",
                                              help="Coast: stopped at this fraction of the steady speed."),
         plot: Path = typer.Option(None, "--plot", help="Write the figures (PNG)."),
-        target: str = typer.Option(None, "--target",
-                                   help="Run the command schedule on a vehicle: sim (in-process "
-                                        "6-DOF) or a board URL (socket://HOST:PORT, /dev/ttyUSB0, "
-                                        "loop://). Default: the 1-DOF model only."),
+        target: str = target_option(None, "Run the command schedule on a vehicle (default: the "
+                                          "1-DOF model only):"),
         baud: int = baud_option(),
         output: OutputFormat = format_option(),
     ) -> None:

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import typer
 
+from ._options import format_option, params_option
 from ._output import OutputFormat, print_json, print_table
 
 app = typer.Typer(no_args_is_help=True)
@@ -20,14 +21,15 @@ class ParamsFormat(StrEnum):
 
 
 PresetOpt = typer.Option("model4", "--preset", help="Built-in parameter set.")
-ParamsFileOpt = typer.Option(None, "--params", help="Parameter TOML file (overrides --preset).")
+ParamsFileOpt = params_option("Parameter TOML file (overrides --preset).")
 
 
 @app.command("show")
 def show(
     preset: str = PresetOpt,
     params_file: Path = ParamsFileOpt,
-    output: ParamsFormat = typer.Option(ParamsFormat.table, "--format", help="table, json or toml."),
+    output: ParamsFormat = format_option("table, json or toml.", ParamsFormat.table,
+                                         "table|json|toml"),
 ) -> None:
     """Every coefficient with its value, unit and source."""
     from sim.params import dumps_toml, resolve_params
@@ -53,8 +55,7 @@ def export(preset: str = PresetOpt, params_file: Path = ParamsFileOpt) -> None:
 
 
 @app.command("presets")
-def presets(output: OutputFormat = typer.Option(OutputFormat.table, "--format",
-                                              help="table or json.")) -> None:
+def presets(output: OutputFormat = format_option()) -> None:
     """List the built-in parameter sets."""
     from sim.params import preset_names
 

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import typer
 
+from ._options import chart_option, format_option, params_option
 from ._output import OutputFormat, console, fmt, note, print_json, print_table
 
 _SHORT = {"drag_x_kg_m": "Cx", "drag_y_kg_m": "Cy", "drag_z_kg_m": "Cz",
@@ -27,9 +28,8 @@ def _write(path: Path, text: str) -> None:
 def identify(
     logs: list[Path] = typer.Argument(..., help="Flight logs: teleop records, `sim run --out` "
                                                 "files or plain CSV (docs/identify.md)."),
-    params_file: Path = typer.Option(None, "--params", help="Base parameter TOML (default: "
-                                                            "the model4 preset)."),
-    chart: str = typer.Option("ch4", "--chart", help="Fin chart: ch4, ch3 or a chart file."),
+    params_file: Path = params_option("Base parameter TOML (default: the model4 preset)."),
+    chart: str = chart_option(),
     estimate: str = typer.Option("all-hydro", "--estimate",
                                  help="all-hydro (Cx..Cψ, C_yuv, C_zuw, Kx and Ky chart scale) "
                                       "or a comma-separated list of coefficients."),
@@ -41,7 +41,7 @@ def identify(
     plot: Path = typer.Option(None, "--plot", help="Draw logged vs replayed tracks to a PNG."),
     segment: float = typer.Option(30.0, "--segment", help="Output-error segment length [s]."),
     smooth: float = typer.Option(1.5, "--smooth", help="Savitzky–Golay window [s]."),
-    output: OutputFormat = typer.Option(OutputFormat.table, "--format", help="table or json."),
+    output: OutputFormat = format_option(),
 ) -> None:
     """Estimate the 6-DOF model's coefficients from logs (equation error, then output error)."""
     import math
@@ -133,9 +133,9 @@ def excite(
     margin: float = typer.Option(0.5, "--margin", help="Keep the base model's track this far "
                                                        "from every wall [m]."),
     out: Path = typer.Option(..., "--out", help="Scenario TOML to write (run it with `sim run`)."),
-    params_file: Path = typer.Option(None, "--params", help="Base parameter TOML."),
-    chart: str = typer.Option("ch4", "--chart", help="Fin chart: ch4, ch3 or a chart file."),
-    output: OutputFormat = typer.Option(OutputFormat.table, "--format", help="table or json."),
+    params_file: Path = params_option("Base parameter TOML (default: the model4 preset)."),
+    chart: str = chart_option(),
+    output: OutputFormat = format_option(),
 ) -> None:
     """A stepped excitation scenario (surge, brake, coast, turn, heave, roll, pitch) for
     `sim identify`, inside the command limits and the tank."""

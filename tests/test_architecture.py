@@ -76,3 +76,29 @@ def test_the_rule_checker_sees_a_violation(tmp_path, monkeypatch):
             test_imports_follow_the_rooms("protocols")
     finally:
         fake.unlink()
+
+
+SHARED_OPTIONS = ("--params", "--chart", "--target", "--baud", "--key", "--format")
+
+
+def _hand_declared_options(source: str) -> list[tuple[int, str]]:
+    """(line, name) of every ``typer.Option(..., "--NAME", ...)`` naming a shared option."""
+    found = []
+    for node in ast.walk(ast.parse(source)):
+        if (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute)
+                and node.func.attr == "Option"):
+            for arg in node.args:
+                if isinstance(arg, ast.Constant) and arg.value in SHARED_OPTIONS:
+                    found.append((node.lineno, arg.value))
+    return found
+
+
+def test_the_shared_cli_options_are_declared_once():
+    """One CLI vocabulary: --params, --chart, --target, --baud, --key, --format come from
+    squidctl/_options.py (same name, metavar and help everywhere), never by hand."""
+    offenders = [f"{path.name}:{line} {name}"
+                 for path in sorted((ROOT / "squidctl").glob("*.py")) if path.name != "_options.py"
+                 for line, name in _hand_declared_options(path.read_text())]
+    assert not offenders, offenders
+    assert _hand_declared_options('import typer\nx = typer.Option(None, "--chart")\n') == [
+        (2, "--chart")]
