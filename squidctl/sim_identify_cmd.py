@@ -91,6 +91,14 @@ def identify(
     if output is OutputFormat.json:
         print_json(data)
         return
+    _render(result, data)
+
+
+def _render(result, data: dict) -> None:
+    """The identification's tables on the terminal: estimates with intervals, correlations,
+    replay errors, the noise the residuals show and where the files went."""
+    import math
+
     low, high = result.ci95
     rows = []
     for i, key in enumerate(result.keys):
