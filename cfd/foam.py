@@ -96,14 +96,44 @@ def poly_mesh(X: np.ndarray, blocked: np.ndarray, solid: np.ndarray | None,
     ``wall_patch_of_blocked(i, j)`` names); faces between a fluid and a ``solid`` cell go to
     the patch ``body``; faces with no fluid cell are dropped and unused points removed.
     Domain sides: inlet/outlet (x), sym/side (y), bottom/top (z)."""
-    Ni, Nj, Nk = X.shape[:3]
-    ni, nj, nk = Ni - 1, Nj - 1, Nk - 1
-    fluid = np.ones((ni, nj, nk), bool) if solid is None else ~np.asarray(solid, bool)
-    cid = np.full((ni, nj, nk), -1, np.int64)
+    fluid = np.ones(tuple(n - 1 for n in X.shape[:3]), bool) if solid is None \
+        else ~np.asarray(solid, bool)
+    cid, n_cells = _fluid_cell_ids(fluid)
+    internal, bnd = _classify_faces(X.shape[:3], cid, blocked, wall_patch_of_blocked)
+    own = np.concatenate([a for a, _, _ in internal])
+    nei = np.concatenate([b for _, b, _ in internal])
+    fq = np.concatenate([c for _, _, c in internal])
+    srt = np.lexsort((nei, own))
+    own, nei, fq = own[srt], nei[srt], fq[srt]
+    patches, b_own, b_q = _ordered_patches(bnd, len(own))
+    faces = np.concatenate([fq] + b_q)
+    owner = np.concatenate([own] + b_own)
+    pts = X.transpose(2, 1, 0, 3).reshape(-1, 3)                     # P(i, j, k) order
+    used = np.zeros(len(pts), bool)
+    used[faces.ravel()] = True
+    remap = np.cumsum(used) - 1
+    return {"points": pts[used], "point_index": np.nonzero(used)[0], "faces": remap[faces],
+            "owner": owner, "neighbour": nei, "patches": patches, "n_cells": n_cells,
+            "cell_ijk": np.argwhere(fluid.transpose(2, 1, 0))[:, ::-1]}
+
+
+def _fluid_cell_ids(fluid: np.ndarray) -> tuple[np.ndarray, int]:
+    """OpenFOAM's cell number of every fluid cell (i fastest), −1 for a solid one."""
+    ni, nj, nk = fluid.shape
     order = np.nonzero(fluid.transpose(2, 1, 0).ravel())[0]          # i fastest
     flat = np.full(ni * nj * nk, -1, np.int64)
     flat[order] = np.arange(len(order))
-    cid[:] = flat.reshape(nk, nj, ni).transpose(2, 1, 0)
+    return flat.reshape(nk, nj, ni).transpose(2, 1, 0), len(order)
+
+
+_SIDES = (("inlet", "outlet"), ("sym", "side"), ("bottom", "top"))
+
+
+def _classify_faces(shape_points, cid, blocked, wall_patch_of_blocked):
+    """Every grid face as internal (owner, neighbour, quad) or boundary (patch → owners,
+    quads with the outward normal): baffles, domain sides, the thick body's walls."""
+    Ni, Nj, Nk = shape_points
+    ni, nj, nk = Ni - 1, Nj - 1, Nk - 1
 
     def P(i, j, k):
         return i + Ni * (j + Nj * k)
@@ -121,7 +151,6 @@ def poly_mesh(X: np.ndarray, blocked: np.ndarray, solid: np.ndarray | None,
             return np.stack([P(i, j, k), P(i, j, k + 1), P(i + 1, j, k + 1), P(i + 1, j, k)], -1)
         return np.stack([P(i, j, k), P(i + 1, j, k), P(i + 1, j + 1, k), P(i, j + 1, k)], -1)
 
-    sides = (("inlet", "outlet"), ("sym", "side"), ("bottom", "top"))
     for d in range(3):
         shape = [ni, nj, nk]
         shape[d] += 1
@@ -151,23 +180,23 @@ def poly_mesh(X: np.ndarray, blocked: np.ndarray, solid: np.ndarray | None,
             add_b(name, np.array([c_hi[idx]]), q[idx:idx + 1, ::-1])      # outward −z
         # domain sides
         m = ~lo_ok & (c_hi >= 0)
-        add_b(sides[d][0], c_hi[m], q[m][:, ::-1])
+        add_b(_SIDES[d][0], c_hi[m], q[m][:, ::-1])
         m = ~hi_ok & (c_lo >= 0)
-        add_b(sides[d][1], c_lo[m], q[m])
+        add_b(_SIDES[d][1], c_lo[m], q[m])
         # the thick body's walls (fluid on one side, solid on the other)
         m = lo_ok & hi_ok & (c_lo >= 0) & (c_hi < 0)
         add_b("body", c_lo[m], q[m])
         m = lo_ok & hi_ok & (c_lo < 0) & (c_hi >= 0)
         add_b("body", c_hi[m], q[m][:, ::-1])
-    own = np.concatenate([a for a, _, _ in internal])
-    nei = np.concatenate([b for _, b, _ in internal])
-    fq = np.concatenate([c for _, _, c in internal])
-    srt = np.lexsort((nei, own))
-    own, nei, fq = own[srt], nei[srt], fq[srt]
+    return internal, bnd
+
+
+def _ordered_patches(bnd: dict, start: int):
+    """The boundary faces patch by patch (domain sides first, then the walls by name), each
+    patch's faces sorted by owner: (patches as (name, start face, count), owners, quads)."""
     patch_order = ["inlet", "outlet", "sym", "side", "bottom", "top"] + sorted(
         k for k in bnd if k not in ("inlet", "outlet", "sym", "side", "bottom", "top"))
     patches, b_own, b_q = [], [], []
-    start = len(own)
     for name in patch_order:
         if name not in bnd:
             continue
@@ -180,15 +209,7 @@ def poly_mesh(X: np.ndarray, blocked: np.ndarray, solid: np.ndarray | None,
         b_q.append(qq[s])
         patches.append((name, start, len(o)))
         start += len(o)
-    faces = np.concatenate([fq] + b_q)
-    owner = np.concatenate([own] + b_own)
-    pts = X.transpose(2, 1, 0, 3).reshape(-1, 3)                     # P(i, j, k) order
-    used = np.zeros(len(pts), bool)
-    used[faces.ravel()] = True
-    remap = np.cumsum(used) - 1
-    return {"points": pts[used], "point_index": np.nonzero(used)[0], "faces": remap[faces],
-            "owner": owner, "neighbour": nei, "patches": patches, "n_cells": len(order),
-            "cell_ijk": np.argwhere(fluid.transpose(2, 1, 0))[:, ::-1]}
+    return patches, b_own, b_q
 
 
 def write_poly_mesh(case: Path, mesh: dict, types: dict) -> None:
