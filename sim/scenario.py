@@ -189,18 +189,7 @@ def scenario_from_mapping(data: dict, where: str, base_dir: Path | None = None) 
         params_file = _string(params_file, f"{where}: params")
         if base_dir is not None and not Path(params_file).is_absolute():
             params_file = str(base_dir / params_file)
-    initial = None
-    if "initial" in data:
-        table = data["initial"]
-        if not isinstance(table, dict):
-            raise InputError(f"{where}: initial must be a table of state values")
-        _unknown(table, set(STATE_FILE_KEYS), f"{where}: initial")
-        values = []
-        for key in STATE_FILE_KEYS:
-            value = _number(table.get(key, 0.0), f"{where}: initial.{key}")
-            values.append(math.radians(value) if key in _ANGULAR else value)
-        initial = tuple(values)
-
+    initial = _initial_state(data, where)
     raw_segments = data.get("segment")
     if not isinstance(raw_segments, list) or not raw_segments:
         raise InputError(f"{where}: segment: a scenario needs at least one [[segment]]")
@@ -215,59 +204,8 @@ def scenario_from_mapping(data: dict, where: str, base_dir: Path | None = None) 
         from .assist import control_from_mapping
 
         control = control_from_mapping(raw, key)
-        start = _number(raw["start"], f"{key}.start", nonnegative=True) if "start" in raw else None
-        if start is not None:
-            if clock is None:
-                raise InputError(f"{key}.start: the previous segment ends when its 'until' holds, "
-                                 "so this segment cannot have a fixed start")
-            if start < clock - _EPS_T:
-                raise InputError(f"{key}.start = {start:g} s overlaps the previous segment "
-                                 f"(which ends at {clock:g} s): segments must be in time order")
-            if start > clock + _EPS_T:
-                raise InputError(f"{key}.start = {start:g} s leaves a gap after {clock:g} s "
-                                 "(add a segment for it)")
-        until = Until.parse(raw["until"], f"{key}.until") if "until" in raw else None
-        if until is not None:
-            for bad in ("duration", "end"):
-                if bad in raw:
-                    raise InputError(f"{key}.{bad}: an 'until' segment takes max_duration instead")
-            if "max_duration" not in raw:
-                raise InputError(f"{key}.max_duration: an 'until' segment needs a time limit")
-            duration = _number(raw["max_duration"], f"{key}.max_duration", positive=True)
-        else:
-            if "max_duration" in raw:
-                raise InputError(f"{key}.max_duration is only for 'until' segments")
-            duration = None
-            if "duration" in raw:
-                duration = _number(raw["duration"], f"{key}.duration", positive=True)
-            if "end" in raw:
-                end = _number(raw["end"], f"{key}.end")
-                begin = start if start is not None else clock
-                if begin is None:
-                    raise InputError(f"{key}.end: the start of this segment is decided at run "
-                                     "time; give a duration")
-                if end <= begin:
-                    raise InputError(f"{key}.end = {end:g} s is not after its start {begin:g} s")
-                if duration is not None and abs(begin + duration - end) > _EPS_T:
-                    raise InputError(f"{key}.end disagrees with start + duration")
-                duration = end - begin
-            if duration is None:
-                raise InputError(f"{key}.duration: give duration, end or until")
-        both = {k: raw[k] for k in ("freq_hz", "amplitude_deg", "center_deg") if k in raw}
-        right = _wave(command.right, both, key)
-        left = _wave(command.left, both, key)
-        for side in ("right", "left"):
-            if side in raw:
-                if not isinstance(raw[side], dict):
-                    raise InputError(f"{key}.{side} must be a table like {{ freq_hz = 1.0 }}")
-                if side == "right":
-                    right = _wave(right, raw[side], f"{key}.{side}")
-                else:
-                    left = _wave(left, raw[side], f"{key}.{side}")
-        caudal = (_number(raw["caudal_deg"], f"{key}.caudal_deg") if "caudal_deg" in raw
-                  else command.caudal_deg)
-        bg = _number(raw["bg_m"], f"{key}.bg_m", nonnegative=True) if "bg_m" in raw else command.bg_m
-        command = FinCommand(right=right, left=left, caudal_deg=caudal, bg_m=bg)
+        duration, until = _segment_timing(raw, key, clock)
+        command = _segment_command(raw, key, command)
         label = _string(raw.get("label", ""), f"{key}.label")
         segments.append(Segment(command, duration, until, label, control=control))
         clock = None if (until is not None or clock is None) else clock + duration
@@ -280,6 +218,86 @@ def scenario_from_mapping(data: dict, where: str, base_dir: Path | None = None) 
         current = current_from_mapping(data["current"], f"{where}: current")
     return Scenario(name, tuple(segments), dt, chart, params_file, initial, log_every, description,
                     current)
+
+
+def _initial_state(data: dict, where: str) -> tuple | None:
+    """The ``[initial]`` table as a state tuple (angles given in degrees), or None."""
+    if "initial" not in data:
+        return None
+    table = data["initial"]
+    if not isinstance(table, dict):
+        raise InputError(f"{where}: initial must be a table of state values")
+    _unknown(table, set(STATE_FILE_KEYS), f"{where}: initial")
+    values = []
+    for key in STATE_FILE_KEYS:
+        value = _number(table.get(key, 0.0), f"{where}: initial.{key}")
+        values.append(math.radians(value) if key in _ANGULAR else value)
+    return tuple(values)
+
+
+def _segment_timing(raw: dict, key: str, clock: float | None) -> tuple[float | None, Until | None]:
+    """(duration, until) of a segment from its start/duration/end/until/max_duration keys,
+    checked against where the previous segment ended (``clock``; None: at run time)."""
+    start = _number(raw["start"], f"{key}.start", nonnegative=True) if "start" in raw else None
+    if start is not None:
+        if clock is None:
+            raise InputError(f"{key}.start: the previous segment ends when its 'until' holds, "
+                             "so this segment cannot have a fixed start")
+        if start < clock - _EPS_T:
+            raise InputError(f"{key}.start = {start:g} s overlaps the previous segment "
+                             f"(which ends at {clock:g} s): segments must be in time order")
+        if start > clock + _EPS_T:
+            raise InputError(f"{key}.start = {start:g} s leaves a gap after {clock:g} s "
+                             "(add a segment for it)")
+    until = Until.parse(raw["until"], f"{key}.until") if "until" in raw else None
+    if until is not None:
+        for bad in ("duration", "end"):
+            if bad in raw:
+                raise InputError(f"{key}.{bad}: an 'until' segment takes max_duration instead")
+        if "max_duration" not in raw:
+            raise InputError(f"{key}.max_duration: an 'until' segment needs a time limit")
+        duration = _number(raw["max_duration"], f"{key}.max_duration", positive=True)
+    else:
+        if "max_duration" in raw:
+            raise InputError(f"{key}.max_duration is only for 'until' segments")
+        duration = None
+        if "duration" in raw:
+            duration = _number(raw["duration"], f"{key}.duration", positive=True)
+        if "end" in raw:
+            end = _number(raw["end"], f"{key}.end")
+            begin = start if start is not None else clock
+            if begin is None:
+                raise InputError(f"{key}.end: the start of this segment is decided at run "
+                                 "time; give a duration")
+            if end <= begin:
+                raise InputError(f"{key}.end = {end:g} s is not after its start {begin:g} s")
+            if duration is not None and abs(begin + duration - end) > _EPS_T:
+                raise InputError(f"{key}.end disagrees with start + duration")
+            duration = end - begin
+        if duration is None:
+            raise InputError(f"{key}.duration: give duration, end or until")
+    return duration, until
+
+
+def _segment_command(raw: dict, key: str, previous: FinCommand) -> FinCommand:
+    """The segment's fin command: the previous one with the keys it sets changed (both fins,
+    then right/left tables, caudal angle, BG)."""
+    command = previous
+    both = {k: raw[k] for k in ("freq_hz", "amplitude_deg", "center_deg") if k in raw}
+    right = _wave(command.right, both, key)
+    left = _wave(command.left, both, key)
+    for side in ("right", "left"):
+        if side in raw:
+            if not isinstance(raw[side], dict):
+                raise InputError(f"{key}.{side} must be a table like {{ freq_hz = 1.0 }}")
+            if side == "right":
+                right = _wave(right, raw[side], f"{key}.{side}")
+            else:
+                left = _wave(left, raw[side], f"{key}.{side}")
+    caudal = (_number(raw["caudal_deg"], f"{key}.caudal_deg") if "caudal_deg" in raw
+              else command.caudal_deg)
+    bg = _number(raw["bg_m"], f"{key}.bg_m", nonnegative=True) if "bg_m" in raw else command.bg_m
+    return FinCommand(right=right, left=left, caudal_deg=caudal, bg_m=bg)
 
 
 def load_scenario(path: str | Path) -> Scenario:
