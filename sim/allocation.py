@@ -304,6 +304,27 @@ class FinAllocator:
         fz = np.array([z_dem / 2 - k_dem / (2 * self.roll_arm),
                        z_dem / 2 + k_dem / (2 * self.roll_arm)])
         u_fin = (u_right, u_left)
+        fx = self._surge_for_heave(fx, fz, u_fin, plan_notes)
+        if not sway:
+            return self._plan_without_sway(fx, fz, u_fin, y_dem, plan_notes)
+        # 4. lateral parts: F_y,r − F_y,l = Y within each fin's range, else as small as possible
+        lo, hi = self._lateral_range(fx, fz, u_fin)
+        y_lo, y_hi = lo[0] - hi[1], hi[0] - lo[1]
+        y_use = min(max(y_dem, y_lo), y_hi)
+        if abs(y_use - y_dem) > 1e-9:
+            plan_notes.append(f"sway: {y_use:+.3f} N of {y_dem:+.3f} N reachable")
+        best, split = self._lateral_split(fx, fz, u_fin, lo, hi, y_use)
+        n_out, theta_out, center_out = [0.0, 0.0], [0.0, 0.0], [0.0, 0.0]
+        worst = 1.0
+        for s, (center, n_s, theta_s, scale, _) in enumerate(split(best)):
+            n_out[s], theta_out[s], center_out[s] = n_s, theta_s, center
+            worst = min(worst, scale)
+        return {"n": n_out, "theta": theta_out, "center": center_out, "scale": worst,
+                "notes": plan_notes}
+
+    def _surge_for_heave(self, fx, fz, u_fin, plan_notes):
+        """Step 3: the per-fin surge forces, shifted together (the smallest shift) where a fin
+        needs more thrust to tilt its force into the demanded heave."""
         # 3. enough thrust on each fin for its vertical force: R_min |F_z| / sin(θc,max) ≤ |f_x|
         tilt = math.sin(math.radians(self.limits.max_center_deg))
         need = []
@@ -338,9 +359,11 @@ class FinAllocator:
             else:
                 plan_notes.append(f"surge: {delta:+.3f} N added so the fins can give heave")
             fx = fx + delta / 2
-        if not sway:
-            return self._plan_without_sway(fx, fz, u_fin, y_dem, plan_notes)
-        # 4. lateral parts: F_y,r − F_y,l = Y within each fin's range, else as small as possible
+        return fx
+
+    def _lateral_range(self, fx, fz, u_fin):
+        """Step 4a: the range [lo, hi] of each fin's lateral force magnitude that its surge and
+        heave parts leave within the chart's force ratios and the θc limit."""
         lo = np.zeros(2)
         hi = np.zeros(2)
         for s in range(2):
@@ -354,13 +377,11 @@ class FinAllocator:
                         abs(fz[s]) / math.tan(math.radians(self.limits.max_center_deg)))
             hi[s] = math.sqrt(max(f_hi ** 2 - fz[s] ** 2, 0.0))
             hi[s] = max(hi[s], lo[s])
-        y_lo, y_hi = lo[0] - hi[1], hi[0] - lo[1]
-        y_use = min(max(y_dem, y_lo), y_hi)
-        if abs(y_use - y_dem) > 1e-9:
-            plan_notes.append(f"sway: {y_use:+.3f} N of {y_dem:+.3f} N reachable")
-        # y_use lies in [lo_r − hi_l, hi_r − lo_l]: the left fin's lateral part may be anything
-        # in [max(lo_l, lo_r − Y), min(hi_l, hi_r − Y)]; the one that needs the least of the
-        # fins' amplitude range is taken (a coarse scan, then a bounded 1-D minimisation)
+        return lo, hi
+
+    def _lateral_split(self, fx, fz, u_fin, lo, hi, y_use):
+        """Step 4b: the split of the sway ``y_use`` between the fins that needs the least of
+        their amplitude range; returns (the left fin's lateral force, the split function)."""
         first = max(lo[1], lo[0] - y_use)
         last = max(first, min(hi[1], hi[0] - y_use))
 
@@ -393,13 +414,7 @@ class FinAllocator:
                     best = float(refined.x)
         else:
             best = first
-        n_out, theta_out, center_out = [0.0, 0.0], [0.0, 0.0], [0.0, 0.0]
-        worst = 1.0
-        for s, (center, n_s, theta_s, scale, _) in enumerate(split(best)):
-            n_out[s], theta_out[s], center_out[s] = n_s, theta_s, center
-            worst = min(worst, scale)
-        return {"n": n_out, "theta": theta_out, "center": center_out, "scale": worst,
-                "notes": plan_notes}
+        return best, split
 
     def _plan_without_sway(self, fx, fz, u_fin, y_dem, plan_notes):
         """Both fins over their frequency grids at once: every pair that keeps within the
