@@ -180,6 +180,45 @@ def _margin(track: np.ndarray, box: tuple[float, float, float]) -> float:
     return float(np.min(half - np.abs(track[:, :3])))
 
 
+def _model_variants(params: VehicleParams, chart, model_factors) -> list[np.ndarray]:
+    """Packed parameter rows of the base model, a fast one (every drag and lift coefficient
+    ×0.8, the Kx and Ky chart scales ×1.2) and a slow one (×1.2 and ×0.8): the plan must keep
+    all of them inside the box, since the vehicle is not the base model."""
+    hydro = ("drag_x_kg_m", "drag_y_kg_m", "drag_z_kg_m", "roll_damping_kg_m2",
+             "pitch_damping_kg_m2", "yaw_damping_kg_m2", "lift_yuv_kg_m", "lift_zuw_kg_m",
+             "tail_lift_kg_m_deg")
+    rows = [sixdof.pack_params(params, chart)]
+    for factor in model_factors:
+        variant = sixdof.pack_params(params.replace(
+            source="excite: robustness variant",
+            **{k: getattr(params, k) * factor for k in hydro}), chart)
+        variant[sixdof.P_KX_SCALE] *= 2 - factor  # less drag, more thrust: the fast one
+        variant[sixdof.P_KY_SCALE] *= 2 - factor
+        rows.append(variant)
+    return rows
+
+
+def _candidates(kind, rng, count, durations, left_s, params, limits):
+    """``count`` drawn commands of ``kind`` with their durations, then flat fins and a brake
+    (both waves reversed), always candidates too: when no command of this kind keeps every
+    model clear, whichever does best is taken.  The draws are in the order the plan's seed
+    has always made them."""
+    low, high = durations
+    max_freq, max_amp, max_center_deg, max_caudal = limits
+    options = []
+    for _ in range(count):
+        command = _rounded(_draw(kind, rng, max_freq, max_amp, max_center_deg, max_caudal))
+        check_command(command, params)
+        duration = round(float(rng.uniform(low, high)) / SAMPLE_S) * SAMPLE_S
+        options.append((command, max(SAMPLE_S, min(duration, left_s))))
+    coast = round(float(rng.uniform(4, 8)) / SAMPLE_S) * SAMPLE_S
+    brake = round(float(rng.uniform(2, 4)) / SAMPLE_S) * SAMPLE_S
+    options.append((FinCommand(), max(SAMPLE_S, min(coast, left_s))))
+    options.append((_rounded(_draw("brake", rng, max_freq, max_amp, max_center_deg,
+                                   max_caudal)), max(SAMPLE_S, min(brake, left_s))))
+    return options
+
+
 def plan_excitation(params: VehicleParams, chart, duration_s: float = 300.0, seed: int = 1,
                     box_m: tuple[float, float, float] = (8.0, 4.0, 4.0),
                     margin_m: float = 0.5, candidates: int = 12,
@@ -205,22 +244,8 @@ def plan_excitation(params: VehicleParams, chart, duration_s: float = 300.0, see
                    envelope.servo_rate_deg_s / envelope.peak_ray_speed_deg_s(1.0, max_amp))
     max_caudal = min(max_caudal_deg, envelope.caudal_range_deg)
     rng = np.random.default_rng(seed)
-    # the base model, a fast one (every drag and lift coefficient ×0.8, the Kx and Ky chart
-    # scales ×1.2) and a slow one (×1.2 and ×0.8): the plan must keep all three inside the
-    # box, since the vehicle is not the base model
-    hydro = ("drag_x_kg_m", "drag_y_kg_m", "drag_z_kg_m", "roll_damping_kg_m2",
-             "pitch_damping_kg_m2", "yaw_damping_kg_m2", "lift_yuv_kg_m", "lift_zuw_kg_m",
-             "tail_lift_kg_m_deg")
-    rows = [sixdof.pack_params(params, chart)]
-    for factor in model_factors:
-        variant = sixdof.pack_params(params.replace(
-            source="excite: robustness variant",
-            **{k: getattr(params, k) * factor for k in hydro}), chart)
-        variant[sixdof.P_KX_SCALE] *= 2 - factor  # less drag, more thrust: the fast one
-        variant[sixdof.P_KY_SCALE] *= 2 - factor
-        rows.append(variant)
-    p_rows = np.array(rows)
-    variants = rows
+    variants = _model_variants(params, chart, model_factors)
+    p_rows = np.array(variants)
     n_var = len(variants)
     dt, substeps = 0.01, int(round(SAMPLE_S / 0.01))
     states = np.zeros((n_var, sixdof.N_STATE))
@@ -254,20 +279,8 @@ def plan_excitation(params: VehicleParams, chart, duration_s: float = 300.0, see
         kind = order.pop()
         low, high = _DURATIONS[kind]
         left_s = round((duration_s - clock) / SAMPLE_S) * SAMPLE_S
-        options = []
-        for _ in range(candidates):
-            command = _rounded(_draw(kind, rng, max_freq, max_amp, max_center_deg,
-                                     max_caudal))
-            check_command(command, params)
-            duration = round(float(rng.uniform(low, high)) / SAMPLE_S) * SAMPLE_S
-            options.append((command, max(SAMPLE_S, min(duration, left_s))))
-        # flat fins and a brake (both waves reversed) are always candidates too: when no
-        # command of this kind keeps every model clear, whichever does best is taken
-        coast = round(float(rng.uniform(4, 8)) / SAMPLE_S) * SAMPLE_S
-        brake = round(float(rng.uniform(2, 4)) / SAMPLE_S) * SAMPLE_S
-        options.append((FinCommand(), max(SAMPLE_S, min(coast, left_s))))
-        options.append((_rounded(_draw("brake", rng, max_freq, max_amp, max_center_deg,
-                                       max_caudal)), max(SAMPLE_S, min(brake, left_s))))
+        options = _candidates(kind, rng, candidates, (low, high), left_s, params,
+                              (max_freq, max_amp, max_center_deg, max_caudal))
         margins, out, starts, rows = simulate(options)
         clear = [i for i, m in enumerate(margins[:-2]) if m >= margin_m]
         best = (clear[int(np.argmax([margins[i] for i in clear]))] if clear
