@@ -78,6 +78,17 @@ class SteppedVehicle:
     def time(self) -> float:
         return self.vehicle.time
 
+    def warm_up(self) -> None:
+        """Load the compiled model before a paced clock starts, so the first paced steps are
+        not late.  Only the in-process model compiles here; a board (or the emulator's
+        process) does not, and a real board must not swim a warm-up stroke."""
+        from sim.commands import FinCommand
+
+        if self.target != "sim":
+            return
+        self.step(FinCommand.both(1.0))
+        self.reset()
+
     def reset(self) -> None:
         """Back to rest at the origin, disarmed."""
         self.vehicle.reboot()
@@ -114,3 +125,107 @@ def open_stepped(target: str, rate_hz: float, params, chart="ch4", baud: int = 1
     except BaseException:
         vehicle.close()
         raise
+
+
+def open_session(target: str, rate_hz: float, params_file=None, chart="ch4", baud: int = 115200,
+                 record=None, dt: float | None = None, current=None, assist: bool = True):
+    """(vehicle, session) for ``target``: the operator's controls from the vehicle's command
+    envelope, disarmed; the autopilot (h/j/k, SPACE's auto-brake) on the vehicle's model and
+    the parameter file's [control] gains; a recorder if asked.  ``current``: (vx, vy, vz) m/s
+    for the in-process model."""
+    from sim.controls import ControlSettings, OperatorControls
+    from sim.envelope import envelope_for
+    from sim.params import load_control_gains, resolve_params
+    from sim.realtime import OperatorSession, Recorder
+
+    params = resolve_params(params_file)
+    vehicle = open_stepped(target, rate_hz, params, chart, baud, dt=dt, current=current)
+    try:
+        controls = OperatorControls(ControlSettings.for_envelope(envelope_for(params)),
+                                    bg_m=params.bg_m)
+        autopilot = None
+        if assist:
+            from sim.control import Autopilot
+
+            # warmed before the clock starts: its first engage compiles (~1.8 s)
+            autopilot = Autopilot(params, chart, load_control_gains(params_file)).warm_up()
+        recorder = Recorder(record) if record else None
+    except BaseException:
+        vehicle.safe_stop()
+        raise
+    return vehicle, OperatorSession(vehicle, controls, recorder, autopilot)
+
+
+class TeleopRun:
+    """One teleop session from start to safe stop, live or headless: the
+    :class:`sim.realtime.PhysicsLoop` over ``session`` fed by ``devices``, then the same
+    ending whatever ended it (q, the end of a script, a signal, an error): one last step
+    disarmed with flat fins when it was cut short or live, the log completed (or left as
+    ``LOG.partial`` after an error), the vehicle told to stop, the devices closed, and
+    :func:`sim.realtime.session_summary`.
+
+    The loop is paced to the wall clock when asked, when a device feeds input from the world
+    (a keyboard, a gamepad, a ground station) and when the vehicle keeps its own clock;
+    otherwise it runs on the session's clock, as fast as the model steps."""
+
+    def __init__(self, vehicle: SteppedVehicle, session, devices=(), rate_hz: float = 100.0,
+                 paced: bool = False):
+        from sim.realtime import Pacer, PhysicsLoop
+
+        self.vehicle = vehicle
+        self.session = session
+        self.devices = list(devices)
+        self.paced = (paced or not vehicle.lockstep
+                      or any(getattr(d, "realtime", False) for d in self.devices))
+        self.pacer = Pacer(rate_hz) if self.paced else None
+        self.loop = PhysicsLoop(session, self.pacer, self.devices)
+        self.stopped_by: str | None = None
+
+    def request_stop(self, why: str) -> None:
+        """End the run in order (what a signal handler calls; it waits for nothing)."""
+        if self.stopped_by is None:
+            self.stopped_by = why
+        self.loop.request_stop()
+
+    def run(self, duration_s: float | None = None, front=None, record=None) -> dict:
+        """Headless (``front`` None): the loop in this thread until ``duration_s`` of session
+        time or q.  Live: the loop in its own thread while ``front(loop)`` (a screen) runs
+        here; the run ends when ``front`` returns.  Returns the session summary."""
+        import time
+
+        from sim.realtime import session_summary
+
+        finished = False
+        started = time.perf_counter()
+        try:
+            if self.paced:
+                self.vehicle.warm_up()
+            if front is None:
+                self.loop.run(duration_s)
+            else:
+                self.loop.start()
+                front(self.loop)
+            finished = True
+        except KeyboardInterrupt:
+            self.request_stop("SIGINT")
+            finished = True
+        finally:
+            self.loop.stop()
+            problem = None
+            try:
+                if front is not None or self.stopped_by is not None:
+                    self.loop.final_step()  # disarmed, flat fins, recorded as the last step
+            finally:
+                recorder = self.session.recorder
+                if recorder is not None:  # a session that failed leaves LOG.partial only
+                    recorder.close() if finished else recorder.abort()
+                problem = self.vehicle.safe_stop()
+                for device in self.devices:
+                    device.close()
+        summary = session_summary(self.session, time.perf_counter() - started, self.pacer,
+                                  record, self.stopped_by, problem)
+        for device in self.devices:
+            describe = getattr(device, "summary", None)
+            if describe is not None:
+                summary.update(describe())
+        return summary

@@ -47,8 +47,9 @@ KEYS_HELP: tuple[tuple[str, str], ...] = (
 ASSIST_KEYS = {"h": "heading_hold", "j": "depth_hold", "k": "station_keep"}
 
 ALIASES = {"up": "w", "down": "s", "left": "a", "right": "d", " ": "space"}
-# every key press() acts on (after ALIASES); a key script naming another is refused
-KNOWN_KEYS = frozenset("wsadzcrftg[]bnxmqhjk") | {"space"}
+# every key press() acts on (after ALIASES); a key script naming another is refused.  "arm"
+# and "disarm" set what m toggles (a ground station's arm command, a gamepad's buttons)
+KNOWN_KEYS = frozenset("wsadzcrftg[]bnxmqhjk") | {"space", "arm", "disarm"}
 
 
 @dataclass
@@ -114,8 +115,10 @@ class OperatorControls:
         self.last_key = key
         if key == "q":
             self.quit = True
-        elif key == "m":
-            self.armed = not self.armed
+        elif key in ("m", "arm", "disarm"):
+            # m toggles; "arm"/"disarm" (a ground station's arm command) set, so a repeated
+            # command never flips the vehicle back
+            self.armed = (not self.armed) if key == "m" else key == "arm"
             if not self.armed:
                 self._clear_motion()
                 self.assist = None
@@ -185,11 +188,13 @@ class OperatorControls:
         ``depth``: +1 full dive (centre of oscillation up, §4.3.2)."""
         s = self.settings
         value = _clamp(value, -1.0, 1.0)
-        if name == "surge":
+        if name in ("surge", "turn") and value != 0.0:
+            # a stick pushed ends a brake; a stick at rest (a centred stick's jitter inside the
+            # dead zone, a pilot's sticks centred after pressing brake) lets it finish
             self.braking = False
+        if name == "surge":
             self.surge_hz = round(value * s.max_freq_hz, 6)
         elif name == "turn":
-            self.braking = False
             self.turn_hz = round(value * s.max_freq_hz, 6)
         elif name == "depth":
             limit = s.servo_range_deg - self.amplitude_deg

@@ -8,8 +8,12 @@
   flushes at least once per wall-clock second, so a crash loses at most one second.
 * :func:`replay` feeds a recorded command stream to a fresh simulator; on the same machine
   it reproduces the recorded states (the model is deterministic).
-* :class:`OperatorSession` ties controls, vehicle and recorder together for one step; the
-  terminal front end (``squidctl teleop``) and the headless ``--keys`` runner both use it.
+* :class:`OperatorSession` ties controls, vehicle and recorder together for one step.
+* :class:`PhysicsLoop` steps a session, live (its own thread, paced) or headless (the calling
+  thread, on the session's clock or paced), fed by input devices through one interface
+  (:class:`InputDevice` polled each step, feeding :class:`InputSink`): the terminal keyboard
+  and the gamepad (``squidctl``'s readers), a key script (:class:`KeyScript`), a ground
+  station's MANUAL_CONTROL (``protocols.pilot_input``).
 
 A vehicle here is anything with ``step(command) -> state`` and ``time`` (``sim.sixdof.
 Simulator``; a board client offers the same).
@@ -418,53 +422,98 @@ def parse_key_script(path: str | Path) -> list[tuple[float, str]]:
     return events
 
 
+class InputSink(Protocol):
+    """What an input device feeds: the one input interface of :class:`PhysicsLoop`."""
+
+    def key(self, name: str) -> None: ...
+
+    def axis(self, name: str, value: float) -> None: ...
+
+    @property
+    def armed(self) -> bool: ...
+
+    def event(self, text: str) -> None: ...
+
+
+class InputDevice(Protocol):
+    """A source of operator input: a terminal keyboard, a gamepad, a key script, a ground
+    station's pilot input.  :class:`PhysicsLoop` calls :meth:`poll` at the start of every
+    step with the session's clock (steps × dt); the device feeds what it has to ``sink``
+    and must not block.  ``realtime``: its input comes from the world (a person, a socket),
+    so the loop must be paced to the wall clock; a key script is not, and runs as fast as
+    the model steps."""
+
+    realtime: bool
+
+    def poll(self, now_s: float, sink: InputSink) -> None: ...
+
+    def close(self) -> None: ...
+
+
+class KeyScript:
+    """The keys of :func:`parse_key_script` as an input device: each key is fed at the first
+    step whose session time has reached it."""
+
+    realtime = False
+
+    def __init__(self, events: Iterable[tuple[float, str]]):
+        self.events = list(events)
+        self.index = 0
+
+    def poll(self, now_s: float, sink: InputSink) -> None:
+        while self.index < len(self.events) and self.events[self.index][0] <= now_s + 1e-12:
+            sink.key(self.events[self.index][1])
+            self.index += 1
+
+    def close(self) -> None:
+        pass
+
+
 def run_scripted(session: OperatorSession, events: Iterable[tuple[float, str]],
                  duration_s: float, pacer: Pacer | None = None,
                  on_step: Callable[[OperatorSession], None] | None = None) -> None:
-    """Run a key script in simulated time (or paced to the wall clock if ``pacer``)."""
-    queue = list(events)
-    index = 0
-    if pacer is not None:
-        pacer.start()
-    # the script's clock is the session's own (steps × dt): the same as the model's in
-    # lockstep, and still running against a board whose telemetry carries no clock of ours
-    while session.session_time_s < duration_s - 1e-12 and not session.controls.quit:
-        now = session.session_time_s
-        while index < len(queue) and queue[index][0] <= now + 1e-12:
-            session.press(queue[index][1], now)
-            index += 1
-        if session.controls.quit:
-            break
-        if pacer is not None:
-            pacer.wait()
-        session.step()
-        if on_step is not None:
-            on_step(session)
+    """Run a key script until ``duration_s`` of session time: the same :class:`PhysicsLoop`
+    as a live session, fed by a :class:`KeyScript`, in this thread, unpaced (simulated time)
+    or paced to the wall clock if ``pacer``."""
+    PhysicsLoop(session, pacer, [KeyScript(events)]).run(duration_s, on_step)
 
 
 class PhysicsLoop:
-    """A session's physics in its own thread, at a fixed rate locked to the wall clock.
+    """A session's physics loop, live and headless alike.
 
-    Every input device feeds it through one interface, :meth:`key` and :meth:`axis` (a
-    keyboard, a gamepad, a key script, a ground station's pilot input): thread-safe, applied
-    at the start of the next step.  :meth:`snapshot` is what a screen draws, taken under the
-    same lock.  The track keeps ``track_hz`` points a second (a ring of 65,536)."""
+    Every input device feeds it through one interface (:class:`InputSink`: :meth:`key`,
+    :meth:`axis`, and what a device may read back, :attr:`armed`, or say, :meth:`event`):
+    each step first polls the devices (:class:`InputDevice`), then applies what they and any
+    other thread fed, then steps the session.  With a ``pacer`` the steps are locked to the
+    wall clock (:class:`Pacer`); without one the loop runs on the session's own clock (steps
+    × dt) as fast as the model steps -- deterministic, so a key script's run is the same on
+    every machine; a device whose input comes from the world (``realtime``) needs a pacer.
 
-    def __init__(self, session: OperatorSession, pacer: Pacer, track_hz: float = 10.0):
+    :meth:`run` runs it in the calling thread (a headless run), :meth:`start` in a thread of
+    its own (the live screen draws from the main thread; :meth:`snapshot` is what it draws,
+    taken under the lock).  The track keeps ``track_hz`` points a second (a ring of
+    65,536)."""
+
+    def __init__(self, session: OperatorSession, pacer: Pacer | None = None,
+                 devices: Iterable[InputDevice] = (), track_hz: float = 10.0):
         import threading
         from collections import deque
 
         self.session = session
         self.pacer = pacer
+        self.devices = list(devices)
+        live = [type(d).__name__ for d in self.devices if getattr(d, "realtime", False)]
+        if live and pacer is None:
+            raise ValueError(f"{live[0]} feeds input from the world: the loop needs a pacer")
         self._pending: deque[tuple[str, str, float]] = deque()
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._track = np.zeros((1 << 16, 2))
         self._track_len = 0
-        self._decimate = max(1, int(round(1.0 / (pacer.period * track_hz))))
-        self._thread = threading.Thread(target=self._run, name="squidctl-physics", daemon=True)
+        self._decimate = max(1, int(round(1.0 / (float(session.vehicle.dt) * track_hz))))
+        self._thread = threading.Thread(target=self.run, name="squidctl-physics", daemon=True)
 
-    # --- inputs ------------------------------------------------------------------------
+    # --- the input interface (InputSink) -------------------------------------------------
     def key(self, name: str) -> None:
         with self._lock:
             self._pending.append(("key", name, 1.0))
@@ -473,38 +522,71 @@ class PhysicsLoop:
         with self._lock:
             self._pending.append(("axis", name, value))
 
-    # --- the thread --------------------------------------------------------------------
+    @property
+    def armed(self) -> bool:
+        """Whether the operator's controls are armed after the last step (a vehicle that
+        refused to arm reads False): a device that was asked to arm answers from this."""
+        return self.session.controls.armed
+
+    def event(self, text: str) -> None:
+        self.session.events.append(text)
+
+    # --- running -------------------------------------------------------------------------
+    def run(self, duration_s: float | None = None,
+            on_step: Callable[[OperatorSession], None] | None = None) -> None:
+        """Step until q, :meth:`stop` or ``duration_s`` of session time."""
+        session, pacer = self.session, self.pacer
+        if pacer is not None:
+            pacer.start()
+        steps = 0
+        while not self._stop.is_set() and not session.controls.quit:
+            if duration_s is not None and session.session_time_s >= duration_s - 1e-12:
+                break
+            if pacer is not None:
+                pacer.wait()
+            now = session.session_time_s
+            for device in self.devices:
+                device.poll(now, self)
+            with self._lock:
+                while self._pending:
+                    kind, name, value = self._pending.popleft()
+                    if kind == "key":
+                        # stamped with the vehicle's clock, the one the controls' update()
+                        # reads (a held key's timeout on a board's own clock)
+                        session.press(name, session.vehicle.time)
+                    else:
+                        session.controls.axis(name, value)
+            if session.controls.quit:
+                break
+            # the step itself runs outside the lock: a board that has gone silent makes a
+            # lockstep step wait (up to its timeout), and the screen must keep drawing
+            state = session.step()
+            if steps % self._decimate == 0:
+                with self._lock:
+                    self._track[self._track_len % len(self._track)] = state[0], state[1]
+                    self._track_len += 1
+            steps += 1
+            if on_step is not None:
+                on_step(session)
+
     def start(self) -> None:
+        """:meth:`run` (no end of its own) in the physics thread."""
         self._thread.start()
 
     @property
     def running(self) -> bool:
         return self._thread.is_alive() and not self._stop.is_set()
 
+    def request_stop(self) -> None:
+        """Ends :meth:`run` after the step under way; thread-safe, and what a signal handler
+        calls (it waits for nothing)."""
+        self._stop.set()
+
     def stop(self, timeout: float = 2.0) -> None:
+        """:meth:`request_stop`, then wait for the physics thread if there is one."""
         self._stop.set()
         if self._thread.is_alive():
             self._thread.join(timeout)
-
-    def _run(self) -> None:
-        session = self.session
-        self.pacer.start()
-        while not self._stop.is_set() and not session.controls.quit:
-            self.pacer.wait()
-            with self._lock:
-                while self._pending:
-                    kind, name, value = self._pending.popleft()
-                    if kind == "key":
-                        session.press(name, session.vehicle.time)
-                    else:
-                        session.controls.axis(name, value)
-            # the step itself runs outside the lock: a board that has gone silent makes a
-            # lockstep step wait (up to its timeout), and the screen must keep drawing
-            state = session.step()
-            if self.pacer.ticks % self._decimate == 0:
-                with self._lock:
-                    self._track[self._track_len % len(self._track)] = state[0], state[1]
-                    self._track_len += 1
 
     def final_step(self) -> None:
         """After :meth:`stop`: one last step disarmed, flat fins (recorded as such)."""

@@ -1,8 +1,10 @@
 """``squidctl teleop``: the operator's real-time terminal simulator (thesis §4.4.5).
 
-Every mode starts disarmed: ``m`` (or the gamepad's Start) arms.  The session, its vehicle and
-its loop are libraries (``sim.realtime``, ``protocols.operator``); this module parses, wires
-them together and renders the summary."""
+Every mode starts disarmed: ``m`` (the gamepad's Start, the ground station's arm command)
+arms.  The session, its vehicle, its loop and its input devices are libraries
+(``sim.realtime``, ``protocols.operator``, ``protocols.pilot_input``; the terminal and gamepad
+readers in ``_teleop_live`` and ``_joystick``); this module picks the devices, starts the run
+and renders the summary."""
 
 from __future__ import annotations
 
@@ -26,12 +28,18 @@ def teleop(
     rate: float = typer.Option(100.0, "--rate", help="Physics rate [Hz]."),
     keys: Path = typer.Option(None, "--keys", help="Headless: a key script, lines 'SECONDS KEY'."),
     duration: float = typer.Option(None, "--duration",
-                                   help="Headless run length [s] (default: last key + 5 s)."),
+                                   help="Headless run length [s] (default: last key + 5 s); "
+                                        "with --pilot and no terminal: makes the run headless."),
     realtime: bool = typer.Option(False, "--realtime/--fast", help="Headless: pace to the wall clock."),
     replay_log: Path = typer.Option(None, "--replay", help="Replay a recorded log's commands."),
     joystick: str = typer.Option(None, "--joystick",
                                  help="Linux gamepad, e.g. /dev/input/js0 (left stick surge/turn, "
                                       "right stick depth, A brake, B stop, Start arm)."),
+    pilot: str = typer.Option(None, "--pilot", metavar="udpin:HOST:PORT",
+                              help="A ground station's pilot input: MANUAL_CONTROL (MAVLink) on "
+                                   "udpin:HOST:PORT (listen) or udpout:HOST:PORT; arms only by m "
+                                   "or the station's arm command; sticks to zero 0.5 s after "
+                                   "the last frame.  Paces the run to the wall clock."),
     current: str = typer.Option(None, "--current", metavar="VX,VY[,VZ]",
                                 help="A constant ocean current [m/s], earth frame (--target "
                                      "sim only)."),
@@ -47,116 +55,135 @@ def teleop(
         raise InputError(f"--rate must be between 1 and 1000 Hz, got {rate:g}")
     if replay_log is not None:
         for flag, given in (("--record", record), ("--keys", keys), ("--joystick", joystick),
-                            ("--duration", duration)):
+                            ("--duration", duration), ("--pilot", pilot)):
             if given is not None:
                 raise InputError(f"--replay takes no {flag}: a replay runs the logged commands")
         if current is not None:
             raise InputError("--replay takes no --current: a replay runs the logged commands")
         _replay(replay_log, target, baud, params_file, chart, output)
         return
-    if keys is not None:
+    if keys is not None or (pilot is not None and duration is not None):
         if joystick is not None:
-            raise InputError("--joystick drives a live session; a --keys script runs headless")
-        _headless(keys, duration, realtime, rate, target, baud, params_file, chart, record,
-                  output, current)
+            raise InputError("--joystick drives a live session; a --keys script (or --pilot "
+                             "with --duration) runs headless")
+        _headless(keys, pilot, duration, realtime, rate, target, baud, params_file, chart,
+                  record, output, current)
         return
     if duration is not None:
-        raise InputError("--duration is for a headless --keys run")
+        raise InputError("--duration is for a headless run: --keys FILE, or --pilot URL")
     import sys
 
     if not (sys.stdin.isatty() and sys.stdout.isatty()):
-        raise InputError("teleop needs a terminal; use --keys FILE to run headless")
-    from ._teleop_live import run_live
-
-    _report(run_live(rate, target, baud, params_file, chart, record, joystick, current), output)
-
-
-def open_session(rate, target, baud, params_file, chart, record=None, dt=None, current=None,
-                 assist: bool = True):
-    """(vehicle, session) for ``target``: the operator's controls from the vehicle's command
-    envelope, disarmed; the autopilot (h/j/k, SPACE's auto-brake) on the vehicle's model and
-    the parameter file's [control] gains; a recorder if asked."""
-    from protocols.operator import open_stepped
-    from sim.controls import ControlSettings, OperatorControls
-    from sim.envelope import envelope_for
-    from sim.params import load_control_gains, resolve_params
-    from sim.realtime import OperatorSession, Recorder
-
-    params = resolve_params(params_file)
-    vehicle = open_stepped(target, rate, params, chart, baud, dt=dt,
-                           current=None if current is None else _current(current))
-    try:
-        controls = OperatorControls(ControlSettings.for_envelope(envelope_for(params)),
-                                    bg_m=params.bg_m)
-        autopilot = None
-        if assist:
-            from sim.control import Autopilot
-
-            # warmed before the clock starts: its first engage compiles (~1.8 s)
-            autopilot = Autopilot(params, chart, load_control_gains(params_file)).warm_up()
-        recorder = Recorder(record) if record else None
-    except BaseException:
-        vehicle.safe_stop()
-        raise
-    return vehicle, OperatorSession(vehicle, controls, recorder, autopilot)
+        raise InputError("teleop needs a terminal; use --keys FILE (or --pilot URL --duration "
+                         "SECONDS) to run headless")
+    _live(rate, target, baud, params_file, chart, record, joystick, pilot, current, output)
 
 
-def _current(text: str):
+def _current(text: str | None):
     from sim.current import parse_current
 
-    return parse_current(text)
+    return None if text is None else parse_current(text)
 
 
-def _headless(keys, duration, realtime, rate, target, baud, params_file, chart, record, output,
-              current=None):
-    import signal
-    import time
+def _open(devices, rate, target, baud, params_file, chart, record, current):
+    """The session for the devices already opened (closed again if it cannot open)."""
+    from protocols.operator import open_session
 
-    from sim.envelope import DEFAULT
-    from sim.realtime import Pacer, parse_key_script, run_scripted, session_summary
-
-    events = parse_key_script(keys)
-    length = duration if duration is not None else (events[-1][0] + 5.0 if events else 5.0)
-    DEFAULT.check_duration(length, 1.0 / rate, "--duration" if duration is not None
-                           else "the key script's length (last key + 5 s)")
-    vehicle, session = open_session(rate, target, baud, params_file, chart, record,
-                                    current=current)
-    stopped_by: list[str] = []
-
-    def on_signal(signum, frame):  # the same orderly stop as the live screen's
-        stopped_by.append(signal.Signals(signum).name)
-        session.controls.quit = True
-
-    previous = {s: signal.signal(s, on_signal)
-                for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
-    pacer = None
-    finished = False
-    started = time.perf_counter()
     try:
-        if not vehicle.lockstep and not realtime:
-            from ._output import note
+        return open_session(target, rate, params_file, chart, baud, record,
+                            current=_current(current))
+    except BaseException:
+        for device in devices:
+            device.close()
+        raise
 
-            note(f"{target} keeps its own clock (not the lockstep emulator): the key script "
-                 "is paced to the wall clock")
-            realtime = True
-        if realtime:
-            from ._teleop_live import warm_up
 
-            warm_up(vehicle)
-        pacer = Pacer(rate) if realtime else None
-        run_scripted(session, events, length, pacer)
-        if stopped_by:  # cut short: one last step disarmed, flat fins, recorded as such
-            session.controls.armed = False
-            session.step()
-        finished = True
+def _pilot(url: str | None):
+    """The ground station's input device, and a note saying where it listens."""
+    if url is None:
+        return []
+    from protocols.pilot_input import MavlinkPilot
+
+    from ._output import note
+
+    device = MavlinkPilot(url)
+    note(f"pilot input: MANUAL_CONTROL for system {device.system_id} on {device.url}")
+    return [device]
+
+
+def _live(rate, target, baud, params_file, chart, record, joystick, pilot, current, output):
+    import signal
+    import sys
+
+    from protocols.operator import TeleopRun
+
+    from ._teleop_live import TerminalKeyboard, run_live
+
+    devices = []
+    if joystick:
+        from ._joystick import Joystick
+
+        devices.append(Joystick(joystick))
+    try:
+        devices += _pilot(pilot)
+    except BaseException:
+        for device in devices:
+            device.close()
+        raise
+    vehicle, session = _open(devices, rate, target, baud, params_file, chart, record, current)
+    try:
+        devices.insert(0, TerminalKeyboard(sys.stdin.fileno()))
+    except BaseException:
+        vehicle.safe_stop()
+        for device in devices:
+            device.close()
+        raise
+    run = TeleopRun(vehicle, session, devices, rate, paced=True)
+
+    def on_signal(signum, frame):  # SIGTERM, SIGHUP: the same orderly stop as q
+        run.request_stop(signal.Signals(signum).name)
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGTERM, signal.SIGHUP)}
+    try:
+        summary = run_live(run)
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)
-        if session.recorder is not None:  # a session that failed leaves LOG.partial only
-            session.recorder.close() if finished else session.recorder.abort()
-        problem = vehicle.safe_stop()
-    summary = session_summary(session, time.perf_counter() - started, pacer, record,
-                              stopped_by[0] if stopped_by else None, problem)
+    _report(summary, output)
+
+
+def _headless(keys, pilot, duration, realtime, rate, target, baud, params_file, chart, record,
+              output, current=None):
+    import signal
+
+    from protocols.operator import TeleopRun
+    from sim.envelope import DEFAULT
+    from sim.realtime import KeyScript, parse_key_script
+
+    events = parse_key_script(keys) if keys is not None else []
+    length = duration if duration is not None else (events[-1][0] + 5.0 if events else 5.0)
+    DEFAULT.check_duration(length, 1.0 / rate, "--duration" if duration is not None
+                           else "the key script's length (last key + 5 s)")
+    devices = [KeyScript(events)] if keys is not None else []
+    devices += _pilot(pilot)
+    vehicle, session = _open(devices, rate, target, baud, params_file, chart, record, current)
+    if not vehicle.lockstep and not realtime:
+        from ._output import note
+
+        note(f"{target} keeps its own clock (not the lockstep emulator): the key script "
+             "is paced to the wall clock")
+    run = TeleopRun(vehicle, session, devices, rate, paced=realtime)
+
+    def on_signal(signum, frame):  # the same orderly stop as the live screen's
+        run.request_stop(signal.Signals(signum).name)
+
+    previous = {s: signal.signal(s, on_signal)
+                for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
+    try:
+        summary = run.run(length, record=record)
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
     _report(summary, output)
 
 
@@ -182,7 +209,9 @@ def _replay(path, target, baud, params_file, chart, output):
         dt = run.step_s()
     except InputError as exc:
         raise InputError(f"{path}: {exc}") from None
-    vehicle, _ = open_session(1.0 / dt, target, baud, params_file, chart, dt=dt, assist=False)
+    from protocols.operator import open_session
+
+    vehicle, _ = open_session(target, 1.0 / dt, params_file, chart, baud, dt=dt, assist=False)
     try:
         if not vehicle.lockstep:  # step-for-step comparison needs the model clock in hand
             raise InputError(f"{target} runs on its own clock (it is not the lockstep "
