@@ -291,3 +291,59 @@ def test_the_screen_says_link_lost_within_a_second_of_the_board_dying(tmp_path, 
     assert later[0] - first[0] < 2.5  # the screen keeps drawing (it froze for 4 s once)
     assert "BEHIND REAL TIME" not in screen  # the machine is not the cause
     assert re.search(r"failsafe unknown", screen)
+
+
+@pytest.mark.skipif(SQUIDCTL is None, reason="the squidctl console script is not installed")
+def test_the_live_screen_takes_a_ground_stations_sticks_beside_the_keyboard(tmp_path):
+    """--pilot on the live screen: the same loop polls the keyboard and the station's
+    MANUAL_CONTROL; the station's arm command arms (sticks alone never do), its sticks swim,
+    its silence puts them back to zero, and q from the keyboard ends the run flat."""
+    import socket
+    import threading
+
+    from pilot_station import Station
+
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    probe.bind(("127.0.0.1", 0))
+    port = probe.getsockname()[1]
+    probe.close()
+    log = tmp_path / "session.csv"
+    env = {k: v for k, v in os.environ.items() if k not in ("COLUMNS", "LINES")}
+    child = pexpect.spawn(SQUIDCTL, ["teleop", "--pilot", f"udpin:127.0.0.1:{port}",
+                                     "--record", str(log)],
+                          dimensions=(40, 140), timeout=30, encoding="utf-8", env=env)
+    station = Station(port)
+    streaming = threading.Event()
+    streaming.set()
+
+    def stream():
+        while streaming.is_set():
+            station.sticks(x=1000)
+            time.sleep(0.05)
+
+    sender = threading.Thread(target=stream)
+    try:
+        child.expect("DISARMED")
+        sender.start()
+        _watch(child, 1.0)  # full ahead from the station, disarmed: nothing moves
+        station.arm()
+        child.expect(" ARMED ")
+        _watch(child, 2.0)
+        streaming.clear()
+        sender.join(5)
+        _watch(child, 1.5)
+        child.send("q")
+        child.expect(pexpect.EOF, timeout=15)
+    finally:
+        streaming.clear()
+        child.close(force=True)
+        station.close()
+    run = read_log(log)
+    armed_at = run.keys.index("arm")  # the station's command, logged as the key it fed
+    assert "m" not in run.keys and not any(run.armed[:armed_at])
+    assert all(c.right.freq_hz == 0.0 for c in run.commands[:armed_at])
+    swam = [i for i, c in enumerate(run.commands) if c.right.freq_hz == 2.0]
+    assert swam and swam[0] >= armed_at and run.states[swam[-1], 6] > 0.1
+    # silence: the sticks went back to zero well before q (q came 1.5 s after the last frame)
+    assert len(run.commands) - swam[-1] > 50
+    assert run.commands[-1].right.freq_hz == 0.0 and not run.armed[-1]
