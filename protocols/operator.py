@@ -193,7 +193,7 @@ class TeleopRun:
         here; the run ends when ``front`` returns.  Returns the session summary."""
         import time
 
-        from sim.realtime import session_summary
+        from sim.realtime import KeyScript, session_summary
 
         finished = False
         started = time.perf_counter()
@@ -222,8 +222,12 @@ class TeleopRun:
                 problem = self.vehicle.safe_stop()
                 for device in self.devices:
                     device.close()
+        stopped_by = self.stopped_by
+        if stopped_by is None and front is None and not self.session.controls.quit and not any(
+                isinstance(d, KeyScript) for d in self.devices):
+            stopped_by = "end of --duration"  # headless with no script (a ground station's run)
         summary = session_summary(self.session, time.perf_counter() - started, self.pacer,
-                                  record, self.stopped_by, problem)
+                                  record, stopped_by, problem)
         for device in self.devices:
             describe = getattr(device, "summary", None)
             if describe is not None:

@@ -29,7 +29,7 @@ def teleop(
     keys: Path = typer.Option(None, "--keys", help="Headless: a key script, lines 'SECONDS KEY'."),
     duration: float = typer.Option(None, "--duration",
                                    help="Headless run length [s] (default: last key + 5 s); "
-                                        "with --pilot and no terminal: makes the run headless."),
+                                        "with --pilot: a headless run this long."),
     realtime: bool = typer.Option(False, "--realtime/--fast", help="Headless: pace to the wall clock."),
     replay_log: Path = typer.Option(None, "--replay", help="Replay a recorded log's commands."),
     joystick: str = typer.Option(None, "--joystick",

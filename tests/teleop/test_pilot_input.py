@@ -213,6 +213,7 @@ def test_teleop_pilot_headless_from_the_cli(cli):
     assert summary["pilot"]["manual_controls"] > 10
     assert summary["final_state"]["X"] > 0.02 and "realtime_factor" in summary
     assert summary["safe_stop"].startswith("confirmed")
+    assert summary["stopped_by"] == "end of --duration"
 
 
 @pytest.mark.parametrize("args, words", [
