@@ -10,6 +10,7 @@ them), so the mapping holds after the plate and fin are made walls.
 from __future__ import annotations
 
 import re
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -95,14 +96,44 @@ def poly_mesh(X: np.ndarray, blocked: np.ndarray, solid: np.ndarray | None,
     ``wall_patch_of_blocked(i, j)`` names); faces between a fluid and a ``solid`` cell go to
     the patch ``body``; faces with no fluid cell are dropped and unused points removed.
     Domain sides: inlet/outlet (x), sym/side (y), bottom/top (z)."""
-    Ni, Nj, Nk = X.shape[:3]
-    ni, nj, nk = Ni - 1, Nj - 1, Nk - 1
-    fluid = np.ones((ni, nj, nk), bool) if solid is None else ~np.asarray(solid, bool)
-    cid = np.full((ni, nj, nk), -1, np.int64)
+    fluid = np.ones(tuple(n - 1 for n in X.shape[:3]), bool) if solid is None \
+        else ~np.asarray(solid, bool)
+    cid, n_cells = _fluid_cell_ids(fluid)
+    internal, bnd = _classify_faces(X.shape[:3], cid, blocked, wall_patch_of_blocked)
+    own = np.concatenate([a for a, _, _ in internal])
+    nei = np.concatenate([b for _, b, _ in internal])
+    fq = np.concatenate([c for _, _, c in internal])
+    srt = np.lexsort((nei, own))
+    own, nei, fq = own[srt], nei[srt], fq[srt]
+    patches, b_own, b_q = _ordered_patches(bnd, len(own))
+    faces = np.concatenate([fq] + b_q)
+    owner = np.concatenate([own] + b_own)
+    pts = X.transpose(2, 1, 0, 3).reshape(-1, 3)                     # P(i, j, k) order
+    used = np.zeros(len(pts), bool)
+    used[faces.ravel()] = True
+    remap = np.cumsum(used) - 1
+    return {"points": pts[used], "point_index": np.nonzero(used)[0], "faces": remap[faces],
+            "owner": owner, "neighbour": nei, "patches": patches, "n_cells": n_cells,
+            "cell_ijk": np.argwhere(fluid.transpose(2, 1, 0))[:, ::-1]}
+
+
+def _fluid_cell_ids(fluid: np.ndarray) -> tuple[np.ndarray, int]:
+    """OpenFOAM's cell number of every fluid cell (i fastest), −1 for a solid one."""
+    ni, nj, nk = fluid.shape
     order = np.nonzero(fluid.transpose(2, 1, 0).ravel())[0]          # i fastest
     flat = np.full(ni * nj * nk, -1, np.int64)
     flat[order] = np.arange(len(order))
-    cid[:] = flat.reshape(nk, nj, ni).transpose(2, 1, 0)
+    return flat.reshape(nk, nj, ni).transpose(2, 1, 0), len(order)
+
+
+_SIDES = (("inlet", "outlet"), ("sym", "side"), ("bottom", "top"))
+
+
+def _classify_faces(shape_points, cid, blocked, wall_patch_of_blocked):
+    """Every grid face as internal (owner, neighbour, quad) or boundary (patch → owners,
+    quads with the outward normal): baffles, domain sides, the thick body's walls."""
+    Ni, Nj, Nk = shape_points
+    ni, nj, nk = Ni - 1, Nj - 1, Nk - 1
 
     def P(i, j, k):
         return i + Ni * (j + Nj * k)
@@ -120,7 +151,6 @@ def poly_mesh(X: np.ndarray, blocked: np.ndarray, solid: np.ndarray | None,
             return np.stack([P(i, j, k), P(i, j, k + 1), P(i + 1, j, k + 1), P(i + 1, j, k)], -1)
         return np.stack([P(i, j, k), P(i + 1, j, k), P(i + 1, j + 1, k), P(i, j + 1, k)], -1)
 
-    sides = (("inlet", "outlet"), ("sym", "side"), ("bottom", "top"))
     for d in range(3):
         shape = [ni, nj, nk]
         shape[d] += 1
@@ -150,23 +180,23 @@ def poly_mesh(X: np.ndarray, blocked: np.ndarray, solid: np.ndarray | None,
             add_b(name, np.array([c_hi[idx]]), q[idx:idx + 1, ::-1])      # outward −z
         # domain sides
         m = ~lo_ok & (c_hi >= 0)
-        add_b(sides[d][0], c_hi[m], q[m][:, ::-1])
+        add_b(_SIDES[d][0], c_hi[m], q[m][:, ::-1])
         m = ~hi_ok & (c_lo >= 0)
-        add_b(sides[d][1], c_lo[m], q[m])
+        add_b(_SIDES[d][1], c_lo[m], q[m])
         # the thick body's walls (fluid on one side, solid on the other)
         m = lo_ok & hi_ok & (c_lo >= 0) & (c_hi < 0)
         add_b("body", c_lo[m], q[m])
         m = lo_ok & hi_ok & (c_lo < 0) & (c_hi >= 0)
         add_b("body", c_hi[m], q[m][:, ::-1])
-    own = np.concatenate([a for a, _, _ in internal])
-    nei = np.concatenate([b for _, b, _ in internal])
-    fq = np.concatenate([c for _, _, c in internal])
-    srt = np.lexsort((nei, own))
-    own, nei, fq = own[srt], nei[srt], fq[srt]
+    return internal, bnd
+
+
+def _ordered_patches(bnd: dict, start: int):
+    """The boundary faces patch by patch (domain sides first, then the walls by name), each
+    patch's faces sorted by owner: (patches as (name, start face, count), owners, quads)."""
     patch_order = ["inlet", "outlet", "sym", "side", "bottom", "top"] + sorted(
         k for k in bnd if k not in ("inlet", "outlet", "sym", "side", "bottom", "top"))
     patches, b_own, b_q = [], [], []
-    start = len(own)
     for name in patch_order:
         if name not in bnd:
             continue
@@ -179,15 +209,7 @@ def poly_mesh(X: np.ndarray, blocked: np.ndarray, solid: np.ndarray | None,
         b_q.append(qq[s])
         patches.append((name, start, len(o)))
         start += len(o)
-    faces = np.concatenate([fq] + b_q)
-    owner = np.concatenate([own] + b_own)
-    pts = X.transpose(2, 1, 0, 3).reshape(-1, 3)                     # P(i, j, k) order
-    used = np.zeros(len(pts), bool)
-    used[faces.ravel()] = True
-    remap = np.cumsum(used) - 1
-    return {"points": pts[used], "point_index": np.nonzero(used)[0], "faces": remap[faces],
-            "owner": owner, "neighbour": nei, "patches": patches, "n_cells": len(order),
-            "cell_ijk": np.argwhere(fluid.transpose(2, 1, 0))[:, ::-1]}
+    return patches, b_own, b_q
 
 
 def write_poly_mesh(case: Path, mesh: dict, types: dict) -> None:
@@ -228,9 +250,6 @@ def export_case(out_dir, case: str = "flat", grid: str = "coarse", ar: float | N
     forces function objects on ``body`` and ``fin``.  ``blasius``: the flat plate of ``cfd
     blasius`` (inflow ramped 0 → 1 over t = 1, patch ``plate``), forces on ``plate``.  Far
     field as docs/cfd.md.  ``steps`` cuts the run short (a timing or a smoke test)."""
-    from .cases import DEFAULT_DT
-    from .fins import DEFAULT_AR, FinMotion, _check, case_grid
-    from .grid import flat_plate_grid
     from .solver import TIME_SCHEMES
 
     if case not in FOAM_CASES:
@@ -240,49 +259,84 @@ def export_case(out_dir, case: str = "flat", grid: str = "coarse", ar: float | N
     out = Path(out_dir)
     nu = 1.0 / re
     if case == "blasius":
-        from .grid import PRESETS
-
-        if grid not in PRESETS:
-            raise InputError(f"unknown grid {grid!r}; choose one of {', '.join(PRESETS)}")
-        g = flat_plate_grid(grid, full_span=True)
-        dt = DEFAULT_DT.get(grid, 0.01) if dt is None else dt
-        nsteps = int(round(t_end / dt))
-        write_every = max(1, int(round(1.0 / dt)))
-        moving = False
-
-        def wall_of(i, j):
-            return "plate"
-        walls = ("plate",)
+        setup = _plate_setup(grid, dt, t_end)
     else:
-        ar = DEFAULT_AR.get(case, 0.1) if ar is None else ar
-        _check(ar, theta, n, periods, steps_per_period, case, grid, gap, nonorthogonal_correctors)
-        g = case_grid(case, grid, ar, 0.2, gap)
-        dt = 1.0 / (n * steps_per_period)
-        nsteps = (periods + 1) * steps_per_period
-        write_every = steps_per_period
-        moving = theta != 0.0
-        i0, i1 = g.plate_i
-        jr, jt = g.meta["fin_j"]
-
-        def wall_of(i, j):
-            return "fin" if (i0 <= i < i1 and jr <= j < jt) else "body"
-        walls = ("body", "fin")
+        setup = _fin_setup(case, grid, ar, theta, n, periods, steps_per_period, gap,
+                           nonorthogonal_correctors)
     if steps is not None:
-        nsteps = min(nsteps, int(steps))
+        setup.nsteps = min(setup.nsteps, int(steps))
     if write_interval is not None:
-        write_every = int(write_interval)       # 1: the moving points of every step, too
+        setup.write_every = int(write_interval)       # 1: the moving points of every step, too
     if write_format not in ("ascii", "binary"):
         raise InputError(f"write_format must be ascii or binary, got {write_format!r}")
-    mesh = poly_mesh(g.X, g.blocked_k(), g.solid_cells(), wall_of)
+    mesh = poly_mesh(setup.grid.X, setup.grid.blocked_k(), setup.grid.solid_cells(),
+                     setup.wall_of)
     names = [p[0] for p in mesh["patches"]]
-    lateral_sym = case == "blasius"
-    types = {"sym": "symmetryPlane", **{w: "wall" for w in walls}}
-    if lateral_sym:
+    types = {"sym": "symmetryPlane", **{w: "wall" for w in setup.walls}}
+    if setup.plate:
         types["side"] = "symmetryPlane"
     write_poly_mesh(out, mesh, types)
-    # ---- fields
+    _write_fields(out, setup, names, nu)
+    _write_motion(out, setup, names, n, theta)
+    _write_system(out, setup, names, time_scheme, outer_correctors, nonorthogonal_correctors,
+                  write_format)
+    _write_allrun(out)
+    info = {"case": case, "dir": str(out), "grid": setup.grid.name, "cells": mesh["n_cells"],
+            "faces": len(mesh["faces"]), "internal_faces": len(mesh["neighbour"]),
+            "points": len(mesh["points"]),
+            "patches": {nm: cnt for nm, _, cnt in mesh["patches"]}, "dt": setup.dt,
+            "steps": setup.nsteps, "time_scheme": time_scheme,
+            "outer_correctors": outer_correctors, "moving": setup.moving, "nu": nu}
+    (out / "squidctl_case.json").write_text(__import__("json").dumps(info, indent=1))
+    return info
+
+
+@dataclass
+class _CaseSetup:
+    """What an exported case is: its grid, time steps, which blocked faces are which wall."""
+    grid: object
+    dt: float
+    nsteps: int
+    write_every: int
+    moving: bool
+    walls: tuple[str, ...]
+    wall_of: object              # (i, j) of a blocked k-face -> its patch name
+    plate: bool = False          # the Blasius plate: lateral symmetry, the ramped inflow
+
+
+def _plate_setup(grid: str, dt: float | None, t_end: float) -> _CaseSetup:
+    from .blasius import DEFAULT_DT
+    from .grid import PRESETS, flat_plate_grid
+
+    if grid not in PRESETS:
+        raise InputError(f"unknown grid {grid!r}; choose one of {', '.join(PRESETS)}")
+    g = flat_plate_grid(grid, full_span=True)
+    dt = DEFAULT_DT.get(grid, 0.01) if dt is None else dt
+    return _CaseSetup(g, dt, int(round(t_end / dt)), max(1, int(round(1.0 / dt))), False,
+                      ("plate",), lambda i, j: "plate", plate=True)
+
+
+def _fin_setup(case, grid, ar, theta, n, periods, spp, gap, nonorth) -> _CaseSetup:
+    from .fin_cases import fin_case
+    from .fins import case_grid, check_fin_inputs
+
+    ar = fin_case(case).default_ar if ar is None else ar
+    check_fin_inputs(ar, theta, n, periods, spp, case, grid, gap, nonorth)
+    g = case_grid(case, grid, ar, 0.2, gap)
+    i0, i1 = g.plate_i
+    jr, jt = g.meta["fin_j"]
+
+    def wall_of(i, j):
+        return "fin" if (i0 <= i < i1 and jr <= j < jt) else "body"
+    return _CaseSetup(g, 1.0 / (n * spp), (periods + 1) * spp, spp, theta != 0.0,
+                      ("body", "fin"), wall_of)
+
+
+def _write_fields(out: Path, setup: _CaseSetup, names: list[str], nu: float) -> None:
+    """0.orig/U and p, the transport and turbulence properties."""
+    walls, lateral_sym = setup.walls, setup.plate
     u_in = "    inlet  { type fixedValue; value uniform (1 0 0); }\n"
-    if case == "blasius":
+    if setup.plate:
         # U(t) = ½ − ½ cos(π t) for t < 1, then 1 (cfd.solver.ramp), tabulated
         tt = np.linspace(0.0, 1.0, 41)
         tab = " ".join(f"({t:.6g} ({0.5 - 0.5 * np.cos(np.pi * t):.12g} 0 0))" for t in tt)
@@ -298,9 +352,9 @@ def export_case(out_dir, case: str = "flat", grid: str = "coarse", ar: float | N
     ramp_ref = "uniform (1 0 0)"
     far += (f"    top    {{ type directionMixed; refValue {ramp_ref}; refGradient uniform (0 0 0); "
             f"valueFraction uniform (1 0 0 1 0 0); value {ramp_ref}; }}\n    bottom {{ $top; }}\n")
-    wall_u = "".join(f"    {w} {{ type {'movingWallVelocity; value uniform (0 0 0)' if w == 'fin' and moving else 'noSlip'}; }}\n"
+    wall_u = "".join(f"    {w} {{ type {'movingWallVelocity; value uniform (0 0 0)' if w == 'fin' and setup.moving else 'noSlip'}; }}\n"
                      for w in walls if w in names)
-    u0 = "(0 0 0)" if case == "blasius" else "(1 0 0)"
+    u0 = "(0 0 0)" if setup.plate else "(1 0 0)"
     _write(out / "0.orig" / "U", "volVectorField", "U",
            f"dimensions [0 1 -1 0 0 0 0];\ninternalField uniform {u0};\nboundaryField\n{{\n"
            + far + wall_u + "}\n")
@@ -317,34 +371,48 @@ def export_case(out_dir, case: str = "flat", grid: str = "coarse", ar: float | N
            f"transportModel Newtonian;\nnu {nu:.10g};\n")
     _write(out / "constant" / "turbulenceProperties", "dictionary", "turbulenceProperties",
            "simulationType laminar;\n")
-    if moving:
-        _write(out / "constant" / "dynamicMeshDict", "dictionary", "dynamicMeshDict",
-               "dynamicFvMesh dynamicMotionSolverFvMesh;\nmotionSolverLibs (fvMotionSolvers);\n"
-               "motionSolver displacementLaplacian;\n"
-               "displacementLaplacianCoeffs { diffusivity quadratic inverseDistance (fin); }\n")
-        motion = FinMotion(g, n, theta)
-        fin0 = motion.X0[motion.i0:motion.i1 + 1, motion.jr:motion.jt + 1, motion.kp]
-        fin0 = fin0.reshape(-1, 3)
-        bd = out / "constant" / "boundaryData" / "fin"
-        bd.mkdir(parents=True, exist_ok=True)
-        (bd / "points").write_text(_vlist(fin0))
-        for k in range(nsteps + 1):
-            t = k * dt
-            disp = motion.fin_vertices(t).reshape(-1, 3) - fin0
-            (bd / (f"{t:.10g}")).mkdir(exist_ok=True)
-            (bd / (f"{t:.10g}") / "pointDisplacement").write_text(_vlist(disp))
-        pd = "".join(f"    {nm} {{ type fixedValue; value uniform (0 0 0); }}\n"
-                     for nm in names if nm not in ("sym", "fin"))
-        pd += "    sym { type symmetryPlane; }\n"
-        pd += ("    fin { type timeVaryingMappedFixedValue; mapMethod nearest; setAverage false; "
-               "offset (0 0 0); value uniform (0 0 0); }\n")
-        _write(out / "0.orig" / "pointDisplacement", "pointVectorField", "pointDisplacement",
-               "dimensions [0 1 0 0 0 0 0];\ninternalField uniform (0 0 0);\nboundaryField\n"
-               "{\n" + pd + "}\n")
-    else:
+
+
+def _write_motion(out: Path, setup: _CaseSetup, names: list[str], n: float,
+                  theta: float) -> None:
+    """constant/dynamicMeshDict and, on a moving case, the fin's tabulated displacement."""
+    from .fin_motion import FinMotion
+
+    if not setup.moving:
         _write(out / "constant" / "dynamicMeshDict", "dictionary", "dynamicMeshDict",
                "dynamicFvMesh staticFvMesh;\n")
-    # ---- system
+        return
+    g, dt, nsteps = setup.grid, setup.dt, setup.nsteps
+    _write(out / "constant" / "dynamicMeshDict", "dictionary", "dynamicMeshDict",
+           "dynamicFvMesh dynamicMotionSolverFvMesh;\nmotionSolverLibs (fvMotionSolvers);\n"
+           "motionSolver displacementLaplacian;\n"
+           "displacementLaplacianCoeffs { diffusivity quadratic inverseDistance (fin); }\n")
+    motion = FinMotion(g, n, theta)
+    fin0 = motion.X0[motion.i0:motion.i1 + 1, motion.jr:motion.jt + 1, motion.kp]
+    fin0 = fin0.reshape(-1, 3)
+    bd = out / "constant" / "boundaryData" / "fin"
+    bd.mkdir(parents=True, exist_ok=True)
+    (bd / "points").write_text(_vlist(fin0))
+    for k in range(nsteps + 1):
+        t = k * dt
+        disp = motion.fin_vertices(t).reshape(-1, 3) - fin0
+        (bd / (f"{t:.10g}")).mkdir(exist_ok=True)
+        (bd / (f"{t:.10g}") / "pointDisplacement").write_text(_vlist(disp))
+    pd = "".join(f"    {nm} {{ type fixedValue; value uniform (0 0 0); }}\n"
+                 for nm in names if nm not in ("sym", "fin"))
+    pd += "    sym { type symmetryPlane; }\n"
+    pd += ("    fin { type timeVaryingMappedFixedValue; mapMethod nearest; setAverage false; "
+           "offset (0 0 0); value uniform (0 0 0); }\n")
+    _write(out / "0.orig" / "pointDisplacement", "pointVectorField", "pointDisplacement",
+           "dimensions [0 1 0 0 0 0 0];\ninternalField uniform (0 0 0);\nboundaryField\n"
+           "{\n" + pd + "}\n")
+
+
+def _write_system(out: Path, setup: _CaseSetup, names: list[str], time_scheme: str,
+                  outer_correctors: int, nonorthogonal_correctors: int,
+                  write_format: str) -> None:
+    """system/controlDict (with the forces function objects), fvSchemes, fvSolution."""
+    walls, nsteps, dt, write_every = setup.walls, setup.nsteps, setup.dt, setup.write_every
     fo = "".join(f"    forces_{w} {{ type forces; libs (forces); writeControl timeStep; "
                  f"writeInterval 1; patches ({w}); rho rhoInf; rhoInf 1; CofR (0 0 0); "
                  f"log false; }}\n" for w in walls if w in names)
@@ -374,6 +442,9 @@ def export_case(out_dir, case: str = "flat", grid: str = "coarse", ar: float | N
            f"    nCorrectors 2;\n    nNonOrthogonalCorrectors {nonorthogonal_correctors};\n"
            "    correctPhi yes;\n    moveMeshOuterCorrectors no;\n    checkMeshCourantNo no;\n"
            "    pRefCell 0;\n    pRefValue 0;\n}\n")
+
+
+def _write_allrun(out: Path) -> None:
     allrun = out / "Allrun"
     allrun.write_text(
         "#!/bin/sh\n# squidctl cfd export-foam: check the mesh and run pimpleFoam\n"
@@ -385,14 +456,6 @@ def export_case(out_dir, case: str = "flat", grid: str = "coarse", ar: float | N
         "exit 1; }\n"
         "echo 'forces: postProcessing/forces_*/0/force.dat'\n")
     allrun.chmod(0o755)
-    info = {"case": case, "dir": str(out), "grid": g.name, "cells": mesh["n_cells"],
-            "faces": len(mesh["faces"]), "internal_faces": len(mesh["neighbour"]),
-            "points": len(mesh["points"]),
-            "patches": {nm: cnt for nm, _, cnt in mesh["patches"]}, "dt": dt, "steps": nsteps,
-            "time_scheme": time_scheme, "outer_correctors": outer_correctors,
-            "moving": moving, "nu": nu}
-    (out / "squidctl_case.json").write_text(__import__("json").dumps(info, indent=1))
-    return info
 
 
 def read_forces(path) -> np.ndarray:
