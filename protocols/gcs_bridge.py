@@ -144,17 +144,20 @@ def _verifying_first(mavlink_class):
 _GCS_URL = re.compile(r"^(?P<kind>udpout|udpin|tcpin):(?:(?P<host>[A-Za-z0-9_.\-]*):)?(?P<port>[^:]*)$")
 
 
-def parse_gcs_url(url: str) -> tuple[str, str, int]:
-    """('udpout' | 'udpin' | 'tcpin', host, port) of a --gcs URL; InputError if malformed.
-    An omitted or empty host is 127.0.0.1; port 0 (listeners only) picks a free port."""
+def parse_gcs_url(url: str, flag: str = "--gcs", kinds: tuple[str, ...] = ("udpout", "udpin", "tcpin"),
+                  expected: str = "udpout:HOST:PORT, udpin:HOST:PORT or tcpin:HOST:PORT",
+                  ) -> tuple[str, str, int]:
+    """(kind, host, port) of a ground-station URL given to ``flag`` (--gcs; teleop's --pilot
+    allows fewer ``kinds``); InputError if malformed.  An omitted or empty host is 127.0.0.1;
+    port 0 (listeners only) picks a free port."""
     m = _GCS_URL.match(url.strip())
-    if not m:
-        raise InputError(f"malformed --gcs {url!r}: expected udpout:HOST:PORT, udpin:HOST:PORT "
-                         "or tcpin:HOST:PORT")
+    if not m or m.group("kind") not in kinds:
+        raise InputError(f"malformed {flag} {url!r}: expected {expected}")
     kind, host, port_text = m.group("kind"), m.group("host") or "127.0.0.1", m.group("port")
     lowest = 1 if kind == "udpout" else 0
     if not port_text.isdigit() or not lowest <= int(port_text) <= 65535:
-        raise InputError(f"malformed --gcs {url!r}: port must be {lowest}-65535, got {port_text!r}")
+        raise InputError(f"malformed {flag} {url!r}: port must be {lowest}-65535, "
+                         f"got {port_text!r}")
     return kind, host, int(port_text)
 
 

@@ -70,11 +70,20 @@ class PilotInput:
     buttons: int = 0
 
 
+INVALID_AXIS = 0x7FFF  # MAVLink: INT16_MAX marks an axis the sender does not drive
+
+
 def input_from_manual_control(x: int, y: int, z: int, r: int, buttons: int) -> PilotInput:
     """Clamp a MANUAL_CONTROL message into ArduSub's ranges (out-of-range values are clipped,
-    not refused: a joystick calibrated a little wide must still drive)."""
-    return PilotInput(_clip(x, -1000, 1000), _clip(y, -1000, 1000), _clip(z, 0, 1000),
-                      _clip(r, -1000, 1000), int(buttons) & 0xFFFF)
+    not refused: a joystick calibrated a little wide must still drive).  An axis marked
+    invalid (INT16_MAX, the message's "not driven") is neutral -- clipped, it would be full
+    ahead on x."""
+
+    def axis(value: int, neutral: int, lo: int) -> int:
+        return neutral if value == INVALID_AXIS else _clip(value, lo, 1000)
+
+    return PilotInput(axis(x, 0, -1000), axis(y, 0, -1000), axis(z, 500, 0), axis(r, 0, -1000),
+                      int(buttons) & 0xFFFF)
 
 
 def input_from_rc_override(channels: list[int], previous: PilotInput) -> PilotInput:

@@ -40,7 +40,6 @@ vehicle to send its joystick to.
 from __future__ import annotations
 
 import os
-import re
 import socket
 import struct
 import sys
@@ -67,8 +66,6 @@ from .gcs_bridge import (
 
 STALE_AFTER_S = 0.5  # a pilot frame older than this is never applied; then the sticks go to 0
 HEARTBEAT_PERIOD_S = 1.0
-INVALID_AXIS = 0x7FFF  # MAVLink: INT16_MAX marks an axis the sender does not drive
-_URL = re.compile(r"^(?P<kind>udpout|udpin):(?:(?P<host>[A-Za-z0-9_.\-]*):)?(?P<port>[^:]*)$")
 _TIMEVAL = struct.Struct("@ll")  # struct timeval: the SO_TIMESTAMP receive time
 # Python's socket module does not name it; Linux's value (asm-generic and x86, arm, mips,
 # sparc alike; parisc differs and falls back to the reading time)
@@ -79,17 +76,12 @@ SO_TIMESTAMP = getattr(socket, "SO_TIMESTAMP",
 
 def parse_pilot_url(url: str) -> tuple[str, str, int]:
     """('udpin' | 'udpout', host, port) of a --pilot URL; InputError if malformed.  An omitted
-    host is 127.0.0.1; port 0 (udpin) picks a free port."""
-    m = _URL.match(url.strip())
-    if not m:
-        raise InputError(f"malformed --pilot {url!r}: expected udpin:HOST:PORT (listen for the "
-                         "ground station) or udpout:HOST:PORT (send to it)")
-    kind, host, port_text = m.group("kind"), m.group("host") or "127.0.0.1", m.group("port")
-    lowest = 1 if kind == "udpout" else 0
-    if not port_text.isdigit() or not lowest <= int(port_text) <= 65535:
-        raise InputError(f"malformed --pilot {url!r}: port must be {lowest}-65535, "
-                         f"got {port_text!r}")
-    return kind, host, int(port_text)
+    host is 127.0.0.1; port 0 (udpin) picks a free port (the --gcs parser's rules)."""
+    from .gcs_bridge import parse_gcs_url
+
+    return parse_gcs_url(url, flag="--pilot", kinds=("udpin", "udpout"),
+                         expected="udpin:HOST:PORT (listen for the ground station) or "
+                                  "udpout:HOST:PORT (send to it)")
 
 
 class _Writer:
@@ -259,12 +251,8 @@ class MavlinkPilot:
                 self.mav.command_ack_send(msg.command, MAV_RESULT_DENIED)
 
     def _manual_control(self, msg, sink) -> None:
-        def given(value, neutral):
-            return neutral if value == INVALID_AXIS else value
-
         s = self.settings
-        sample = core.input_from_manual_control(given(msg.x, 0), given(msg.y, 0),
-                                                given(msg.z, 500), given(msg.r, 0), msg.buttons)
+        sample = core.input_from_manual_control(msg.x, msg.y, msg.z, msg.r, msg.buttons)
         pressed = sample.buttons & ~self._buttons  # edge-triggered, as ArduSub's buttons
         self._buttons = sample.buttons
         if pressed & (1 << s.brake_button):

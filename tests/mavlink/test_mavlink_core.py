@@ -52,6 +52,16 @@ def test_out_of_range_sticks_are_clipped():
     assert (sample.x, sample.y, sample.z, sample.r, sample.buttons) == (1000, -1000, 0, 1000, 0xFFFF)
 
 
+def test_an_axis_marked_invalid_is_neutral_not_full_deflection():
+    """MANUAL_CONTROL's INT16_MAX means "this axis is not driven": x must not become full
+    ahead (it did, clipped to 1000), z is ArduSub's neutral 500."""
+    inv = core.INVALID_AXIS
+    sample = core.input_from_manual_control(inv, inv, inv, inv, 0)
+    assert (sample.x, sample.y, sample.z, sample.r) == (0, 0, 500, 0)
+    mixed = core.input_from_manual_control(inv, 300, 700, -200, 0)
+    assert (mixed.x, mixed.y, mixed.z, mixed.r) == (0, 300, 700, -200)
+
+
 def test_buttons_arm_disarm_on_press_only_and_stop_waits_for_centred_sticks():
     s = core.PilotSettings()
     m = core.PilotMapper(s)
