@@ -9,7 +9,7 @@ slows both alike; timings are the benchmarks' own lines, figures are compared ex
 * ``squidctl cfd validate --level full --format json`` — every check's measured value;
 * ``benchmarks/sim_step.py --quick`` and ``benchmarks/protocol.py`` — their timing lines.
 
-    python benchmarks/before_after.py [REV]     # REV default 4d224a2 (before issue 18), ~6 min
+    python benchmarks/before_after.py [REV ...]   # default 4d224a2 (before issue 18), ~6 min a REV
 
 The older commit is checked out with ``git worktree`` into a temporary directory and installed
 (``pip install -e . --no-deps``) into a venv that sees this machine's packages.  Not a test.
@@ -61,44 +61,65 @@ def _run(bin_dir: Path | None, tree: Path, args: list[str]) -> tuple[str, float]
     return out.stdout, time.perf_counter() - t0
 
 
+def _same(a, b) -> bool:
+    """Equal, or both at round-off (|x| < 1e-12: a free-stream residual of 4.2e-15 vs 4.4e-15
+    is the same figure)."""
+    if a == b:
+        return True
+    return isinstance(a, float) and isinstance(b, float) and max(abs(a), abs(b)) < 1e-12
+
+
 def main(argv: list[str]) -> int:
-    rev = argv[0] if argv else "4d224a2"
+    revs = argv or ["4d224a2"]
     tmp = Path(tempfile.mkdtemp(prefix="before_after_"))
-    old = tmp / "tree"
-    subprocess.run(["git", "-C", str(HERE), "worktree", "add", "-q", "--detach", str(old), rev],
-                   check=True)
+    trees = []
+    for k, rev in enumerate(revs):
+        old = tmp / f"tree{k}"
+        subprocess.run(["git", "-C", str(HERE), "worktree", "add", "-q", "--detach", str(old),
+                        rev], check=True)
+        trees.append((rev, old))
     try:
-        old_bin = _venv(old)
+        bins = [(rev, _venv(old), old) for rev, old in trees]
         head = subprocess.run(["git", "-C", str(HERE), "rev-parse", "--short", "HEAD"],
                               capture_output=True, text=True).stdout.strip()
-        print(f"before: {rev}   after: {head} (+ working tree)   load {os.getloadavg()[0]:.1f}")
+        print(f"before: {', '.join(revs)}   after: {head} (+ working tree)   "
+              f"load {os.getloadavg()[0]:.1f}")
         same = True
         for args in (["squidctl", "brake", "translational", "--format", "json"],
                      ["squidctl", "brake", "rotational", "--format", "json"],
                      ["squidctl", "sim", "maneuver", "circle", "--format", "json"],
                      ["squidctl", "cfd", "validate", "--level", "full", "--format", "json"]):
-            (b, tb), (a, ta) = _run(old_bin, old, args), _run(None, HERE, args)
-            db, da = _figures(args[1], json.loads(b)), _figures(args[1], json.loads(a))
-            # a check or a key added since REV has nothing to be compared with
-            ok = all(db[k] == da[k] for k in db if k in da)
-            same &= ok
-            print(f"\n$ {' '.join(args)}   ({tb:.1f} s before, {ta:.1f} s after): "
-                  f"{'identical' if ok else 'DIFFERENT'}")
+            after, ta = _run(None, HERE, args)
+            da = _figures(args[1], json.loads(after))
+            olds = []
+            for rev, bin_dir, old in bins:
+                out, tb = _run(bin_dir, old, args)
+                olds.append((rev, _figures(args[1], json.loads(out)), tb))
+            print(f"\n$ {' '.join(args)}   (after {ta:.1f} s; "
+                  + "; ".join(f"{rev} {tb:.1f} s" for rev, _, tb in olds) + ")")
             for k, v in da.items():
-                print(f"    {k:<40} {v!r:<24} before {db.get(k, '(new)')!r}")
-            if not ok:
-                print("    before:", json.dumps(db)[:800], "\n    after: ", json.dumps(da)[:800])
+                cells = []
+                for rev, db, _ in olds:
+                    if k not in db:
+                        cells.append(f"{rev}: (new)")
+                    else:
+                        ok = _same(db[k], v)
+                        same &= ok
+                        cells.append(f"{rev}: {'same' if db[k] == v else 'round-off' if ok else repr(db[k])}")
+                print(f"    {k:<40} {v!r:<24} " + "  ".join(cells))
         for args in (["benchmarks/sim_step.py", "--quick"],
                      ["benchmarks/protocol.py", "--frames", "50000", "--pings", "500"]):
-            for label, bin_dir, tree in (("before", old_bin, old), ("after", None, HERE)):
+            for label, bin_dir, tree in [(rev, b, o) for rev, b, o in bins] + [("after", None, HERE)]:
                 out, t = _run(bin_dir, tree, args)
                 print(f"\n$ python {' '.join(args)}   [{label}, {t:.1f} s, load "
                       f"{os.getloadavg()[0]:.1f}]")
                 print("\n".join("    " + ln for ln in out.strip().splitlines()))
-        print("\nfigures identical before and after" if same else "\nSOME FIGURES DIFFER")
+        print("\nfigures identical before and after (round-off aside)" if same
+              else "\nSOME FIGURES DIFFER")
         return 0 if same else 1
     finally:
-        subprocess.run(["git", "-C", str(HERE), "worktree", "remove", "--force", str(old)])
+        for _, old in trees:
+            subprocess.run(["git", "-C", str(HERE), "worktree", "remove", "--force", str(old)])
 
 
 if __name__ == "__main__":
