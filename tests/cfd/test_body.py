@@ -6,12 +6,13 @@ import numpy as np
 import pytest
 
 from cfd.grid import box_grid, flat_plate_grid
+from cfd.kernels import gradient_walls
 from cfd.metrics import Geometry
-from cfd.solver import Solver, flat_plate_bcs, gradient_walls
+from cfd.solver import Solver, flat_plate_bcs
 
 
 def _gradient_walls_np(phi, S, V, wi, wj, wk, solid, mode, wall_k):
-    """Plain-numpy reference of :func:`cfd.solver.gradient_walls`."""
+    """Plain-numpy reference of :func:`cfd.kernels.gradient_walls`."""
     ni, nj, nk = solid.shape
     P = phi[1:-1, 1:-1, 1:-1]
     faces = []
@@ -216,7 +217,7 @@ def test_momentum_rows_of_walls_and_solid_cells():
     """Against the assembly without a body: a solid cell's row is (V/Δt) u = 0; a fluid
     cell's i/j wall face (zero flux) drops its neighbour and adds ν J g^dd once more to a_P
     (no slip at 2 ν J g^dd instead of the interior ν J g^dd), with nothing in b (fixed wall)."""
-    from cfd.solver import assemble_momentum
+    from cfd.kernels import assemble_momentum
 
     rng = np.random.default_rng(7)
     n = (6, 5, 7)

@@ -7,8 +7,8 @@ import numpy as np
 
 from cfd import operators as op
 from cfd.grid import box_grid
+from cfd.kernels import nonorthogonal_flux, nonorthogonal_flux_np
 from cfd.metrics import Geometry
-from cfd.solver import nonorthogonal_flux, nonorthogonal_flux_np
 from cfd.validate import cavity_error_vs_ghia, lid_driven_cavity
 
 

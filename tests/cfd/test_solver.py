@@ -96,7 +96,7 @@ def test_momentum_assembly_equals_numpy_operators_on_random_grid():
     """The numba momentum matrix (interior cells) is V/Δt + implicit upwind convection −
     orthogonal diffusion, as built from the numpy reference operators."""
     from cfd import operators as op
-    from cfd.solver import assemble_momentum
+    from cfd.kernels import assemble_momentum
 
     rng = np.random.default_rng(5)
     n = (6, 5, 7)
@@ -157,7 +157,7 @@ def _deferred_correction_np(F, u, gradu, C, Cf, blocked):
 
 
 def test_deferred_correction_equals_numpy_reference():
-    from cfd.solver import deferred_correction
+    from cfd.kernels import deferred_correction
 
     rng = np.random.default_rng(7)
     n = (5, 4, 6)

@@ -1,0 +1,464 @@
+"""Numba kernels of the PISO step of :mod:`cfd.solver` (thesis §2.3.4, Eqs. 2.8–2.17 in FV form).
+
+One kernel per piece of the step, each writing into preallocated arrays: ghost cells, the Gauss
+gradient with wall faces, the momentum assembly (implicit upwind convection, orthogonal
+diffusion J g^dd, Euler/BDF2 time term, boundary conditions folded in), red–black Gauss–Seidel,
+HbyA and rA = V/ā_P, the pressure-equation face coefficients c_f = rA_f J g^dd, the flux fixes on
+walls and boundaries, the flux and velocity corrections, the explicit non-orthogonal part of the
+face pressure flux (Eq. 2.17's cross terms) and the linear-upwind deferred correction.  The
+:class:`cfd.solver.Solver` calls them in the order of its module docstring; the tests compare
+them with plain-numpy references (``nonorthogonal_flux_np`` here, the others in tests/cfd).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+
+@njit(cache=True)
+def fill_ghosts(u, kind, val):
+    """Ghost cells of a vector field: Dirichlet ghost = 2 value − interior, else = interior.
+
+    kind/val: (6 sides, ncomp).  Sides are filled in x, y, z order over the full extended
+    range, so edge and corner ghosts get values too (used by tangential derivatives)."""
+    nc = u.shape[0]
+    ni, nj, nk = u.shape[1] - 2, u.shape[2] - 2, u.shape[3] - 2
+    for c in range(nc):
+        for j in range(nj + 2):
+            for k in range(nk + 2):
+                u[c, 0, j, k] = 2 * val[0, c] - u[c, 1, j, k] if kind[0, c] else u[c, 1, j, k]
+                u[c, ni + 1, j, k] = (2 * val[1, c] - u[c, ni, j, k] if kind[1, c]
+                                      else u[c, ni, j, k])
+        for i in range(ni + 2):
+            for k in range(nk + 2):
+                u[c, i, 0, k] = 2 * val[2, c] - u[c, i, 1, k] if kind[2, c] else u[c, i, 1, k]
+                u[c, i, nj + 1, k] = (2 * val[3, c] - u[c, i, nj, k] if kind[3, c]
+                                      else u[c, i, nj, k])
+        for i in range(ni + 2):
+            for j in range(nj + 2):
+                u[c, i, j, 0] = 2 * val[4, c] - u[c, i, j, 1] if kind[4, c] else u[c, i, j, 1]
+                u[c, i, j, nk + 1] = (2 * val[5, c] - u[c, i, j, nk] if kind[5, c]
+                                      else u[c, i, j, nk])
+
+
+@njit(cache=True, parallel=True)
+def gradient_walls(phi, Si, Sj, Sk, V, wi, wj, wk, solid, wall_mode, wall_value, out):
+    """Gauss gradient with wall faces in every direction (a thick body's box as well as the
+    plate): on a wall face (wi, wj, wk) the face value is the cell's own value (wall_mode 0:
+    zero normal gradient, pressure) or the no-slip value (wall_mode 1: ``wall_value[i, j, k]``
+    on k-faces, the moving plate/fin; 0 on i- and j-faces, the fixed body).  Solid cells get a
+    zero gradient: they are not part of the flow (their momentum rows are identities)."""
+    ni, nj, nk = phi.shape[0] - 2, phi.shape[1] - 2, phi.shape[2] - 2
+    for ii in prange(ni):
+        i = np.int64(ii)   # parfor index may be unsigned
+        for j in range(nj):
+            for k in range(nk):
+                if solid[i, j, k]:
+                    for c in range(3):
+                        out[c, i, j, k] = 0.0
+                    continue
+                I, J, K = i + 1, j + 1, k + 1
+                p = phi[I, J, K]
+                fw = 0.5 * (p + phi[I - 1, J, K])
+                fe = 0.5 * (p + phi[I + 1, J, K])
+                fs = 0.5 * (p + phi[I, J - 1, K])
+                fn = 0.5 * (p + phi[I, J + 1, K])
+                fb = 0.5 * (p + phi[I, J, K - 1])
+                ft = 0.5 * (p + phi[I, J, K + 1])
+                if wi[i, j, k]:
+                    fw = p if wall_mode == 0 else 0.0
+                if wi[i + 1, j, k]:
+                    fe = p if wall_mode == 0 else 0.0
+                if wj[i, j, k]:
+                    fs = p if wall_mode == 0 else 0.0
+                if wj[i, j + 1, k]:
+                    fn = p if wall_mode == 0 else 0.0
+                if wk[i, j, k]:
+                    fb = p if wall_mode == 0 else wall_value[i, j, k]
+                if wk[i, j, k + 1]:
+                    ft = p if wall_mode == 0 else wall_value[i, j, k + 1]
+                for c in range(3):
+                    out[c, i, j, k] = ((fe * Si[i + 1, j, k, c] - fw * Si[i, j, k, c])
+                                       + (fn * Sj[i, j + 1, k, c] - fs * Sj[i, j, k, c])
+                                       + (ft * Sk[i, j, k + 1, c] - fb * Sk[i, j, k, c])) / V[I, J, K]
+
+
+@njit(cache=True)
+def _face(f, i, j, k, ni, nj, nk, Fi, Fj, Fk, gi, gj, gk, wi, wj, blocked):
+    """Outward flux, orthogonal metric J g^dd, domain side (-1: none) and wall flag (the
+    i- and j-walls of a thick body, the blocked k-faces of the plate/fin and the body)."""
+    if f == 0:
+        return -Fi[i, j, k], gi[i, j, k, 0], 0 if i == 0 else -1, wi[i, j, k]
+    if f == 1:
+        return Fi[i + 1, j, k], gi[i + 1, j, k, 0], 1 if i == ni - 1 else -1, wi[i + 1, j, k]
+    if f == 2:
+        return -Fj[i, j, k], gj[i, j, k, 1], 2 if j == 0 else -1, wj[i, j, k]
+    if f == 3:
+        return Fj[i, j + 1, k], gj[i, j + 1, k, 1], 3 if j == nj - 1 else -1, wj[i, j + 1, k]
+    if f == 4:
+        return -Fk[i, j, k], gk[i, j, k, 2], 4 if k == 0 else -1, blocked[i, j, k]
+    return Fk[i, j, k + 1], gk[i, j, k + 1, 2], 5 if k == nk - 1 else -1, blocked[i, j, k + 1]
+
+
+def assemble_momentum(Fi, Fj, Fk, gi, gj, gk, V, Vold_dt, dt, nu, u, uold, kind, val, blocked,
+                      uwall, src, aP, anb, b, wi=None, wj=None, solid=None):
+    """:func:`_assemble_momentum`; ``uwall`` a 3-vector (one wall velocity for every blocked
+    face: the fixed plate) or per face (3, ni, nj, nk+1) (a moving fin).  ``wi``, ``wj``,
+    ``solid``: the i-/j-walls and solid cells of a thick body (none by default)."""
+    uwall = np.asarray(uwall, dtype=float)
+    ni, nj, nk = aP.shape[1:]
+    if uwall.ndim == 1:
+        uwall = np.broadcast_to(uwall[:, None, None, None], (3, ni, nj, nk + 1)).copy()
+    wi = np.zeros((ni + 1, nj, nk), dtype=np.bool_) if wi is None else wi
+    wj = np.zeros((ni, nj + 1, nk), dtype=np.bool_) if wj is None else wj
+    solid = np.zeros((ni, nj, nk), dtype=np.bool_) if solid is None else solid
+    _assemble_momentum(Fi, Fj, Fk, gi, gj, gk, V, Vold_dt, dt, nu, u, uold, kind, val, wi, wj,
+                       blocked, solid, uwall, src, aP, anb, b)
+
+
+@njit(cache=True, parallel=True)
+def _assemble_momentum(Fi, Fj, Fk, gi, gj, gk, V, Vold_dt, dt, nu, u, uold, kind, val, wi, wj,
+                       blocked, solid, uwall, src, aP, anb, b):
+    """Implicit-upwind convection + orthogonal diffusion + Euler time term; BCs folded in.
+
+    uwall (3, ni, nj, nk+1): wall velocity of each blocked k-face (no-slip value); the i- and
+    j-walls ``wi``, ``wj`` of a thick body are fixed (no-slip value 0).  Solid cells (inside a
+    thick body) get the identity row (V/Δt) u = 0: they stay at rest and out of the flow.
+
+    aP (3, cells) per component (boundary conditions differ by component), anb (6, cells),
+    b (3, cells) = V^n/Δt u^n + src (explicit: cross diffusion, deferred correction)."""
+    ni, nj, nk = aP.shape[1], aP.shape[2], aP.shape[3]
+    for ii in prange(ni):
+        i = np.int64(ii)   # parfor index may be unsigned
+        for j in range(nj):
+            for k in range(nk):
+                I, J, K = i + 1, j + 1, k + 1
+                vdt = V[I, J, K] / dt
+                if solid[i, j, k]:
+                    for c in range(3):
+                        aP[c, i, j, k] = vdt
+                        b[c, i, j, k] = 0.0
+                    for f in range(6):
+                        anb[f, i, j, k] = 0.0
+                    continue
+                a = vdt
+                ac0 = 0.0
+                ac1 = 0.0
+                ac2 = 0.0
+                for c in range(3):
+                    b[c, i, j, k] = Vold_dt[i, j, k] * uold[c, i, j, k] + src[c, i, j, k]
+                for f in range(6):
+                    F, g, side, blk = _face(f, i, j, k, ni, nj, nk, Fi, Fj, Fk, gi, gj, gk,
+                                            wi, wj, blocked)
+                    D = nu * g
+                    if blk:
+                        # no slip: the face's own wall velocity (a moving fin: per k-face; the
+                        # i-/j-walls of the thick body are fixed: value 0, nothing to add)
+                        anb[f, i, j, k] = 0.0
+                        a += 2.0 * D
+                        if f >= 4:
+                            kf = k if f == 4 else k + 1
+                            for c in range(3):
+                                b[c, i, j, k] += 2.0 * D * uwall[c, i, j, kf]
+                    elif side >= 0:
+                        anb[f, i, j, k] = 0.0
+                        for c in range(3):
+                            if kind[side, c]:
+                                # face value = boundary value: convection F u_b, diffusion 2D(u_b − u_P)
+                                b[c, i, j, k] += (2.0 * D - F) * val[side, c]
+                                if c == 0:
+                                    ac0 += 2.0 * D
+                                elif c == 1:
+                                    ac1 += 2.0 * D
+                                else:
+                                    ac2 += 2.0 * D
+                            else:
+                                # zero gradient: convection F u_P (outflow implicit, inflow lagged)
+                                if F > 0.0:
+                                    if c == 0:
+                                        ac0 += F
+                                    elif c == 1:
+                                        ac1 += F
+                                    else:
+                                        ac2 += F
+                                else:
+                                    b[c, i, j, k] -= F * u[c, I, J, K]
+                    else:
+                        anb[f, i, j, k] = min(F, 0.0) - D
+                        a += max(F, 0.0) + D
+                aP[0, i, j, k] = a + ac0
+                aP[1, i, j, k] = a + ac1
+                aP[2, i, j, k] = a + ac2
+
+
+@njit(cache=True)
+def _nb_sum(u, c, anb, i, j, k):
+    I, J, K = i + 1, j + 1, k + 1
+    return (anb[0, i, j, k] * u[c, I - 1, J, K] + anb[1, i, j, k] * u[c, I + 1, J, K]
+            + anb[2, i, j, k] * u[c, I, J - 1, K] + anb[3, i, j, k] * u[c, I, J + 1, K]
+            + anb[4, i, j, k] * u[c, I, J, K - 1] + anb[5, i, j, k] * u[c, I, J, K + 1])
+
+
+@njit(cache=True, parallel=True)
+def rb_gauss_seidel(u, aP, anb, b, gradp, V, colour):
+    """One colour of a red–black Gauss–Seidel sweep of a_P u + Σ a_nb u_nb = b − V ∇p."""
+    ni, nj, nk = aP.shape[1], aP.shape[2], aP.shape[3]
+    for ii in prange(ni):
+        i = np.int64(ii)   # parfor index may be unsigned
+        for j in range(nj):
+            k0 = (i + j + colour) % 2
+            for k in range(k0, nk, 2):
+                for c in range(3):
+                    r = b[c, i, j, k] - V[i + 1, j + 1, k + 1] * gradp[c, i, j, k] - _nb_sum(u, c, anb, i, j, k)
+                    u[c, i + 1, j + 1, k + 1] = r / aP[c, i, j, k]
+
+
+@njit(cache=True, parallel=True)
+def momentum_residual(u, aP, anb, b, gradp, V, out):
+    """|b − V∇p − A u| per cell and component, for the residual monitor."""
+    ni, nj, nk = aP.shape[1], aP.shape[2], aP.shape[3]
+    for ii in prange(ni):
+        i = np.int64(ii)   # parfor index may be unsigned
+        for j in range(nj):
+            for k in range(nk):
+                for c in range(3):
+                    out[c, i, j, k] = (b[c, i, j, k] - V[i + 1, j + 1, k + 1] * gradp[c, i, j, k]
+                                       - _nb_sum(u, c, anb, i, j, k)
+                                       - aP[c, i, j, k] * u[c, i + 1, j + 1, k + 1])
+
+
+@njit(cache=True, parallel=True)
+def compute_hbya(u, aP, anb, b, V, hbya, rA):
+    """HbyA = (b − Σ a_nb u_nb − (a_P,c − ā_P) u_c)/ā_P with ā_P the component mean (as
+    OpenFOAM's A()); rA = V/ā_P.  Then u = HbyA − rA ∇p solves the momentum equation."""
+    ni, nj, nk = aP.shape[1], aP.shape[2], aP.shape[3]
+    for ii in prange(ni):
+        i = np.int64(ii)   # parfor index may be unsigned
+        for j in range(nj):
+            for k in range(nk):
+                am = (aP[0, i, j, k] + aP[1, i, j, k] + aP[2, i, j, k]) / 3.0
+                rA[i + 1, j + 1, k + 1] = V[i + 1, j + 1, k + 1] / am
+                for c in range(3):
+                    h = (b[c, i, j, k] - _nb_sum(u, c, anb, i, j, k)
+                         - (aP[c, i, j, k] - am) * u[c, i + 1, j + 1, k + 1])
+                    hbya[c, i + 1, j + 1, k + 1] = h / am
+
+
+@njit(cache=True, parallel=True)
+def pressure_coefficients(rA, gi, gj, gk, blocked, wi, wj, wk, eps, ci, cj, ck):
+    """c_f = rA_f J g^dd on every face (domain-side faces use the interior cell's rA); zero on
+    the plate's blocked k-faces (fluid on both sides).  A thick body's walls ``wi``, ``wj``,
+    ``wk`` (fluid on one side, a solid cell on the other) get ``eps`` times the coefficient:
+    the solid cells form an island of the pressure matrix, and that weak link keeps the matrix
+    definite (a pure-Neumann island would make it singular) while the pressure flux through a
+    wall, eps c Δp, stays ~1e-9 of a face's (the wall fluxes are reset to zero after every
+    corrector; see docs/cfd.md)."""
+    ni, nj, nk = rA.shape[0] - 2, rA.shape[1] - 2, rA.shape[2] - 2
+    for ii in prange(ni + 1):
+        i = np.int64(ii)   # parfor index may be unsigned
+        for j in range(nj + 1):
+            for k in range(nk + 1):
+                if j < nj and k < nk:
+                    ra = (rA[max(i, 1), j + 1, k + 1] + rA[min(i + 1, ni), j + 1, k + 1]) * 0.5
+                    ci[i, j, k] = ra * gi[i, j, k, 0] * (eps if wi[i, j, k] else 1.0)
+                if i < ni and k < nk:
+                    ra = (rA[i + 1, max(j, 1), k + 1] + rA[i + 1, min(j + 1, nj), k + 1]) * 0.5
+                    cj[i, j, k] = ra * gj[i, j, k, 1] * (eps if wj[i, j, k] else 1.0)
+                if i < ni and j < nj:
+                    ra = (rA[i + 1, j + 1, max(k, 1)] + rA[i + 1, j + 1, min(k + 1, nk)]) * 0.5
+                    ck[i, j, k] = (0.0 if blocked[i, j, k]
+                                   else ra * gk[i, j, k, 2] * (eps if wk[i, j, k] else 1.0))
+
+
+@njit(cache=True, parallel=True)
+def fix_boundary_flux(Fi, Fj, Fk, u, Si, Sj, Sk, kind, blocked, wall_flux, ci_, cj_, ck_):
+    """Boundary faces whose normal velocity is prescribed carry the flux of the boundary value
+    (u on the face = the ghost/interior mean, exact for the Dirichlet ghost); blocked faces
+    carry the wall's own flux ``wall_flux`` = swept volume / Δt (zero for a fixed plate), so
+    that the flux relative to the moving wall, φ − x_τ·S, is zero: a moving fin pushes fluid
+    but none passes through it.  Zero-gradient normal velocity keeps the interpolated flux.
+    ``ci_``, ``cj_``, ``ck_``: the faces closed by a thick body (a solid cell on at least one
+    side: its walls and its inside), which carry no flux (the body is fixed)."""
+    ni, nj, nk = u.shape[1] - 2, u.shape[2] - 2, u.shape[3] - 2
+    for ii in prange(ni + 1):
+        i = np.int64(ii)   # parfor index may be unsigned
+        for j in range(nj + 1):
+            for k in range(nk + 1):
+                if j < nj and k < nk and ci_[i, j, k]:
+                    Fi[i, j, k] = 0.0
+                if i < ni and k < nk and cj_[i, j, k]:
+                    Fj[i, j, k] = 0.0
+                if i < ni and j < nj:
+                    if blocked[i, j, k]:
+                        Fk[i, j, k] = wall_flux[i, j, k]
+                    elif ck_[i, j, k]:
+                        Fk[i, j, k] = 0.0
+    # (for Dirichlet normal components the linear interpolation with the ghost already gives
+    # the boundary value; nothing else to do — kept as a hook for moving walls)
+
+
+@njit(cache=True, parallel=True)
+def correct_flux(Fi, Fj, Fk, p, ci, cj, ck, pdir, ndir):
+    """φ = φ_HbyA − c_f (p_N − p_P); on domain sides only where p is prescribed (ndir: normal
+    velocity prescribed → the flux is fixed and the pressure gradient there is zero)."""
+    ni, nj, nk = p.shape[0] - 2, p.shape[1] - 2, p.shape[2] - 2
+    for ii in prange(ni + 1):
+        i = np.int64(ii)   # parfor index may be unsigned
+        for j in range(nj + 1):
+            for k in range(nk + 1):
+                if j < nj and k < nk:
+                    ok = (0 < i < ni) or (i == 0 and pdir[0]) or (i == ni and pdir[1])
+                    if ok:
+                        Fi[i, j, k] -= ci[i, j, k] * (p[i + 1, j + 1, k + 1] - p[i, j + 1, k + 1])
+                if i < ni and k < nk:
+                    ok = (0 < j < nj) or (j == 0 and pdir[2]) or (j == nj and pdir[3])
+                    if ok:
+                        Fj[i, j, k] -= cj[i, j, k] * (p[i + 1, j + 1, k + 1] - p[i + 1, j, k + 1])
+                if i < ni and j < nj:
+                    ok = (0 < k < nk) or (k == 0 and pdir[4]) or (k == nk and pdir[5])
+                    if ok:
+                        Fk[i, j, k] -= ck[i, j, k] * (p[i + 1, j + 1, k + 1] - p[i + 1, j + 1, k])
+
+
+@njit(cache=True, parallel=True)
+def nonorthogonal_flux(Fi, Fj, Fk, gradp, C, Si, Sj, Sk, gi, gj, gk, rA, blocked,
+                       ci_, cj_, ck_):
+    """The explicit non-orthogonal part of the face pressure flux (Eq. 2.17's g^12, g^13, g^23
+    terms for the pressure; OpenFOAM's "corrected" surface-normal gradient):
+
+        φ_f −= (V/a_P)_f ∇p_f · (S_f − J g^dd_f (C_N − C_P)),  ∇p_f = mean of the two cells'.
+
+    The compact part J g^dd (p_N − p_P) stays implicit in the pressure equation, so for a
+    linear p the two parts together are exactly (V/a_P)_f ∇p·S on any grid; on an orthogonal
+    grid S ∥ C_N − C_P with J g^dd = |S|/|C_N − C_P| and the term vanishes.  Without it the
+    flux through a face sheared by the moving fin (cells tilted by up to Θ) misses the
+    pressure gradient along the fin.  Interior faces only; the fin's blocked faces and a thick
+    body's closed faces keep their wall flux; the cell gradients next to a wall use ∂p/∂n = 0
+    on it (``gradient_walls``), so no stencil reaches across the fin."""
+    ni, nj, nk = gradp.shape[1], gradp.shape[2], gradp.shape[3]
+    for ii in prange(ni + 1):
+        i = np.int64(ii)   # parfor index may be unsigned
+        for j in range(nj + 1):
+            for k in range(nk + 1):
+                if j < nj and k < nk and 0 < i < ni and not ci_[i, j, k]:
+                    s = 0.0
+                    for c in range(3):
+                        kv = Si[i, j, k, c] - gi[i, j, k, 0] * (C[i + 1, j + 1, k + 1, c]
+                                                                - C[i, j + 1, k + 1, c])
+                        s += 0.5 * (gradp[c, i - 1, j, k] + gradp[c, i, j, k]) * kv
+                    Fi[i, j, k] -= 0.5 * (rA[i, j + 1, k + 1] + rA[i + 1, j + 1, k + 1]) * s
+                if i < ni and k < nk and 0 < j < nj and not cj_[i, j, k]:
+                    s = 0.0
+                    for c in range(3):
+                        kv = Sj[i, j, k, c] - gj[i, j, k, 1] * (C[i + 1, j + 1, k + 1, c]
+                                                                - C[i + 1, j, k + 1, c])
+                        s += 0.5 * (gradp[c, i, j - 1, k] + gradp[c, i, j, k]) * kv
+                    Fj[i, j, k] -= 0.5 * (rA[i + 1, j, k + 1] + rA[i + 1, j + 1, k + 1]) * s
+                if (i < ni and j < nj and 0 < k < nk and not blocked[i, j, k]
+                        and not ck_[i, j, k]):
+                    s = 0.0
+                    for c in range(3):
+                        kv = Sk[i, j, k, c] - gk[i, j, k, 2] * (C[i + 1, j + 1, k + 1, c]
+                                                                - C[i + 1, j + 1, k, c])
+                        s += 0.5 * (gradp[c, i, j, k - 1] + gradp[c, i, j, k]) * kv
+                    Fk[i, j, k] -= 0.5 * (rA[i + 1, j + 1, k] + rA[i + 1, j + 1, k + 1]) * s
+
+
+def nonorthogonal_flux_np(F, gradp, C, S, g, rA, blocked, closed):
+    """Plain-numpy reference of :func:`nonorthogonal_flux` (returns new face arrays)."""
+    out = [f.copy() for f in F]
+    ni, nj, nk = gradp.shape[1:]
+    for d in range(3):
+        n = (ni, nj, nk)[d]
+        inner = [slice(None)] * 3
+        inner[d] = slice(1, n)                       # interior faces of direction d
+        inner = tuple(inner)
+        lo = [slice(1, ni + 1), slice(1, nj + 1), slice(1, nk + 1)]
+        hi = list(lo)
+        lo[d] = slice(1, n)                          # extended index of the low cell
+        hi[d] = slice(2, n + 1)
+        glo = [slice(None)] * 4
+        ghi = [slice(None)] * 4
+        glo[d + 1] = slice(0, n - 1)
+        ghi[d + 1] = slice(1, n)
+        dC = C[tuple(hi)] - C[tuple(lo)]
+        kv = S[d][inner] - g[d][inner][..., d, None] * dC
+        gp = 0.5 * (gradp[tuple(glo)] + gradp[tuple(ghi)])
+        s = np.einsum("c...,...c->...", gp, kv)
+        ra = 0.5 * (rA[tuple(lo)] + rA[tuple(hi)])
+        skip = closed[d][inner] | (blocked[inner] if d == 2 else False)
+        out[d][inner] -= np.where(skip, 0.0, ra * s)
+    return tuple(out)
+
+
+@njit(cache=True, parallel=True)
+def correct_velocity(u, hbya, rA, gradp):
+    ni, nj, nk = u.shape[1] - 2, u.shape[2] - 2, u.shape[3] - 2
+    for ii in prange(ni):
+        i = np.int64(ii)   # parfor index may be unsigned
+        for j in range(nj):
+            for k in range(nk):
+                for c in range(3):
+                    u[c, i + 1, j + 1, k + 1] = (hbya[c, i + 1, j + 1, k + 1]
+                                                 - rA[i + 1, j + 1, k + 1] * gradp[c, i, j, k])
+
+
+@njit(cache=True, parallel=True)
+def deferred_correction(Fi, Fj, Fk, u, gradu, C, Cfi, Cfj, Cfk, blocked, out):
+    """−Σ_f F_f (φ_LUD − φ_UD): linear-upwind face value φ_U + ∇φ_U·(x_f − x_U), interior faces
+    only (boundaries and the plate keep first-order values)."""
+    ni, nj, nk = u.shape[1] - 2, u.shape[2] - 2, u.shape[3] - 2
+    for ii in prange(ni):
+        i = np.int64(ii)   # parfor index may be unsigned
+        for j in range(nj):
+            for k in range(nk):
+                for c in range(3):
+                    out[c, i, j, k] = 0.0
+                for f in range(6):
+                    if f == 0:
+                        if i == 0:
+                            continue
+                        F, ia, ja, ka, xf = -Fi[i, j, k], i - 1, j, k, Cfi[i, j, k]
+                    elif f == 1:
+                        if i == ni - 1:
+                            continue
+                        F, ia, ja, ka, xf = Fi[i + 1, j, k], i + 1, j, k, Cfi[i + 1, j, k]
+                    elif f == 2:
+                        if j == 0:
+                            continue
+                        F, ia, ja, ka, xf = -Fj[i, j, k], i, j - 1, k, Cfj[i, j, k]
+                    elif f == 3:
+                        if j == nj - 1:
+                            continue
+                        F, ia, ja, ka, xf = Fj[i, j + 1, k], i, j + 1, k, Cfj[i, j + 1, k]
+                    elif f == 4:
+                        if k == 0 or blocked[i, j, k]:
+                            continue
+                        F, ia, ja, ka, xf = -Fk[i, j, k], i, j, k - 1, Cfk[i, j, k]
+                    else:
+                        if k == nk - 1 or blocked[i, j, k + 1]:
+                            continue
+                        F, ia, ja, ka, xf = Fk[i, j, k + 1], i, j, k + 1, Cfk[i, j, k + 1]
+                    # upwind cell: this one for outflow, the neighbour for inflow
+                    if F >= 0.0:
+                        iu, ju, ku = i, j, k
+                    else:
+                        iu, ju, ku = ia, ja, ka
+                    dx0 = xf[0] - C[iu + 1, ju + 1, ku + 1, 0]
+                    dx1 = xf[1] - C[iu + 1, ju + 1, ku + 1, 1]
+                    dx2 = xf[2] - C[iu + 1, ju + 1, ku + 1, 2]
+                    for c in range(3):
+                        corr = (gradu[c, 0, iu, ju, ku] * dx0 + gradu[c, 1, iu, ju, ku] * dx1
+                                + gradu[c, 2, iu, ju, ku] * dx2)
+                        out[c, i, j, k] -= F * corr
+
+
+@njit(cache=True)
+def zero_blocked(Dk, blocked):
+    ni, nj, nk1 = Dk.shape
+    for i in range(ni):
+        for j in range(nj):
+            for k in range(nk1):
+                if blocked[i, j, k]:
+                    Dk[i, j, k] = 0.0
