@@ -161,6 +161,140 @@ def swept_interior(E_old: np.ndarray, E_new: np.ndarray) -> tuple:
     return out
 
 
+# ---------------------------------------------------------------------------------------------
+# The same geometry by numba kernels, written into preallocated arrays (a moving grid updates
+# its metrics every step: the numpy ``Geometry.from_vertices`` allocates ~40 arrays of the grid's
+# size and took 0.13 s of a 0.9 s thesis-grid step).  Every quantity is formed with the numpy
+# reference's operations in the same order (no fused multiply-add, same association), so the
+# two agree bit for bit (tests/cfd/test_metrics_operators.py).
+_CORNERS = (((0, 0, 0), (0, 1, 0), (0, 1, 1), (0, 0, 1)),      # _face_corners, d = 0, 1, 2
+            ((0, 0, 0), (0, 0, 1), (1, 0, 1), (1, 0, 0)),
+            ((0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0)))
+
+
+@njit(cache=True, parallel=True)
+def _faces_nb(E, d, Se, Me, S, Cf):
+    """Area vectors ``Se`` and moments ``Me`` = S·x̄ (the volume sum's terms) of every d-face
+    of the extended grid; the interior faces' area vectors and centroids into ``S``, ``Cf``."""
+    n0, n1, n2 = Se.shape[0], Se.shape[1], Se.shape[2]
+    P = np.empty((4, 3), dtype=np.int64)
+    for a in range(4):
+        for c in range(3):
+            P[a, c] = _CORNERS[d][a][c]
+    for ii in prange(n0):
+        i = np.int64(ii)
+        for j in range(n1):
+            for k in range(n2):
+                p = np.empty((4, 3))
+                for a in range(4):
+                    for c in range(3):
+                        p[a, c] = E[i + P[a, 0], j + P[a, 1], k + P[a, 2], c]
+                # _quad: S = ½ (p2 − p0) × (p3 − p1) (np.cross's order), c = ¼ ((p0+p2)+(p1+p3))
+                u0, u1, u2 = p[2, 0] - p[0, 0], p[2, 1] - p[0, 1], p[2, 2] - p[0, 2]
+                v0, v1, v2 = p[3, 0] - p[1, 0], p[3, 1] - p[1, 1], p[3, 2] - p[1, 2]
+                s0 = 0.5 * (u1 * v2 - u2 * v1)
+                s1 = 0.5 * (u2 * v0 - u0 * v2)
+                s2 = 0.5 * (u0 * v1 - u1 * v0)
+                c0 = 0.25 * ((p[0, 0] + p[2, 0]) + (p[1, 0] + p[3, 0]))
+                c1 = 0.25 * ((p[0, 1] + p[2, 1]) + (p[1, 1] + p[3, 1]))
+                c2 = 0.25 * ((p[0, 2] + p[2, 2]) + (p[1, 2] + p[3, 2]))
+                Se[i, j, k, 0] = s0
+                Se[i, j, k, 1] = s1
+                Se[i, j, k, 2] = s2
+                Me[i, j, k] = s0 * c0 + s1 * c1 + s2 * c2
+                if 0 < i < n0 - 1 and 0 < j < n1 - 1 and 0 < k < n2 - 1:
+                    S[i - 1, j - 1, k - 1, 0] = s0
+                    S[i - 1, j - 1, k - 1, 1] = s1
+                    S[i - 1, j - 1, k - 1, 2] = s2
+                    Cf[i - 1, j - 1, k - 1, 0] = c0
+                    Cf[i - 1, j - 1, k - 1, 1] = c1
+                    Cf[i - 1, j - 1, k - 1, 2] = c2
+
+
+@njit(cache=True, parallel=True)
+def _cells_nb(E, Mi, Mj, Mk, V, C):
+    """V = ⅓ Σ_f x̄_f·S_f (``volumes_from_faces``) and the centres (mean of the 8 vertices, in
+    ``from_vertices``'s order) of every extended cell."""
+    n0, n1, n2 = V.shape
+    for ii in prange(n0):
+        i = np.int64(ii)
+        for j in range(n1):
+            for k in range(n2):
+                V[i, j, k] = (((Mi[i + 1, j, k] - Mi[i, j, k]) + (Mj[i, j + 1, k] - Mj[i, j, k]))
+                              + (Mk[i, j, k + 1] - Mk[i, j, k])) / 3.0
+                for c in range(3):
+                    C[i, j, k, c] = 0.125 * (E[i, j, k, c] + E[i + 1, j, k, c] + E[i, j + 1, k, c]
+                                             + E[i, j, k + 1, c] + E[i + 1, j + 1, k, c]
+                                             + E[i + 1, j, k + 1, c] + E[i, j + 1, k + 1, c]
+                                             + E[i + 1, j + 1, k + 1, c])
+
+
+@njit(cache=True, inline="always")
+def _cell_area(Se, m, I, J, K, c):
+    """Cell-averaged area vector of direction m (mean of the cell's two opposite m-faces)."""
+    if m == 0:
+        return 0.5 * (Se[I + 1, J, K, c] + Se[I, J, K, c])
+    if m == 1:
+        return 0.5 * (Se[I, J + 1, K, c] + Se[I, J, K, c])
+    return 0.5 * (Se[I, J, K + 1, c] + Se[I, J, K, c])
+
+
+@njit(cache=True, parallel=True)
+def _metric_nb(S, Sie, Sje, Ske, V, d, g):
+    """J g^{dm} = S_d · A_m / V_f on the interior d-faces (``from_vertices``): A_d = S_d, the
+    other directions the mean of the two cells' averaged area vectors, V_f the two cells' mean
+    volume."""
+    n0, n1, n2 = g.shape[0], g.shape[1], g.shape[2]
+    for ii in prange(n0):
+        i = np.int64(ii)
+        for j in range(n1):
+            for k in range(n2):
+                # the two extended cells L, R on either side of the face
+                if d == 0:
+                    LI, LJ, LK, RI, RJ, RK = i, j + 1, k + 1, i + 1, j + 1, k + 1
+                elif d == 1:
+                    LI, LJ, LK, RI, RJ, RK = i + 1, j, k + 1, i + 1, j + 1, k + 1
+                else:
+                    LI, LJ, LK, RI, RJ, RK = i + 1, j + 1, k, i + 1, j + 1, k + 1
+                Vf = 0.5 * (V[LI, LJ, LK] + V[RI, RJ, RK])
+                s0, s1, s2 = S[i, j, k, 0], S[i, j, k, 1], S[i, j, k, 2]
+                for m in range(3):
+                    if m == d:
+                        a0, a1, a2 = s0, s1, s2
+                    else:
+                        Se = Sie if m == 0 else (Sje if m == 1 else Ske)
+                        a0 = 0.5 * (_cell_area(Se, m, LI, LJ, LK, 0) + _cell_area(Se, m, RI, RJ, RK, 0))
+                        a1 = 0.5 * (_cell_area(Se, m, LI, LJ, LK, 1) + _cell_area(Se, m, RI, RJ, RK, 1))
+                        a2 = 0.5 * (_cell_area(Se, m, LI, LJ, LK, 2) + _cell_area(Se, m, RI, RJ, RK, 2))
+                    g[i, j, k, m] = (s0 * a0 + s1 * a1 + s2 * a2) / Vf
+
+
+@njit(cache=True)
+def _extend_nb(X, E):
+    """``extend_vertices`` into E (the same extrapolations in the same order)."""
+    ni, nj, nk = X.shape[0], X.shape[1], X.shape[2]
+    for i in range(ni):
+        for j in range(nj):
+            for k in range(nk):
+                for c in range(3):
+                    E[i + 1, j + 1, k + 1, c] = X[i, j, k, c]
+    for j in range(nj):
+        for k in range(nk):
+            for c in range(3):
+                E[0, j + 1, k + 1, c] = 2 * X[0, j, k, c] - X[1, j, k, c]
+                E[ni + 1, j + 1, k + 1, c] = 2 * X[ni - 1, j, k, c] - X[ni - 2, j, k, c]
+    for i in range(ni + 2):
+        for k in range(nk):
+            for c in range(3):
+                E[i, 0, k + 1, c] = 2 * E[i, 1, k + 1, c] - E[i, 2, k + 1, c]
+                E[i, nj + 1, k + 1, c] = 2 * E[i, nj, k + 1, c] - E[i, nj - 1, k + 1, c]
+    for i in range(ni + 2):
+        for j in range(nj + 2):
+            for c in range(3):
+                E[i, j, 0, c] = 2 * E[i, j, 1, c] - E[i, j, 2, c]
+                E[i, j, nk + 1, c] = 2 * E[i, j, nk, c] - E[i, j, nk - 1, c]
+
+
 @dataclass
 class Geometry:
     """Cell volumes/centres (extended), interior-face area vectors and metric coefficients."""
@@ -212,6 +346,40 @@ class Geometry:
                    S=tuple(np.ascontiguousarray(s) for s in (Si, Sj, Sk)),
                    Cf=tuple(np.ascontiguousarray(c) for c in (ci, cj, ck)),
                    g=tuple(gs), shape=(ni, nj, nk))
+
+    @classmethod
+    def empty(cls, shape) -> Geometry:
+        """Arrays for an (ni, nj, nk) grid, to be filled by :meth:`update`."""
+        ni, nj, nk = shape
+        fs = ((ni + 1, nj, nk), (ni, nj + 1, nk), (ni, nj, nk + 1))
+        return cls(E=np.empty((ni + 3, nj + 3, nk + 3, 3)), V=np.empty((ni + 2, nj + 2, nk + 2)),
+                   C=np.empty((ni + 2, nj + 2, nk + 2, 3)),
+                   S=tuple(np.empty(f + (3,)) for f in fs), Cf=tuple(np.empty(f + (3,)) for f in fs),
+                   g=tuple(np.empty(f + (3,)) for f in fs), shape=(ni, nj, nk))
+
+    def update(self, X: np.ndarray) -> Geometry:
+        """Recompute every array in place for the vertices X (numba; :meth:`from_vertices` is
+        its numpy reference, bit-identical).  ``E`` is a fresh array each call (two are kept and
+        swapped), so an ``E`` taken before the call stays the old vertices: the swept volumes
+        need both."""
+        ni, nj, nk = self.shape
+        if X.shape[:3] != (ni + 1, nj + 1, nk + 1):
+            raise ValueError(f"vertices {X.shape[:3]} do not fit a {self.shape} grid")
+        w = self.__dict__.get("_work")
+        if w is None:
+            ext = ((ni + 3, nj + 2, nk + 2), (ni + 2, nj + 3, nk + 2), (ni + 2, nj + 2, nk + 3))
+            w = self.__dict__["_work"] = {
+                "Se": tuple(np.empty(e + (3,)) for e in ext), "Me": tuple(np.empty(e) for e in ext),
+                "E": np.empty_like(self.E)}
+        E, w["E"] = w["E"], self.E
+        _extend_nb(np.ascontiguousarray(X, dtype=float), E)
+        self.E = E
+        for d in range(3):
+            _faces_nb(E, d, w["Se"][d], w["Me"][d], self.S[d], self.Cf[d])
+        _cells_nb(E, *w["Me"], self.V, self.C)
+        for d in range(3):
+            _metric_nb(self.S[d], *w["Se"], self.V, d, self.g[d])
+        return self
 
     def swept(self, E_old: np.ndarray) -> tuple:
         """Interior-face swept volumes from E_old (extended) to this geometry's vertices."""

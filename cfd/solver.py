@@ -246,6 +246,7 @@ class Solver:
         self.uwall_k[:] = np.asarray(self.uwall, dtype=float)[:, None, None, None]
         self.wall_flux = np.zeros((ni, nj, nk + 1))
         self.moving_walls = False
+        self._own_geom = False          # self.geom is the caller's until the grid first moves
         self._walls(ni, nj, nk)
 
     # -- thick body: walls of the solid cells
@@ -380,9 +381,13 @@ class Solver:
             np.copyto(self.sweep_old[d], self.sweep[d])
             np.copyto(self.gflux_old[d], self.gflux[d])
         if X_new is not None:
-            # new metrics (allocates: the moving-grid path rebuilds its geometry each step)
+            # new metrics, in place (numba, bit-identical to Geometry.from_vertices) in the
+            # solver's own arrays: the geometry it was given may still be the caller's
             old_E = self.geom.E
-            self.geom = Geometry.from_vertices(X_new)
+            if not self._own_geom:
+                self.geom = Geometry.empty(self.geom.shape)
+                self._own_geom = True
+            self.geom.update(X_new)
             self._wall_metrics()
             for d, s in enumerate(self.geom.swept(old_E)):
                 self.sweep[d][:] = s
@@ -546,6 +551,7 @@ class Solver:
     def set_vertices(self, X: np.ndarray) -> None:
         """Put the solver on the vertices X without a time step (a resumed moving-grid run)."""
         self.geom = Geometry.from_vertices(X)
+        self._own_geom = True
         self._wall_metrics()
 
     def _grad_p(self, G):

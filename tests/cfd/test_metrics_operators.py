@@ -98,3 +98,27 @@ def test_uniform_flow_stays_uniform_on_grid_deformed_in_time():
         # continuity of uniform flow: Σ U_f = 0, i.e. the swept volumes balance the volume change
         assert np.abs(op.face_sum_np(*U)).max() < 1e-13
         G_old = G
+
+
+def test_geometry_update_in_place_equals_from_vertices_bit_for_bit():
+    """The moving grid's in-place numba metrics (Geometry.update) against the numpy reference
+    on randomly perturbed vertices, twice in a row (the second call reuses the work arrays),
+    and the E taken before an update still holds the old vertices (the swept volumes' E_old)."""
+    rng = np.random.default_rng(5)
+    base = box_grid((6, 5, 7), (1.0, 2.0, 1.5)).X
+    G = Geometry.empty((6, 5, 7))
+    E_before = None
+    for _ in range(2):
+        X = base + 0.03 * rng.standard_normal(base.shape)
+        E_old = G.E
+        G.update(X)
+        R = Geometry.from_vertices(X)
+        assert np.array_equal(G.E, R.E) and np.array_equal(G.V, R.V)
+        assert np.array_equal(G.C, R.C)
+        for name in ("S", "Cf", "g"):
+            for a, b in zip(getattr(G, name), getattr(R, name), strict=True):
+                assert a.shape == b.shape and np.array_equal(a, b), name
+        if E_before is not None:
+            assert np.array_equal(E_old, E_before)
+        E_before = R.E.copy()
+    assert G.shape == R.shape
