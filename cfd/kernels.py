@@ -15,6 +15,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+from .operators import gauss_gradient_cell, linear_face_values
+
 
 @njit(cache=True)
 def fill_ghosts(u, kind, val):
@@ -58,14 +60,8 @@ def gradient_walls(phi, Si, Sj, Sk, V, wi, wj, wk, solid, wall_mode, wall_value,
                     for c in range(3):
                         out[c, i, j, k] = 0.0
                     continue
-                I, J, K = i + 1, j + 1, k + 1
-                p = phi[I, J, K]
-                fw = 0.5 * (p + phi[I - 1, J, K])
-                fe = 0.5 * (p + phi[I + 1, J, K])
-                fs = 0.5 * (p + phi[I, J - 1, K])
-                fn = 0.5 * (p + phi[I, J + 1, K])
-                fb = 0.5 * (p + phi[I, J, K - 1])
-                ft = 0.5 * (p + phi[I, J, K + 1])
+                p = phi[i + 1, j + 1, k + 1]
+                fw, fe, fs, fn, fb, ft = linear_face_values(phi, i + 1, j + 1, k + 1)
                 if wi[i, j, k]:
                     fw = p if wall_mode == 0 else 0.0
                 if wi[i + 1, j, k]:
@@ -78,10 +74,7 @@ def gradient_walls(phi, Si, Sj, Sk, V, wi, wj, wk, solid, wall_mode, wall_value,
                     fb = p if wall_mode == 0 else wall_value[i, j, k]
                 if wk[i, j, k + 1]:
                     ft = p if wall_mode == 0 else wall_value[i, j, k + 1]
-                for c in range(3):
-                    out[c, i, j, k] = ((fe * Si[i + 1, j, k, c] - fw * Si[i, j, k, c])
-                                       + (fn * Sj[i, j + 1, k, c] - fs * Sj[i, j, k, c])
-                                       + (ft * Sk[i, j, k + 1, c] - fb * Sk[i, j, k, c])) / V[I, J, K]
+                gauss_gradient_cell(fw, fe, fs, fn, fb, ft, Si, Sj, Sk, V, i, j, k, out)
 
 
 @njit(cache=True)

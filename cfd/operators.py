@@ -146,24 +146,36 @@ def divergence_nb(Fi, Fj, Fk, V, out):
                                 + (Fk[i, j, k + 1] - Fk[i, j, k])) / V[i + 1, j + 1, k + 1]
 
 
+@njit(cache=True, inline="always")
+def linear_face_values(phi, I, J, K):
+    """The six face values ½ (φ_P + φ_N) of extended cell (I, J, K): w, e, s, n, b, t."""
+    p = phi[I, J, K]
+    return (0.5 * (p + phi[I - 1, J, K]), 0.5 * (p + phi[I + 1, J, K]),
+            0.5 * (p + phi[I, J - 1, K]), 0.5 * (p + phi[I, J + 1, K]),
+            0.5 * (p + phi[I, J, K - 1]), 0.5 * (p + phi[I, J, K + 1]))
+
+
+@njit(cache=True, inline="always")
+def gauss_gradient_cell(fw, fe, fs, fn, fb, ft, Si, Sj, Sk, V, i, j, k, out):
+    """out[:, i, j, k] = (1/V) Σ_f ±φ_f S_f of interior cell (i, j, k) from its six face values
+    (w, e, s, n, b, t): the one Gauss-gradient stencil of ``gradient_nb`` and of the solver's
+    wall-aware ``cfd.kernels.gradient_walls``."""
+    vol = V[i + 1, j + 1, k + 1]
+    for c in range(3):
+        out[c, i, j, k] = ((fe * Si[i + 1, j, k, c] - fw * Si[i, j, k, c])
+                           + (fn * Sj[i, j + 1, k, c] - fs * Sj[i, j, k, c])
+                           + (ft * Sk[i, j, k + 1, c] - fb * Sk[i, j, k, c])) / vol
+
+
 @njit(cache=True, parallel=True)
 def gradient_nb(phi, Si, Sj, Sk, V, out):
     ni, nj, nk = phi.shape[0] - 2, phi.shape[1] - 2, phi.shape[2] - 2
-    for i in prange(ni):
+    for ii in prange(ni):
+        i = np.int64(ii)
         for j in range(nj):
             for k in range(nk):
-                I, J, K = i + 1, j + 1, k + 1
-                p = phi[I, J, K]
-                fw = 0.5 * (p + phi[I - 1, J, K])
-                fe = 0.5 * (p + phi[I + 1, J, K])
-                fs = 0.5 * (p + phi[I, J - 1, K])
-                fn = 0.5 * (p + phi[I, J + 1, K])
-                fb = 0.5 * (p + phi[I, J, K - 1])
-                ft = 0.5 * (p + phi[I, J, K + 1])
-                for c in range(3):
-                    out[c, i, j, k] = ((fe * Si[i + 1, j, k, c] - fw * Si[i, j, k, c])
-                                       + (fn * Sj[i, j + 1, k, c] - fs * Sj[i, j, k, c])
-                                       + (ft * Sk[i, j, k + 1, c] - fb * Sk[i, j, k, c])) / V[I, J, K]
+                fw, fe, fs, fn, fb, ft = linear_face_values(phi, i + 1, j + 1, k + 1)
+                gauss_gradient_cell(fw, fe, fs, fn, fb, ft, Si, Sj, Sk, V, i, j, k, out)
 
 
 @njit(cache=True, parallel=True)

@@ -57,6 +57,27 @@ def _pattern(shape):
     return indptr, cols.astype(np.int64), slot
 
 
+# the CSR slot (``_pattern``'s neighbour order) of each side's neighbour, in SIDES order
+_SIDE_SLOT = (0, 6, 1, 5, 2, 4)
+
+
+@njit(cache=True, inline="always")
+def _side_face(f, i, j, k, ni, nj, nk, ci, cj, ck):
+    """Face coefficient of cell (i, j, k) towards side f (SIDES order) and whether a cell lies
+    beyond it (False: the face is on the domain side)."""
+    if f == 0:
+        return ci[i, j, k], i > 0
+    if f == 1:
+        return ci[i + 1, j, k], i < ni - 1
+    if f == 2:
+        return cj[i, j, k], j > 0
+    if f == 3:
+        return cj[i, j + 1, k], j < nj - 1
+    if f == 4:
+        return ck[i, j, k], k > 0
+    return ck[i, j, k + 1], k < nk - 1
+
+
 @njit(cache=True)
 def _assemble(ci, cj, ck, pdir, slot, data, diag_extra, st):
     """Fill CSR data from face coefficients; pdir[side]=1 where p is Dirichlet on that side.
@@ -69,46 +90,20 @@ def _assemble(ci, cj, ck, pdir, slot, data, diag_extra, st):
         for j in range(nj):
             for k in range(nk):
                 r = (i * nj + j) * nk + k
-                cw, ce = ci[i, j, k], ci[i + 1, j, k]
-                cs, cn = cj[i, j, k], cj[i, j + 1, k]
-                cb, ct = ck[i, j, k], ck[i, j, k + 1]
                 d = diag_extra[r]
-                # interior neighbours: off-diagonal −c; domain sides: 2c if Dirichlet (ghost)
-                if i > 0:
-                    data[slot[r, 0]] = -cw
-                    d += cw
-                elif pdir[0]:
-                    d += 2.0 * cw
-                if i < ni - 1:
-                    data[slot[r, 6]] = -ce
-                    d += ce
-                elif pdir[1]:
-                    d += 2.0 * ce
-                if j > 0:
-                    data[slot[r, 1]] = -cs
-                    d += cs
-                elif pdir[2]:
-                    d += 2.0 * cs
-                if j < nj - 1:
-                    data[slot[r, 5]] = -cn
-                    d += cn
-                elif pdir[3]:
-                    d += 2.0 * cn
-                if k > 0:
-                    data[slot[r, 2]] = -cb
-                    d += cb
-                elif pdir[4]:
-                    d += 2.0 * cb
-                if k < nk - 1:
-                    data[slot[r, 4]] = -ct
-                    d += ct
-                elif pdir[5]:
-                    d += 2.0 * ct
+                for f in range(6):
+                    c, inside = _side_face(f, i, j, k, ni, nj, nk, ci, cj, ck)
+                    # interior neighbour: off-diagonal −c; domain side: 2c if Dirichlet (ghost)
+                    if inside:
+                        data[slot[r, _SIDE_SLOT[f]]] = -c
+                        d += c
+                    elif pdir[f]:
+                        d += 2.0 * c
                 data[slot[r, 3]] = d
                 st[0, r] = d
-                st[1, r] = cw if i > 0 else 0.0
-                st[2, r] = cs if j > 0 else 0.0
-                st[3, r] = cb if k > 0 else 0.0
+                st[1, r] = ci[i, j, k] if i > 0 else 0.0
+                st[2, r] = cj[i, j, k] if j > 0 else 0.0
+                st[3, r] = ck[i, j, k] if k > 0 else 0.0
 
 
 @njit(cache=True)
