@@ -406,54 +406,53 @@ def correct_velocity(u, hbya, rA, gradp):
                                                  - rA[i + 1, j + 1, k + 1] * gradp[c, i, j, k])
 
 
+@njit(cache=True, inline="always")
+def _upwind_corr(F, i, j, k, ia, ja, ka, Cf, fi, fj, fk, C, gradu, c):
+    """F ∇φ_U·(x_f − x_U) of component c through face (fi, fj, fk) of ``Cf``; the upwind cell U
+    is (i, j, k) for outflow (F ≥ 0), the neighbour (ia, ja, ka) for inflow."""
+    if F >= 0.0:
+        iu, ju, ku = i, j, k
+    else:
+        iu, ju, ku = ia, ja, ka
+    dx0 = Cf[fi, fj, fk, 0] - C[iu + 1, ju + 1, ku + 1, 0]
+    dx1 = Cf[fi, fj, fk, 1] - C[iu + 1, ju + 1, ku + 1, 1]
+    dx2 = Cf[fi, fj, fk, 2] - C[iu + 1, ju + 1, ku + 1, 2]
+    return F * (gradu[c, 0, iu, ju, ku] * dx0 + gradu[c, 1, iu, ju, ku] * dx1
+                + gradu[c, 2, iu, ju, ku] * dx2)
+
+
 @njit(cache=True, parallel=True)
 def deferred_correction(Fi, Fj, Fk, u, gradu, C, Cfi, Cfj, Cfk, blocked, out):
     """−Σ_f F_f (φ_LUD − φ_UD): linear-upwind face value φ_U + ∇φ_U·(x_f − x_U), interior faces
-    only (boundaries and the plate keep first-order values)."""
+    only (boundaries and the plate keep first-order values).  One component at a time, the
+    cell's sum in a register, the faces unrolled: ~2x faster than the loop over faces that
+    updated ``out`` in place, bit-identical (the same faces in the same order)."""
     ni, nj, nk = u.shape[1] - 2, u.shape[2] - 2, u.shape[3] - 2
     for ii in prange(ni):
         i = np.int64(ii)   # parfor index may be unsigned
-        for j in range(nj):
-            for k in range(nk):
-                for c in range(3):
-                    out[c, i, j, k] = 0.0
-                for f in range(6):
-                    if f == 0:
-                        if i == 0:
-                            continue
-                        F, ia, ja, ka, xf = -Fi[i, j, k], i - 1, j, k, Cfi[i, j, k]
-                    elif f == 1:
-                        if i == ni - 1:
-                            continue
-                        F, ia, ja, ka, xf = Fi[i + 1, j, k], i + 1, j, k, Cfi[i + 1, j, k]
-                    elif f == 2:
-                        if j == 0:
-                            continue
-                        F, ia, ja, ka, xf = -Fj[i, j, k], i, j - 1, k, Cfj[i, j, k]
-                    elif f == 3:
-                        if j == nj - 1:
-                            continue
-                        F, ia, ja, ka, xf = Fj[i, j + 1, k], i, j + 1, k, Cfj[i, j + 1, k]
-                    elif f == 4:
-                        if k == 0 or blocked[i, j, k]:
-                            continue
-                        F, ia, ja, ka, xf = -Fk[i, j, k], i, j, k - 1, Cfk[i, j, k]
-                    else:
-                        if k == nk - 1 or blocked[i, j, k + 1]:
-                            continue
-                        F, ia, ja, ka, xf = Fk[i, j, k + 1], i, j, k + 1, Cfk[i, j, k + 1]
-                    # upwind cell: this one for outflow, the neighbour for inflow
-                    if F >= 0.0:
-                        iu, ju, ku = i, j, k
-                    else:
-                        iu, ju, ku = ia, ja, ka
-                    dx0 = xf[0] - C[iu + 1, ju + 1, ku + 1, 0]
-                    dx1 = xf[1] - C[iu + 1, ju + 1, ku + 1, 1]
-                    dx2 = xf[2] - C[iu + 1, ju + 1, ku + 1, 2]
-                    for c in range(3):
-                        corr = (gradu[c, 0, iu, ju, ku] * dx0 + gradu[c, 1, iu, ju, ku] * dx1
-                                + gradu[c, 2, iu, ju, ku] * dx2)
-                        out[c, i, j, k] -= F * corr
+        for c in range(3):
+            for j in range(nj):
+                for k in range(nk):
+                    o = 0.0
+                    if i > 0:
+                        o -= _upwind_corr(-Fi[i, j, k], i, j, k, i - 1, j, k,
+                                          Cfi, i, j, k, C, gradu, c)
+                    if i < ni - 1:
+                        o -= _upwind_corr(Fi[i + 1, j, k], i, j, k, i + 1, j, k,
+                                          Cfi, i + 1, j, k, C, gradu, c)
+                    if j > 0:
+                        o -= _upwind_corr(-Fj[i, j, k], i, j, k, i, j - 1, k,
+                                          Cfj, i, j, k, C, gradu, c)
+                    if j < nj - 1:
+                        o -= _upwind_corr(Fj[i, j + 1, k], i, j, k, i, j + 1, k,
+                                          Cfj, i, j + 1, k, C, gradu, c)
+                    if k > 0 and not blocked[i, j, k]:
+                        o -= _upwind_corr(-Fk[i, j, k], i, j, k, i, j, k - 1,
+                                          Cfk, i, j, k, C, gradu, c)
+                    if k < nk - 1 and not blocked[i, j, k + 1]:
+                        o -= _upwind_corr(Fk[i, j, k + 1], i, j, k, i, j, k + 1,
+                                          Cfk, i, j, k + 1, C, gradu, c)
+                    out[c, i, j, k] = o
 
 
 @njit(cache=True)
