@@ -1,15 +1,21 @@
 """Sweeps of fin runs over AR × Θ × n: the open characteristics Kx(J) of Figs. 2.18–2.21,
 as the CSV ``squidctl chart fit`` reads (one row per point: J, Kx, Θ, AR, source) and its
 details beside it.  Independent points run in processes or as Dask tasks
-(``sim.distributed``); in one process the flat-fin references are shared between points.
+(``sim.distributed``); in one process, and between the processes of ``jobs`` > 1, each distinct
+flat-fin reference is computed once and shared by the points.
 """
 
 from __future__ import annotations
 
+import inspect
+import multiprocessing
+import os
 from pathlib import Path
 
 from .fin_cases import fin_case
-from .fins import check_fin_inputs, run_fins
+from .fins import check_fin_inputs, flat_reference_forces, run_fins
+
+_RUN_DEFAULTS = {k: p.default for k, p in inspect.signature(run_fins).parameters.items()}
 
 
 def _sweep_point(args):
@@ -22,6 +28,23 @@ def _sweep_point(args):
             "friction_rise": r.friction_rise, "wall_time_s": r.wall_time_s,
             "source": f"squidctl cfd sweep, {body}, grid {r.grid} ({r.cells} cells), "
                       f"{r.periods}+1 periods x {r.steps_per_period} steps"}
+
+
+def _flat_task(args):
+    """One flat-fin reference (the same call run_fins makes): {its cache key: (X_T, X_F)}."""
+    ar, n, kw = args
+    o = {k: kw.get(k, _RUN_DEFAULTS[k]) for k in ("grid", "periods", "steps_per_period", "re",
+                                                  "body_half_width", "case", "gap", "scheme")}
+    cache: dict = {}
+    flat_reference_forces(o["grid"], ar, n, o["periods"], o["steps_per_period"], o["re"],
+                          o["body_half_width"], None, cache, o["case"], o["gap"], o["scheme"])
+    return cache
+
+
+def _worker_threads(n: int) -> None:
+    import numba
+
+    numba.set_num_threads(n)
 
 
 def run_sweep(ars, thetas, ns, jobs: int = 1, progress=None, dask_address: str | None = None,
@@ -54,8 +77,23 @@ def run_sweep(ars, thetas, ns, jobs: int = 1, progress=None, dask_address: str |
     else:
         from concurrent.futures import ProcessPoolExecutor
 
-        with ProcessPoolExecutor(max_workers=jobs) as ex:
-            for row in ex.map(_sweep_point, pts):
+        # the cores shared out between the workers: a worker on two numba threads beside
+        # another one oversubscribes the cores (the pressure solve is serial anyway)
+        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (
+            os.cpu_count() or 1)
+        # spawned, not forked: a parent that has run numba's OpenMP threads cannot fork safely
+        with ProcessPoolExecutor(max_workers=jobs, initializer=_worker_threads,
+                                 initargs=(max(1, cores // jobs),),
+                                 mp_context=multiprocessing.get_context("spawn")) as ex:
+            cache: dict = {}
+            if kw.get("flat_reference", True):
+                # each distinct flat-fin reference once, before the points (a point computes
+                # its own otherwise: the thesis sweep's 6 references would run 12 times)
+                flats = sorted({(p[0], p[2]) for p in pts})
+                for c in ex.map(_flat_task, [(ar, n, kw) for ar, n in flats]):
+                    cache.update(c)
+            for row in ex.map(_sweep_point, [(p[0], p[1], p[2], dict(kw, _flat_cache=cache))
+                                             for p in pts]):
                 rows.append(row)
                 if progress is not None:
                     progress(len(rows), len(pts))
