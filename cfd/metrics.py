@@ -295,6 +295,47 @@ def _extend_nb(X, E):
                 E[i, j, nk + 1, c] = 2 * E[i, j, nk, c] - E[i, j, nk - 1, c]
 
 
+@njit(cache=True, inline="always")
+def _face_moment(X, d, I, J, K):
+    """S·x̄ of the d-face whose first corner is vertex (I, J, K) (``_face_corners``' order)."""
+    if d == 0:
+        b0, b1, b2, c0, c1, c2, e0, e1, e2 = 0, 1, 0, 0, 1, 1, 0, 0, 1
+    elif d == 1:
+        b0, b1, b2, c0, c1, c2, e0, e1, e2 = 0, 0, 1, 1, 0, 1, 1, 0, 0
+    else:
+        b0, b1, b2, c0, c1, c2, e0, e1, e2 = 1, 0, 0, 1, 1, 0, 0, 1, 0
+    return _quad_moment(X[I, J, K, 0], X[I, J, K, 1], X[I, J, K, 2],
+                        X[I + b0, J + b1, K + b2, 0], X[I + b0, J + b1, K + b2, 1],
+                        X[I + b0, J + b1, K + b2, 2],
+                        X[I + c0, J + c1, K + c2, 0], X[I + c0, J + c1, K + c2, 1],
+                        X[I + c0, J + c1, K + c2, 2],
+                        X[I + e0, J + e1, K + e2, 0], X[I + e0, J + e1, K + e2, 1],
+                        X[I + e0, J + e1, K + e2, 2])
+
+
+@njit(cache=True, parallel=True)
+def _cell_volumes_nb(X, V):
+    n0, n1, n2 = V.shape
+    for ii in prange(n0):
+        i = np.int64(ii)
+        for j in range(n1):
+            for k in range(n2):
+                V[i, j, k] = (((_face_moment(X, 0, i + 1, j, k) - _face_moment(X, 0, i, j, k))
+                               + (_face_moment(X, 1, i, j + 1, k) - _face_moment(X, 1, i, j, k)))
+                              + (_face_moment(X, 2, i, j, k + 1) - _face_moment(X, 2, i, j, k))
+                              ) / 3.0
+
+
+def cell_volumes(X: np.ndarray) -> np.ndarray:
+    """Volumes of the cells of the vertex array X, (ni, nj, nk) for X (ni+1, nj+1, nk+1, 3):
+    ``volumes_from_faces(face_vectors(X))`` by a numba kernel, bit-identical (each face's
+    moment formed as there; the moving fin checks its grid's volumes every step)."""
+    X = np.ascontiguousarray(X, dtype=float)
+    V = np.empty((X.shape[0] - 1, X.shape[1] - 1, X.shape[2] - 1))
+    _cell_volumes_nb(X, V)
+    return V
+
+
 @dataclass
 class Geometry:
     """Cell volumes/centres (extended), interior-face area vectors and metric coefficients."""

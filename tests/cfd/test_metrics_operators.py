@@ -122,3 +122,14 @@ def test_geometry_update_in_place_equals_from_vertices_bit_for_bit():
             assert np.array_equal(E_old, E_before)
         E_before = R.E.copy()
     assert G.shape == R.shape
+
+
+def test_cell_volumes_kernel_equals_the_numpy_volumes_bit_for_bit():
+    from cfd.metrics import cell_volumes, face_vectors, volumes_from_faces
+
+    rng = np.random.default_rng(6)
+    X = box_grid((6, 5, 7), (1.0, 2.0, 1.5)).X
+    X = X + 0.03 * rng.standard_normal(X.shape)
+    ref = volumes_from_faces(face_vectors(X))
+    got = cell_volumes(X)
+    assert got.shape == ref.shape == (6, 5, 7) and np.array_equal(got, ref)
