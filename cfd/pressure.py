@@ -254,23 +254,21 @@ def _st_gs_backward(st, ni, nj, nk, b, x):
 
 
 @njit(cache=True)
-def _csr_gs_forward_zero_restrict(indptr, indices, data, dinv, agg, b, x, rc):
+def _csr_gs_forward_zero_restrict(lptr, lind, ldata, dinv, agg, b, x, rc):
     """CSR forward Gauss-Seidel sweep from x = 0 fused with rc = Pᵀ (b − A x), as
     ``_st_gs_forward_zero_restrict`` (symmetric A: the lower entries of row i are the upper
-    ones of the rows they name)."""
+    ones of the rows they name).  ``lptr``, ``lind``, ``ldata``: the strict lower triangle of A
+    (the only entries the sweep reads: the full rows, tested j < i entry by entry, cost twice
+    as much on the coarse levels' 8-11 entries a row)."""
     rc[:] = 0.0
-    for i in range(indptr.size - 1):
+    for i in range(lptr.size - 1):
         v = b[i]
-        for p in range(indptr[i], indptr[i + 1]):
-            j = indices[p]
-            if j < i:
-                v -= data[p] * x[j]
+        for p in range(lptr[i], lptr[i + 1]):
+            v -= ldata[p] * x[lind[p]]
         xi = v * dinv[i]
         x[i] = xi
-        for p in range(indptr[i], indptr[i + 1]):
-            j = indices[p]
-            if j < i:
-                rc[agg[j]] -= data[p] * xi
+        for p in range(lptr[i], lptr[i + 1]):
+            rc[agg[lind[p]]] -= ldata[p] * xi
 
 
 @njit(cache=True)
@@ -403,8 +401,12 @@ class AMGPreconditioner:
             if not self._lv and self.shape is not None:
                 self._lv.append(("st", stencil_from_csr(A, self.shape), agg, b, x))
             else:
+                Lo = sp.tril(A, -1, format="csr")
+                Lo.sort_indices()
                 self._lv.append(("csr", (A.indptr.astype(np.uint32), A.indices.astype(np.uint32),
-                                         A.data.copy(), dinv), agg, b, x))
+                                         A.data.copy(), dinv, Lo.indptr.astype(np.uint32),
+                                         Lo.indices.astype(np.uint32), Lo.data.copy()),
+                                 agg, b, x))
             A = (P.T @ A @ P).tocsr()
             A.sort_indices()
             theta_l = theta_coarse
@@ -437,7 +439,7 @@ class AMGPreconditioner:
                 ni, nj, nk = self.shape
                 _st_gs_forward_zero_restrict(m, ni, nj, nk, agg, b, x, rc)
             else:
-                _csr_gs_forward_zero_restrict(m[0], m[1], m[2], m[3], agg, b, x, rc)
+                _csr_gs_forward_zero_restrict(m[4], m[5], m[6], m[3], agg, b, x, rc)
         _dense_matvec(self.coarse_inv, self._bc, self._xc)
         xc = self._xc
         for lev in range(L - 1, -1, -1):

@@ -131,7 +131,10 @@ def test_csr_and_vector_kernels_equal_their_references():
     x, b = rng.standard_normal(n), rng.standard_normal(n)
     agg = rng.integers(0, 9, n)
     xg, rc = np.full(n, 5.0), np.empty(9)
-    P._csr_gs_forward_zero_restrict(ip, ix, A.data, dinv, agg, b, xg, rc)
+    Lo = sp.tril(A, -1, format="csr")
+    Lo.sort_indices()
+    P._csr_gs_forward_zero_restrict(Lo.indptr.astype(np.uint32), Lo.indices.astype(np.uint32),
+                                    Lo.data, dinv, agg, b, xg, rc)
     xr = spla.spsolve_triangular(sp.tril(A, 0, format="csr"), b, lower=True)
     assert np.allclose(xg, xr, rtol=0, atol=1e-12)
     assert np.allclose(rc, np.bincount(agg, b - A @ xr, minlength=9), rtol=0, atol=1e-12)
