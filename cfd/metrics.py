@@ -129,11 +129,13 @@ def _swept_interior_nb(Eo, En, d, out):
             P[a, c] = off[a][c]
     for ii in prange(n0):
         i = np.int64(ii)
+        # corner buffers once per i-plane (each parallel iteration owns its own): allocated
+        # per face they cost half of the kernel's time
+        po = np.empty((4, 3))
+        pn = np.empty((4, 3))
         for j in range(n1):
             for k in range(n2):
                 I, J, K = i + 1, j + 1, k + 1
-                po = np.empty((4, 3))
-                pn = np.empty((4, 3))
                 for a in range(4):
                     for c in range(3):
                         po[a, c] = Eo[I + P[a, 0], J + P[a, 1], K + P[a, 2], c]
@@ -183,9 +185,9 @@ def _faces_nb(E, d, Se, Me, S, Cf):
             P[a, c] = _CORNERS[d][a][c]
     for ii in prange(n0):
         i = np.int64(ii)
+        p = np.empty((4, 3))            # once per i-plane, not per face (see _swept_interior_nb)
         for j in range(n1):
             for k in range(n2):
-                p = np.empty((4, 3))
                 for a in range(4):
                     for c in range(3):
                         p[a, c] = E[i + P[a, 0], j + P[a, 1], k + P[a, 2], c]
