@@ -272,15 +272,14 @@ def _csr_gs_forward_zero_restrict(lptr, lind, ldata, dinv, agg, b, x, rc):
 
 
 @njit(cache=True)
-def _csr_gs_backward(indptr, indices, data, dinv, b, x):
+def _csr_gs_backward(optr, oind, odata, dinv, b, x):
     """CSR backward Gauss-Seidel sweep in place (the row read backwards: the nearest, just
-    updated, column comes last)."""
-    for i in range(indptr.size - 2, -1, -1):
+    updated, column comes last).  ``optr``, ``oind``, ``odata``: A without its diagonal (no
+    per-entry test for it)."""
+    for i in range(optr.size - 2, -1, -1):
         v = b[i]
-        for p in range(indptr[i + 1] - 1, indptr[i] - 1, -1):
-            j = indices[p]
-            if j != i:
-                v -= data[p] * x[j]
+        for p in range(optr[i + 1] - 1, optr[i] - 1, -1):
+            v -= odata[p] * x[oind[p]]
         x[i] = v * dinv[i]
 
 
@@ -401,10 +400,15 @@ class AMGPreconditioner:
             if not self._lv and self.shape is not None:
                 self._lv.append(("st", stencil_from_csr(A, self.shape), agg, b, x))
             else:
+                # the sweeps' operands: A without its diagonal (backward) and its strict lower
+                # triangle (forward), uint32 indices
+                Off = (A - sp.diags(A.diagonal())).tocsr()
+                Off.eliminate_zeros()
+                Off.sort_indices()
                 Lo = sp.tril(A, -1, format="csr")
                 Lo.sort_indices()
-                self._lv.append(("csr", (A.indptr.astype(np.uint32), A.indices.astype(np.uint32),
-                                         A.data.copy(), dinv, Lo.indptr.astype(np.uint32),
+                self._lv.append(("csr", (Off.indptr.astype(np.uint32), Off.indices.astype(np.uint32),
+                                         Off.data.copy(), dinv, Lo.indptr.astype(np.uint32),
                                          Lo.indices.astype(np.uint32), Lo.data.copy()),
                                  agg, b, x))
             A = (P.T @ A @ P).tocsr()

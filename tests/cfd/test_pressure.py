@@ -126,7 +126,6 @@ def test_csr_and_vector_kernels_equal_their_references():
     S.data = -np.abs(S.data)
     A = (S + sp.diags(1.0 - np.asarray(S.sum(axis=1)).ravel())).tocsr()   # SPD M-matrix
     A.sort_indices()
-    ip, ix = A.indptr.astype(np.uint32), A.indices.astype(np.uint32)
     dinv = 1.0 / A.diagonal()
     x, b = rng.standard_normal(n), rng.standard_normal(n)
     agg = rng.integers(0, 9, n)
@@ -139,7 +138,11 @@ def test_csr_and_vector_kernels_equal_their_references():
     assert np.allclose(xg, xr, rtol=0, atol=1e-12)
     assert np.allclose(rc, np.bincount(agg, b - A @ xr, minlength=9), rtol=0, atol=1e-12)
     xb = x.copy()
-    P._csr_gs_backward(ip, ix, A.data, dinv, b, xb)
+    Off = (A - sp.diags(A.diagonal())).tocsr()
+    Off.eliminate_zeros()
+    Off.sort_indices()
+    P._csr_gs_backward(Off.indptr.astype(np.uint32), Off.indices.astype(np.uint32), Off.data,
+                       dinv, b, xb)
     ref = spla.spsolve_triangular(sp.triu(A, 0, format="csr"), b - sp.tril(A, -1) @ x, lower=False)
     assert np.allclose(xb, ref, rtol=0, atol=1e-12)
     # prolongation, dense coarse product, CG vector updates
