@@ -368,47 +368,80 @@ class Solver:
             numba.set_num_threads(saved)
 
     def _step(self, X_new) -> StepInfo:
-        dt = self.dt
-        inner = (slice(1, -1),) * 3
+        """One Δt in the order of the module docstring: the old time levels, the grid motion,
+        the time term's volumes, then per PIMPLE outer pass (one: PISO) the momentum equation
+        and its predictor and the PISO correctors."""
         # BDF2 from the second step on (the first has no u^{n-1}: Euler)
         bdf2 = self.time_scheme == "bdf2" and self._have_prev
+        self._keep_old_levels()
+        self._move_grid(X_new, bdf2)
+        dt_eff = self._time_term_volumes(bdf2)
+        t_new = self.t + self.dt
+        U = self._set_bc_values(t_new)
+        self._ghosts()
+        pits = 0
+        for outer in range(self.n_outer):
+            # PIMPLE: the outer passes re-assemble the momentum equation with the latest
+            # conservative fluxes and velocity (the first pass is plain PISO)
+            final_outer = outer == self.n_outer - 1
+            self._momentum_equation(outer, bdf2, dt_eff, X_new is not None)
+            r = self._momentum_predictor(monitor=outer == 0)
+            if outer == 0:
+                res0 = r
+            for corr in range(self.n_correctors):
+                final = final_outer and corr == self.n_correctors - 1
+                pits += self._piso_corrector(outer == 0 and corr == 0, final, X_new is not None)
+        return self._finish_step(t_new, U, res0, pits)
+
+    def _keep_old_levels(self):
+        """uⁿ, Vⁿ/Δt and the last step's swept volumes and grid fluxes (and for BDF2 the level
+        before: u^{n-1}, V^{n-1}/Δt)."""
+        inner = (slice(1, -1),) * 3
         if self.time_scheme == "bdf2":
             np.copyto(self.uprev, self.uold)            # u^{n-1}, V^{n-1}/Δt
             np.copyto(self.Vprev_dt, self.Vold_dt)
         self.uold[:] = self.u[(slice(None),) + inner]
-        self.Vold_dt[:] = self.geom.V[inner] / dt
+        self.Vold_dt[:] = self.geom.V[inner] / self.dt
         for d in range(3):
             np.copyto(self.sweep_old[d], self.sweep[d])
             np.copyto(self.gflux_old[d], self.gflux[d])
-        if X_new is not None:
-            # new metrics, in place (numba, bit-identical to Geometry.from_vertices) in the
-            # solver's own arrays: the geometry it was given may still be the caller's
-            old_E = self.geom.E
-            if not self._own_geom:
-                self.geom = Geometry.empty(self.geom.shape)
-                self._own_geom = True
-            self.geom.update(X_new)
-            self._wall_metrics()
-            for d, s in enumerate(self.geom.swept(old_E)):
-                self.sweep[d][:] = s
-                # the grid flux x_τ·S the time scheme's GCL needs: swept/Δt (Euler) or
-                # (3/2 swept^{n+1} − 1/2 sweptⁿ)/Δt (BDF2: Σ_f = (3V^{n+1} − 4Vⁿ + V^{n-1})/2Δt)
-                if bdf2:
-                    np.multiply(self.sweep[d], 1.5 / dt, out=self.gflux[d])
-                    self.gflux[d][...] -= (0.5 / dt) * self.sweep_old[d]
-                else:
-                    np.multiply(self.sweep[d], 1.0 / dt, out=self.gflux[d])
-            if self.moving_walls:
-                # the wall face moves with the grid: its flux is its grid flux
-                np.copyto(self.wall_flux, self.gflux[2])
-                self.wall_flux[~self.blocked] = 0.0
-        else:
+
+    def _move_grid(self, X_new, bdf2: bool):
+        """The new metrics, the faces' swept volumes and the grid flux x_τ·S (zero on a fixed
+        grid: ``X_new`` None), and the moving wall's flux."""
+        dt = self.dt
+        if X_new is None:
             for d in range(3):
                 self.sweep[d][:] = 0.0
                 self.gflux[d][:] = 0.0
-        # the time term: Euler (V^{n+1}u^{n+1} − Vⁿuⁿ)/Δt, or BDF2
-        # (3V^{n+1}u^{n+1} − 4Vⁿuⁿ + V^{n-1}u^{n-1})/2Δt: the diagonal V/dt_eff, the old levels
-        # in b (Vⁿ/Δt·uⁿ through the kernel, the rest in src)
+            return
+        # new metrics, in place (numba, bit-identical to Geometry.from_vertices) in the
+        # solver's own arrays: the geometry it was given may still be the caller's
+        old_E = self.geom.E
+        if not self._own_geom:
+            self.geom = Geometry.empty(self.geom.shape)
+            self._own_geom = True
+        self.geom.update(X_new)
+        self._wall_metrics()
+        for d, s in enumerate(self.geom.swept(old_E)):
+            self.sweep[d][:] = s
+            # the grid flux x_τ·S the time scheme's GCL needs: swept/Δt (Euler) or
+            # (3/2 swept^{n+1} − 1/2 sweptⁿ)/Δt (BDF2: Σ_f = (3V^{n+1} − 4Vⁿ + V^{n-1})/2Δt)
+            if bdf2:
+                np.multiply(self.sweep[d], 1.5 / dt, out=self.gflux[d])
+                self.gflux[d][...] -= (0.5 / dt) * self.sweep_old[d]
+            else:
+                np.multiply(self.sweep[d], 1.0 / dt, out=self.gflux[d])
+        if self.moving_walls:
+            # the wall face moves with the grid: its flux is its grid flux
+            np.copyto(self.wall_flux, self.gflux[2])
+            self.wall_flux[~self.blocked] = 0.0
+
+    def _time_term_volumes(self, bdf2: bool) -> float:
+        """The time term: Euler (V^{n+1}u^{n+1} − Vⁿuⁿ)/Δt, or BDF2
+        (3V^{n+1}u^{n+1} − 4Vⁿuⁿ + V^{n-1}u^{n-1})/2Δt: the diagonal V/dt_eff, the old levels
+        in b (Vⁿ/Δt·uⁿ through the kernel, the rest in src).  Returns dt_eff."""
+        dt = self.dt
         dt_eff = 2.0 * dt / 3.0 if bdf2 else dt
         if bdf2:
             np.multiply(self.Vold_dt, 2.0, out=self.Vtime)
@@ -417,102 +450,117 @@ class Solver:
         else:
             np.copyto(self.Vtime, self.Vold_dt)
             np.copyto(self.Vtime_sum, self.Vold_dt)
+        return dt_eff
+
+    def _momentum_equation(self, outer: int, bdf2: bool, dt_eff: float, moving: bool):
+        """a_P, a_nb and b of the momentum equation with the convecting flux of this pass."""
         G = self.geom
-        t_new = self.t + dt
-        U = self._set_bc_values(t_new)
+        inner = (slice(1, -1),) * 3
+        # the convecting flux relative to the moving grid, φ − x_τ·S = φ − swept/Δt.  The
+        # first pass has only last step's φⁿ: lagging the relative flux φⁿ − sweptⁿ/Δt
+        # (``convecting_flux`` "relative") keeps it zero through a moving wall and across
+        # the cells that move with the wall; lagging the absolute flux ("absolute", before
+        # issue 17) makes fluid cross them at the wall's acceleration × Δt/2 (measured:
+        # −26 % wall-shear amplitude on the heaving Stokes plate, cfd.stokes)
+        gf = (self.gflux_old if outer == 0 and self.convecting_flux == "relative"
+              else self.gflux)
+        for d in range(3):
+            np.subtract(self.phi[d], gf[d], out=self.frel[d])   # φ − x_τ·S
+        # explicit parts: cross diffusion (Eq. 2.17's g^12 ... terms) and deferred correction
+        for c in range(3):
+            gradient_walls(self.u[c], *G.S, G.V, self.wall_i, self.wall_j, self.wall_k,
+                           self.solid, 1, self.uwall_k[c], self.gradu[c])
+            op.diffusive_flux_nb(self.u[c], *G.g, *self.dwork, True)
+            zero_blocked(self.dwork[2], self.wall_k)
+            if self.has_solid:
+                zero_blocked(self.dwork[0], self.wall_i)
+                zero_blocked(self.dwork[1], self.wall_j)
+            op.divergence_nb(*self.dwork, G.V, self.cross)
+            np.multiply(self.cross, G.V[inner], out=self.src[c])
+            self.src[c] *= self.nu
+        deferred_correction(*self.frel, self.u, self.gradu, G.C, *G.Cf, self.blocked, self.dc)
+        self.src += self.dc
+        if bdf2:
+            self.src -= (0.5 * self.Vprev_dt)[None] * self.uprev
+        _assemble_momentum(*self.frel, *G.g, G.V, self.Vtime, dt_eff, self.nu, self.u,
+                           self.uold,
+                           self.kind, self.val, self.wall_i, self.wall_j, self.wall_k,
+                           self.solid, self.uwall_k, self.src, self.aP, self.anb, self.b)
+        if moving and outer == 0 and self.continuity_fix:
+            self._drop_flux_imbalance(G, dt_eff)
+
+    def _momentum_predictor(self, monitor: bool) -> float:
+        """Gauss–Seidel sweeps with the old pressure gradient; with ``monitor`` (the first
+        pass) returns the relative residual before them, else NaN."""
+        G = self.geom
+        self._pghosts()
+        self._grad_p(G)
+        res0 = float("nan")
+        if monitor:
+            momentum_residual(self.u, self.aP, self.anb, self.b, self.gradp, G.V, self.res)
+            res0 = float(np.abs(self.res).max() / max(np.abs(self.b).max(), 1e-300))
+        for _ in range(self.momentum_sweeps):
+            rb_gauss_seidel(self.u, self.aP, self.anb, self.b, self.gradp, G.V, 0)
+            rb_gauss_seidel(self.u, self.aP, self.anb, self.b, self.gradp, G.V, 1)
         self._ghosts()
+        return res0
+
+    def _piso_corrector(self, first: bool, final: bool, moving: bool) -> int:
+        """One PISO corrector: HbyA, its face flux, the pressure equation (K + 1 solves with K
+        non-orthogonal correctors), the conservative flux and the velocity.  ``first``: the
+        step's first corrector (the preconditioner's refresh point); ``final``: the last
+        corrector of the last outer pass (the final tolerance).  Returns CG iterations."""
+        G = self.geom
+        inner = (slice(1, -1),) * 3
         pits = 0
-        for outer in range(self.n_outer):
-            # PIMPLE: the outer passes re-assemble the momentum equation with the latest
-            # conservative fluxes and velocity (the first pass is plain PISO)
-            final_outer = outer == self.n_outer - 1
-            # the convecting flux relative to the moving grid, φ − x_τ·S = φ − swept/Δt.  The
-            # first pass has only last step's φⁿ: lagging the relative flux φⁿ − sweptⁿ/Δt
-            # (``convecting_flux`` "relative") keeps it zero through a moving wall and across
-            # the cells that move with the wall; lagging the absolute flux ("absolute", before
-            # issue 17) makes fluid cross them at the wall's acceleration × Δt/2 (measured:
-            # −26 % wall-shear amplitude on the heaving Stokes plate, cfd.stokes)
-            gf = (self.gflux_old if outer == 0 and self.convecting_flux == "relative"
-                  else self.gflux)
-            for d in range(3):
-                np.subtract(self.phi[d], gf[d], out=self.frel[d])   # φ − x_τ·S
-            # explicit parts: cross diffusion (Eq. 2.17's g^12 ... terms) and deferred correction
-            for c in range(3):
-                gradient_walls(self.u[c], *G.S, G.V, self.wall_i, self.wall_j, self.wall_k,
-                               self.solid, 1, self.uwall_k[c], self.gradu[c])
-                op.diffusive_flux_nb(self.u[c], *G.g, *self.dwork, True)
-                zero_blocked(self.dwork[2], self.wall_k)
-                if self.has_solid:
-                    zero_blocked(self.dwork[0], self.wall_i)
-                    zero_blocked(self.dwork[1], self.wall_j)
-                op.divergence_nb(*self.dwork, G.V, self.cross)
-                np.multiply(self.cross, G.V[inner], out=self.src[c])
-                self.src[c] *= self.nu
-            deferred_correction(*self.frel, self.u, self.gradu, G.C, *G.Cf, self.blocked, self.dc)
-            self.src += self.dc
-            if bdf2:
-                self.src -= (0.5 * self.Vprev_dt)[None] * self.uprev
-            _assemble_momentum(*self.frel, *G.g, G.V, self.Vtime, dt_eff, self.nu, self.u,
-                               self.uold,
-                               self.kind, self.val, self.wall_i, self.wall_j, self.wall_k,
-                               self.solid, self.uwall_k, self.src, self.aP, self.anb, self.b)
-            if X_new is not None and outer == 0 and self.continuity_fix:
-                self._drop_flux_imbalance(G, dt_eff)
-            # momentum predictor with the old pressure gradient
+        compute_hbya(self.u, self.aP, self.anb, self.b, G.V, self.hbya, self.rA)
+        fill_ghosts(self.hbya, self.kind, self.val)
+        for north in range(self.nonorthogonal_correctors + 1):
+            if north == 0:
+                op.face_flux_nb(self.hbya, *G.S, *self.phi)
+                self._fix_flux(self.hbya)
+            if self.nonorthogonal_correctors:
+                # φ_HbyA is kept for the corrector's later solves (HbyA does not change)
+                for d in range(3):
+                    if north == 0:
+                        np.copyto(self.phi_hbya[d], self.phi[d])
+                    else:
+                        np.copyto(self.phi[d], self.phi_hbya[d])
+                if north:
+                    self._grad_p(G)
+                nonorthogonal_flux(*self.phi, self.gradp, G.C, *G.S, *G.g, self.rA,
+                                   self.blocked, self.closed_i, self.closed_j,
+                                   self.closed_k)
+            if north == 0:
+                self._pcoef(G)
+                self._ndir_zero_coefficients()
+                if not self.psolver.direct and first:
+                    self._preconditioner(moving)
+                self.psolver.assemble(*self.cp)
+            op.divergence_nb(*self.phi, G.V, self.div)
+            np.multiply(self.div, G.V[inner], out=self.rhs3)
+            self.rhs3 *= -1.0
+            rhs = self.rhs3.reshape(-1)
+            self.pvec[:] = self.p[inner].ravel()
+            last_solve = final and north == self.nonorthogonal_correctors
+            self.psolver.solve(rhs, self.pvec,
+                               rtol=self.p_final_rtol if last_solve else self.p_rtol)
+            pits += self.psolver.last_iterations
+            self.p[inner] = self.pvec.reshape(G.shape)
             self._pghosts()
-            self._grad_p(G)
-            if outer == 0:
-                momentum_residual(self.u, self.aP, self.anb, self.b, self.gradp, G.V, self.res)
-                res0 = float(np.abs(self.res).max() / max(np.abs(self.b).max(), 1e-300))
-            for _ in range(self.momentum_sweeps):
-                rb_gauss_seidel(self.u, self.aP, self.anb, self.b, self.gradp, G.V, 0)
-                rb_gauss_seidel(self.u, self.aP, self.anb, self.b, self.gradp, G.V, 1)
-            self._ghosts()
-            # PISO correctors
-            for corr in range(self.n_correctors):
-                compute_hbya(self.u, self.aP, self.anb, self.b, G.V, self.hbya, self.rA)
-                fill_ghosts(self.hbya, self.kind, self.val)
-                last = corr == self.n_correctors - 1
-                for north in range(self.nonorthogonal_correctors + 1):
-                    if north == 0:
-                        op.face_flux_nb(self.hbya, *G.S, *self.phi)
-                        self._fix_flux(self.hbya)
-                    if self.nonorthogonal_correctors:
-                        # φ_HbyA is kept for the corrector's later solves (HbyA does not change)
-                        for d in range(3):
-                            if north == 0:
-                                np.copyto(self.phi_hbya[d], self.phi[d])
-                            else:
-                                np.copyto(self.phi[d], self.phi_hbya[d])
-                        if north:
-                            self._grad_p(G)
-                        nonorthogonal_flux(*self.phi, self.gradp, G.C, *G.S, *G.g, self.rA,
-                                           self.blocked, self.closed_i, self.closed_j,
-                                           self.closed_k)
-                    if north == 0:
-                        self._pcoef(G)
-                        self._ndir_zero_coefficients()
-                        if not self.psolver.direct and corr == 0 and outer == 0:
-                            self._preconditioner(X_new is not None)
-                        self.psolver.assemble(*self.cp)
-                    op.divergence_nb(*self.phi, G.V, self.div)
-                    np.multiply(self.div, G.V[inner], out=self.rhs3)
-                    self.rhs3 *= -1.0
-                    rhs = self.rhs3.reshape(-1)
-                    self.pvec[:] = self.p[inner].ravel()
-                    final = final_outer and last and north == self.nonorthogonal_correctors
-                    self.psolver.solve(rhs, self.pvec,
-                                       rtol=self.p_final_rtol if final else self.p_rtol)
-                    pits += self.psolver.last_iterations
-                    self.p[inner] = self.pvec.reshape(G.shape)
-                    self._pghosts()
-                correct_flux(*self.phi, self.p, *self.cp, self.pdir, self.ndir)
-                if self.has_solid:
-                    # the walls' weak pressure link (WALL_EPS) must not leave flux in the body
-                    self._fix_flux(self.hbya)
-                self._grad_p(G)
-                correct_velocity(self.u, self.hbya, self.rA, self.gradp)
-                self._ghosts()
+        correct_flux(*self.phi, self.p, *self.cp, self.pdir, self.ndir)
+        if self.has_solid:
+            # the walls' weak pressure link (WALL_EPS) must not leave flux in the body
+            self._fix_flux(self.hbya)
+        self._grad_p(G)
+        correct_velocity(self.u, self.hbya, self.rA, self.gradp)
+        self._ghosts()
+        return pits
+
+    def _finish_step(self, t_new: float, U: float, res0: float, pits: int) -> StepInfo:
+        """Continuity, the time and counters, the divergence check, forces, the history."""
+        G = self.geom
+        inner = (slice(1, -1),) * 3
         op.divergence_nb(*self.phi, G.V, self.div)
         np.multiply(self.div, G.V[inner], out=self.rhs3)
         cont = float(np.abs(self.rhs3, out=self.rhs3).sum())
