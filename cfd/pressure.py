@@ -57,6 +57,27 @@ def _pattern(shape):
     return indptr, cols.astype(np.int64), slot
 
 
+# the CSR slot (``_pattern``'s neighbour order) of each side's neighbour, in SIDES order
+_SIDE_SLOT = (0, 6, 1, 5, 2, 4)
+
+
+@njit(cache=True, inline="always")
+def _side_face(f, i, j, k, ni, nj, nk, ci, cj, ck):
+    """Face coefficient of cell (i, j, k) towards side f (SIDES order) and whether a cell lies
+    beyond it (False: the face is on the domain side)."""
+    if f == 0:
+        return ci[i, j, k], i > 0
+    if f == 1:
+        return ci[i + 1, j, k], i < ni - 1
+    if f == 2:
+        return cj[i, j, k], j > 0
+    if f == 3:
+        return cj[i, j + 1, k], j < nj - 1
+    if f == 4:
+        return ck[i, j, k], k > 0
+    return ck[i, j, k + 1], k < nk - 1
+
+
 @njit(cache=True)
 def _assemble(ci, cj, ck, pdir, slot, data, diag_extra, st):
     """Fill CSR data from face coefficients; pdir[side]=1 where p is Dirichlet on that side.
@@ -69,46 +90,20 @@ def _assemble(ci, cj, ck, pdir, slot, data, diag_extra, st):
         for j in range(nj):
             for k in range(nk):
                 r = (i * nj + j) * nk + k
-                cw, ce = ci[i, j, k], ci[i + 1, j, k]
-                cs, cn = cj[i, j, k], cj[i, j + 1, k]
-                cb, ct = ck[i, j, k], ck[i, j, k + 1]
                 d = diag_extra[r]
-                # interior neighbours: off-diagonal −c; domain sides: 2c if Dirichlet (ghost)
-                if i > 0:
-                    data[slot[r, 0]] = -cw
-                    d += cw
-                elif pdir[0]:
-                    d += 2.0 * cw
-                if i < ni - 1:
-                    data[slot[r, 6]] = -ce
-                    d += ce
-                elif pdir[1]:
-                    d += 2.0 * ce
-                if j > 0:
-                    data[slot[r, 1]] = -cs
-                    d += cs
-                elif pdir[2]:
-                    d += 2.0 * cs
-                if j < nj - 1:
-                    data[slot[r, 5]] = -cn
-                    d += cn
-                elif pdir[3]:
-                    d += 2.0 * cn
-                if k > 0:
-                    data[slot[r, 2]] = -cb
-                    d += cb
-                elif pdir[4]:
-                    d += 2.0 * cb
-                if k < nk - 1:
-                    data[slot[r, 4]] = -ct
-                    d += ct
-                elif pdir[5]:
-                    d += 2.0 * ct
+                for f in range(6):
+                    c, inside = _side_face(f, i, j, k, ni, nj, nk, ci, cj, ck)
+                    # interior neighbour: off-diagonal −c; domain side: 2c if Dirichlet (ghost)
+                    if inside:
+                        data[slot[r, _SIDE_SLOT[f]]] = -c
+                        d += c
+                    elif pdir[f]:
+                        d += 2.0 * c
                 data[slot[r, 3]] = d
                 st[0, r] = d
-                st[1, r] = cw if i > 0 else 0.0
-                st[2, r] = cs if j > 0 else 0.0
-                st[3, r] = cb if k > 0 else 0.0
+                st[1, r] = ci[i, j, k] if i > 0 else 0.0
+                st[2, r] = cj[i, j, k] if j > 0 else 0.0
+                st[3, r] = ck[i, j, k] if k > 0 else 0.0
 
 
 @njit(cache=True)
@@ -259,35 +254,32 @@ def _st_gs_backward(st, ni, nj, nk, b, x):
 
 
 @njit(cache=True)
-def _csr_gs_forward_zero_restrict(indptr, indices, data, dinv, agg, b, x, rc):
+def _csr_gs_forward_zero_restrict(lptr, lind, ldata, dinv, agg, b, x, rc):
     """CSR forward Gauss-Seidel sweep from x = 0 fused with rc = Pᵀ (b − A x), as
     ``_st_gs_forward_zero_restrict`` (symmetric A: the lower entries of row i are the upper
-    ones of the rows they name)."""
+    ones of the rows they name).  ``lptr``, ``lind``, ``ldata``: the strict lower triangle of A
+    (the only entries the sweep reads: the full rows, tested j < i entry by entry, cost twice
+    as much on the coarse levels' 8-11 entries a row)."""
     rc[:] = 0.0
-    for i in range(indptr.size - 1):
+    for i in range(lptr.size - 1):
         v = b[i]
-        for p in range(indptr[i], indptr[i + 1]):
-            j = indices[p]
-            if j < i:
-                v -= data[p] * x[j]
+        for p in range(lptr[i], lptr[i + 1]):
+            v -= ldata[p] * x[lind[p]]
         xi = v * dinv[i]
         x[i] = xi
-        for p in range(indptr[i], indptr[i + 1]):
-            j = indices[p]
-            if j < i:
-                rc[agg[j]] -= data[p] * xi
+        for p in range(lptr[i], lptr[i + 1]):
+            rc[agg[lind[p]]] -= ldata[p] * xi
 
 
 @njit(cache=True)
-def _csr_gs_backward(indptr, indices, data, dinv, b, x):
+def _csr_gs_backward(optr, oind, odata, dinv, b, x):
     """CSR backward Gauss-Seidel sweep in place (the row read backwards: the nearest, just
-    updated, column comes last)."""
-    for i in range(indptr.size - 2, -1, -1):
+    updated, column comes last).  ``optr``, ``oind``, ``odata``: A without its diagonal (no
+    per-entry test for it)."""
+    for i in range(optr.size - 2, -1, -1):
         v = b[i]
-        for p in range(indptr[i + 1] - 1, indptr[i] - 1, -1):
-            j = indices[p]
-            if j != i:
-                v -= data[p] * x[j]
+        for p in range(optr[i + 1] - 1, optr[i] - 1, -1):
+            v -= odata[p] * x[oind[p]]
         x[i] = v * dinv[i]
 
 
@@ -408,8 +400,17 @@ class AMGPreconditioner:
             if not self._lv and self.shape is not None:
                 self._lv.append(("st", stencil_from_csr(A, self.shape), agg, b, x))
             else:
-                self._lv.append(("csr", (A.indptr.astype(np.uint32), A.indices.astype(np.uint32),
-                                         A.data.copy(), dinv), agg, b, x))
+                # the sweeps' operands: A without its diagonal (backward) and its strict lower
+                # triangle (forward), uint32 indices
+                Off = (A - sp.diags(A.diagonal())).tocsr()
+                Off.eliminate_zeros()
+                Off.sort_indices()
+                Lo = sp.tril(A, -1, format="csr")
+                Lo.sort_indices()
+                self._lv.append(("csr", (Off.indptr.astype(np.uint32), Off.indices.astype(np.uint32),
+                                         Off.data.copy(), dinv, Lo.indptr.astype(np.uint32),
+                                         Lo.indices.astype(np.uint32), Lo.data.copy()),
+                                 agg, b, x))
             A = (P.T @ A @ P).tocsr()
             A.sort_indices()
             theta_l = theta_coarse
@@ -442,7 +443,7 @@ class AMGPreconditioner:
                 ni, nj, nk = self.shape
                 _st_gs_forward_zero_restrict(m, ni, nj, nk, agg, b, x, rc)
             else:
-                _csr_gs_forward_zero_restrict(m[0], m[1], m[2], m[3], agg, b, x, rc)
+                _csr_gs_forward_zero_restrict(m[4], m[5], m[6], m[3], agg, b, x, rc)
         _dense_matvec(self.coarse_inv, self._bc, self._xc)
         xc = self._xc
         for lev in range(L - 1, -1, -1):
