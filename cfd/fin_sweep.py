@@ -51,15 +51,18 @@ def run_sweep(ars, thetas, ns, jobs: int = 1, progress=None, dask_address: str |
               **kw) -> list[dict]:
     """Every (AR, Θ, n) point; independent points in ``jobs`` processes, or one task each on
     the Dask cluster at ``dask_address``.  Rows for the CSV that ``squidctl chart fit`` reads
-    (J, Kx, theta_deg, aspect_ratio, source).  ``ars`` None: the case's default aspect ratio."""
+    (J, Kx, theta_deg, aspect_ratio, source).  ``ars`` None: the case's default aspect ratio.
+    ``progress(done, total)`` after every finished run (with ``jobs`` > 1 the flat-fin
+    references count as runs, done first)."""
     if ars is None:
         ars = [fin_case(kw.get("case", "flat")).default_ar]
     for ar in ars:
         for th in thetas:
             for n in ns:
-                check_fin_inputs(ar, th, n, kw.get("periods", 3), kw.get("steps_per_period", 40),
-                       kw.get("case", "flat"), kw.get("grid", "coarse"), kw.get("gap", 0.0),
-                       kw.get("nonorthogonal_correctors", 0))
+                check_fin_inputs(ar, th, n, kw.get("periods", 3),
+                                 kw.get("steps_per_period", 40), kw.get("case", "flat"),
+                                 kw.get("grid", "coarse"), kw.get("gap", 0.0),
+                                 kw.get("nonorthogonal_correctors", 0))
     kw.pop("out_dir", None)
     pts = [(ar, th, n, kw) for ar in ars for th in thetas for n in ns]
     rows = []
@@ -86,17 +89,19 @@ def run_sweep(ars, thetas, ns, jobs: int = 1, progress=None, dask_address: str |
                                  initargs=(max(1, cores // jobs),),
                                  mp_context=multiprocessing.get_context("spawn")) as ex:
             cache: dict = {}
-            if kw.get("flat_reference", True):
-                # each distinct flat-fin reference once, before the points (a point computes
-                # its own otherwise: the thesis sweep's 6 references would run 12 times)
-                flats = sorted({(p[0], p[2]) for p in pts})
-                for c in ex.map(_flat_task, [(ar, n, kw) for ar, n in flats]):
-                    cache.update(c)
+            flats = sorted({(p[0], p[2]) for p in pts}) if kw.get("flat_reference", True) else []
+            total = len(flats) + len(pts)      # progress counts the references' runs too
+            # each distinct flat-fin reference once, before the points (a point computes its
+            # own otherwise: the thesis sweep's 6 references would run 12 times)
+            for done, c in enumerate(ex.map(_flat_task, [(ar, n, kw) for ar, n in flats]), 1):
+                cache.update(c)
+                if progress is not None:
+                    progress(done, total)
             for row in ex.map(_sweep_point, [(p[0], p[1], p[2], dict(kw, _flat_cache=cache))
                                              for p in pts]):
                 rows.append(row)
                 if progress is not None:
-                    progress(len(rows), len(pts))
+                    progress(len(flats) + len(rows), total)
     return rows
 
 

@@ -323,7 +323,7 @@ def sweep(
             path.parent.mkdir(parents=True, exist_ok=True)
     with progress_bar("sweep") as update:
         rows = run_sweep(ars, thetas, ns, jobs=jobs,
-                         progress=(lambda done, total: update(done, total, f"point {done}/{total}"))
+                         progress=(lambda done, total: update(done, total, f"run {done}/{total}"))
                          if output is OutputFormat.table else None,
                          case=case, grid=grid, periods=periods, steps_per_period=steps_per_period,
                          gap=gap, dask_address=dask, nonorthogonal_correctors=nonorth,

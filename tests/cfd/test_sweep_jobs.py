@@ -7,8 +7,11 @@ import cfd.fin_sweep as fs
 def test_two_processes_give_the_one_process_rows_with_each_flat_reference_once(monkeypatch):
     kw = dict(grid="tiny", periods=1, steps_per_period=20)
     one = fs.run_sweep([0.1], [30.0, 45.0], [4.0], jobs=1, **kw)
-    two = fs.run_sweep([0.1], [30.0, 45.0], [4.0], jobs=2, **kw)
+    seen = []
+    two = fs.run_sweep([0.1], [30.0, 45.0], [4.0], jobs=2,
+                       progress=lambda done, total: seen.append((done, total)), **kw)
     assert len(one) == len(two) == 2
+    assert seen == [(1, 3), (2, 3), (3, 3)]     # the flat reference is a run the bar counts
     for a, b in zip(one, two, strict=True):
         assert {k: v for k, v in a.items() if k != "wall_time_s"} == {
             k: v for k, v in b.items() if k != "wall_time_s"}
