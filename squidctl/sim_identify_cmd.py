@@ -9,7 +9,7 @@ from pathlib import Path
 import typer
 
 from ._options import chart_option, format_option, params_option
-from ._output import OutputFormat, console, fmt, note, print_json, print_table
+from ._output import OutputFormat, fmt, note, print_json, print_table, progress_bar
 
 _SHORT = {"drag_x_kg_m": "Cx", "drag_y_kg_m": "Cy", "drag_z_kg_m": "Cz",
           "roll_damping_kg_m2": "Cφ", "pitch_damping_kg_m2": "Cθ", "yaw_damping_kg_m2": "Cψ",
@@ -46,8 +46,6 @@ def identify(
     """Estimate the 6-DOF model's coefficients from logs (equation error, then output error)."""
     import math
 
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-
     from sim.charts import load_chart
     from sim.errors import InputError
     from sim.flightlog import read_flight_log
@@ -68,13 +66,11 @@ def identify(
     fin_chart = load_chart(chart)
     fit_logs = [read_flight_log(path, params.bg_m) for path in logs]
     held = [read_flight_log(path, params.bg_m) for path in holdout or []]
-    with Progress(TextColumn("identify"), BarColumn(), TextColumn("{task.description}"),
-                  TimeElapsedColumn(), console=console(stderr=True), transient=True) as bar:
-        task = bar.add_task("", total=1.0)
+    with progress_bar("identify") as update:     # sim.identify reports a fraction done
         result = run_identify(fit_logs, params, fin_chart, keys, held, segment_s=segment,
                               smooth_s=smooth,
-                              progress=lambda stage, done: bar.update(task, completed=done,
-                                                                      description=stage))
+                              progress=lambda stage, done: update(int(round(100 * done)), 100,
+                                                                  f"identify: {stage}"))
     data = result.to_dict()
     if out is not None:
         _write(out, dumps_toml(result.params))
