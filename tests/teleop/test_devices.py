@@ -7,25 +7,11 @@ import os
 import termios
 
 import pytest
+from recording_sink import Sink
 
 from sim.controls import OperatorControls
 from sim.realtime import KeyScript, OperatorSession, Pacer, PhysicsLoop
 from sim.sixdof import Simulator
-
-
-class Sink:
-    def __init__(self):
-        self.keys, self.axes = [], []
-        self.armed = False
-
-    def key(self, name):
-        self.keys.append(name)
-
-    def axis(self, name, value):
-        self.axes.append((name, value))
-
-    def event(self, text):
-        pass
 
 
 def test_terminal_keyboard_reads_keys_and_gives_the_terminal_back():

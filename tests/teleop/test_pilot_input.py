@@ -11,26 +11,10 @@ import time
 
 import pytest
 from pilot_station import Station
+from recording_sink import Sink
 
 from protocols.pilot_input import STALE_AFTER_S, MavlinkPilot, parse_pilot_url
 from sim.errors import InputError
-
-
-class Sink:
-    """What PhysicsLoop offers a device, recorded."""
-
-    def __init__(self):
-        self.keys, self.axes, self.events = [], [], []
-        self.armed = False
-
-    def key(self, name):
-        self.keys.append(name)
-
-    def axis(self, name, value):
-        self.axes.append((name, value))
-
-    def event(self, text):
-        self.events.append(text)
 
 
 def _arrived(device, timeout=2.0):
