@@ -107,6 +107,40 @@ def input_from_rc_override(channels: list[int], previous: PilotInput) -> PilotIn
         buttons=p.buttons)
 
 
+class PilotButtons:
+    """ArduSub's gamepad buttons, edge-triggered, and the brake/stop latch: after a brake or a
+    stop the sticks drive again only once surge and yaw are centred.  The one rule for
+    ``mavlink serve`` (:class:`PilotMapper`) and ``teleop --pilot``
+    (``protocols.pilot_input``)."""
+
+    def __init__(self, settings: PilotSettings):
+        self.settings = settings
+        self.held = 0           # the buttons down in the last sample
+        self.latched = False
+
+    def pressed(self, sample: PilotInput) -> list[str]:
+        """The keys this sample's newly pressed buttons mean, in the order they act:
+        'space' (brake), 'x' (stop), 'disarm', 'arm'.  Brake and stop latch the sticks."""
+        s = self.settings
+        pressed = sample.buttons & ~self.held
+        self.held = sample.buttons
+        keys = [key for key, button in (("space", s.brake_button), ("x", s.stop_button),
+                                        ("disarm", s.disarm_button), ("arm", s.arm_button))
+                if pressed & (1 << button)]
+        if "space" in keys or "x" in keys:
+            self.latched = True
+        return keys
+
+    def sticks_drive(self, sample: PilotInput, still_braking: bool = False) -> bool:
+        """Whether the sticks may drive now (a latch is released by centred sticks once the
+        brake, if any, has finished)."""
+        s = self.settings
+        centred = abs(sample.x) < s.neutral_band and abs(sample.r) < s.neutral_band
+        if self.latched and centred and not still_braking:
+            self.latched = False
+        return not self.latched
+
+
 class PilotMapper:
     """Pilot input -> FinCommand.  Call :meth:`input` per MANUAL_CONTROL (or RC override),
     :meth:`tick` once per loop with the vehicle's surge speed u and yaw rate r (model frame),
@@ -122,8 +156,7 @@ class PilotMapper:
             amplitude_deg=s.amplitude_deg, armed=True)
         self.controls.bg_m = None  # keep the vehicle's BG: sticks do not move the weight
         self.last = PilotInput()
-        self.latched = False  # after brake/stop: wait for centred sticks
-        self._buttons = 0
+        self.buttons = PilotButtons(self.settings)
 
     def _sync_settings(self) -> None:
         s, c = self.settings, self.controls.settings
@@ -134,25 +167,17 @@ class PilotMapper:
               yaw_rate: float = 0.0) -> list[str]:
         s = self.settings
         self._sync_settings()
-        actions: list[str] = []
-        pressed = sample.buttons & ~self._buttons  # edge-triggered, as ArduSub's buttons
-        self._buttons = sample.buttons
+        actions: list[str] = []   # arming is the vehicle's: returned, not done here
         c = self.controls
-        if pressed & (1 << s.brake_button):
-            c.press("space", now_s, surge_speed=surge_speed, yaw_rate=yaw_rate)
-            self.latched = True
-        if pressed & (1 << s.stop_button):
-            c.press("x", now_s)
-            self.latched = True
-        if pressed & (1 << s.disarm_button):
-            actions.append("disarm")
-        if pressed & (1 << s.arm_button):
-            actions.append("arm")
+        for key in self.buttons.pressed(sample):
+            if key == "space":
+                c.press("space", now_s, surge_speed=surge_speed, yaw_rate=yaw_rate)
+            elif key == "x":
+                c.press("x", now_s)
+            else:
+                actions.append(key)
         self.last = sample
-        centred = abs(sample.x) < s.neutral_band and abs(sample.r) < s.neutral_band
-        if self.latched and centred and not c.braking:
-            self.latched = False
-        if not self.latched:
+        if self.buttons.sticks_drive(sample, still_braking=c.braking):
             c.braking = False
             c.surge_hz = sample.x / 1000.0 * s.max_freq_hz
             # turn_hz > 0 turns the model left (right fin faster); a pilot's r > 0 turns right
@@ -163,7 +188,7 @@ class PilotMapper:
 
     def neutral(self) -> None:
         """Sticks centred, throttle at 500 (what ArduSub's set_neutral_controls does)."""
-        self.input(PilotInput(buttons=self._buttons), 0.0)
+        self.input(PilotInput(buttons=self.buttons.held), 0.0)
 
     def tick(self, now_s: float, surge_speed: float, yaw_rate: float) -> None:
         self.controls.update(now_s, surge_speed, yaw_rate)

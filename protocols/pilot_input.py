@@ -144,8 +144,7 @@ class MavlinkPilot:
         self.url = f"{kind}:{addr}:{self.sock.getsockname()[1] if kind == 'udpin' else port}"
         self.mav = load().MAVLink(_Writer(self), srcSystem=system_id, srcComponent=component_id)
         self.mav.robust_parsing = True  # a bad frame is dropped, never raised
-        self._buttons = 0
-        self._latched = False  # after brake/stop: wait for centred sticks
+        self._buttons = core.PilotButtons(self.settings)  # edge-triggered, brake/stop latch
         self._fed = {"surge": 0.0, "turn": 0.0, "depth": 0.0}  # what the controls were given
         self._last_fresh: float | None = None  # receive time of the last frame applied
         self._stale = True  # no fresh input: the sticks are at zero
@@ -253,22 +252,10 @@ class MavlinkPilot:
     def _manual_control(self, msg, sink) -> None:
         s = self.settings
         sample = core.input_from_manual_control(msg.x, msg.y, msg.z, msg.r, msg.buttons)
-        pressed = sample.buttons & ~self._buttons  # edge-triggered, as ArduSub's buttons
-        self._buttons = sample.buttons
-        if pressed & (1 << s.brake_button):
-            sink.key("space")
-            self._latched = True
-        if pressed & (1 << s.stop_button):
-            sink.key("x")
-            self._latched = True
-        if pressed & (1 << s.disarm_button):
-            sink.key("disarm")
-        if pressed & (1 << s.arm_button):
-            sink.key("arm")
-        centred = abs(sample.x) < s.neutral_band and abs(sample.r) < s.neutral_band
-        if self._latched and centred:
-            self._latched = False
-        if not self._latched:  # inside the neutral band a stick is centred: exactly 0
+        for key in self._buttons.pressed(sample):
+            sink.key(key)
+        # the session's controls end their own brake: centred sticks release the latch
+        if self._buttons.sticks_drive(sample):  # in the neutral band a stick is exactly 0
             self._feed(sink, "surge", 0.0 if abs(sample.x) < s.neutral_band else sample.x / 1000.0)
             self._feed(sink, "turn", 0.0 if abs(sample.r) < s.neutral_band else -sample.r / 1000.0)
         self._feed(sink, "depth", (500 - sample.z) / 500.0)
