@@ -15,8 +15,7 @@ import time
 
 import numpy as np
 
-from cfd.fin_motion import face_centres_k
-from cfd.fins import make_fin_solver
+from cfd.fins import WallVelocity, make_fin_solver
 
 
 def main():
@@ -30,16 +29,11 @@ def main():
     g, m, s = make_fin_solver(a.grid, 0.1, 30.0, 4.0, 40, smooth_sweeps=a.sweeps)
     s.precond_refresh_every = a.refresh_every
     tg, ts = [], []
-    cf_old = face_centres_k(m.X_prev)
+    wall = WallVelocity(m.X_prev, bdf2=False)  # run_fins' no-slip velocities (Euler)
     for k in range(a.warm + a.steps):
         t0 = time.perf_counter()
         X = m.grid_at(s.t + s.dt)
-        cf = face_centres_k(X)
-        w = (cf - cf_old) / s.dt
-        cf_old = cf
-        s.uwall_k[:] = 0.0
-        for c in range(3):
-            s.uwall_k[c][s.blocked] = w[..., c][s.blocked]
+        wall.set(s, X)
         t1 = time.perf_counter()
         info = s.step(X)
         t2 = time.perf_counter()

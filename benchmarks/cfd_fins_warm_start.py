@@ -14,8 +14,7 @@ import sys
 
 import numpy as np
 
-from cfd.fin_motion import face_centres_k
-from cfd.fins import make_fin_solver
+from cfd.fins import WallVelocity, make_fin_solver
 
 grid, spp, periods, t0 = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), float(sys.argv[4])
 pts = json.loads(sys.argv[5])
@@ -31,16 +30,11 @@ def run(ar, theta):
         s.load_state({k: np.array(v, copy=True) for k, v in s0.state().items()})
     ts = s.t
     total = (periods + 1) * spp
-    cf_old = face_centres_k(motion.X_prev)
+    wall = WallVelocity(motion.X_prev, bdf2=False)  # run_fins' no-slip velocities (Euler)
     xt, xp, xf = [], [], []
     for _ in range(total):
         X = motion.grid_at(s.t + s.dt - ts)
-        cf = face_centres_k(X)
-        w = (cf - cf_old) / s.dt  # each blocked face's velocity over the step
-        cf_old = cf
-        s.uwall_k[:] = 0.0
-        for c in range(3):
-            s.uwall_k[c][s.blocked] = w[..., c][s.blocked]
+        wall.set(s, X)
         s.step(X)
         _, _, _, fv, fp = s.face_forces()
         xf.append(fv[0].sum())

@@ -200,7 +200,7 @@ class _History:
         return {k: float(np.mean(self.values[k][last])) for k in self.keys}
 
 
-class _WallVelocity:
+class WallVelocity:
     """The no-slip velocity of every blocked face: its centre's velocity over the step (Euler),
     or BDF2's (3c^{n+1} − 4cⁿ + c^{n-1})/2Δt from the second step on."""
 
@@ -256,7 +256,7 @@ def run_fins(case: str = "flat", ar: float | None = None, theta: float = 30.0, n
     st = resume_checkpoint(ckpt, meta) if resume else None
     if st is not None:
         _restore(st, s, motion, hist)
-    wall = _WallVelocity(motion.X_prev, bdf2,
+    wall = WallVelocity(motion.X_prev, bdf2,
                          st["cf_old2"].copy() if st is not None and bdf2 and "cf_old2" in st
                          else None)
     # keep the AMG hierarchy between rebuilds on a schedule that checkpoints fall on, so that
