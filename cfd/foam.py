@@ -73,7 +73,7 @@ class FoamGridMotion:
 
 
 # ----------------------------------------------------------------------------- export-foam
-FOAM_CASES = ("flat", "model4", "blasius")
+FOAM_CASES = ("flat", "model4", "blasius", "stokes")
 _HEADER = ("FoamFile\n{{\n    version 2.0;\n    format ascii;\n    class {cls};\n"
            "    object {obj};\n}}\n")
 
@@ -249,13 +249,21 @@ def export_case(out_dir, case: str = "flat", grid: str = "coarse", ar: float | N
     fin patch, displacementLaplacian for the rest of the grid, movingWallVelocity on the fin),
     forces function objects on ``body`` and ``fin``.  ``blasius``: the flat plate of ``cfd
     blasius`` (inflow ramped 0 → 1 over t = 1, patch ``plate``), forces on ``plate``.  Far
-    field as docs/cfd.md.  ``steps`` cuts the run short (a timing or a smoke test)."""
+    field as docs/cfd.md.  ``stokes``: Stokes' second problem on the heaving grid of
+    :mod:`cfd.stokes` (:mod:`cfd.foam_stokes`; ``grid``: whose wall spacing).  ``steps`` cuts
+    the run short (a timing or a smoke test)."""
     from .solver import TIME_SCHEMES
 
     if case not in FOAM_CASES:
         raise InputError(f"unknown case {case!r}; choose one of {', '.join(FOAM_CASES)}")
     if time_scheme not in TIME_SCHEMES:
         raise InputError(f"unknown --time-scheme {time_scheme!r}")
+    if case == "stokes":                    # its own writer: every point's motion is ours
+        from .foam_stokes import export_stokes_case
+
+        return export_stokes_case(out_dir, grid, n, re, periods, steps_per_period,
+                                  time_scheme, outer_correctors, nonorthogonal_correctors,
+                                  steps, write_format)
     out = Path(out_dir)
     nu = 1.0 / re
     if case == "blasius":

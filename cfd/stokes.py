@@ -35,6 +35,8 @@ from .grid import fit_vinokur, tensor_grid
 from .metrics import Geometry
 from .solver import SideBC, Solver, symmetry
 
+from sim.errors import InputError
+
 
 @dataclass
 class StokesResult:
@@ -81,42 +83,131 @@ def stokes_friction(t, re, n, area, u_osc=1.0):
     return 2.0 * area * (u_osc / re) * (np.sin(w * t) - np.cos(w * t)) / d
 
 
+WALL_GRIDS = ("coarse", "medium", "thesis")      # fin presets whose wall-normal spacing can be borrowed
+
+
+def fin_wall_faces(preset: str, height: float = 0.15) -> np.ndarray:
+    """The k-face heights of the fin grid ``preset`` above the fin's middle, from the plate up
+    to the first face at or beyond ``height``: the wall-normal spacing the moving fin's layer
+    sees on that grid (coarse 0.006 at the wall, ×1.84 a cell; medium 0.004, ×1.51; thesis
+    0.0015, ×1.33)."""
+    from .fin_grid import fin_grid
+
+    if preset not in WALL_GRIDS:
+        raise InputError(f"unknown wall grid {preset!r}; choose one of {', '.join(WALL_GRIDS)}")
+    g = fin_grid(preset, 0.1)
+    i0, i1 = g.plate_i
+    jr, jt = g.meta["fin_j"]
+    z = g.X[(i0 + i1) // 2, (jr + jt) // 2, g.plate_k:, 2] - g.X[0, 0, g.plate_k, 2]
+    top = int(np.searchsorted(z, height))
+    return np.abs(z[:top + 1])
+
+
+@dataclass
+class StokesPlate:
+    """The case of the module docstring, set up once: the grid, its motion, the plate's wall
+    velocity, the boundaries and the exact start — what our run and the OpenFOAM export share."""
+    re: float
+    n: float
+    u_osc: float
+    frame_velocity: float
+    heave: float
+    z_up: np.ndarray              # face heights above the plate, 0 first
+    nx: int = 1
+    stretch: float = 0.3
+
+    def __post_init__(self):
+        self.omega = 2.0 * np.pi * self.n
+        self.delta = float(np.sqrt(2.0 / (self.re * self.omega)))
+        self.H = float(self.z_up[-1])
+        self.nz_half = len(self.z_up) - 1
+        z0 = np.concatenate([-self.z_up[::-1], self.z_up[1:]])
+        self.L = 1.0                  # one cell in x and y: the flow is uniform in both
+        self.X0 = tensor_grid(np.linspace(0.0, self.L, self.nx + 1), np.array([0.0, self.L]), z0)
+        # heave with a deformation: 1 + β sin(π z0/H), β chosen for the requested largest stretch
+        beta = 0.0
+        if self.heave > 0.0 and self.stretch > 0.0:
+            beta = self.stretch / (self.heave * np.pi / self.H)
+        self.shape = 1.0 + beta * np.sin(np.pi * self.X0[..., 2] / self.H)
+        self.kp = self.nz_half
+        self.blocked = np.zeros((self.nx, 1, 2 * self.nz_half + 1), dtype=bool)
+        self.blocked[:, :, self.kp] = True
+        self.area = self.L * self.L
+        self.dz_wall = float(self.z_up[1])
+
+    def z_plate(self, t):
+        return self.heave * np.sin(self.omega * t)
+
+    def vertices(self, t) -> np.ndarray:
+        X = self.X0.copy()
+        X[..., 2] += self.z_plate(t) * self.shape
+        return X
+
+    def plate_velocity(self, t_new: float, dt: float, bdf2_step: bool = False):
+        """(u, w) of the plate over the step to ``t_new``: u exact, w the faces' own motion
+        (Euler's (z^{n+1} − zⁿ)/Δt or BDF2's), so the wall moves with its swept volume."""
+        zp = self.z_plate
+        if bdf2_step:
+            w = (1.5 * zp(t_new) - 2.0 * zp(t_new - dt) + 0.5 * zp(t_new - 2.0 * dt)) / dt
+        else:
+            w = (zp(t_new) - zp(t_new - dt)) / dt
+        return self.frame_velocity + self.u_osc * np.cos(self.omega * t_new), w
+
+    def initial_velocity(self, zc: np.ndarray) -> np.ndarray:
+        """The exact (u, v, w) at t = 0 at cell-centre heights ``zc`` (w = ż_p(0) = A ω)."""
+        u0 = np.zeros((3,) + np.shape(zc))
+        u0[0] = stokes_velocity(zc, 0.0, self.re, self.n, self.u_osc, self.frame_velocity)
+        u0[2] = self.heave * self.omega
+        return u0
+
+    @property
+    def amplitude(self) -> float:
+        """The exact amplitude of the plate's x friction, both sides."""
+        return 2.0 * self.area * (self.u_osc / self.re) * np.sqrt(2.0) / self.delta
+
+    def score(self, t, f) -> dict:
+        """The last whole period's x friction ``f`` at times ``t`` against the exact answer."""
+        t, f = np.asarray(t, float), np.asarray(f, float)
+        fe = stokes_friction(t, self.re, self.n, self.area, self.u_osc)
+        amp = self.amplitude
+        e = np.exp(-1j * self.omega * t)          # first harmonic over the period
+        c_num, c_ex = 2.0 * np.mean(f * e), 2.0 * np.mean(fe * e)
+        return {"amplitude_exact": float(amp),
+                "amplitude_error_pct": float(100.0 * (abs(c_num) / abs(c_ex) - 1.0)),
+                "phase_error_deg": float(np.degrees(np.angle(c_num / c_ex))),
+                "mean_over_amplitude": float(np.mean(f) / amp),
+                "rms_error_over_amplitude": float(np.sqrt(np.mean((f - fe) ** 2)) / amp)}
+
+
+def stokes_plate(re: float = 1.0e4, n: float = 4.0, u_osc: float = 1.0,
+                 frame_velocity: float = 1.0, heave: float = 0.05, stretch: float = 0.3,
+                 cells_per_delta: float = 4.0, nz_half: int = 24, height_deltas: float = 12.0,
+                 nx: int = 1, wall_grid: str | None = None, height: float = 0.15) -> StokesPlate:
+    """The case's set-up: a Vinokur column with the first cell δ/``cells_per_delta`` over
+    ``height_deltas`` δ, or (``wall_grid``) the fin grid's own wall-normal faces up to
+    ``height`` (:func:`fin_wall_faces`)."""
+    if wall_grid is not None:
+        z_up = fin_wall_faces(wall_grid, height)
+    else:
+        delta = float(np.sqrt(2.0 / (re * 2.0 * np.pi * n)))
+        z_up = fit_vinokur(nz_half + 1, height_deltas * delta, delta / cells_per_delta, None)
+    return StokesPlate(re, n, u_osc, frame_velocity, heave, np.asarray(z_up, float), nx, stretch)
+
+
 def oscillating_plate(re: float = 1.0e4, n: float = 4.0, u_osc: float = 1.0,
                       frame_velocity: float = 1.0, heave: float = 0.05, stretch: float = 0.3,
                       cells_per_delta: float = 4.0, nz_half: int = 24, height_deltas: float = 12.0,
                       steps_per_period: int = 40, periods: int = 3,
                       continuity_fix: bool = True, time_scheme: str = "euler",
-                      n_outer: int = 1, nx: int = 1, convecting_flux: str = "relative") -> StokesResult:
+                      n_outer: int = 1, nx: int = 1, convecting_flux: str = "relative",
+                      wall_grid: str | None = None, height: float = 0.15) -> StokesResult:
     """Run the case of the module docstring from the exact solution at t = 0 for ``periods``
     periods; the last one's x friction against the exact answer.  ``cells_per_delta``: δ over
-    the first cell's height at the plate."""
-    w = 2.0 * np.pi * n
-    delta = float(np.sqrt(2.0 / (re * w)))
-    H = height_deltas * delta
-    dz = delta / cells_per_delta
-    zu = fit_vinokur(nz_half + 1, H, dz, None)
-    z0 = np.concatenate([-zu[::-1], zu[1:]])
-    L = 1.0                       # one cell in x and y: the flow is uniform in both
-    x0 = np.linspace(0.0, L, nx + 1)
-    y0 = np.array([0.0, L])
-    X0 = tensor_grid(x0, y0, z0)
-    # heave with a deformation: 1 + β sin(π z0/H), β chosen for the requested largest stretch
-    beta = 0.0
-    if heave > 0.0 and stretch > 0.0:
-        beta = stretch / (heave * np.pi / H)
-    shape = 1.0 + beta * np.sin(np.pi * X0[..., 2] / H)
-
-    def z_plate(t):
-        return heave * np.sin(w * t)
-
-    def vertices(t):
-        X = X0.copy()
-        X[..., 2] += z_plate(t) * shape
-        return X
-
-    kp = nz_half
-    blocked = np.zeros((nx, 1, 2 * nz_half + 1), dtype=bool)
-    blocked[:, :, kp] = True
+    the first cell's height at the plate; ``wall_grid``: a fin preset's wall-normal spacing
+    instead (:func:`stokes_plate`)."""
+    case = stokes_plate(re, n, u_osc, frame_velocity, heave, stretch, cells_per_delta,
+                        nz_half, height_deltas, nx, wall_grid, height)
+    blocked = case.blocked
     dt = 1.0 / (n * steps_per_period)
     bcs = {
         "xmin": SideBC((False, False, False), (0.0, 0.0, 0.0), False, False),
@@ -126,48 +217,31 @@ def oscillating_plate(re: float = 1.0e4, n: float = 4.0, u_osc: float = 1.0,
         "zmin": SideBC((True, True, False), (frame_velocity, 0.0, 0.0), True, False),
         "zmax": SideBC((True, True, False), (frame_velocity, 0.0, 0.0), True, False),
     }
-    s = Solver(Geometry.from_vertices(X0), blocked, bcs, re=re, dt=dt, t_ramp=0.0,
+    s = Solver(Geometry.from_vertices(case.X0), blocked, bcs, re=re, dt=dt, t_ramp=0.0,
                continuity_fix=continuity_fix, time_scheme=time_scheme, n_outer=n_outer,
                convecting_flux=convecting_flux)
     s.moving_walls = True
-    # the exact state at t = 0 (uniform heave velocity ż_p(0) = A ω)
-    C = s.geom.C[1:-1, 1:-1, 1:-1]
-    u0 = np.zeros((3,) + C.shape[:3])
-    u0[0] = stokes_velocity(C[..., 2], 0.0, re, n, u_osc, frame_velocity)
-    u0[2] = heave * w
-    s.set_velocity(u0)
-    area = L * L
+    s.set_velocity(case.initial_velocity(s.geom.C[1:-1, 1:-1, 1:-1][..., 2]))
     total = periods * steps_per_period
     t0 = time.perf_counter()
     hist_t, hist_f = [], []
     for _ in range(total):
-        t_old, t_new = s.t, s.t + dt
-        if time_scheme == "bdf2" and s.step_count > 0:   # the faces' own motion: BDF2's
-            wz = (1.5 * z_plate(t_new) - 2.0 * z_plate(t_old) + 0.5 * z_plate(t_old - dt)) / dt
-        else:                                             # ... or over the step (Euler)
-            wz = (z_plate(t_new) - z_plate(t_old)) / dt
+        t_new = s.t + dt
+        u_w, w_w = case.plate_velocity(t_new, dt, time_scheme == "bdf2" and s.step_count > 0)
         s.uwall_k[:] = 0.0
-        s.uwall_k[0][blocked] = frame_velocity + u_osc * np.cos(w * t_new)
-        s.uwall_k[2][blocked] = wz
-        s.step(vertices(t_new))
+        s.uwall_k[0][blocked] = u_w
+        s.uwall_k[2][blocked] = w_w
+        s.step(case.vertices(t_new))
         hist_t.append(s.t)
         hist_f.append(float(s.forces().friction[0]))
     wall = time.perf_counter() - t0
     t = np.array(hist_t[-steps_per_period:])
     f = np.array(hist_f[-steps_per_period:])
-    fe = stokes_friction(t, re, n, area, u_osc)
-    amp = 2.0 * area * (u_osc / re) * np.sqrt(2.0) / delta
-    # first harmonic over the last (whole) period
-    e = np.exp(-1j * w * t)
-    c_num, c_ex = 2.0 * np.mean(f * e), 2.0 * np.mean(fe * e)
     return StokesResult(
-        re=re, n=n, delta=delta, dz_wall=float(dz), cells=s.geom.V[1:-1, 1:-1, 1:-1].size,
+        re=re, n=n, delta=case.delta, dz_wall=case.dz_wall,
+        cells=s.geom.V[1:-1, 1:-1, 1:-1].size,
         steps_per_period=steps_per_period, periods=periods, heave=heave,
-        frame_velocity=frame_velocity, amplitude_exact=float(amp),
-        amplitude_error_pct=float(100.0 * (abs(c_num) / abs(c_ex) - 1.0)),
-        phase_error_deg=float(np.degrees(np.angle(c_num / c_ex))),
-        mean_over_amplitude=float(np.mean(f) / amp),
-        rms_error_over_amplitude=float(np.sqrt(np.mean((f - fe) ** 2)) / amp),
+        frame_velocity=frame_velocity, **case.score(t, f),
         wall_time_s=wall, continuity_fix=continuity_fix, convecting_flux=convecting_flux,
         time_scheme=time_scheme, times=t.tolist(), friction=f.tolist())
 
