@@ -1,10 +1,16 @@
 """The moving fin's friction rise and Kx, ours beside OpenFOAM's on the same vertices (issue 17).
 
     python benchmarks/cfd_fins_foam_table.py [--grids coarse,medium] [--ars 0.1,0.075]
-        [--foam-cases DIR [--run-foam]] [--outer]
+        [--foam-cases DIR [--run-foam]] [--outer] [--preset NAME=v1,...,v9]
 
 OpenFOAM's side is the anchor's measured table (``shared/anchors/openfoam-fin``:
-pimpleFoam, PIMPLE 3 outer, Laplacian grid motion, Euler, Δt = T/40, ramp + 3 periods).  Ours,
+pimpleFoam, PIMPLE 3 outer, Laplacian grid motion, Euler, Δt = T/40, ramp + 3 periods), or,
+where ``--foam-cases DIR`` holds both runs of a point (``<grid>_pts_ar<AR>_t<Θ>`` — or, forces
+only, ``<grid>_ar<AR>_t<Θ>`` — and the flat fin ``<grid>_ar<AR>_t0``; ``--run-foam`` makes them
+with the same setting), their forces.
+``--preset`` registers a flat-fin grid of its own (the nine fields of
+``cfd.fin_grid.FlatFinPreset``), e.g. ``f3=14,31,21,6,10,12,21,0.003,0.012``: wall spacing
+0.003, the finest on which OpenFOAM's Laplacian motion keeps every cell valid at Θ 30°.  Ours,
 same grid, Δt, start and periods, in up to four variants:
 
 * ``old``: the predictor convecting with the lagged absolute flux (before issue 17);
@@ -77,6 +83,50 @@ def make_foam_points(case: Path, grid: str, ar: float, theta: float) -> None:
     subprocess.run(["./Allrun"], cwd=case, env=env, check=True)
 
 
+def make_foam_flat(case: Path, grid: str, ar: float) -> None:
+    """The flat-fin reference of :func:`make_foam_points` (a fixed grid, forces only)."""
+    import shutil
+    import subprocess
+
+    from cfd.foam import export_case
+
+    if shutil.which("pimpleFoam") is None:
+        raise SystemExit("--run-foam: pimpleFoam not found (apt-get install openfoam)")
+    export_case(case, case="flat", grid=grid, ar=ar, theta=0.0, n=N, periods=PERIODS,
+                steps_per_period=SPP, outer_correctors=3, nonorthogonal_correctors=1)
+    env = dict(os.environ, WM_PROJECT_DIR=os.environ.get("WM_PROJECT_DIR",
+                                                          "/usr/share/openfoam"))
+    subprocess.run(["./Allrun"], cwd=case, env=env, check=True)
+
+
+def foam_case_row(case: Path) -> dict | None:
+    """Last-period means of an exported fin case's x forces, the anchor table's keys (X_F,
+    X_P, X_T of body + fin, the fin's X_P), or None where the run is missing or unfinished."""
+    from cfd.foam import read_forces
+
+    try:
+        b = read_forces(case / "postProcessing" / "forces_body" / "0" / "force.dat")
+        f = read_forces(case / "postProcessing" / "forces_fin" / "0" / "force.dat")
+    except FileNotFoundError:
+        return None
+    if len(b) < (PERIODS + 1) * SPP or len(f) != len(b):
+        return None
+    last = slice(len(b) - SPP, len(b))
+    xp, xf = float((b[last, 4] + f[last, 4]).mean()), float((b[last, 7] + f[last, 7]).mean())
+    return {"XF": xf, "XP": xp, "XT": xp + xf, "XP_fin": float(f[last, 4].mean())}
+
+
+def register_presets(specs) -> None:
+    from cfd.fin_cases import register_preset
+    from cfd.fin_grid import FlatFinPreset
+
+    for spec in specs:
+        name, vals = spec.split("=")
+        v = vals.split(",")
+        register_preset("flat", name, FlatFinPreset(*[int(q) for q in v[:7]],
+                                                    float(v[7]), float(v[8])))
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--grids", default="coarse,medium")
@@ -87,7 +137,10 @@ def main():
     ap.add_argument("--outer", action="store_true")
     ap.add_argument("--run-foam", action="store_true",
                     help="make the --foam-cases runs that are missing (needs pimpleFoam)")
+    ap.add_argument("--preset", action="append", default=[],
+                    help="NAME=v1,...,v9: a flat-fin grid preset of this study's own")
     a = ap.parse_args()
+    register_presets(a.preset)
     of = anchor_rows(a.anchor)
     th = a.theta
     rows = []
@@ -95,20 +148,28 @@ def main():
           f"{'dX_F/OF':>8} {'s':>6}")
     for grid in a.grids.split(","):
         for ar in (float(v) for v in a.ars.split(",")):
+            case = (a.foam_cases / f"{grid}_pts_ar{ar:g}_t{th:g}") if a.foam_cases else None
+            flat = (a.foam_cases / f"{grid}_ar{ar:g}_t0") if a.foam_cases else None
+            if case is not None and a.run_foam and not case.exists():
+                make_foam_points(case, grid, ar, th)
+            if flat is not None and a.run_foam and not flat.exists():
+                make_foam_flat(flat, grid, ar)
+            label = "OpenFOAM (anchor)"
             fo = of.get(f"{grid}_ar{ar:g}_t{th:g}")
             ff = of.get(f"{grid}_ar{ar:g}_t0")
+            forces_only = (a.foam_cases / f"{grid}_ar{ar:g}_t{th:g}") if a.foam_cases else None
+            moving = case if case is not None and foam_case_row(case) else forces_only
+            if moving is not None and foam_case_row(moving) and foam_case_row(flat):
+                label, fo, ff = "OpenFOAM (this run)", foam_case_row(moving), foam_case_row(flat)
             if fo is None or ff is None:
-                print(f"no OpenFOAM anchor row for {grid} AR {ar:g}")
+                print(f"no OpenFOAM row for {grid} AR {ar:g} (anchor or --foam-cases)")
                 continue
             d_of = fo["XF"] - ff["XF"]
             t_of = -(fo["XT"] - ff["XT"])
-            res = {"OpenFOAM (anchor)": (d_of, -fo["XP_fin"], t_of, t_of * J2, 0.0)}
+            res = {label: (d_of, -fo["XP_fin"], t_of, t_of * J2, 0.0)}
             variants = [("ours old (abs. flux)", dict(convecting_flux="absolute",
                                                        continuity_fix=False), None),
                         ("ours new", {}, None)]
-            case = (a.foam_cases / f"{grid}_pts_ar{ar:g}_t{th:g}") if a.foam_cases else None
-            if case is not None and a.run_foam and not case.exists():
-                make_foam_points(case, grid, ar, th)
             if case is not None and case.exists():
                 g = fin_grid(grid, ar)
                 fm = FinMotion(g, N, th)

@@ -36,6 +36,13 @@ FIN_PRESETS: dict[str, FlatFinPreset] = {
     "tiny": FlatFinPreset(6, 11, 7, 3, 4, 5, 8, 0.01, 0.04),      # tests: 22 x 10 x 14 cells
     "coarse": FlatFinPreset(8, 17, 11, 4, 6, 7, 12, 0.006, 0.03),
     "medium": FlatFinPreset(11, 25, 17, 5, 8, 10, 17, 0.004, 0.015),
+    # medium, fine, finer: ×1.25 in cells per direction each (32,000 / 63,000 / 122,450 cells;
+    # wall spacing 0.004 / 0.003 / 0.0022): the family on which the codes were compared side by
+    # side (issue 17).  OpenFOAM's Laplacian motion of `cfd export-foam` keeps every cell valid
+    # on these at Θ 30°; it folds cells at the fin tip on the thesis grid and on fine's counts
+    # with a 0.0025 wall spacing (the tip's in-plane cells must shrink with the wall spacing).
+    "fine": FlatFinPreset(14, 31, 21, 6, 10, 12, 21, 0.003, 0.012),
+    "finer": FlatFinPreset(17, 39, 26, 7, 12, 15, 26, 0.0022, 0.0096),
     # Table 2.2: 90 x 40 x 51 points
     "thesis": FlatFinPreset(16, 41, 35, 7, 10, 25, 26, 0.0015, 0.005),
 }

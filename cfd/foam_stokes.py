@@ -32,8 +32,16 @@ import numpy as np
 
 from sim.errors import InputError
 
-from .foam import (_CaseSetup, _vlist, _write, _write_allrun, _write_system, poly_mesh,
-                   read_forces, write_poly_mesh)
+from .foam import (
+    _CaseSetup,
+    _vlist,
+    _write,
+    _write_allrun,
+    _write_system,
+    poly_mesh,
+    read_forces,
+    write_poly_mesh,
+)
 from .stokes import WALL_GRIDS, StokesPlate, stokes_plate
 
 STOKES_GRIDS = WALL_GRIDS + ("resolved",)

@@ -31,11 +31,11 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from sim.errors import InputError
+
 from .grid import fit_vinokur, tensor_grid
 from .metrics import Geometry
 from .solver import SideBC, Solver, symmetry
-
-from sim.errors import InputError
 
 
 @dataclass

@@ -25,7 +25,8 @@ _SCHEME_HELP = {
 
 
 def _case_option(extra: str = ""):
-    return typer.Option("flat", "--case", metavar="flat|model4" + ("|blasius" if extra else ""),
+    return typer.Option("flat", "--case",
+                        metavar="flat|model4" + ("|blasius|stokes" if extra else ""),
                         help="flat (the flat body of §2.3.3.1) or model4 (the thick Model-4 body "
                              "of §2.3.3.2)" + extra + ".")
 
@@ -57,8 +58,8 @@ def _n_option(many: bool = False):
 
 def _grid_option(extra: str = ""):
     return typer.Option("coarse", "--grid", metavar="NAME",
-                        help="Fin grid: tiny, coarse, medium, thesis (Table 2.2 point counts; "
-                             "model4: Table 2.3)" + extra + ".")
+                        help="Fin grid: tiny, coarse, medium, fine (flat only: wall spacing 0.003), "
+                             "thesis (Table 2.2 point counts; model4: Table 2.3)" + extra + ".")
 
 
 def _periods_option():
@@ -349,12 +350,14 @@ def sweep(
 
 @app.command("export-foam")
 def export_foam(
-    case: str = _case_option(" as `cfd run`, or blasius (the plate of `cfd blasius`)"),
+    case: str = _case_option(" as `cfd run`, blasius (the plate of `cfd blasius`) or stokes "
+                             "(validate's heaving Stokes plate, exact wall shear)"),
     ar: float = _ar_option(),
     gap: float = _gap_option(),
     theta: float = _theta_option(),
     n: float = _n_option(),
-    grid: str = _grid_option("; blasius: coarse, medium, fine, thesis, thesis2d"),
+    grid: str = _grid_option("; blasius: coarse, medium, fine, thesis, thesis2d; stokes: "
+                             "coarse, medium, thesis (that fin grid's wall spacing), resolved"),
     periods: int = _periods_option(),
     steps_per_period: int = _spp_option(),
     re: float = _re_option(),

@@ -149,3 +149,58 @@ def test_checkmesh_clean_and_pimplefoam_runs(tmp_path, case, grid):
     wall = "plate" if case == "blasius" else "fin"
     f = read_forces(tmp_path / "postProcessing" / f"forces_{wall}" / "0" / "force.dat")
     assert f.shape == (info["steps"], 10) and np.isfinite(f).all()
+
+
+def test_stokes_case_moves_every_point_as_ours(tmp_path):
+    """`export-foam --case stokes`: the heaving Stokes plate at coarse's wall spacing — every
+    point is on a patch (one cell in x), each patch's tabulated displacement is ours, and the
+    plate's tabulated w is its faces' Euler motion."""
+    from cfd.foam_stokes import stokes_case
+
+    info = export_case(tmp_path, case="stokes", grid="coarse", periods=1, steps_per_period=8)
+    case = stokes_case("coarse")
+    assert info["cells"] == 2 * case.nz_half and info["dz_wall"] == pytest.approx(0.006)
+    vol, bnd, pts = _check_mesh(tmp_path, info["cells"])
+    np.testing.assert_allclose(vol, np.diff(case.X0[0, 0, :, 2]), rtol=1e-12)   # 1 x 1 x dz
+    assert bnd["plate"][1] == 2
+    t = 3 * info["dt"]
+    moved = case.vertices(t).transpose(2, 1, 0, 3).reshape(-1, 3)
+    assert len(pts) == len(moved)                                  # no point dropped
+    covered = set()
+    for patch in ("inlet", "outlet", "top", "plate"):
+        bd = tmp_path / "constant" / "boundaryData" / patch
+        p0 = read_foam_points(bd / "points")
+        disp = read_foam_points(bd / f"{t:.10g}" / "pointDisplacement")
+        idx = [int(np.argmin(np.abs(pts - q).sum(1))) for q in p0]
+        np.testing.assert_allclose(pts[idx], p0, atol=1e-14)
+        np.testing.assert_allclose(p0 + disp, moved[idx], atol=1e-12)
+        covered.update(idx)
+    assert len(covered) == len(pts)                                # every point is on a patch
+    u = (tmp_path / "0.orig" / "U").read_text()
+    u3, w3 = case.plate_velocity(t, info["dt"])
+    assert f"({t:.12g} ({u3:.15g} 0 {w3:.15g}))" in u
+
+
+@pytest.mark.skipif(not HAVE_FOAM, reason="OpenFOAM (Debian package openfoam) not installed")
+def test_stokes_plate_openfoam_equals_ours_at_coarse_wall_spacing(tmp_path):
+    """Issue 17's exact moving-wall case in both codes on the same vertices and motion, at the
+    coarse fin grid's first cell (0.006, twice the Stokes layer): both miss the exact shear by
+    the same ~38 % amplitude and ~29° phase — measured: ours (3 outer) −37.97 %, −28.57°, rms
+    0.3906; OpenFOAM (3 outer + 1 non-orthogonal) −37.91 %, −28.73°, rms 0.3915."""
+    from cfd.foam_stokes import foam_stokes_result
+    from cfd.stokes import oscillating_plate
+
+    export_case(tmp_path, case="stokes", grid="coarse", outer_correctors=3,
+                nonorthogonal_correctors=1)
+    env = dict(os.environ, WM_PROJECT_DIR=os.environ.get("WM_PROJECT_DIR",
+                                                          "/usr/share/openfoam"))
+    p = subprocess.run(["./Allrun"], cwd=tmp_path, env=env, capture_output=True, text=True,
+                       timeout=120)
+    assert p.returncode == 0, (tmp_path / "log.pimpleFoam").read_text()[-3000:]
+    of = foam_stokes_result(tmp_path)
+    ours = oscillating_plate(wall_grid="coarse", n_outer=3)
+    assert -45 < of["amplitude_error_pct"] < -30                   # the grid's error, not 0
+    assert abs(of["amplitude_error_pct"] - ours.amplitude_error_pct) < 0.5
+    assert abs(of["phase_error_deg"] - ours.phase_error_deg) < 0.5
+    assert abs(of["rms_error_over_amplitude"] - ours.rms_error_over_amplitude) < 0.005
+    assert abs(of["mean_over_amplitude"] - ours.mean_over_amplitude) < 0.005
