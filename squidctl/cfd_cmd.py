@@ -58,7 +58,7 @@ def _n_option(many: bool = False):
 
 def _grid_option(extra: str = ""):
     return typer.Option("coarse", "--grid", metavar="NAME",
-                        help="Fin grid: tiny, coarse, medium, fine (flat only: wall spacing 0.003), "
+                        help="Fin grid: tiny, coarse, medium, fine, finer (flat only: wall spacing 0.003, 0.0022), "
                              "thesis (Table 2.2 point counts; model4: Table 2.3)" + extra + ".")
 
 
