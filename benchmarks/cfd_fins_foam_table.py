@@ -66,8 +66,9 @@ def anchor_rows(path: Path) -> dict:
     return out
 
 
-def make_foam_points(case: Path, grid: str, ar: float, theta: float) -> None:
-    """The anchor's OpenFOAM run, exported by ``cfd export-foam``, points written every step."""
+def make_foam_run(case: Path, grid: str, ar: float, theta: float) -> None:
+    """The anchor's OpenFOAM run, exported by ``cfd export-foam``; a moving fin (θ > 0) writes
+    its points every step (binary) for ``ours on OpenFOAM's motion``, the flat fin forces only."""
     import shutil
     import subprocess
 
@@ -75,25 +76,9 @@ def make_foam_points(case: Path, grid: str, ar: float, theta: float) -> None:
 
     if shutil.which("pimpleFoam") is None:
         raise SystemExit("--run-foam: pimpleFoam not found (apt-get install openfoam)")
+    points = {"write_interval": 1, "write_format": "binary"} if theta else {}
     export_case(case, case="flat", grid=grid, ar=ar, theta=theta, n=N, periods=PERIODS,
-                steps_per_period=SPP, outer_correctors=3, nonorthogonal_correctors=1,
-                write_interval=1, write_format="binary")
-    env = dict(os.environ, WM_PROJECT_DIR=os.environ.get("WM_PROJECT_DIR",
-                                                          "/usr/share/openfoam"))
-    subprocess.run(["./Allrun"], cwd=case, env=env, check=True)
-
-
-def make_foam_flat(case: Path, grid: str, ar: float) -> None:
-    """The flat-fin reference of :func:`make_foam_points` (a fixed grid, forces only)."""
-    import shutil
-    import subprocess
-
-    from cfd.foam import export_case
-
-    if shutil.which("pimpleFoam") is None:
-        raise SystemExit("--run-foam: pimpleFoam not found (apt-get install openfoam)")
-    export_case(case, case="flat", grid=grid, ar=ar, theta=0.0, n=N, periods=PERIODS,
-                steps_per_period=SPP, outer_correctors=3, nonorthogonal_correctors=1)
+                steps_per_period=SPP, outer_correctors=3, nonorthogonal_correctors=1, **points)
     env = dict(os.environ, WM_PROJECT_DIR=os.environ.get("WM_PROJECT_DIR",
                                                           "/usr/share/openfoam"))
     subprocess.run(["./Allrun"], cwd=case, env=env, check=True)
@@ -101,7 +86,8 @@ def make_foam_flat(case: Path, grid: str, ar: float) -> None:
 
 def foam_case_row(case: Path) -> dict | None:
     """Last-period means of an exported fin case's x forces, the anchor table's keys (X_F,
-    X_P, X_T of body + fin, the fin's X_P), or None where the run is missing or unfinished."""
+    X_P, X_T of body + fin, the fin's X_P, each wall's X_F), or None where the run is missing
+    or unfinished."""
     from cfd.foam import read_forces
 
     try:
@@ -113,7 +99,8 @@ def foam_case_row(case: Path) -> dict | None:
         return None
     last = slice(len(b) - SPP, len(b))
     xp, xf = float((b[last, 4] + f[last, 4]).mean()), float((b[last, 7] + f[last, 7]).mean())
-    return {"XF": xf, "XP": xp, "XT": xp + xf, "XP_fin": float(f[last, 4].mean())}
+    return {"XF": xf, "XP": xp, "XT": xp + xf, "XP_fin": float(f[last, 4].mean()),
+            "XF_fin": float(f[last, 7].mean()), "XF_body": float(b[last, 7].mean())}
 
 
 def register_presets(specs) -> None:
@@ -151,9 +138,9 @@ def main():
             case = (a.foam_cases / f"{grid}_pts_ar{ar:g}_t{th:g}") if a.foam_cases else None
             flat = (a.foam_cases / f"{grid}_ar{ar:g}_t0") if a.foam_cases else None
             if case is not None and a.run_foam and not case.exists():
-                make_foam_points(case, grid, ar, th)
+                make_foam_run(case, grid, ar, th)
             if flat is not None and a.run_foam and not flat.exists():
-                make_foam_flat(flat, grid, ar)
+                make_foam_run(flat, grid, ar, 0.0)
             label = "OpenFOAM (anchor)"
             fo = of.get(f"{grid}_ar{ar:g}_t{th:g}")
             ff = of.get(f"{grid}_ar{ar:g}_t0")

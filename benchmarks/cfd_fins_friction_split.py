@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import sys
 from pathlib import Path
 
@@ -25,37 +24,26 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from cfd import fin_cases  # noqa: E402
 from cfd.fins import run_fins  # noqa: E402
-from cfd.foam import read_forces  # noqa: E402
 
-ANCHOR = Path(__file__).resolve().parents[2] / "shared" / "anchors" / "openfoam-fin"
-SPP = 40
-
-
-def foam_split(case: Path) -> tuple[float, float] | None:
-    """Last-period mean viscous x force on the fin and on the body, or None if not run."""
-    try:
-        f = read_forces(case / "postProcessing" / "forces_fin" / "0" / "force.dat")
-        b = read_forces(case / "postProcessing" / "forces_body" / "0" / "force.dat")
-    except FileNotFoundError:
-        return None
-    return float(f[-SPP:, 7].mean()), float(b[-SPP:, 7].mean())
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from cfd_fins_foam_table import ANCHOR, SPP, anchor_rows, foam_case_row  # noqa: E402
 
 
 def foam_rise(grid: str, ar: float, cases: Path | None):
+    """OpenFOAM's ΔX_F of the fin and of the body, from the exported runs or the anchor."""
+    rows = {}
     if cases is not None:
         moving = cases / f"{grid}_pts_ar{ar:g}_t30"
         if not moving.exists():
             moving = cases / f"{grid}_ar{ar:g}_t30"
-        m, f = foam_split(moving), foam_split(cases / f"{grid}_ar{ar:g}_t0")
-        if m and f:
-            return m[0] - f[0], m[1] - f[1], "this run"
+        rows = {"this run": (foam_case_row(moving), foam_case_row(cases / f"{grid}_ar{ar:g}_t0"))}
     table = ANCHOR / "results_foam.jsonl"
     if table.exists():
-        rows = {json.loads(line)["case"].split("/")[-1]: json.loads(line)
-                for line in table.read_text().splitlines()}
-        a, a0 = rows.get(f"{grid}_ar{ar:g}_t30"), rows.get(f"{grid}_ar{ar:g}_t0")
-        if a and a0:
-            return a["XF_fin"] - a0["XF_fin"], a["XF_body"] - a0["XF_body"], "anchor"
+        anchor = anchor_rows(table)
+        rows["anchor"] = (anchor.get(f"{grid}_ar{ar:g}_t30"), anchor.get(f"{grid}_ar{ar:g}_t0"))
+    for source, (m, f) in rows.items():
+        if m and f:
+            return m["XF_fin"] - f["XF_fin"], m["XF_body"] - f["XF_body"], source
     return None
 
 

@@ -418,8 +418,10 @@ def _write_motion(out: Path, setup: _CaseSetup, names: list[str], n: float,
 
 def _write_system(out: Path, setup: _CaseSetup, names: list[str], time_scheme: str,
                   outer_correctors: int, nonorthogonal_correctors: int,
-                  write_format: str) -> None:
-    """system/controlDict (with the forces function objects), fvSchemes, fvSolution."""
+                  write_format: str, small_mesh: bool = False) -> None:
+    """system/controlDict (with the forces function objects), fvSchemes, fvSolution.
+    ``small_mesh``: conjugate gradients instead of GAMG (a column of tens of cells has too few
+    for GAMG's coarse levels)."""
     walls, nsteps, dt, write_every = setup.walls, setup.nsteps, setup.dt, setup.write_every
     fo = "".join(f"    forces_{w} {{ type forces; libs (forces); writeControl timeStep; "
                  f"writeInterval 1; patches ({w}); rho rhoInf; rhoInf 1; CofR (0 0 0); "
@@ -437,15 +439,19 @@ def _write_system(out: Path, setup: _CaseSetup, names: list[str], time_scheme: s
            "div((nuEff*dev2(T(grad(U))))) Gauss linear; }\n"
            "laplacianSchemes { default Gauss linear corrected; }\n"
            "interpolationSchemes { default linear; }\nsnGradSchemes { default corrected; }\n")
+    p_solver = ("solver PCG; preconditioner DIC;" if small_mesh else
+                "solver GAMG; smoother DICGaussSeidel;")
+    p_coarsest = "" if small_mesh else " nCellsInCoarsestLevel 50;"
+    disp_solver = ("solver PCG; preconditioner DIC;" if small_mesh else
+                   "solver GAMG; smoother GaussSeidel;")
     _write(out / "system" / "fvSolution", "dictionary", "fvSolution",
            "solvers\n{\n"
-           "    p { solver GAMG; smoother DICGaussSeidel; tolerance 1e-7; relTol 0.01; "
-           "nCellsInCoarsestLevel 50; }\n    pFinal { $p; relTol 0; }\n"
+           f"    p {{ {p_solver} tolerance 1e-7; relTol 0.01;{p_coarsest} }}\n"
+           "    pFinal { $p; relTol 0; }\n"
            "    pcorr { $p; tolerance 1e-6; relTol 0; }\n    pcorrFinal { $pcorr; }\n"
            "    \"(U|UFinal)\" { solver smoothSolver; smoother symGaussSeidel; tolerance 1e-9; "
            "relTol 0; }\n"
-           "    \"cellDisplacement.*\" { solver GAMG; smoother GaussSeidel; tolerance 1e-9; "
-           "relTol 0; }\n}\n"
+           f"    \"cellDisplacement.*\" {{ {disp_solver} tolerance 1e-9; relTol 0; }}\n}}\n"
            f"PIMPLE\n{{\n    momentumPredictor yes;\n    nOuterCorrectors {outer_correctors};\n"
            f"    nCorrectors 2;\n    nNonOrthogonalCorrectors {nonorthogonal_correctors};\n"
            "    correctPhi yes;\n    moveMeshOuterCorrectors no;\n    checkMeshCourantNo no;\n"

@@ -78,13 +78,7 @@ def export_stokes_case(out_dir, grid: str = "coarse", n: float = 4.0, re: float 
     _write_stokes_motion(out, case, mesh, names, dt, nsteps)
     setup = _CaseSetup(None, dt, nsteps, steps_per_period, True, ("plate",), None)
     _write_system(out, setup, names, time_scheme, outer_correctors, nonorthogonal_correctors,
-                  write_format)
-    # a column of 12–50 cells is too small for GAMG's coarse levels: conjugate gradients
-    fv = out / "system" / "fvSolution"
-    fv.write_text(fv.read_text().replace("solver GAMG; smoother DICGaussSeidel;",
-                                         "solver PCG; preconditioner DIC;")
-                  .replace(" nCellsInCoarsestLevel 50;", "")
-                  .replace("solver GAMG; smoother GaussSeidel;", "solver PCG; preconditioner DIC;"))
+                  write_format, small_mesh=True)          # a column of 12–50 cells
     _write_allrun(out)
     info = {"case": "stokes", "dir": str(out), "grid": grid, "cells": mesh["n_cells"],
             "faces": len(mesh["faces"]), "internal_faces": len(mesh["neighbour"]),
@@ -138,23 +132,21 @@ def _write_stokes_motion(out: Path, case: StokesPlate, mesh: dict, names: list[s
            "displacementLaplacianCoeffs { diffusivity uniform; }\n")
     pts0 = case.X0.transpose(2, 1, 0, 3).reshape(-1, 3)            # P(i, j, k) order
     faces_of = {nm: mesh["faces"][s:s + c] for nm, s, c in mesh["patches"]}
-    pd = ""
-    for nm in names:
-        if nm in ("sym", "side"):
-            pd += f"    {nm} {{ type symmetryPlane; }}\n"
-            continue
-        ids = np.unique(faces_of[nm].ravel())
-        glob = mesh["point_index"][ids]
+    mapped = [nm for nm in names if nm not in ("sym", "side")]
+    glob = {nm: mesh["point_index"][np.unique(faces_of[nm].ravel())] for nm in mapped}
+    for nm in mapped:
         bd = out / "constant" / "boundaryData" / nm
         bd.mkdir(parents=True, exist_ok=True)
-        (bd / "points").write_text(_vlist(pts0[glob]))
-        for k in range(nsteps + 2):
-            X = case.vertices(k * dt).transpose(2, 1, 0, 3).reshape(-1, 3)
-            (bd / f"{k * dt:.10g}").mkdir(exist_ok=True)
-            (bd / f"{k * dt:.10g}" / "pointDisplacement").write_text(
-                _vlist(X[glob] - pts0[glob]))
-        pd += (f"    {nm} {{ type timeVaryingMappedFixedValue; mapMethod nearest; "
-               "setAverage false; offset (0 0 0); value uniform (0 0 0); }\n")
+        (bd / "points").write_text(_vlist(pts0[glob[nm]]))
+    for k in range(nsteps + 2):
+        disp = case.vertices(k * dt).transpose(2, 1, 0, 3).reshape(-1, 3) - pts0
+        for nm in mapped:
+            d = out / "constant" / "boundaryData" / nm / f"{k * dt:.10g}"
+            d.mkdir(exist_ok=True)
+            (d / "pointDisplacement").write_text(_vlist(disp[glob[nm]]))
+    pd = "".join(f"    {nm} {{ type symmetryPlane; }}\n" if nm not in glob else
+                 f"    {nm} {{ type timeVaryingMappedFixedValue; mapMethod nearest; "
+                 "setAverage false; offset (0 0 0); value uniform (0 0 0); }\n" for nm in names)
     _write(out / "0.orig" / "pointDisplacement", "pointVectorField", "pointDisplacement",
            "dimensions [0 1 0 0 0 0 0];\ninternalField uniform (0 0 0);\nboundaryField\n"
            "{\n" + pd + "}\n")
