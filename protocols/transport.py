@@ -1,10 +1,11 @@
 """Transports: bytes over a link, nothing about frames or messages.
 
-Client side, every URL goes through pyserial's ``serial_for_url``:
+Client side, every URL but ``socket://`` goes through pyserial's ``serial_for_url``:
 
 * a device path or COM port with a baud rate (``/dev/ttyUSB0``, ``/dev/pts/5``, ``COM3``),
 * ``socket://HOST:PORT`` -- Model-4's Lantronix XPort raw TCP tunnel (the XPort passes the
-  TCP byte stream to the board's UART unchanged),
+  TCP byte stream to the board's UART unchanged); a plain socket (:class:`_TcpPort` says why
+  not pyserial's handler),
 * ``rfc2217://HOST:PORT`` -- a serial port served over Telnet RFC 2217,
 * ``loop://`` -- pyserial's loopback; :class:`LoopPair` joins two of them back to back so
   an in-process emulator sits on the other end,
@@ -39,6 +40,7 @@ from sim.errors import InputError
 BAUD_RATES = (9600, 19200, 38400, 57600, 115200, 230400, 460800, 921600)
 DEFAULT_BAUD = 115200
 CONNECT_TIMEOUT_S = 2.0
+WRITE_TIMEOUT_S = 2.0  # a write the link cannot take within this is a dropped link
 
 
 class Link:
@@ -181,6 +183,61 @@ def _open_error(url: str, exc: Exception) -> InputError:
 
 
 # --- client links ---------------------------------------------------------------------------
+class _TcpPort:
+    """A ``socket://`` client connection: a plain TCP socket, not pyserial's socket handler.
+
+    pyserial's ``socket://`` open() flushes whatever the peer has sent by then
+    (``reset_input_buffer``, "a clean start"), and a board speaks first: a busy board answers a
+    second controller with SQUID_BOARD_BUSY the moment it accepts.  Measured with a server that
+    greets on accept and closes: pyserial's open lost the greeting in 50 of 200 connections,
+    and 77 of 100 when the client also wrote (the write failing on the peer's reset closed the
+    socket with the greeting unread: :meth:`SerialLink.write` now leaves that to the reader);
+    this one in none (``tests/protocols/test_transport.py``).  pyserial's open also waits 5 s
+    on a dead host, which needed a probe connection first -- one more connect-and-close for
+    the board to see.
+    """
+
+    def __init__(self, sock: socket.socket):
+        self._socket = sock
+
+    @classmethod
+    def connect(cls, url: str) -> _TcpPort:
+        host, port = parse_host_port(url)
+        try:
+            sock = socket.create_connection((host, port), timeout=CONNECT_TIMEOUT_S)
+        except OSError as exc:
+            raise _open_error(url, exc) from None
+        # low latency: a 34-byte fin wave must not wait for Nagle
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        sock.settimeout(WRITE_TIMEOUT_S)  # bounds sendall; reads select first
+        return cls(sock)
+
+    def fileno(self) -> int:
+        return self._socket.fileno()
+
+    def write(self, data: bytes) -> None:
+        self._socket.sendall(data)
+
+    def read(self, timeout: float) -> bytes | None:
+        """What has arrived within ``timeout`` s (b'' on silence); None once the peer closed."""
+        ready, _, _ = select.select([self._socket], [], [], timeout)
+        if not ready:
+            return b""
+        data = self._socket.recv(65536)
+        return data if data else None
+
+    def unread(self) -> bool:
+        """Bytes from the peer are waiting (a reset after them does not erase them)."""
+        try:
+            ready, _, _ = select.select([self._socket], [], [], 0)
+            return bool(ready) and self._socket.recv(1, socket.MSG_PEEK) != b""
+        except OSError:
+            return False
+
+    def close(self) -> None:
+        self._socket.close()
+
+
 class SerialLink(Link):
     """Any pyserial URL; reopens a dropped ``socket://`` link with exponential backoff."""
 
@@ -204,28 +261,16 @@ class SerialLink(Link):
         import serial
 
         if self.kind == "socket":
-            # pyserial's socket:// waits 5 s on a dead host; check reachability with our
-            # own shorter timeout first so the error is quick and clear
-            host, port = parse_host_port(self.url)
-            try:
-                socket.create_connection((host, port), timeout=CONNECT_TIMEOUT_S).close()
-            except OSError as exc:
-                raise _open_error(self.url, exc) from None
+            return _TcpPort.connect(self.url)
         kwargs = {"baudrate": self.baud, "timeout": 0}
         if self.kind != "rfc2217":  # pyserial's rfc2217 client has no write timeout
-            kwargs["write_timeout"] = 2.0
+            kwargs["write_timeout"] = WRITE_TIMEOUT_S
         if self.kind == "serial" and os.name == "posix":
             kwargs["exclusive"] = True  # a second opener is told the port is busy
         try:
-            port = serial.serial_for_url(self.url, **kwargs)
+            return serial.serial_for_url(self.url, **kwargs)
         except (serial.SerialException, OSError, ValueError) as exc:
             raise _open_error(self.url, exc) from None
-        if self.kind == "socket":
-            try:  # low latency: a 34-byte fin wave must not wait for Nagle
-                port._socket.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-            except (AttributeError, OSError):
-                pass
-        return port
 
     @property
     def connected(self) -> bool:
@@ -263,9 +308,12 @@ class SerialLink(Link):
         with self._lock:
             if not self._ensure():
                 return  # link down: the frame is lost, as it would be on the wire
+            port = self._port
             try:
-                self._port.write(data)
+                port.write(data)
             except (serial.SerialException, OSError):
+                if isinstance(port, _TcpPort) and port.unread():
+                    return  # the peer's last words are still unread: the reader drops it after them
                 self._drop()
 
     def read(self, timeout: float) -> bytes:
@@ -279,27 +327,20 @@ class SerialLink(Link):
                     return b""
             port = self._port
         try:
-            fd = port.fileno() if hasattr(port, "fileno") else None
-        except Exception:  # noqa: BLE001 - rfc2217 has no fileno
-            fd = None
-        try:
+            if isinstance(port, _TcpPort):
+                data = port.read(timeout)
+                if data is None:
+                    raise ConnectionResetError("connection closed by the peer")
+                return data
+            try:
+                fd = port.fileno()
+            except Exception:  # noqa: BLE001 - rfc2217 has no fileno
+                fd = None
             if fd is not None:
                 ready, _, _ = select.select([fd], [], [], timeout)
                 if not ready:
                     return b""
-                sock = getattr(port, "_socket", None) if self.kind == "socket" else None
-                if sock is not None:
-                    # straight from the socket: pyserial's read() selects again, and each
-                    # select is a few µs of the round trip
-                    try:
-                        data = sock.recv(65536)
-                    except (BlockingIOError, InterruptedError):
-                        return b""
-                else:
-                    data = port.read(max(1, port.in_waiting))
-                if not data and self.kind == "socket":
-                    raise serial.SerialException("connection closed by the peer")
-                return data
+                return port.read(max(1, port.in_waiting))
             deadline = time.monotonic() + timeout
             while True:
                 n = port.in_waiting

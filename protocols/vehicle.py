@@ -321,6 +321,11 @@ class BoardVehicle:
 
     def _handle(self, msg) -> None:
         with self._cond:
+            if isinstance(msg, m.RawMessage) and msg.msg_id == m.MSG_BOARD_BUSY:
+                self._busy_ms = int(msg.fields.get("served_ms", 0))
+                self._cond.notify_all()
+                return
+            self._busy_ms = None  # the board talks to us: it serves us now (a takeover)
             if isinstance(msg, m.BoardStatus):
                 self._status = msg
                 self._status_rx = self._last_rx
@@ -345,8 +350,6 @@ class BoardVehicle:
                 self._board_heartbeat = msg
             elif isinstance(msg, m.BoardInfo):
                 self._info = msg
-            elif isinstance(msg, m.RawMessage) and msg.msg_id == m.MSG_BOARD_BUSY:
-                self._busy_ms = int(msg.fields.get("served_ms", 0))
             else:
                 return
             self._cond.notify_all()

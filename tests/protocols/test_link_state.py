@@ -85,6 +85,36 @@ def test_a_second_controller_is_told_the_board_is_busy():
         link.close()
 
 
+def test_once_the_first_controller_leaves_the_waiting_one_is_served_and_not_told_busy():
+    from protocols.board.link import SessionServerLink
+    from protocols.emulator import BoardEmulator
+
+    link = SessionServerLink("127.0.0.1", 0)
+    board = BoardEmulator(link, physics=False).start()
+    first = connect(f"socket://127.0.0.1:{link.port}", timeout_s=1.0)
+    second = None
+    try:
+        assert first.arm()
+        first.disarm()
+        second = connect(f"socket://127.0.0.1:{link.port}", timeout_s=1.0)
+        with pytest.raises(InputError, match="board busy"):
+            second.status(timeout=0.5)
+        first.close()  # the board rests (disarmed, flat) and takes the one that waited
+        status = second.wait_status(lambda s: not s.armed, 5.0)
+        assert not status.armed and link.connections == 2
+        assert second.arm()  # served: its commands are taken
+        board.stop()  # now the board dies: the error says so, not the busy of a minute ago
+        time.sleep(LINK_LOST_AFTER_S + 0.1)
+        with pytest.raises(LinkLostError, match="stopped answering"):
+            second.status(timeout=0.3)
+    finally:
+        first.close()
+        if second is not None:
+            second.close()
+        board.stop()
+        link.close()
+
+
 def test_after_a_reconnect_the_client_checks_step_and_model_again():
     """The emulator behind the URL is replaced by one with another step: the client's next
     lockstep step says so instead of running on it."""

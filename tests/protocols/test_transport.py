@@ -119,8 +119,9 @@ def test_tcp_link_reconnects_with_backoff_after_a_drop():
     client = tr.open_link(server.url)
     try:
         deadline = time.monotonic() + 3
-        while server.connections < 2 and time.monotonic() < deadline:  # precheck + pyserial
+        while server.connections < 1 and time.monotonic() < deadline:
             time.sleep(0.01)
+        assert server.connections == 1  # one connection per open: no probe before it
         client.write(b"one")
         while b"one" not in received and time.monotonic() < deadline:
             time.sleep(0.01)
@@ -139,6 +140,53 @@ def test_tcp_link_reconnects_with_backoff_after_a_drop():
         thread.join(2)
         client.close()
         server.close()
+
+
+def test_the_board_s_first_words_after_accept_reach_the_client():
+    """A board that speaks on accept (a busy board's SQUID_BOARD_BUSY, then close): every
+    connection's client hears it.  Through pyserial's socket:// handler 77 of these 100 lost
+    it (its open flushes the input; a write failing on the reset closed the unread rest)."""
+    server = socket.socket()
+    server.bind(("127.0.0.1", 0))
+    server.listen(8)
+    url = f"socket://127.0.0.1:{server.getsockname()[1]}"
+    stop = threading.Event()
+
+    def greet_and_close():
+        while not stop.is_set():
+            try:
+                conn, _ = server.accept()
+            except OSError:
+                return
+            try:
+                conn.sendall(b"BUSY")
+                conn.shutdown(socket.SHUT_WR)
+            except OSError:
+                pass
+            conn.close()
+
+    thread = threading.Thread(target=greet_and_close, daemon=True)
+    thread.start()
+    heard = 0
+    try:
+        for _ in range(100):
+            link = tr.SerialLink(url, reconnect=False)
+            got = b""
+            deadline = time.monotonic() + 1.0
+            try:
+                link.write(b"HEARTBEAT")  # a write racing the peer's reset loses nothing
+                while b"BUSY" not in got and time.monotonic() < deadline:
+                    got += link.read(0.05)
+            except ConnectionError:  # closed by the peer: after its words, not before
+                pass
+            finally:
+                link.close()
+            heard += b"BUSY" in got
+    finally:
+        stop.set()
+        server.close()
+        thread.join(2)
+    assert heard == 100
 
 
 def test_listen_rejects_a_busy_port():
