@@ -360,6 +360,9 @@ def test_signed_link_end_to_end_and_unsigned_client_is_ignored():
     try:
         rogue = BoardVehicle(pair.a, timeout_s=0.5)  # no key
         try:
+            deadline = time.monotonic() + 5
+            while rogue.silent_s() is None and time.monotonic() < deadline:
+                time.sleep(0.02)  # the board's signed telemetry reaches the rogue first
             with pytest.raises(InputError, match="COMMAND_ACK"):
                 rogue.arm()
             assert not emu.armed and emu.parser.stats.unsigned_rejected > 0

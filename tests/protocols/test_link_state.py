@@ -54,7 +54,9 @@ def test_an_unsigned_client_of_a_signing_board_is_told_so():
     board = BoardEmulator(pair.b, signing=codec.Signing(key), physics=False).start()
     v = BoardVehicle(pair.a, timeout_s=0.5)
     try:
-        time.sleep(0.3)  # the board's signed telemetry arrives
+        deadline = time.monotonic() + 5
+        while v.silent_s() is None and time.monotonic() < deadline:
+            time.sleep(0.02)  # the board's signed telemetry arrives
         with pytest.raises(InputError, match="expects signed frames"):
             v.arm()
     finally:
@@ -72,7 +74,7 @@ def test_a_second_controller_is_told_the_board_is_busy():
     first = connect(f"socket://127.0.0.1:{link.port}", timeout_s=1.0)
     try:
         assert first.arm()
-        second = connect(f"socket://127.0.0.1:{link.port}", timeout_s=0.8)
+        second = connect(f"socket://127.0.0.1:{link.port}", timeout_s=1.0)
         try:
             with pytest.raises(InputError, match="board busy: another controller is connected"):
                 second.arm()
@@ -98,7 +100,7 @@ def test_once_the_first_controller_leaves_the_waiting_one_is_served_and_not_told
         first.disarm()
         second = connect(f"socket://127.0.0.1:{link.port}", timeout_s=1.0)
         with pytest.raises(InputError, match="board busy"):
-            second.status(timeout=0.5)
+            second.status(timeout=1.0)
         first.close()  # the board rests (disarmed, flat) and takes the one that waited
         status = second.wait_status(lambda s: not s.armed, 5.0)
         assert not status.armed and link.connections == 2
