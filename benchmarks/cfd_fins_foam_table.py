@@ -128,6 +128,9 @@ def main():
                     help="NAME=v1,...,v9: a flat-fin grid preset of this study's own")
     a = ap.parse_args()
     register_presets(a.preset)
+    if not a.anchor.exists():
+        ap.exit(2, f"no OpenFOAM anchor table at {a.anchor}: give --anchor FILE or set "
+                   "FOAM_ANCHOR to shared/anchors/openfoam-fin\n")
     of = anchor_rows(a.anchor)
     th = a.theta
     rows = []
