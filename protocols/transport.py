@@ -191,7 +191,7 @@ class _TcpPort:
     second controller with SQUID_BOARD_BUSY the moment it accepts.  Measured with a server that
     greets on accept and closes: pyserial's open lost the greeting in 50 of 200 connections,
     and 77 of 100 when the client also wrote (the write failing on the peer's reset closed the
-    socket with the greeting unread: :meth:`SerialLink.write` now leaves that to the reader);
+    socket with the greeting unread: :meth:`write` now leaves that to the reader);
     this one in none (``tests/protocols/test_transport.py``).  pyserial's open also waits 5 s
     on a dead host, which needed a probe connection first -- one more connect-and-close for
     the board to see.
@@ -216,17 +216,25 @@ class _TcpPort:
         return self._socket.fileno()
 
     def write(self, data: bytes) -> None:
-        self._socket.sendall(data)
+        try:
+            self._socket.sendall(data)
+        except OSError:
+            if self._unread():
+                return  # the frame is lost; the reader drops the link after the peer's last words
+            raise
 
-    def read(self, timeout: float) -> bytes | None:
-        """What has arrived within ``timeout`` s (b'' on silence); None once the peer closed."""
+    def read(self, timeout: float) -> bytes:
+        """What has arrived within ``timeout`` s (b'' on silence); ConnectionResetError once
+        the peer closed."""
         ready, _, _ = select.select([self._socket], [], [], timeout)
         if not ready:
             return b""
         data = self._socket.recv(65536)
-        return data if data else None
+        if not data:
+            raise ConnectionResetError("connection closed by the peer")
+        return data
 
-    def unread(self) -> bool:
+    def _unread(self) -> bool:
         """Bytes from the peer are waiting (a reset after them does not erase them)."""
         try:
             ready, _, _ = select.select([self._socket], [], [], 0)
@@ -308,12 +316,9 @@ class SerialLink(Link):
         with self._lock:
             if not self._ensure():
                 return  # link down: the frame is lost, as it would be on the wire
-            port = self._port
             try:
-                port.write(data)
+                self._port.write(data)
             except (serial.SerialException, OSError):
-                if isinstance(port, _TcpPort) and port.unread():
-                    return  # the peer's last words are still unread: the reader drops it after them
                 self._drop()
 
     def read(self, timeout: float) -> bytes:
@@ -327,11 +332,8 @@ class SerialLink(Link):
                     return b""
             port = self._port
         try:
-            if isinstance(port, _TcpPort):
-                data = port.read(timeout)
-                if data is None:
-                    raise ConnectionResetError("connection closed by the peer")
-                return data
+            if isinstance(port, _TcpPort):  # reads whatever has arrived, no pyserial buffer
+                return port.read(timeout)
             try:
                 fd = port.fileno()
             except Exception:  # noqa: BLE001 - rfc2217 has no fileno
