@@ -64,6 +64,7 @@ from .board.core import (
     MAV_STATE_STANDBY,
     MAV_TYPE_SUBMARINE,
     BoardCore,
+    RawFrame,
 )
 from .frames import sim_to_ned
 from .transport import Link
@@ -104,7 +105,20 @@ class BoardEmulator(BoardCore):
                  dt: float = 0.01, physics: bool = True, signing: codec.Signing | None = None,
                  system_id: int = 1, component_id: int = 1, command_timeout_s: float = FAILSAFE_TIMEOUT_S,
                  heartbeat_timeout_s: float = FAILSAFE_TIMEOUT_S, telemetry_hz: float = 10.0,
-                 supply_voltage_v: float = 7.4, on_event=None, lockstep: bool = True):
+                 supply_voltage_v: float = 7.4, on_event=None, lockstep: bool = True,
+                 sensors=None, truth=None, current=None):
+        # sensors (protocols.sensors.simulated.SimulatedSensors): a board that measures like
+        # the real one -- its own clock, only what its sensors would measure goes out, the
+        # true state only to ``truth`` (a TruthLog); ``current``: the water the model swims in
+        self.sensors = sensors
+        self.truth = truth
+        if sensors is not None:
+            lockstep = False
+            if not physics:
+                from sim.errors import InputError
+
+                raise InputError("simulated sensors measure the model: they need the physics")
+            link = _FaultyLink(link, sensors, lambda: self.model_time_s)
         # lockstep=False behaves as the board firmware does: its own real-time clock only,
         # SQUID_SIM_STEP ignored, BOARD_INFO without the emulator flag or a model fingerprint
         # -- so a client's real-hardware path can be tested without hardware
@@ -119,7 +133,7 @@ class BoardEmulator(BoardCore):
         if physics:
             from sim.sixdof import Simulator
 
-            self.sim = Simulator(params, chart, dt)
+            self.sim = Simulator(params, chart, dt, current=current)
         else:
             self.sim = None
         self._applied_command = FinCommand(FinWave(0.0, 0.0), FinWave(0.0, 0.0))
@@ -138,6 +152,8 @@ class BoardEmulator(BoardCore):
         self._applied_for = (FLAT, 0.0, None)
         if self.sim is not None:
             self.sim.reset()
+        if getattr(self, "sensors", None) is not None:
+            self.sensors.reset()
 
     def reboot(self, now: float) -> None:
         self._reboot(now, keep_clock=True)
@@ -157,6 +173,7 @@ class BoardEmulator(BoardCore):
         with self._lock:
             sink, self.link = self.link, _NullLink()
             on_event, self.on_event = self.on_event, None
+            truth, self.truth = self.truth, None  # the truth log starts with the board's boot
             try:
                 self.armed, self.failsafe = True, m.Failsafe.NONE
                 self.wave = m.FinWaveSet(1.0, 30.0, 0.0, 1.0, 1.0, 30.0, 0.0, 1.0)
@@ -164,7 +181,7 @@ class BoardEmulator(BoardCore):
                 self.send_telemetry()
                 self.send_heartbeat()
             finally:
-                self.link, self.on_event = sink, on_event
+                self.link, self.on_event, self.truth = sink, on_event, truth
                 self._reboot(self.clock())
                 self._fins_flat = True
 
@@ -241,13 +258,33 @@ class BoardEmulator(BoardCore):
                 caudal_deg=caudal, bg_m=self.bg_m)
             self._applied_for = key
         self.sim.step(self._applied_command)
+        if self.truth is not None:
+            self.truth.write(self.model_time_s + self.dt, self.sim.state)
+        if self.sensors is not None:
+            frames = self.sensors.sample(self.model_time_s + self.dt, self.sim.state)
+            if frames:
+                self._emit(b"".join(f.encode(self.encoder) if isinstance(f, RawFrame)
+                                    else self.encoder.encode(f) for f in frames))
 
     # --- telemetry out --------------------------------------------------------------------
     def state_telemetry(self, ms: int) -> list:
+        if self.sensors is not None:
+            return []  # the sensors' frames go out as they are measured (_after_tick)
         # --no-physics: the vehicle stays at the origin (a board on the bench)
         state = self.sim.state if self.sim is not None else np.zeros(12)
         att, pos = sim_to_ned(state)
         return [m.Attitude(ms, *att), m.LocalPositionNed(ms, *pos)]
+
+    def board_info_frame(self) -> bytes:
+        if self.sensors is None:
+            return super().board_info_frame()
+        info = self.board_info()
+        # with the flags of the sensors fitted (protocols.sensors.simulated.SENSOR_FLAGS)
+        return RawFrame(codec.MSG_BOARD_INFO, {
+            "dt": int(round(info.dt_s * 1e6)), "model_crc": 0,
+            "servo_range": info.servo_range_deg, "servo_rate": info.servo_rate_deg_s,
+            "caudal_range": info.caudal_range_deg, "rays_per_fin": info.rays_per_fin,
+            "flags": 2 | self.sensors.flags}).encode(self.encoder)
 
     def board_info(self) -> m.BoardInfo:
         if self._fingerprint is None and self.sim is not None:
@@ -260,6 +297,25 @@ class BoardEmulator(BoardCore):
                            float(p.servo_range_deg), float(p.servo_rate_deg_s),
                            float(p.caudal_range_deg), int(p.rays_per_fin),
                            emulator=self.lockstep, physics=self.sim is not None)
+
+
+class _FaultyLink:
+    """The link as the simulated board's ``link`` faults leave it: while one is active the
+    board neither sends nor hears anything (a cable pulled, a tether's modem down)."""
+
+    def __init__(self, link, sensors, board_time):
+        self._link, self._sensors, self._board_time = link, sensors, board_time
+
+    def __getattr__(self, name):
+        return getattr(self._link, name)
+
+    def write(self, data: bytes) -> None:
+        if not self._sensors.link_down(self._board_time()):
+            self._link.write(data)
+
+    def read(self, timeout: float) -> bytes:
+        data = self._link.read(timeout)
+        return b"" if self._sensors.link_down(self._board_time()) else data
 
 
 class _NullLink(Link):

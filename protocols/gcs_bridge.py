@@ -104,6 +104,8 @@ DEFAULT_INTERVALS: dict[str, float | None] = {
     "GLOBAL_POSITION_INT": 0.2,
     "VFR_HUD": 0.25,
     "SERVO_OUTPUT_RAW": 0.5,
+    "SCALED_PRESSURE": 0.5,
+    "EKF_STATUS_REPORT": 0.5,
 }
 # REQUEST_DATA_STREAM (MAV_DATA_STREAM ids) -> the messages ArduPilot puts in each stream
 DATA_STREAMS: dict[int, tuple[str, ...]] = {
@@ -112,7 +114,13 @@ DATA_STREAMS: dict[int, tuple[str, ...]] = {
     6: ("LOCAL_POSITION_NED", "GLOBAL_POSITION_INT"),  # POSITION
     10: ("ATTITUDE",),                                 # EXTRA1
     11: ("VFR_HUD",),                                  # EXTRA2
+    12: ("SCALED_PRESSURE", "EKF_STATUS_REPORT"),      # EXTRA3
 }
+# EKF_STATUS_REPORT flags (ArduPilot's EKF_STATUS_FLAGS) for what the estimate has
+EKF_ATTITUDE, EKF_VELOCITY_HORIZ, EKF_VELOCITY_VERT = 1, 2, 4
+EKF_POS_HORIZ_REL, EKF_POS_HORIZ_ABS, EKF_POS_VERT_ABS = 8, 16, 32
+EKF_PRED_POS_HORIZ_REL, EKF_UNINITIALIZED = 256, 1024
+SENSOR_MAG = 4
 MAX_RATE_HZ = 50.0  # the loop's own rate: faster streams would repeat the same state
 
 # servo PWM for a ray angle: ±90° <-> 1000..2000 µs around 1500 (SERVO_OUTPUT_RAW)
@@ -349,6 +357,7 @@ class GcsBridge:
         self.intervals: dict[str, float | None] = dict(DEFAULT_INTERVALS)
         self._due: dict[str, float] = {}
         self.armed = False
+        self._armed_at = -math.inf
         self._sent_command = None
         self._command_error: str | None = None
         self._last_vehicle_problem: str | None = None
@@ -403,10 +412,25 @@ class GcsBridge:
             self._vehicle_problem(exc)
             ok = False
         self.armed = ok
+        self._armed_at = time.monotonic()
         self._sent_command = None  # the vehicle goes flat on arming: send the sticks again
         if ok:
             self.statustext(core.SEVERITY_INFO, "Armed")
         return ok
+
+    def _follow_board_arming(self) -> None:
+        """The arming a ground station sees is the board's last fresh one: a board that
+        disarmed itself (a restart, a failsafe) is shown disarmed, and nothing re-arms it.
+        A status older than our arm (its first half second) does not count."""
+        if not self.armed or time.monotonic() - self._armed_at < 0.5:
+            return
+        link = self.vehicle.link_state()
+        if link.armed is False:
+            self.armed = False
+            self._sent_command = None
+            self.mapper.neutral()
+            self.statustext(core.SEVERITY_WARNING,
+                            f"Disarmed by the board ({link.failsafe or 'status'})")
 
     def _vehicle_problem(self, exc: Exception) -> None:
         """A vehicle call failed (a board link timing out): say so once, keep serving."""
@@ -440,8 +464,14 @@ class GcsBridge:
     def _push_command(self) -> None:
         command = None
         if self.armed and self.modes.mode != "MANUAL":
-            # an assisted mode: the autopilot's command (disarmed, the sticks' flat fins)
-            command = self.modes.command(self.vehicle.time, self.vehicle.state)
+            # an assisted mode: the autopilot's command (disarmed, the sticks' flat fins); a
+            # mode whose source went stale falls back to MANUAL with neutral sticks
+            est = self.vehicle.estimate()
+            command = self.modes.command(self.vehicle.time, est.mean, est)
+            if self.modes.dropped is not None:
+                why, self.modes.dropped = self.modes.dropped, None
+                self.mapper.neutral()
+                self.statustext(core.SEVERITY_WARNING, why)
         if command is None:
             command = self.mapper.command()
         if command == self._sent_command:
@@ -598,7 +628,8 @@ class GcsBridge:
 
     # --- ArduSub modes (sim.pilot_modes) ------------------------------------------------------
     def _set_mode(self, custom_mode: int) -> bool:
-        problem = self.modes.set_mode(int(custom_mode), self.vehicle.state, self.vehicle.time)
+        est = self.vehicle.estimate()
+        problem = self.modes.set_mode(int(custom_mode), est.mean, self.vehicle.time, est)
         if problem is not None:
             self.statustext(core.SEVERITY_WARNING, problem)
             return False
@@ -623,7 +654,8 @@ class GcsBridge:
             self.statustext(core.SEVERITY_WARNING,
                             "Position target: LOCAL_NED positions only")
             return
-        problem = self.modes.go_to(msg.x, msg.y, msg.z, self.vehicle.state, self.vehicle.time)
+        problem = self.modes.go_to(msg.x, msg.y, msg.z, self.vehicle.estimate().mean,
+                                   self.vehicle.time)
         if problem is not None:
             self.statustext(core.SEVERITY_WARNING, problem)
         else:
@@ -733,6 +765,8 @@ class GcsBridge:
     def _send(self, name: str, now: float) -> None:
         try:
             getattr(self, "_tx_" + name.lower())(now)
+        except _NotSent:  # nothing measured to say: the message is left out, quietly
+            return
         except InputError as exc:  # a board's status late: skip this one, not the loop
             self._vehicle_problem(exc)
             return
@@ -750,10 +784,23 @@ class GcsBridge:
         self.mav.heartbeat_send(MAV_TYPE_SUBMARINE, MAV_AUTOPILOT_ARDUPILOTMEGA, base,
                                 self.modes.custom_mode, state, 3)
 
+    def _sensor_bits(self, est) -> tuple[int, int]:
+        """(present, healthy) SYS_STATUS bits: the sensors the vehicle has shown it has (a
+        source that ever measured), healthy while fresh; motors and the pilot's input."""
+        present = SENSOR_MOTORS | SENSOR_RC
+        healthy = present
+        for source, bits in (("attitude", SENSOR_GYRO | SENSOR_ACCEL | SENSOR_MAG),
+                             ("depth", SENSOR_PRESSURE)):
+            if est.ages_s.get(source) is not None:
+                present |= bits
+                if est.fresh(source):
+                    healthy |= bits
+        return present, healthy
+
     def _tx_sys_status(self, now: float) -> None:
         status = self.vehicle.status(timeout=0.0)  # never stall the loop; stale raises
-        present = SENSOR_GYRO | SENSOR_ACCEL | SENSOR_PRESSURE | SENSOR_MOTORS | SENSOR_RC
-        health = (present | SENSOR_GEOFENCE) & ~(SENSOR_RC if self.failsafe.pilot_lost else 0)
+        present, healthy = self._sensor_bits(self.vehicle.estimate())
+        health = (healthy | SENSOR_GEOFENCE) & ~(SENSOR_RC if self.failsafe.pilot_lost else 0)
         volts = status.supply_voltage_v
         received = max(self.stats.frames_received + self.stats.bad_frames, 1)
         self.mav.sys_status_send(present, present, health, min(self.load_permille, 1000),
@@ -761,35 +808,58 @@ class GcsBridge:
                                  min(int(10000 * self.stats.bad_frames / received), 10000),
                                  min(self.stats.bad_frames, 0xFFFF), 0, 0, 0, 0)
 
-    def _ned(self):
+    def _estimate(self):
+        """The estimate now; a silent board's is not now (LinkLostError: nothing is sent)."""
         silent = self.vehicle.silent_s()
         if silent is None or silent > STALE_AFTER_S:  # a silent board's last state is not now
             raise LinkLostError("no state from the board" if silent is None else
                                 f"the board stopped answering {silent:.1f} s ago")
-        if not self.vehicle.state_measured:  # a board without sensors
-            raise InputError("the board measures no state (no sensors): no position sent")
-        return sim_to_ned(self.vehicle.state)
+        return self.vehicle.estimate()
+
+    def _ned(self, *needs: str):
+        """(attitude, position) in NED of the estimate, if it has every component of
+        ``needs`` (``sim.states`` names); otherwise InputError: that message is not sent --
+        a board that measures nothing of it has nothing to say (never a made-up zero)."""
+        est = self._estimate()
+        for name in needs:
+            if not est.valid(name):
+                raise _NotSent(f"the estimate has no {name}: not sent")
+        return sim_to_ned(est.mean), est
+
+    def _position_known(self, est) -> bool:
+        return est.fresh("position") and est.valid("X")
 
     def _tx_attitude(self, now: float) -> None:
-        att, _ = self._ned()
+        (att, _), _ = self._ned("phi", "theta", "psi", "p", "q", "r")
         self.mav.attitude_send(self._time_boot_ms(), *att)
 
     def _tx_local_position_ned(self, now: float) -> None:
-        _, pos = self._ned()
+        (_, pos), est = self._ned("X", "Y", "Z", "u", "v", "w", "phi", "theta", "psi")
+        if not self._position_known(est):
+            raise _NotSent("no position source: LOCAL_POSITION_NED not sent")
         self.mav.local_position_ned_send(self._time_boot_ms(), *pos)
 
     def _tx_global_position_int(self, now: float) -> None:
-        att, (x, y, z, vx, vy, vz) = self._ned()
-        lat, lon, alt = ned_to_global(self.home, x, y, z)
-        hdg = int(round(math.degrees(att[2]) * 100)) % 36000
+        """Depth as ArduSub sends it (relative_alt, mm, negative below the surface) whenever
+        it is measured; latitude/longitude only with a position source (else 0, as ArduPilot
+        sends an unknown location), velocities where estimated, heading where measured."""
+        (att, (x, y, z, vx, vy, vz)), est = self._ned("Z")
+        lat = lon = 0.0
+        alt = self.home[2] - z
+        if self._position_known(est):
+            lat, lon, alt = ned_to_global(self.home, x, y, z)
+        velocity = est.valid("u") and est.valid("phi")
+        hdg = int(round(math.degrees(att[2]) * 100)) % 36000 if est.valid("psi") else 0xFFFF
         self.mav.global_position_int_send(self._time_boot_ms(), int(round(lat * 1e7)),
                                           int(round(lon * 1e7)), int(round(alt * 1000)),
-                                          int(round(-z * 1000)), _i16(vx * 100), _i16(vy * 100),
-                                          _i16(vz * 100), hdg)
+                                          int(round(-z * 1000)),
+                                          _i16(vx * 100) if velocity else 0,
+                                          _i16(vy * 100) if velocity else 0,
+                                          _i16(vz * 100) if velocity else 0, hdg)
 
     def _tx_vfr_hud(self, now: float) -> None:
-        att, (x, y, z, vx, vy, vz) = self._ned()
-        speed = math.hypot(vx, vy)
+        (att, (x, y, z, vx, vy, vz)), est = self._ned("Z", "psi")
+        speed = math.hypot(vx, vy) if est.valid("u") else 0.0
         heading = int(round(math.degrees(att[2]))) % 360
         cmd = self._sent_command
         throttle = 0
@@ -797,7 +867,58 @@ class GcsBridge:
             mean = (abs(cmd.right.freq_hz) + abs(cmd.left.freq_hz)) / 2
             throttle = int(round(min(100.0, 100.0 * mean / self.pilot.max_freq_hz)))
         # ArduSub reports depth as a negative altitude
-        self.mav.vfr_hud_send(speed, speed, heading, throttle, -z, -vz)
+        climb = -vz if est.valid("w") else 0.0
+        self.mav.vfr_hud_send(speed, speed, heading, throttle, -z, climb)
+
+    def _tx_scaled_pressure(self, now: float) -> None:
+        """The pressure sensor's reading as the board sent it (an in-process model: its
+        depth as the MS5837 would read it)."""
+        reading = self.vehicle.pressure_reading()
+        if reading is None:
+            raise _NotSent("no pressure sensor: SCALED_PRESSURE not sent")
+        press_abs, press_diff, temperature_cdeg = reading
+        self.mav.scaled_pressure_send(self._time_boot_ms(), press_abs, press_diff,
+                                      int(temperature_cdeg))
+
+    def _tx_ekf_status_report(self, now: float) -> None:
+        """The estimator's health as ArduPilot reports its EKF's: the flags of what it has,
+        and σ over the σ each mode accepts (ArduPilot's test ratios: < 1 is good)."""
+        from sim.modes import (
+            DEPTH_SIGMA_MAX_M,
+            HEADING_SIGMA_MAX_RAD,
+            POSITION_SIGMA_MAX_M,
+            SPEED_SIGMA_MAX_M_S,
+        )
+
+        est = self._estimate()
+        flags = 0
+        if est.valid("phi"):
+            flags |= EKF_ATTITUDE
+        if est.valid("u"):
+            flags |= EKF_VELOCITY_HORIZ
+        if est.valid("w"):
+            flags |= EKF_VELOCITY_VERT
+        if est.valid("Z"):
+            flags |= EKF_POS_VERT_ABS
+        if self._position_known(est):
+            flags |= EKF_POS_HORIZ_REL | EKF_POS_HORIZ_ABS
+        elif est.valid("X"):
+            flags |= EKF_PRED_POS_HORIZ_REL  # dead reckoning only
+        if not flags:
+            flags = EKF_UNINITIALIZED
+
+        def ratio(value: float, limit: float) -> float:
+            return float(min(value / limit, 100.0)) if math.isfinite(value) else 100.0
+
+        # EKF_STATUS_REPORT is ardupilotmega.xml's, not common's (our dialect's base): its
+        # generated class packs itself with its own CRC extra on our link
+        from pymavlink.dialects.v20 import ardupilotmega
+
+        self.mav.send(ardupilotmega.MAVLink_ekf_status_report_message(
+            flags, ratio(est.sigma_of("u"), SPEED_SIGMA_MAX_M_S),
+            ratio(max(est.sigma_of("X"), est.sigma_of("Y")), POSITION_SIGMA_MAX_M),
+            ratio(est.sigma_of("Z"), DEPTH_SIGMA_MAX_M),
+            ratio(est.sigma_of("psi"), HEADING_SIGMA_MAX_RAD), 0.0))
 
     def ray_angles_deg(self) -> list[float]:
         """The 34 ray angles (right fin rays 1-17, left 1-17) and both caudal servos, now."""
@@ -839,6 +960,7 @@ class GcsBridge:
         now = self.clock()
         self.poll(0.0)
         self._failsafe_events(self.failsafe.tick(now, self.armed))
+        self._follow_board_arming()
         u, r = self._body_rates()
         self.mapper.tick(self.vehicle.time, u, r)
         self._push_command()
@@ -891,6 +1013,10 @@ class GcsBridge:
 
     def close(self) -> None:
         self.link.close()
+
+
+class _NotSent(Exception):
+    """A telemetry message with nothing measured to carry (a board without that sensor)."""
 
 
 def _i16(value: float) -> int:

@@ -19,6 +19,8 @@ the board emulator, the real board) for :class:`sim.realtime.OperatorSession`:
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from sim.errors import InputError
@@ -41,6 +43,8 @@ class SteppedVehicle:
         self.link_error: str | None = None  # the last link failure, None while the link is up
         vehicle.reboot()  # at rest and disarmed: nothing moves until the operator arms
         self._state = np.zeros(12)
+        self._armed_at: float | None = None  # monotonic time of our last arm
+        self._time = 0.0
 
     # --- arming ---------------------------------------------------------------------------
     def set_armed(self, armed: bool) -> bool:
@@ -52,6 +56,7 @@ class SteppedVehicle:
             if armed:
                 self.armed = bool(self.vehicle.arm())
                 self.ever_armed |= self.armed
+                self._armed_at = time.monotonic()
             else:
                 self.armed = False  # whatever the board says: we stop commanding motion
                 self.vehicle.disarm()
@@ -76,7 +81,32 @@ class SteppedVehicle:
 
     @property
     def time(self) -> float:
-        return self.vehicle.time
+        """The vehicle's clock: in lockstep the model's; on a board's own clock, its latest
+        time stamp advanced by the time since it arrived (never backwards), so a session's
+        rows do not repeat the 10 Hz status time."""
+        if self.lockstep:
+            return self.vehicle.time
+        now = getattr(self.vehicle, "board_time_now", None)
+        t = now() if now is not None else None
+        self._time = max(self._time, self.vehicle.time if t is None else t)
+        return self._time
+
+    def estimate(self):
+        """What is known of the state now (``sim.estimation.Estimate``)."""
+        return self.vehicle.estimate()
+
+    def board_disarmed(self) -> str | None:
+        """Why the board is disarmed while we hold it armed (its fresh status says so: it
+        restarted, or a failsafe or another controller disarmed it), else None; then we are
+        disarmed too, so that nothing re-arms it unasked.  A status older than our arm (the
+        first half second after it) does not count."""
+        if not self.armed or self._armed_at is None or time.monotonic() - self._armed_at < 0.5:
+            return None
+        link = self.vehicle.link_state()
+        if link.armed is False:
+            self.armed = False
+            return f"failsafe {link.failsafe}" if link.failsafe else "board status"
+        return None
 
     def warm_up(self) -> None:
         """Load the compiled model before a paced clock starts, so the first paced steps are
@@ -94,6 +124,7 @@ class SteppedVehicle:
         self.vehicle.reboot()
         self.armed = False
         self._state = np.zeros(12)
+        self._time = 0.0
 
     def link_state(self) -> LinkState:
         return self.vehicle.link_state()

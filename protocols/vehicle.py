@@ -46,8 +46,47 @@ STALE_AFTER_S = 3 * STATUS_PERIOD_S
 LINK_LOST_AFTER_S = 0.5
 
 
+# the sensor frames a real board sends beside ATTITUDE (docs/protocol.md, "Sensor telemetry")
+_MSG_SCALED_PRESSURE = 29
+_MSG_VISION_POSITION_ESTIMATE = 102
+_MSG_ODOMETRY = 331
+_MAV_FRAME_BODY_FRD = 12
+_SENSOR_MESSAGES = frozenset({_MSG_SCALED_PRESSURE, _MSG_VISION_POSITION_ESTIMATE, _MSG_ODOMETRY})
+
+
 class LinkLostError(InputError):
     """The board has gone silent (or never answered): nothing it said is current."""
+
+
+def measurement_into(estimator, msg, disarmed: bool = False, board_now: float | None = None
+                     ) -> bool:
+    """One sensor frame of a board into ``estimator`` (``sim.estimation.StateEstimator``):
+    ATTITUDE (BNO055; NED/FRD -> the model's frame), SCALED_PRESSURE (MS5837; ``disarmed``:
+    the vehicle rests at the surface, so the reading also calibrates the surface pressure),
+    ODOMETRY in the body frame (a DVL) and VISION_POSITION_ESTIMATE (a fix, applied at
+    ``board_now`` with its latency).  False: not a frame the estimator takes."""
+    if isinstance(msg, m.Attitude):
+        state = ned_to_sim((msg.roll, msg.pitch, msg.yaw, msg.rollspeed, msg.pitchspeed,
+                            msg.yawspeed), (0.0,) * 6)
+        estimator.attitude(msg.time_boot_ms / 1000.0, *state[3:6], *state[9:12])
+        return True
+    if not isinstance(msg, m.RawMessage):
+        return False
+    f = msg.fields
+    if msg.msg_id == _MSG_SCALED_PRESSURE:
+        estimator.pressure(f["time_boot_ms"] / 1000.0, float(f["press_abs"]), disarmed)
+    elif msg.msg_id == _MSG_ODOMETRY:
+        if int(f.get("child_frame_id", 0)) != _MAV_FRAME_BODY_FRD:
+            return False  # only a body-frame velocity (a DVL) is understood here
+        # FRD body -> the model's x forward, y port, z up
+        estimator.velocity(f["time_usec"] / 1e6, float(f["vx"]), -float(f["vy"]), -float(f["vz"]))
+    elif msg.msg_id == _MSG_VISION_POSITION_ESTIMATE:
+        measured = f["usec"] / 1e6
+        now = measured if board_now is None else max(board_now, measured)
+        estimator.position(now, float(f["x"]), -float(f["y"]), measured_at_s=measured)
+    else:
+        return False
+    return True
 
 
 def wire_rounded(command: FinCommand) -> FinCommand:
@@ -109,6 +148,7 @@ class LinkState:
     reconnects: int = 0
     in_process: bool = False
     measured: bool = True  # the state is the board's measurement (False: no state telemetry)
+    sensors: str | None = None  # what the estimate rests on ("attitude, depth"), if estimated
 
     def text(self) -> str:
         if self.in_process:
@@ -120,7 +160,11 @@ class LinkState:
         if self.lost:
             return f"LINK LOST {self.silent_s:.1f} s, {tail}, failsafe unknown"
         text = f"rtt {rtt}, {tail}, failsafe {self.failsafe or 'no status'}"
-        return text if self.measured else text + "; state NOT MEASURED (no sensors)"
+        if self.measured:
+            return text
+        if self.sensors:
+            return text + f"; state ESTIMATED from {self.sensors}"
+        return text + "; state NOT MEASURED (no sensors)"
 
 
 @dataclass
@@ -228,6 +272,21 @@ class SimVehicle:
 
     state_measured = True  # the model's state is the state
 
+    def estimate(self):
+        from sim.estimation import Estimate
+
+        return Estimate.truth(self.sim.state, self.sim.time)
+
+    def board_time_now(self) -> float:
+        return self.sim.time
+
+    def pressure_reading(self) -> tuple[float, float, float]:
+        """(absolute mbar, above the surface mbar, temperature cdegC) as an MS5837 would read
+        the model's depth (standard atmosphere at the surface, 20 °C water)."""
+        depth = -float(self.sim.state[2])
+        diff = float(self.sim.params.density_kg_m3) * 9.80665 * depth / 100.0
+        return 1013.25 + diff, diff, 2000.0
+
     def link_state(self) -> LinkState:
         status = self.status()
         return LinkState("sim", failsafe=status.failsafe.name, armed=self.armed, in_process=True)
@@ -290,6 +349,14 @@ class BoardVehicle:
         self._heard_signed = False             # the board signs: it expects signed frames
         self._busy_ms: int | None = None       # SQUID_BOARD_BUSY: another controller is served
         self._state_rx: float | None = None    # when the last measured state arrived
+        # what the board measures (attitude, pressure, DVL, a fix) -> the model-aided
+        # estimate of the state (sim.estimation); built on the first sensor frame
+        self._estimator = None
+        self._estimator_model = (params, chart)
+        self._board_ms = -1                    # the latest board time any frame carried
+        self._board_rx: float | None = None    # ... and when that frame arrived
+        self._sensor_frames = 0
+        self._pressure: tuple[float, float, float, float] | None = None
         self._checked_reconnects = 0
         self._heartbeat_period = 1.0 / heartbeat_hz
         self._command_period = 1.0 / command_hz
@@ -327,11 +394,23 @@ class BoardVehicle:
                 return
             self._busy_ms = None  # the board talks to us: it serves us now (a takeover)
             if isinstance(msg, m.BoardStatus):
+                was_active = self._status is not None and self._status.armed and \
+                    self._status.failsafe is m.Failsafe.NONE
                 self._status = msg
                 self._status_rx = self._last_rx
+                self._clock(msg.time_boot_ms)
+                active = msg.armed and msg.failsafe is m.Failsafe.NONE
+                if self._estimator is not None and was_active and not active:
+                    # disarmed, all-stop or a failsafe: the board's fins are flat from now
+                    self._estimator.set_command(None, msg.time_boot_ms / 1000.0)
             elif isinstance(msg, m.Attitude):
                 self._attitude = msg
+                self._clock(msg.time_boot_ms)
                 self._update_state()
+                if self._position is None and self._state_ms < 0:  # no state of its own
+                    measurement_into(self._measured(), msg)
+            elif isinstance(msg, m.RawMessage) and msg.msg_id in _SENSOR_MESSAGES:
+                self._sensor_frame(msg)
             elif isinstance(msg, m.LocalPositionNed):
                 self._position = msg
                 self._update_state()
@@ -353,6 +432,66 @@ class BoardVehicle:
             else:
                 return
             self._cond.notify_all()
+
+    def _clock(self, time_boot_ms: int) -> None:
+        if time_boot_ms >= self._board_ms or self._board_ms - time_boot_ms > 60_000:
+            self._board_ms, self._board_rx = time_boot_ms, self._last_rx
+
+    def board_time_now(self) -> float | None:
+        """The board's clock now: its latest time stamp plus the time since it arrived."""
+        if self._board_rx is None:
+            return None
+        return self._board_ms / 1000.0 + max(0.0, time.monotonic() - self._board_rx)
+
+    def _measured(self):
+        if self._estimator is None:
+            from sim.estimation import StateEstimator
+
+            params, chart = self._estimator_model
+            self._estimator = StateEstimator(params, chart)
+            cmd = self._command if self._board_active() else None
+            self._estimator.set_command(cmd)
+        self._sensor_frames += 1
+        return self._estimator
+
+    def _board_active(self) -> bool:
+        s = self._status
+        return s is not None and s.armed and s.failsafe is m.Failsafe.NONE
+
+    def _sensor_frame(self, msg) -> None:
+        f = msg.fields
+        if msg.msg_id == _MSG_SCALED_PRESSURE:
+            self._clock(int(f["time_boot_ms"]))
+            self._pressure = (self._last_rx, float(f["press_abs"]), float(f["press_diff"]),
+                              float(f["temperature"]))
+        # the board boots disarmed and no controller arms it before its first status: until
+        # then, and while a status says so, the vehicle rests at the surface
+        disarmed = self._status is None or not self._status.armed
+        measurement_into(self._measured(), msg, disarmed, self.board_time_now())
+
+    def pressure_reading(self) -> tuple[float, float, float] | None:
+        """The board's last SCALED_PRESSURE (absolute mbar, above its surface mbar,
+        temperature cdegC) if it is younger than :data:`STALE_AFTER_S`, else None."""
+        reading = self._pressure
+        if reading is None or time.monotonic() - reading[0] > STALE_AFTER_S:
+            return None
+        return reading[1:]
+
+    def estimate(self):
+        """The state as the controller knows it now (:class:`sim.estimation.Estimate`): the
+        board's own state where it sends one (the emulator: MEASURED, σ 0), the model-aided
+        estimate from its sensors, or UNKNOWN for every component (no sensors)."""
+        from sim.estimation import Estimate
+
+        now = self.board_time_now()
+        if self._state_ms >= 0:  # the board sends its state (the emulator)
+            if not self.state_measured:  # ... but not lately: nothing is current
+                return Estimate.unknown(self._state_ms / 1000.0)
+            with self._cond:
+                return Estimate.truth(self._state, self._state_ms / 1000.0)
+        if self._estimator is None or now is None:
+            return Estimate.unknown(0.0 if now is None else now)
+        return self._estimator.estimate(now)
 
     def _update_state(self) -> None:
         a, p = self._attitude, self._position
@@ -523,6 +662,9 @@ class BoardVehicle:
                 self._state_ms = -1
                 self._state_rx = None
                 self._state = np.zeros(12)
+                if self._estimator is not None:
+                    self._estimator.reset()
+                self._board_ms, self._board_rx = -1, None
             self._wait(lambda: self._status, self.timeout_s, "SQUID_BOARD_STATUS")
             return
         self.advance(0)  # hold the clock first: the emulator keeps a held clock over a reboot
@@ -537,10 +679,16 @@ class BoardVehicle:
     def disarm(self) -> None:
         self._command = None
         self._command_long(codec.MAV_CMD_COMPONENT_ARM_DISARM, 0.0)
+        self._fins_flat_now()
 
     def all_stop(self) -> None:
         self._command = None
         self._send(m.AllStop(0), m.AllStop(0), m.AllStop(0))  # no ACK: repeat on a lossy link
+        self._fins_flat_now()
+
+    def _fins_flat_now(self) -> None:
+        if self._estimator is not None:
+            self._estimator.set_command(None, self.board_time_now())
 
     def set_command(self, command: FinCommand) -> None:
         msgs = m.messages_from_command(command)  # raises InputError for an impossible one
@@ -549,6 +697,9 @@ class BoardVehicle:
                 raise InputError(x.problem())
         self._command = command
         self._send(*msgs)
+        if self._estimator is not None:
+            self._estimator.set_command(command if self._board_active() else None,
+                                        self.board_time_now())
 
     def advance(self, steps: int, timeout: float | None = None) -> np.ndarray:
         """Lockstep: the board advances exactly ``steps`` model steps (emulator only).
@@ -586,15 +737,19 @@ class BoardVehicle:
 
     @property
     def state(self) -> np.ndarray:
+        """The board's own state (the emulator), else the estimate's mean -- which may hold
+        UNKNOWN components: ask :meth:`estimate` before using one."""
+        if self._state_ms < 0:  # a board that sends no state of its own
+            return self.estimate().mean
         with self._cond:
             return self._state.copy()
 
     @property
     def time(self) -> float:
-        """The board's clock: from its state telemetry, or from its status where it sends no
-        state (a board without sensors)."""
-        if self._state_ms < 0 and self._status is not None:
-            return self._status.time_boot_ms / 1000.0
+        """The board's clock: from its state telemetry, or from its status and sensor frames
+        where it sends no state (a real board)."""
+        if self._state_ms < 0:
+            return max(self._board_ms, 0) / 1000.0
         return max(self._state_ms, 0) / 1000.0
 
     def status(self, timeout: float | None = None) -> m.BoardStatus:
@@ -653,7 +808,15 @@ class BoardVehicle:
                          rtts[len(rtts) // 2] if rtts else None,
                          status.failsafe.name if status is not None else None,
                          bool(status.armed) if status is not None else None,
-                         getattr(self.link, "reconnects", 0), measured=self.state_measured)
+                         getattr(self.link, "reconnects", 0), measured=self.state_measured,
+                         sensors=self._sensors_text())
+
+    def _sensors_text(self) -> str | None:
+        if self._estimator is None or self.state_measured:
+            return None
+        est = self.estimate()
+        fresh = [s for s in est.ages_s if est.fresh(s)]
+        return ", ".join(fresh) if fresh else None
 
     def link_stats(self) -> LinkStats:
         with self._cond:
@@ -691,6 +854,34 @@ def _in_process_emulator(target, baud, signing, params, chart, dt, **kw):
 
     vehicle = BoardVehicle(pair.a, dt=dt, signing=signing, on_close=_shutdown,
                            params=params, chart=chart, **kw)
+    vehicle.emulator = emulator
+    return vehicle
+
+
+def in_process_sensor_board(config=None, params=None, chart="ch4", dt: float = 0.01,
+                            truth=None, current=None, board_params=None, **kw) -> BoardVehicle:
+    """A board that measures like the real one, in this process (tests, benchmarks): the
+    emulator on its own clock with simulated sensors (``protocols.sensors.simulated``) over a
+    loop:// pair, and its client.  ``board_params``: the emulator's model (e.g. perturbed)
+    where it differs from ``params``, the set the client's estimator uses; ``truth``: a
+    :class:`protocols.sensors.simulated.TruthLog`; ``.emulator`` is the board."""
+    from .emulator import BoardEmulator
+    from .sensors.simulated import SensorConfig, SimulatedSensors
+
+    pair = LoopPair()
+    sensors = SimulatedSensors(config if config is not None else SensorConfig.load())
+    emulator = BoardEmulator(pair.b, params=board_params if board_params is not None else params,
+                             chart=chart, dt=dt, sensors=sensors, truth=truth, current=current)
+    emulator.warm_up()
+    emulator.start()
+
+    def _shutdown():
+        emulator.stop()
+        pair.close()
+        if truth is not None:
+            truth.close()
+
+    vehicle = BoardVehicle(pair.a, dt=dt, on_close=_shutdown, params=params, chart=chart, **kw)
     vehicle.emulator = emulator
     return vehicle
 

@@ -495,8 +495,9 @@ class VehicleBrakeRow:
 
     model: BrakeRow
     stop_time_s: float | None  # None: the velocity never reached zero in the telemetry
-    travel: float  # distance [m] or heading change [rad] from brake start to the stop
+    travel: float | None  # distance [m] or heading change [rad]; None: not measured
     history: History = field(repr=False)
+    measured: str = "telemetry"  # what the figures rest on ("IMU", "not measured", ...)
 
 
 def brake_on_vehicle(vehicle, report: BrakeReport, settle_s: float = 1.0) -> list[VehicleBrakeRow]:
@@ -576,6 +577,106 @@ def brake_on_vehicle(vehicle, report: BrakeReport, settle_s: float = 1.0) -> lis
     return out
 
 
+def brake_on_own_clock(vehicle, report: BrakeReport, settle_s: float = 1.0,
+                       clock=None, sleep=None) -> list[VehicleBrakeRow]:
+    """:func:`brake_on_vehicle` for a board on its own clock (``board serve``, ``board
+    emulate --sensors sim``): the same schedule paced by the wall clock, one command every
+    ``vehicle.dt``, read from what the board measures (``vehicle.estimate()``,
+    ``sim.estimation``).
+
+    A figure is reported only where a sensor measures it: a rotational brake's stop (the
+    gyro's r crossing zero) and heading change with an IMU; a translational stop with a DVL
+    (u), its distance with a position fix.  Without them the brake ends at the model's stop
+    time (open loop) and the figure is None, "not measured" -- the estimate's model-aided u
+    is the model's own prediction, not a measurement of the robot."""
+    import time as _time
+
+    from .commands import FinCommand
+    from .estimation import IPSI, IR, IU, IX, Quality
+
+    clock = clock or _time.monotonic
+    sleep = sleep or _time.sleep
+    model = OneDofModel.build(report.motion, report.params, report.chart, report.amplitude_deg)
+    translational = report.motion == TRANSLATIONAL
+    dt = float(vehicle.dt)
+
+    def command(n: float) -> FinCommand:
+        right, left = model.wave(n)
+        return FinCommand.differential(right, left, report.amplitude_deg)
+
+    def read():
+        """(velocity or None, position or None, what measured them) now."""
+        est = vehicle.estimate()
+        if translational:
+            v = float(est.mean[IU]) if est.quality[IU] == Quality.MEASURED else None
+            x = float(est.mean[IX]) if est.fresh("position") else None
+            what = ", ".join(w for w, ok in (("DVL", v is not None), ("position fix", x is not None))
+                             if ok) or "not measured"
+        else:
+            v = float(est.mean[IR]) if est.quality[IR] == Quality.MEASURED else None
+            x = float(est.mean[IPSI]) if est.quality[IPSI] == Quality.MEASURED else None
+            what = "IMU" if v is not None else "not measured"
+        return v, x, what
+
+    def run_for(n_steps: int, n_of_step, stop_when=None):
+        """Hold the schedule for ``n_steps`` of dt on the wall clock; returns the samples
+        (t, v, x) and the step index at which ``stop_when(v)`` first held (or None)."""
+        samples, stopped = [], None
+        next_t = clock()
+        for i in range(n_steps):
+            vehicle.set_command(command(n_of_step(i)))
+            next_t += dt
+            wait = next_t - clock()
+            if wait > 0:
+                sleep(wait)
+            v, x, _ = read()
+            samples.append((i * dt, v, x))
+            if stop_when is not None and stopped is None and v is not None and stop_when(v):
+                stopped = i
+                break
+        return samples, stopped
+
+    run_steps = len(report.run_up.time) - 1
+    settle = int(round(settle_s / dt))
+    out = []
+    for row in report.rows:
+        vehicle.reboot()
+        vehicle.arm()
+        run_for(run_steps, lambda i: report.start_freq_hz)
+        v0, x0, what = read()
+        strategy = STRATEGIES[row.strategy]
+        last_brake = max(0, math.ceil(row.stop_time_s / dt - 1e-9) - 1)
+        direction = math.copysign(1.0, v0) if v0 else 1.0
+        threshold = 0.0 if strategy.stops_at_rest else report.coast_stop_fraction * abs(v0 or 0.0)
+        limit = 2 * (last_brake + 1) + 100 if v0 is not None else last_brake + 1
+        freqs = row.history.freq_right
+
+        def brake_schedule(i, freqs=freqs, last=last_brake):
+            return freqs[min(i, last)]
+
+        def at_stop(v, sign=direction, level=threshold):
+            return sign * v - level <= 0.0
+
+        samples, stopped = run_for(limit, brake_schedule, at_stop if v0 is not None else None)
+        stop_time = None
+        if stopped is not None:
+            t1, v1, _ = samples[stopped]
+            t_prev, v_prev, _ = samples[stopped - 1] if stopped else (0.0, v0, x0)
+            m0, m1 = direction * v_prev - threshold, direction * v1 - threshold
+            share = m0 / (m0 - m1) if m0 != m1 else 1.0
+            stop_time = t_prev + (t1 - t_prev) * share + dt
+        _, _, x_end = samples[-1]
+        travel = None if x0 is None or x_end is None else x_end - x0
+        run_for(settle, lambda i: 0.0)
+        t = np.array([s[0] for s in samples]) + report.run_up.time[-1]
+        v = np.array([np.nan if s[1] is None else s[1] for s in samples])
+        x = np.array([np.nan if s[2] is None else s[2] for s in samples])
+        nr = np.array([brake_schedule(i) for i in range(len(samples))])
+        out.append(VehicleBrakeRow(row, stop_time, travel, History(t, x, v, nr), what))
+    vehicle.disarm()
+    return out
+
+
 def vehicle_rows_to_dicts(report: BrakeReport, rows: list[VehicleBrakeRow]) -> list[dict]:
     """JSON rows for a vehicle run: what the vehicle did, the model's figures beside it."""
     model_rows = {id(r): d for r, d in zip(report.rows, report.to_dict()["rows"], strict=True)}
@@ -585,21 +686,29 @@ def vehicle_rows_to_dicts(report: BrakeReport, rows: list[VehicleBrakeRow]) -> l
         model_time = item["stop_time_s"]
         item["model_stop_time_s"] = model_time
         item["stop_time_s"] = row.stop_time_s
+        item["measured_by"] = row.measured
         item["stop_time_vs_model_pct"] = _dev(row.stop_time_s, model_time) if row.stop_time_s else None
+        measured = row.travel is not None
+
+        def dev(a, b):
+            return _dev(a, b) if a is not None else None
+
         if report.motion == TRANSLATIONAL:
             item["model_distance_cm"] = item["distance_cm"]
-            item["distance_cm"] = 100.0 * row.travel
-            item["distance_vs_model_pct"] = _dev(item["distance_cm"], item["model_distance_cm"])
-            item["distance_dev_pct"] = _dev(item["distance_cm"], item["thesis_distance_cm"])
-            item["distance_over_body_length"] = row.travel / report.params.overall_length_m
+            item["distance_cm"] = 100.0 * row.travel if measured else None
+            item["distance_vs_model_pct"] = dev(item["distance_cm"], item["model_distance_cm"])
+            item["distance_dev_pct"] = dev(item["distance_cm"], item["thesis_distance_cm"])
+            item["distance_over_body_length"] = (row.travel / report.params.overall_length_m
+                                                 if measured else None)
         else:
             item["model_heading_change_deg"] = item["heading_change_deg"]
-            item["heading_change_deg"] = math.degrees(row.travel)
-            item["heading_change_vs_model_pct"] = _dev(item["heading_change_deg"],
-                                                       item["model_heading_change_deg"])
-            item["heading_change_dev_pct"] = _dev(item["heading_change_deg"],
-                                                  item["thesis_heading_change_deg"])
-            item["heading_change_over_360"] = item["heading_change_deg"] / 360.0
+            item["heading_change_deg"] = math.degrees(row.travel) if measured else None
+            item["heading_change_vs_model_pct"] = dev(item["heading_change_deg"],
+                                                      item["model_heading_change_deg"])
+            item["heading_change_dev_pct"] = dev(item["heading_change_deg"],
+                                                 item["thesis_heading_change_deg"])
+            item["heading_change_over_360"] = (item["heading_change_deg"] / 360.0
+                                               if measured else None)
         item["stop_time_dev_pct"] = _dev(row.stop_time_s, item["thesis_stop_time_s"]) \
             if row.stop_time_s else None
         out.append(item)

@@ -101,6 +101,7 @@ class OperatorControls:
         self.braking = False
         self._brake_wave: tuple[float, float] = (0.0, 0.0)
         self._brake_sign: tuple[float, float] = (0.0, 0.0)
+        self._brake_until: float | None = None  # an open-loop brake ends at this time
         self.quit = False
         self.last_key = ""
         # assist (sim.realtime.OperatorSession engages sim.control.Autopilot from these):
@@ -207,6 +208,11 @@ class OperatorControls:
         self.spin = 0
         self._spin_until = -math.inf
         self.braking = False
+        self._brake_until = None
+
+    def neutral(self) -> None:
+        """Neutral sticks: no surge, turn or spin, no brake (what a dropped mode leaves)."""
+        self._clear_motion()
 
     def _start_brake(self, surge_speed: float, yaw_rate: float) -> None:
         right, left = self._wave_freqs(now_s=None)
@@ -218,15 +224,36 @@ class OperatorControls:
         spinning = right * left < 0
         self._brake_sign = (math.copysign(1.0, yaw_rate) if spinning and yaw_rate else 0.0,
                             math.copysign(1.0, surge_speed) if not spinning and surge_speed else 0.0)
+        self._brake_until = None
         self.braking = True
         self.surge_hz = self.turn_hz = 0.0
         self.spin = 0
+
+    def start_timed_brake(self, now_s: float, freq_hz: float, duration_s: float) -> None:
+        """A brake that cannot see the speed (no estimate): ``freq_hz`` on both fins for
+        ``duration_s`` from ``now_s``, then flat fins (``sim.modes.OpenLoopBrake``)."""
+        self._clear_motion()
+        self.assist = None
+        if duration_s <= 0.0:
+            return
+        self._brake_wave = (freq_hz, freq_hz)
+        self._brake_sign = (0.0, 0.0)
+        self._brake_until = now_s + duration_s
+        self.braking = True
+
+    def wave_freqs(self) -> tuple[float, float]:
+        """The two fins' N the controls ask for now (before arming)."""
+        return self._wave_freqs(None)
 
     # --- per physics step ---------------------------------------------------------------
     def update(self, now_s: float, surge_speed: float, yaw_rate: float) -> None:
         if self.spin and now_s > self._spin_until:
             self.spin = 0
-        if self.braking:
+        if self.braking and self._brake_until is not None:
+            if now_s >= self._brake_until:
+                self.braking = False  # the predicted stop: flat fins
+                self._brake_until = None
+        elif self.braking:
             yaw_sign, surge_sign = self._brake_sign
             done_yaw = yaw_sign == 0.0 or yaw_rate * yaw_sign <= 0.0
             done_surge = surge_sign == 0.0 or surge_speed * surge_sign <= 0.0

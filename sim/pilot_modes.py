@@ -35,6 +35,10 @@ from .commands import FinCommand
 from .control import Autopilot, wrap_angle
 
 ARDUSUB_MODES = {"STABILIZE": 0, "ALT_HOLD": 2, "GUIDED": 4, "POSHOLD": 16, "MANUAL": 19}
+# what each ArduSub mode needs of the estimate: the assisted mode of sim.modes whose loops it
+# runs (GUIDED's waypoints and POSHOLD's station keeping need a position; ALT_HOLD the depth)
+MODE_NEEDS = {"STABILIZE": "stabilize", "ALT_HOLD": "depth_hold", "POSHOLD": "station_keep",
+              "GUIDED": "waypoints"}
 ARDUSUB_MODE_NAMES = {number: name for name, number in ARDUSUB_MODES.items()}
 REFUSED = {1: "ACRO", 3: "AUTO", 7: "CIRCLE", 9: "SURFACE"}
 
@@ -76,18 +80,30 @@ class ArduSubModes:
         self.mode = "MANUAL"
         self.input = Sticks()
         self._last_time: float | None = None
+        self.dropped: str | None = None  # why the last mode fell back to MANUAL (read once)
 
     @property
     def custom_mode(self) -> int:
         return ARDUSUB_MODES[self.mode]
 
-    def set_mode(self, custom_mode: int, state, time_s: float) -> str | None:
+    def problem(self, name: str, estimate) -> str | None:
+        """Why ArduSub mode ``name`` cannot run on ``estimate`` (``sim.modes``), or None."""
+        from .modes import mode_problem
+
+        needs = MODE_NEEDS.get(name)
+        return None if needs is None or estimate is None else mode_problem(needs, estimate, name)
+
+    def set_mode(self, custom_mode: int, state, time_s: float, estimate=None) -> str | None:
         """Switch to ArduSub custom mode ``custom_mode`` at ``state``; None when accepted, else
-        why not (one line for a STATUSTEXT)."""
+        why not (one line for a STATUSTEXT).  ``estimate`` (``sim.estimation.Estimate``): a
+        mode whose sources it lacks is refused ("ALT_HOLD needs depth: ...")."""
         name = ARDUSUB_MODE_NAMES.get(int(custom_mode))
         if name is None:  # short: a STATUSTEXT carries 50 characters in one frame
             what = REFUSED.get(int(custom_mode), f"mode {custom_mode}")
             return f"{what} is not available on Model-4"
+        problem = self.problem(name, estimate)
+        if problem is not None:
+            return problem
         pilot = self.autopilot
         self.mode = name
         self._last_time = time_s
@@ -116,9 +132,18 @@ class ArduSubModes:
                               speed_m_s=self.scale.speed_m_s)
         return None
 
-    def command(self, time_s: float, state) -> FinCommand | None:
-        """The fin command for this step; None in MANUAL (the bridge maps the sticks)."""
+    def command(self, time_s: float, state, estimate=None) -> FinCommand | None:
+        """The fin command for this step; None in MANUAL (the bridge maps the sticks).  With
+        ``estimate``: a mode whose source went stale drops to MANUAL (:attr:`dropped` says
+        why) and returns None."""
         if self.mode == "MANUAL":
+            return None
+        problem = self.problem(self.mode, estimate)
+        if problem is not None:
+            self.dropped = f"MANUAL: {problem}"
+            self.mode = "MANUAL"
+            self.autopilot.mode = None
+            self.input = Sticks()
             return None
         pilot = self.autopilot
         state = np.asarray(state, dtype=float)

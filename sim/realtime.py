@@ -46,7 +46,11 @@ COMMAND_COLUMNS = ("right_freq_hz", "right_amplitude_deg", "right_center_deg",
 # time_s is the vehicle's (model or telemetry) clock; session_time_s counts the session's
 # steps, so a log recorded against a board on its own clock (telemetry at 10 Hz, the same
 # time_s on several rows) still replays at the rate it was driven.
-LOG_COLUMNS = ("time_s",) + STATE_COLUMNS + COMMAND_COLUMNS + ("armed", "key", "session_time_s")
+# sigma_<column>: the estimate's σ of each state (0 where the vehicle's own state is known, as
+# in-process or from the emulator; empty where the component is unknown, as its value is)
+SIGMA_COLUMNS = tuple(f"sigma_{c}" for c in STATE_COLUMNS)
+LOG_COLUMNS = (("time_s",) + STATE_COLUMNS + COMMAND_COLUMNS + ("armed", "key", "session_time_s")
+               + SIGMA_COLUMNS)
 
 
 class Vehicle(Protocol):
@@ -152,13 +156,23 @@ class Recorder:
         self.rows = 0
 
     def write(self, time_s: float, state: np.ndarray, command: FinCommand, armed: bool,
-              key: str = "", session_time_s: float | None = None) -> None:
+              key: str = "", session_time_s: float | None = None,
+              sigma: np.ndarray | None = None) -> None:
+        """``state`` NaN where a component is unknown (written empty, never a made-up 0);
+        ``sigma`` the estimate's σ (None: the state is the vehicle's own, σ 0)."""
         # repr() keeps every bit of a float, so a replay can be compared to 1e-9 and better.
+        def cell(v: float) -> str:
+            return "" if math.isnan(v) else repr(float(v))
+
+        scaled = np.asarray(state, dtype=float) * _STATE_TO_FILE
+        sig = (np.zeros(len(STATE_COLUMNS)) if sigma is None
+               else np.where(np.isnan(scaled), math.nan, np.asarray(sigma) * _STATE_TO_FILE))
         self._writer.writerow([repr(float(time_s))]
-                              + [repr(float(v)) for v in np.asarray(state) * _STATE_TO_FILE]
+                              + [cell(v) for v in scaled]
                               + [repr(float(v)) for v in command_row(command)]
                               + [int(armed), key,
-                                 repr(float(time_s if session_time_s is None else session_time_s))])
+                                 repr(float(time_s if session_time_s is None else session_time_s))]
+                              + [cell(v) for v in sig])
         self.rows += 1
         self._file.tick()
 
@@ -210,7 +224,8 @@ def read_log(path: str | Path) -> LoggedRun:
     for line, row in enumerate(reader, start=2):
         try:
             times.append(float(row["time_s"]))
-            states.append([float(row[c]) for c in STATE_COLUMNS])
+            # an empty cell: a component the vehicle did not know (a board's sensors)
+            states.append([float(row[c]) if row[c] != "" else math.nan for c in STATE_COLUMNS])
             commands.append(command_from_row(row))
             if has_armed:
                 armed.append(bool(int(row["armed"])))
@@ -259,6 +274,12 @@ class OperatorSession:
             controls.settings.assist = True
         self.assist_mode: str | None = None  # the mode the autopilot runs now
         self.state = np.zeros(len(STATE_COLUMNS))  # SI, sim.sixdof.STATE_NAMES order
+        from .estimation import Estimate
+
+        # what the session knows of the state (sim.estimation): measured, estimated, unknown
+        estimate = getattr(vehicle, "estimate", None)
+        self.estimate = (estimate() if estimate is not None
+                         else Estimate.truth(self.state, float(vehicle.time)))
         self.command = controls.command()
         self.steps = 0
         self.ever_armed = False
@@ -270,9 +291,48 @@ class OperatorSession:
         return self.steps * float(self.vehicle.dt)
 
     def press(self, key: str, now_s: float) -> None:
-        self.controls.press(key, now_s, surge_speed=float(self.state[6]),
-                            yaw_rate=float(self.state[11]))
+        from .controls import ALIASES
+
+        est = self.estimate
+        if ALIASES.get(key, key) == "space" and self.controls.armed and self._open_loop_brake(now_s):
+            self._pending_key = "space"
+            return
+        self.controls.press(key, now_s,
+                            surge_speed=float(self.state[6]) if est.valid(6) else 0.0,
+                            yaw_rate=float(self.state[11]) if est.valid(11) else 0.0)
         self._pending_key = self.controls.last_key
+
+    def _open_loop_brake(self, now_s: float) -> bool:
+        """SPACE where the auto-brake cannot run (no speed estimate, no depth): the reversed
+        wave for the min-time duration predicted from the last command, then flat fins
+        (``sim.modes.OpenLoopBrake``); says so.  False: the closed-loop brake can run."""
+        from .modes import OpenLoopBrake, mode_problem
+
+        problem = mode_problem("auto_brake", self.estimate, "auto-brake")
+        if problem is None:
+            return False
+        pilot = self.autopilot
+        if pilot is None:  # no model to predict with: the manual brake watches the speed
+            if self.estimate.valid(6):
+                return False
+            self.controls.neutral()
+            self.events.append(f"brake: {problem}; no model to time a blind brake: flat fins")
+            return True
+        right, left = self.controls.wave_freqs()
+        amplitude = self.controls.amplitude_deg
+        if self.assist_mode is not None:  # the autopilot was driving: brake what it sent
+            right, left = pilot.command.right.freq_hz, pilot.command.left.freq_hz
+            amplitude = 0.5 * (pilot.command.right.amplitude_deg + pilot.command.left.amplitude_deg)
+            pilot.mode = None
+            self.assist_mode = None
+        plan = OpenLoopBrake.plan(pilot.brake_predictor, 0.5 * (right + left), amplitude,
+                                  pilot.params, pilot.chart)
+        self.controls.start_timed_brake(now_s, plan.freq_hz, plan.duration_s)
+        self.events.append(
+            f"brake OPEN LOOP ({problem}): reversed wave {abs(plan.freq_hz):g} Hz for "
+            f"{plan.duration_s:.2f} s, predicted from {plan.from_speed_m_s:.2f} m/s, then flat fins"
+            if plan.duration_s > 0 else f"brake: {problem}; the fins were not driving: flat fins")
+        return True
 
     def _sync_arming(self) -> None:
         set_armed = getattr(self.vehicle, "set_armed", None)
@@ -287,18 +347,43 @@ class OperatorSession:
         self.ever_armed |= self.controls.armed
 
     def _assist(self, now: float) -> None:
-        """Bring the autopilot in line with the operator: engage, disengage, nudge."""
+        """Bring the autopilot in line with the operator: engage (if the estimate has what
+        the mode needs, ``sim.modes``), disengage, drop a mode whose source went stale (to
+        manual with neutral sticks, saying why), nudge."""
         import math
 
+        from .modes import MODES, mode_problem
+
         pilot, wanted = self.autopilot, self.controls.assist if self.controls.armed else None
+        if self.assist_mode is not None and wanted == self.assist_mode:
+            problem = mode_problem(self.assist_mode, self.estimate)
+            if problem is None and self.assist_mode == "auto_brake" and \
+                    getattr(pilot, "_brake_phase", None) == "hold" and \
+                    not self.estimate.fresh("position"):
+                problem = "stopped; no position source to hold the point"
+            if problem is not None:
+                label = MODES[self.assist_mode].label
+                pilot.mode = None
+                self.assist_mode = None
+                self.controls.assist = None
+                self.controls.neutral()
+                self.events.append(f"{label} off: {problem} -- manual, neutral sticks")
+                wanted = None
         if wanted != self.assist_mode:
             if wanted is None:
                 pilot.mode = None
             else:
-                speed = max(float(self.state[6]), 0.0)
-                setpoints = {"speed_m_s": speed} if wanted in ("heading_hold", "depth_hold") else {}
-                pilot.engage(wanted, self.state, now, **setpoints)
-                self.events.append(f"assist: {wanted.replace('_', ' ')}")
+                problem = mode_problem(wanted, self.estimate)
+                if problem is not None:
+                    self.events.append(f"refused: {problem}")
+                    self.controls.assist = self.assist_mode  # what ran before goes on
+                    wanted = self.assist_mode
+                else:
+                    speed = max(float(self.state[6]), 0.0)
+                    setpoints = ({"speed_m_s": speed} if wanted in ("heading_hold", "depth_hold")
+                                 else {})
+                    pilot.engage(wanted, self.state, now, **setpoints)
+                    self.events.append(f"assist: {wanted.replace('_', ' ')}")
             self.assist_mode = wanted
         nudges, self.controls.nudges = self.controls.nudges, []
         if pilot.mode is None:
@@ -333,7 +418,17 @@ class OperatorSession:
 
     def step(self) -> np.ndarray:
         now = self.vehicle.time
-        self.controls.update(now, float(self.state[6]), float(self.state[11]))
+        est = self.estimate
+        self.controls.update(now, float(self.state[6]) if est.valid(6) else 0.0,
+                             float(self.state[11]) if est.valid(11) else 0.0)
+        disarmed_by_board = getattr(self.vehicle, "board_disarmed", None)
+        why = disarmed_by_board() if disarmed_by_board is not None else None
+        if why is not None and self.controls.armed:
+            # the board's own fresh status says disarmed (a restart, a failsafe): so are we --
+            # the banner must never say ARMED over a disarmed board, nor re-arm it unasked
+            self.controls.armed = False
+            self.controls.assist = None
+            self.events.append(f"the board is disarmed ({why}): press m to arm")
         self._sync_arming()
         if self.autopilot is not None:
             self._assist(now)
@@ -342,10 +437,20 @@ class OperatorSession:
         else:
             self.command = self.controls.command()
         self.state = self.vehicle.step(self.command)
+        estimate = getattr(self.vehicle, "estimate", None)
+        if estimate is not None:
+            self.estimate = estimate()
+        else:  # a bare model (sim.sixdof.Simulator): its state is the state
+            from .estimation import Estimate
+
+            self.estimate = Estimate.truth(self.state, self.vehicle.time)
         self.steps += 1
         if self.recorder is not None:
-            self.recorder.write(self.vehicle.time, self.state, self.command, self.controls.armed,
-                                self._pending_key, self.session_time_s)
+            known = self.estimate.all_known and not self.estimate.sigma.any()
+            self.recorder.write(self.vehicle.time,
+                                self.state if known else self.estimate.state_or_nan(),
+                                self.command, self.controls.armed, self._pending_key,
+                                self.session_time_s, None if known else self.estimate.sigma)
         self._pending_key = ""
         return self.state
 
@@ -358,15 +463,16 @@ def session_summary(session: OperatorSession, wall_s: float, pacer: Pacer | None
                     stop_problem: str | None = None) -> dict:
     """What a session did, for the CLI's table or JSON: time, final state, arming (a session
     that never armed says so), the link's last word and the pacing figures."""
-    state = session.state
+    state = session.estimate.state_or_nan()  # unknown components: None, never 0
     vehicle = session.vehicle
     out = {
         "target": getattr(vehicle, "target", "sim"),
         "sim_time_s": vehicle.time,
         "session_time_s": session.session_time_s,
         "wall_time_s": wall_s,
-        "final_state": dict(zip(_STATE_KEYS, (float(v) for v in state), strict=True)),
-        "final_heading_deg": math.degrees(float(state[5])),
+        "final_state": dict(zip(_STATE_KEYS, (None if math.isnan(v) else float(v)
+                                              for v in state), strict=True)),
+        "final_heading_deg": None if math.isnan(state[5]) else math.degrees(float(state[5])),
         "armed": session.controls.armed,
         "arming": "armed during the session" if session.ever_armed else
                   "never armed (nothing moved: press m to arm)",

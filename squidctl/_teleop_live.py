@@ -108,9 +108,12 @@ def _screen(render, loop, pacer, vehicle, keys_help):
         right=f"{cmd.right.freq_hz:+.2f} Hz / {cmd.right.amplitude_deg:.0f}° / {cmd.right.center_deg:+.0f}°",
         left=f"{cmd.left.freq_hz:+.2f} Hz / {cmd.left.amplitude_deg:.0f}° / {cmd.left.center_deg:+.0f}°",
         caudal_deg=cmd.caudal_deg, bg_m=cmd.bg_m or 0.0, armed=controls.armed, mode=mode,
-        link=link.text(), link_lost=link.lost, measured=link.measured, events=list(session.events[-1:]),
+        link=link.text(), link_lost=link.lost, events=list(session.events[-1:]),
         assist=session.assist_text(),
     )
+    est = session.estimate  # what is known of each value: measured, estimated (σ), unknown
+    snap["quality"] = {n: q.name.lower() for n, q in zip(STATE_NAMES, est.quality, strict=True)}
+    snap["sigma"] = dict(zip(STATE_NAMES, (float(v) for v in est.sigma), strict=True))
     if len(xy) == 0:
         xy = np.array([[state[0], state[1]]])
     return render(snap, xy[:, 0], xy[:, 1], keys_help)

@@ -62,6 +62,8 @@ def render(snapshot: dict, track_x: np.ndarray, track_y: np.ndarray, keys_help) 
     track = Panel(Text("\n".join(rows)), title="top view (X →, Y ↑)",
                   subtitle=f"{metres_per_col * 10:.2g} m / 10 cols", width=60)
     depth = -snapshot["Z"]
+    if snapshot.get("quality", {}).get("Z") == "unknown":
+        depth = 0.0  # the gauge stays empty; the table says unknown
     full = max(1.0, math.ceil(max(depth, 0.0) * 1.25))
     gauge = Panel(Text("\n".join(depth_gauge(depth, 16, full))), title="depth",
                   subtitle=f"{full:g} m", width=9)
@@ -73,21 +75,38 @@ def render(snapshot: dict, track_x: np.ndarray, track_y: np.ndarray, keys_help) 
     # behind real time only when this machine is the cause: a silent board stalls the steps
     # too, and then the screen says LINK LOST instead
     rtf_text = f"{rtf:.2f}" + ("  BEHIND REAL TIME" if rtf < 0.99 and not lost else "")
-    measured = snapshot.get("measured", True)
+    quality = snapshot.get("quality", {})
+    sigma = snapshot.get("sigma", {})
 
-    def m(text: str) -> str:  # a board without sensors: its state is not known, not zero
-        return text if measured else "not measured"
+    def shown(text: str, *names: str, unit: str = "", scale: float = 1.0) -> str:
+        """A value marked as the estimate knows it: measured (as it is), estimated (±σ), or
+        unknown (the word, never a made-up zero)."""
+        kinds = [quality.get(n, "measured") for n in names]
+        if "unknown" in kinds:
+            return "unknown"
+        if all(k == "measured" for k in kinds):
+            return text
+        worst = max(sigma.get(n, 0.0) for n in names) * scale
+        return f"{text} ±{worst:.1g}{unit}"
 
-    for label, value in (
+    rows = [
         ("time", f"{snapshot['time']:.1f} s"),
         ("real-time factor", rtf_text),
         ("step lateness p99", f"{snapshot['late_p99_ms']:.2f} ms"),
-        ("speed u", m(f"{snapshot['u']:+.3f} m/s")),
-        ("depth", m(f"{depth:+.3f} m")),
-        ("heading ψ", m(f"{math.degrees(snapshot['psi']) % 360:6.1f}°")),
-        ("roll φ / pitch θ", m(f"{math.degrees(snapshot['phi']):+.1f}° / "
-                               f"{math.degrees(snapshot['theta']):+.1f}°")),
-        ("yaw rate r", m(f"{math.degrees(snapshot['r']):+.1f}°/s")),
+        ("speed u", shown(f"{snapshot['u']:+.3f} m/s", "u")),
+        ("depth", shown(f"{depth:+.3f} m", "Z")),
+        ("heading ψ", shown(f"{math.degrees(snapshot['psi']) % 360:6.1f}°", "psi", unit="°",
+                            scale=180 / math.pi)),
+        ("roll φ / pitch θ", shown(f"{math.degrees(snapshot['phi']):+.1f}° / "
+                                   f"{math.degrees(snapshot['theta']):+.1f}°", "phi", "theta",
+                                   unit="°", scale=180 / math.pi)),
+        ("yaw rate r", shown(f"{math.degrees(snapshot['r']):+.1f}°/s", "r", unit="°/s",
+                             scale=180 / math.pi)),
+    ]
+    if any(q == "estimated" for q in quality.values()):
+        rows.insert(3, ("state", "measured; ±σ estimated"))
+    for label, value in (
+        *rows,
         ("right fin N/θmax/θc", snapshot["right"]),
         ("left fin N/θmax/θc", snapshot["left"]),
         ("caudal", f"{snapshot['caudal_deg']:+.0f}°"),

@@ -98,6 +98,9 @@ def emulate(
     dt: float = typer.Option(0.01, "--dt", help="Model step [s]."),
     events: bool = typer.Option(False, "--events", help="Log arm/failsafe/fins-flat events as JSON lines on stderr."),
     lockstep: bool = typer.Option(True, "--lockstep/--no-lockstep", help="--no-lockstep: behave as the real board (own real-time clock only, no SQUID_SIM_STEP), to test a client's hardware path."),
+    sensors: str = typer.Option(None, "--sensors", metavar="sim[:FILE.toml]", help="A board that measures like the real one: its own clock, and only what its sensors measure goes out (MS5837 pressure, BNO055 attitude; a DVL and a position fix where FILE enables them; faults at given times). Defaults: protocols/sensors/simulated.toml."),
+    truth: Path = typer.Option(None, "--truth", metavar="FILE.csv", help="With --sensors: log the model's true state here (for scoring; the controller never sees it)."),
+    current: str = typer.Option(None, "--current", metavar="VX,VY[,VZ]", help="A constant water current [m/s] in the model's earth frame (x: the initial heading, y: to port)."),
 ) -> None:
     """Run a board emulator: the protocol, wave generator, servo limits, failsafes, the 6-DOF model."""
     import math
@@ -125,10 +128,35 @@ def emulate(
 
     params = resolve_params(params_file)
     envelope_for(params).check_dt(dt, "--dt")
+    simulated = None
+    if sensors is not None:
+        from protocols.sensors.simulated import SimulatedSensors, parse_sensors_option
+
+        config = parse_sensors_option(sensors)
+        if config is None:
+            raise InputError(f"--sensors {sensors!r}: the emulator's sensors are sim or "
+                             "sim:FILE.toml (real sensors: `squidctl board serve --sensors`)")
+        if not physics:
+            raise InputError("--sensors measure the model: drop --no-physics")
+        simulated = SimulatedSensors(config)
+    elif truth is not None:
+        raise InputError("--truth needs --sensors sim (without it the emulator sends the true "
+                         "state itself)")
+    water = None
+    if current is not None:
+        from sim.current import parse_current
+
+        water = parse_current(current)
     link = PtyLink() if pty else listen_on(listen)
+    truth_log = None
+    if truth is not None:
+        from protocols.sensors.simulated import TruthLog
+
+        truth_log = TruthLog(truth)
     emulator = BoardEmulator(link, params=params, chart=chart, dt=dt,
                              physics=physics, signing=_signing(key, accept_unsigned=False),
-                             on_event=_log if events else None, lockstep=lockstep)
+                             on_event=_log if events else None, lockstep=lockstep,
+                             sensors=simulated, truth=truth_log, current=water)
 
     def _stop(signum, frame):  # SIGTERM/SIGINT: leave the loop, close the link
         emulator._stop.set()
@@ -145,6 +173,8 @@ def emulate(
         emulator.serve(duration_s=duration or None)
     finally:
         link.close()
+        if truth_log is not None:
+            truth_log.close()
 
 
 @app.command()
@@ -263,7 +293,7 @@ def serve(
     servos: str = typer.Option(..., "--servos", help=_SERVOS_HELP),
     baud: int = baud_option("Baud rate when --listen is a serial device."),
     calibration: Path = typer.Option(None, "--calibration", help="Servo calibration (TOML; default: channels 0-37, 1500 µs, 10 µs/deg)."),
-    sensors: str = typer.Option(None, "--sensors", help="Sensors, e.g. depth=ms5837:1,imu=bno055:1 (I²C bus numbers)."),
+    sensors: str = typer.Option(None, "--sensors", help="Sensors, e.g. depth=ms5837:1,imu=bno055:1 (I²C bus numbers); sim[:FILE.toml]: the simulated sensors on a 6-DOF model swimming with what the board drives (a dry run)."),
     key: Path = _KEY,
     rate: float = typer.Option(50.0, "--rate", help="Servo update rate [Hz]."),
     params_file: Path = params_option("Parameter TOML file: servo range and rate, the command "
@@ -293,10 +323,17 @@ def serve(
     cal = load_calibration(spec, calibration)
     driver = make_driver(spec, cal)
     sensor_set = None
+    telemetry_hz = 10.0
     if sensors:
         from protocols.sensors import open_sensors
+        from protocols.sensors.simulated import PhysicsSensorSet, parse_sensors_option
 
-        sensor_set = open_sensors(sensors)
+        simulated = parse_sensors_option(sensors)
+        if simulated is not None:
+            sensor_set = PhysicsSensorSet(simulated, params=resolve_params(params_file))
+            telemetry_hz = 50.0  # the IMU's 100 Hz frames go out every 20 ms, not in 10 Hz bursts
+        else:
+            sensor_set = open_sensors(sensors)
     if listen.lower().startswith("socket://"):
         from protocols.board.link import listen as listen_on
 
@@ -314,7 +351,9 @@ def serve(
 
     runtime = BoardRuntime(link, driver, rate_hz=rate, params=resolve_params(params_file),
                            signing=_signing(key, accept_unsigned=False), sensors=sensor_set,
-                           on_event=_log if events else None)
+                           on_event=_log if events else None, telemetry_hz=telemetry_hz)
+    if hasattr(sensor_set, "attach"):
+        sensor_set.attach(runtime.core)
     signal.signal(signal.SIGTERM, lambda *_: runtime.request_stop())
     signal.signal(signal.SIGINT, lambda *_: runtime.request_stop())
     try:

@@ -91,10 +91,15 @@ def _on_vehicle(report, data, target, baud, params, chart, dt) -> None:
     """Run the model's command schedule on a vehicle; its figures replace the model's rows,
     the model's stay beside them (``model_*``)."""
     from protocols.vehicle import connect
-    from sim.braking import brake_on_vehicle, vehicle_rows_to_dicts
+    from sim.braking import brake_on_own_clock, brake_on_vehicle, vehicle_rows_to_dicts
 
     with connect(target, baud=baud, params=params, chart=chart, dt=dt) as vehicle:
-        rows = brake_on_vehicle(vehicle, report)
+        if vehicle.supports_lockstep():
+            rows = brake_on_vehicle(vehicle, report)
+        else:  # a board on its own clock: paced by the wall clock, what it measures
+            note(f"{target} keeps its own clock: the schedule runs in real time "
+                 f"(about {report.run_up.time[-1] * len(report.rows):.0f} s of run-up)")
+            rows = brake_on_own_clock(vehicle, report)
     data["target"] = target
     data["rows"] = vehicle_rows_to_dicts(report, rows)
     for row, vrow in zip(report.rows, rows, strict=True):
@@ -108,15 +113,18 @@ def _print_vehicle_table(data, motion, start_freq, amplitude, steady, target) ->
     rows = [[r["strategy"], r["brake_freq_hz"], r["stop_time_s"], r["model_stop_time_s"],
              _pct(r["stop_time_vs_model_pct"]), r[key], r[f"model_{key}"],
              _pct(r[f"{key.rsplit('_', 1)[0]}_vs_model_pct"]),
-             r[f"thesis_{key}"], _pct(r[f"{key.rsplit('_', 1)[0]}_dev_pct"])]
+             r[f"thesis_{key}"], _pct(r[f"{key.rsplit('_', 1)[0]}_dev_pct"]),
+             r.get("measured_by", "telemetry")]
             for r in data["rows"]]
+    rows = [["not measured" if v is None and i in (2, 5) else v for i, v in enumerate(r)]
+            for r in rows]
     print_table(f"Braking on {target}, {motion}: start {start_freq:g} Hz, θmax {amplitude:g}° "
                 f"(model: {steady})",
                 ["strategy", "brake [Hz]", "stop time [s]", "model [s]", "vs model",
                  f"{'distance' if translational else 'Δψ'} [{unit}]", f"model [{unit}]",
-                 "vs model", f"thesis [{unit}]", "vs thesis"], rows,
+                 "vs model", f"thesis [{unit}]", "vs thesis", "measured by"], rows,
                 caption=f"chart {data['chart']}; the vehicle ran the model's command schedule; "
-                        "stop time from its telemetry")
+                        "figures only from what the vehicle measures")
 
 
 def _pct(value):

@@ -92,14 +92,19 @@ class Served:
         self.bridge, self.thread, self.client = bridge, thread, client
 
 
-def start_bridge(signing_key: bytes | None = None, client_key: bytes | None = None, **kw) -> Served:
+def start_bridge(signing_key: bytes | None = None, client_key: bytes | None = None,
+                 vehicle=None, **kw) -> Served:
+    """``vehicle``: what the bridge serves (default the in-process model, ``connect("sim")``;
+    e.g. ``protocols.vehicle.in_process_sensor_board()``, a board that measures like the
+    real one)."""
     from protocols.gcs_bridge import GcsBridge, GcsLink
     from protocols.vehicle import connect
 
     port = free_udp_port()
     client = Client(port, signing_key=client_key)
     link = GcsLink(f"udpout:127.0.0.1:{port}")
-    bridge = GcsBridge(connect("sim"), link, signing_key=signing_key, **kw)
+    bridge = GcsBridge(connect("sim") if vehicle is None else vehicle, link,
+                       signing_key=signing_key, **kw)
     thread = threading.Thread(target=bridge.serve, kwargs={"duration_s": 60.0},
                               name="gcs-bridge-test", daemon=True)
     thread.start()

@@ -4,6 +4,7 @@ import os
 import shutil
 import time
 
+import numpy as np
 import pexpect
 import pytest
 
@@ -196,10 +197,12 @@ def test_teleop_drives_a_board_on_its_own_clock(cli, tmp_path):
         assert 2.5 < summary["wall_time_s"] < 5.0, summary
         assert summary["sim_time_s"] > 2.0, summary
         assert summary["final_state"]["u"] > 0.05, summary  # it swam on the board's model
-        # the board's log (telemetry at 10 Hz: time_s repeats) replays on the model, step by
-        # step at the rate it was driven
+        # the board's log replays on the model, step by step at the rate it was driven; its
+        # time_s is the board's clock at each step (its last stamp plus the time since: never
+        # the 10 Hz status time repeated, never going back)
         board_log = read_log(log)
-        assert len(set(board_log.time_s)) < len(board_log.time_s) / 2
+        assert len(set(board_log.time_s)) == len(board_log.time_s)
+        assert np.all(np.diff(board_log.time_s) > 0)
         replayed = cli("teleop", "--replay", str(log), "--format", "json")
         assert replayed.exit_code == 0, replayed.stderr
         replayed = json.loads(replayed.stdout)

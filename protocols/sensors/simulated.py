@@ -1,0 +1,479 @@
+"""A board's sensors simulated at the sensor level: what the robot would measure of the
+model's true state, and nothing else (``board emulate --sensors sim[:FILE]``, ``board serve
+--sensors sim[:FILE]``).
+
+Each sensor samples the true state on its own clock (the board's) and turns it into the frame
+the real sensor's reading becomes on the wire (docs/protocol.md, "Sensor telemetry"):
+
+* **MS5837-30BA** -> SCALED_PRESSURE: p = p_surface + ρ g depth / 100 (mbar), white noise of
+  the datasheet's RMS resolution at OSR 8192, rounded to its 0.1 mbar output step, the water
+  temperature;
+* **BNO055** -> ATTITUDE at 100 Hz: fused roll, pitch, heading (NED/FRD, ``protocols.frames``)
+  with noise, 1/16° steps, a heading bias and a slow random-walk drift of the heading; gyro
+  rates with noise;
+* **DVL** (where enabled) -> ODOMETRY with ``child_frame_id`` MAV_FRAME_BODY_FRD: body velocity
+  over ground, noise, random dropouts (no bottom lock: no frame);
+* **position fix** (where enabled: a USBL or the tank's tracker) -> VISION_POSITION_ESTIMATE:
+  x, y (NED) at 1 Hz with noise, stamped with the time it was measured and sent ``latency_s``
+  later.
+
+Defaults are in ``simulated.toml`` beside this file (each value with its source); a user's file
+changes only what it names.  Faults for tests, at given board times: a sensor ``dropout``
+(sends nothing), ``stuck`` (repeats its last reading), ``bias`` (adds a constant), and the
+``link`` dropping (the board neither sends nor hears anything).  The true state goes only to a
+truth log (:class:`TruthLog`) for scoring, never to the controller.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from sim.errors import InputError
+
+from ..board.core import RawFrame
+
+DEFAULTS_FILE = Path(__file__).with_name("simulated.toml")
+SENSORS = ("depth", "imu", "dvl", "position")
+FAULT_TARGETS = SENSORS + ("link",)
+FAULT_KINDS = ("dropout", "stuck", "bias")
+GRAVITY_M_S2 = 9.80665
+MSG_SCALED_PRESSURE = 29
+MSG_VISION_POSITION_ESTIMATE = 102
+MSG_ODOMETRY = 331
+MAV_FRAME_LOCAL_FRD = 20
+MAV_FRAME_BODY_FRD = 12
+# the flags SQUID_BOARD_INFO carries for the sensors present (protocols/sensors/__init__.py: 4
+# depth, 8 IMU); 16 DVL and 32 a position fix are this board's additions (docs/protocol.md)
+SENSOR_FLAGS = {"depth": 4, "imu": 8, "dvl": 16, "position": 32}
+
+
+@dataclass(frozen=True)
+class Fault:
+    sensor: str
+    kind: str
+    start_s: float
+    duration_s: float
+    bias: float = 0.0
+
+    def active(self, t: float) -> bool:
+        return self.start_s <= t < self.start_s + self.duration_s
+
+
+def _merge(base: dict, override: dict, where: str, path: str = "") -> dict:
+    out = dict(base)
+    for key, value in override.items():
+        if key == "fault":
+            continue
+        if key not in base:
+            raise InputError(f"{where}: unknown setting {path}{key} (known: "
+                             f"{', '.join(k for k in base if k != 'fault')})")
+        if isinstance(base[key], dict):
+            if not isinstance(value, dict):
+                raise InputError(f"{where}: {path}{key} must be a table")
+            out[key] = _merge(base[key], value, where, f"{path}{key}.")
+        else:
+            if isinstance(base[key], bool) != isinstance(value, bool) or not isinstance(
+                    value, int | float):
+                raise InputError(f"{where}: {path}{key} must be "
+                                 f"{'true or false' if isinstance(base[key], bool) else 'a number'}")
+            if not isinstance(value, bool) and not math.isfinite(value):
+                raise InputError(f"{where}: {path}{key} must be finite")
+            out[key] = value
+    return out
+
+
+def _faults(raw, where: str) -> list[Fault]:
+    if raw is None:
+        return []
+    if not isinstance(raw, list):
+        raise InputError(f"{where}: [[fault]] must be an array of tables")
+    faults = []
+    for i, entry in enumerate(raw, start=1):
+        if not isinstance(entry, dict):
+            raise InputError(f"{where}: fault {i} must be a table")
+        unknown = set(entry) - {"sensor", "kind", "start_s", "duration_s", "bias"}
+        if unknown:
+            raise InputError(f"{where}: fault {i}: unknown key {sorted(unknown)[0]!r}")
+        sensor, kind = entry.get("sensor"), entry.get("kind", "dropout")
+        if sensor not in FAULT_TARGETS:
+            raise InputError(f"{where}: fault {i}: sensor must be one of {', '.join(FAULT_TARGETS)}")
+        if kind not in FAULT_KINDS or (sensor == "link" and kind != "dropout"):
+            raise InputError(f"{where}: fault {i}: kind must be one of "
+                             f"{'dropout' if sensor == 'link' else ', '.join(FAULT_KINDS)}")
+        try:
+            start, duration = float(entry["start_s"]), float(entry["duration_s"])
+            bias = float(entry.get("bias", 0.0))
+        except (KeyError, TypeError, ValueError):
+            raise InputError(f"{where}: fault {i} needs start_s and duration_s (seconds)") from None
+        if not (math.isfinite(start) and start >= 0 and math.isfinite(duration) and duration > 0
+                and math.isfinite(bias)):
+            raise InputError(f"{where}: fault {i}: start_s >= 0, duration_s > 0, finite bias")
+        faults.append(Fault(sensor, kind, start, duration, bias))
+    return faults
+
+
+@dataclass(frozen=True)
+class SensorConfig:
+    """The sensors' settings (``simulated.toml``, then a user's file over it)."""
+
+    settings: dict
+    faults: tuple[Fault, ...] = ()
+    source: str = str(DEFAULTS_FILE)
+
+    @classmethod
+    def load(cls, path: str | Path | None = None, **overrides) -> SensorConfig:
+        """The defaults, then ``path``'s values, then ``overrides`` (``dvl={"enabled": True}``,
+        ``fault=[...]``: what tests and benchmarks set without a file)."""
+        with open(DEFAULTS_FILE, "rb") as f:
+            base = tomllib.load(f)
+        faults: list[Fault] = []
+        where = "sensor settings"
+        if path is not None:
+            from sim.errors import read_toml
+
+            data = read_toml(path, "sensor settings file")
+            base = _merge(base, data, str(path))
+            faults += _faults(data.get("fault"), str(path))
+            where = str(path)
+        if overrides:
+            base = _merge(base, overrides, "sensor settings")
+            faults += _faults(overrides.get("fault"), "sensor settings")
+        for name in SENSORS:
+            rate = base[name]["rate_hz"]
+            if not 0.1 <= rate <= 1000.0:
+                raise InputError(f"{where}: {name}.rate_hz must be 0.1..1000 Hz, got {rate:g}")
+        return cls(base, tuple(faults), where)
+
+    def enabled(self, sensor: str) -> bool:
+        return bool(self.settings[sensor]["enabled"])
+
+    @property
+    def flags(self) -> int:
+        return sum(flag for name, flag in SENSOR_FLAGS.items() if self.enabled(name))
+
+
+class SensorFrame(RawFrame):
+    """A common.xml message the codec binds no dataclass to, packed with the dialect's
+    generated layout (array fields given as lists)."""
+
+    def encode(self, encoder) -> bytes:
+        from .. import codec
+
+        spec = codec.specs()[self.msg_id]
+        values = []
+        for name, count in zip(spec.names, spec.array_lengths, strict=True):
+            value = self.fields.get(name, 0)
+            values.extend(value) if count else values.append(value)
+        return encoder.frame(self.msg_id, spec.packer.pack(*values))
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def _quantise(value: float, step: float) -> float:
+    return round(value / step) * step if step > 0 else value
+
+
+class SimulatedSensors:
+    """The sensors of :class:`SensorConfig` over a true state: :meth:`sample` at every model
+    step returns the frames due then (:class:`SensorFrame` or message dataclasses), each stamped with the board time it was measured."""
+
+    def __init__(self, config: SensorConfig | None = None):
+        self.config = config or SensorConfig.load()
+        s = self.config.settings
+        self.rng = np.random.default_rng(int(s.get("seed", 1)))
+        self._next = {name: 0.0 for name in SENSORS}
+        self._last: dict[str, object] = {}
+        self._pending: list[tuple[float, object]] = []  # (send at, frame): latency
+        self._heading_walk = 0.0
+        self._walk_t = 0.0
+        self.sent = {name: 0 for name in SENSORS}
+
+    @property
+    def flags(self) -> int:
+        return self.config.flags
+
+    def reset(self) -> None:
+        self._next = {name: 0.0 for name in SENSORS}
+        self._last.clear()
+        self._pending.clear()
+
+    def link_down(self, t: float) -> bool:
+        return any(f.sensor == "link" and f.active(t) for f in self.config.faults)
+
+    def _fault(self, sensor: str, t: float) -> Fault | None:
+        for f in self.config.faults:
+            if f.sensor == sensor and f.active(t):
+                return f
+        return None
+
+    def sample(self, t: float, state) -> list:
+        """The frames measured at board time ``t`` (s) of the true 12-state ``state``, plus
+        any delayed frame whose time to be sent has come."""
+        out = []
+        for name in SENSORS:
+            if not self.config.enabled(name) or t + 1e-9 < self._next[name]:
+                continue
+            period = 1.0 / self.config.settings[name]["rate_hz"]
+            # keep the rhythm, never burst after a pause
+            self._next[name] = max(self._next[name] + period, t + 0.5 * period)
+            fault = self._fault(name, t)
+            if fault is not None and fault.kind == "dropout":
+                continue
+            if fault is not None and fault.kind == "stuck" and name in self._last:
+                frame = self._restamp(self._last[name], t)
+            else:
+                frame = getattr(self, "_" + name)(t, state, fault.bias if fault and
+                                                  fault.kind == "bias" else 0.0)
+                if frame is None:
+                    continue
+                self._last[name] = frame
+            if name == "position":
+                self._pending.append((t + self.config.settings["position"]["latency_s"], frame))
+            else:
+                out.append(frame)
+                self.sent[name] += 1
+        while self._pending and self._pending[0][0] <= t + 1e-9:
+            out.append(self._pending.pop(0)[1])
+            self.sent["position"] += 1
+        return out
+
+    @staticmethod
+    def _restamp(frame, t: float):
+        """A stuck sensor: the same reading again, stamped now (that is what a stuck chip's
+        driver delivers)."""
+        from dataclasses import replace
+
+        from .. import messages as m
+        ms = int(round(t * 1000.0)) & 0xFFFFFFFF
+        if isinstance(frame, m.Attitude):
+            return replace(frame, time_boot_ms=ms)
+        fields = dict(frame.fields)
+        for key in ("time_boot_ms",):
+            if key in fields:
+                fields[key] = ms
+        for key in ("time_usec", "usec"):
+            if key in fields:
+                fields[key] = int(round(t * 1e6))
+        return SensorFrame(frame.msg_id, fields)
+
+    # --- the sensors ------------------------------------------------------------------------
+    def _depth(self, t: float, state, bias: float):
+        c = self.config.settings["depth"]
+        depth = -float(state[2])
+        pressure = (c["surface_mbar"] + c["density_kg_m3"] * GRAVITY_M_S2 * depth / 100.0
+                    + self.rng.normal(0.0, c["noise_mbar"]) + bias)
+        pressure = _quantise(pressure, c["resolution_mbar"])
+        temperature = c["water_temperature_c"] + self.rng.normal(0.0, c["temperature_noise_c"])
+        return SensorFrame(MSG_SCALED_PRESSURE, {
+            "time_boot_ms": int(round(t * 1000.0)) & 0xFFFFFFFF, "press_abs": pressure,
+            "press_diff": pressure - c["surface_mbar"],
+            "temperature": int(round(temperature * 100)), "temperature_press_diff": 0})
+
+    def _imu(self, t: float, state, bias: float):
+        from .. import messages as m
+        from ..frames import sim_to_ned
+
+        c = self.config.settings["imu"]
+        dt_min = max(t - self._walk_t, 0.0) / 60.0
+        self._walk_t = t
+        self._heading_walk += self.rng.normal(0.0, c["heading_drift_deg_per_sqrt_min"]
+                                              * math.sqrt(dt_min))
+        (roll, pitch, yaw, rs, ps, ys), _ = sim_to_ned(state)
+        noise = math.radians(c["attitude_noise_deg"])
+        step = math.radians(c["resolution_deg"])
+        gyro, gstep = math.radians(c["gyro_noise_deg_s"]), math.radians(c["gyro_resolution_deg_s"])
+        heading_error = math.radians(c["heading_bias_deg"] + self._heading_walk + bias)
+        roll = _quantise(roll + self.rng.normal(0.0, noise), step)
+        pitch = _quantise(pitch + self.rng.normal(0.0, noise), step)
+        yaw = _wrap(_quantise(yaw + heading_error + self.rng.normal(0.0, noise), step))
+        rs, ps, ys = (_quantise(v + self.rng.normal(0.0, gyro), gstep) for v in (rs, ps, ys))
+        return m.Attitude(int(round(t * 1000.0)) & 0xFFFFFFFF, roll, pitch, yaw, rs, ps, ys)
+
+    def _dvl(self, t: float, state, bias: float):
+        c = self.config.settings["dvl"]
+        if self.rng.random() < c["dropout_probability"]:
+            return None
+        u, v, w = (float(x) + self.rng.normal(0.0, c["noise_m_s"]) + bias for x in state[6:9])
+        var = c["noise_m_s"] ** 2
+        cov = [math.nan] * 21
+        cov[0], cov[6], cov[11] = var, var, var  # upper triangle, row-major: (0,0) (1,1) (2,2)
+        # FRD body: x forward, y right, z down (the simulator's y and z flip)
+        return SensorFrame(MSG_ODOMETRY, {
+            "time_usec": int(round(t * 1e6)), "x": math.nan, "y": math.nan, "z": math.nan,
+            "q": [math.nan, 0.0, 0.0, 0.0], "vx": u, "vy": -v, "vz": -w,
+            "rollspeed": math.nan, "pitchspeed": math.nan, "yawspeed": math.nan,
+            "pose_covariance": [math.nan] + [0.0] * 20, "velocity_covariance": cov,
+            "frame_id": MAV_FRAME_LOCAL_FRD, "child_frame_id": MAV_FRAME_BODY_FRD,
+            "reset_counter": 0, "estimator_type": 0, "quality": 100})
+
+    def _position(self, t: float, state, bias: float):
+        c = self.config.settings["position"]
+        x = float(state[0]) + self.rng.normal(0.0, c["noise_m"]) + bias
+        y = float(state[1]) + self.rng.normal(0.0, c["noise_m"]) + bias
+        var = c["noise_m"] ** 2
+        cov = [0.0] * 21
+        cov[0], cov[6] = var, var
+        cov[11] = math.inf  # no depth from the tracker: the pressure sensor has it
+        return SensorFrame(MSG_VISION_POSITION_ESTIMATE, {
+            "usec": int(round(t * 1e6)), "x": x, "y": -y, "z": math.nan,
+            "roll": math.nan, "pitch": math.nan, "yaw": math.nan, "covariance": cov,
+            "reset_counter": 0})
+
+
+class TruthLog:
+    """The model's true state, for scoring only (``--truth FILE``): CSV of board time and the
+    12 states in the run CSV's columns and units (``sim.states.STATE_COLUMNS``), streamed
+    (``sim.resultfile.StreamedFile``), one row every ``every`` model steps."""
+
+    def __init__(self, path: str | Path, every: int = 1):
+        import csv
+
+        from sim.resultfile import StreamedFile
+        from sim.states import STATE_COLUMNS
+
+        self._file = StreamedFile(path)
+        self._writer = csv.writer(self._file.stream)
+        self._writer.writerow(("time_s",) + STATE_COLUMNS)
+        self.every = max(1, int(every))
+        self._count = 0
+        self._scale = np.array([1.0, 1.0, 1.0] + [180.0 / math.pi] * 3 + [1.0] * 3
+                               + [180.0 / math.pi] * 3)
+
+    def write(self, t: float, state) -> None:
+        self._count += 1
+        if (self._count - 1) % self.every:
+            return
+        self._writer.writerow([repr(float(t))] + [repr(float(v)) for v in
+                                                  np.asarray(state) * self._scale])
+        self._file.tick()
+
+    def close(self) -> None:
+        self._file.commit()
+
+
+def read_truth(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """(times s, states (n, 12) SI) of a truth log."""
+    import csv
+    import io
+
+    from sim.resultfile import read_text, require_complete
+    from sim.states import STATE_COLUMNS
+
+    text = require_complete(Path(path), read_text(Path(path), "truth log"), "truth log")
+    rows = list(csv.DictReader(io.StringIO(text)))
+    if not rows:
+        raise InputError(f"{path}: the truth log has no rows")
+    t = np.array([float(r["time_s"]) for r in rows])
+    scale = np.array([1.0, 1.0, 1.0] + [math.pi / 180.0] * 3 + [1.0] * 3 + [math.pi / 180.0] * 3)
+    states = np.array([[float(r[c]) for c in STATE_COLUMNS] for r in rows]) * scale
+    return t, states
+
+
+def parse_sensors_option(text: str) -> SensorConfig | None:
+    """``sim`` or ``sim:FILE`` -> a SensorConfig; anything else -> None (a real sensor spec)."""
+    if text == "sim":
+        return SensorConfig.load()
+    if text.startswith("sim:"):
+        return SensorConfig.load(text[4:])
+    return None
+
+
+class PhysicsSensorSet:
+    """``board serve --sensors sim[:FILE]``: :class:`SimulatedSensors` over a 6-DOF model
+    that swims with what the board's core drives, for dry runs on the robot's computer (the
+    servos are real or simulated; the water is not).  The sensor-set interface of
+    ``protocols.sensors.SensorSet`` (``flags``, ``start``, ``stop``, ``telemetry``) plus
+    :meth:`attach`, which gives it the core to read the applied wave from."""
+
+    def __init__(self, config: SensorConfig | None = None, params=None, chart="ch4",
+                 dt: float = 0.01, truth: TruthLog | None = None):
+        import threading
+
+        from sim.sixdof import Simulator
+
+        self.sensors = SimulatedSensors(config)
+        self.sim = Simulator(params, chart, dt)
+        self.dt = float(dt)
+        self.truth = truth
+        self.core = None
+        self._queue: list = []
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    @property
+    def flags(self) -> int:
+        return self.sensors.flags
+
+    def attach(self, core) -> PhysicsSensorSet:
+        self.core = core
+        return self
+
+    def start(self) -> None:
+        import threading
+
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, name="sim-sensors", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(2.0)
+        if self.truth is not None:
+            self.truth.close()
+
+    def _command(self):
+        from sim.commands import FinCommand, FinWave
+
+        core = self.core
+        with core._lock:
+            a = core.applied_wave if core.active else None
+            caudal = core.caudal_deg if core.active else 0.0
+            bg = core.bg_m
+        if a is None:
+            return FinCommand(bg_m=bg)
+        return FinCommand(FinWave(a.right_freq_hz, a.right_amplitude_deg, a.right_center_deg,
+                                  a.right_wave_number),
+                          FinWave(a.left_freq_hz, a.left_amplitude_deg, a.left_center_deg,
+                                  a.left_wave_number), caudal_deg=caudal, bg_m=bg)
+
+    def _run(self) -> None:
+        import time
+
+        from sim.commands import FinCommand
+
+        next_t = time.monotonic()
+        boot = next_t
+        last = FinCommand()
+        while not self._stop.is_set():
+            now = time.monotonic()
+            if now < next_t:
+                self._stop.wait(next_t - now)
+                continue
+            next_t = max(next_t + self.dt, now - 0.25)  # real time, never a burst
+            if self.core is not None:
+                command = self._command()
+                if command != last:  # the same object while unchanged: no re-pack per step
+                    last = command
+            self.sim.step(last)
+            t = time.monotonic() - (self.core.boot_t if self.core is not None else boot)
+            if self.truth is not None:
+                self.truth.write(t, self.sim.state)
+            frames = self.sensors.sample(t, self.sim.state)
+            if frames:
+                with self._lock:
+                    self._queue.extend(frames)
+                    del self._queue[:-500]  # a controller not reading loses old frames
+
+    def telemetry(self, ms: int) -> list:
+        with self._lock:
+            out, self._queue = self._queue, []
+        return out

@@ -1,0 +1,93 @@
+"""``mavlink serve`` against boards that measure like the real one (issue 23): a pymavlink
+ground station asks for ArduSub's modes; a mode is accepted only where the board measures what
+it needs, refused with COMMAND_ACK DENIED and a STATUSTEXT saying why otherwise, and dropped
+to MANUAL when its source goes stale.  Telemetry carries only what is measured or estimated."""
+
+from __future__ import annotations
+
+import time
+
+from mavlink_helpers import mavutil, start_bridge, stop_bridge
+
+from protocols.sensors.simulated import SensorConfig
+from protocols.vehicle import in_process_sensor_board
+
+
+def _set_mode(client, number):
+    """DO_SET_MODE, resent as a station does; every frame seen meanwhile is kept (the
+    STATUSTEXT with the reason comes before the COMMAND_ACK)."""
+    for _ in range(3):
+        client.conn.mav.command_long_send(1, 1, 176, 0, 1, number, 0, 0, 0, 0, 0)
+        deadline = time.monotonic() + 2.0
+        while time.monotonic() < deadline:
+            msg = client.conn.recv_match(blocking=True, timeout=0.1)
+            if msg is None:
+                continue
+            client.seen.append((time.monotonic(), msg))
+            if msg.get_type() == "COMMAND_ACK" and msg.command == 176:
+                return msg
+    raise AssertionError("no COMMAND_ACK for DO_SET_MODE")
+
+
+def _statustext(client, needle: str, timeout: float = 3.0) -> str:
+    for _, msg in client.seen:
+        if msg.get_type() == "STATUSTEXT" and needle in msg.text:
+            return msg.text
+    msg = client.wait("STATUSTEXT", timeout, lambda m: needle in m.text)
+    return msg.text
+
+
+def test_a_board_with_an_imu_only_refuses_alt_hold_and_poshold_and_sends_no_depth():
+    mu = mavutil()
+    served = start_bridge(vehicle=in_process_sensor_board(SensorConfig.load(
+        depth={"enabled": False})))
+    try:
+        c = served.client
+        att = c.wait("ATTITUDE", 3.0)  # the IMU's attitude goes on to the station
+        assert abs(att.roll) < 0.05
+        ack = _set_mode(c, 2)  # ALT_HOLD
+        assert ack.result == mu.mavlink.MAV_RESULT_DENIED
+        assert "ALT_HOLD needs depth" in _statustext(c, "ALT_HOLD")
+        assert _set_mode(c, 16).result == mu.mavlink.MAV_RESULT_DENIED  # POSHOLD
+        assert "POSHOLD needs" in _statustext(c, "POSHOLD")
+        assert _set_mode(c, 0).result == mu.mavlink.MAV_RESULT_ACCEPTED  # STABILIZE: attitude
+        c.pump()
+        time.sleep(1.0)
+        c.pump()
+        names = {m.get_type() for _, m in c.seen[-200:]}
+        assert "GLOBAL_POSITION_INT" not in names and "LOCAL_POSITION_NED" not in names
+        ekf = c.wait("EKF_STATUS_REPORT", 3.0)
+        assert ekf.flags & 1 and not ekf.flags & 32  # attitude, no vertical position
+        sys_status = c.wait("SYS_STATUS", 3.0)
+        assert sys_status.onboard_control_sensors_present & 1  # gyro
+        assert not sys_status.onboard_control_sensors_present & 8  # no pressure sensor
+    finally:
+        stop_bridge(served)
+
+
+def test_alt_hold_holds_with_depth_and_drops_to_manual_when_the_depth_sensor_goes_silent():
+    mu = mavutil()
+    config = SensorConfig.load(fault=[{"sensor": "depth", "kind": "dropout", "start_s": 7.0,
+                                       "duration_s": 5.0}])
+    served = start_bridge(vehicle=in_process_sensor_board(config))
+    try:
+        c = served.client
+        assert c.arm().result == mu.mavlink.MAV_RESULT_ACCEPTED
+        assert _set_mode(c, 16).result == mu.mavlink.MAV_RESULT_DENIED  # no position source
+        assert "POSHOLD needs a position" in _statustext(c, "POSHOLD")
+        assert _set_mode(c, 2).result == mu.mavlink.MAV_RESULT_ACCEPTED  # ALT_HOLD
+        gpi = c.wait("GLOBAL_POSITION_INT", 3.0)  # depth (relative_alt) is measured
+        assert gpi.lat == 0 and gpi.lon == 0  # ... the position is not: no made-up place
+        board = served.bridge.vehicle.emulator
+        while board.model_time_s < 6.5:
+            c.drive(0.2)  # neutral sticks, heartbeats
+        assert served.bridge.modes.mode == "ALT_HOLD"
+        c.drive(0.6)  # the dropout starts at 7.0 s: stale at 7.4, MANUAL within 0.5 s
+        c.drive(1.2)  # (drive keeps every frame in c.seen: the STATUSTEXT and a heartbeat)
+        assert any(m.get_type() == "HEARTBEAT" and m.custom_mode == 19 for _, m in c.seen[-40:])
+        text = _statustext(c, "MANUAL: ALT_HOLD needs depth")
+        assert text.startswith("MANUAL: ALT_HOLD needs depth: the depth sensor")
+        assert served.bridge.modes.mode == "MANUAL"
+        assert board.model_time_s < 7.0 + 1.5
+    finally:
+        stop_bridge(served)

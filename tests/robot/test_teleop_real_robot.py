@@ -1,0 +1,114 @@
+"""Every operator key against boards that measure like the real one (issue 23): ``board
+serve --servos sim`` (no sensors at all) and the emulator's sensor-level board (``--sensors
+sim``: pressure and attitude only).  Each key works or is refused with a reason, none crashes
+the session, SPACE always stops the fins, and nothing unknown is shown or logged as a value."""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import subprocess
+import time
+
+import numpy as np
+import pytest
+
+from sim.realtime import read_log
+
+SQUIDCTL = shutil.which("squidctl")
+
+
+def test_every_key_against_board_serve_without_sensors(cli, tmp_path):
+    from protocols.board.link import SessionServerLink
+    from protocols.board.runtime import BoardRuntime
+    from protocols.servos.calibration import Calibration
+    from protocols.servos.sim import SimDriver
+
+    link = SessionServerLink("127.0.0.1", 0)
+    driver = SimDriver(Calibration.default())
+    runtime = BoardRuntime(link, driver, rate_hz=50.0).start()
+    seen = []
+    write = driver.write
+
+    def spy(outputs):  # every update the servos were sent, with its time
+        seen.append((time.monotonic(), np.array(outputs, dtype=float)))
+        return write(outputs)
+
+    driver.write = spy
+    keys = tmp_path / "k.txt"
+    keys.write_text("0 m\n0 w\n0 w\n0 w\n0 w\n2.0 space\n3.0 h\n3.2 j\n3.4 k\n3.6 w\n4.0 space\n")
+    log = tmp_path / "log.csv"
+    try:
+        result = cli("teleop", "--keys", str(keys), "--duration", "5", "--target", link.url,
+                     "--record", str(log), "--format", "json")
+    finally:
+        runtime.stop()
+        link.close()
+    assert result.exit_code == 0, result.stderr
+    summary = json.loads(result.stdout)
+    events = summary["events"]
+    assert any(e.startswith("brake OPEN LOOP") for e in events), events
+    for mode in ("heading hold", "depth hold", "station keeping"):
+        assert any(e.startswith(f"refused: {mode} needs attitude") for e in events), events
+    assert summary["final_state"]["u"] is None  # unknown, not 0
+    # SPACE (2 s after the script armed and swam off) -> flat fins: the reversed wave for
+    # the predicted time, then the servos' ramp to neutral
+    rays = np.array([s[1][:34] for s in seen])
+    moving = np.abs(rays - 1500.0).max(axis=1) > 5.0
+    t = np.array([s[0] for s in seen])
+    t = t - t[np.argmax(moving)]  # 0: the fins' first move (the script's 0 s, plus the link)
+    braked = next(float(e.split(" for ")[1].split(" s")[0]) for e in events
+                  if e.startswith("brake OPEN LOOP"))
+    flat_after = t[(t > 2.0) & ~moving]
+    assert len(flat_after), "the fins never went flat after SPACE"
+    print(f"SPACE -> flat fins {flat_after[0] - 2.0:.3f} s (reversed wave {braked:.2f} s)")
+    assert flat_after[0] - 2.0 < braked + 0.5  # the ramp to neutral and the link's lag
+    run = read_log(log)
+    assert np.all(np.isnan(run.states))  # every state unknown: empty cells, never 0.0
+
+
+def _sensor_board(tmp_path, extra: str = ""):
+    settings = tmp_path / "sensors.toml"
+    settings.write_text(extra)
+    truth = tmp_path / "truth.csv"
+    proc = subprocess.Popen([SQUIDCTL or "squidctl", "board", "emulate", "--listen",
+                             "socket://127.0.0.1:0", "--sensors", f"sim:{settings}", "--truth",
+                             str(truth), "--duration", "60"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    url = proc.stdout.readline().strip()
+    assert url.startswith("socket://127.0.0.1:"), proc.stderr.read()
+    return proc, url, truth
+
+
+@pytest.mark.skipif(SQUIDCTL is None, reason="the squidctl console script is not installed")
+def test_every_key_against_the_sensor_level_board(cli, tmp_path):
+    proc, url, truth = _sensor_board(tmp_path)
+    keys = tmp_path / "k.txt"
+    keys.write_text("0 m\n0 w\n0 w\n0 w\n0 w\n3.0 h\n4.0 j\n4.5 k\n5.0 space\n")
+    log = tmp_path / "log.csv"
+    try:
+        result = cli("teleop", "--keys", str(keys), "--duration", "8", "--target", url,
+                     "--record", str(log), "--format", "json")
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)
+    assert result.exit_code == 0, result.stderr
+    summary = json.loads(result.stdout)
+    events = summary["events"]
+    assert "assist: heading hold" in events and "assist: depth hold" in events, events
+    assert any(e.startswith("refused: station keeping needs a position") for e in events)
+    assert "assist: auto brake" in events, events
+    assert "ESTIMATED from attitude, depth" in summary["link"]
+    run = read_log(log)
+    assert not np.isnan(run.states).any()  # estimated: values with their σ
+    with open(log) as f:
+        header = f.readline().strip().split(",")
+    assert "sigma_u_m_s" in header
+    # the estimate against the truth the session never saw
+    from protocols.sensors.simulated import read_truth
+
+    tt, states = read_truth(truth)
+    i = np.searchsorted(tt, run.time_s).clip(0, len(tt) - 1)
+    u_err = run.states[:, 6] - states[i, 6]
+    assert math.sqrt(np.mean(u_err ** 2)) < 0.02
