@@ -400,9 +400,11 @@ class BoardVehicle:
                 self._status_rx = self._last_rx
                 self._clock(msg.time_boot_ms)
                 active = msg.armed and msg.failsafe is m.Failsafe.NONE
-                if self._estimator is not None and was_active and not active:
-                    # disarmed, all-stop or a failsafe: the board's fins are flat from now
-                    self._estimator.set_command(None, msg.time_boot_ms / 1000.0)
+                if self._estimator is not None and was_active != active:
+                    # armed: the board applies what we stream from now; disarmed, all-stop
+                    # or a failsafe: its fins are flat from now
+                    self._estimator.set_command(self._command if active else None,
+                                                msg.time_boot_ms / 1000.0)
             elif isinstance(msg, m.Attitude):
                 self._attitude = msg
                 self._clock(msg.time_boot_ms)

@@ -660,6 +660,9 @@ def _run_on_vehicle(scenario: Scenario, vehicle, params, chart,
     seg_index = np.full(capacity, -1, dtype=np.int64)
     forces = np.full((capacity, 4), np.nan)
     vehicle.reboot()
+    if not vehicle.supports_lockstep():  # a board on its own clock: paced, what it measures
+        return _run_on_own_clock(scenario, vehicle, params, chart, writer,
+                                 (times, states, commands, seg_index, forces))
     vehicle.arm()
     states[0] = vehicle.advance(0)
     row, clock, segment_times = 1, 0.0, []
@@ -691,6 +694,74 @@ def _run_on_vehicle(scenario: Scenario, vehicle, params, chart,
             "stopped_by_condition": stopped if seg.until else None,
         })
         clock += taken * dt
+    vehicle.all_stop()
+    wall = time.perf_counter() - started
+    return RunResult(scenario, chart.name, params.preset, times[:row].copy(), states[:row].copy(),
+                     commands[:row].copy(), forces[:row].copy(), seg_index[:row].copy(),
+                     segment_times, wall)
+
+
+def _run_on_own_clock(scenario: Scenario, vehicle, params, chart, writer, arrays,
+                      clock=time.monotonic, sleep=time.sleep) -> RunResult:
+    """:func:`_run_on_vehicle` on a board's own clock (``board serve``, ``board emulate
+    --sensors sim``): each segment's command held for its duration on the wall clock, a row
+    every ``dt`` from the board's estimate (``vehicle.estimate()``, ``sim.estimation``) --
+    unknown components empty (NaN), never zero.  An ``until`` needs its variable known (an
+    IMU gives r; u is the model-aided estimate): on a board that cannot tell, the run is
+    refused before anything moves."""
+    from . import sixdof
+    from .estimation import IR, IU
+
+    times, states, commands, seg_index, forces = arrays
+    dt = float(vehicle.dt)
+    deadline = clock() + 1.5  # after the reboot: the sensors' first frames
+    est = vehicle.estimate()
+    while not est.fresh("attitude") and clock() < deadline:
+        sleep(0.05)
+        est = vehicle.estimate()
+    for index, seg in enumerate(scenario.segments):
+        if seg.until is not None:
+            kind, _ = seg.until.kernel_args()
+            i = IU if kind in (sixdof.STOP_U_BELOW, sixdof.STOP_U_ABOVE) else IR
+            if not est.valid(i):
+                raise InputError(
+                    f"segment {index + 1}: until {seg.until} needs "
+                    f"{'the surge speed' if i == IU else 'the yaw rate'}, which the board does "
+                    "not measure (no IMU): give the segment a duration instead")
+    vehicle.arm()
+    states[0] = est.state_or_nan()
+    row, t_run, segment_times = 1, 0.0, []
+    started = time.perf_counter()
+    next_t = clock()
+    for index, seg in enumerate(scenario.segments):
+        vehicle.set_command(seg.command)
+        command_vec = sixdof.pack_command(seg.command, params)
+        stop_kind, stop_value = (seg.until.kernel_args() if seg.until is not None
+                                 else (sixdof.STOP_NONE, 0.0))
+        steps = int(math.ceil(seg.duration_s / dt - _EPS_T))
+        taken, stopped = 0, False
+        while not stopped and taken < steps:
+            next_t += dt
+            wait = next_t - clock()
+            if wait > 0:
+                sleep(wait)
+            states[row] = vehicle.estimate().state_or_nan()
+            taken += 1
+            times[row] = t_run + taken * dt
+            commands[row] = command_vec
+            seg_index[row] = index
+            row += 1
+            stopped = seg.until is not None and sixdof.stop_margin(
+                np.nan_to_num(states[row - 1]), stop_kind, stop_value) <= 0.0
+            if writer is not None:
+                writer.rows(times, states, commands, forces, seg_index, row)
+        segment_times.append({
+            "label": seg.label or f"segment {index + 1}",
+            "start_s": t_run, "end_s": t_run + taken * dt, "duration_s": taken * dt,
+            "until": str(seg.until) if seg.until else None,
+            "stopped_by_condition": stopped if seg.until else None,
+        })
+        t_run += taken * dt
     vehicle.all_stop()
     wall = time.perf_counter() - started
     return RunResult(scenario, chart.name, params.preset, times[:row].copy(), states[:row].copy(),

@@ -112,3 +112,41 @@ def test_every_key_against_the_sensor_level_board(cli, tmp_path):
     i = np.searchsorted(tt, run.time_s).clip(0, len(tt) - 1)
     u_err = run.states[:, 6] - states[i, 6]
     assert math.sqrt(np.mean(u_err ** 2)) < 0.02
+
+
+@pytest.mark.skipif(SQUIDCTL is None, reason="the squidctl console script is not installed")
+def test_sim_run_on_the_sensor_level_board_and_an_until_it_cannot_see(cli, tmp_path):
+    """``sim run --target`` on a board's own clock: paced, rows from what it measures; on a
+    board without sensors an ``until`` on the speed is refused before anything moves."""
+    scenario = tmp_path / "brake.toml"
+    scenario.write_text('name = "brake"\ndt = 0.01\n[[segment]]\nduration = 2.0\nfreq_hz = 1.0\n'
+                        'amplitude_deg = 45.0\n[[segment]]\nuntil = "u <= 0"\nmax_duration = 3.0\n'
+                        'freq_hz = -1.0\n[[segment]]\nduration = 0.5\nfreq_hz = 0.0\n')
+    proc, url, truth = _sensor_board(tmp_path)
+    try:
+        started = time.monotonic()
+        result = cli("sim", "run", str(scenario), "--target", url, "--format", "json")
+        wall = time.monotonic() - started
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)
+    assert result.exit_code == 0, result.stderr
+    summary = json.loads(result.stdout)
+    assert wall > 2.5  # paced by the wall clock
+    assert summary["segments"][1]["stopped_by_condition"] is True
+    assert 0.1 < summary["final_state"]["X_m"] < 1.0
+
+    from protocols.board.link import SessionServerLink
+    from protocols.board.runtime import BoardRuntime
+    from protocols.servos.calibration import Calibration
+    from protocols.servos.sim import SimDriver
+
+    link = SessionServerLink("127.0.0.1", 0)
+    runtime = BoardRuntime(link, SimDriver(Calibration.default()), rate_hz=50.0).start()
+    try:
+        refused = cli("sim", "run", str(scenario), "--target", link.url)
+    finally:
+        runtime.stop()
+        link.close()
+    assert refused.exit_code == 2
+    assert "until u <= 0 needs the surge speed" in refused.stderr
