@@ -150,3 +150,49 @@ def test_sim_run_on_the_sensor_level_board_and_an_until_it_cannot_see(cli, tmp_p
         link.close()
     assert refused.exit_code == 2
     assert "until u <= 0 needs the surge speed" in refused.stderr
+
+
+@pytest.mark.skipif(SQUIDCTL is None, reason="the squidctl console script is not installed")
+def test_after_the_board_restarts_the_session_is_disarmed_and_does_not_rearm_it(cli, tmp_path):
+    """A board that restarts boots disarmed: the session follows its fresh status (the banner
+    must not say ARMED over it) and never arms it again by itself."""
+    import socket
+    import threading
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    url = f"socket://127.0.0.1:{port}"
+
+    def board():
+        return subprocess.Popen([SQUIDCTL, "board", "emulate", "--listen", url, "--sensors", "sim",
+                                 "--duration", "30", "--events"],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+    first = board()
+    assert first.stdout.readline().strip() == url
+    second = []
+
+    def restart():
+        time.sleep(3.0)
+        first.kill()
+        first.wait(timeout=10)
+        second.append(board())
+
+    keys = tmp_path / "k.txt"
+    keys.write_text("0 m\n0 w\n0 w\n")
+    restarter = threading.Thread(target=restart)
+    restarter.start()
+    try:
+        result = cli("teleop", "--keys", str(keys), "--duration", "9", "--target", url,
+                     "--format", "json")
+    finally:
+        restarter.join()
+        for proc in second:
+            proc.terminate()
+            _, events = proc.communicate(timeout=10)
+    assert result.exit_code == 0, result.stderr
+    summary = json.loads(result.stdout)
+    assert summary["armed"] is False
+    assert any(e.startswith("the board is disarmed") for e in summary["events"]), summary
+    assert '"event": "armed"' not in events  # the restarted board was never re-armed
