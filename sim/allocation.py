@@ -325,16 +325,15 @@ class FinAllocator:
     def _surge_for_heave(self, fx, fz, u_fin, plan_notes):
         """Step 3: the per-fin surge forces, shifted together (the smallest shift) where a fin
         needs more thrust to tilt its force into the demanded heave."""
-        # 3. enough thrust on each fin for its vertical force: R_min |F_z| / sin(θc,max) ≤ |f_x|
-        tilt = math.sin(math.radians(self.limits.max_center_deg))
+        # 3. enough thrust on each fin for its vertical force: R(N) |F_z| / sin(θc,max) ≤ |f_x|
+        # at a frequency whose amplitude can make it (:meth:`heave_thrust`)
         need = []
         for s in range(2):
             if abs(fz[s]) < 1e-12:
                 need.append((0.0, 0.0))
                 continue
-            plus = self.ratio_range(u_fin[s], 1.0)[0] * abs(fz[s]) / tilt
-            minus = self.ratio_range(u_fin[s], -1.0)[0] * abs(fz[s]) / tilt
-            need.append((plus, minus))
+            need.append((self.heave_thrust(u_fin[s], 1.0, abs(fz[s])),
+                         self.heave_thrust(u_fin[s], -1.0, abs(fz[s]))))
 
         def feasible(delta):
             for s in range(2):
@@ -360,6 +359,24 @@ class FinAllocator:
                 plan_notes.append(f"surge: {delta:+.3f} N added so the fins can give heave")
             fx = fx + delta / 2
         return fx
+
+    def heave_thrust(self, u_local: float, sign: float, fz: float) -> float:
+        """The least thrust |f_x| (N) with which one fin, waving in direction ``sign``, makes the
+        vertical force ``fz`` (N, > 0) at full tilt θc,max: min over N of R(N)·fz/sin θc,max
+        among the frequencies whose θmax for that thrust stays within its limit; inf if none.
+
+        Not R_min·fz/sin θc,max alone: at low speed R is smallest at the lowest frequency
+        (the largest advance J), where the force per unit amplitude is a hundredth of 2 Hz's,
+        so the thrust R_min asks for cannot be made there -- the allocator then scaled the
+        whole demand down to the heave of a 0.2 Hz wave (0.15 N at 0.05 m/s, where 2 Hz gives
+        several N), and a depth hold engaged while slowing down kept sinking."""
+        n, ratio, fx_unit = self._usable(u_local, sign)
+        if n.size == 0:
+            return math.inf
+        fx = ratio * fz / math.sin(math.radians(self.limits.max_center_deg))
+        theta = self.theta_ref * (fx / fx_unit) ** (1.0 / self.theta_exp)
+        ok = theta <= self._theta_limit(n, self.limits.max_center_deg) * (1.0 - 1e-9)
+        return float(fx[ok].min()) if np.any(ok) else math.inf
 
     def _lateral_range(self, fx, fz, u_fin):
         """Step 4a: the range [lo, hi] of each fin's lateral force magnitude that its surge and

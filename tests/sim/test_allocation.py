@@ -109,3 +109,19 @@ def test_flat_fins_for_a_zero_demand():
     result = ALLOCATOR.allocate(np.zeros(6), np.zeros(12))
     assert result.command.right.freq_hz == 0.0 and result.command.left.freq_hz == 0.0
     assert np.allclose(result.achieved, 0.0)
+
+
+def test_heave_at_low_speed_is_given_at_a_frequency_that_can_make_it():
+    # at 0.05 m/s the smallest thrust-to-force ratio is at 0.2 Hz, where a fin's force per
+    # unit amplitude is a hundredth of 2 Hz's: the allocator asked for R_min's thrust there,
+    # could not make it, and scaled the whole demand down to 0.15 N of the 1 N (issue 23's
+    # ALT_HOLD kept sinking).  Now the heave is given, paid for with surge (priority Z > X).
+    state = np.zeros(12)
+    for u in (0.0, 0.05, 0.1):
+        state[sixdof.IU] = u
+        for z in (0.3, 1.0, 2.0):
+            a = ALLOCATOR.allocate(np.array([0.0, 0.0, z, 0.0, 0.0, 0.0]), state)
+            assert a.achieved[2] == pytest.approx(z, rel=0.01), (u, z, a.notes)
+            assert a.achieved[5] == pytest.approx(0.0, abs=1e-3)  # yaw first: untouched
+            made = actuator_wrench(state, a.command, P)
+            assert made[2] == pytest.approx(z, rel=0.01)
