@@ -50,6 +50,7 @@ AXIS_SURGE, AXIS_SWAY, AXIS_HEAVE, AXIS_ROLL, AXIS_PITCH, AXIS_YAW = range(6)
 WEATHERVANE_MIN_N = 0.01  # station keeping turns into the current once its drag is this
 CENTRIPETAL_BUDGET_N = 1.0  # waypoint turns: (M + Mx)·u·r the fins are asked for at most
 MAX_CURRENT_M_S = 0.15
+SCHEDULE_STEP_M_S = 0.02  # the loops are placed again when the speed moves this far
 CORNER_DECEL_M_S2 = 0.02  # waypoints: the position hold at a corner starts this far ahead
 CORNER_STOP_M_S = 0.005  # ... and the turn in place when the speed is below this
 CORNER_ALIGNED_RAD = math.radians(2.0)  # ... and the next leg when the heading is this close  # station keeping's integral is clamped to this current's drag
@@ -61,6 +62,14 @@ MODES = ("heading_hold", "depth_hold", "speed_hold", "station_keep", "auto_brake
 def wrap_angle(a: float) -> float:
     """An angle in (−π, π]."""
     return math.atan2(math.sin(a), math.cos(a))
+
+
+def depth_rate(state) -> float:
+    """The depth's rate of change (m/s, + down): −ż of Eq. 4.2 (z up) from u, v, w, φ, θ."""
+    u, v, w = float(state[sixdof.IU]), float(state[sixdof.IV]), float(state[sixdof.IW])
+    phi, theta = float(state[sixdof.IPHI]), float(state[sixdof.ITHETA])
+    return -(-u * math.sin(theta) + v * math.sin(phi) * math.cos(theta)
+             + w * math.cos(phi) * math.cos(theta))
 
 
 # --- plant and gains -------------------------------------------------------------------------
@@ -318,12 +327,14 @@ class Autopilot:
             "y": PID.placed(AxisPlant(plants[AXIS_SWAY].inertia, 0.0), g.position_bandwidth_rad_s,
                             g.position_damping, ratio),
             "_plants": plants,
+            "_speed": float(speed_m_s),
         }
 
     def gain_table(self, speed_m_s: float) -> dict:
         """The placed gains and the plants they came from (for docs and ``--format json``)."""
         design = self.design(speed_m_s)
         plants = design.pop("_plants")
+        design.pop("_speed")
         return {"speed_m_s": speed_m_s,
                 "plants": [{"axis": axis, "inertia": pl.inertia, "damping": pl.damping,
                             "stiffness": pl.stiffness}
@@ -373,13 +384,21 @@ class Autopilot:
         operating_speed = 0.0 if mode == "station_keep" else max(self.speed_target, cruise, 0.0)
         self.pid = self.design(operating_speed)
         g = self.gains
+        # the heading reference, like the depth's below, starts still at the heading of
+        # engagement: started with the yaw rate r it coasted r²/(2·accel_max) past (19° from
+        # 15°/s) before it turned back, and the vehicle with it
         self.heading_ref = Reference(psi, math.radians(g.heading_rate_max_deg_s),
                                      math.radians(g.heading_accel_max_deg_s2),
-                                     g.heading_bandwidth_rad_s, float(state[sixdof.IR]),
-                                     angular=True)
+                                     g.heading_bandwidth_rad_s, 0.0, angular=True)
+        # the reference starts at rest at the depth of engagement: "hold here", as the
+        # operator means it.  It used to start with the body heave speed −w, which on the way
+        # down nose-up is not the depth rate (ż of Eq. 4.2 adds −u sin θ: 0.048 against
+        # 0.008 m/s in issue 23's dive), and the reference then coasted on down for
+        # w²/(2 a_max) = 0.57 m before it turned -- the vehicle followed it.  Even the true
+        # rate would carry it v²/(2 a_max) past (10 cm at 0.02 m/s); stopping is the loop's
+        # work, at the fins' heave rather than the reference's gentle a_max.
         self.depth_ref = Reference(-float(state[sixdof.IZ]), g.depth_rate_max_m_s,
-                                   g.depth_accel_max_m_s2, g.depth_bandwidth_rad_s,
-                                   -float(state[sixdof.IW]))
+                                   g.depth_accel_max_m_s2, g.depth_bandwidth_rad_s, 0.0)
         self.speed_ref = Reference(cruise, math.inf, g.speed_accel_max_m_s2,
                                    g.speed_bandwidth_rad_s)
         self.station = mode == "station_keep"
@@ -462,7 +481,7 @@ class Autopilot:
     def _control(self, state, dt: float) -> FinCommand:
         g = self.gains
         pid = self.pid
-        u, v, w = state[sixdof.IU], state[sixdof.IV], state[sixdof.IW]
+        u, v = state[sixdof.IU], state[sixdof.IV]
         phi, theta, psi = state[sixdof.IPHI], state[sixdof.ITHETA], state[sixdof.IPSI]
         p_rate, q_rate, r_rate = state[sixdof.IP], state[sixdof.IQ], state[sixdof.IR]
         saturated = set() if self.last_allocation is None else self._saturated_axes()
@@ -471,6 +490,8 @@ class Autopilot:
         if self.guidance is not None:
             depth_target = self._guide(state, dt, depth_target)
             pid = self.pid
+        elif not self.station:
+            pid = self._schedule(max(self.speed_ref.value, 0.0))
         # heading (yaw moment)
         self.heading_ref.step(self.heading_target, dt)
         ref = self.heading_ref
@@ -484,10 +505,9 @@ class Autopilot:
         dref = self.depth_ref
         plant_z = pid["_plants"][AXIS_HEAVE]
         depth = -state[sixdof.IZ]
-        depth_rate = -(-u * math.sin(theta) + v * math.sin(phi) * math.cos(theta)
-                       + w * math.cos(phi) * math.cos(theta))
+        rate = depth_rate(state)
         force_down = (plant_z.inertia * dref.acceleration + plant_z.damping * dref.velocity
-                      + pid["depth"].output(dref.value - depth, dref.velocity - depth_rate, dt,
+                      + pid["depth"].output(dref.value - depth, dref.velocity - rate, dt,
                                             AXIS_HEAVE in saturated))
         demand[AXIS_HEAVE] = -force_down / max(math.cos(phi) * math.cos(theta), 0.5)
         if self.manual_heave_n is not None:
@@ -544,6 +564,19 @@ class Autopilot:
         allocation = self.allocator.allocate(demand, alloc_state)
         self.last_allocation = allocation
         return allocation.command
+
+    def _schedule(self, speed: float) -> dict:
+        """The loops placed again on the plant at ``speed`` once the speed reference has moved
+        away from the design's operating point (the heave and surge damping grow with the
+        speed: a loop placed at 0.3 m/s is under-damped at rest), keeping the integrals."""
+        if abs(speed - self.pid["_speed"]) <= SCHEDULE_STEP_M_S:
+            return self.pid
+        fresh = self.design(speed)
+        for name, old in self.pid.items():
+            if isinstance(old, PID):
+                fresh[name].integral = old.integral
+        self.pid = fresh
+        return fresh
 
     def _guide(self, state, dt: float, depth_target: float) -> float:
         """Waypoint following: LOS on the legs; at a sharp corner stop on the waypoint
