@@ -456,14 +456,21 @@ class Autopilot:
                 report.start_speed_m_s = u
                 report.predicted_time_s = predictor.time(max(u, 0.0))
                 report.predicted_distance_m = stopping
-                report.too_close = ahead < stopping - u * self.gains.control_period_s
+                report.too_close = u > 0.0 and ahead < stopping - u * self.gains.control_period_s
+                # the stop is interpolated from this step on; a brake that starts at u <= 0
+                # (at rest, backing, a board whose state is unknown and so zero) is already
+                # stopped here and goes straight to the hold (it used to find no last step:
+                # AttributeError, teleop's SPACE ended the session)
+                self._brake_last = (time_s, u, float(state[sixdof.IX]), float(state[sixdof.IY]))
             else:
                 return None  # keep swimming: the loops hold speed and heading
         if self._brake_phase == "brake":
-            if u <= 0.0:
+            if not u > 0.0:  # stopped (or a speed that is no number: nothing to brake from)
                 # the stop lies between the last step and this one: linearly in u
                 t0, u0, x0, y0 = self._brake_last
                 share = u0 / (u0 - u) if u0 > u else 1.0
+                if not 0.0 <= share <= 1.0:
+                    share = 1.0
                 report.stop_time_s = t0 + (time_s - t0) * share
                 report.stop_xy = (x0 + (float(state[sixdof.IX]) - x0) * share,
                                   y0 + (float(state[sixdof.IY]) - y0) * share)

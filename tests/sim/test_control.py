@@ -147,3 +147,40 @@ def test_brake_predictor_agrees_with_the_1dof_min_time_strategy():
     row = report.rows[0]
     assert predictor.time(report.steady_velocity) == pytest.approx(row.stop_time_s, rel=2e-3)
     assert predictor.distance(report.steady_velocity) == pytest.approx(row.travel, rel=2e-3)
+
+
+@pytest.mark.parametrize("u0", [0.0, -0.05])
+def test_auto_brake_from_rest_or_backing_goes_straight_to_the_hold(u0):
+    # issue 23: a board whose state is unknown sends zeros; SPACE then started the brake
+    # phase at u <= 0 and the stop's interpolation found no last step (AttributeError)
+    from sim.sixdof import Simulator
+
+    sim = Simulator()
+    state = np.zeros(12)
+    state[sixdof.IU] = u0
+    sim.reset(state)
+    pilot = Autopilot()
+    pilot.engage("auto_brake", sim.state, 0.0, stop_at_m=0.0)
+    for _ in range(300):
+        command = pilot.update(sim.time, sim.state)
+        sim.step(command)
+    report = pilot.brake
+    assert pilot._brake_phase == "hold" and pilot.station
+    assert report.start_time_s == 0.0 and report.stop_time_s == 0.0
+    assert report.stop_xy == (0.0, 0.0)  # stopped where it was: no brake wave was sent
+    assert report.start_speed_m_s == u0 and not report.too_close
+    # then it holds the commanded point (here: where SPACE was pressed)
+    assert math.hypot(sim.state[sixdof.IX], sim.state[sixdof.IY]) < 0.05
+
+
+def test_auto_brake_never_raises_on_odd_states():
+    pilot = Autopilot()
+    for u in (0.0, -1.0, 1e-12, float("nan")):
+        state = np.zeros(12)
+        state[sixdof.IU] = u
+        pilot.engage("auto_brake", state, 0.0)
+        pilot._auto_brake(0.0, state)  # the brake logic alone, on any state
+        state = np.zeros(12)
+        pilot.engage("auto_brake", state, 0.0)
+        for k in range(3):
+            pilot.update(0.01 * k, state)
