@@ -35,6 +35,7 @@ speed it hands to the allocator (the fin charts depend on the speed through the 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -42,7 +43,7 @@ import numpy as np
 
 from . import sixdof
 from .allocation import AllocationLimits, FinAllocator
-from .commands import FinCommand
+from .commands import FinCommand, FinWave
 from .params import ControlGains, VehicleParams
 
 AXIS_SURGE, AXIS_SWAY, AXIS_HEAVE, AXIS_ROLL, AXIS_PITCH, AXIS_YAW = range(6)
@@ -294,8 +295,15 @@ class Autopilot:
                   else np.array(param_vector, dtype=float))
         self.p[sixdof.P_CURRENT_ON:] = 0.0
         self.bg_m = float(self.params.bg_m)
-        self.allocator = FinAllocator(self.p, limits or AllocationLimits.from_params(self.params),
-                                      bg_m=self.bg_m)
+        if limits is None:
+            # a ray moves at up to |θc'| + |θmax'| + 2π|N|θmax: the wave keeps to the servo
+            # rate less what the output's slews may add (:meth:`_slew`)
+            env = AllocationLimits.from_params(self.params)
+            g = self.gains
+            limits = dataclasses.replace(env, servo_rate_deg_s=max(
+                env.servo_rate_deg_s - g.fin_amplitude_slew_deg_s - g.fin_center_slew_deg_s,
+                0.5 * env.servo_rate_deg_s))
+        self.allocator = FinAllocator(self.p, limits, bg_m=self.bg_m)
         self._brake_predictor: BrakePredictor | None = None
         self.mode: str | None = None
         self.setpoints = Setpoints()
@@ -303,6 +311,7 @@ class Autopilot:
         self.last_allocation = None
         self.brake: BrakeReport | None = None
         self.manual_heave_n: float | None = None  # STABILIZE: the pilot's heave, no depth loop
+        self._slewing = False  # True once self.command is what the fins were last sent
         self._next_update = -math.inf
         self._last_time: float | None = None
 
@@ -370,6 +379,10 @@ class Autopilot:
         if mode not in MODES:
             raise InputError(f"unknown control mode {mode!r} (known: {', '.join(MODES)})")
         state = np.asarray(state, dtype=float)
+        # from one assisted mode to another the fins go on from the running command (slewed);
+        # from disengaged the autopilot does not know what the fins do, so its first command
+        # is sent as it is
+        self._slewing = self._slewing and self.mode is not None
         self.mode = mode
         sp = Setpoints(**setpoints)
         psi = float(state[sixdof.IPSI])
@@ -569,8 +582,48 @@ class Autopilot:
         alloc_state = np.array(state, dtype=float)
         alloc_state[sixdof.IU:sixdof.IW + 1] -= water
         allocation = self.allocator.allocate(demand, alloc_state)
+        command = self._slew(allocation.command, dt)
+        if command != allocation.command:
+            # what the slewed command makes is what the loops get: an axis held back by the
+            # slew counts as saturated, so its integral does not wind up meanwhile
+            from .allocation import actuator_wrench, within
+
+            achieved = actuator_wrench(alloc_state, command, self.p)
+            allocation = dataclasses.replace(
+                allocation, command=command, achieved=achieved,
+                saturated=not within(achieved, allocation.demand),
+                notes=allocation.notes + ["slew-limited"])
         self.last_allocation = allocation
         return allocation.command
+
+    def _slew(self, command: FinCommand, dt: float) -> FinCommand:
+        """``command`` with each fin's N, θmax and θc moved from the last command sent by at
+        most the ``[control]`` table's slew rates × ``dt`` (the allocator's answer can jump
+        from +2 to −2 Hz and 1° to 60° between control steps: issue 23), θmax then kept within
+        the envelope (servo range − |θc|, the servo rate at the slewed N)."""
+        previous = self.command  # the last sent, the auto-brake's wave included
+        if not self._slewing:
+            self._slewing = True
+            return command
+        g = self.gains
+        lim = self.allocator.limits
+        dn = g.fin_freq_slew_hz_s * dt
+        da = g.fin_amplitude_slew_deg_s * dt
+        dc = g.fin_center_slew_deg_s * dt
+
+        def toward(old, new, step):
+            return old + max(-step, min(step, new - old))
+
+        def wave(old: FinWave, new: FinWave) -> FinWave:
+            n = toward(old.freq_hz, new.freq_hz, dn)
+            center = toward(old.center_deg, new.center_deg, dc)
+            amplitude = toward(old.amplitude_deg, new.amplitude_deg, da)
+            amplitude = min(amplitude, lim.max_amplitude_deg, lim.servo_range_deg - abs(center),
+                            lim.servo_rate_deg_s / (2 * math.pi * max(abs(n), 1e-9)))
+            return FinWave(n, max(amplitude, 0.0), center, new.wave_number)
+
+        return dataclasses.replace(command, right=wave(previous.right, command.right),
+                                   left=wave(previous.left, command.left))
 
     def _schedule(self, speed: float) -> dict:
         """The loops placed again on the plant at ``speed`` once the speed reference has moved

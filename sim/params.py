@@ -403,6 +403,12 @@ CONTROL_SPECS: tuple[ParamSpec, ...] = (
     _s("control", "waypoint_acceptance_m", float, "m", "waypoint reached within this radius"),
     _s("control", "brake_freq_hz", float, "Hz", "auto-brake: frequency limit of the min-time strategy"),
     _s("control", "brake_amplitude_deg", float, "deg", "auto-brake: ray amplitude θmax"),
+    _s("control", "fin_freq_slew_hz_s", float, "Hz/s",
+       "autopilot output: largest rate of change of a fin's frequency N"),
+    _s("control", "fin_amplitude_slew_deg_s", float, "deg/s",
+       "autopilot output: largest rate of change of a fin's amplitude θmax"),
+    _s("control", "fin_center_slew_deg_s", float, "deg/s",
+       "autopilot output: largest rate of change of a fin's centre angle θc"),
 )
 CONTROL_SPEC_BY_NAME: dict[str, ParamSpec] = {spec.name: spec for spec in CONTROL_SPECS}
 
@@ -429,6 +435,21 @@ _MODEL4_CONTROL: dict[str, tuple[float, str]] = {
     "waypoint_acceptance_m": (0.15, "design"),
     "brake_freq_hz": (2.0, "Table 3.1's hardest brake; 2π·2 Hz·45° = 565°/s < servo rate"),
     "brake_amplitude_deg": (45.0, "Table 3.1 (θmax 45°)"),
+    # A ray's angle is θc + θmax sin φ, so its speed is at most |θc'| + |θmax'| + 2π|N|θmax:
+    # what the amplitude and centre slews add comes out of the servo rate (600°/s), and the
+    # autopilot keeps the wave's own 2π|N|θmax that much lower.  N itself moves no ray faster
+    # (the phase φ stays continuous) but each Hz/s asks the servo for 2π·θmax of acceleration.
+    "fin_freq_slew_hz_s": (40.0, "design: −2 → +2 Hz in one 0.1 s control step, no tighter "
+                                 "yet: heave at rest is bought with thrust and the allocator "
+                                 "flips the wave direction, which 4-20 Hz/s slows enough for "
+                                 "ALT_HOLD engaged on a dive to sink 6-12 cm (5 cm bound; "
+                                 "benchmarks/althold_engage.py); 4 Hz/s keeps every issue-15 "
+                                 "bound (benchmarks/command_slew.py)"),
+    "fin_amplitude_slew_deg_s": (180.0, "design: 0 → 60° in 1/3 s; 30% of the 600°/s servo "
+                                        "rate (60-120°/s: station keeping in a side current, "
+                                        "weathervane, lost the point by 4-53 cm)"),
+    "fin_center_slew_deg_s": (60.0, "design: the ±30° of §4.3.2 in 1 s; 10% of the 600°/s "
+                                    "servo rate"),
 }
 
 
