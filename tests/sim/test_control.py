@@ -184,3 +184,27 @@ def test_auto_brake_never_raises_on_odd_states():
         pilot.engage("auto_brake", state, 0.0)
         for k in range(3):
             pilot.update(0.01 * k, state)
+
+
+def test_the_output_is_slew_limited_from_the_control_table():
+    # issue 23: heading-step's θmax jumped 57° between two control steps; each fin's N, θmax
+    # and θc now move at most the [control] table's rate × the control period
+    from sim.assist import assisted_scenario, run_assisted
+
+    gains = ControlGains().replace(fin_freq_slew_hz_s=4.0)
+    result = run_assisted(assisted_scenario("heading-step", duration_s=15.0), gains=gains)
+    c = result.commands[2:]  # row 0: the segment's placeholder; row 1: the first, sent as is
+    period = gains.control_period_s
+    for right, left, rate in ((sixdof.C_NR, sixdof.C_NL, gains.fin_freq_slew_hz_s),
+                              (sixdof.C_AMP_R, sixdof.C_AMP_L,
+                               math.radians(gains.fin_amplitude_slew_deg_s)),
+                              (sixdof.C_CEN_R, sixdof.C_CEN_L,
+                               math.radians(gains.fin_center_slew_deg_s))):
+        steps = np.abs(np.diff(c[:, [right, left]], axis=0))
+        assert steps.max() <= rate * period * (1 + 1e-6)
+    # the wave keeps to the servo rate less what the slews may add
+    peak = 2 * math.pi * np.abs(c[:, [sixdof.C_NR, sixdof.C_NL]]) * np.degrees(
+        c[:, [sixdof.C_AMP_R, sixdof.C_AMP_L]])
+    assert peak.max() <= 600.0 - gains.fin_amplitude_slew_deg_s - gains.fin_center_slew_deg_s + 1e-6
+    turned = math.degrees(wrap_angle(result.states[-1, sixdof.IPSI]))
+    assert turned == pytest.approx(90.0, abs=1.0)
