@@ -35,6 +35,7 @@ speed it hands to the allocator (the fin charts depend on the speed through the 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -42,7 +43,7 @@ import numpy as np
 
 from . import sixdof
 from .allocation import AllocationLimits, FinAllocator
-from .commands import FinCommand
+from .commands import FinCommand, FinWave
 from .params import ControlGains, VehicleParams
 
 AXIS_SURGE, AXIS_SWAY, AXIS_HEAVE, AXIS_ROLL, AXIS_PITCH, AXIS_YAW = range(6)
@@ -50,6 +51,7 @@ AXIS_SURGE, AXIS_SWAY, AXIS_HEAVE, AXIS_ROLL, AXIS_PITCH, AXIS_YAW = range(6)
 WEATHERVANE_MIN_N = 0.01  # station keeping turns into the current once its drag is this
 CENTRIPETAL_BUDGET_N = 1.0  # waypoint turns: (M + Mx)·u·r the fins are asked for at most
 MAX_CURRENT_M_S = 0.15
+SCHEDULE_STEP_M_S = 0.02  # the loops are placed again when the speed moves this far
 CORNER_DECEL_M_S2 = 0.02  # waypoints: the position hold at a corner starts this far ahead
 CORNER_STOP_M_S = 0.005  # ... and the turn in place when the speed is below this
 CORNER_ALIGNED_RAD = math.radians(2.0)  # ... and the next leg when the heading is this close  # station keeping's integral is clamped to this current's drag
@@ -61,6 +63,14 @@ MODES = ("heading_hold", "depth_hold", "speed_hold", "station_keep", "auto_brake
 def wrap_angle(a: float) -> float:
     """An angle in (−π, π]."""
     return math.atan2(math.sin(a), math.cos(a))
+
+
+def depth_rate(state) -> float:
+    """The depth's rate of change (m/s, + down): −ż of Eq. 4.2 (z up) from u, v, w, φ, θ."""
+    u, v, w = float(state[sixdof.IU]), float(state[sixdof.IV]), float(state[sixdof.IW])
+    phi, theta = float(state[sixdof.IPHI]), float(state[sixdof.ITHETA])
+    return -(-u * math.sin(theta) + v * math.sin(phi) * math.cos(theta)
+             + w * math.cos(phi) * math.cos(theta))
 
 
 # --- plant and gains -------------------------------------------------------------------------
@@ -285,8 +295,15 @@ class Autopilot:
                   else np.array(param_vector, dtype=float))
         self.p[sixdof.P_CURRENT_ON:] = 0.0
         self.bg_m = float(self.params.bg_m)
-        self.allocator = FinAllocator(self.p, limits or AllocationLimits.from_params(self.params),
-                                      bg_m=self.bg_m)
+        if limits is None:
+            # a ray moves at up to |θc'| + |θmax'| + 2π|N|θmax: the wave keeps to the servo
+            # rate less what the output's slews may add (:meth:`_slew`)
+            env = AllocationLimits.from_params(self.params)
+            g = self.gains
+            limits = dataclasses.replace(env, servo_rate_deg_s=max(
+                env.servo_rate_deg_s - g.fin_amplitude_slew_deg_s - g.fin_center_slew_deg_s,
+                0.5 * env.servo_rate_deg_s))
+        self.allocator = FinAllocator(self.p, limits, bg_m=self.bg_m)
         self._brake_predictor: BrakePredictor | None = None
         self.mode: str | None = None
         self.setpoints = Setpoints()
@@ -294,6 +311,7 @@ class Autopilot:
         self.last_allocation = None
         self.brake: BrakeReport | None = None
         self.manual_heave_n: float | None = None  # STABILIZE: the pilot's heave, no depth loop
+        self._slewing = False  # True once self.command is what the fins were last sent
         self._next_update = -math.inf
         self._last_time: float | None = None
 
@@ -318,12 +336,14 @@ class Autopilot:
             "y": PID.placed(AxisPlant(plants[AXIS_SWAY].inertia, 0.0), g.position_bandwidth_rad_s,
                             g.position_damping, ratio),
             "_plants": plants,
+            "_speed": float(speed_m_s),
         }
 
     def gain_table(self, speed_m_s: float) -> dict:
         """The placed gains and the plants they came from (for docs and ``--format json``)."""
         design = self.design(speed_m_s)
         plants = design.pop("_plants")
+        design.pop("_speed")
         return {"speed_m_s": speed_m_s,
                 "plants": [{"axis": axis, "inertia": pl.inertia, "damping": pl.damping,
                             "stiffness": pl.stiffness}
@@ -359,6 +379,10 @@ class Autopilot:
         if mode not in MODES:
             raise InputError(f"unknown control mode {mode!r} (known: {', '.join(MODES)})")
         state = np.asarray(state, dtype=float)
+        # from one assisted mode to another the fins go on from the running command (slewed);
+        # from disengaged the autopilot does not know what the fins do, so its first command
+        # is sent as it is
+        self._slewing = self._slewing and self.mode is not None
         self.mode = mode
         sp = Setpoints(**setpoints)
         psi = float(state[sixdof.IPSI])
@@ -373,13 +397,21 @@ class Autopilot:
         operating_speed = 0.0 if mode == "station_keep" else max(self.speed_target, cruise, 0.0)
         self.pid = self.design(operating_speed)
         g = self.gains
+        # the heading reference, like the depth's below, starts still at the heading of
+        # engagement: started with the yaw rate r it coasted r²/(2·accel_max) past (19° from
+        # 15°/s) before it turned back, and the vehicle with it
         self.heading_ref = Reference(psi, math.radians(g.heading_rate_max_deg_s),
                                      math.radians(g.heading_accel_max_deg_s2),
-                                     g.heading_bandwidth_rad_s, float(state[sixdof.IR]),
-                                     angular=True)
+                                     g.heading_bandwidth_rad_s, 0.0, angular=True)
+        # the reference starts at rest at the depth of engagement: "hold here", as the
+        # operator means it.  It used to start with the body heave speed −w, which on the way
+        # down nose-up is not the depth rate (ż of Eq. 4.2 adds −u sin θ: 0.048 against
+        # 0.008 m/s in issue 23's dive), and the reference then coasted on down for
+        # w²/(2 a_max) = 0.57 m before it turned -- the vehicle followed it.  Even the true
+        # rate would carry it v²/(2 a_max) past (10 cm at 0.02 m/s); stopping is the loop's
+        # work, at the fins' heave rather than the reference's gentle a_max.
         self.depth_ref = Reference(-float(state[sixdof.IZ]), g.depth_rate_max_m_s,
-                                   g.depth_accel_max_m_s2, g.depth_bandwidth_rad_s,
-                                   -float(state[sixdof.IW]))
+                                   g.depth_accel_max_m_s2, g.depth_bandwidth_rad_s, 0.0)
         self.speed_ref = Reference(cruise, math.inf, g.speed_accel_max_m_s2,
                                    g.speed_bandwidth_rad_s)
         self.station = mode == "station_keep"
@@ -437,14 +469,21 @@ class Autopilot:
                 report.start_speed_m_s = u
                 report.predicted_time_s = predictor.time(max(u, 0.0))
                 report.predicted_distance_m = stopping
-                report.too_close = ahead < stopping - u * self.gains.control_period_s
+                report.too_close = u > 0.0 and ahead < stopping - u * self.gains.control_period_s
+                # the stop is interpolated from this step on; a brake that starts at u <= 0
+                # (at rest, backing, a board whose state is unknown and so zero) is already
+                # stopped here and goes straight to the hold (it used to find no last step:
+                # AttributeError, teleop's SPACE ended the session)
+                self._brake_last = (time_s, u, float(state[sixdof.IX]), float(state[sixdof.IY]))
             else:
                 return None  # keep swimming: the loops hold speed and heading
         if self._brake_phase == "brake":
-            if u <= 0.0:
+            if not u > 0.0:  # stopped (or a speed that is no number: nothing to brake from)
                 # the stop lies between the last step and this one: linearly in u
                 t0, u0, x0, y0 = self._brake_last
                 share = u0 / (u0 - u) if u0 > u else 1.0
+                if not 0.0 <= share <= 1.0:
+                    share = 1.0
                 report.stop_time_s = t0 + (time_s - t0) * share
                 report.stop_xy = (x0 + (float(state[sixdof.IX]) - x0) * share,
                                   y0 + (float(state[sixdof.IY]) - y0) * share)
@@ -462,7 +501,7 @@ class Autopilot:
     def _control(self, state, dt: float) -> FinCommand:
         g = self.gains
         pid = self.pid
-        u, v, w = state[sixdof.IU], state[sixdof.IV], state[sixdof.IW]
+        u, v = state[sixdof.IU], state[sixdof.IV]
         phi, theta, psi = state[sixdof.IPHI], state[sixdof.ITHETA], state[sixdof.IPSI]
         p_rate, q_rate, r_rate = state[sixdof.IP], state[sixdof.IQ], state[sixdof.IR]
         saturated = set() if self.last_allocation is None else self._saturated_axes()
@@ -471,6 +510,8 @@ class Autopilot:
         if self.guidance is not None:
             depth_target = self._guide(state, dt, depth_target)
             pid = self.pid
+        elif not self.station:
+            pid = self._schedule(max(self.speed_ref.value, 0.0))
         # heading (yaw moment)
         self.heading_ref.step(self.heading_target, dt)
         ref = self.heading_ref
@@ -484,10 +525,9 @@ class Autopilot:
         dref = self.depth_ref
         plant_z = pid["_plants"][AXIS_HEAVE]
         depth = -state[sixdof.IZ]
-        depth_rate = -(-u * math.sin(theta) + v * math.sin(phi) * math.cos(theta)
-                       + w * math.cos(phi) * math.cos(theta))
+        rate = depth_rate(state)
         force_down = (plant_z.inertia * dref.acceleration + plant_z.damping * dref.velocity
-                      + pid["depth"].output(dref.value - depth, dref.velocity - depth_rate, dt,
+                      + pid["depth"].output(dref.value - depth, dref.velocity - rate, dt,
                                             AXIS_HEAVE in saturated))
         demand[AXIS_HEAVE] = -force_down / max(math.cos(phi) * math.cos(theta), 0.5)
         if self.manual_heave_n is not None:
@@ -542,8 +582,61 @@ class Autopilot:
         alloc_state = np.array(state, dtype=float)
         alloc_state[sixdof.IU:sixdof.IW + 1] -= water
         allocation = self.allocator.allocate(demand, alloc_state)
+        command = self._slew(allocation.command, dt)
+        if command != allocation.command:
+            # what the slewed command makes is what the loops get: an axis held back by the
+            # slew counts as saturated, so its integral does not wind up meanwhile
+            from .allocation import actuator_wrench, within
+
+            achieved = actuator_wrench(alloc_state, command, self.p)
+            allocation = dataclasses.replace(
+                allocation, command=command, achieved=achieved,
+                saturated=not within(achieved, allocation.demand),
+                notes=allocation.notes + ["slew-limited"])
         self.last_allocation = allocation
         return allocation.command
+
+    def _slew(self, command: FinCommand, dt: float) -> FinCommand:
+        """``command`` with each fin's N, θmax and θc moved from the last command sent by at
+        most the ``[control]`` table's slew rates × ``dt`` (the allocator's answer can jump
+        from +2 to −2 Hz and 1° to 60° between control steps: issue 23), θmax then kept within
+        the envelope (servo range − |θc|, the servo rate at the slewed N)."""
+        previous = self.command  # the last sent, the auto-brake's wave included
+        if not self._slewing:
+            self._slewing = True
+            return command
+        g = self.gains
+        lim = self.allocator.limits
+        dn = g.fin_freq_slew_hz_s * dt
+        da = g.fin_amplitude_slew_deg_s * dt
+        dc = g.fin_center_slew_deg_s * dt
+
+        def toward(old, new, step):
+            return old + max(-step, min(step, new - old))
+
+        def wave(old: FinWave, new: FinWave) -> FinWave:
+            n = toward(old.freq_hz, new.freq_hz, dn)
+            center = toward(old.center_deg, new.center_deg, dc)
+            amplitude = toward(old.amplitude_deg, new.amplitude_deg, da)
+            amplitude = min(amplitude, lim.max_amplitude_deg, lim.servo_range_deg - abs(center),
+                            lim.servo_rate_deg_s / (2 * math.pi * max(abs(n), 1e-9)))
+            return FinWave(n, max(amplitude, 0.0), center, new.wave_number)
+
+        return dataclasses.replace(command, right=wave(previous.right, command.right),
+                                   left=wave(previous.left, command.left))
+
+    def _schedule(self, speed: float) -> dict:
+        """The loops placed again on the plant at ``speed`` once the speed reference has moved
+        away from the design's operating point (the heave and surge damping grow with the
+        speed: a loop placed at 0.3 m/s is under-damped at rest), keeping the integrals."""
+        if abs(speed - self.pid["_speed"]) <= SCHEDULE_STEP_M_S:
+            return self.pid
+        fresh = self.design(speed)
+        for name, old in self.pid.items():
+            if isinstance(old, PID):
+                fresh[name].integral = old.integral
+        self.pid = fresh
+        return fresh
 
     def _guide(self, state, dt: float, depth_target: float) -> float:
         """Waypoint following: LOS on the legs; at a sharp corner stop on the waypoint

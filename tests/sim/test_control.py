@@ -147,3 +147,64 @@ def test_brake_predictor_agrees_with_the_1dof_min_time_strategy():
     row = report.rows[0]
     assert predictor.time(report.steady_velocity) == pytest.approx(row.stop_time_s, rel=2e-3)
     assert predictor.distance(report.steady_velocity) == pytest.approx(row.travel, rel=2e-3)
+
+
+@pytest.mark.parametrize("u0", [0.0, -0.05])
+def test_auto_brake_from_rest_or_backing_goes_straight_to_the_hold(u0):
+    # issue 23: a board whose state is unknown sends zeros; SPACE then started the brake
+    # phase at u <= 0 and the stop's interpolation found no last step (AttributeError)
+    from sim.sixdof import Simulator
+
+    sim = Simulator()
+    state = np.zeros(12)
+    state[sixdof.IU] = u0
+    sim.reset(state)
+    pilot = Autopilot()
+    pilot.engage("auto_brake", sim.state, 0.0, stop_at_m=0.0)
+    for _ in range(300):
+        command = pilot.update(sim.time, sim.state)
+        sim.step(command)
+    report = pilot.brake
+    assert pilot._brake_phase == "hold" and pilot.station
+    assert report.start_time_s == 0.0 and report.stop_time_s == 0.0
+    assert report.stop_xy == (0.0, 0.0)  # stopped where it was: no brake wave was sent
+    assert report.start_speed_m_s == u0 and not report.too_close
+    # then it holds the commanded point (here: where SPACE was pressed)
+    assert math.hypot(sim.state[sixdof.IX], sim.state[sixdof.IY]) < 0.05
+
+
+def test_auto_brake_never_raises_on_odd_states():
+    pilot = Autopilot()
+    for u in (0.0, -1.0, 1e-12, float("nan")):
+        state = np.zeros(12)
+        state[sixdof.IU] = u
+        pilot.engage("auto_brake", state, 0.0)
+        pilot._auto_brake(0.0, state)  # the brake logic alone, on any state
+        state = np.zeros(12)
+        pilot.engage("auto_brake", state, 0.0)
+        for k in range(3):
+            pilot.update(0.01 * k, state)
+
+
+def test_the_output_is_slew_limited_from_the_control_table():
+    # issue 23: heading-step's θmax jumped 57° between two control steps; each fin's N, θmax
+    # and θc now move at most the [control] table's rate × the control period
+    from sim.assist import assisted_scenario, run_assisted
+
+    gains = ControlGains().replace(fin_freq_slew_hz_s=4.0)
+    result = run_assisted(assisted_scenario("heading-step", duration_s=15.0), gains=gains)
+    c = result.commands[2:]  # row 0: the segment's placeholder; row 1: the first, sent as is
+    period = gains.control_period_s
+    for right, left, rate in ((sixdof.C_NR, sixdof.C_NL, gains.fin_freq_slew_hz_s),
+                              (sixdof.C_AMP_R, sixdof.C_AMP_L,
+                               math.radians(gains.fin_amplitude_slew_deg_s)),
+                              (sixdof.C_CEN_R, sixdof.C_CEN_L,
+                               math.radians(gains.fin_center_slew_deg_s))):
+        steps = np.abs(np.diff(c[:, [right, left]], axis=0))
+        assert steps.max() <= rate * period * (1 + 1e-6)
+    # the wave keeps to the servo rate less what the slews may add
+    peak = 2 * math.pi * np.abs(c[:, [sixdof.C_NR, sixdof.C_NL]]) * np.degrees(
+        c[:, [sixdof.C_AMP_R, sixdof.C_AMP_L]])
+    assert peak.max() <= 600.0 - gains.fin_amplitude_slew_deg_s - gains.fin_center_slew_deg_s + 1e-6
+    turned = math.degrees(wrap_angle(result.states[-1, sixdof.IPSI]))
+    assert turned == pytest.approx(90.0, abs=1.0)
