@@ -9,85 +9,152 @@ Every file a command writes goes through here:
   ``NAME`` from an earlier run is untouched: a partial result never replaces a complete one.
 * :func:`write_atomic` — a small result written whole (TOML, JSON, PNG): a temporary file in
   the same folder, then one rename.
+* A path that is not a regular file (``/dev/null``, a FIFO) is written through, never
+  replaced; every file gets the mode the user's umask gives a new file.
 * :func:`require_complete` — what every reader of ours calls: a file without the end line is
   refused as incomplete, whatever its name.
 """
 
 from __future__ import annotations
 
+import errno
 import os
+import stat
 import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
 
-from .errors import InputError
+from .errors import InputError, SquidError
 
 END_LINE = "# squidctl: end of file"
 PARTIAL_SUFFIX = ".partial"
 
 
-def _cannot_write(path, exc: OSError) -> InputError:
-    return InputError(f"{path}: cannot write ({exc.strerror or exc})")
+# a full disk (or quota) is the machine's state, not a bad input: exit 1, not 2
+_FULL = (errno.ENOSPC, errno.EDQUOT)
+
+
+def _cannot_write(path, exc: OSError) -> SquidError:
+    """One line for a write that failed: :class:`SquidError` (exit 1) for a full disk,
+    :class:`InputError` (exit 2) for a path that cannot be written."""
+    cls = SquidError if exc.errno in _FULL else InputError
+    return cls(f"{path}: cannot write ({exc.strerror or exc})")
+
+
+def new_file_mode() -> int:
+    """The mode a new file gets from ``open()`` under this process's umask (0644 under 022):
+    what every result file is given, whether it was written directly or through a
+    temporary file (``mkstemp`` would make it 0600)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
+def _target(path: Path) -> tuple[Path, bool]:
+    """Where a result for ``path`` goes and whether it is written *through* (no partial file,
+    no rename): a device, a FIFO or a socket the path names (``/dev/null``, ``/dev/stdout``, a
+    named pipe) is written into, never replaced by a regular file.  A symbolic link to a
+    regular file is followed, so the link stays and its target is replaced."""
+    if path.is_dir():
+        raise InputError(f"{path}: is a folder, not a file")
+    try:
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        return path, False
+    except OSError as exc:
+        raise _cannot_write(path, exc) from None
+    if stat.S_ISREG(mode):
+        return (Path(os.path.realpath(path)) if path.is_symlink() else path), False
+    return path, True
+
+
+_UNFINISHED: list[StreamedFile] = []  # opened in this process and not committed
+
+
+def left_partial() -> list[Path]:
+    """The ``NAME.partial`` files this process started and did not finish that exist (what
+    an interrupted command names)."""
+    return [f.partial for f in _UNFINISHED if f.partial is not None and f.partial.exists()]
 
 
 class StreamedFile:
     """A text file streamed to ``PATH.partial`` and renamed to ``PATH`` by :meth:`commit`.
 
     As a context manager it commits when the block ends normally and leaves the partial file
-    (no end line) when it ends with any exception, KeyboardInterrupt included."""
+    (no end line) when it ends with any exception, KeyboardInterrupt included.
+
+    A ``PATH`` that is not a regular file (a device such as ``/dev/null``, a FIFO) is written
+    through: the rows and the end line go straight into it and nothing is renamed over it.
+    A failed write (a full disk) raises one :class:`SquidError`/:class:`InputError` naming
+    ``PATH``, from any method."""
 
     def __init__(self, path: str | Path, flush_s: float = 1.0,
                  clock: Callable[[], float] = time.monotonic):
         self.path = Path(path)
-        self.partial = self.path.with_name(self.path.name + PARTIAL_SUFFIX)
-        if self.path.is_dir():
-            raise InputError(f"{self.path}: is a folder, not a file")
+        self._target, self.through = _target(self.path)
+        self.partial = (None if self.through
+                        else self._target.with_name(self._target.name + PARTIAL_SUFFIX))
         try:
-            self._file = self.partial.open("w", newline="", encoding="utf-8")
+            self._file = open(self.path if self.through else self.partial, "w", newline="",
+                              encoding="utf-8")
         except OSError as exc:
             raise _cannot_write(self.path, exc) from None
         self._clock = clock
         self._flush_s = flush_s
         self._last_flush = clock()
         self.committed = False
+        _UNFINISHED.append(self)
 
     @property
     def stream(self):
-        """The open text stream (for csv.writer); call :meth:`tick` after writing to it."""
-        return self._file
+        """The open text stream (for csv.writer, np.savetxt); call :meth:`tick` after
+        writing to it.  A failed write raises the same one-line error as :meth:`write`."""
+        return _Guarded(self._file, self.path)
 
     def write(self, text: str) -> None:
-        self._file.write(text)
+        try:
+            self._file.write(text)
+        except OSError as exc:
+            raise _cannot_write(self.path, exc) from None
         self.tick()
 
     def tick(self) -> None:
         """Flush if a second has passed since the last flush (a crash loses ≤ 1 s)."""
         now = self._clock()
         if now - self._last_flush >= self._flush_s:
-            self._file.flush()
+            try:
+                self._file.flush()
+            except OSError as exc:
+                raise _cannot_write(self.path, exc) from None
             self._last_flush = now
 
     def commit(self) -> Path:
         """End line, fsync, rename over ``PATH``: the result is complete."""
         if self.committed:
             return self.path
-        self._file.write(END_LINE + "\n")
-        self._file.flush()
-        os.fsync(self._file.fileno())
-        self._file.close()
         try:
-            os.replace(self.partial, self.path)
+            self._file.write(END_LINE + "\n")
+            self._file.flush()
+            if not self.through:
+                os.fsync(self._file.fileno())
+            self._file.close()
+            if not self.through:
+                os.replace(self.partial, self._target)
         except OSError as exc:
+            self.abort()
             raise _cannot_write(self.path, exc) from None
         self.committed = True
+        _UNFINISHED.remove(self)
         return self.path
 
     def abort(self) -> None:
         """Stop writing: the partial file stays as evidence, without the end line."""
         if not self._file.closed:
-            self._file.flush()
-            self._file.close()
+            try:
+                self._file.close()  # flushes what it can
+            except OSError:
+                pass  # the write that failed has been reported; closing must not hide it
 
     def __enter__(self) -> StreamedFile:
         return self
@@ -99,22 +166,54 @@ class StreamedFile:
             self.abort()
 
 
+class _Guarded:
+    """A text stream whose failed writes name the result file (a full disk: exit 1)."""
+
+    def __init__(self, file, path: Path):
+        self._file = file
+        self._path = path
+
+    def write(self, text: str) -> int:
+        try:
+            return self._file.write(text)
+        except OSError as exc:
+            raise _cannot_write(self._path, exc) from None
+
+    def flush(self) -> None:
+        try:
+            self._file.flush()
+        except OSError as exc:
+            raise _cannot_write(self._path, exc) from None
+
+    def __getattr__(self, name):
+        return getattr(self._file, name)
+
+
 def write_atomic(path: str | Path, data: str | bytes) -> Path:
-    """Write a small file whole: a temporary file beside it, then one rename."""
+    """Write a small file whole: a temporary file beside it (given the mode ``open()`` would,
+    :func:`new_file_mode`), then one rename.  A device or FIFO is written through."""
     path = Path(path)
-    if path.is_dir():
-        raise InputError(f"{path}: is a folder, not a file")
-    folder = path.parent if str(path.parent) else Path(".")
+    target, through = _target(path)
+    payload = data.encode("utf-8") if isinstance(data, str) else data
+    if through:
+        try:
+            with open(path, "wb") as handle:
+                handle.write(payload)
+        except OSError as exc:
+            raise _cannot_write(path, exc) from None
+        return path
+    folder = target.parent if str(target.parent) else Path(".")
     try:
-        fd, temp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
+        fd, temp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=folder)
     except OSError as exc:
         raise _cannot_write(path, exc) from None
     try:
+        os.fchmod(fd, new_file_mode())
         with os.fdopen(fd, "wb") as handle:
-            handle.write(data.encode("utf-8") if isinstance(data, str) else data)
+            handle.write(payload)
             handle.flush()
             os.fsync(handle.fileno())
-        os.replace(temp, path)
+        os.replace(temp, target)
     except OSError as exc:
         Path(temp).unlink(missing_ok=True)
         raise _cannot_write(path, exc) from None

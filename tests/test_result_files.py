@@ -9,7 +9,7 @@ import time
 
 import pytest
 
-from sim.errors import InputError
+from sim.errors import InputError, SquidError
 from sim.resultfile import END_LINE, StreamedFile, require_complete, write_atomic
 from sim.scenario import builtin_scenario, read_csv, run_scenario
 
@@ -82,3 +82,93 @@ def test_a_closed_loop_run_streams_its_rows_too(tmp_path):
     result = run_scenario(scenario, out=out)
     columns = read_csv(out)
     assert len(columns["time_s"]) == len(result.time_s) > 500
+
+
+# --- issue 24: paths that are not regular files, the user's umask ---------------------------
+CAN_MKNOD = hasattr(os, "geteuid") and os.geteuid() == 0
+
+
+@pytest.mark.skipif(not CAN_MKNOD, reason="a copy of /dev/null's node needs root (mknod)")
+def test_a_device_is_written_through_never_replaced(tmp_path):
+    import stat
+
+    null = tmp_path / "null"
+    os.mknod(null, 0o666 | stat.S_IFCHR, os.makedev(1, 3))
+    run_scenario(builtin_scenario("straight", duration_s=1.0), out=null)
+    write_atomic(null, "{}")
+    assert stat.S_ISCHR(os.stat(null).st_mode) and os.stat(null).st_rdev == os.makedev(1, 3)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["null"]  # no partial, no temporary
+    full = tmp_path / "full"
+    os.mknod(full, 0o666 | stat.S_IFCHR, os.makedev(1, 7))
+    with pytest.raises(SquidError, match="full: cannot write .No space left") as caught:
+        run_scenario(builtin_scenario("straight", duration_s=1.0), out=full)
+    assert not isinstance(caught.value, InputError)  # a full disk is exit 1, not bad input
+    assert stat.S_ISCHR(os.stat(full).st_mode)
+
+
+def test_a_fifo_is_written_through(tmp_path):
+    import threading
+
+    fifo = tmp_path / "rows"
+    os.mkfifo(fifo)
+    got = []
+    reader = threading.Thread(target=lambda: got.append(fifo.read_text()))
+    reader.start()
+    with StreamedFile(fifo) as out:
+        out.write("a,b\n1,2\n")
+    reader.join(10)
+    assert got == ["a,b\n1,2\n" + END_LINE + "\n"]
+    assert fifo.is_fifo() and sorted(p.name for p in tmp_path.iterdir()) == ["rows"]
+
+
+def test_a_symlink_keeps_pointing_at_the_replaced_file(tmp_path):
+    real = tmp_path / "real.json"
+    real.write_text("old")
+    link = tmp_path / "link.json"
+    link.symlink_to(real)
+    write_atomic(link, "new")
+    with StreamedFile(link) as out:
+        out.write("rows\n")
+    assert link.is_symlink() and real.read_text() == "rows\n" + END_LINE + "\n"
+
+
+@pytest.mark.parametrize("mask", [0o022, 0o077, 0o002])
+def test_result_files_keep_the_users_umask(tmp_path, mask):
+    old = os.umask(mask)
+    try:
+        write_atomic(tmp_path / "small.toml", "a = 1\n")
+        with StreamedFile(tmp_path / "run.csv") as out:
+            out.write("a\n")
+    finally:
+        os.umask(old)
+    for name in ("small.toml", "run.csv"):
+        assert (tmp_path / name).stat().st_mode & 0o777 == 0o666 & ~mask, name
+
+
+def test_a_refused_run_opens_no_result_file(tmp_path):
+    out = tmp_path / "run.csv"
+    with pytest.raises(InputError, match="24 h"):
+        run_scenario(builtin_scenario("straight", duration_s=1e9), out=out)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_closed_loop_run_streams_as_it_goes_and_is_checked_first(tmp_path):
+    """issue 24, item 3: the assisted runner hands its rows out while it runs (every 2000
+    rows and each segment's end), not once at the end, and a refused closed-loop scenario
+    opens no file."""
+    from sim.assist import run_assisted
+    from sim.scenario import scenario_from_mapping
+
+    scenario = scenario_from_mapping({"segment": [
+        {"duration": 25.0, "freq_hz": 1.0},
+        {"duration": 25.0, "mode": "heading_hold", "heading_deg": 10.0, "speed_m_s": 0.2},
+    ]}, "hold.toml")
+    seen = []
+    result = run_assisted(scenario, on_rows=lambda *arrays: seen.append(arrays[-1]))
+    assert seen == sorted(seen) and seen[-1] == len(result.time_s)
+    assert len(seen) >= 3 and seen[0] <= 2000  # streamed during the run
+    too_long = scenario_from_mapping({"segment": [
+        {"duration": 1e9, "mode": "heading_hold", "heading_deg": 10.0}]}, "long.toml")
+    with pytest.raises(InputError, match="24 h"):
+        run_scenario(too_long, out=tmp_path / "long.csv")
+    assert list(tmp_path.iterdir()) == []
