@@ -27,6 +27,8 @@ def read_toml(path, what: str) -> dict:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise InputError(f"{path}: malformed TOML ({exc})") from None
+    except RecursionError:  # tomllib recurses per nested array or inline table
+        raise InputError(f"{path}: malformed TOML (arrays or tables nested too deeply)") from None
 
 
 class SquidWarning(UserWarning):

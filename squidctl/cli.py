@@ -127,6 +127,7 @@ def main(argv: list[str] | None = None) -> None:
     _tidy_help(command)
     try:
         rc = command.main(args=argv, prog_name="squidctl", standalone_mode=False)
+        sys.stdout.flush()  # a full or closed stdout fails here, inside the handlers below
     except InputError as exc:
         sys.stderr.write(f"squidctl: error: {_one_line(exc)}\n")
         sys.exit(2)
@@ -134,7 +135,7 @@ def main(argv: list[str] | None = None) -> None:
         sys.stderr.write(f"squidctl: failed: {_one_line(exc)}\n")
         sys.exit(1)
     except typer.Abort:
-        sys.stderr.write("squidctl: aborted\n")
+        sys.stderr.write(f"squidctl: aborted{_left_behind()}\n")
         sys.exit(130)
     except typer.TyperException as exc:  # typer's usage errors (bad option, missing argument)
         if type(exc).__name__ == "NoArgsIsHelpError":  # bare `squidctl` or `squidctl GROUP`
@@ -143,7 +144,8 @@ def main(argv: list[str] | None = None) -> None:
         message = exc.format_message() if hasattr(exc, "format_message") else str(exc)
         sys.stderr.write(f"squidctl: error: {_plain(_one_line(message))}\n")
         sys.exit(getattr(exc, "exit_code", 2) or 2)
-    except BrokenPipeError:
+    except BrokenPipeError:  # `squidctl ... | head`: the reader left; nothing to say
+        _silence_stdout()
         sys.exit(1)
     except (FileNotFoundError, FileExistsError, PermissionError, IsADirectoryError,
             NotADirectoryError) as exc:
@@ -151,7 +153,47 @@ def main(argv: list[str] | None = None) -> None:
         where = f": {exc.filename}" if exc.filename else ""
         sys.stderr.write(f"squidctl: error: {_one_line(exc.strerror or exc)}{where}\n")
         sys.exit(2)
+    except OSError as exc:  # stdout on a full disk or /dev/full, an I/O error
+        import errno
+
+        # result files name themselves (sim.resultfile); a full disk without a name is stdout
+        full = exc.errno in (errno.ENOSPC, errno.EDQUOT)
+        where = exc.filename or ("standard output" if full else None)
+        _silence_stdout()
+        words = _one_line(exc.strerror or exc)
+        sys.stderr.write(f"squidctl: failed: cannot write {where}: {words}\n" if where
+                         else f"squidctl: failed: {words}\n")
+        sys.exit(1)
+    except MemoryError:  # a last line of defence: every size a user gives is checked first
+        sys.stderr.write("squidctl: failed: out of memory (a smaller run, sweep or grid fits)\n")
+        sys.exit(1)
+    except RecursionError:  # a structure nested beyond reason in some input
+        sys.stderr.write("squidctl: error: an input is nested too deeply to read\n")
+        sys.exit(2)
     if rc == 130:  # typer turns Ctrl-C into a silent exit code 130
-        sys.stderr.write("squidctl: aborted (interrupted); a result file being written is "
-                         "left as NAME.partial, an earlier NAME untouched\n")
+        sys.stderr.write(f"squidctl: aborted (interrupted){_left_behind()}\n")
     sys.exit(rc if isinstance(rc, int) else 0)
+
+
+def _left_behind() -> str:
+    """The incomplete result files this run leaves (only those that exist)."""
+    if "sim.resultfile" not in sys.modules:
+        return ""
+    left = sys.modules["sim.resultfile"].left_partial()
+    if not left:
+        return ""
+    return ("; left incomplete: " + ", ".join(str(p) for p in left)
+            + " (an earlier complete file of the same name is untouched)")
+
+
+def _silence_stdout() -> None:
+    """Point standard output at /dev/null once it has failed, so the interpreter's own flush
+    at exit does not print a second error (Python's documented recipe for a closed pipe)."""
+    import os
+
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError):
+        pass

@@ -135,6 +135,9 @@ class Calibration:
             raise InputError(f"calibration {p} is not a UTF-8 text (TOML) file") from None
         except tomllib.TOMLDecodeError as exc:
             raise InputError(f"calibration {p} is not valid TOML: {exc}") from None
+        except RecursionError:
+            raise InputError(f"calibration {p} is not valid TOML: arrays or tables nested "
+                             "too deeply") from None
         file_units = data.get("units", units or "us")
         if units is not None and file_units != units:
             raise InputError(f"calibration {p} is in {file_units!r}, the driver needs {units!r}")
