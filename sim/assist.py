@@ -133,8 +133,13 @@ def needs_stepping(scenario) -> bool:
             or (current is not None and not current.steady))
 
 
-def run_assisted(scenario, params=None, chart=None, gains=None, autopilot=None):
-    """Run ``scenario`` step by step with the autopilot on its closed-loop segments."""
+def run_assisted(scenario, params=None, chart=None, gains=None, autopilot=None, on_rows=None):
+    """Run ``scenario`` step by step with the autopilot on its closed-loop segments.
+
+    ``on_rows(times, states, commands, forces, segment, upto)``, if given, is called as rows
+    are logged (every 2000 rows and at each segment's end) so a file streams them while the
+    run goes (``sim.scenario.RunCsvWriter.rows``).  Check the scenario first
+    (``sim.scenario.check_scenario``): the arrays are sized from its durations."""
     from . import sixdof
     from .charts import load_chart
     from .control import Autopilot
@@ -201,6 +206,8 @@ def run_assisted(scenario, params=None, chart=None, gains=None, autopilot=None):
                                        if pilot.guidance is None else np.nan,
                                        pilot.speed_target)
                 row += 1
+                if on_rows is not None and row % 2000 == 0:
+                    on_rows(times, states, commands, forces, seg_index, row)
         if stopped is not None:
             k, h = stopped
             taken_time = k * dt + h
@@ -213,6 +220,8 @@ def run_assisted(scenario, params=None, chart=None, gains=None, autopilot=None):
         else:
             taken_time = n_steps * dt
             clock += taken_time
+        if on_rows is not None:
+            on_rows(times, states, commands, forces, seg_index, row)
         segment_times.append({
             "label": seg.label or (control.mode if control else f"segment {index + 1}"),
             "start_s": t_start, "end_s": t_start + taken_time, "duration_s": taken_time,

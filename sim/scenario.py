@@ -446,10 +446,27 @@ def check_scenario(scenario: Scenario, params) -> Scenario:
 
 def run_scenario(scenario: Scenario, params=None, chart=None,
                  out: str | Path | None = None) -> RunResult:
-    """Run every segment in order with fixed-step RK4 (the compiled kernel).
+    """Run every segment in order with fixed-step RK4: the compiled kernel for open-loop
+    segments, :func:`sim.assist.run_assisted` step by step for closed-loop ones (or a current
+    that varies) -- both held to the same envelope first (:func:`check_scenario`: dt, every
+    command, 24 h and 2·10⁶ steps) and both streaming their rows.
 
-    ``out``: stream the time series to this CSV as it is computed (:class:`RunCsvWriter`)."""
+    ``out``: stream the time series to this CSV as it is computed (:class:`RunCsvWriter`),
+    opened only once the scenario has passed its checks."""
+    params, chart = _prepared(scenario, params, chart)
     return _streamed(out, _run_scenario, scenario, params, chart)
+
+
+def _prepared(scenario: Scenario, params, chart):
+    """The parameter set and chart a run uses, and the scenario checked against them: every
+    runner calls this before it opens an output or sizes an array."""
+    from .charts import load_chart
+    from .params import resolve_params
+
+    params = params if params is not None else resolve_params(scenario.params_file)
+    check_scenario(scenario, params)
+    chart = chart if chart is not None else load_chart(scenario.chart)
+    return params, chart
 
 
 def _streamed(out, run, *args) -> RunResult:
@@ -498,20 +515,13 @@ class _RunLog:
 
 
 def _run_scenario(scenario: Scenario, params, chart, writer: RunCsvWriter | None) -> RunResult:
+    """One scenario, already checked (:func:`_prepared`), its rows streamed to ``writer``."""
     from . import sixdof
     from .assist import needs_stepping, run_assisted
-    from .charts import load_chart
-    from .params import resolve_params
 
     if needs_stepping(scenario):  # closed-loop segments or a varying current
-        result = run_assisted(scenario, params, chart)
-        if writer is not None:
-            writer.rows(result.time_s, result.states, result.commands, result.forces,
-                        result.segment, len(result.time_s))
-        return result
-    params = params if params is not None else resolve_params(scenario.params_file)
-    check_scenario(scenario, params)
-    chart = chart if chart is not None else load_chart(scenario.chart)
+        return run_assisted(scenario, params, chart,
+                            on_rows=writer.rows if writer is not None else None)
     p = sixdof.pack_params(params, chart)
     if scenario.current is not None:
         sixdof.set_current(p, scenario.current.velocity_m_s)
@@ -622,7 +632,20 @@ def advance_coefficients(states: np.ndarray, commands: np.ndarray, params) -> np
 
 def run_scenario_on_vehicle(scenario: Scenario, vehicle, params=None, chart=None,
                             out: str | Path | None = None) -> RunResult:
-    """:func:`_run_on_vehicle`, streaming the rows to ``out`` as they arrive."""
+    """:func:`_run_on_vehicle`, streaming the rows to ``out`` as they arrive (the scenario
+    checked before ``out`` is opened)."""
+    if any(seg.control is not None for seg in scenario.segments):
+        raise InputError("closed-loop segments (mode = ...) run on the in-process model only "
+                         "for now: leave out --target")
+    if scenario.current is not None and not scenario.current.zero:
+        raise InputError("a target has its own water: remove current to run this scenario on it")
+    if scenario.initial_state is not None:
+        raise InputError("a vehicle starts at rest at the origin: remove initial_state to run "
+                         "this scenario on a target")
+    dt = float(vehicle.dt)
+    if abs(dt - scenario.dt) > 1e-12:
+        raise InputError(f"the vehicle steps {dt:g} s, the scenario {scenario.dt:g} s")
+    params, chart = _prepared(scenario, params, chart)
     return _streamed(out, _run_on_vehicle, scenario, vehicle, params, chart)
 
 
@@ -636,23 +659,8 @@ def _run_on_vehicle(scenario: Scenario, vehicle, params, chart,
     the wire knows only whole steps).  Fin forces are not telemetered, so their columns are
     NaN rather than invented."""
     from . import sixdof
-    from .charts import load_chart
-    from .params import resolve_params
 
-    if any(seg.control is not None for seg in scenario.segments):
-        raise InputError("closed-loop segments (mode = ...) run on the in-process model only "
-                         "for now: leave out --target")
-    if scenario.current is not None and not scenario.current.zero:
-        raise InputError("a target has its own water: remove current to run this scenario on it")
-    params = params if params is not None else resolve_params(scenario.params_file)
-    check_scenario(scenario, params)
-    chart = chart if chart is not None else load_chart(scenario.chart)
     dt = float(vehicle.dt)
-    if abs(dt - scenario.dt) > 1e-12:
-        raise InputError(f"the vehicle steps {dt:g} s, the scenario {scenario.dt:g} s")
-    if scenario.initial_state is not None:
-        raise InputError("a vehicle starts at rest at the origin: remove initial_state to run "
-                         "this scenario on a target")
     capacity = 1 + sum(int(math.ceil(seg.duration_s / dt - _EPS_T)) for seg in scenario.segments)
     states = np.zeros((capacity, sixdof.N_STATE))
     commands = np.zeros((capacity, sixdof.N_COMMAND))

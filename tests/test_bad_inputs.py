@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import stat
 import subprocess
 import sys
 import time
@@ -17,7 +18,10 @@ import pytest
 SQUIDCTL = shutil.which("squidctl")
 BINARY = bytes(range(256)) * 4  # not UTF-8 anywhere
 
-# (name, arguments, files to create {name: bytes|str}, words the one line must hold)
+DEEP_TOML = "a = " + "[" * 5000 + "]" * 5000 + "\n"  # tomllib recurses per level
+
+# (name, arguments, words the one line must hold[, options]); options: "code" (the exit
+# code: 1 for a full disk, else 2), "stdout" (a file the output goes to, e.g. "{full}")
 CASES = [
     ("binary --params", ["sim", "maneuver", "straight", "--params", "{bin}"], "not a text file"),
     ("binary sim plot", ["sim", "plot", "{bin}"], "not a text file"),
@@ -64,6 +68,29 @@ CASES = [
                                      "--duration", "-1"], "--duration must be"),
     ("board wave --freq 100", ["board", "wave", "--target", "sim", "--freq", "100"],
      "exceeds the limit 5 Hz"),
+    # issue 24, item 3: a closed-loop segment is held to the same envelope
+    ("closed-loop duration = 1e9", ["sim", "run", "{cl_long}", "--out", "{dir}/cl.csv"], "24 h"),
+    ("closed-loop dt = 1e-7", ["sim", "run", "{cl_dt}"], "outside 0.0001..0.1 s"),
+    ("closed-loop 3e6 steps", ["sim", "run", "{cl_steps}"], "steps"),
+    # issue 24, item 1: a path that is not a regular file is written through, never replaced
+    ("sim maneuver --out a full device", ["sim", "maneuver", "straight", "--duration", "1",
+                                          "--out", "{full}"], "full: cannot write (No space",
+     {"code": 1}),
+    ("sim maneuver --plot a full device", ["sim", "maneuver", "straight", "--duration", "1",
+                                           "--plot", "{full_png}"], "cannot write (No space",
+     {"code": 1}),
+    # item 7: every input, files and pipes included
+    ("params show --params 5000 deep", ["params", "show", "--params", "{deep}"], "nested too"),
+    ("sim run 5000 deep", ["sim", "run", "{deep}"], "nested too deeply"),
+    ("chart show 5000 deep", ["chart", "show", "{deep}"], "nested too deeply"),
+    ("servo-test --calibration 5000 deep", ["board", "servo-test", "--servos", "sim",
+                                            "--calibration", "{deep}"], "nested too deeply"),
+    ("params export > a full device", ["params", "export"],
+     "cannot write standard output: No space left", {"code": 1, "stdout": "{full}"}),
+    ("--format json > a full device", ["params", "show", "--format", "json"],
+     "cannot write standard output: No space left", {"code": 1, "stdout": "{full}"}),
+    ("table > a full device", ["sim", "maneuvers"],
+     "cannot write standard output: No space left", {"code": 1, "stdout": "{full}"}),
 ]
 
 
@@ -75,38 +102,64 @@ def _files(folder: Path) -> dict[str, str]:
         "k": "0 w\n",
         "k_big": "1e9 w\n",
         "k_bad": "0 w\n1 v\n",
+        "deep": DEEP_TOML,
+        "cl_long": '[[segment]]\nduration = 1e9\nmode = "heading_hold"\nheading_deg = 10.0\n',
+        "cl_dt": 'dt = 1e-7\n[[segment]]\nduration = 5.0\nmode = "depth_hold"\ndepth_m = -1\n',
+        "cl_steps": '[[segment]]\nduration = 30000.0\nmode = "heading_hold"\nheading_deg = 5\n',
     }
     names = {"dir": str(folder)}
     for name, content in files.items():
         path = folder / name
         path.write_bytes(content if isinstance(content, bytes) else content.encode())
         names[name] = str(path)
+    for name in ("full", "full_png"):  # copies of /dev/full's node: never the real one
+        path = folder / ("full.png" if name == "full_png" else "full")
+        if CAN_MKNOD:
+            os.mknod(path, 0o666 | stat.S_IFCHR, os.makedev(1, 7))
+        names[name] = str(path)
     return names
 
 
-def run_case(args: list[str], folder: Path) -> tuple[int, str, float]:
+CAN_MKNOD = hasattr(os, "geteuid") and os.geteuid() == 0 and os.path.exists("/dev/full")
+
+
+def _needs_device(args, options) -> bool:
+    return any("{full" in a for a in [*args, options.get("stdout", "")])
+
+
+def run_case(args: list[str], folder: Path, options: dict | None = None
+             ) -> tuple[int, str, float]:
+    options = options or {}
     names = _files(folder)
     argv = [a.format(**names) for a in args]
+    stdout = options.get("stdout")
     env = dict(os.environ)
     prefix = [SQUIDCTL]
     if "--dask" in argv:  # the extra not installed: hide it from this one process
         prefix = [sys.executable, "-c", "import sys; sys.modules['distributed'] = None; "
                   "sys.modules['dask'] = None; from squidctl.cli import main; main()"]
     started = time.perf_counter()
-    done = subprocess.run(prefix + argv, capture_output=True, text=True, timeout=60, env=env,
-                          cwd=folder)
+    with open(stdout.format(**names), "w") if stdout else open(os.devnull, "w") as sink:
+        done = subprocess.run(prefix + argv, stdout=sink if stdout else subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True, timeout=60, env=env,
+                              cwd=folder)
     return done.returncode, done.stderr, time.perf_counter() - started
 
 
 @pytest.mark.slow
 @pytest.mark.skipif(SQUIDCTL is None, reason="the squidctl console script is not installed")
-@pytest.mark.parametrize("name, args, words", CASES, ids=[c[0] for c in CASES])
-def test_bad_input_is_one_line_exit_2_quickly(tmp_path, name, args, words):
-    code, stderr, wall = run_case(args, tmp_path)
-    assert code == 2, stderr
+@pytest.mark.parametrize("case", CASES, ids=[c[0] for c in CASES])
+def test_bad_input_is_one_line_exit_2_quickly(tmp_path, case):
+    name, args, words, options = (*case, {}) if len(case) == 3 else case
+    if _needs_device(args, options) and not CAN_MKNOD:
+        pytest.skip("a copy of /dev/full's node needs root (mknod)")
+    code, stderr, wall = run_case(args, tmp_path, options)
+    expected = options.get("code", 2)
+    assert code == expected, stderr
     assert "Traceback" not in stderr
     lines = [line for line in stderr.splitlines() if not line.startswith("squidctl: warning:")]
-    assert len(lines) == 1 and lines[0].startswith("squidctl: error: "), stderr
+    prefix = "squidctl: error: " if expected == 2 else "squidctl: failed: "
+    assert len(lines) == 1 and lines[0].startswith(prefix), stderr
     assert words in lines[0]
     assert wall < 5.0, f"{wall:.2f} s"
 
@@ -115,8 +168,11 @@ if __name__ == "__main__":  # the closing note's table
     import tempfile
 
     print("| input | exit | wall s | message |\n|---|---|---|---|")
-    for name, args, _ in CASES:
+    for case in CASES:
+        name, args, _, options = (*case, {}) if len(case) == 3 else case
+        if _needs_device(args, options) and not CAN_MKNOD:
+            continue
         with tempfile.TemporaryDirectory() as folder:
-            code, stderr, wall = run_case(args, Path(folder))
+            code, stderr, wall = run_case(args, Path(folder), options)
         message = stderr.strip().splitlines()[-1] if stderr.strip() else ""
         print(f"| {name} | {code} | {wall:.2f} | {message.replace('|', '/')} |")
