@@ -80,6 +80,25 @@ UNITS = {"kx_scale": "1", "ky_scale": "1"}
 # scale the optimiser works in and the step of the finite differences.
 _FALLBACK_SCALE = {"lift_yuv_kg_m": 10.0, "lift_zuw_kg_m": 10.0}
 POSE_LABELS = ("X", "Y", "Z", "phi", "theta", "psi")
+# What each coefficient acts through: a log in which that stays zero cannot show it.
+ACTS_THROUGH = {
+    "drag_x_kg_m": "the surge speed u", "drag_y_kg_m": "the sway speed v",
+    "drag_z_kg_m": "the heave speed w", "roll_damping_kg_m2": "the roll rate p",
+    "pitch_damping_kg_m2": "the pitch rate q", "yaw_damping_kg_m2": "the yaw rate r",
+    "lift_yuv_kg_m": "sway while moving (u·v)", "lift_zuw_kg_m": "heave while moving (u·w)",
+    "tail_lift_kg_m_deg": "a caudal angle while moving", "kx_scale": "a moving fin (N ≠ 0)",
+    "ky_scale": "a difference between the fins (equal fins' lateral forces cancel)",
+    "added_mass_x_kg": "a surge acceleration", "added_mass_y_kg": "a sway acceleration",
+    "added_mass_z_kg": "a heave acceleration", "added_inertia_xx_kg_m2": "a roll acceleration",
+    "added_inertia_yy_kg_m2": "a pitch acceleration",
+    "added_inertia_zz_kg_m2": "a yaw acceleration",
+}
+# A pose channel's σ is at least this (m, rad): a channel the log holds constant (Z, φ, θ of
+# planar motion, or a noise-free simulated log) would otherwise weigh 1/0
+NOISE_FLOOR = 1e-6
+# a coefficient whose effect on the log's accelerations is below this fraction of the
+# strongest one's is not excited (an effect that is exactly zero in floating point is ~1e-16)
+UNEXCITED = 1e-9
 INSEPARABLE = 0.95  # |correlation| above which two estimates are flagged
 
 
@@ -190,7 +209,40 @@ def _prepare(logs: list[FlightLog], segment_s: float, smooth_s: float) -> _Data:
         offset += n
     return _Data(logs, np.vstack(pose), np.vstack(commands), np.vstack(smoothed), np.vstack(acc),
                  np.concatenate(usable), np.array(starts), np.array(stops), dt, substeps, stride,
-                 np.median(np.vstack(noise), axis=0))
+                 np.maximum(np.median(np.vstack(noise), axis=0), NOISE_FLOOR))
+
+
+def excitation(data: _Data, keys: list[str], base: np.ndarray, scales: np.ndarray,
+               p0: np.ndarray, params: VehicleParams) -> np.ndarray:
+    """How much each coefficient moves the model's accelerations along the log (the RMS
+    change, per equation relative to that equation's largest, for a change of one scale):
+    0 for a coefficient the log does not excite (drag_z while w stays 0)."""
+    states = data.smoothed
+    next_rows = np.minimum(np.arange(len(states)) + 1, len(states) - 1)
+    commands = data.commands[next_rows]
+    at_base = _derivatives_along(states, commands, apply_values(p0, keys, base, params))[:, 6:]
+    effects = []
+    for i in range(len(keys)):
+        trial = base.copy()
+        trial[i] += scales[i]
+        moved = _derivatives_along(states, commands, apply_values(p0, keys, trial, params))
+        effects.append(np.sqrt(np.mean((moved[:, 6:] - at_base) ** 2, axis=0)))
+    effects = np.array(effects)  # (k, 6)
+    if not np.all(np.isfinite(effects)):
+        raise InputError("the model diverges along these logs at the base coefficients "
+                         "(check the log's units and the --params set)")
+    strongest = effects.max(axis=0)
+    relative = effects / np.where(strongest > 0, strongest, 1.0)
+    return relative.max(axis=1)
+
+
+def not_excited(data: _Data, keys: list[str], base: np.ndarray, scales: np.ndarray,
+                p0: np.ndarray, params: VehicleParams) -> dict[str, str]:
+    """The coefficients these logs cannot estimate, each with why."""
+    effect = excitation(data, keys, base, scales, p0, params)
+    return {key: (f"not excited by these logs (it acts only through "
+                  f"{ACTS_THROUGH.get(key, key)}, and they have none): kept at its base value")
+            for key, e in zip(keys, effect, strict=True) if not e > UNEXCITED}
 
 
 # --- stage 1: equation error --------------------------------------------------------------
@@ -425,6 +477,7 @@ class IdentifyResult:
     params: VehicleParams  # the fitted set (sources: "identified from ...")
     chart: object  # the fitted chart (kx/ky scale when estimated)
     warnings: list[str] = field(default_factory=list)
+    not_estimated: dict[str, str] = field(default_factory=dict)  # key -> why (kept at base)
 
     @property
     def ci95(self) -> tuple[np.ndarray, np.ndarray]:
@@ -449,6 +502,7 @@ class IdentifyResult:
 
         return {
             "logs": self.logs, "coefficients": coefficients,
+            "not_estimated": dict(self.not_estimated),
             "correlation": {"keys": self.keys, "matrix": self.correlation.tolist()},
             "warnings": self.warnings, "fit_replay": errors(self.fit_errors),
             "holdout_replay": errors(self.holdout_errors),
@@ -512,12 +566,25 @@ def identify(logs: list[FlightLog], params: VehicleParams, chart, keys: list[str
         raise InputError("nothing to estimate")
     started = time.perf_counter()
     say = progress or (lambda stage, fraction: None)
-    say("smoothing the logs", 0.0)
-    data = _prepare(logs, segment_s, smooth_s)
+    data = _prepare(logs, segment_s, smooth_s)  # (no progress yet: a refusal prints alone)
     p0 = sixdof.pack_params(params, chart)
-    base = np.array([base_value(k, params, chart) for k in keys])
-    scales = np.array([abs(b) if b != 0 else _FALLBACK_SCALE.get(k, 1.0)
-                       for k, b in zip(keys, base, strict=True)])
+    asked = list(keys)
+
+    def base_and_scales(names):
+        b = np.array([base_value(k, params, chart) for k in names])
+        return b, np.array([abs(v) if v != 0 else _FALLBACK_SCALE.get(k, 1.0)
+                            for k, v in zip(names, b, strict=True)])
+
+    base, scales = base_and_scales(asked)
+    skipped = not_excited(data, asked, base, scales, p0, params)
+    keys = [k for k in asked if k not in skipped]
+    if not keys:
+        raise InputError("these logs excite none of " + ", ".join(asked) + ": "
+                         + "; ".join(f"{k} acts through {ACTS_THROUGH.get(k, k)}"
+                                     for k in asked) + " (a log that turns, climbs or changes "
+                         "speed does; `squidctl sim excite` plans one)")
+    base, scales = base_and_scales(keys)
+    say("the logs smoothed", 0.02)
     lower = np.array([0.0 for _ in keys])
     strict = np.array([k in CHART_KEYS or SPEC_BY_NAME[k].positive for k in keys])
 
@@ -556,7 +623,7 @@ def identify(logs: list[FlightLog], params: VehicleParams, chart, keys: list[str
     with np.errstate(invalid="ignore", divide="ignore"):
         correlation = cov / np.outer(std, std)
     values = z * scales
-    warnings = []
+    warnings = [f"{key}: {why}" for key, why in skipped.items()]
     for i in range(len(keys)):
         for j in range(i + 1, len(keys)):
             if abs(correlation[i, j]) > INSEPARABLE:
@@ -583,7 +650,7 @@ def identify(logs: list[FlightLog], params: VehicleParams, chart, keys: list[str
         keys, [unit_of(k) for k in keys], base, stage1, values, std, correlation, fit_errors,
         holdout_errors, 1.0 / replayer.weights, int(replayer.compare.sum()), len(data.starts),
         replayer.evaluations, iterations, time.perf_counter() - started, message,
-        [log.name for log in logs], fitted_params, fitted_chart, warnings)
+        [log.name for log in logs], fitted_params, fitted_chart, warnings, skipped)
 
 
 def fitted_sets(params: VehicleParams, chart, keys: list[str], values: np.ndarray,

@@ -62,6 +62,7 @@ def identify(
         from sim.resultfile import check_png_path
 
         check_png_path(plot)  # before the work, not after it
+    _refuse_holdout_in_fit(logs, holdout or [])
     params = resolve_params(params_file)
     fin_chart = load_chart(chart)
     fit_logs = [read_flight_log(path, params.bg_m) for path in logs]
@@ -88,6 +89,25 @@ def identify(
         print_json(data)
         return
     _render(result, data)
+
+
+def _refuse_holdout_in_fit(logs: list[Path], holdout: list[Path]) -> None:
+    """A hold-out validates the fit only if the fit never saw it: the same file (or a copy of
+    it) given as both is refused."""
+    from sim.errors import InputError
+
+    def same(a: Path, b: Path) -> bool:
+        try:
+            return a.samefile(b) or (a.stat().st_size == b.stat().st_size
+                                     and a.read_bytes() == b.read_bytes())
+        except OSError:
+            return False  # the reader says what is wrong with a missing file
+
+    for held in holdout:
+        for log in logs:
+            if same(held, log):
+                raise InputError(f"--holdout {held} is also a fit log ({log}): a hold-out must "
+                                 "be a log the fit does not see")
 
 
 def _render(result, data: dict) -> None:

@@ -18,6 +18,11 @@ import pytest
 SQUIDCTL = shutil.which("squidctl")
 BINARY = bytes(range(256)) * 4  # not UTF-8 anywhere
 
+# a tank's plain CSV of a straight run: Z, φ, θ constant (what a planar maneuver logs)
+PLANAR_LOG = ("time_s,X_m,Y_m,Z_m,phi_deg,theta_deg,psi_deg,right_freq_hz,right_amplitude_deg,"
+              "right_center_deg,left_freq_hz,left_amplitude_deg,left_center_deg\n"
+              + "".join(f"{0.1 * i:.1f},{0.012 * i:.4f},0,0,0,0,0,1,45,0,1,45,0\n"
+                        for i in range(200)))
 DEEP_TOML = "a = " + "[" * 5000 + "]" * 5000 + "\n"  # tomllib recurses per level
 
 # (name, arguments, words the one line must hold[, options]); options: "code" (the exit
@@ -72,6 +77,12 @@ CASES = [
     ("closed-loop duration = 1e9", ["sim", "run", "{cl_long}", "--out", "{dir}/cl.csv"], "24 h"),
     ("closed-loop dt = 1e-7", ["sim", "run", "{cl_dt}"], "outside 0.0001..0.1 s"),
     ("closed-loop 3e6 steps", ["sim", "run", "{cl_steps}"], "steps"),
+    # issue 24, item 2: a planar log cannot show heave; item 9: a hold-out the fit sees
+    ("identify drag_z from a planar log", ["sim", "identify", "{planar}", "--estimate",
+                                           "drag_z_kg_m,pitch_damping_kg_m2"],
+     "these logs excite none of drag_z_kg_m"),
+    ("identify with the fit log as --holdout", ["sim", "identify", "{planar}", "--holdout",
+                                                "{planar}"], "is also a fit log"),
     # issue 24, item 1: a path that is not a regular file is written through, never replaced
     ("sim maneuver --out a full device", ["sim", "maneuver", "straight", "--duration", "1",
                                           "--out", "{full}"], "full: cannot write (No space",
@@ -103,6 +114,7 @@ def _files(folder: Path) -> dict[str, str]:
         "k_big": "1e9 w\n",
         "k_bad": "0 w\n1 v\n",
         "deep": DEEP_TOML,
+        "planar": PLANAR_LOG,
         "cl_long": '[[segment]]\nduration = 1e9\nmode = "heading_hold"\nheading_deg = 10.0\n',
         "cl_dt": 'dt = 1e-7\n[[segment]]\nduration = 5.0\nmode = "depth_hold"\ndepth_m = -1\n',
         "cl_steps": '[[segment]]\nduration = 30000.0\nmode = "heading_hold"\nheading_deg = 5\n',

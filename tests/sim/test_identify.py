@@ -172,3 +172,25 @@ def test_identify_cli_bad_input_is_one_line_exit_2(cli, tmp_path):
     (tmp_path / "x.csv").write_text("a,b\n1,2\n")
     bad = cli("sim", "identify", str(tmp_path / "x.csv"), "--estimate", "wobble")
     assert bad.exit_code == 2 and "not an estimable coefficient" in bad.stderr
+
+
+def test_a_planar_log_estimates_what_it_excites_and_names_the_rest(tmp_path):
+    """issue 24, item 2: a `sim maneuver straight` log holds Z, φ, θ (and v, w, p, q, r)
+    constant; the fit used to divide by their zero noise and end in a LAPACK traceback."""
+    from sim.scenario import builtin_scenario
+
+    out = tmp_path / "straight.csv"
+    run_scenario(builtin_scenario("straight", duration_s=30.0), out=out)
+    log = read_flight_log(out, PARAMS.bg_m)
+    result = identify([log], PARAMS, CHART, parse_keys("all-hydro"))
+    assert result.keys == ["drag_x_kg_m", "kx_scale"]
+    assert set(result.not_estimated) == {"drag_y_kg_m", "drag_z_kg_m", "roll_damping_kg_m2",
+                                         "pitch_damping_kg_m2", "yaw_damping_kg_m2",
+                                         "lift_yuv_kg_m", "lift_zuw_kg_m", "ky_scale"}
+    assert "heave speed w" in result.not_estimated["drag_z_kg_m"]
+    assert np.all(np.isfinite(result.estimate))
+    assert result.params.drag_z_kg_m == PARAMS.drag_z_kg_m  # kept at its base value
+    # the model's own log: the estimate is the base value
+    assert result.estimate[0] == pytest.approx(PARAMS.drag_x_kg_m, rel=1e-3)
+    with pytest.raises(InputError, match="excite none of drag_z_kg_m"):
+        identify([log], PARAMS, CHART, ["drag_z_kg_m", "pitch_damping_kg_m2"])
