@@ -23,7 +23,7 @@ import numpy as np
 from sim.errors import InputError
 
 from .grid import PRESETS, flat_plate_grid
-from .io import resume_checkpoint, save_checkpoint, write_vts
+from .io import refuse_other_checkpoint, resume_checkpoint, save_checkpoint, write_vts
 from .metrics import Geometry
 from .solver import DivergenceError, Solver, flat_plate_bcs
 
@@ -95,6 +95,8 @@ def run_blasius(preset: str = "coarse", re: float = 1.0e4, dt: float | None = No
         st = resume_checkpoint(ckpt, meta)
         s.load_state(st)
         hist_t, hist_cf = list(st["hist_t"]), list(st["hist_cf"])
+    else:
+        refuse_other_checkpoint(ckpt, meta)
     n_total = int(round(t_end / dt))
     if max_steps is not None:
         n_total = min(n_total, s.step_count + max_steps)

@@ -238,8 +238,13 @@ def run_fins(case: str = "flat", ar: float | None = None, theta: float = 30.0, n
     ar = spec.default_ar if ar is None else ar
     check_fin_inputs(ar, theta, n, periods, steps_per_period, case, grid, gap,
                      nonorthogonal_correctors)
-    from .io import resume_checkpoint, save_checkpoint, write_vts
+    from .io import refuse_other_checkpoint, resume_checkpoint, save_checkpoint, write_vts
 
+    meta = _checkpoint_meta(spec, grid, ar, theta, n, steps_per_period, re, body_half_width,
+                            smooth_sweeps, nonorthogonal_correctors, scheme, gap)
+    ckpt = Path(out_dir) / "fins_checkpoint.npz" if out_dir is not None else None
+    if not resume:  # before any work: a new run never overwrites another run's progress
+        refuse_other_checkpoint(ckpt, meta)
     g, motion, s = make_fin_solver(grid, ar, theta, n, steps_per_period, re, body_half_width,
                                    smooth_sweeps, case, gap, pressure_method,
                                    nonorthogonal_correctors, scheme)
@@ -248,9 +253,6 @@ def run_fins(case: str = "flat", ar: float | None = None, theta: float = 30.0, n
     out = Path(out_dir) if out_dir is not None else None
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
-    ckpt = out / "fins_checkpoint.npz" if out is not None else None
-    meta = _checkpoint_meta(spec, grid, ar, theta, n, steps_per_period, re, body_half_width,
-                            smooth_sweeps, nonorthogonal_correctors, scheme, gap)
     hist = _History(s, g, motion, spec, n, theta, total, steps_per_period)
     bdf2 = s.time_scheme == "bdf2"
     st = resume_checkpoint(ckpt, meta) if resume else None

@@ -54,6 +54,28 @@ def load_checkpoint(path: str | Path) -> dict:
         return {k: z[k] for k in z.files}
 
 
+def _saved_meta(path: Path) -> dict | None:
+    """The settings stored in a checkpoint, or None if it is not one of ours."""
+    import json
+
+    try:
+        st = load_checkpoint(path)
+        return json.loads(str(st["meta"]))
+    except (OSError, ValueError, KeyError):
+        return None
+
+
+def _differences(saved: dict, meta: dict) -> str:
+    """What differs between two runs' settings, for people: ``grid coarse there, medium
+    now; re 10000 there, 5000 now``."""
+    def word(value):
+        return "unset" if value is None else (f"{value:g}" if isinstance(value, float)
+                                             else str(value))
+
+    keys = [k for k in {**saved, **meta} if saved.get(k) != meta.get(k)]
+    return "; ".join(f"{k} {word(saved.get(k))} there, {word(meta.get(k))} now" for k in keys)
+
+
 def resume_checkpoint(path: Path | None, meta: dict) -> dict:
     """The checkpoint at ``path`` for ``--resume``, after checking that it exists and was
     written by a run with the same settings ``meta`` (stored in it as JSON)."""
@@ -67,5 +89,24 @@ def resume_checkpoint(path: Path | None, meta: dict) -> dict:
     st = load_checkpoint(path)
     saved = json.loads(str(st["meta"]))
     if saved != meta:
-        raise InputError(f"checkpoint in {path.parent} is for {saved}, not {meta}")
+        raise InputError(f"the checkpoint in {path.parent} is of a run with other settings "
+                         f"({_differences(saved, meta)}): resume it with its own settings, "
+                         "or start this run in another --out")
     return st
+
+
+def refuse_other_checkpoint(path: Path | None, meta: dict) -> None:
+    """A new run (no ``--resume``) must not overwrite the checkpoint of a run with other
+    settings (an interrupted run's only copy of its progress): refused, with what differs.
+    A checkpoint of the same settings is this run's own and is overwritten."""
+    from sim.errors import InputError
+
+    if path is None or not path.exists():
+        return None
+    saved = _saved_meta(path)
+    if saved == meta:
+        return None
+    what = (f"({_differences(saved, meta)})" if saved is not None
+            else "(one this version cannot read)")
+    raise InputError(f"{path.parent} holds a checkpoint of another run {what}: --resume it "
+                     "with its own settings, or give another --out")

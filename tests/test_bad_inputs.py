@@ -5,6 +5,8 @@ measured wall times."""
 
 from __future__ import annotations
 
+import io
+import json
 import os
 import shutil
 import stat
@@ -13,6 +15,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 SQUIDCTL = shutil.which("squidctl")
@@ -83,6 +86,11 @@ CASES = [
      "these logs excite none of drag_z_kg_m"),
     ("identify with the fit log as --holdout", ["sim", "identify", "{planar}", "--holdout",
                                                 "{planar}"], "is also a fit log"),
+    # item 5: a new run does not overwrite an interrupted run's checkpoint
+    ("cfd run over another run's checkpoint", ["cfd", "run", "--out", "{ckpt_fins}"],
+     "holds a checkpoint of another run (ar 0.2 there, 0.1 now"),
+    ("cfd blasius --resume of other settings", ["cfd", "blasius", "--out", "{ckpt_plate}",
+                                                "--resume"], "re 5000 there, 10000 now"),
     # issue 24, item 1: a path that is not a regular file is written through, never replaced
     ("sim maneuver --out a full device", ["sim", "maneuver", "straight", "--duration", "1",
                                           "--out", "{full}"], "full: cannot write (No space",
@@ -124,6 +132,12 @@ def _files(folder: Path) -> dict[str, str]:
         path = folder / name
         path.write_bytes(content if isinstance(content, bytes) else content.encode())
         names[name] = str(path)
+    for name, (file, meta) in _CHECKPOINTS.items():  # an interrupted run's checkpoint
+        (folder / name).mkdir()
+        buffer = io.BytesIO()
+        np.savez(buffer, meta=json.dumps(meta))
+        (folder / name / file).write_bytes(buffer.getvalue())
+        names[name] = str(folder / name)
     for name in ("full", "full_png"):  # copies of /dev/full's node: never the real one
         path = folder / ("full.png" if name == "full_png" else "full")
         if CAN_MKNOD:
@@ -132,6 +146,11 @@ def _files(folder: Path) -> dict[str, str]:
     return names
 
 
+_CHECKPOINTS = {
+    "ckpt_fins": ("fins_checkpoint.npz", {"grid": "coarse", "ar": 0.2, "theta": 30.0, "n": 4.0,
+                                          "spp": 40, "re": 10000.0, "b": 0.2, "sweeps": 0}),
+    "ckpt_plate": ("checkpoint.npz", {"grid": "coarse", "re": 5000.0, "dt": 0.01}),
+}
 CAN_MKNOD = hasattr(os, "geteuid") and os.geteuid() == 0 and os.path.exists("/dev/full")
 
 
