@@ -91,6 +91,10 @@ CASES = [
      "holds a checkpoint of another run (ar 0.2 there, 0.1 now"),
     ("cfd blasius --resume of other settings", ["cfd", "blasius", "--out", "{ckpt_plate}",
                                                 "--resume"], "re 5000 there, 10000 now"),
+    # item 6: a calibration beyond what a servo takes
+    ("calibration min -5000 max 99999 µs", ["board", "servo-test", "--servos", "sim",
+                                            "--calibration", "{cal_wide}"],
+     "min..max -5000..99999 is outside the hobby-servo pulse range 500..2500"),
     # issue 24, item 1: a path that is not a regular file is written through, never replaced
     ("sim maneuver --out a full device", ["sim", "maneuver", "straight", "--duration", "1",
                                           "--out", "{full}"], "full: cannot write (No space",
@@ -123,6 +127,8 @@ def _files(folder: Path) -> dict[str, str]:
         "k_bad": "0 w\n1 v\n",
         "deep": DEEP_TOML,
         "planar": PLANAR_LOG,
+        "cal_wide": 'units = "us"\n[servo."right.r1"]\nmin = -5000.0\nmax = 99999.0\n'
+                    'per_unit = 1000.0\n',
         "cl_long": '[[segment]]\nduration = 1e9\nmode = "heading_hold"\nheading_deg = 10.0\n',
         "cl_dt": 'dt = 1e-7\n[[segment]]\nduration = 5.0\nmode = "depth_hold"\ndepth_m = -1\n',
         "cl_steps": '[[segment]]\nduration = 30000.0\nmode = "heading_hold"\nheading_deg = 5\n',

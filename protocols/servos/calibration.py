@@ -16,7 +16,9 @@ Each output has ``channel`` (the driver's channel: Maestro/PCA9685 channel numbe
 across boards, Dynamixel ID − 1), ``direction`` (+1 or −1: which way the servo turns for a
 positive angle), ``neutral`` (the pulse in µs, or the position in ticks, of 0°/0 mL),
 ``per_unit`` (µs or ticks per degree or per mL) and hard ``min``/``max`` (µs or ticks: the
-mechanical stops; the board never commands beyond them).
+mechanical stops; the board never commands beyond them).  ``min``/``max`` must lie inside what
+the hardware takes (:data:`HARDWARE_RANGE`: 500..2500 µs for a hobby servo, 0..4095 ticks for a
+Dynamixel), so no file can make the board command a pulse a servo cannot follow.
 
     output = clip(neutral + direction · per_unit · value, min, max)
 
@@ -55,6 +57,12 @@ OUTPUT_NAMES = tuple([f"right.r{i}" for i in range(1, N_RAYS_PER_FIN + 1)]
                      + [f"left.r{i}" for i in range(1, N_RAYS_PER_FIN + 1)]
                      + ["caudal.upper", "caudal.lower", "ballast.fore", "ballast.aft"])
 UNITS = ("us", "position")
+# What the hardware can take, whatever a file says: a hobby servo's pulse (about 500-2500 µs;
+# beyond it a servo strains against its own stop or ignores the pulse) and a Dynamixel X's
+# goal position in position mode (0..4095 ticks, one turn).
+HARDWARE_RANGE = {"us": (500.0, 2500.0), "position": (0.0, 4095.0)}
+HARDWARE_WORDS = {"us": "the hobby-servo pulse range 500..2500 µs",
+                  "position": "a Dynamixel's position range 0..4095 ticks"}
 DEFAULTS = {  # units -> (neutral, per_unit, min, max)
     "us": (1500.0, 10.0, 600.0, 2400.0),
     "position": (2048.0, 4096.0 / 360.0, 1024.0, 3072.0),
@@ -95,8 +103,12 @@ class Calibration:
             raise InputError(f"calibration units must be one of {', '.join(UNITS)}, got {units!r}")
         if len(outputs) != N_OUTPUTS:
             raise InputError(f"a calibration has {N_OUTPUTS} outputs, got {len(outputs)}")
+        low, high = HARDWARE_RANGE[units]
         for name, out in zip(OUTPUT_NAMES, outputs, strict=True):
             problem = out.problem()
+            if problem is None and not (low <= out.min and out.max <= high):
+                problem = (f"min..max {out.min:g}..{out.max:g} is outside "
+                           f"{HARDWARE_WORDS[units]}")
             if problem:
                 raise InputError(f"calibration {source}: {name}: {problem}")
         channels = [o.channel for o in outputs]

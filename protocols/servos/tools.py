@@ -16,7 +16,14 @@ import numpy as np
 from sim.errors import InputError
 
 from .base import CalibratedSink, ServoDriver
-from .calibration import N_ANGLE_OUTPUTS, N_OUTPUTS, N_RAYS_PER_FIN, OUTPUT_NAMES, Calibration
+from .calibration import (
+    HARDWARE_RANGE,
+    N_ANGLE_OUTPUTS,
+    N_OUTPUTS,
+    N_RAYS_PER_FIN,
+    OUTPUT_NAMES,
+    Calibration,
+)
 
 SAFE_AMPLITUDE_DEG = 30.0   # servo-test never sweeps wider
 SAFE_SPEED_DEG_S = 90.0     # nor faster (peak of the sine: 2π·A/period)
@@ -117,7 +124,7 @@ class CalibrationSession:
         self.cal = calibration
         self.sink = CalibratedSink(driver)
         self.index = 0
-        self.guard = (500.0, 2500.0) if calibration.units == "us" else (0.0, 4095.0)
+        self.guard = HARDWARE_RANGE[calibration.units]  # the one range a calibration may use
         self.position = float(calibration.neutral[0])
         self.sink.neutral()
 

@@ -105,3 +105,15 @@ def test_limits_without_the_flat_fin_are_refused():
 
     with pytest.raises(InputError, match="does not contain 0°"):
         BoardCore(Sink(), angle_limits=(np.full(36, 10.0), np.full(36, 90.0)))
+
+
+@pytest.mark.parametrize("units, low, high", [("us", 499.0, 2400.0), ("us", 600.0, 2501.0),
+                                              ("position", -1.0, 3072.0),
+                                              ("position", 1024.0, 4096.0)])
+def test_stops_beyond_what_the_hardware_takes_are_refused(units, low, high):
+    """issue 24, item 6: min = -5000, max = 99999 µs was accepted and servo-test commanded
+    -5000..16 500 µs."""
+    with pytest.raises(InputError, match="outside"):
+        Calibration.default(units).with_output(0, min=low, max=high)
+    edge = {"us": (500.0, 2500.0), "position": (0.0, 4095.0)}[units]
+    assert Calibration.default(units).with_output(0, min=edge[0], max=edge[1]).min[0] == edge[0]
