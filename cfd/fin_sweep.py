@@ -112,14 +112,18 @@ DETAIL_COLUMNS = ("J", "Kx", "theta_deg", "aspect_ratio", "n", "mean_fx", "thrus
 
 def write_sweep_csv(rows: list[dict], path: Path) -> Path:
     """``path``: exactly the columns ``squidctl chart fit`` accepts (it refuses unknown ones);
-    ``<stem>_details.csv`` beside it: n, mean X_T, thrust, η and wall time too."""
+    ``<stem>_details.csv`` beside it: n, mean X_T, thrust, η and wall time too.  Both are
+    result files (``sim.resultfile.StreamedFile``: ``NAME.partial`` renamed with the end line,
+    a comment ``chart fit`` skips)."""
     import csv
+
+    from sim.resultfile import StreamedFile
 
     path = Path(path)
     details = path.with_name(path.stem + "_details.csv")
     for p, cols in ((path, CHART_COLUMNS), (details, DETAIL_COLUMNS)):
-        with open(p, "w", newline="") as fh:
-            w = csv.DictWriter(fh, fieldnames=cols)
+        with StreamedFile(p) as out:
+            w = csv.DictWriter(out.stream, fieldnames=cols)
             w.writeheader()
             for r in rows:
                 w.writerow({k: r[k] for k in cols})

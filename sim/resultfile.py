@@ -90,8 +90,9 @@ class StreamedFile:
     ``PATH``, from any method."""
 
     def __init__(self, path: str | Path, flush_s: float = 1.0,
-                 clock: Callable[[], float] = time.monotonic):
+                 clock: Callable[[], float] = time.monotonic, end_line: bool = True):
         self.path = Path(path)
+        self._end = END_LINE + "\n" if end_line else ""  # False: a JSON file ends itself
         self._target, self.through = _target(self.path)
         self.partial = (None if self.through
                         else self._target.with_name(self._target.name + PARTIAL_SUFFIX))
@@ -134,7 +135,7 @@ class StreamedFile:
         if self.committed:
             return self.path
         try:
-            self._file.write(END_LINE + "\n")
+            self._file.write(self._end)
             self._file.flush()
             if not self.through:
                 os.fsync(self._file.fileno())

@@ -54,6 +54,13 @@ UNITS = {"right_freq": "Hz", "left_freq": "Hz", "freq": "Hz", "amplitude": "deg"
          "center": "deg", "caudal": "deg", "bg": "m"}
 
 RESULT_COLUMNS = STATE_COLUMNS + ("steady_speed_m_s", "turning_diameter_m", "depth_rate_m_s")
+
+# The largest sweep one command runs: refused before anything is drawn or allocated.
+MAX_RUNS = 1_000_000
+MAX_VEHICLE_STEPS = 10**10        # runs × steps: about an hour at 3·10⁶ steps/s (two cores)
+MAX_MEMORY_BYTES = 2 * 1024**3    # what the sweep's arrays (and rows kept for JSON) may take
+_JSON_ROW_BYTES = 1500            # a row kept as a Python dict for --format json, measured
+_CHUNK_STEPS = 5_000_000          # vehicle steps per kernel call: Ctrl-C waits for one at most
 _N_OUT = 15
 _MIN_TURN_RATE = math.radians(0.01)  # rad/s: slower than this is "not turning"
 
@@ -158,28 +165,16 @@ class SweepResult:
         steps = self.results.shape[0] * round(self.duration_s / self.dt)
         return steps / self.wall_time_s if self.wall_time_s > 0 else math.inf
 
-    def rows(self) -> list[dict]:
-        out = []
-        for i in range(self.results.shape[0]):
-            row = {"run": i + 1}
-            row.update({v: float(x) for v, x in zip(self.variables, self.values[i], strict=False)})
-            for name, value in zip(RESULT_COLUMNS, self.results[i], strict=False):
-                row[name] = None if not math.isfinite(value) else float(value)
-            out.append(row)
-        return out
+    def rows(self, limit: int | None = None) -> list[dict]:
+        n = self.results.shape[0] if limit is None else min(limit, self.results.shape[0])
+        return [_row(i, self.variables, self.values[i], self.results[i]) for i in range(n)]
 
     def write_csv(self, path) -> None:
-        header = ["run", *self.variables, *RESULT_COLUMNS]
-        table = np.column_stack([np.arange(1, self.results.shape[0] + 1), self.values,
-                                 self.results])
-        import io
-
-        from .resultfile import write_atomic
-
-        text = io.StringIO()
-        np.savetxt(text, table, delimiter=",", header=",".join(header), comments="",
-                   fmt=["%d"] + ["%.9g"] * (table.shape[1] - 1))
-        write_atomic(path, text.getvalue())
+        """The table as the sweep streams it (:class:`SweepFiles`: the end line at the end)."""
+        files = SweepFiles(path)
+        files.open(self.variables, self.maneuver, self.duration_s, self.dt)
+        files.rows(0, self.values, self.results)
+        files.commit(self)
 
     def to_dict(self, with_rows: bool = True) -> dict:
         data = {"maneuver": self.maneuver, "runs": int(self.results.shape[0]),
@@ -189,6 +184,100 @@ class SweepResult:
         if with_rows:
             data["rows"] = self.rows()
         return data
+
+
+def _row(i: int, variables, values, results) -> dict:
+    row = {"run": i + 1}
+    row.update({v: float(x) for v, x in zip(variables, values, strict=False)})
+    for name, value in zip(RESULT_COLUMNS, results, strict=False):
+        row[name] = None if not math.isfinite(value) else float(value)
+    return row
+
+
+class SweepFiles:
+    """A sweep's CSV and JSON, streamed as its chunks finish (:class:`sim.resultfile.
+    StreamedFile`: ``NAME.partial``, renamed when the sweep ends).  The CSV ends with the end
+    line every result file has; the JSON stays JSON and ends with the key ``"end"`` holding
+    that line.  Opened by :func:`run_sweep` only after every check has passed."""
+
+    def __init__(self, csv_path=None, json_path=None, extra: dict | None = None):
+        self.csv_path, self.json_path, self.extra = csv_path, json_path, dict(extra or {})
+        self._csv = self._json = None
+        self._rows = 0
+
+    def open(self, names: list[str], maneuver: str, duration_s: float, dt: float) -> None:
+        import json
+
+        from .resultfile import StreamedFile
+
+        self.names = list(names)
+        if self.csv_path is not None:
+            self._csv = StreamedFile(self.csv_path)
+            self._csv.write(",".join(["run", *names, *RESULT_COLUMNS]) + "\n")
+        if self.json_path is not None:
+            self._json = StreamedFile(self.json_path, end_line=False)  # its "end" key instead
+            head = {"maneuver": maneuver, "variables": list(names), "duration_s": duration_s,
+                    "dt_s": dt}
+            self._json.write(json.dumps(head, ensure_ascii=False)[:-1] + ', "rows": [\n')
+
+    def rows(self, start: int, values: np.ndarray, results: np.ndarray) -> None:
+        """Runs ``start + 1 …`` (results in output units: angles in degrees)."""
+        import json
+
+        start = int(start)
+        if self._csv is not None:
+            table = np.column_stack([np.arange(start + 1, start + 1 + len(values)), values,
+                                     results])
+            np.savetxt(self._csv.stream, table, delimiter=",",
+                       fmt=["%d"] + ["%.9g"] * (table.shape[1] - 1))
+            self._csv.tick()
+        if self._json is not None:
+            for k in range(len(values)):
+                sep = ",\n" if self._rows + k else ""
+                self._json.stream.write(sep + json.dumps(
+                    _row(start + k, self.names, values[k], results[k]), allow_nan=False))
+            self._json.tick()
+        self._rows += len(values)
+
+    def commit(self, result: SweepResult) -> None:
+        import json
+
+        from .resultfile import END_LINE
+
+        if self._csv is not None:
+            self._csv.commit()
+        if self._json is not None:
+            tail = {**result.to_dict(with_rows=False), **self.extra, "end": END_LINE}
+            for key in ("maneuver", "variables", "duration_s", "dt_s"):
+                tail.pop(key)
+            self._json.write("\n], " + json.dumps(tail, ensure_ascii=False, allow_nan=False)[1:])
+            self._json.commit()
+
+    def abort(self) -> None:
+        for file in (self._csv, self._json):
+            if file is not None:
+                file.abort()
+
+
+def check_sweep_size(runs: int, n_steps: int, n_variables: int, n_params: int,
+                     rows_in_memory: bool = False) -> None:
+    """Refuse a sweep beyond :data:`MAX_RUNS` runs, :data:`MAX_VEHICLE_STEPS` vehicle steps
+    or :data:`MAX_MEMORY_BYTES` of arrays (and of rows kept for ``--format json``)."""
+    if runs > MAX_RUNS:
+        raise InputError(f"{runs} runs is more than one sweep runs ({MAX_RUNS:.0e}): split it "
+                         "(--seed) or use a coarser --grid")
+    steps = runs * n_steps
+    if steps > MAX_VEHICLE_STEPS:
+        raise InputError(f"{runs} runs × {n_steps} steps is {steps:.3g} vehicle steps, more "
+                         f"than one sweep runs ({MAX_VEHICLE_STEPS:.0e}): fewer runs, a "
+                         "shorter --duration or a longer --dt")
+    per_run = 8 * (n_variables + sixdof.N_COMMAND + n_params + _N_OUT) \
+        + (_JSON_ROW_BYTES if rows_in_memory else 0)
+    if runs * per_run > MAX_MEMORY_BYTES:
+        raise InputError(f"{runs} runs need about {runs * per_run / 2**30:.1f} GiB, more than "
+                         f"a sweep may take ({MAX_MEMORY_BYTES / 2**30:.0f} GiB)"
+                         + ("; without --format json the rows are not kept in memory"
+                            if rows_in_memory else ""))
 
 
 def parse_grid(text: str) -> tuple[str, np.ndarray]:
@@ -247,11 +336,13 @@ def design(grid: list[tuple[str, np.ndarray]] | None = None,
         names = [name for name, _ in grid]
         if len(set(names)) != len(names):
             raise InputError("a sweep variable is named twice")
+        check_sweep_size(math.prod(len(values) for _, values in grid), 0, 0, 0)
         mesh = np.meshgrid(*[values for _, values in grid], indexing="ij")
         return names, np.column_stack([m.ravel() for m in mesh])
     if ranges:
         if draws < 1:
             raise InputError("--random N: the number of random draws must be >= 1")
+        check_sweep_size(draws, 0, 0, 0)  # before anything is drawn
         names = [name for name, _, _ in ranges]
         if len(set(names)) != len(names):
             raise InputError("a sweep variable is named twice")
@@ -288,10 +379,15 @@ def sweep_chunk(commands, param_rows, dt, n_steps, window_steps) -> np.ndarray:
 
 def run_sweep(names: list[str], values: np.ndarray, params: VehicleParams, chart,
               maneuver: str = "circle", duration_s: float = 60.0, dt: float = 0.01,
-              chunks: int = 1, progress=None, dask_address: str | None = None) -> SweepResult:
+              chunks: int = 1, progress=None, dask_address: str | None = None,
+              files: SweepFiles | None = None, rows_in_memory: bool = False) -> SweepResult:
     """Run every row of ``values``; ``progress(done, total)`` is called after each chunk.
 
-    ``dask_address`` (``tcp://HOST:PORT``): run the chunks on that Dask cluster instead."""
+    ``dask_address`` (``tcp://HOST:PORT``): run the chunks on that Dask cluster instead.
+    ``files``: opened once every check has passed, fed each chunk's rows as it finishes,
+    committed at the end (left ``.partial`` on any exception).  A chunk is at most
+    :data:`_CHUNK_STEPS` vehicle steps, so an interrupt is answered within about a second.
+    ``rows_in_memory``: the caller keeps every row (``--format json``), counted in the limit."""
     from .envelope import envelope_for
     from .scenario import builtin_scenario, steady_window  # noqa: F401 (same window rule)
 
@@ -310,8 +406,10 @@ def run_sweep(names: list[str], values: np.ndarray, params: VehicleParams, chart
     scenario = builtin_scenario(maneuver, duration_s=duration_s, dt=dt)
     base_command = sixdof.pack_command(scenario.segments[0].command, params)
     runs = values.shape[0]
+    packed = sixdof.pack_params(params, chart)
+    check_sweep_size(runs, n_steps, len(names), len(packed), rows_in_memory)
     commands = np.tile(base_command, (runs, 1))
-    param_rows = np.tile(sixdof.pack_params(params, chart), (runs, 1))
+    param_rows = np.tile(packed, (runs, 1))
     param_columns = [j for j, n in enumerate(names) if n not in COMMAND_VARIABLES]
     for j, name in enumerate(names):
         if name in COMMAND_VARIABLES:
@@ -329,12 +427,37 @@ def run_sweep(names: list[str], values: np.ndarray, params: VehicleParams, chart
                 cache[key] = sixdof.pack_params(varied, chart)
             param_rows[i] = cache[key]
     results = np.empty((runs, _N_OUT))
-    bounds = np.linspace(0, runs, max(1, min(chunks, runs)) + 1).astype(int)
+    per_chunk = max(1, _CHUNK_STEPS // n_steps)
+    bounds = np.linspace(0, runs, max(1, min(runs, max(chunks, -(-runs // per_chunk)))) + 1
+                         ).astype(int)
+    if files is not None:
+        files.open(names, maneuver, duration_s, dt)
+    try:
+        wall = _run_chunks(commands, param_rows, dt, n_steps, window_steps, results, bounds,
+                           progress, dask_address, values, files)
+    except BaseException:
+        if files is not None:
+            files.abort()
+        raise
+    result = SweepResult(list(names), values, results, maneuver, duration_s, dt, wall)
+    if files is not None:
+        files.commit(result)
+    return result
+
+
+def _to_output_units(results: np.ndarray) -> None:
+    for i in (3, 4, 5, 9, 10, 11):  # angles to degrees, as every other output
+        results[:, i] = np.degrees(results[:, i])
+
+
+def _run_chunks(commands, param_rows, dt, n_steps, window_steps, results, bounds, progress,
+                dask_address, values, files) -> float:
+    runs = len(results)
     started = time.perf_counter()
+    pairs = list(zip(bounds[:-1], bounds[1:], strict=True))
     if dask_address is not None:
         from .distributed import map_on_dask
 
-        pairs = list(zip(bounds[:-1], bounds[1:], strict=True))
         # progress in runs, as the local path reports it (the chunks are equal to ±1 run)
         chunks_out = map_on_dask(
             dask_address, sweep_chunk,
@@ -343,12 +466,15 @@ def run_sweep(names: list[str], values: np.ndarray, params: VehicleParams, chart
             (lambda finished, total: progress(int(round(finished / total * runs)), runs)))
         for (a, b), chunk in zip(pairs, chunks_out, strict=True):
             results[a:b] = chunk
+            _to_output_units(results[a:b])
+            if files is not None:
+                files.rows(a, values[a:b], results[a:b])
     else:
-        for a, b in zip(bounds[:-1], bounds[1:], strict=False):
+        for a, b in pairs:
             sweep_kernel(commands[a:b], param_rows[a:b], dt, n_steps, window_steps, results[a:b])
+            _to_output_units(results[a:b])
+            if files is not None:
+                files.rows(a, values[a:b], results[a:b])
             if progress is not None:
                 progress(int(b), runs)
-    wall = time.perf_counter() - started
-    for i in (3, 4, 5, 9, 10, 11):  # angles to degrees, as every other output
-        results[:, i] = np.degrees(results[:, i])
-    return SweepResult(list(names), values, results, maneuver, duration_s, dt, wall)
+    return time.perf_counter() - started

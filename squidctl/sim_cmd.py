@@ -309,18 +309,12 @@ def sweep(
 
     Variables: right_freq, left_freq, freq, amplitude, center, caudal, bg, or any real
     parameter (e.g. lift_yuv_kg_m).  With --dask the same chunks run on a cluster."""
-    import json as _json
-
     from sim.charts import load_chart
-    from sim.errors import InputError
     from sim.params import resolve_params
-    from sim.resultfile import write_atomic
-    from sim.sweep import RESULT_COLUMNS, design, parse_grid, parse_range, run_sweep
+    from sim.sweep import RESULT_COLUMNS, SweepFiles, design, parse_grid, parse_range, run_sweep
 
     names, values = design([parse_grid(g) for g in grid or []] or None,
                            [parse_range(r) for r in ranges or []] or None, random, seed)
-    if len(values) > 1_000_000:
-        raise InputError(f"{len(values)} runs is more than this command runs at once (10⁶)")
     params = resolve_params(params_file)
     fin_chart = load_chart(chart)
     if dask is not None:
@@ -329,25 +323,25 @@ def sweep(
         require_dask()
     from ._output import progress_bar
 
+    extra = dict(chart=fin_chart.name, params=str(params_file) if params_file else params.preset,
+                 backend=f"dask {dask}" if dask else "local")
+    files = (SweepFiles(out, json_file, extra)
+             if out is not None or json_file is not None else None)
+    as_json = output is OutputFormat.json
     with progress_bar("sweep") as update:
         result = run_sweep(names, values, params, fin_chart, maneuver_name, duration, dt,
                            chunks=min(50, max(1, len(values) // 8)), progress=update,
-                           dask_address=dask)
-    data = result.to_dict()
-    data.update(chart=fin_chart.name, params=str(params_file) if params_file else params.preset,
-                backend=f"dask {dask}" if dask else "local")
-    if out is not None:
-        result.write_csv(out)
-    if json_file is not None:
-        write_atomic(json_file, _json.dumps(data, indent=1, ensure_ascii=False, allow_nan=False))
-    if output is OutputFormat.json:
+                           dask_address=dask, files=files, rows_in_memory=as_json)
+    data = result.to_dict(with_rows=as_json)
+    data.update(extra)
+    if as_json:
         print_json(data)
         return
     shown = ["X_m", "Y_m", "Z_m", "psi_deg", "steady_speed_m_s", "turning_diameter_m",
              "depth_rate_m_s"]
     assert set(shown) <= set(RESULT_COLUMNS)
     rows = [[r["run"], *[r[v] for v in names], *[r[c] for c in shown]]
-            for r in data["rows"][:max(0, show)]]
+            for r in result.rows(limit=max(0, show))]
     print_table(f"Sweep of {maneuver_name}: {data['runs']} runs × {duration:g} s (dt {dt:g} s)",
                 ["run", *names, *shown], rows,
                 caption=f"{data['wall_time_s']:.3g} s wall, "

@@ -91,6 +91,11 @@ CASES = [
      "holds a checkpoint of another run (ar 0.2 there, 0.1 now"),
     ("cfd blasius --resume of other settings", ["cfd", "blasius", "--out", "{ckpt_plate}",
                                                 "--resume"], "re 5000 there, 10000 now"),
+    # item 4: a sweep beyond its stated limits, refused before anything is drawn
+    ("sweep --random 1e9", ["sim", "sweep", "--range", "freq=0.5:1.5", "--random", "1000000000",
+                            "--duration", "5"], "more than one sweep runs (1e+06)"),
+    ("sweep 1e6 runs x 24 h", ["sim", "sweep", "--range", "freq=0.5:1.5", "--random", "1000000",
+                               "--duration", "86000", "--dt", "0.1"], "vehicle steps"),
     # item 6: a calibration beyond what a servo takes
     ("calibration min -5000 max 99999 µs", ["board", "servo-test", "--servos", "sim",
                                             "--calibration", "{cal_wide}"],

@@ -172,3 +172,23 @@ def test_a_closed_loop_run_streams_as_it_goes_and_is_checked_first(tmp_path):
     with pytest.raises(InputError, match="24 h"):
         run_scenario(too_long, out=tmp_path / "long.csv")
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.skipif(SQUIDCTL is None, reason="the squidctl console script is not installed")
+def test_ctrl_c_on_a_large_sweep_is_answered_quickly_and_names_what_it_left(tmp_path):
+    """issue 24, items 4 and 12: Ctrl-C took 6-15 s (one kernel call for a fiftieth of the
+    sweep) and named a .partial that did not exist."""
+    run = subprocess.Popen([SQUIDCTL, "sim", "sweep", "--range", "freq=0.5:1.5", "--random",
+                            "100000", "--duration", "60", "--out", str(tmp_path / "s.csv")],
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    partial = tmp_path / "s.csv.partial"
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and (not partial.exists() or partial.stat().st_size < 2000):
+        time.sleep(0.05)  # streaming: the first chunks' rows are in the file
+    assert partial.exists() and partial.stat().st_size >= 2000
+    sent = time.monotonic()
+    run.send_signal(signal.SIGINT)
+    _, err = run.communicate(timeout=60)
+    assert time.monotonic() - sent < 3.0
+    assert run.returncode == 130 and "Traceback" not in err
+    assert f"left incomplete: {partial}" in err and not (tmp_path / "s.csv").exists()

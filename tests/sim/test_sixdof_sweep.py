@@ -11,6 +11,7 @@ import pytest
 from sim.charts import load_chart
 from sim.errors import InputError
 from sim.params import load_preset
+from sim.resultfile import END_LINE
 from sim.scenario import builtin_scenario, run_scenario
 from sim.sweep import RESULT_COLUMNS, design, parse_grid, parse_range, run_sweep
 
@@ -72,9 +73,11 @@ def test_sweep_cli_writes_csv_and_json(cli, tmp_path):
                  "0.02", "--out", str(csv), "--json", str(js))
     assert result.exit_code == 0, result.stderr
     lines = csv.read_text().splitlines()
-    assert lines[0].startswith("run,left_freq,X_m") and len(lines) == 4
+    assert lines[0].startswith("run,left_freq,X_m") and len(lines) == 5
+    assert lines[-1] == END_LINE  # streamed, and complete like every result file
     data = json.loads(js.read_text())
     assert data["runs"] == 3 and [r["left_freq"] for r in data["rows"]] == [0.5, 0.75, 1.0]
+    assert data["end"] == END_LINE and data["chart"] == "ch4" and data["backend"] == "local"
     bad = cli("sim", "sweep", "--grid", "wobble=1:2:2")
     assert bad.exit_code == 2 and "unknown sweep variable" in bad.stderr
 
@@ -135,3 +138,41 @@ def test_replay_kernel_equals_serial_and_the_scenario_integrator():
                          0.0, logged, np.empty((rows - 1, 4)), 0, 10, np.empty(sixdof.N_STATE))
         np.testing.assert_allclose(parallel[1, starts[s] + 1:stops[s]], logged, rtol=1e-12,
                                    atol=1e-12)
+
+
+def test_a_sweep_beyond_its_limits_is_refused_before_anything_is_drawn():
+    """issue 24, item 4: --random 1000000000 grew memory ~350 MB/s until the machine ran out."""
+    import time
+
+    from sim.sweep import MAX_RUNS, check_sweep_size
+
+    started = time.perf_counter()
+    with pytest.raises(InputError, match="more than one sweep runs"):
+        design(ranges=[parse_range("freq=0.5:1")], draws=10**9)
+    with pytest.raises(InputError, match="more than one sweep runs"):
+        design(grid=[parse_grid("freq=0.5:1:1001"), parse_grid("amplitude=20:40:1001")])
+    assert time.perf_counter() - started < 0.5  # nothing was drawn
+    with pytest.raises(InputError, match="vehicle steps"):
+        check_sweep_size(MAX_RUNS, 100_000, 1, 100)
+    with pytest.raises(InputError, match="without --format json"):
+        check_sweep_size(MAX_RUNS, 500, 1, 100, rows_in_memory=True)
+    check_sweep_size(MAX_RUNS, 500, 1, 100)  # 10⁶ runs of 5 s: within every limit
+
+
+def test_a_sweep_streams_its_rows_chunk_by_chunk(tmp_path):
+    from sim.sweep import SweepFiles
+
+    seen = []
+
+    class Spy(SweepFiles):
+        def rows(self, start, values, results):
+            seen.append((start, len(values), (tmp_path / "s.csv.partial").exists()))
+            super().rows(start, values, results)
+
+    names, values = design(grid=[parse_grid("left_freq=0.5:1.0:6")])
+    result = run_sweep(names, values, PARAMS, CHART, "circle", 2.0, 0.02, chunks=3,
+                       files=Spy(tmp_path / "s.csv"))
+    assert [s[:2] for s in seen] == [(0, 2), (2, 2), (4, 2)] and all(s[2] for s in seen)
+    lines = (tmp_path / "s.csv").read_text().splitlines()
+    assert len(lines) == 1 + 6 + 1 and lines[-1] == END_LINE
+    assert float(lines[3].split(",")[1]) == pytest.approx(result.values[2, 0])
