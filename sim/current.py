@@ -26,6 +26,8 @@ import numpy as np
 
 from .errors import InputError
 
+MAX_CURRENT_M_S = 3.0  # |velocity| of a current: more than the strongest tidal races
+
 
 @dataclass(frozen=True)
 class OceanCurrent:
@@ -42,9 +44,14 @@ class OceanCurrent:
         if len(vel) != 3 or not all(math.isfinite(v) for v in vel):
             raise InputError(f"a current is 3 finite numbers (m/s, earth frame x, y, z up), "
                              f"got {self.velocity_m_s!r}")
+        speed = math.sqrt(sum(v * v for v in vel))
+        if speed > MAX_CURRENT_M_S:
+            raise InputError(f"a current of {speed:.3g} m/s is beyond any sea or tank "
+                             f"(at most {MAX_CURRENT_M_S:g} m/s, the strongest tidal races; "
+                             "Model-4 swims about 0.3 m/s)")
         object.__setattr__(self, "velocity_m_s", vel)
-        if not (math.isfinite(self.variation_m_s) and self.variation_m_s >= 0):
-            raise InputError(f"current variation must be >= 0 m/s, got {self.variation_m_s!r}")
+        if not (math.isfinite(self.variation_m_s) and 0 <= self.variation_m_s <= MAX_CURRENT_M_S):
+            raise InputError(f"current variation must be 0..3 m/s, got {self.variation_m_s!r}")
         low, high = self.period_s
         if not (math.isfinite(low) and math.isfinite(high) and 0 < low <= high):
             raise InputError(f"current periods must be 0 < low <= high s, got {self.period_s!r}")

@@ -1,6 +1,6 @@
 """The options every group shares, defined once: the same name, metavar and help for the same
 thing in every command (``--params``, ``--chart``, ``--target``, ``--baud``, ``--key``,
-``--format``).  Import-light: typer only."""
+``--format``, ``--current``).  Import-light: typer only."""
 
 from __future__ import annotations
 
@@ -38,6 +38,15 @@ def key_option():
                         help="MAVLink 2 signing key file (32 bytes or 64 hex digits).")
 
 
-def format_option(what: str = "table or json.", default=OutputFormat.table,
+def current_option(what: str = ""):
+    return typer.Option(None, "--current", metavar="VX,VY[,VZ]",
+                        help="A constant ocean current [m/s] in the earth frame the run starts "
+                             "in: X along the vehicle's heading at the start, Y to its port "
+                             "side, Z up; e.g. 0.05,0,0 flows the way it faces (at most 3 m/s)"
+                             + (f" ({what})" if what else "") + ".")
+
+
+def format_option(what: str = "Output: a table to read (default) or JSON for programs, on "
+                              "stdout.", default=OutputFormat.table,
                   metavar: str = "table|json"):
     return typer.Option(default, "--format", metavar=metavar, help=what)

@@ -38,9 +38,15 @@ def rays(
         raise InputError(problem)
     if not (np.isfinite(ramp) and ramp >= 0):
         raise InputError(f"--ramp must be >= 0 s, got {ramp:g}")
+    from sim.envelope import MAX_DURATION_S
+
     times = np.asarray(time, dtype=float)
     if not np.all(np.isfinite(times)):
         raise InputError("--time must be finite")
+    outside = times[np.abs(times) > MAX_DURATION_S]
+    if outside.size:
+        raise InputError(f"--time {outside[0]:g} s is beyond a run's length (|t| <= "
+                         f"{MAX_DURATION_S:g} s, 24 h)")
     angles = ray_angles_deg(times, freq, amplitude, center, k, params.rays_per_fin,
                             params.amplitude_taper, ramp)
     stations = ray_stations(params.rays_per_fin) * params.fin_length_m

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import typer
 
-from ._options import baud_option, format_option, key_option, target_option
+from ._options import baud_option, current_option, format_option, key_option, target_option
 from ._output import OutputFormat, note, print_json, print_table
 
 app = typer.Typer(no_args_is_help=True)
@@ -32,9 +32,7 @@ def serve(
     rate: float = typer.Option(50.0, "--rate", help="Loop rate [Hz]; must divide the model's 100 Hz (a whole number of 0.01 s steps per tick)."),
     system_id: int = typer.Option(1, "--system-id", help="MAVLink system id of the vehicle."),
     baud: int = baud_option(),
-    current: str | None = typer.Option(None, "--current", metavar="VX,VY[,VZ]",
-                                       help="A constant ocean current [m/s], earth frame "
-                                            "(--target sim only)."),
+    current: str | None = current_option("--target sim only"),
     output: OutputFormat = format_option("Summary at exit: table or json."),
 ) -> None:
     """Serve the vehicle to a ground station until Ctrl-C (or --duration)."""

@@ -9,7 +9,14 @@ from pathlib import Path
 import typer
 
 from . import sim_identify_cmd
-from ._options import baud_option, chart_option, format_option, params_option, target_option
+from ._options import (
+    baud_option,
+    chart_option,
+    current_option,
+    format_option,
+    params_option,
+    target_option,
+)
 from ._output import OutputFormat, fmt, note, print_json, print_table
 
 app = typer.Typer(no_args_is_help=True)
@@ -98,9 +105,7 @@ def _with_current(scenario, current: str | None):
     return replace(scenario, current=parse_current(current))
 
 
-CurrentOpt = typer.Option(None, "--current", metavar="VX,VY[,VZ]",
-                          help="A constant ocean current [m/s], earth frame (x north... as the "
-                               "model: X forward at start, Y to port, Z up), e.g. 0.05,0,0.")
+CurrentOpt = current_option()
 
 
 def _resolve(params_file: Path | None, chart: str | None, scenario):

@@ -12,7 +12,14 @@ from pathlib import Path
 
 import typer
 
-from ._options import baud_option, chart_option, format_option, params_option, target_option
+from ._options import (
+    baud_option,
+    chart_option,
+    current_option,
+    format_option,
+    params_option,
+    target_option,
+)
 from ._output import OutputFormat, print_json, print_table
 
 app = typer.Typer(invoke_without_command=True)
@@ -40,9 +47,7 @@ def teleop(
                                    "udpin:HOST:PORT (listen) or udpout:HOST:PORT; arms only by m "
                                    "or the station's arm command; sticks to zero 0.5 s after "
                                    "the last frame.  Paces the run to the wall clock."),
-    current: str = typer.Option(None, "--current", metavar="VX,VY[,VZ]",
-                                help="A constant ocean current [m/s], earth frame (--target "
-                                     "sim only)."),
+    current: str = current_option("--target sim only"),
     output: OutputFormat = format_option(),
 ) -> None:
     """Drive Model-4 from the keyboard (starts disarmed: m arms): live top view, depth,

@@ -96,6 +96,12 @@ CASES = [
                             "--duration", "5"], "more than one sweep runs (1e+06)"),
     ("sweep 1e6 runs x 24 h", ["sim", "sweep", "--range", "freq=0.5:1.5", "--random", "1000000",
                                "--duration", "86000", "--dt", "0.1"], "vehicle steps"),
+    # item 9: accepted silently before
+    ("teleop --current 100,0,0", ["teleop", "--keys", "{k}", "--current", "100,0,0"],
+     "a current of 100 m/s is beyond any sea"),
+    ("sim run --current 0,0,50", ["sim", "run", "{amp_ok_toml}", "--current", "0,0,50"],
+     "a current of 50 m/s"),
+    ("fin rays --time 1e308", ["fin", "rays", "--time", "1e308"], "beyond a run's length"),
     # item 6: a calibration beyond what a servo takes
     ("calibration min -5000 max 99999 µs", ["board", "servo-test", "--servos", "sim",
                                             "--calibration", "{cal_wide}"],
@@ -132,6 +138,7 @@ def _files(folder: Path) -> dict[str, str]:
         "k_bad": "0 w\n1 v\n",
         "deep": DEEP_TOML,
         "planar": PLANAR_LOG,
+        "amp_ok_toml": "[[segment]]\nduration = 5.0\nfreq_hz = 1.0\n",
         "cal_wide": 'units = "us"\n[servo."right.r1"]\nmin = -5000.0\nmax = 99999.0\n'
                     'per_unit = 1000.0\n',
         "cl_long": '[[segment]]\nduration = 1e9\nmode = "heading_hold"\nheading_deg = 10.0\n',
