@@ -376,6 +376,37 @@ def _run_up(model: OneDofModel, n_start: float, dt: float, max_time_s: float) ->
     return History(t[: end + 1], x[: end + 1], v[: end + 1], np.full(end + 1, n_right))
 
 
+def _check_braking_force(model: OneDofModel, strategy: Strategy, limit_hz: float,
+                         v0: float, stop_at: float) -> None:
+    """Refuse, in one line, a chart under which this strategy cannot stop the vehicle: at some
+    speed between the brake's start and the stop the fins push along the motion at least as
+    hard as the drag holds it back, so the vehicle settles there (or speeds up) instead of
+    stopping (a fitted chart's braking quadrant, J < 0, may do that; ch4's does not)."""
+    speeds = np.abs(v0) * np.linspace(1.0, max(stop_at, 1e-3), 400)
+    direction = math.copysign(1.0, v0)
+    for speed in speeds:
+        velocity = direction * speed
+        n = strategy.frequency(model, velocity, limit_hz)
+        if n == 0.0:
+            continue  # flat fins: the drag alone slows it
+        n_right, n_left = model.wave(n)
+        if direction * model.acceleration(velocity, n_right, n_left) >= 0.0:
+            f_right, f_left = model.fin_thrusts(velocity, n_right, n_left)
+            if model.motion == TRANSLATIONAL:
+                unit, shown, push = "m/s", speed, f"fins {direction * (f_right + f_left):+.3g} N"
+            else:
+                unit, shown = "deg/s", math.degrees(speed)
+                push = f"fins {direction * (f_right - f_left) * model.lever_m:+.3g} N·m"
+            j = speed * (1.0 if model.motion == TRANSLATIONAL else model.lever_m) / (
+                abs(n) * model.fin_length_m)
+            raise InputError(
+                f"chart {model.chart.name} gives no braking force with the {strategy.name} "
+                f"strategy at {abs(n):g} Hz: at {shown:.3g} {unit} (J = {-j:.3g}) its reversed "
+                f"wave pushes the vehicle on ({push}) as hard as the "
+                "drag holds it back, so it would never stop; fit the chart's braking quadrant "
+                "(J < 0) or brake with another chart")
+
+
 def _brake(model: OneDofModel, strategy: Strategy, limit_hz: float, x0: float, v0: float,
            t0: float, dt: float, max_time_s: float, coast_stop_fraction: float,
            settle_s: float) -> tuple[float, float, History]:
@@ -391,6 +422,7 @@ def _brake(model: OneDofModel, strategy: Strategy, limit_hz: float, x0: float, v
     t[0], x[0], v[0] = 0.0, x0, v0
     direction = math.copysign(1.0, v0)
     threshold = 0.0 if strategy.stops_at_rest else coast_stop_fraction * abs(v0)
+    _check_braking_force(model, strategy, limit_hz, v0, threshold / abs(v0) if v0 else 0.0)
     stop_time = None
     i = 0
     for i in range(steps):

@@ -102,6 +102,11 @@ CASES = [
     ("sim run --current 0,0,50", ["sim", "run", "{amp_ok_toml}", "--current", "0,0,50"],
      "a current of 50 m/s"),
     ("fin rays --time 1e308", ["fin", "rays", "--time", "1e308"], "beyond a run's length"),
+    # item 8: a fitted chart whose braking quadrant pushes forward
+    ("brake --chart that pushes when reversed", ["brake", "translational", "--chart",
+                                                 "{pushy}"], "gives no braking force"),
+    ("brake rotational --chart that pushes", ["brake", "rotational", "--chart", "{pushy}"],
+     "gives no braking force"),
     # item 6: a calibration beyond what a servo takes
     ("calibration min -5000 max 99999 µs", ["board", "servo-test", "--servos", "sim",
                                             "--calibration", "{cal_wide}"],
@@ -138,6 +143,7 @@ def _files(folder: Path) -> dict[str, str]:
         "k_bad": "0 w\n1 v\n",
         "deep": DEEP_TOML,
         "planar": PLANAR_LOG,
+        "pushy": '[chart]\nname = "pushy"\nkx = [0.02, 0.0025]\nj_min = 0.0\nj_max = 1.0\n',
         "amp_ok_toml": "[[segment]]\nduration = 5.0\nfreq_hz = 1.0\n",
         "cal_wide": 'units = "us"\n[servo."right.r1"]\nmin = -5000.0\nmax = 99999.0\n'
                     'per_unit = 1000.0\n',
