@@ -418,6 +418,9 @@ class BoardVehicle:
         if self._busy_ms is not None:
             return InputError(f"{m.BUSY_TEXT} at {url} (serving it for "
                               f"{self._busy_ms / 1000:.1f} s); no {what}")
+        if silent is None and self.parser.stats.bad_signature:  # it answers, signed
+            return InputError(f"no {what} from {url}: the board answers with signed frames "
+                              "that fail our signature check: the --key is wrong")
         if silent is None:
             hint = ("is the board powered, on this port, and the baud rate right?"
                     if classify(url) == "serial" else

@@ -169,3 +169,23 @@ def test_an_unwritable_output_path_is_one_line_before_any_work(cli, tmp_path):
                  "--out", str(tmp_path / "points.csv"), "--plot", str(blocker / "kxj.png"))
     _assert_one_line_error(result, str(blocker))
     assert not (tmp_path / "points.csv").exists()  # nothing was run
+
+
+def test_a_wrong_signing_key_is_named_as_such():
+    """issue 24, item 10: with a key the board does not share, `board wave` said "no answer
+    (is the board running there?)"; the board answers, signed, and our check fails."""
+    from protocols import codec
+    from protocols.emulator import BoardEmulator
+    from protocols.vehicle import BoardVehicle, LoopPair
+    from sim.errors import InputError
+
+    pair = LoopPair()
+    emulator = BoardEmulator(pair.b, signing=codec.Signing(bytes(range(32)))).start()
+    vehicle = BoardVehicle(pair.a, signing=codec.Signing(bytes(range(1, 33))))
+    try:
+        with pytest.raises(InputError, match="the --key is wrong"):
+            vehicle.arm()
+    finally:
+        vehicle.close()
+        emulator.stop()
+        pair.close()
