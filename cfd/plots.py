@@ -84,10 +84,12 @@ def _pyplot():
 def _finish(plt, fig, title: str, path, dpi: int = 110) -> Path:
     if title:
         fig.suptitle(title)
-    path = Path(path)
-    fig.savefig(path, dpi=dpi)
-    plt.close(fig)
-    return path
+    from sim.resultfile import save_figure  # whole or not at all, the user's umask
+
+    try:
+        return Path(save_figure(fig, path, dpi))
+    finally:
+        plt.close(fig)
 
 
 def _symmetric_limit(fields) -> float:

@@ -124,6 +124,10 @@ def blasius(
         raise InputError(f"--max-steps must be >= 1, got {max_steps}")
     if vtk_every and out is None:
         raise InputError("--vtk-every needs --out DIR")
+    if plot is not None:
+        from sim.resultfile import check_png_path
+
+        check_png_path(plot)  # before the run, not after it
     res = _run_with_progress(run_blasius, output is OutputFormat.table, preset=grid, re=re,
                              dt=dt, t_end=t_end, tol=tol, out_dir=out, resume=resume,
                              checkpoint_every=checkpoint_every, vtk_every=vtk_every,
@@ -158,6 +162,8 @@ def blasius(
                 f"{res.steps} steps of {res.dt:g}, {res.wall_time_s:.1f} s",
                 ["", "value", "computed vs"], rows,
                 caption=None if res.converged else "not converged to --tol by --t-end")
+    if plot is not None:
+        note(f"plot written to {plot}")
 
 
 def _run_with_progress(fn, show: bool, **kw):
@@ -242,7 +248,9 @@ def run(
                 title=f"{res.case} body: AR {res.ar:.3g}, Θ {res.theta_deg:g}°, n {res.n:g} — "
                       "last period (Fig. 2.17)")
             data["surface_plot"] = str(out / "surface.png")
-        (out / "summary.json").write_text(json.dumps(data, indent=2))
+        from sim.resultfile import write_atomic
+
+        write_atomic(out / "summary.json", json.dumps(data, indent=2))
     if output is OutputFormat.json:
         print_json(data)
         return
@@ -319,9 +327,13 @@ def sweep(
         raise InputError(f"--jobs must be >= 1, got {jobs}")
     ars = None if ar is None else _floats(ar, "--ar")
     thetas, ns = _floats(theta, "--theta"), _floats(n, "--n")
-    for path in (out, plot):  # before a long sweep, not after it
-        if path is not None:
-            path.parent.mkdir(parents=True, exist_ok=True)
+    if plot is not None:
+        from sim.resultfile import check_png_path
+
+        plot.parent.mkdir(parents=True, exist_ok=True)
+        check_png_path(plot)  # before a long sweep, not after it
+    if out is not None:
+        out.parent.mkdir(parents=True, exist_ok=True)
     with progress_bar("sweep") as update:
         rows = run_sweep(ars, thetas, ns, jobs=jobs,
                          progress=(lambda done, total: update(done, total, f"run {done}/{total}"))
@@ -346,6 +358,9 @@ def sweep(
                 ["AR", "Θ", "n", "J", "Kx", "mean X_T"],
                 [[r["aspect_ratio"], r["theta_deg"], r["n"], r["J"], r["Kx"], r["mean_fx"]]
                  for r in rows])
+    note(f"csv written to {out} (details: {details})")
+    if plot is not None:
+        note(f"plot written to {plot}")
 
 
 @app.command("export-foam")
