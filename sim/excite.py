@@ -17,8 +17,10 @@ each one of a kind that drives one part of the model (Chapter 4):
 * ``pitch``  — the caudal fin: tail lift (Eq. 4.19) against Cθ·q|q| and BG (Eq. 4.17);
 * ``mixed``  — everything drawn at once.
 
-The kinds come in a seeded random order, each kind once per cycle, with seeded random
-settings and durations.  Every command is checked against the vehicle's limits (servo range
+The kinds come in a seeded random order, each cycle drawing every kind once (heave twice),
+with seeded random settings and durations; a kind none of whose candidates keeps the tracks
+inside the box is replaced by a coast or a brake, so a plan in a tight box can miss a kind
+altogether (the 300 s seed-1 plan in 8×4×4 m has no pitch segment).  Every command is checked against the vehicle's limits (servo range
 θmax + |θc|, caudal range, servo rate 2π|N|θmax).  To stay in the tank, each segment is chosen
 from a few seeded candidates by simulating them on the base model (one batched call of
 ``sim.sweep.replay_kernel``) from the state the plan has reached, followed by 10 s of flat

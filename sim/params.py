@@ -159,7 +159,7 @@ _MODEL4: dict[str, tuple[float | int, str]] = {
     "lift_yuv_kg_m": (0.0, "calibrated: to the 1.34 m steady circle of §4.4.1 (Fig. 4.5; 1 Hz "
                            "right / 0.5 Hz left, 45°, θc 0, chart ch4); least squares with "
                            "C_yuv >= 0 ends on the bound 0, giving 1.345 m (+0.37%) "
-                           "(`squidctl sim calibrate --coefficient lift_yuv_kg_m --target "
+                           "(`squidctl sim calibrate --coefficient lift_yuv_kg_m --goal "
                            "circle_diameter_m`)"),
     "lift_zuw_kg_m": (94.74, "calibrated: the thesis text gives no vertical-motion number, so "
                              "to equal margins on its two statements: caudal fin +30° climbs "
