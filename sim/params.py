@@ -469,6 +469,15 @@ class ControlGains:
                          "description": c.spec.description} for c in self.coefficients()}
 
 
+def dumps_control_toml(gains: ControlGains) -> str:
+    """The ``[control]`` table that :func:`load_control_gains` reads back to equal gains."""
+    lines = ["", "[control]  # the assisted-control loops (sim.control; docs/assist.md)"]
+    for c in gains.coefficients():
+        lines.append(f"{c.name} = {{ value = {_toml_value(c.value)}, unit = "
+                     f"{_toml_value(c.unit)}, source = {_toml_value(c.source)} }}")
+    return "\n".join(lines) + "\n"
+
+
 def control_gains_from_mapping(data: dict[str, Any], where: str) -> ControlGains:
     """The ``[control]`` table of a parsed parameter file (absent: the defaults)."""
     table = data.get("control", {})

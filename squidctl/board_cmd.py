@@ -24,7 +24,7 @@ from ._output import OutputFormat, fmt, note, print_json, print_table
 app = typer.Typer(no_args_is_help=True)
 
 TARGET_HELP = ("Board URL: /dev/ttyUSB0, COM3, socket://HOST:PORT (XPort), rfc2217://HOST:PORT, "
-               "loop:// (in-process emulator) or sim.")
+               "or loop:// (an in-process board emulator, to try without a board).")
 
 
 def _signing(key: Path | None, accept_unsigned: bool = False):
@@ -38,7 +38,18 @@ def _signing(key: Path | None, accept_unsigned: bool = False):
 def _connect(target: str, baud: int, key: Path | None):
     from protocols.vehicle import connect
 
+    _refuse_sim(target)
     return connect(target, baud=baud, signing=_signing(key))
+
+
+def _refuse_sim(target: str) -> None:
+    """`sim` is the in-process model: no board, no wire, so a board command on it would only
+    pretend (a ping of nothing); loop:// is the in-process board emulator."""
+    from sim.errors import InputError
+
+    if target == "sim":
+        raise InputError("--target sim is the in-process model, not a board: board commands "
+                         "talk to a board's wire; use loop:// for an in-process board emulator")
 
 
 def _status_dict(status) -> dict:
@@ -249,7 +260,10 @@ def wave(
             st = v.status()
         state = v.state
         v.disarm()
-    extra = {"duration_s": duration, "u_m_s": float(state[6]), "r_rad_s": float(state[11])}
+    import math
+
+    extra = {"duration_s": duration, "u_m_s": float(state[6]),
+             "r_deg_s": math.degrees(float(state[11]))}  # degrees at the edges
     _print_status(target, st, output, extra)
 
 
@@ -359,6 +373,7 @@ def conformance(target: str = _TARGET, baud: int = _BAUD, key: Path = _KEY,
     from protocols.codec import load_key
     from protocols.conformance import run
 
+    _refuse_sim(target)
     checks = run(target, None if key is None else load_key(key), baud)
     failed = [c for c in checks if c.passed is False]
     if output is OutputFormat.json:

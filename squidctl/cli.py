@@ -20,16 +20,24 @@ from . import __version__
 
 # (module under squidctl/, attribute holding the typer app, command name, help)
 SUBAPPS: list[tuple[str, str, str, str]] = [
-    ("params_cmd", "app", "params", "Vehicle parameter sets: show, export."),
-    ("fin_cmd", "app", "fin", "Fin-ray kinematics (Eqs. 3.1, 3.2, 4.20)."),
-    ("brake_cmd", "app", "brake", "Braking tests of Chapter 3 (translational, rotational)."),
+    ("params_cmd", "app", "params", "Vehicle parameter sets"),
+    ("fin_cmd", "app", "fin", "Fin-ray kinematics (Eqs. 3.1, 3.2, 4.20)"),
+    ("brake_cmd", "app", "brake", "Braking tests of Chapter 3"),
     ("teleop_cmd", "app", "teleop", "Real-time operator mode in the terminal (§4.4.5)."),
-    ("sim_cmd", "app", "sim", "6-DOF maneuvering simulator (Chapter 4)."),
-    ("chart_cmd", "app", "chart", "Fin open charts (Kx–J): show, fit."),
-    ("board_cmd", "app", "board", "Model-4's servo board: serve, emulate, conformance, ping, status, arm, wave."),
-    ("mavlink_cmd", "app", "mavlink", "MAVLink face for ground stations (QGroundControl, MAVProxy)."),
-    ("cfd_cmd", "app", "cfd", "Navier–Stokes CFD of the flat plate and undulating fins (Chapter 2)."),
+    ("sim_cmd", "app", "sim", "6-DOF maneuvering simulator (Chapter 4)"),
+    ("chart_cmd", "app", "chart", "Fin open charts (Kx–J)"),
+    ("board_cmd", "app", "board", "Model-4's servo board"),
+    ("mavlink_cmd", "app", "mavlink", "MAVLink face for ground stations (QGroundControl, MAVProxy)"),
+    ("cfd_cmd", "app", "cfd", "Navier–Stokes CFD of the flat plate and undulating fins (Chapter 2)"),
 ]
+
+
+def _group_help(sub_app: typer.Typer, what: str) -> str:
+    """The group's one-liner with its commands, read from the group itself (a list written
+    by hand went stale: board lacked disarm, stop, servo-test, calibrate)."""
+    names = [c.name or c.callback.__name__.replace("_", "-") for c in sub_app.registered_commands]
+    return f"{what}: {', '.join(names)}." if names else what
+
 
 app = typer.Typer(
     name="squidctl",
@@ -58,9 +66,10 @@ def _root(
     """Simulator, braking tests, CFD and board control for the Model-4 squid robot."""
 
 
-for _module, _attr, _name, _help in SUBAPPS:
-    app.add_typer(getattr(importlib.import_module(f".{_module}", __package__), _attr),
-                  name=_name, help=_help, short_help=_help)
+for _module, _attr, _name, _what in SUBAPPS:
+    _sub = getattr(importlib.import_module(f".{_module}", __package__), _attr)
+    _help = _group_help(_sub, _what)
+    app.add_typer(_sub, name=_name, help=_help, short_help=_help)
 
 
 def _tidy_help(command) -> None:
@@ -71,11 +80,37 @@ def _tidy_help(command) -> None:
         command.help = command.help.replace("`", "")
         if not command.short_help:
             command.short_help = " ".join(command.help.strip().split("\n\n")[0].split())
+    if hasattr(command, "commands") and not command.commands:  # teleop: a group of none
+        command.subcommand_metavar = ""
     for sub in getattr(command, "commands", {}).values():
         _tidy_help(sub)
     for param in command.params:
         if getattr(param, "help", None):
             param.help = param.help.replace("`", "")
+        _plain_metavar(param)
+
+
+# what a repeated option's values are, for people (typer would print <list[float]>)
+_ELEMENT_WORDS = {"float": "NUMBER", "int": "INTEGER", "str": "TEXT", "Path": "FILE"}
+
+
+def _plain_metavar(param) -> None:
+    """A metavar a person reads: an argument by its upper-case name (``SCENARIO_FILE``, not
+    ``{scenario_file}`` and ``<path>``), a repeatable option by what one value is
+    (``NUMBER``, not ``<list[float]>``)."""
+    if not hasattr(param, "bare_type"):
+        return
+    if param.param_type_name == "argument":
+        if param.metavar is None:
+            param.metavar = param.name.upper() + ("..." if param.nargs != 1 else "")
+        usage = param.metavar if param.required else f"[{param.metavar}]"
+        # typer would write {scenario_file} in the usage line and <path> beside the name
+        param._usage_display_name = lambda: usage
+        param.display_type_rich = lambda ctx: None
+        return
+    bare = param.bare_type()
+    if param.metavar is None and bare.startswith("list["):
+        param.metavar = _ELEMENT_WORDS.get(bare[5:-1], bare[5:-1].upper())
 
 
 def _one_line(message: str) -> str:

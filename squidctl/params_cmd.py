@@ -31,16 +31,18 @@ def show(
     output: ParamsFormat = format_option("table, json or toml.", ParamsFormat.table,
                                          "table|json|toml"),
 ) -> None:
-    """Every coefficient with its value, unit and source."""
-    from sim.params import dumps_toml, resolve_params
+    """Every coefficient with its value, unit and source (and the [control] table)."""
+    from sim.params import dumps_control_toml, dumps_toml, load_control_gains, resolve_params
 
     params = resolve_params(params_file, preset)
+    gains = load_control_gains(params_file)
     if output is ParamsFormat.json:
-        print_json(params.to_dict())
+        print_json({**params.to_dict(), "control": gains.to_dict()})
     elif output is ParamsFormat.toml:
-        sys.stdout.write(dumps_toml(params))
+        sys.stdout.write(dumps_toml(params) + dumps_control_toml(gains))
     else:
         rows = [[c.spec.section, c.name, c.value, c.unit, c.source] for c in params.coefficients()]
+        rows += [["control", c.name, c.value, c.unit, c.source] for c in gains.coefficients()]
         print_table(f"Vehicle parameters: {params.preset}"
                     + (f" + {params_file}" if params_file else ""),
                     ["section", "name", "value", "unit", "source"], rows, justify_numbers=False)
@@ -48,10 +50,12 @@ def show(
 
 @app.command("export")
 def export(preset: str = PresetOpt, params_file: Path = ParamsFileOpt) -> None:
-    """Write the whole set as TOML to stdout (``squidctl params export > my.toml``)."""
-    from sim.params import dumps_toml, resolve_params
+    """Write the whole set as TOML to stdout (``squidctl params export > my.toml``), its
+    [control] table included."""
+    from sim.params import dumps_control_toml, dumps_toml, load_control_gains, resolve_params
 
-    sys.stdout.write(dumps_toml(resolve_params(params_file, preset)))
+    params = resolve_params(params_file, preset)
+    sys.stdout.write(dumps_toml(params) + dumps_control_toml(load_control_gains(params_file)))
 
 
 @app.command("presets")

@@ -192,12 +192,24 @@ def _headless(keys, pilot, duration, realtime, rate, target, baud, params_file, 
     _report(summary, output)
 
 
+def _final_rows(final: dict) -> list[list]:
+    """The final state as the table shows it: each name with its unit, angles in degrees
+    (the summary's JSON keeps the model's SI names: X, psi in rad, ...)."""
+    import math
+
+    from sim.states import ANGULAR, STATE_COLUMNS, STATE_NAMES
+
+    column = dict(zip(STATE_NAMES, STATE_COLUMNS, strict=True))
+    return [[f"final {column.get(k, k)}", math.degrees(v) if k in ANGULAR else v]
+            for k, v in final.items()]
+
+
 def _report(summary, output):
     if output is OutputFormat.json:
         print_json(summary)
         return
     rows = [[k, v] for k, v in summary.items() if k not in ("final_state", "events")]
-    rows += [[f"final {k}", v] for k, v in summary["final_state"].items()]
+    rows += _final_rows(summary["final_state"])
     rows += [["event", e] for e in summary.get("events", [])]
     print_table("Teleop session", ["quantity", "value"], rows, justify_numbers=False)
 
@@ -233,5 +245,5 @@ def _replay(path, target, baud, params_file, chart, output):
         print_json(summary)
     else:
         print_table(f"Replay of {path}", ["quantity", "value"],
-                    [[k, v] for k, v in summary.items() if k != "final_state"],
-                    justify_numbers=False)
+                    [[k, v] for k, v in summary.items() if k != "final_state"]
+                    + _final_rows(summary["final_state"]), justify_numbers=False)

@@ -74,8 +74,9 @@ CASES = [
     ("cfd blasius --tol -1", ["cfd", "blasius", "--tol", "-1"], "0 < tol < 1"),
     ("board emulate --duration -1", ["board", "emulate", "--listen", "socket://127.0.0.1:0",
                                      "--duration", "-1"], "--duration must be"),
-    ("board wave --freq 100", ["board", "wave", "--target", "sim", "--freq", "100"],
+    ("board wave --freq 100", ["board", "wave", "--target", "loop://", "--freq", "100"],
      "exceeds the limit 5 Hz"),
+    ("board ping --target sim", ["board", "ping", "--target", "sim"], "not a board"),
     # issue 24, item 3: a closed-loop segment is held to the same envelope
     ("closed-loop duration = 1e9", ["sim", "run", "{cl_long}", "--out", "{dir}/cl.csv"], "24 h"),
     ("closed-loop dt = 1e-7", ["sim", "run", "{cl_dt}"], "outside 0.0001..0.1 s"),

@@ -189,3 +189,31 @@ def test_a_wrong_signing_key_is_named_as_such():
         vehicle.close()
         emulator.stop()
         pair.close()
+
+
+def test_help_speaks_plainly(cli):
+    """issue 24's --help lines: no Python types or braces in metavars, teleop without a
+    phantom COMMAND, the top-level list read from the groups, --format saying what it is."""
+    for args in (["sim", "identify", "--help"], ["sim", "run", "--help"], ["fin", "rays", "--help"],
+                 ["sim", "sweep", "--help"], ["teleop", "--help"]):
+        text = cli(*args).stdout
+        assert "list[" not in text and "{" not in text.split("\n", 1)[0], (args, text)
+    assert "Usage: squidctl sim run [OPTIONS] SCENARIO_FILE" in cli("sim", "run", "--help").stdout
+    assert "COMMAND" not in cli("teleop", "--help").stdout.split("\n", 1)[0]
+    top = " ".join(cli("--help").stdout.split())
+    assert "disarm, stop, wave, serve, conformance, servo-test, calibrate" in top
+    assert "show, export, presets" in top
+    assert "table or json." not in cli("sim", "maneuver", "--help").stdout
+
+
+def test_params_export_carries_the_control_table(cli, tmp_path):
+    from sim.params import ControlGains, load_control_gains
+
+    out = cli("params", "export").stdout
+    assert "[control]" in out
+    path = tmp_path / "p.toml"
+    path.write_text(out)
+    assert [c.value for c in load_control_gains(path).coefficients()] == \
+        [c.value for c in ControlGains().coefficients()]
+    shown = cli("params", "show", "--params", str(path), "--format", "json").stdout
+    assert "brake_freq_hz" in shown
