@@ -63,7 +63,8 @@ def plot_braking(report: BrakeReport, path: str | Path) -> Path:
             longest_stop = max(longest_stop, row.stop_time_s)
     window = max(longest_stop * 1.4, 1.0)
     # Like Fig. 3.8a: the run-up and a while after the brake, not the whole slow coast.
-    ax_all.set_xlim(0.0, t_brake + max(4 * window, 10.0))
+    data_end = max([float(run.time[-1])] + [float(r.history.time[-1]) for r in report.rows])
+    ax_all.set_xlim(0.0, min(t_brake + max(4 * window, 10.0), data_end))  # not past the data
     ax_all.relim(visible_only=True)
     x0 = float(run.position[-1]) * pos_scale
     ax_zoom.set_xlim(t_brake - 0.2 * window, t_brake + window)

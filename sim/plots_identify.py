@@ -48,7 +48,12 @@ def plot_fit(result, path: str | Path) -> Path:
         axes[row, 0].set_xlabel("X [m]")
         axes[row, 0].set_ylabel("Y [m]")
         axes[row, 0].set_aspect("equal", adjustable="datalim")
-        axes[row, 0].legend(fontsize=8)
+        # below the track, not over it
+        axes[row, 0].legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.18),
+                            ncol=1, frameon=False)
+    estimated = ", ".join(result.keys)
+    fig.suptitle(f"sim identify: logged and replayed tracks, base against fitted model "
+                 f"(estimated: {estimated})", fontsize=11)
     fig.tight_layout()
     try:
         return save_figure(fig, path, dpi=90)
