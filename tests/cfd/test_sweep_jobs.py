@@ -1,6 +1,8 @@
 """`cfd sweep --jobs 2`: the points in two worker processes (one numba thread each) give the
 one-process sweep's rows, and the flat-fin references are computed once before the points."""
 
+import pytest
+
 import cfd.fin_sweep as fs
 
 
@@ -27,4 +29,5 @@ def test_two_processes_give_the_one_process_rows_with_each_flat_reference_once(m
     cache = counting((0.1, 4.0, kw))
     assert flats == [(0.1, 4.0)] and len(cache) == 1
     (xt, xf), = cache.values()
-    assert xt == one[0]["mean_fx"] + one[0]["thrust"]     # thrust = −(mean X_T − flat X_T)
+    # thrust = −(mean X_T − flat X_T): equal to rounding (a − (a − b) need not be b exactly)
+    assert xt == pytest.approx(one[0]["mean_fx"] + one[0]["thrust"], rel=1e-12, abs=1e-15)
