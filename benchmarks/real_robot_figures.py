@@ -112,9 +112,9 @@ def depth_case(config, board_params=None, current=None) -> dict:
         f.fly(1.5)  # disarmed at the surface: the surface pressure is taken
         _arm(f)
         f.fly(10.0, x=700, z=200)
-        f.mark("engage")
         if f.mode(2) != 0:
             raise RuntimeError("ALT_HOLD refused")
+        f.mark("engage")  # the depth to hold: where the vehicle was when the mode engaged
         f.fly(40.0)
         f.mark("end")
     finally:
@@ -164,9 +164,9 @@ def station_case(config, board_params=None, current=None) -> dict:
         f.fly(1.5)
         _arm(f)
         f.fly(10.0, x=600)
-        f.mark("engage")
         if f.mode(16) != 0:
             raise RuntimeError("POSHOLD refused")
+        f.mark("engage")
         f.fly(40.0)
         f.mark("end")
     finally:

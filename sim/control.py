@@ -371,6 +371,42 @@ class Autopilot:
         self.mode = None
         return self
 
+    # --- the set-points' interface (what a pilot's keys and sticks may change) -------------
+    def disengage(self) -> None:
+        """Manual: the autopilot sets no fin (its last command is kept only as a record)."""
+        self.mode = None
+        self.manual_heave_n = None
+
+    def turn_heading(self, delta_rad: float) -> None:
+        """Move the held heading by ``delta_rad`` (+ left: ψ grows, z up)."""
+        self.heading_target = wrap_angle(self.heading_target + delta_rad)
+
+    def set_speed(self, speed_m_s: float, lo: float = -math.inf, hi: float = math.inf,
+                  cruise: bool = True) -> None:
+        """Hold ``speed_m_s`` (clamped to [lo, hi]); ``cruise``: the waypoints' cruise speed
+        follows it (a pilot's stick), else only the speed loop's set-point moves (a key's
+        nudge while heading hold runs)."""
+        self.speed_target = min(max(float(speed_m_s), lo), hi)
+        if cruise:
+            self.cruise_speed = self.speed_target
+
+    def change_depth(self, delta_m: float, lo: float = 0.0) -> None:
+        """Move the held depth by ``delta_m`` (+ deeper), never above ``lo``."""
+        self.depth_target = max(self.depth_target + delta_m, lo)
+
+    def move_point(self, ahead_m: float, left_m: float, heading_rad: float) -> None:
+        """Move the held point (station keeping) along the body's axes at ``heading_rad``."""
+        x, y = self.position_target
+        c, s = math.cos(heading_rad), math.sin(heading_rad)
+        self.position_target = (x + ahead_m * c - left_m * s, y + ahead_m * s + left_m * c)
+
+    def heave_by_hand(self, force_n: float | None, depth_m: float | None = None) -> None:
+        """STABILIZE: the pilot's heave force instead of the depth loop (None: the loop);
+        ``depth_m``: the depth the loop would take over at (where the vehicle is)."""
+        self.manual_heave_n = force_n
+        if depth_m is not None:
+            self.depth_target = depth_m
+
     # --- modes -------------------------------------------------------------------------------
     def engage(self, mode: str, state, time_s: float = 0.0, **setpoints) -> None:
         """Switch to ``mode`` at ``state``; set-points not given hold what the state has."""

@@ -32,7 +32,7 @@ import numpy as np
 
 from . import sixdof
 from .commands import FinCommand
-from .control import Autopilot, wrap_angle
+from .control import Autopilot
 
 ARDUSUB_MODES = {"STABILIZE": 0, "ALT_HOLD": 2, "GUIDED": 4, "POSHOLD": 16, "MANUAL": 19}
 # what each ArduSub mode needs of the estimate: the assisted mode of sim.modes whose loops it
@@ -108,12 +108,12 @@ class ArduSubModes:
         self.mode = name
         self._last_time = time_s
         if name == "MANUAL":
-            pilot.mode = None
+            pilot.disengage()
         elif name in ("STABILIZE", "ALT_HOLD"):
             pilot.engage("depth_hold", state, time_s)
         else:  # POSHOLD, GUIDED: hold the point where the mode engaged
             pilot.engage("station_keep", state, time_s)
-        pilot.manual_heave_n = None
+        pilot.heave_by_hand(None)
         return None
 
     def sticks(self, sticks: Sticks) -> None:
@@ -142,7 +142,7 @@ class ArduSubModes:
         if problem is not None:
             self.dropped = f"MANUAL: {problem}"
             self.mode = "MANUAL"
-            self.autopilot.mode = None
+            self.autopilot.disengage()
             self.input = Sticks()
             return None
         pilot = self.autopilot
@@ -156,23 +156,18 @@ class ArduSubModes:
             return 0.0 if abs(value) < k.deadband else value
 
         if self.mode in ("STABILIZE", "ALT_HOLD", "POSHOLD"):
-            pilot.heading_target = wrap_angle(pilot.heading_target + live(s.yaw) * math.radians(
-                k.yaw_rate_deg_s) * dt * -1.0)  # yaw right: ψ decreases (z up, ψ to the left)
+            # yaw right: ψ decreases (z up, ψ to the left)
+            pilot.turn_heading(-live(s.yaw) * math.radians(k.yaw_rate_deg_s) * dt)
         if self.mode in ("STABILIZE", "ALT_HOLD"):
-            pilot.speed_target = live(s.forward) * k.speed_m_s
-            pilot.cruise_speed = pilot.speed_target
+            pilot.set_speed(live(s.forward) * k.speed_m_s)
         if self.mode == "ALT_HOLD" or self.mode == "POSHOLD":
-            pilot.depth_target = max(pilot.depth_target - live(s.throttle) * k.depth_rate_m_s * dt,
-                                     -10.0)
+            pilot.change_depth(-live(s.throttle) * k.depth_rate_m_s * dt, lo=-10.0)
         if self.mode == "STABILIZE":
-            pilot.manual_heave_n = live(s.throttle) * k.heave_n
-            pilot.depth_target = -float(state[sixdof.IZ])
+            pilot.heave_by_hand(live(s.throttle) * k.heave_n, -float(state[sixdof.IZ]))
         if self.mode == "POSHOLD" and (live(s.forward) or live(s.lateral)):
             psi = float(state[sixdof.IPSI])
             # forward along the heading; lateral + right, i.e. −y in the body frame
             fx = live(s.forward) * k.position_rate_m_s * dt
             fy = -live(s.lateral) * k.position_rate_m_s * dt
-            x, y = pilot.position_target
-            pilot.position_target = (x + fx * math.cos(psi) - fy * math.sin(psi),
-                                     y + fx * math.sin(psi) + fy * math.cos(psi))
+            pilot.move_point(fx, fy, psi)
         return pilot.update(time_s, state)

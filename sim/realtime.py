@@ -323,7 +323,7 @@ class OperatorSession:
         if self.assist_mode is not None:  # the autopilot was driving: brake what it sent
             right, left = pilot.command.right.freq_hz, pilot.command.left.freq_hz
             amplitude = 0.5 * (pilot.command.right.amplitude_deg + pilot.command.left.amplitude_deg)
-            pilot.mode = None
+            pilot.disengage()
             self.assist_mode = None
         plan = OpenLoopBrake.plan(pilot.brake_predictor, 0.5 * (right + left), amplitude,
                                   pilot.params, pilot.chart)
@@ -363,7 +363,7 @@ class OperatorSession:
                 problem = "stopped; no position source to hold the point"
             if problem is not None:
                 label = MODES[self.assist_mode].label
-                pilot.mode = None
+                pilot.disengage()
                 self.assist_mode = None
                 self.controls.assist = None
                 self.controls.neutral()
@@ -371,7 +371,7 @@ class OperatorSession:
                 wanted = None
         if wanted != self.assist_mode:
             if wanted is None:
-                pilot.mode = None
+                pilot.disengage()
             else:
                 problem = mode_problem(wanted, self.estimate)
                 if problem is not None:
@@ -388,19 +388,16 @@ class OperatorSession:
         nudges, self.controls.nudges = self.controls.nudges, []
         if pilot.mode is None:
             return
-        for what, amount in nudges:
+        for what, amount in nudges:  # through the autopilot's set-point interface
             if what == "heading":
-                pilot.heading_target += math.radians(amount)
+                pilot.turn_heading(math.radians(amount))
             elif what == "speed":
-                pilot.speed_target = min(max(pilot.speed_target + amount, 0.0), 0.3)
+                pilot.set_speed(pilot.speed_target + amount, 0.0, 0.3, cruise=False)
             elif what == "depth":
-                pilot.depth_target = max(pilot.depth_target + amount, 0.0)
+                pilot.change_depth(amount)
             else:  # the held point, moved along the body's axes
-                psi = float(self.state[5])
                 ahead, left = (amount, 0.0) if what == "x" else (0.0, amount)
-                x, y = pilot.position_target
-                pilot.position_target = (x + ahead * math.cos(psi) - left * math.sin(psi),
-                                         y + ahead * math.sin(psi) + left * math.cos(psi))
+                pilot.move_point(ahead, left, float(self.state[5]))
 
     def assist_text(self) -> str:
         """The autopilot's mode and set-points, for the screen."""
