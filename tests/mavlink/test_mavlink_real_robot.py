@@ -75,19 +75,29 @@ def test_alt_hold_holds_with_depth_and_drops_to_manual_when_the_depth_sensor_goe
         assert c.arm().result == mu.mavlink.MAV_RESULT_ACCEPTED
         assert _set_mode(c, 16).result == mu.mavlink.MAV_RESULT_DENIED  # no position source
         assert "POSHOLD needs a position" in _statustext(c, "POSHOLD")
+        c.drive(2.0, x=800, z=150)  # swim and dive a little in MANUAL first
+        board = served.bridge.vehicle.emulator
         assert _set_mode(c, 2).result == mu.mavlink.MAV_RESULT_ACCEPTED  # ALT_HOLD
+        engaged = -board.state()[2]  # the truth, which neither the bridge nor we see
         gpi = c.wait("GLOBAL_POSITION_INT", 3.0)  # depth (relative_alt) is measured
         assert gpi.lat == 0 and gpi.lon == 0  # ... the position is not: no made-up place
-        board = served.bridge.vehicle.emulator
-        while board.model_time_s < 6.5:
+        assert abs(-gpi.relative_alt / 1000.0 - engaged) < 0.02
+        depths = []
+        while board.model_time_s < 6.8:
             c.drive(0.2)  # neutral sticks, heartbeats
+            depths.append(-board.state()[2])
         assert served.bridge.modes.mode == "ALT_HOLD"
-        c.drive(0.6)  # the dropout starts at 7.0 s: stale at 7.4, MANUAL within 0.5 s
+        assert max(abs(d - engaged) for d in depths) < 0.05  # held where it engaged
+        # the dropout starts at 7.0 s of board time: stale at 7.4, MANUAL within 0.5 s of that
+        while served.bridge.modes.mode == "ALT_HOLD" and board.model_time_s < 10.0:
+            c.drive(0.05)
+        dropped_at = board.model_time_s
         c.drive(1.2)  # (drive keeps every frame in c.seen: the STATUSTEXT and a heartbeat)
         assert any(m.get_type() == "HEARTBEAT" and m.custom_mode == 19 for _, m in c.seen[-40:])
         text = _statustext(c, "MANUAL: ALT_HOLD needs depth")
         assert text.startswith("MANUAL: ALT_HOLD needs depth: the depth sensor")
         assert served.bridge.modes.mode == "MANUAL"
-        assert board.model_time_s < 7.0 + 1.5
+        print(f"depth silent from 7.0 s: MANUAL at {dropped_at:.2f} s of board time")
+        assert 7.3 <= dropped_at <= 7.0 + 0.5 + 0.1  # the loop's tick and the drive's step
     finally:
         stop_bridge(served)
