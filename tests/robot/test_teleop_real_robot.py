@@ -196,3 +196,42 @@ def test_after_the_board_restarts_the_session_is_disarmed_and_does_not_rearm_it(
     assert summary["armed"] is False
     assert any(e.startswith("the board is disarmed") for e in summary["events"]), summary
     assert '"event": "armed"' not in events  # the restarted board was never re-armed
+
+
+def test_board_serve_with_simulated_sensors_swims_a_model_the_client_can_estimate():
+    """``board serve --sensors sim``: the servo loop's applied wave drives a 6-DOF model whose
+    simulated sensors the client turns into an estimate (a dry run on the robot's computer)."""
+    from protocols.board.link import SessionServerLink
+    from protocols.board.runtime import BoardRuntime
+    from protocols.sensors.simulated import PhysicsSensorSet, SensorConfig
+    from protocols.servos.calibration import Calibration
+    from protocols.servos.sim import SimDriver
+    from protocols.transport import open_link
+    from protocols.vehicle import BoardVehicle
+    from sim.commands import FinCommand
+    from sim.estimation import Quality
+
+    link = SessionServerLink("127.0.0.1", 0)
+    sensors = PhysicsSensorSet(SensorConfig.load())
+    runtime = BoardRuntime(link, SimDriver(Calibration.default()), rate_hz=50.0,
+                           sensors=sensors, telemetry_hz=50.0)
+    sensors.attach(runtime.core)
+    runtime.start()
+    vehicle = BoardVehicle(open_link(link.url), dt=0.01)
+    try:
+        vehicle.status()
+        time.sleep(0.5)  # disarmed at the surface: the surface pressure
+        assert vehicle.arm()
+        end = time.monotonic() + 3.0
+        while time.monotonic() < end:
+            vehicle.set_command(FinCommand.both(1.0, 45.0))
+            time.sleep(0.05)
+        est = vehicle.estimate()
+        truth = sensors.sim.state
+    finally:
+        vehicle.close()
+        runtime.stop()
+        link.close()
+    assert est.quality[2] == Quality.MEASURED and est.quality[5] == Quality.MEASURED
+    assert truth[6] > 0.1  # the model swam with what the servos were sent
+    assert abs(est.mean[6] - truth[6]) < 0.03
