@@ -81,24 +81,53 @@ def read_flight_log(path: str | Path, default_bg_m: float) -> FlightLog:
         raise InputError(f"{path}: not a flight log (no column {missing[0]!r}; see "
                          "docs/identify.md for the columns)")
     has_velocity = all(c in header for c in VELOCITY_COLUMNS)
-    wanted = ["time_s", *POSE_COLUMNS, *COMMAND_COLUMNS,
+    # a teleop log steps at the session's fixed rate (session_time_s); its time_s is the
+    # vehicle's clock, which on a board's own clock jitters by the link's delivery
+    clock = "session_time_s" if "session_time_s" in header else "time_s"
+    wanted = [clock, *POSE_COLUMNS, *COMMAND_COLUMNS,
               *[c for c in OPTIONAL_COMMAND_COLUMNS if c in header],
               *(VELOCITY_COLUMNS if has_velocity else ())]
     index = {name: header.index(name) for name in wanted}
+    def cell(text: str) -> float:  # an empty cell: a value the vehicle did not know
+        return float(text) if text.strip() else np.nan
+
     try:
         data = np.loadtxt(io.StringIO(text), delimiter=",", skiprows=1, ndmin=2,
-                          usecols=[index[c] for c in wanted])
+                          usecols=[index[c] for c in wanted],
+                          converters={index[c]: cell for c in wanted})
     except ValueError as exc:
         raise InputError(f"{path}: malformed log ({exc})") from None
     columns = {name: data[:, k] for k, name in enumerate(wanted)}
     n = data.shape[0]
     if n < 20:
         raise InputError(f"{path}: {n} rows is too short a log to identify anything from")
-    time_s = columns["time_s"]
+    time_s = columns[clock]
     required = [c for c in wanted if c != "bg_m"]
+    unknown = [c for c in required if c in POSE_COLUMNS + VELOCITY_COLUMNS
+               and np.all(np.isnan(columns[c]))]
+    if unknown:
+        raise InputError(
+            f"{path}: {unknown[0]} is unknown in every row (empty: the vehicle did not measure "
+            "it, as a board without that sensor); identification needs the pose measured -- fly "
+            "the plan against `board emulate` or with the sensors that measure it")
     bad = [c for c in required if not np.all(np.isfinite(columns[c]))]
     if bad:
         raise InputError(f"{path}: column {bad[0]!r} has a missing or non-finite value")
+    sigma = [c for c in POSE_COLUMNS if f"sigma_{c}" in header]
+    if sigma:
+        sig = np.loadtxt(io.StringIO(text), delimiter=",", skiprows=1, ndmin=2,
+                         usecols=[header.index(f"sigma_{c}") for c in sigma],
+                         converters={header.index(f"sigma_{c}"): cell for c in sigma})
+        if np.nanmax(sig) > 0:
+            import warnings
+
+            from .errors import SquidWarning
+
+            worst = sigma[int(np.nanargmax(np.nanmax(sig, axis=0)))]
+            warnings.warn(SquidWarning(
+                f"{path}: the pose is an estimate, not a measurement (sigma up to "
+                f"{np.nanmax(sig):.3g} in {worst}): what the estimator took from the model "
+                "comes back out of the fit"), stacklevel=2)
     steps = np.diff(time_s)
     h = float(np.median(steps))
     if not h > 0 or np.any(np.abs(steps - h) > 1e-6 + 1e-4 * h):

@@ -194,3 +194,26 @@ def test_a_planar_log_estimates_what_it_excites_and_names_the_rest(tmp_path):
     assert result.estimate[0] == pytest.approx(PARAMS.drag_x_kg_m, rel=1e-3)
     with pytest.raises(InputError, match="excite none of drag_z_kg_m"):
         identify([log], PARAMS, CHART, ["drag_z_kg_m", "pitch_damping_kg_m2"])
+
+
+def test_a_log_of_a_board_that_measured_nothing_is_refused_in_one_line(tmp_path):
+    """A teleop record against a board without sensors has empty state cells (never zeros):
+    identification says what is missing instead of fitting made-up numbers."""
+    import math
+
+    import numpy as np
+    import pytest
+
+    from sim.commands import FinCommand
+    from sim.errors import InputError
+    from sim.flightlog import read_flight_log
+    from sim.realtime import Recorder
+
+    log = tmp_path / "rec.csv"
+    rec = Recorder(log)
+    for k in range(50):
+        rec.write(0.01 * (k + 1), np.full(12, math.nan), FinCommand.both(1.0, 45.0), True,
+                  session_time_s=0.01 * (k + 1), sigma=np.full(12, math.nan))
+    rec.close()
+    with pytest.raises(InputError, match="X_m is unknown in every row"):
+        read_flight_log(log, 0.003)
