@@ -261,7 +261,8 @@ class BoardEmulator(BoardCore):
         if self.truth is not None:
             self.truth.write(self.model_time_s + self.dt, self.sim.state)
         if self.sensors is not None:
-            frames = self.sensors.sample(self.model_time_s + self.dt, self.sim.state)
+            frames = self.sensors.sample(self.model_time_s + self.dt, self.sim.state,
+                                         self._applied_command)
             if frames:
                 self._emit(b"".join(f.encode(self.encoder) if isinstance(f, RawFrame)
                                     else self.encoder.encode(f) for f in frames))

@@ -91,6 +91,7 @@ CAPABILITIES = 2 | 8192  # MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | MAVLINK2
 # motor outputs (the fins) and the pilot's input (RC receiver)
 SENSOR_GYRO, SENSOR_ACCEL, SENSOR_PRESSURE = 1, 2, 8
 SENSOR_MOTORS, SENSOR_RC = 0x8000, 0x10000
+SENSOR_BATTERY = 0x2000000  # MAV_SYS_STATUS_SENSOR_BATTERY
 # No geofence here, but MAVProxy's fence module reads a clear GEOFENCE health bit as a
 # breach whatever "present" says; ArduPilot reports it healthy when no fence is set.
 SENSOR_GEOFENCE = 0x100000
@@ -106,10 +107,11 @@ DEFAULT_INTERVALS: dict[str, float | None] = {
     "SERVO_OUTPUT_RAW": 0.5,
     "SCALED_PRESSURE": 0.5,
     "EKF_STATUS_REPORT": 0.5,
+    "BATTERY_STATUS": 1.0,
 }
 # REQUEST_DATA_STREAM (MAV_DATA_STREAM ids) -> the messages ArduPilot puts in each stream
 DATA_STREAMS: dict[int, tuple[str, ...]] = {
-    2: ("SYS_STATUS",),                                # EXTENDED_STATUS
+    2: ("SYS_STATUS", "BATTERY_STATUS"),              # EXTENDED_STATUS
     3: ("SERVO_OUTPUT_RAW",),                          # RC_CHANNELS
     6: ("LOCAL_POSITION_NED", "GLOBAL_POSITION_INT"),  # POSITION
     10: ("ATTITUDE",),                                 # EXTRA1
@@ -345,6 +347,16 @@ class GcsBridge:
             self.mav.signing.allow_unsigned_callback = None
         self.pilot = core.PilotSettings()
         self.failsafe = core.Failsafes()
+        # the vehicle failsafes and pre-arm checks (sim.failsafe: the one implementation,
+        # teleop's too); their parameters are health.* and arming.check
+        from sim.failsafe import HealthFailsafes, HealthSettings
+
+        self.health = HealthSettings()
+        self.health_failsafes = HealthFailsafes(self.health)
+        self.arming = _ArmingSettings()
+        self._health_now = None
+        self.surfacing = False
+        self.arm_refused: str | None = None
         self.mapper = core.PilotMapper(self.pilot)
         sim_model = getattr(vehicle, "sim", None)
         base_params = params if params is not None else (
@@ -405,13 +417,35 @@ class GcsBridge:
         self.modes.set_mode(mode, self.vehicle.state, self.vehicle.time)
         self._sent_command = None  # re-send: the command is packed against the parameters
 
+    def prearm_failure(self) -> str | None:
+        """The first failing pre-arm check ("PreArm: ..."), or None (sim.failsafe)."""
+        from sim.failsafe import ArmingInputs, prearm_failure
+
+        silent = self.vehicle.silent_s()
+        fresh = silent is not None and silent <= STALE_AFTER_S
+        problem = None
+        if not fresh:
+            problem = "no status yet" if silent is None else f"silent {silent:.1f} s"
+        mode_problem = None
+        if self.modes.mode != "MANUAL":
+            mode_problem = self.modes.problem(self.modes.mode, self.vehicle.estimate())
+        return prearm_failure(ArmingInputs(fresh, problem, self.vehicle.health(), mode_problem,
+                                           self.health.batt_low_volt), int(self.arming.check))
+
     def arm(self) -> bool:
+        """Arm after the pre-arm checks; a refusal is said in a STATUSTEXT and returns False
+        (:attr:`arm_refused` keeps the reason for the COMMAND_ACK)."""
+        self.arm_refused = self.prearm_failure()
+        if self.arm_refused is not None:
+            self.statustext(core.SEVERITY_CRITICAL, self.arm_refused)
+            return False
         try:
             ok = bool(self.vehicle.arm())
         except InputError as exc:  # a board that does not answer: refused, loop goes on
             self._vehicle_problem(exc)
             ok = False
         self.armed = ok
+        self.surfacing = False
         self._armed_at = time.monotonic()
         self._sent_command = None  # the vehicle goes flat on arming: send the sticks again
         if ok:
@@ -463,7 +497,11 @@ class GcsBridge:
 
     def _push_command(self) -> None:
         command = None
-        if self.armed and self.modes.mode != "MANUAL":
+        if self.armed and self.surfacing:
+            command = self._surface_command()
+            if command is None:
+                return
+        elif self.armed and self.modes.mode != "MANUAL":
             # an assisted mode: the autopilot's command (disarmed, the sticks' flat fins); a
             # mode whose source went stale falls back to MANUAL with neutral sticks
             est = self.vehicle.estimate()
@@ -485,14 +523,57 @@ class GcsBridge:
                 self.statustext(core.SEVERITY_WARNING, f"Command refused: {exc}")
         self._sent_command = command
 
+    def _surface_command(self):
+        """The "surface" action (sim.failsafe.surface_command): climb while the measured
+        depth says we are under; at the surface, or with no depth to tell, flat fins and
+        disarm."""
+        from sim.failsafe import surface_command
+
+        est = self.vehicle.estimate()
+        depth = -float(est.mean[2]) if est.fresh("depth") or self.vehicle.kind == "sim" else None
+        command = surface_command(depth)
+        if command is None:
+            self.surfacing = False
+            self.disarm("Surface: " + ("at the surface" if depth is not None
+                                       else "no depth measured") + ", disarmed")
+        return command
+
+    def _health_tick(self, now: float) -> None:
+        """The vehicle failsafes of this tick (sim.failsafe.HealthFailsafes)."""
+        from sim.failsafe import tilt_error_deg
+
+        try:
+            health = self.vehicle.health()
+        except InputError as exc:
+            self._vehicle_problem(exc)
+            return
+        self._health_now = health
+        est = self.vehicle.estimate()
+        tilt = tilt_error_deg(float(est.mean[3]), float(est.mean[4])) if (
+            est.valid("phi") and est.valid("theta")) else None
+        depth_fresh = None if est.ages_s.get("depth") is None else est.fresh("depth")
+        if self.vehicle.kind == "sim":
+            depth_fresh = None  # the in-process model's depth is its truth, never lost
+        self._failsafe_events(self.health_failsafes.tick(
+            now, health, self.armed, tilt, self.armed and self.modes.mode != "MANUAL",
+            depth_fresh))
+
     # --- failsafe events ------------------------------------------------------------------
     def _failsafe_events(self, events) -> None:
         for ev in events:
+            if ev.action == "surface" and self.armed:
+                self.statustext(ev.severity, ev.text)
+                self.statustext(core.SEVERITY_CRITICAL, "Failsafe: surfacing")
+                self.surfacing = True
+                self.modes.set_mode(19, self.vehicle.state, self.vehicle.time)  # MANUAL
+                self._sent_command = None
+                self._push_command()
+                continue
             if ev.action in ("neutral", "disarm"):
                 self.mapper.neutral()
                 self._mode_sticks(0, 0, 500, 0)  # an assisted mode then holds where it is
                 self._push_command()
-            if ev.action == "disarm":
+            if ev.action == "disarm" and self.armed:
                 self.disarm("Disarmed by failsafe")
             if ev.action == "stop":
                 self.all_stop()
@@ -670,7 +751,12 @@ class GcsBridge:
         cmd = msg.command
         if cmd == MAV_CMD_COMPONENT_ARM_DISARM:
             if msg.param1 == 1.0:
-                self._ack(cmd, MAV_RESULT_ACCEPTED if self.arm() else MAV_RESULT_FAILED)
+                if self.armed:
+                    self._ack(cmd, MAV_RESULT_ACCEPTED)
+                    return
+                ok = self.arm()
+                self._ack(cmd, MAV_RESULT_ACCEPTED if ok else MAV_RESULT_DENIED
+                          if self.arm_refused else MAV_RESULT_FAILED)
             elif msg.param1 == 0.0:
                 self.disarm()
                 self._ack(cmd, MAV_RESULT_ACCEPTED)
@@ -779,7 +865,8 @@ class GcsBridge:
             base |= MODE_FLAG_STABILIZE
         if mode == "GUIDED":
             base |= MODE_FLAG_GUIDED
-        state = (MAV_STATE_CRITICAL if self.failsafe.active and self.armed
+        state = (MAV_STATE_CRITICAL if (self.failsafe.active or self.health_failsafes.active)
+                 and self.armed
                  else MAV_STATE_ACTIVE if self.armed else MAV_STATE_STANDBY)
         self.mav.heartbeat_send(MAV_TYPE_SUBMARINE, MAV_AUTOPILOT_ARDUPILOTMEGA, base,
                                 self.modes.custom_mode, state, 3)
@@ -802,11 +889,35 @@ class GcsBridge:
         present, healthy = self._sensor_bits(self.vehicle.estimate())
         health = (healthy | SENSOR_GEOFENCE) & ~(SENSOR_RC if self.failsafe.pilot_lost else 0)
         volts = status.supply_voltage_v
+        current_ca, remaining = -1, -1
+        battery = self._health_now
+        if battery is not None and battery.has_battery:  # the battery monitor's, as ArduSub
+            present |= SENSOR_BATTERY
+            if not self.health_failsafes.active & {"battery_low", "battery_critical"}:
+                health |= SENSOR_BATTERY
+            volts = battery.voltage_v
+            if battery.current_a is not None:
+                current_ca = int(round(battery.current_a * 100))
+            if battery.remaining_pct is not None:
+                remaining = battery.remaining_pct
         received = max(self.stats.frames_received + self.stats.bad_frames, 1)
         self.mav.sys_status_send(present, present, health, min(self.load_permille, 1000),
-                                 0xFFFF if volts is None else int(round(volts * 1000)), -1, -1,
+                                 0xFFFF if volts is None else int(round(volts * 1000)),
+                                 current_ca, remaining,
                                  min(int(10000 * self.stats.bad_frames / received), 10000),
                                  min(self.stats.bad_frames, 0xFFFF), 0, 0, 0, 0)
+
+    def _tx_battery_status(self, now: float) -> None:
+        """BATTERY_STATUS as ArduPilot sends it, from the board's battery monitor."""
+        h = self._health_now
+        if h is None or not h.has_battery:
+            raise _NotSent("no battery monitor: BATTERY_STATUS not sent")
+        cells = [min(int(round(h.voltage_v * 1000)), 65534)] + [0xFFFF] * 9
+        self.mav.battery_status_send(
+            0, 1, 3, 0x7FFF, cells,  # id 0, MAV_BATTERY_FUNCTION_ALL, TYPE_LIPO, temp unknown
+            -1 if h.current_a is None else int(round(h.current_a * 100)),
+            -1 if h.consumed_mah is None else int(round(h.consumed_mah)), -1,
+            -1 if h.remaining_pct is None else h.remaining_pct)
 
     def _estimate(self):
         """The estimate now; a silent board's is not now (LinkLostError: nothing is sent)."""
@@ -960,6 +1071,7 @@ class GcsBridge:
         now = self.clock()
         self.poll(0.0)
         self._failsafe_events(self.failsafe.tick(now, self.armed))
+        self._health_tick(now)
         self._follow_board_arming()
         u, r = self._body_rates()
         self.mapper.tick(self.vehicle.time, u, r)
@@ -1013,6 +1125,11 @@ class GcsBridge:
 
     def close(self) -> None:
         self.link.close()
+
+
+@dataclass
+class _ArmingSettings:
+    check: int = 1  # ARMING_CHECK: 1 all (ArduPilot's default)
 
 
 class _NotSent(Exception):

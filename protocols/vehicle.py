@@ -52,6 +52,12 @@ _MSG_VISION_POSITION_ESTIMATE = 102
 _MSG_ODOMETRY = 331
 _MAV_FRAME_BODY_FRD = 12
 _SENSOR_MESSAGES = frozenset({_MSG_SCALED_PRESSURE, _MSG_VISION_POSITION_ESTIMATE, _MSG_ODOMETRY})
+# the failsafe inputs a board reports (sim.failsafe.Health; protocols/sensors): the battery,
+# the enclosure's barometer and temperature, the leak detector (NAMED_VALUE_INT "LEAK")
+_MSG_BATTERY_STATUS = 147
+_MSG_SCALED_PRESSURE2 = 137
+_MSG_NAMED_VALUE_INT = 252
+_HEALTH_MESSAGES = frozenset({_MSG_BATTERY_STATUS, _MSG_SCALED_PRESSURE2, _MSG_NAMED_VALUE_INT})
 
 
 class LinkLostError(InputError):
@@ -280,6 +286,12 @@ class SimVehicle:
     def board_time_now(self) -> float:
         return self.sim.time
 
+    def health(self):
+        """The in-process model has no battery, leak detector or enclosure: all unknown."""
+        from sim.failsafe import Health
+
+        return Health()
+
     def pressure_reading(self) -> tuple[float, float, float]:
         """(absolute mbar, above the surface mbar, temperature cdegC) as an MS5837 would read
         the model's depth (standard atmosphere at the surface, 20 °C water)."""
@@ -357,6 +369,7 @@ class BoardVehicle:
         self._board_rx: float | None = None    # ... and when that frame arrived
         self._sensor_frames = 0
         self._pressure: tuple[float, float, float, float] | None = None
+        self._health_frames: dict[int, tuple[float, dict]] = {}  # msg id -> (rx time, fields)
         self._checked_reconnects = 0
         self._heartbeat_period = 1.0 / heartbeat_hz
         self._command_period = 1.0 / command_hz
@@ -413,6 +426,8 @@ class BoardVehicle:
                     measurement_into(self._measured(), msg)
             elif isinstance(msg, m.RawMessage) and msg.msg_id in _SENSOR_MESSAGES:
                 self._sensor_frame(msg)
+            elif isinstance(msg, m.RawMessage) and msg.msg_id in _HEALTH_MESSAGES:
+                self._health_frames[msg.msg_id] = (self._last_rx, msg.fields)
             elif isinstance(msg, m.LocalPositionNed):
                 self._position = msg
                 self._update_state()
@@ -478,6 +493,34 @@ class BoardVehicle:
         if reading is None or time.monotonic() - reading[0] > STALE_AFTER_S:
             return None
         return reading[1:]
+
+    def health(self):
+        """The board's failsafe inputs now (:class:`sim.failsafe.Health`): each from its last
+        report if younger than ``sim.failsafe.HEALTH_STALE_S``, else None (unknown)."""
+        from sim.failsafe import HEALTH_STALE_S, Health
+
+        now = time.monotonic()
+        fresh = {i: f for i, (rx, f) in list(self._health_frames.items())
+                 if rx is not None and now - rx <= HEALTH_STALE_S}
+        kw = {}
+        battery = fresh.get(_MSG_BATTERY_STATUS)
+        if battery is not None and battery["voltages"][0] != 0xFFFF:
+            kw["voltage_v"] = battery["voltages"][0] / 1000.0
+            kw["current_a"] = None if battery["current_battery"] == -1 else \
+                battery["current_battery"] / 100.0
+            kw["consumed_mah"] = None if battery["current_consumed"] == -1 else \
+                float(battery["current_consumed"])
+            kw["remaining_pct"] = None if battery["battery_remaining"] == -1 else \
+                int(battery["battery_remaining"])
+        leak = fresh.get(_MSG_NAMED_VALUE_INT)
+        if leak is not None and bytes(leak["name"]).rstrip(b"\0") == b"LEAK":
+            kw["leak"] = bool(leak["value"])
+        enclosure = fresh.get(_MSG_SCALED_PRESSURE2)
+        if enclosure is not None:
+            p = float(enclosure["press_abs"])
+            kw["enclosure_pressure_pa"] = p * 100.0 if p == p else None  # hPa; NaN: none
+            kw["enclosure_temperature_c"] = enclosure["temperature"] / 100.0
+        return Health(**kw)
 
     def estimate(self):
         """The state as the controller knows it now (:class:`sim.estimation.Estimate`): the

@@ -15,12 +15,19 @@ the real sensor's reading becomes on the wire (docs/protocol.md, "Sensor telemet
   over ground, noise, random dropouts (no bottom lock: no frame);
 * **position fix** (where enabled: a USBL or the tank's tracker) -> VISION_POSITION_ESTIMATE:
   x, y (NED) at 1 Hz with noise, stamped with the time it was measured and sent ``latency_s``
-  later.
+  later;
+* the **failsafe inputs** ArduSub watches (``sim.failsafe``): the battery (an INA219 on the
+  servo supply) -> BATTERY_STATUS: voltage from the charge left and the load (the fins'
+  current), current, mAh used, % left; the **leak detector** -> NAMED_VALUE_INT "LEAK" (1 wet,
+  0 dry); the **enclosure** (the BNO055's die temperature, a barometer inside the hull) ->
+  SCALED_PRESSURE2 (ArduSub's internal barometer), each at 2 / 2 / 1 Hz.
 
 Defaults are in ``simulated.toml`` beside this file (each value with its source); a user's file
 changes only what it names.  Faults for tests, at given board times: a sensor ``dropout``
 (sends nothing), ``stuck`` (repeats its last reading), ``bias`` (adds a constant), and the
-``link`` dropping (the board neither sends nor hears anything).  The true state goes only to a
+``link`` dropping (the board neither sends nor hears anything); a leak (``sensor = "leak"``,
+``kind = "detected"``), a battery sag (``sensor = "battery"``, ``kind = "bias"``, volts) and an
+enclosure rising (``sensor = "enclosure"``, ``kind = "bias"``: ``bias`` mbar, ``bias_c`` °C).  The true state goes only to a
 truth log (:class:`TruthLog`) for scoring, never to the controller.
 """
 
@@ -38,13 +45,18 @@ from sim.errors import InputError
 from ..board.core import RawFrame
 
 DEFAULTS_FILE = Path(__file__).with_name("simulated.toml")
-SENSORS = ("depth", "imu", "dvl", "position")
+HEALTH_SENSORS = ("battery", "leak", "enclosure")
+SENSORS = ("depth", "imu", "dvl", "position") + HEALTH_SENSORS
 FAULT_TARGETS = SENSORS + ("link",)
-FAULT_KINDS = ("dropout", "stuck", "bias")
+FAULT_KINDS = ("dropout", "stuck", "bias", "detected")
 GRAVITY_M_S2 = 9.80665
 MSG_SCALED_PRESSURE = 29
 MSG_VISION_POSITION_ESTIMATE = 102
 MSG_ODOMETRY = 331
+MSG_BATTERY_STATUS = 147
+MSG_SCALED_PRESSURE2 = 137
+MSG_NAMED_VALUE_INT = 252
+LEAK_NAME = b"LEAK"
 MAV_FRAME_LOCAL_FRD = 20
 MAV_FRAME_BODY_FRD = 12
 # the flags SQUID_BOARD_INFO carries for the sensors present (protocols/sensors/__init__.py: 4
@@ -59,6 +71,7 @@ class Fault:
     start_s: float
     duration_s: float
     bias: float = 0.0
+    bias_c: float = 0.0   # enclosure: temperature offset (°C)
 
     def active(self, t: float) -> bool:
         return self.start_s <= t < self.start_s + self.duration_s
@@ -96,24 +109,26 @@ def _faults(raw, where: str) -> list[Fault]:
     for i, entry in enumerate(raw, start=1):
         if not isinstance(entry, dict):
             raise InputError(f"{where}: fault {i} must be a table")
-        unknown = set(entry) - {"sensor", "kind", "start_s", "duration_s", "bias"}
+        unknown = set(entry) - {"sensor", "kind", "start_s", "duration_s", "bias", "bias_c"}
         if unknown:
             raise InputError(f"{where}: fault {i}: unknown key {sorted(unknown)[0]!r}")
         sensor, kind = entry.get("sensor"), entry.get("kind", "dropout")
         if sensor not in FAULT_TARGETS:
             raise InputError(f"{where}: fault {i}: sensor must be one of {', '.join(FAULT_TARGETS)}")
-        if kind not in FAULT_KINDS or (sensor == "link" and kind != "dropout"):
-            raise InputError(f"{where}: fault {i}: kind must be one of "
-                             f"{'dropout' if sensor == 'link' else ', '.join(FAULT_KINDS)}")
+        allowed = ("dropout",) if sensor == "link" else ("dropout", "detected") \
+            if sensor == "leak" else ("dropout", "stuck", "bias")
+        if kind not in allowed:
+            raise InputError(f"{where}: fault {i}: kind must be one of {', '.join(allowed)}")
         try:
             start, duration = float(entry["start_s"]), float(entry["duration_s"])
             bias = float(entry.get("bias", 0.0))
+            bias_c = float(entry.get("bias_c", 0.0))
         except (KeyError, TypeError, ValueError):
             raise InputError(f"{where}: fault {i} needs start_s and duration_s (seconds)") from None
         if not (math.isfinite(start) and start >= 0 and math.isfinite(duration) and duration > 0
-                and math.isfinite(bias)):
+                and math.isfinite(bias) and math.isfinite(bias_c)):
             raise InputError(f"{where}: fault {i}: start_s >= 0, duration_s > 0, finite bias")
-        faults.append(Fault(sensor, kind, start, duration, bias))
+        faults.append(Fault(sensor, kind, start, duration, bias, bias_c))
     return faults
 
 
@@ -193,6 +208,9 @@ class SimulatedSensors:
         self._pending: list[tuple[float, object]] = []  # (send at, frame): latency
         self._heading_walk = 0.0
         self._walk_t = 0.0
+        self._consumed_mah = 0.0
+        self._battery_t: float | None = None
+        self.command = None  # the wave the board applies now (the battery's load)
         self.sent = {name: 0 for name in SENSORS}
 
     @property
@@ -203,6 +221,7 @@ class SimulatedSensors:
         self._next = {name: 0.0 for name in SENSORS}
         self._last.clear()
         self._pending.clear()
+        self._battery_t = None  # a reboot does not recharge the battery: _consumed_mah stays
 
     def link_down(self, t: float) -> bool:
         return any(f.sensor == "link" and f.active(t) for f in self.config.faults)
@@ -213,9 +232,13 @@ class SimulatedSensors:
                 return f
         return None
 
-    def sample(self, t: float, state) -> list:
+    def sample(self, t: float, state, command=None) -> list:
         """The frames measured at board time ``t`` (s) of the true 12-state ``state``, plus
-        any delayed frame whose time to be sent has come."""
+        any delayed frame whose time to be sent has come.  ``command``: the FinCommand the
+        board applies now (what the battery supplies; None: flat fins)."""
+        self.command = command
+        if self.config.enabled("battery"):
+            self._discharge(t)
         out = []
         for name in SENSORS:
             if not self.config.enabled(name) or t + 1e-9 < self._next[name]:
@@ -224,13 +247,15 @@ class SimulatedSensors:
             # keep the rhythm, never burst after a pause
             self._next[name] = max(self._next[name] + period, t + 0.5 * period)
             fault = self._fault(name, t)
+            if name == "leak":  # a leak is what the detector says, not a bias on a reading
+                fault = None if fault is not None and fault.kind == "detected" else fault
             if fault is not None and fault.kind == "dropout":
                 continue
             if fault is not None and fault.kind == "stuck" and name in self._last:
                 frame = self._restamp(self._last[name], t)
             else:
-                frame = getattr(self, "_" + name)(t, state, fault.bias if fault and
-                                                  fault.kind == "bias" else 0.0)
+                frame = getattr(self, "_" + name)(t, state, fault if fault and
+                                                  fault.kind == "bias" else None)
                 if frame is None:
                     continue
                 self._last[name] = frame
@@ -264,7 +289,8 @@ class SimulatedSensors:
         return SensorFrame(frame.msg_id, fields)
 
     # --- the sensors ------------------------------------------------------------------------
-    def _depth(self, t: float, state, bias: float):
+    def _depth(self, t: float, state, fault: Fault | None):
+        bias = fault.bias if fault is not None else 0.0
         c = self.config.settings["depth"]
         depth = -float(state[2])
         pressure = (c["surface_mbar"] + c["density_kg_m3"] * GRAVITY_M_S2 * depth / 100.0
@@ -276,7 +302,8 @@ class SimulatedSensors:
             "press_diff": pressure - c["surface_mbar"],
             "temperature": int(round(temperature * 100)), "temperature_press_diff": 0})
 
-    def _imu(self, t: float, state, bias: float):
+    def _imu(self, t: float, state, fault: Fault | None):
+        bias = fault.bias if fault is not None else 0.0
         from .. import messages as m
         from ..frames import sim_to_ned
 
@@ -296,7 +323,8 @@ class SimulatedSensors:
         rs, ps, ys = (_quantise(v + self.rng.normal(0.0, gyro), gstep) for v in (rs, ps, ys))
         return m.Attitude(int(round(t * 1000.0)) & 0xFFFFFFFF, roll, pitch, yaw, rs, ps, ys)
 
-    def _dvl(self, t: float, state, bias: float):
+    def _dvl(self, t: float, state, fault: Fault | None):
+        bias = fault.bias if fault is not None else 0.0
         c = self.config.settings["dvl"]
         if self.rng.random() < c["dropout_probability"]:
             return None
@@ -313,7 +341,8 @@ class SimulatedSensors:
             "frame_id": MAV_FRAME_LOCAL_FRD, "child_frame_id": MAV_FRAME_BODY_FRD,
             "reset_counter": 0, "estimator_type": 0, "quality": 100})
 
-    def _position(self, t: float, state, bias: float):
+    def _position(self, t: float, state, fault: Fault | None):
+        bias = fault.bias if fault is not None else 0.0
         c = self.config.settings["position"]
         x = float(state[0]) + self.rng.normal(0.0, c["noise_m"]) + bias
         y = float(state[1]) + self.rng.normal(0.0, c["noise_m"]) + bias
@@ -325,6 +354,57 @@ class SimulatedSensors:
             "usec": int(round(t * 1e6)), "x": x, "y": -y, "z": math.nan,
             "roll": math.nan, "pitch": math.nan, "yaw": math.nan, "covariance": cov,
             "reset_counter": 0})
+
+
+    # --- the failsafe inputs ---------------------------------------------------------------
+    def current_a(self) -> float:
+        """The servo supply's current: the idle draw plus each fin's share, growing with its
+        frequency and amplitude (the servos' work; an assumed linear law, simulated.toml)."""
+        c = self.config.settings["battery"]
+        cmd = self.command
+        load = 0.0
+        if cmd is not None:
+            for wave in (cmd.right, cmd.left):
+                load += abs(wave.freq_hz) * wave.amplitude_deg / 45.0
+        return c["idle_current_a"] + c["current_a_per_hz"] * load
+
+    def _discharge(self, t: float) -> None:
+        if self._battery_t is not None and t > self._battery_t:
+            self._consumed_mah += self.current_a() * (t - self._battery_t) / 3.6
+        self._battery_t = t
+
+    def _battery(self, t: float, state, fault: Fault | None):
+        c = self.config.settings["battery"]
+        current = self.current_a()
+        soc = max(0.0, 1.0 - self._consumed_mah / c["capacity_mah"])
+        volts = (c["empty_v"] + (c["full_v"] - c["empty_v"]) * soc
+                 - c["internal_resistance_ohm"] * current
+                 + self.rng.normal(0.0, c["noise_v"]) + (fault.bias if fault else 0.0))
+        volts = max(volts, 0.0)
+        mv = min(int(round(volts * 1000)), 65534)
+        return SensorFrame(MSG_BATTERY_STATUS, {
+            "current_consumed": int(round(self._consumed_mah)), "energy_consumed": -1,
+            "temperature": 0x7FFF, "voltages": [mv] + [0xFFFF] * 9,
+            "current_battery": int(round(current * 100)), "id": 0, "battery_function": 1,
+            "type": 3, "battery_remaining": int(round(100 * soc)), "time_remaining": 0,
+            "charge_state": 1, "voltages_ext": [0] * 4, "mode": 0, "fault_bitmask": 0})
+
+    def _leak(self, t: float, state, fault: Fault | None):
+        wet = any(f.sensor == "leak" and f.kind == "detected" and f.active(t)
+                  for f in self.config.faults)
+        return SensorFrame(MSG_NAMED_VALUE_INT, {
+            "time_boot_ms": int(round(t * 1000.0)) & 0xFFFFFFFF, "value": int(wet),
+            "name": LEAK_NAME})
+
+    def _enclosure(self, t: float, state, fault: Fault | None):
+        c = self.config.settings["enclosure"]
+        pressure = c["pressure_mbar"] + (fault.bias if fault else 0.0) + self.rng.normal(
+            0.0, c["noise_mbar"])
+        temperature = c["temperature_c"] + (fault.bias_c if fault else 0.0)
+        return SensorFrame(MSG_SCALED_PRESSURE2, {
+            "time_boot_ms": int(round(t * 1000.0)) & 0xFFFFFFFF, "press_abs": pressure,
+            "press_diff": 0.0, "temperature": int(round(temperature * 100)),
+            "temperature_press_diff": 0})
 
 
 class TruthLog:
@@ -467,7 +547,7 @@ class PhysicsSensorSet:
             t = time.monotonic() - (self.core.boot_t if self.core is not None else boot)
             if self.truth is not None:
                 self.truth.write(t, self.sim.state)
-            frames = self.sensors.sample(t, self.sim.state)
+            frames = self.sensors.sample(t, self.sim.state, last)
             if frames:
                 with self._lock:
                     self._queue.extend(frames)
