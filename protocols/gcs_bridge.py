@@ -275,6 +275,8 @@ class _Writer:
     def write(self, data: bytes) -> None:
         self.bridge.frames_sent += 1
         self.bridge.link.write(bytes(data))
+        if self.bridge.tlog is not None:
+            self.bridge.tlog.write(data)
 
 
 def parse_home(text: str) -> tuple[float, float, float]:
@@ -319,7 +321,7 @@ class GcsBridge:
 
     def __init__(self, vehicle, link: GcsLink, home=DEFAULT_HOME, signing_key: bytes | None = None,
                  system_id: int = 1, component_id: int = 1, rate_hz: float = 50.0,
-                 params=None, clock=time.monotonic, on_event=None):
+                 params=None, clock=time.monotonic, on_event=None, tlog=None):
         from sim.params import load_preset
 
         from .dialect_module import load
@@ -332,6 +334,8 @@ class GcsBridge:
         self.rate_hz = float(rate_hz)
         self.clock = clock
         self.on_event = on_event
+        # tlog: a protocols.tlog.TlogWriter recording every frame both ways (--tlog FILE)
+        self.tlog = tlog
         self.frames_sent = 0
         self.stats = BridgeStats()
         self.d = load()
@@ -617,6 +621,8 @@ class GcsBridge:
                 self.stats.bad_frames += 1
                 continue
             for msg in msgs:
+                if self.tlog is not None and msg.get_type() != "BAD_DATA":
+                    self.tlog.write(msg.get_msgbuf())
                 self.handle(msg)
 
     def handle(self, msg) -> None:
@@ -1125,6 +1131,8 @@ class GcsBridge:
 
     def close(self) -> None:
         self.link.close()
+        if self.tlog is not None:
+            self.tlog.close()
 
 
 @dataclass

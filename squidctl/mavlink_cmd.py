@@ -33,6 +33,9 @@ def serve(
     system_id: int = typer.Option(1, "--system-id", help="MAVLink system id of the vehicle."),
     baud: int = baud_option(),
     current: str | None = current_option("--target sim only"),
+    tlog: Path | None = typer.Option(None, "--tlog",
+                                     help="Record the MAVLink stream both ways as a telemetry "
+                                          "log (pymavlink's .tlog: mavlogdump.py, MAVExplorer)."),
     output: OutputFormat = format_option("Summary at exit: table or json."),
 ) -> None:
     """Serve the vehicle to a ground station until Ctrl-C (or --duration)."""
@@ -68,9 +71,15 @@ def serve(
             target.status()  # an unreachable board fails here, with one line
         link = gcs_bridge.GcsLink(gcs)
         try:
+            log = None
+            if tlog is not None:
+                from protocols.tlog import TlogWriter
+
+                log = TlogWriter(tlog)
             bridge = gcs_bridge.GcsBridge(target, link, home=home_point, signing_key=key,
                                           system_id=system_id, rate_hz=rate,
-                                          on_event=lambda text: note(f"STATUSTEXT: {text}"))
+                                          on_event=lambda text: note(f"STATUSTEXT: {text}"),
+                                          tlog=log)
             where = f"{link.kind}:{link.sock.getsockname()[0]}:{link.local_port}" \
                 if link.kind != "udpout" else gcs
             ready = (f"serving {vehicle} as MAVLink system {system_id} (ArduSub-style "
@@ -93,6 +102,8 @@ def serve(
                 if previous is not None:
                     signal.signal(signal.SIGTERM, previous)
             summary = bridge.summary()
+            if log is not None:
+                log.close()
         finally:
             link.close()
     finally:
