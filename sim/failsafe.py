@@ -297,8 +297,8 @@ def prearm_failure(inputs: ArmingInputs, arming_check: int = ARMING_CHECK_ALL) -
             return "PreArm: Leak Detected"
     if on(ARMING_CHECK_BATTERY) and h.voltage_v is not None and inputs.batt_low_volt > 0 \
             and h.voltage_v < inputs.batt_low_volt:
-        return (f"PreArm: Battery 1 below minimum arming voltage "
-                f"{h.voltage_v:.2f}V < {inputs.batt_low_volt:.2f}V")
+        # <= 50 characters: one STATUSTEXT frame
+        return f"PreArm: Battery 1 {h.voltage_v:.2f}V below arming {inputs.batt_low_volt:.2f}V"
     if on(ARMING_CHECK_PARAMETERS | ARMING_CHECK_INS) and inputs.mode_problem:
         return f"PreArm: {inputs.mode_problem}"
     return None

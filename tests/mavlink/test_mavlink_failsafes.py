@@ -51,7 +51,7 @@ def test_arming_is_denied_with_the_first_failing_prearm_check_and_arming_check_r
         c = served.client
         c.drive(0.8)
         texts = []
-        for expected in ("PreArm: Leak Detected", "PreArm: Battery 1 below minimum"):
+        for expected in ("PreArm: Leak Detected", "PreArm: Battery 1 6.7"):
             while served.bridge.vehicle.emulator.model_time_s < (0.5 if "Leak" in expected
                                                                   else 3.6):
                 c.drive(0.1)

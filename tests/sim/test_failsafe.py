@@ -85,7 +85,7 @@ def test_prearm_names_the_first_failing_check_and_arming_check_relaxes_it():
     assert prearm_failure(ArmingInputs(True, None, Health(voltage_v=8.0, leak=True))) == \
         "PreArm: Leak Detected"
     assert prearm_failure(ArmingInputs(True, None, low)).startswith(
-        "PreArm: Battery 1 below minimum arming voltage 6.80V")
+        "PreArm: Battery 1 6.80V below arming 7.00V")
     assert prearm_failure(ArmingInputs(True, None, low), arming_check=0) is None
     # only the battery bit: the board check is skipped, the battery one kept
     assert "Battery" in prearm_failure(ArmingInputs(False, None, low), ARMING_CHECK_BATTERY)
