@@ -51,13 +51,13 @@ def test_arming_is_denied_with_the_first_failing_prearm_check_and_arming_check_r
         c = served.client
         c.drive(0.8)
         texts = []
-        for expected in ("PreArm: Leak Detected", "PreArm: Battery 1 6.7"):
+        for expected in ("PreArm: Leak Detected", "PreArm: Battery 1 "):
             while served.bridge.vehicle.emulator.model_time_s < (0.5 if "Leak" in expected
                                                                   else 3.6):
                 c.drive(0.1)
             ack, got = _arm_keeping_texts(c)
             assert ack.result == 2  # MAV_RESULT_DENIED
-            assert got and got[-1].startswith(expected), got
+            assert got and got[-1].startswith(expected) and ("Leak" in expected or "below arming 7.00V" in got[-1]), got
             texts.append(got[-1])
             assert not served.bridge.armed
         _set_param(c, "ARMING_CHECK", 0)
