@@ -11,7 +11,14 @@ from pathlib import Path
 
 import typer
 
-from ._options import baud_option, current_option, format_option, key_option, target_option
+from ._options import (
+    baud_option,
+    current_option,
+    format_option,
+    key_option,
+    params_option,
+    target_option,
+)
 from ._output import OutputFormat, note, print_json, print_table
 
 app = typer.Typer(no_args_is_help=True)
@@ -33,6 +40,10 @@ def serve(
     system_id: int = typer.Option(1, "--system-id", help="MAVLink system id of the vehicle."),
     baud: int = baud_option(),
     current: str | None = current_option("--target sim only"),
+    params_file: Path | None = params_option(
+        "Parameter TOML file: the model the autopilot is placed on and, on a board, the "
+        "estimator's process model (an identified set where you have one; default: the "
+        "model4 preset)."),
     tlog: Path | None = typer.Option(None, "--tlog",
                                      help="Record the MAVLink stream both ways as a telemetry "
                                           "log (pymavlink's .tlog: mavlogdump.py, MAVExplorer)."),
@@ -65,7 +76,10 @@ def serve(
         from sim.current import parse_current
 
         water = parse_current(current)
-    target = connect(vehicle, baud=baud, current=water)
+    from sim.params import resolve_params
+
+    params = resolve_params(params_file)
+    target = connect(vehicle, baud=baud, current=water, params=params)
     try:
         if target.kind != "sim":
             target.status()  # an unreachable board fails here, with one line
@@ -77,7 +91,7 @@ def serve(
 
                 log = TlogWriter(tlog)
             bridge = gcs_bridge.GcsBridge(target, link, home=home_point, signing_key=key,
-                                          system_id=system_id, rate_hz=rate,
+                                          system_id=system_id, rate_hz=rate, params=params,
                                           on_event=lambda text: note(f"STATUSTEXT: {text}"),
                                           tlog=log)
             where = f"{link.kind}:{link.sock.getsockname()[0]}:{link.local_port}" \
