@@ -101,3 +101,33 @@ def test_alt_hold_holds_with_depth_and_drops_to_manual_when_the_depth_sensor_goe
         assert 7.3 <= dropped_at <= 7.0 + 0.5 + 0.1  # the loop's tick and the drive's step
     finally:
         stop_bridge(served)
+
+
+def test_board_serve_without_sensors_refuses_every_assisted_mode_and_sends_no_state():
+    """``mavlink serve --target`` a ``board serve --servos sim`` (it measures nothing): MANUAL
+    only, each other mode refused with the reason; no attitude, depth or position is sent."""
+    from protocols.board.link import SessionServerLink
+    from protocols.board.runtime import BoardRuntime
+    from protocols.servos.calibration import Calibration
+    from protocols.servos.sim import SimDriver
+    from protocols.transport import open_link
+    from protocols.vehicle import BoardVehicle
+
+    mu = mavutil()
+    link = SessionServerLink("127.0.0.1", 0)
+    runtime = BoardRuntime(link, SimDriver(Calibration.default()), rate_hz=50.0).start()
+    served = start_bridge(vehicle=BoardVehicle(open_link(link.url), dt=0.01))
+    try:
+        c = served.client
+        for number, name in ((2, "ALT_HOLD"), (16, "POSHOLD"), (0, "STABILIZE"), (4, "GUIDED")):
+            assert _set_mode(c, number).result == mu.mavlink.MAV_RESULT_DENIED, name
+            assert f"{name} needs attitude" in _statustext(c, name)
+        c.drive(1.0)
+        names = {m.get_type() for _, m in c.seen}
+        assert not names & {"ATTITUDE", "GLOBAL_POSITION_INT", "LOCAL_POSITION_NED",
+                            "SCALED_PRESSURE"}, names
+        assert "HEARTBEAT" in names and "SYS_STATUS" in names
+    finally:
+        stop_bridge(served)
+        runtime.stop()
+        link.close()
