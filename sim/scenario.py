@@ -668,31 +668,47 @@ def _run_on_vehicle(scenario: Scenario, vehicle, params, chart,
     seg_index = np.full(capacity, -1, dtype=np.int64)
     forces = np.full((capacity, 4), np.nan)
     vehicle.reboot()
+    arrays = (times, states, commands, seg_index, forces)
     if not vehicle.supports_lockstep():  # a board on its own clock: paced, what it measures
-        return _run_on_own_clock(scenario, vehicle, params, chart, writer,
-                                 (times, states, commands, seg_index, forces))
+        return _run_on_own_clock(scenario, vehicle, params, chart, writer, arrays)
     vehicle.arm()
-    states[0] = vehicle.advance(0)
+    return _drive_segments(scenario, vehicle, params, chart, writer, arrays,
+                           vehicle.advance(0), lambda: vehicle.advance(1))
+
+
+def _drive_segments(scenario: Scenario, vehicle, params, chart, writer, arrays, first_state,
+                    next_state) -> RunResult:
+    """Each segment's command held for its duration in whole steps of ``vehicle.dt``;
+    ``next_state()`` gives the state after one more step (lockstep: the board's; on its own
+    clock: the estimate once a step has passed on the wall clock, NaN where unknown); an
+    ``until`` is checked on it after every step (never on an unknown value)."""
+    from . import sixdof
+
+    times, states, commands, seg_index, forces = arrays
+    dt = float(vehicle.dt)
+    states[0] = first_state
     row, clock, segment_times = 1, 0.0, []
     started = time.perf_counter()
+
+    def reached(stop_kind, stop_value) -> bool:
+        return sixdof.stop_margin(np.nan_to_num(states[row - 1]), stop_kind, stop_value) <= 0.0
+
     for index, seg in enumerate(scenario.segments):
         vehicle.set_command(seg.command)
         command_vec = sixdof.pack_command(seg.command, params)
         stop_kind, stop_value = (seg.until.kernel_args() if seg.until is not None
                                  else (sixdof.STOP_NONE, 0.0))
         steps = int(math.ceil(seg.duration_s / dt - _EPS_T))
-        stopped = seg.until is not None and sixdof.stop_margin(states[row - 1], stop_kind,
-                                                                stop_value) <= 0.0
+        stopped = seg.until is not None and reached(stop_kind, stop_value)
         taken = 0
         while not stopped and taken < steps:
-            states[row] = vehicle.advance(1)
+            states[row] = next_state()
             taken += 1
             times[row] = clock + taken * dt
             commands[row] = command_vec
             seg_index[row] = index
             row += 1
-            stopped = seg.until is not None and sixdof.stop_margin(states[row - 1], stop_kind,
-                                                                    stop_value) <= 0.0
+            stopped = seg.until is not None and reached(stop_kind, stop_value)
             if writer is not None:
                 writer.rows(times, states, commands, forces, seg_index, row)
         segment_times.append({
@@ -720,7 +736,6 @@ def _run_on_own_clock(scenario: Scenario, vehicle, params, chart, writer, arrays
     from . import sixdof
     from .estimation import IR, IU
 
-    times, states, commands, seg_index, forces = arrays
     dt = float(vehicle.dt)
     deadline = clock() + 1.5  # after the reboot: the sensors' first frames
     est = vehicle.estimate()
@@ -737,44 +752,17 @@ def _run_on_own_clock(scenario: Scenario, vehicle, params, chart, writer, arrays
                     f"{'the surge speed' if i == IU else 'the yaw rate'}, which the board does "
                     "not measure (no IMU): give the segment a duration instead")
     vehicle.arm()
-    states[0] = est.state_or_nan()
-    row, t_run, segment_times = 1, 0.0, []
-    started = time.perf_counter()
-    next_t = clock()
-    for index, seg in enumerate(scenario.segments):
-        vehicle.set_command(seg.command)
-        command_vec = sixdof.pack_command(seg.command, params)
-        stop_kind, stop_value = (seg.until.kernel_args() if seg.until is not None
-                                 else (sixdof.STOP_NONE, 0.0))
-        steps = int(math.ceil(seg.duration_s / dt - _EPS_T))
-        taken, stopped = 0, False
-        while not stopped and taken < steps:
-            next_t += dt
-            wait = next_t - clock()
-            if wait > 0:
-                sleep(wait)
-            states[row] = vehicle.estimate().state_or_nan()
-            taken += 1
-            times[row] = t_run + taken * dt
-            commands[row] = command_vec
-            seg_index[row] = index
-            row += 1
-            stopped = seg.until is not None and sixdof.stop_margin(
-                np.nan_to_num(states[row - 1]), stop_kind, stop_value) <= 0.0
-            if writer is not None:
-                writer.rows(times, states, commands, forces, seg_index, row)
-        segment_times.append({
-            "label": seg.label or f"segment {index + 1}",
-            "start_s": t_run, "end_s": t_run + taken * dt, "duration_s": taken * dt,
-            "until": str(seg.until) if seg.until else None,
-            "stopped_by_condition": stopped if seg.until else None,
-        })
-        t_run += taken * dt
-    vehicle.all_stop()
-    wall = time.perf_counter() - started
-    return RunResult(scenario, chart.name, params.preset, times[:row].copy(), states[:row].copy(),
-                     commands[:row].copy(), forces[:row].copy(), seg_index[:row].copy(),
-                     segment_times, wall)
+    due = [clock()]
+
+    def next_state():
+        due[0] += dt
+        wait = due[0] - clock()
+        if wait > 0:
+            sleep(wait)
+        return vehicle.estimate().state_or_nan()
+
+    return _drive_segments(scenario, vehicle, params, chart, writer, arrays,
+                           est.state_or_nan(), next_state)
 
 
 # --- summaries ----------------------------------------------------------------------------
