@@ -202,9 +202,13 @@ def run_assisted(scenario, params=None, chart=None, gains=None, autopilot=None, 
                 times[row] = t + dt
                 seg_index[row] = index
                 if control is not None:
+                    # while the point is held (station keeping, after an auto-brake or a
+                    # waypoint's stop) there is no speed set-point: the position loop rules
+                    holding = pilot.station or (pilot.brake is not None
+                                                and getattr(pilot, "_brake_phase", "") != "approach")
                     references[row] = (pilot.heading_target, pilot.depth_target
                                        if pilot.guidance is None else np.nan,
-                                       pilot.speed_target)
+                                       0.0 if holding else pilot.speed_target)
                 row += 1
                 if on_rows is not None and row % 2000 == 0:
                     on_rows(times, states, commands, forces, seg_index, row)

@@ -260,7 +260,8 @@ def plot_chart(charts: list[FinChart], path: str | Path, theta_deg: float = 30.0
                      label=chart.name if fitted_ky else f"{chart.name}: Eq. 4.24 (not fitted)")
         if chart.j_min is not None:  # where the chart has data; outside it extrapolates
             for ax in axes:
-                ax.axvspan(chart.j_min, chart.j_max, color="C2", alpha=0.08)
+                ax.axvspan(chart.j_min, chart.j_max, color="C2", alpha=0.08,
+                           label=f"{chart.name}: fitted J {chart.j_min:g} to {chart.j_max:g}")
     if data is not None:
         # data points brought to the plotted amplitude (and reference AR) by Eq. 2.22
         ref = fitted.chart if fitted is not None else charts[0]

@@ -40,7 +40,15 @@ def plot_assisted(result, path: str | Path, title: str | None = None) -> Path:
     ax.set_xlabel("X [m]")
     ax.set_ylabel("Y [m]")
     ax.set_aspect("equal", adjustable="datalim")
-    ax.legend(fontsize=8)
+    # a station held to millimetres gives long tick labels: few ticks, no offset, tilted
+    from matplotlib.ticker import MaxNLocator
+
+    ax.xaxis.set_major_locator(MaxNLocator(nbins=4))
+    ax.yaxis.set_major_locator(MaxNLocator(nbins=5))
+    ax.ticklabel_format(useOffset=False)
+    ax.tick_params(axis="x", labelrotation=30)
+    # below the axes: inside, the legend sat on the waypoints' square
+    ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.28), ncol=2)
     ax.set_title("track (XY)")
     panels = [
         (axes[0, 1], np.degrees(np.unwrap(s[:, sixdof.IPSI])),

@@ -107,6 +107,9 @@ def plot_run(columns: dict[str, np.ndarray], path: str | Path, title: str = "") 
                             ("right_fy_n", "f_yp right"), ("left_fy_n", "f_yp left")):
             ax.plot(t, columns[name], label=label)
         ax.legend(fontsize=8)
+    else:  # a teleop log or a board's run: the fin forces are not measured, so not drawn
+        ax.text(0.5, 0.5, "no fin forces in this log\n(only a model run computes them)",
+                ha="center", va="center", transform=ax.transAxes, fontsize=9, color="0.4")
     ax.set_xlabel("time [s]")
     ax.set_ylabel("[N]")
     ax.set_title("fin forces (Fig. 4.3)", fontsize=10)
