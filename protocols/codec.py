@@ -24,6 +24,7 @@ key file), SHA-256 over key + frame, first 6 bytes, 48-bit timestamp in 10 µs s
 from __future__ import annotations
 
 import hashlib
+import os
 import struct
 import time
 from dataclasses import dataclass, field
@@ -370,10 +371,16 @@ def load_key(path: str | Path) -> bytes:
 
 
 class Signing:
-    """MAVLink 2 message signing state: the key, our link id and the replay guard."""
+    """MAVLink 2 message signing state: the key, our link id and the replay guard.
+
+    ``state``: a :class:`ReplayFloor` (a file) that keeps the replay guard over a restart: no
+    frame whose timestamp is not newer than the newest one this key ever had accepted is
+    accepted after a restart (the MAVLink signing guide's "keep the last timestamp in
+    persistent storage").  Without it the guard lives in memory, and after a restart a
+    recording less than a minute old would be accepted."""
 
     def __init__(self, key: bytes, link_id: int = 0, sign_outgoing: bool = True,
-                 accept_unsigned: bool = False):
+                 accept_unsigned: bool = False, state: ReplayFloor | None = None):
         if len(key) != 32:
             raise InputError("a MAVLink 2 signing key has 32 bytes")
         self.key = bytes(key)
@@ -382,6 +389,11 @@ class Signing:
         self.accept_unsigned = accept_unsigned
         self._timestamp = 0
         self._last_seen: dict[tuple[int, int, int], int] = {}
+        self.state = state
+        # the floor of this run: every frame at or below it is a replay of an earlier run's
+        self.boot_floor = 0 if state is None else state.floor
+        self._timestamp = self.boot_floor
+        self.unpersisted_refused = 0  # newer than the reservation, and no write allowed yet
 
     def next_timestamp(self) -> int:
         now = int((time.time() - SIGNING_EPOCH_S) * 100_000)
@@ -391,13 +403,17 @@ class Signing:
     def signature(self, frame_through_timestamp) -> bytes:
         return hashlib.sha256(self.key + bytes(frame_through_timestamp)).digest()[:6]
 
-    def check(self, frame, sysid: int, compid: int) -> bool:
-        """``frame``: the whole signed frame.  True if the signature is good and new."""
+    def check(self, frame, sysid: int, compid: int, commit: bool = True) -> bool:
+        """``frame``: the whole signed frame.  True if the signature is good and new.
+        ``commit=False``: the same answer without moving the guard (the board's link asks
+        whether a connection has earned the controller slot before the board parses it)."""
         sig_start = len(frame) - SIGNATURE_LEN
         if self.signature(frame[:sig_start + 7]) != bytes(frame[sig_start + 7:]):
             return False
         link_id = frame[sig_start]
         ts = int.from_bytes(frame[sig_start + 1:sig_start + 7], "little")
+        if ts <= self.boot_floor:
+            return False  # older than what an earlier run of this board accepted: a replay
         key = (sysid, compid, link_id)
         last = self._last_seen.get(key)
         if last is None:
@@ -408,10 +424,143 @@ class Signing:
                 return False
         elif ts <= last:
             return False  # replayed or reordered
+        if not commit:
+            return True
+        if self.state is not None and not self.state.cover(ts):
+            self.unpersisted_refused += 1
+            return False  # not on disk yet, and no write allowed now: refused, never unguarded
         # only a verified frame moves the guard (pymavlink moves it before verifying)
         self._last_seen[key] = ts
         self._timestamp = max(self._timestamp, ts)
         return True
+
+
+class PeekSigning:
+    """A :class:`Signing` that answers without moving its replay guard (for a parser that
+    only looks: the board's link deciding whether a connection earned the slot)."""
+
+    def __init__(self, signing: Signing):
+        self._signing = signing
+        self.accept_unsigned = signing.accept_unsigned
+
+    def check(self, frame, sysid: int, compid: int) -> bool:
+        return self._signing.check(frame, sysid, compid, commit=False)
+
+
+# How far ahead of the newest accepted timestamp the replay floor is reserved on disk, and
+# how often at most it is written: a controller's timestamps follow its clock (1 s a second),
+# so the file is written about once a second, and after a crash the floor is at most this
+# far ahead of the controller's clock (its frames are refused for at most that long).
+REPLAY_LEAD_S = 1.0
+REPLAY_MIN_WRITE_INTERVAL_S = 0.25
+
+
+class ReplayFloor:
+    """The signing replay guard on disk: one JSON file holding a timestamp (10 µs units since
+    2015) that every frame accepted so far is at or below -- a reservation
+    ``REPLAY_LEAD_S`` ahead of the newest accepted, written *before* a frame beyond the
+    previous reservation is accepted, so a crash at any moment leaves a floor no accepted
+    frame is above.  Writes are atomic (a temporary file, fsync, rename, fsync of the
+    directory) and rate-limited (at most one per ``REPLAY_MIN_WRITE_INTERVAL_S``; a frame
+    that would need a write sooner is refused, which a controller streaming on its own clock
+    never meets).  One file per key (``replay-<8 hex of SHA-256(key)>.json``): another key
+    is another guard."""
+
+    def __init__(self, path, lead_s: float = REPLAY_LEAD_S,
+                 min_interval_s: float = REPLAY_MIN_WRITE_INTERVAL_S, clock=time.monotonic):
+        import json
+
+        self.path = Path(path)
+        self.lead = int(lead_s * 100_000)
+        self.min_interval_s = min_interval_s
+        self.clock = clock
+        self.writes = 0
+        self._last_write: float | None = None
+        self.floor = 0
+        try:
+            text = self.path.read_text()
+        except FileNotFoundError:
+            text = None
+        except OSError as exc:
+            raise InputError(f"cannot read the signing replay state {self.path}: "
+                             f"{exc.strerror or exc}") from None
+        if text is not None:
+            try:
+                data = json.loads(text)
+                floor = int(data["floor"])
+                if floor < 0:
+                    raise ValueError
+            except (ValueError, KeyError, TypeError):
+                raise InputError(
+                    f"the signing replay state {self.path} is damaged: without it a replayed "
+                    "session could move the fins; check it (delete it only if you know no "
+                    "recording of this key's frames exists)") from None
+            self.floor = floor
+        self.reserved = self.floor
+        self._write(self.floor)  # the directory is writable now, not at the first frame
+        self._last_write = None
+
+    @staticmethod
+    def for_key(directory, key: bytes) -> ReplayFloor:
+        name = "replay-" + hashlib.sha256(bytes(key)).hexdigest()[:8] + ".json"
+        d = Path(directory)
+        try:
+            d.mkdir(parents=True, exist_ok=True, mode=0o700)
+        except OSError as exc:
+            raise InputError(f"cannot create the state directory {d}: {exc.strerror or exc}") from None
+        return ReplayFloor(d / name)
+
+    def cover(self, ts: int) -> bool:
+        """True if ``ts`` is at or below the reservation on disk (written now if needed and
+        allowed); False: not covered, the frame must be refused."""
+        if ts <= self.reserved:
+            return True
+        now = self.clock()
+        if self._last_write is not None and now - self._last_write < self.min_interval_s:
+            return False
+        try:
+            self._write(ts + self.lead)
+        except InputError:
+            return False  # a disk that cannot take it: refuse rather than accept unguarded
+        return True
+
+    def _write(self, value: int) -> None:
+        import json
+
+        tmp = self.path.with_name(self.path.name + ".tmp")
+        data = json.dumps({"floor": int(value), "unit": "10 us since 2015-01-01 UTC",
+                           "what": "squidctl board: no signed frame at or below this "
+                                   "timestamp is accepted (replay guard)"}) + "\n"
+        try:
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+            try:
+                os.write(fd, data.encode())
+                os.fsync(fd)
+            finally:
+                os.close(fd)
+            os.replace(tmp, self.path)
+            dfd = os.open(self.path.parent, os.O_RDONLY)
+            try:
+                os.fsync(dfd)
+            finally:
+                os.close(dfd)
+        except OSError as exc:
+            raise InputError(f"cannot write the signing replay state {self.path}: "
+                             f"{exc.strerror or exc}") from None
+        self.reserved = max(self.reserved, int(value))
+        self._last_write = self.clock()
+        self.writes += 1
+
+
+def default_state_dir() -> Path:
+    """Where ``board serve`` keeps its state without ``--state-dir``: systemd's
+    ``$STATE_DIRECTORY`` (``StateDirectory=squidctl`` -> /var/lib/squidctl), else
+    ``$XDG_STATE_HOME/squidctl``, else ``~/.local/state/squidctl``."""
+    env = os.environ.get("STATE_DIRECTORY")
+    if env:
+        return Path(env.split(":")[0])
+    xdg = os.environ.get("XDG_STATE_HOME")
+    return Path(xdg) / "squidctl" if xdg else Path.home() / ".local" / "state" / "squidctl"
 
 
 # --- encoder --------------------------------------------------------------------------------
