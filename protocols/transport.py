@@ -399,6 +399,29 @@ class LoopPair:
 
 
 # --- board-side links -----------------------------------------------------------------------
+# TCP keepalive on the board's accepted connections: a peer that vanished without a FIN (power
+# lost, cable pulled, a half-open connection) is found in KEEPIDLE + KEEPCNT x KEEPINTVL s,
+# and data the peer no longer acknowledges ends the connection after TCP_USER_TIMEOUT.
+KEEPALIVE_IDLE_S = 1
+KEEPALIVE_INTERVAL_S = 1
+KEEPALIVE_COUNT = 3
+USER_TIMEOUT_MS = 3000
+
+
+def set_keepalive(sock: socket.socket) -> None:
+    """Keepalive probes (and, on Linux, TCP_USER_TIMEOUT) on an accepted connection; options
+    a platform lacks are skipped."""
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_KEEPALIVE, 1)
+    for name, value in (("TCP_KEEPIDLE", KEEPALIVE_IDLE_S), ("TCP_KEEPINTVL", KEEPALIVE_INTERVAL_S),
+                        ("TCP_KEEPCNT", KEEPALIVE_COUNT), ("TCP_USER_TIMEOUT", USER_TIMEOUT_MS)):
+        opt = getattr(socket, name, None)
+        if opt is not None:
+            try:
+                sock.setsockopt(socket.IPPROTO_TCP, opt, value)
+            except OSError:
+                pass
+
+
 class TcpServerLink(Link):
     """A TCP server for one controller at a time, like the XPort's tunnel."""
 

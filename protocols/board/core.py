@@ -147,7 +147,11 @@ class BoardCore:
         self._thread: threading.Thread | None = None
         self._session_t: float | None = None
         if hasattr(link, "set_session_hooks"):  # a TCP server: one controller at a time
-            link.set_session_hooks(self._on_session, self._busy_frame, self._on_busy)
+            link.set_session_hooks(self._on_session, self._busy_frame, self._on_busy,
+                                   self._on_session_end)
+        if hasattr(link, "set_claim_rule"):  # the slot is earned by a frame we would accept
+            link.set_claim_rule(signing, codec.CONTROLLER_IDS, system_id)
+        self._note_valid = getattr(link, "note_valid", None)
 
         n = int(self.params.rays_per_fin)
         self.n_rays = n
@@ -235,6 +239,9 @@ class BoardCore:
 
     def _on_busy(self) -> None:
         self._event("busy")
+
+    def _on_session_end(self, reason: str) -> None:
+        self._event("session_end", reason=reason)
 
     # --- messages in ----------------------------------------------------------------------
     def _send(self, msg) -> None:
@@ -518,7 +525,10 @@ class BoardCore:
     def receive(self, data: bytes, now: float) -> None:
         """Feed link bytes to the parser and act on every frame."""
         invalid = self.parser.stats.invalid
-        for received in self.parser.feed(data):
+        got = self.parser.feed(data)
+        if got and self._note_valid is not None:
+            self._note_valid()  # the served controller keeps its slot
+        for received in got:
             try:
                 self.handle(received, now)
             except Exception as exc:  # noqa: BLE001 - a board loop must not die

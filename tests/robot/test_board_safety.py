@@ -217,10 +217,12 @@ def test_takeover_discards_what_the_newcomer_sent_before_it_was_served():
         second.sendall(_frames(m.Heartbeat(), m.ArmDisarm(True)))
         time.sleep(0.1)  # both are waiting now: the first's EOF and the second's connect
         pump(0.3)
-        assert not board.armed and link.discarded_bytes > 0 and link.connected
-        second.sendall(_frames(m.Heartbeat(), m.ArmDisarm(True)))  # sent while served: counts
+        # discarded, and it has earned nothing yet: a candidate, not served
+        assert not board.armed and link.discarded_bytes > 0 and not link.connected
+        assert link.candidates == 1
+        second.sendall(_frames(m.Heartbeat(), m.ArmDisarm(True)))  # after the accept: counts
         pump(0.3)
-        assert board.armed
+        assert board.armed and link.connected
         second.close()
     finally:
         link.close()

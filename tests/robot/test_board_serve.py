@@ -137,7 +137,10 @@ def test_serve_sim_answers_board_commands_and_never_reports_a_made_up_state(tmp_
         import socket
 
         sock = socket.create_connection(("127.0.0.1", int(url.rsplit(":", 1)[1])), timeout=2)
-        time.sleep(0.6)  # the last controller is gone: this one is served
+        time.sleep(0.6)  # the last controller is gone
+        from protocols import messages as m
+
+        sock.sendall(codec.encode(m.Heartbeat()))  # a valid frame earns the slot: served
         data = b""
         deadline = time.monotonic() + 1.5
         while time.monotonic() < deadline:
