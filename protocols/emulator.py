@@ -102,8 +102,8 @@ class BoardEmulator(BoardCore):
 
     def __init__(self, link: Link, params: VehicleParams | None = None, chart: str = "ch4",
                  dt: float = 0.01, physics: bool = True, signing: codec.Signing | None = None,
-                 system_id: int = 1, component_id: int = 1, command_timeout_s: float = FAILSAFE_TIMEOUT_S,
-                 heartbeat_timeout_s: float = FAILSAFE_TIMEOUT_S, telemetry_hz: float = 10.0,
+                 system_id: int = 1, component_id: int = 1, command_timeout_s: float | None = None,
+                 heartbeat_timeout_s: float | None = None, telemetry_hz: float = 10.0,
                  supply_voltage_v: float = 7.4, on_event=None, lockstep: bool = True):
         # lockstep=False behaves as the board firmware does: its own real-time clock only,
         # SQUID_SIM_STEP ignored, BOARD_INFO without the emulator flag or a model fingerprint

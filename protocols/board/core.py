@@ -58,9 +58,58 @@ MAV_STATE_STANDBY, MAV_STATE_ACTIVE, MAV_STATE_EMERGENCY = 3, 4, 6
 FLAT = m.FinWaveSet()
 N_PISTONS = 2
 
-# Watchdog: flat fins at most 0.5 s after the controller's last frame (docs/design.md, safety rules),
-# so the trip leaves room for the slowest slew to flat, 90° at 600°/s = 0.15 s.
-FAILSAFE_TIMEOUT_S = 0.35
+# The failsafe bound: every output neutral at most FLAT_BOUND_S after the controller's last
+# frame, from any pose (full deflection: the servo range, 90°) and at any control rate.  The
+# watchdog's threshold is derived from it (:func:`failsafe_timeout_s`), not set beside it.
+FLAT_BOUND_S = 0.5
+FLAT_MARGIN_S = 0.05          # kept free for scheduling jitter (a late servo tick)
+# the least threshold a board may run with: two periods of the slowest controller
+# heartbeat the protocol allows (10 Hz); a control rate that leaves less is refused
+MIN_FAILSAFE_TIMEOUT_S = 0.2
+# the threshold of the emulator's default 10 ms step (kept for importers; derived below)
+FAILSAFE_TIMEOUT_S = 0.3
+
+
+def ticks_to_flat(dt: float, deflection_deg: float, rate_deg_s: float) -> int:
+    """Control steps from ``deflection_deg`` to 0° slewing at most ``rate_deg_s``."""
+    return max(1, math.ceil(deflection_deg / (rate_deg_s * dt) - 1e-9))
+
+
+def failsafe_timeout_s(dt: float, servo_range_deg: float = 90.0, servo_rate_deg_s: float = 600.0,
+                       write_s: float = 0.0, bound_s: float = FLAT_BOUND_S,
+                       margin_s: float = FLAT_MARGIN_S) -> float:
+    """The watchdog threshold T that keeps the failsafe bound from full deflection.
+
+    The last frame arrives at t0; the watchdog is checked once a control step, so it trips at
+    most ``dt`` after t0 + T, at a step that already drives the first slew step; the n-th step
+    (n = :func:`ticks_to_flat` from ``servo_range_deg``) is neutral, and its write ends
+    ``write_s`` (one update's bus time) later:  t_flat <= t0 + T + n*dt + write_s.  So
+    T = bound - margin - n*dt - write_s.  At 50 Hz (600°/s: 12° a step, 8 steps, 0.16 s)
+    through a Maestro (86 bytes at 115200 baud, 7.5 ms): T = 0.28 s; the emulator's 10 ms
+    step: 0.30 s."""
+    n = ticks_to_flat(dt, servo_range_deg, servo_rate_deg_s)
+    return round(bound_s - margin_s - n * dt - write_s, 6)
+
+
+def check_failsafe_timeout(dt: float, servo_range_deg: float, servo_rate_deg_s: float,
+                           write_s: float = 0.0, what: str = "--rate") -> float:
+    """:func:`failsafe_timeout_s`, refused (InputError) when it leaves less than
+    :data:`MIN_FAILSAFE_TIMEOUT_S`: the bound cannot be met at that control rate."""
+    t = failsafe_timeout_s(dt, servo_range_deg, servo_rate_deg_s, write_s)
+    if t < MIN_FAILSAFE_TIMEOUT_S - 1e-9:
+        from sim.errors import InputError
+
+        lowest = next((r for r in range(1, 1001) if failsafe_timeout_s(
+            1.0 / r, servo_range_deg, servo_rate_deg_s, write_s) >= MIN_FAILSAFE_TIMEOUT_S - 1e-9), None)
+        raise InputError(
+            f"{what} {1.0 / dt:g} Hz cannot keep the fins flat within {FLAT_BOUND_S:g} s of the "
+            f"last frame: the slew from {servo_range_deg:g}° at {servo_rate_deg_s:g}°/s takes "
+            f"{ticks_to_flat(dt, servo_range_deg, servo_rate_deg_s)} steps of {dt * 1e3:.0f} ms, "
+            f"leaving a watchdog of {max(t, 0.0) * 1e3:.0f} ms (at least "
+            f"{MIN_FAILSAFE_TIMEOUT_S * 1e3:.0f} ms)"
+            + (f"; use {what} {lowest} or more" if lowest else ""))
+    return t
+
 
 # The reply a board sends a second TCP controller while it serves one (docs/protocol.md
 # sec. 1, "One controller at a time"), then it closes that connection.
@@ -112,10 +161,11 @@ class BoardCore:
 
     def __init__(self, link: Link, params=None, dt: float = 0.01,
                  signing: codec.Signing | None = None, system_id: int = 1, component_id: int = 1,
-                 command_timeout_s: float = FAILSAFE_TIMEOUT_S,
-                 heartbeat_timeout_s: float = FAILSAFE_TIMEOUT_S, telemetry_hz: float = 10.0,
+                 command_timeout_s: float | None = None,
+                 heartbeat_timeout_s: float | None = None, telemetry_hz: float = 10.0,
                  supply_voltage_v: float | None = 7.4, on_event=None, sink=None,
-                 angle_limits=None, piston_limits=None, clock=time.monotonic):
+                 angle_limits=None, piston_limits=None, clock=time.monotonic,
+                 write_s: float = 0.0):
         from sim.params import load_preset
 
         self.link = link
@@ -132,8 +182,15 @@ class BoardCore:
 
         self.envelope = envelope_for(self.params)
         self.dt = float(dt)
-        self.command_timeout_s = command_timeout_s
-        self.heartbeat_timeout_s = heartbeat_timeout_s
+        # the watchdog's threshold from the failsafe bound, this step and the servos' slew
+        # from full deflection (``write_s``: one update's bus time); None: derived
+        self.failsafe_timeout_s = check_failsafe_timeout(
+            self.dt, float(self.params.servo_range_deg), float(self.params.servo_rate_deg_s),
+            write_s, what="a control rate of")
+        self.command_timeout_s = (self.failsafe_timeout_s if command_timeout_s is None
+                                  else command_timeout_s)
+        self.heartbeat_timeout_s = (self.failsafe_timeout_s if heartbeat_timeout_s is None
+                                    else heartbeat_timeout_s)
         self.telemetry_period_s = 1.0 / telemetry_hz
         self.supply_voltage_v = supply_voltage_v
         self.encoder = codec.Encoder(system_id, component_id, signing=signing)
@@ -375,6 +432,9 @@ class BoardCore:
                 self.failsafe = m.Failsafe.COMMAND_TIMEOUT
             else:
                 return
+            # latched until re-armed, so the board *is* disarmed, and says so (status armed 0,
+            # HEARTBEAT without the armed bit); the failsafe field keeps the reason
+            self.armed = False
             self.wave, self.ray_setpoints, self.caudal_deg = FLAT, None, 0.0
             self._on_failsafe()
         self._event("failsafe", failsafe=self.failsafe.name.lower())

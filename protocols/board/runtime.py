@@ -73,6 +73,64 @@ class ServedBoard(BoardCore):
         return tuple(int(round(max(-18000.0, min(18000.0, a * 100.0)))) for a in angles)
 
 
+def update_bus_time_s(driver, reads: bool = True) -> float:
+    """Seconds one servo update (and a read-back, for a driver that reads positions) takes on
+    the bus: what the failsafe bound leaves for the last, neutral write."""
+    rate = getattr(driver, "bus_bytes_per_s", None)
+    n = getattr(driver, "bytes_per_update", 0) or 0
+    if reads and getattr(driver, "reads_positions", False):
+        n += getattr(driver, "bytes_per_read", 0) or 0
+    return n / rate if rate and n else 0.0
+
+
+# Every signal that ends the process by default and can be caught, less the ones a fault
+# raises (SIGSEGV, SIGBUS, SIGFPE, SIGILL, SIGABRT, SIGSYS, SIGTRAP: the interpreter is
+# in no state to run the stop then) and the ones ignored now (SIGPIPE, which Python ignores
+# so that a write to a closed socket is an error, not a death; SIGHUP under nohup) --
+# SIGHUP (a closed terminal, an ssh session gone), SIGTERM (systemd), SIGINT, SIGQUIT,
+# SIGUSR1/2, SIGALRM, SIGXCPU, SIGXFSZ, the real-time signals...: each is a stop, servos to
+# neutral first, then exit.
+_NOT_ENDING = {"SIGCHLD", "SIGCONT", "SIGSTOP", "SIGTSTP", "SIGTTIN", "SIGTTOU", "SIGURG",
+               "SIGWINCH", "SIGKILL", "SIGSEGV", "SIGBUS", "SIGFPE", "SIGILL", "SIGABRT",
+               "SIGSYS", "SIGTRAP", "SIGIOT"}
+
+
+def ending_signals() -> list:
+    import signal
+
+    out = []
+    for sig in sorted(signal.valid_signals()):
+        try:
+            name = signal.Signals(sig).name
+        except ValueError:  # a real-time signal without a name of its own
+            name = f"SIGRT{sig}"
+        if name in _NOT_ENDING:
+            continue
+        try:
+            if signal.getsignal(sig) is signal.SIG_IGN:
+                continue
+        except (OSError, ValueError):
+            continue
+        out.append(sig)
+    return out
+
+
+def stop_on_signals(request_stop) -> list:
+    """Install ``request_stop`` for every ending signal (:func:`ending_signals`); the
+    caller's ``finally`` then stops the board (servos to neutral) and exits.  Returns the
+    signals handled."""
+    import signal
+
+    handled = []
+    for sig in ending_signals():
+        try:
+            signal.signal(sig, lambda *_: request_stop())
+        except (OSError, ValueError, RuntimeError):
+            continue
+        handled.append(sig)
+    return handled
+
+
 class LoopStats:
     """Bounded samples of the servo loop (seconds)."""
 
@@ -133,11 +191,10 @@ class BoardRuntime:
         self.rate_hz = float(rate_hz)
         self.dt = 1.0 / self.rate_hz
         cal = driver.calibration
-        self.core = board_cls(link, params=params, dt=self.dt, signing=signing,
-                              on_event=on_event, telemetry_hz=telemetry_hz,
-                              angle_limits=cal.angle_limits(), piston_limits=cal.piston_limits(),
-                              supply_voltage_v=None, sensors=sensors, **core_kw)
-        self.sink = CalibratedSink(driver)
+        if params is None:
+            from sim.params import load_preset
+
+            params = load_preset()
         self.sensors = sensors
         self.read_every = (max(1, round(self.rate_hz / 10.0)) if read_every is None else read_every)
         read_hz = (self.rate_hz / self.read_every
@@ -151,6 +208,20 @@ class BoardRuntime:
                 f"{driver.bytes_per_update} bytes an update at {driver.bus_bytes_per_s:g} bytes/s "
                 f"is at most {bound:.0f} Hz (keep 10 % margin: --rate {0.9 * bound:.0f} or less); "
                 "a faster loop would queue updates and delay the failsafe")
+        # the watchdog is derived from the failsafe bound, this rate and one update's bus
+        # time (the last, neutral write must have ended within the bound); too slow a rate
+        # is refused here, naming --rate
+        from .core import check_failsafe_timeout
+
+        self.write_s = update_bus_time_s(driver, reads=bool(self.read_every))
+        check_failsafe_timeout(self.dt, float(params.servo_range_deg),
+                               float(params.servo_rate_deg_s), self.write_s, what="--rate")
+        self.core = board_cls(link, params=params, dt=self.dt, signing=signing,
+                              on_event=on_event, telemetry_hz=telemetry_hz,
+                              angle_limits=cal.angle_limits(), piston_limits=cal.piston_limits(),
+                              supply_voltage_v=None, sensors=sensors, write_s=self.write_s,
+                              **core_kw)
+        self.sink = CalibratedSink(driver)
         self.stats = LoopStats()
         self._stop = threading.Event()
         self._stop_requested = threading.Event()

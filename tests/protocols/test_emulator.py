@@ -112,7 +112,9 @@ def test_watchdog_latches_and_recovers_only_after_rearm(feed, expected):
         emu.tick()
     assert not emu.status(0.0).fins_flat
     timeout = emu.command_timeout_s
-    assert timeout == emu.heartbeat_timeout_s == 0.35  # 0.35 s + 0.15 s slew: flat by 0.5 s
+    # derived from the bound: 0.30 s + one 10 ms step late + 15 steps of slew from 90° + 50 ms
+    # of margin = 0.5 s
+    assert timeout == emu.heartbeat_timeout_s == 0.3
     t = 0.0
     while t < timeout - 0.01:  # keep one of the two alive
         t += 0.05
@@ -126,7 +128,12 @@ def test_watchdog_latches_and_recovers_only_after_rearm(feed, expected):
     for _ in range(15):  # 0.15 s: the rays slew flat at the servo rate (90° at 600°/s)
         emu.tick()
     st = emu.status(t_trip)
-    assert st.armed and st.failsafe is expected and st.applied.flat and st.fins_flat
+    # latched until re-armed: the board says disarmed, in status and HEARTBEAT, and why
+    assert not st.armed and st.failsafe is expected and st.applied.flat and st.fins_flat
+    emu.link.written.clear()
+    emu.send_heartbeat()
+    hb = next(x for x in emu.link.sent() if isinstance(x, m.Heartbeat))
+    assert hb.base_mode & 128 == 0 and hb.system_status == 6  # disarmed, MAV_STATE_EMERGENCY
     # a fresh command alone does not move the fins: the failsafe latches ...
     deliver(emu, t_trip + 0.05, m.Heartbeat(), WAVE)
     emu.tick()

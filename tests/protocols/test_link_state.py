@@ -74,6 +74,9 @@ def test_a_second_controller_is_told_the_board_is_busy():
     first = connect(f"socket://127.0.0.1:{link.port}", timeout_s=1.0)
     try:
         assert first.arm()
+        from sim.commands import FinCommand
+
+        first.set_command(FinCommand.both(0.5, 10.0))  # streamed: the watchdog stays fed
         second = connect(f"socket://127.0.0.1:{link.port}", timeout_s=1.0)
         try:
             with pytest.raises(InputError, match="board busy: another controller is connected"):
