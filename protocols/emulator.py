@@ -80,6 +80,10 @@ __all__ = ["BoardEmulator", "model_fingerprint", "FAILSAFE_TIMEOUT_S", "FLAT",
 MAX_SIM_STEPS_PER_FRAME = MAX_STEPS_PER_REQUEST
 # while a SIM_STEP runs, the link is read and the watchdog run every this many steps
 _WATCH_EVERY_STEPS = 8
+# SQUID_SIM_STEP frames waiting at once beyond the one running: more are refused whole
+# (counted in commands_rejected, no reply).  A lockstep client sends one and waits for its
+# reply; 2000 queued (2000 x 250 steps, > 5 s) kept TIMESYNC unanswered behind them.
+MAX_QUEUED_SIM_STEPS = 4
 
 
 def model_fingerprint(params: VehicleParams | None = None, chart="ch4") -> int:
@@ -112,7 +116,8 @@ class BoardEmulator(BoardCore):
         self.physics = physics
         self.held = False
         self._fingerprint: int | None = None
-        self._deferred: list = []
+        self._deferred: list = []  # (received, arrival time) read during a SIM_STEP batch
+        self._pending_sim_steps = 0
         from sim.params import load_preset
 
         params = load_preset() if params is None else params
@@ -197,31 +202,71 @@ class BoardEmulator(BoardCore):
         self._send(m.SimStep(self.steps & 0xFFFFFFFF, msg.request_id))
 
     def _watch_while_stepping(self) -> None:
-        """During a SIM_STEP batch: note the controller's heartbeats and commands as they
-        arrive (their frames are acted on after the batch, in order) and run the watchdog on
-        the wall clock, so a long batch cannot delay the failsafe."""
+        """During a SIM_STEP batch: note the controller's heartbeats and *accepted* commands
+        as they arrive, each at its own arrival time (their frames are acted on after the
+        batch, in order, with that time), answer TIMESYNC at once (a link-level probe, no
+        model state), and run the watchdog on the wall clock, so a long batch cannot delay
+        the failsafe.  A command the board would refuse (its envelope) or not apply
+        (disarmed, in failsafe) feeds nothing, here as in :meth:`handle`."""
         data = self.link.read(0.0)
         now = self.clock()
         if data:
-            for received in self.parser.feed(data):
-                self._deferred.append(received)
+            got = self.parser.feed(data)
+            if got and self._note_valid is not None:
+                self._note_valid()
+            for received in got:
                 msg = received.msg
+                if isinstance(msg, m.Timesync) and msg.tc1 == 0:
+                    self._send(m.Timesync(time.monotonic_ns(), msg.ts1))
+                    continue
+                if isinstance(msg, m.SimStep) and self._queued_sim_steps() >= MAX_QUEUED_SIM_STEPS:
+                    self._reject()  # a burst: refused whole (counted), the link stays answered
+                    continue
+                self._deferred.append((received, now))
                 if isinstance(msg, m.Heartbeat):
                     self.last_heartbeat_t = now
-                elif isinstance(msg, m.COMMAND_TYPES) and self.active:
+                elif (isinstance(msg, m.COMMAND_TYPES) and self.active
+                      and self.command_problem(msg) is None):
                     self.last_command_t = now
         self.watchdog(now)
 
+    def _queued_sim_steps(self) -> int:
+        return sum(isinstance(r.msg, m.SimStep) for r, _ in self._deferred) + self._pending_sim_steps
+
     def receive(self, data: bytes, now: float) -> None:
-        super().receive(data, now)
-        while self._deferred:  # frames read while a SIM_STEP batch ran, in their order
-            batch, self._deferred = self._deferred, []
-            for received in batch:
-                try:
-                    self.handle(received, now)
-                except Exception as exc:  # noqa: BLE001 - a board loop must not die
-                    self.errors += 1
-                    self._event("error", error=f"{type(exc).__name__}: {exc}")
+        """Feed link bytes to the parser and act on every frame; a burst of SQUID_SIM_STEP
+        beyond :data:`MAX_QUEUED_SIM_STEPS` waiting at once is refused whole (counted, no
+        reply), so requests behind it (TIMESYNC, ARM) are answered within a few batches."""
+        invalid = self.parser.stats.invalid
+        got = self.parser.feed(data)
+        if got and self._note_valid is not None:
+            self._note_valid()
+        pending: list = []
+        steps = 0
+        for r in got:
+            if isinstance(r.msg, m.SimStep):
+                steps += 1
+                if steps > 1 + MAX_QUEUED_SIM_STEPS:
+                    self._reject()  # the burst's tail: refused whole, no reply
+                    continue
+            pending.append((r, now))
+        self._pending_sim_steps = min(steps, 1 + MAX_QUEUED_SIM_STEPS)
+        while pending:
+            received, t = pending.pop(0)
+            if isinstance(received.msg, m.SimStep):
+                self._pending_sim_steps -= 1
+            try:
+                self.handle(received, t)  # at its own arrival time, not this call's
+            except Exception as exc:  # noqa: BLE001 - a board loop must not die
+                self.errors += 1
+                self._event("error", error=f"{type(exc).__name__}: {exc}")
+            if self._deferred:  # frames read while a SIM_STEP batch ran: after these, in order
+                self._pending_sim_steps += sum(isinstance(r.msg, m.SimStep) for r, _ in self._deferred)
+                pending += self._deferred
+                self._deferred = []
+        self._pending_sim_steps = 0
+        if self.parser.stats.invalid != invalid:
+            self.faults |= m.Fault.COMMAND_REJECTED
 
     # --- physics --------------------------------------------------------------------------
     def _after_tick(self) -> None:

@@ -91,23 +91,35 @@ def failsafe_timeout_s(dt: float, servo_range_deg: float = 90.0, servo_rate_deg_
     return round(bound_s - margin_s - n * dt - write_s, 6)
 
 
+def lowest_rate_hz(servo_range_deg: float = 90.0, servo_rate_deg_s: float = 600.0,
+                   write_s: float = 0.0) -> int:
+    """The lowest whole rate from which every faster whole rate up to 1000 Hz keeps the bound
+    with at least :data:`MIN_FAILSAFE_TIMEOUT_S` of watchdog (the step count from full
+    deflection jumps, so a few slower rates would pass again below it: refused alike, one
+    range is what a person can be told).  Model-4 (90°, 600°/s): 8 Hz, through a Maestro 9 Hz."""
+    for r in range(1000, 0, -1):
+        if failsafe_timeout_s(1.0 / r, servo_range_deg, servo_rate_deg_s,
+                              write_s) < MIN_FAILSAFE_TIMEOUT_S - 1e-9:
+            return r + 1
+    return 1
+
+
 def check_failsafe_timeout(dt: float, servo_range_deg: float, servo_rate_deg_s: float,
                            write_s: float = 0.0, what: str = "--rate") -> float:
     """:func:`failsafe_timeout_s`, refused (InputError) when it leaves less than
     :data:`MIN_FAILSAFE_TIMEOUT_S`: the bound cannot be met at that control rate."""
     t = failsafe_timeout_s(dt, servo_range_deg, servo_rate_deg_s, write_s)
-    if t < MIN_FAILSAFE_TIMEOUT_S - 1e-9:
+    lowest = lowest_rate_hz(servo_range_deg, servo_rate_deg_s, write_s)
+    if t < MIN_FAILSAFE_TIMEOUT_S - 1e-9 or 1.0 / dt < lowest - 1e-9:
         from sim.errors import InputError
 
-        lowest = next((r for r in range(1, 1001) if failsafe_timeout_s(
-            1.0 / r, servo_range_deg, servo_rate_deg_s, write_s) >= MIN_FAILSAFE_TIMEOUT_S - 1e-9), None)
         raise InputError(
             f"{what} {1.0 / dt:g} Hz cannot keep the fins flat within {FLAT_BOUND_S:g} s of the "
             f"last frame: the slew from {servo_range_deg:g}° at {servo_rate_deg_s:g}°/s takes "
             f"{ticks_to_flat(dt, servo_range_deg, servo_rate_deg_s)} steps of {dt * 1e3:.0f} ms, "
             f"leaving a watchdog of {max(t, 0.0) * 1e3:.0f} ms (at least "
             f"{MIN_FAILSAFE_TIMEOUT_S * 1e3:.0f} ms)"
-            + (f"; use {what} {lowest} or more" if lowest else ""))
+            + f"; use {what} {lowest} or more")
     return t
 
 
@@ -266,6 +278,16 @@ class BoardCore:
         self._applied = FLAT
 
     @property
+    def caudal_deg(self) -> float:
+        """The commanded caudal angle, Eq. 4.19's ``ang``: the mean of the two servos'."""
+        upper, lower = self.caudal_servos_deg
+        return 0.5 * (upper + lower)
+
+    @caudal_deg.setter
+    def caudal_deg(self, value: float) -> None:  # both servos at one angle (0: neutral)
+        self.caudal_servos_deg = (float(value), float(value))
+
+    @property
     def applied_wave(self) -> m.FinWaveSet:
         return self._applied
 
@@ -373,7 +395,7 @@ class BoardCore:
             elif isinstance(msg, m.RaySetpoints):
                 self.ray_setpoints = msg
             elif isinstance(msg, m.CaudalAngles):
-                self.caudal_deg = msg.mean_deg
+                self.caudal_servos_deg = (msg.upper_deg, msg.lower_deg)  # each servo its own
             elif isinstance(msg, m.Trim):
                 if msg.bg_mm is not None:
                     self.bg_m = msg.bg_mm / 1000.0
@@ -499,7 +521,10 @@ class BoardCore:
                               wave.right_center_deg, wave.right_wave_number, tgt[:n])
             self._fin_targets(1, wave.left_freq_hz, wave.left_amplitude_deg,
                               wave.left_center_deg, wave.left_wave_number, tgt[n:2 * n])
-            tgt[2 * n:] = self.caudal_deg if self.active else 0.0
+            if self.active:
+                tgt[2 * n], tgt[2 * n + 1] = self.caudal_servos_deg
+            else:
+                tgt[2 * n:] = 0.0
         # servo range (and calibration), then servo rate, in preallocated buffers
         if np.greater(tgt, self._hi, out=self._mask).any() or np.less(tgt, self._lo, out=self._mask).any():
             self.faults |= m.Fault.RANGE_CLIPPED
