@@ -101,7 +101,6 @@ def emulate(
 ) -> None:
     """Run a board emulator: the protocol, wave generator, servo limits, failsafes, the 6-DOF model."""
     import math
-    import signal
     import sys
 
     from sim.errors import InputError
@@ -133,8 +132,9 @@ def emulate(
     def _stop(signum, frame):  # SIGTERM/SIGINT: leave the loop, close the link
         emulator._stop.set()
 
-    signal.signal(signal.SIGTERM, _stop)
-    signal.signal(signal.SIGINT, _stop)
+    from protocols.board.runtime import stop_on_signals
+
+    stop_on_signals(lambda: _stop(None, None))  # SIGHUP, SIGTERM, SIGINT...: leave, close
     # ready means ready: compile the model's kernels (seconds with an empty numba cache)
     # and every telemetry path before saying where to connect
     emulator.warm_up()
@@ -270,6 +270,9 @@ def serve(
                                       "envelope (default: the model4 preset)."),
     duration: float = typer.Option(0.0, "--duration", help="Stop after this many seconds (0: until SIGTERM/Ctrl-C)."),
     events: bool = typer.Option(False, "--events", help="Log arm/failsafe/fins-flat events as JSON lines on stderr."),
+    state_dir: Path = typer.Option(None, "--state-dir", help="With --key: where the replay guard survives a restart (default $STATE_DIRECTORY, systemd's StateDirectory=, else ~/.local/state/squidctl)."),
+    claim_timeout: float = typer.Option(2.0, "--claim-timeout", help="TCP: a connection that sent no valid (with --key: signed) frame within this is closed [s]."),
+    idle_timeout: float = typer.Option(1.5, "--idle-timeout", help="TCP: the served controller loses the slot after this long without a valid frame [s]."),
     output: OutputFormat = _FORMAT,
 ) -> None:
     """Run the board on real servos: the board core + a servo driver (+ sensors) on the wall
@@ -279,7 +282,6 @@ def serve(
     import json
     import math
     import os
-    import signal
     import sys
 
     from protocols.board.runtime import BoardRuntime
@@ -300,7 +302,7 @@ def serve(
     if listen.lower().startswith("socket://"):
         from protocols.board.link import listen as listen_on
 
-        link = listen_on(listen)
+        link = listen_on(listen, claim_timeout_s=claim_timeout, idle_timeout_s=idle_timeout)
     else:
         from protocols.transport import SerialLink, classify
 
@@ -312,11 +314,17 @@ def serve(
         sys.stderr.write(json.dumps({"event": name, **info}) + "\n")
         sys.stderr.flush()
 
+    signing = None
+    if key is not None:  # the replay guard on disk: a restart does not reopen old recordings
+        from protocols.codec import ReplayFloor, Signing, default_state_dir, load_key
+
+        secret = load_key(key)
+        signing = Signing(secret, state=ReplayFloor.for_key(state_dir or default_state_dir(), secret))
     runtime = BoardRuntime(link, driver, rate_hz=rate, params=resolve_params(params_file),
-                           signing=_signing(key, accept_unsigned=False), sensors=sensor_set,
-                           on_event=_log if events else None)
-    signal.signal(signal.SIGTERM, lambda *_: runtime.request_stop())
-    signal.signal(signal.SIGINT, lambda *_: runtime.request_stop())
+                           signing=signing, sensors=sensor_set, on_event=_log if events else None)
+    from protocols.board.runtime import stop_on_signals
+
+    stop_on_signals(runtime.request_stop)  # SIGHUP, SIGTERM, SIGINT...: neutral, then exit
     try:
         runtime.start()  # driver open, servos at neutral, both loops running: it answers
         sys.stdout.write(link.url + "\n")
@@ -328,7 +336,10 @@ def serve(
         runtime.stop()
         link.close()
     summary = {"listen": link.url, "servos": servos, "rate_hz_set": rate,
-               "bytes_per_update": driver.bytes_per_update, **runtime.stats.summary(),
+               "bytes_per_update": driver.bytes_per_update,
+               "failsafe_timeout_ms": round(runtime.core.failsafe_timeout_s * 1e3, 1),
+               **({"replay_state": str(signing.state.path)} if signing is not None else {}),
+               **runtime.stats.summary(),
                "errors": runtime.errors[:10]}
     if output is OutputFormat.json:
         print_json(summary)
