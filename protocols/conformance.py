@@ -193,7 +193,8 @@ class Suite:
             for step in (self._identity, self._safe_at_start, self._telemetry, self._timesync,
                          self._sim_step, self._arm, self._fin_wave, self._caudal, self._trim,
                          self._ray_setpoints, self._requests, self._limits, self._resync,
-                         self._counting, self._all_stop, self._failsafe, self._signing_checks,
+                         self._counting, self._all_stop, self._failsafe,
+                         self._command_timeout, self._full_deflection, self._signing_checks,
                          self._busy, self._reboot):
                 try:
                     step(p)
@@ -394,6 +395,22 @@ class Suite:
         lost, received = p.seq.lost, p.seq.received
         self.add("sequence / loss counting", lost == 0 and received > 0,
                  f"{lost} lost of {received + lost} board frames", "a loopback or LAN link loses none")
+        self._sequence_advances(p)
+
+    def _sequence_advances(self, p: _Probe):
+        """Every frame of the board's carries the next sequence number (+1 mod 256): a number
+        that repeats or runs backwards is not a loss the counter above sees, it hides one."""
+        with p._cond:
+            seqs: dict[tuple[int, int], list[int]] = {}
+            for _, r in p.frames:
+                seqs.setdefault((r.sysid, r.compid), []).append(r.seq)
+        deltas = [(b - a) & 0xFF for s in seqs.values() for a, b in zip(s, s[1:], strict=False)]
+        stuck = sum(1 for d in deltas if d == 0 or d >= 128)
+        ok = len(deltas) >= 10 and stuck == 0
+        self.add("sequence number advances", ok,
+                 f"{len(deltas) - stuck} of {len(deltas)} steps +1..127" if deltas else "no frames",
+                 "each frame +1 (mod 256)" if ok else
+                 f"{stuck} repeated or backward sequence numbers")
 
     def _all_stop(self, p: _Probe):
         p.arm(True)
@@ -407,34 +424,95 @@ class Suite:
                  "" if st is None else "disarmed, fins flat", "")
 
     def _failsafe(self, p: _Probe):
+        name = "failsafe: fins flat ≤ 0.5 s"
         ack = p.arm(True)
         p.command = [WAVE]
         moving = p.status(timeout=1.5, predicate=lambda s: s.max_ray_angle_deg > 20.0 and s.armed)
         if ack is None or moving is None:
-            self.add("failsafe: fins flat ≤ 0.5 s", False, "", "could not arm and wave first")
+            self.add(name, False, "", "could not arm and wave first")
             return
+        self._silence_check(p, name, heartbeats=False)  # the controller goes silent
+
+    def _silence_check(self, p: _Probe, name: str, heartbeats: bool, expect=None,
+                       caudal: bool = False, pose: str = ""):
+        """The controller stops its commands (and its heartbeats unless ``heartbeats``); the
+        first SQUID_BOARD_STATUS whose ``last_command_age`` is >= 0.5 s must show the fins
+        flat and a failsafe (``expect``: that one).  The board's own clock, its 10 Hz status:
+        a board late by more than one status period fails for sure, by less it may pass."""
         i = p.mark()
-        p.streaming, p.command = False, None   # the controller goes silent
-        t_silent = time.monotonic()
+        p.command = None
+        p.streaming = heartbeats
         time.sleep(1.2)
         statuses = [s for _, s in p.messages(i, m.BoardStatus) if s.last_command_age_ms is not None]
-        # the board's own clock: the first status at or past 0.5 s after its last command
+
+        def flat(s):
+            return s.fins_flat and (not caudal or abs(s.caudal_deg) < 0.5)
+
         late = [s for s in statuses if s.last_command_age_ms >= FLAT_LIMIT_S * 1000]
-        flat = next((s for s in statuses if s.fins_flat and s.failsafe is not m.Failsafe.NONE), None)
-        moving_before = [s.last_command_age_ms for s in statuses
-                         if not s.fins_flat and (flat is None or s.last_command_age_ms < flat.last_command_age_ms)]
-        ok = bool(late) and late[0].fins_flat and late[0].failsafe is not m.Failsafe.NONE
-        figure = ("never flat" if flat is None else
-                  f"moving at {max(moving_before) if moving_before else 0} ms, flat at "
-                  f"{flat.last_command_age_ms} ms ({flat.failsafe.name.lower()}; board status, "
-                  "age of its last command)")
+        first_flat = next((s for s in statuses if flat(s) and s.failsafe is not m.Failsafe.NONE), None)
+        moving = [s.last_command_age_ms for s in statuses if not flat(s) and (
+            first_flat is None or s.last_command_age_ms < first_flat.last_command_age_ms)]
+        ok = (bool(late) and flat(late[0]) and late[0].failsafe is not m.Failsafe.NONE
+              and (expect is None or late[0].failsafe is expect))
+        figure = pose + ("never flat" if first_flat is None else
+                         f"moving at {max(moving) if moving else 0} ms, flat at "
+                         f"{first_flat.last_command_age_ms} ms ({first_flat.failsafe.name.lower()}; "
+                         "board status, age of its last command)")
         detail = ("no status after 0.5 s of silence" if not late else
                   f"at {late[0].last_command_age_ms} ms: max ray {late[0].max_ray_angle_deg:.1f}°, "
-                  f"failsafe {late[0].failsafe.name.lower()}")
-        self.add("failsafe: fins flat ≤ 0.5 s", ok, figure, detail)
-        del t_silent
+                  f"caudal {late[0].caudal_deg:.1f}°, failsafe {late[0].failsafe.name.lower()}"
+                  + ("" if expect is None or late[0].failsafe is expect else
+                     f" (expected {expect.name.lower()})"))
+        self.add(name, ok, figure, detail)
         p.streaming = True
         p.arm(False)
+
+    def _command_timeout(self, p: _Probe):
+        """Heartbeats go on, commands stop: the command watchdog alone must trip (a board
+        that waves on as long as heartbeats come passed the silent check above)."""
+        name = "failsafe: COMMAND_TIMEOUT on heartbeats alone"
+        p.streaming = True
+        ack = p.arm(True)
+        p.command = [WAVE]
+        moving = p.status(timeout=1.5, predicate=lambda s: s.max_ray_angle_deg > 20.0 and s.armed)
+        if ack is None or moving is None:
+            self.add(name, False, "", "could not arm and wave first")
+            return
+        self._silence_check(p, name, heartbeats=True, expect=m.Failsafe.COMMAND_TIMEOUT)
+
+    def _full_deflection(self, p: _Probe):
+        """Every ray at the servo range (right +, left −) and both caudal servos at the caudal
+        range, held until SQUID_RAY_ANGLES shows them there; then silence: flat within 0.5 s
+        from the pose that takes longest to leave."""
+        name = "failsafe: flat ≤ 0.5 s from full deflection"
+        rng = self.info.servo_range_deg if self.info else 90.0
+        crng = self.info.caudal_range_deg if self.info else 45.0
+        ray = int(math.floor(rng * 100 + 1e-6))
+        cau = int(math.floor(crng * 100 + 1e-6))
+        setpoints = m.RaySetpoints(tuple([ray] * 17 + [-ray] * 17 + [cau, cau]))
+        p.streaming = True
+        ack = p.arm(True)
+        p.command = [setpoints]
+        i = p.mark()
+        last: list = [None]
+
+        def settled(x):  # two SQUID_RAY_ANGLES alike: the servos are where they will stay
+            # (the set-point, or a calibration's mechanical stop short of it)
+            if not isinstance(x, m.RayAngles):
+                return False
+            same = last[0] == x.angles_cdeg and min(abs(a) for a in x.angles_cdeg[:34]) >= 1000
+            last[0] = x.angles_cdeg
+            return same
+
+        held = p.wait(settled, 2.5, i)
+        if ack is None or held is None:
+            self.add(name, False, "", "could not arm and hold the rays at the servo range "
+                     f"±{rng:g}° (SQUID_RAY_ANGLES never settled there)")
+            p.command = None
+            p.arm(False)
+            return
+        self._silence_check(p, name, heartbeats=False, caudal=True,
+                            pose=f"from ±{min(abs(a) for a in held.angles_cdeg[:34]) / 100:g}°: ")
 
     def _signing_checks(self, p: _Probe):
         if self.key is None:

@@ -11,6 +11,7 @@ import sys
 
 import pytest
 
+from protocols import codec
 from protocols.board.link import SessionServerLink
 from protocols.conformance import run
 from protocols.emulator import BoardEmulator
@@ -24,6 +25,40 @@ class NoFailsafeEmulator(BoardEmulator):
 
     def watchdog(self, now):
         pass
+
+
+class HeartbeatOnlyWatchdogEmulator(BoardEmulator):
+    """TEST ONLY: no COMMAND_TIMEOUT -- it waves on as long as heartbeats come (the check
+    that silences both together passed it)."""
+
+    def __init__(self, *a, **kw):
+        super().__init__(*a, **kw)
+        self.command_timeout_s = 1e9
+
+
+class _StuckEncoder(codec.Encoder):
+    def frame(self, msg_id, payload):
+        self.seq = 7  # every frame the same number
+        return super().frame(msg_id, payload)
+
+
+class StuckSequenceEmulator(BoardEmulator):
+    """TEST ONLY: its sequence number never advances (a loss counter sees no gap in it)."""
+
+    def __init__(self, *a, **kw):
+        super().__init__(*a, **kw)
+        self.encoder.__class__ = _StuckEncoder
+
+
+class FixedWatchdogEmulator(BoardEmulator):
+    """TEST ONLY: the old fixed 0.35 s threshold, not derived from its slower servos
+    (400°/s: 0.225 s from 90°) -- flat in time from the 45° wave, late from full deflection."""
+
+    def __init__(self, link, **kw):
+        from sim.params import load_preset
+
+        super().__init__(link, params=load_preset().replace(servo_rate_deg_s=400.0), **kw)
+        self.command_timeout_s = self.heartbeat_timeout_s = 0.35
 
 
 def _table(checks):
@@ -49,7 +84,7 @@ def test_passes_against_the_emulator(signed):
     skipped = {c.name for c in checks if c.passed is None}
     assert skipped == (set() if signed else {"signing: unsigned refused", "signing: wrong key refused",
                                             "signing: replay refused"})
-    assert len(checks) == 22
+    assert len(checks) == 25
 
 
 def test_passes_against_board_serve_with_the_sim_driver():
@@ -73,9 +108,9 @@ def test_passes_against_board_serve_with_the_sim_driver():
     assert driver.writes > 100 and (driver.last == 1500.0).all()
 
 
-def test_fails_naming_the_check_against_a_board_without_failsafe():
+def _conformance_cli(board_cls):
     link = SessionServerLink("127.0.0.1", 0)
-    emu = NoFailsafeEmulator(link, physics=False)
+    emu = board_cls(link, physics=False)
     emu.start()
     try:
         r = subprocess.run([sys.executable, "-m", "squidctl", "board", "conformance", "--target",
@@ -86,8 +121,26 @@ def test_fails_naming_the_check_against_a_board_without_failsafe():
         link.close()
     assert r.returncode == 1, r.stderr
     report = json.loads(r.stdout)
+    assert report["passed"] is False
     failed = [c for c in report["checks"] if c["result"] == "FAIL"]
     print(json.dumps(failed, indent=1))
-    assert [c["check"] for c in failed] == ["failsafe: fins flat ≤ 0.5 s"]
-    assert "never flat" in failed[0]["figure"]
-    assert report["passed"] is False
+    return failed
+
+
+def test_fails_naming_the_check_against_a_board_without_failsafe():
+    failed = _conformance_cli(NoFailsafeEmulator)
+    assert [c["check"] for c in failed] == ["failsafe: fins flat ≤ 0.5 s",
+                                            "failsafe: COMMAND_TIMEOUT on heartbeats alone",
+                                            "failsafe: flat ≤ 0.5 s from full deflection"]
+    assert all("never flat" in c["figure"] for c in failed)
+
+
+@pytest.mark.parametrize("board_cls, check, words", [
+    (HeartbeatOnlyWatchdogEmulator, "failsafe: COMMAND_TIMEOUT on heartbeats alone", "never flat"),
+    (StuckSequenceEmulator, "sequence number advances", "repeated or backward"),
+    (FixedWatchdogEmulator, "failsafe: flat ≤ 0.5 s from full deflection", "max ray"),
+], ids=["no-command-timeout", "stuck-sequence", "fixed-watchdog"])
+def test_fails_naming_the_check_against_a_broken_board(board_cls, check, words):
+    failed = _conformance_cli(board_cls)
+    assert [c["check"] for c in failed] == [check]
+    assert words in failed[0]["figure"] + failed[0]["detail"]
