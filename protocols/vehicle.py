@@ -120,6 +120,8 @@ class LinkState:
         if self.lost:
             return f"LINK LOST {self.silent_s:.1f} s, {tail}, failsafe unknown"
         text = f"rtt {rtt}, {tail}, failsafe {self.failsafe or 'no status'}"
+        if self.armed is False and self.failsafe not in (None, "NONE", "DISARMED"):
+            text += " -- board DISARMED, re-arm"  # a failsafe latches and disarms the board
         return text if self.measured else text + "; state NOT MEASURED (no sensors)"
 
 

@@ -158,3 +158,18 @@ def test_both_vehicles_implement_the_one_vehicle_interface():
     with connect("sim") as sim, connect("loop://") as board:
         for vehicle in (sim, board):
             assert isinstance(vehicle, Vehicle), type(vehicle).__name__
+
+
+def test_in_a_timeout_failsafe_status_heartbeat_and_screen_all_say_disarmed():
+    """Issue 25, item 9: a failsafe latches until re-armed, so the board is disarmed and says
+    so everywhere -- its status, its HEARTBEAT's armed bit, the client's link line."""
+    with connect("loop://") as v:
+        assert v.arm()  # and no command streamed: the command watchdog trips
+        st = v.wait_status(lambda s: s.failsafe.name == "COMMAND_TIMEOUT", 2.0)
+        assert not st.armed
+        time.sleep(1.1)  # the board's next 1 Hz HEARTBEAT
+        assert v._board_heartbeat is not None and v._board_heartbeat.base_mode & 128 == 0
+        state = v.link_state()
+        assert state.armed is False and state.failsafe == "COMMAND_TIMEOUT"
+        assert "board DISARMED" in state.text()
+        assert v.arm() and v.wait_status(lambda s: s.armed, 1.0)  # re-arming recovers
