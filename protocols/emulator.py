@@ -7,12 +7,11 @@ board firmware (steps 1-4 are the core's):
 
 1. decode the controller's frames (:class:`protocols.codec.Parser`, controller ids only);
 2. the watchdog (wall clock): armed and no valid fin command for ``command_timeout_s``
-   (0.35 s) -> SQUID_FAILSAFE_COMMAND_TIMEOUT; no controller HEARTBEAT for
-   ``heartbeat_timeout_s`` (0.35 s) -> SQUID_FAILSAFE_HEARTBEAT_TIMEOUT.  The 0.35 s leave
-   the slowest ramp to flat (90° at 600°/s = 0.15 s) inside 0.5 s: the fins are flat at most
-   0.5 s after the controller's last frame.  A failsafe latches:
-   the fins go flat (N -> 0, all rays to 0°) and stay flat until the controller re-arms and
-   sends the next valid command.  Disarmed or all-stop -> flat as well;
+   -> SQUID_FAILSAFE_COMMAND_TIMEOUT; no controller HEARTBEAT for ``heartbeat_timeout_s`` ->
+   SQUID_FAILSAFE_HEARTBEAT_TIMEOUT, both derived from the 0.5 s bound and ``dt``
+   (:func:`protocols.board.core.failsafe_timeout_s`: 0.30 s at 10 ms).  A failsafe latches
+   and disarms: the fins go flat (N -> 0, all rays to 0°) and stay flat until the controller
+   re-arms and sends the next valid command.  Disarmed or all-stop -> flat as well;
 3. the position signal generator: ray i of 17 per fin at
    θ_i = θc + Θ(s_i) sin(2π K s_i − 2π φ), φ the wave's phase in cycles, integrated as
    dφ/dt = N so that a change of N never jumps the rays (Eqs. 3.1, 3.2, 4.20 -- the same

@@ -8,12 +8,14 @@ Every control step (``dt``), as docs/protocol.md sec. 6 specifies for the board 
    signatures checked when keyed); a frame whose values break the command envelope is
    rejected whole (counted, never applied);
 2. the watchdog (wall clock): armed and no valid fin command for ``command_timeout_s``
-   (0.35 s) -> SQUID_FAILSAFE_COMMAND_TIMEOUT; no controller HEARTBEAT for
-   ``heartbeat_timeout_s`` (0.35 s) -> SQUID_FAILSAFE_HEARTBEAT_TIMEOUT.  The 0.35 s leave
-   the slowest ramp to flat (90° at 600°/s = 0.15 s) inside 0.5 s: the fins are flat at most
-   0.5 s after the controller's last frame.  A failsafe latches: fins flat (N -> 0, every ray
-   to 0°) until the controller re-arms and sends the next valid command.  Boot, disarm and
-   all-stop are flat as well: **the board starts disarmed**;
+   -> SQUID_FAILSAFE_COMMAND_TIMEOUT; no controller HEARTBEAT for ``heartbeat_timeout_s`` ->
+   SQUID_FAILSAFE_HEARTBEAT_TIMEOUT.  Both are derived from the bound -- every output neutral
+   at most ``FLAT_BOUND_S`` (0.5 s) after the controller's last frame, from full deflection
+   (:func:`failsafe_timeout_s`: 0.30 s at the emulator's 10 ms, 0.28 s at 50 Hz through a
+   Maestro).  A failsafe latches and disarms: fins flat (N -> 0, every ray and caudal servo
+   to 0°) until the controller re-arms and sends the next valid command; the ballast pistons
+   hold their set-point.  Boot, disarm and all-stop are flat as well: **the board starts
+   disarmed**;
 3. the position signal generator: ray i of 17 per fin at
    θ_i = θc + Θ(s_i) sin(2π K s_i − 2π φ), φ the wave's phase in cycles, integrated as
    dφ/dt = N so that a change of N never jumps the rays (Eqs. 3.1, 3.2, 4.20 -- the envelope

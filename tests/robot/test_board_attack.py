@@ -6,8 +6,8 @@ a half-open client kept it BUSY for 15-60 s and more, keyed or not.
 Short timeouts here (``claim_timeout_s``/``idle_timeout_s`` 0.3 s) keep the suite quick; the
 defaults (2 s, 1.5 s) are the CLI's ``--claim-timeout``/``--idle-timeout`` and docs/protocol.md's.
 A half-open peer is, to the board, a served controller that sends nothing (the frozen case
-here); scripts/notes measure the real one (a netns dropping the peer's packets) in the issue's
-closing note."""
+here); the real one (a network namespace whose traffic control drops the peer's packets, as
+root) was measured by hand for the issue's closing note."""
 
 from __future__ import annotations
 
