@@ -221,7 +221,8 @@ class BoardCore:
             link.set_session_hooks(self._on_session, self._busy_frame, self._on_busy,
                                    self._on_session_end)
         if hasattr(link, "set_claim_rule"):  # the slot is earned by a frame we would accept
-            link.set_claim_rule(signing, codec.CONTROLLER_IDS, system_id)
+            link.set_claim_rule(signing, codec.CONTROLLER_IDS, system_id,
+                                hint=self._signed_hint if signing is not None else None)
         self._note_valid = getattr(link, "note_valid", None)
 
         n = int(self.params.rays_per_fin)
@@ -320,6 +321,12 @@ class BoardCore:
 
     def _on_busy(self) -> None:
         self._event("busy")
+
+    def _signed_hint(self) -> bytes:
+        """Our signed HEARTBEAT, for a connection whose frames fail our signing."""
+        with self._lock:
+            return self.encoder.encode(m.Heartbeat(MAV_TYPE_SUBMARINE, MAV_AUTOPILOT_INVALID,
+                                                   128 if self.armed else 0, 0, MAV_STATE_STANDBY))
 
     def _on_session_end(self, reason: str) -> None:
         self._event("session_end", reason=reason)

@@ -60,11 +60,12 @@ MAX_CLAIM_BYTES = 4096  # a frame is at most 280 bytes: this much without one is
 
 
 class _Candidate:
-    __slots__ = ("sock", "since", "buf", "parser")
+    __slots__ = ("sock", "since", "buf", "parser", "told")
 
     def __init__(self, sock: socket.socket, since: float, parser: codec.Parser):
         self.sock, self.since, self.parser = sock, since, parser
         self.buf = bytearray()
+        self.told = False  # sent the board's signed heartbeat (its frames fail our signing)
 
 
 class SessionServerLink(TcpServerLink):
@@ -90,6 +91,7 @@ class SessionServerLink(TcpServerLink):
         self._signing: codec.Signing | None = None
         self._ids = codec.CONTROLLER_IDS
         self._system_id: int | None = None
+        self._hint = None
         self._candidates: list[_Candidate] = []
         self._last_valid = 0.0
         self.refused = 0
@@ -106,10 +108,14 @@ class SessionServerLink(TcpServerLink):
         self._on_end = on_end
 
     def set_claim_rule(self, signing: codec.Signing | None, ids=codec.CONTROLLER_IDS,
-                       system_id: int | None = None) -> None:
+                       system_id: int | None = None, hint=None) -> None:
         """What earns the slot: a frame the board's own parser would accept (its signing,
-        its ids, its system id)."""
+        its ids, its system id).  ``hint()``: bytes sent once to a candidate whose frames
+        are good but unsigned or signed with another key (the board's signed HEARTBEAT: its
+        client then says "the board expects signed frames, give the key" instead of "no
+        answer")."""
         self._signing, self._ids, self._system_id = signing, frozenset(ids), system_id
+        self._hint = hint
 
     def note_valid(self) -> None:
         """The board decoded a valid frame of the served controller: it keeps the slot."""
@@ -216,6 +222,14 @@ class SessionServerLink(TcpServerLink):
         cand.buf += data
         if cand.parser.feed(data):
             return self._serve(cand)
+        st = cand.parser.stats
+        if (not cand.told and self._hint is not None
+                and st.unsigned_rejected + st.bad_signature > 0):
+            cand.told = True
+            try:
+                cand.sock.send(self._hint())
+            except OSError:
+                pass
         if len(cand.buf) > MAX_CLAIM_BYTES:
             self._close_candidate(cand)
         return b""

@@ -218,3 +218,20 @@ def test_accepted_connections_have_keepalive():
         s.close()
         board.stop()
         link.close()
+
+
+def test_a_client_without_the_key_is_told_the_board_signs_not_silence():
+    """Its frames never earn the slot, but the board answers them once with its signed
+    HEARTBEAT, so squidctl's client names the missing key rather than a dead board."""
+    from protocols.vehicle import connect
+    from sim.errors import InputError
+
+    board, link = _board(True)
+    try:
+        with connect(link.url, timeout_s=1.0) as v:
+            with pytest.raises(InputError, match="expects signed frames"):
+                v.arm()
+        assert not board.armed and not link.connected
+    finally:
+        board.stop()
+        link.close()
