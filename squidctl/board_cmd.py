@@ -216,7 +216,9 @@ def arm(target: str = _TARGET, baud: int = _BAUD, key: Path = _KEY,
     """Arm the board (it goes to failsafe 0.35 s after this controller exits, by design)."""
     with _connect(target, baud, key) as v:
         v.arm()
-        st = v.wait_status(lambda s: s.armed, 2.0)
+        # armed -- or already timed out: no command is streamed here, and a timeout failsafe
+        # disarms (a slow status could come after it)
+        st = v.wait_status(lambda s: s.armed or s.failsafe.name.endswith("_TIMEOUT"), 2.0)
         _print_status(target, st, output)
     if output is OutputFormat.table:
         note("armed; without a controller sending heartbeats the board fails safe in 0.35 s "

@@ -224,7 +224,7 @@ class BoardRuntime:
         self.sink = CalibratedSink(driver)
         self.stats = LoopStats()
         self._stop = threading.Event()
-        self._stop_requested = threading.Event()
+        self._stop_requested = False  # set by a signal handler (request_stop)
         self._threads: list[threading.Thread] = []
         self._pending_in: float | None = None  # arrival of the oldest command not yet written
         self._pending_lock = threading.Lock()
@@ -292,14 +292,18 @@ class BoardRuntime:
     def serve(self, duration_s: float | None = None) -> None:
         """Block until stopped (or ``duration_s``); the threads must be started."""
         end = None if duration_s is None else time.monotonic() + duration_s
-        while not self._stop.is_set() and not self._stop_requested.is_set():
+        while not self._stop.is_set() and not self._stop_requested:
             if end is not None and time.monotonic() >= end:
                 break
-            self._stop_requested.wait(0.1)
+            time.sleep(0.05)  # a signal's handler runs here; the flag ends the loop
 
     def request_stop(self) -> None:
-        """From a signal handler: :meth:`serve` returns, the caller then calls :meth:`stop`."""
-        self._stop_requested.set()
+        """From a signal handler: :meth:`serve` returns, the caller then calls :meth:`stop`.
+        A plain flag, no lock: a handler runs in the main thread between two bytecodes, and
+        one that set a ``threading.Event`` while that thread held the Event's lock (inside
+        ``Event.wait``) deadlocked -- ``board serve`` hung on SIGHUP 1 run in ~10 of a loaded
+        test suite, the servos holding their last pose."""
+        self._stop_requested = True
 
     # --- servo thread -------------------------------------------------------------------------
     def _servo_loop(self) -> None:

@@ -183,8 +183,10 @@ def test_ready_line_only_when_the_emulator_answers(tmp_path):
         arm = subprocess.run([sys.executable, "-m", "squidctl", "board", "arm", "--target", url,
                               "--format", "json"], cwd=ROOT, env=env, capture_output=True,
                              text=True, timeout=60)
-        assert arm.returncode == 0, arm.stderr
-        assert '"armed": true' in arm.stdout
+        assert arm.returncode == 0, arm.stderr  # the ARM was acknowledged
+        # armed -- or, on a loaded machine, already in the command timeout a lone `board arm`
+        # (it streams no command) meets 0.3 s later, which disarms (issue 25, item 9)
+        assert '"armed": true' in arm.stdout or '_timeout"' in arm.stdout
     finally:
         emu.terminate()
         emu.wait(10)
