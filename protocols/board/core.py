@@ -8,12 +8,14 @@ Every control step (``dt``), as docs/protocol.md sec. 6 specifies for the board 
    signatures checked when keyed); a frame whose values break the command envelope is
    rejected whole (counted, never applied);
 2. the watchdog (wall clock): armed and no valid fin command for ``command_timeout_s``
-   (0.35 s) -> SQUID_FAILSAFE_COMMAND_TIMEOUT; no controller HEARTBEAT for
-   ``heartbeat_timeout_s`` (0.35 s) -> SQUID_FAILSAFE_HEARTBEAT_TIMEOUT.  The 0.35 s leave
-   the slowest ramp to flat (90° at 600°/s = 0.15 s) inside 0.5 s: the fins are flat at most
-   0.5 s after the controller's last frame.  A failsafe latches: fins flat (N -> 0, every ray
-   to 0°) until the controller re-arms and sends the next valid command.  Boot, disarm and
-   all-stop are flat as well: **the board starts disarmed**;
+   -> SQUID_FAILSAFE_COMMAND_TIMEOUT; no controller HEARTBEAT for ``heartbeat_timeout_s`` ->
+   SQUID_FAILSAFE_HEARTBEAT_TIMEOUT.  Both are derived from the bound -- every output neutral
+   at most ``FLAT_BOUND_S`` (0.5 s) after the controller's last frame, from full deflection
+   (:func:`failsafe_timeout_s`: 0.30 s at the emulator's 10 ms, 0.28 s at 50 Hz through a
+   Maestro).  A failsafe latches and disarms: fins flat (N -> 0, every ray and caudal servo
+   to 0°) until the controller re-arms and sends the next valid command; the ballast pistons
+   hold their set-point.  Boot, disarm and all-stop are flat as well: **the board starts
+   disarmed**;
 3. the position signal generator: ray i of 17 per fin at
    θ_i = θc + Θ(s_i) sin(2π K s_i − 2π φ), φ the wave's phase in cycles, integrated as
    dφ/dt = N so that a change of N never jumps the rays (Eqs. 3.1, 3.2, 4.20 -- the envelope
@@ -58,9 +60,70 @@ MAV_STATE_STANDBY, MAV_STATE_ACTIVE, MAV_STATE_EMERGENCY = 3, 4, 6
 FLAT = m.FinWaveSet()
 N_PISTONS = 2
 
-# Watchdog: flat fins at most 0.5 s after the controller's last frame (docs/design.md, safety rules),
-# so the trip leaves room for the slowest slew to flat, 90° at 600°/s = 0.15 s.
-FAILSAFE_TIMEOUT_S = 0.35
+# The failsafe bound: every output neutral at most FLAT_BOUND_S after the controller's last
+# frame, from any pose (full deflection: the servo range, 90°) and at any control rate.  The
+# watchdog's threshold is derived from it (:func:`failsafe_timeout_s`), not set beside it.
+FLAT_BOUND_S = 0.5
+FLAT_MARGIN_S = 0.05          # kept free for scheduling jitter (a late servo tick)
+# the least threshold a board may run with: two periods of the slowest controller
+# heartbeat the protocol allows (10 Hz); a control rate that leaves less is refused
+MIN_FAILSAFE_TIMEOUT_S = 0.2
+# the threshold of the emulator's default 10 ms step (kept for importers; derived below)
+FAILSAFE_TIMEOUT_S = 0.3
+
+
+def ticks_to_flat(dt: float, deflection_deg: float, rate_deg_s: float) -> int:
+    """Control steps from ``deflection_deg`` to 0° slewing at most ``rate_deg_s``."""
+    return max(1, math.ceil(deflection_deg / (rate_deg_s * dt) - 1e-9))
+
+
+def failsafe_timeout_s(dt: float, servo_range_deg: float = 90.0, servo_rate_deg_s: float = 600.0,
+                       write_s: float = 0.0, bound_s: float = FLAT_BOUND_S,
+                       margin_s: float = FLAT_MARGIN_S) -> float:
+    """The watchdog threshold T that keeps the failsafe bound from full deflection.
+
+    The last frame arrives at t0; the watchdog is checked once a control step, so it trips at
+    most ``dt`` after t0 + T, at a step that already drives the first slew step; the n-th step
+    (n = :func:`ticks_to_flat` from ``servo_range_deg``) is neutral, and its write ends
+    ``write_s`` (one update's bus time) later:  t_flat <= t0 + T + n*dt + write_s.  So
+    T = bound - margin - n*dt - write_s.  At 50 Hz (600°/s: 12° a step, 8 steps, 0.16 s)
+    through a Maestro (86 bytes at 115200 baud, 7.5 ms): T = 0.28 s; the emulator's 10 ms
+    step: 0.30 s."""
+    n = ticks_to_flat(dt, servo_range_deg, servo_rate_deg_s)
+    return round(bound_s - margin_s - n * dt - write_s, 6)
+
+
+def lowest_rate_hz(servo_range_deg: float = 90.0, servo_rate_deg_s: float = 600.0,
+                   write_s: float = 0.0) -> int:
+    """The lowest whole rate from which every faster whole rate up to 1000 Hz keeps the bound
+    with at least :data:`MIN_FAILSAFE_TIMEOUT_S` of watchdog (the step count from full
+    deflection jumps, so a few slower rates would pass again below it: refused alike, one
+    range is what a person can be told).  Model-4 (90°, 600°/s): 8 Hz, through a Maestro 9 Hz."""
+    for r in range(1000, 0, -1):
+        if failsafe_timeout_s(1.0 / r, servo_range_deg, servo_rate_deg_s,
+                              write_s) < MIN_FAILSAFE_TIMEOUT_S - 1e-9:
+            return r + 1
+    return 1
+
+
+def check_failsafe_timeout(dt: float, servo_range_deg: float, servo_rate_deg_s: float,
+                           write_s: float = 0.0, what: str = "--rate") -> float:
+    """:func:`failsafe_timeout_s`, refused (InputError) when it leaves less than
+    :data:`MIN_FAILSAFE_TIMEOUT_S`: the bound cannot be met at that control rate."""
+    t = failsafe_timeout_s(dt, servo_range_deg, servo_rate_deg_s, write_s)
+    lowest = lowest_rate_hz(servo_range_deg, servo_rate_deg_s, write_s)
+    if t < MIN_FAILSAFE_TIMEOUT_S - 1e-9 or 1.0 / dt < lowest - 1e-9:
+        from sim.errors import InputError
+
+        raise InputError(
+            f"{what} {1.0 / dt:g} Hz cannot keep the fins flat within {FLAT_BOUND_S:g} s of the "
+            f"last frame: the slew from {servo_range_deg:g}° at {servo_rate_deg_s:g}°/s takes "
+            f"{ticks_to_flat(dt, servo_range_deg, servo_rate_deg_s)} steps of {dt * 1e3:.0f} ms, "
+            f"leaving a watchdog of {max(t, 0.0) * 1e3:.0f} ms (at least "
+            f"{MIN_FAILSAFE_TIMEOUT_S * 1e3:.0f} ms)"
+            + f"; use {what} {lowest} or more")
+    return t
+
 
 # The reply a board sends a second TCP controller while it serves one (docs/protocol.md
 # sec. 1, "One controller at a time"), then it closes that connection.
@@ -112,10 +175,11 @@ class BoardCore:
 
     def __init__(self, link: Link, params=None, dt: float = 0.01,
                  signing: codec.Signing | None = None, system_id: int = 1, component_id: int = 1,
-                 command_timeout_s: float = FAILSAFE_TIMEOUT_S,
-                 heartbeat_timeout_s: float = FAILSAFE_TIMEOUT_S, telemetry_hz: float = 10.0,
+                 command_timeout_s: float | None = None,
+                 heartbeat_timeout_s: float | None = None, telemetry_hz: float = 10.0,
                  supply_voltage_v: float | None = 7.4, on_event=None, sink=None,
-                 angle_limits=None, piston_limits=None, clock=time.monotonic):
+                 angle_limits=None, piston_limits=None, clock=time.monotonic,
+                 write_s: float = 0.0):
         from sim.params import load_preset
 
         self.link = link
@@ -132,8 +196,15 @@ class BoardCore:
 
         self.envelope = envelope_for(self.params)
         self.dt = float(dt)
-        self.command_timeout_s = command_timeout_s
-        self.heartbeat_timeout_s = heartbeat_timeout_s
+        # the watchdog's threshold from the failsafe bound, this step and the servos' slew
+        # from full deflection (``write_s``: one update's bus time); None: derived
+        self.failsafe_timeout_s = check_failsafe_timeout(
+            self.dt, float(self.params.servo_range_deg), float(self.params.servo_rate_deg_s),
+            write_s, what="a control rate of")
+        self.command_timeout_s = (self.failsafe_timeout_s if command_timeout_s is None
+                                  else command_timeout_s)
+        self.heartbeat_timeout_s = (self.failsafe_timeout_s if heartbeat_timeout_s is None
+                                    else heartbeat_timeout_s)
         self.telemetry_period_s = 1.0 / telemetry_hz
         self.supply_voltage_v = supply_voltage_v
         self.encoder = codec.Encoder(system_id, component_id, signing=signing)
@@ -147,7 +218,12 @@ class BoardCore:
         self._thread: threading.Thread | None = None
         self._session_t: float | None = None
         if hasattr(link, "set_session_hooks"):  # a TCP server: one controller at a time
-            link.set_session_hooks(self._on_session, self._busy_frame, self._on_busy)
+            link.set_session_hooks(self._on_session, self._busy_frame, self._on_busy,
+                                   self._on_session_end)
+        if hasattr(link, "set_claim_rule"):  # the slot is earned by a frame we would accept
+            link.set_claim_rule(signing, codec.CONTROLLER_IDS, system_id,
+                                hint=self._signed_hint if signing is not None else None)
+        self._note_valid = getattr(link, "note_valid", None)
 
         n = int(self.params.rays_per_fin)
         self.n_rays = n
@@ -205,6 +281,16 @@ class BoardCore:
         self._applied = FLAT
 
     @property
+    def caudal_deg(self) -> float:
+        """The commanded caudal angle, Eq. 4.19's ``ang``: the mean of the two servos'."""
+        upper, lower = self.caudal_servos_deg
+        return 0.5 * (upper + lower)
+
+    @caudal_deg.setter
+    def caudal_deg(self, value: float) -> None:  # both servos at one angle (0: neutral)
+        self.caudal_servos_deg = (float(value), float(value))
+
+    @property
     def applied_wave(self) -> m.FinWaveSet:
         return self._applied
 
@@ -235,6 +321,15 @@ class BoardCore:
 
     def _on_busy(self) -> None:
         self._event("busy")
+
+    def _signed_hint(self) -> bytes:
+        """Our signed HEARTBEAT, for a connection whose frames fail our signing."""
+        with self._lock:
+            return self.encoder.encode(m.Heartbeat(MAV_TYPE_SUBMARINE, MAV_AUTOPILOT_INVALID,
+                                                   128 if self.armed else 0, 0, MAV_STATE_STANDBY))
+
+    def _on_session_end(self, reason: str) -> None:
+        self._event("session_end", reason=reason)
 
     # --- messages in ----------------------------------------------------------------------
     def _send(self, msg) -> None:
@@ -309,7 +404,7 @@ class BoardCore:
             elif isinstance(msg, m.RaySetpoints):
                 self.ray_setpoints = msg
             elif isinstance(msg, m.CaudalAngles):
-                self.caudal_deg = msg.mean_deg
+                self.caudal_servos_deg = (msg.upper_deg, msg.lower_deg)  # each servo its own
             elif isinstance(msg, m.Trim):
                 if msg.bg_mm is not None:
                     self.bg_m = msg.bg_mm / 1000.0
@@ -368,6 +463,9 @@ class BoardCore:
                 self.failsafe = m.Failsafe.COMMAND_TIMEOUT
             else:
                 return
+            # latched until re-armed, so the board *is* disarmed, and says so (status armed 0,
+            # HEARTBEAT without the armed bit); the failsafe field keeps the reason
+            self.armed = False
             self.wave, self.ray_setpoints, self.caudal_deg = FLAT, None, 0.0
             self._on_failsafe()
         self._event("failsafe", failsafe=self.failsafe.name.lower())
@@ -432,7 +530,10 @@ class BoardCore:
                               wave.right_center_deg, wave.right_wave_number, tgt[:n])
             self._fin_targets(1, wave.left_freq_hz, wave.left_amplitude_deg,
                               wave.left_center_deg, wave.left_wave_number, tgt[n:2 * n])
-            tgt[2 * n:] = self.caudal_deg if self.active else 0.0
+            if self.active:
+                tgt[2 * n], tgt[2 * n + 1] = self.caudal_servos_deg
+            else:
+                tgt[2 * n:] = 0.0
         # servo range (and calibration), then servo rate, in preallocated buffers
         if np.greater(tgt, self._hi, out=self._mask).any() or np.less(tgt, self._lo, out=self._mask).any():
             self.faults |= m.Fault.RANGE_CLIPPED
@@ -518,7 +619,10 @@ class BoardCore:
     def receive(self, data: bytes, now: float) -> None:
         """Feed link bytes to the parser and act on every frame."""
         invalid = self.parser.stats.invalid
-        for received in self.parser.feed(data):
+        got = self.parser.feed(data)
+        if got and self._note_valid is not None:
+            self._note_valid()  # the served controller keeps its slot
+        for received in got:
             try:
                 self.handle(received, now)
             except Exception as exc:  # noqa: BLE001 - a board loop must not die

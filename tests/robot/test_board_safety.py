@@ -183,8 +183,10 @@ def test_ready_line_only_when_the_emulator_answers(tmp_path):
         arm = subprocess.run([sys.executable, "-m", "squidctl", "board", "arm", "--target", url,
                               "--format", "json"], cwd=ROOT, env=env, capture_output=True,
                              text=True, timeout=60)
-        assert arm.returncode == 0, arm.stderr
-        assert '"armed": true' in arm.stdout
+        assert arm.returncode == 0, arm.stderr  # the ARM was acknowledged
+        # armed -- or, on a loaded machine, already in the command timeout a lone `board arm`
+        # (it streams no command) meets 0.3 s later, which disarms (issue 25, item 9)
+        assert '"armed": true' in arm.stdout or '_timeout"' in arm.stdout
     finally:
         emu.terminate()
         emu.wait(10)
@@ -217,10 +219,12 @@ def test_takeover_discards_what_the_newcomer_sent_before_it_was_served():
         second.sendall(_frames(m.Heartbeat(), m.ArmDisarm(True)))
         time.sleep(0.1)  # both are waiting now: the first's EOF and the second's connect
         pump(0.3)
-        assert not board.armed and link.discarded_bytes > 0 and link.connected
-        second.sendall(_frames(m.Heartbeat(), m.ArmDisarm(True)))  # sent while served: counts
+        # discarded, and it has earned nothing yet: a candidate, not served
+        assert not board.armed and link.discarded_bytes > 0 and not link.connected
+        assert link.candidates == 1
+        second.sendall(_frames(m.Heartbeat(), m.ArmDisarm(True)))  # after the accept: counts
         pump(0.3)
-        assert board.armed
+        assert board.armed and link.connected
         second.close()
     finally:
         link.close()
