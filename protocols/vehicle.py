@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass, replace
 from typing import Protocol, runtime_checkable
 
@@ -369,7 +370,12 @@ class BoardVehicle:
         self._estimator_model = (params, chart)
         self._board_ms = -1                    # the latest board time any frame carried
         self._board_rx: float | None = None    # ... and when that frame arrived
-        self._sensor_frames = 0
+        self._estimator_errors = 0
+        # sensor frames waiting for the estimator's thread (5 s of IMU at most: a thread that
+        # fell behind loses the oldest, never the reader's time)
+        self._measurements: deque = deque(maxlen=600)
+        self._estimator_wake = threading.Event()
+        self._estimator_thread: threading.Thread | None = None
         self._pressure: tuple[float, float, float, float] | None = None
         self._health_frames: dict[int, tuple[float, dict]] = {}  # msg id -> (rx time, fields)
         self._checked_reconnects = 0
@@ -425,7 +431,7 @@ class BoardVehicle:
                 self._clock(msg.time_boot_ms)
                 self._update_state()
                 if self._position is None and self._state_ms < 0:  # no state of its own
-                    measurement_into(self._measured(), msg)
+                    self._to_estimator(msg, False, None)
             elif isinstance(msg, m.RawMessage) and msg.msg_id in _SENSOR_MESSAGES:
                 self._sensor_frame(msg)
             elif isinstance(msg, m.RawMessage) and msg.msg_id in _HEALTH_MESSAGES:
@@ -462,16 +468,34 @@ class BoardVehicle:
             return None
         return self._board_ms / 1000.0 + max(0.0, time.monotonic() - self._board_rx)
 
-    def _measured(self):
-        if self._estimator is None:
-            from sim.estimation import StateEstimator
+    def _to_estimator(self, msg, disarmed: bool, board_now: float | None) -> None:
+        """A sensor frame for the estimator, which runs in a thread of its own: building it
+        (importing filterpy and scipy, ~0.6 s) and its updates (~0.4 ms each) must never
+        delay the reader's handling of ACKs and status -- an ARM's ACK that came 0.65 s late
+        let the board's watchdog trip before the first command."""
+        self._measurements.append((msg, disarmed, board_now))
+        if self._estimator_thread is None:
+            self._estimator_thread = threading.Thread(target=self._estimator_loop,
+                                                      name="board-estimator", daemon=True)
+            self._estimator_thread.start()
+        self._estimator_wake.set()
 
-            params, chart = self._estimator_model
-            self._estimator = StateEstimator(params, chart)
-            cmd = self._command if self._board_active() else None
-            self._estimator.set_command(cmd)
-        self._sensor_frames += 1
-        return self._estimator
+    def _estimator_loop(self) -> None:
+        from sim.estimation import StateEstimator
+
+        params, chart = self._estimator_model
+        estimator = StateEstimator(params, chart)
+        estimator.set_command(self._command if self._board_active() else None)
+        self._estimator = estimator
+        while not self._stop.is_set():
+            self._estimator_wake.wait(0.1)
+            self._estimator_wake.clear()
+            while self._measurements:
+                msg, disarmed, board_now = self._measurements.popleft()
+                try:
+                    measurement_into(estimator, msg, disarmed, board_now)
+                except (ValueError, ArithmeticError, np.linalg.LinAlgError):
+                    self._estimator_errors += 1  # one bad frame; the next ones go on
 
     def _board_active(self) -> bool:
         s = self._status
@@ -486,7 +510,7 @@ class BoardVehicle:
         # the board boots disarmed and no controller arms it before its first status: until
         # then, and while a status says so, the vehicle rests at the surface
         disarmed = self._status is None or not self._status.armed
-        measurement_into(self._measured(), msg, disarmed, self.board_time_now())
+        self._to_estimator(msg, disarmed, self.board_time_now())
 
     def pressure_reading(self) -> tuple[float, float, float] | None:
         """The board's last SCALED_PRESSURE (absolute mbar, above its surface mbar,
@@ -712,6 +736,7 @@ class BoardVehicle:
                 self._state_ms = -1
                 self._state_rx = None
                 self._state = np.zeros(12)
+                self._measurements.clear()  # frames of the board before its reboot
                 if self._estimator is not None:
                     self._estimator.reset()
                 self._board_ms, self._board_rx = -1, None
