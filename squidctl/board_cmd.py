@@ -224,7 +224,7 @@ def status(target: str = _TARGET, baud: int = _BAUD, key: Path = _KEY,
 @app.command()
 def arm(target: str = _TARGET, baud: int = _BAUD, key: Path = _KEY,
         output: OutputFormat = _FORMAT) -> None:
-    """Arm the board (it goes to failsafe 0.35 s after this controller exits, by design)."""
+    """Arm the board (it fails safe, disarmed, under 0.5 s after this controller exits, by design)."""
     with _connect(target, baud, key) as v:
         v.arm()
         # armed -- or already timed out: no command is streamed here, and a timeout failsafe
@@ -232,7 +232,8 @@ def arm(target: str = _TARGET, baud: int = _BAUD, key: Path = _KEY,
         st = v.wait_status(lambda s: s.armed or s.failsafe.name.endswith("_TIMEOUT"), 2.0)
         _print_status(target, st, output)
     if output is OutputFormat.table:
-        note("armed; without a controller sending heartbeats the board fails safe in 0.35 s "
+        note("armed; without a controller sending heartbeats the board fails safe (disarmed) "
+             "within 0.3 s "
              "(use `squidctl board wave`, which arms and streams)")
 
 
