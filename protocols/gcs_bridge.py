@@ -83,6 +83,21 @@ MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MAV_CMD_REQUEST_MESSAGE = 512
 MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES = 520
 MAV_CMD_GET_HOME_POSITION = 410
+MAV_CMD_DO_MOTOR_TEST = 209
+
+# MAV_CMD_DO_MOTOR_TEST as ArduSub handles it (ArduSub/motors.cpp): the vehicle armed, the
+# command repeated at >= 2 Hz (0.5 s without one ends the test: output neutral, disarmed),
+# a 10 s cooldown after a test timed out.  Output numbers are SERVO_OUTPUT_RAW's: 1-17 right
+# fin rays 1-17, 18-34 left fin rays 1-17, 35-36 caudal upper/lower; 37-38 are the ballast
+# pistons (board servo-test's numbering), not in this test.
+MOTOR_TEST_THROTTLE_PERCENT, MOTOR_TEST_THROTTLE_PWM, MOTOR_TEST_THROTTLE_PILOT = 0, 1, 2
+MOTOR_TEST_ORDER_DEFAULT, MOTOR_TEST_ORDER_BOARD = 0, 2
+MOTOR_TEST_KEEPALIVE_S = 0.5
+MOTOR_TEST_COOLDOWN_S = 10.0
+MOTOR_TEST_OUTPUTS = 36
+# the accepted PWM band (ArduSub's radio min..max for percent) and the angle it spans: the
+# band's ends are board servo-test's largest amplitude, never the servo's stops
+MOTOR_TEST_PWM_MIN, MOTOR_TEST_PWM_MAX = 1100.0, 1900.0
 MSG_AUTOPILOT_VERSION = 148
 MSG_HOME_POSITION = 242
 CAPABILITIES = 2 | 8192  # MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | MAVLINK2
@@ -378,6 +393,12 @@ class GcsBridge:
         self._command_error: str | None = None
         self._last_vehicle_problem: str | None = None
         self._statustext_id = 0
+        # MAV_CMD_DO_MOTOR_TEST: the test running now (None: none), when one last timed out
+        # (ArduSub's cooldown), the last refusal said (not repeated to a station resending)
+        self.motor_test: _MotorTest | None = None
+        self.motor_test_cooldown_s = MOTOR_TEST_COOLDOWN_S
+        self._motor_test_timed_out_at = -math.inf
+        self._motor_test_refused: tuple[str, float] | None = None
         self.events: list[tuple[float, str]] = []  # (clock time, STATUSTEXT) for the operator
         self.pacer = None
         self._stop = threading.Event()
@@ -465,6 +486,7 @@ class GcsBridge:
         link = self.vehicle.link_state()
         if link.armed is False:
             self.armed = False
+            self.motor_test = None
             self._sent_command = None
             self.mapper.neutral()
             self.statustext(core.SEVERITY_WARNING,
@@ -479,6 +501,7 @@ class GcsBridge:
             self.statustext(core.SEVERITY_WARNING, text)
 
     def disarm(self, why: str = "Disarmed") -> None:
+        self.motor_test = None
         try:
             self.vehicle.disarm()
         except InputError as exc:
@@ -488,6 +511,7 @@ class GcsBridge:
         self.statustext(core.SEVERITY_INFO, why)
 
     def all_stop(self) -> None:
+        self.motor_test = None
         try:
             self.vehicle.all_stop()
         except InputError as exc:
@@ -500,6 +524,8 @@ class GcsBridge:
         return float(s[6]), float(s[11])  # u, r in the model frame
 
     def _push_command(self) -> None:
+        if self.motor_test is not None:
+            return  # the servos follow the motor test's set-points, not the sticks
         command = None
         if self.armed and self.surfacing:
             command = self._surface_command()
@@ -809,8 +835,143 @@ class GcsBridge:
         elif cmd == MAV_CMD_DO_SET_MODE:
             ok = self._set_mode(int(msg.param2))
             self._ack(cmd, MAV_RESULT_ACCEPTED if ok else MAV_RESULT_DENIED)
+        elif cmd == MAV_CMD_DO_MOTOR_TEST:
+            problem = self._motor_test_command(msg)
+            if problem is not None:
+                self._motor_test_refusal(problem)
+            self._ack(cmd, MAV_RESULT_ACCEPTED if problem is None else MAV_RESULT_DENIED)
         else:
             self._ack(cmd, MAV_RESULT_UNSUPPORTED)
+
+    # --- MAV_CMD_DO_MOTOR_TEST (ArduSub's motors.cpp) -----------------------------------------
+    def _motor_test_start_problem(self, now: float) -> str | None:
+        """Why a motor test may not start now (ArduSub's init_motor_test, and ours)."""
+        if now < self._motor_test_timed_out_at + self.motor_test_cooldown_s:
+            return f"{self.motor_test_cooldown_s:g} second cooldown required after motor test"
+        if self.vehicle.kind == "sim" or not hasattr(self.vehicle, "set_ray_setpoints"):
+            return "Motor test: the simulator has no servos"
+        if not self.armed:
+            return "Arm motors before testing motors."
+        if self.surfacing:
+            return "Motor test: not while surfacing"
+        if self.modes.mode != "MANUAL":
+            return f"Motor test: MANUAL only, mode is {self.modes.mode}"
+        command = self.mapper.command()
+        if command.right.freq_hz != 0.0 or command.left.freq_hz != 0.0:
+            return "Motor test: fins swimming, centre the sticks"
+        return None
+
+    def motor_test_angle(self, output: float, throttle_type: float, value: float,
+                         test_type: float = MOTOR_TEST_ORDER_BOARD) -> tuple[int, float]:
+        """(servo index 0-35, angle in degrees) for a DO_MOTOR_TEST's parameters, or
+        InputError saying why not.  1100..1900 µs (0..100 %, ArduSub's radio min..max) span
+        ±board servo-test's largest amplitude (30°), 1500 µs / 50 % neutral."""
+        from .servos.tools import SAFE_AMPLITUDE_DEG
+
+        if test_type not in (MOTOR_TEST_ORDER_DEFAULT, MOTOR_TEST_ORDER_BOARD):
+            raise InputError(f"bad test type {test_type:.2f}")
+        if not (math.isfinite(output) and output == round(output)):
+            raise InputError(f"Motor test: output {output:g} is not a number 1-36")
+        number = int(output)
+        if number in (37, 38):
+            raise InputError("Motor test: no ballast piston test (board servo-test)")
+        if not 1 <= number <= MOTOR_TEST_OUTPUTS:
+            raise InputError(f"Motor test: no output {number} (1-{MOTOR_TEST_OUTPUTS})")
+        if not math.isfinite(value):
+            raise InputError("Motor test: throttle must be finite")
+        if throttle_type == MOTOR_TEST_THROTTLE_PERCENT:
+            if not 0.0 <= value <= 100.0:
+                raise InputError(f"Motor test: {value:g}% outside 0-100%")
+            pwm = MOTOR_TEST_PWM_MIN + value * 0.01 * (MOTOR_TEST_PWM_MAX - MOTOR_TEST_PWM_MIN)
+        elif throttle_type == MOTOR_TEST_THROTTLE_PWM:
+            if not MOTOR_TEST_PWM_MIN <= value <= MOTOR_TEST_PWM_MAX:
+                raise InputError(f"Motor test: PWM {value:g} outside "
+                                 f"{MOTOR_TEST_PWM_MIN:g}-{MOTOR_TEST_PWM_MAX:g}")
+            pwm = value
+        else:
+            raise InputError(f"bad throttle type {throttle_type:.2f}")
+        half = 0.5 * (MOTOR_TEST_PWM_MAX - MOTOR_TEST_PWM_MIN)
+        angle = (pwm - PWM_CENTER_US) / half * SAFE_AMPLITUDE_DEG
+        params = self.param_table.params
+        caudal = number > 34
+        limit = float(params.caudal_range_deg if caudal else params.servo_range_deg)
+        if abs(angle) > limit:
+            raise InputError(f"Motor test: {angle:+.1f} deg beyond the "
+                             f"{'caudal' if caudal else 'servo'} range {limit:g}")
+        return number - 1, angle
+
+    def _motor_test_command(self, msg) -> str | None:
+        """One DO_MOTOR_TEST: start or keep the test, or why not (None: accepted).  A bad
+        command during a test ends it: output neutral, disarmed."""
+        now = self.clock()
+        if self.motor_test is None:
+            problem = self._motor_test_start_problem(now)
+            if problem is not None:
+                return problem
+        try:
+            index, angle = self.motor_test_angle(msg.param1, msg.param2, msg.param3, msg.param6)
+        except InputError as exc:
+            if self.motor_test is not None:
+                self._end_motor_test(f"Motor test stopped: {exc}"[:50], timed_out=False)
+            return str(exc)
+        from . import messages as m
+
+        angles = [0] * m.N_SERVOS  # every other servo at neutral, as ArduSub's output_min
+        angles[index] = int(round(angle * 100.0))
+        try:
+            self.vehicle.set_ray_setpoints(m.RaySetpoints(tuple(angles), m.ALL_SERVOS_MASK))
+        except InputError as exc:
+            self._end_motor_test("Motor test stopped: vehicle refused", timed_out=False)
+            return f"Motor test: {exc}"[:50]
+        started = self.motor_test is None or self.motor_test.index != index
+        if started:
+            self.motor_test = _MotorTest(index, angle, now, now)
+            self.statustext(core.SEVERITY_INFO, f"Motor test: output {index + 1} {angle:+.1f} deg")
+        else:
+            self.motor_test.angle_deg, self.motor_test.last_s = angle, now
+        self._motor_test_refused = None
+        # the operator is at the station commanding an output: that is pilot input
+        self._failsafe_events(self.failsafe.pilot_input(now))
+        return None
+
+    def _motor_test_refusal(self, problem: str) -> None:
+        """Say why, once: a station resending at 2+ Hz hears a reason again only when it
+        changes or 2 s on (ArduSub goes silent for 2 s after a failed start)."""
+        now = self.clock()
+        last = self._motor_test_refused
+        if last is None or last[0] != problem or now - last[1] >= 2.0:
+            self._motor_test_refused = (problem, now)
+            self.statustext(core.SEVERITY_WARNING, problem)
+
+    def _end_motor_test(self, why: str, timed_out: bool) -> None:
+        """The tested output back at neutral, then disarmed (ArduSub disarms at the end)."""
+        from . import messages as m
+
+        self.motor_test = None
+        if timed_out:
+            self._motor_test_timed_out_at = self.clock()
+        try:
+            self.vehicle.set_ray_setpoints(m.RaySetpoints((0,) * m.N_SERVOS, m.ALL_SERVOS_MASK))
+        except InputError as exc:
+            self._vehicle_problem(exc)
+        self.disarm(why)
+
+    def _motor_test_tick(self, now: float) -> None:
+        """ArduSub's verify_motor_test: 0.5 s without a DO_MOTOR_TEST ends the test.  A
+        board that clipped the output to its calibration ends it too."""
+        test = self.motor_test
+        if test is None:
+            return
+        if now - test.last_s > MOTOR_TEST_KEEPALIVE_S:
+            self._end_motor_test("Motor test timed out!", timed_out=True)
+            return
+        if now - test.started_s > 0.2:  # statuses from before the set-points do not count
+            from . import messages as m
+
+            status = self.vehicle.status(timeout=0.0)
+            if status is not None and status.faults & m.Fault.RANGE_CLIPPED:
+                self._end_motor_test(f"Motor test: output {test.index + 1} beyond its "
+                                     "calibration", timed_out=False)
 
     def _message_name(self, msg_id: float) -> str | None:
         cls = self.d.mavlink_map.get(int(msg_id))
@@ -1038,8 +1199,15 @@ class GcsBridge:
             ratio(est.sigma_of("psi"), HEADING_SIGMA_MAX_RAD), 0.0))
 
     def ray_angles_deg(self) -> list[float]:
-        """The 34 ray angles (right fin rays 1-17, left 1-17) and both caudal servos, now."""
+        """The 34 ray angles (right fin rays 1-17, left 1-17) and both caudal servos, now
+        (during a motor test: its set-points, every other servo at neutral)."""
         from sim.kinematics import ray_angles_deg
+
+        test = self.motor_test
+        if test is not None:
+            angles = [0.0] * MOTOR_TEST_OUTPUTS
+            angles[test.index] = test.angle_deg
+            return angles
 
         status = self.vehicle.status(timeout=0.0)
         a = status.applied
@@ -1076,6 +1244,7 @@ class GcsBridge:
         """One loop iteration after the Pacer's wait: failsafes, command, physics, telemetry."""
         now = self.clock()
         self.poll(0.0)
+        self._motor_test_tick(now)
         self._failsafe_events(self.failsafe.tick(now, self.armed))
         self._health_tick(now)
         self._follow_board_arming()
@@ -1133,6 +1302,14 @@ class GcsBridge:
         self.link.close()
         if self.tlog is not None:
             self.tlog.close()
+
+
+@dataclass
+class _MotorTest:
+    index: int          # servo 0-35 (SQUID_RAY_SETPOINTS' layout; output number - 1)
+    angle_deg: float
+    started_s: float
+    last_s: float       # the last DO_MOTOR_TEST (the keepalive)
 
 
 @dataclass

@@ -345,6 +345,9 @@ class BoardVehicle:
         self._cond = threading.Condition()
         self._stop = threading.Event()
         self._command: FinCommand | None = None
+        # direct servo set-points (a ground station's motor test): streamed instead of the
+        # command while set; set_command, disarm and all_stop clear them
+        self._setpoints: m.RaySetpoints | None = None
         self._status: m.BoardStatus | None = None
         self._attitude: m.Attitude | None = None
         self._position: m.LocalPositionNed | None = None
@@ -561,7 +564,12 @@ class BoardVehicle:
                     self._send(m.Heartbeat())
                     next_hb = max(next_hb + self._heartbeat_period, now)
                 cmd = self._command
-                if cmd is not None and now >= next_cmd:
+                setpoints = self._setpoints
+                if setpoints is not None and now >= next_cmd:
+                    self._send(setpoints)
+                    next_cmd = max(next_cmd + self._command_period, now)
+                    cmd = setpoints
+                elif cmd is not None and now >= next_cmd:
                     msgs = m.messages_from_command(cmd)
                     if now < next_trim:
                         msgs = msgs[:2]  # trim once a second is plenty; it is a set-point
@@ -725,12 +733,12 @@ class BoardVehicle:
         return self._command_long(codec.MAV_CMD_COMPONENT_ARM_DISARM, 1.0) == 0
 
     def disarm(self) -> None:
-        self._command = None
+        self._command = self._setpoints = None
         self._command_long(codec.MAV_CMD_COMPONENT_ARM_DISARM, 0.0)
         self._fins_flat_now()
 
     def all_stop(self) -> None:
-        self._command = None
+        self._command = self._setpoints = None
         self._send(m.AllStop(0), m.AllStop(0), m.AllStop(0))  # no ACK: repeat on a lossy link
         self._fins_flat_now()
 
@@ -744,10 +752,22 @@ class BoardVehicle:
             if x.problem():
                 raise InputError(x.problem())
         self._command = command
+        self._setpoints = None
         self._send(*msgs)
         if self._estimator is not None:
             self._estimator.set_command(command if self._board_active() else None,
                                         self.board_time_now())
+
+    def set_ray_setpoints(self, setpoints: m.RaySetpoints) -> None:
+        """Drive the servos directly (SQUID_RAY_SETPOINTS, streamed like a command until
+        set_command, disarm or all_stop): a ground station's motor test.  The board applies
+        them only while armed, within its servo range, calibration and rate limits."""
+        if setpoints.problem():
+            raise InputError(setpoints.problem())
+        self._setpoints = setpoints
+        self._send(setpoints)
+        if self._estimator is not None:  # the model sees flat fins in direct ray mode
+            self._estimator.set_command(None, self.board_time_now())
 
     def advance(self, steps: int, timeout: float | None = None) -> np.ndarray:
         """Lockstep: the board advances exactly ``steps`` model steps (emulator only).
