@@ -19,6 +19,7 @@ value cast to float, the way ArduPilot does (MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
 from __future__ import annotations
 
 import math
+import re
 import struct
 from dataclasses import dataclass
 
@@ -257,3 +258,111 @@ class ParamTable:
         if self.on_vehicle_change is not None:
             self.on_vehicle_change(updated)
         return self.entry(param_id), None
+
+
+# --- parameter files: QGroundControl's .params, Mission Planner's .param ---------------------
+class DefaultSettings:
+    """The bridge's settings at their defaults (what a freshly started ``mavlink serve``
+    serves): the ``bridge`` of a :class:`ParamTable` for ``squidctl params export``."""
+
+    def __init__(self, params):
+        from types import SimpleNamespace
+
+        from sim.failsafe import HealthSettings
+
+        from .gcs_core import Failsafes, PilotSettings
+
+        self.pilot = PilotSettings()
+        self.pilot.servo_range_deg = params.servo_range_deg
+        self.failsafe = Failsafes()
+        self.health = HealthSettings()
+        self.arming = SimpleNamespace(check=1)
+
+
+def _value_text(entry: ParamEntry) -> str:
+    """The value as the wire carries it, in the fewest digits that give the same float32."""
+    if entry.param_type == MAV_PARAM_TYPE_INT32:
+        return str(int(entry.value))
+    for digits in range(6, 10):
+        text = f"{entry.value:.{digits}g}"
+        if as_float32(float(text)) == entry.value:
+            return text
+    return repr(entry.value)
+
+
+def dumps_qgc(table: ParamTable, system_id: int = 1, component_id: int = 1,
+              version: str = "") -> str:
+    """QGroundControl's parameter file (ParameterManager's "Save to file"): a ``#`` header,
+    then ``vehicle-id<TAB>component-id<TAB>NAME<TAB>value<TAB>MAV_PARAM_TYPE`` lines."""
+    lines = [f"# Onboard parameters for Vehicle {system_id}", "#", "# Stack: ArduPilot",
+             "# Vehicle: Sub", f"# Version: squidctl {version}".rstrip(), "# Git Revision: ",
+             "#", "# Vehicle-Id Component-Id Name Value Type"]
+    for e in sorted(table.entries(), key=lambda e: e.param_id):
+        lines.append(f"{system_id}\t{component_id}\t{e.param_id}\t{_value_text(e)}\t"
+                     f"{e.param_type}")
+    return "\n".join(lines) + "\n"
+
+
+def dumps_mp(table: ParamTable) -> str:
+    """Mission Planner's parameter file: ``NAME,value`` lines, sorted by name."""
+    return "".join(f"{e.param_id},{_value_text(e)}\n"
+                   for e in sorted(table.entries(), key=lambda e: e.param_id))
+
+
+PARAM_FILE_SUFFIXES = (".params", ".param")
+
+
+def read_param_file(path) -> list[tuple[int, str, float]]:
+    """(line number, NAME, value) of a QGC ``.params`` or Mission Planner ``.param`` file
+    (by its extension); InputError naming ``file:line`` for a line that is neither."""
+    from pathlib import Path
+
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in PARAM_FILE_SUFFIXES:
+        raise InputError(f"{path}: a parameter file ends in .params (QGC) or .param "
+                         "(Mission Planner)")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"{path}: cannot read: {exc}") from None
+    out = []
+    for number, raw in enumerate(text.splitlines(), 1):
+        line = raw.strip()
+        if not line or line.startswith("#"):
+            continue
+        where = f"{path}:{number}"
+        if suffix == ".params":
+            fields = line.split("\t") if "\t" in line else line.split()
+            if len(fields) != 5:
+                raise InputError(f"{where}: expected 'vehicle-id component-id NAME value "
+                                 f"type' (5 fields), got {len(fields)}")
+            name, value_text, type_text = fields[2], fields[3], fields[4]
+            if type_text.strip() not in ("1", "2", "3", "4", "5", "6", "7", "8", "9", "10"):
+                raise InputError(f"{where}: {type_text!r} is not a MAV_PARAM_TYPE")
+        else:
+            fields = [f for f in re.split(r"[,\s]+", line) if f]
+            if len(fields) != 2:
+                raise InputError(f"{where}: expected 'NAME,value', got {raw.strip()!r}")
+            name, value_text = fields
+        try:
+            value = float(value_text)
+        except ValueError:
+            raise InputError(f"{where}: {name}: {value_text!r} is not a number") from None
+        out.append((number, name.strip(), value))
+    return out
+
+
+def apply_param_file(table: ParamTable, path) -> int:
+    """Set every entry of the file as a PARAM_SET would (same checks); a value already in
+    force is no change (a board's read-only coefficients in an exported file).  The first bad
+    entry raises InputError naming ``file:line``.  Returns how many entries were read."""
+    entries = read_param_file(path)
+    for number, name, value in entries:
+        current = table.entry(name)
+        if current is not None and math.isfinite(value) and as_float32(value) == current.value:
+            continue
+        _, problem = table.set(name, value)
+        if problem:
+            raise InputError(f"{path}:{number}: {problem}")
+    return len(entries)

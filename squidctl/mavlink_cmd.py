@@ -43,7 +43,9 @@ def serve(
     params_file: Path | None = params_option(
         "Parameter TOML file: the model the autopilot is placed on and, on a board, the "
         "estimator's process model (an identified set where you have one; default: the "
-        "model4 preset)."),
+        "model4 preset).  A QGC .params or Mission Planner .param file instead: each entry "
+        "set as a ground station's PARAM_SET would be (squidctl params export --format "
+        "qgc|mp)."),
     tlog: Path | None = typer.Option(None, "--tlog",
                                      help="Record the MAVLink stream both ways as a telemetry "
                                           "log (pymavlink's .tlog: mavlogdump.py, MAVExplorer)."),
@@ -76,8 +78,13 @@ def serve(
         from sim.current import parse_current
 
         water = parse_current(current)
+    from protocols.gcs_params import PARAM_FILE_SUFFIXES, read_param_file
     from sim.params import resolve_params
 
+    gcs_file = None
+    if params_file is not None and params_file.suffix.lower() in PARAM_FILE_SUFFIXES:
+        gcs_file, params_file = params_file, None
+        read_param_file(gcs_file)  # a malformed file fails before anything is opened
     params = resolve_params(params_file)
     target = connect(vehicle, baud=baud, current=water, params=params)
     try:
@@ -94,6 +101,11 @@ def serve(
                                           system_id=system_id, rate_hz=rate, params=params,
                                           on_event=lambda text: note(f"STATUSTEXT: {text}"),
                                           tlog=log)
+            if gcs_file is not None:
+                from protocols.gcs_params import apply_param_file
+
+                count = apply_param_file(bridge.param_table, gcs_file)
+                note(f"{gcs_file}: {count} parameters set")
             where = f"{link.kind}:{link.sock.getsockname()[0]}:{link.local_port}" \
                 if link.kind != "udpout" else gcs
             ready = (f"serving {vehicle} as MAVLink system {system_id} (ArduSub-style "

@@ -48,14 +48,40 @@ def show(
                     ["section", "name", "value", "unit", "source"], rows, justify_numbers=False)
 
 
+class ExportFormat(StrEnum):
+    toml = "toml"
+    qgc = "qgc"
+    mp = "mp"
+
+
 @app.command("export")
-def export(preset: str = PresetOpt, params_file: Path = ParamsFileOpt) -> None:
-    """Write the whole set as TOML to stdout (``squidctl params export > my.toml``), its
-    [control] table included."""
+def export(
+    preset: str = PresetOpt,
+    params_file: Path = ParamsFileOpt,
+    output: ExportFormat = format_option(
+        "toml (the vehicle set, [control] included), qgc (QGroundControl .params) or mp "
+        "(Mission Planner .param): the parameters mavlink serve gives a ground station, "
+        "its settings at their defaults.", ExportFormat.toml, "toml|qgc|mp"),
+    system_id: int = typer.Option(1, "--system-id", help="Vehicle id in a qgc file."),
+) -> None:
+    """Write the set to stdout (``squidctl params export > my.toml``; ``--format qgc >
+    model4.params`` for ``mavlink serve --params model4.params``)."""
     from sim.params import dumps_control_toml, dumps_toml, load_control_gains, resolve_params
 
     params = resolve_params(params_file, preset)
-    sys.stdout.write(dumps_toml(params) + dumps_control_toml(load_control_gains(params_file)))
+    if output is ExportFormat.toml:
+        sys.stdout.write(dumps_toml(params) + dumps_control_toml(load_control_gains(params_file)))
+        return
+    from protocols.gcs_params import DefaultSettings, ParamTable, dumps_mp, dumps_qgc
+    from sim.errors import InputError
+
+    from . import __version__
+
+    if not 1 <= system_id <= 255:
+        raise InputError(f"--system-id must be 1-255, got {system_id}")
+    table = ParamTable(params, DefaultSettings(params))
+    sys.stdout.write(dumps_qgc(table, system_id, 1, __version__) if output is ExportFormat.qgc
+                     else dumps_mp(table))
 
 
 @app.command("presets")
