@@ -64,6 +64,21 @@ class Client:
                     return msg
         raise AssertionError(f"no {kind} within {timeout} s")
 
+    def ack(self, command: int, timeout: float = 2.0):
+        """The COMMAND_ACK for ``command``; every frame before it is kept in :attr:`seen`
+        (:meth:`wait` drops the other types, and a refusal's STATUSTEXT comes just before
+        its ACK)."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            msg = self.conn.recv_match(blocking=True, timeout=0.1)
+            if msg is None:
+                continue
+            self.latest[msg.get_type()] = msg
+            self.seen.append((time.monotonic(), msg))
+            if msg.get_type() == "COMMAND_ACK" and msg.command == command:
+                return msg
+        raise AssertionError(f"no COMMAND_ACK for command {command} within {timeout} s")
+
     def heartbeat(self) -> None:
         self.conn.mav.heartbeat_send(6, 8, 0, 0, 0)  # MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID
 

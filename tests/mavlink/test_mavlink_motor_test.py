@@ -17,16 +17,7 @@ def _motor_test(client, output, throttle_type, value, test_type=2):
 
 
 def _ack(client, timeout=2.0):
-    """The COMMAND_ACK; every frame before it is kept (the STATUSTEXT with the reason)."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        msg = client.conn.recv_match(blocking=True, timeout=0.1)
-        if msg is None:
-            continue
-        client.seen.append((time.monotonic(), msg))
-        if msg.get_type() == "COMMAND_ACK" and msg.command == 209:
-            return msg
-    raise AssertionError("no COMMAND_ACK for DO_MOTOR_TEST")
+    return client.ack(209, timeout)
 
 
 def _texts(client):

@@ -16,17 +16,13 @@ from protocols.vehicle import in_process_sensor_board
 def _set_mode(client, number):
     """DO_SET_MODE, resent as a station does; every frame seen meanwhile is kept (the
     STATUSTEXT with the reason comes before the COMMAND_ACK)."""
-    for _ in range(3):
+    for attempt in range(3):
         client.conn.mav.command_long_send(1, 1, 176, 0, 1, number, 0, 0, 0, 0, 0)
-        deadline = time.monotonic() + 2.0
-        while time.monotonic() < deadline:
-            msg = client.conn.recv_match(blocking=True, timeout=0.1)
-            if msg is None:
-                continue
-            client.seen.append((time.monotonic(), msg))
-            if msg.get_type() == "COMMAND_ACK" and msg.command == 176:
-                return msg
-    raise AssertionError("no COMMAND_ACK for DO_SET_MODE")
+        try:
+            return client.ack(176, 2.0)
+        except AssertionError:
+            if attempt == 2:
+                raise
 
 
 def _statustext(client, needle: str, timeout: float = 3.0) -> str:
