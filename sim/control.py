@@ -50,11 +50,11 @@ AXIS_SURGE, AXIS_SWAY, AXIS_HEAVE, AXIS_ROLL, AXIS_PITCH, AXIS_YAW = range(6)
 
 WEATHERVANE_MIN_N = 0.01  # station keeping turns into the current once its drag is this
 CENTRIPETAL_BUDGET_N = 1.0  # waypoint turns: (M + Mx)·u·r the fins are asked for at most
-MAX_CURRENT_M_S = 0.15
+MAX_CURRENT_M_S = 0.15  # station keeping's integral is clamped to this current's drag
 SCHEDULE_STEP_M_S = 0.02  # the loops are placed again when the speed moves this far
 CORNER_DECEL_M_S2 = 0.02  # waypoints: the position hold at a corner starts this far ahead
 CORNER_STOP_M_S = 0.005  # ... and the turn in place when the speed is below this
-CORNER_ALIGNED_RAD = math.radians(2.0)  # ... and the next leg when the heading is this close  # station keeping's integral is clamped to this current's drag
+CORNER_ALIGNED_RAD = math.radians(2.0)  # ... and the next leg when the heading is this close
 
 MODES = ("heading_hold", "depth_hold", "speed_hold", "station_keep", "auto_brake", "waypoints",
          "stabilize")
