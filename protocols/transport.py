@@ -327,9 +327,13 @@ class SerialLink(Link):
         port = self._port
         if port is None:
             with self._lock:
-                if not self._ensure():
-                    time.sleep(min(timeout, 0.02))
-                    return b""
+                up = self._ensure()
+            if not up:
+                # outside the lock: a reader sleeping inside it, then taking it straight back,
+                # starved the writers (Python's lock is not fair) -- after a board died the
+                # operator's last commands and the safe stop waited forever behind it
+                time.sleep(min(timeout, 0.02))
+                return b""
             port = self._port
         try:
             if isinstance(port, _TcpPort):  # reads whatever has arrived, no pyserial buffer
