@@ -65,6 +65,38 @@ class SteppedVehicle:
             self.armed = False
         return self.armed
 
+    # --- the failsafe inputs and pre-arm checks (sim.failsafe) ------------------------------
+    def health(self):
+        """The board's failsafe inputs now (``sim.failsafe.Health``; the in-process model
+        has none: all unknown)."""
+        from sim.failsafe import Health
+
+        health = getattr(self.vehicle, "health", None)
+        return health() if health is not None else Health()
+
+    def prearm_failure(self, batt_low_volt: float, arming_check: int,
+                       mode_problem: str | None = None) -> str | None:
+        """ArduSub's pre-arm checks on this vehicle now (``sim.failsafe.prearm_failure``,
+        as ``mavlink serve`` runs them): the first failing one's "PreArm: ..." line, or
+        None.  The board answering and fresh (its last frame within the link's stale
+        limit), no leak, the battery above ``batt_low_volt``; teleop arms in manual, so no
+        mode's sensors are checked here (an assist key refuses on its own, with why)."""
+        from sim.failsafe import ArmingInputs, prearm_failure
+
+        from .vehicle import STALE_AFTER_S
+
+        silent = self.vehicle.silent_s()
+        fresh = silent is not None and silent <= STALE_AFTER_S
+        problem = None
+        if not fresh:
+            problem = "no status yet" if silent is None else f"silent {silent:.1f} s"
+        try:
+            health = self.health()
+        except InputError as exc:
+            return f"PreArm: Board not answering: {exc}"
+        return prearm_failure(ArmingInputs(fresh, problem, health, mode_problem, batt_low_volt),
+                              int(arming_check))
+
     # --- stepping -------------------------------------------------------------------------
     def step(self, command):
         try:

@@ -264,8 +264,21 @@ class OperatorSession:
     disarmed and :attr:`events` says why."""
 
     def __init__(self, vehicle: Vehicle, controls: OperatorControls,
-                 recorder: Recorder | None = None, autopilot=None):
+                 recorder: Recorder | None = None, autopilot=None, failsafe_settings=None,
+                 arming_check: int | None = None):
+        from .failsafe import ARMING_CHECK_ALL, HealthFailsafes, HealthSettings
+
         self.vehicle = vehicle
+        # the vehicle failsafes and pre-arm checks: sim.failsafe, the one implementation
+        # (mavlink serve's too), on the board's reports (vehicle.health()); ArduSub's
+        # defaults as sim.failsafe declares them unless given
+        self.failsafe_settings = failsafe_settings if failsafe_settings is not None \
+            else HealthSettings()
+        self.health_failsafes = HealthFailsafes(self.failsafe_settings)
+        self.arming_check = ARMING_CHECK_ALL if arming_check is None else int(arming_check)
+        self.surfacing = False  # the "surface" action runs (sim.failsafe.surface_command)
+        # (vehicle time, sim.failsafe.FailsafeEvent) of every failsafe event, in order
+        self.failsafe_events: list = []
         self.controls = controls
         self.recorder = recorder
         # sim.control.Autopilot: with one, h/j/k and SPACE engage its modes (controls.assist)
@@ -340,6 +353,19 @@ class OperatorSession:
             self.ever_armed |= self.controls.armed
             return
         wanted = self.controls.armed
+        prearm = getattr(self.vehicle, "prearm_failure", None)
+        if wanted and not getattr(self.vehicle, "armed", False) and prearm is not None:
+            # ArduSub's pre-arm checks (sim.failsafe.prearm_failure): refused with the first
+            # failing one's "PreArm: ..." line, and the session stays disarmed
+            why = prearm(self.failsafe_settings.batt_low_volt, self.arming_check)
+            if why is not None:
+                self.controls.armed = False
+                self.controls.assist = None
+                self.controls.neutral()
+                self.events.append(why)
+                return
+        if wanted and not getattr(self.vehicle, "armed", False):
+            self.surfacing = False  # a new arm: the operator's again
         if set_armed(wanted) != wanted:
             self.controls.armed = False
             why = getattr(self.vehicle, "link_error", None)
@@ -399,6 +425,82 @@ class OperatorSession:
                 ahead, left = (amount, 0.0) if what == "x" else (0.0, amount)
                 pilot.move_point(ahead, left, float(self.state[5]))
 
+    # --- the vehicle failsafes (sim.failsafe) ----------------------------------------------
+    def _failsafe_tick(self, now: float) -> None:
+        """This step's failsafe events (sim.failsafe.HealthFailsafes on the board's last
+        reports) and their actions: warn (an event line), disarm (flat fins, disarmed now),
+        surface (sim.failsafe.surface_command until surfaced, then disarmed)."""
+        from .failsafe import Health, tilt_error_deg
+
+        health_of = getattr(self.vehicle, "health", None)
+        try:
+            health = health_of() if health_of is not None else Health()
+        except InputError:
+            health = Health()  # unknown, never "fine": the pre-arm check refuses then
+        est = self.estimate
+        tilt = tilt_error_deg(float(est.mean[3]), float(est.mean[4])) if (
+            est.valid(3) and est.valid(4)) else None
+        depth_fresh = None
+        if getattr(self.vehicle, "target", "sim") != "sim" and est.ages_s.get("depth") is not None:
+            depth_fresh = est.fresh("depth")
+        armed = self.controls.armed
+        for ev in self.health_failsafes.tick(now, health, armed, tilt,
+                                             armed and self.assist_mode is not None,
+                                             depth_fresh):
+            self.failsafe_events.append((now, ev))
+            if ev.action == "surface" and self.controls.armed:
+                self.events.append(f"FAILSAFE {ev.text}: surfacing")
+                self._drop_assist()
+                self.surfacing = True
+            elif ev.action == "disarm" and self.controls.armed:
+                self.events.append(f"FAILSAFE {ev.text}: disarmed, flat fins")
+                self._failsafe_disarm()
+            elif ev.kind == "leak_cleared":
+                self.events.append(ev.text)
+            else:  # a warning (or an action that needs the vehicle armed, and it is not)
+                self.events.append(f"FAILSAFE {ev.text}")
+
+    def _drop_assist(self) -> None:
+        if self.autopilot is not None and self.assist_mode is not None:
+            self.autopilot.disengage()
+        self.assist_mode = None
+        self.controls.assist = None
+        self.controls.neutral()
+
+    def _failsafe_disarm(self) -> None:
+        """Disarmed now, flat fins (the vehicle told at once, not on the next key)."""
+        self._drop_assist()
+        self.surfacing = False
+        self.controls.armed = False
+        self._sync_arming()
+
+    def _surface_command(self) -> FinCommand:
+        """The "surface" action: the climbing wave while the measured depth is deeper than
+        sim.failsafe's limit; at the surface, or with no depth measured, flat fins and
+        disarmed (sim.failsafe.surface_command says why)."""
+        from .failsafe import surface_command
+
+        est = self.estimate
+        target = getattr(self.vehicle, "target", "sim")
+        depth = -float(est.mean[2]) if est.valid(2) and (
+            target == "sim" or est.fresh("depth")) else None
+        command = surface_command(depth)
+        if command is None:
+            self.events.append("surface: " + ("at the surface" if depth is not None
+                                              else "no depth measured") + ", disarmed")
+            self._failsafe_disarm()
+            return self.controls.command()
+        return command
+
+    def failsafe_banner(self) -> str | None:
+        """The failsafes active now, for the screen's banner (None: none)."""
+        active = sorted(self.health_failsafes.active)
+        surfacing = self.surfacing and self.controls.armed
+        if not active and not surfacing:
+            return None
+        words = [a.replace("_", " ") for a in active] + (["surfacing"] if surfacing else [])
+        return "FAILSAFE: " + ", ".join(words)
+
     def assist_text(self) -> str:
         """The autopilot's mode and set-points, for the screen."""
         import math
@@ -426,10 +528,13 @@ class OperatorSession:
             self.controls.armed = False
             self.controls.assist = None
             self.events.append(f"the board is disarmed ({why}): press m to arm")
+        self._failsafe_tick(now)
         self._sync_arming()
         if self.autopilot is not None:
             self._assist(now)
-        if self.assist_mode is not None:  # armed, assisted: the autopilot sets the fins
+        if self.surfacing and self.controls.armed:
+            self.command = self._surface_command()
+        elif self.assist_mode is not None:  # armed, assisted: the autopilot sets the fins
             self.command = self.autopilot.update(now, self.state)
         else:
             self.command = self.controls.command()
@@ -477,6 +582,8 @@ def session_summary(session: OperatorSession, wall_s: float, pacer: Pacer | None
         "safe_stop": "confirmed: flat fins, disarmed" if stop_problem is None else
                      f"NOT CONFIRMED: {stop_problem}",
         "events": list(session.events),
+        "failsafes": [{"time_s": at, "kind": ev.kind, "action": ev.action, "text": ev.text}
+                      for at, ev in getattr(session, "failsafe_events", [])],
         "log": str(record) if record else None,
     }
     link_state = getattr(vehicle, "link_state", None)

@@ -110,6 +110,7 @@ def _screen(render, loop, pacer, vehicle, keys_help):
         caudal_deg=cmd.caudal_deg, bg_m=cmd.bg_m or 0.0, armed=controls.armed, mode=mode,
         link=link.text(), link_lost=link.lost, events=list(session.events[-1:]),
         assist=session.assist_text(),
+        failsafe=session.failsafe_banner(),  # sim.failsafe's active ones (None: none)
     )
     est = session.estimate  # what is known of each value: measured, estimated (σ), unknown
     snap["quality"] = {n: q.name.lower() for n, q in zip(STATE_NAMES, est.quality, strict=True)}

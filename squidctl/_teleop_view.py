@@ -117,9 +117,11 @@ def render(snapshot: dict, track_x: np.ndarray, track_y: np.ndarray, keys_help) 
         t.add_row(label, value)
     armed = Text(" ARMED " if snapshot["armed"] else " DISARMED — press m to arm ",
                  style="bold white on red" if snapshot["armed"] else "bold black on yellow")
+    banner = snapshot.get("failsafe")  # the active vehicle failsafes (sim.failsafe)
+    failsafe = [Text(f" {banner} ", style="bold white on red")] if banner else []
     link = Text(snapshot["link"], style="bold white on red" if lost else "")
     events = [Text(e, style="yellow") for e in snapshot.get("events", [])]
-    telemetry = Panel(Group(armed, t, Text("link", style="bold"), link, *events),
+    telemetry = Panel(Group(armed, *failsafe, t, Text("link", style="bold"), link, *events),
                       title="Model-4", width=44)
     top = Table.grid()
     top.add_row(track, gauge, telemetry)

@@ -1,0 +1,157 @@
+"""The vehicle failsafes and pre-arm checks in teleop (issue 26): ``sim.failsafe``, the one
+implementation ``mavlink serve`` runs, on the reports of the sensor-level simulated board
+(``protocols.vehicle.in_process_sensor_board`` with a ``[[fault]]``), through
+``protocols.operator.SteppedVehicle`` and ``sim.realtime.OperatorSession`` fed by a key script,
+paced to the wall clock as a live session is.
+
+The time from fault to action is the board's own clock (the emulator's model time) read at
+the step that acted, minus the fault's start and the failsafe's timeout
+(``python tests/robot/test_teleop_failsafes.py`` prints three runs of each)."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+from sim.failsafe import ACTION_DISARM, FS_LEAK_SURFACE, HealthSettings
+from sim.params import load_preset
+
+FAULT_AT_S = 2.0
+
+
+@dataclass
+class Run:
+    events: list[str]
+    acted_s: float | None       # board time of the step that announced the failsafe
+    board_armed_after: list[bool]  # the board's own status after the action
+    session: object
+    fins_after: list[tuple[float, float]]
+    screen: str                 # the live screen at the end, as text
+
+
+def _run(faults, settings: HealthSettings, keys, duration_s: float, marker: str) -> Run:
+    from protocols.operator import SteppedVehicle
+    from protocols.sensors.simulated import SensorConfig
+    from protocols.vehicle import in_process_sensor_board
+    from sim.controls import OperatorControls
+    from sim.realtime import OperatorSession, Pacer, run_scripted
+
+    params = load_preset()
+    board = in_process_sensor_board(SensorConfig.load(fault=faults), params=params)
+    emulator = board.emulator
+    vehicle = SteppedVehicle(board, params)
+    session = OperatorSession(vehicle, OperatorControls(), failsafe_settings=settings)
+    acted: list[float] = []
+    after: list[bool] = []
+    fins: list[tuple[float, float]] = []
+
+    def on_step(s) -> None:
+        if not acted and any(marker in e for e in s.events):
+            acted.append(emulator.model_time_s)
+        elif acted:
+            status = board._status  # the board's last status, as the client heard it
+            if status is not None:
+                after.append(bool(status.armed))
+                fins.append((status.applied.right_freq_hz, status.applied.left_freq_hz))
+
+    try:
+        # the fault is at a board time: start the session's clock with the board's
+        while emulator.model_time_s < 0.2:
+            time.sleep(0.01)
+        pacer = Pacer(100.0)
+        run_scripted(session, keys, duration_s, pacer, on_step)
+        screen = _screen_text(session, pacer, vehicle)
+    finally:
+        vehicle.safe_stop()
+    return Run(list(session.events), acted[0] if acted else None, after, session, fins, screen)
+
+
+def _screen_text(session, pacer, vehicle) -> str:
+    """The live screen as teleop draws it now (squidctl._teleop_live), as plain text."""
+    from rich.console import Console
+
+    from sim.controls import KEYS_HELP
+    from sim.realtime import PhysicsLoop
+    from squidctl._teleop_live import _screen
+    from squidctl._teleop_view import render
+
+    console = Console(width=140, record=True, file=open("/dev/null", "w"))  # noqa: SIM115
+    console.print(_screen(render, PhysicsLoop(session, pacer), pacer, vehicle, KEYS_HELP))
+    console.file.close()
+    return console.export_text()
+
+
+def leak_surface_case() -> Run:
+    """FS_LEAK_ENABLE = 2 (surface), swimming at the surface: surface -> no depth to climb
+    from (shallower than 0.3 m) -> flat fins, disarmed; the leak's timeout is 0 s."""
+    return _run([{"sensor": "leak", "kind": "detected", "start_s": FAULT_AT_S,
+                  "duration_s": 20.0}],
+                HealthSettings(leak_action=FS_LEAK_SURFACE), [(0.3, "m"), (0.4, "w")],
+                FAULT_AT_S + 1.2, "Leak Detected")
+
+
+def battery_low_case() -> Run:
+    """BATT_LOW_TIMER 1 s, BATT_FS_LOW_ACT 2 (disarm): 1 s below 7.0 V -> disarmed."""
+    return _run([{"sensor": "battery", "kind": "bias", "bias": -1.5, "start_s": FAULT_AT_S,
+                  "duration_s": 20.0}],
+                HealthSettings(batt_low_timer_s=1.0, batt_low_action=ACTION_DISARM),
+                [(0.3, "m"), (0.4, "w")], FAULT_AT_S + 2.0, "Battery 1 is low")
+
+
+def test_a_leak_surfaces_within_a_tenth_of_a_second_and_then_nothing_moves():
+    r = leak_surface_case()
+    assert r.acted_s is not None, r.events
+    delay = r.acted_s - FAULT_AT_S
+    print(f"leak -> surface/disarm {delay:+.3f} s")
+    assert -0.02 <= delay <= 0.1, (delay, r.events)
+    assert "FAILSAFE Leak Detected: surfacing" in r.events, r.events
+    assert "surface: at the surface, disarmed" in r.events, r.events
+    assert not r.session.controls.armed
+    # the board's own status: disarmed and flat fins from 0.3 s after the action on
+    assert r.board_armed_after and not any(r.board_armed_after[30:]), r.board_armed_after[:40]
+    assert all(f == (0.0, 0.0) for f in r.fins_after[30:])
+    summary_kinds = [f.kind for _, f in r.session.failsafe_events]
+    assert summary_kinds[0] == "leak"
+    # the screen: the banner (the leak is still wet) over DISARMED, the event line
+    assert "FAILSAFE: leak" in r.screen and "DISARMED" in r.screen, r.screen
+    assert "surface: at the surface, disarmed" in r.screen
+
+
+def test_a_low_battery_disarms_after_its_timer():
+    r = battery_low_case()
+    assert r.acted_s is not None, r.events
+    delay = r.acted_s - FAULT_AT_S - 1.0
+    print(f"battery low -> disarm {delay:+.3f} s after BATT_LOW_TIMER")
+    assert -0.02 <= delay <= 0.1, (delay, r.events)
+    assert any(e.startswith("FAILSAFE Battery 1 is low") and e.endswith("disarmed, flat fins")
+               for e in r.events), r.events
+    assert r.board_armed_after and not any(r.board_armed_after[30:])
+    from sim.realtime import session_summary
+
+    summary = session_summary(r.session, 1.0)
+    assert summary["failsafes"][0]["kind"] == "battery_low"
+    assert summary["failsafes"][0]["action"] == "disarm"
+    assert any(e.startswith("FAILSAFE Battery 1 is low") for e in summary["events"])
+
+
+def test_arming_is_refused_with_a_leak_then_a_low_battery_and_the_board_never_arms():
+    r = _run([{"sensor": "leak", "kind": "detected", "start_s": 0.0, "duration_s": 1.0},
+              {"sensor": "battery", "kind": "bias", "bias": -1.5, "start_s": 0.0,
+               "duration_s": 60.0}],
+             HealthSettings(), [(0.6, "m"), (0.7, "w"), (2.2, "m"), (2.3, "w")], 2.6,
+             "PreArm: Leak Detected")
+    prearm = [e for e in r.events if e.startswith("PreArm:")]
+    assert prearm[0] == "PreArm: Leak Detected", r.events
+    assert prearm[1].startswith("PreArm: Battery 1 ") and prearm[1].endswith(
+        "below arming 7.00V"), r.events
+    assert len(prearm) == 2
+    assert not r.session.controls.armed and not r.session.ever_armed
+    assert r.board_armed_after and not any(r.board_armed_after)
+    assert all(f == (0.0, 0.0) for f in r.fins_after)
+
+
+if __name__ == "__main__":  # three runs of each, for the figures in docs/mavlink.md
+    for name, case, timeout in (("leak (FS_LEAK_ENABLE=2)", leak_surface_case, 0.0),
+                                ("battery low (BATT_FS_LOW_ACT=2)", battery_low_case, 1.0)):
+        runs = [case() for _ in range(3)]
+        print(name, ", ".join(f"{r.acted_s - FAULT_AT_S - timeout:+.3f} s" for r in runs))
