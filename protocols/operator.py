@@ -177,21 +177,39 @@ class SteppedVehicle:
 
 
 def open_stepped(target: str, rate_hz: float, params, chart="ch4", baud: int = 115200,
-                 dt: float | None = None, signing=None, current=None) -> SteppedVehicle:
+                 dt: float | None = None, signing=None, current=None,
+                 tlog=None) -> SteppedVehicle:
     """The vehicle behind ``target`` (``sim``, ``loop://``, a board URL), stepping at
-    ``1/rate_hz`` (or ``dt``); ``current``: an ocean current for the in-process model."""
+    ``1/rate_hz`` (or ``dt``); ``current``: an ocean current for the in-process model;
+    ``tlog``: a path to record the board link to (a pymavlink telemetry log)."""
     dt = 1.0 / rate_hz if dt is None else dt
+    if tlog is not None:
+        check_tlog_target(target)
     vehicle = connect(target, baud=baud, params=params, chart=chart, dt=dt, signing=signing,
                       current=current)
     try:
+        if tlog is not None:  # from the first frame on: the reboot below is in the log
+            from .tlog import TlogWriter
+
+            vehicle.record_to(TlogWriter(tlog))
         return SteppedVehicle(vehicle, params)
     except BaseException:
         vehicle.close()
         raise
 
 
+def check_tlog_target(target: str) -> None:
+    """``--tlog`` records a board link: refused where there is none (the in-process model)."""
+    from .transport import scheme_for
+
+    if scheme_for(target).name == "sim":
+        raise InputError("--tlog records the link to a board: --target sim has none "
+                         "(use loop://, board emulate or a board)")
+
+
 def open_session(target: str, rate_hz: float, params_file=None, chart="ch4", baud: int = 115200,
-                 record=None, dt: float | None = None, current=None, assist: bool = True):
+                 record=None, dt: float | None = None, current=None, assist: bool = True,
+                 tlog=None):
     """(vehicle, session) for ``target``: the operator's controls from the vehicle's command
     envelope, disarmed; the autopilot (h/j/k, SPACE's auto-brake) on the vehicle's model and
     the parameter file's [control] gains; a recorder if asked.  ``current``: (vx, vy, vz) m/s
@@ -202,7 +220,8 @@ def open_session(target: str, rate_hz: float, params_file=None, chart="ch4", bau
     from sim.realtime import OperatorSession, Recorder
 
     params = resolve_params(params_file)
-    vehicle = open_stepped(target, rate_hz, params, chart, baud, dt=dt, current=current)
+    vehicle = open_stepped(target, rate_hz, params, chart, baud, dt=dt, current=current,
+                           tlog=tlog)
     try:
         controls = OperatorControls(ControlSettings.for_envelope(envelope_for(params)),
                                     bg_m=params.bg_m)

@@ -51,3 +51,52 @@ class TlogWriter:
         self._file = None
         if not self.through:
             os.replace(self.partial, self.path)
+
+
+class FrameSplitter:
+    """A MAVLink 2 byte stream in the chunks a link reads -> its whole frames, for a log of a
+    link whose frames are decoded elsewhere (``protocols.vehicle.BoardVehicle``'s reader).
+    A frame is kept only when its CRC checks against the dialect (``protocols.codec``), so
+    line noise never reaches the log as a frame; bytes between frames are dropped."""
+
+    def __init__(self):
+        from . import codec
+
+        self._codec = codec
+        self._specs = codec.specs()
+        self._buf = bytearray()
+
+    def feed(self, data) -> list[bytes]:
+        c = self._codec
+        buf = self._buf
+        buf += data
+        out: list[bytes] = []
+        pos = 0
+        while True:
+            i = buf.find(c.STX, pos)
+            if i < 0:
+                pos = len(buf)
+                break
+            if len(buf) - i < c.HEADER_LEN + 2:
+                pos = i
+                break
+            plen, incompat = buf[i + 1], buf[i + 2]
+            spec = self._specs.get(buf[i + 7] | (buf[i + 8] << 8) | (buf[i + 9] << 16))
+            total = c.HEADER_LEN + plen + 2 + (c.SIGNATURE_LEN if incompat & c.INCOMPAT_SIGNED else 0)
+            if spec is None or plen == 0 or plen > spec.length or incompat & ~c.INCOMPAT_SIGNED:
+                pos = i + 1
+                continue
+            if len(buf) - i < total:
+                pos = i
+                break
+            end = i + c.HEADER_LEN + plen
+            crc = c._mcrf4xx(spec.crc_extra, c._mcrf4xx(bytes(buf[i + 1:end]), 0xFFFF))
+            if crc != buf[end] | (buf[end + 1] << 8):
+                pos = i + 1
+                continue
+            out.append(bytes(buf[i:i + total]))
+            pos = i + total
+        del buf[:pos]
+        if len(buf) > 1 << 16:
+            del buf[:-512]
+        return out

@@ -373,6 +373,10 @@ class BoardVehicle:
         self._checked_reconnects = 0
         self._heartbeat_period = 1.0 / heartbeat_hz
         self._command_period = 1.0 / command_hz
+        # a protocols.tlog.TlogWriter recording the link both ways (record_to), or None
+        self._tlog = None
+        self._tlog_rx = None
+        self._tlog_lock = threading.Lock()
         self._reader = threading.Thread(target=self._read_loop, name="board-reader", daemon=True)
         self._sender = threading.Thread(target=self._send_loop, name="board-sender", daemon=True)
         self._reader.start()
@@ -381,8 +385,24 @@ class BoardVehicle:
     # --- plumbing -------------------------------------------------------------------------
     def _send(self, *msgs) -> None:
         with self._write_lock:
-            data = b"".join(self.encoder.encode(x) for x in msgs)
-            self.link.write(data)
+            frames = [self.encoder.encode(x) for x in msgs]
+            self.link.write(b"".join(frames))
+            if self._tlog is not None:
+                self._log_frames(frames)
+
+    def record_to(self, tlog) -> None:
+        """Record every frame of the link from now, the board's and ours, to ``tlog`` (a
+        :class:`protocols.tlog.TlogWriter`, closed with this client: ``teleop --tlog``)."""
+        from .tlog import FrameSplitter
+
+        self._tlog_rx = FrameSplitter()
+        self._tlog = tlog
+
+    def _log_frames(self, frames) -> None:
+        with self._tlog_lock:  # the reader and the sender threads both log
+            if self._tlog is not None:
+                for frame in frames:
+                    self._tlog.write(frame)
 
     def _read_loop(self) -> None:
         while not self._stop.is_set():
@@ -393,6 +413,8 @@ class BoardVehicle:
                 continue
             if not data:
                 continue
+            if self._tlog is not None:
+                self._log_frames(self._tlog_rx.feed(data))
             for r in self.parser.feed(data):
                 self.seq.update(r.sysid, r.compid, r.seq)
                 self._last_rx = time.monotonic()
@@ -647,7 +669,10 @@ class BoardVehicle:
         deadline = time.monotonic() + wait
         while True:
             with self._write_lock:  # each resend is a new frame with its own sequence number
-                self.link.write(frame())
+                sent = frame()
+                self.link.write(sent)
+                if self._tlog is not None:
+                    self._log_frames((sent,))
             try:
                 return self._wait(lambda: self._acks.get(command),
                                   min(0.3, max(0.01, deadline - time.monotonic())), what)
@@ -879,6 +904,10 @@ class BoardVehicle:
         self._sender.join(1.0)
         self._reader.join(1.0)
         self.link.close()
+        with self._tlog_lock:
+            tlog, self._tlog = self._tlog, None
+        if tlog is not None:
+            tlog.close()  # complete: renamed from PATH.partial
         if self._on_close is not None:
             self._on_close()
 

@@ -48,6 +48,10 @@ def teleop(
                                    "or the station's arm command; sticks to zero 0.5 s after "
                                    "the last frame.  Paces the run to the wall clock."),
     current: str = current_option("--target sim only"),
+    tlog: Path = typer.Option(None, "--tlog",
+                              help="Record the link to the board, its frames and ours, as a "
+                                   "MAVLink telemetry log (pymavlink's .tlog: mavlogdump.py, "
+                                   "MAVExplorer); not with --target sim (no link)."),
     output: OutputFormat = format_option(),
 ) -> None:
     """Drive Model-4 from the keyboard (starts disarmed: m arms): live top view, depth,
@@ -58,9 +62,13 @@ def teleop(
 
     if not (math.isfinite(rate) and 1.0 <= rate <= 1000.0):
         raise InputError(f"--rate must be between 1 and 1000 Hz, got {rate:g}")
+    if tlog is not None:
+        from protocols.operator import check_tlog_target
+
+        check_tlog_target(target)
     if replay_log is not None:
         for flag, given in (("--record", record), ("--keys", keys), ("--joystick", joystick),
-                            ("--duration", duration), ("--pilot", pilot)):
+                            ("--duration", duration), ("--pilot", pilot), ("--tlog", tlog)):
             if given is not None:
                 raise InputError(f"--replay takes no {flag}: a replay runs the logged commands")
         if current is not None:
@@ -72,7 +80,7 @@ def teleop(
             raise InputError("--joystick drives a live session; a --keys script (or --pilot "
                              "with --duration) runs headless")
         _headless(keys, pilot, duration, realtime, rate, target, baud, params_file, chart,
-                  record, output, current)
+                  record, output, current, tlog)
         return
     if duration is not None:
         raise InputError("--duration is for a headless run: --keys FILE, or --pilot URL")
@@ -81,7 +89,8 @@ def teleop(
     if not (sys.stdin.isatty() and sys.stdout.isatty()):
         raise InputError("teleop needs a terminal; use --keys FILE (or --pilot URL --duration "
                          "SECONDS) to run headless")
-    _live(rate, target, baud, params_file, chart, record, joystick, pilot, current, output)
+    _live(rate, target, baud, params_file, chart, record, joystick, pilot, current, output,
+          tlog)
 
 
 def _current(text: str | None):
@@ -90,13 +99,13 @@ def _current(text: str | None):
     return None if text is None else parse_current(text)
 
 
-def _open(devices, rate, target, baud, params_file, chart, record, current):
+def _open(devices, rate, target, baud, params_file, chart, record, current, tlog=None):
     """The session for the devices already opened (closed again if it cannot open)."""
     from protocols.operator import open_session
 
     try:
         return open_session(target, rate, params_file, chart, baud, record,
-                            current=_current(current))
+                            current=_current(current), tlog=tlog)
     except BaseException:
         for device in devices:
             device.close()
@@ -116,7 +125,8 @@ def _pilot(url: str | None):
     return [device]
 
 
-def _live(rate, target, baud, params_file, chart, record, joystick, pilot, current, output):
+def _live(rate, target, baud, params_file, chart, record, joystick, pilot, current, output,
+          tlog=None):
     import signal
     import sys
 
@@ -135,7 +145,8 @@ def _live(rate, target, baud, params_file, chart, record, joystick, pilot, curre
         for device in devices:
             device.close()
         raise
-    vehicle, session = _open(devices, rate, target, baud, params_file, chart, record, current)
+    vehicle, session = _open(devices, rate, target, baud, params_file, chart, record, current,
+                             tlog)
     try:
         devices.insert(0, TerminalKeyboard(sys.stdin.fileno()))
     except BaseException:
@@ -154,11 +165,13 @@ def _live(rate, target, baud, params_file, chart, record, joystick, pilot, curre
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)
+    if tlog is not None:
+        summary["tlog"] = str(tlog)
     _report(summary, output)
 
 
 def _headless(keys, pilot, duration, realtime, rate, target, baud, params_file, chart, record,
-              output, current=None):
+              output, current=None, tlog=None):
     import signal
 
     from protocols.operator import TeleopRun
@@ -171,7 +184,8 @@ def _headless(keys, pilot, duration, realtime, rate, target, baud, params_file, 
                            else "the key script's length (last key + 5 s)")
     devices = [KeyScript(events)] if keys is not None else []
     devices += _pilot(pilot)
-    vehicle, session = _open(devices, rate, target, baud, params_file, chart, record, current)
+    vehicle, session = _open(devices, rate, target, baud, params_file, chart, record, current,
+                             tlog)
     if not vehicle.lockstep and not realtime:
         from ._output import note
 
@@ -189,6 +203,8 @@ def _headless(keys, pilot, duration, realtime, rate, target, baud, params_file, 
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)
+    if tlog is not None:
+        summary["tlog"] = str(tlog)
     _report(summary, output)
 
 
