@@ -307,7 +307,7 @@ def serve(
     servos: str = typer.Option(..., "--servos", help=_SERVOS_HELP),
     baud: int = baud_option("Baud rate when --listen is a serial device."),
     calibration: Path = typer.Option(None, "--calibration", help="Servo calibration (TOML; default: channels 0-37, 1500 µs, 10 µs/deg)."),
-    sensors: str = typer.Option(None, "--sensors", help="Sensors, e.g. depth=ms5837:1,imu=bno055:1 (I²C bus numbers); sim[:FILE.toml]: the simulated sensors on a 6-DOF model swimming with what the board drives (a dry run)."),
+    sensors: str = typer.Option(None, "--sensors", help="Sensors, e.g. depth=ms5837:1,imu=bno055:1,battery=ina219:1,leak=gpio:17 (I²C bus numbers, a GPIO; leak=gpio:PIN:low for an active-low detector); sim[:FILE.toml]: the simulated sensors on a 6-DOF model swimming with what the board drives (a dry run)."),
     key: Path = _KEY,
     rate: float = typer.Option(50.0, "--rate", help="Servo update rate [Hz]."),
     params_file: Path = params_option("Parameter TOML file: servo range and rate, the command "

@@ -1,5 +1,9 @@
 """Optional sensors of ``board serve`` (``--sensors depth=ms5837:1,imu=bno055:1``): a depth /
-pressure sensor (MS5837: Bar30, or Bar02 with ``ms5837:1:02BA``) and an IMU (BNO055).
+pressure sensor (MS5837: Bar30, or Bar02 with ``ms5837:1:02BA``) and an IMU (BNO055); and the
+failsafe inputs ArduSub watches (``sim.failsafe``): the servo supply's battery through an
+INA219 (``battery=ina219:1[:0x40]``) and a leak detector on a GPIO
+(``leak=gpio:17[:high|low]``), reported as the simulated board reports them: BATTERY_STATUS
+and NAMED_VALUE_INT "LEAK" (1 wet).
 
 A poll thread reads them at ``rate_hz`` (10 Hz, the telemetry rate) and keeps the latest
 reading with its time; :meth:`SensorSet.telemetry` turns a reading younger than
@@ -17,11 +21,17 @@ import time
 from sim.errors import InputError
 
 MSG_SCALED_PRESSURE = 29
+MSG_BATTERY_STATUS = 147
+MSG_NAMED_VALUE_INT = 252
 
 
 class SensorSet:
-    def __init__(self, depth=None, imu=None, rate_hz: float = 10.0, max_age_s: float = 0.5):
+    def __init__(self, depth=None, imu=None, rate_hz: float = 10.0, max_age_s: float = 0.5,
+                 battery=None, leak=None):
         self.depth, self.imu = depth, imu
+        self.battery, self.leak = battery, leak  # ina219.INA219Battery, leak.LeakDetector
+        self._battery = None    # (t, BatteryReading)
+        self._leak = None       # (t, bool)
         self.period = 1.0 / rate_hz
         self.max_age_s = max_age_s
         self._lock = threading.Lock()
@@ -40,6 +50,9 @@ class SensorSet:
             self.depth.init()
         if self.imu is not None and self.imu._dev is None:
             self.imu.init()
+        for part in (self.battery, self.leak):
+            if part is not None and part._dev is None:
+                part.init()
         self._stop.clear()
         self._thread = threading.Thread(target=self._run, name="sensors", daemon=True)
         self._thread.start()
@@ -48,6 +61,8 @@ class SensorSet:
         self._stop.set()
         if self._thread is not None:
             self._thread.join(2)
+        if self.leak is not None:
+            self.leak.close()  # the GPIO back to the system
 
     def poll(self) -> None:
         """One reading of each sensor (the thread's step; tests call it directly)."""
@@ -66,6 +81,17 @@ class SensorSet:
                         self._attitude = (time.monotonic(), a)
             except OSError:
                 self.errors += 1
+        for name in ("battery", "leak"):
+            part = getattr(self, name)
+            if part is None:
+                continue
+            try:
+                value = part.read()
+            except OSError:
+                self.errors += 1
+                continue
+            with self._lock:
+                setattr(self, "_" + name, (time.monotonic(), value))
 
     def _run(self) -> None:
         while not self._stop.is_set():
@@ -88,6 +114,18 @@ class SensorSet:
 
         out = []
         p, a = self.latest()
+        now = time.monotonic()
+        with self._lock:
+            battery, leak = self._battery, self._leak
+        if battery is not None or leak is not None:
+            from .simulated import SensorFrame  # the simulated board's frames, packed alike
+        if battery is not None and now - battery[0] <= self.max_age_s:
+            from .ina219 import battery_status
+
+            out.append(SensorFrame(MSG_BATTERY_STATUS, battery_status(battery[1])))
+        if leak is not None and now - leak[0] <= self.max_age_s:  # stale: nothing, not "dry"
+            out.append(SensorFrame(MSG_NAMED_VALUE_INT, {"time_boot_ms": ms, "value": int(leak[1]),
+                                                      "name": b"LEAK"}))
         if a is not None:
             out.append(m.Attitude(ms, *a[1]))
         if p is not None:
@@ -102,8 +140,9 @@ class SensorSet:
 
 
 def open_sensors(text: str) -> SensorSet:
-    """``depth=ms5837:BUS[:30BA|02BA],imu=bno055:BUS[:ADDR]`` -> an unstarted SensorSet."""
-    depth = imu = None
+    """``depth=ms5837:BUS[:30BA|02BA],imu=bno055:BUS[:ADDR],battery=ina219:BUS[:ADDR],
+    leak=gpio:PIN[:high|low]`` -> an unstarted SensorSet."""
+    depth = imu = battery = leak = None
     for item in text.split(","):
         role, _, spec = item.partition("=")
         kind, _, rest = spec.partition(":")
@@ -111,6 +150,27 @@ def open_sensors(text: str) -> SensorSet:
         if not bus_text.isdigit():
             raise InputError(f"--sensors {item!r}: ROLE=KIND:BUS, e.g. depth=ms5837:1 or imu=bno055:1")
         bus = int(bus_text)
+        if role == "leak" and kind == "gpio":
+            if opt.lower() not in ("", "high", "low"):
+                raise InputError(f"--sensors {item!r}: the leak detector's level is high or low")
+            from .leak import LeakDetector
+
+            leak = LeakDetector(bus, active_high=opt.lower() != "low")
+            continue
+        if role == "battery" and kind == "ina219":
+            try:
+                import adafruit_ina219  # noqa: F401
+                from adafruit_extended_bus import ExtendedI2C
+            except ImportError:
+                raise InputError("the INA219 needs the extra: pip install 'squidctl[sensors]'") from None
+            from .ina219 import INA219Battery
+
+            try:
+                i2c = ExtendedI2C(bus)
+            except (ValueError, OSError) as exc:
+                raise InputError(f"cannot open I²C bus {bus}: {exc}") from None
+            battery = INA219Battery(i2c, int(opt, 0) if opt else 0x40)
+            continue
         if role == "depth" and kind == "ms5837":
             try:
                 from smbus2 import SMBus
@@ -136,6 +196,6 @@ def open_sensors(text: str) -> SensorSet:
                 raise InputError(f"cannot open I²C bus {bus}: {exc}") from None
             imu = BNO055(i2c, int(opt, 0) if opt else 0x28)
         else:
-            raise InputError(f"--sensors {item!r}: known sensors are depth=ms5837:BUS and "
-                             "imu=bno055:BUS")
-    return SensorSet(depth, imu)
+            raise InputError(f"--sensors {item!r}: known sensors are depth=ms5837:BUS, "
+                             "imu=bno055:BUS, battery=ina219:BUS and leak=gpio:PIN")
+    return SensorSet(depth, imu, battery=battery, leak=leak)

@@ -426,3 +426,54 @@ class FakeBNO055Bus(FakeI2CBus):
 
         self.regs[self.address][0x14:0x1A] = struct.pack(
             "<hhh", *[round(math.degrees(v) * 16) for v in (x, y, z)])
+
+
+# --- INA219 on busio's I2C ------------------------------------------------------------------
+class FakeINA219Bus(FakeI2CBus):
+    """An INA219 at 0x40 behind the busio-style bus: 16-bit big-endian registers behind a
+    pointer (datasheet §8.5), the current register computed as the chip does (shunt voltage ×
+    calibration / 4096) from what :meth:`set_supply` puts on the shunt."""
+
+    def __init__(self, address=0x40):
+        super().__init__((address,))
+        self.address = address
+        self.words = {0x00: 0x399F, 0x01: 0, 0x02: 0, 0x03: 0, 0x04: 0, 0x05: 0}
+        self.pointer = 0
+        self.shunt_ohms = 0.1
+
+    def set_supply(self, volts: float, amps: float, shunt_ohms: float = 0.1):
+        """The pack at ``volts`` (its side of the shunt) driving ``amps`` through the shunt."""
+        shunt_v = amps * shunt_ohms
+        self.words[0x01] = round(shunt_v / 10e-6) & 0xFFFF                 # 10 µV LSB, signed
+        self.words[0x02] = (round((volts - shunt_v) / 0.004) << 3) | 0x2   # 4 mV LSB, CNVR
+
+    def _current_word(self) -> int:
+        shunt = self.words[0x01] - (1 << 16) if self.words[0x01] & 0x8000 else self.words[0x01]
+        return int(shunt * self.words[0x05] / 4096) & 0xFFFF
+
+    def writeto(self, address, buffer, *, start=0, end=None):
+        self._dev(address)
+        data = bytes(buffer[start:len(buffer) if end is None else end])
+        self._bus_time(len(data))
+        if not data:
+            return
+        self.pointer = data[0]
+        if len(data) >= 3:
+            self.words[self.pointer] = data[1] << 8 | data[2]
+        self.writes.append((time.monotonic(), address, data[0], data[1:]))
+
+    def _word(self) -> int:
+        return self._current_word() if self.pointer == 0x04 else self.words.get(self.pointer, 0)
+
+    def readfrom_into(self, address, buffer, *, start=0, end=None):
+        self._dev(address)
+        end = len(buffer) if end is None else end
+        w = self._word()
+        for k, b in enumerate((w >> 8, w & 0xFF)):
+            if start + k < end:
+                buffer[start + k] = b
+
+    def writeto_then_readfrom(self, address, buffer_out, buffer_in, *, out_start=0, out_end=None,
+                              in_start=0, in_end=None):
+        self.writeto(address, buffer_out, start=out_start, end=out_end)
+        self.readfrom_into(address, buffer_in, start=in_start, end=in_end)
