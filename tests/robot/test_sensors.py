@@ -116,6 +116,9 @@ def test_board_sends_measured_state_only_while_fresh(imu):
     ("imu=bno055:99", "cannot open I²C bus 99"),
     ("depth=bar30:1", "known sensors are"),
     ("depth=ms5837:x", "ROLE=KIND:BUS"),
+    ("battery=ina219:99", "cannot open I²C bus 99"),
+    ("leak=gpio:17:sideways", "level is high or low"),
+    ("leak=gpio:x", "ROLE=KIND:BUS"),
 ])
 def test_sensor_specs_fail_in_one_line(text, words):
     from protocols.sensors import open_sensors

@@ -27,6 +27,7 @@ class Run:
     session: object
     fins_after: list[tuple[float, float]]
     screen: str                 # the live screen at the end, as text
+    board_disarmed_s: float | None = None  # board time its own status first said disarmed
 
 
 def _run(faults, settings: HealthSettings, keys, duration_s: float, marker: str) -> Run:
@@ -44,6 +45,7 @@ def _run(faults, settings: HealthSettings, keys, duration_s: float, marker: str)
     acted: list[float] = []
     after: list[bool] = []
     fins: list[tuple[float, float]] = []
+    disarmed_at: list[float] = []
 
     def on_step(s) -> None:
         if not acted and any(marker in e for e in s.events):
@@ -51,6 +53,8 @@ def _run(faults, settings: HealthSettings, keys, duration_s: float, marker: str)
         elif acted:
             status = board._status  # the board's last status, as the client heard it
             if status is not None:
+                if not status.armed and not disarmed_at:
+                    disarmed_at.append(emulator.model_time_s)
                 after.append(bool(status.armed))
                 fins.append((status.applied.right_freq_hz, status.applied.left_freq_hz))
 
@@ -63,7 +67,8 @@ def _run(faults, settings: HealthSettings, keys, duration_s: float, marker: str)
         screen = _screen_text(session, pacer, vehicle)
     finally:
         vehicle.safe_stop()
-    return Run(list(session.events), acted[0] if acted else None, after, session, fins, screen)
+    return Run(list(session.events), acted[0] if acted else None, after, session, fins, screen,
+               disarmed_at[0] if disarmed_at else None)
 
 
 def _screen_text(session, pacer, vehicle) -> str:
@@ -154,4 +159,7 @@ if __name__ == "__main__":  # three runs of each, for the figures in docs/mavlin
     for name, case, timeout in (("leak (FS_LEAK_ENABLE=2)", leak_surface_case, 0.0),
                                 ("battery low (BATT_FS_LOW_ACT=2)", battery_low_case, 1.0)):
         runs = [case() for _ in range(3)]
-        print(name, ", ".join(f"{r.acted_s - FAULT_AT_S - timeout:+.3f} s" for r in runs))
+        print(name, "fault -> action - timeout:",
+              ", ".join(f"{r.acted_s - FAULT_AT_S - timeout:+.3f} s" for r in runs),
+              "| -> the board's status says disarmed:",
+              ", ".join(f"{r.board_disarmed_s - FAULT_AT_S - timeout:+.3f} s" for r in runs))
