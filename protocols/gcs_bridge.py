@@ -1251,6 +1251,9 @@ class GcsBridge:
         u, r = self._body_rates()
         self.mapper.tick(self.vehicle.time, u, r)
         self._push_command()
+        keepalive = getattr(self.vehicle, "keepalive", None)
+        if keepalive is not None:
+            keepalive()  # this loop is alive: the board client may go on streaming
         if self.steps_per_tick:
             self.vehicle.advance(self.steps_per_tick)
         self.send_telemetry(self.clock())

@@ -25,7 +25,7 @@ import numpy as np
 
 from sim.errors import InputError
 
-from .vehicle import LinkState, connect
+from .vehicle import OPERATOR_COMMAND_TTL_S, LinkState, connect
 
 
 class SteppedVehicle:
@@ -186,7 +186,8 @@ def open_stepped(target: str, rate_hz: float, params, chart="ch4", baud: int = 1
     if tlog is not None:
         check_tlog_target(target)
     vehicle = connect(target, baud=baud, params=params, chart=chart, dt=dt, signing=signing,
-                      current=current)
+                      current=current,
+                      command_ttl_s=OPERATOR_COMMAND_TTL_S)
     try:
         if tlog is not None:  # from the first frame on: the reboot below is in the log
             from .tlog import TlogWriter

@@ -61,6 +61,12 @@ _MSG_NAMED_VALUE_INT = 252
 _HEALTH_MESSAGES = frozenset({_MSG_BATTERY_STATUS, _MSG_SCALED_PRESSURE2, _MSG_NAMED_VALUE_INT})
 
 
+# an operator's loop that has not renewed its command for this long has stalled: the client
+# stops streaming it and the board's watchdog flattens the fins (BoardVehicle.command_ttl_s);
+# a loop steps at 50-100 Hz, and arming or a lockstep step blocks it for at most 0.25 s
+OPERATOR_COMMAND_TTL_S = 0.5
+
+
 class LinkLostError(InputError):
     """The board has gone silent (or never answered): nothing it said is current."""
 
@@ -289,6 +295,9 @@ class SimVehicle:
     def board_time_now(self) -> float:
         return self.sim.time
 
+    def keepalive(self) -> None:
+        pass  # in-process: nothing streams behind the loop's back
+
     def health(self):
         """The in-process model has no battery, leak detector or enclosure: all unknown."""
         from sim.failsafe import Health
@@ -329,9 +338,18 @@ class BoardVehicle:
 
     def __init__(self, link: Link, dt: float = 0.01, signing: codec.Signing | None = None,
                  heartbeat_hz: float = 20.0, command_hz: float = 20.0, timeout_s: float = 2.0,
-                 on_close=None, params=None, chart="ch4", check_model: bool = True):
+                 on_close=None, params=None, chart="ch4", check_model: bool = True,
+                 command_ttl_s: float | None = None):
         if heartbeat_hz < 10.0:
             raise InputError("the board needs a heartbeat at >= 10 Hz")
+        # an operator's loop (teleop, mavlink serve) renews its command every step
+        # (set_command, keepalive); with command_ttl_s set, a command not renewed for that
+        # long is no longer streamed, so a stalled loop lets the board's command watchdog
+        # flatten the fins instead of this thread repeating its last command for ever
+        # (ArduSub's main-loop failsafe); None: stream until told otherwise (a one-shot CLI)
+        self.command_ttl_s = command_ttl_s
+        self._renewed = time.monotonic()
+        self.stalled = False  # the last command went stale (the loop behind it stopped)
         self.link = link
         self.dt = dt
         self.timeout_s = timeout_s
@@ -613,6 +631,11 @@ class BoardVehicle:
                     next_hb = max(next_hb + self._heartbeat_period, now)
                 cmd = self._command
                 setpoints = self._setpoints
+                ttl = self.command_ttl_s
+                if ttl is not None and (cmd is not None or setpoints is not None) \
+                        and now - self._renewed > ttl:
+                    cmd = setpoints = None  # stale: the loop that set it has stopped
+                    self.stalled = True
                 if setpoints is not None and now >= next_cmd:
                     self._send(setpoints)
                     next_cmd = max(next_cmd + self._command_period, now)
@@ -805,10 +828,17 @@ class BoardVehicle:
                 raise InputError(x.problem())
         self._command = command
         self._setpoints = None
+        self.keepalive()
         self._send(*msgs)
         if self._estimator is not None:
             self._estimator.set_command(command if self._board_active() else None,
                                         self.board_time_now())
+
+    def keepalive(self) -> None:
+        """The operator's loop is alive: keep streaming the current command (see
+        ``command_ttl_s``)."""
+        self._renewed = time.monotonic()
+        self.stalled = False
 
     def set_ray_setpoints(self, setpoints: m.RaySetpoints) -> None:
         """Drive the servos directly (SQUID_RAY_SETPOINTS, streamed like a command until
@@ -817,6 +847,7 @@ class BoardVehicle:
         if setpoints.problem():
             raise InputError(setpoints.problem())
         self._setpoints = setpoints
+        self.keepalive()
         self._send(setpoints)
         if self._estimator is not None:  # the model sees flat fins in direct ray mode
             self._estimator.set_command(None, self.board_time_now())

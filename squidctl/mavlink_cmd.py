@@ -86,7 +86,10 @@ def serve(
         gcs_file, params_file = params_file, None
         read_param_file(gcs_file)  # a malformed file fails before anything is opened
     params = resolve_params(params_file)
-    target = connect(vehicle, baud=baud, current=water, params=params)
+    from protocols.vehicle import OPERATOR_COMMAND_TTL_S
+
+    target = connect(vehicle, baud=baud, current=water, params=params,
+                     command_ttl_s=OPERATOR_COMMAND_TTL_S)  # a stalled loop: flat fins
     try:
         if target.kind != "sim":
             target.status()  # an unreachable board fails here, with one line

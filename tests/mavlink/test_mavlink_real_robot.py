@@ -5,6 +5,7 @@ to MANUAL when its source goes stale.  Telemetry carries only what is measured o
 
 from __future__ import annotations
 
+import threading
 import time
 
 from mavlink_helpers import mavutil, start_bridge, stop_bridge
@@ -127,3 +128,44 @@ def test_board_serve_without_sensors_refuses_every_assisted_mode_and_sends_no_st
         stop_bridge(served)
         runtime.stop()
         link.close()
+
+
+def test_a_stalled_bridge_loop_lets_the_board_flatten_the_fins():
+    """ArduSub's main-loop failsafe: if ``mavlink serve``'s loop stops (stuck in a call, a
+    debugger, a starved process), its board client stops streaming the last command, so the
+    board's own command watchdog flattens the fins -- the client thread never swims on alone."""
+    from protocols.vehicle import OPERATOR_COMMAND_TTL_S
+
+    mu = mavutil()
+    vehicle = in_process_sensor_board(command_ttl_s=OPERATOR_COMMAND_TTL_S)
+    served = start_bridge(vehicle=vehicle)
+    try:
+        c = served.client
+        board = vehicle.emulator
+        assert c.arm().result == mu.mavlink.MAV_RESULT_ACCEPTED
+        c.drive(1.0, x=800)
+        assert board.active and abs(board.ray_angles_deg()).max() > 10.0
+        stall = threading.Event()
+        tick = served.bridge.tick
+
+        def stuck_tick():
+            if not stall.is_set():
+                stall.set()
+                time.sleep(2.0)  # the loop hangs for 2 s
+            tick()
+
+        served.bridge.tick = stuck_tick
+        deadline = time.monotonic() + 5.0
+        while not stall.is_set() and time.monotonic() < deadline:
+            time.sleep(0.005)
+        stalled_at = time.monotonic()
+        while board.active and time.monotonic() < stalled_at + 1.5:
+            time.sleep(0.01)
+        tripped = time.monotonic() - stalled_at
+        assert not board.active and board.failsafe.name == "COMMAND_TIMEOUT", board.failsafe
+        print(f"loop stalled: the board's command watchdog after {tripped:.2f} s")
+        assert tripped < OPERATOR_COMMAND_TTL_S + 0.5  # the ttl, then the board's threshold
+        time.sleep(0.3)
+        assert abs(board.ray_angles_deg()).max() < 0.5  # flat
+    finally:
+        stop_bridge(served)
