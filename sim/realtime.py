@@ -34,12 +34,11 @@ import numpy as np
 from .commands import FinCommand, FinWave
 from .controls import OperatorControls
 from .errors import InputError
-from .states import STATE_COLUMNS, STATE_NAMES
+from .states import STATE_COLUMNS, STATE_NAMES, STATE_TO_FILE
 
 # The columns and units of a simulator run CSV (sim.scenario), so `squidctl sim plot` draws a
 # session; plus whether the vehicle was armed and the key pressed at that step.
-_STATE_TO_FILE = np.array([1.0, 1.0, 1.0, *[180.0 / math.pi] * 3, 1.0, 1.0, 1.0,
-                           *[180.0 / math.pi] * 3])
+_STATE_TO_FILE = np.array(STATE_TO_FILE)
 COMMAND_COLUMNS = ("right_freq_hz", "right_amplitude_deg", "right_center_deg",
                    "left_freq_hz", "left_amplitude_deg", "left_center_deg",
                    "caudal_deg", "bg_m")
