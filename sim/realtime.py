@@ -34,11 +34,12 @@ import numpy as np
 from .commands import FinCommand, FinWave
 from .controls import OperatorControls
 from .errors import InputError
-from .states import STATE_COLUMNS, STATE_NAMES, STATE_TO_FILE
+from .states import STATE_COLUMNS, STATE_NAMES
 
 # The columns and units of a simulator run CSV (sim.scenario), so `squidctl sim plot` draws a
 # session; plus whether the vehicle was armed and the key pressed at that step.
-_STATE_TO_FILE = np.array(STATE_TO_FILE)
+_STATE_TO_FILE = np.array([1.0, 1.0, 1.0, *[180.0 / math.pi] * 3, 1.0, 1.0, 1.0,
+                           *[180.0 / math.pi] * 3])
 COMMAND_COLUMNS = ("right_freq_hz", "right_amplitude_deg", "right_center_deg",
                    "left_freq_hz", "left_amplitude_deg", "left_center_deg",
                    "caudal_deg", "bg_m")

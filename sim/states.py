@@ -7,8 +7,6 @@ column names carry the unit.  Import-light (no numpy), so the CLI and the reader
 
 from __future__ import annotations
 
-import math
-
 STATE_NAMES = ("X", "Y", "Z", "phi", "theta", "psi", "u", "v", "w", "p", "q", "r")
 STATE_UNITS = ("m", "m", "m", "rad", "rad", "rad", "m/s", "m/s", "m/s", "rad/s", "rad/s", "rad/s")
 ANGULAR = frozenset({"phi", "theta", "psi", "p", "q", "r"})  # degrees (deg/s) in files
@@ -17,5 +15,3 @@ STATE_COLUMNS = tuple(f"{name}_{unit}" for name, unit in zip(
     STATE_NAMES, ("m", "m", "m", "deg", "deg", "deg", "m_s", "m_s", "m_s", "deg_s", "deg_s",
                   "deg_s"), strict=True))
 N_STATE = len(STATE_NAMES)
-# SI -> the file columns' units (radians to degrees for the angles and rates), in order
-STATE_TO_FILE = tuple(180.0 / math.pi if name in ANGULAR else 1.0 for name in STATE_NAMES)

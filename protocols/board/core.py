@@ -149,11 +149,7 @@ class RawFrame:
 
     def encode(self, encoder: codec.Encoder) -> bytes:
         spec = codec.specs()[self.msg_id]
-        values = []
-        for name, count in zip(spec.names, spec.array_lengths, strict=True):
-            value = self.fields.get(name, 0)  # an array field is given as a list
-            values.extend(value) if count else values.append(value)
-        return encoder.frame(self.msg_id, spec.packer.pack(*values))
+        return encoder.frame(self.msg_id, spec.packer.pack(*[self.fields.get(n, 0) for n in spec.names]))
 
 
 class NullSink:

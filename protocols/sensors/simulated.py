@@ -43,7 +43,6 @@ import numpy as np
 from sim.errors import InputError
 
 from ..board.core import RawFrame
-from ..frames import wrap
 
 DEFAULTS_FILE = Path(__file__).with_name("simulated.toml")
 HEALTH_SENSORS = ("battery", "leak", "enclosure")
@@ -173,9 +172,23 @@ class SensorConfig:
         return sum(flag for name, flag in SENSOR_FLAGS.items() if self.enabled(name))
 
 
-# a common.xml message the codec binds no dataclass to (array fields given as lists): the
-# board core's RawFrame, under the name the sensor readers use
-SensorFrame = RawFrame
+class SensorFrame(RawFrame):
+    """A common.xml message the codec binds no dataclass to, packed with the dialect's
+    generated layout (array fields given as lists)."""
+
+    def encode(self, encoder) -> bytes:
+        from .. import codec
+
+        spec = codec.specs()[self.msg_id]
+        values = []
+        for name, count in zip(spec.names, spec.array_lengths, strict=True):
+            value = self.fields.get(name, 0)
+            values.extend(value) if count else values.append(value)
+        return encoder.frame(self.msg_id, spec.packer.pack(*values))
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def _quantise(value: float, step: float) -> float:
@@ -306,7 +319,7 @@ class SimulatedSensors:
         heading_error = math.radians(c["heading_bias_deg"] + self._heading_walk + bias)
         roll = _quantise(roll + self.rng.normal(0.0, noise), step)
         pitch = _quantise(pitch + self.rng.normal(0.0, noise), step)
-        yaw = wrap(_quantise(yaw + heading_error + self.rng.normal(0.0, noise), step))
+        yaw = _wrap(_quantise(yaw + heading_error + self.rng.normal(0.0, noise), step))
         rs, ps, ys = (_quantise(v + self.rng.normal(0.0, gyro), gstep) for v in (rs, ps, ys))
         return m.Attitude(int(round(t * 1000.0)) & 0xFFFFFFFF, roll, pitch, yaw, rs, ps, ys)
 
@@ -410,9 +423,8 @@ class TruthLog:
         self._writer.writerow(("time_s",) + STATE_COLUMNS)
         self.every = max(1, int(every))
         self._count = 0
-        from sim.states import STATE_TO_FILE
-
-        self._scale = np.array(STATE_TO_FILE)
+        self._scale = np.array([1.0, 1.0, 1.0] + [180.0 / math.pi] * 3 + [1.0] * 3
+                               + [180.0 / math.pi] * 3)
 
     def write(self, t: float, state) -> None:
         self._count += 1
@@ -439,9 +451,8 @@ def read_truth(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     if not rows:
         raise InputError(f"{path}: the truth log has no rows")
     t = np.array([float(r["time_s"]) for r in rows])
-    from sim.states import STATE_TO_FILE
-
-    states = np.array([[float(r[c]) for c in STATE_COLUMNS] for r in rows]) / np.array(STATE_TO_FILE)
+    scale = np.array([1.0, 1.0, 1.0] + [math.pi / 180.0] * 3 + [1.0] * 3 + [math.pi / 180.0] * 3)
+    states = np.array([[float(r[c]) for c in STATE_COLUMNS] for r in rows]) * scale
     return t, states
 
 
