@@ -366,3 +366,28 @@ def apply_param_file(table: ParamTable, path) -> int:
         if problem:
             raise InputError(f"{path}:{number}: {problem}")
     return len(entries)
+
+
+def teleop_failsafe_settings(path, params):
+    """(``sim.failsafe.HealthSettings``, ARMING_CHECK) from a QGC ``.params`` or Mission
+    Planner ``.param`` file, for ``teleop --failsafe-params`` (teleop runs the same vehicle
+    failsafes and pre-arm checks as ``mavlink serve``, by the same names).  The vehicle
+    failsafes' entries and ARMING_CHECK are set with a PARAM_SET's checks; any other entry
+    (an exported file's coefficients and pilot settings) must hold the value in force, since
+    teleop has no such setting to change -- else InputError naming ``file:line``."""
+    settings = DefaultSettings(params)
+    table = ParamTable(params, settings, writable_vehicle=False)
+    takes = [b.param_id for b in BRIDGE_PARAMS if b.attr.startswith(("health.", "arming."))]
+    for number, name, value in read_param_file(path):
+        current = table.entry(name)
+        if current is None:
+            raise InputError(f"{path}:{number}: unknown parameter {name}")
+        if name not in takes:
+            if math.isfinite(value) and as_float32(value) == current.value:
+                continue
+            raise InputError(f"{path}:{number}: {name} is not a teleop setting (teleop "
+                             f"takes {', '.join(takes)})")
+        _, problem = table.set(name, value)
+        if problem:
+            raise InputError(f"{path}:{number}: {problem}")
+    return settings.health, int(settings.arming.check)

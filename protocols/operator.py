@@ -210,17 +210,23 @@ def check_tlog_target(target: str) -> None:
 
 def open_session(target: str, rate_hz: float, params_file=None, chart="ch4", baud: int = 115200,
                  record=None, dt: float | None = None, current=None, assist: bool = True,
-                 tlog=None):
+                 tlog=None, failsafe_params=None):
     """(vehicle, session) for ``target``: the operator's controls from the vehicle's command
     envelope, disarmed; the autopilot (h/j/k, SPACE's auto-brake) on the vehicle's model and
     the parameter file's [control] gains; a recorder if asked.  ``current``: (vx, vy, vz) m/s
-    for the in-process model."""
+    for the in-process model; ``failsafe_params``: a QGC/Mission Planner parameter file of the
+    vehicle failsafes' settings and ARMING_CHECK (``protocols.gcs_params``)."""
     from sim.controls import ControlSettings, OperatorControls
     from sim.envelope import envelope_for
     from sim.params import load_control_gains, resolve_params
     from sim.realtime import OperatorSession, Recorder
 
     params = resolve_params(params_file)
+    failsafe_settings = arming_check = None
+    if failsafe_params is not None:  # a bad file fails before the vehicle is opened
+        from .gcs_params import teleop_failsafe_settings
+
+        failsafe_settings, arming_check = teleop_failsafe_settings(failsafe_params, params)
     vehicle = open_stepped(target, rate_hz, params, chart, baud, dt=dt, current=current,
                            tlog=tlog)
     try:
@@ -236,7 +242,9 @@ def open_session(target: str, rate_hz: float, params_file=None, chart="ch4", bau
     except BaseException:
         vehicle.safe_stop()
         raise
-    return vehicle, OperatorSession(vehicle, controls, recorder, autopilot)
+    return vehicle, OperatorSession(vehicle, controls, recorder, autopilot,
+                                    failsafe_settings=failsafe_settings,
+                                    arming_check=arming_check)
 
 
 class TeleopRun:

@@ -52,6 +52,12 @@ def teleop(
                               help="Record the link to the board, its frames and ours, as a "
                                    "MAVLink telemetry log (pymavlink's .tlog: mavlogdump.py, "
                                    "MAVExplorer); not with --target sim (no link)."),
+    failsafe_params: Path = typer.Option(
+        None, "--failsafe-params", metavar="FILE.params|FILE.param",
+        help="The vehicle failsafes' settings and ARMING_CHECK by ArduSub's names (FS_LEAK_ENABLE, "
+             "BATT_LOW_VOLT, BATT_FS_LOW_ACT, FS_CRASH_CHECK, ...) from a QGC .params or Mission "
+             "Planner .param file (squidctl params export --format qgc|mp, edited); default: "
+             "ArduSub's defaults (docs/mavlink.md, Failsafes)."),
     output: OutputFormat = format_option(),
 ) -> None:
     """Drive Model-4 from the keyboard (starts disarmed: m arms): live top view, depth,
@@ -66,9 +72,14 @@ def teleop(
         from protocols.operator import check_tlog_target
 
         check_tlog_target(target)
+    if failsafe_params is not None:
+        from protocols.gcs_params import read_param_file
+
+        read_param_file(failsafe_params)  # a malformed file fails before anything is opened
     if replay_log is not None:
         for flag, given in (("--record", record), ("--keys", keys), ("--joystick", joystick),
-                            ("--duration", duration), ("--pilot", pilot), ("--tlog", tlog)):
+                            ("--duration", duration), ("--pilot", pilot), ("--tlog", tlog),
+                            ("--failsafe-params", failsafe_params)):
             if given is not None:
                 raise InputError(f"--replay takes no {flag}: a replay runs the logged commands")
         if current is not None:
@@ -80,7 +91,7 @@ def teleop(
             raise InputError("--joystick drives a live session; a --keys script (or --pilot "
                              "with --duration) runs headless")
         _headless(keys, pilot, duration, realtime, rate, target, baud, params_file, chart,
-                  record, output, current, tlog)
+                  record, output, current, tlog, failsafe_params)
         return
     if duration is not None:
         raise InputError("--duration is for a headless run: --keys FILE, or --pilot URL")
@@ -90,7 +101,7 @@ def teleop(
         raise InputError("teleop needs a terminal; use --keys FILE (or --pilot URL --duration "
                          "SECONDS) to run headless")
     _live(rate, target, baud, params_file, chart, record, joystick, pilot, current, output,
-          tlog)
+          tlog, failsafe_params)
 
 
 def _current(text: str | None):
@@ -99,13 +110,15 @@ def _current(text: str | None):
     return None if text is None else parse_current(text)
 
 
-def _open(devices, rate, target, baud, params_file, chart, record, current, tlog=None):
+def _open(devices, rate, target, baud, params_file, chart, record, current, tlog=None,
+          failsafe_params=None):
     """The session for the devices already opened (closed again if it cannot open)."""
     from protocols.operator import open_session
 
     try:
         return open_session(target, rate, params_file, chart, baud, record,
-                            current=_current(current), tlog=tlog)
+                            current=_current(current), tlog=tlog,
+                            failsafe_params=failsafe_params)
     except BaseException:
         for device in devices:
             device.close()
@@ -126,7 +139,7 @@ def _pilot(url: str | None):
 
 
 def _live(rate, target, baud, params_file, chart, record, joystick, pilot, current, output,
-          tlog=None):
+          tlog=None, failsafe_params=None):
     import signal
     import sys
 
@@ -146,7 +159,7 @@ def _live(rate, target, baud, params_file, chart, record, joystick, pilot, curre
             device.close()
         raise
     vehicle, session = _open(devices, rate, target, baud, params_file, chart, record, current,
-                             tlog)
+                             tlog, failsafe_params)
     try:
         devices.insert(0, TerminalKeyboard(sys.stdin.fileno()))
     except BaseException:
@@ -171,7 +184,7 @@ def _live(rate, target, baud, params_file, chart, record, joystick, pilot, curre
 
 
 def _headless(keys, pilot, duration, realtime, rate, target, baud, params_file, chart, record,
-              output, current=None, tlog=None):
+              output, current=None, tlog=None, failsafe_params=None):
     import signal
 
     from protocols.operator import TeleopRun
@@ -185,7 +198,7 @@ def _headless(keys, pilot, duration, realtime, rate, target, baud, params_file, 
     devices = [KeyScript(events)] if keys is not None else []
     devices += _pilot(pilot)
     vehicle, session = _open(devices, rate, target, baud, params_file, chart, record, current,
-                             tlog)
+                             tlog, failsafe_params)
     if not vehicle.lockstep and not realtime:
         from ._output import note
 

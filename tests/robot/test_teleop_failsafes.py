@@ -13,6 +13,8 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
+import pytest
+
 from sim.failsafe import ACTION_DISARM, FS_LEAK_SURFACE, HealthSettings
 from sim.params import load_preset
 
@@ -30,7 +32,8 @@ class Run:
     board_disarmed_s: float | None = None  # board time its own status first said disarmed
 
 
-def _run(faults, settings: HealthSettings, keys, duration_s: float, marker: str) -> Run:
+def _run(faults, settings: HealthSettings, keys, duration_s: float, marker: str,
+         arming_check: int | None = None) -> Run:
     from protocols.operator import SteppedVehicle
     from protocols.sensors.simulated import SensorConfig
     from protocols.vehicle import in_process_sensor_board
@@ -41,7 +44,8 @@ def _run(faults, settings: HealthSettings, keys, duration_s: float, marker: str)
     board = in_process_sensor_board(SensorConfig.load(fault=faults), params=params)
     emulator = board.emulator
     vehicle = SteppedVehicle(board, params)
-    session = OperatorSession(vehicle, OperatorControls(), failsafe_settings=settings)
+    session = OperatorSession(vehicle, OperatorControls(), failsafe_settings=settings,
+                              arming_check=arming_check)
     acted: list[float] = []
     after: list[bool] = []
     fins: list[tuple[float, float]] = []
@@ -163,3 +167,59 @@ if __name__ == "__main__":  # three runs of each, for the figures in docs/mavlin
               ", ".join(f"{r.acted_s - FAULT_AT_S - timeout:+.3f} s" for r in runs),
               "| -> the board's status says disarmed:",
               ", ".join(f"{r.board_disarmed_s - FAULT_AT_S - timeout:+.3f} s" for r in runs))
+
+
+def test_failsafe_params_from_an_exported_qgc_file_set_teleops_checks(tmp_path):
+    """teleop --failsafe-params: an exported QGC file with BATT_LOW_VOLT raised above a full
+    pack refuses the arm with the file's threshold; a Mission Planner file with ARMING_CHECK 0
+    lets it arm (ArduPilot's "checks disabled"); the other lines of the export are the values
+    in force and change nothing."""
+    from protocols.gcs_params import (
+        DefaultSettings,
+        ParamTable,
+        dumps_qgc,
+        teleop_failsafe_settings,
+    )
+
+    params = load_preset()
+    exported = dumps_qgc(ParamTable(params, DefaultSettings(params), writable_vehicle=False))
+    qgc = tmp_path / "tank.params"
+    qgc.write_text(exported.replace("\tBATT_LOW_VOLT\t7\t", "\tBATT_LOW_VOLT\t8.6\t"))
+    settings, check = teleop_failsafe_settings(qgc, params)
+    assert settings.batt_low_volt == pytest.approx(8.6, abs=1e-6)
+    assert check == 1 and settings.leak_action == HealthSettings().leak_action
+    refused = _run([], settings, [(0.3, "m")], 1.0, "PreArm:", arming_check=check)
+    prearm = [e for e in refused.events if e.startswith("PreArm:")]
+    assert prearm and prearm[0].endswith("below arming 8.60V"), refused.events
+    assert not refused.session.controls.armed
+    assert not any(refused.board_armed_after)
+
+    mp = tmp_path / "tank.param"
+    mp.write_text("BATT_LOW_VOLT,8.6\nARMING_CHECK,0\n")
+    settings, check = teleop_failsafe_settings(mp, params)
+    assert check == 0
+    armed = _run([], settings, [(0.3, "m")], 1.0, "never said", arming_check=check)
+    assert not [e for e in armed.events if e.startswith("PreArm:")], armed.events
+    assert armed.session.controls.armed
+
+
+@pytest.mark.parametrize("text, said", [
+    ("PILOT_MAX_HZ,1.5\n", "tank.param:1: PILOT_MAX_HZ is not a teleop setting"),
+    ("BATT_LOW_VOLT,40\n", "tank.param:1: BATT_LOW_VOLT must be in 0..30"),
+    ("NO_SUCH_PARAM,1\n", "tank.param:1: unknown parameter NO_SUCH_PARAM"),
+    ("BATT_LOW_VOLT 7 9\n", "tank.param:1: expected 'NAME,value'"),
+])
+def test_failsafe_params_file_errors_are_one_line_exit_2(tmp_path, text, said):
+    import subprocess
+    import sys
+
+    path = tmp_path / "tank.param"
+    path.write_text(text)
+    keys = tmp_path / "keys.txt"
+    keys.write_text("0.1 m\n")
+    run = subprocess.run([sys.executable, "-m", "squidctl", "teleop", "--keys", str(keys),
+                          "--failsafe-params", str(path)], capture_output=True, text=True,
+                         timeout=60)
+    assert run.returncode == 2, run
+    lines = run.stderr.strip().splitlines()
+    assert len(lines) == 1 and said in lines[0], run.stderr
