@@ -27,7 +27,10 @@ changes only what it names.  Faults for tests, at given board times: a sensor ``
 (sends nothing), ``stuck`` (repeats its last reading), ``bias`` (adds a constant), and the
 ``link`` dropping (the board neither sends nor hears anything); a leak (``sensor = "leak"``,
 ``kind = "detected"``), a battery sag (``sensor = "battery"``, ``kind = "bias"``, volts) and an
-enclosure rising (``sensor = "enclosure"``, ``kind = "bias"``: ``bias`` mbar, ``bias_c`` °C).  The true state goes only to a
+enclosure rising (``sensor = "enclosure"``, ``kind = "bias"``: ``bias`` mbar, ``bias_c`` °C); an IMU
+``bias`` turns the heading by ``bias`` and the roll by ``bias_roll`` (degrees), the roll over
+``ramp_s`` seconds with the gyro's roll rate to match (a hull knocked over, as the crash check
+sees it: a step in the angle with no rate is no motion a body makes).  The true state goes only to a
 truth log (:class:`TruthLog`) for scoring, never to the controller.
 """
 
@@ -72,6 +75,8 @@ class Fault:
     duration_s: float
     bias: float = 0.0
     bias_c: float = 0.0   # enclosure: temperature offset (°C)
+    bias_roll: float = 0.0  # imu: roll offset (deg)
+    ramp_s: float = 0.0     # imu: the roll offset grows over this long (0: a step)
 
     def active(self, t: float) -> bool:
         return self.start_s <= t < self.start_s + self.duration_s
@@ -109,7 +114,8 @@ def _faults(raw, where: str) -> list[Fault]:
     for i, entry in enumerate(raw, start=1):
         if not isinstance(entry, dict):
             raise InputError(f"{where}: fault {i} must be a table")
-        unknown = set(entry) - {"sensor", "kind", "start_s", "duration_s", "bias", "bias_c"}
+        unknown = set(entry) - {"sensor", "kind", "start_s", "duration_s", "bias", "bias_c",
+                                "bias_roll", "ramp_s"}
         if unknown:
             raise InputError(f"{where}: fault {i}: unknown key {sorted(unknown)[0]!r}")
         sensor, kind = entry.get("sensor"), entry.get("kind", "dropout")
@@ -123,12 +129,16 @@ def _faults(raw, where: str) -> list[Fault]:
             start, duration = float(entry["start_s"]), float(entry["duration_s"])
             bias = float(entry.get("bias", 0.0))
             bias_c = float(entry.get("bias_c", 0.0))
+            bias_roll = float(entry.get("bias_roll", 0.0))
+            ramp = float(entry.get("ramp_s", 0.0))
         except (KeyError, TypeError, ValueError):
             raise InputError(f"{where}: fault {i} needs start_s and duration_s (seconds)") from None
         if not (math.isfinite(start) and start >= 0 and math.isfinite(duration) and duration > 0
-                and math.isfinite(bias) and math.isfinite(bias_c)):
-            raise InputError(f"{where}: fault {i}: start_s >= 0, duration_s > 0, finite bias")
-        faults.append(Fault(sensor, kind, start, duration, bias, bias_c))
+                and math.isfinite(bias) and math.isfinite(bias_c) and math.isfinite(bias_roll)
+                and math.isfinite(ramp) and ramp >= 0):
+            raise InputError(f"{where}: fault {i}: start_s >= 0, duration_s > 0, ramp_s >= 0, "
+                             "finite bias")
+        faults.append(Fault(sensor, kind, start, duration, bias, bias_c, bias_roll, ramp))
     return faults
 
 
@@ -304,6 +314,12 @@ class SimulatedSensors:
 
     def _imu(self, t: float, state, fault: Fault | None):
         bias = fault.bias if fault is not None else 0.0
+        bias_roll = roll_rate = 0.0
+        if fault is not None and fault.bias_roll:
+            grown = 1.0 if fault.ramp_s <= 0 else min(1.0, (t - fault.start_s) / fault.ramp_s)
+            bias_roll = math.radians(fault.bias_roll) * grown
+            if grown < 1.0:
+                roll_rate = math.radians(fault.bias_roll) / fault.ramp_s
         from .. import messages as m
         from ..frames import sim_to_ned
 
@@ -317,9 +333,10 @@ class SimulatedSensors:
         step = math.radians(c["resolution_deg"])
         gyro, gstep = math.radians(c["gyro_noise_deg_s"]), math.radians(c["gyro_resolution_deg_s"])
         heading_error = math.radians(c["heading_bias_deg"] + self._heading_walk + bias)
-        roll = _quantise(roll + self.rng.normal(0.0, noise), step)
+        roll = _quantise(roll + bias_roll + self.rng.normal(0.0, noise), step)
         pitch = _quantise(pitch + self.rng.normal(0.0, noise), step)
         yaw = _wrap(_quantise(yaw + heading_error + self.rng.normal(0.0, noise), step))
+        rs += roll_rate  # level enough for the body's roll rate to be the angle's
         rs, ps, ys = (_quantise(v + self.rng.normal(0.0, gyro), gstep) for v in (rs, ps, ys))
         return m.Attitude(int(round(t * 1000.0)) & 0xFFFFFFFF, roll, pitch, yaw, rs, ps, ys)
 

@@ -29,6 +29,7 @@ class Case:
     timeout_s: float      # the failsafe's own delay after the fault
     text: str             # the STATUSTEXT announcing it
     disarms: bool
+    mode: int = 19        # the ArduSub mode it is flown in (19 MANUAL; the crash check: 0 STABILIZE)
 
 
 CASES = {
@@ -50,6 +51,11 @@ CASES = {
                         {"FS_TEMP_ENABLE": 1}, 2.0, "Internal temperature critical!", False),
     "depth": Case("depth", {"sensor": "depth", "kind": "dropout", "duration_s": 20.0}, {},
                   0.4, "Depth sensor error!", False),
+    # the IMU says the hull rolls 60° in 0.5 s (knocked over), more than STABILIZE can level
+    # out in 2 s: past 30° 0.25 s after the onset, then CRASH_CHECK_TRIGGER's 2 s
+    "crash": Case("crash", {"sensor": "imu", "kind": "bias", "bias_roll": 60.0, "ramp_s": 0.5,
+                            "duration_s": 20.0},
+                  {"FS_CRASH_CHECK": 2}, 0.25 + 2.0, "Crash detected", True, mode=0),
     "pilot": Case("pilot", {}, {"FS_PILOT_TIMEOUT": 1.0, "FS_PILOT_INPUT": 2}, 1.0,
                   "Failsafe: lost manual control", True),
     "gcs": Case("gcs", {}, {"FS_GCS_TIMEOUT": 1.0}, 1.0, "Failsafe: GCS heartbeat lost", True),
@@ -84,6 +90,10 @@ def run_case(name: str) -> Result:
             _set_param(c, pid, value)
         while board.model_time_s < 1.0:
             c.drive(0.1)
+        if case.mode != 19:  # once the board has measured what the mode needs
+            c.conn.mav.command_long_send(1, 1, 176, 0, 1, case.mode, 0, 0, 0, 0, 0)  # DO_SET_MODE
+            ack = c.wait("COMMAND_ACK", 2.0, lambda m: m.command == 176)
+            assert ack.result == 0, [t for t, _ in marks]
         assert c.arm().result == 0, [t for t, _ in marks]
         c.drive(0.5, x=500)  # swimming: the disarm must stop a moving robot
         last_input = None  # pilot / gcs: the board time of the last frame the fault stops

@@ -10,7 +10,7 @@ import pytest
 from failsafe_cases import CASES, run_case
 
 
-@pytest.mark.parametrize("name", ["leak", "battery_low", "pressure", "depth", "pilot"])
+@pytest.mark.parametrize("name", ["leak", "battery_low", "pressure", "depth", "pilot", "crash"])
 def test_a_failsafe_acts_within_a_tenth_of_a_second_of_its_timeout(name):
     r = run_case(name)
     assert CASES[name].text in r.statustext
