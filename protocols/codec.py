@@ -194,6 +194,9 @@ def _status_fields(msg: m.BoardStatus, ts: int, tc: int) -> dict:
             "max_ray_angle": msg.max_ray_angle_deg}
 
 
+_KNOWN_FAULTS = sum(int(f) for f in m.Fault)  # every SQUID_FAULT bit messages.Fault names
+
+
 def _status_from(d: dict) -> m.BoardStatus:
     if d["failsafe"] not in m.Failsafe._value2member_map_ or d["armed"] > 1:
         raise ValueError("board status with an unknown failsafe state")
@@ -201,7 +204,7 @@ def _status_from(d: dict) -> m.BoardStatus:
         time_boot_ms=d["time_boot_ms"], armed=bool(d["armed"]), failsafe=m.Failsafe(d["failsafe"]),
         applied=_fin_wave_from(d), caudal_deg=d["caudal"],
         supply_voltage_v=None if d["supply_voltage"] == UINT16_MAX else d["supply_voltage"] / 1000.0,
-        faults=m.Fault(d["faults"] & 0xF),
+        faults=m.Fault(d["faults"] & _KNOWN_FAULTS),  # a newer board's bits: dropped
         last_command_age_ms=None if d["last_command_age"] == UINT32_MAX else d["last_command_age"],
         commands_received=d["commands_received"], commands_rejected=d["commands_rejected"],
         max_ray_angle_deg=d["max_ray_angle"])
@@ -271,7 +274,8 @@ _ENCODERS = {
         "servo_range": msg.servo_range_deg, "servo_rate": msg.servo_rate_deg_s,
         "caudal_range": msg.caudal_range_deg, "rays_per_fin": msg.rays_per_fin,
         "flags": ((1 if msg.emulator else 0) | (2 if msg.physics else 0)
-                  | (4 if msg.has_depth else 0) | (8 if msg.has_imu else 0))}),
+                  | (4 if msg.has_depth else 0) | (8 if msg.has_imu else 0)
+                  | (m.INFO_FLAG_CALIBRATED if msg.calibrated else 0))}),
     m.Heartbeat: (MSG_HEARTBEAT, _heartbeat_fields),
     m.ArmDisarm: (MSG_COMMAND_LONG, lambda msg, ts, tc: {
         "target_system": ts, "target_component": tc, "command": MAV_CMD_COMPONENT_ARM_DISARM,
@@ -308,7 +312,7 @@ _DECODERS = {
     MSG_BOARD_INFO: lambda d: m.BoardInfo(
         d["dt"] / 1e6, d["model_crc"] or None, d["servo_range"], d["servo_rate"],
         d["caudal_range"], d["rays_per_fin"], bool(d["flags"] & 1), bool(d["flags"] & 2),
-        bool(d["flags"] & 4), bool(d["flags"] & 8)),
+        bool(d["flags"] & 4), bool(d["flags"] & 8), bool(d["flags"] & m.INFO_FLAG_CALIBRATED)),
     MSG_HEARTBEAT: lambda d: m.Heartbeat(d["type"], d["autopilot"], d["base_mode"],
                                          d["custom_mode"], d["system_status"]),
     MSG_COMMAND_LONG: _command_long_from,

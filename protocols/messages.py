@@ -64,6 +64,8 @@ class Fault(IntFlag):
     RANGE_CLIPPED = 2
     UNDERVOLTAGE = 4
     COMMAND_REJECTED = 8
+    LEAK = 16            # the leak detector reads water now
+    SERVO_DRIVER = 32    # the servo driver is not known to be healthy (squid.xml says when)
 
 
 class TrimValid(IntFlag):
@@ -369,6 +371,11 @@ class BoardStatus:
         return self.applied.flat and self.max_ray_angle_deg < 0.5
 
 
+# SQUID_BOARD_INFO.flags bit: a servo calibration is loaded (the boards that build the frame
+# themselves, with their sensor flags, set it from here too)
+INFO_FLAG_CALIBRATED = 64
+
+
 @dataclass(frozen=True, slots=True)
 class BoardInfo:
     """SQUID_BOARD_INFO: the board's step, limits and (emulator) model fingerprint."""
@@ -383,6 +390,7 @@ class BoardInfo:
     physics: bool = False
     has_depth: bool = False   # flags bit 4: a depth sensor (SCALED_PRESSURE)
     has_imu: bool = False     # flags bit 8: an IMU (ATTITUDE)
+    calibrated: bool = False  # flags bit 64: a servo calibration is loaded (squid.xml says when)
 
     def problem(self) -> str | None:
         if not (_finite(self.servo_range_deg, self.servo_rate_deg_s, self.caudal_range_deg)

@@ -22,6 +22,8 @@
       <entry value="2" name="SQUID_FAULT_RANGE_CLIPPED"><description>A set-point beyond the servo range was clipped.</description></entry>
       <entry value="4" name="SQUID_FAULT_UNDERVOLTAGE"><description>Supply voltage below the servo minimum.</description></entry>
       <entry value="8" name="SQUID_FAULT_COMMAND_REJECTED"><description>The last fin command was outside the board's limits and was ignored.</description></entry>
+      <entry value="16" name="SQUID_FAULT_LEAK"><description>The leak detector reads water now (its own report: NAMED_VALUE_INT "LEAK" = 1). Not set when the board has no detector or its reading is stale: that is "not known", not "dry".</description></entry>
+      <entry value="32" name="SQUID_FAULT_SERVO_DRIVER"><description>The servo driver is not known to be healthy: an update (or a position read-back) failed since the last status, its last update failed, or -- a real driver -- no update has completed within the 0.5 s failsafe bound (a stalled servo loop, or none written yet). A board that cannot say its driver took the last update sets it. Simulated servos (the emulator, board serve --servos sim) are healthy unless the simulated board injects a servo fault.</description></entry>
     </enum>
     <enum name="SQUID_TRIM_VALID" bitmask="true">
       <description>Which TRIM fields are set-points (the rest are ignored).</description>
@@ -88,7 +90,7 @@
       <field type="float" name="left_center" units="deg">Applied left fin theta_c.</field>
       <field type="float" name="left_wave_number">Applied left fin K*fL.</field>
       <field type="float" name="caudal" units="deg">Applied caudal angle (mean of both servos).</field>
-      <field type="uint16_t" name="supply_voltage" units="mV">Servo supply voltage; UINT16_MAX unknown.</field>
+      <field type="uint16_t" name="supply_voltage" units="mV">Servo supply voltage from the board's battery monitor (the voltage its BATTERY_STATUS reports) while its reading is fresh; UINT16_MAX unknown (no monitor, or its reading is stale). An emulator without a simulated battery reports its model's nominal supply.</field>
       <field type="uint32_t" name="faults" enum="SQUID_FAULT" display="bitmask">Faults seen since the last status.</field>
       <field type="uint32_t" name="last_command_age" units="ms">Age of the last valid fin command; UINT32_MAX never.</field>
       <field type="uint32_t" name="commands_received">Valid command frames received since boot.</field>
@@ -115,7 +117,7 @@
       <field type="float" name="servo_rate" units="deg/s">Largest ray angular speed.</field>
       <field type="float" name="caudal_range" units="deg">Largest caudal angle.</field>
       <field type="uint8_t" name="rays_per_fin">Servo-driven rays per side fin.</field>
-      <field type="uint8_t" name="flags" display="bitmask">1: emulator (SQUID_SIM_STEP lockstep available), 2: physics model running.</field>
+      <field type="uint8_t" name="flags" display="bitmask">1: emulator (SQUID_SIM_STEP lockstep available), 2: physics model running, 4: depth sensor (SCALED_PRESSURE), 8: IMU (ATTITUDE), 16: DVL (ODOMETRY), 32: position fix (VISION_POSITION_ESTIMATE), 64: servo calibration loaded -- a calibration file gives every servo its channel, direction, neutral and stops; the board's built-in default map is not one.  Simulated servos (an emulator, board serve --servos sim) set it: they are the commanded angle by construction, with no mechanism a calibration could describe.  A board that does not set it is refused arming by ARMING_CHECK's system check ("PreArm: Servo calibration not loaded").</field>
     </message>
     <message id="42109" name="SQUID_BOARD_BUSY">
       <description>Sent by a board (over TCP: the XPort or squidctl board serve/emulate) to a second controller that connects while it serves one; the board then closes that connection without reading a byte of it. A controller reports "board busy: another controller is connected".</description>
