@@ -25,7 +25,12 @@ board firmware (steps 1-4 are the core's):
 
 Telemetry at ``telemetry_hz`` (10 Hz): SQUID_BOARD_STATUS, SQUID_RAY_ANGLES, ATTITUDE and
 LOCAL_POSITION_NED (:mod:`protocols.frames`: NED/FRD, not the simulator's z-up frame);
-HEARTBEAT (MAV_TYPE_SUBMARINE) and SYS_STATUS at 1 Hz.
+HEARTBEAT (MAV_TYPE_SUBMARINE) and SYS_STATUS at 1 Hz.  Its servos are the core's own angle
+state: healthy (no SQUID_FAULT_SERVO_DRIVER) unless the simulated board injects a ``servo``
+dropout, and calibrated (SQUID_BOARD_INFO flag 64) -- the commanded angle is the servo's by
+construction, there is no mechanism a calibration could describe.  With simulated sensors its
+status carries their battery voltage and leak (``SimulatedSensors.failsafe_inputs``); without
+a battery it reports its model's nominal supply (``supply_voltage_v``, 7.4 V).
 
 Clock: real time by default.  SQUID_SIM_STEP (emulator only) hands the model clock to the
 controller -- it advances exactly the steps asked for, so a run over a wire reproduces an
@@ -145,7 +150,11 @@ class BoardEmulator(BoardCore):
         super().__init__(link, params=params, dt=dt, signing=signing, system_id=system_id,
                          component_id=component_id, command_timeout_s=command_timeout_s,
                          heartbeat_timeout_s=heartbeat_timeout_s, telemetry_hz=telemetry_hz,
-                         supply_voltage_v=supply_voltage_v, on_event=on_event)
+                         supply_voltage_v=supply_voltage_v, on_event=on_event, calibrated=True)
+        if sensors is not None and sensors.has_servo_faults:
+            from .sensors.simulated import FaultyServos
+
+            self.sink = FaultyServos(self.sink, lambda: sensors.servo_down(self.model_time_s))
 
     # --- state ----------------------------------------------------------------------------
     def _reboot(self, now: float, keep_clock: bool = False) -> None:
@@ -312,6 +321,9 @@ class BoardEmulator(BoardCore):
                                     else self.encoder.encode(f) for f in frames))
 
     # --- telemetry out --------------------------------------------------------------------
+    def failsafe_inputs(self, now: float) -> dict:
+        return {} if self.sensors is None else self.sensors.failsafe_inputs(self.model_time_s)
+
     def state_telemetry(self, ms: int) -> list:
         if self.sensors is not None:
             return []  # the sensors' frames go out as they are measured (_after_tick)
@@ -329,7 +341,8 @@ class BoardEmulator(BoardCore):
             "dt": int(round(info.dt_s * 1e6)), "model_crc": 0,
             "servo_range": info.servo_range_deg, "servo_rate": info.servo_rate_deg_s,
             "caudal_range": info.caudal_range_deg, "rays_per_fin": info.rays_per_fin,
-            "flags": 2 | self.sensors.flags}).encode(self.encoder)
+            "flags": 2 | self.sensors.flags | (m.INFO_FLAG_CALIBRATED if info.calibrated else 0),
+        }).encode(self.encoder)
 
     def board_info(self) -> m.BoardInfo:
         if self._fingerprint is None and self.sim is not None:
@@ -341,7 +354,8 @@ class BoardEmulator(BoardCore):
         return m.BoardInfo(self.dt, self._fingerprint if self.lockstep else None,
                            float(p.servo_range_deg), float(p.servo_rate_deg_s),
                            float(p.caudal_range_deg), int(p.rays_per_fin),
-                           emulator=self.lockstep, physics=self.sim is not None)
+                           emulator=self.lockstep, physics=self.sim is not None,
+                           calibrated=self.calibrated)
 
 
 class _FaultyLink:

@@ -24,7 +24,15 @@ Every control step (``dt``), as docs/protocol.md sec. 6 specifies for the board 
    and to the calibration's hard limits where a calibration is given, then slewed at most
    ``servo_rate_deg_s``·dt per step; both raise a fault bit;
 5. the servo sink (``sink.write(angles_deg, pistons_ml)``) gets the 36 servo angles and the
-   two ballast piston set-points.
+   two ballast piston set-points.  A write that raises marks the servo driver unhealthy
+   (:meth:`BoardCore.note_servo_update`) and disarms: it may have half-written an update.
+
+SQUID_BOARD_STATUS also carries the board's failsafe inputs (:meth:`BoardCore.failsafe_inputs`,
+from its sensors): ``supply_voltage`` from the battery monitor while its reading is fresh,
+SQUID_FAULT_LEAK while the leak detector reads water, and SQUID_FAULT_SERVO_DRIVER whenever
+the driver is not known to be healthy (a failed update since the last status, its last update
+failed, or -- ``servo_stale_s``, a real driver -- none completed within the failsafe bound).
+SQUID_BOARD_INFO's flag 64 says a servo calibration is loaded (``calibrated``).
 
 Telemetry at ``telemetry_hz`` (10 Hz): SQUID_BOARD_STATUS, SQUID_RAY_ANGLES and whatever
 :meth:`BoardCore.state_telemetry` adds (the emulator: ATTITUDE and LOCAL_POSITION_NED of its
@@ -179,7 +187,7 @@ class BoardCore:
                  heartbeat_timeout_s: float | None = None, telemetry_hz: float = 10.0,
                  supply_voltage_v: float | None = 7.4, on_event=None, sink=None,
                  angle_limits=None, piston_limits=None, clock=time.monotonic,
-                 write_s: float = 0.0):
+                 write_s: float = 0.0, calibrated: bool = False):
         from sim.params import load_preset
 
         self.link = link
@@ -206,7 +214,18 @@ class BoardCore:
         self.heartbeat_timeout_s = (self.failsafe_timeout_s if heartbeat_timeout_s is None
                                     else heartbeat_timeout_s)
         self.telemetry_period_s = 1.0 / telemetry_hz
+        # the supply a board without a battery monitor reports (the emulator: its model's
+        # nominal pack; a real board: None, unknown)
         self.supply_voltage_v = supply_voltage_v
+        # SQUID_BOARD_INFO flag 64: the servos run on a loaded calibration
+        self.calibrated = bool(calibrated)
+        # the servo driver's health (SQUID_FAULT_SERVO_DRIVER): when it last took an update,
+        # whether its last update failed; ``servo_stale_s``: how long without a completed
+        # update it is no longer known to be healthy (None: servos that cannot go stale, the
+        # emulator's own angle state -- a real board sets it)
+        self.servo_stale_s: float | None = None
+        self._servo_ok_t: float | None = None
+        self._servo_failed = False
         self.encoder = codec.Encoder(system_id, component_id, signing=signing)
         self.parser = codec.Parser(signing=signing, ids=set(codec.CONTROLLER_IDS),
                                    system_id=system_id)
@@ -502,11 +521,59 @@ class BoardCore:
         out += center
 
     def tick(self) -> None:
-        """One control step: targets, servo range and rate, then the servo sink."""
+        """One control step: targets, servo range and rate, then the servo sink.  A sink that
+        raises is an unhealthy driver: noted, and the board disarms (flat fins on any doubt,
+        as ``board serve`` does); the loop goes on."""
         with self._lock:
             self._tick()
             angles, pistons = self._angles, self.pistons_ml
-            self.sink.write(angles, pistons)
+            try:
+                self.sink.write(angles, pistons)
+            except Exception as exc:  # noqa: BLE001 - any driver failure, named in the event
+                onset = not self._servo_failed
+                self.note_servo_update(False)
+                if self.armed:
+                    self.armed = False
+                    self.failsafe = m.Failsafe.DISARMED
+                self.errors += 1
+                failed = f"servo driver: {type(exc).__name__}: {exc}"
+            else:
+                self.note_servo_update(True)
+                return
+        if onset:  # once per failure, not once a step
+            self._event("error", error=failed)
+
+    # --- the servo driver's health and the failsafe inputs ---------------------------------
+    def note_servo_update(self, ok: bool, read_back: bool = False) -> None:
+        """What the servo driver did with an update: ``ok``, it took it; not ok, it raised or
+        reported an error.  A failure is in the next status (faults since the last one) and,
+        for an update (not a position read-back, which the next one may bring), in every
+        status until an update succeeds again."""
+        with self._lock:
+            if not ok:
+                self.faults |= m.Fault.SERVO_DRIVER
+                if not read_back:
+                    self._servo_failed = True
+            elif not read_back:
+                self._servo_ok_t = self.clock()
+                self._servo_failed = False
+
+    def servo_driver_healthy(self, now: float) -> bool:
+        """Whether the driver is known to be healthy now: its last update went through and,
+        where updates can go stale (``servo_stale_s``), one completed that recently -- a
+        board that has not written its servos, or whose servo loop stalled, cannot say."""
+        if self._servo_failed:
+            return False
+        if self.servo_stale_s is None:
+            return True
+        return self._servo_ok_t is not None and now - self._servo_ok_t <= self.servo_stale_s
+
+    def failsafe_inputs(self, now: float) -> dict:
+        """The board's failsafe inputs now, for its status: ``voltage_v`` (the battery
+        monitor's fresh reading, None while stale) where it has one, ``leak`` (True wet,
+        False dry, None stale) where it has a detector; a key is absent when the board has
+        no such sensor.  The core has none."""
+        return {}
 
     def compute_tick(self) -> tuple[np.ndarray, np.ndarray]:
         """One control step without the sink: copies of the angles and piston set-points for
@@ -562,12 +629,19 @@ class BoardCore:
         now = self.clock() if now is None else now
         age = None if self.last_command_t is None else max(0, int((now - self.last_command_t) * 1000))
         n = self.n_rays
+        inputs = self.failsafe_inputs(now)
+        faults = self.faults
+        if inputs.get("leak"):
+            faults |= m.Fault.LEAK
+        if not self.servo_driver_healthy(now):
+            faults |= m.Fault.SERVO_DRIVER
         return m.BoardStatus(
             time_boot_ms=self._time_boot_ms(), armed=self.armed, failsafe=self.failsafe,
             # what the next step drives: flat the moment a disarm, all-stop or failsafe lands
             applied=self._applied if self.active else FLAT,
             caudal_deg=float(self._angles[2 * n:].mean()),
-            supply_voltage_v=self.supply_voltage_v, faults=self.faults,
+            # measured where the board has a battery monitor (unknown while it is stale)
+            supply_voltage_v=inputs.get("voltage_v", self.supply_voltage_v), faults=faults,
             last_command_age_ms=age, commands_received=self.commands_received,
             commands_rejected=(self.parser.stats.rejected + self.rejected_by_board
                                - self.commands_rejected_base),
@@ -598,7 +672,7 @@ class BoardCore:
         p = self.params
         return m.BoardInfo(self.dt, None, float(p.servo_range_deg), float(p.servo_rate_deg_s),
                            float(p.caudal_range_deg), int(p.rays_per_fin), emulator=False,
-                           physics=False)
+                           physics=False, calibrated=self.calibrated)
 
     def board_info_frame(self) -> bytes:
         return self.encoder.encode(self.board_info())
@@ -611,7 +685,8 @@ class BoardCore:
             hb = m.Heartbeat(MAV_TYPE_SUBMARINE, MAV_AUTOPILOT_INVALID, 128 if self.armed else 0,
                              0, state)
             data = (self.encoder.encode(hb) + self.encoder.encode(
-                m.SysStatus(self.supply_voltage_v, 0, self.parser.stats.rejected + self.rejected_by_board))
+                m.SysStatus(self.failsafe_inputs(self.clock()).get("voltage_v", self.supply_voltage_v),
+                            0, self.parser.stats.rejected + self.rejected_by_board))
                 + self.board_info_frame())
         self.link.write(data)
 

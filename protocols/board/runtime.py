@@ -30,7 +30,7 @@ import numpy as np
 
 from .. import codec
 from .. import messages as m
-from .core import BoardCore
+from .core import FLAT_BOUND_S, BoardCore
 
 
 class ServedBoard(BoardCore):
@@ -45,14 +45,23 @@ class ServedBoard(BoardCore):
         self.sensors = sensors
         self.measured_angles: np.ndarray | None = None  # from the driver, deg
         self.measured_t: float | None = None
+        # a real driver goes stale: a servo loop that completed no update within the
+        # failsafe bound is not keeping the fins' failsafe, and cannot say it is healthy
+        self.servo_stale_s = FLAT_BOUND_S
+
+    def failsafe_inputs(self, now: float) -> dict:
+        inputs = getattr(self.sensors, "failsafe_inputs", None)
+        return {} if inputs is None else inputs()
 
     def board_info_frame(self) -> bytes:
-        """SQUID_BOARD_INFO with the sensor flags (4 depth, 8 IMU) beside the codec's two."""
+        """SQUID_BOARD_INFO with the sensor flags (4 depth, 8 IMU) and the calibration's (64)
+        beside the codec's two."""
         from .. import codec as _codec
         from .core import RawFrame
 
         info = self.board_info()
         flags = self.sensors.flags if self.sensors is not None else 0
+        flags |= m.INFO_FLAG_CALIBRATED if info.calibrated else 0
         return RawFrame(_codec.MSG_BOARD_INFO, {
             "dt": int(round(info.dt_s * 1e6)), "model_crc": 0,
             "servo_range": info.servo_range_deg, "servo_rate": info.servo_rate_deg_s,
@@ -182,6 +191,11 @@ class BoardRuntime:
                  **core_kw):
         from ..servos.base import CalibratedSink
 
+        # the simulated board's servo faults (protocols.sensors.simulated: sensor = "servo")
+        # act on the driver itself, so a dropout takes the path a real driver's failure takes
+        wrap = getattr(sensors, "wrap_driver", None)
+        if wrap is not None:
+            driver = wrap(driver)
         if not 1.0 <= rate_hz <= 1000.0:
             from sim.errors import InputError
 
@@ -220,7 +234,7 @@ class BoardRuntime:
                               on_event=on_event, telemetry_hz=telemetry_hz,
                               angle_limits=cal.angle_limits(), piston_limits=cal.piston_limits(),
                               supply_voltage_v=None, sensors=sensors, write_s=self.write_s,
-                              **core_kw)
+                              calibrated=driver.calibrated, **core_kw)
         self.sink = CalibratedSink(driver)
         self.stats = LoopStats()
         self._stop = threading.Event()
@@ -239,6 +253,7 @@ class BoardRuntime:
         self._opened = True
         try:
             self.sink.neutral()
+            self.core.note_servo_update(True)  # the driver took its first update
         except Exception as exc:  # noqa: BLE001 - one line, not a traceback
             from sim.errors import InputError
 
@@ -326,7 +341,12 @@ class BoardRuntime:
                     pending, self._pending_in = self._pending_in, None
                 angles, pistons = core.compute_tick()
                 t0 = time.monotonic()
-                self.sink.write(angles, pistons)
+                try:
+                    self.sink.write(angles, pistons)
+                except Exception:
+                    core.note_servo_update(False)  # SQUID_FAULT_SERVO_DRIVER until one succeeds
+                    raise
+                core.note_servo_update(True)
                 t1 = time.monotonic()
                 count += 1
                 if self.read_every and count % self.read_every == 0:
@@ -348,6 +368,8 @@ class BoardRuntime:
     def _read_back(self) -> None:
         measured = self.driver.read_outputs()
         if measured is None:
+            if self.driver.reads_positions:  # it reports a failed read-back: in the next status
+                self.core.note_servo_update(False, read_back=True)
             return
         angles, _ = self.driver.calibration.from_outputs(measured)
         with self.core._lock:

@@ -3,7 +3,11 @@ pressure sensor (MS5837: Bar30, or Bar02 with ``ms5837:1:02BA``) and an IMU (BNO
 failsafe inputs ArduSub watches (``sim.failsafe``): the servo supply's battery through an
 INA219 (``battery=ina219:1[:0x40]``) and a leak detector on a GPIO
 (``leak=gpio:17[:high|low]``), reported as the simulated board reports them: BATTERY_STATUS
-and NAMED_VALUE_INT "LEAK" (1 wet).
+and NAMED_VALUE_INT "LEAK" (1 wet); with a BNO055, the enclosure's temperature (its die
+temperature) as SCALED_PRESSURE2 (ArduSub's internal barometer message) with press_abs NaN,
+"no enclosure barometer" -- the client reads NaN as unknown, never as a pressure.
+:meth:`SensorSet.failsafe_inputs` gives the board's own status the battery voltage and the
+leak (SQUID_BOARD_STATUS supply_voltage, SQUID_FAULT_LEAK), fresh or not at all.
 
 A poll thread reads them at ``rate_hz`` (10 Hz, the telemetry rate) and keeps the latest
 reading with its time; :meth:`SensorSet.telemetry` turns a reading younger than
@@ -15,12 +19,14 @@ the board sends neither, and SQUID_BOARD_INFO's flags say which it has (4 depth,
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 
 from sim.errors import InputError
 
 MSG_SCALED_PRESSURE = 29
+MSG_SCALED_PRESSURE2 = 137
 MSG_BATTERY_STATUS = 147
 MSG_NAMED_VALUE_INT = 252
 
@@ -37,6 +43,7 @@ class SensorSet:
         self._lock = threading.Lock()
         self._pressure = None   # (t, Reading, depth_m)
         self._attitude = None   # (t, tuple)
+        self._enclosure = None  # (t, °C): the IMU's die temperature
         self.errors = 0
         self._stop = threading.Event()
         self._thread = None
@@ -79,6 +86,9 @@ class SensorSet:
                 if a is not None:
                     with self._lock:
                         self._attitude = (time.monotonic(), a)
+                temperature = self.imu.temperature_c()
+                with self._lock:
+                    self._enclosure = (time.monotonic(), temperature)
             except OSError:
                 self.errors += 1
         for name in ("battery", "leak"):
@@ -108,6 +118,24 @@ class SensorSet:
         a = a if a is not None and now - a[0] <= self.max_age_s else None
         return p, a
 
+    def _fresh(self, entry, now: float):
+        return entry[1] if entry is not None and now - entry[0] <= self.max_age_s else None
+
+    def failsafe_inputs(self) -> dict:
+        """For the board's status (``BoardCore.failsafe_inputs``): ``voltage_v`` where a
+        battery monitor is fitted, ``leak`` where a detector is -- each None while its
+        reading is older than ``max_age_s`` (not known, never the last value as now)."""
+        now = time.monotonic()
+        with self._lock:
+            battery, leak = self._battery, self._leak
+        out = {}
+        if self.battery is not None:
+            reading = self._fresh(battery, now)
+            out["voltage_v"] = None if reading is None else reading.voltage_v
+        if self.leak is not None:
+            out["leak"] = self._fresh(leak, now)
+        return out
+
     def telemetry(self, ms: int) -> list:
         from .. import messages as m
         from ..board.core import RawFrame
@@ -116,7 +144,7 @@ class SensorSet:
         p, a = self.latest()
         now = time.monotonic()
         with self._lock:
-            battery, leak = self._battery, self._leak
+            battery, leak, enclosure = self._battery, self._leak, self._enclosure
         if battery is not None or leak is not None:
             from .simulated import SensorFrame  # the simulated board's frames, packed alike
         if battery is not None and now - battery[0] <= self.max_age_s:
@@ -126,6 +154,11 @@ class SensorSet:
         if leak is not None and now - leak[0] <= self.max_age_s:  # stale: nothing, not "dry"
             out.append(SensorFrame(MSG_NAMED_VALUE_INT, {"time_boot_ms": ms, "value": int(leak[1]),
                                                       "name": b"LEAK"}))
+        temperature = self._fresh(enclosure, now)
+        if temperature is not None:  # no enclosure barometer: pressure NaN, "unknown"
+            out.append(RawFrame(MSG_SCALED_PRESSURE2, {
+                "time_boot_ms": ms, "press_abs": math.nan, "press_diff": math.nan,
+                "temperature": int(round(temperature * 100)), "temperature_press_diff": 0}))
         if a is not None:
             out.append(m.Attitude(ms, *a[1]))
         if p is not None:

@@ -8,6 +8,10 @@ heading wrapped to ±π (the BNO055's heading is clockwise from magnetic north, 
 roll = roll, pitch = pitch, rates = gyro x, y, z.  That holds for the chip mounted with its
 axes as the BNO055 datasheet's default P1 placement and x forward; docs/hardware.md says
 how to check the signs on the robot (nose down: pitch < 0 in MAVLink).
+
+The chip's die temperature (the driver's ``temperature``: register TEMP 0x34, a signed byte,
+1 °C a count in the power-on unit selection) is the enclosure temperature ArduSub watches
+(``FS_TEMP_MAX``): the BNO055 sits inside the hull with the electronics that warm it.
 """
 
 from __future__ import annotations
@@ -42,6 +46,10 @@ class BNO055:
         yaw = math.radians(heading)
         yaw = (yaw + math.pi) % (2 * math.pi) - math.pi
         return (math.radians(roll), math.radians(pitch), yaw, gx, gy, gz)
+
+    def temperature_c(self) -> float:
+        """The die temperature in °C (whole degrees: the chip's resolution)."""
+        return float(self._dev.temperature)
 
     @property
     def calibration_status(self):

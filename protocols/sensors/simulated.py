@@ -26,14 +26,20 @@ Defaults are in ``simulated.toml`` beside this file (each value with its source)
 changes only what it names.  Faults for tests, at given board times: a sensor ``dropout``
 (sends nothing), ``stuck`` (repeats its last reading), ``bias`` (adds a constant), and the
 ``link`` dropping (the board neither sends nor hears anything); a leak (``sensor = "leak"``,
-``kind = "detected"``), a battery sag (``sensor = "battery"``, ``kind = "bias"``, volts) and an
-enclosure rising (``sensor = "enclosure"``, ``kind = "bias"``: ``bias`` mbar, ``bias_c`` °C).  The true state goes only to a
-truth log (:class:`TruthLog`) for scoring, never to the controller.
+``kind = "detected"``), a battery sag (``sensor = "battery"``, ``kind = "bias"``, volts), an
+enclosure rising (``sensor = "enclosure"``, ``kind = "bias"``: ``bias`` mbar, ``bias_c`` °C) and
+the servo driver failing (``sensor = "servo"``, ``kind = "dropout"``: every servo write raises
+OSError for the window, :class:`FaultyServos`, so the board takes the path a real driver's
+failure takes: SQUID_FAULT_SERVO_DRIVER, disarmed; a dropout from board time 0 is a driver that
+never took its first update, and ``board serve`` refuses to start on it).  The board's own
+status gets the battery voltage and the leak as last measured (:meth:`SimulatedSensors.failsafe_inputs`).
+The true state goes only to a truth log (:class:`TruthLog`) for scoring, never to the controller.
 """
 
 from __future__ import annotations
 
 import math
+import time
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -47,7 +53,7 @@ from ..board.core import RawFrame
 DEFAULTS_FILE = Path(__file__).with_name("simulated.toml")
 HEALTH_SENSORS = ("battery", "leak", "enclosure")
 SENSORS = ("depth", "imu", "dvl", "position") + HEALTH_SENSORS
-FAULT_TARGETS = SENSORS + ("link",)
+FAULT_TARGETS = SENSORS + ("link", "servo")
 FAULT_KINDS = ("dropout", "stuck", "bias", "detected")
 GRAVITY_M_S2 = 9.80665
 MSG_SCALED_PRESSURE = 29
@@ -115,7 +121,7 @@ def _faults(raw, where: str) -> list[Fault]:
         sensor, kind = entry.get("sensor"), entry.get("kind", "dropout")
         if sensor not in FAULT_TARGETS:
             raise InputError(f"{where}: fault {i}: sensor must be one of {', '.join(FAULT_TARGETS)}")
-        allowed = ("dropout",) if sensor == "link" else ("dropout", "detected") \
+        allowed = ("dropout",) if sensor in ("link", "servo") else ("dropout", "detected") \
             if sensor == "leak" else ("dropout", "stuck", "bias")
         if kind not in allowed:
             raise InputError(f"{where}: fault {i}: kind must be one of {', '.join(allowed)}")
@@ -212,6 +218,8 @@ class SimulatedSensors:
         self._battery_t: float | None = None
         self.command = None  # the wave the board applies now (the battery's load)
         self.sent = {name: 0 for name in SENSORS}
+        # the failsafe inputs as last measured, for the board's status: name -> (t, value)
+        self._inputs: dict[str, tuple[float, object]] = {}
 
     @property
     def flags(self) -> int:
@@ -221,10 +229,34 @@ class SimulatedSensors:
         self._next = {name: 0.0 for name in SENSORS}
         self._last.clear()
         self._pending.clear()
+        self._inputs.clear()
         self._battery_t = None  # a reboot does not recharge the battery: _consumed_mah stays
 
     def link_down(self, t: float) -> bool:
         return any(f.sensor == "link" and f.active(t) for f in self.config.faults)
+
+    def servo_down(self, t: float) -> bool:
+        """Whether a servo dropout is active at board time ``t`` (the driver takes no write)."""
+        return any(f.sensor == "servo" and f.active(t) for f in self.config.faults)
+
+    @property
+    def has_servo_faults(self) -> bool:
+        return any(f.sensor == "servo" for f in self.config.faults)
+
+    def failsafe_inputs(self, t: float) -> dict:
+        """For the board's own status at board time ``t`` (``BoardCore.failsafe_inputs``):
+        the battery voltage and the leak as last measured -- None once the last reading is
+        older than ``sim.failsafe.HEALTH_STALE_S`` (a dropout), the limit the client holds
+        the same reports to; a key only for a sensor that is enabled."""
+        from sim.failsafe import HEALTH_STALE_S
+
+        out = {}
+        for name, key in (("battery", "voltage_v"), ("leak", "leak")):
+            if self.config.enabled(name):
+                entry = self._inputs.get(name)
+                out[key] = entry[1] if entry is not None and 0.0 <= t - entry[0] <= HEALTH_STALE_S \
+                    else None
+        return out
 
     def _fault(self, sensor: str, t: float) -> Fault | None:
         for f in self.config.faults:
@@ -259,6 +291,10 @@ class SimulatedSensors:
                 if frame is None:
                     continue
                 self._last[name] = frame
+            if name == "battery":
+                self._inputs[name] = (t, frame.fields["voltages"][0] / 1000.0)
+            elif name == "leak":
+                self._inputs[name] = (t, bool(frame.fields["value"]))
             if name == "position":
                 self._pending.append((t + self.config.settings["position"]["latency_s"], frame))
             else:
@@ -407,6 +443,25 @@ class SimulatedSensors:
             "temperature_press_diff": 0})
 
 
+class FaultyServos:
+    """A servo driver (``board serve``) or the emulator's servo sink as the simulated board's
+    ``servo`` dropout leaves it: while ``down()`` every write raises OSError, as a controller
+    that stopped answering on its bus does; everything else is the wrapped one's."""
+
+    def __init__(self, inner, down):
+        self._inner, self._down = inner, down
+
+    def __getattr__(self, name):
+        return getattr(self._inner, name)
+
+    def write(self, *args) -> None:
+        if self._down():
+            import errno
+
+            raise OSError(errno.EIO, "servo driver not answering (simulated servo dropout)")
+        self._inner.write(*args)
+
+
 class TruthLog:
     """The model's true state, for scoring only (``--truth FILE``): CSV of board time and the
     12 states in the run CSV's columns and units (``sim.states.STATE_COLUMNS``), streamed
@@ -483,6 +538,7 @@ class PhysicsSensorSet:
         self.dt = float(dt)
         self.truth = truth
         self.core = None
+        self._boot = time.monotonic()
         self._queue: list = []
         self._lock = threading.Lock()
         self._stop = threading.Event()
@@ -495,6 +551,20 @@ class PhysicsSensorSet:
     def attach(self, core) -> PhysicsSensorSet:
         self.core = core
         return self
+
+    def board_time(self) -> float:
+        """The board's time since boot (the sensors' and the faults' clock)."""
+        return time.monotonic() - (self.core.boot_t if self.core is not None else self._boot)
+
+    def failsafe_inputs(self) -> dict:
+        return self.sensors.failsafe_inputs(self.board_time())
+
+    def wrap_driver(self, driver):
+        """``board serve``'s servo driver with this board's servo faults on it (unchanged
+        when it has none)."""
+        if not self.sensors.has_servo_faults:
+            return driver
+        return FaultyServos(driver, lambda: self.sensors.servo_down(self.board_time()))
 
     def start(self) -> None:
         import threading
@@ -526,12 +596,9 @@ class PhysicsSensorSet:
                                   a.left_wave_number), caudal_deg=caudal, bg_m=bg)
 
     def _run(self) -> None:
-        import time
-
         from sim.commands import FinCommand
 
         next_t = time.monotonic()
-        boot = next_t
         last = FinCommand()
         while not self._stop.is_set():
             now = time.monotonic()
@@ -544,7 +611,7 @@ class PhysicsSensorSet:
                 if command != last:  # the same object while unchanged: no re-pack per step
                     last = command
             self.sim.step(last)
-            t = time.monotonic() - (self.core.boot_t if self.core is not None else boot)
+            t = self.board_time()
             if self.truth is not None:
                 self.truth.write(t, self.sim.state)
             frames = self.sensors.sample(t, self.sim.state, last)

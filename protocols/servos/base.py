@@ -4,7 +4,9 @@
 A driver never converts angles (the calibration does, :class:`CalibratedSink`) and never
 decides anything about safety (the board core does); it moves bytes to the hardware as fast
 as the bus allows and says how many bytes one update costs (``bytes_per_update``), the figure
-that bounds its update rate.
+that bounds its update rate.  Its errors surface as exceptions from ``write`` (OSError from
+the bus or port, a Dynamixel's failed Sync Write) and as ``None`` from ``read_outputs``; the
+board runtime turns both into SQUID_FAULT_SERVO_DRIVER (``BoardCore.note_servo_update``).
 """
 
 from __future__ import annotations
@@ -47,6 +49,12 @@ class ServoDriver:
         if not self.bus_bytes_per_s or not self.bytes_per_update:
             return None
         return self.bus_bytes_per_s / self.bytes_per_update
+
+    @property
+    def calibrated(self) -> bool:
+        """Whether the servos behind this driver run on a loaded calibration
+        (:attr:`Calibration.loaded`): what the board reports as SQUID_BOARD_INFO flag 64."""
+        return self.calibration.loaded
 
     def open(self) -> ServoDriver:
         return self

@@ -128,6 +128,14 @@ class Calibration:
         self._gain = self.direction * self.per_unit
         self._values = np.empty(N_OUTPUTS)
 
+    @property
+    def loaded(self) -> bool:
+        """Whether this is a calibration of the robot's servos (a file, ``board calibrate``'s
+        output) rather than the built-in default map, which knows nothing of where each
+        ray is flat or where its stops are (SQUID_BOARD_INFO flag 64; ArduSub's pre-arm
+        "calibration loaded")."""
+        return self.source != "default"
+
     # --- construction ------------------------------------------------------------------------
     @classmethod
     def default(cls, units: str = "us") -> Calibration:

@@ -31,6 +31,12 @@ class SimDriver(ServoDriver):
     def bytes_per_update(self) -> int:
         return 0
 
+    @property
+    def calibrated(self) -> bool:
+        # nothing moves: a dry run's servos are the commanded angle by construction, with no
+        # mechanism a calibration could describe (the emulator's servos count so, too)
+        return True
+
     def open(self) -> SimDriver:
         if self.log_path:
             from sim.errors import InputError
