@@ -454,8 +454,11 @@ class GcsBridge:
         mode_problem = None
         if self.modes.mode != "MANUAL":
             mode_problem = self.modes.problem(self.modes.mode, self.vehicle.estimate())
+        # the board's status bits and BOARD_INFO flag (protocols.vehicle); None: not said
+        driver_ok, calibrated = self.vehicle.servo_health()
         return prearm_failure(ArmingInputs(fresh, problem, self.vehicle.health(), mode_problem,
-                                           self.health.batt_low_volt), int(self.arming.check))
+                                           self.health.batt_low_volt, driver_ok, calibrated),
+                              int(self.arming.check))
 
     def arm(self) -> bool:
         """Arm after the pre-arm checks; a refusal is said in a STATUSTEXT and returns False

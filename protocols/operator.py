@@ -79,8 +79,10 @@ class SteppedVehicle:
         """ArduSub's pre-arm checks on this vehicle now (``sim.failsafe.prearm_failure``,
         as ``mavlink serve`` runs them): the first failing one's "PreArm: ..." line, or
         None.  The board answering and fresh (its last frame within the link's stale
-        limit), no leak, the battery above ``batt_low_volt``; teleop arms in manual, so no
-        mode's sensors are checked here (an assist key refuses on its own, with why)."""
+        limit), no leak, its servo driver healthy and a servo calibration loaded (what the
+        board's status and BOARD_INFO say; a vehicle that cannot say is refused), the
+        battery above ``batt_low_volt``; teleop arms in manual, so no mode's sensors are
+        checked here (an assist key refuses on its own, with why)."""
         from sim.failsafe import ArmingInputs, prearm_failure
 
         from .vehicle import STALE_AFTER_S
@@ -90,12 +92,16 @@ class SteppedVehicle:
         problem = None
         if not fresh:
             problem = "no status yet" if silent is None else f"silent {silent:.1f} s"
+        servo_health = getattr(self.vehicle, "servo_health", None)
         try:
             health = self.health()
+            # (driver healthy, calibration loaded); a vehicle without the accessor says
+            # neither: not known, refused (SimVehicle and BoardVehicle both have it)
+            driver_ok, calibrated = (None, None) if servo_health is None else servo_health()
         except InputError as exc:
             return f"PreArm: Board not answering: {exc}"
-        return prearm_failure(ArmingInputs(fresh, problem, health, mode_problem, batt_low_volt),
-                              int(arming_check))
+        return prearm_failure(ArmingInputs(fresh, problem, health, mode_problem, batt_low_volt,
+                                           driver_ok, calibrated), int(arming_check))
 
     # --- stepping -------------------------------------------------------------------------
     def step(self, command):

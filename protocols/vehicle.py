@@ -45,6 +45,10 @@ from .transport import DEFAULT_BAUD, Link, LoopPair, classify, open_link, scheme
 STATUS_PERIOD_S = 0.1
 STALE_AFTER_S = 3 * STATUS_PERIOD_S
 LINK_LOST_AFTER_S = 0.5
+# SQUID_BOARD_INFO comes at 1 Hz: three missed and the one held may be another board's (a
+# restart, a reconnect); the pre-arm check then asks for it, waiting at most INFO_REQUEST_S
+INFO_STALE_S = 3.0
+INFO_REQUEST_S = 0.5
 
 
 # the sensor frames a real board sends beside ATTITUDE (docs/protocol.md, "Sensor telemetry")
@@ -304,6 +308,12 @@ class SimVehicle:
 
         return Health()
 
+    def servo_health(self) -> tuple[bool | None, bool | None]:
+        """(driver healthy, calibration loaded) for the pre-arm checks: the in-process model
+        has no servos -- no driver that could fail (healthy by construction) and nothing to
+        calibrate (not applicable, so not a reason to refuse)."""
+        return True, True
+
     def pressure_reading(self) -> tuple[float, float, float]:
         """(absolute mbar, above the surface mbar, temperature cdegC) as an MS5837 would read
         the model's depth (standard atmosphere at the surface, 20 °C water)."""
@@ -362,6 +372,7 @@ class BoardVehicle:
         self._model_checked = False
         self._lockstep: bool | None = None  # asked once (supports_lockstep)
         self._info: m.BoardInfo | None = None
+        self._info_rx: float | None = None  # when the last SQUID_BOARD_INFO arrived
         self._write_lock = threading.Lock()
         self._cond = threading.Condition()
         self._stop = threading.Event()
@@ -497,6 +508,7 @@ class BoardVehicle:
                 self._board_heartbeat = msg
             elif isinstance(msg, m.BoardInfo):
                 self._info = msg
+                self._info_rx = self._last_rx
             else:
                 return
             self._cond.notify_all()
@@ -590,6 +602,25 @@ class BoardVehicle:
             kw["enclosure_pressure_pa"] = p * 100.0 if p == p else None  # hPa; NaN: none
             kw["enclosure_temperature_c"] = enclosure["temperature"] / 100.0
         return Health(**kw)
+
+    def servo_health(self) -> tuple[bool | None, bool | None]:
+        """(driver healthy, calibration loaded) as the board says them now, None where it
+        does not say: the driver from a fresh SQUID_BOARD_STATUS (no SQUID_FAULT_SERVO_DRIVER;
+        None without one), the calibration from SQUID_BOARD_INFO's flag 64 (sent at 1 Hz:
+        one younger than :data:`INFO_STALE_S`, else asked for once; None if none comes)."""
+        driver = None
+        if self.status_age_s() <= STALE_AFTER_S:
+            status = self._status
+            driver = status is not None and m.Fault.SERVO_DRIVER not in status.faults
+        info, rx = self._info, self._info_rx
+        if info is None or rx is None or time.monotonic() - rx > INFO_STALE_S:
+            info = None
+            if driver is not None:  # it answers: ask (an old one may be another board's)
+                try:
+                    info = self.board_info(timeout=INFO_REQUEST_S)
+                except InputError:
+                    info = None
+        return driver, None if info is None else info.calibrated
 
     def estimate(self):
         """The state as the controller knows it now (:class:`sim.estimation.Estimate`): the

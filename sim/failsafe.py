@@ -266,7 +266,8 @@ def surface_command(depth_m: float | None) -> FinCommand | None:
 ARMING_CHECK_ALL = 1
 ARMING_CHECK_INS = 1 << 3        # inertial sensors: the IMU the mode needs
 ARMING_CHECK_BATTERY = 1 << 8
-ARMING_CHECK_SYSTEM = 1 << 12    # the board answering, fresh, servo driver healthy, no leak
+ARMING_CHECK_SYSTEM = 1 << 12    # the board answering and fresh, no leak, servo driver
+#                                  healthy, servo calibration loaded
 ARMING_CHECK_PARAMETERS = 1 << 4  # the mode's sensors
 
 
@@ -279,12 +280,20 @@ class ArmingInputs:
     health: Health = Health()
     mode_problem: str | None = None   # the selected mode's missing sensor (sim.modes)
     batt_low_volt: float = 7.0
+    # the board's servos (SQUID_FAULT_SERVO_DRIVER, SQUID_BOARD_INFO flag 64): True healthy /
+    # loaded, False not, None not known -- refused like False, never taken as healthy.  The
+    # defaults are the in-process model's: no servos, so no driver to fail and nothing to
+    # calibrate; a board client passes what its board says
+    servo_driver_healthy: bool | None = True
+    calibration_loaded: bool | None = True
 
 
 def prearm_failure(inputs: ArmingInputs, arming_check: int = ARMING_CHECK_ALL) -> str | None:
     """The first failing check as ArduPilot words it ("PreArm: ..."), or None to arm.
-    ``arming_check``: ARMING_CHECK; a cleared bit skips that check (0 skips all: ArduPilot's
-    "Arming checks disabled")."""
+    In order: the board answering and fresh, no leak, the servo driver healthy, a servo
+    calibration loaded (ARMING_CHECK_SYSTEM), the battery above ``batt_low_volt``
+    (ARMING_CHECK_BATTERY), the selected mode's sensors.  ``arming_check``: ARMING_CHECK; a
+    cleared bit skips that check (0 skips all: ArduPilot's "Arming checks disabled")."""
 
     def on(bit: int) -> bool:
         return bool(arming_check & ARMING_CHECK_ALL or arming_check & bit)
@@ -295,6 +304,12 @@ def prearm_failure(inputs: ArmingInputs, arming_check: int = ARMING_CHECK_ALL) -
             return f"PreArm: Board not answering: {inputs.board_problem or 'no status'}"
         if h.leak:
             return "PreArm: Leak Detected"
+        if not inputs.servo_driver_healthy:  # <= 50 characters: one STATUSTEXT frame
+            return ("PreArm: Servo driver health unknown" if inputs.servo_driver_healthy is None
+                    else "PreArm: Servo driver unhealthy")
+        if not inputs.calibration_loaded:
+            return ("PreArm: Servo calibration unknown" if inputs.calibration_loaded is None
+                    else "PreArm: Servo calibration not loaded")
     if on(ARMING_CHECK_BATTERY) and h.voltage_v is not None and inputs.batt_low_volt > 0 \
             and h.voltage_v < inputs.batt_low_volt:
         # <= 50 characters: one STATUSTEXT frame
