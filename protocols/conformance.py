@@ -6,6 +6,8 @@ so it can send garbage, flipped bits, forged signatures and replays) and checks 
 board answers against docs/protocol.md, each check with the figure it measured:
 
 identity and version (HEARTBEAT as MAV_TYPE_SUBMARINE, SQUID_BOARD_INFO), telemetry rates,
+the failsafe inputs in the status (supply = the battery monitor's, LEAK bit = the detector's,
+servo driver healthy),
 TIMESYNC round trip, a safe state before anyone arms, ARM/DISARM acknowledged, every command
 message of the dialect applied and reported (SQUID_FIN_WAVE, SQUID_CAUDAL, SQUID_TRIM,
 SQUID_RAY_SETPOINTS, SQUID_ALL_STOP, COMMAND_LONG request / unsupported / reboot,
@@ -37,6 +39,12 @@ from . import messages as m
 SUBMARINE = 12
 WAVE = m.FinWaveSet(1.0, 45.0, 0.0, 1.0, 1.0, 45.0, 0.0, 1.0)
 FLAT_LIMIT_S = 0.5
+# the failsafe inputs a board reports beside its status (docs/protocol.md, "Sensor telemetry")
+MSG_BATTERY_STATUS = 147
+MSG_NAMED_VALUE_INT = 252
+# a status's supply and a BATTERY_STATUS are two readings of one pack a few hundred ms apart
+# at rest (the simulated one: 10 mV noise, 20 mV sag at idle): they agree this closely
+SUPPLY_MATCH_V = 0.25
 
 
 @dataclass
@@ -250,6 +258,48 @@ class Suite:
         ok = st >= 8.0 and ra >= 8.0 and 0.4 <= hb <= 2.0
         self.add("telemetry rates", ok, f"status {st:.1f} Hz, ray angles {ra:.1f} Hz, "
                  f"heartbeat {hb:.1f} Hz", "docs: 10 Hz, 10 Hz, 1 Hz")
+        self._failsafe_inputs(msgs)
+
+    def _failsafe_inputs(self, msgs):
+        """The status's failsafe inputs agree with the board's own reports of them, in the
+        same 2 s at rest (no extra wait): its supply is its battery monitor's voltage, its
+        LEAK bit is its leak detector's reading (none without a detector), and its servo
+        driver is healthy (a board under test must be driving its servos)."""
+        statuses = [x for _, x in msgs if isinstance(x, m.BoardStatus)]
+        battery = [x.fields["voltages"][0] / 1000.0 for _, x in msgs
+                   if isinstance(x, m.RawMessage) and x.msg_id == MSG_BATTERY_STATUS
+                   and x.fields["voltages"][0] != 0xFFFF]
+        leaks = [bool(x.fields["value"]) for _, x in msgs
+                 if isinstance(x, m.RawMessage) and x.msg_id == MSG_NAMED_VALUE_INT
+                 and bytes(x.fields["name"]).rstrip(b"\0") == b"LEAK"]
+        if not statuses:
+            self.add("failsafe inputs in the status", False, "", "no SQUID_BOARD_STATUS")
+            return
+        problems = []
+        if battery:
+            lo, hi = min(battery) - SUPPLY_MATCH_V, max(battery) + SUPPLY_MATCH_V
+            off = [s.supply_voltage_v for s in statuses
+                   if s.supply_voltage_v is None or not lo <= s.supply_voltage_v <= hi]
+            if off:
+                problems.append(f"supply {off[0]} V against BATTERY_STATUS "
+                                f"{min(battery):.2f}-{max(battery):.2f} V")
+        wet = [m.Fault.LEAK in s.faults for s in statuses]
+        if not leaks and any(wet):
+            problems.append("SQUID_FAULT_LEAK set without a leak detector's report")
+        elif leaks and len(set(leaks)) == 1 and any(w != leaks[0] for w in wet):
+            problems.append(f"SQUID_FAULT_LEAK disagrees with LEAK = {int(leaks[0])}")
+        sick = sum(m.Fault.SERVO_DRIVER in s.faults for s in statuses)
+        if sick:
+            problems.append(f"SQUID_FAULT_SERVO_DRIVER in {sick} of {len(statuses)} statuses")
+        info = getattr(self, "info", None)
+        figure = (f"supply {statuses[-1].supply_voltage_v} V"
+                  + (f", battery {battery[-1]:.2f} V" if battery else ", no battery monitor")
+                  + (f", leak {int(leaks[-1])}" if leaks else ", no leak detector")
+                  + ("" if info is None else
+                     f", calibration {'loaded' if info.calibrated else 'NOT loaded'}"))
+        self.add("failsafe inputs in the status", not problems, figure,
+                 "; ".join(problems) or "supply = battery monitor, LEAK bit = detector, "
+                 "servo driver healthy")
 
     def _timesync(self, p: _Probe):
         rtts = []

@@ -49,6 +49,9 @@ LINK_LOST_AFTER_S = 0.5
 # restart, a reconnect); the pre-arm check then asks for it, waiting at most INFO_REQUEST_S
 INFO_STALE_S = 3.0
 INFO_REQUEST_S = 0.5
+# the slowest failsafe-input report a board sends is 1 Hz (the simulated enclosure; BOARD_INFO):
+# a client that has listened this long since connecting has heard each once
+HEALTH_LISTEN_S = 1.1
 
 
 # the sensor frames a real board sends beside ATTITUDE (docs/protocol.md, "Sensor telemetry")
@@ -359,6 +362,7 @@ class BoardVehicle:
         # (ArduSub's main-loop failsafe); None: stream until told otherwise (a one-shot CLI)
         self.command_ttl_s = command_ttl_s
         self._renewed = time.monotonic()
+        self._created = self._renewed
         self.stalled = False  # the last command went stale (the loop behind it stopped)
         self.link = link
         self.dt = dt
@@ -602,6 +606,17 @@ class BoardVehicle:
             kw["enclosure_pressure_pa"] = p * 100.0 if p == p else None  # hPa; NaN: none
             kw["enclosure_temperature_c"] = enclosure["temperature"] / 100.0
         return Health(**kw)
+
+    def failsafe_inputs(self, listen_s: float = HEALTH_LISTEN_S):
+        """What the board says of its failsafe inputs, once this client has listened long
+        enough to hear each report (``listen_s`` since it connected; they come at 1-10 Hz):
+        ``(sim.failsafe.Health, servo driver healthy, calibration loaded)``, each None where
+        the board did not say (``board status``)."""
+        left = self._created + listen_s - time.monotonic()
+        if left > 0:
+            time.sleep(left)
+        driver, calibrated = self.servo_health()
+        return self.health(), driver, calibrated
 
     def servo_health(self) -> tuple[bool | None, bool | None]:
         """(driver healthy, calibration loaded) as the board says them now, None where it

@@ -70,8 +70,37 @@ def _status_dict(status) -> dict:
     }
 
 
-def _print_status(target: str, status, output: OutputFormat, extra: dict | None = None) -> None:
-    data = {"target": target, **_status_dict(status), **(extra or {})}
+def _inputs_dict(health, driver_healthy, calibrated) -> dict:
+    """The failsafe inputs as the board sent them (None: it did not say)."""
+    return {"battery": None if health.voltage_v is None else {
+                "voltage_v": health.voltage_v, "current_a": health.current_a,
+                "consumed_mah": health.consumed_mah, "remaining_pct": health.remaining_pct},
+            "leak": health.leak,
+            "enclosure": {"pressure_hpa": None if health.enclosure_pressure_pa is None
+                          else health.enclosure_pressure_pa / 100.0,
+                          "temperature_c": health.enclosure_temperature_c},
+            "servo_driver_healthy": driver_healthy, "calibration_loaded": calibrated}
+
+
+def _said(value, yes: str, no: str) -> str:
+    return "not reported" if value is None else yes if value else no
+
+
+def _input_rows(data: dict) -> list:
+    b, e = data["battery"], data["enclosure"]
+    return [
+        ["battery [V / A / % left]", "not reported" if b is None else
+         f"{fmt(b['voltage_v'], 4)} / {fmt(b['current_a'], 3)} / {fmt(b['remaining_pct'])}"],
+        ["leak", _said(data["leak"], "WATER DETECTED", "dry")],
+        ["enclosure [hPa / °C]", f"{fmt(e['pressure_hpa'], 6)} / {fmt(e['temperature_c'], 4)}"
+         if e["pressure_hpa"] is not None or e["temperature_c"] is not None else "not reported"],
+        ["servo driver", _said(data["servo_driver_healthy"], "healthy", "UNHEALTHY")],
+        ["servo calibration", _said(data["calibration_loaded"], "loaded", "NOT LOADED")]]
+
+
+def _print_status(target: str, status, output: OutputFormat, extra: dict | None = None,
+                  inputs: dict | None = None) -> None:
+    data = {"target": target, **_status_dict(status), **(inputs or {}), **(extra or {})}
     if output is OutputFormat.json:
         print_json(data)
         return
@@ -86,6 +115,8 @@ def _print_status(target: str, status, output: OutputFormat, extra: dict | None 
             ["last command age [ms]", data["last_command_age_ms"]],
             ["commands received / rejected", f"{data['commands_received']} / {data['commands_rejected']}"],
             ["largest ray angle [deg]", data["max_ray_angle_deg"]]]
+    if inputs is not None:
+        rows += _input_rows(data)
     for k, v in (extra or {}).items():
         rows.append([k, v])
     print_table(f"Board {target}", ["field", "value"], rows, justify_numbers=False)
@@ -216,9 +247,12 @@ def ping(target: str = _TARGET, count: int = typer.Option(10, "--count", "-c", h
 @app.command()
 def status(target: str = _TARGET, baud: int = _BAUD, key: Path = _KEY,
            output: OutputFormat = _FORMAT) -> None:
-    """The board's status: armed, failsafe, applied wave, supply, faults, command age."""
+    """The board's status: armed, failsafe, applied wave, supply, faults, command age, and
+    its failsafe inputs: battery, leak, enclosure, servo driver health and calibration (as
+    the board sends them; about 1 s to hear each once)."""
     with _connect(target, baud, key) as v:
-        _print_status(target, v.status(), output)
+        inputs = _inputs_dict(*v.failsafe_inputs())
+        _print_status(target, v.status(), output, inputs=inputs)
 
 
 @app.command()
