@@ -256,15 +256,20 @@ class Suite:
 
         st, ra, hb = rate(m.BoardStatus), rate(m.RayAngles), rate(m.Heartbeat)
         ok = st >= 8.0 and ra >= 8.0 and 0.4 <= hb <= 2.0
-        self.add("telemetry rates", ok, f"status {st:.1f} Hz, ray angles {ra:.1f} Hz, "
-                 f"heartbeat {hb:.1f} Hz", "docs: 10 Hz, 10 Hz, 1 Hz")
-        self._failsafe_inputs(msgs)
+        # one check (one line) for what these 2 s show: the rates, and the failsafe inputs
+        inputs_problems, inputs_figure = self._failsafe_inputs(msgs)
+        self.add("telemetry rates and failsafe inputs", ok and not inputs_problems,
+                 f"status {st:.1f} Hz, ray angles {ra:.1f} Hz, heartbeat {hb:.1f} Hz; "
+                 + inputs_figure,
+                 "; ".join(inputs_problems) or "docs: 10 Hz, 10 Hz, 1 Hz; supply = battery "
+                 "monitor, LEAK bit = detector, servo driver healthy")
 
-    def _failsafe_inputs(self, msgs):
-        """The status's failsafe inputs agree with the board's own reports of them, in the
-        same 2 s at rest (no extra wait): its supply is its battery monitor's voltage, its
-        LEAK bit is its leak detector's reading (none without a detector), and its servo
-        driver is healthy (a board under test must be driving its servos)."""
+    def _failsafe_inputs(self, msgs) -> tuple[list[str], str]:
+        """Whether the status's failsafe inputs agree with the board's own reports of them
+        in the same 2 s at rest (no extra wait): its supply is its battery monitor's voltage,
+        its LEAK bit is its leak detector's reading (none without a detector), and its servo
+        driver is healthy (a board under test must be driving its servos).  (problems,
+        figure)."""
         statuses = [x for _, x in msgs if isinstance(x, m.BoardStatus)]
         battery = [x.fields["voltages"][0] / 1000.0 for _, x in msgs
                    if isinstance(x, m.RawMessage) and x.msg_id == MSG_BATTERY_STATUS
@@ -273,8 +278,7 @@ class Suite:
                  if isinstance(x, m.RawMessage) and x.msg_id == MSG_NAMED_VALUE_INT
                  and bytes(x.fields["name"]).rstrip(b"\0") == b"LEAK"]
         if not statuses:
-            self.add("failsafe inputs in the status", False, "", "no SQUID_BOARD_STATUS")
-            return
+            return ["no SQUID_BOARD_STATUS"], ""
         problems = []
         if battery:
             lo, hi = min(battery) - SUPPLY_MATCH_V, max(battery) + SUPPLY_MATCH_V
@@ -297,9 +301,7 @@ class Suite:
                   + (f", leak {int(leaks[-1])}" if leaks else ", no leak detector")
                   + ("" if info is None else
                      f", calibration {'loaded' if info.calibrated else 'NOT loaded'}"))
-        self.add("failsafe inputs in the status", not problems, figure,
-                 "; ".join(problems) or "supply = battery monitor, LEAK bit = detector, "
-                 "servo driver healthy")
+        return problems, figure
 
     def _timesync(self, p: _Probe):
         rtts = []
