@@ -581,7 +581,8 @@ class BoardVehicle:
 
     def health(self):
         """The board's failsafe inputs now (:class:`sim.failsafe.Health`): each from its last
-        report if younger than ``sim.failsafe.HEALTH_STALE_S``, else None (unknown)."""
+        report if younger than ``sim.failsafe.HEALTH_STALE_S``, else None (unknown); a leak
+        also from a fresh status's SQUID_FAULT_LEAK."""
         from sim.failsafe import HEALTH_STALE_S, Health
 
         now = time.monotonic()
@@ -600,6 +601,11 @@ class BoardVehicle:
         leak = fresh.get(_MSG_NAMED_VALUE_INT)
         if leak is not None and bytes(leak["name"]).rstrip(b"\0") == b"LEAK":
             kw["leak"] = bool(leak["value"])
+        status = self._status if self.status_age_s() <= STALE_AFTER_S else None
+        if status is not None and m.Fault.LEAK in status.faults:
+            # the board's own status says water (SQUID_FAULT_LEAK, 10 Hz): wet even before
+            # its LEAK report is heard, or while those are lost; its absence says nothing
+            kw["leak"] = True
         enclosure = fresh.get(_MSG_SCALED_PRESSURE2)
         if enclosure is not None:
             p = float(enclosure["press_abs"])

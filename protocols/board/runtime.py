@@ -49,6 +49,12 @@ class ServedBoard(BoardCore):
         # failsafe bound is not keeping the fins' failsafe, and cannot say it is healthy
         self.servo_stale_s = FLAT_BOUND_S
 
+    def _reboot(self, now: float, keep_clock: bool = False) -> None:
+        super()._reboot(now, keep_clock)
+        reset = getattr(getattr(self, "sensors", None), "reset", None)
+        if reset is not None:  # simulated sensors: their clocks restart with the board's
+            reset()
+
     def failsafe_inputs(self, now: float) -> dict:
         inputs = getattr(self.sensors, "failsafe_inputs", None)
         return {} if inputs is None else inputs()

@@ -539,6 +539,7 @@ class PhysicsSensorSet:
         self.truth = truth
         self.core = None
         self._boot = time.monotonic()
+        self._reset_pending = False
         self._queue: list = []
         self._lock = threading.Lock()
         self._stop = threading.Event()
@@ -551,6 +552,13 @@ class PhysicsSensorSet:
     def attach(self, core) -> PhysicsSensorSet:
         self.core = core
         return self
+
+    def reset(self) -> None:
+        """The board rebooted (its time is 0 again): the sensors' clocks restart with it --
+        they had their next reading due at the old board time, and sent nothing until the new
+        one caught up.  The model keeps swimming: a board's reboot does not move the robot.
+        Done by the sensor thread at its next step (it alone samples)."""
+        self._reset_pending = True
 
     def board_time(self) -> float:
         """The board's time since boot (the sensors' and the faults' clock)."""
@@ -611,6 +619,9 @@ class PhysicsSensorSet:
                 if command != last:  # the same object while unchanged: no re-pack per step
                     last = command
             self.sim.step(last)
+            if self._reset_pending:
+                self._reset_pending = False
+                self.sensors.reset()
             t = self.board_time()
             if self.truth is not None:
                 self.truth.write(t, self.sim.state)
