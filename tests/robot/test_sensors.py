@@ -126,3 +126,38 @@ def test_sensor_specs_fail_in_one_line(text, words):
 
     with pytest.raises(InputError, match=words):
         open_sensors(text)
+
+
+def test_bno055_die_temperature_is_the_enclosure_input(imu):
+    """The chip's TEMP register (0x34, a signed byte, 1 °C a count) through Adafruit's
+    ``temperature``: SCALED_PRESSURE2 with the temperature and press_abs NaN (no enclosure
+    barometer), which the client reads as a temperature and an unknown pressure."""
+    from protocols.board.runtime import ServedBoard
+    from protocols.sensors import MSG_SCALED_PRESSURE2, SensorSet
+    from protocols.transport import LoopPair
+    from protocols.vehicle import BoardVehicle
+
+    bus, sensor = imu
+    bus.set_euler(0.0, 0.0, 0.0)
+    bus.regs[0x28][0x34] = 0xFD  # -3 °C: the driver reads it signed
+    assert sensor.temperature_c() == -3.0
+    bus.regs[0x28][0x34] = 41
+    sensors = SensorSet(imu=sensor)
+    pair = LoopPair()
+    board = ServedBoard(pair.b, sensors=sensors)
+    client = BoardVehicle(pair.a, check_model=False)
+    try:
+        sensors.poll()
+        board.send_telemetry()
+        deadline = time.monotonic() + 2.0
+        while client.health().enclosure_temperature_c is None and time.monotonic() < deadline:
+            time.sleep(0.01)
+        h = client.health()
+        assert h.enclosure_temperature_c == 41.0 and h.enclosure_pressure_pa is None
+        frame = client._health_frames[MSG_SCALED_PRESSURE2][1]
+        assert frame["temperature"] == 4100 and math.isnan(frame["press_abs"])
+        # the battery and leak inputs of a board without them: absent, not "fine"
+        assert sensors.failsafe_inputs() == {}
+    finally:
+        client.close()
+        pair.close()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from sim.failsafe import (
     ARMING_CHECK_BATTERY,
+    ARMING_CHECK_SYSTEM,
     ArmingInputs,
     Health,
     HealthFailsafes,
@@ -91,3 +92,33 @@ def test_prearm_names_the_first_failing_check_and_arming_check_relaxes_it():
     assert "Battery" in prearm_failure(ArmingInputs(False, None, low), ARMING_CHECK_BATTERY)
     assert prearm_failure(ArmingInputs(True, None, Health(), "ALT_HOLD needs depth: none")) == \
         "PreArm: ALT_HOLD needs depth: none"
+
+
+def test_prearm_servo_driver_and_calibration_after_the_leak_and_before_the_battery():
+    low = Health(voltage_v=6.8, leak=False)
+
+    def arm(health=low, driver=True, calibrated=True, check=1):
+        return prearm_failure(ArmingInputs(True, None, health, None, 7.0, driver, calibrated),
+                              check)
+
+    assert arm(driver=False) == "PreArm: Servo driver unhealthy"
+    assert arm(driver=None) == "PreArm: Servo driver health unknown"  # never taken as healthy
+    assert arm(calibrated=False) == "PreArm: Servo calibration not loaded"
+    assert arm(calibrated=None) == "PreArm: Servo calibration unknown"
+    # the order: board answering, leak, servo driver, calibration, battery
+    assert arm(Health(voltage_v=6.8, leak=True), False, False) == "PreArm: Leak Detected"
+    assert arm(driver=False, calibrated=False) == "PreArm: Servo driver unhealthy"
+    assert prearm_failure(ArmingInputs(False, "silent 0.6 s", low, None, 7.0, False, False)) == \
+        "PreArm: Board not answering: silent 0.6 s"
+    assert arm().startswith("PreArm: Battery 1 ")  # both pass: the next check speaks
+    # ARMING_CHECK: the system bit covers them; without it (only the battery bit) they are
+    # skipped, with it alone they stay; 0 skips everything
+    assert arm(driver=False, calibrated=False, check=ARMING_CHECK_BATTERY).startswith(
+        "PreArm: Battery 1 ")
+    assert arm(Health(voltage_v=8.0), False, check=ARMING_CHECK_SYSTEM) == \
+        "PreArm: Servo driver unhealthy"
+    assert arm(driver=None, calibrated=None, check=0) is None
+    assert all(len(arm(driver=d, calibrated=c)) <= 50  # one STATUSTEXT each
+               for d, c in ((False, True), (None, True), (True, False), (True, None)))
+    # the in-process model's inputs (the defaults): no servos, nothing to refuse on them
+    assert prearm_failure(ArmingInputs(True, None, Health(voltage_v=8.0))) is None
