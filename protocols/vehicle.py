@@ -45,6 +45,13 @@ from .transport import DEFAULT_BAUD, Link, LoopPair, classify, open_link, scheme
 STATUS_PERIOD_S = 0.1
 STALE_AFTER_S = 3 * STATUS_PERIOD_S
 LINK_LOST_AFTER_S = 0.5
+# SQUID_BOARD_INFO comes at 1 Hz: three missed and the one held may be another board's (a
+# restart, a reconnect); the pre-arm check then asks for it, waiting at most INFO_REQUEST_S
+INFO_STALE_S = 3.0
+INFO_REQUEST_S = 0.5
+# the slowest failsafe-input report a board sends is 1 Hz (the simulated enclosure; BOARD_INFO):
+# a client that has listened this long since connecting has heard each once
+HEALTH_LISTEN_S = 1.1
 
 
 # the sensor frames a real board sends beside ATTITUDE (docs/protocol.md, "Sensor telemetry")
@@ -304,6 +311,12 @@ class SimVehicle:
 
         return Health()
 
+    def servo_health(self) -> tuple[bool | None, bool | None]:
+        """(driver healthy, calibration loaded) for the pre-arm checks: the in-process model
+        has no servos -- no driver that could fail (healthy by construction) and nothing to
+        calibrate (not applicable, so not a reason to refuse)."""
+        return True, True
+
     def pressure_reading(self) -> tuple[float, float, float]:
         """(absolute mbar, above the surface mbar, temperature cdegC) as an MS5837 would read
         the model's depth (standard atmosphere at the surface, 20 °C water)."""
@@ -349,6 +362,7 @@ class BoardVehicle:
         # (ArduSub's main-loop failsafe); None: stream until told otherwise (a one-shot CLI)
         self.command_ttl_s = command_ttl_s
         self._renewed = time.monotonic()
+        self._created = self._renewed
         self.stalled = False  # the last command went stale (the loop behind it stopped)
         self.link = link
         self.dt = dt
@@ -362,6 +376,7 @@ class BoardVehicle:
         self._model_checked = False
         self._lockstep: bool | None = None  # asked once (supports_lockstep)
         self._info: m.BoardInfo | None = None
+        self._info_rx: float | None = None  # when the last SQUID_BOARD_INFO arrived
         self._write_lock = threading.Lock()
         self._cond = threading.Condition()
         self._stop = threading.Event()
@@ -497,6 +512,7 @@ class BoardVehicle:
                 self._board_heartbeat = msg
             elif isinstance(msg, m.BoardInfo):
                 self._info = msg
+                self._info_rx = self._last_rx
             else:
                 return
             self._cond.notify_all()
@@ -565,7 +581,8 @@ class BoardVehicle:
 
     def health(self):
         """The board's failsafe inputs now (:class:`sim.failsafe.Health`): each from its last
-        report if younger than ``sim.failsafe.HEALTH_STALE_S``, else None (unknown)."""
+        report if younger than ``sim.failsafe.HEALTH_STALE_S``, else None (unknown); a leak
+        also from a fresh status's SQUID_FAULT_LEAK."""
         from sim.failsafe import HEALTH_STALE_S, Health
 
         now = time.monotonic()
@@ -584,12 +601,47 @@ class BoardVehicle:
         leak = fresh.get(_MSG_NAMED_VALUE_INT)
         if leak is not None and bytes(leak["name"]).rstrip(b"\0") == b"LEAK":
             kw["leak"] = bool(leak["value"])
+        status = self._status if self.status_age_s() <= STALE_AFTER_S else None
+        if status is not None and m.Fault.LEAK in status.faults:
+            # the board's own status says water (SQUID_FAULT_LEAK, 10 Hz): wet even before
+            # its LEAK report is heard, or while those are lost; its absence says nothing
+            kw["leak"] = True
         enclosure = fresh.get(_MSG_SCALED_PRESSURE2)
         if enclosure is not None:
             p = float(enclosure["press_abs"])
             kw["enclosure_pressure_pa"] = p * 100.0 if p == p else None  # hPa; NaN: none
             kw["enclosure_temperature_c"] = enclosure["temperature"] / 100.0
         return Health(**kw)
+
+    def failsafe_inputs(self, listen_s: float = HEALTH_LISTEN_S):
+        """What the board says of its failsafe inputs, once this client has listened long
+        enough to hear each report (``listen_s`` since it connected; they come at 1-10 Hz):
+        ``(sim.failsafe.Health, servo driver healthy, calibration loaded)``, each None where
+        the board did not say (``board status``)."""
+        left = self._created + listen_s - time.monotonic()
+        if left > 0:
+            time.sleep(left)
+        driver, calibrated = self.servo_health()
+        return self.health(), driver, calibrated
+
+    def servo_health(self) -> tuple[bool | None, bool | None]:
+        """(driver healthy, calibration loaded) as the board says them now, None where it
+        does not say: the driver from a fresh SQUID_BOARD_STATUS (no SQUID_FAULT_SERVO_DRIVER;
+        None without one), the calibration from SQUID_BOARD_INFO's flag 64 (sent at 1 Hz:
+        one younger than :data:`INFO_STALE_S`, else asked for once; None if none comes)."""
+        driver = None
+        if self.status_age_s() <= STALE_AFTER_S:
+            status = self._status
+            driver = status is not None and m.Fault.SERVO_DRIVER not in status.faults
+        info, rx = self._info, self._info_rx
+        if info is None or rx is None or time.monotonic() - rx > INFO_STALE_S:
+            info = None
+            if driver is not None:  # it answers: ask (an old one may be another board's)
+                try:
+                    info = self.board_info(timeout=INFO_REQUEST_S)
+                except InputError:
+                    info = None
+        return driver, None if info is None else info.calibrated
 
     def estimate(self):
         """The state as the controller knows it now (:class:`sim.estimation.Estimate`): the
