@@ -41,6 +41,9 @@ CASES: dict[str, tuple[str, list[str], str | None]] = {
     "battery-low": (_fault("battery", "bias", bias=-1.5), [], None),
     # ALT_HOLD taken while the depth sensor works; it drops out before the arm
     "mode-sensor": (_fault("depth", "dropout", start_s=12.0), ["mode ALT_HOLD"], "wait-depth"),
+    # every servo write fails (the driver lost its bus): SQUID_FAULT_SERVO_DRIVER; the fault
+    # starts after the board's first writes, as a controller that dies in service
+    "servo-driver": (_fault("servo", "dropout", start_s=0.5), [], None),
     # the board process stopped (SIGSTOP): its link goes silent
     "board-silent": ("", [], "stop-board"),
     # the same leak, ARMING_CHECK 0: ArduPilot's "checks disabled" -- arms
