@@ -541,7 +541,7 @@ class GcsBridge:
                 self.mapper.neutral()
                 self.statustext(core.SEVERITY_WARNING, why)
         if command is None:
-            command = self.mapper.command()
+            command = self._gcs_wave_command() or self.mapper.command()
         if command == self._sent_command:
             return
         try:
@@ -665,6 +665,7 @@ class GcsBridge:
             if msg.target != self.system_id:  # as ArduSub: only input addressed to us drives
                 self.stats.ignored_targets += 1
                 return
+            self._gcs_wave = None  # the pilot's sticks take over from a direct fin command
             self.stats.manual_controls += 1
             sample = core.input_from_manual_control(msg.x, msg.y, msg.z, msg.r, msg.buttons)
             self._pilot_sample(sample, now)
@@ -672,8 +673,15 @@ class GcsBridge:
             if msg.target_system != self.system_id:  # pilot input: never from a broadcast
                 self.stats.ignored_targets += 1
                 return
+            self._gcs_wave = None  # the pilot's sticks take over from a direct fin command
             channels = [getattr(msg, f"chan{i}_raw") for i in range(1, 9)]
             self._pilot_sample(core.input_from_rc_override(channels, self.mapper.last), now)
+        elif name == "SQUID_FIN_WAVE":
+            # fins move only for a frame addressed to us, never for a broadcast
+            if msg.target_system == self.system_id and msg.target_component in (0, self.component_id):
+                self._gcs_fin_wave(msg, now)
+            else:
+                self.stats.ignored_targets += 1
         elif name == "COMMAND_LONG":
             if self._for_us(msg.target_system, msg.target_component):
                 self._command_long(msg)
@@ -710,6 +718,64 @@ class GcsBridge:
                 # no missions on a manual vehicle; answering stops a GCS from retrying
                 self.mav.mission_count_send(msg.get_srcSystem(), msg.get_srcComponent(), 0,
                                             getattr(msg, "mission_type", 0))
+
+    # A direct fin command from the GCS (our SQUID_FIN_WAVE, e.g. a script flying an
+    # excitation plan): (FinCommand, clock time received, the arming it was given in)
+    _gcs_wave: tuple | None = None
+    _gcs_wave_refused: str | None = None  # the last refusal said (not repeated at 20 Hz)
+
+    def _gcs_fin_wave(self, msg, now: float) -> None:
+        """SQUID_FIN_WAVE from the GCS: the fins' wave itself, taken only armed, in MANUAL
+        (not surfacing, no motor test) and inside the board's own command envelope
+        (``sim.envelope``, the limits ``protocols.board.core`` refuses a frame by). It is pilot
+        input: it feeds the pilot-input failsafe and lasts FS_PILOT_TIMEOUT after it came
+        (:meth:`_gcs_wave_command`), so fins go flat when the GCS stops; sticks
+        (MANUAL_CONTROL / RC_CHANNELS_OVERRIDE) take over from it. A refused one is said in
+        a STATUSTEXT once per reason."""
+        from sim.envelope import envelope_for
+
+        from .messages import FinWaveSet
+
+        wave = FinWaveSet(float(msg.right_freq), float(msg.right_amplitude),
+                          float(msg.right_center), float(msg.right_wave_number),
+                          float(msg.left_freq), float(msg.left_amplitude),
+                          float(msg.left_center), float(msg.left_wave_number))
+        env = envelope_for(self.param_table.params)
+        if not self.armed:
+            problem = "disarmed"
+        elif self.modes.mode != "MANUAL" or self.surfacing or self.motor_test is not None:
+            problem = ("surfacing" if self.surfacing else "a motor test runs"
+                       if self.motor_test is not None else
+                       f"mode {self.modes.mode}: fin waves are flown in MANUAL only")
+        else:
+            problem = wave.problem() or env.wave_problem(
+                "right", wave.right_freq_hz, wave.right_amplitude_deg, wave.right_center_deg,
+                wave.right_wave_number) or env.wave_problem(
+                "left", wave.left_freq_hz, wave.left_amplitude_deg, wave.left_center_deg,
+                wave.left_wave_number)
+        if problem is not None:
+            if problem != self._gcs_wave_refused:
+                self._gcs_wave_refused = problem
+                self.statustext(core.SEVERITY_WARNING, f"SQUID_FIN_WAVE ignored: {problem}")
+            return
+        self._gcs_wave_refused = None
+        self.mapper.neutral()  # when the wave ends, the sticks' old input must not come back
+        self._gcs_wave = (wave.to_fin_command(), now, self._armed_at)
+        self._failsafe_events(self.failsafe.pilot_input(now))
+        self._push_command()
+
+    def _gcs_wave_command(self):
+        """The GCS's fin command while it holds: armed in the arming it came in, MANUAL, not
+        surfacing, and younger than the pilot-input timeout; otherwise None (and forgotten)."""
+        held = self._gcs_wave
+        if held is None:
+            return None
+        command, received, armed_at = held
+        if (not self.armed or armed_at != self._armed_at or self.modes.mode != "MANUAL"
+                or self.surfacing or self.clock() - received > self.failsafe.pilot_timeout_s):
+            self._gcs_wave = None
+            return None
+        return command
 
     def _ftp_nak(self, msg) -> None:
         """No MAVLink FTP here: refuse at once.  MAVProxy (and QGC for ArduPilot) first try to

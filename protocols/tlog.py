@@ -6,6 +6,9 @@ Written as the project writes every result file: to ``PATH.partial``, flushed ev
 renamed to ``PATH`` when the run ends (an interrupted run leaves the ``.partial``); a path that
 is not a regular file (``/dev/null``, a FIFO) is written through.  A tlog has no end line of its
 own, so only the rename says it is complete.
+
+:func:`read_tlog` reads a tlog of ``mavlink serve`` back as a ``sim.flightlog.FlightLog`` for
+``squidctl sim identify`` (docs/identify.md, "Telemetry logs").
 """
 
 from __future__ import annotations
@@ -16,6 +19,10 @@ import time
 from pathlib import Path
 
 from sim.errors import InputError
+
+MAV_MODE_FLAG_SAFETY_ARMED = 128
+ARDUSUB_MANUAL = 19  # the custom mode a direct fin command is flown in
+MAV_CMD_COMPONENT_ARM_DISARM = 400
 
 
 class TlogWriter:
@@ -100,3 +107,248 @@ class FrameSplitter:
         if len(buf) > 1 << 16:
             del buf[:-512]
         return out
+
+
+def tlog_records(path: str | Path):
+    """The (time s since 1970, frame bytes) records of a tlog; a record cut off at the end (a
+    ``.partial`` of a run still going) is left out.  InputError: not a tlog."""
+    from . import codec
+
+    try:
+        data = Path(path).read_bytes()
+    except OSError as exc:
+        raise InputError(f"cannot read {path}: {exc.strerror or exc}") from None
+    pos, out = 0, []
+    while pos + 8 + 8 <= len(data):  # a stamp and the shortest frame's header
+        start = data[pos + 8]
+        if start == codec.STX:  # MAVLink 2: header, payload, CRC, signature if flagged
+            size = (codec.HEADER_LEN + data[pos + 9] + 2
+                    + (codec.SIGNATURE_LEN if data[pos + 10] & codec.INCOMPAT_SIGNED else 0))
+        elif start == 0xFE:  # MAVLink 1 (a ground station may still send it)
+            size = 6 + data[pos + 9] + 2
+        else:
+            raise InputError(f"{path}: not a MAVLink telemetry log (no frame at byte {pos + 8}; "
+                             "a tlog is an 8-byte time before each frame, as `mavlink serve "
+                             "--tlog` writes)")
+        if pos + 8 + size > len(data):
+            break
+        stamp = struct.unpack(">Q", data[pos:pos + 8])[0] / 1e6
+        out.append((stamp, data[pos + 8:pos + 8 + size]))
+        pos += 8 + size
+    return out
+
+
+def read_tlog(path: str | Path, params, sample_s: float | None = None):
+    """A tlog of ``mavlink serve`` as a flight log for ``sim identify``, its time from 0 at the
+    first row (:func:`read_tlog_on_vehicle_clock` says what it takes)."""
+    return read_tlog_on_vehicle_clock(path, params, sample_s)[1]
+
+
+def read_tlog_on_vehicle_clock(path: str | Path, params, sample_s: float | None = None):
+    """(the first row's time on the vehicle's clock [s], the log): a tlog of ``mavlink serve`` (``--tlog FILE``) -> a ``sim.flightlog.FlightLog`` on a
+    uniform grid of the vehicle's clock, for ``sim identify``.
+
+    * **The vehicle** is the system that sends ATTITUDE.  Its clock is ATTITUDE's and
+      LOCAL_POSITION_NED's ``time_boot_ms`` (the board's clock, the one ``board emulate
+      --truth`` writes); a frame the GCS sent has only the log's own stamp (the bridge's wall
+      clock), mapped onto the vehicle's by a straight-line fit of the two over the vehicle's
+      ATTITUDE frames (each stamped as it was sent).
+    * **Pose**: X, Y, Z from LOCAL_POSITION_NED, φ, θ, ψ from ATTITUDE, both turned into the
+      model's z-up frames by ``protocols.frames.ned_to_sim`` (the bridge's own conversion),
+      angles unwrapped, and interpolated linearly onto the grid -- one row per
+      LOCAL_POSITION_NED interval (``sample_s`` to choose another).  Both are the bridge's
+      *estimate* (``sim.estimation``, measurement-driven but with the model as its process
+      model), the pose a ground station is shown.  Their velocities (LOCAL_POSITION_NED's
+      vx..vz, ATTITUDE's rates) are **not** taken: they are the estimator's model-aided
+      states, and ``sim identify`` treats logged velocities as exact; the fit smooths the
+      pose instead, as for a positions-only CSV.
+    * **Fin commands**: our SQUID_FIN_WAVE, sent by the GCS to the vehicle (the bridge flies it
+      as a direct fin command, ``GcsBridge._gcs_fin_wave``).  A row's command is the one in
+      force at the middle of its interval (the interval ending at the row, as every flight
+      log), replaying the bridge's rules: in force from its arrival while the vehicle is
+      armed and in MANUAL, for FS_PILOT_TIMEOUT (the PARAM_VALUE in the log, else the
+      default) unless a newer wave comes, ended by pilot sticks (MANUAL_CONTROL,
+      RC_CHANNELS_OVERRIDE); a wave outside the vehicle's envelope (``params``) was
+      ignored; otherwise flat fins.  Arming comes from the vehicle's HEARTBEAT (1 Hz) and,
+      to the frame, from the accepted COMMAND_ACK of an arm or disarm.  The command sent
+      wins over anything derived from the applied wave, because the log holds no applied
+      wave a fit could use: SERVO_OUTPUT_RAW is the 34 rays' angles at 2 Hz, which gives a
+      fin's frequency only modulo 2 Hz (faster than the plans' waves change sign), so it is
+      not read.  The caudal fin is 0 (the bridge takes no caudal command from a GCS), BG the
+      set's.
+
+    InputError (one line) for a file that is not a tlog, one without ATTITUDE or
+    LOCAL_POSITION_NED (the bridge sends the position only with a position source), one
+    without fin commands, or with a gap in the pose."""
+    import math
+
+    import numpy as np
+
+    from sim import sixdof
+    from sim.envelope import envelope_for
+    from sim.flightlog import FlightLog
+
+    from .dialect_module import load
+    from .frames import ned_to_sim
+    from .gcs_core import Failsafes
+    from .messages import FinWaveSet
+
+    records = tlog_records(path)
+    mav = load().MAVLink(None)
+    decoded = []
+    for stamp, frame in records:
+        try:
+            decoded.append((stamp, mav.decode(bytearray(frame))))
+        except Exception:  # a message of another dialect (ardupilotmega's EKF_STATUS_REPORT)
+            continue
+    if not decoded:
+        raise InputError(f"{path}: no MAVLink frame in the log")
+    senders: dict[int, int] = {}
+    for _, msg in decoded:
+        if msg.get_type() == "ATTITUDE":
+            senders[msg.get_srcSystem()] = senders.get(msg.get_srcSystem(), 0) + 1
+    if not senders:
+        raise InputError(f"{path}: no ATTITUDE in the log: not a vehicle's telemetry (record "
+                         "it with `mavlink serve --tlog FILE`)")
+    vehicle = max(senders, key=senders.get)
+
+    att, pos, waves, events = [], [], [], []
+    ttl = Failsafes().pilot_timeout_s
+    arm_request = None
+    for stamp, msg in decoded:
+        kind = msg.get_type()
+        ours = msg.get_srcSystem() == vehicle
+        if ours and kind == "ATTITUDE":
+            att.append((stamp, msg.time_boot_ms / 1000.0, msg.roll, msg.pitch, msg.yaw))
+        elif ours and kind == "LOCAL_POSITION_NED":
+            pos.append((msg.time_boot_ms / 1000.0, msg.x, msg.y, msg.z))
+        elif ours and kind == "HEARTBEAT" and msg.type != 6:  # 6: a GCS's
+            events.append((stamp, "state", (bool(msg.base_mode & MAV_MODE_FLAG_SAFETY_ARMED),
+                                            msg.custom_mode == ARDUSUB_MANUAL)))
+        elif ours and kind == "COMMAND_ACK" and msg.command == MAV_CMD_COMPONENT_ARM_DISARM:
+            if msg.result == 0 and arm_request is not None:
+                events.append((stamp, "arm", arm_request))
+        elif ours and kind == "PARAM_VALUE" and _param_id(msg.param_id) == "FS_PILOT_TIMEOUT":
+            ttl = float(msg.param_value)
+        elif not ours and getattr(msg, "target_system", None) == vehicle:
+            if kind == "SQUID_FIN_WAVE":
+                waves.append((stamp, FinWaveSet(
+                    msg.right_freq, msg.right_amplitude, msg.right_center, msg.right_wave_number,
+                    msg.left_freq, msg.left_amplitude, msg.left_center, msg.left_wave_number)))
+                events.append((stamp, "wave", len(waves) - 1))
+            elif kind == "COMMAND_LONG" and msg.command == MAV_CMD_COMPONENT_ARM_DISARM:
+                arm_request = msg.param1 == 1.0
+            elif kind == "RC_CHANNELS_OVERRIDE":
+                events.append((stamp, "sticks", None))
+        elif not ours and kind == "MANUAL_CONTROL" and msg.target == vehicle:
+            events.append((stamp, "sticks", None))
+    if not pos:
+        raise InputError(f"{path}: no LOCAL_POSITION_NED from vehicle {vehicle}: the bridge "
+                         "sends it only with a position source -- record against a board with "
+                         "one (the simulated board: enable [position] in its sensor file, "
+                         "`board emulate --sensors sim:FILE`)")
+    if not waves:
+        raise InputError(f"{path}: no fin commands: no SQUID_FIN_WAVE was sent to vehicle "
+                         f"{vehicle} (a stick-flown log, MANUAL_CONTROL, is not read: its fins "
+                         "follow the bridge's stick mapping); fly the plan's commands as "
+                         "SQUID_FIN_WAVE (docs/identify.md)")
+
+    # the log's wall-clock stamps -> the vehicle's clock (a line: two clocks, a slow drift)
+    a = np.array([(row[0], row[1]) for row in att])
+    wall0 = a[0, 0]
+    slope, offset = np.polyfit(a[:, 0] - wall0, a[:, 1], 1)
+    resid = a[:, 1] - (offset + slope * (a[:, 0] - wall0))
+    keep = np.abs(resid) <= max(3.0 * float(np.std(resid)), 1e-3)
+    slope, offset = np.polyfit(a[keep, 0] - wall0, a[keep, 1], 1)
+
+    def board_time(stamp: float) -> float:
+        return float(offset + slope * (stamp - wall0))
+
+    # the fin command in force at each event on the vehicle's clock (the bridge's rules)
+    envelope = envelope_for(params)
+    armed = manual = False
+    held: tuple[float, FinWaveSet] | None = None
+    timeline: list[tuple[float, FinWaveSet | None, float]] = []  # (from, wave, held until)
+    for stamp, kind, value in sorted(events, key=lambda e: e[0]):
+        t = board_time(stamp)
+        if kind == "state":
+            was = armed
+            armed, manual = value
+            if armed != was:
+                held = None
+        elif kind == "arm":
+            armed = bool(value)
+            held = None
+        elif kind == "sticks":
+            held = None
+        elif kind == "wave":
+            wave = waves[value][1]
+            ok = armed and manual and wave.problem() is None and all(
+                envelope.wave_problem(side, w.freq_hz, w.amplitude_deg, w.center_deg,
+                                      w.wave_number) is None
+                for side, w in (("right", wave.right), ("left", wave.left)))
+            if ok:
+                held = (t, wave)
+        if not armed or not manual:
+            held = None
+        timeline.append((t, None if held is None else held[1],
+                         math.inf if held is None else held[0] + ttl))
+    if not any(w is not None for _, w, _ in timeline):
+        raise InputError(f"{path}: no fin command was in force: every SQUID_FIN_WAVE came while "
+                         f"vehicle {vehicle} was disarmed or not in MANUAL")
+
+    p = np.array(pos)
+    order = np.argsort(p[:, 0], kind="stable")
+    p = p[order]
+    step = float(np.median(np.diff(p[:, 0]))) if sample_s is None else float(sample_s)
+    if not step > 0:
+        raise InputError(f"{path}: LOCAL_POSITION_NED has no time steps")
+    if sample_s is None:
+        step = round(step, 3)  # the bridge's interval (a whole number of loop ticks)
+    gaps = np.diff(p[:, 0])
+    first_wave = min(t for t, w, _ in timeline if w is not None)
+    t0 = max(p[0, 0], a[0, 1], first_wave - 1.0)  # from just before the first command
+    t1 = min(p[-1, 0], a[-1, 1])
+    inside = (p[1:, 0] > t0) & (p[:-1, 0] < t1)
+    if np.any(gaps[inside] > 3.0 * step):
+        k = int(np.argmax(np.where(inside, gaps, 0.0)))
+        raise InputError(f"{path}: the position stops for {gaps[k]:.2f} s at vehicle time "
+                         f"{p[k, 0]:.1f} s (the position source was lost): cut the log there")
+    time_s = np.arange(t0, t1 + 1e-9, step)
+    if len(time_s) < 20:
+        raise InputError(f"{path}: {len(time_s)} rows of pose is too short a log to identify "
+                         "anything from")
+    earth = np.array([ned_to_sim((0.0,) * 6, (x, y, z, 0.0, 0.0, 0.0))[:3] for _, x, y, z in pos])
+    earth = earth[order]
+    angles = np.array([ned_to_sim((r, pt, y, 0.0, 0.0, 0.0), (0.0,) * 6)[3:6]
+                       for _, _, r, pt, y in att])
+    att_t = a[:, 1]
+    att_order = np.argsort(att_t, kind="stable")
+    angles = np.unwrap(angles[att_order], axis=0)
+    pose = np.column_stack([np.interp(time_s, p[:, 0], earth[:, i]) for i in range(3)]
+                           + [np.interp(time_s, att_t[att_order], angles[:, i]) for i in range(3)])
+
+    commands = np.zeros((len(time_s), sixdof.N_COMMAND))
+    commands[:, sixdof.C_BG] = params.bg_m
+    starts = np.array([t for t, _, _ in timeline])
+    mids = np.concatenate([[time_s[0]], 0.5 * (time_s[1:] + time_s[:-1])])
+    for k, mid in enumerate(mids):
+        i = int(np.searchsorted(starts, mid, side="right")) - 1
+        if i < 0:
+            continue
+        _, wave, until = timeline[i]
+        if wave is None or mid > until:
+            continue
+        commands[k, sixdof.C_NR] = wave.right_freq_hz
+        commands[k, sixdof.C_AMP_R] = math.radians(wave.right_amplitude_deg)
+        commands[k, sixdof.C_CEN_R] = math.radians(wave.right_center_deg)
+        commands[k, sixdof.C_NL] = wave.left_freq_hz
+        commands[k, sixdof.C_AMP_L] = math.radians(wave.left_amplitude_deg)
+        commands[k, sixdof.C_CEN_L] = math.radians(wave.left_center_deg)
+    return float(time_s[0]), FlightLog(str(path), time_s - time_s[0], pose, commands, None)
+
+
+def _param_id(raw) -> str:
+    if isinstance(raw, (bytes, bytearray)):
+        raw = raw.decode("ascii", "replace")
+    return str(raw).rstrip("\0")

@@ -27,7 +27,8 @@ def _write(path: Path, text: str) -> None:
 
 def identify(
     logs: list[Path] = typer.Argument(..., help="Flight logs: teleop records, `sim run --out` "
-                                                "files or plain CSV (docs/identify.md)."),
+                                                "files, plain CSV or a `mavlink serve` .tlog "
+                                                "(docs/identify.md)."),
     params_file: Path = params_option("Base parameter TOML (default: the model4 preset)."),
     chart: str = chart_option(),
     estimate: str = typer.Option("all-hydro", "--estimate",
@@ -48,7 +49,6 @@ def identify(
 
     from sim.charts import load_chart
     from sim.errors import InputError
-    from sim.flightlog import read_flight_log
     from sim.identify import CHART_KEYS, parse_keys
     from sim.identify import identify as run_identify
     from sim.params import dumps_toml, resolve_params
@@ -65,8 +65,8 @@ def identify(
     _refuse_holdout_in_fit(logs, holdout or [])
     params = resolve_params(params_file)
     fin_chart = load_chart(chart)
-    fit_logs = [read_flight_log(path, params.bg_m) for path in logs]
-    held = [read_flight_log(path, params.bg_m) for path in holdout or []]
+    fit_logs = [_read_log(path, params) for path in logs]
+    held = [_read_log(path, params) for path in holdout or []]
     with progress_bar("identify") as update:     # sim.identify reports a fraction done
         result = run_identify(fit_logs, params, fin_chart, keys, held, segment_s=segment,
                               smooth_s=smooth,
@@ -89,6 +89,18 @@ def identify(
         print_json(data)
         return
     _render(result, data)
+
+
+def _read_log(path: Path, params):
+    """A flight log by its suffix: ``.tlog`` a MAVLink telemetry log (``protocols.tlog``),
+    anything else a CSV (``sim.flightlog``)."""
+    if path.suffix.lower() == ".tlog":
+        from protocols.tlog import read_tlog
+
+        return read_tlog(path, params)
+    from sim.flightlog import read_flight_log
+
+    return read_flight_log(path, params.bg_m)
 
 
 def _refuse_holdout_in_fit(logs: list[Path], holdout: list[Path]) -> None:
