@@ -5,7 +5,9 @@ the sensor-level board (issue 26's Must-show), beside the same run's truth (the 
    Cφ, Cθ, Cψ, Eq. 4.26) each scaled by a seeded ×0.85 or ×1.15, so recovering the preset
    fails the 5 % criterion by three times over;
 2. a plan: ``squidctl sim excite --duration D --seed S --box 8,4,4`` (a towing-tank-sized box,
-   designed on the preset as a user would);
+   designed on the preset as a user would); its caudal commands (pitch and mixed segments)
+   are not flown -- the bridge takes none from a GCS -- so those segments fly their waves with
+   the caudal at 0°, which is what the tlog then says;
 3. ``squidctl board emulate --listen socket://127.0.0.1:0 --sensors sim:SENSORS.toml --truth
    truth.csv --params truth.toml`` -- the board that measures like the real one (its own clock;
    MS5837 depth, BNO055 attitude with its 2° heading bias and drift) with a tank tracker
@@ -17,11 +19,12 @@ the sensor-level board (issue 26's Must-show), beside the same run's truth (the 
    heartbeats, LOCAL_POSITION_NED asked at 10 Hz (MAV_CMD_SET_MESSAGE_INTERVAL), arm, then
    each plan segment's fin wave sent as SQUID_FIN_WAVE at 20 Hz for its duration, then flat
    fins for a few seconds and disarm;
-6. ``squidctl sim identify flight.tlog --estimate <the six> --format json`` from the preset,
-   and the floor: the same rows and commands (the tlog reader's) with the board's true pose
-   in place of the bridge's estimate, identified the same way (``truth_pose.csv``).
+6. ``squidctl sim identify flight.tlog --estimate <the six> --format json`` from the preset;
+   beside it, the same rows and commands (the tlog reader's) with (a) the tlog's pose but its
+   heading moved by its mean error against the truth (what the BNO055's heading bias costs)
+   and (b) the board's true pose (the floor), identified the same way.
 
-Printed: per coefficient truth, preset, estimate from the tlog and from the truth, the errors;
+Printed: per coefficient truth, preset and the three estimates with their errors;
 the tlog pose's RMS error against the truth (what the estimator adds).
 
     python benchmarks/identify_from_tlog.py                     # 300 s plan, ~7 min
@@ -88,20 +91,21 @@ def truth_params(path: Path, seed: int) -> dict[str, float]:
 
 
 def plan_waves(plan: Path):
-    """The plan's segments as (duration s, the 8 SQUID_FIN_WAVE fields); a caudal command is
-    refused (the bridge takes none from a GCS)."""
+    """The plan's segments as (duration s, the 8 SQUID_FIN_WAVE fields), and the seconds of
+    it whose caudal command is not flown: the bridge takes no caudal command from a GCS, so
+    those segments fly their fin waves with the caudal at 0° -- what the board applies and
+    the tlog reader says (the flight is not the plan there, the log is still the flight)."""
     from sim.scenario import load_scenario
 
-    out = []
+    out, caudal_s = [], 0.0
     for seg in load_scenario(plan).segments:
         c = seg.command
         if c.caudal_deg != 0.0:
-            raise SystemExit(f"{plan}: a segment moves the caudal fin, which a ground station "
-                             "cannot command through the bridge: use another --seed")
+            caudal_s += seg.duration_s
         out.append((seg.duration_s, (c.right.freq_hz, c.right.amplitude_deg, c.right.center_deg,
                                      c.right.wave_number, c.left.freq_hz, c.left.amplitude_deg,
                                      c.left.center_deg, c.left.wave_number)))
-    return out
+    return out, caudal_s
 
 
 def fly(port: int, waves, coast_s: float = 5.0) -> dict:
@@ -163,7 +167,8 @@ def start(args: list[str]) -> subprocess.Popen:
 
 def stop(proc: subprocess.Popen) -> str:
     if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)  # as Ctrl-C: logs closed and renamed
+        proc.send_signal(signal.SIGTERM)  # both end as on Ctrl-C: logs closed and renamed
+        # (not SIGINT: a process started in the background ignores it)
     try:
         _, err = proc.communicate(timeout=30)
     except subprocess.TimeoutExpired:
@@ -172,12 +177,26 @@ def stop(proc: subprocess.Popen) -> str:
     return err
 
 
-def truth_pose_csv(tlog: Path, truth: Path, out: Path) -> tuple[np.ndarray, np.ndarray]:
-    """The tlog reader's rows and commands with the truth's pose (the floor); returns the
-    tlog pose's RMS error against the truth (m, deg) per channel."""
+def _write_log_csv(out: Path, time_s, pose, commands) -> None:
+    from sim import sixdof
+
+    c = commands
+    table = np.column_stack([time_s, pose[:, :3], np.degrees(pose[:, 3:]),
+                             c[:, sixdof.C_NR], np.degrees(c[:, sixdof.C_AMP_R]),
+                             np.degrees(c[:, sixdof.C_CEN_R]), c[:, sixdof.C_NL],
+                             np.degrees(c[:, sixdof.C_AMP_L]), np.degrees(c[:, sixdof.C_CEN_L])])
+    header = ("time_s,X_m,Y_m,Z_m,phi_deg,theta_deg,psi_deg,right_freq_hz,right_amplitude_deg,"
+              "right_center_deg,left_freq_hz,left_amplitude_deg,left_center_deg")
+    np.savetxt(out, table, delimiter=",", header=header, comments="", fmt="%.9g")
+
+
+def diagnostic_logs(tlog: Path, truth: Path, work: Path):
+    """The tlog reader's rows and commands (1) with the truth's pose (the floor:
+    ``truth_pose.csv``) and (2) with the tlog's pose but its heading moved by its mean error
+    against the truth (``tlog_heading_fixed.csv``: what the IMU's heading bias costs).
+    Returns the tlog pose's RMS error (m ×3, deg ×3) and mean heading error (deg)."""
     from protocols.sensors.simulated import read_truth
     from protocols.tlog import read_tlog_on_vehicle_clock
-    from sim import sixdof
     from sim.params import load_preset
 
     start_s, log = read_tlog_on_vehicle_clock(tlog, load_preset())
@@ -185,17 +204,13 @@ def truth_pose_csv(tlog: Path, truth: Path, out: Path) -> tuple[np.ndarray, np.n
     board_t = start_s + log.time_s
     keep = board_t <= t[-1]
     pose = np.column_stack([np.interp(board_t[keep], t, states[:, i]) for i in range(6)])
-    c = log.commands[keep]
-    table = np.column_stack([log.time_s[keep], pose[:, :3], np.degrees(pose[:, 3:]),
-                             c[:, sixdof.C_NR], np.degrees(c[:, sixdof.C_AMP_R]),
-                             np.degrees(c[:, sixdof.C_CEN_R]), c[:, sixdof.C_NL],
-                             np.degrees(c[:, sixdof.C_AMP_L]), np.degrees(c[:, sixdof.C_CEN_L])])
-    header = ("time_s,X_m,Y_m,Z_m,phi_deg,theta_deg,psi_deg,right_freq_hz,right_amplitude_deg,"
-              "right_center_deg,left_freq_hz,left_amplitude_deg,left_center_deg")
-    np.savetxt(out, table, delimiter=",", header=header, comments="", fmt="%.9g")
+    _write_log_csv(work / "truth_pose.csv", log.time_s[keep], pose, log.commands[keep])
     error = log.pose[keep] - pose
+    fixed = log.pose[keep].copy()
+    fixed[:, 5] -= error[:, 5].mean()
+    _write_log_csv(work / "tlog_heading_fixed.csv", log.time_s[keep], fixed, log.commands[keep])
     rms = np.sqrt(np.mean(error ** 2, axis=0))
-    return rms[:3], np.degrees(rms[3:])
+    return rms[:3], np.degrees(rms[3:]), float(np.degrees(error[:, 5].mean()))
 
 
 def identify(log: Path, keys: str) -> dict:
@@ -223,7 +238,9 @@ def main() -> None:
         plan = work / "plan.toml"
         squidctl("sim", "excite", "--duration", f"{args.duration:g}", "--seed", str(args.seed),
                  "--box", "8,4,4", "--out", str(plan), "--format", "json")
-        waves = plan_waves(plan)
+        waves, caudal_s = plan_waves(plan)
+        print(f"plan: {len(waves)} segments; {caudal_s:.1f} s of them command the caudal fin, "
+              "flown with it at 0° (no caudal command through the bridge)")
         sensors = work / "sensors.toml"
         sensors.write_text(TRACKER + (DVL if args.dvl else ""), encoding="utf-8")
         emulator = start(["board", "emulate", "--listen", "socket://127.0.0.1:0", "--sensors",
@@ -249,30 +266,33 @@ def main() -> None:
                              f"{emulator_err[-400:]}")
         print(f"flown: {flown['waves_sent']} SQUID_FIN_WAVE at {SEND_HZ:g} Hz; tlog "
               f"{tlog.stat().st_size / 1e6:.1f} MB")
-        pos_rms, att_rms = truth_pose_csv(tlog, work / "truth.csv", work / "truth_pose.csv")
+        pos_rms, att_rms, heading_bias = diagnostic_logs(tlog, work / "truth.csv", work)
         print("tlog pose (the bridge's estimate) against the truth, RMS: position "
               + ", ".join(f"{v * 1000:.1f}" for v in pos_rms) + " mm; attitude "
-              + ", ".join(f"{v:.2f}" for v in att_rms) + " deg")
+              + ", ".join(f"{v:.2f}" for v in att_rms)
+              + f" deg (heading mean {heading_bias:+.2f}°)")
         keys = ",".join(DRAG)
-        from_tlog = identify(tlog, keys)
-        floor = identify(work / "truth_pose.csv", keys)
+        results = {"tlog": identify(tlog, keys),
+                   "heading fixed": identify(work / "tlog_heading_fixed.csv", keys),
+                   "truth pose": identify(work / "truth_pose.csv", keys)}
         from sim.params import load_preset
 
         base = load_preset()
-        print(f"identify: tlog {from_tlog['wall_s']:.1f} s, truth pose {floor['wall_s']:.1f} s "
-              "(whole processes)")
-        print(f"  {'coefficient':20s} {'truth':>9s} {'preset':>9s} {'preset err':>10s} "
-              f"{'from tlog':>10s} {'error':>8s} {'from truth':>10s} {'error':>8s}")
+        print("identify wall (whole processes): " + ", ".join(
+            f"{name} {r['wall_s']:.1f} s" for name, r in results.items()))
+        print(f"  {'coefficient':20s} {'truth':>9s} {'preset':>9s} {'p. err':>7s}"
+              + "".join(f" {name:>14s} {'err':>7s}" for name in results))
         worst = 0.0
         for key in DRAG:
             t = truth[key]
-            est = from_tlog["coefficients"][key]["estimate"]
-            flo = floor["coefficients"][key]["estimate"]
-            worst = max(worst, abs(est / t - 1))
-            print(f"  {key:20s} {t:9.4g} {getattr(base, key):9.4g} "
-                  f"{getattr(base, key) / t - 1:+10.1%} {est:10.4g} {est / t - 1:+8.2%} "
-                  f"{flo:10.4g} {flo / t - 1:+8.2%}")
-        for name, result in (("tlog", from_tlog), ("truth pose", floor)):
+            row = (f"  {key:20s} {t:9.4g} {getattr(base, key):9.4g} "
+                   f"{getattr(base, key) / t - 1:+7.1%}")
+            for r in results.values():
+                est = r["coefficients"][key]["estimate"]
+                row += f" {est:14.4g} {est / t - 1:+7.2%}"
+            worst = max(worst, abs(results["tlog"]["coefficients"][key]["estimate"] / t - 1))
+            print(row)
+        for name, result in results.items():
             for warning in result["warnings"]:
                 print(f"  warning ({name}): {warning}")
             e = result["fit_replay"][0]

@@ -683,7 +683,15 @@ class GcsBridge:
             else:
                 self.stats.ignored_targets += 1
         elif name == "COMMAND_LONG":
-            if self._for_us(msg.target_system, msg.target_component):
+            if not self._for_us(msg.target_system, msg.target_component):
+                return
+            if msg.command == MAV_CMD_DO_MOTOR_TEST and self.motor_test is None and (
+                    self._gcs_wave_command() is not None):
+                # the motor test's "sticks centred" looks at the sticks; a GCS wave swims too
+                self._motor_test_refusal("Motor test: fins swimming (SQUID_FIN_WAVE), stop "
+                                         "the waves")
+                self._ack(msg.command, MAV_RESULT_DENIED)
+            else:
                 self._command_long(msg)
         elif name == "SET_MODE":
             if self._for_us(msg.target_system):

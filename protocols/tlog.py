@@ -176,6 +176,8 @@ def read_tlog_on_vehicle_clock(path: str | Path, params, sample_s: float | None 
       fin's frequency only modulo 2 Hz (faster than the plans' waves change sign), so it is
       not read.  The caudal fin is 0 (the bridge takes no caudal command from a GCS), BG the
       set's.
+    * **Rows** from 1 s before the first command in force to the first disarm after it (or the
+      log's end): disarmed, the bridge's estimator takes the vehicle to rest at the surface.
 
     InputError (one line) for a file that is not a tlog, one without ATTITUDE or
     LOCAL_POSITION_NED (the bridge sends the position only with a position source), one
@@ -269,8 +271,11 @@ def read_tlog_on_vehicle_clock(path: str | Path, params, sample_s: float | None 
     armed = manual = False
     held: tuple[float, FinWaveSet] | None = None
     timeline: list[tuple[float, FinWaveSet | None, float]] = []  # (from, wave, held until)
+    disarms: list[float] = []
     for stamp, kind, value in sorted(events, key=lambda e: e[0]):
         t = board_time(stamp)
+        if armed and ((kind == "state" and not value[0]) or (kind == "arm" and not value)):
+            disarms.append(t)
         if kind == "state":
             was = armed
             armed, manual = value
@@ -309,6 +314,10 @@ def read_tlog_on_vehicle_clock(path: str | Path, params, sample_s: float | None 
     first_wave = min(t for t, w, _ in timeline if w is not None)
     t0 = max(p[0, 0], a[0, 1], first_wave - 1.0)  # from just before the first command
     t1 = min(p[-1, 0], a[-1, 1])
+    # to the first disarm after it: the bridge's estimator takes a disarmed vehicle to rest at
+    # the surface (its pressure then calibrates the surface), so from then on its pose is not
+    # the vehicle's (a board that coasts at depth after the disarm, the emulator, shows it)
+    t1 = min([t1] + [t for t in disarms if t > first_wave])
     inside = (p[1:, 0] > t0) & (p[:-1, 0] < t1)
     if np.any(gaps[inside] > 3.0 * step):
         k = int(np.argmax(np.where(inside, gaps, 0.0)))

@@ -297,3 +297,13 @@ def test_a_wave_outside_manual_is_ignored(bridge):
     bridge.tick()
     assert any("MANUAL only" in t for _, t in bridge.events)
     assert _applied_hz(bridge) != pytest.approx((WAVE_A[0], WAVE_A[4]))
+
+
+def test_a_motor_test_is_refused_while_a_gcs_wave_swims(bridge):
+    d = _dialect()
+    assert bridge.arm()
+    bridge.handle(_wave_msg())
+    bridge.tick()
+    bridge.handle(d.MAVLink_command_long_message(1, 1, 209, 0, 1, 0, 1500, 0, 0, 2, 0))
+    assert bridge.motor_test is None
+    assert any("fins swimming (SQUID_FIN_WAVE)" in t for _, t in bridge.events)
