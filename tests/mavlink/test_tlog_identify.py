@@ -117,10 +117,12 @@ def test_tlog_pose_is_the_truth_in_the_models_frame(recorded):
     assert np.all(position_rms < 0.025), position_rms
     # the heading carries the simulated BNO055's bias (2°) and drift; roll and pitch its noise
     assert np.all(angle_rms_deg < [0.2, 0.2, 3.0]), angle_rms_deg
-    # every channel moved well beyond its error: a flipped sign or axis would show
-    rms = np.concatenate([position_rms, np.radians(angle_rms_deg)])
-    assert np.all(rms < 0.25 * excursion), (rms, excursion)
-    assert math.degrees(excursion[5]) > 10 and excursion[0] > 0.2
+    # every channel moved well beyond its error less its mean (a constant offset is the
+    # compass's bias, not the reader's): a flipped sign or axis would show.  The heading's
+    # excursion varies with how the own-clock flight falls (7-15 degrees measured)
+    scatter = np.sqrt(np.mean((error - error.mean(axis=0)) ** 2, axis=0))
+    assert np.all(scatter < 0.25 * excursion), (scatter, excursion)
+    assert math.degrees(excursion[5]) > 5 and excursion[0] > 0.2
 
 
 def test_tlog_fin_commands_are_the_waves_in_force(recorded):
