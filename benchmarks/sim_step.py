@@ -23,6 +23,14 @@ machine runs; rerun on a quiet machine before quoting them.
 
     python benchmarks/sim_step.py               # ~1 minute on 2 cores
     python benchmarks/sim_step.py --quick       # smaller counts, a few seconds
+    python benchmarks/sim_step.py --quick --against 4d224a2   # (1) beside an older commit's
+
+``--against REV`` first times (1) of the commit REV and of this tree (working changes
+included), and of this tree with a steady ocean current (``--current``), each in a process of
+its own taking turns step block by step block (best of ``--rounds``), and says whether REV and
+this tree end the no-current run on the same state to the bit.  REV is checked out with
+``git worktree`` into a temporary directory and imported from there (``PYTHONPATH``) by this
+interpreter, so both trees run on the same numba and numpy.
 
 Not a test.
 """
@@ -31,7 +39,11 @@ from __future__ import annotations
 
 import argparse
 import os
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -49,11 +61,94 @@ def interleaved_best(repeat, fns):
     return best
 
 
+HERE = Path(__file__).resolve().parents[1]
+
+# The compiled-RK4 timing of (1) as a process of its own, run in a tree (this one or an older
+# commit's; only API that 4d224a2 already had, plus set_current for a current): it compiles,
+# prints its sim package's path and the final state's bytes, then times one block of steps
+# for every line it reads.
+_WORKER = """
+import sys, time
+import numpy as np
+import sim
+from sim import sixdof
+from sim.commands import FinCommand
+from sim.params import load_preset
+steps = int(sys.argv[1])
+params = load_preset()
+p = sixdof.pack_params(params, "ch4")
+if len(sys.argv) > 2:
+    sixdof.set_current(p, [float(c) for c in sys.argv[2].split(",")])
+command = sixdof.pack_command(FinCommand.differential(1.0, 0.5, 45.0, center_deg=15.0), params)
+empty, empty_f, previous = np.zeros((0, 12)), np.zeros((0, 4)), np.zeros(12)
+def run():
+    state = np.zeros(12)
+    sixdof.integrate(state, command, p, 0.01, steps, sixdof.STOP_NONE, 0.0, empty, empty_f,
+                     0, 0, previous)
+    return state
+print(sim.__file__, run().tobytes().hex(), flush=True)
+for _ in sys.stdin:
+    started = time.perf_counter()
+    run()
+    print(time.perf_counter() - started, flush=True)
+"""
+
+
+def _worker(tree: Path, steps: int, current: str | None = None) -> subprocess.Popen:
+    env = dict(os.environ, PYTHONPATH=str(tree))
+    args = [sys.executable, "-c", _WORKER, str(steps)] + ([current] if current else [])
+    return subprocess.Popen(args, cwd=tree, env=env, stdin=subprocess.PIPE,
+                            stdout=subprocess.PIPE, text=True)
+
+
+def against(rev: str, steps: int, rounds: int, current: str) -> None:
+    """(1) of ``rev`` and of this tree (and this tree with ``current``), interleaved."""
+    tmp = Path(tempfile.mkdtemp(prefix="sim_step_"))
+    old = tmp / "tree"
+    subprocess.run(["git", "-C", str(HERE), "worktree", "add", "-q", "--detach", str(old), rev],
+                   check=True)
+    try:
+        labels = [rev, "this tree", f"this tree, current {current} m/s"]
+        workers = [_worker(old, steps), _worker(HERE, steps), _worker(HERE, steps, current)]
+        first = [w.stdout.readline().split() for w in workers]
+        for label, (where, _), tree in zip(labels, first, (old, HERE, HERE), strict=True):
+            if not Path(where).resolve().is_relative_to(tree):
+                raise SystemExit(f"{label}: imported sim from {where}, not from {tree}")
+        load_before = os.getloadavg()[0]
+        best = [float("inf")] * len(workers)
+        for _ in range(rounds):
+            for i, w in enumerate(workers):
+                w.stdin.write("\n")
+                w.stdin.flush()
+                best[i] = min(best[i], float(w.stdout.readline()))
+        for w in workers:
+            w.stdin.close()
+            w.wait()
+        us = [b / steps * 1e6 for b in best]
+        print(f"compiled RK4 step, {steps} steps a block, best of {rounds} interleaved rounds "
+              f"(1-min load average {load_before:.2f} before, {os.getloadavg()[0]:.2f} after)")
+        for label, t in zip(labels, us, strict=True):
+            print(f"  {label:<36} {t:8.3f} µs/step   {t / us[0]:.3f}× {rev}")
+        same = first[0][1] == first[1][1]
+        print(f"  no current: {rev} and this tree end on the same state "
+              f"{'to the bit' if same else '-- NOT to the bit'}\n")
+    finally:
+        subprocess.run(["git", "-C", str(HERE), "worktree", "remove", "--force", str(old)],
+                       check=False)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--quick", action="store_true", help="small counts (smoke run)")
     parser.add_argument("--repeat", type=int, default=5)
+    parser.add_argument("--against", metavar="REV",
+                        help="first time (1) of commit REV beside this tree's, interleaved")
+    parser.add_argument("--rounds", type=int, default=40, help="interleaved rounds of --against")
+    parser.add_argument("--current", default="0.1,0.05,0",
+                        help="--against's steady current for this tree, earth frame m/s (x,y,z)")
     args = parser.parse_args()
+    if args.against:
+        against(args.against, 20_000 if args.quick else 200_000, args.rounds, args.current)
 
     import numba
     from scipy.integrate import solve_ivp
