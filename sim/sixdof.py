@@ -281,24 +281,37 @@ def _fin_force(prep, first, u_local, p):
 
 @njit(inline="always", **_KERNEL)
 def _surge_through_water(state, p):
-    """u_r = u − (Rᵀ V_c)_x: the surge speed relative to the water (u without a current)."""
-    if p[P_CURRENT_ON] == 0.0:
-        return state[IU]
+    """u_r = u − (Rᵀ V_c)_x: the surge speed relative to the water (with a current)."""
     cth = math.cos(state[ITHETA])
     uc = (cth * math.cos(state[IPSI]) * p[P_CURRENT0] + cth * math.sin(state[IPSI])
           * p[P_CURRENT0 + 1] - math.sin(state[ITHETA]) * p[P_CURRENT0 + 2])
     return state[IU] - uc
 
 
+# The ocean current is a compile-time choice, not a test in every derivative.  The kernels
+# below take ``current`` as an argument, and their callers pass the literal True or False once
+# per run (:func:`integrate`) or once per step (:func:`rk4_step_prepared`): numba inlines the
+# kernel there and the constant removes the other path, so without a current the step runs
+# the arithmetic of the model without one.  Testing ``p[P_CURRENT_ON]`` in each of RK4's four
+# evaluations cost 0.20 -> 0.31 µs a step although the path it chose did no more work (about
+# 2.6k instructions a step either way, counted with callgrind; keeping fewer of the current's
+# values live did not help): what costs is the other path compiled into the same loop.
+@njit(inline="always", **_KERNEL)
+def _fin_forces(state, prep, p, out, current):
+    lever_r = p[P_THRUST_ARM] * state[IR]  # the right fin's root moves at u + l r (Eq. 4.21)
+    u_r = _surge_through_water(state, p) if current else state[IU]
+    out[0], out[1] = _fin_force(prep, Q_FX_R, u_r + lever_r, p)
+    out[2], out[3] = _fin_force(prep, Q_FX_L, u_r - lever_r, p)
+    return out
+
+
 @njit(**_KERNEL)
 def fin_forces_prepared(state, prep, p, out):
     """(f_xp,r, f_yp,r, f_xp,l, f_yp,l) in N into ``out[0:4]`` (Eqs. 4.21-4.25) from a
     :func:`prepare_command` vector."""
-    lever_r = p[P_THRUST_ARM] * state[IR]  # the right fin's root moves at u + l r (Eq. 4.21)
-    u_r = _surge_through_water(state, p)
-    out[0], out[1] = _fin_force(prep, Q_FX_R, u_r + lever_r, p)
-    out[2], out[3] = _fin_force(prep, Q_FX_L, u_r - lever_r, p)
-    return out
+    if p[P_CURRENT_ON] == 0.0:
+        return _fin_forces(state, prep, p, out, False)
+    return _fin_forces(state, prep, p, out, True)
 
 
 @njit(**_KERNEL)
@@ -310,9 +323,9 @@ def fin_forces_into(state, command, p, out):
 # inline="always" (numba IR inlining into rk4_step_prepared's four calls) measured
 # 332 -> 237 ns per RK4 step, interleaved A/B in one process; LLVM alone does not inline it.
 @njit(inline="always", **_KERNEL)
-def derivative_prepared(state, prep, p, out):
-    """dstate/dt into ``out`` (Eqs. 4.1-4.19) from a :func:`prepare_command` vector; reads
-    ``state``, ``prep``, ``p`` only."""
+def _derivative(state, prep, p, out, current):
+    """:func:`derivative_prepared` with the current's path chosen by the caller: ``current``
+    False ignores the current's slots of ``p`` (pass ``p[P_CURRENT_ON] != 0.0``)."""
     phi = state[IPHI]
     theta = state[ITHETA]
     psi = state[IPSI]
@@ -335,7 +348,6 @@ def derivative_prepared(state, prep, p, out):
     # The water's velocity in the body frame, ν_c = Rᵀ V_c: the hydrodynamic terms (fin
     # charts, drag, lift, tail) see the relative velocity ν_r = ν − ν_c, the kinematics the
     # absolute ν.  Without a current ν_r is ν itself (not ν − 0, which could flip a zero's sign).
-    current = p[P_CURRENT_ON] != 0.0
     if current:
         r00 = cth * cpsi
         r01 = sphi * sth * cpsi - cphi * spsi
@@ -426,6 +438,15 @@ def derivative_prepared(state, prep, p, out):
     return out
 
 
+@njit(inline="always", **_KERNEL)
+def derivative_prepared(state, prep, p, out):
+    """dstate/dt into ``out`` (Eqs. 4.1-4.19) from a :func:`prepare_command` vector; reads
+    ``state``, ``prep``, ``p`` only."""
+    if p[P_CURRENT_ON] == 0.0:
+        return _derivative(state, prep, p, out, False)
+    return _derivative(state, prep, p, out, True)
+
+
 @njit(**_KERNEL)
 def derivative_into(state, command, p, out):
     """dstate/dt into ``out`` (Eqs. 4.1-4.19); reads ``state``, ``command``, ``p`` only."""
@@ -438,30 +459,53 @@ def derivative(state, command, p):
     return derivative_into(state, command, p, np.empty(N_STATE))
 
 
-@njit(**_KERNEL)
-def rk4_step_prepared(state, prep, p, dt, out, scratch):
-    """One classical RK4 step from ``state`` into ``out`` (may be ``state`` itself) holding
-    the command prepared in ``prep``.  ``scratch`` is a (5, 12) work array: no allocation."""
+@njit(inline="always", **_KERNEL)
+def _rk4_step(state, prep, p, dt, out, scratch, current):
     k1 = scratch[0]
     k2 = scratch[1]
     k3 = scratch[2]
     k4 = scratch[3]
     tmp = scratch[4]
     half = 0.5 * dt
-    derivative_prepared(state, prep, p, k1)
+    _derivative(state, prep, p, k1, current)
     for i in range(N_STATE):
         tmp[i] = state[i] + half * k1[i]
-    derivative_prepared(tmp, prep, p, k2)
+    _derivative(tmp, prep, p, k2, current)
     for i in range(N_STATE):
         tmp[i] = state[i] + half * k2[i]
-    derivative_prepared(tmp, prep, p, k3)
+    _derivative(tmp, prep, p, k3, current)
     for i in range(N_STATE):
         tmp[i] = state[i] + dt * k3[i]
-    derivative_prepared(tmp, prep, p, k4)
+    _derivative(tmp, prep, p, k4, current)
     sixth = dt / 6.0
     for i in range(N_STATE):
         out[i] = state[i] + sixth * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
     return out
+
+
+@njit(**_KERNEL)
+def _rk4_step_still(state, prep, p, dt, out, scratch):
+    return _rk4_step(state, prep, p, dt, out, scratch, False)
+
+
+@njit(**_KERNEL)
+def _rk4_step_current(state, prep, p, dt, out, scratch):
+    return _rk4_step(state, prep, p, dt, out, scratch, True)
+
+
+@njit(**_KERNEL)
+def rk4_step_prepared(state, prep, p, dt, out, scratch):
+    """One classical RK4 step from ``state`` into ``out`` (may be ``state`` itself) holding
+    the command prepared in ``prep``.  ``scratch`` is a (5, 12) work array: no allocation.
+
+    The current's flag is read once here, not in each of the four evaluations.  A loop that
+    calls this every step still holds both compiled paths in its body; the two separate
+    kernels keep them apart (LLVM merged code of the two when they were inlined side by
+    side: 296 ns against 250 ns a step in such a loop).  :func:`integrate` chooses once per
+    run and is faster still."""
+    if p[P_CURRENT_ON] == 0.0:
+        return _rk4_step_still(state, prep, p, dt, out, scratch)
+    return _rk4_step_current(state, prep, p, dt, out, scratch)
 
 
 @njit(**_KERNEL)
@@ -481,28 +525,20 @@ STOP_R_BELOW = 3  # stop once r <= value (rotational brake of a left turn)
 STOP_R_ABOVE = 4  # stop once r >= value (rotational brake of a right turn)
 
 
-@njit(**_KERNEL)
-def integrate(state, command, p, dt, n_steps, stop_kind, stop_value, log_states, log_forces,
-              log_first, log_every, previous):
-    """Advance ``state`` in place by up to ``n_steps`` RK4 steps at constant ``command``.
-
-    Every ``log_every``-th state (and the fin forces there) is written to ``log_states`` /
-    ``log_forces`` from row ``log_first`` on (pass 0-row arrays to log nothing).  Stops early
-    when the stop condition holds; ``previous`` then holds the state before the last step, so
-    a caller can locate the crossing inside that step (:func:`locate_stop`).  Returns the
-    number of steps taken."""
+@njit(inline="always", **_KERNEL)
+def _integrate(state, prep, p, dt, n_steps, stop_kind, stop_value, log_states, log_forces,
+               log_first, log_every, previous, current):
     scratch = np.empty((5, N_STATE))
     forces = np.empty(4)
-    prep = prepare_command(command, p, np.empty(N_PREPARED))  # the command holds: once
     row = log_first
     for k in range(n_steps):
         for i in range(N_STATE):
             previous[i] = state[i]
-        rk4_step_prepared(state, prep, p, dt, state, scratch)
+        _rk4_step(state, prep, p, dt, state, scratch, current)
         if log_every > 0 and (k + 1) % log_every == 0 and row < log_states.shape[0]:
             for i in range(N_STATE):
                 log_states[row, i] = state[i]
-            fin_forces_prepared(state, prep, p, forces)
+            _fin_forces(state, prep, p, forces, current)
             for i in range(4):
                 log_forces[row, i] = forces[i]
             row += 1
@@ -515,6 +551,25 @@ def integrate(state, command, p, dt, n_steps, stop_kind, stop_value, log_states,
         if stop_kind == STOP_R_ABOVE and state[IR] >= stop_value:
             return k + 1
     return n_steps
+
+
+@njit(**_KERNEL)
+def integrate(state, command, p, dt, n_steps, stop_kind, stop_value, log_states, log_forces,
+              log_first, log_every, previous):
+    """Advance ``state`` in place by up to ``n_steps`` RK4 steps at constant ``command``.
+
+    Every ``log_every``-th state (and the fin forces there) is written to ``log_states`` /
+    ``log_forces`` from row ``log_first`` on (pass 0-row arrays to log nothing).  Stops early
+    when the stop condition holds; ``previous`` then holds the state before the last step, so
+    a caller can locate the crossing inside that step (:func:`locate_stop`).  Returns the
+    number of steps taken.  The current (or its absence) holds over the run: the flag is read
+    once, and the loop compiled for it runs."""
+    prep = prepare_command(command, p, np.empty(N_PREPARED))  # the command holds: once
+    if p[P_CURRENT_ON] == 0.0:
+        return _integrate(state, prep, p, dt, n_steps, stop_kind, stop_value, log_states,
+                          log_forces, log_first, log_every, previous, False)
+    return _integrate(state, prep, p, dt, n_steps, stop_kind, stop_value, log_states,
+                      log_forces, log_first, log_every, previous, True)
 
 
 def stop_margin(state, stop_kind, stop_value) -> float:

@@ -175,3 +175,49 @@ def sixdof_current_slot():
     from sim.sixdof import P_CURRENT0
 
     return P_CURRENT0
+
+
+@pytest.mark.parametrize("with_current", [False, True])
+def test_integrate_and_the_step_kernels_agree_with_and_without_a_current(with_current):
+    """The current's path is compiled in separately (``integrate`` chooses once per run,
+    ``rk4_step_prepared`` once per step): each of them, and the fin forces ``integrate`` logs,
+    equals stepping ``rk4_step`` one step at a time to the bit, and RK4 on the numpy reference
+    within round-off."""
+    from sim.sixdof import (
+        N_PREPARED,
+        STOP_NONE,
+        fin_forces_prepared,
+        integrate,
+        prepare_command,
+        rk4_step,
+        rk4_step_prepared,
+    )
+
+    dt, steps = 0.01, 40
+    scratch = np.empty((5, N_STATE))
+    for state0, command, velocity, rate in _cases(seed=23, count=20):
+        p = pack_params(PARAMS_LIFT)
+        if with_current:
+            set_current(p, velocity, rate)
+        prep = prepare_command(command, p, np.empty(N_PREPARED))
+        log = np.zeros((steps, N_STATE))
+        log_forces = np.zeros((steps, 4))
+        state = state0.copy()
+        assert integrate(state, command, p, dt, steps, STOP_NONE, 0.0, log, log_forces, 0, 1,
+                         np.empty(N_STATE)) == steps
+        stepped = state0.copy()
+        by_prep = state0.copy()
+        ref = state0.copy()
+        for k in range(steps):
+            rk4_step(stepped, command, p, dt, stepped, scratch)
+            rk4_step_prepared(by_prep, prep, p, dt, by_prep, scratch)
+            assert np.array_equal(log[k], stepped) and np.array_equal(by_prep, stepped)
+            assert np.array_equal(log_forces[k], fin_forces_prepared(stepped, prep, p,
+                                                                      np.empty(4)))
+            k1 = derivative_reference(ref, command, p)
+            k2 = derivative_reference(ref + 0.5 * dt * k1, command, p)
+            k3 = derivative_reference(ref + 0.5 * dt * k2, command, p)
+            k4 = derivative_reference(ref + dt * k3, command, p)
+            ref = ref + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        assert np.array_equal(state, stepped)
+        np.testing.assert_allclose(state, ref, rtol=1e-9, atol=1e-12)
