@@ -28,7 +28,9 @@ machine runs; rerun on a quiet machine before quoting them.
 ``--against REV`` first times (1) of the commit REV and of this tree (working changes
 included), and of this tree with a steady ocean current (``--current``), each in a process of
 its own taking turns step block by step block (best of ``--rounds``), and says whether REV and
-this tree end the no-current run on the same state to the bit.  REV is checked out with
+this tree end the no-current run on the same state to the bit.  Beside it, the same steps
+through ``sim.sweep.run_summary``, which calls ``rk4_step_prepared`` once a step (the sweep
+and replay kernels' way) instead of looping inside the model.  REV is checked out with
 ``git worktree`` into a temporary directory and imported from there (``PYTHONPATH``) by this
 interpreter, so both trees run on the same numba and numpy.
 
@@ -66,12 +68,12 @@ HERE = Path(__file__).resolve().parents[1]
 # The compiled-RK4 timing of (1) as a process of its own, run in a tree (this one or an older
 # commit's; only API that 4d224a2 already had, plus set_current for a current): it compiles,
 # prints its sim package's path and the final state's bytes, then times one block of steps
-# for every line it reads.
+# through integrate and one through sweep.run_summary for every line it reads.
 _WORKER = """
 import sys, time
 import numpy as np
 import sim
-from sim import sixdof
+from sim import sixdof, sweep
 from sim.commands import FinCommand
 from sim.params import load_preset
 steps = int(sys.argv[1])
@@ -86,11 +88,17 @@ def run():
     sixdof.integrate(state, command, p, 0.01, steps, sixdof.STOP_NONE, 0.0, empty, empty_f,
                      0, 0, previous)
     return state
+summary = np.empty(15)
+def run_summary():
+    sweep.run_summary(command, p, 0.01, steps, steps // 6, summary)
+run_summary()
 print(sim.__file__, run().tobytes().hex(), flush=True)
 for _ in sys.stdin:
     started = time.perf_counter()
     run()
-    print(time.perf_counter() - started, flush=True)
+    middle = time.perf_counter()
+    run_summary()
+    print(middle - started, time.perf_counter() - middle, flush=True)
 """
 
 
@@ -115,20 +123,23 @@ def against(rev: str, steps: int, rounds: int, current: str) -> None:
             if not Path(where).resolve().is_relative_to(tree):
                 raise SystemExit(f"{label}: imported sim from {where}, not from {tree}")
         load_before = os.getloadavg()[0]
-        best = [float("inf")] * len(workers)
+        best = [[float("inf")] * 2 for _ in workers]
         for _ in range(rounds):
             for i, w in enumerate(workers):
                 w.stdin.write("\n")
                 w.stdin.flush()
-                best[i] = min(best[i], float(w.stdout.readline()))
+                best[i] = [min(b, float(t)) for b, t in zip(best[i], w.stdout.readline().split(),
+                                                           strict=True)]
         for w in workers:
             w.stdin.close()
             w.wait()
-        us = [b / steps * 1e6 for b in best]
+        us = [[b / steps * 1e6 for b in pair] for pair in best]
         print(f"compiled RK4 step, {steps} steps a block, best of {rounds} interleaved rounds "
               f"(1-min load average {load_before:.2f} before, {os.getloadavg()[0]:.2f} after)")
-        for label, t in zip(labels, us, strict=True):
-            print(f"  {label:<36} {t:8.3f} µs/step   {t / us[0]:.3f}× {rev}")
+        print(f"  {'':<36} {'integrate':>18}            {'sweep.run_summary':>18}")
+        for label, (t, ts) in zip(labels, us, strict=True):
+            print(f"  {label:<36} {t:8.3f} µs/step {t / us[0][0]:6.3f}× {rev}   "
+                  f"{ts:8.3f} µs/step {ts / us[0][1]:6.3f}× {rev}")
         same = first[0][1] == first[1][1]
         print(f"  no current: {rev} and this tree end on the same state "
               f"{'to the bit' if same else '-- NOT to the bit'}\n")

@@ -293,9 +293,9 @@ def _surge_through_water(state, p):
 # per run (:func:`integrate`) or once per step (:func:`rk4_step_prepared`): numba inlines the
 # kernel there and the constant removes the other path, so without a current the step runs
 # the arithmetic of the model without one.  Testing ``p[P_CURRENT_ON]`` in each of RK4's four
-# evaluations cost 0.20 -> 0.31 µs a step although the path it chose did no more work (about
-# 2.6k instructions a step either way, counted with callgrind; keeping fewer of the current's
-# values live did not help): what costs is the other path compiled into the same loop.
+# evaluations (as the current came in) cost 0.20 -> 0.31 µs a step with no current: 4.0k
+# instructions a step against 2.7k (callgrind), the two paths merged into one; keeping fewer of
+# the current's values live across the derivative did not help.
 @njit(inline="always", **_KERNEL)
 def _fin_forces(state, prep, p, out, current):
     lever_r = p[P_THRUST_ARM] * state[IR]  # the right fin's root moves at u + l r (Eq. 4.21)
@@ -499,10 +499,10 @@ def rk4_step_prepared(state, prep, p, dt, out, scratch):
     the command prepared in ``prep``.  ``scratch`` is a (5, 12) work array: no allocation.
 
     The current's flag is read once here, not in each of the four evaluations.  A loop that
-    calls this every step still holds both compiled paths in its body; the two separate
-    kernels keep them apart (LLVM merged code of the two when they were inlined side by
-    side: 296 ns against 250 ns a step in such a loop).  :func:`integrate` chooses once per
-    run and is faster still."""
+    calls this every step (``sim.sweep``'s kernels) still holds both compiled paths in its
+    body: 0.25 µs a step there against 4d224a2's 0.20 (and 0.30 with the two paths inlined
+    side by side, whose common code LLVM merged; the two kernels keep them apart).
+    :func:`integrate` chooses once per run: 0.17 µs."""
     if p[P_CURRENT_ON] == 0.0:
         return _rk4_step_still(state, prep, p, dt, out, scratch)
     return _rk4_step_current(state, prep, p, dt, out, scratch)
