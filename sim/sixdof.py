@@ -500,9 +500,10 @@ def rk4_step_prepared(state, prep, p, dt, out, scratch):
 
     The current's flag is read once here, not in each of the four evaluations.  A loop that
     calls this every step (``sim.sweep``'s kernels) still holds both compiled paths in its
-    body: 0.25 µs a step there against 4d224a2's 0.20 (and 0.30 with the two paths inlined
-    side by side, whose common code LLVM merged; the two kernels keep them apart).
-    :func:`integrate` chooses once per run: 0.17 µs."""
+    body and pays for it: ``sweep.run_summary`` takes 0.32 µs a step against 4d224a2's 0.20
+    (a bare loop of this call 0.25 µs; 0.30 with the two paths inlined side by side, whose
+    common code LLVM merged, so they are two kernels).  :func:`integrate` chooses once per run:
+    0.17 µs."""
     if p[P_CURRENT_ON] == 0.0:
         return _rk4_step_still(state, prep, p, dt, out, scratch)
     return _rk4_step_current(state, prep, p, dt, out, scratch)
