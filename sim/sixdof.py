@@ -483,6 +483,12 @@ def _rk4_step(state, prep, p, dt, out, scratch, current):
     return out
 
 
+# The RK4 step for loops that choose the current's path once per run (``sim.sweep``'s run and
+# replay kernels, like :func:`integrate`): ``current`` must be a literal True/False at the call,
+# so numba inlines the step and drops the other path from the loop's body.
+rk4_step_with = _rk4_step
+
+
 @njit(**_KERNEL)
 def _rk4_step_still(state, prep, p, dt, out, scratch):
     return _rk4_step(state, prep, p, dt, out, scratch, False)

@@ -65,9 +65,20 @@ _N_OUT = 15
 _MIN_TURN_RATE = math.radians(0.01)  # rad/s: slower than this is "not turning"
 
 
-@njit(cache=True)
+# error_model="numpy" as the sixdof kernels: the step is inlined here, and Python's error
+# model would wrap every division of the derivative in a zero check
+@njit(cache=True, error_model="numpy")
 def run_summary(command, p, dt, n_steps, window_steps, out):
-    """One run from rest: final state and the summary figures into ``out[0:15]``."""
+    """One run from rest: final state and the summary figures into ``out[0:15]``.  The
+    current's path is chosen once per run (a step that tests it costs 0.32 µs against 0.20)."""
+    if p[sixdof.P_CURRENT_ON] == 0.0:
+        _run_summary(command, p, dt, n_steps, window_steps, out, False)
+    else:
+        _run_summary(command, p, dt, n_steps, window_steps, out, True)
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def _run_summary(command, p, dt, n_steps, window_steps, out, current):
     state = np.zeros(sixdof.N_STATE)
     scratch = np.empty((5, sixdof.N_STATE))
     prep = sixdof.prepare_command(command, p, np.empty(sixdof.N_PREPARED))  # once per run
@@ -77,7 +88,7 @@ def run_summary(command, p, dt, n_steps, window_steps, out):
     for k in range(n_steps):
         if k == first:
             z_start = state[sixdof.IZ]
-        sixdof.rk4_step_prepared(state, prep, p, dt, state, scratch)
+        sixdof.rk4_step_with(state, prep, p, dt, state, scratch, current)
         if k >= first:
             speed_sum += math.sqrt(state[sixdof.IU] ** 2 + state[sixdof.IV] ** 2
                                    + state[sixdof.IW] ** 2)
@@ -111,7 +122,16 @@ def sweep_kernel_serial(commands, params, dt, n_steps, window_steps, out):
 def replay_segment(x0, commands, p, dt, substeps, out):
     """One run through logged commands: ``out[0] = x0``; row k (k >= 1) is the state after
     ``substeps`` RK4 steps of ``dt`` holding ``commands[k]`` from row k − 1 (a log's command
-    row is the command held over the interval that ends at that row)."""
+    row is the command held over the interval that ends at that row).  The current's path is
+    chosen once per replay, as in :func:`run_summary`."""
+    if p[sixdof.P_CURRENT_ON] == 0.0:
+        _replay_segment(x0, commands, p, dt, substeps, out, False)
+    else:
+        _replay_segment(x0, commands, p, dt, substeps, out, True)
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def _replay_segment(x0, commands, p, dt, substeps, out, current):
     state = np.empty(sixdof.N_STATE)
     scratch = np.empty((5, sixdof.N_STATE))
     prep = np.empty(sixdof.N_PREPARED)
@@ -121,7 +141,7 @@ def replay_segment(x0, commands, p, dt, substeps, out):
     for k in range(1, commands.shape[0]):
         sixdof.prepare_command(commands[k], p, prep)
         for _ in range(substeps):
-            sixdof.rk4_step_prepared(state, prep, p, dt, state, scratch)
+            sixdof.rk4_step_with(state, prep, p, dt, state, scratch, current)
         for i in range(sixdof.N_STATE):
             out[k, i] = state[i]
 
