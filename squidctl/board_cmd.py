@@ -1,8 +1,9 @@
 """``squidctl board``: Model-4's servo board -- the emulator and the commands for a person at
 the tank (ping, status, arm, disarm, stop, wave).  The protocol is docs/protocol.md.
 
-Only typer and squidctl._output are imported here; pymavlink, numpy and the model are
-imported inside the commands so that ``squidctl --help`` stays fast.
+Only typer, squidctl._output and the servo driver registry (strings, for ``--servos``'s
+help) are imported here; pymavlink, numpy and the model are imported inside the commands so
+that ``squidctl --help`` stays fast.
 """
 
 from __future__ import annotations
@@ -10,6 +11,8 @@ from __future__ import annotations
 from pathlib import Path
 
 import typer
+
+from protocols.servos.registry import spec_help
 
 from ._options import (
     baud_option,
@@ -334,8 +337,7 @@ def wave(
     _print_status(target, st, output, extra)
 
 
-_SERVOS_HELP = ("Servo driver: sim[:LOG] | maestro:PORT[,PORT2][@BAUD] | pca9685:BUS:ADDR[,ADDR…] | "
-                "dynamixel:PORT[@BAUD].")
+_SERVOS_HELP = spec_help()  # every registered driver (protocols/servos/registry.py)
 
 
 @app.command()
@@ -366,15 +368,12 @@ def serve(
     import sys
 
     from protocols.board.runtime import BoardRuntime
-    from protocols.servos import load_calibration, make_driver, parse_spec
     from sim.errors import InputError
     from sim.params import resolve_params
 
     if not (math.isfinite(duration) and duration >= 0):
         raise InputError(f"--duration must be a finite number of seconds >= 0, got {duration:g}")
-    spec = parse_spec(servos)
-    cal = load_calibration(spec, calibration)
-    driver = make_driver(spec, cal)
+    driver = _servo_driver(servos, calibration)
     sensor_set = None
     telemetry_hz = 10.0
     if sensors:
@@ -477,11 +476,17 @@ def conformance(target: str = _TARGET, baud: int = _BAUD, key: Path = _KEY,
         raise typer.Exit(1)
 
 
-def _open_servos(servos: str, calibration: Path | None):
-    from protocols.servos import load_calibration, make_driver, parse_spec
+def _servo_driver(servos: str, calibration: Path | None):
+    """The (unopened) driver ``--servos`` names, on ``--calibration`` in its units."""
+    from protocols.servos import make_driver, parse_spec
+    from protocols.servos.calibration import load_calibration
 
     spec = parse_spec(servos)
-    return make_driver(spec, load_calibration(spec, calibration)).open()
+    return make_driver(spec, load_calibration(spec.units, calibration))
+
+
+def _open_servos(servos: str, calibration: Path | None):
+    return _servo_driver(servos, calibration).open()
 
 
 @app.command("servo-test")

@@ -247,3 +247,11 @@ def index_of(name: str) -> int:
     except ValueError:
         raise InputError(f"unknown output {name!r}: right.r1..right.r17, left.r1..left.r17, "
                          "caudal.upper, caudal.lower, ballast.fore, ballast.aft") from None
+
+
+def load_calibration(units: str, path=None) -> Calibration:
+    """The calibration for a driver taking ``units`` (its registry entry's): the file at
+    ``path``, or the documented default where there is none."""
+    if path is None:
+        return Calibration.default(units)
+    return Calibration.load(path, units=units)

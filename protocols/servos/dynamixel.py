@@ -18,6 +18,7 @@ from sim.errors import InputError
 
 from .base import ServoDriver
 from .calibration import Calibration
+from .registry import SpecError, ports_and_baud
 
 ADDR_TORQUE_ENABLE = 64
 ADDR_GOAL_POSITION = 116
@@ -127,3 +128,15 @@ class DynamixelDriver(ServoDriver):
             except Exception:  # noqa: BLE001 - closing
                 pass
             self._port = None
+
+
+# --- the registry's contract (protocols.servos.registry) --------------------------------------
+DRIVER = DynamixelDriver
+
+
+def spec_options(args: str) -> dict:
+    """``dynamixel:PORT[@BAUD]`` -> DynamixelDriver's keyword arguments."""
+    ports, baud = ports_and_baud(args, 1_000_000)
+    if len(ports) != 1:
+        raise SpecError("one Dynamixel bus (dynamixel:PORT@BAUD)")
+    return {"port": ports[0], "baud": baud}

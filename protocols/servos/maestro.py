@@ -26,6 +26,7 @@ from sim.errors import InputError
 
 from .base import ServoDriver
 from .calibration import Calibration
+from .registry import SpecError, ports_and_baud
 
 SET_MULTIPLE_TARGETS = 0x9F
 POLOLU_START = 0xAA
@@ -127,3 +128,15 @@ class MaestroDriver(ServoDriver):
             except OSError:
                 pass
         self._ports = []
+
+
+# --- the registry's contract (protocols.servos.registry) --------------------------------------
+DRIVER = MaestroDriver
+
+
+def spec_options(args: str) -> dict:
+    """``maestro:PORT[,PORT2][@BAUD]`` -> MaestroDriver's keyword arguments."""
+    ports, baud = ports_and_baud(args, 115200)
+    if not ports:
+        raise SpecError("no port")
+    return {"ports": ports, "baud": baud}

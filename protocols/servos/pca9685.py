@@ -19,6 +19,7 @@ from sim.errors import InputError
 
 from .base import ServoDriver
 from .calibration import Calibration
+from .registry import SpecError
 
 CHANNELS_PER_BOARD = 16
 PWM_FREQUENCY_HZ = 50.0
@@ -113,3 +114,21 @@ class PCA9685Driver(ServoDriver):
     def close(self) -> None:
         self._pcas = []
         self._channels = []
+
+
+# --- the registry's contract (protocols.servos.registry) --------------------------------------
+DRIVER = PCA9685Driver
+
+
+def spec_options(args: str) -> dict:
+    """``pca9685:BUS[:ADDR,…]`` -> PCA9685Driver's keyword arguments."""
+    bus, _, addrs = args.partition(":")
+    if not bus.isdigit():
+        raise SpecError("the I²C bus is a number (/dev/i2c-N)")
+    try:
+        addresses = tuple(int(a, 0) for a in (addrs or "0x40,0x41,0x42").split(","))
+    except ValueError:
+        raise SpecError("addresses like 0x40,0x41,0x42") from None
+    if any(not 0x40 <= a <= 0x7F for a in addresses) or len(set(addresses)) != len(addresses):
+        raise SpecError("PCA9685 addresses are distinct, 0x40..0x7f")
+    return {"bus": int(bus), "addresses": addresses}

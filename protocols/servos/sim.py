@@ -60,3 +60,12 @@ class SimDriver(ServoDriver):
         if self._log is not None:
             self._log.close()
             self._log = None
+
+
+# --- the registry's contract (protocols.servos.registry) --------------------------------------
+DRIVER = SimDriver
+
+
+def spec_options(args: str) -> dict:
+    """``sim[:LOG]`` -> SimDriver's keyword arguments."""
+    return {"log_path": args or None}

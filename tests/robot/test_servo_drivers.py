@@ -240,3 +240,116 @@ def test_bad_specs_are_one_line(text):
 
     with pytest.raises(InputError, match="--servos"):
         parse_spec(text)
+
+
+# --- the registry --------------------------------------------------------------------------------
+# each far side: (the --servos spec, driver keyword overrides, the 38 outputs the bus last got
+# in output units or None, close); default calibration, so output i is on channel i
+def _sim_far(tmp_path):
+    import json
+
+    log = tmp_path / "servos.jsonl"
+
+    def seen():
+        lines = log.read_text().splitlines() if log.exists() else []
+        return json.loads(lines[-1])["outputs"] if lines else None
+    return f"sim:{log}", {}, seen, lambda: None
+
+
+def _maestro_far(tmp_path):
+    far = MaestroPty().start()
+
+    def seen():
+        with far.lock:
+            q = [far.targets.get(((12, 13)[c // 24], c % 24)) for c in range(N_OUTPUTS)]
+        return None if None in q else [v / 4 for v in q]  # quarter-µs
+    return f"maestro:{far.path}", {}, seen, far.close
+
+
+def _pca9685_far(tmp_path):
+    bus = FakeI2CBus((0x40, 0x41, 0x42))
+    return ("pca9685:1:0x40,0x41,0x42", {"i2c": bus},
+            lambda: [bus.pulse_us((0x40, 0x41, 0x42)[c // 16], c % 16) for c in range(N_OUTPUTS)],
+            lambda: None)
+
+
+def _dynamixel_far(tmp_path):
+    far = DynamixelPty(ids=range(1, N_OUTPUTS + 1)).start()
+    return (f"dynamixel:{far.path}@1000000", {},
+            lambda: [far.goal[c + 1] for c in range(N_OUTPUTS)], far.close)
+
+
+# every registered driver needs its far side here: a new registration without one fails below
+FAR_SIDES = {"sim": _sim_far, "maestro": _maestro_far, "pca9685": _pca9685_far,
+             "dynamixel": _dynamixel_far}
+
+
+def _registered():
+    from protocols.servos import DRIVERS
+
+    return list(DRIVERS)
+
+
+@pytest.mark.parametrize("name", _registered())
+def test_every_registered_driver_opens_from_its_spec_and_moves_its_far_side(name, tmp_path):
+    """parse_spec -> make_driver -> open -> one update (the calibration's +20°, +10 mL)
+    arrives at the far side of the bus, in the units the registry says the driver takes."""
+    from protocols.servos import DRIVERS, make_driver, parse_spec
+    from protocols.servos.calibration import load_calibration
+
+    assert name in FAR_SIDES, f"registered servo driver {name!r} has no far side in this test"
+    text, overrides, seen, close = FAR_SIDES[name](tmp_path)
+    try:
+        spec = parse_spec(text)
+        assert spec.kind == name and spec.units == DRIVERS[name].units
+        cal = load_calibration(spec.units)
+        driver = make_driver(spec, cal, **overrides).open()
+        try:
+            assert driver.name == name and driver.calibration.units == spec.units
+            outputs = cal.to_outputs(np.full(36, 20.0), np.full(2, 10.0))
+            assert not np.allclose(outputs, cal.neutral_outputs())
+            driver.write(outputs)
+            tolerance = 2.5 if name == "pca9685" else 0.5  # a PCA9685 count is 4.9 µs
+
+            def arrived():
+                got = seen()
+                return got is not None and np.allclose(got, outputs, atol=tolerance)
+            assert _wait(arrived), f"{name}: the update did not reach the far side: {seen()}"
+        finally:
+            driver.close()
+    finally:
+        close()
+
+
+def test_an_unknown_driver_lists_the_registered_ones_in_one_line(capsys):
+    from protocols.servos import DRIVERS
+    from squidctl.cli import main
+
+    with pytest.raises(SystemExit) as exit_:
+        main(["board", "serve", "--servos", "servo9000:/dev/x", "--listen", "socket://127.0.0.1:0"])
+    err = capsys.readouterr().err
+    assert exit_.value.code == 2 and err.count("\n") == 1 and "unknown driver 'servo9000'" in err
+    assert all(kind.syntax in err for kind in DRIVERS.values())
+
+
+def test_a_new_driver_is_one_registration(monkeypatch):
+    """Registered once, a driver is in the --servos help, parses and builds -- nothing else
+    in the tree names it (here: the sim driver's module under a new name)."""
+    from protocols.servos import (
+        DRIVERS,
+        ServoKind,
+        make_driver,
+        parse_spec,
+        register_driver,
+        spec_help,
+    )
+    from protocols.servos.sim import SimDriver
+
+    monkeypatch.setattr("protocols.servos.registry.DRIVERS", dict(DRIVERS))
+    register_driver(ServoKind("bench", "bench[:LOG]", "a test rig", "protocols.servos.sim",
+                              needs_args=False, extra="bench"))
+    assert "bench[:LOG] (a test rig; extra bench)" in spec_help()
+    driver = make_driver(parse_spec("bench"), Calibration.default())
+    assert isinstance(driver, SimDriver) and driver.log_path is None
+    with pytest.raises(ValueError, match="registered twice"):
+        register_driver(ServoKind("bench", "bench", "again", "protocols.servos.sim"))
