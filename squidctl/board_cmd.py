@@ -202,24 +202,22 @@ def emulate(
                              on_event=_log if events else None, lockstep=lockstep,
                              sensors=simulated, truth=truth_log, current=water)
 
-    def _stop(signum, frame):  # SIGTERM/SIGINT: leave the loop, close the link
-        emulator._stop.set()
+    from protocols.shutdown import ending_signals, stop_on_signals
 
-    from protocols.board.runtime import stop_on_signals
-
-    stop_on_signals(lambda: _stop(None, None))  # SIGHUP, SIGTERM, SIGINT...: leave, close
-    # ready means ready: compile the model's kernels (seconds with an empty numba cache)
-    # and every telemetry path before saying where to connect
-    emulator.warm_up()
-    # the one line a script waits for: where to connect
-    sys.stdout.write((link.slave_path if pty else link.url) + "\n")
-    sys.stdout.flush()
-    try:
-        emulator.serve(duration_s=duration or None)
-    finally:
-        link.close()
-        if truth_log is not None:
-            truth_log.close()
+    # SIGHUP, SIGTERM, SIGINT...: leave the loop, close the link
+    with stop_on_signals(lambda _signame: emulator.stop(), ending_signals()):
+        # ready means ready: compile the model's kernels (seconds with an empty numba cache)
+        # and every telemetry path before saying where to connect
+        emulator.warm_up()
+        # the one line a script waits for: where to connect
+        sys.stdout.write((link.slave_path if pty else link.url) + "\n")
+        sys.stdout.flush()
+        try:
+            emulator.serve(duration_s=duration or None)
+        finally:
+            link.close()
+            if truth_log is not None:
+                truth_log.close()
 
 
 @app.command()
@@ -364,7 +362,6 @@ def serve(
     the servo loop's measured rate, jitter and latency."""
     import json
     import math
-    import os
     import sys
 
     from protocols.board.runtime import BoardRuntime
@@ -412,9 +409,20 @@ def serve(
                            telemetry_hz=telemetry_hz)
     if hasattr(sensor_set, "attach"):
         sensor_set.attach(runtime.core)
-    from protocols.board.runtime import stop_on_signals
+    from protocols.shutdown import ending_signals, stop_on_signals
 
-    stop_on_signals(runtime.request_stop)  # SIGHUP, SIGTERM, SIGINT...: neutral, then exit
+    # SIGHUP, SIGTERM, SIGINT...: neutral, then exit -- held through the summary as well, so
+    # a second signal cuts neither the last neutral write nor the report short
+    with stop_on_signals(lambda _signame: runtime.request_stop(), ending_signals()):
+        _serve_until_stopped(runtime, link, duration)
+        _report_served(runtime, link, driver, servos, rate, signing, output)
+
+
+def _serve_until_stopped(runtime, link, duration: float) -> None:
+    """Start the board (servos at neutral), say where it answers, serve; neutral on the way out."""
+    import os
+    import sys
+
     try:
         runtime.start()  # driver open, servos at neutral, both loops running: it answers
         sys.stdout.write(link.url + "\n")
@@ -425,6 +433,9 @@ def serve(
     finally:
         runtime.stop()
         link.close()
+
+
+def _report_served(runtime, link, driver, servos, rate, signing, output) -> None:
     summary = {"listen": link.url, "servos": servos, "rate_hz_set": rate,
                "bytes_per_update": driver.bytes_per_update,
                "failsafe_timeout_ms": round(runtime.core.failsafe_timeout_s * 1e3, 1),

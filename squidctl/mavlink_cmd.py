@@ -115,21 +115,16 @@ def serve(
                      f"submarine, MANUAL, disarmed) on {where}; home {home_point[0]:.6f},"
                      f"{home_point[1]:.6f}" + ("; signed" if key is not None else "")
                      + "; Ctrl-C stops")
-            import signal
+            from protocols.shutdown import stop_on_signals
 
-            # SIGTERM (a service manager, a test harness) ends the run like Ctrl-C: the
-            # loop finishes its tick, the summary is printed, the sockets are closed
-            try:
-                previous = signal.signal(signal.SIGTERM, lambda *_: bridge.stop())
-            except ValueError:  # not the main thread (embedded use): no handler to install
-                previous = None
-            try:
-                bridge.serve(duration, on_ready=lambda: note(ready))
-            except KeyboardInterrupt:
-                pass
-            finally:
-                if previous is not None:
-                    signal.signal(signal.SIGTERM, previous)
+            # SIGTERM (a service manager, a test harness), SIGHUP (the terminal gone) end
+            # the run like Ctrl-C: the loop finishes its tick, the board is left disarmed,
+            # the summary is printed, the sockets are closed
+            with stop_on_signals(lambda _signame: bridge.stop()):
+                try:
+                    bridge.serve(duration, on_ready=lambda: note(ready))
+                except KeyboardInterrupt:
+                    pass
             summary = bridge.summary()
             if log is not None:
                 log.close()

@@ -140,10 +140,10 @@ def _pilot(url: str | None):
 
 def _live(rate, target, baud, params_file, chart, record, joystick, pilot, current, output,
           tlog=None, failsafe_params=None):
-    import signal
     import sys
 
     from protocols.operator import TeleopRun
+    from protocols.shutdown import stop_on_signals
 
     from ._teleop_live import TerminalKeyboard, run_live
 
@@ -169,15 +169,9 @@ def _live(rate, target, baud, params_file, chart, record, joystick, pilot, curre
         raise
     run = TeleopRun(vehicle, session, devices, rate, paced=True)
 
-    def on_signal(signum, frame):  # SIGTERM, SIGHUP: the same orderly stop as q
-        run.request_stop(signal.Signals(signum).name)
-
-    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGTERM, signal.SIGHUP)}
-    try:
+    # SIGTERM, SIGHUP: the same orderly stop as q (Ctrl-C is a key on the live screen)
+    with stop_on_signals(run.request_stop):
         summary = run_live(run)
-    finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler)
     if tlog is not None:
         summary["tlog"] = str(tlog)
     _report(summary, output)
@@ -188,6 +182,7 @@ def _headless(keys, pilot, duration, realtime, rate, target, baud, params_file, 
     import signal
 
     from protocols.operator import TeleopRun
+    from protocols.shutdown import stop_on_signals
     from sim.envelope import DEFAULT
     from sim.realtime import KeyScript, parse_key_script
 
@@ -206,16 +201,9 @@ def _headless(keys, pilot, duration, realtime, rate, target, baud, params_file, 
              "is paced to the wall clock")
     run = TeleopRun(vehicle, session, devices, rate, paced=realtime)
 
-    def on_signal(signum, frame):  # the same orderly stop as the live screen's
-        run.request_stop(signal.Signals(signum).name)
-
-    previous = {s: signal.signal(s, on_signal)
-                for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
-    try:
+    # SIGINT, SIGTERM, SIGHUP: the same orderly stop as the live screen's
+    with stop_on_signals(run.request_stop, (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)):
         summary = run.run(length, record=record)
-    finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler)
     if tlog is not None:
         summary["tlog"] = str(tlog)
     _report(summary, output)

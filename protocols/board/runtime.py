@@ -98,54 +98,6 @@ def update_bus_time_s(driver, reads: bool = True) -> float:
     return n / rate if rate and n else 0.0
 
 
-# Every signal that ends the process by default and can be caught, less the ones a fault
-# raises (SIGSEGV, SIGBUS, SIGFPE, SIGILL, SIGABRT, SIGSYS, SIGTRAP: the interpreter is
-# in no state to run the stop then) and the ones ignored now (SIGPIPE, which Python ignores
-# so that a write to a closed socket is an error, not a death; SIGHUP under nohup) --
-# SIGHUP (a closed terminal, an ssh session gone), SIGTERM (systemd), SIGINT, SIGQUIT,
-# SIGUSR1/2, SIGALRM, SIGXCPU, SIGXFSZ, the real-time signals...: each is a stop, servos to
-# neutral first, then exit.
-_NOT_ENDING = {"SIGCHLD", "SIGCONT", "SIGSTOP", "SIGTSTP", "SIGTTIN", "SIGTTOU", "SIGURG",
-               "SIGWINCH", "SIGKILL", "SIGSEGV", "SIGBUS", "SIGFPE", "SIGILL", "SIGABRT",
-               "SIGSYS", "SIGTRAP", "SIGIOT"}
-
-
-def ending_signals() -> list:
-    import signal
-
-    out = []
-    for sig in sorted(signal.valid_signals()):
-        try:
-            name = signal.Signals(sig).name
-        except ValueError:  # a real-time signal without a name of its own
-            name = f"SIGRT{sig}"
-        if name in _NOT_ENDING:
-            continue
-        try:
-            if signal.getsignal(sig) is signal.SIG_IGN:
-                continue
-        except (OSError, ValueError):
-            continue
-        out.append(sig)
-    return out
-
-
-def stop_on_signals(request_stop) -> list:
-    """Install ``request_stop`` for every ending signal (:func:`ending_signals`); the
-    caller's ``finally`` then stops the board (servos to neutral) and exits.  Returns the
-    signals handled."""
-    import signal
-
-    handled = []
-    for sig in ending_signals():
-        try:
-            signal.signal(sig, lambda *_: request_stop())
-        except (OSError, ValueError, RuntimeError):
-            continue
-        handled.append(sig)
-    return handled
-
-
 class LoopStats:
     """Bounded samples of the servo loop (seconds)."""
 
