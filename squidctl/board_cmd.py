@@ -515,19 +515,22 @@ def servo_test(
     from protocols.servos.calibration import OUTPUT_NAMES
     from protocols.servos.tools import select_outputs
     from protocols.servos.tools import servo_test as run_test
+    from protocols.shutdown import interrupt, stop_on_signals
 
     outputs = select_outputs(ray)
-    driver = _open_servos(servos, calibration)
     talk = output is OutputFormat.table
+    # SIGTERM, SIGHUP act as Ctrl-C: the sweep ends and servo_test puts every servo at neutral
+    with stop_on_signals(interrupt):
+        driver = _open_servos(servos, calibration)
 
-    def _say(i):
-        if talk:
-            note(f"moving {OUTPUT_NAMES[i]} (channel {int(driver.calibration.channels[i])})")
+        def _say(i):
+            if talk:
+                note(f"moving {OUTPUT_NAMES[i]} (channel {int(driver.calibration.channels[i])})")
 
-    try:
-        results = run_test(driver, outputs, amplitude, period, cycles, on_output=_say)
-    finally:
-        driver.close()
+        try:
+            results = run_test(driver, outputs, amplitude, period, cycles, on_output=_say)
+        finally:
+            driver.close()
     rows = [{"output": r.name, "channel": r.channel, "neutral": r.neutral, "lowest": r.lowest,
              "highest": r.highest, "updates": r.updates} for r in results]
     if output is OutputFormat.json:
@@ -555,59 +558,30 @@ def calibrate(
     from rich.prompt import Prompt
 
     from protocols.servos.calibration import OUTPUT_NAMES
-    from protocols.servos.tools import CalibrationSession, select_outputs
-    from sim.errors import InputError
+    from protocols.servos.tools import KEY_PROMPT, CalibrationDialog, select_outputs
+    from protocols.shutdown import interrupt, stop_on_signals
 
-    order = select_outputs(ray)
-    driver = _open_servos(servos, calibration)
-    session = CalibrationSession(driver, driver.calibration)
     from ._output import console
 
+    order = select_outputs(ray)
     con = console(stderr=True)
-    small, large = (5.0, 25.0) if session.cal.units == "us" else (5.0, 50.0)
-    k = 0
-    saved = False
-    try:
-        session.select(order[k])
-        while True:
-            o = session.output
-            con.print(f"[bold]{OUTPUT_NAMES[session.index]}[/] channel {o.channel}: at "
-                      f"{session.position:g}, neutral {o.neutral:g}, direction {o.direction:+d}, "
-                      f"min {o.min:g}, max {o.max:g}")
-            try:
-                key = Prompt.ask("[+ - ++ -- n t r min max next prev save quit]", console=con,
-                                 default="next")
-            except EOFError:
-                key = "quit"
-            try:
-                if key in ("+", "-", "++", "--"):
-                    step = large if len(key) == 2 else small
-                    session.nudge(step if key[0] == "+" else -step)
-                elif key == "n":
-                    session.set_neutral()
-                elif key == "t":
-                    session.show_positive()
-                elif key == "r":
-                    session.flip()
-                elif key in ("min", "max"):
-                    session.set_stop(key)
-                elif key in ("next", "prev"):
-                    k = min(len(order) - 1, k + 1) if key == "next" else max(0, k - 1)
-                    if key == "next" and k == len(order) - 1 and session.index == order[k]:
-                        con.print("last output; 'save' to write the file")
-                    session.select(order[k])
-                elif key == "save":
-                    session.finish().save(out)
-                    saved = True
-                    con.print(f"written {out}")
-                elif key == "quit":
-                    break
-                else:
-                    con.print(f"unknown key {key!r}")
-            except InputError as exc:
-                con.print(f"[red]{exc}[/]")
-    finally:
-        session.finish()
-        driver.close()
+
+    def show(session):
+        o = session.output
+        con.print(f"[bold]{OUTPUT_NAMES[session.index]}[/] channel {o.channel}: at "
+                  f"{session.position:g}, neutral {o.neutral:g}, direction {o.direction:+d}, "
+                  f"min {o.min:g}, max {o.max:g}")
+
+    def say(text, refused):
+        con.print(f"[red]{text}[/]" if refused else text)
+
+    # SIGTERM, SIGHUP act as Ctrl-C: the prompt ends, the dialogue puts the servos at neutral
+    with stop_on_signals(interrupt):
+        driver = _open_servos(servos, calibration)
+        try:
+            saved = CalibrationDialog(driver, order, out).run(
+                lambda: Prompt.ask(KEY_PROMPT, console=con, default="next"), show, say)
+        finally:
+            driver.close()
     if not saved:
         sys.stderr.write(f"quit without saving: {out} not written\n")

@@ -1,15 +1,20 @@
 """Bench tools for a builder: ``board servo-test`` (each servo swept slowly, one at a time)
 and ``board calibrate`` (one servo at a time to neutral, direction and stops, written to the
-calibration file).  Both write through :class:`protocols.servos.base.CalibratedSink`, so
-nothing goes beyond the calibration's hard min/max, and both end with every servo at neutral.
-No board core here: no controller, no fin wave -- one servo moves, the rest hold neutral.
+calibration file: :class:`CalibrationSession` moves the servo, :class:`CalibrationDialog`
+is the key-by-key dialogue, so the CLI only reads lines and prints).  Both write through
+:class:`protocols.servos.base.CalibratedSink`, so nothing goes beyond the calibration's hard
+min/max, and both end with every servo at neutral, on an exception too (Ctrl-C, or a signal
+turned into one by :func:`protocols.shutdown.interrupt`).  No board core here: no
+controller, no fin wave -- one servo moves, the rest hold neutral.
 """
 
 from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -187,3 +192,88 @@ class CalibrationSession:
     def finish(self) -> Calibration:
         self.sink.neutral()
         return self.cal
+
+
+# what `board calibrate` takes, one a line: small/large steps, neutral here, +10° test,
+# reverse, the stops here, the next/previous output, write the file, leave
+CALIBRATION_KEYS = ("+", "-", "++", "--", "n", "t", "r", "min", "max", "next", "prev", "save",
+                    "quit")
+KEY_PROMPT = "[" + " ".join(CALIBRATION_KEYS) + "]"
+STEPS = {"us": (5.0, 25.0), "position": (5.0, 50.0)}  # small, large: µs or ticks
+
+
+class CalibrationDialog:
+    """``board calibrate`` without the terminal: the outputs of ``order`` one at a time, one
+    key (:data:`CALIBRATION_KEYS`) at a time, the file written to ``out`` on ``save``.
+
+    ``driver`` must be open; the dialog puts every servo at neutral when it ends (``quit``,
+    the end of input, an exception) and leaves closing the driver to whoever opened it."""
+
+    def __init__(self, driver: ServoDriver, order: Sequence[int], out: Path | str):
+        if not order:
+            raise InputError("no output to calibrate")
+        self.session = CalibrationSession(driver, driver.calibration)
+        self.order = list(order)
+        self.k = 0  # where in ``order`` the selected output is
+        self.out = Path(out)
+        self.saved = False
+        self.done = False
+        self.small, self.large = STEPS[self.session.cal.units]
+        self.session.select(self.order[0])
+
+    def press(self, key: str) -> str | None:
+        """Act on one key; a line to show the builder, or None.  A refused step (beyond what a
+        servo signal may be, a stop on the wrong side of neutral) raises InputError and the
+        dialogue goes on."""
+        session = self.session
+        if key in ("+", "-", "++", "--"):
+            step = self.large if len(key) == 2 else self.small
+            session.nudge(step if key[0] == "+" else -step)
+        elif key == "n":
+            session.set_neutral()
+        elif key == "t":
+            session.show_positive()
+        elif key == "r":
+            session.flip()
+        elif key in ("min", "max"):
+            session.set_stop(key)
+        elif key in ("next", "prev"):
+            last = len(self.order) - 1
+            self.k = min(last, self.k + 1) if key == "next" else max(0, self.k - 1)
+            said = None
+            if key == "next" and self.k == last and session.index == self.order[self.k]:
+                said = "last output; 'save' to write the file"
+            session.select(self.order[self.k])
+            return said
+        elif key == "save":
+            session.finish().save(self.out)
+            self.saved = True
+            return f"written {self.out}"
+        elif key == "quit":
+            self.done = True
+        else:
+            return f"unknown key {key!r}"
+        return None
+
+    def run(self, read_key: Callable[[], str], show: Callable[[CalibrationSession], None],
+            say: Callable[[str, bool], None]) -> bool:
+        """Until ``quit`` or the end of input (``read_key`` raising EOFError): ``show(session)``
+        before each key, ``say(text, refused)`` after one that has something to say.  Every
+        servo at neutral at the end, however it ends.  True when the file was written."""
+        try:
+            while not self.done:
+                show(self.session)
+                try:
+                    key = read_key()
+                except EOFError:
+                    key = "quit"
+                try:
+                    said = self.press(key)
+                except InputError as exc:
+                    say(str(exc), True)
+                else:
+                    if said:
+                        say(said, False)
+        finally:
+            self.session.finish()
+        return self.saved

@@ -117,3 +117,77 @@ def test_stops_beyond_what_the_hardware_takes_are_refused(units, low, high):
         Calibration.default(units).with_output(0, min=low, max=high)
     edge = {"us": (500.0, 2500.0), "position": (0.0, 4095.0)}[units]
     assert Calibration.default(units).with_output(0, min=edge[0], max=edge[1]).min[0] == edge[0]
+
+
+# --- board calibrate's dialogue (protocols.servos.tools.CalibrationDialog) -----------------------
+def _dialog(tmp_path, order=(0, 1)):
+    from protocols.servos.sim import SimDriver
+    from protocols.servos.tools import CalibrationDialog
+
+    driver = SimDriver(Calibration.default()).open()
+    return driver, CalibrationDialog(driver, list(order), tmp_path / "servos.toml")
+
+
+def _script(keys):
+    lines = iter(keys)
+
+    def read_key():
+        try:
+            return next(lines)
+        except StopIteration:
+            raise EOFError from None
+    return read_key
+
+
+def test_scripted_keys_write_the_calibration_the_cli_wrote(tmp_path):
+    """The keys tests/robot/test_bench_tools.py types into `board calibrate`, straight into
+    the dialogue: the same file, every servo back at neutral, what the builder was shown."""
+    driver, dialog = _dialog(tmp_path)
+    keys = ["+", "+", "+", "n", "r", "++", "max", "next", "-", "-", "min", "next", "save", "quit"]
+    shown, said = [], []
+    saved = dialog.run(_script(keys), lambda s: shown.append((s.name, s.position)),
+                       lambda text, refused: said.append((text, refused)))
+    assert saved and dialog.done
+    cal = Calibration.load(tmp_path / "servos.toml")
+    r1, r2 = cal.outputs[0], cal.outputs[1]
+    assert (r1.neutral, r1.direction, r1.max, r1.min) == (1515.0, -1, 1540.0, 600.0)
+    assert (r2.neutral, r2.min, r2.max) == (1500.0, 1490.0, 2400.0)
+    assert cal.outputs[2:] == Calibration.default().outputs[2:]
+    assert np.all(driver.last == 1500.0)  # every servo at neutral at the end
+    assert shown[0] == ("right.r1", 1500.0) and shown[3] == ("right.r1", 1515.0)
+    assert shown[8] == ("right.r2", 1500.0) and len(shown) == len(keys)
+    assert said == [("last output; 'save' to write the file", False),
+                    (f"written {tmp_path / 'servos.toml'}", False)]
+
+
+def test_refused_steps_and_unknown_keys_are_said_and_the_dialogue_goes_on(tmp_path):
+    driver, dialog = _dialog(tmp_path, order=[0])
+    said = []
+    # 25 µs steps: the 41st would pass 2500 µs, the most a servo signal may be
+    keys = ["++"] * 41 + ["nonsense", "--", "min", "max", "quit"]
+    saved = dialog.run(_script(keys), lambda s: None, lambda t, r: said.append((t, r)))
+    assert not saved and not (tmp_path / "servos.toml").exists()
+    assert said == [("2525 is beyond what a servo signal may be (500..2500)", True),
+                    ("unknown key 'nonsense'", False),
+                    ("min must be at or below the neutral", True)]
+    assert dialog.session.cal.outputs[0].max == 2475.0  # the stop where the servo was
+    assert np.all(driver.last == 1500.0)
+
+
+def test_the_end_of_input_quits_and_an_interrupt_still_ends_at_neutral(tmp_path):
+    driver, dialog = _dialog(tmp_path)
+    assert dialog.run(_script(["++", "++"]), lambda s: None, lambda t, r: None) is False
+    assert np.all(driver.last == 1500.0)
+
+    driver, dialog = _dialog(tmp_path)
+    keys = iter(["++", "++"])
+
+    def read_key():  # a signal turned into Ctrl-C (protocols.shutdown.interrupt) mid-prompt
+        key = next(keys, None)
+        if key is None:
+            raise KeyboardInterrupt("SIGTERM")
+        return key
+
+    with pytest.raises(KeyboardInterrupt):
+        dialog.run(read_key, lambda s: None, lambda t, r: None)
+    assert dialog.session.position == 1550.0 and np.all(driver.last == 1500.0)

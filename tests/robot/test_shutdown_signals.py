@@ -97,3 +97,44 @@ def test_the_boards_set_is_every_ending_signal():
 def test_interrupt_turns_a_signal_into_ctrl_c(sentinels):
     with pytest.raises(KeyboardInterrupt, match="SIGTERM"), stop_on_signals(interrupt):
         _deliver(signal.SIGTERM, lambda: False, timeout=2.0)
+
+
+# --- the bench tools on a signal: every servo at neutral, like Ctrl-C -----------------------------
+@pytest.mark.parametrize("tool, sig", [("calibrate", signal.SIGTERM), ("servo-test", signal.SIGHUP)])
+def test_a_bench_tool_ends_at_neutral_on_a_signal(tool, sig, tmp_path):
+    import subprocess
+    import sys
+
+    from robot_fakes import MaestroPty
+
+    far = MaestroPty().start()
+    try:
+        args = (["--out", str(tmp_path / "servos.toml")] if tool == "calibrate" else
+                ["--ray", "right.r1", "--amplitude", "5", "--period", "1", "--cycles", "100"])
+        proc = subprocess.Popen([sys.executable, "-m", "squidctl", "board", tool, "--servos",
+                                 f"maestro:{far.path}", *args], stdin=subprocess.PIPE,
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            if tool == "calibrate":
+                proc.stdin.write("++\n++\n")  # right.r1 to 1550 µs, then the prompt waits
+                proc.stdin.flush()
+
+            def moved():
+                with far.lock:
+                    return abs(far.targets.get((12, 0), 6000) - 6000) >= 100  # >= 25 µs off
+            deadline = time.monotonic() + 20
+            while not moved() and time.monotonic() < deadline and proc.poll() is None:
+                time.sleep(0.01)
+            assert moved(), "the servo never moved"
+            proc.send_signal(sig)
+            _, err = proc.communicate(timeout=10)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait(5)
+        with far.lock:
+            last = dict(far.targets)
+    finally:
+        far.close()
+    assert proc.returncode == 130 and "squidctl: aborted" in err and "Traceback" not in err
+    assert len(last) == 38 and all(q == 6000 for q in last.values())  # all at 1500 µs
