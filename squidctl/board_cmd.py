@@ -1,8 +1,9 @@
 """``squidctl board``: Model-4's servo board -- the emulator and the commands for a person at
 the tank (ping, status, arm, disarm, stop, wave).  The protocol is docs/protocol.md.
 
-Only typer and squidctl._output are imported here; pymavlink, numpy and the model are
-imported inside the commands so that ``squidctl --help`` stays fast.
+Only typer, squidctl._output and the servo driver registry (strings, for ``--servos``'s
+help) are imported here; pymavlink, numpy and the model are imported inside the commands so
+that ``squidctl --help`` stays fast.
 """
 
 from __future__ import annotations
@@ -10,6 +11,8 @@ from __future__ import annotations
 from pathlib import Path
 
 import typer
+
+from protocols.servos.registry import spec_help
 
 from ._options import (
     baud_option,
@@ -199,24 +202,22 @@ def emulate(
                              on_event=_log if events else None, lockstep=lockstep,
                              sensors=simulated, truth=truth_log, current=water)
 
-    def _stop(signum, frame):  # SIGTERM/SIGINT: leave the loop, close the link
-        emulator._stop.set()
+    from protocols.shutdown import ending_signals, stop_on_signals
 
-    from protocols.board.runtime import stop_on_signals
-
-    stop_on_signals(lambda: _stop(None, None))  # SIGHUP, SIGTERM, SIGINT...: leave, close
-    # ready means ready: compile the model's kernels (seconds with an empty numba cache)
-    # and every telemetry path before saying where to connect
-    emulator.warm_up()
-    # the one line a script waits for: where to connect
-    sys.stdout.write((link.slave_path if pty else link.url) + "\n")
-    sys.stdout.flush()
-    try:
-        emulator.serve(duration_s=duration or None)
-    finally:
-        link.close()
-        if truth_log is not None:
-            truth_log.close()
+    # SIGHUP, SIGTERM, SIGINT...: leave the loop, close the link
+    with stop_on_signals(lambda _signame: emulator.stop(), ending_signals()):
+        # ready means ready: compile the model's kernels (seconds with an empty numba cache)
+        # and every telemetry path before saying where to connect
+        emulator.warm_up()
+        # the one line a script waits for: where to connect
+        sys.stdout.write((link.slave_path if pty else link.url) + "\n")
+        sys.stdout.flush()
+        try:
+            emulator.serve(duration_s=duration or None)
+        finally:
+            link.close()
+            if truth_log is not None:
+                truth_log.close()
 
 
 @app.command()
@@ -334,8 +335,7 @@ def wave(
     _print_status(target, st, output, extra)
 
 
-_SERVOS_HELP = ("Servo driver: sim[:LOG] | maestro:PORT[,PORT2][@BAUD] | pca9685:BUS:ADDR[,ADDR…] | "
-                "dynamixel:PORT[@BAUD].")
+_SERVOS_HELP = spec_help()  # every registered driver (protocols/servos/registry.py)
 
 
 @app.command()
@@ -362,19 +362,15 @@ def serve(
     the servo loop's measured rate, jitter and latency."""
     import json
     import math
-    import os
     import sys
 
     from protocols.board.runtime import BoardRuntime
-    from protocols.servos import load_calibration, make_driver, parse_spec
     from sim.errors import InputError
     from sim.params import resolve_params
 
     if not (math.isfinite(duration) and duration >= 0):
         raise InputError(f"--duration must be a finite number of seconds >= 0, got {duration:g}")
-    spec = parse_spec(servos)
-    cal = load_calibration(spec, calibration)
-    driver = make_driver(spec, cal)
+    driver = _servo_driver(servos, calibration)
     sensor_set = None
     telemetry_hz = 10.0
     if sensors:
@@ -413,9 +409,20 @@ def serve(
                            telemetry_hz=telemetry_hz)
     if hasattr(sensor_set, "attach"):
         sensor_set.attach(runtime.core)
-    from protocols.board.runtime import stop_on_signals
+    from protocols.shutdown import ending_signals, stop_on_signals
 
-    stop_on_signals(runtime.request_stop)  # SIGHUP, SIGTERM, SIGINT...: neutral, then exit
+    # SIGHUP, SIGTERM, SIGINT...: neutral, then exit -- held through the summary as well, so
+    # a second signal cuts neither the last neutral write nor the report short
+    with stop_on_signals(lambda _signame: runtime.request_stop(), ending_signals()):
+        _serve_until_stopped(runtime, link, duration)
+        _report_served(runtime, link, driver, servos, rate, signing, output)
+
+
+def _serve_until_stopped(runtime, link, duration: float) -> None:
+    """Start the board (servos at neutral), say where it answers, serve; neutral on the way out."""
+    import os
+    import sys
+
     try:
         runtime.start()  # driver open, servos at neutral, both loops running: it answers
         sys.stdout.write(link.url + "\n")
@@ -426,6 +433,9 @@ def serve(
     finally:
         runtime.stop()
         link.close()
+
+
+def _report_served(runtime, link, driver, servos, rate, signing, output) -> None:
     summary = {"listen": link.url, "servos": servos, "rate_hz_set": rate,
                "bytes_per_update": driver.bytes_per_update,
                "failsafe_timeout_ms": round(runtime.core.failsafe_timeout_s * 1e3, 1),
@@ -477,11 +487,17 @@ def conformance(target: str = _TARGET, baud: int = _BAUD, key: Path = _KEY,
         raise typer.Exit(1)
 
 
-def _open_servos(servos: str, calibration: Path | None):
-    from protocols.servos import load_calibration, make_driver, parse_spec
+def _servo_driver(servos: str, calibration: Path | None):
+    """The (unopened) driver ``--servos`` names, on ``--calibration`` in its units."""
+    from protocols.servos import make_driver, parse_spec
+    from protocols.servos.calibration import load_calibration
 
     spec = parse_spec(servos)
-    return make_driver(spec, load_calibration(spec, calibration)).open()
+    return make_driver(spec, load_calibration(spec.units, calibration))
+
+
+def _open_servos(servos: str, calibration: Path | None):
+    return _servo_driver(servos, calibration).open()
 
 
 @app.command("servo-test")
@@ -499,19 +515,22 @@ def servo_test(
     from protocols.servos.calibration import OUTPUT_NAMES
     from protocols.servos.tools import select_outputs
     from protocols.servos.tools import servo_test as run_test
+    from protocols.shutdown import interrupt, stop_on_signals
 
     outputs = select_outputs(ray)
-    driver = _open_servos(servos, calibration)
     talk = output is OutputFormat.table
+    # SIGTERM, SIGHUP act as Ctrl-C: the sweep ends and servo_test puts every servo at neutral
+    with stop_on_signals(interrupt):
+        driver = _open_servos(servos, calibration)
 
-    def _say(i):
-        if talk:
-            note(f"moving {OUTPUT_NAMES[i]} (channel {int(driver.calibration.channels[i])})")
+        def _say(i):
+            if talk:
+                note(f"moving {OUTPUT_NAMES[i]} (channel {int(driver.calibration.channels[i])})")
 
-    try:
-        results = run_test(driver, outputs, amplitude, period, cycles, on_output=_say)
-    finally:
-        driver.close()
+        try:
+            results = run_test(driver, outputs, amplitude, period, cycles, on_output=_say)
+        finally:
+            driver.close()
     rows = [{"output": r.name, "channel": r.channel, "neutral": r.neutral, "lowest": r.lowest,
              "highest": r.highest, "updates": r.updates} for r in results]
     if output is OutputFormat.json:
@@ -539,59 +558,30 @@ def calibrate(
     from rich.prompt import Prompt
 
     from protocols.servos.calibration import OUTPUT_NAMES
-    from protocols.servos.tools import CalibrationSession, select_outputs
-    from sim.errors import InputError
+    from protocols.servos.tools import KEY_PROMPT, CalibrationDialog, select_outputs
+    from protocols.shutdown import interrupt, stop_on_signals
 
-    order = select_outputs(ray)
-    driver = _open_servos(servos, calibration)
-    session = CalibrationSession(driver, driver.calibration)
     from ._output import console
 
+    order = select_outputs(ray)
     con = console(stderr=True)
-    small, large = (5.0, 25.0) if session.cal.units == "us" else (5.0, 50.0)
-    k = 0
-    saved = False
-    try:
-        session.select(order[k])
-        while True:
-            o = session.output
-            con.print(f"[bold]{OUTPUT_NAMES[session.index]}[/] channel {o.channel}: at "
-                      f"{session.position:g}, neutral {o.neutral:g}, direction {o.direction:+d}, "
-                      f"min {o.min:g}, max {o.max:g}")
-            try:
-                key = Prompt.ask("[+ - ++ -- n t r min max next prev save quit]", console=con,
-                                 default="next")
-            except EOFError:
-                key = "quit"
-            try:
-                if key in ("+", "-", "++", "--"):
-                    step = large if len(key) == 2 else small
-                    session.nudge(step if key[0] == "+" else -step)
-                elif key == "n":
-                    session.set_neutral()
-                elif key == "t":
-                    session.show_positive()
-                elif key == "r":
-                    session.flip()
-                elif key in ("min", "max"):
-                    session.set_stop(key)
-                elif key in ("next", "prev"):
-                    k = min(len(order) - 1, k + 1) if key == "next" else max(0, k - 1)
-                    if key == "next" and k == len(order) - 1 and session.index == order[k]:
-                        con.print("last output; 'save' to write the file")
-                    session.select(order[k])
-                elif key == "save":
-                    session.finish().save(out)
-                    saved = True
-                    con.print(f"written {out}")
-                elif key == "quit":
-                    break
-                else:
-                    con.print(f"unknown key {key!r}")
-            except InputError as exc:
-                con.print(f"[red]{exc}[/]")
-    finally:
-        session.finish()
-        driver.close()
+
+    def show(session):
+        o = session.output
+        con.print(f"[bold]{OUTPUT_NAMES[session.index]}[/] channel {o.channel}: at "
+                  f"{session.position:g}, neutral {o.neutral:g}, direction {o.direction:+d}, "
+                  f"min {o.min:g}, max {o.max:g}")
+
+    def say(text, refused):
+        con.print(f"[red]{text}[/]" if refused else text)
+
+    # SIGTERM, SIGHUP act as Ctrl-C: the prompt ends, the dialogue puts the servos at neutral
+    with stop_on_signals(interrupt):
+        driver = _open_servos(servos, calibration)
+        try:
+            saved = CalibrationDialog(driver, order, out).run(
+                lambda: Prompt.ask(KEY_PROMPT, console=con, default="next"), show, say)
+        finally:
+            driver.close()
     if not saved:
         sys.stderr.write(f"quit without saving: {out} not written\n")
