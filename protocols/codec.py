@@ -27,7 +27,8 @@ import hashlib
 import os
 import struct
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+from dataclasses import fields as dataclass_fields
 from pathlib import Path
 
 from sim.errors import InputError
@@ -55,33 +56,17 @@ def crc_mcrf4xx(data, crc: int = 0xFFFF) -> int:
     return _mcrf4xx(data, crc)
 
 
-# ids (docs/protocol.md)
-MSG_HEARTBEAT = 0
-MSG_SYS_STATUS = 1
-MSG_ATTITUDE = 30
-MSG_LOCAL_POSITION_NED = 32
-MSG_COMMAND_LONG = 76
-MSG_COMMAND_ACK = 77
-MSG_TIMESYNC = 111
-MSG_FIN_WAVE = 42100
-MSG_RAY_SETPOINTS = 42101
-MSG_CAUDAL = 42102
-MSG_TRIM = 42103
-MSG_ALL_STOP = 42104
-MSG_BOARD_STATUS = 42105
-MSG_RAY_ANGLES = 42106
-MSG_SIM_STEP = 42107
-MSG_BOARD_INFO = 42108
-MAV_CMD_REQUEST_MESSAGE = 512
-MAV_CMD_COMPONENT_ARM_DISARM = 400
-
-UINT16_MAX = 0xFFFF
-UINT32_MAX = 0xFFFFFFFF
+# --- the message tables, derived ------------------------------------------------------------
+# Nothing below names a message: the ids, layouts and CRC_EXTRA are the dialect XML's (the
+# generated module), and which dataclass is which message is messages.BOUND's (@wire).
+UINT16_MAX = m.UINT16_MAX
+UINT32_MAX = m.UINT32_MAX
+MAV_CMD_COMPONENT_ARM_DISARM = m.MAV_CMD_COMPONENT_ARM_DISARM
 
 
 @dataclass(frozen=True)
 class MsgSpec:
-    """One message's wire layout, taken from the mavgen-generated class."""
+    """One message's wire layout, taken from the mavgen-generated class, and its decoder."""
 
     msg_id: int
     name: str
@@ -92,9 +77,14 @@ class MsgSpec:
     array_lengths: tuple[int, ...]
     cls: type                 # the generated pymavlink class
     target_index: int = -1    # index of target_system in the unpacked values, -1 none
+    bound: type | None = None  # the messages dataclass bound to it (@wire), None: RawMessage
+    decode: object = None     # unpacked values -> message (the bound dataclass or RawMessage)
 
 
 _SPECS: dict[int, MsgSpec] | None = None
+_BY_NAME: dict[str, MsgSpec] = {}
+# dataclass -> (msg id, pack(msg, target_system, target_component) -> payload, message name)
+_ENCODERS: dict[type, tuple] = {}
 
 
 def specs() -> dict[int, MsgSpec]:
@@ -118,210 +108,169 @@ def specs() -> dict[int, MsgSpec]:
                 flat += count or 1
             out[msg_id] = MsgSpec(msg_id, cls.msgname, cls.unpacker.size, bytes([cls.crc_extra]),
                                   cls.unpacker, names, lengths, cls, target_index)
+        out = _bind(out)
+        _BY_NAME.update({s.name: s for s in out.values()})
         _SPECS = out
-        _build_fast_paths(out)
     return _SPECS
 
 
-_FIN_WAVE_WIRE = ("right_freq", "right_amplitude", "right_center", "right_wave_number",
-                  "left_freq", "left_amplitude", "left_center", "left_wave_number")
-_FIN_WAVE_ATTRS = ("right_freq_hz", "right_amplitude_deg", "right_center_deg", "right_wave_number",
-                   "left_freq_hz", "left_amplitude_deg", "left_center_deg", "left_wave_number")
-# the fin wave is the frame sent 20 times a second: encode and decode it without the
-# dict round trip (same layout, checked against the generated field order)
-_FAST_DECODE: dict = {}
-_FAST_ENCODE: dict = {}
+def _bind(all_specs: dict[int, MsgSpec]) -> dict[int, MsgSpec]:
+    """The encoder table and each spec's decoder, from messages.BOUND.  A message of our own
+    XML with no dataclass bound is an error here (the first use of the codec), never a frame
+    that silently decodes raw."""
+    from .dialect_module import own_message_names
+
+    by_name = {s.name: s for s in all_specs.values()}
+    unknown = sorted(set(m.BOUND.values()) - set(by_name))
+    if unknown:
+        raise RuntimeError(f"messages.py binds {', '.join(unknown)}, which the dialect XML lacks")
+    unbound = sorted(set(own_message_names()) - set(m.BOUND.values()))
+    if unbound:
+        raise RuntimeError(f"squid.xml declares {', '.join(unbound)} with no dataclass bound "
+                           "to it in protocols/messages.py (@wire)")
+    out = {}
+    for msg_id, spec in all_specs.items():
+        out[msg_id] = replace(spec, decode=_raw_decoder(spec))
+    for cls, name in m.BOUND.items():
+        spec = by_name[name]
+        spec = out[spec.msg_id] = replace(spec, bound=cls, decode=_decoder(spec, cls))
+        _ENCODERS[cls] = (spec.msg_id, _packer(spec, cls), spec.name)
+    return out
 
 
-def _build_fast_paths(all_specs: dict[int, MsgSpec]) -> None:
+def _scalar_layout(spec: MsgSpec, cls) -> bool:
+    """Whether ``cls`` maps attribute by attribute onto scalar wire fields (``fields=``):
+    then it packs and unpacks without the field dict."""
+    if cls.WIRE_FIELDS is None:
+        return False
+    lengths = dict(zip(spec.names, spec.array_lengths, strict=True))
+    return all(w in lengths and lengths[w] == 0 for w in cls.WIRE_FIELDS)
+
+
+def _packer(spec: MsgSpec, cls):
+    """pack(msg, target_system, target_component) -> payload for a bound dataclass."""
+    pack = spec.packer.pack
+    if not _scalar_layout(spec, cls):
+        def pack_fields(msg, ts, tc):
+            return pack(*_flatten(spec, msg.to_fields(ts, tc)))
+        return pack_fields
     import operator
 
-    spec = all_specs[MSG_FIN_WAVE]
-    names = list(spec.names)
-    pick = operator.itemgetter(*[names.index(n) for n in _FIN_WAVE_WIRE])
-    fin_wave = m.FinWaveSet
+    # one attribute per wire field: pack straight from the attributes (the fin wave is the
+    # frame sent 20 times a second), the same values _flatten would give
+    attrs = [f.name for f in dataclass_fields(cls)]
+    attr_of = dict(zip(cls.WIRE_FIELDS, attrs, strict=True))
+    wire_attrs = [attr_of[n] for n in spec.names if n in attr_of]  # attributes in wire order
+    get = (operator.attrgetter(*wire_attrs) if len(wire_attrs) > 1
+           else (lambda msg, a=wire_attrs[0]: (getattr(msg, a),)))
+    targets = ["target_system", "target_component"] if cls.WIRE_TARGETS else []
+    rest = list(spec.names[len(wire_attrs):])
+    if [n for n in spec.names if n in attr_of] == list(spec.names[:len(wire_attrs)]):
+        if not rest:
+            def pack_attrs(msg, ts, tc):
+                return pack(*get(msg))
+            return pack_attrs
+        if rest == targets:  # the fin wave's and the sim step's layout: targets last
+            def pack_then_targets(msg, ts, tc):
+                return pack(*get(msg), ts, tc)
+            return pack_then_targets
+    k = len(wire_attrs)
+    slots, i = [], 0
+    for n in spec.names:  # each wire value's index in (*attribute values, ts, tc, 0)
+        if n in attr_of:
+            slots.append(i)
+            i += 1
+        elif n in targets:
+            slots.append(k + targets.index(n))
+        else:
+            slots.append(k + 2)  # a wire field the dataclass does not carry: zero
+    pick = operator.itemgetter(*slots)
 
-    def decode_fin_wave(values):
-        return fin_wave(*pick(values))
-
-    _FAST_DECODE[MSG_FIN_WAVE] = decode_fin_wave
-    attr_of = dict(zip(_FIN_WAVE_WIRE, _FIN_WAVE_ATTRS, strict=True))
-    order = [attr_of.get(n, n) for n in names]  # target_* stay as names, filled by the encoder
-    get = operator.attrgetter(*[a for a in order if a in _FIN_WAVE_ATTRS])
-    slots = [i for i, a in enumerate(order) if a in _FIN_WAVE_ATTRS]
-    ts_i, tc_i = names.index("target_system"), names.index("target_component")
-    if slots != list(range(8)) or {ts_i, tc_i} != {8, 9}:  # pragma: no cover - mavgen changed
-        return
-    pack = spec.packer.pack
-
-    def encode_fin_wave(msg, ts, tc):
-        return pack(*get(msg), ts, tc) if ts_i == 8 else pack(*get(msg), tc, ts)
-
-    _FAST_ENCODE[m.FinWaveSet] = encode_fin_wave
-
-
-# --- per-message field mapping -------------------------------------------------------------
-# Each binding turns a dataclass into a dict of wire field -> value (arrays as sequences) and
-# back.  Missing wire fields are zero.
-def _fin_wave_fields(msg: m.FinWaveSet, ts: int, tc: int) -> dict:
-    return {"target_system": ts, "target_component": tc,
-            "right_freq": msg.right_freq_hz, "right_amplitude": msg.right_amplitude_deg,
-            "right_center": msg.right_center_deg, "right_wave_number": msg.right_wave_number,
-            "left_freq": msg.left_freq_hz, "left_amplitude": msg.left_amplitude_deg,
-            "left_center": msg.left_center_deg, "left_wave_number": msg.left_wave_number}
-
-
-def _fin_wave_from(d: dict) -> m.FinWaveSet:
-    return m.FinWaveSet(d["right_freq"], d["right_amplitude"], d["right_center"],
-                        d["right_wave_number"], d["left_freq"], d["left_amplitude"],
-                        d["left_center"], d["left_wave_number"])
+    def pack_picked(msg, ts, tc):
+        return pack(*pick((*get(msg), ts, tc, 0)))
+    return pack_picked
 
 
-def _status_fields(msg: m.BoardStatus, ts: int, tc: int) -> dict:
-    a = msg.applied
-    volt = UINT16_MAX if msg.supply_voltage_v is None else min(int(round(msg.supply_voltage_v * 1000)), UINT16_MAX - 1)
-    age = UINT32_MAX if msg.last_command_age_ms is None else min(msg.last_command_age_ms, UINT32_MAX - 1)
-    return {"time_boot_ms": msg.time_boot_ms, "armed": int(msg.armed), "failsafe": int(msg.failsafe),
-            "right_freq": a.right_freq_hz, "right_amplitude": a.right_amplitude_deg,
-            "right_center": a.right_center_deg, "right_wave_number": a.right_wave_number,
-            "left_freq": a.left_freq_hz, "left_amplitude": a.left_amplitude_deg,
-            "left_center": a.left_center_deg, "left_wave_number": a.left_wave_number,
-            "caudal": msg.caudal_deg, "supply_voltage": volt, "faults": int(msg.faults),
-            "last_command_age": age,
-            # counters saturate rather than overflow their wire type after years of uptime
-            "commands_received": min(msg.commands_received, UINT32_MAX),
-            "commands_rejected": min(msg.commands_rejected, UINT32_MAX),
-            "max_ray_angle": msg.max_ray_angle_deg}
+def _decoder(spec: MsgSpec, cls):
+    if _scalar_layout(spec, cls):
+        import operator
+
+        # one unpacked value per field, unless an array field elsewhere in the layout
+        # spreads over several (then the field dict below)
+        index = {n: i for i, n in enumerate(spec.names)}
+        if not any(spec.array_lengths):
+            where = [index[w] for w in cls.WIRE_FIELDS]
+            if len(where) > 1:
+                pick = operator.itemgetter(*where)
+
+                def decode_scalars(values):
+                    return cls(*pick(values))
+            else:
+                def decode_scalars(values, i=where[0]):
+                    return cls(values[i])
+            return decode_scalars
+    raw = _raw_decoder(spec)
+    from_fields = cls.from_fields
+
+    def decode_fields(values):
+        fields = _unflatten(spec, values)
+        msg = from_fields(fields)
+        return raw(values) if msg is None else msg
+    return decode_fields
 
 
-_KNOWN_FAULTS = sum(int(f) for f in m.Fault)  # every SQUID_FAULT bit messages.Fault names
+def _raw_decoder(spec: MsgSpec):
+    def decode_raw(values):
+        return m.RawMessage(spec.msg_id, spec.name, _unflatten(spec, values))
+    return decode_raw
 
 
-def _status_from(d: dict) -> m.BoardStatus:
-    if d["failsafe"] not in m.Failsafe._value2member_map_ or d["armed"] > 1:
-        raise ValueError("board status with an unknown failsafe state")
-    return m.BoardStatus(
-        time_boot_ms=d["time_boot_ms"], armed=bool(d["armed"]), failsafe=m.Failsafe(d["failsafe"]),
-        applied=_fin_wave_from(d), caudal_deg=d["caudal"],
-        supply_voltage_v=None if d["supply_voltage"] == UINT16_MAX else d["supply_voltage"] / 1000.0,
-        faults=m.Fault(d["faults"] & _KNOWN_FAULTS),  # a newer board's bits: dropped
-        last_command_age_ms=None if d["last_command_age"] == UINT32_MAX else d["last_command_age"],
-        commands_received=d["commands_received"], commands_rejected=d["commands_rejected"],
-        max_ray_angle_deg=d["max_ray_angle"])
+def message_id(name: str) -> int:
+    """The id of the dialect message ``name`` (``"SQUID_FIN_WAVE"``, ``"HEARTBEAT"``)."""
+    specs()
+    try:
+        return _BY_NAME[name].msg_id
+    except KeyError:
+        raise KeyError(f"no message {name} in the dialect") from None
 
 
-def _trim_fields(msg: m.Trim, ts: int, tc: int) -> dict:
-    valid = 0
-    vals = []
-    for bit, v in ((m.TrimValid.WEIGHT_X, msg.weight_x_mm), (m.TrimValid.WEIGHT_Z, msg.weight_z_mm),
-                   (m.TrimValid.PISTON_FORE, msg.piston_fore_ml), (m.TrimValid.PISTON_AFT, msg.piston_aft_ml),
-                   (m.TrimValid.BG, msg.bg_mm)):
-        if v is not None:
-            valid |= bit
-        vals.append(0.0 if v is None else v)
-    return {"target_system": ts, "target_component": tc, "valid": valid,
-            "cg_weight": vals[0:2], "piston_volume": vals[2:4], "bg": vals[4]}
+def id_of(cls: type) -> int:
+    """The wire id of a bound dataclass (``id_of(messages.FinWaveSet)`` = 42100)."""
+    return message_id(m.BOUND[cls])
 
 
-def _trim_from(d: dict) -> m.Trim:
-    valid = d["valid"]
-    if valid & ~0x1F:
-        raise ValueError("trim valid mask has unknown bits")
-    vals = list(d["cg_weight"]) + list(d["piston_volume"]) + [d["bg"]]
-    bits = (1, 2, 4, 8, 16)
-    return m.Trim(*[v if valid & b else None for v, b in zip(vals, bits, strict=True)])
+def raw(msg_id: int, fields: dict) -> m.RawMessage:
+    """A :class:`messages.RawMessage` of the dialect message ``msg_id`` (a common.xml message
+    no dataclass is bound to: the sensors' SCALED_PRESSURE, BATTERY_STATUS, ...), which
+    :meth:`Encoder.encode` packs with the generated layout."""
+    return m.RawMessage(msg_id, specs()[msg_id].name, fields)
 
 
-def _heartbeat_fields(msg: m.Heartbeat, ts: int, tc: int) -> dict:
-    return {"type": msg.type, "autopilot": msg.autopilot, "base_mode": msg.base_mode,
-            "custom_mode": msg.custom_mode, "system_status": msg.system_status,
-            "mavlink_version": 3}
+def __getattr__(name: str):
+    """The dialect's ids and constants, looked up in the XML on first use (so importing the
+    codec never runs mavgen): ``MSG_X`` is message SQUID_X of squid.xml or X of common.xml,
+    ``MAV_*`` common.xml's enum values, ``CONTROLLER_IDS`` the ids of every message bound
+    with ``to_board=True`` (what a board accepts)."""
+    if name == "CONTROLLER_IDS":
+        value = frozenset(id_of(cls) for cls in m.BOUND if cls.TO_BOARD)
+    elif name.startswith("MSG_"):
+        specs()
+        spec = _BY_NAME.get("SQUID_" + name[4:]) or _BY_NAME.get(name[4:])
+        if spec is None:
+            raise AttributeError(f"module {__name__!r} has no attribute {name!r}: the dialect "
+                                 f"has no SQUID_{name[4:]} or {name[4:]}")
+        value = spec.msg_id
+    elif name.startswith("MAV_"):
+        from .dialect_module import load
 
-
-def _sys_status_fields(msg: m.SysStatus, ts: int, tc: int) -> dict:
-    volt = UINT16_MAX if msg.voltage_v is None else min(int(round(msg.voltage_v * 1000)), UINT16_MAX - 1)
-    return {"voltage_battery": volt, "current_battery": -1, "battery_remaining": -1,
-            "load": min(msg.load_permille, UINT16_MAX), "errors_comm": min(msg.errors_comm, UINT16_MAX)}
-
-
-def _sys_status_from(d: dict) -> m.SysStatus:
-    v = d["voltage_battery"]
-    return m.SysStatus(None if v == UINT16_MAX else v / 1000.0, d["load"], d["errors_comm"])
-
-
-_ATT = ("roll", "pitch", "yaw", "rollspeed", "pitchspeed", "yawspeed")
-_LPN = ("x", "y", "z", "vx", "vy", "vz")
-
-# type -> (msg id, to-fields); id -> from-fields
-_ENCODERS = {
-    m.FinWaveSet: (MSG_FIN_WAVE, _fin_wave_fields),
-    m.RaySetpoints: (MSG_RAY_SETPOINTS, lambda msg, ts, tc: {
-        "target_system": ts, "target_component": tc, "valid_mask": msg.valid_mask,
-        "angle": msg.angles_cdeg}),
-    m.CaudalAngles: (MSG_CAUDAL, lambda msg, ts, tc: {
-        "target_system": ts, "target_component": tc, "angle": (msg.upper_deg, msg.lower_deg)}),
-    m.Trim: (MSG_TRIM, _trim_fields),
-    m.AllStop: (MSG_ALL_STOP, lambda msg, ts, tc: {
-        "target_system": ts, "target_component": tc, "reason": msg.reason}),
-    m.BoardStatus: (MSG_BOARD_STATUS, _status_fields),
-    m.RayAngles: (MSG_RAY_ANGLES, lambda msg, ts, tc: {
-        "time_boot_ms": msg.time_boot_ms, "angle": msg.angles_cdeg}),
-    m.SimStep: (MSG_SIM_STEP, lambda msg, ts, tc: {
-        "target_system": ts, "target_component": tc, "steps": msg.steps,
-        "request_id": msg.request_id}),
-    m.BoardInfo: (MSG_BOARD_INFO, lambda msg, ts, tc: {
-        "dt": int(round(msg.dt_s * 1e6)), "model_crc": msg.model_crc or 0,
-        "servo_range": msg.servo_range_deg, "servo_rate": msg.servo_rate_deg_s,
-        "caudal_range": msg.caudal_range_deg, "rays_per_fin": msg.rays_per_fin,
-        "flags": ((1 if msg.emulator else 0) | (2 if msg.physics else 0)
-                  | (4 if msg.has_depth else 0) | (8 if msg.has_imu else 0)
-                  | (m.INFO_FLAG_CALIBRATED if msg.calibrated else 0))}),
-    m.Heartbeat: (MSG_HEARTBEAT, _heartbeat_fields),
-    m.ArmDisarm: (MSG_COMMAND_LONG, lambda msg, ts, tc: {
-        "target_system": ts, "target_component": tc, "command": MAV_CMD_COMPONENT_ARM_DISARM,
-        "param1": 1.0 if msg.arm else 0.0}),
-    m.CommandAck: (MSG_COMMAND_ACK, lambda msg, ts, tc: {
-        "command": msg.command, "result": msg.result}),
-    m.Timesync: (MSG_TIMESYNC, lambda msg, ts, tc: {"tc1": msg.tc1, "ts1": msg.ts1}),
-    m.SysStatus: (MSG_SYS_STATUS, _sys_status_fields),
-    m.Attitude: (MSG_ATTITUDE, lambda msg, ts, tc: {
-        "time_boot_ms": msg.time_boot_ms, **{k: getattr(msg, k) for k in _ATT}}),
-    m.LocalPositionNed: (MSG_LOCAL_POSITION_NED, lambda msg, ts, tc: {
-        "time_boot_ms": msg.time_boot_ms, **{k: getattr(msg, k) for k in _LPN}}),
-}
-
-
-def _command_long_from(d: dict):
-    if d["command"] == MAV_CMD_COMPONENT_ARM_DISARM:
-        p1 = d["param1"]
-        if p1 not in (0.0, 1.0):
-            raise ValueError("arm/disarm param1 must be 0 or 1")
-        return m.ArmDisarm(p1 == 1.0)
-    return m.RawMessage(MSG_COMMAND_LONG, "COMMAND_LONG", d)
-
-
-_DECODERS = {
-    MSG_FIN_WAVE: _fin_wave_from,
-    MSG_RAY_SETPOINTS: lambda d: m.RaySetpoints(tuple(d["angle"]), d["valid_mask"]),
-    MSG_CAUDAL: lambda d: m.CaudalAngles(*d["angle"]),
-    MSG_TRIM: _trim_from,
-    MSG_ALL_STOP: lambda d: m.AllStop(d["reason"]),
-    MSG_BOARD_STATUS: _status_from,
-    MSG_RAY_ANGLES: lambda d: m.RayAngles(d["time_boot_ms"], tuple(d["angle"])),
-    MSG_SIM_STEP: lambda d: m.SimStep(d["steps"], d["request_id"]),
-    MSG_BOARD_INFO: lambda d: m.BoardInfo(
-        d["dt"] / 1e6, d["model_crc"] or None, d["servo_range"], d["servo_rate"],
-        d["caudal_range"], d["rays_per_fin"], bool(d["flags"] & 1), bool(d["flags"] & 2),
-        bool(d["flags"] & 4), bool(d["flags"] & 8), bool(d["flags"] & m.INFO_FLAG_CALIBRATED)),
-    MSG_HEARTBEAT: lambda d: m.Heartbeat(d["type"], d["autopilot"], d["base_mode"],
-                                         d["custom_mode"], d["system_status"]),
-    MSG_COMMAND_LONG: _command_long_from,
-    MSG_COMMAND_ACK: lambda d: m.CommandAck(d["command"], d["result"]),
-    MSG_TIMESYNC: lambda d: m.Timesync(d["tc1"], d["ts1"]),
-    MSG_SYS_STATUS: _sys_status_from,
-    MSG_ATTITUDE: lambda d: m.Attitude(d["time_boot_ms"], *[d[k] for k in _ATT]),
-    MSG_LOCAL_POSITION_NED: lambda d: m.LocalPositionNed(d["time_boot_ms"], *[d[k] for k in _LPN]),
-}
+        try:
+            value = getattr(load(), name)
+        except AttributeError:
+            raise AttributeError(f"module {__name__!r} has no attribute {name!r}") from None
+    else:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    globals()[name] = value  # looked up once
+    return value
 
 
 def _flatten(spec: MsgSpec, fields: dict) -> list:
@@ -583,28 +532,31 @@ class Encoder:
         self._header = struct.Struct("<BBBBBBBHB")
 
     def encode(self, msg) -> bytes:
-        fast = _FAST_ENCODE.get(type(msg))
-        if fast is not None:
-            if msg.problem() is not None:
-                raise InputError(msg.problem())
-            try:
-                return self.frame(MSG_FIN_WAVE, fast(msg, self.target_system, self.target_component))
-            except struct.error as exc:
-                raise InputError(f"SQUID_FIN_WAVE: {exc}") from None
         try:
-            msg_id, to_fields = _ENCODERS[type(msg)]
+            msg_id, pack, name = _ENCODERS[type(msg)]
         except KeyError:
+            if type(msg) is m.RawMessage:
+                return self._encode_raw(msg)
             raise InputError(f"no wire format for {type(msg).__name__}") from None
         problem = msg.problem()
         if problem is not None:
             raise InputError(f"{type(msg).__name__}: {problem}")
-        spec = self._specs[msg_id]
-        fields = to_fields(msg, self.target_system, self.target_component)
         try:
-            payload = spec.packer.pack(*_flatten(spec, fields))
+            payload = pack(msg, self.target_system, self.target_component)
+        except struct.error as exc:
+            raise InputError(f"{name}: value out of range for its wire type ({exc})") from None
+        return self.frame(msg_id, payload)
+
+    def _encode_raw(self, msg: m.RawMessage) -> bytes:
+        """A message no dataclass is bound to, by its XML field names (missing ones zero)."""
+        spec = self._specs.get(msg.msg_id)
+        if spec is None:
+            raise InputError(f"no message {msg.msg_id} in the dialect")
+        try:
+            payload = spec.packer.pack(*_flatten(spec, msg.fields))
         except struct.error as exc:
             raise InputError(f"{spec.name}: value out of range for its wire type ({exc})") from None
-        return self.frame(msg_id, payload)
+        return self.frame(msg.msg_id, payload)
 
     def frame(self, msg_id: int, payload: bytes) -> bytes:
         """Frame an already packed payload (trailing zeros are cut as MAVLink 2 requires)."""
@@ -792,13 +744,7 @@ class Parser:
     @staticmethod
     def _decode(spec: MsgSpec, values: tuple):
         try:
-            fast = _FAST_DECODE.get(spec.msg_id)
-            if fast is not None:
-                msg = fast(values)
-            else:
-                fields = _unflatten(spec, values)
-                decode = _DECODERS.get(spec.msg_id)
-                msg = decode(fields) if decode else m.RawMessage(spec.msg_id, spec.name, fields)
+            msg = spec.decode(values)
         except (ValueError, KeyError, TypeError, IndexError, struct.error):
             return None  # counted as invalid by the caller; never an exception on the link
         return None if msg.problem() is not None else msg
@@ -838,8 +784,3 @@ def encode(msg, **kw) -> bytes:
 def decode(data) -> list:
     """Every message in ``data`` (a fresh :class:`Parser`)."""
     return [r.msg for r in Parser().feed(data)]
-
-
-# The controller's messages: what a board accepts.
-CONTROLLER_IDS = frozenset({MSG_HEARTBEAT, MSG_COMMAND_LONG, MSG_TIMESYNC, MSG_FIN_WAVE,
-                            MSG_RAY_SETPOINTS, MSG_CAUDAL, MSG_TRIM, MSG_ALL_STOP, MSG_SIM_STEP})

@@ -164,12 +164,10 @@ class _Probe:
         return None
 
     def command_long(self, command: int, param1: float = 0.0) -> None:
-        spec = codec.specs()[codec.MSG_COMMAND_LONG]
-        fields = {"target_system": 1, "target_component": 1, "command": command,
-                  "param1": param1}
-        payload = spec.packer.pack(*[fields.get(n, 0) for n in spec.names])
+        request = codec.raw(codec.MSG_COMMAND_LONG, {
+            "target_system": 1, "target_component": 1, "command": command, "param1": param1})
         with self._send_lock:
-            self.send_raw(self.encoder.frame(codec.MSG_COMMAND_LONG, payload))
+            self.send_raw(self.encoder.encode(request))
 
     def close(self):
         self._stop.set()
@@ -386,13 +384,12 @@ class Suite:
         before = p.status()  # the stream goes on: valid frames are not rejected ones
         with p._send_lock:
             frames = b"".join(p.encoder.encode(x) for x in bad)
-            # field limits the encoder refuses to build: a NaN frequency and 9 Hz, packed raw
-            spec = codec.specs()[codec.MSG_FIN_WAVE]
+            # field limits the encoder refuses to build from a FinWaveSet: a NaN frequency and
+            # 9 Hz, sent as a RawMessage (packed by its XML field names, no value checks)
             for freq in (math.nan, 9.0):
-                values = {"right_freq": freq, "right_amplitude": 30.0, "right_wave_number": 1.0,
-                          "left_wave_number": 1.0, "target_system": 1, "target_component": 1}
-                frames += p.encoder.frame(codec.MSG_FIN_WAVE, spec.packer.pack(
-                    *[values.get(n, 0.0) for n in spec.names]))
+                frames += p.encoder.encode(codec.raw(codec.MSG_FIN_WAVE, {
+                    "right_freq": freq, "right_amplitude": 30.0, "right_wave_number": 1.0,
+                    "left_wave_number": 1.0, "target_system": 1, "target_component": 1}))
             p.send_raw(frames)
         after = p.status(timeout=1.0, predicate=lambda s: before is not None and
                          s.commands_rejected >= before.commands_rejected + 5)
@@ -629,7 +626,7 @@ class Suite:
             second.close()
         t_closed = time.monotonic() - t0
         got = [r.msg for r in codec.Parser(signing=self._signing()).feed(data)]
-        busy = any(isinstance(x, m.RawMessage) and x.msg_id == m.MSG_BOARD_BUSY for x in got)
+        busy = any(isinstance(x, m.BoardBusy) for x in got)
         time.sleep(0.2)
         st = p.status()
         ok = busy and closed and st is not None and not st.armed

@@ -90,6 +90,13 @@ def generated_path() -> Path:
     return path
 
 
+def own_message_names() -> list[str]:
+    """The messages ``squid.xml`` itself declares (not its includes'), in file order."""
+    import xml.etree.ElementTree as ET
+
+    return [el.get("name") for el in ET.parse(DIALECT_XML).getroot().iter("message")]
+
+
 def load() -> ModuleType:
     """The generated dialect module (pymavlink API: ``MAVLink``, ``MAVLink_*_message``)."""
     global _MODULE

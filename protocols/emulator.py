@@ -68,7 +68,6 @@ from .board.core import (
     MAV_STATE_STANDBY,
     MAV_TYPE_SUBMARINE,
     BoardCore,
-    RawFrame,
 )
 from .frames import sim_to_ned
 from .transport import Link
@@ -317,8 +316,7 @@ class BoardEmulator(BoardCore):
             frames = self.sensors.sample(self.model_time_s + self.dt, self.sim.state,
                                          self._applied_command)
             if frames:
-                self._emit(b"".join(f.encode(self.encoder) if isinstance(f, RawFrame)
-                                    else self.encoder.encode(f) for f in frames))
+                self._emit(b"".join(self.encoder.encode(f) for f in frames))
 
     # --- telemetry out --------------------------------------------------------------------
     def failsafe_inputs(self, now: float) -> dict:
@@ -332,18 +330,6 @@ class BoardEmulator(BoardCore):
         att, pos = sim_to_ned(state)
         return [m.Attitude(ms, *att), m.LocalPositionNed(ms, *pos)]
 
-    def board_info_frame(self) -> bytes:
-        if self.sensors is None:
-            return super().board_info_frame()
-        info = self.board_info()
-        # with the flags of the sensors fitted (protocols.sensors.simulated.SENSOR_FLAGS)
-        return RawFrame(codec.MSG_BOARD_INFO, {
-            "dt": int(round(info.dt_s * 1e6)), "model_crc": 0,
-            "servo_range": info.servo_range_deg, "servo_rate": info.servo_rate_deg_s,
-            "caudal_range": info.caudal_range_deg, "rays_per_fin": info.rays_per_fin,
-            "flags": 2 | self.sensors.flags | (m.INFO_FLAG_CALIBRATED if info.calibrated else 0),
-        }).encode(self.encoder)
-
     def board_info(self) -> m.BoardInfo:
         if self._fingerprint is None and self.sim is not None:
             import zlib
@@ -351,11 +337,13 @@ class BoardEmulator(BoardCore):
             vec = np.ascontiguousarray(self.sim.param_vector, dtype=np.float64)
             self._fingerprint = zlib.crc32(vec.tobytes()) or 1
         p = self.params
+        # the flags of the simulated sensors fitted (protocols.sensors.simulated.SENSOR_FLAGS)
+        fitted = {} if self.sensors is None else m.sensor_flags(self.sensors.flags)
         return m.BoardInfo(self.dt, self._fingerprint if self.lockstep else None,
                            float(p.servo_range_deg), float(p.servo_rate_deg_s),
                            float(p.caudal_range_deg), int(p.rays_per_fin),
                            emulator=self.lockstep, physics=self.sim is not None,
-                           calibrated=self.calibrated)
+                           calibrated=self.calibrated, **fitted)
 
 
 class _FaultyLink:

@@ -7,6 +7,16 @@ float32, so a value survives the wire exactly only if it is a float32 number; th
 conversions from :class:`sim.commands.FinCommand` round through :func:`f32` so that
 ``from_fin_command(cmd)`` equals what the other end decodes.
 
+The wire binding (:func:`wire`): each dataclass names the dialect message it is
+(``protocols/dialect/squid.xml`` or the common.xml it includes) and how its attributes map
+onto that message's fields -- ``fields=`` (one wire field per attribute, in attribute order)
+or its own ``to_fields``/``from_fields`` (units and sentinels converted there).  The id,
+field order, wire types and CRC_EXTRA are the XML's alone: :mod:`protocols.codec` reads them
+from pymavlink's generated module and builds its encoder and decoder tables from
+:data:`BOUND`; ``to_board=True`` marks what the controller sends (the board accepts those
+ids and dispatches on those types), ``command=True`` the fin commands that feed the board's
+watchdog (:data:`COMMAND_TYPES`).
+
 :meth:`problem` on a command message returns why the board must refuse it (or None); the
 codec calls it on every decoded frame, so a frame with a valid CRC but an impossible value
 (NaN, 200 Hz, amplitude beyond asin's domain) is rejected, never applied.
@@ -20,6 +30,7 @@ from __future__ import annotations
 import math
 import struct
 from dataclasses import dataclass, field
+from dataclasses import fields as dataclass_fields
 from enum import IntEnum, IntFlag
 
 from sim.commands import FinCommand, FinWave
@@ -76,6 +87,57 @@ class TrimValid(IntFlag):
     BG = 16
 
 
+# --- the wire binding ----------------------------------------------------------------------
+# dataclass -> the dialect message it is bound to (its name in the XML); filled by @wire in
+# this module's order, read by protocols.codec (tables), protocols.board.core (dispatch)
+BOUND: dict[type, str] = {}
+
+# common.xml's MAV_CMD_COMPONENT_ARM_DISARM: the COMMAND_LONG that is ArmDisarm (the codec's
+# tests check it against the generated module)
+MAV_CMD_COMPONENT_ARM_DISARM = 400
+
+
+def wire(name: str, *, fields: tuple[str, ...] | None = None, targets: bool = False,
+         to_board: bool = False, command: bool = False):
+    """Bind a message dataclass to the dialect message ``name``.
+
+    ``fields``: the wire field of each dataclass attribute, in attribute order (a plain
+    one-to-one mapping; with ``targets`` the encoder fills ``target_system`` and
+    ``target_component``; any other wire field is zero); without it the class defines ``to_fields(self, ts, tc) -> dict``
+    (wire field -> value, arrays as sequences, missing fields zero) and
+    ``from_fields(cls, d) -> instance`` (None: this frame is not one the dataclass carries,
+    it stays a :class:`RawMessage`)."""
+    def bind(cls):
+        if name in BOUND.values():
+            raise TypeError(f"{name} is bound twice ({cls.__name__})")
+        cls.WIRE_NAME = name
+        cls.WIRE_FIELDS = fields
+        cls.WIRE_TARGETS = targets
+        cls.TO_BOARD = to_board
+        cls.COMMAND = command
+        if fields is not None:
+            attrs = tuple(f.name for f in dataclass_fields(cls))
+            if len(attrs) != len(fields):
+                raise TypeError(f"{cls.__name__}: {len(attrs)} attributes, {len(fields)} wire fields")
+
+            def to_fields(self, ts: int, tc: int) -> dict:
+                out = {w: getattr(self, a) for w, a in zip(fields, attrs, strict=True)}
+                if targets:
+                    out.update(target_system=ts, target_component=tc)
+                return out
+
+            def from_fields(klass, d: dict):
+                return klass(*[d[w] for w in fields])
+
+            cls.to_fields = to_fields
+            cls.from_fields = classmethod(from_fields)
+        elif not (hasattr(cls, "to_fields") and hasattr(cls, "from_fields")):
+            raise TypeError(f"{cls.__name__}: bound to {name} without fields= or to_fields/from_fields")
+        BOUND[cls] = name
+        return cls
+    return bind
+
+
 def _finite(*values: float) -> bool:
     return all(math.isfinite(v) for v in values)
 
@@ -94,7 +156,12 @@ def _wave_problem(side: str, freq: float, amp: float, center: float, k: float) -
     return None
 
 
+_FIN_WAVE_FIELDS = ("right_freq", "right_amplitude", "right_center", "right_wave_number",
+                    "left_freq", "left_amplitude", "left_center", "left_wave_number")
+
+
 # --- controller -> board ------------------------------------------------------------------
+@wire("SQUID_FIN_WAVE", fields=_FIN_WAVE_FIELDS, targets=True, to_board=True, command=True)
 @dataclass(frozen=True, slots=True)
 class FinWaveSet:
     """SQUID_FIN_WAVE: the travelling wave of both side fins (Eqs. 3.1, 3.2, 4.20)."""
@@ -150,6 +217,7 @@ def fin_wave_from_command(command: FinCommand) -> FinWaveSet:
                       f32(lf.wave_number))
 
 
+@wire("SQUID_RAY_SETPOINTS", to_board=True, command=True)
 @dataclass(frozen=True, slots=True)
 class RaySetpoints:
     """SQUID_RAY_SETPOINTS: all 34 rays + 2 caudal servos in one frame, centi-degrees.
@@ -170,7 +238,16 @@ class RaySetpoints:
                 return f"ray set-point {a} cdeg outside ±{MAX_RAY_CDEG}"
         return None
 
+    def to_fields(self, ts: int, tc: int) -> dict:
+        return {"target_system": ts, "target_component": tc, "valid_mask": self.valid_mask,
+                "angle": self.angles_cdeg}
 
+    @classmethod
+    def from_fields(cls, d: dict) -> RaySetpoints:
+        return cls(tuple(d["angle"]), d["valid_mask"])
+
+
+@wire("SQUID_CAUDAL", to_board=True, command=True)
 @dataclass(frozen=True, slots=True)
 class CaudalAngles:
     """SQUID_CAUDAL: both caudal servo angles (deg); their mean is Eq. 4.19's ``ang``."""
@@ -189,7 +266,16 @@ class CaudalAngles:
     def mean_deg(self) -> float:
         return 0.5 * (self.upper_deg + self.lower_deg)
 
+    def to_fields(self, ts: int, tc: int) -> dict:
+        return {"target_system": ts, "target_component": tc,
+                "angle": (self.upper_deg, self.lower_deg)}
 
+    @classmethod
+    def from_fields(cls, d: dict) -> CaudalAngles:
+        return cls(*d["angle"])
+
+
+@wire("SQUID_TRIM", to_board=True, command=True)
 @dataclass(frozen=True, slots=True)
 class Trim:
     """SQUID_TRIM: trim and ballast set-points; a None field is not a set-point."""
@@ -211,17 +297,57 @@ class Trim:
             return f"BG must be >= 0 mm, got {self.bg_mm:g}"
         return None
 
+    # SQUID_TRIM_VALID bit of each attribute, in attribute order (cg_weight[0:2],
+    # piston_volume[0:2], bg on the wire)
+    _VALID = (TrimValid.WEIGHT_X, TrimValid.WEIGHT_Z, TrimValid.PISTON_FORE,
+              TrimValid.PISTON_AFT, TrimValid.BG)
 
+    def to_fields(self, ts: int, tc: int) -> dict:
+        valid = 0
+        vals = []
+        for bit, v in zip(self._VALID, (self.weight_x_mm, self.weight_z_mm, self.piston_fore_ml,
+                                        self.piston_aft_ml, self.bg_mm), strict=True):
+            if v is not None:
+                valid |= bit
+            vals.append(0.0 if v is None else v)
+        return {"target_system": ts, "target_component": tc, "valid": valid,
+                "cg_weight": vals[0:2], "piston_volume": vals[2:4], "bg": vals[4]}
+
+    @classmethod
+    def from_fields(cls, d: dict) -> Trim:
+        valid = d["valid"]
+        if valid & ~0x1F:
+            raise ValueError("trim valid mask has unknown bits")
+        vals = list(d["cg_weight"]) + list(d["piston_volume"]) + [d["bg"]]
+        return cls(*[v if valid & b else None for v, b in zip(vals, cls._VALID, strict=True)])
+
+
+@wire("COMMAND_LONG", to_board=True)
 @dataclass(frozen=True, slots=True)
 class ArmDisarm:
-    """COMMAND_LONG MAV_CMD_COMPONENT_ARM_DISARM (param1 = 1 arm, 0 disarm)."""
+    """COMMAND_LONG MAV_CMD_COMPONENT_ARM_DISARM (param1 = 1 arm, 0 disarm); every other
+    COMMAND_LONG decodes as a :class:`RawMessage`."""
 
     arm: bool = True
 
     def problem(self) -> str | None:
         return None
 
+    def to_fields(self, ts: int, tc: int) -> dict:
+        return {"target_system": ts, "target_component": tc,
+                "command": MAV_CMD_COMPONENT_ARM_DISARM, "param1": 1.0 if self.arm else 0.0}
 
+    @classmethod
+    def from_fields(cls, d: dict) -> ArmDisarm | None:
+        if d["command"] != MAV_CMD_COMPONENT_ARM_DISARM:
+            return None  # another command: a RawMessage for the board's command handler
+        p1 = d["param1"]
+        if p1 not in (0.0, 1.0):
+            raise ValueError("arm/disarm param1 must be 0 or 1")
+        return cls(p1 == 1.0)
+
+
+@wire("SQUID_ALL_STOP", fields=("reason",), targets=True, to_board=True)
 @dataclass(frozen=True, slots=True)
 class AllStop:
     """SQUID_ALL_STOP: fins flat now; the board stays stopped until it is re-armed."""
@@ -232,6 +358,7 @@ class AllStop:
         return None if 0 <= self.reason <= 255 else "all-stop reason is one byte"
 
 
+@wire("SQUID_SIM_STEP", fields=("steps", "request_id"), targets=True, to_board=True)
 @dataclass(frozen=True, slots=True)
 class SimStep:
     """SQUID_SIM_STEP (emulator only): hold the model clock and advance ``steps`` steps
@@ -250,6 +377,7 @@ class SimStep:
 
 
 # --- both directions / standard messages ----------------------------------------------------
+@wire("HEARTBEAT", to_board=True)
 @dataclass(frozen=True, slots=True)
 class Heartbeat:
     """HEARTBEAT.  The controller sends it at >= 10 Hz; the board at 1 Hz as MAV_TYPE_SUBMARINE."""
@@ -267,7 +395,17 @@ class Heartbeat:
     def armed(self) -> bool:
         return bool(self.base_mode & 128)
 
+    def to_fields(self, ts: int, tc: int) -> dict:
+        return {"type": self.type, "autopilot": self.autopilot, "base_mode": self.base_mode,
+                "custom_mode": self.custom_mode, "system_status": self.system_status,
+                "mavlink_version": 3}
 
+    @classmethod
+    def from_fields(cls, d: dict) -> Heartbeat:
+        return cls(d["type"], d["autopilot"], d["base_mode"], d["custom_mode"], d["system_status"])
+
+
+@wire("COMMAND_ACK", fields=("command", "result"))
 @dataclass(frozen=True, slots=True)
 class CommandAck:
     """COMMAND_ACK: the board's answer to a COMMAND_LONG (result: MAV_RESULT)."""
@@ -279,6 +417,7 @@ class CommandAck:
         return None
 
 
+@wire("TIMESYNC", fields=("tc1", "ts1"), to_board=True)
 @dataclass(frozen=True, slots=True)
 class Timesync:
     """TIMESYNC: a request has tc1 = 0; the answer echoes ts1 (the round-trip probe)."""
@@ -290,6 +429,16 @@ class Timesync:
         return None
 
 
+UINT16_MAX = 0xFFFF
+UINT32_MAX = 0xFFFFFFFF
+
+
+def _millivolts(volts: float | None) -> int:
+    """A voltage as a uint16 mV field: UINT16_MAX unknown, a larger one saturates below it."""
+    return UINT16_MAX if volts is None else min(int(round(volts * 1000)), UINT16_MAX - 1)
+
+
+@wire("SYS_STATUS")
 @dataclass(frozen=True, slots=True)
 class SysStatus:
     """SYS_STATUS subset the board fills: supply voltage (V; None unknown), load."""
@@ -301,7 +450,19 @@ class SysStatus:
     def problem(self) -> str | None:
         return None
 
+    def to_fields(self, ts: int, tc: int) -> dict:
+        return {"voltage_battery": _millivolts(self.voltage_v), "current_battery": -1,
+                "battery_remaining": -1, "load": min(self.load_permille, UINT16_MAX),
+                "errors_comm": min(self.errors_comm, UINT16_MAX)}
 
+    @classmethod
+    def from_fields(cls, d: dict) -> SysStatus:
+        v = d["voltage_battery"]
+        return cls(None if v == UINT16_MAX else v / 1000.0, d["load"], d["errors_comm"])
+
+
+@wire("ATTITUDE", fields=("time_boot_ms", "roll", "pitch", "yaw", "rollspeed", "pitchspeed",
+                         "yawspeed"))
 @dataclass(frozen=True, slots=True)
 class Attitude:
     """ATTITUDE in MAVLink's aeronautical frame (FRD body, NED world): rad, rad/s."""
@@ -323,6 +484,7 @@ class Attitude:
         return None
 
 
+@wire("LOCAL_POSITION_NED", fields=("time_boot_ms", "x", "y", "z", "vx", "vy", "vz"))
 @dataclass(frozen=True, slots=True)
 class LocalPositionNed:
     """LOCAL_POSITION_NED: position (m) and velocity (m/s) in the local NED frame."""
@@ -343,6 +505,7 @@ class LocalPositionNed:
 
 
 # --- board -> controller --------------------------------------------------------------------
+@wire("SQUID_BOARD_STATUS")
 @dataclass(frozen=True, slots=True)
 class BoardStatus:
     """SQUID_BOARD_STATUS at 10 Hz: armed, failsafe, the wave actually applied, supply, faults."""
@@ -370,12 +533,60 @@ class BoardStatus:
     def fins_flat(self) -> bool:
         return self.applied.flat and self.max_ray_angle_deg < 0.5
 
+    def to_fields(self, ts: int, tc: int) -> dict:
+        a = self.applied
+        age = (UINT32_MAX if self.last_command_age_ms is None
+               else min(self.last_command_age_ms, UINT32_MAX - 1))
+        return {"time_boot_ms": self.time_boot_ms, "armed": int(self.armed),
+                "failsafe": int(self.failsafe),
+                **{w: getattr(a, f) for w, f in zip(_FIN_WAVE_FIELDS, _FIN_WAVE_ATTRS, strict=True)},
+                "caudal": self.caudal_deg, "supply_voltage": _millivolts(self.supply_voltage_v),
+                "faults": int(self.faults), "last_command_age": age,
+                # counters saturate rather than overflow their wire type after years of uptime
+                "commands_received": min(self.commands_received, UINT32_MAX),
+                "commands_rejected": min(self.commands_rejected, UINT32_MAX),
+                "max_ray_angle": self.max_ray_angle_deg}
 
-# SQUID_BOARD_INFO.flags bit: a servo calibration is loaded (the boards that build the frame
-# themselves, with their sensor flags, set it from here too)
+    @classmethod
+    def from_fields(cls, d: dict) -> BoardStatus:
+        if d["failsafe"] not in Failsafe._value2member_map_ or d["armed"] > 1:
+            raise ValueError("board status with an unknown failsafe state")
+        age = d["last_command_age"]
+        return cls(
+            time_boot_ms=d["time_boot_ms"], armed=bool(d["armed"]),
+            failsafe=Failsafe(d["failsafe"]), applied=FinWaveSet.from_fields(d),
+            caudal_deg=d["caudal"],
+            supply_voltage_v=None if d["supply_voltage"] == UINT16_MAX else d["supply_voltage"] / 1000.0,
+            faults=Fault(d["faults"] & _KNOWN_FAULTS),  # a newer board's bits: dropped
+            last_command_age_ms=None if age == UINT32_MAX else age,
+            commands_received=d["commands_received"], commands_rejected=d["commands_rejected"],
+            max_ray_angle_deg=d["max_ray_angle"])
+
+
+_FIN_WAVE_ATTRS = tuple(f.name for f in dataclass_fields(FinWaveSet))
+_KNOWN_FAULTS = sum(int(f) for f in Fault)  # every SQUID_FAULT bit Fault names
+
+
+# SQUID_BOARD_INFO.flags bit: a servo calibration is loaded
 INFO_FLAG_CALIBRATED = 64
+# SQUID_BOARD_INFO.flags: the BoardInfo attribute of each bit squid.xml defines
+INFO_FLAGS = {"emulator": 1, "physics": 2, "has_depth": 4, "has_imu": 8, "has_dvl": 16,
+              "has_position": 32, "calibrated": INFO_FLAG_CALIBRATED}
 
 
+def info_flags(flags: int) -> dict:
+    """BoardInfo's flag attributes of a SQUID_BOARD_INFO.flags value; unknown bits dropped,
+    absent ones False."""
+    return {name: bool(flags & bit) for name, bit in INFO_FLAGS.items()}
+
+
+def sensor_flags(flags: int) -> dict:
+    """BoardInfo's sensor attributes (``has_depth``, ``has_imu``, ``has_dvl``,
+    ``has_position``) of a sensor set's ``flags`` (the same bits)."""
+    return {k: v for k, v in info_flags(flags).items() if k.startswith("has_")}
+
+
+@wire("SQUID_BOARD_INFO")
 @dataclass(frozen=True, slots=True)
 class BoardInfo:
     """SQUID_BOARD_INFO: the board's step, limits and (emulator) model fingerprint."""
@@ -391,6 +602,8 @@ class BoardInfo:
     has_depth: bool = False   # flags bit 4: a depth sensor (SCALED_PRESSURE)
     has_imu: bool = False     # flags bit 8: an IMU (ATTITUDE)
     calibrated: bool = False  # flags bit 64: a servo calibration is loaded (squid.xml says when)
+    has_dvl: bool = False     # flags bit 16: a DVL (ODOMETRY)
+    has_position: bool = False  # flags bit 32: a position fix (VISION_POSITION_ESTIMATE)
 
     def problem(self) -> str | None:
         if not (_finite(self.servo_range_deg, self.servo_rate_deg_s, self.caudal_range_deg)
@@ -398,7 +611,19 @@ class BoardInfo:
             return "board info with impossible values"
         return None
 
+    def to_fields(self, ts: int, tc: int) -> dict:
+        return {"dt": int(round(self.dt_s * 1e6)), "model_crc": self.model_crc or 0,
+                "servo_range": self.servo_range_deg, "servo_rate": self.servo_rate_deg_s,
+                "caudal_range": self.caudal_range_deg, "rays_per_fin": self.rays_per_fin,
+                "flags": sum(bit for name, bit in INFO_FLAGS.items() if getattr(self, name))}
 
+    @classmethod
+    def from_fields(cls, d: dict) -> BoardInfo:
+        return cls(d["dt"] / 1e6, d["model_crc"] or None, d["servo_range"], d["servo_rate"],
+                   d["caudal_range"], d["rays_per_fin"], **info_flags(d["flags"]))
+
+
+@wire("SQUID_RAY_ANGLES")
 @dataclass(frozen=True, slots=True)
 class RayAngles:
     """SQUID_RAY_ANGLES: the 36 servo angles the board is driving now, centi-degrees."""
@@ -409,10 +634,20 @@ class RayAngles:
     def problem(self) -> str | None:
         return None
 
+    def to_fields(self, ts: int, tc: int) -> dict:
+        return {"time_boot_ms": self.time_boot_ms, "angle": self.angles_cdeg}
+
+    @classmethod
+    def from_fields(cls, d: dict) -> RayAngles:
+        return cls(d["time_boot_ms"], tuple(d["angle"]))
+
 
 @dataclass(frozen=True, slots=True)
 class RawMessage:
-    """Any other message of the dialect, decoded by pymavlink's generated class."""
+    """Any message of the dialect no dataclass is bound to (common.xml's sensor messages,
+    a COMMAND_LONG other than arm/disarm): fields by their XML names, arrays as sequences.
+    The codec decodes such a frame into one and encodes one with the generated layout
+    (missing fields zero)."""
 
     msg_id: int
     name: str
@@ -422,25 +657,27 @@ class RawMessage:
         return None
 
 
+BUSY_ANOTHER_CONTROLLER = 1
+BUSY_TEXT = "board busy: another controller is connected"
+
+
+@wire("SQUID_BOARD_BUSY", fields=("served_ms", "reason"))
 @dataclass(frozen=True, slots=True)
 class BoardBusy:
     """SQUID_BOARD_BUSY (board -> a second controller): the board serves another controller
-    and closes this connection; nothing this controller sent is applied.  The codec decodes
-    it as a :class:`RawMessage` with ``msg_id`` :data:`MSG_BOARD_BUSY` and fields
-    ``served_ms``, ``reason`` (:data:`BUSY_ANOTHER_CONTROLLER`)."""
+    and closes this connection; nothing this controller sent is applied.  ``reason``:
+    :data:`BUSY_ANOTHER_CONTROLLER`."""
 
     served_ms: int = 0
-    reason: int = 1
+    reason: int = BUSY_ANOTHER_CONTROLLER
 
     def problem(self) -> str | None:
         return None
 
 
-MSG_BOARD_BUSY = 42109
-BUSY_ANOTHER_CONTROLLER = 1
-BUSY_TEXT = "board busy: another controller is connected"
-
-COMMAND_TYPES = (FinWaveSet, RaySetpoints, CaudalAngles, Trim)
+# the fin commands (command=True): what the board counts, checks against its envelope and
+# lets feed its command watchdog
+COMMAND_TYPES = tuple(cls for cls in BOUND if cls.COMMAND)
 
 
 def messages_from_command(command: FinCommand) -> list:

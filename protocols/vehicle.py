@@ -467,8 +467,8 @@ class BoardVehicle:
 
     def _handle(self, msg) -> None:
         with self._cond:
-            if isinstance(msg, m.RawMessage) and msg.msg_id == m.MSG_BOARD_BUSY:
-                self._busy_ms = int(msg.fields.get("served_ms", 0))
+            if isinstance(msg, m.BoardBusy):
+                self._busy_ms = int(msg.served_ms)
                 self._cond.notify_all()
                 return
             self._busy_ms = None  # the board talks to us: it serves us now (a takeover)
@@ -765,14 +765,13 @@ class BoardVehicle:
                 return self.encoder.encode(m.ArmDisarm(param1 == 1.0))
             what = "COMMAND_ACK for arm/disarm"
         else:
-            spec = codec.specs()[codec.MSG_COMMAND_LONG]
-            values = {"target_system": self.encoder.target_system,
-                      "target_component": self.encoder.target_component,
-                      "command": command, "param1": param1}
-            payload = spec.packer.pack(*codec._flatten(spec, values))
+            request = codec.raw(codec.MSG_COMMAND_LONG, {
+                "target_system": self.encoder.target_system,
+                "target_component": self.encoder.target_component,
+                "command": command, "param1": param1})
 
             def frame() -> bytes:
-                return self.encoder.frame(codec.MSG_COMMAND_LONG, payload)
+                return self.encoder.encode(request)
             what = f"COMMAND_ACK for command {command}"
         wait = timeout or self.timeout_s
         deadline = time.monotonic() + wait

@@ -139,25 +139,10 @@ BUSY_TEXT = m.BUSY_TEXT
 
 
 def busy_frame(encoder: codec.Encoder, served_ms: int) -> bytes:
-    """SQUID_BOARD_BUSY from ``encoder`` (signed when it signs), packed with the dialect's
-    generated layout (the codec binds no dataclass to it: a client sees a RawMessage)."""
-    spec = codec.specs()[m.MSG_BOARD_BUSY]
-    fields = {"served_ms": max(0, min(int(served_ms), 0xFFFFFFFF)),
-              "reason": m.BUSY_ANOTHER_CONTROLLER}
-    return encoder.frame(m.MSG_BOARD_BUSY, spec.packer.pack(*[fields[n] for n in spec.names]))
-
-
-class RawFrame:
-    """A message of the dialect the codec binds no dataclass to (SCALED_PRESSURE, or one
-    whose dataclass drops fields: SQUID_BOARD_INFO's sensor flags), packed with the generated
-    layout."""
-
-    def __init__(self, msg_id: int, fields: dict):
-        self.msg_id, self.fields = msg_id, fields
-
-    def encode(self, encoder: codec.Encoder) -> bytes:
-        spec = codec.specs()[self.msg_id]
-        return encoder.frame(self.msg_id, spec.packer.pack(*[self.fields.get(n, 0) for n in spec.names]))
+    """SQUID_BOARD_BUSY from ``encoder`` (signed when it signs), ``served_ms`` held to its
+    uint32 field."""
+    return encoder.encode(m.BoardBusy(max(0, min(int(served_ms), 0xFFFFFFFF)),
+                                      m.BUSY_ANOTHER_CONTROLLER))
 
 
 class NullSink:
@@ -665,7 +650,7 @@ class BoardCore:
             state = self.state_telemetry(ms)
         enc = self.encoder
         out = [enc.encode(status), enc.encode(m.RayAngles(ms, angles))]
-        out += [x.encode(enc) if isinstance(x, RawFrame) else enc.encode(x) for x in state]
+        out += [enc.encode(x) for x in state]
         self._emit(b"".join(out))
 
     def board_info(self) -> m.BoardInfo:

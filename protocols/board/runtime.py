@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import threading
 import time
+from dataclasses import replace
 
 import numpy as np
 
@@ -59,20 +60,13 @@ class ServedBoard(BoardCore):
         inputs = getattr(self.sensors, "failsafe_inputs", None)
         return {} if inputs is None else inputs()
 
-    def board_info_frame(self) -> bytes:
-        """SQUID_BOARD_INFO with the sensor flags (4 depth, 8 IMU) and the calibration's (64)
-        beside the codec's two."""
-        from .. import codec as _codec
-        from .core import RawFrame
-
-        info = self.board_info()
-        flags = self.sensors.flags if self.sensors is not None else 0
-        flags |= m.INFO_FLAG_CALIBRATED if info.calibrated else 0
-        return RawFrame(_codec.MSG_BOARD_INFO, {
-            "dt": int(round(info.dt_s * 1e6)), "model_crc": 0,
-            "servo_range": info.servo_range_deg, "servo_rate": info.servo_rate_deg_s,
-            "caudal_range": info.caudal_range_deg, "rays_per_fin": info.rays_per_fin,
-            "flags": flags}).encode(self.encoder)
+    def board_info(self) -> m.BoardInfo:
+        """The core's SQUID_BOARD_INFO with the flags of the sensors fitted (4 depth, 8 IMU,
+        16 DVL, 32 position fix)."""
+        info = super().board_info()
+        if self.sensors is None:
+            return info
+        return replace(info, **m.sensor_flags(self.sensors.flags))
 
     def _time_boot_ms(self) -> int:
         return int((self.clock() - self.boot_t) * 1000.0) & 0xFFFFFFFF

@@ -137,26 +137,24 @@ class SensorSet:
         return out
 
     def telemetry(self, ms: int) -> list:
+        from .. import codec
         from .. import messages as m
-        from ..board.core import RawFrame
 
         out = []
         p, a = self.latest()
         now = time.monotonic()
         with self._lock:
             battery, leak, enclosure = self._battery, self._leak, self._enclosure
-        if battery is not None or leak is not None:
-            from .simulated import SensorFrame  # the simulated board's frames, packed alike
         if battery is not None and now - battery[0] <= self.max_age_s:
             from .ina219 import battery_status
 
-            out.append(SensorFrame(MSG_BATTERY_STATUS, battery_status(battery[1])))
+            out.append(codec.raw(MSG_BATTERY_STATUS, battery_status(battery[1])))
         if leak is not None and now - leak[0] <= self.max_age_s:  # stale: nothing, not "dry"
-            out.append(SensorFrame(MSG_NAMED_VALUE_INT, {"time_boot_ms": ms, "value": int(leak[1]),
+            out.append(codec.raw(MSG_NAMED_VALUE_INT, {"time_boot_ms": ms, "value": int(leak[1]),
                                                       "name": b"LEAK"}))
         temperature = self._fresh(enclosure, now)
         if temperature is not None:  # no enclosure barometer: pressure NaN, "unknown"
-            out.append(RawFrame(MSG_SCALED_PRESSURE2, {
+            out.append(codec.raw(MSG_SCALED_PRESSURE2, {
                 "time_boot_ms": ms, "press_abs": math.nan, "press_diff": math.nan,
                 "temperature": int(round(temperature * 100)), "temperature_press_diff": 0}))
         if a is not None:
@@ -164,7 +162,7 @@ class SensorSet:
         if p is not None:
             reading = p[1]  # (p[2]: depth in m, for a client that wants it computed here)
             surface = self.depth.surface_mbar or reading.pressure_mbar
-            out.append(RawFrame(MSG_SCALED_PRESSURE, {
+            out.append(codec.raw(MSG_SCALED_PRESSURE, {
                 "time_boot_ms": ms, "press_abs": reading.pressure_mbar,   # hPa = mbar
                 "press_diff": reading.pressure_mbar - surface,
                 "temperature": int(round(reading.temperature_c * 100)),   # cdegC

@@ -51,7 +51,7 @@ import numpy as np
 
 from sim.errors import InputError
 
-from ..board.core import RawFrame
+from .. import codec
 
 DEFAULTS_FILE = Path(__file__).with_name("simulated.toml")
 HEALTH_SENSORS = ("battery", "leak", "enclosure")
@@ -188,21 +188,6 @@ class SensorConfig:
         return sum(flag for name, flag in SENSOR_FLAGS.items() if self.enabled(name))
 
 
-class SensorFrame(RawFrame):
-    """A common.xml message the codec binds no dataclass to, packed with the dialect's
-    generated layout (array fields given as lists)."""
-
-    def encode(self, encoder) -> bytes:
-        from .. import codec
-
-        spec = codec.specs()[self.msg_id]
-        values = []
-        for name, count in zip(spec.names, spec.array_lengths, strict=True):
-            value = self.fields.get(name, 0)
-            values.extend(value) if count else values.append(value)
-        return encoder.frame(self.msg_id, spec.packer.pack(*values))
-
-
 def _wrap(a: float) -> float:
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
@@ -213,7 +198,7 @@ def _quantise(value: float, step: float) -> float:
 
 class SimulatedSensors:
     """The sensors of :class:`SensorConfig` over a true state: :meth:`sample` at every model
-    step returns the frames due then (:class:`SensorFrame` or message dataclasses), each stamped with the board time it was measured."""
+    step returns the frames due then (:class:`protocols.messages.RawMessage` or message dataclasses), each stamped with the board time it was measured."""
 
     def __init__(self, config: SensorConfig | None = None):
         self.config = config or SensorConfig.load()
@@ -332,7 +317,7 @@ class SimulatedSensors:
         for key in ("time_usec", "usec"):
             if key in fields:
                 fields[key] = int(round(t * 1e6))
-        return SensorFrame(frame.msg_id, fields)
+        return codec.raw(frame.msg_id, fields)
 
     # --- the sensors ------------------------------------------------------------------------
     def _depth(self, t: float, state, fault: Fault | None):
@@ -343,7 +328,7 @@ class SimulatedSensors:
                     + self.rng.normal(0.0, c["noise_mbar"]) + bias)
         pressure = _quantise(pressure, c["resolution_mbar"])
         temperature = c["water_temperature_c"] + self.rng.normal(0.0, c["temperature_noise_c"])
-        return SensorFrame(MSG_SCALED_PRESSURE, {
+        return codec.raw(MSG_SCALED_PRESSURE, {
             "time_boot_ms": int(round(t * 1000.0)) & 0xFFFFFFFF, "press_abs": pressure,
             "press_diff": pressure - c["surface_mbar"],
             "temperature": int(round(temperature * 100)), "temperature_press_diff": 0})
@@ -386,7 +371,7 @@ class SimulatedSensors:
         cov = [math.nan] * 21
         cov[0], cov[6], cov[11] = var, var, var  # upper triangle, row-major: (0,0) (1,1) (2,2)
         # FRD body: x forward, y right, z down (the simulator's y and z flip)
-        return SensorFrame(MSG_ODOMETRY, {
+        return codec.raw(MSG_ODOMETRY, {
             "time_usec": int(round(t * 1e6)), "x": math.nan, "y": math.nan, "z": math.nan,
             "q": [math.nan, 0.0, 0.0, 0.0], "vx": u, "vy": -v, "vz": -w,
             "rollspeed": math.nan, "pitchspeed": math.nan, "yawspeed": math.nan,
@@ -403,7 +388,7 @@ class SimulatedSensors:
         cov = [0.0] * 21
         cov[0], cov[6] = var, var
         cov[11] = math.inf  # no depth from the tracker: the pressure sensor has it
-        return SensorFrame(MSG_VISION_POSITION_ESTIMATE, {
+        return codec.raw(MSG_VISION_POSITION_ESTIMATE, {
             "usec": int(round(t * 1e6)), "x": x, "y": -y, "z": math.nan,
             "roll": math.nan, "pitch": math.nan, "yaw": math.nan, "covariance": cov,
             "reset_counter": 0})
@@ -435,7 +420,7 @@ class SimulatedSensors:
                  + self.rng.normal(0.0, c["noise_v"]) + (fault.bias if fault else 0.0))
         volts = max(volts, 0.0)
         mv = min(int(round(volts * 1000)), 65534)
-        return SensorFrame(MSG_BATTERY_STATUS, {
+        return codec.raw(MSG_BATTERY_STATUS, {
             "current_consumed": int(round(self._consumed_mah)), "energy_consumed": -1,
             "temperature": 0x7FFF, "voltages": [mv] + [0xFFFF] * 9,
             "current_battery": int(round(current * 100)), "id": 0, "battery_function": 1,
@@ -445,7 +430,7 @@ class SimulatedSensors:
     def _leak(self, t: float, state, fault: Fault | None):
         wet = any(f.sensor == "leak" and f.kind == "detected" and f.active(t)
                   for f in self.config.faults)
-        return SensorFrame(MSG_NAMED_VALUE_INT, {
+        return codec.raw(MSG_NAMED_VALUE_INT, {
             "time_boot_ms": int(round(t * 1000.0)) & 0xFFFFFFFF, "value": int(wet),
             "name": LEAK_NAME})
 
@@ -454,7 +439,7 @@ class SimulatedSensors:
         pressure = c["pressure_mbar"] + (fault.bias if fault else 0.0) + self.rng.normal(
             0.0, c["noise_mbar"])
         temperature = c["temperature_c"] + (fault.bias_c if fault else 0.0)
-        return SensorFrame(MSG_SCALED_PRESSURE2, {
+        return codec.raw(MSG_SCALED_PRESSURE2, {
             "time_boot_ms": int(round(t * 1000.0)) & 0xFFFFFFFF, "press_abs": pressure,
             "press_diff": 0.0, "temperature": int(round(temperature * 100)),
             "temperature_press_diff": 0})

@@ -29,7 +29,7 @@ def _fly(schedule, config=None, board_params=None, current=None, est_params=None
     for _ in range(100):  # 1 s disarmed at the surface: the surface pressure is taken
         t += dt
         for frame in sensors.sample(t, sim.state):
-            data = frame.encode(encoder) if hasattr(frame, "msg_id") else encoder.encode(frame)
+            data = encoder.encode(frame)
             for r in parser.feed(data):
                 measurement_into(est, r.msg, disarmed=True, board_now=t)
     for seconds, command in schedule:
@@ -38,7 +38,7 @@ def _fly(schedule, config=None, board_params=None, current=None, est_params=None
             sim.step(command)
             t += dt
             for frame in sensors.sample(t, sim.state):
-                data = frame.encode(encoder) if hasattr(frame, "msg_id") else encoder.encode(frame)
+                data = encoder.encode(frame)
                 for r in parser.feed(data):
                     measurement_into(est, r.msg, disarmed=False, board_now=t)
             times.append(t)

@@ -94,9 +94,9 @@ def test_a_second_controllers_queued_arm_moves_no_fin(second_waits):
         assert link.refused >= 1 and "busy" in events.names()
         if second_waits:  # the busy reply, then the board closed the connection
             got = [r.msg for r in codec.Parser().feed(reply)]
-            busy = [x for x in got if isinstance(x, m.RawMessage) and x.msg_id == m.MSG_BOARD_BUSY]
-            assert len(busy) == 1 and busy[0].fields["reason"] == m.BUSY_ANOTHER_CONTROLLER
-            assert 150 <= busy[0].fields["served_ms"] < 5000  # the first was served ~0.2 s
+            busy = [x for x in got if isinstance(x, m.BoardBusy)]
+            assert len(busy) == 1 and busy[0].reason == m.BUSY_ANOTHER_CONTROLLER
+            assert 150 <= busy[0].served_ms < 5000  # the first was served ~0.2 s
             assert got == busy  # nothing else: no telemetry of the first one's session
             second.close()
     finally:
