@@ -212,6 +212,7 @@ class BoardCore:
         self._servo_ok_t: float | None = None
         self._servo_failed = False
         self.encoder = codec.Encoder(system_id, component_id, signing=signing)
+        # the controller's messages only: those the dispatch below has a handler for
         self.parser = codec.Parser(signing=signing, ids=set(codec.CONTROLLER_IDS),
                                    system_id=system_id)
         self.rejected_by_board = 0  # well-formed frames the envelope refused (not the codec)
@@ -228,6 +229,7 @@ class BoardCore:
             link.set_claim_rule(signing, codec.CONTROLLER_IDS, system_id,
                                 hint=self._signed_hint if signing is not None else None)
         self._note_valid = getattr(link, "note_valid", None)
+        self._build_dispatch()
 
         n = int(self.params.rays_per_fin)
         self.n_rays = n
@@ -353,27 +355,63 @@ class BoardCore:
         self.rejected_by_board += 1
         self.faults |= m.Fault.COMMAND_REJECTED
 
+    # --- the dispatch: one handler per message the controller sends ------------------------
+    # type -> method name, for every dataclass bound with to_board=True (and RawMessage: the
+    # COMMAND_LONGs that are not ArmDisarm); a fin command (messages.COMMAND_TYPES) instead
+    # names its envelope check and what applying it does, COMMANDS.  Checked below the class
+    # against messages.BOUND: a controller message without a handler fails at import.
+    HANDLERS = {
+        m.Heartbeat: "_on_heartbeat",
+        m.ArmDisarm: "_on_arm_disarm",
+        m.AllStop: "_on_all_stop",
+        m.Timesync: "_on_timesync",
+        m.SimStep: "sim_step",
+        m.RawMessage: "_on_command_long",
+    }
+    COMMANDS = {
+        m.FinWaveSet: ("_fin_wave_problem", "_apply_fin_wave"),
+        m.RaySetpoints: ("_ray_setpoints_problem", "_apply_ray_setpoints"),
+        m.CaudalAngles: ("_caudal_problem", "_apply_caudal"),
+        m.Trim: ("_trim_problem", "_apply_trim"),
+    }
+
+    def _build_dispatch(self) -> None:
+        # bound methods, so that a subclass's override (the emulator's sim_step) is the one
+        self._problems = {t: getattr(self, check) for t, (check, _) in self.COMMANDS.items()}
+        self._dispatch = {t: getattr(self, name) for t, name in self.HANDLERS.items()}
+        for t, (_, apply) in self.COMMANDS.items():
+            self._dispatch[t] = self._command_handler(getattr(self, apply))
+
     def command_problem(self, msg) -> str | None:
         """Why the board refuses a decoded command frame whole: the vehicle's command envelope
         (:mod:`sim.envelope`, from the board's parameter set -- the same limits and words as
-        the CLI's), beyond the codec's field checks (docs/protocol.md sec. 5); None: apply."""
+        the CLI's), beyond the codec's field checks (docs/protocol.md sec. 5); None: apply
+        (and None for a message that is not a fin command)."""
+        check = self._problems.get(type(msg))
+        return None if check is None else check(msg)
+
+    def _fin_wave_problem(self, msg: m.FinWaveSet) -> str | None:
         env = self.envelope
-        if isinstance(msg, m.FinWaveSet):
-            return (env.wave_problem("right", msg.right_freq_hz, msg.right_amplitude_deg,
-                                     msg.right_center_deg, msg.right_wave_number)
-                    or env.wave_problem("left", msg.left_freq_hz, msg.left_amplitude_deg,
-                                        msg.left_center_deg, msg.left_wave_number))
-        if isinstance(msg, m.CaudalAngles):
-            return env.caudal_problem(msg.upper_deg) or env.caudal_problem(msg.lower_deg)
-        if isinstance(msg, m.Trim):
-            return None if msg.bg_mm is None else env.bg_problem(msg.bg_mm / 1000.0)
-        if isinstance(msg, m.RaySetpoints):
-            n = 2 * self.n_rays
-            for i, a in enumerate(msg.angles_cdeg):
-                if msg.valid_mask >> i & 1:
-                    limit = env.servo_range_deg if i < n else env.caudal_range_deg
-                    if abs(a) > limit * 100.0 + 1e-6:
-                        return f"ray set-point {i} {a / 100:g}° beyond the servo range ±{limit:g}°"
+        return (env.wave_problem("right", msg.right_freq_hz, msg.right_amplitude_deg,
+                                 msg.right_center_deg, msg.right_wave_number)
+                or env.wave_problem("left", msg.left_freq_hz, msg.left_amplitude_deg,
+                                    msg.left_center_deg, msg.left_wave_number))
+
+    def _caudal_problem(self, msg: m.CaudalAngles) -> str | None:
+        env = self.envelope
+        return env.caudal_problem(msg.upper_deg) or env.caudal_problem(msg.lower_deg)
+
+    def _trim_problem(self, msg: m.Trim) -> str | None:
+        return None if msg.bg_mm is None else self.envelope.bg_problem(msg.bg_mm / 1000.0)
+
+    def _ray_setpoints_problem(self, msg: m.RaySetpoints) -> str | None:
+        env = self.envelope
+        n = 2 * self.n_rays
+        for i, a in enumerate(msg.angles_cdeg):
+            if msg.valid_mask >> i & 1:
+                limit = env.servo_range_deg if i < n else env.caudal_range_deg
+                if abs(a) > limit * 100.0 + 1e-6:
+                    return f"ray set-point {i} {a / 100:g}° beyond the servo range ±{limit:g}°"
         return None
 
     def handle(self, received: codec.Received, now: float) -> None:
@@ -391,10 +429,14 @@ class BoardCore:
             self.link.write(out)
 
     def _handle(self, received: codec.Received, now: float) -> None:
-        msg = received.msg
-        if isinstance(msg, m.Heartbeat):
-            self.last_heartbeat_t = now
-        elif isinstance(msg, m.COMMAND_TYPES):
+        handler = self._dispatch.get(type(received.msg))
+        if handler is not None:  # the parser passes only CONTROLLER_IDS: each has one
+            handler(received.msg, now)
+
+    def _command_handler(self, apply):
+        def handle_command(msg, now: float) -> None:
+            # every fin command alike: refused whole beyond the envelope (counted), counted,
+            # applied only while active, and then it feeds the command watchdog
             if self.command_problem(msg) is not None:
                 self._reject()
                 return
@@ -402,54 +444,69 @@ class BoardCore:
             if not self.active:
                 return  # counted, not applied: flat until re-armed
             self.last_command_t = now
-            if isinstance(msg, m.FinWaveSet):
-                self.wave = msg
-                self.ray_setpoints = None
-            elif isinstance(msg, m.RaySetpoints):
-                self.ray_setpoints = msg
-            elif isinstance(msg, m.CaudalAngles):
-                self.caudal_servos_deg = (msg.upper_deg, msg.lower_deg)  # each servo its own
-            elif isinstance(msg, m.Trim):
-                if msg.bg_mm is not None:
-                    self.bg_m = msg.bg_mm / 1000.0
-                for i, v in enumerate((msg.piston_fore_ml, msg.piston_aft_ml)):
-                    if v is not None:
-                        self.pistons_ml[i] = min(max(v, self._piston_lo[i]), self._piston_hi[i])
-        elif isinstance(msg, m.ArmDisarm):
-            if msg.arm:
-                self.armed = True
-                self.failsafe = m.Failsafe.NONE
-                self.last_command_t = self.last_heartbeat_t = now
-                self._event("armed")
-            else:
-                self.armed = False
-                self.failsafe = m.Failsafe.DISARMED
-                self._event("disarmed")
-            self.wave, self.ray_setpoints, self.caudal_deg = FLAT, None, 0.0
-            self._send(m.CommandAck(codec.MAV_CMD_COMPONENT_ARM_DISARM, MAV_RESULT_ACCEPTED))
-        elif isinstance(msg, m.AllStop):
+            apply(msg)
+        return handle_command
+
+    def _apply_fin_wave(self, msg: m.FinWaveSet) -> None:
+        self.wave = msg
+        self.ray_setpoints = None
+
+    def _apply_ray_setpoints(self, msg: m.RaySetpoints) -> None:
+        self.ray_setpoints = msg
+
+    def _apply_caudal(self, msg: m.CaudalAngles) -> None:
+        self.caudal_servos_deg = (msg.upper_deg, msg.lower_deg)  # each servo its own
+
+    def _apply_trim(self, msg: m.Trim) -> None:
+        if msg.bg_mm is not None:
+            self.bg_m = msg.bg_mm / 1000.0
+        for i, v in enumerate((msg.piston_fore_ml, msg.piston_aft_ml)):
+            if v is not None:
+                self.pistons_ml[i] = min(max(v, self._piston_lo[i]), self._piston_hi[i])
+
+    def _on_heartbeat(self, msg: m.Heartbeat, now: float) -> None:
+        self.last_heartbeat_t = now
+
+    def _on_arm_disarm(self, msg: m.ArmDisarm, now: float) -> None:
+        if msg.arm:
+            self.armed = True
+            self.failsafe = m.Failsafe.NONE
+            self.last_command_t = self.last_heartbeat_t = now
+            self._event("armed")
+        else:
             self.armed = False
-            self.failsafe = m.Failsafe.ALL_STOP
-            self._event("failsafe", failsafe="all_stop")
-            self.wave, self.ray_setpoints, self.caudal_deg = FLAT, None, 0.0
-        elif isinstance(msg, m.Timesync):
-            if msg.tc1 == 0:  # a request: answer with our clock and its ts1 (RTT probe)
-                self._send(m.Timesync(time.monotonic_ns(), msg.ts1))
-        elif isinstance(msg, m.SimStep):
-            self.sim_step(msg, now)
-        elif isinstance(msg, m.RawMessage) and msg.name == "COMMAND_LONG":
-            cmd = msg.fields.get("command")
-            if cmd == MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN and msg.fields.get("param1") == 1.0:
+            self.failsafe = m.Failsafe.DISARMED
+            self._event("disarmed")
+        self.wave, self.ray_setpoints, self.caudal_deg = FLAT, None, 0.0
+        self._send(m.CommandAck(codec.MAV_CMD_COMPONENT_ARM_DISARM, MAV_RESULT_ACCEPTED))
+
+    def _on_all_stop(self, msg: m.AllStop, now: float) -> None:
+        self.armed = False
+        self.failsafe = m.Failsafe.ALL_STOP
+        self._event("failsafe", failsafe="all_stop")
+        self.wave, self.ray_setpoints, self.caudal_deg = FLAT, None, 0.0
+
+    def _on_timesync(self, msg: m.Timesync, now: float) -> None:
+        if msg.tc1 == 0:  # a request: answer with our clock and its ts1 (RTT probe)
+            self._send(m.Timesync(time.monotonic_ns(), msg.ts1))
+
+    def _on_command_long(self, msg: m.RawMessage, now: float) -> None:
+        """A COMMAND_LONG other than arm/disarm: reboot, SQUID_BOARD_INFO on request, the
+        rest unsupported."""
+        if msg.name != "COMMAND_LONG":
+            return
+        cmd = msg.fields.get("command")
+        if cmd == MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN and msg.fields.get("param1") == 1.0:
+            self._send(m.CommandAck(cmd, MAV_RESULT_ACCEPTED))
+            self.reboot(now)
+        elif cmd == codec.MAV_CMD_REQUEST_MESSAGE:
+            if msg.fields.get("param1") == float(codec.MSG_BOARD_INFO):
                 self._send(m.CommandAck(cmd, MAV_RESULT_ACCEPTED))
-                self.reboot(now)
-            elif cmd == codec.MAV_CMD_REQUEST_MESSAGE:
-                if msg.fields.get("param1") == float(codec.MSG_BOARD_INFO):
-                    self._send(m.CommandAck(cmd, MAV_RESULT_ACCEPTED))
-                    self._emit(self.board_info_frame())
-                else:
-                    self._send(m.CommandAck(cmd, MAV_RESULT_DENIED))
+                self._emit(self.board_info_frame())
             else:
-                self._send(m.CommandAck(int(cmd or 0), MAV_RESULT_UNSUPPORTED))
+                self._send(m.CommandAck(cmd, MAV_RESULT_DENIED))
+        else:
+            self._send(m.CommandAck(int(cmd or 0), MAV_RESULT_UNSUPPORTED))
 
     def reboot(self, now: float) -> None:
         self._reboot(now)
@@ -749,3 +806,23 @@ class BoardCore:
         if self._thread is not None:
             self._thread.join(timeout)
             self._thread = None
+
+
+def _check_dispatch() -> None:
+    """Every message the controller sends (bound ``to_board``) has exactly one handler, every
+    fin command an envelope check: a new controller message without one fails here, at
+    import, not as a frame the board silently ignores."""
+    controller = {cls for cls in m.BOUND if cls.TO_BOARD}
+    handled = set(BoardCore.HANDLERS) | set(BoardCore.COMMANDS)
+    missing = controller - handled
+    extra = handled - controller - {m.RawMessage}
+    if missing or extra or set(BoardCore.COMMANDS) != set(m.COMMAND_TYPES) \
+            or set(BoardCore.HANDLERS) & set(BoardCore.COMMANDS):
+        raise TypeError(
+            "protocols.board.core dispatch out of step with messages.BOUND: "
+            f"no handler for {sorted(c.__name__ for c in missing)}, "
+            f"handlers for unbound {sorted(c.__name__ for c in extra)}, fin commands "
+            f"{sorted(c.__name__ for c in m.COMMAND_TYPES)}")
+
+
+_check_dispatch()
