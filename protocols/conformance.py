@@ -37,6 +37,17 @@ from . import codec
 from . import messages as m
 
 SUBMARINE = 12
+# every message dataclass of the dialect (messages.BOUND) -> the step that checks it; a new
+# message gets its check here (tests/protocols/test_wire_declared.py holds them in step).
+# ATTITUDE and LOCAL_POSITION_NED depend on the board's sensors and SYS_STATUS is not
+# checked yet: None, listed so that the gap is visible
+MESSAGE_CHECKS = {
+    m.FinWaveSet: "_fin_wave", m.RaySetpoints: "_ray_setpoints", m.CaudalAngles: "_caudal",
+    m.Trim: "_trim", m.AllStop: "_all_stop", m.SimStep: "_sim_step", m.ArmDisarm: "_arm",
+    m.Heartbeat: "_identity", m.CommandAck: "_arm", m.Timesync: "_timesync",
+    m.BoardStatus: "_safe_at_start", m.RayAngles: "_telemetry", m.BoardInfo: "_identity",
+    m.BoardBusy: "_busy", m.SysStatus: None, m.Attitude: None, m.LocalPositionNed: None,
+}
 WAVE = m.FinWaveSet(1.0, 45.0, 0.0, 1.0, 1.0, 45.0, 0.0, 1.0)
 FLAT_LIMIT_S = 0.5
 # the failsafe inputs a board reports beside its status (docs/protocol.md, "Sensor telemetry")
@@ -179,6 +190,11 @@ class _Probe:
 class Suite:
     """Runs every check in order against ``url``; :meth:`run` returns the list of checks."""
 
+    STEPS = ("_identity", "_safe_at_start", "_telemetry", "_timesync", "_sim_step", "_arm",
+             "_fin_wave", "_caudal", "_trim", "_ray_setpoints", "_requests", "_limits",
+             "_resync", "_counting", "_all_stop", "_failsafe", "_command_timeout",
+             "_full_deflection", "_signing_checks", "_busy", "_reboot")
+
     def __init__(self, url: str, key: bytes | None = None, baud: int = 115200):
         self.url = url
         self.key = key
@@ -196,12 +212,7 @@ class Suite:
     def run(self) -> list[Check]:
         p = _Probe(self.url, self.baud, self._signing())
         try:
-            for step in (self._identity, self._safe_at_start, self._telemetry, self._timesync,
-                         self._sim_step, self._arm, self._fin_wave, self._caudal, self._trim,
-                         self._ray_setpoints, self._requests, self._limits, self._resync,
-                         self._counting, self._all_stop, self._failsafe,
-                         self._command_timeout, self._full_deflection, self._signing_checks,
-                         self._busy, self._reboot):
+            for step in [getattr(self, name) for name in self.STEPS]:
                 try:
                     step(p)
                 except Exception as exc:  # noqa: BLE001 - a check that crashes fails, named
