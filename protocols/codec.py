@@ -4,8 +4,13 @@ Framing is MAVLink 2 (docs/protocol.md, "Frame"): ``0xFD, len, incompat, compat,
 compid, msgid[3], payload[len], crc[2], (signature[13])``, CRC-16/MCRF4XX over everything after
 the start marker plus the message's CRC_EXTRA byte, trailing zero bytes of the payload cut.
 Message layouts (field order, lengths, CRC_EXTRA) come from the Python pymavlink's mavgen
-generates from ``protocols/dialect/squid.xml`` (:mod:`protocols.dialect_module`); this module
-does its own framing so that it can
+generates from ``protocols/dialect/squid.xml`` (:mod:`protocols.dialect_module`); which
+dataclass is which message comes from :data:`protocols.messages.BOUND` (``@wire``).  The
+encoder and decoder tables, the ``MSG_*`` ids and :data:`CONTROLLER_IDS` are built from those
+two at first use -- no message is named in this module -- and a message of squid.xml that no
+dataclass is bound to is an error then.  Messages without a dataclass (common.xml's sensor
+frames, a COMMAND_LONG other than arm/disarm) are :class:`protocols.messages.RawMessage`
+both ways (:func:`raw`).  This module does its own framing so that it can
 
 * resynchronise the way the protocol specifies: after a bad frame (bad CRC, unknown id,
   impossible length, bad signature) rescan from the byte after that frame's 0xFD, so one
@@ -24,6 +29,7 @@ key file), SHA-256 over key + frame, first 6 bytes, 48-bit timestamp in 10 µs s
 from __future__ import annotations
 
 import hashlib
+import operator
 import os
 import struct
 import time
@@ -154,8 +160,6 @@ def _packer(spec: MsgSpec, cls):
         def pack_fields(msg, ts, tc):
             return pack(*_flatten(spec, msg.to_fields(ts, tc)))
         return pack_fields
-    import operator
-
     # one attribute per wire field: pack straight from the attributes (the fin wave is the
     # frame sent 20 times a second), the same values _flatten would give
     attrs = [f.name for f in dataclass_fields(cls)]
@@ -193,8 +197,6 @@ def _packer(spec: MsgSpec, cls):
 
 def _decoder(spec: MsgSpec, cls):
     if _scalar_layout(spec, cls):
-        import operator
-
         # one unpacked value per field, unless an array field elsewhere in the layout
         # spreads over several (then the field dict below)
         index = {n: i for i, n in enumerate(spec.names)}
