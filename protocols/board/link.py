@@ -107,13 +107,15 @@ class SessionServerLink(TcpServerLink):
         self._on_session, self._busy_frame, self._on_busy = on_session, busy_frame, on_busy
         self._on_end = on_end
 
-    def set_claim_rule(self, signing: codec.Signing | None, ids=codec.CONTROLLER_IDS,
+    def set_claim_rule(self, signing: codec.Signing | None, ids=None,
                        system_id: int | None = None, hint=None) -> None:
         """What earns the slot: a frame the board's own parser would accept (its signing,
         its ids, its system id).  ``hint()``: bytes sent once to a candidate whose frames
         are good but unsigned or signed with another key (the board's signed HEARTBEAT: its
         client then says "the board expects signed frames, give the key" instead of "no
-        answer")."""
+        answer").  ``ids``: default the controller's (read here, not at import: the ids
+        come from the dialect XML on first use)."""
+        ids = codec.CONTROLLER_IDS if ids is None else ids
         self._signing, self._ids, self._system_id = signing, frozenset(ids), system_id
         self._hint = hint
 
