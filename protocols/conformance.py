@@ -37,6 +37,17 @@ from . import codec
 from . import messages as m
 
 SUBMARINE = 12
+# every message dataclass of the dialect (messages.BOUND) -> the step that checks it; a new
+# message gets its check here (tests/protocols/test_wire_declared.py holds them in step).
+# ATTITUDE and LOCAL_POSITION_NED depend on the board's sensors and SYS_STATUS is not
+# checked yet: None, listed so that the gap is visible
+MESSAGE_CHECKS = {
+    m.FinWaveSet: "_fin_wave", m.RaySetpoints: "_ray_setpoints", m.CaudalAngles: "_caudal",
+    m.Trim: "_trim", m.AllStop: "_all_stop", m.SimStep: "_sim_step", m.ArmDisarm: "_arm",
+    m.Heartbeat: "_identity", m.CommandAck: "_arm", m.Timesync: "_timesync",
+    m.BoardStatus: "_safe_at_start", m.RayAngles: "_telemetry", m.BoardInfo: "_identity",
+    m.BoardBusy: "_busy", m.SysStatus: None, m.Attitude: None, m.LocalPositionNed: None,
+}
 WAVE = m.FinWaveSet(1.0, 45.0, 0.0, 1.0, 1.0, 45.0, 0.0, 1.0)
 FLAT_LIMIT_S = 0.5
 # the failsafe inputs a board reports beside its status (docs/protocol.md, "Sensor telemetry")
@@ -164,12 +175,10 @@ class _Probe:
         return None
 
     def command_long(self, command: int, param1: float = 0.0) -> None:
-        spec = codec.specs()[codec.MSG_COMMAND_LONG]
-        fields = {"target_system": 1, "target_component": 1, "command": command,
-                  "param1": param1}
-        payload = spec.packer.pack(*[fields.get(n, 0) for n in spec.names])
+        request = codec.raw(codec.MSG_COMMAND_LONG, {
+            "target_system": 1, "target_component": 1, "command": command, "param1": param1})
         with self._send_lock:
-            self.send_raw(self.encoder.frame(codec.MSG_COMMAND_LONG, payload))
+            self.send_raw(self.encoder.encode(request))
 
     def close(self):
         self._stop.set()
@@ -180,6 +189,11 @@ class _Probe:
 
 class Suite:
     """Runs every check in order against ``url``; :meth:`run` returns the list of checks."""
+
+    STEPS = ("_identity", "_safe_at_start", "_telemetry", "_timesync", "_sim_step", "_arm",
+             "_fin_wave", "_caudal", "_trim", "_ray_setpoints", "_requests", "_limits",
+             "_resync", "_counting", "_all_stop", "_failsafe", "_command_timeout",
+             "_full_deflection", "_signing_checks", "_busy", "_reboot")
 
     def __init__(self, url: str, key: bytes | None = None, baud: int = 115200):
         self.url = url
@@ -198,12 +212,7 @@ class Suite:
     def run(self) -> list[Check]:
         p = _Probe(self.url, self.baud, self._signing())
         try:
-            for step in (self._identity, self._safe_at_start, self._telemetry, self._timesync,
-                         self._sim_step, self._arm, self._fin_wave, self._caudal, self._trim,
-                         self._ray_setpoints, self._requests, self._limits, self._resync,
-                         self._counting, self._all_stop, self._failsafe,
-                         self._command_timeout, self._full_deflection, self._signing_checks,
-                         self._busy, self._reboot):
+            for step in [getattr(self, name) for name in self.STEPS]:
                 try:
                     step(p)
                 except Exception as exc:  # noqa: BLE001 - a check that crashes fails, named
@@ -386,13 +395,12 @@ class Suite:
         before = p.status()  # the stream goes on: valid frames are not rejected ones
         with p._send_lock:
             frames = b"".join(p.encoder.encode(x) for x in bad)
-            # field limits the encoder refuses to build: a NaN frequency and 9 Hz, packed raw
-            spec = codec.specs()[codec.MSG_FIN_WAVE]
+            # field limits the encoder refuses to build from a FinWaveSet: a NaN frequency and
+            # 9 Hz, sent as a RawMessage (packed by its XML field names, no value checks)
             for freq in (math.nan, 9.0):
-                values = {"right_freq": freq, "right_amplitude": 30.0, "right_wave_number": 1.0,
-                          "left_wave_number": 1.0, "target_system": 1, "target_component": 1}
-                frames += p.encoder.frame(codec.MSG_FIN_WAVE, spec.packer.pack(
-                    *[values.get(n, 0.0) for n in spec.names]))
+                frames += p.encoder.encode(codec.raw(codec.MSG_FIN_WAVE, {
+                    "right_freq": freq, "right_amplitude": 30.0, "right_wave_number": 1.0,
+                    "left_wave_number": 1.0, "target_system": 1, "target_component": 1}))
             p.send_raw(frames)
         after = p.status(timeout=1.0, predicate=lambda s: before is not None and
                          s.commands_rejected >= before.commands_rejected + 5)
@@ -629,7 +637,7 @@ class Suite:
             second.close()
         t_closed = time.monotonic() - t0
         got = [r.msg for r in codec.Parser(signing=self._signing()).feed(data)]
-        busy = any(isinstance(x, m.RawMessage) and x.msg_id == m.MSG_BOARD_BUSY for x in got)
+        busy = any(isinstance(x, m.BoardBusy) for x in got)
         time.sleep(0.2)
         st = p.status()
         ok = busy and closed and st is not None and not st.armed
