@@ -11,12 +11,18 @@ slows both alike; timings are the benchmarks' own lines, figures are compared ex
 
     python benchmarks/before_after.py [REV ...]   # default 4d224a2 (before issue 18), ~6 min a REV
 
-The older commit is checked out with ``git worktree`` into a temporary directory and installed
-(``pip install -e . --no-deps``) into a venv that sees this machine's packages.  Not a test.
+* ``squidctl teleop --keys`` on the in-process model and on the lockstep emulator — the logs
+  byte for byte (a board on its own clock, as the sensor-level board, paces to the wall clock
+  and is not reproducible run to run even within one tree; it is compared by the failsafe and
+  real-robot benchmarks' figures instead).
+
+The older commit is checked out with ``git worktree`` into a temporary directory and imported
+from there (``PYTHONPATH``) by this interpreter.  Not a test.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import subprocess
@@ -39,26 +45,58 @@ def _figures(group: str, d: dict) -> dict:
     return {c["name"]: c["measured"] for c in d["checks"]}
 
 
-def _venv(tree: Path) -> Path:
-    venv = tree / ".venv-before"
-    subprocess.run([sys.executable, "-m", "venv", "--system-site-packages", str(venv)], check=True)
-    subprocess.run([str(venv / "bin" / "pip"), "install", "-q", "-e", str(tree), "--no-deps"],
-                   check=True, stdout=subprocess.DEVNULL)
-    return venv / "bin"
-
-
-def _run(bin_dir: Path | None, tree: Path, args: list[str]) -> tuple[str, float]:
+def _run(tree: Path | None, args: list[str], cwd: Path | None = None) -> tuple[str, float]:
+    """``args`` run by this interpreter with ``tree`` (an older commit's checkout) first on
+    the import path, or this tree's own install (``tree`` None).  The older tree is imported
+    through PYTHONPATH rather than installed in a venv of its own: a venv built on the base
+    interpreter would not see this one's numba (and PYTHONPATH comes before the editable
+    install's finder)."""
     env = dict(os.environ)
-    if bin_dir is not None:
-        env["PATH"] = f"{bin_dir}:{env['PATH']}"
-        env["VIRTUAL_ENV"] = str(bin_dir.parent)
-    exe = [str(bin_dir / "python")] if bin_dir is not None else [sys.executable]
-    cmd = exe + ["-m", "squidctl"] + args[1:] if args[0] == "squidctl" else exe + args
+    if tree is not None:
+        env["PYTHONPATH"] = str(tree)
+    cmd = [sys.executable, "-m", "squidctl"] + args[1:] if args[0] == "squidctl" \
+        else [sys.executable] + args
     t0 = time.perf_counter()
-    out = subprocess.run(cmd, cwd=tree, env=env, capture_output=True, text=True)
+    out = subprocess.run(cmd, cwd=cwd or tree or HERE, env=env, capture_output=True, text=True)
     if out.returncode != 0:
-        raise SystemExit(f"{' '.join(args)} failed in {tree}:\n{out.stderr[-2000:]}")
+        raise SystemExit(f"{' '.join(args)} failed in {tree or HERE}:\n{out.stderr[-2000:]}")
     return out.stdout, time.perf_counter() - t0
+
+
+# a key script that arms, swims, turns, dives, brakes (SPACE) and disarms: teleop's whole
+# operator path, headless
+KEY_SCRIPT = """0.2 m
+0.5 w
+0.6 w
+3.0 a
+5.0 s
+6.5 d
+8.0 space
+12.0 m
+"""
+
+
+def _teleop_logs(trees, tmp: Path) -> bool:
+    """``teleop --keys`` on the in-process model and on the lockstep emulator (loop://) in
+    every tree: the logs byte for byte."""
+    keys = tmp / "keys.txt"
+    keys.write_text(KEY_SCRIPT)
+    same = True
+    for target in ("sim", "loop://"):
+        digests = []
+        for label, tree in trees:
+            log = tmp / f"teleop-{label}-{target.strip(':/')}.csv"
+            _run(tree, ["squidctl", "teleop", "--target", target, "--keys", str(keys),
+                        "--record", str(log), "--format", "json"], cwd=tmp)
+            data = log.read_bytes()
+            digests.append((label, hashlib.sha256(data).hexdigest()[:16], len(data)))
+        ok = len({d for _, d, _ in digests}) == 1
+        same &= ok
+        print(f"\n$ squidctl teleop --target {target} --keys keys.txt --record LOG")
+        for label, digest, size in digests:
+            print(f"    {label:<10} sha256 {digest}  {size} bytes")
+        print(f"    {'byte-identical' if ok else 'LOGS DIFFER'}")
+    return same
 
 
 def _same(a, b) -> bool:
@@ -79,7 +117,6 @@ def main(argv: list[str]) -> int:
                         rev], check=True)
         trees.append((rev, old))
     try:
-        bins = [(rev, _venv(old), old) for rev, old in trees]
         head = subprocess.run(["git", "-C", str(HERE), "rev-parse", "--short", "HEAD"],
                               capture_output=True, text=True).stdout.strip()
         print(f"before: {', '.join(revs)}   after: {head} (+ working tree)   "
@@ -89,11 +126,11 @@ def main(argv: list[str]) -> int:
                      ["squidctl", "brake", "rotational", "--format", "json"],
                      ["squidctl", "sim", "maneuver", "circle", "--format", "json"],
                      ["squidctl", "cfd", "validate", "--level", "full", "--format", "json"]):
-            after, ta = _run(None, HERE, args)
+            after, ta = _run(None, args)
             da = _figures(args[1], json.loads(after))
             olds = []
-            for rev, bin_dir, old in bins:
-                out, tb = _run(bin_dir, old, args)
+            for rev, old in trees:
+                out, tb = _run(old, args)
                 olds.append((rev, _figures(args[1], json.loads(out)), tb))
             print(f"\n$ {' '.join(args)}   (after {ta:.1f} s; "
                   + "; ".join(f"{rev} {tb:.1f} s" for rev, _, tb in olds) + ")")
@@ -107,10 +144,11 @@ def main(argv: list[str]) -> int:
                         same &= ok
                         cells.append(f"{rev}: {'same' if db[k] == v else 'round-off' if ok else repr(db[k])}")
                 print(f"    {k:<40} {v!r:<24} " + "  ".join(cells))
+        same &= _teleop_logs(trees + [("after", None)], tmp)
         for args in (["benchmarks/sim_step.py", "--quick"],
                      ["benchmarks/protocol.py", "--frames", "50000", "--pings", "500"]):
-            for label, bin_dir, tree in [(rev, b, o) for rev, b, o in bins] + [("after", None, HERE)]:
-                out, t = _run(bin_dir, tree, args)
+            for label, tree in trees + [("after", None)]:
+                out, t = _run(tree, args, cwd=tree or HERE)
                 print(f"\n$ python {' '.join(args)}   [{label}, {t:.1f} s, load "
                       f"{os.getloadavg()[0]:.1f}]")
                 print("\n".join("    " + ln for ln in out.strip().splitlines()))
