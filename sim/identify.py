@@ -100,6 +100,10 @@ NOISE_FLOOR = 1e-6
 # strongest one's is not excited (an effect that is exactly zero in floating point is ~1e-16)
 UNEXCITED = 1e-9
 INSEPARABLE = 0.95  # |correlation| above which two estimates are flagged
+# The heading offset's scale in the optimiser (rad): a compass's bias is a degree or two
+OFFSET_SCALE = math.radians(1.0)
+# an offset whose 95% half-width is wider than this (deg) is flagged as barely determined
+OFFSET_LOOSE_DEG = 2.0
 
 
 def parse_keys(text: str | None) -> list[str]:
@@ -167,6 +171,7 @@ class _Data:
     substeps: int
     stride: int  # compare every stride-th row (≈ 10 Hz) in the output error
     noise: np.ndarray  # (6,) σ of the pose channels
+    log_of_row: np.ndarray  # (N,) which log each row belongs to
 
 
 def _substeps(sample_s: float, max_dt: float = 0.02) -> tuple[float, int]:
@@ -174,7 +179,14 @@ def _substeps(sample_s: float, max_dt: float = 0.02) -> tuple[float, int]:
     return sample_s / substeps, substeps
 
 
-def _prepare(logs: list[FlightLog], segment_s: float, smooth_s: float) -> _Data:
+def _prepare(logs: list[FlightLog], segment_s: float, smooth_s: float,
+             heading_offsets: np.ndarray | None = None) -> _Data:
+    """The logs stacked and cut into segments.  With ``heading_offsets`` (rad, one per log:
+    logged ψ = true ψ + offset) the *smoothed* states and accelerations come from the heading
+    corrected by the offset — the rotation that turns ṗ into body velocities (the inverse of
+    Eqs. 4.1-4.6) then uses the heading the positions moved along; ``pose`` stays the log's."""
+    from dataclasses import replace
+
     sample = logs[0].sample_s
     for log in logs[1:]:
         if abs(log.sample_s - sample) > 1e-6 * sample:
@@ -185,8 +197,13 @@ def _prepare(logs: list[FlightLog], segment_s: float, smooth_s: float) -> _Data:
     pose, commands, smoothed, acc, usable, starts, stops, noise = [], [], [], [], [], [], [], []
     offset = 0
     per_segment = max(10, int(round(segment_s / sample)))
-    for log in logs:
-        smooth = smooth_log(log, smooth_s)
+    for index, log in enumerate(logs):
+        if heading_offsets is not None and heading_offsets[index] != 0.0:
+            corrected = log.pose.copy()
+            corrected[:, 5] -= heading_offsets[index]
+            smooth = smooth_log(replace(log, pose=corrected), smooth_s)
+        else:
+            smooth = smooth_log(log, smooth_s)
         n = len(log.time_s)
         pose.append(log.pose)
         commands.append(log.commands)
@@ -209,7 +226,8 @@ def _prepare(logs: list[FlightLog], segment_s: float, smooth_s: float) -> _Data:
         offset += n
     return _Data(logs, np.vstack(pose), np.vstack(commands), np.vstack(smoothed), np.vstack(acc),
                  np.concatenate(usable), np.array(starts), np.array(stops), dt, substeps, stride,
-                 np.maximum(np.median(np.vstack(noise), axis=0), NOISE_FLOOR))
+                 np.maximum(np.median(np.vstack(noise), axis=0), NOISE_FLOOR),
+                 np.repeat(np.arange(len(logs)), [len(log.time_s) for log in logs]))
 
 
 def excitation(data: _Data, keys: list[str], base: np.ndarray, scales: np.ndarray,
@@ -285,18 +303,26 @@ class _Replayer:
     """Output-error residuals on the batched replay kernel, with the segments' initial states
     projected out (variable projection): for given coefficients each segment's 12 initial-state
     components are fitted by Gauss–Newton, segment by segment (the blocks are independent), so
-    the optimiser sees only the k coefficients and an (rows × k) Jacobian."""
+    the optimiser sees only the k coefficients and an (rows × k) Jacobian.
+
+    With ``heading_offsets`` the optimiser's vector is the k coefficients over their scales
+    and then one heading offset δ per log over :data:`OFFSET_SCALE`; the ψ residual is
+    (ψ_replayed + δ − ψ_logged)/σ_ψ, so ∂r/∂δ is 1/σ_ψ on that log's ψ rows (exact, no
+    replay), projected on the initial states like the coefficients' columns."""
 
     def __init__(self, data: _Data, keys: list[str], scales: np.ndarray, p0: np.ndarray,
-                 params: VehicleParams):
+                 params: VehicleParams, heading_offsets: bool = False):
         self.data, self.keys, self.scales, self.p0, self.params = data, keys, scales, p0, params
         self.n_keys = len(keys)
+        self.n_offsets = len(data.logs) if heading_offsets else 0
+        self.offsets = np.zeros(len(data.logs))  # rad; held at 0 unless estimated
         self.n_segments = len(data.starts)
         n = len(data.pose)
         compare = np.zeros(n, dtype=bool)
         for a, b in zip(data.starts, data.stops, strict=True):
             compare[a:b:data.stride] = True
         self.compare = compare
+        self.offset_rows = data.log_of_row[compare]  # the log of each compared sample
         self.x0_scale = np.full(sixdof.N_STATE, 0.01)  # m, rad, m/s, rad/s
         segment_of_row = np.empty(n, dtype=np.int64)
         for s, (a, b) in enumerate(zip(data.starts, data.stops, strict=True)):
@@ -326,8 +352,29 @@ class _Replayer:
         return out
 
     def residual_of(self, poses):
-        return ((poses[self.compare, :6] - self.data.pose[self.compare]) * self.weights).ravel()
+        error = poses[self.compare, :6] - self.data.pose[self.compare]
+        # the compass reads the model's heading plus its log's offset
+        error[:, 5] += self.offsets[self.offset_rows]
+        return (error * self.weights).ravel()
 
+    def offset_jacobian(self) -> np.ndarray:
+        """∂residual/∂(δ/OFFSET_SCALE), (rows × logs): σ_ψ⁻¹·OFFSET_SCALE on each log's ψ
+        rows, 0 elsewhere (the offset moves no replay)."""
+        jac = np.zeros((6 * len(self.offset_rows), self.n_offsets))
+        psi_rows = 6 * np.arange(len(self.offset_rows)) + 5
+        jac[psi_rows, self.offset_rows] = self.weights[5] * OFFSET_SCALE
+        return jac
+
+    def first_offsets(self, p, iterations: int = 2) -> np.ndarray:
+        """The offsets alone, the coefficients held (``p``): Gauss–Newton on the projected
+        residual, whose Jacobian in δ is exact, so a step costs one initial-state fit."""
+        for _ in range(iterations):
+            self.x0, r, jac_x0, _ = self.fit_x0(p, self.x0)
+            reduced = self.reduce(self.offset_jacobian(), jac_x0)
+            step = -np.linalg.lstsq(reduced, r, rcond=1e-10)[0]
+            self.offsets = self.offsets + step * OFFSET_SCALE
+        self.x0_jacobian = None
+        return self.offsets.copy()
     def _segment_costs(self, r):
         return np.array([r[sl] @ r[sl] for sl in self.row_slices])
 
@@ -395,7 +442,10 @@ class _Replayer:
 
     # --- what least_squares sees (z: coefficients over their scales) ----------------------
     def residuals(self, z):
-        p = self.coefficients_p(z * self.scales)
+        k = self.n_keys
+        if self.n_offsets:
+            self.offsets = z[k:] * OFFSET_SCALE
+        p = self.coefficients_p(z[:k] * self.scales)
         self.x0, r, self.x0_jacobian, _ = self.fit_x0(p, self.x0)
         self._at = z.copy()
         return r
@@ -403,9 +453,9 @@ class _Replayer:
     def jacobian(self, z):
         if self.x0_jacobian is None or not np.array_equal(z, getattr(self, "_at", None)):
             self.residuals(z)
-        values = z * self.scales
         k = self.n_keys
-        steps = 1e-6 * np.maximum(np.abs(z), 1.0)
+        values = z[:k] * self.scales
+        steps = 1e-6 * np.maximum(np.abs(z[:k]), 1.0)
         rows = [self.coefficients_p(values)]
         for i in range(k):
             trial = values.copy()
@@ -418,6 +468,8 @@ class _Replayer:
         jac_theta = np.empty((base.size, k))
         for i in range(k):
             jac_theta[:, i] = (self.residual_of(out[1 + i]) - base) / steps[i]
+        if self.n_offsets:
+            jac_theta = np.hstack([jac_theta, self.offset_jacobian()])
         return self.reduce(jac_theta, self.x0_jacobian)
 
 
@@ -478,6 +530,17 @@ class IdentifyResult:
     chart: object  # the fitted chart (kx/ky scale when estimated)
     warnings: list[str] = field(default_factory=list)
     not_estimated: dict[str, str] = field(default_factory=dict)  # key -> why (kept at base)
+    # per fit log, when estimated (rad): logged ψ = model ψ + offset; the first estimate
+    # (coefficients at the equation error's), σ, and the correlation with each coefficient
+    heading_offsets: np.ndarray | None = None
+    heading_offset_start: np.ndarray | None = None
+    heading_offset_std: np.ndarray | None = None
+    heading_offset_correlation: np.ndarray | None = None  # (logs, k)
+
+    @property
+    def heading_offset_ci95(self) -> tuple[np.ndarray, np.ndarray]:
+        return (self.heading_offsets - 1.96 * self.heading_offset_std,
+                self.heading_offsets + 1.96 * self.heading_offset_std)
 
     @property
     def ci95(self) -> tuple[np.ndarray, np.ndarray]:
@@ -500,8 +563,18 @@ class IdentifyResult:
                      "fitted_attitude_rms_deg": e.fitted_attitude_rms_deg,
                      "fitted_over_base": e.ratio, "converged": e.converged} for e in items]
 
+        offsets = None
+        if self.heading_offsets is not None:
+            low_d, high_d = (np.degrees(v) for v in self.heading_offset_ci95)
+            offsets = [{"log": name, "estimate": float(np.degrees(self.heading_offsets[i])),
+                        "unit": "deg", "ci95": [float(low_d[i]), float(high_d[i])],
+                        "std": float(np.degrees(self.heading_offset_std[i])),
+                        "first_estimate": float(np.degrees(self.heading_offset_start[i])),
+                        "correlation": {key: float(self.heading_offset_correlation[i, j])
+                                        for j, key in enumerate(self.keys)}}
+                       for i, name in enumerate(self.logs)]
         return {
-            "logs": self.logs, "coefficients": coefficients,
+            "logs": self.logs, "coefficients": coefficients, "heading_offset": offsets,
             "not_estimated": dict(self.not_estimated),
             "correlation": {"keys": self.keys, "matrix": self.correlation.tolist()},
             "warnings": self.warnings, "fit_replay": errors(self.fit_errors),
@@ -516,7 +589,8 @@ class IdentifyResult:
 
 def replay_error(logs: list[FlightLog], p_base: np.ndarray, p_fitted: np.ndarray,
                  params: VehicleParams, replay_s: float = 60.0,
-                 smooth_s: float = 1.5) -> list[ReplayError]:
+                 smooth_s: float = 1.5,
+                 heading_offsets: np.ndarray | None = None) -> list[ReplayError]:
     """RMS pose errors of each log replayed with the base and with the fitted coefficients.
 
     The log is cut into pieces of ``replay_s``; each model replays each piece through its
@@ -526,19 +600,25 @@ def replay_error(logs: list[FlightLog], p_base: np.ndarray, p_fitted: np.ndarray
     first state is hardly pulled back and drifts the heading (5 mrad/s, what smoothing 0.5°
     noise leaves, is 17° after a minute) whatever the model.  The fitted model's fit starts
     from the smoothed states, the base model's from the fitted model's initial states (the
-    closest start there is; a start changes how fast the fit converges, not where)."""
+    closest start there is; a start changes how fast the fit converges, not where).
+
+    With ``heading_offsets`` (rad, per log) the fitted model's heading is compared, and drawn,
+    as its compass would read it (ψ + offset); the base model has none."""
     errors = []
-    for log in logs:
+    for index, log in enumerate(logs):
         data = _prepare([log], replay_s, smooth_s)
         x0 = data.smoothed[data.starts]
         figures = {}
         tracks = {}
         converged = True
-        for name, p in (("fitted", p_fitted), ("base", p_base)):
+        offset = 0.0 if heading_offsets is None else float(heading_offsets[index])
+        for name, p, delta in (("fitted", p_fitted, offset), ("base", p_base, 0.0)):
             replayer = _Replayer(data, [], np.zeros(0), p, params)
+            replayer.offsets[:] = delta
             x0, _, _, ok = replayer.fit_x0(p, x0, max_iterations=30)
             converged = converged and ok
             out = replayer._replay(p[None, :], x0, np.zeros(len(x0), dtype=np.int64))[0]
+            out[:, 5] += delta
             error = out[:, :6] - log.pose
             tracks[name] = out[:, :6]
             figures[name] = (float(np.sqrt(np.mean(np.sum(error[:, :3] ** 2, axis=1)))),
@@ -553,9 +633,10 @@ def replay_error(logs: list[FlightLog], p_base: np.ndarray, p_fitted: np.ndarray
 def identify(logs: list[FlightLog], params: VehicleParams, chart, keys: list[str],
              holdout: list[FlightLog] | None = None, segment_s: float = 30.0,
              smooth_s: float = 1.5, replay_s: float = 60.0, progress: Callable[[str, float], None] | None = None,
-             max_iterations: int = 60) -> IdentifyResult:
+             max_iterations: int = 60, heading_offset: bool = False) -> IdentifyResult:
     """Estimate ``keys`` from ``logs`` (see the module docstring); ``progress(stage, fraction)``
-    is called as the work proceeds."""
+    is called as the work proceeds.  ``heading_offset``: estimate one constant heading offset
+    per log with them (logged ψ = true ψ + δ; the module docstring says where it enters)."""
     from scipy.optimize import least_squares
 
     from .params import SPEC_BY_NAME
@@ -590,12 +671,31 @@ def identify(logs: list[FlightLog], params: VehicleParams, chart, keys: list[str
 
     say("equation error", 0.05)
     stage1 = equation_error(data, keys, base, scales, p0, params, lower)
-    # a start the output error can work from: within a factor 3 of the base value
-    start = np.clip(stage1, np.where(strict, scales / 3, 0.0), 3 * scales + base)
 
-    replayer = _Replayer(data, keys, scales, p0, params)
+    def clipped(values):  # a start the output error can work from: within a factor 3 of base
+        return np.clip(values, np.where(strict, scales / 3, 0.0), 3 * scales + base)
+
+    start = clipped(stage1)
+    first_offsets = None
+    if heading_offset:
+        # the offsets alone with the coefficients at the equation error's (cheap: ∂r/∂δ is
+        # exact), then the equation error again on the heading they correct: the body
+        # velocities it regresses on are ṗ rotated by the heading, so a biased compass
+        # puts u·sin δ into v and biases the sway equation's coefficients
+        say("heading offsets, first estimate", 0.07)
+        first = _Replayer(data, keys, scales, p0, params, heading_offsets=True)
+        first_offsets = first.first_offsets(apply_values(p0, keys, start, params))
+        data = _prepare(logs, segment_s, smooth_s, first_offsets)
+        stage1 = equation_error(data, keys, base, scales, p0, params, lower)
+        start = clipped(stage1)
+
+    replayer = _Replayer(data, keys, scales, p0, params, heading_offsets=heading_offset)
     z = start / scales
     lower_z = np.where(strict, 1e-3, 0.0)
+    if heading_offset:
+        replayer.offsets = first_offsets.copy()
+        z = np.concatenate([z, first_offsets / OFFSET_SCALE])
+        lower_z = np.concatenate([lower_z, np.full(len(logs), -np.inf)])
     iterations = 0
     message = ""
     for round_ in range(2):  # second round: weights from the first round's residuals
@@ -617,13 +717,32 @@ def identify(logs: list[FlightLog], params: VehicleParams, chart, keys: list[str
     say("intervals and replays", 0.92)
     residual = replayer.residuals(z)
     jac_final = replayer.jacobian(z)
-    n_fitted = len(keys) + sixdof.N_STATE * replayer.n_segments
-    cov = _covariance(jac_final, residual, n_fitted) * np.outer(scales, scales)
-    std = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    n_fitted = len(keys) + replayer.n_offsets + sixdof.N_STATE * replayer.n_segments
+    all_scales = np.concatenate([scales, np.full(replayer.n_offsets, OFFSET_SCALE)])
+    cov_all = _covariance(jac_final, residual, n_fitted) * np.outer(all_scales, all_scales)
+    std_all = np.sqrt(np.maximum(np.diag(cov_all), 0.0))
     with np.errstate(invalid="ignore", divide="ignore"):
-        correlation = cov / np.outer(std, std)
-    values = z * scales
+        correlation_all = cov_all / np.outer(std_all, std_all)
+    k = len(keys)
+    std, correlation = std_all[:k], correlation_all[:k, :k]
+    values = z[:k] * scales
     warnings = [f"{key}: {why}" for key, why in skipped.items()]
+    offsets = offset_std = offset_correlation = None
+    if heading_offset:
+        offsets, offset_std = z[k:] * OFFSET_SCALE, std_all[k:]
+        offset_correlation = correlation_all[k:, :k]
+        for i, log in enumerate(logs):
+            name = Path(log.name).name
+            half = math.degrees(1.96 * offset_std[i])
+            if not half <= OFFSET_LOOSE_DEG:
+                warnings.append(f"the heading offset of {name} is barely determined (±{half:.3g}° "
+                                "at 95%): it shows only where the vehicle moves through the "
+                                "water horizontally (surge or sway), against the positions")
+            for j, key in enumerate(keys):
+                if abs(offset_correlation[i, j]) > INSEPARABLE:
+                    warnings.append(f"the heading offset of {name} and {key} are correlated "
+                                    f"{offset_correlation[i, j]:+.3f}: this log cannot separate "
+                                    "them (add turns, so it moves along more headings)")
     for i in range(len(keys)):
         for j in range(i + 1, len(keys)):
             if abs(correlation[i, j]) > INSEPARABLE:
@@ -643,14 +762,17 @@ def identify(logs: list[FlightLog], params: VehicleParams, chart, keys: list[str
     names = ", ".join(Path(log.name).name for log in logs)
     fitted_params, fitted_chart = fitted_sets(params, chart, keys, values, std, names)
     p_fit = apply_values(p0, keys, values, params)
-    fit_errors = replay_error(logs, p0, p_fit, params, replay_s, smooth_s)
+    fit_errors = replay_error(logs, p0, p_fit, params, replay_s, smooth_s, offsets)
+    # a hold-out log's compass is its own: its offset is not the fit logs' (it is not fitted)
     holdout_errors = replay_error(holdout or [], p0, p_fit, params, replay_s, smooth_s)
     say("done", 1.0)
     return IdentifyResult(
         keys, [unit_of(k) for k in keys], base, stage1, values, std, correlation, fit_errors,
         holdout_errors, 1.0 / replayer.weights, int(replayer.compare.sum()), len(data.starts),
-        replayer.evaluations, iterations, time.perf_counter() - started, message,
-        [log.name for log in logs], fitted_params, fitted_chart, warnings, skipped)
+        replayer.evaluations + (first.evaluations if heading_offset else 0), iterations,
+        time.perf_counter() - started, message,
+        [log.name for log in logs], fitted_params, fitted_chart, warnings, skipped, offsets,
+        first_offsets, offset_std, offset_correlation)
 
 
 def fitted_sets(params: VehicleParams, chart, keys: list[str], values: np.ndarray,

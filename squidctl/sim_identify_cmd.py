@@ -34,6 +34,10 @@ def identify(
     estimate: str = typer.Option("all-hydro", "--estimate",
                                  help="all-hydro (Cx..Cψ, C_yuv, C_zuw, Kx and Ky chart scale) "
                                       "or a comma-separated list of coefficients."),
+    heading_offset: bool = typer.Option(
+        False, "--heading-offset/--no-heading-offset",
+        help="Also estimate one constant heading offset per log (logged ψ = true ψ + offset: "
+             "a compass's bias against the positions' direction of travel; docs/identify.md)."),
     holdout: list[Path] = typer.Option(None, "--holdout", help="A log kept out of the fit, "
                                                                "replayed to validate it "
                                                                "(repeatable)."),
@@ -69,7 +73,7 @@ def identify(
     held = [_read_log(path, params) for path in holdout or []]
     with progress_bar("identify") as update:     # sim.identify reports a fraction done
         result = run_identify(fit_logs, params, fin_chart, keys, held, segment_s=segment,
-                              smooth_s=smooth,
+                              smooth_s=smooth, heading_offset=heading_offset,
                               progress=lambda stage, done: update(int(round(100 * done)), 100,
                                                                   f"identify: {stage}"))
     data = result.to_dict()
@@ -127,6 +131,8 @@ def _render(result, data: dict) -> None:
     replay errors, the noise the residuals show and where the files went."""
     import math
 
+    import numpy as np
+
     low, high = result.ci95
     rows = []
     for i, key in enumerate(result.keys):
@@ -140,6 +146,20 @@ def _render(result, data: dict) -> None:
                  "±"], rows,
                 caption=f"{result.iterations} Jacobians, {result.evaluations} replays, "
                         f"{result.wall_time_s:.1f} s; {result.message}")
+    if result.heading_offsets is not None:
+        o_low, o_high = (np.degrees(v) for v in result.heading_offset_ci95)
+        offset_rows = []
+        for i, name in enumerate(result.logs):
+            strongest = int(np.argmax(np.abs(result.heading_offset_correlation[i])))
+            offset_rows.append([Path(name).name, "deg",
+                                math.degrees(result.heading_offset_start[i]),
+                                math.degrees(result.heading_offsets[i]),
+                                f"[{fmt(o_low[i])}, {fmt(o_high[i])}]",
+                                f"{_SHORT.get(result.keys[strongest], result.keys[strongest])} "
+                                f"{result.heading_offset_correlation[i, strongest]:+.2f}"])
+        print_table("Heading offset per log (logged ψ − model ψ)",
+                    ["log", "unit", "first estimate", "estimate", "95% interval",
+                     "most correlated"], offset_rows)
     labels = [_SHORT.get(k, k) for k in result.keys]
     print_table("Correlation of the estimates", ["", *labels],
                 [[labels[i], *[f"{result.correlation[i, j]:+.2f}" for j in range(len(labels))]]
