@@ -23,6 +23,8 @@ hold-out ratio ≤ 1/5, ≤ 60 s).
 
     python benchmarks/identify_truth.py                 # seeds 1 2 3, ~2-4 min on 2 cores
     python benchmarks/identify_truth.py --seeds 4 --keep /tmp/idt   # keep the files
+    python benchmarks/identify_truth.py --heading-offset both  # each fit without and with
+                                        # --heading-offset, on the same logs (no bias in them)
 
 Not a test.
 """
@@ -98,7 +100,7 @@ def noisy_log(raw: Path, out: Path, rng: np.random.Generator) -> float:
     return extent
 
 
-def run_seed(seed: int, work: Path, duration: float) -> dict:
+def run_seed(seed: int, work: Path, duration: float, offset_modes=(False,)) -> list[dict]:
     work.mkdir(parents=True, exist_ok=True)
     truth = truth_files(work / "truth.toml", work / "truth_chart.toml", seed)
     rng = np.random.default_rng(2000 + seed)
@@ -113,13 +115,18 @@ def run_seed(seed: int, work: Path, duration: float) -> dict:
         log = work / f"{role}.csv"
         extents.append(noisy_log(raw, log, rng))
         logs.append(log)
-    started = time.perf_counter()
-    out = squidctl("sim", "identify", str(logs[0]), str(logs[1]), "--holdout", str(logs[2]),
-                   "--estimate", "all-hydro", "--out", str(work / "fitted.toml"),
-                   "--format", "json")
-    wall = time.perf_counter() - started
-    return {"seed": seed, "truth": truth, "result": json.loads(out), "wall_s": wall,
-            "extent": np.max(extents, axis=0).tolist()}
+    runs = []
+    for heading_offset in offset_modes:
+        started = time.perf_counter()
+        out = squidctl("sim", "identify", str(logs[0]), str(logs[1]), "--holdout", str(logs[2]),
+                       "--estimate", "all-hydro", "--out", str(work / "fitted.toml"),
+                       "--format", "json",
+                       "--heading-offset" if heading_offset else "--no-heading-offset")
+        wall = time.perf_counter() - started
+        runs.append({"seed": seed, "truth": truth, "result": json.loads(out), "wall_s": wall,
+                     "extent": np.max(extents, axis=0).tolist(),
+                     "heading_offset": heading_offset})
+    return runs
 
 
 def main() -> None:
@@ -127,17 +134,22 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
     parser.add_argument("--duration", type=float, default=300.0, help="each log [s]")
     parser.add_argument("--keep", type=Path, help="keep the files under this folder")
+    parser.add_argument("--heading-offset", choices=("off", "on", "both"), default="off",
+                        help="sim identify --heading-offset: off, on, or both on the same logs")
     args = parser.parse_args()
+    modes = {"off": (False,), "on": (True,), "both": (False, True)}[args.heading_offset]
     root = args.keep or Path(tempfile.mkdtemp(prefix="identify_truth_"))
     print(f"identification against a known truth (load average {os.getloadavg()[0]:.2f}, "
           f"{os.cpu_count()} cores); logs 2 × {args.duration:g} s fit + {args.duration:g} s "
           f"hold-out at 10 Hz, noise 5 mm / 0.5°")
     verdicts = []
     try:
-        for seed in args.seeds:
-            run = run_seed(seed, root / f"seed{seed}", args.duration)
+        for run in (run for number in args.seeds
+                    for run in run_seed(number, root / f"seed{number}", args.duration, modes)):
+            seed = run["seed"]
             result = run["result"]
-            print(f"\nseed {seed}: identify wall {run['wall_s']:.1f} s (whole process), "
+            print(f"\nseed {seed}{' --heading-offset' if run['heading_offset'] else ''}: "
+                  f"identify wall {run['wall_s']:.1f} s (whole process), "
                   f"{result['iterations']} Jacobians, truth tracks within |X|,|Y|,|Z| ≤ "
                   + ", ".join(f"{v:.2f}" for v in run["extent"]) + " m")
             print(f"  {'coefficient':22s} {'truth':>10s} {'estimate':>10s} {'error':>8s} "
@@ -165,10 +177,15 @@ def main() -> None:
                           f"{e['base_attitude_rms_deg']:.2f}°, fitted "
                           f"{e['fitted_attitude_rms_deg']:.2f}°"
                           + ("" if e["converged"] else " (an initial-state fit hit its limit)"))
+            for entry in result.get("heading_offset") or []:
+                print(f"  heading offset  {Path(entry['log']).name:12s} {entry['estimate']:+.3f}° "
+                      f"[{entry['ci95'][0]:+.3f}, {entry['ci95'][1]:+.3f}] (truth 0: "
+                      f"{'inside' if entry['ci95'][0] <= 0 <= entry['ci95'][1] else 'OUTSIDE'})")
             ratio = result["holdout_replay"][0]["fitted_over_base"]
             for warning in result["warnings"]:
                 print(f"  warning: {warning}")
-            verdicts.append((seed, ok, ratio <= 0.2, run["wall_s"] <= 60.0))
+            verdicts.append((f"{seed}{' --heading-offset' if run['heading_offset'] else ''}",
+                             ok, ratio <= 0.2, run["wall_s"] <= 60.0))
     finally:
         if args.keep is None:
             shutil.rmtree(root, ignore_errors=True)
