@@ -19,13 +19,17 @@ the sensor-level board (issue 26's Must-show), beside the same run's truth (the 
    heartbeats, LOCAL_POSITION_NED asked at 10 Hz (MAV_CMD_SET_MESSAGE_INTERVAL), arm, then
    each plan segment's fin wave sent as SQUID_FIN_WAVE at 20 Hz for its duration, then flat
    fins for a few seconds and disarm;
-6. ``squidctl sim identify flight.tlog --estimate <the six> --format json`` from the preset;
-   beside it, the same rows and commands (the tlog reader's) with (a) the tlog's pose but its
-   heading moved by its mean error against the truth (what the BNO055's heading bias costs)
-   and (b) the board's true pose (the floor), identified the same way.
+6. ``squidctl sim identify flight.tlog --estimate <the six> --format json`` from the preset,
+   with ``--no-heading-offset`` and with ``--heading-offset`` (a constant heading offset per
+   log estimated with the coefficients, the default); beside them, the same rows and commands
+   (the tlog reader's) with (a) the tlog's pose but its heading moved by its mean error
+   against the truth (what the BNO055's heading bias costs, a diagnostic that uses the
+   truth) and (b) the board's true pose (the floor, also with the offset estimated: it
+   should find ≈ 0), identified the same way.
 
-Printed: per coefficient truth, preset and the three estimates with their errors;
-the tlog pose's RMS error against the truth (what the estimator adds).
+Printed: per coefficient truth, preset and the five estimates with their errors; the
+identified heading offsets against the tlog heading's mean error against the truth; the
+tlog pose's RMS error against the truth (what the estimator adds).
 
     python benchmarks/identify_from_tlog.py                     # 300 s plan, ~7 min
     python benchmarks/identify_from_tlog.py --dvl --keep /tmp/ift
@@ -213,9 +217,10 @@ def diagnostic_logs(tlog: Path, truth: Path, work: Path):
     return rms[:3], np.degrees(rms[3:]), float(np.degrees(error[:, 5].mean()))
 
 
-def identify(log: Path, keys: str) -> dict:
+def identify(log: Path, keys: str, heading_offset: bool) -> dict:
     started = time.perf_counter()
-    out = json.loads(squidctl("sim", "identify", str(log), "--estimate", keys, "--format", "json"))
+    out = json.loads(squidctl("sim", "identify", str(log), "--estimate", keys, "--format", "json",
+                              "--heading-offset" if heading_offset else "--no-heading-offset"))
     out["wall_s"] = time.perf_counter() - started
     return out
 
@@ -272,9 +277,11 @@ def main() -> None:
               + ", ".join(f"{v:.2f}" for v in att_rms)
               + f" deg (heading mean {heading_bias:+.2f}°)")
         keys = ",".join(DRAG)
-        results = {"tlog": identify(tlog, keys),
-                   "heading fixed": identify(work / "tlog_heading_fixed.csv", keys),
-                   "truth pose": identify(work / "truth_pose.csv", keys)}
+        results = {"tlog": identify(tlog, keys, False),
+                   "tlog +offset": identify(tlog, keys, True),
+                   "heading fixed": identify(work / "tlog_heading_fixed.csv", keys, False),
+                   "truth pose": identify(work / "truth_pose.csv", keys, False),
+                   "truth +offset": identify(work / "truth_pose.csv", keys, True)}
         from sim.params import load_preset
 
         base = load_preset()
@@ -290,8 +297,15 @@ def main() -> None:
             for r in results.values():
                 est = r["coefficients"][key]["estimate"]
                 row += f" {est:14.4g} {est / t - 1:+7.2%}"
-            worst = max(worst, abs(results["tlog"]["coefficients"][key]["estimate"] / t - 1))
+            worst = max(worst, abs(results["tlog +offset"]["coefficients"][key]["estimate"] / t
+                                   - 1))
             print(row)
+        for name, result in results.items():
+            for entry in result.get("heading_offset") or []:
+                truth_offset = heading_bias if name.startswith("tlog") else 0.0
+                print(f"  heading offset ({name}): {entry['estimate']:+.3f}° [{entry['ci95'][0]:+.3f}"
+                      f", {entry['ci95'][1]:+.3f}] (first estimate {entry['first_estimate']:+.3f}°)"
+                      f"; the logged heading's mean error against the truth {truth_offset:+.3f}°")
         for name, result in results.items():
             for warning in result["warnings"]:
                 print(f"  warning ({name}): {warning}")
@@ -299,7 +313,7 @@ def main() -> None:
             print(f"  replay ({name}): position RMS base {e['base_position_rms_m']:.4f} m, "
                   f"fitted {e['fitted_position_rms_m']:.4f} m; attitude base "
                   f"{e['base_attitude_rms_deg']:.2f}°, fitted {e['fitted_attitude_rms_deg']:.2f}°")
-        print(f"worst drag error from the tlog {worst:.2%}: "
+        print(f"worst drag error from the tlog, heading offset estimated, {worst:.2%}: "
               f"{'within' if worst <= 0.05 else 'NOT within'} 5 % of the truth")
     finally:
         for proc in (serve, emulator):

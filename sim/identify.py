@@ -24,6 +24,17 @@ chosen coefficients of the 6-DOF model (``sim.sixdof``, Eqs. 4.1-4.26) in two st
    coefficient; an initial-state Jacobian is twelve replays that each move one component in
    all segments at once (the segments are independent).  The replays step RK4 at ≤ 0.02 s.
 
+**Heading offset** (``heading_offset``, on by default): a compass reads the heading with a
+bias against the direction the tracker's positions move along, and a heading δ off reads as a
+sway speed v ≈ −u·sin δ, which Cy absorbs.  One constant δ per log is estimated with the
+coefficients (logged ψ = true ψ + δ): in the output error the ψ residual is
+(ψ_replayed + δ − ψ_logged)/σ_ψ, whose derivative in δ is exact (1/σ_ψ on that log's ψ rows)
+and is projected on the initial states like the coefficients' columns — without it each
+segment's ψ₀ would take the compass's heading and rotate the replayed track off the positions.
+Before that, δ alone is fitted with the coefficients at the equation error's (two
+Gauss–Newton steps on the projected residual) and the equation error is solved again on
+the states smoothed from ψ − δ (its body velocities are ṗ rotated by the heading).
+
 The noise σ of each pose channel is re-estimated from the output-error residuals and the fit
 repeated once with those weights.  Intervals are 95% (±1.96 σ) from the Gauss–Newton covariance
 s²(JᵀJ)⁻¹ of the projected Jacobian at the optimum (the covariance marginal over the
@@ -633,7 +644,7 @@ def replay_error(logs: list[FlightLog], p_base: np.ndarray, p_fitted: np.ndarray
 def identify(logs: list[FlightLog], params: VehicleParams, chart, keys: list[str],
              holdout: list[FlightLog] | None = None, segment_s: float = 30.0,
              smooth_s: float = 1.5, replay_s: float = 60.0, progress: Callable[[str, float], None] | None = None,
-             max_iterations: int = 60, heading_offset: bool = False) -> IdentifyResult:
+             max_iterations: int = 60, heading_offset: bool = True) -> IdentifyResult:
     """Estimate ``keys`` from ``logs`` (see the module docstring); ``progress(stage, fraction)``
     is called as the work proceeds.  ``heading_offset``: estimate one constant heading offset
     per log with them (logged ψ = true ψ + δ; the module docstring says where it enters)."""

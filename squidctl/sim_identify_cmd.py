@@ -35,9 +35,10 @@ def identify(
                                  help="all-hydro (Cx..Cψ, C_yuv, C_zuw, Kx and Ky chart scale) "
                                       "or a comma-separated list of coefficients."),
     heading_offset: bool = typer.Option(
-        False, "--heading-offset/--no-heading-offset",
-        help="Also estimate one constant heading offset per log (logged ψ = true ψ + offset: "
-             "a compass's bias against the positions' direction of travel; docs/identify.md)."),
+        True, "--heading-offset/--no-heading-offset",
+        help="Estimate one constant heading offset per log with the coefficients (logged ψ = "
+             "true ψ + offset: a compass's bias against the positions' direction of travel; "
+             "docs/identify.md)."),
     holdout: list[Path] = typer.Option(None, "--holdout", help="A log kept out of the fit, "
                                                                "replayed to validate it "
                                                                "(repeatable)."),

@@ -155,10 +155,14 @@ def test_identify_cli_writes_a_parameter_file_with_identified_sources(cli, tmp_p
     out = tmp_path / "fitted.toml"
     result = cli("sim", "identify", str(tmp_path / "fit.csv"), "--holdout",
                  str(tmp_path / "hold.csv"), "--estimate", "drag_x_kg_m,yaw_damping_kg_m2",
-                 "--segment", "20", "--out", str(out), "--format", "json")
+                 "--segment", "20", "--out", str(out), "--format", "json", "--heading-offset")
     assert result.exit_code == 0, result.stderr
     data = json.loads(result.stdout)
     assert set(data["coefficients"]) == {"drag_x_kg_m", "yaw_damping_kg_m2"}
+    # the offset per fit log, in degrees (these logs have none), never in the parameter file
+    [offset] = data["heading_offset"]
+    assert offset["log"].endswith("fit.csv") and offset["unit"] == "deg"
+    assert abs(offset["estimate"]) < 0.2
     assert len(data["holdout_replay"]) == 1 and data["params_file"] == str(out)
     fitted = load_params(out)
     assert fitted.drag_x_kg_m == pytest.approx(data["coefficients"]["drag_x_kg_m"]["estimate"])
@@ -217,3 +221,85 @@ def test_a_log_of_a_board_that_measured_nothing_is_refused_in_one_line(tmp_path)
     rec.close()
     with pytest.raises(InputError, match="X_m is unknown in every row"):
         read_flight_log(log, 0.003)
+
+
+# --- the heading offset (a compass's bias: logged ψ = true ψ + δ) -------------------------
+OFFSET_KEYS = ["drag_x_kg_m", "drag_y_kg_m", "yaw_damping_kg_m2"]  # Cy: what a bias moves
+
+
+@pytest.fixture(scope="module")
+def offset_logs():
+    """One noisy log of the truth, as it is and with a 3° heading offset added: the exact
+    answer for the offset is 3° and 0°, for the coefficients the truth's."""
+    truth_run = run_scenario(_scenario(), params=TRUTH, chart=CHART)
+    clean = _noisy(truth_run, seed=5)
+    biased = FlightLog("biased", clean.time_s, clean.pose.copy(), clean.commands)
+    biased.pose[:, 5] += math.radians(3.0)
+    return clean, biased
+
+
+def test_the_heading_offsets_jacobian_column_is_the_residuals_derivative(offset_logs):
+    from sim.identify import OFFSET_SCALE, _prepare, _Replayer
+
+    clean, biased = offset_logs
+    data = _prepare([clean, biased], 20.0, 1.5)
+    replayer = _Replayer(data, [], np.zeros(0), sixdof.pack_params(PARAMS, CHART), PARAMS,
+                         heading_offsets=True)
+    poses = data.smoothed  # any replayed poses: the offset's effect is the same
+    base = replayer.residual_of(poses)
+    jac = replayer.offset_jacobian()
+    for log in range(2):
+        replayer.offsets[:] = 0.0
+        replayer.offsets[log] = 1e-3 * OFFSET_SCALE
+        np.testing.assert_allclose((replayer.residual_of(poses) - base) / 1e-3, jac[:, log],
+                                   rtol=1e-6, atol=1e-6)
+    assert np.count_nonzero(jac[:, 0]) == np.count_nonzero(data.log_of_row[replayer.compare] == 0)
+
+
+@pytest.fixture(scope="module")
+def offset_fits(offset_logs):
+    """The three fits the offset tests check (module scope: ~2 s each)."""
+    clean, biased = offset_logs
+
+    def fit(log, heading_offset):
+        return identify([log], PARAMS, CHART, OFFSET_KEYS, segment_s=20.0,
+                        heading_offset=heading_offset)
+
+    return {"biased": fit(biased, True), "clean": fit(clean, True),
+            "clean without": fit(clean, False)}
+
+
+def test_a_heading_offset_is_recovered_within_its_interval_and_the_coefficients_unbiased(
+        offset_fits):
+    result = offset_fits["biased"]
+    offset = math.degrees(result.heading_offsets[0])
+    sigma = math.degrees(result.heading_offset_std[0])
+    # within 3σ (one seed: see test_identify_recovers_three_coefficients...) and tight
+    assert abs(offset - 3.0) <= 3 * sigma and sigma < 0.1, (offset, sigma)
+    for i, key in enumerate(OFFSET_KEYS):
+        truth = getattr(TRUTH, key)
+        assert result.estimate[i] == pytest.approx(truth, rel=0.01), key
+        assert abs(result.estimate[i] - truth) <= 3 * result.std[i], key
+    # the offset is exactly a shift of the logged heading: the same log without it gives
+    # the same coefficients and an offset 3° less (to the optimiser's tolerance)
+    clean = offset_fits["clean"]
+    np.testing.assert_allclose(result.estimate, clean.estimate, rtol=1e-3)
+    assert offset - math.degrees(clean.heading_offsets[0]) == pytest.approx(3.0, abs=1e-3)
+    entry = result.to_dict()["heading_offset"][0]
+    assert entry["unit"] == "deg" and entry["ci95"][0] < entry["estimate"] < entry["ci95"][1]
+    assert set(entry["correlation"]) == set(OFFSET_KEYS)
+    # the fitted model's heading is compared as the compass reads it: no 3° left in it
+    assert result.fit_errors[0].fitted_attitude_rms_deg < 1.5
+
+
+def test_a_log_without_a_heading_offset_estimates_none_and_the_same_coefficients(offset_fits):
+    without, with_offset = offset_fits["clean without"], offset_fits["clean"]
+    assert without.heading_offsets is None and without.to_dict()["heading_offset"] is None
+    offset = math.degrees(with_offset.heading_offsets[0])
+    sigma = math.degrees(with_offset.heading_offset_std[0])
+    assert abs(offset) <= 3 * sigma and abs(offset) < 0.15, (offset, sigma)
+    # one more free parameter moves each coefficient by less than its σ, and the interval
+    # hardly widens
+    np.testing.assert_allclose(with_offset.estimate, without.estimate, rtol=0.005)
+    assert np.all(np.abs(with_offset.estimate - without.estimate) <= without.std)
+    assert np.all(with_offset.std <= 1.2 * without.std)
