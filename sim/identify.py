@@ -115,6 +115,10 @@ INSEPARABLE = 0.95  # |correlation| above which two estimates are flagged
 OFFSET_SCALE = math.radians(1.0)
 # an offset whose 95% half-width is wider than this (deg) is flagged as barely determined
 OFFSET_LOOSE_DEG = 2.0
+# a log whose offset column keeps less than this fraction of its norm once projected on the
+# initial states cannot show an offset (no horizontal motion: each segment's ψ₀ takes it
+# all); measured 8e-5 turning in place, 0.08-0.66 for logs that surge
+OFFSET_UNOBSERVED = 1e-3
 
 
 def parse_keys(text: str | None) -> list[str]:
@@ -322,11 +326,18 @@ class _Replayer:
     replay), projected on the initial states like the coefficients' columns."""
 
     def __init__(self, data: _Data, keys: list[str], scales: np.ndarray, p0: np.ndarray,
-                 params: VehicleParams, heading_offsets: bool = False):
+                 params: VehicleParams, heading_offsets=False):
+        """``heading_offsets``: True (every log's), or the indices of the logs whose offset
+        is estimated."""
         self.data, self.keys, self.scales, self.p0, self.params = data, keys, scales, p0, params
         self.n_keys = len(keys)
-        self.n_offsets = len(data.logs) if heading_offsets else 0
-        self.offsets = np.zeros(len(data.logs))  # rad; held at 0 unless estimated
+        if heading_offsets is True:
+            heading_offsets = range(len(data.logs))
+        elif heading_offsets is False:
+            heading_offsets = []
+        self.offset_logs = np.array(list(heading_offsets), dtype=np.int64)
+        self.n_offsets = len(self.offset_logs)
+        self.offsets = np.zeros(len(data.logs))  # rad, every log's; held unless estimated
         self.n_segments = len(data.starts)
         n = len(data.pose)
         compare = np.zeros(n, dtype=bool)
@@ -369,23 +380,37 @@ class _Replayer:
         return (error * self.weights).ravel()
 
     def offset_jacobian(self) -> np.ndarray:
-        """∂residual/∂(δ/OFFSET_SCALE), (rows × logs): σ_ψ⁻¹·OFFSET_SCALE on each log's ψ
-        rows, 0 elsewhere (the offset moves no replay)."""
+        """∂residual/∂(δ/OFFSET_SCALE), (rows × estimated offsets): σ_ψ⁻¹·OFFSET_SCALE on
+        that log's ψ rows, 0 elsewhere (the offset moves no replay)."""
         jac = np.zeros((6 * len(self.offset_rows), self.n_offsets))
         psi_rows = 6 * np.arange(len(self.offset_rows)) + 5
-        jac[psi_rows, self.offset_rows] = self.weights[5] * OFFSET_SCALE
+        for column, log in enumerate(self.offset_logs):
+            mine = self.offset_rows == log
+            jac[psi_rows[mine], column] = self.weights[5] * OFFSET_SCALE
         return jac
 
-    def first_offsets(self, p, iterations: int = 2) -> np.ndarray:
+    def first_offsets(self, p, iterations: int = 2) -> tuple[np.ndarray, np.ndarray]:
         """The offsets alone, the coefficients held (``p``): Gauss–Newton on the projected
-        residual, whose Jacobian in δ is exact, so a step costs one initial-state fit."""
+        residual, whose Jacobian in δ is exact, so a step costs one initial-state fit.
+        Returns every log's offset and which logs show one (:data:`OFFSET_UNOBSERVED`;
+        the others are held at 0 — a step along a column the initial states absorb is
+        noise over nothing)."""
+        observed = None
         for _ in range(iterations):
             self.x0, r, jac_x0, _ = self.fit_x0(p, self.x0)
-            reduced = self.reduce(self.offset_jacobian(), jac_x0)
-            step = -np.linalg.lstsq(reduced, r, rcond=1e-10)[0]
-            self.offsets = self.offsets + step * OFFSET_SCALE
+            jac = self.offset_jacobian()
+            reduced = self.reduce(jac, jac_x0)
+            if observed is None:
+                observed = (np.linalg.norm(reduced, axis=0)
+                            > OFFSET_UNOBSERVED * np.linalg.norm(jac, axis=0))
+            step = np.zeros(self.n_offsets)
+            if observed.any():
+                step[observed] = -np.linalg.lstsq(reduced[:, observed], r, rcond=1e-10)[0]
+            self.offsets[self.offset_logs] += step * OFFSET_SCALE
         self.x0_jacobian = None
-        return self.offsets.copy()
+        shown = np.zeros(len(self.offsets), dtype=bool)
+        shown[self.offset_logs[observed]] = True
+        return self.offsets.copy(), shown
     def _segment_costs(self, r):
         return np.array([r[sl] @ r[sl] for sl in self.row_slices])
 
@@ -455,7 +480,7 @@ class _Replayer:
     def residuals(self, z):
         k = self.n_keys
         if self.n_offsets:
-            self.offsets = z[k:] * OFFSET_SCALE
+            self.offsets[self.offset_logs] = z[k:] * OFFSET_SCALE
         p = self.coefficients_p(z[:k] * self.scales)
         self.x0, r, self.x0_jacobian, _ = self.fit_x0(p, self.x0)
         self._at = z.copy()
@@ -695,18 +720,19 @@ def identify(logs: list[FlightLog], params: VehicleParams, chart, keys: list[str
         # puts u·sin δ into v and biases the sway equation's coefficients
         say("heading offsets, first estimate", 0.07)
         first = _Replayer(data, keys, scales, p0, params, heading_offsets=True)
-        first_offsets = first.first_offsets(apply_values(p0, keys, start, params))
+        first_offsets, shown = first.first_offsets(apply_values(p0, keys, start, params))
         data = _prepare(logs, segment_s, smooth_s, first_offsets)
         stage1 = equation_error(data, keys, base, scales, p0, params, lower)
         start = clipped(stage1)
 
-    replayer = _Replayer(data, keys, scales, p0, params, heading_offsets=heading_offset)
+    offset_logs = np.nonzero(shown)[0] if heading_offset else []
+    replayer = _Replayer(data, keys, scales, p0, params, heading_offsets=offset_logs)
     z = start / scales
     lower_z = np.where(strict, 1e-3, 0.0)
     if heading_offset:
         replayer.offsets = first_offsets.copy()
-        z = np.concatenate([z, first_offsets / OFFSET_SCALE])
-        lower_z = np.concatenate([lower_z, np.full(len(logs), -np.inf)])
+        z = np.concatenate([z, first_offsets[offset_logs] / OFFSET_SCALE])
+        lower_z = np.concatenate([lower_z, np.full(len(offset_logs), -np.inf)])
     iterations = 0
     message = ""
     for round_ in range(2):  # second round: weights from the first round's residuals
@@ -740,10 +766,19 @@ def identify(logs: list[FlightLog], params: VehicleParams, chart, keys: list[str
     warnings = [f"{key}: {why}" for key, why in skipped.items()]
     offsets = offset_std = offset_correlation = None
     if heading_offset:
-        offsets, offset_std = z[k:] * OFFSET_SCALE, std_all[k:]
-        offset_correlation = correlation_all[k:, :k]
+        # every log's: the unobserved ones at 0 with an unbounded interval
+        offsets = replayer.offsets.copy()
+        offset_std = np.full(len(logs), np.inf)
+        offset_std[offset_logs] = std_all[k:]
+        offset_correlation = np.full((len(logs), k), np.nan)
+        offset_correlation[offset_logs] = correlation_all[k:, :k]
         for i, log in enumerate(logs):
             name = Path(log.name).name
+            if not shown[i]:
+                warnings.append(f"the heading offset of {name} is not excited by it (it shows "
+                                "only where the vehicle moves horizontally through the water, "
+                                "against the positions, and it does not): kept at 0")
+                continue
             half = math.degrees(1.96 * offset_std[i])
             if not half <= OFFSET_LOOSE_DEG:
                 warnings.append(f"the heading offset of {name} is barely determined (±{half:.3g}° "

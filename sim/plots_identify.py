@@ -2,7 +2,9 @@
 
 One row per log (fit logs, then hold-outs): the XY track, and X, Y, Z and the heading ψ
 against time, each with the log (dots), the base model's replay and the fitted model's
-replay (``sim.identify.replay_error``: 60 s pieces from their best initial states).
+replay (``sim.identify.replay_error``: 60 s pieces from their best initial states); the
+fitted model's heading with its log's estimated offset added (the compass's reading), which
+the fit log's title gives.
 """
 
 from __future__ import annotations
@@ -44,7 +46,11 @@ def plot_fit(result, path: str | Path) -> Path:
                     axes[row, col].plot(t, track[:, index] * scale, **style)
                 axes[row, col].set_xlabel("t [s]")
                 axes[row, col].set_ylabel(name)
-        axes[row, 0].set_title(f"{kind}: {Path(e.log).name}")
+        title = f"{kind}: {Path(e.log).name}"
+        if kind == "fit" and getattr(result, "heading_offsets", None) is not None:
+            # the fitted ψ is drawn as the log's compass reads it: model ψ + this offset
+            title += f" (heading offset {np.degrees(result.heading_offsets[row]):+.2f}°)"
+        axes[row, 0].set_title(title)
         axes[row, 0].set_xlabel("X [m]")
         axes[row, 0].set_ylabel("Y [m]")
         axes[row, 0].set_aspect("equal", adjustable="datalim")

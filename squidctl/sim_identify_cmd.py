@@ -151,13 +151,15 @@ def _render(result, data: dict) -> None:
         o_low, o_high = (np.degrees(v) for v in result.heading_offset_ci95)
         offset_rows = []
         for i, name in enumerate(result.logs):
-            strongest = int(np.argmax(np.abs(result.heading_offset_correlation[i])))
+            row = result.heading_offset_correlation[i]
+            strongest = int(np.argmax(np.abs(row))) if np.all(np.isfinite(row)) else None
             offset_rows.append([Path(name).name, "deg",
                                 math.degrees(result.heading_offset_start[i]),
                                 math.degrees(result.heading_offsets[i]),
                                 f"[{fmt(o_low[i])}, {fmt(o_high[i])}]",
+                                "— (not estimated)" if strongest is None else
                                 f"{_SHORT.get(result.keys[strongest], result.keys[strongest])} "
-                                f"{result.heading_offset_correlation[i, strongest]:+.2f}"])
+                                f"{row[strongest]:+.2f}"])
         print_table("Heading offset per log (logged ψ − model ψ)",
                     ["log", "unit", "first estimate", "estimate", "95% interval",
                      "most correlated"], offset_rows)

@@ -303,3 +303,19 @@ def test_a_log_without_a_heading_offset_estimates_none_and_the_same_coefficients
     np.testing.assert_allclose(with_offset.estimate, without.estimate, rtol=0.005)
     assert np.all(np.abs(with_offset.estimate - without.estimate) <= without.std)
     assert np.all(with_offset.std <= 1.2 * without.std)
+
+
+def test_a_log_that_only_turns_in_place_shows_no_heading_offset_and_keeps_it_at_0(offset_logs):
+    """Without horizontal motion the positions do not see the heading: each segment's ψ₀
+    takes any offset, and a fitted one would wander (it reached 1458° before this check)."""
+    from sim.identify import _prepare, _Replayer
+
+    spin = Scenario("spin", (Segment(FinCommand(FinWave(-1.0, 40.0), FinWave(1.0, 40.0)), 10.0),
+                             Segment(FinCommand(), 6.0)), 0.01, log_every=10)
+    spun = _noisy(run_scenario(spin, params=TRUTH, chart=CHART), seed=3)
+    data = _prepare([spun, offset_logs[1]], 20.0, 1.5)
+    p = sixdof.pack_params(TRUTH, CHART)  # the model that made the logs: δ exact, 0° and 3°
+    offsets, shown = _Replayer(data, [], np.zeros(0), p, TRUTH,
+                               heading_offsets=True).first_offsets(p)
+    assert shown.tolist() == [False, True]
+    assert offsets[0] == 0.0 and abs(math.degrees(offsets[1]) - 3.0) < 0.5
