@@ -19,7 +19,9 @@ The same kernels replay logged commands for system identification (``sim.identif
 :func:`replay_kernel` runs many (segment, parameter set, initial state) replays in parallel,
 each writing the states at the log's rows; :func:`sweep_kernel_serial` and
 :func:`replay_kernel_serial` are the one-core twins the parallel kernels are tested equal to
-(bit for bit) and timed against (``benchmarks/sim_step.py``).
+(bit for bit) and timed against (``benchmarks/sim_step.py``).  Each kernel has a plain-numpy
+reference below them (``*_reference``: RK4 on ``sixdof.derivative_reference``) that
+tests/sim/test_sweep_references.py holds it to.
 
 For users who outgrow one machine, ``dask_address`` sends the same chunks to a Dask
 distributed cluster (the optional ``dask`` extra): each chunk is one task running the same
@@ -168,6 +170,71 @@ def replay_kernel_serial(x0, starts, stops, commands, params, run_set, run_segme
         j = run_set[k]
         replay_segment(x0[k], commands[starts[s]:stops[s]], params[j], dt, substeps,
                        out[j, starts[s]:stops[s]])
+
+
+
+# --- plain-numpy references of the kernels above (no numba; tests/sim/test_sweep_references.py)
+def _rk4_reference(state, command, p, dt):
+    """One classical RK4 step (§4.3.1) of ``sixdof.derivative_reference`` holding ``command``:
+    x + Δt/6 (k1 + 2 k2 + 2 k3 + k4), k1 = f(x), k2 = f(x + Δt/2 k1), k3 = f(x + Δt/2 k2),
+    k4 = f(x + Δt k3)."""
+    k1 = sixdof.derivative_reference(state, command, p)
+    k2 = sixdof.derivative_reference(state + 0.5 * dt * k1, command, p)
+    k3 = sixdof.derivative_reference(state + 0.5 * dt * k2, command, p)
+    k4 = sixdof.derivative_reference(state + dt * k3, command, p)
+    return state + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+def run_summary_reference(command, p, dt, n_steps, window_steps):
+    """:func:`run_summary` in plain numpy: ``n_steps`` RK4 steps of the numpy derivative from
+    rest, then the module docstring's figures over the final ``window_steps`` steps (the states
+    after steps n − W + 1 … n): the final state, the mean speed √(u² + v² + w²), the turning
+    diameter 2·√(u² + v²)/|r| (NaN at |r| ≤ 0.01°/s) and the depth rate
+    (Z_n − Z_{n−W})/(W Δt).  Returns the 15 values."""
+    states = np.zeros((n_steps + 1, sixdof.N_STATE))  # row k: the state after k steps
+    for k in range(n_steps):
+        states[k + 1] = _rk4_reference(states[k], command, p, dt)
+    final = states[-1]
+    window = states[n_steps - window_steps + 1:]
+    speed = np.linalg.norm(window[:, [sixdof.IU, sixdof.IV, sixdof.IW]], axis=1).mean()
+    r = abs(final[sixdof.IR])
+    diameter = 2.0 * np.hypot(final[sixdof.IU], final[sixdof.IV]) / r if r > _MIN_TURN_RATE \
+        else np.nan
+    z_start = states[n_steps - window_steps, sixdof.IZ]
+    depth_rate = (final[sixdof.IZ] - z_start) / (window_steps * dt)
+    return np.concatenate([final, [speed, diameter, depth_rate]])
+
+
+def sweep_reference(commands, params, dt, n_steps, window_steps):
+    """:func:`sweep_kernel` and :func:`sweep_kernel_serial` in plain numpy: run i is
+    :func:`run_summary_reference` of command row i and parameter row i; (runs, 15)."""
+    return np.array([run_summary_reference(c, p, dt, n_steps, window_steps)
+                     for c, p in zip(commands, params, strict=True)]).reshape(-1, _N_OUT)
+
+
+def replay_segment_reference(x0, commands, p, dt, substeps):
+    """:func:`replay_segment` in plain numpy: row 0 is ``x0``, row k the state after
+    ``substeps`` RK4 steps of Δt holding ``commands[k]`` from row k − 1."""
+    out = np.empty((len(commands), sixdof.N_STATE))
+    out[0] = x0
+    for k in range(1, len(commands)):
+        state = out[k - 1]
+        for _ in range(substeps):
+            state = _rk4_reference(state, commands[k], p, dt)
+        out[k] = state
+    return out
+
+
+def replay_reference(x0, starts, stops, commands, params, run_set, run_segment, dt, substeps,
+                     out):
+    """:func:`replay_kernel` and :func:`replay_kernel_serial` in plain numpy: a copy of
+    ``out`` in which run k's rows ``starts[s]:stops[s]`` (s = ``run_segment[k]``) of parameter
+    set ``run_set[k]`` hold :func:`replay_segment_reference` from ``x0[k]``; other rows kept."""
+    out = np.array(out, dtype=float)
+    for k, (s, j) in enumerate(zip(run_segment, run_set, strict=True)):
+        rows = slice(starts[s], stops[s])
+        out[j, rows] = replay_segment_reference(x0[k], commands[rows], params[j], dt, substeps)
+    return out
 
 
 @dataclass
