@@ -6,8 +6,13 @@ diffusion J g^dd, Euler/BDF2 time term, boundary conditions folded in), red–bl
 HbyA and rA = V/ā_P, the pressure-equation face coefficients c_f = rA_f J g^dd, the flux fixes on
 walls and boundaries, the flux and velocity corrections, the explicit non-orthogonal part of the
 face pressure flux (Eq. 2.17's cross terms) and the linear-upwind deferred correction.  The
-:class:`cfd.solver.Solver` calls them in the order of its module docstring; the tests compare
-them with plain-numpy references (``nonorthogonal_flux_np`` here, the others in tests/cfd).
+:class:`cfd.solver.Solver` calls them in the order of its module docstring.
+
+Each kernel has a plain-numpy reference (no numba) written from the same equation:
+``NAME_np`` beside it here, except the momentum assembly's, the wall-aware gradient's and the
+deferred correction's, which live in the tests that hold the kernels to them;
+``KERNEL_REFERENCES`` in tests/test_architecture.py names every pair and the test comparing
+them.
 """
 
 from __future__ import annotations
@@ -42,6 +47,25 @@ def fill_ghosts(u, kind, val):
                 u[c, i, j, 0] = 2 * val[4, c] - u[c, i, j, 1] if kind[4, c] else u[c, i, j, 1]
                 u[c, i, j, nk + 1] = (2 * val[5, c] - u[c, i, j, nk] if kind[5, c]
                                       else u[c, i, j, nk])
+
+
+def fill_ghosts_np(u, kind, val):
+    """Plain-numpy reference of :func:`fill_ghosts` (returns a new array): on each side s,
+    ghost = 2 val[s] − interior where ``kind[s]`` (Dirichlet: the face mean is the value), else
+    ghost = interior (zero gradient); the x sides first over the whole extended (j, k) planes,
+    then y, then z, so edge and corner ghosts take the values the earlier sides wrote."""
+    u = np.array(u, dtype=float)
+    for axis in range(3):
+        n = u.shape[axis + 1]
+        for side, (ghost, inner) in enumerate(((0, 1), (n - 1, n - 2))):
+            g = [slice(None)] * 4
+            c = [slice(None)] * 4
+            g[axis + 1], c[axis + 1] = slice(ghost, ghost + 1), slice(inner, inner + 1)
+            s = 2 * axis + side
+            interior = u[tuple(c)]
+            dirichlet = kind[s][:, None, None, None]
+            u[tuple(g)] = np.where(dirichlet, 2 * val[s][:, None, None, None] - interior, interior)
+    return u
 
 
 @njit(cache=True, parallel=True)
@@ -202,6 +226,19 @@ def _nb_sum(u, c, anb, i, j, k):
             + anb[4, i, j, k] * u[c, I, J, K - 1] + anb[5, i, j, k] * u[c, I, J, K + 1])
 
 
+def _nb_sum_np(u, anb):
+    """Σ_f a_nb,f u_nb,f of every interior cell and component, the six neighbours in the
+    order west, east, south, north, bottom, top (that of :func:`_nb_sum`): (3, ni, nj, nk)."""
+    inner = slice(1, -1)
+    neighbours = (u[:, :-2, inner, inner], u[:, 2:, inner, inner],
+                  u[:, inner, :-2, inner], u[:, inner, 2:, inner],
+                  u[:, inner, inner, :-2], u[:, inner, inner, 2:])
+    total = anb[0] * neighbours[0]
+    for f in range(1, 6):
+        total = total + anb[f] * neighbours[f]
+    return total
+
+
 @njit(cache=True, parallel=True)
 def rb_gauss_seidel(u, aP, anb, b, gradp, V, colour):
     """One colour of a red–black Gauss–Seidel sweep of a_P u + Σ a_nb u_nb = b − V ∇p."""
@@ -216,9 +253,24 @@ def rb_gauss_seidel(u, aP, anb, b, gradp, V, colour):
                     u[c, i + 1, j + 1, k + 1] = r / aP[c, i, j, k]
 
 
+def rb_gauss_seidel_np(u, aP, anb, b, gradp, V, colour):
+    """Plain-numpy reference of :func:`rb_gauss_seidel` (returns a new ``u``): the cells of
+    one colour, (i + j + k + colour) even, take u_P = (b − V ∇p − Σ a_nb u_nb)/a_P from the
+    current field.  A cell's six neighbours all have the other colour, so one colour is one
+    Jacobi update of those cells (an array mask), and the two colours in turn are a
+    Gauss–Seidel sweep of a_P u + Σ a_nb u_nb = b − V ∇p."""
+    u = np.array(u, dtype=float)
+    ni, nj, nk = aP.shape[1:]
+    i, j, k = np.ogrid[:ni, :nj, :nk]
+    mask = np.broadcast_to((i + j + k + colour) % 2 == 0, (3, ni, nj, nk))
+    new = (b - V[None, 1:-1, 1:-1, 1:-1] * gradp - _nb_sum_np(u, anb)) / aP
+    u[:, 1:-1, 1:-1, 1:-1][mask] = new[mask]
+    return u
+
+
 @njit(cache=True, parallel=True)
 def momentum_residual(u, aP, anb, b, gradp, V, out):
-    """|b − V∇p − A u| per cell and component, for the residual monitor."""
+    """b − V∇p − A u per cell and component (signed; the residual monitor takes |·|)."""
     ni, nj, nk = aP.shape[1], aP.shape[2], aP.shape[3]
     for ii in prange(ni):
         i = np.int64(ii)   # parfor index may be unsigned
@@ -228,6 +280,12 @@ def momentum_residual(u, aP, anb, b, gradp, V, out):
                     out[c, i, j, k] = (b[c, i, j, k] - V[i + 1, j + 1, k + 1] * gradp[c, i, j, k]
                                        - _nb_sum(u, c, anb, i, j, k)
                                        - aP[c, i, j, k] * u[c, i + 1, j + 1, k + 1])
+
+
+def momentum_residual_np(u, aP, anb, b, gradp, V):
+    """Plain-numpy reference of :func:`momentum_residual`: b − V ∇p − Σ a_nb u_nb − a_P u."""
+    return (b - V[None, 1:-1, 1:-1, 1:-1] * gradp - _nb_sum_np(u, anb)
+            - aP * u[:, 1:-1, 1:-1, 1:-1])
 
 
 @njit(cache=True, parallel=True)
@@ -245,6 +303,15 @@ def compute_hbya(u, aP, anb, b, V, hbya, rA):
                     h = (b[c, i, j, k] - _nb_sum(u, c, anb, i, j, k)
                          - (aP[c, i, j, k] - am) * u[c, i + 1, j + 1, k + 1])
                     hbya[c, i + 1, j + 1, k + 1] = h / am
+
+
+def compute_hbya_np(u, aP, anb, b, V):
+    """Plain-numpy reference of :func:`compute_hbya`, interior cells only: ā_P = mean of the
+    three components' a_P, HbyA_c = (b_c − Σ a_nb u_nb,c − (a_P,c − ā_P) u_c)/ā_P and
+    rA = V/ā_P; returns (HbyA (3, ni, nj, nk), rA (ni, nj, nk))."""
+    am = (aP[0] + aP[1] + aP[2]) / 3.0
+    h = b - _nb_sum_np(u, anb) - (aP - am) * u[:, 1:-1, 1:-1, 1:-1]
+    return h / am, V[1:-1, 1:-1, 1:-1] / am
 
 
 @njit(cache=True, parallel=True)
@@ -271,6 +338,24 @@ def pressure_coefficients(rA, gi, gj, gk, blocked, wi, wj, wk, eps, ci, cj, ck):
                     ra = (rA[i + 1, j + 1, max(k, 1)] + rA[i + 1, j + 1, min(k + 1, nk)]) * 0.5
                     ck[i, j, k] = (0.0 if blocked[i, j, k]
                                    else ra * gk[i, j, k, 2] * (eps if wk[i, j, k] else 1.0))
+
+
+def pressure_coefficients_np(rA, g, blocked, walls, eps):
+    """Plain-numpy reference of :func:`pressure_coefficients`: c_f = rA_f J g^dd_f on the faces
+    of each direction d, rA_f the mean of the two cells' rA with the interior cell's own value
+    on a domain side (an edge pad), times ``eps`` on a thick body's walls ``walls[d]``, zero on
+    the blocked k-faces.  ``g`` = (gi, gj, gk); returns (ci, cj, ck)."""
+    inner = rA[1:-1, 1:-1, 1:-1]
+    out = []
+    for d in range(3):
+        padded = np.concatenate([inner.take([0], axis=d), inner, inner.take([-1], axis=d)],
+                                axis=d)
+        n = padded.shape[d]
+        lo = padded.take(np.arange(n - 1), axis=d)
+        hi = padded.take(np.arange(1, n), axis=d)
+        c = (lo + hi) * 0.5 * g[d][..., d] * np.where(walls[d], eps, 1.0)
+        out.append(np.where(blocked, 0.0, c) if d == 2 else c)
+    return tuple(out)
 
 
 @njit(cache=True, parallel=True)
@@ -300,6 +385,18 @@ def fix_boundary_flux(Fi, Fj, Fk, u, Si, Sj, Sk, kind, blocked, wall_flux, ci_, 
     # the boundary value; nothing else to do — kept as a hook for moving walls)
 
 
+def fix_boundary_flux_np(F, blocked, wall_flux, closed):
+    """Plain-numpy reference of :func:`fix_boundary_flux` (returns new face arrays): a blocked
+    k-face carries the wall's own flux ``wall_flux`` (swept volume/Δt, so that φ − x_τ·S = 0
+    through it), a face closed by a thick body (``closed`` = (ci_, cj_, ck_)) carries zero,
+    every other face keeps its flux."""
+    Fi, Fj, Fk = (np.array(f, dtype=float) for f in F)
+    Fi[closed[0]] = 0.0
+    Fj[closed[1]] = 0.0
+    Fk = np.where(blocked, wall_flux, np.where(closed[2], 0.0, Fk))
+    return Fi, Fj, Fk
+
+
 @njit(cache=True, parallel=True)
 def correct_flux(Fi, Fj, Fk, p, ci, cj, ck, pdir, ndir):
     """φ = φ_HbyA − c_f (p_N − p_P); on domain sides only where p is prescribed (ndir: normal
@@ -321,6 +418,25 @@ def correct_flux(Fi, Fj, Fk, p, ci, cj, ck, pdir, ndir):
                     ok = (0 < k < nk) or (k == 0 and pdir[4]) or (k == nk and pdir[5])
                     if ok:
                         Fk[i, j, k] -= ck[i, j, k] * (p[i + 1, j + 1, k + 1] - p[i + 1, j + 1, k])
+
+
+def correct_flux_np(F, p, c, pdir):
+    """Plain-numpy reference of :func:`correct_flux` (returns new face arrays):
+    φ_f = φ_HbyA,f − c_f (p_N − p_P) on the interior faces of each direction, and on a
+    domain side only where ``pdir`` prescribes p there (elsewhere on a side the normal velocity
+    is prescribed, the flux is fixed and ∂p/∂n = 0).  p has ghost cells; F = (Fi, Fj, Fk)."""
+    out = []
+    for d in range(3):
+        centre = [slice(1, -1)] * 3
+        lo, hi = list(centre), list(centre)
+        lo[d], hi[d] = slice(None, -1), slice(1, None)
+        dp = p[tuple(hi)] - p[tuple(lo)]              # p_N − p_P on every face of direction d
+        ok = np.ones(dp.shape[d], dtype=bool)
+        ok[0], ok[-1] = pdir[2 * d], pdir[2 * d + 1]
+        shape = [1, 1, 1]
+        shape[d] = -1
+        out.append(np.where(ok.reshape(shape), F[d] - c[d] * dp, F[d]))
+    return tuple(out)
 
 
 @njit(cache=True, parallel=True)
@@ -396,6 +512,7 @@ def nonorthogonal_flux_np(F, gradp, C, S, g, rA, blocked, closed):
 
 @njit(cache=True, parallel=True)
 def correct_velocity(u, hbya, rA, gradp):
+    """u = HbyA − rA ∇p in the interior cells (the PISO velocity correction)."""
     ni, nj, nk = u.shape[1] - 2, u.shape[2] - 2, u.shape[3] - 2
     for ii in prange(ni):
         i = np.int64(ii)   # parfor index may be unsigned
@@ -404,6 +521,11 @@ def correct_velocity(u, hbya, rA, gradp):
                 for c in range(3):
                     u[c, i + 1, j + 1, k + 1] = (hbya[c, i + 1, j + 1, k + 1]
                                                  - rA[i + 1, j + 1, k + 1] * gradp[c, i, j, k])
+
+
+def correct_velocity_np(hbya, rA, gradp):
+    """Plain-numpy reference of :func:`correct_velocity`, interior cells: u = HbyA − rA ∇p."""
+    return hbya[:, 1:-1, 1:-1, 1:-1] - rA[None, 1:-1, 1:-1, 1:-1] * gradp
 
 
 @njit(cache=True, inline="always")
@@ -457,9 +579,15 @@ def deferred_correction(Fi, Fj, Fk, u, gradu, C, Cfi, Cfj, Cfk, blocked, out):
 
 @njit(cache=True)
 def zero_blocked(Dk, blocked):
+    """D = 0 on the blocked faces (no cross-diffusion flux through a wall)."""
     ni, nj, nk1 = Dk.shape
     for i in range(ni):
         for j in range(nj):
             for k in range(nk1):
                 if blocked[i, j, k]:
                     Dk[i, j, k] = 0.0
+
+
+def zero_blocked_np(Dk, blocked):
+    """Plain-numpy reference of :func:`zero_blocked`: D = 0 on the blocked faces."""
+    return np.where(blocked, 0.0, Dk)
