@@ -32,6 +32,7 @@ from cfd.kernels import (
     zero_blocked,
     zero_blocked_np,
 )
+from cfd.pressure import SIDES, PressureSolver
 
 SHAPE = (5, 4, 6)
 
@@ -195,3 +196,54 @@ def test_zero_blocked_equals_its_reference():
     ref = zero_blocked_np(Dk, blocked)
     zero_blocked(Dk, blocked)
     assert np.array_equal(Dk, ref) and np.all(Dk[blocked] == 0.0) and np.any(Dk != 0.0)
+
+
+def _pressure_matrix_np(ci, cj, ck, pdir, diag_extra):
+    """Plain-numpy reference of ``cfd.pressure._assemble``: the 7-point matrix of
+    −Σ_f c_f (p_N − p_P) (docs/cfd.md), dense.  Row P: −c_f towards each neighbour N inside the
+    domain, and a diagonal of ``diag_extra`` + Σ c_f over those faces + 2 c_f over the domain
+    faces of the sides where p is prescribed (the ghost p_G = 2 p_b − p_P), the six sides in
+    ``SIDES`` order (the kernel's order of summation)."""
+    shape = ck.shape[:2] + (ci.shape[2],)
+    idx = np.arange(np.prod(shape)).reshape(shape)
+    A = np.zeros((idx.size, idx.size))
+    diag = diag_extra.reshape(shape).copy()
+    faces = (ci, ci, cj, cj, ck, ck)
+    for side in range(6):
+        d, high = divmod(side, 2)
+        n = shape[d]
+        own = [slice(None)] * 3
+        own[d] = slice(1, n + 1) if high else slice(0, n)   # the face on that side of each cell
+        c = faces[side][tuple(own)]
+        inside = np.zeros(shape, dtype=bool)
+        beyond = [slice(None)] * 3
+        beyond[d] = slice(0, n - 1) if high else slice(1, n)
+        inside[tuple(beyond)] = True
+        neighbour = np.roll(idx, -1 if high else 1, axis=d)
+        A[idx[inside], neighbour[inside]] = -c[inside]
+        diag = np.where(inside, diag + c, np.where(pdir[side], diag + 2.0 * c, diag))
+    A[idx.ravel(), idx.ravel()] = diag.ravel()
+    return A
+
+
+@pytest.mark.parametrize("dirichlet", [(0, 1, 0, 0, 0, 0), (1, 0, 0, 1, 1, 0), (0,) * 6])
+def test_pressure_assembly_equals_its_reference(dirichlet):
+    """``PressureSolver.assemble`` (the numba ``_assemble``) writes exactly the reference matrix
+    into its CSR pattern and stencil form, bit for bit (the same sums in the same order),
+    with a blocked face (c = 0) and, with no Dirichlet side, the pinned cell 0."""
+    rng = np.random.default_rng(12)
+    ni, nj, nk = SHAPE
+    ci, cj, ck = (rng.uniform(0.1, 2.0, f) for f in _faces())
+    ck[1, 1, 2] = 0.0
+    ps = PressureSolver(SHAPE, dict(zip(SIDES, dirichlet, strict=True)), method="direct")
+    ps.assemble(ci, cj, ck)
+    ref = _pressure_matrix_np(ci, cj, ck, np.array(dirichlet, dtype=bool), ps.diag_extra)
+    assert np.array_equal(ps.A.toarray(), ref)
+    assert np.array_equal(ps.st[0], np.diag(ref))
+    idx = np.arange(ni * nj * nk).reshape(SHAPE)
+    for d, step in enumerate((nj * nk, nk, 1)):          # couplings to the i-, j-, k- cells
+        low = np.take(idx, np.arange(1, SHAPE[d]), axis=d).ravel()
+        coupling = np.zeros(idx.size)
+        coupling[low] = -ref[low, low - step]
+        assert np.array_equal(ps.st[1 + d], coupling)
+    assert (ps.diag_extra[0] > 0) == (not any(dirichlet))

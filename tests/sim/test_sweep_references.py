@@ -1,4 +1,5 @@
-"""sim.sweep's kernels against their plain-numpy references (RK4 on sixdof.derivative_reference).
+"""sim.sweep's kernels against their plain-numpy references (RK4 on sixdof.derivative_reference),
+and sim.identify's batch kernel (the derivative along a log's rows, beside the replays it fits).
 
 The kernels step the compiled derivative, the references ``sixdof.derivative_reference`` (the
 same equations in matrix form, summed in another order), so they agree to round-off, not to
@@ -14,7 +15,7 @@ import math
 import numpy as np
 import pytest
 
-from sim import sixdof
+from sim import identify, sixdof
 from sim.charts import load_chart
 from sim.params import load_preset
 from sim.sweep import (
@@ -104,3 +105,18 @@ def test_replay_segment_and_both_replay_kernels_equal_the_numpy_reference(curren
         out = untouched.copy()
         kernel(x0, starts, stops, log, params[:2], run_set, run_segment, DT, substeps, out)
         np.testing.assert_allclose(out, ref, rtol=RTOL, atol=ATOL)
+
+
+@pytest.mark.parametrize("current", [False, True], ids=["still", "current"])
+def test_identify_derivatives_along_a_log_equal_the_numpy_reference(current):
+    """``identify._derivatives_along`` (a compiled loop over ``sixdof.derivative_into``) is
+    ``sixdof.derivative_reference`` row by row, within the derivatives' own rtol 1e-10."""
+    commands, params = _inputs(current)
+    rng = np.random.default_rng(8)
+    states = rng.normal(size=(12, sixdof.N_STATE)) * 0.3
+    states[:, sixdof.IU] += 0.3
+    rows = np.repeat(commands, 3, axis=0)
+    got = identify._derivatives_along(states, rows, params[0])
+    ref = np.array([sixdof.derivative_reference(s, c, params[0])
+                    for s, c in zip(states, rows, strict=True)])
+    np.testing.assert_allclose(got, ref, rtol=RTOL, atol=ATOL)
