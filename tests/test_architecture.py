@@ -102,3 +102,233 @@ def test_the_shared_cli_options_are_declared_once():
     assert not offenders, offenders
     assert _hand_declared_options('import typer\nx = typer.Option(None, "--chart")\n') == [
         (2, "--chart")]
+
+
+# -- every numba kernel has a plain-numpy reference and a test that they agree ------------------
+# (docs/design.md §1).  One entry per entry point a test calls: "FILE::NAME" (NAME may be
+# "Class.method") -> (its plain-numpy reference, the test comparing them).  A reference equal to
+# the test is written inside that test (scipy/numpy expressions).  Every non-inline @njit
+# function of sim/ and cfd/ must be an entry or reached from one through its calls (its
+# helpers); inline="always" helpers are compiled into their callers and covered by them.
+_T_CFD = "tests/cfd/test_kernel_references.py::"
+_T_SIM = "tests/sim/test_sweep_references.py::"
+KERNEL_REFERENCES = {
+    # cfd/kernels.py: the PISO step
+    "cfd/kernels.py::fill_ghosts": (
+        "cfd/kernels.py::fill_ghosts_np", _T_CFD + "test_fill_ghosts_equals_its_reference"),
+    "cfd/kernels.py::gradient_walls": (
+        "tests/cfd/test_body.py::_gradient_walls_np",
+        "tests/cfd/test_body.py::test_gradient_walls_equals_numpy_reference"),
+    "cfd/kernels.py::assemble_momentum": (
+        "tests/cfd/test_solver.py::test_momentum_assembly_equals_numpy_operators_on_random_grid",
+        "tests/cfd/test_solver.py::test_momentum_assembly_equals_numpy_operators_on_random_grid"),
+    "cfd/kernels.py::rb_gauss_seidel": (
+        "cfd/kernels.py::rb_gauss_seidel_np",
+        _T_CFD + "test_one_colour_of_red_black_gauss_seidel_equals_its_reference"),
+    "cfd/kernels.py::momentum_residual": (
+        "cfd/kernels.py::momentum_residual_np",
+        _T_CFD + "test_momentum_residual_equals_its_reference"),
+    "cfd/kernels.py::compute_hbya": (
+        "cfd/kernels.py::compute_hbya_np",
+        _T_CFD + "test_compute_hbya_equals_its_reference_and_recovers_the_momentum_solution"),
+    "cfd/kernels.py::pressure_coefficients": (
+        "cfd/kernels.py::pressure_coefficients_np",
+        _T_CFD + "test_pressure_coefficients_equal_their_reference"),
+    "cfd/kernels.py::fix_boundary_flux": (
+        "cfd/kernels.py::fix_boundary_flux_np",
+        _T_CFD + "test_fix_boundary_flux_equals_its_reference"),
+    "cfd/kernels.py::correct_flux": (
+        "cfd/kernels.py::correct_flux_np", _T_CFD + "test_correct_flux_equals_its_reference"),
+    "cfd/kernels.py::nonorthogonal_flux": (
+        "cfd/kernels.py::nonorthogonal_flux_np",
+        "tests/cfd/test_nonorthogonal.py::test_nonorthogonal_flux_equals_numpy_reference"),
+    "cfd/kernels.py::correct_velocity": (
+        "cfd/kernels.py::correct_velocity_np",
+        _T_CFD + "test_correct_velocity_equals_its_reference"),
+    "cfd/kernels.py::deferred_correction": (
+        "tests/cfd/test_solver.py::_deferred_correction_np",
+        "tests/cfd/test_solver.py::test_deferred_correction_equals_numpy_reference"),
+    "cfd/kernels.py::zero_blocked": (
+        "cfd/kernels.py::zero_blocked_np", _T_CFD + "test_zero_blocked_equals_its_reference"),
+    # cfd/operators.py, cfd/metrics.py, cfd/grid.py
+    **{f"cfd/operators.py::{name}_nb": (
+        f"cfd/operators.py::{name}_np",
+        "tests/cfd/test_metrics_operators.py::test_numba_kernels_equal_numpy_on_random_inputs")
+       for name in ("face_flux", "divergence", "gradient", "convection", "laplacian")},
+    "cfd/metrics.py::Geometry.update": (
+        "cfd/metrics.py::Geometry.from_vertices",
+        "tests/cfd/test_metrics_operators.py::"
+        "test_geometry_update_in_place_equals_from_vertices_bit_for_bit"),
+    "cfd/metrics.py::swept_interior": (
+        "cfd/metrics.py::swept_volumes",
+        "tests/cfd/test_metrics_operators.py::test_closed_cells_and_gcl_on_random_moving_grid"),
+    "cfd/metrics.py::cell_volumes": (
+        "cfd/metrics.py::volumes_from_faces",
+        "tests/cfd/test_metrics_operators.py::"
+        "test_cell_volumes_kernel_equals_the_numpy_volumes_bit_for_bit"),
+    "cfd/grid.py::EllipticSmoother.smooth": (
+        "cfd/grid.py::elliptic_residual_np",
+        "tests/cfd/test_grid.py::test_numba_smoother_solves_the_numpy_reference_equations"),
+    # cfd/pressure.py: the matrix, the multigrid and CG pieces (scipy.sparse in the tests)
+    "cfd/pressure.py::PressureSolver.assemble": (
+        _T_CFD + "_pressure_matrix_np", _T_CFD + "test_pressure_assembly_equals_its_reference"),
+    **{f"cfd/pressure.py::{name}": (
+        "tests/cfd/test_pressure.py::test_stencil_kernels_equal_their_references",
+        "tests/cfd/test_pressure.py::test_stencil_kernels_equal_their_references")
+       for name in ("_st_matvec_dot", "_st_gs_forward_zero_restrict", "_st_gs_backward")},
+    **{f"cfd/pressure.py::{name}": (
+        "tests/cfd/test_pressure.py::test_csr_and_vector_kernels_equal_their_references",
+        "tests/cfd/test_pressure.py::test_csr_and_vector_kernels_equal_their_references")
+       for name in ("_csr_gs_forward_zero_restrict", "_csr_gs_backward", "_prolong_add",
+                    "_dense_matvec", "_spd_inverse", "_cg_update", "_cg_direction", "_dot")},
+    # sim/sixdof.py: the model and its RK4
+    "sim/sixdof.py::derivative": (
+        "sim/sixdof.py::derivative_reference",
+        "tests/sim/test_sixdof.py::test_compiled_derivative_equals_numpy_reference"),
+    "sim/sixdof.py::fin_forces_into": (
+        "sim/charts.py::FinChart.fin_forces",
+        "tests/sim/test_sixdof.py::test_fin_forces_match_the_chart_module"),
+    **{f"sim/sixdof.py::{name}": (
+        "tests/sim/test_current.py::"
+        "test_integrate_and_the_step_kernels_agree_with_and_without_a_current",
+        "tests/sim/test_current.py::"
+        "test_integrate_and_the_step_kernels_agree_with_and_without_a_current")
+       for name in ("rk4_step", "integrate")},
+    # sim/sweep.py: batch runs and replays
+    **{f"sim/sweep.py::{name}": (
+        "sim/sweep.py::sweep_reference",
+        _T_SIM + "test_run_summary_and_both_sweep_kernels_equal_the_numpy_reference")
+       for name in ("sweep_kernel", "sweep_kernel_serial")},
+    "sim/sweep.py::run_summary": (
+        "sim/sweep.py::run_summary_reference",
+        _T_SIM + "test_run_summary_and_both_sweep_kernels_equal_the_numpy_reference"),
+    **{f"sim/sweep.py::{name}": (
+        "sim/sweep.py::replay_reference",
+        _T_SIM + "test_replay_segment_and_both_replay_kernels_equal_the_numpy_reference")
+       for name in ("replay_kernel", "replay_kernel_serial")},
+    "sim/sweep.py::replay_segment": (
+        "sim/sweep.py::replay_segment_reference",
+        _T_SIM + "test_replay_segment_and_both_replay_kernels_equal_the_numpy_reference"),
+    "sim/identify.py::_derivatives_along": (
+        "sim/sixdof.py::derivative_reference",
+        _T_SIM + "test_identify_derivatives_along_a_log_equal_the_numpy_reference"),
+}
+# Kernels with no plain-numpy reference yet, each with what tests it instead (not a
+# reference): shrinking this is welcome, growing it is not.
+WITHOUT_REFERENCE = {
+    "cfd/pressure.py::_aggregate": "greedy aggregation of the AMG hierarchy: a graph "
+    "algorithm, not an equation (any aggregation gives a valid preconditioner); the V-cycle "
+    "built on it is held to its scipy reference and to being SPD in tests/cfd/test_pressure.py",
+}
+
+
+_BODIES: dict[Path, list] = {}
+
+
+def _module_body(path: Path) -> list:
+    """The top-level statements of a file, parsed once per session."""
+    if path not in _BODIES:
+        _BODIES[path] = ast.parse(path.read_text(encoding="utf-8"), str(path)).body
+    return _BODIES[path]
+
+
+def _njit_functions():
+    """{"FILE::NAME": (node, inline)} of every @njit function in sim/ and cfd/."""
+    found = {}
+    for package in ("sim", "cfd"):
+        for path in _files(package):
+            for node in _module_body(path):
+                if not isinstance(node, ast.FunctionDef):
+                    continue
+                for dec in node.decorator_list:
+                    call = dec if isinstance(dec, ast.Call) else None
+                    target = call.func if call else dec
+                    name = target.attr if isinstance(target, ast.Attribute) else getattr(
+                        target, "id", None)
+                    if name == "njit":
+                        inline = any(k.arg == "inline" and getattr(k.value, "value", None)
+                                     == "always" for k in (call.keywords if call else []))
+                        found[f"{path.relative_to(ROOT)}::{node.name}"] = (node, inline)
+    return found
+
+
+def _definition(target: str):
+    """The ast.FunctionDef of "FILE::NAME" or "FILE::Class.method" (None if absent)."""
+    file, _, name = target.partition("::")
+    path = ROOT / file
+    if not path.exists():
+        return None
+    body = _module_body(path)
+    *owners, leaf = name.split(".")
+    for owner in owners:
+        body = next((n.body for n in body if isinstance(n, ast.ClassDef) and n.name == owner),
+                    [])
+    return next((n for n in body if isinstance(n, ast.FunctionDef) and n.name == leaf), None)
+
+
+def _names_used(node) -> set[str]:
+    """Every bare name and attribute name in a function's body (what it may call)."""
+    return {n.id if isinstance(n, ast.Name) else n.attr for n in ast.walk(node)
+            if isinstance(n, ast.Name | ast.Attribute)}
+
+
+def test_every_numba_kernel_has_a_plain_numpy_reference_and_a_test():
+    """The registry above is complete and true: every non-inline @njit function of sim/ and
+    cfd/ is an entry, reached from one, or listed without a reference; every entry and test
+    exists and the test calls the entry and its reference; a named reference is plain Python
+    (no @njit) and calls none of the @njit functions."""
+    kernels = _njit_functions()
+    by_file: dict[str, dict[str, str]] = {}
+    for key in kernels:
+        file, _, name = key.partition("::")
+        by_file.setdefault(file, {})[name] = key
+    njit_names = {key.partition("::")[2] for key in kernels}
+    problems, covered = [], set()
+    for entry, (reference, test) in KERNEL_REFERENCES.items():
+        node, test_node = _definition(entry), _definition(test)
+        if node is None or test_node is None:
+            problems.append(f"{entry}: {'entry' if node is None else test} not found")
+            continue
+        todo = [node]
+        while todo:                                  # the njit functions the entry reaches
+            for name in _names_used(todo.pop()) & by_file.get(entry.partition("::")[0], {}).keys():
+                key = by_file[entry.partition("::")[0]][name]
+                if key not in covered:
+                    covered.add(key)
+                    todo.append(kernels[key][0])
+        covered.add(entry)
+        tested = _names_used(test_node)
+        leaf = entry.partition("::")[2].rpartition(".")[2]
+        if leaf not in tested:
+            problems.append(f"{test} does not call {leaf}")
+        if reference != test:
+            ref_node = _definition(reference)
+            leaf = reference.partition("::")[2].rpartition(".")[2]
+            if ref_node is None:
+                problems.append(f"{entry}: reference {reference} not found")
+            elif reference in kernels:
+                problems.append(f"{entry}: reference {reference} is itself a numba kernel")
+            elif _names_used(ref_node) & njit_names - {ref_node.name}:
+                problems.append(f"{entry}: reference {reference} calls numba kernels "
+                                f"{sorted(_names_used(ref_node) & njit_names)}")
+            elif leaf not in tested:
+                problems.append(f"{test} does not call the reference {leaf}")
+    missing = sorted(key for key, (_, inline) in kernels.items()
+                     if not inline and key not in covered and key not in WITHOUT_REFERENCE)
+    stale = sorted(key for key in WITHOUT_REFERENCE if key in covered or key not in kernels)
+    assert not problems, "\n".join(problems)
+    assert not missing, "numba kernels with no reference in KERNEL_REFERENCES:\n" + "\n".join(
+        missing)
+    assert not stale, f"WITHOUT_REFERENCE names kernels that are covered or gone: {stale}"
+
+
+def test_the_reference_checker_sees_a_kernel_without_one(monkeypatch):
+    """The checker itself, on the registry only (nothing written into the tree): a kernel
+    dropped from it and a reference that is itself a kernel are both reported."""
+    monkeypatch.delitem(KERNEL_REFERENCES, "cfd/kernels.py::rb_gauss_seidel")
+    with pytest.raises(AssertionError, match="cfd/kernels.py::rb_gauss_seidel"):
+        test_every_numba_kernel_has_a_plain_numpy_reference_and_a_test()
+    monkeypatch.setitem(KERNEL_REFERENCES, "cfd/kernels.py::rb_gauss_seidel", (
+        "cfd/kernels.py::momentum_residual", _T_CFD + "test_momentum_residual_equals_its_reference"))
+    with pytest.raises(AssertionError, match="is itself a numba kernel"):
+        test_every_numba_kernel_has_a_plain_numpy_reference_and_a_test()
