@@ -236,13 +236,14 @@ class Suite:
         p.command_long(codec.MAV_CMD_REQUEST_MESSAGE, float(codec.MSG_BOARD_INFO))
         info = p.wait(lambda x: isinstance(x, m.BoardInfo), 1.5, i)
         self.info = info
-        ok = hb is not None and info is not None and info.rays_per_fin == 17
+        ok = hb is not None and info is not None and info.rays_per_fin == m.N_RAYS_PER_FIN
         figure = "" if info is None else (f"dt {info.dt_s * 1e3:g} ms, range ±{info.servo_range_deg:g}°, "
                                           f"rate {info.servo_rate_deg_s:g}°/s, "
                                           f"{'emulator' if info.emulator else 'board'}")
         detail = ("no HEARTBEAT as MAV_TYPE_SUBMARINE" if hb is None else
                   "no SQUID_BOARD_INFO on MAV_CMD_REQUEST_MESSAGE" if info is None else
-                  f"{info.rays_per_fin} rays per fin (Model-4: 17)" if info.rays_per_fin != 17 else
+                  f"{info.rays_per_fin} rays per fin (Model-4: {m.N_RAYS_PER_FIN})"
+                  if info.rays_per_fin != m.N_RAYS_PER_FIN else
                   "MAVLink 2 heartbeat, dialect squid.xml (42100-42109)")
         self.add("identity and version", ok, figure, detail)
 

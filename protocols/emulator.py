@@ -52,6 +52,7 @@ import numpy as np
 from sim.commands import FinCommand, FinWave
 from sim.envelope import MAX_STEPS_PER_REQUEST
 from sim.params import VehicleParams
+from sim.states import N_STATE
 
 from . import codec
 from . import messages as m
@@ -172,7 +173,7 @@ class BoardEmulator(BoardCore):
 
     def state(self) -> np.ndarray:
         with self._lock:
-            return self.sim.state if self.sim is not None else np.zeros(12)
+            return self.sim.state if self.sim is not None else np.zeros(N_STATE)
 
     @property
     def model_time_s(self) -> float:
@@ -326,7 +327,7 @@ class BoardEmulator(BoardCore):
         if self.sensors is not None:
             return []  # the sensors' frames go out as they are measured (_after_tick)
         # --no-physics: the vehicle stays at the origin (a board on the bench)
-        state = self.sim.state if self.sim is not None else np.zeros(12)
+        state = self.sim.state if self.sim is not None else np.zeros(N_STATE)
         att, pos = sim_to_ned(state)
         return [m.Attitude(ms, *att), m.LocalPositionNed(ms, *pos)]
 

@@ -52,6 +52,7 @@ import time
 from dataclasses import dataclass, field
 
 from sim.errors import InputError
+from sim.states import IPHI, IR, ITHETA, IU, IZ
 
 from . import gcs_core as core
 from .frames import sim_to_ned
@@ -524,7 +525,7 @@ class GcsBridge:
 
     def _body_rates(self) -> tuple[float, float]:
         s = self.vehicle.state
-        return float(s[6]), float(s[11])  # u, r in the model frame
+        return float(s[IU]), float(s[IR])  # u, r in the model frame
 
     def _push_command(self) -> None:
         if self.motor_test is not None:
@@ -563,7 +564,7 @@ class GcsBridge:
         from sim.failsafe import surface_command
 
         est = self.vehicle.estimate()
-        depth = -float(est.mean[2]) if est.fresh("depth") or self.vehicle.kind == "sim" else None
+        depth = -float(est.mean[IZ]) if est.fresh("depth") or self.vehicle.kind == "sim" else None
         command = surface_command(depth)
         if command is None:
             self.surfacing = False
@@ -582,8 +583,8 @@ class GcsBridge:
             return
         self._health_now = health
         est = self.vehicle.estimate()
-        tilt = tilt_error_deg(float(est.mean[3]), float(est.mean[4])) if (
-            est.valid("phi") and est.valid("theta")) else None
+        tilt = tilt_error_deg(float(est.mean[IPHI]), float(est.mean[ITHETA])) if (
+            est.valid(IPHI) and est.valid(ITHETA)) else None
         depth_fresh = None if est.ages_s.get("depth") is None else est.fresh("depth")
         if self.vehicle.kind == "sim":
             depth_fresh = None  # the in-process model's depth is its truth, never lost

@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 from dataclasses import fields as dataclass_fields
 from enum import IntEnum, IntFlag
 
-from sim.commands import FinCommand, FinWave
+from sim.commands import RAYS_PER_FIN, FinCommand, FinWave
 from sim.envelope import DEFAULT as ENVELOPE
 
 # --- limits the board enforces (docs/protocol.md, "Limits") -------------------------------
@@ -45,7 +45,7 @@ MAX_CENTER_DEG = 90.0
 MAX_WAVE_NUMBER = ENVELOPE.max_wave_number
 MAX_RAY_CDEG = 9000        # ±90° in centi-degrees
 MAX_CAUDAL_DEG = 90.0
-N_RAYS_PER_FIN = 17
+N_RAYS_PER_FIN = RAYS_PER_FIN  # the servo layout of the wire (sim.commands: one place)
 N_RAYS = 2 * N_RAYS_PER_FIN   # 34 side-fin rays
 N_SERVOS = N_RAYS + 2          # + 2 caudal servos
 ALL_SERVOS_MASK = (1 << N_SERVOS) - 1

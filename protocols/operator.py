@@ -24,6 +24,7 @@ import time
 import numpy as np
 
 from sim.errors import InputError
+from sim.states import N_STATE
 
 from .vehicle import OPERATOR_COMMAND_TTL_S, LinkState, connect
 
@@ -42,7 +43,7 @@ class SteppedVehicle:
         self.ever_armed = False
         self.link_error: str | None = None  # the last link failure, None while the link is up
         vehicle.reboot()  # at rest and disarmed: nothing moves until the operator arms
-        self._state = np.zeros(12)
+        self._state = np.zeros(N_STATE)
         self._armed_at: float | None = None  # monotonic time of our last arm
         self._time = 0.0
 
@@ -161,7 +162,7 @@ class SteppedVehicle:
         """Back to rest at the origin, disarmed."""
         self.vehicle.reboot()
         self.armed = False
-        self._state = np.zeros(12)
+        self._state = np.zeros(N_STATE)
         self._time = 0.0
 
     def link_state(self) -> LinkState:

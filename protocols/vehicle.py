@@ -33,6 +33,7 @@ import numpy as np
 from sim.commands import FinCommand
 from sim.envelope import MAX_STEPS_PER_REQUEST
 from sim.errors import InputError
+from sim.states import ATTITUDE, IPHI, IPSI, ITHETA, IZ, N_STATE, RATES
 
 from . import codec
 from . import messages as m
@@ -88,7 +89,7 @@ def measurement_into(estimator, msg, disarmed: bool = False, board_now: float | 
     if isinstance(msg, m.Attitude):
         state = ned_to_sim((msg.roll, msg.pitch, msg.yaw, msg.rollspeed, msg.pitchspeed,
                             msg.yawspeed), (0.0,) * 6)
-        estimator.attitude(msg.time_boot_ms / 1000.0, *state[3:6], *state[9:12])
+        estimator.attitude(msg.time_boot_ms / 1000.0, *state[ATTITUDE], *state[RATES])
         return True
     if not isinstance(msg, m.RawMessage):
         return False
@@ -320,7 +321,7 @@ class SimVehicle:
     def pressure_reading(self) -> tuple[float, float, float]:
         """(absolute mbar, above the surface mbar, temperature cdegC) as an MS5837 would read
         the model's depth (standard atmosphere at the surface, 20 °C water)."""
-        depth = -float(self.sim.state[2])
+        depth = -float(self.sim.state[IZ])
         diff = float(self.sim.params.density_kg_m3) * 9.80665 * depth / 100.0
         return 1013.25 + diff, diff, 2000.0
 
@@ -387,7 +388,7 @@ class BoardVehicle:
         self._status: m.BoardStatus | None = None
         self._attitude: m.Attitude | None = None
         self._position: m.LocalPositionNed | None = None
-        self._state = np.zeros(12)
+        self._state = np.zeros(N_STATE)
         self._state_ms = -1
         self._acks: dict[int, int] = {}
         self._steps_done: dict[int, int] = {}
@@ -665,7 +666,7 @@ class BoardVehicle:
             state = ned_to_sim((a.roll, a.pitch, a.yaw, a.rollspeed, a.pitchspeed, a.yawspeed),
                                (p.x, p.y, p.z, p.vx, p.vy, p.vz))
             if a.time_boot_ms:  # keep the multi-turn heading the wire wraps to ±π
-                for i in (3, 4, 5):
+                for i in (IPHI, ITHETA, IPSI):
                     state[i] = unwrap(state[i], self._state[i])
             self._state = np.array(state)
             self._state_ms = a.time_boot_ms
@@ -842,7 +843,7 @@ class BoardVehicle:
                 self._status = None
                 self._state_ms = -1
                 self._state_rx = None
-                self._state = np.zeros(12)
+                self._state = np.zeros(N_STATE)
                 self._measurements.clear()  # frames of the board before its reboot
                 if self._estimator is not None:
                     self._estimator.reset()

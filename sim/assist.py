@@ -32,6 +32,7 @@ import numpy as np
 
 from .current import OceanCurrent
 from .errors import InputError
+from .states import IU, N_STATE
 
 MODE_KEYS = ("mode", "heading_deg", "depth_m", "speed_m_s", "stop_at_m", "waypoints",
              "position_xy", "weathervane")
@@ -483,8 +484,8 @@ def assisted_scenario(name: str, duration_s: float | None = None, dt: float = 0.
 
 
 def _cruising(speed_m_s: float) -> tuple[float, ...]:
-    state = [0.0] * 12
-    state[6] = speed_m_s  # u
+    state = [0.0] * N_STATE
+    state[IU] = speed_m_s
     return tuple(state)
 
 

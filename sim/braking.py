@@ -40,6 +40,7 @@ import numpy as np
 from .charts import FinChart
 from .errors import InputError, NoEquilibriumError
 from .params import VehicleParams
+from .states import IPSI, IR, IU, IX
 
 TRANSLATIONAL = "translational"
 ROTATIONAL = "rotational"
@@ -554,7 +555,8 @@ def brake_on_vehicle(vehicle, report: BrakeReport, settle_s: float = 1.0) -> lis
         return FinCommand.differential(right, left, report.amplitude_deg)
 
     def position_velocity(state) -> tuple[float, float]:
-        return (float(state[0]), float(state[6])) if translational else (float(state[5]), float(state[11]))
+        return ((float(state[IX]), float(state[IU])) if translational
+                else (float(state[IPSI]), float(state[IR])))
 
     run_steps = len(report.run_up.time) - 1
     settle = int(round(settle_s / dt))
@@ -624,7 +626,7 @@ def brake_on_own_clock(vehicle, report: BrakeReport, settle_s: float = 1.0,
     import time as _time
 
     from .commands import FinCommand
-    from .estimation import IPSI, IR, IU, IX, Quality
+    from .estimation import Quality
 
     clock = clock or _time.monotonic
     sleep = sleep or _time.sleep

@@ -15,6 +15,18 @@ from dataclasses import dataclass, field, replace
 
 from .errors import InputError
 
+# Model-4's side fin: 17 servo-driven rays (§2.3.2, Table 2.1; Eq. 3.2's i = 1..17).  The
+# one place for the number: the ray kinematics (sim.kinematics), the parameter preset, the
+# wire's servo layout (protocols.messages) and the calibration's outputs take it from here.
+RAYS_PER_FIN = 17
+
+# a command's columns in files (run CSV, teleop log, flight log), file units (degrees), in the
+# order of the kernels' command layout (sim.sixdof's C_NR ... C_BG); the side fins' six first
+COMMAND_COLUMNS = ("right_freq_hz", "right_amplitude_deg", "right_center_deg",
+                   "left_freq_hz", "left_amplitude_deg", "left_center_deg",
+                   "caudal_deg", "bg_m")
+FIN_COMMAND_COLUMNS = COMMAND_COLUMNS[:6]
+
 
 @dataclass(frozen=True)
 class FinWave:

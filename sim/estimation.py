@@ -37,7 +37,7 @@ import numpy as np
 from . import sixdof
 from .commands import FinCommand
 from .params import VehicleParams
-from .states import N_STATE, STATE_NAMES
+from .states import IP, IPHI, IPSI, IQ, IR, ITHETA, IU, IV, IW, IX, IY, IZ, N_STATE, STATE_NAMES
 
 GRAVITY_M_S2 = 9.80665
 
@@ -46,8 +46,6 @@ GRAVITY_M_S2 = 9.80665
 # slowest default rate (IMU 100 Hz, pressure 20 Hz, DVL 5 Hz, a fix 1 Hz) plus the link's jitter.
 SOURCE_STALE_S = {"attitude": 0.3, "depth": 0.4, "dvl": 1.0, "position": 3.5}
 SOURCES = tuple(SOURCE_STALE_S)
-
-IX, IY, IZ, IPHI, ITHETA, IPSI, IU, IV, IW, IP, IQ, IR = range(N_STATE)
 
 
 class Quality(enum.IntEnum):

@@ -35,13 +35,15 @@ from pathlib import Path
 
 import numpy as np
 
+from .commands import COMMAND_COLUMNS as _ALL_COMMAND_COLUMNS
+from .commands import FIN_COMMAND_COLUMNS
 from .errors import InputError
 
 POSE_COLUMNS = ("X_m", "Y_m", "Z_m", "phi_deg", "theta_deg", "psi_deg")
 VELOCITY_COLUMNS = ("u_m_s", "v_m_s", "w_m_s", "p_deg_s", "q_deg_s", "r_deg_s")
-COMMAND_COLUMNS = ("right_freq_hz", "right_amplitude_deg", "right_center_deg",
-                   "left_freq_hz", "left_amplitude_deg", "left_center_deg")
-OPTIONAL_COMMAND_COLUMNS = ("caudal_deg", "bg_m")
+# a flight log must carry the side fins' commands; the caudal angle and BG may be missing
+COMMAND_COLUMNS = FIN_COMMAND_COLUMNS
+OPTIONAL_COMMAND_COLUMNS = _ALL_COMMAND_COLUMNS[len(FIN_COMMAND_COLUMNS):]
 
 
 @dataclass

@@ -17,9 +17,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from .commands import RAYS_PER_FIN
 from .errors import InputError
 
-DEFAULT_RAYS = 17
+DEFAULT_RAYS = RAYS_PER_FIN  # Model-4's (sim.commands); another fin passes n_rays
 DEFAULT_TAPER = 0.905
 
 

@@ -18,7 +18,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from .estimation import IPSI, IU, IX, IY, IZ, Estimate, Quality
+from .estimation import Estimate, Quality
+from .states import IPSI, IU, IX, IY, IZ
 
 # the largest σ a loop accepts (beyond it the loop would act on noise or a guess)
 SPEED_SIGMA_MAX_M_S = 0.1

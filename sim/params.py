@@ -27,6 +27,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from .commands import RAYS_PER_FIN
 from .errors import InputError, read_toml
 
 
@@ -128,7 +129,7 @@ _MODEL4: dict[str, tuple[float | int, str]] = {
     "bg_max_m": (0.003, "Table 2.1 (BG adjustable 0.0002-0.003 m)"),
     "fin_length_m": (0.87, "§3.3.2 (fL); Table 2.1 gives 0.874 outside / 0.833 inside"),
     "fin_breadth_m": (0.12, "§3.3.2 (fB), as the braking model used it; Table 2.1 lists 0.075"),
-    "rays_per_fin": (17, "§2.3.2 (17 servo units per side); Eq. 3.2 (i = 1..17)"),
+    "rays_per_fin": (RAYS_PER_FIN, "§2.3.2 (17 servo units per side); Eq. 3.2 (i = 1..17)"),
     "wave_number_x_fin_length": (1.0, "Eq. 3.1 (K·fL = 1.0)"),
     "amplitude_taper": (0.905, "Eq. 3.2"),
     "servo_range_deg": (90.0, "assumed: not in the thesis; §4.3.2 drives θc ±30° at θmax 45°, "

@@ -31,18 +31,27 @@ from typing import Protocol
 
 import numpy as np
 
-from .commands import FinCommand, FinWave
+from .commands import COMMAND_COLUMNS, FinCommand, FinWave
 from .controls import OperatorControls
 from .errors import InputError
-from .states import STATE_COLUMNS, STATE_NAMES
+from .states import (
+    IPHI,
+    IPSI,
+    IR,
+    ITHETA,
+    IU,
+    IX,
+    IY,
+    IZ,
+    N_STATE,
+    STATE_COLUMNS,
+    STATE_FILE_SCALE,
+    STATE_NAMES,
+)
 
 # The columns and units of a simulator run CSV (sim.scenario), so `squidctl sim plot` draws a
 # session; plus whether the vehicle was armed and the key pressed at that step.
-_STATE_TO_FILE = np.array([1.0, 1.0, 1.0, *[180.0 / math.pi] * 3, 1.0, 1.0, 1.0,
-                           *[180.0 / math.pi] * 3])
-COMMAND_COLUMNS = ("right_freq_hz", "right_amplitude_deg", "right_center_deg",
-                   "left_freq_hz", "left_amplitude_deg", "left_center_deg",
-                   "caudal_deg", "bg_m")
+_STATE_TO_FILE = np.array(STATE_FILE_SCALE)
 # time_s is the vehicle's (model or telemetry) clock; session_time_s counts the session's
 # steps, so a log recorded against a board on its own clock (telemetry at 10 Hz, the same
 # time_s on several rows) still replays at the rate it was driven.
@@ -286,7 +295,7 @@ class OperatorSession:
         if autopilot is not None:
             controls.settings.assist = True
         self.assist_mode: str | None = None  # the mode the autopilot runs now
-        self.state = np.zeros(len(STATE_COLUMNS))  # SI, sim.sixdof.STATE_NAMES order
+        self.state = np.zeros(N_STATE)  # SI, sim.sixdof.STATE_NAMES order
         from .estimation import Estimate
 
         # what the session knows of the state (sim.estimation): measured, estimated, unknown
@@ -311,8 +320,8 @@ class OperatorSession:
             self._pending_key = "space"
             return
         self.controls.press(key, now_s,
-                            surge_speed=float(self.state[6]) if est.valid(6) else 0.0,
-                            yaw_rate=float(self.state[11]) if est.valid(11) else 0.0)
+                            surge_speed=float(self.state[IU]) if est.valid(IU) else 0.0,
+                            yaw_rate=float(self.state[IR]) if est.valid(IR) else 0.0)
         self._pending_key = self.controls.last_key
 
     def _open_loop_brake(self, now_s: float) -> bool:
@@ -326,7 +335,7 @@ class OperatorSession:
             return False
         pilot = self.autopilot
         if pilot is None:  # no model to predict with: the manual brake watches the speed
-            if self.estimate.valid(6):
+            if self.estimate.valid(IU):
                 return False
             self.controls.neutral()
             self.events.append(f"brake: {problem}; no model to time a blind brake: flat fins")
@@ -405,7 +414,7 @@ class OperatorSession:
                     self.controls.assist = self.assist_mode  # what ran before goes on
                     wanted = self.assist_mode
                 else:
-                    speed = max(float(self.state[6]), 0.0)
+                    speed = max(float(self.state[IU]), 0.0)
                     setpoints = ({"speed_m_s": speed} if wanted in ("heading_hold", "depth_hold")
                                  else {})
                     pilot.engage(wanted, self.state, now, **setpoints)
@@ -423,7 +432,7 @@ class OperatorSession:
                 pilot.change_depth(amount)
             else:  # the held point, moved along the body's axes
                 ahead, left = (amount, 0.0) if what == "x" else (0.0, amount)
-                pilot.move_point(ahead, left, float(self.state[5]))
+                pilot.move_point(ahead, left, float(self.state[IPSI]))
 
     # --- the vehicle failsafes (sim.failsafe) ----------------------------------------------
     def _failsafe_tick(self, now: float) -> None:
@@ -438,8 +447,8 @@ class OperatorSession:
         except InputError:
             health = Health()  # unknown, never "fine": the pre-arm check refuses then
         est = self.estimate
-        tilt = tilt_error_deg(float(est.mean[3]), float(est.mean[4])) if (
-            est.valid(3) and est.valid(4)) else None
+        tilt = tilt_error_deg(float(est.mean[IPHI]), float(est.mean[ITHETA])) if (
+            est.valid(IPHI) and est.valid(ITHETA)) else None
         depth_fresh = None
         if getattr(self.vehicle, "target", "sim") != "sim" and est.ages_s.get("depth") is not None:
             depth_fresh = est.fresh("depth")
@@ -482,7 +491,7 @@ class OperatorSession:
 
         est = self.estimate
         target = getattr(self.vehicle, "target", "sim")
-        depth = -float(est.mean[2]) if est.valid(2) and (
+        depth = -float(est.mean[IZ]) if est.valid(IZ) and (
             target == "sim" or est.fresh("depth")) else None
         command = surface_command(depth)
         if command is None:
@@ -518,8 +527,8 @@ class OperatorSession:
     def step(self) -> np.ndarray:
         now = self.vehicle.time
         est = self.estimate
-        self.controls.update(now, float(self.state[6]) if est.valid(6) else 0.0,
-                             float(self.state[11]) if est.valid(11) else 0.0)
+        self.controls.update(now, float(self.state[IU]) if est.valid(IU) else 0.0,
+                             float(self.state[IR]) if est.valid(IR) else 0.0)
         disarmed_by_board = getattr(self.vehicle, "board_disarmed", None)
         why = disarmed_by_board() if disarmed_by_board is not None else None
         if why is not None and self.controls.armed:
@@ -574,7 +583,7 @@ def session_summary(session: OperatorSession, wall_s: float, pacer: Pacer | None
         "wall_time_s": wall_s,
         "final_state": dict(zip(_STATE_KEYS, (None if math.isnan(v) else float(v)
                                               for v in state), strict=True)),
-        "final_heading_deg": None if math.isnan(state[5]) else math.degrees(float(state[5])),
+        "final_heading_deg": None if math.isnan(state[IPSI]) else math.degrees(float(state[IPSI])),
         "armed": session.controls.armed,
         "arming": "armed during the session" if session.ever_armed else
                   "never armed (nothing moved: press m to arm)",
@@ -773,7 +782,7 @@ class PhysicsLoop:
             state = session.step()
             if steps % self._decimate == 0:
                 with self._lock:
-                    self._track[self._track_len % len(self._track)] = state[0], state[1]
+                    self._track[self._track_len % len(self._track)] = state[IX], state[IY]
                     self._track_len += 1
             steps += 1
             if on_step is not None:

@@ -54,7 +54,7 @@ from typing import Any
 
 import numpy as np
 
-from .commands import FinCommand, FinWave
+from .commands import COMMAND_COLUMNS, FinCommand, FinWave
 from .errors import InputError, read_toml
 from .states import ANGULAR, STATE_COLUMNS, STATE_NAMES
 
@@ -63,9 +63,7 @@ _EPS_T = 1e-9  # s: tolerance when comparing segment boundaries written in a fil
 STATE_FILE_KEYS = STATE_NAMES
 _ANGULAR = ANGULAR  # degrees (rates deg/s) in files and CSV
 CSV_STATE_COLUMNS = STATE_COLUMNS
-CSV_COMMAND_COLUMNS = ("right_freq_hz", "right_amplitude_deg", "right_center_deg",
-                       "left_freq_hz", "left_amplitude_deg", "left_center_deg", "caudal_deg",
-                       "bg_m")
+CSV_COMMAND_COLUMNS = COMMAND_COLUMNS
 CSV_FORCE_COLUMNS = ("right_fx_n", "right_fy_n", "left_fx_n", "left_fy_n")
 CSV_COLUMNS = ("time_s",) + CSV_STATE_COLUMNS + CSV_COMMAND_COLUMNS + CSV_FORCE_COLUMNS + ("segment",)
 
@@ -734,7 +732,7 @@ def _run_on_own_clock(scenario: Scenario, vehicle, params, chart, writer, arrays
     IMU gives r; u is the model-aided estimate): on a board that cannot tell, the run is
     refused before anything moves."""
     from . import sixdof
-    from .estimation import IR, IU
+    from .states import IR, IU
 
     dt = float(vehicle.dt)
     deadline = clock() + 1.5  # after the reboot: the sensors' first frames

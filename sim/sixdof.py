@@ -63,10 +63,27 @@ from numba import njit
 from .charts import FinChart, load_chart
 from .commands import FinCommand
 from .params import VehicleParams, load_preset
-from .states import N_STATE, STATE_NAMES, STATE_UNITS  # noqa: F401  (re-exported: one place)
+from .states import (  # noqa: F401  (the state layout is sim.states's; re-exported here)
+    IP,
+    IPHI,
+    IPSI,
+    IQ,
+    IR,
+    ITHETA,
+    IU,
+    IV,
+    IW,
+    IX,
+    IY,
+    IZ,
+    N_STATE,
+    STATE_NAMES,
+    STATE_UNITS,
+)
 
-# --- state layout -------------------------------------------------------------------------
-IX, IY, IZ, IPHI, ITHETA, IPSI, IU, IV, IW, IP, IQ, IR = range(N_STATE)
+# --- state layout: sim.states (IX ... IR), one place for every module.  numba compiles those
+# module-level ints into the kernels as constants, as it did when they were assigned here
+# (benchmarks/sim_step.py --against: no slower)
 
 # --- command layout -----------------------------------------------------------------------
 COMMAND_NAMES = ("right_freq_hz", "right_amplitude_rad", "right_center_rad",

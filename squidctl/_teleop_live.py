@@ -92,7 +92,7 @@ def run_live(run) -> dict:
 
 
 def _screen(render, loop, pacer, vehicle, keys_help):
-    from sim.states import STATE_NAMES
+    from sim.states import IX, IY, STATE_NAMES
 
     state, cmd, controls, xy = loop.snapshot()
     link = vehicle.link_state()
@@ -116,5 +116,5 @@ def _screen(render, loop, pacer, vehicle, keys_help):
     snap["quality"] = {n: q.name.lower() for n, q in zip(STATE_NAMES, est.quality, strict=True)}
     snap["sigma"] = dict(zip(STATE_NAMES, (float(v) for v in est.sigma), strict=True))
     if len(xy) == 0:
-        xy = np.array([[state[0], state[1]]])
+        xy = np.array([[state[IX], state[IY]]])
     return render(snap, xy[:, 0], xy[:, 1], keys_help)

@@ -330,8 +330,10 @@ def wave(
         v.disarm()
     import math
 
-    extra = {"duration_s": duration, "u_m_s": float(state[6]),
-             "r_deg_s": math.degrees(float(state[11]))}  # degrees at the edges
+    from sim.states import IR, IU
+
+    extra = {"duration_s": duration, "u_m_s": float(state[IU]),
+             "r_deg_s": math.degrees(float(state[IR]))}  # degrees at the edges
     _print_status(target, st, output, extra)
 
 

@@ -50,6 +50,7 @@ from pathlib import Path
 import numpy as np
 
 from sim.errors import InputError
+from sim.states import IX, IY, IZ, VELOCITY
 
 from .. import codec
 
@@ -323,7 +324,7 @@ class SimulatedSensors:
     def _depth(self, t: float, state, fault: Fault | None):
         bias = fault.bias if fault is not None else 0.0
         c = self.config.settings["depth"]
-        depth = -float(state[2])
+        depth = -float(state[IZ])
         pressure = (c["surface_mbar"] + c["density_kg_m3"] * GRAVITY_M_S2 * depth / 100.0
                     + self.rng.normal(0.0, c["noise_mbar"]) + bias)
         pressure = _quantise(pressure, c["resolution_mbar"])
@@ -366,7 +367,7 @@ class SimulatedSensors:
         c = self.config.settings["dvl"]
         if self.rng.random() < c["dropout_probability"]:
             return None
-        u, v, w = (float(x) + self.rng.normal(0.0, c["noise_m_s"]) + bias for x in state[6:9])
+        u, v, w = (float(x) + self.rng.normal(0.0, c["noise_m_s"]) + bias for x in state[VELOCITY])
         var = c["noise_m_s"] ** 2
         cov = [math.nan] * 21
         cov[0], cov[6], cov[11] = var, var, var  # upper triangle, row-major: (0,0) (1,1) (2,2)
@@ -382,8 +383,8 @@ class SimulatedSensors:
     def _position(self, t: float, state, fault: Fault | None):
         bias = fault.bias if fault is not None else 0.0
         c = self.config.settings["position"]
-        x = float(state[0]) + self.rng.normal(0.0, c["noise_m"]) + bias
-        y = float(state[1]) + self.rng.normal(0.0, c["noise_m"]) + bias
+        x = float(state[IX]) + self.rng.normal(0.0, c["noise_m"]) + bias
+        y = float(state[IY]) + self.rng.normal(0.0, c["noise_m"]) + bias
         var = c["noise_m"] ** 2
         cov = [0.0] * 21
         cov[0], cov[6] = var, var

@@ -48,9 +48,10 @@ from pathlib import Path
 
 import numpy as np
 
+from sim.commands import RAYS_PER_FIN
 from sim.errors import InputError
 
-N_RAYS_PER_FIN = 17
+N_RAYS_PER_FIN = RAYS_PER_FIN  # Model-4's (sim.commands: one place)
 N_ANGLE_OUTPUTS = 2 * N_RAYS_PER_FIN + 2   # rays + caudal: the board's servo angles
 N_OUTPUTS = N_ANGLE_OUTPUTS + 2            # + two ballast pistons
 OUTPUT_NAMES = tuple([f"right.r{i}" for i in range(1, N_RAYS_PER_FIN + 1)]
