@@ -57,7 +57,7 @@ from sim.states import IPHI, IR, ITHETA, IU, IZ
 from . import gcs_core as core
 from .frames import sim_to_ned
 from .gcs_params import ParamTable
-from .vehicle import STALE_AFTER_S, LinkLostError
+from .vehicle import STALE_AFTER_S, Clock, LinkLostError
 
 # Osaka University's towing tank (Department of Naval Architecture and Ocean Engineering,
 # Suita campus, building S3; 100 m x 7.8 m x 4.35 m).  Approximate: the campus is at about
@@ -378,7 +378,7 @@ class GcsBridge:
         self.surfacing = False
         self.arm_refused: str | None = None
         self.mapper = core.PilotMapper(self.pilot)
-        sim_model = getattr(vehicle, "sim", None)
+        sim_model = vehicle.model  # the in-process model, None behind a wire
         base_params = params if params is not None else (
             sim_model.params if sim_model is not None else load_preset())
         self._chart = sim_model.chart if sim_model is not None else "ch4"
@@ -406,7 +406,7 @@ class GcsBridge:
         self._busy_s = 0.0
         self._load_window_start = None
         self.load_permille = 0
-        if self.vehicle.kind == "sim":
+        if self.vehicle.clock() is Clock.STEPPED:  # this loop is the in-process model's clock
             steps = 1.0 / (self.rate_hz * self.vehicle.dt)
             if not (math.isfinite(steps) and steps >= 1.0 - 1e-9 and abs(steps - round(steps)) < 1e-6):
                 # a whole number of model steps per tick, or model time drifts off wall time
@@ -435,7 +435,7 @@ class GcsBridge:
     def _apply_vehicle_params(self, params) -> None:
         """PARAM_SET on a coefficient: the in-process model takes the new set at once (with
         its current), and the autopilot is designed again on it, in the same mode."""
-        model = self.vehicle.sim
+        model = self.vehicle.model  # a writable coefficient table only with a model
         model.set_params(params)
         self.pilot.servo_range_deg = params.servo_range_deg
         mode = self.modes.custom_mode
@@ -564,7 +564,9 @@ class GcsBridge:
         from sim.failsafe import surface_command
 
         est = self.vehicle.estimate()
-        depth = -float(est.mean[IZ]) if est.fresh("depth") or self.vehicle.kind == "sim" else None
+        # the in-process model's depth is its truth: never stale
+        depth = -float(est.mean[IZ]) if est.fresh("depth") or self.vehicle.model is not None \
+            else None
         command = surface_command(depth)
         if command is None:
             self.surfacing = False
@@ -586,7 +588,7 @@ class GcsBridge:
         tilt = tilt_error_deg(float(est.mean[IPHI]), float(est.mean[ITHETA])) if (
             est.valid(IPHI) and est.valid(ITHETA)) else None
         depth_fresh = None if est.ages_s.get("depth") is None else est.fresh("depth")
-        if self.vehicle.kind == "sim":
+        if self.vehicle.model is not None:
             depth_fresh = None  # the in-process model's depth is its truth, never lost
         self._failsafe_events(self.health_failsafes.tick(
             now, health, self.armed, tilt, self.armed and self.modes.mode != "MANUAL",
@@ -926,7 +928,7 @@ class GcsBridge:
         """Why a motor test may not start now (ArduSub's init_motor_test, and ours)."""
         if now < self._motor_test_timed_out_at + self.motor_test_cooldown_s:
             return f"{self.motor_test_cooldown_s:g} second cooldown required after motor test"
-        if self.vehicle.kind == "sim" or not hasattr(self.vehicle, "set_ray_setpoints"):
+        if not self.vehicle.has_servos:
             return "Motor test: the simulator has no servos"
         if not self.armed:
             return "Arm motors before testing motors."
@@ -1329,9 +1331,7 @@ class GcsBridge:
         u, r = self._body_rates()
         self.mapper.tick(self.vehicle.time, u, r)
         self._push_command()
-        keepalive = getattr(self.vehicle, "keepalive", None)
-        if keepalive is not None:
-            keepalive()  # this loop is alive: the board client may go on streaming
+        self.vehicle.keepalive()  # this loop is alive: the board client may go on streaming
         if self.steps_per_tick:
             self.vehicle.advance(self.steps_per_tick)
         self.send_telemetry(self.clock())

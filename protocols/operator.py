@@ -2,7 +2,10 @@
 the operator, and the link's true state.
 
 :class:`SteppedVehicle` wraps any vehicle of :mod:`protocols.vehicle` (the in-process model,
-the board emulator, the real board) for :class:`sim.realtime.OperatorSession`:
+the board emulator, the real board) for :class:`sim.realtime.OperatorSession`: it implements
+the session's interface, :class:`sim.realtime.SessionVehicle`, over the link-level
+:class:`protocols.vehicle.Vehicle`, asking the vehicle what it is (its clock, its in-process
+model) rather than which class:
 
 * **disarmed at start**: opening it reboots the vehicle (the board boots disarmed) and never
   arms it; :meth:`set_armed` arms or disarms the vehicle when the operator does (``m``, the
@@ -26,19 +29,22 @@ import numpy as np
 from sim.errors import InputError
 from sim.states import N_STATE
 
-from .vehicle import OPERATOR_COMMAND_TTL_S, LinkState, connect
+from .vehicle import OPERATOR_COMMAND_TTL_S, Clock, LinkState, Vehicle, connect
 
 
 class SteppedVehicle:
-    """``step(command) -> state`` over a protocols vehicle (see the module docstring)."""
+    """``step(command) -> state`` over a protocols vehicle (see the module docstring): a
+    :class:`sim.realtime.SessionVehicle`."""
 
-    def __init__(self, vehicle, params, step_timeout_s: float = 0.25):
+    def __init__(self, vehicle: Vehicle, params, step_timeout_s: float = 0.25):
         self.vehicle = vehicle
         self.params = params
         self.dt = float(vehicle.dt)
-        self.target = getattr(vehicle, "kind", "board")
+        # the in-process model: its state is the truth, and it is what warm_up compiles
+        self.in_process = vehicle.model is not None
+        self.target = "sim" if self.in_process else "board"  # the session summary's name
         self.step_timeout_s = step_timeout_s
-        self.lockstep = vehicle.supports_lockstep()
+        self.lockstep = vehicle.clock().steppable
         self.armed = False
         self.ever_armed = False
         self.link_error: str | None = None  # the last link failure, None while the link is up
@@ -70,10 +76,7 @@ class SteppedVehicle:
     def health(self):
         """The board's failsafe inputs now (``sim.failsafe.Health``; the in-process model
         has none: all unknown)."""
-        from sim.failsafe import Health
-
-        health = getattr(self.vehicle, "health", None)
-        return health() if health is not None else Health()
+        return self.vehicle.health()
 
     def prearm_failure(self, batt_low_volt: float, arming_check: int,
                        mode_problem: str | None = None) -> str | None:
@@ -93,12 +96,11 @@ class SteppedVehicle:
         problem = None
         if not fresh:
             problem = "no status yet" if silent is None else f"silent {silent:.1f} s"
-        servo_health = getattr(self.vehicle, "servo_health", None)
         try:
             health = self.health()
-            # (driver healthy, calibration loaded); a vehicle without the accessor says
-            # neither: not known, refused (SimVehicle and BoardVehicle both have it)
-            driver_ok, calibrated = (None, None) if servo_health is None else servo_health()
+            # (driver healthy, calibration loaded): None where the board does not say (not
+            # known, refused); the in-process model has no servos to fail (True, True)
+            driver_ok, calibrated = self.vehicle.servo_health()
         except InputError as exc:
             return f"PreArm: Board not answering: {exc}"
         return prearm_failure(ArmingInputs(fresh, problem, health, mode_problem, batt_low_volt,
@@ -125,8 +127,7 @@ class SteppedVehicle:
         rows do not repeat the 10 Hz status time."""
         if self.lockstep:
             return self.vehicle.time
-        now = getattr(self.vehicle, "board_time_now", None)
-        t = now() if now is not None else None
+        t = self.vehicle.board_time_now()  # None: no frame with a time stamp yet
         self._time = max(self._time, self.vehicle.time if t is None else t)
         return self._time
 
@@ -153,7 +154,7 @@ class SteppedVehicle:
         process) does not, and a real board must not swim a warm-up stroke."""
         from sim.commands import FinCommand
 
-        if self.target != "sim":
+        if self.vehicle.clock() is not Clock.STEPPED:
             return
         self.step(FinCommand.both(1.0))
         self.reset()

@@ -1,16 +1,24 @@
 """Vehicle backends with one interface: :class:`SimVehicle` (the model in-process) and
 :class:`BoardVehicle` (the protocol over a link to Model-4's board or the emulator).
 
-Interface (what ``squidctl brake``/``sim run --target`` and teleop need)::
+Interface (:class:`Vehicle`: what ``squidctl brake``/``sim run --target``, teleop and
+``mavlink serve`` need)::
 
     v = connect("sim" | "loop://" | "socket://127.0.0.1:10001" | "/dev/ttyUSB0", ...)
+    v.clock()                  # Clock.STEPPED (in-process), LOCKSTEP (the emulator), OWN (a board)
+    v.model                    # the in-process sim.sixdof.Simulator, or None (behind a wire)
+    v.has_servos               # False: the in-process model (no motor test)
     v.reboot()                 # model back to rest at the origin (board: reboot), disarmed
     v.arm(); v.disarm(); v.all_stop()
     v.set_command(FinCommand)  # takes effect now; a board client keeps streaming it
+    v.keepalive()              # an operator's loop is alive: keep streaming it
     v.advance(steps)           # lockstep: exactly `steps` model steps of v.dt, returns state
-    v.state, v.time            # 12-state (sim.sixdof.STATE_NAMES), model time (s)
+    v.release_clock()          # the emulator runs on its own clock from now
+    v.state, v.time            # 12-state (sim.states.STATE_NAMES), model time (s)
+    v.estimate()               # what is known of the state (sim.estimation.Estimate)
+    v.health(), v.servo_health()   # the failsafe inputs and the pre-arm's servo checks
     v.status()                 # BoardStatus (the sim fills the same fields)
-    v.link_stats()             # loss from sequence numbers, round-trip time, reconnects
+    v.link_state(), v.link_stats()  # the link now; loss, round-trip time, reconnects
     v.close()                  # also: with connect(...) as v:
 
 A board client sends a HEARTBEAT at ``heartbeat_hz`` (default 20 Hz, >= 10 Hz required) and
@@ -22,6 +30,7 @@ round them the same way, so the same command schedule gives the same state.
 
 from __future__ import annotations
 
+import enum
 import threading
 import time
 from collections import deque
@@ -118,33 +127,62 @@ def wire_rounded(command: FinCommand) -> FinCommand:
     return wave.to_fin_command(caudal_deg=caudal.mean_deg, bg_m=bg)
 
 
+class Clock(enum.Enum):
+    """Whose clock a vehicle's model time is, which decides how a caller drives it."""
+
+    STEPPED = "stepped"    # the in-process model: time moves only by the caller's advance()
+    LOCKSTEP = "lockstep"  # the emulator: advance() steps it exactly (SQUID_SIM_STEP), and
+    #                        release_clock() hands it back its own real-time clock
+    OWN = "own"            # a real board (or `board emulate --no-lockstep`): its own real-time
+    #                        clock; advance() is refused, a caller paces to the wall clock
+
+    @property
+    def steppable(self) -> bool:
+        """Whether advance() works: a run can be exact, step by step, on this vehicle."""
+        return self is not Clock.OWN
+
+
 @runtime_checkable
 class Vehicle(Protocol):
     """The one vehicle interface: what scenarios (``sim.scenario.run_scenario_on_vehicle``),
     braking (``sim.braking.brake_on_vehicle``), the operator's session
-    (``protocols.operator.SteppedVehicle``) and the ground-station bridge
-    (``protocols.gcs_bridge``) call.  :class:`SimVehicle` (the model in-process) and
-    :class:`BoardVehicle` (the board or its emulator over any link) implement it."""
+    (``protocols.operator.SteppedVehicle``), the ground-station bridge
+    (``protocols.gcs_bridge``) and the CLI call.  :class:`SimVehicle` (the model in-process)
+    and :class:`BoardVehicle` (the board or its emulator over any link) implement all of it,
+    so a caller asks the vehicle (its :meth:`clock`, its :attr:`model`, :attr:`has_servos`)
+    and never which class it is."""
 
-    kind: str
     dt: float
+    # the in-process model (sim.sixdof.Simulator) whose state *is* the vehicle's -- its
+    # parameters may be changed in flight (a ground station's PARAM_SET) -- or None: the
+    # model (if any) is behind a wire (the emulator) or there is none (the real board)
+    model: object | None
+    has_servos: bool  # False: no servo to drive directly (set_ray_setpoints refuses)
+    state_measured: bool  # False: a board without sensors, its state is not known
 
+    def clock(self) -> Clock: ...
     def reboot(self) -> None: ...
     def arm(self) -> bool: ...
     def disarm(self) -> None: ...
     def all_stop(self) -> None: ...
     def set_command(self, command: FinCommand) -> None: ...
-    def supports_lockstep(self) -> bool: ...
+    def set_ray_setpoints(self, setpoints: m.RaySetpoints) -> None: ...
+    def keepalive(self) -> None: ...
     def release_clock(self) -> None: ...
     def advance(self, steps: int, timeout: float | None = None) -> np.ndarray: ...
     @property
     def state(self) -> np.ndarray: ...
     @property
     def time(self) -> float: ...
+    def board_time_now(self) -> float | None: ...
+    def estimate(self): ...  # sim.estimation.Estimate
+    def health(self): ...  # sim.failsafe.Health
+    def servo_health(self) -> tuple[bool | None, bool | None]: ...
+    def pressure_reading(self) -> tuple[float, float, float] | None: ...
     def status(self, timeout: float | None = None) -> m.BoardStatus: ...
     def silent_s(self) -> float | None: ...
-    state_measured: bool  # False: a board without sensors, its state is not known
     def link_state(self) -> LinkState: ...
+    def link_stats(self) -> LinkStats: ...
     def close(self) -> None: ...
 
 
@@ -205,13 +243,13 @@ class LinkStats:
 class SimVehicle:
     """The 6-DOF model in-process, behind the vehicle interface (no wire, no failsafe)."""
 
-    kind = "sim"
+    has_servos = False  # the model has fin forces, not servos
 
     def __init__(self, params=None, chart: str = "ch4", dt: float = 0.01, current=None):
         from sim.sixdof import Simulator
 
-        self.sim = Simulator(params, chart, dt, current=current)  # current: sim.current
-        self.dt = self.sim.dt
+        self.model = Simulator(params, chart, dt, current=current)  # current: sim.current
+        self.dt = self.model.dt
         self.armed = False
         self._bg_m = None
         self._command = None
@@ -222,7 +260,7 @@ class SimVehicle:
         return FinCommand(m_wave(), m_wave(), 0.0, self._bg_m)
 
     def reboot(self) -> None:
-        self.sim.reset()
+        self.model.reset()
         self.armed = False
         self._bg_m = None
         self._applied = self._flat()
@@ -251,33 +289,37 @@ class SimVehicle:
             # bg_m None = "keep": the moving weight stays where the last set-point put it
             self._applied = replace(self._command, bg_m=self._bg_m)
 
-    def supports_lockstep(self) -> bool:
-        return True  # the in-process model steps only when asked
+    def clock(self) -> Clock:
+        return Clock.STEPPED  # the in-process model steps only when asked
 
     def release_clock(self) -> None:
-        pass
+        pass  # no clock of its own to hand back: it stays where the last advance() left it
+
+    def set_ray_setpoints(self, setpoints: m.RaySetpoints) -> None:
+        raise InputError("the in-process simulator has no servos to drive directly "
+                         "(a motor test needs a board: loop://, board emulate or the robot)")
 
     def ping(self, count: int = 1, timeout: float | None = None) -> list[float]:
         return [0.0] * count  # no wire
 
     def advance(self, steps: int, timeout: float | None = None) -> np.ndarray:
         for _ in range(int(steps)):
-            self.sim.step(self._applied)
-        return self.sim.state
+            self.model.step(self._applied)
+        return self.model.state
 
     @property
     def state(self) -> np.ndarray:
-        return self.sim.state
+        return self.model.state
 
     @property
     def time(self) -> float:
-        return self.sim.time
+        return self.model.time
 
     def status(self, timeout: float | None = None) -> m.BoardStatus:
         a = m.fin_wave_from_command(self._applied)
         failsafe = (m.Failsafe.NONE if self.armed else
                     m.Failsafe.ALL_STOP if self._stopped else m.Failsafe.DISARMED)
-        return m.BoardStatus(time_boot_ms=int(round(self.sim.time * 1000)), armed=self.armed,
+        return m.BoardStatus(time_boot_ms=int(round(self.model.time * 1000)), armed=self.armed,
                              failsafe=failsafe,
                              applied=a, caudal_deg=self._applied.caudal_deg)
 
@@ -298,10 +340,10 @@ class SimVehicle:
     def estimate(self):
         from sim.estimation import Estimate
 
-        return Estimate.truth(self.sim.state, self.sim.time)
+        return Estimate.truth(self.model.state, self.model.time)
 
     def board_time_now(self) -> float:
-        return self.sim.time
+        return self.model.time
 
     def keepalive(self) -> None:
         pass  # in-process: nothing streams behind the loop's back
@@ -321,8 +363,8 @@ class SimVehicle:
     def pressure_reading(self) -> tuple[float, float, float]:
         """(absolute mbar, above the surface mbar, temperature cdegC) as an MS5837 would read
         the model's depth (standard atmosphere at the surface, 20 °C water)."""
-        depth = -float(self.sim.state[IZ])
-        diff = float(self.sim.params.density_kg_m3) * 9.80665 * depth / 100.0
+        depth = -float(self.model.state[IZ])
+        diff = float(self.model.params.density_kg_m3) * 9.80665 * depth / 100.0
         return 1013.25 + diff, diff, 2000.0
 
     def link_state(self) -> LinkState:
@@ -348,7 +390,8 @@ def m_wave():
 class BoardVehicle:
     """The board client: commands out, status and state in, over any :class:`Link`."""
 
-    kind = "board"
+    model = None  # the emulator's model, where there is one, is behind the wire
+    has_servos = True  # the board drives them (simulated ones in the emulator)
 
     def __init__(self, link: Link, dt: float = 0.01, signing: codec.Signing | None = None,
                  heartbeat_hz: float = 20.0, command_hz: float = 20.0, timeout_s: float = 2.0,
@@ -375,7 +418,7 @@ class BoardVehicle:
         # the model this client expects a lockstep emulator to run (checked on first advance)
         self._expected_model = (params, chart) if check_model else None
         self._model_checked = False
-        self._lockstep: bool | None = None  # asked once (supports_lockstep)
+        self._clock_kind: Clock | None = None  # asked once (clock())
         self._info: m.BoardInfo | None = None
         self._info_rx: float | None = None  # when the last SQUID_BOARD_INFO arrived
         self._write_lock = threading.Lock()
@@ -796,24 +839,26 @@ class BoardVehicle:
         self._command_long(codec.MAV_CMD_REQUEST_MESSAGE, float(codec.MSG_BOARD_INFO), timeout)
         return self._wait(lambda: self._info, timeout or self.timeout_s, "SQUID_BOARD_INFO")
 
-    def supports_lockstep(self) -> bool:
+    def clock(self) -> Clock:
         """Whether the board can hand its model clock over (SQUID_SIM_STEP): the emulator
-        can, the real board's firmware cannot -- it runs on its own real-time clock."""
-        if self._lockstep is None:
+        can (:attr:`Clock.LOCKSTEP`), the real board's firmware cannot -- it runs on its own
+        real-time clock (:attr:`Clock.OWN`).  Asked once (again after a reconnect)."""
+        if self._clock_kind is None:
             try:
-                self._lockstep = bool(self.board_info().emulator)
+                lockstep = bool(self.board_info().emulator)
             except LinkLostError:
                 raise  # a board that does not answer at all is not "a board on its own clock"
             except InputError:
-                self._lockstep = False  # it answers, but not SQUID_BOARD_INFO: not the emulator
-        return self._lockstep
+                lockstep = False  # it answers, but not SQUID_BOARD_INFO: not the emulator
+            self._clock_kind = Clock.LOCKSTEP if lockstep else Clock.OWN
+        return self._clock_kind
 
     def _check_model(self) -> None:
         """Before trusting lockstep numbers: the board steps our dt and runs our model (again
         after every reconnect: another board, or a restarted emulator, may be there now)."""
         self._model_checked = True
         self._checked_reconnects = getattr(self.link, "reconnects", 0)
-        if not self.supports_lockstep():
+        if not self.clock().steppable:
             raise InputError(f"the board at {self.link.url} runs on its own clock (it is not the "
                              "emulator): lockstep runs (advance, replay) need "
                              "`squidctl board emulate`")
@@ -834,7 +879,7 @@ class BoardVehicle:
         from .emulator import MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN
 
         self._command = None
-        if not self.supports_lockstep():
+        if not self.clock().steppable:
             # the real board: reboot, then wait for the status sent after its ACK (frames
             # arrive in order, so it describes the fresh boot).  A board without sensors
             # sends no state at all: its state stays "not measured" (state_measured)
@@ -913,7 +958,7 @@ class BoardVehicle:
             raise InputError("cannot advance a negative number of steps")
         if getattr(self.link, "reconnects", 0) != self._checked_reconnects:
             self._model_checked = False  # reconnected: check step size and model again
-            self._lockstep = None
+            self._clock_kind = None
         if not self._model_checked:
             self._check_model()
         wait = self.timeout_s if timeout is None else timeout

@@ -15,8 +15,10 @@
   and the gamepad (``squidctl``'s readers), a key script (:class:`KeyScript`), a ground
   station's MANUAL_CONTROL (``protocols.pilot_input``).
 
-A vehicle here is anything with ``step(command) -> state`` and ``time`` (``sim.sixdof.
-Simulator``; a board client offers the same).
+A session drives a :class:`SessionVehicle` (declared here, once): ``protocols.operator.
+SteppedVehicle`` over any vehicle of ``protocols.vehicle`` implements it, and a bare
+``sim.sixdof.Simulator`` is driven through :class:`ModelVehicle` (:func:`as_session_vehicle`
+wraps one where a session or a replay is given it).
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Protocol
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
@@ -62,18 +64,114 @@ LOG_COLUMNS = (("time_s",) + STATE_COLUMNS + COMMAND_COLUMNS + ("armed", "key", 
                + SIGMA_COLUMNS)
 
 
-class Vehicle(Protocol):
-    """What a session drives.  A vehicle that arms (``protocols.operator.SteppedVehicle``)
-    also has ``set_armed(bool) -> bool``; a bare model (``sim.sixdof.Simulator``) has no
-    arming of its own, and the controls' flat command is then the whole of "disarmed"."""
+class LinkReport(Protocol):
+    """What a session shows of its vehicle's link (``protocols.vehicle.LinkState``)."""
 
-    def step(self, command: FinCommand) -> np.ndarray: ...
+    lost: bool
+
+    def text(self) -> str: ...
+
+
+@runtime_checkable
+class SessionVehicle(Protocol):
+    """What an operator session (:class:`OperatorSession`, :func:`replay`) drives: the one
+    session-level vehicle interface, declared here because ``sim`` is the floor the session
+    lives on.  ``protocols.operator.SteppedVehicle`` implements it over any link-level
+    ``protocols.vehicle.Vehicle`` (the in-process model, the emulator, the board), and
+    :class:`ModelVehicle` over a bare ``sim.sixdof.Simulator``.
+
+    * ``step(command) -> state``: the command applied and the state after it (one model step
+      in lockstep; the latest telemetry of a board on its own clock); ``time``, ``dt``;
+    * arming that follows the operator: ``set_armed(bool) -> bool`` (armed now?), ``armed``,
+      ``prearm_failure(...)`` (ArduSub's pre-arm checks, ``sim.failsafe.prearm_failure``),
+      ``board_disarmed()`` (why the board disarmed itself, else None), ``link_error``;
+    * what is known: ``estimate()`` (``sim.estimation.Estimate``), ``health()`` (the failsafe
+      inputs, ``sim.failsafe.Health``), ``link_state()`` (None: no link);
+    * ``in_process``: the model runs in this process, so its state is the truth and no
+      measurement of it can go stale; ``target``: the summary's name ("sim" or "board")."""
+
+    dt: float
+    target: str
+    in_process: bool
+    armed: bool
+    link_error: str | None
 
     @property
     def time(self) -> float: ...
 
+    def step(self, command: FinCommand) -> np.ndarray: ...
+
+    def set_armed(self, armed: bool) -> bool: ...
+
+    def prearm_failure(self, batt_low_volt: float, arming_check: int,
+                       mode_problem: str | None = None) -> str | None: ...
+
+    def board_disarmed(self) -> str | None: ...
+
+    def estimate(self): ...  # sim.estimation.Estimate
+
+    def health(self): ...  # sim.failsafe.Health
+
+    def link_state(self) -> LinkReport | None: ...
+
+
+class ModelVehicle:
+    """A bare model (``sim.sixdof.Simulator``, or anything with ``step(command) -> state``,
+    ``time`` and ``dt``) as a :class:`SessionVehicle`.  It has no arming of its own: arming
+    always succeeds and the controls' flat command is the whole of "disarmed"; no board to
+    check before arming, no failsafe input (all unknown), no link; its state is the truth."""
+
+    target = "sim"
+    in_process = True
+    link_error = None
+
+    def __init__(self, model):
+        from .estimation import Estimate
+
+        self.model = model
+        self.dt = model.dt
+        self.armed = False
+        # the state as the session knows it: at rest until the first step, as the session's own
+        self._estimate = Estimate.truth(np.zeros(N_STATE), float(model.time))
+
     @property
-    def dt(self) -> float: ...
+    def time(self) -> float:
+        return self.model.time
+
+    def step(self, command: FinCommand) -> np.ndarray:
+        from .estimation import Estimate
+
+        state = self.model.step(command)
+        self._estimate = Estimate.truth(state, self.model.time)
+        return state
+
+    def set_armed(self, armed: bool) -> bool:
+        self.armed = bool(armed)
+        return self.armed
+
+    def prearm_failure(self, batt_low_volt: float, arming_check: int,
+                       mode_problem: str | None = None) -> str | None:
+        return None  # no board, battery or leak probe to check: the model always arms
+
+    def board_disarmed(self) -> str | None:
+        return None  # no board to disarm itself
+
+    def estimate(self):
+        return self._estimate
+
+    def health(self):
+        from .failsafe import Health
+
+        return Health()  # no battery, leak detector or enclosure: all unknown
+
+    def link_state(self) -> LinkReport | None:
+        return None
+
+
+def as_session_vehicle(vehicle) -> SessionVehicle:
+    """``vehicle`` itself where it is a :class:`SessionVehicle`, a bare model wrapped in a
+    :class:`ModelVehicle` (what tests and ``replay`` against the model pass)."""
+    return vehicle if isinstance(vehicle, SessionVehicle) else ModelVehicle(vehicle)
 
 
 class Pacer:
@@ -250,14 +348,14 @@ def read_log(path: str | Path) -> LoggedRun:
                      np.array(session) if has_session else None)
 
 
-def replay(run: LoggedRun, vehicle: Vehicle,
+def replay(run: LoggedRun, vehicle: SessionVehicle,
            on_step: Callable[[int, np.ndarray], None] | None = None) -> np.ndarray:
-    """Feed the logged commands (and arming) to ``vehicle`` in order; returns its states."""
+    """Feed the logged commands (and arming) to ``vehicle`` in order (a bare model through
+    :class:`ModelVehicle`: it arms by itself); returns its states."""
     out = np.empty_like(run.states)
-    set_armed = getattr(vehicle, "set_armed", None)
+    vehicle = as_session_vehicle(vehicle)
     for i, command in enumerate(run.commands):
-        if set_armed is not None:
-            set_armed(True if run.armed is None else run.armed[i])
+        vehicle.set_armed(True if run.armed is None else run.armed[i])
         out[i] = vehicle.step(command)
         if on_step is not None:
             on_step(i, out[i])
@@ -272,12 +370,12 @@ class OperatorSession:
     vehicle refuses to arm (a board that does not answer), the controls fall back to
     disarmed and :attr:`events` says why."""
 
-    def __init__(self, vehicle: Vehicle, controls: OperatorControls,
+    def __init__(self, vehicle: SessionVehicle, controls: OperatorControls,
                  recorder: Recorder | None = None, autopilot=None, failsafe_settings=None,
                  arming_check: int | None = None):
         from .failsafe import ARMING_CHECK_ALL, HealthFailsafes, HealthSettings
 
-        self.vehicle = vehicle
+        self.vehicle = as_session_vehicle(vehicle)  # a bare model through ModelVehicle
         # the vehicle failsafes and pre-arm checks: sim.failsafe, the one implementation
         # (mavlink serve's too), on the board's reports (vehicle.health()); ArduSub's
         # defaults as sim.failsafe declares them unless given
@@ -295,13 +393,9 @@ class OperatorSession:
         if autopilot is not None:
             controls.settings.assist = True
         self.assist_mode: str | None = None  # the mode the autopilot runs now
-        self.state = np.zeros(N_STATE)  # SI, sim.sixdof.STATE_NAMES order
-        from .estimation import Estimate
-
+        self.state = np.zeros(N_STATE)  # SI, sim.states.STATE_NAMES order
         # what the session knows of the state (sim.estimation): measured, estimated, unknown
-        estimate = getattr(vehicle, "estimate", None)
-        self.estimate = (estimate() if estimate is not None
-                         else Estimate.truth(self.state, float(vehicle.time)))
+        self.estimate = self.vehicle.estimate()
         self.command = controls.command()
         self.steps = 0
         self.ever_armed = False
@@ -357,27 +451,23 @@ class OperatorSession:
         return True
 
     def _sync_arming(self) -> None:
-        set_armed = getattr(self.vehicle, "set_armed", None)
-        if set_armed is None:
-            self.ever_armed |= self.controls.armed
-            return
         wanted = self.controls.armed
-        prearm = getattr(self.vehicle, "prearm_failure", None)
-        if wanted and not getattr(self.vehicle, "armed", False) and prearm is not None:
+        if wanted and not self.vehicle.armed:
             # ArduSub's pre-arm checks (sim.failsafe.prearm_failure): refused with the first
             # failing one's "PreArm: ..." line, and the session stays disarmed
-            why = prearm(self.failsafe_settings.batt_low_volt, self.arming_check)
+            why = self.vehicle.prearm_failure(self.failsafe_settings.batt_low_volt,
+                                              self.arming_check)
             if why is not None:
                 self.controls.armed = False
                 self.controls.assist = None
                 self.controls.neutral()
                 self.events.append(why)
                 return
-        if wanted and not getattr(self.vehicle, "armed", False):
+        if wanted and not self.vehicle.armed:
             self.surfacing = False  # a new arm: the operator's again
-        if set_armed(wanted) != wanted:
+        if self.vehicle.set_armed(wanted) != wanted:
             self.controls.armed = False
-            why = getattr(self.vehicle, "link_error", None)
+            why = self.vehicle.link_error
             self.events.append("the vehicle did not arm" + (f": {why}" if why else ""))
         self.ever_armed |= self.controls.armed
 
@@ -441,17 +531,16 @@ class OperatorSession:
         surface (sim.failsafe.surface_command until surfaced, then disarmed)."""
         from .failsafe import Health, tilt_error_deg
 
-        health_of = getattr(self.vehicle, "health", None)
         try:
-            health = health_of() if health_of is not None else Health()
+            health = self.vehicle.health()
         except InputError:
             health = Health()  # unknown, never "fine": the pre-arm check refuses then
         est = self.estimate
         tilt = tilt_error_deg(float(est.mean[IPHI]), float(est.mean[ITHETA])) if (
             est.valid(IPHI) and est.valid(ITHETA)) else None
         depth_fresh = None
-        if getattr(self.vehicle, "target", "sim") != "sim" and est.ages_s.get("depth") is not None:
-            depth_fresh = est.fresh("depth")
+        if not self.vehicle.in_process and est.ages_s.get("depth") is not None:
+            depth_fresh = est.fresh("depth")  # the in-process model's depth never goes stale
         armed = self.controls.armed
         for ev in self.health_failsafes.tick(now, health, armed, tilt,
                                              armed and self.assist_mode is not None,
@@ -490,9 +579,8 @@ class OperatorSession:
         from .failsafe import surface_command
 
         est = self.estimate
-        target = getattr(self.vehicle, "target", "sim")
         depth = -float(est.mean[IZ]) if est.valid(IZ) and (
-            target == "sim" or est.fresh("depth")) else None
+            self.vehicle.in_process or est.fresh("depth")) else None
         command = surface_command(depth)
         if command is None:
             self.events.append("surface: " + ("at the surface" if depth is not None
@@ -529,8 +617,7 @@ class OperatorSession:
         est = self.estimate
         self.controls.update(now, float(self.state[IU]) if est.valid(IU) else 0.0,
                              float(self.state[IR]) if est.valid(IR) else 0.0)
-        disarmed_by_board = getattr(self.vehicle, "board_disarmed", None)
-        why = disarmed_by_board() if disarmed_by_board is not None else None
+        why = self.vehicle.board_disarmed()
         if why is not None and self.controls.armed:
             # the board's own fresh status says disarmed (a restart, a failsafe): so are we --
             # the banner must never say ARMED over a disarmed board, nor re-arm it unasked
@@ -548,13 +635,7 @@ class OperatorSession:
         else:
             self.command = self.controls.command()
         self.state = self.vehicle.step(self.command)
-        estimate = getattr(self.vehicle, "estimate", None)
-        if estimate is not None:
-            self.estimate = estimate()
-        else:  # a bare model (sim.sixdof.Simulator): its state is the state
-            from .estimation import Estimate
-
-            self.estimate = Estimate.truth(self.state, self.vehicle.time)
+        self.estimate = self.vehicle.estimate()
         self.steps += 1
         if self.recorder is not None:
             known = self.estimate.all_known and not self.estimate.sigma.any()
@@ -577,7 +658,7 @@ def session_summary(session: OperatorSession, wall_s: float, pacer: Pacer | None
     state = session.estimate.state_or_nan()  # unknown components: None, never 0
     vehicle = session.vehicle
     out = {
-        "target": getattr(vehicle, "target", "sim"),
+        "target": vehicle.target,
         "sim_time_s": vehicle.time,
         "session_time_s": session.session_time_s,
         "wall_time_s": wall_s,
@@ -592,12 +673,12 @@ def session_summary(session: OperatorSession, wall_s: float, pacer: Pacer | None
                      f"NOT CONFIRMED: {stop_problem}",
         "events": list(session.events),
         "failsafes": [{"time_s": at, "kind": ev.kind, "action": ev.action, "text": ev.text}
-                      for at, ev in getattr(session, "failsafe_events", [])],
+                      for at, ev in session.failsafe_events],
         "log": str(record) if record else None,
     }
-    link_state = getattr(vehicle, "link_state", None)
-    if link_state is not None:
-        out["link"] = link_state().text()
+    link = vehicle.link_state()
+    if link is not None:  # a bare model has no link
+        out["link"] = link.text()
     if pacer is not None:
         out.update(realtime_factor=pacer.realtime_factor(),
                    lateness_p50_ms=1e3 * pacer.lateness_percentile(50),

@@ -667,7 +667,7 @@ def _run_on_vehicle(scenario: Scenario, vehicle, params, chart,
     forces = np.full((capacity, 4), np.nan)
     vehicle.reboot()
     arrays = (times, states, commands, seg_index, forces)
-    if not vehicle.supports_lockstep():  # a board on its own clock: paced, what it measures
+    if not vehicle.clock().steppable:  # a board on its own clock: paced, what it measures
         return _run_on_own_clock(scenario, vehicle, params, chart, writer, arrays)
     vehicle.arm()
     return _drive_segments(scenario, vehicle, params, chart, writer, arrays,

@@ -305,6 +305,7 @@ def wave(
     """Arm, drive both fins with a travelling wave for --duration seconds, then disarm."""
     import time
 
+    from protocols.vehicle import Clock
     from sim.commands import FinCommand
     from sim.envelope import envelope_for
     from sim.errors import InputError
@@ -319,7 +320,7 @@ def wave(
     with _connect(target, baud, key) as v:
         v.arm()
         v.set_command(cmd)
-        if v.kind == "sim":
+        if v.clock() is Clock.STEPPED:  # the in-process model: step it for the duration
             v.advance(int(round(duration / v.dt)))
             st = v.status()
         else:

@@ -94,7 +94,7 @@ def _on_vehicle(report, data, target, baud, params, chart, dt) -> None:
     from sim.braking import brake_on_own_clock, brake_on_vehicle, vehicle_rows_to_dicts
 
     with connect(target, baud=baud, params=params, chart=chart, dt=dt) as vehicle:
-        if vehicle.supports_lockstep():
+        if vehicle.clock().steppable:
             rows = brake_on_vehicle(vehicle, report)
         else:  # a board on its own clock: paced by the wall clock, what it measures
             note(f"{target} keeps its own clock: the schedule runs in real time "

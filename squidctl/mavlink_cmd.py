@@ -91,8 +91,8 @@ def serve(
     target = connect(vehicle, baud=baud, current=water, params=params,
                      command_ttl_s=OPERATOR_COMMAND_TTL_S)  # a stalled loop: flat fins
     try:
-        if target.kind != "sim":
-            target.status()  # an unreachable board fails here, with one line
+        # an unreachable board fails here, with one line (the in-process model answers at once)
+        target.status()
         link = gcs_bridge.GcsLink(gcs)
         try:
             log = None

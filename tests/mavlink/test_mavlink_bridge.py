@@ -104,7 +104,7 @@ def test_parameter_list_is_complete_and_param_set_round_trips(served):
     c.conn.mav.param_set_send(1, 1, b"HYD_DRAG_X", 95.4, 9)
     echo = c.wait("PARAM_VALUE", 2.0, lambda m: m.param_id == "HYD_DRAG_X")
     assert echo.param_value == 95.40000152587891  # float32(95.4)
-    assert served.bridge.vehicle.sim.params.drag_x_kg_m == echo.param_value
+    assert served.bridge.vehicle.model.params.drag_x_kg_m == echo.param_value
     c.conn.mav.param_request_read_send(1, 1, b"HYD_DRAG_X", -1)
     assert c.wait("PARAM_VALUE", 2.0, lambda m: m.param_id == "HYD_DRAG_X").param_value == echo.param_value
 

@@ -42,7 +42,7 @@ def test_no_answer_at_all_names_no_baud_rate_on_a_tcp_link():
         assert "no answer from socket://127.0.0.1:10001" in str(err.value)
         assert "baud" not in str(err.value)
         with pytest.raises(LinkLostError):  # not "runs on its own clock"
-            v.supports_lockstep()
+            v.clock()
     finally:
         v.close()
         pair.close()
