@@ -244,7 +244,7 @@ class TestVehicleContract:
         vehicle.set_command(FinCommand.differential(1.25, -0.5, 40.0))
         vehicle.advance(20)
         st = vehicle.status()
-        if vehicle.kind == "board":  # the board's status is the one after the step reply
+        if vehicle.model is None:  # a board: its status is the one after the step reply
             st = vehicle.wait_status(lambda s: s.applied.right_freq_hz == 1.25, 2.0)
         assert st.armed and st.failsafe is m.Failsafe.NONE
         assert (st.applied.right_freq_hz, st.applied.left_freq_hz) == (1.25, -0.5)
