@@ -305,6 +305,7 @@ def wave(
     """Arm, drive both fins with a travelling wave for --duration seconds, then disarm."""
     import time
 
+    from protocols.vehicle import Clock
     from sim.commands import FinCommand
     from sim.envelope import envelope_for
     from sim.errors import InputError
@@ -319,7 +320,7 @@ def wave(
     with _connect(target, baud, key) as v:
         v.arm()
         v.set_command(cmd)
-        if v.kind == "sim":
+        if v.clock() is Clock.STEPPED:  # the in-process model: step it for the duration
             v.advance(int(round(duration / v.dt)))
             st = v.status()
         else:
@@ -330,8 +331,10 @@ def wave(
         v.disarm()
     import math
 
-    extra = {"duration_s": duration, "u_m_s": float(state[6]),
-             "r_deg_s": math.degrees(float(state[11]))}  # degrees at the edges
+    from sim.states import IR, IU
+
+    extra = {"duration_s": duration, "u_m_s": float(state[IU]),
+             "r_deg_s": math.degrees(float(state[IR]))}  # degrees at the edges
     _print_status(target, st, output, extra)
 
 
