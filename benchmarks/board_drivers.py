@@ -1,4 +1,4 @@
-"""Servo drivers on their fakes (tests/robot/robot_fakes.py), each paced to its real bus:
+"""Servo drivers on their fakes (tests/support/fakes.py), each paced to its real bus:
 Maestro at 115200 baud, PCA9685 at 400 kHz I²C, Dynamixel at 1 Mbps.  Per driver:
 
 * bytes per update of all 38 outputs, and the update rate that bounds (bus bytes/s ÷ bytes);
@@ -28,13 +28,12 @@ import time
 import numpy as np
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path.insert(0, os.path.join(HERE, "..", "tests", "robot"))
-
-from robot_fakes import DynamixelPty, FakeI2CBus, MaestroPty  # noqa: E402
+sys.path.insert(0, os.path.join(HERE, ".."))  # the repository: its tests package holds the fakes
 
 from protocols import codec  # noqa: E402
 from protocols import messages as m  # noqa: E402
 from protocols.servos.calibration import N_OUTPUTS, Calibration  # noqa: E402
+from tests.support.fakes import DynamixelPty, FakeI2CBus, MaestroPty  # noqa: E402
 
 MAESTRO_BAUD, I2C_HZ, DXL_BAUD = 115200, 400_000, 1_000_000
 

@@ -10,9 +10,9 @@ import argparse
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "mavlink"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repository (tests package)
 
-from failsafe_cases import CASES, run_case  # noqa: E402
+from tests.mavlink.failsafe_cases import CASES, run_case  # noqa: E402
 
 
 def main() -> None:

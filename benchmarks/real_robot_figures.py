@@ -36,15 +36,15 @@ import time
 import numpy as np
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, os.path.join(ROOT, "tests", "mavlink"))
-
-from mavlink_helpers import Client, free_udp_port  # noqa: E402
+sys.path.insert(0, ROOT)  # the repository: its tests package holds the ground station
 
 from protocols.gcs_bridge import GcsBridge, GcsLink  # noqa: E402
 from protocols.sensors.simulated import SensorConfig, TruthLog, read_truth  # noqa: E402
 from protocols.vehicle import in_process_sensor_board  # noqa: E402
 from sim.assist import perturbed_params  # noqa: E402
 from sim.params import load_preset  # noqa: E402
+from tests.support.ground import Client  # noqa: E402
+from tests.support.net import free_udp_port  # noqa: E402
 
 
 class Flight:

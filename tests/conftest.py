@@ -1,4 +1,9 @@
-"""Shared test helpers: run the real ``squidctl`` entry point inside typer's CliRunner."""
+"""The pytest fixtures every test folder shares (the helpers under them: tests/support/):
+
+* ``cli`` -- the real ``squidctl`` entry point inside typer's CliRunner;
+* ``served`` -- ``mavlink serve``'s bridge on 127.0.0.1 over the in-process model, with a
+  pymavlink ground station (tests.support.ground), stopped and closed after the test.
+"""
 
 from __future__ import annotations
 
@@ -6,6 +11,8 @@ from dataclasses import dataclass
 
 import pytest
 from typer.testing import CliRunner
+
+from tests.support.ground import start_bridge, stop_bridge
 
 
 @dataclass
@@ -42,6 +49,16 @@ def run_cli(*args: str) -> CliResult:
 @pytest.fixture
 def cli():
     return run_cli
+
+
+@pytest.fixture
+def served():
+    """A fresh bridge and its ground station per test (``served.client``, ``served.bridge``)."""
+    s = start_bridge()
+    try:
+        yield s
+    finally:
+        stop_bridge(s)
 
 
 # The inner loop is `pytest -m "not slow"` (under a minute); CI runs everything.  Slow are the

@@ -13,10 +13,9 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
-from mavlink_helpers import start_bridge, stop_bridge
-
 from protocols.sensors.simulated import SensorConfig
 from protocols.vehicle import in_process_sensor_board
+from tests.support.ground import start_bridge, stop_bridge
 
 FAULT_AT_S = 3.0
 

@@ -6,10 +6,9 @@ from __future__ import annotations
 import math
 import time
 
-from mavlink_helpers import mavutil, start_bridge, stop_bridge
-
 from protocols.gcs_bridge import DEFAULT_HOME
 from protocols.gcs_params import BRIDGE_PARAMS, VEHICLE_PARAM_IDS
+from tests.support.ground import mavutil, start_bridge, stop_bridge
 
 
 def _position(client):

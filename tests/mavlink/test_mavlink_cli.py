@@ -10,7 +10,9 @@ import subprocess
 import sys
 
 import pytest
-from mavlink_helpers import Client, free_udp_port, mavutil
+
+from tests.support.ground import Client, mavutil
+from tests.support.net import free_udp_port
 
 
 def _closed_tcp_port() -> int:

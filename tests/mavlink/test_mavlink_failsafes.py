@@ -7,7 +7,8 @@ are tested to the millisecond in tests/sim/test_failsafe.py; here one run per fa
 from __future__ import annotations
 
 import pytest
-from failsafe_cases import CASES, run_case
+
+from tests.mavlink.failsafe_cases import CASES, run_case
 
 
 @pytest.mark.parametrize("name", ["leak", "battery_low", "pressure", "depth", "pilot", "crash"])
@@ -37,11 +38,10 @@ def _arm_keeping_texts(c):
 
 
 def test_arming_is_denied_with_the_first_failing_prearm_check_and_arming_check_relaxes_it():
-    from failsafe_cases import _set_param
-    from mavlink_helpers import start_bridge, stop_bridge
-
     from protocols.sensors.simulated import SensorConfig
     from protocols.vehicle import in_process_sensor_board
+    from tests.mavlink.failsafe_cases import _set_param
+    from tests.support.ground import start_bridge, stop_bridge
 
     config = SensorConfig.load(fault=[
         {"sensor": "leak", "kind": "detected", "start_s": 0.0, "duration_s": 3.0},

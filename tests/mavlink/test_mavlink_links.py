@@ -7,11 +7,11 @@ import socket
 import threading
 import time
 
-from mavlink_helpers import Client, free_udp_port, mavutil
-
 from protocols.dialect_module import load
 from protocols.gcs_bridge import GcsBridge, GcsLink
 from protocols.vehicle import connect
+from tests.support.ground import Client, mavutil
+from tests.support.net import free_udp_port
 
 
 def _serve(link_url: str, vehicle="sim"):

@@ -9,9 +9,10 @@ import sys
 import time
 
 import pytest
-from mavlink_helpers import free_udp_port, mavutil, start_bridge, stop_bridge
 
 from protocols.tlog import TlogWriter
+from tests.support.ground import mavutil, start_bridge, stop_bridge
+from tests.support.net import free_udp_port
 
 
 def test_the_bridge_logs_both_directions_and_mavlogdump_reads_it(tmp_path):

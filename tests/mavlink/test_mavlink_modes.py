@@ -7,7 +7,8 @@ from __future__ import annotations
 import time
 
 import pytest
-from mavlink_helpers import mavutil
+
+from tests.support.ground import mavutil
 
 
 def _set_mode(client, number):

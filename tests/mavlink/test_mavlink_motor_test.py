@@ -6,9 +6,8 @@ from __future__ import annotations
 
 import time
 
-from mavlink_helpers import mavutil, start_bridge, stop_bridge
-
 from protocols.vehicle import in_process_sensor_board
+from tests.support.ground import mavutil, start_bridge, stop_bridge
 
 
 def _motor_test(client, output, throttle_type, value, test_type=2):

@@ -7,9 +7,10 @@ from __future__ import annotations
 import time
 
 import pytest
-from mavlink_helpers import free_udp_port, start_bridge, stop_bridge
 
 from protocols.gcs_params import apply_param_file, read_param_file
+from tests.support.ground import start_bridge, stop_bridge
+from tests.support.net import free_udp_port
 
 
 def _read_all(client, count, timeout=4.0):

@@ -8,10 +8,9 @@ from __future__ import annotations
 import threading
 import time
 
-from mavlink_helpers import mavutil, start_bridge, stop_bridge
-
 from protocols.sensors.simulated import SensorConfig
 from protocols.vehicle import in_process_sensor_board
+from tests.support.ground import mavutil, start_bridge, stop_bridge
 
 
 def _set_mode(client, number):

@@ -13,11 +13,12 @@ import time
 
 import numpy as np
 import pytest
-from mavlink_helpers import free_udp_port, start_bridge, stop_bridge
 
 from protocols.tlog import TlogWriter, read_tlog, read_tlog_on_vehicle_clock, tlog_records
 from sim.errors import InputError
 from sim.params import load_preset
+from tests.support.ground import start_bridge, stop_bridge
+from tests.support.net import free_udp_port
 
 MSG_LOCAL_POSITION_NED = 32
 TTL_S = 0.6  # FS_PILOT_TIMEOUT set for the recording: a short flight still shows the expiry

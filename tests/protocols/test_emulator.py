@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
 
@@ -13,10 +10,7 @@ from protocols import messages as m
 from protocols.emulator import BoardEmulator
 from sim.kinematics import ray_angles_deg
 from sim.params import load_preset
-
-# the recording link the robot-side tests use too (one copy)
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "robot"))
-from tests_helpers import Sink  # noqa: E402
+from tests.support.boards import Sink
 
 
 def deliver(emu, now, *msgs, encoder=None):

@@ -10,9 +10,9 @@ import subprocess
 import sys
 
 import pytest
-from robot_fakes import MaestroPty
 
 from protocols.servos.calibration import Calibration
+from tests.support.fakes import MaestroPty
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 

@@ -9,7 +9,6 @@ import time
 
 import numpy as np
 import pytest
-from tests_helpers import Sink
 
 from protocols import codec
 from protocols import messages as m
@@ -23,6 +22,7 @@ from protocols.board.core import (
 )
 from protocols.emulator import BoardEmulator
 from sim.errors import InputError
+from tests.support.boards import Sink
 
 FULL = m.RaySetpoints(tuple([9000] * 17 + [-9000] * 17 + [4500, -4500]))
 

@@ -18,7 +18,8 @@ import time
 
 import numpy as np
 import pytest
-from robot_fakes import MaestroPty
+
+from tests.support.fakes import MaestroPty
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 

@@ -20,9 +20,9 @@ import sys
 import time
 
 import pytest
-from robot_fakes import FakeI2CBus, FakeINA219Bus
 
 from protocols import messages as m
+from tests.support.fakes import FakeI2CBus, FakeINA219Bus
 
 pytest.importorskip("adafruit_pca9685")
 pytest.importorskip("adafruit_ina219")
@@ -129,11 +129,10 @@ def test_board_serve_reports_battery_leak_and_driver_health_and_teleop_refuses_w
 
 
 def test_a_calibration_file_is_reported_loaded(tmp_path):
-    from tests_helpers import Sink
-
     from protocols.board.runtime import BoardRuntime
     from protocols.servos.calibration import Calibration
     from protocols.servos.pca9685 import PCA9685Driver
+    from tests.support.boards import Sink
 
     path = tmp_path / "servos.toml"
     Calibration.default().save(path)

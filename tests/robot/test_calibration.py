@@ -67,11 +67,10 @@ def test_binary_file_is_one_line(tmp_path):
 def test_core_never_commands_beyond_the_calibration():
     """right.r9 may go only to +20° / −30° (hard stops at 1700 / 1200 µs, reversed): a 60°
     wave drives it to its stops and no further, and says RANGE_CLIPPED."""
-    from tests_helpers import Sink
-
     from protocols.board.core import BoardCore
     from protocols.servos.base import CalibratedSink
     from protocols.servos.sim import SimDriver
+    from tests.support.boards import Sink
 
     i = index_of("right.r9")
     cal = Calibration.default().with_output(i, direction=-1, min=1300.0, max=1800.0)
@@ -99,9 +98,8 @@ def test_core_never_commands_beyond_the_calibration():
 
 def test_limits_without_the_flat_fin_are_refused():
     """The board must always be able to go flat (0°): limits that exclude it are refused."""
-    from tests_helpers import Sink
-
     from protocols.board.core import BoardCore
+    from tests.support.boards import Sink
 
     with pytest.raises(InputError, match="does not contain 0°"):
         BoardCore(Sink(), angle_limits=(np.full(36, 10.0), np.full(36, 90.0)))

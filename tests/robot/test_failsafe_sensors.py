@@ -9,7 +9,8 @@ from __future__ import annotations
 import time
 
 import pytest
-from robot_fakes import FakeINA219Bus
+
+from tests.support.fakes import FakeINA219Bus
 
 pytest.importorskip("adafruit_ina219")
 gpiozero = pytest.importorskip("gpiozero")

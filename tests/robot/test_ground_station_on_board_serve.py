@@ -4,17 +4,13 @@ targets wave while it drives and return to neutral when it disarms."""
 
 from __future__ import annotations
 
-import os
-import sys
 import threading
 import time
 
 import numpy as np
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
-                                "mavlink"))
-
-from mavlink_helpers import Client, free_udp_port  # noqa: E402
+from tests.support.ground import Client
+from tests.support.net import free_udp_port
 
 
 def test_a_ground_station_drives_board_serve_through_the_bridge():

@@ -8,9 +8,9 @@ import math
 import time
 
 import pytest
-from robot_fakes import FakeBNO055Bus, FakeMS5837Bus
 
 from protocols.sensors.ms5837 import MS5837, compensate
+from tests.support.fakes import FakeBNO055Bus, FakeMS5837Bus
 
 PROM_30BA = [0, 34982, 36352, 20328, 22354, 26646, 26146]
 PROM_02BA = [0, 46372, 43981, 29059, 27842, 31553, 28165]
@@ -74,12 +74,11 @@ def test_bno055_through_adafruits_driver(imu):
 
 
 def test_board_sends_measured_state_only_while_fresh(imu):
-    from tests_helpers import Sink
-
     from protocols import codec
     from protocols import messages as m
     from protocols.board.runtime import ServedBoard
     from protocols.sensors import MSG_SCALED_PRESSURE, SensorSet
+    from tests.support.boards import Sink
 
     bus, sensor = imu
     bus.set_euler(90.0, 0.0, 0.0)

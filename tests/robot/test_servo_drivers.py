@@ -1,5 +1,5 @@
-"""Each servo driver on its real library, against the far side of its bus (tests/robot/
-robot_fakes.py): the bytes a Maestro decodes, the Protocol 2.0 packets a Dynamixel chain
+"""Each servo driver on its real library, against the far side of its bus (tests/support/
+fakes.py): the bytes a Maestro decodes, the Protocol 2.0 packets a Dynamixel chain
 answers, the PCA9685 registers Adafruit's driver writes -- turned back into targets and
 checked against calibration(ray angle) for every channel."""
 
@@ -9,9 +9,9 @@ import time
 
 import numpy as np
 import pytest
-from robot_fakes import DynamixelPty, FakeI2CBus, MaestroPty, dxl_crc16
 
 from protocols.servos.calibration import N_OUTPUTS, Calibration, OutputCal
+from tests.support.fakes import DynamixelPty, FakeI2CBus, MaestroPty, dxl_crc16
 
 RNG = np.random.default_rng(14)
 
@@ -140,7 +140,7 @@ def test_dynamixel_sync_write_goals_and_sync_read_present(calibration):
 def test_dynamixel_fake_drops_a_corrupted_packet():
     import os
 
-    from robot_fakes import status_packet
+    from tests.support.fakes import status_packet
 
     far = DynamixelPty(ids=[1]).start()
     try:

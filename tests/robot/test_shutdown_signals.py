@@ -105,7 +105,7 @@ def test_a_bench_tool_ends_at_neutral_on_a_signal(tool, sig, tmp_path):
     import subprocess
     import sys
 
-    from robot_fakes import MaestroPty
+    from tests.support.fakes import MaestroPty
 
     far = MaestroPty().start()
     try:

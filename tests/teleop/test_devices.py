@@ -7,11 +7,11 @@ import os
 import termios
 
 import pytest
-from recording_sink import Sink
 
 from sim.controls import OperatorControls
 from sim.realtime import KeyScript, OperatorSession, Pacer, PhysicsLoop
 from sim.sixdof import Simulator
+from tests.support.input_sink import Sink
 
 
 def test_terminal_keyboard_reads_keys_and_gives_the_terminal_back():

@@ -10,11 +10,11 @@ import threading
 import time
 
 import pytest
-from pilot_station import Station
-from recording_sink import Sink
 
 from protocols.pilot_input import STALE_AFTER_S, MavlinkPilot, parse_pilot_url
 from sim.errors import InputError
+from tests.support.ground import Station
+from tests.support.input_sink import Sink
 
 
 def _arrived(device, timeout=2.0):

@@ -304,7 +304,7 @@ def test_the_live_screen_takes_a_ground_stations_sticks_beside_the_keyboard(tmp_
     import socket
     import threading
 
-    from pilot_station import Station
+    from tests.support.ground import Station
 
     probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     probe.bind(("127.0.0.1", 0))

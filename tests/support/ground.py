@@ -1,6 +1,8 @@
-"""Helpers for the MAVLink-face tests: a bridge on 127.0.0.1 in a thread and a pymavlink
-ground station.  A module of its own (not conftest) so that its name cannot collide with
-tests/conftest.py in sys.modules.
+"""Ground stations for the tests: :class:`Client`, pymavlink's mavutil listening for
+``mavlink serve`` (a :class:`~protocols.gcs_bridge.GcsBridge` on 127.0.0.1 in a thread:
+:func:`start_bridge`, :func:`stop_bridge`; the ``served`` fixture in tests/conftest.py), and
+:class:`Station`, a pilot station sending MANUAL_CONTROL and arm commands to a vehicle that
+listens (``teleop --pilot udpin:…``).
 
 Everything binds to 127.0.0.1 on ports the kernel hands out; every bridge thread is stopped
 and joined, every socket closed, and every wait has a deadline.
@@ -9,9 +11,13 @@ and joined, every socket closed, and every wait has a deadline.
 from __future__ import annotations
 
 import os
+import select
 import socket
 import threading
 import time
+
+from protocols.dialect_module import load
+from tests.support.net import free_udp_port
 
 os.environ.setdefault("MAVLINK20", "1")  # pymavlink's mavutil reads this when picking a dialect
 
@@ -23,12 +29,6 @@ def mavutil():
     if mu.mavlink is None or mu.mavlink.WIRE_PROTOCOL_VERSION != "2.0":
         mu.set_dialect("ardupilotmega")  # what MAVProxy and QGC speak
     return mu
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 class Client:
@@ -136,3 +136,38 @@ def stop_bridge(served: Served) -> None:
     assert not served.thread.is_alive(), "the bridge loop did not stop"
 
 
+class Station:
+    """A ground station on a UDP socket: pymavlink packs and parses its frames."""
+
+    def __init__(self, port: int):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.port = port
+        station = self
+
+        class Out:
+            def write(self, data):
+                try:
+                    station.sock.sendto(bytes(data), ("127.0.0.1", station.port))
+                except OSError:  # nobody listening yet (ICMP from an earlier frame)
+                    pass
+
+        self.mav = load().MAVLink(Out(), srcSystem=255, srcComponent=190)
+        self.heard = []
+
+    def sticks(self, x=0, z=500, r=0, buttons=0, target=1):
+        self.mav.manual_control_send(target, x, 0, z, r, buttons)
+
+    def arm(self, on=True):
+        self.mav.command_long_send(1, 1, 400, 0, 1.0 if on else 0.0, 0, 0, 0, 0, 0, 0)
+
+    def listen(self, seconds: float):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            ready, _, _ = select.select([self.sock], [], [], 0.02)
+            if ready:
+                data = self.sock.recv(65536)
+                self.heard += [m for m in self.mav.parse_buffer(data) or []]
+
+    def close(self):
+        self.sock.close()

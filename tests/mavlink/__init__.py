@@ -1,0 +1,1 @@
+"""Tests of the MAVLink face: protocols.gcs_* and ``squidctl mavlink``."""

@@ -1,0 +1,1 @@
+"""Tests of protocols/: the wire, the links, the emulator and the vehicle client."""

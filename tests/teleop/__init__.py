@@ -1,0 +1,1 @@
+"""Tests of the operator: teleop, its screen and the input devices."""
