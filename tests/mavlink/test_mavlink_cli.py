@@ -5,20 +5,14 @@ from __future__ import annotations
 
 import json
 import shutil
-import socket
 import subprocess
 import sys
 
 import pytest
 
 from tests.support.ground import Client, mavutil
+from tests.support.net import free_tcp_port as _closed_tcp_port  # nothing listens on it
 from tests.support.net import free_udp_port
-
-
-def _closed_tcp_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]  # nothing listens once the socket is closed
 
 
 @pytest.mark.parametrize("args, words", [

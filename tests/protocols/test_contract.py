@@ -26,23 +26,12 @@ import pytest
 from protocols import messages as m
 from protocols.vehicle import connect, wire_rounded
 from sim.commands import FinCommand, FinWave
-
-ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+from tests.support.boards import ROOT, board_process
+from tests.support.boards import ready_line as _first_line
 
 
 def _start_emulator(*args):
-    proc = subprocess.Popen([sys.executable, "-m", "squidctl", "board", "emulate", *args,
-                             "--events", "--duration", "60"],
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    return proc
-
-
-def _first_line(proc, timeout=30.0) -> str:
-    ready, _, _ = select.select([proc.stdout], [], [], timeout)
-    if not ready:
-        proc.kill()
-        raise RuntimeError("emulator did not start: " + (proc.stderr.read() if proc.poll() else ""))
-    return proc.stdout.readline().strip()
+    return board_process("emulate", *args, "--events", "--duration", "60")
 
 
 class EventLog:

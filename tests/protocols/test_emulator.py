@@ -10,23 +10,15 @@ from protocols import messages as m
 from protocols.emulator import BoardEmulator
 from sim.kinematics import ray_angles_deg
 from sim.params import load_preset
-from tests.support.boards import Sink
-
-
-def deliver(emu, now, *msgs, encoder=None):
-    enc = encoder or codec.Encoder()
-    for r in emu.parser.feed(b"".join(enc.encode(x) for x in msgs)):
-        emu.handle(r, now)
-
+from tests.support.boards import Sink, armed_board, deliver
 
 WAVE = m.FinWaveSet(1.0, 30.0, 5.0, 1.0, -0.5, 20.0, 0.0, 1.0)
 
 
 def armed_emulator(physics=False, **params):
-    p = load_preset().replace(**params) if params else None
-    emu = BoardEmulator(Sink(), params=p, physics=physics)
-    deliver(emu, 0.0, m.Heartbeat(), m.ArmDisarm(True), WAVE)
-    return emu
+    """Armed and waving WAVE; ``params`` change the preset's."""
+    return armed_board(WAVE, physics=physics,
+                       params=load_preset().replace(**params) if params else None)
 
 
 def test_wave_generator_is_the_sim_kinematics():

@@ -11,14 +11,7 @@ import pytest
 
 from protocols import transport as tr
 from sim.errors import InputError
-
-
-def free_port() -> int:
-    s = socket.socket()
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
+from tests.support.net import free_tcp_port as free_port
 
 
 @pytest.mark.parametrize("url, message", [

@@ -19,19 +19,16 @@ import pytest
 
 from protocols import codec
 from protocols import messages as m
-from protocols.board.link import MAX_CANDIDATES, SessionServerLink
+from protocols.board.link import MAX_CANDIDATES
+from tests.support.boards import served_board
 
 KEY = bytes(range(32))
 T = 0.3  # claim and idle timeouts of these tests
 
 
 def _board(keyed: bool):
-    from protocols.emulator import BoardEmulator
-
-    link = SessionServerLink("127.0.0.1", 0, claim_timeout_s=T, idle_timeout_s=T)
-    board = BoardEmulator(link, physics=False, signing=codec.Signing(KEY) if keyed else None)
-    board.start()
-    return board, link
+    return served_board(link_kw={"claim_timeout_s": T, "idle_timeout_s": T}, physics=False,
+                        signing=codec.Signing(KEY) if keyed else None)
 
 
 def _arm_time(url: str, keyed: bool, budget: float = 5.0) -> float:

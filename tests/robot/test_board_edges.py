@@ -22,21 +22,14 @@ from protocols.board.core import (
 )
 from protocols.emulator import BoardEmulator
 from sim.errors import InputError
-from tests.support.boards import Sink
+from tests.support.boards import Sink, armed_board
+from tests.support.boards import deliver as _deliver
 
 FULL = m.RaySetpoints(tuple([9000] * 17 + [-9000] * 17 + [4500, -4500]))
 
 
-def _deliver(board, now, *msgs):
-    enc = codec.Encoder()
-    for r in board.parser.feed(b"".join(enc.encode(x) for x in msgs)):
-        board.handle(r, now)
-
-
 def _armed(dt=0.01, **kw):
-    board = BoardEmulator(Sink(), physics=False, dt=dt, **kw)
-    _deliver(board, 0.0, m.Heartbeat(), m.ArmDisarm(True))
-    return board
+    return armed_board(dt=dt, **kw)
 
 
 # --- item 3: the bound from full deflection, at every rate ----------------------------------

@@ -5,37 +5,24 @@ arms at once; SIGHUP mid-wave ends with every servo written neutral, like SIGTER
 from __future__ import annotations
 
 import json
-import os
-import select
 import signal
 import socket
-import subprocess
-import sys
 import time
 
 import pytest
 
 from protocols import codec
 from protocols import messages as m
+from tests.support.boards import board_process
+from tests.support.boards import ready_line as _url
 
-ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 KEY = bytes(range(32))
 WAVE = m.FinWaveSet(1.0, 45.0, 0.0, 1.0, 1.0, 45.0, 0.0, 1.0)
 
 
 def _serve(*args, port=0):
-    return subprocess.Popen([sys.executable, "-m", "squidctl", "board", "serve", "--listen",
-                             f"socket://127.0.0.1:{port}", *args, "--duration", "60",
-                             "--format", "json"],
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-
-
-def _url(proc, timeout=30.0) -> str:
-    ready, _, _ = select.select([proc.stdout], [], [], timeout)
-    if not ready:
-        proc.kill()
-        raise RuntimeError("no ready line: " + (proc.stderr.read() if proc.poll() is not None else ""))
-    return proc.stdout.readline().strip()
+    return board_process("serve", "--listen", f"socket://127.0.0.1:{port}", *args,
+                         "--duration", "60", "--format", "json")
 
 
 def _statuses(sock, seconds, signing=None):

@@ -19,6 +19,7 @@ import pytest
 from protocols import codec
 from protocols import messages as m
 from protocols.board.link import SessionServerLink
+from tests.support.boards import served_board
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 WAVE = m.FinWaveSet(1.0, 45.0, 0.0, 1.0, 1.0, 45.0, 0.0, 1.0)
@@ -43,12 +44,8 @@ class Events:
 
 
 def _board(physics=False, **kw):
-    from protocols.emulator import BoardEmulator
-
-    link = SessionServerLink("127.0.0.1", 0)
     events = Events()
-    board = BoardEmulator(link, physics=physics, on_event=events, **kw)
-    board.start()
+    board, link = served_board(physics=physics, on_event=events, **kw)
     return board, link, events
 
 

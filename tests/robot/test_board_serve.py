@@ -19,9 +19,9 @@ import time
 import numpy as np
 import pytest
 
+from tests.support.boards import ROOT, board_process
+from tests.support.boards import ready_line as _line
 from tests.support.fakes import MaestroPty
-
-ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 CLIENT = textwrap.dedent("""
     import sys, time
@@ -37,17 +37,8 @@ CLIENT = textwrap.dedent("""
 
 
 def _serve(*args):
-    return subprocess.Popen([sys.executable, "-m", "squidctl", "board", "serve", "--listen",
-                             "socket://127.0.0.1:0", *args, "--duration", "60", "--format", "json"],
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-
-
-def _line(proc, timeout=30.0) -> str:
-    ready, _, _ = select.select([proc.stdout], [], [], timeout)
-    if not ready:
-        proc.kill()
-        raise RuntimeError("no line: " + (proc.stderr.read() if proc.poll() is not None else ""))
-    return proc.stdout.readline().strip()
+    return board_process("serve", "--listen", "socket://127.0.0.1:0", *args, "--duration", "60",
+                         "--format", "json")
 
 
 def _stop(proc) -> dict:

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from sim.realtime import read_log
+from tests.support.boards import board_process, ready_line
 
 SQUIDCTL = shutil.which("squidctl")
 
@@ -72,11 +73,10 @@ def _sensor_board(tmp_path, extra: str = ""):
     settings = tmp_path / "sensors.toml"
     settings.write_text(extra)
     truth = tmp_path / "truth.csv"
-    proc = subprocess.Popen([SQUIDCTL or "squidctl", "board", "emulate", "--listen",
-                             "socket://127.0.0.1:0", "--sensors", f"sim:{settings}", "--truth",
-                             str(truth), "--duration", "60"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    url = proc.stdout.readline().strip()
+    proc = board_process("emulate", "--listen", "socket://127.0.0.1:0", "--sensors",
+                         f"sim:{settings}", "--truth", str(truth), "--duration", "60",
+                         exe=SQUIDCTL or "squidctl")
+    url = ready_line(proc)
     assert url.startswith("socket://127.0.0.1:"), proc.stderr.read()
     return proc, url, truth
 

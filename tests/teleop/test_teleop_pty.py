@@ -9,6 +9,7 @@ import pexpect
 import pytest
 
 from sim.realtime import read_log
+from tests.support.boards import board_process, ready_line
 
 SQUIDCTL = shutil.which("squidctl")
 
@@ -245,10 +246,9 @@ def test_a_key_script_that_never_arms_moves_nothing_and_says_so(cli, tmp_path):
 def _emulator(*extra):
     import subprocess
 
-    process = subprocess.Popen([SQUIDCTL or "squidctl", "board", "emulate", "--listen",
-                                "socket://127.0.0.1:0", "--duration", "60", *extra],
-                               stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
-    url = process.stdout.readline().strip()
+    process = board_process("emulate", "--listen", "socket://127.0.0.1:0", "--duration", "60",
+                            *extra, exe=SQUIDCTL or "squidctl", stderr=subprocess.DEVNULL)
+    url = ready_line(process)
     assert url.startswith("socket://127.0.0.1:"), url
     return process, url
 
