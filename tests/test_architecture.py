@@ -21,10 +21,11 @@ ALLOWED = {"sim": {"sim"}, "cfd": {"cfd", "sim"}, "protocols": {"protocols", "si
 HEAVY = ("numba", "scipy", "numpy", "pymavlink", "matplotlib")
 
 
-def _imports(path: Path, top_level_only: bool = False):
-    """(line, module) of every import in ``path``; relative imports resolved."""
+def _imports(path: Path, top_level_only: bool = False, root: Path = ROOT):
+    """(line, module) of every import in ``path`` (a file under ``root``); relative imports
+    resolved."""
     tree = ast.parse(path.read_text(encoding="utf-8"), str(path))
-    package = path.parent.relative_to(ROOT).parts
+    package = path.parent.relative_to(root).parts
     nodes = tree.body if top_level_only else ast.walk(tree)
     for node in nodes:
         if isinstance(node, ast.Import):
@@ -38,18 +39,25 @@ def _imports(path: Path, top_level_only: bool = False):
                 yield node.lineno, node.module
 
 
-def _files(package: str):
-    return sorted((ROOT / package).rglob("*.py"))
+def _files(package: str, root: Path = ROOT):
+    return sorted((root / package).rglob("*.py"))
+
+
+def room_violations(package: str, root: Path = ROOT) -> list[str]:
+    """"FILE:LINE imports MODULE" for every import in ``root/package`` that the rules above
+    forbid (``root``: our tree, or one a test builds)."""
+    wrong = []
+    for path in _files(package, root):
+        for line, module in _imports(path, root=root):
+            top = module.split(".")[0]
+            if top in OURS and top not in ALLOWED[package]:
+                wrong.append(f"{path.relative_to(root).as_posix()}:{line} imports {module}")
+    return wrong
 
 
 @pytest.mark.parametrize("package", OURS)
 def test_imports_follow_the_rooms(package):
-    wrong = []
-    for path in _files(package):
-        for line, module in _imports(path):
-            top = module.split(".")[0]
-            if top in OURS and top not in ALLOWED[package]:
-                wrong.append(f"{path.relative_to(ROOT)}:{line} imports {module}")
+    wrong = room_violations(package)
     assert not wrong, "imports against the rules:\n" + "\n".join(wrong)
 
 
@@ -67,15 +75,19 @@ def test_the_cli_modules_import_nothing_heavy_at_start_up():
     assert not heavy, "\n".join(heavy)
 
 
-def test_the_rule_checker_sees_a_violation(tmp_path, monkeypatch):
-    """The checker itself: a protocols module importing cfd is reported."""
-    fake = ROOT / "protocols" / "_architecture_probe.py"
-    fake.write_text("from cfd import grid\n", encoding="utf-8")
-    try:
-        with pytest.raises(AssertionError, match="_architecture_probe.py:1 imports cfd"):
-            test_imports_follow_the_rooms("protocols")
-    finally:
-        fake.unlink()
+def test_the_rule_checker_sees_a_violation(tmp_path):
+    """The checker itself, on a tree of its own under tmp_path (nothing is written into ours):
+    a protocols module importing cfd is reported, at module level and inside a function, and
+    its imports of sim and of itself (relative ones resolved) are not."""
+    (tmp_path / "protocols" / "board").mkdir(parents=True)
+    (tmp_path / "protocols" / "probe.py").write_text(
+        "from cfd import grid\nfrom sim import params\nfrom . import codec\n\n\n"
+        "def later():\n    import cfd.fins\n", encoding="utf-8")
+    (tmp_path / "protocols" / "board" / "core.py").write_text(
+        "from .. import messages\nfrom ..codec import Encoder\n", encoding="utf-8")
+    assert room_violations("protocols", tmp_path) == [
+        "protocols/probe.py:1 imports cfd", "protocols/probe.py:7 imports cfd.fins"]
+    assert room_violations("sim", tmp_path) == []  # no sim/ there: nothing to report
 
 
 SHARED_OPTIONS = ("--params", "--chart", "--target", "--baud", "--key", "--format")
