@@ -152,12 +152,43 @@ def test_after_a_reconnect_the_client_checks_step_and_model_again():
         link.close()
 
 
-def test_both_vehicles_implement_the_one_vehicle_interface():
-    from protocols.vehicle import Vehicle
+def test_both_vehicles_behave_as_the_one_vehicle_interface_says():
+    """Not only its names: the model in-process and the board (its emulator over loop://),
+    driven through the interface alone, boot at rest and disarmed, move nothing on a command
+    while disarmed, armed swim the same steps to the same state at the same time, say armed in
+    their status and link state, and disarmed say so again with the fins flat."""
+    import numpy as np
 
+    from protocols.vehicle import Vehicle
+    from sim.commands import FinCommand
+
+    wave = FinCommand.both(1.0, 45.0)
+    swum = []
     with connect("sim") as sim, connect("loop://") as board:
         for vehicle in (sim, board):
-            assert isinstance(vehicle, Vehicle), type(vehicle).__name__
+            name = type(vehicle).__name__
+            assert isinstance(vehicle, Vehicle), name
+            assert vehicle.clock().steppable, name  # advance() steps it exactly
+            vehicle.reboot()
+            assert vehicle.time == 0.0 and not vehicle.status().armed, name
+            vehicle.set_command(wave)  # disarmed: refused, the vehicle stays at rest
+            np.testing.assert_allclose(vehicle.advance(20), np.zeros(12), atol=1e-9)
+            vehicle.reboot()
+            assert vehicle.arm(), name
+            vehicle.set_command(wave)
+            state = vehicle.advance(100)
+            np.testing.assert_array_equal(state, vehicle.state)
+            assert vehicle.time == pytest.approx(100 * vehicle.dt), name
+            assert state[0] > 0.02, name  # it swam ahead (0.04 m in its first second)
+            assert vehicle.wait_status(lambda s: s.armed, 1.0).applied.right_freq_hz == 1.0
+            assert vehicle.link_state().armed is True, name
+            swum.append(state)
+            vehicle.disarm()
+            stopped = vehicle.wait_status(
+                lambda s: not s.armed and s.applied.right_freq_hz == 0.0, 1.0)
+            assert stopped.applied.left_freq_hz == 0.0, name
+            assert vehicle.link_state().armed is False, name
+    np.testing.assert_allclose(swum[1], swum[0], rtol=2e-6, atol=2e-6)  # telemetry: float32
 
 
 def test_in_a_timeout_failsafe_status_heartbeat_and_screen_all_say_disarmed():
