@@ -3,6 +3,19 @@
 * ``cli`` -- the real ``squidctl`` entry point inside typer's CliRunner;
 * ``served`` -- ``mavlink serve``'s bridge on 127.0.0.1 over the in-process model, with a
   pymavlink ground station (tests.support.ground), stopped and closed after the test.
+
+Slow tests.  The inner loop is ``pytest -m "not slow"`` (under a minute on 2 cores); CI runs
+everything.  Slow are the CFD, the long physics runs, and every test that starts processes or
+terminals or runs on the wall clock (bridges, boards, sensor-level boards: their timing is
+real time, so they cost seconds and are the first to wobble under load).
+
+They are marked one way, ``pytest.mark.slow``, written where the tests are: on a test
+(``@pytest.mark.slow  # why``), on a module (``pytestmark = pytest.mark.slow  # why``: a new
+test there is slow without anyone remembering), or on a folder slow throughout, in its own
+conftest.py (``pytest_collection_modifyitems = slow_folder(__file__)``: tests/cfd, and
+tests/robot -- the board side's ptys, served boards and ``board serve``).  No list of paths
+here: a mark moves with its test when the folders are cut into wings, where a list of paths
+would go stale without a sound.
 """
 
 from __future__ import annotations
@@ -59,28 +72,3 @@ def served():
         yield s
     finally:
         stop_bridge(s)
-
-
-# The inner loop is `pytest -m "not slow"` (under a minute); CI runs everything.  Slow are the
-# CFD tests and every test that starts processes or terminals -- marked here by module, so a
-# new test in one of them is slow without anyone remembering to mark it.
-SLOW_MODULES = {
-    "tests/mavlink/test_mavlink_cli.py", "tests/protocols/test_contract.py",
-    "tests/protocols/test_transport.py", "tests/sim/test_brake_on_vehicle.py",
-    "tests/teleop/test_teleop_pty.py", "tests/test_bad_inputs.py",
-    "tests/test_result_files.py", "tests/mavlink/test_mavlink_links.py",
-    "tests/mavlink/test_mavlink_bridge.py", "tests/protocols/test_fuzz.py",
-    "tests/mavlink/test_mavlink_modes.py", "tests/sim/test_sweep_dask.py",
-    "tests/sim/test_scenario_on_vehicle.py", "tests/protocols/test_link_state.py",
-}
-SLOW_FOLDERS = ("tests/cfd/", "tests/robot/")
-
-
-def pytest_collection_modifyitems(config, items):
-    from pathlib import Path
-
-    root = Path(config.rootpath)
-    for item in items:
-        where = Path(item.fspath).resolve().relative_to(root).as_posix()
-        if where in SLOW_MODULES or where.startswith(SLOW_FOLDERS):
-            item.add_marker(pytest.mark.slow)

@@ -18,6 +18,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+pytestmark = pytest.mark.slow  # runs the console script for every case (tests/conftest.py)
+
 SQUIDCTL = shutil.which("squidctl")
 BINARY = bytes(range(256)) * 4  # not UTF-8 anywhere
 
@@ -202,7 +204,6 @@ def run_case(args: list[str], folder: Path, options: dict | None = None
     return done.returncode, done.stderr, time.perf_counter() - started
 
 
-@pytest.mark.slow
 @pytest.mark.skipif(SQUIDCTL is None, reason="the squidctl console script is not installed")
 @pytest.mark.parametrize("case", CASES, ids=[c[0] for c in CASES])
 def test_bad_input_is_one_line_exit_2_quickly(tmp_path, case):

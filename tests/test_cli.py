@@ -21,6 +21,7 @@ def test_version_and_help(cli):
         assert "Usage" in result.stdout
 
 
+@pytest.mark.slow  # starts a process
 def test_help_imports_no_heavy_modules():
     code = ("import sys; from squidctl.cli import main\n"
             "try:\n    main(['--help'])\nexcept SystemExit:\n    pass\n"
@@ -134,6 +135,7 @@ def test_bad_params_file_is_one_line_exit_2(cli, tmp_path, text, words):
     _assert_one_line_error(cli("params", "show", "--params", str(path)), *words)
 
 
+@pytest.mark.slow  # starts the console script
 def test_console_script_errors_without_traceback(tmp_path):
     out = subprocess.run(["squidctl", "brake", "translational", "--chart", "ch3"],
                          capture_output=True, text=True)
@@ -171,6 +173,7 @@ def test_an_unwritable_output_path_is_one_line_before_any_work(cli, tmp_path):
     assert not (tmp_path / "points.csv").exists()  # nothing was run
 
 
+@pytest.mark.slow  # a board on the wall clock
 def test_a_wrong_signing_key_is_named_as_such():
     """issue 24, item 10: with a key the board does not share, `board wave` said "no answer
     (is the board running there?)"; the board answers, signed, and our check fails."""

@@ -11,6 +11,7 @@ import pytest
 from sim.params import load_params
 
 
+@pytest.mark.slow  # starts a process
 def test_help_lists_sim_without_loading_the_numerics():
     code = ("import sys, squidctl.cli; "
             "print(any(m in sys.modules for m in ('numba', 'scipy', 'matplotlib', 'sim.sixdof')))")

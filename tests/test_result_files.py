@@ -13,6 +13,8 @@ from sim.errors import InputError, SquidError
 from sim.resultfile import END_LINE, StreamedFile, require_complete, write_atomic
 from sim.scenario import builtin_scenario, read_csv, run_scenario
 
+pytestmark = pytest.mark.slow  # runs the console script and signals it (tests/conftest.py)
+
 SQUIDCTL = shutil.which("squidctl")
 
 
@@ -43,7 +45,6 @@ def test_a_run_streams_its_rows_and_reads_back(tmp_path):
     assert [p.name for p in tmp_path.iterdir()] and not list(tmp_path.glob(".*tmp"))
 
 
-@pytest.mark.slow
 @pytest.mark.skipif(SQUIDCTL is None, reason="the squidctl console script is not installed")
 def test_sigint_during_sim_run_keeps_the_old_file_and_leaves_no_complete_partial(tmp_path):
     out = tmp_path / "run.csv"

@@ -6,9 +6,13 @@ from __future__ import annotations
 import math
 import time
 
+import pytest
+
 from protocols.gcs_bridge import DEFAULT_HOME
 from protocols.gcs_params import BRIDGE_PARAMS, VEHICLE_PARAM_IDS
 from tests.support.ground import mavutil, start_bridge, stop_bridge
+
+pytestmark = pytest.mark.slow  # bridges on the wall clock (tests/conftest.py)
 
 
 def _position(client):

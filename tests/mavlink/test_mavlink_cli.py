@@ -14,6 +14,8 @@ from tests.support.ground import Client, mavutil
 from tests.support.net import free_tcp_port as _closed_tcp_port  # nothing listens on it
 from tests.support.net import free_udp_port
 
+pytestmark = pytest.mark.slow  # starts mavlink serve's console script (tests/conftest.py)
+
 
 @pytest.mark.parametrize("args, words", [
     (["--gcs", "udp:127.0.0.1:14550"], "malformed --gcs"),

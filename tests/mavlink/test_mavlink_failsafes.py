@@ -10,6 +10,8 @@ import pytest
 
 from tests.mavlink.failsafe_cases import CASES, run_case
 
+pytestmark = pytest.mark.slow  # sensor-level boards and bridges on the wall clock (tests/conftest.py)
+
 
 @pytest.mark.parametrize("name", ["leak", "battery_low", "pressure", "depth", "pilot", "crash"])
 def test_a_failsafe_acts_within_a_tenth_of_a_second_of_its_timeout(name):

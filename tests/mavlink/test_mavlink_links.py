@@ -7,11 +7,15 @@ import socket
 import threading
 import time
 
+import pytest
+
 from protocols.dialect_module import load
 from protocols.gcs_bridge import GcsBridge, GcsLink
 from protocols.vehicle import connect
 from tests.support.ground import Client, mavutil
 from tests.support.net import free_udp_port
+
+pytestmark = pytest.mark.slow  # bridges on the wall clock (tests/conftest.py)
 
 
 def _serve(link_url: str, vehicle="sim"):

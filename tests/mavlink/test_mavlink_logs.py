@@ -14,6 +14,8 @@ from protocols.tlog import TlogWriter
 from tests.support.ground import mavutil, start_bridge, stop_bridge
 from tests.support.net import free_udp_port
 
+pytestmark = pytest.mark.slow  # bridges on the wall clock, mavlink serve's console script (tests/conftest.py)
+
 
 def test_the_bridge_logs_both_directions_and_mavlogdump_reads_it(tmp_path):
     path = tmp_path / "run.tlog"

@@ -10,6 +10,8 @@ import pytest
 
 from tests.support.ground import mavutil
 
+pytestmark = pytest.mark.slow  # bridges on the wall clock (tests/conftest.py)
+
 
 def _set_mode(client, number):
     """DO_SET_MODE, resent as a ground station does (MAVLink's command protocol): on a loaded
@@ -57,7 +59,6 @@ def test_poshold_holds_the_point(served):
     assert abs(p1.x - p0.x) < 0.02 and abs(p1.y - p0.y) < 0.02 and abs(p1.z - p0.z) < 0.02
 
 
-@pytest.mark.slow
 def test_guided_goes_to_a_position_target(served):
     mu = mavutil()
     c = served.client

@@ -6,8 +6,12 @@ from __future__ import annotations
 
 import time
 
+import pytest
+
 from protocols.vehicle import in_process_sensor_board
 from tests.support.ground import mavutil, start_bridge, stop_bridge
+
+pytestmark = pytest.mark.slow  # sensor-level boards and bridges on the wall clock (tests/conftest.py)
 
 
 def _motor_test(client, output, throttle_type, value, test_type=2):

@@ -12,6 +12,8 @@ from protocols.gcs_params import apply_param_file, read_param_file
 from tests.support.ground import start_bridge, stop_bridge
 from tests.support.net import free_udp_port
 
+pytestmark = pytest.mark.slow  # bridges on the wall clock (tests/conftest.py)
+
 
 def _read_all(client, count, timeout=4.0):
     client.conn.mav.param_request_list_send(1, 1)

@@ -8,9 +8,13 @@ from __future__ import annotations
 import threading
 import time
 
+import pytest
+
 from protocols.sensors.simulated import SensorConfig
 from protocols.vehicle import in_process_sensor_board
 from tests.support.ground import mavutil, start_bridge, stop_bridge
+
+pytestmark = pytest.mark.slow  # sensor-level boards and bridges on the wall clock (tests/conftest.py)
 
 
 def _set_mode(client, number):

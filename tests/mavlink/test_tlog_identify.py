@@ -20,6 +20,8 @@ from sim.params import load_preset
 from tests.support.ground import start_bridge, stop_bridge
 from tests.support.net import free_udp_port
 
+pytestmark = pytest.mark.slow  # bridges on the wall clock (tests/conftest.py)
+
 MSG_LOCAL_POSITION_NED = 32
 TTL_S = 0.6  # FS_PILOT_TIMEOUT set for the recording: a short flight still shows the expiry
 # two waves that turn, dive and roll: every axis of the conversion moves

@@ -29,6 +29,8 @@ from sim.commands import FinCommand, FinWave
 from tests.support.boards import ROOT, board_process
 from tests.support.boards import ready_line as _first_line
 
+pytestmark = pytest.mark.slow  # starts board emulate processes (tests/conftest.py)
+
 
 def _start_emulator(*args):
     return board_process("emulate", *args, "--events", "--duration", "60")

@@ -7,6 +7,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.slow  # fuzzes the codec and the board in processes (tests/conftest.py)
+
 _PATH = Path(__file__).resolve().parents[2] / "benchmarks" / "protocol_fuzz.py"
 _spec = importlib.util.spec_from_file_location("protocol_fuzz", _PATH)
 fuzz = importlib.util.module_from_spec(_spec)

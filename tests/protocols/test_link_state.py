@@ -11,6 +11,8 @@ from protocols.transport import LoopPair
 from protocols.vehicle import LINK_LOST_AFTER_S, BoardVehicle, LinkLostError, connect
 from sim.errors import InputError
 
+pytestmark = pytest.mark.slow  # boards on the wall clock (tests/conftest.py)
+
 
 def test_a_silent_board_is_reported_lost_never_current():
     with connect("loop://") as v:

@@ -13,6 +13,8 @@ from protocols import transport as tr
 from sim.errors import InputError
 from tests.support.net import free_tcp_port as free_port
 
+pytestmark = pytest.mark.slow  # opens ptys, sockets and the CLI in processes (tests/conftest.py)
+
 
 @pytest.mark.parametrize("url, message", [
     ("socket://127.0.0.1", "malformed URL"),

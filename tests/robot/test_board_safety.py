@@ -164,7 +164,6 @@ def test_one_huge_sim_step_and_silence_fins_flat_within_half_a_second(cap, monke
         link.close()
 
 
-@pytest.mark.slow
 def test_ready_line_only_when_the_emulator_answers(tmp_path):
     """With an empty numba cache the 6-DOF kernels compile for seconds; ``board arm`` right
     after the URL line must still succeed."""

@@ -10,6 +10,8 @@ import subprocess
 
 import pytest
 
+pytestmark = pytest.mark.slow  # starts board emulate (tests/conftest.py)
+
 
 def _rows(result):
     assert result.exit_code == 0, result.stderr

@@ -86,7 +86,7 @@ def test_auto_brake_at_the_current_point_says_it_cannot_stop_there():
     assert brake["stop_distance_m"] == pytest.approx(brake["predicted_distance_m"], rel=0.02)
 
 
-@pytest.mark.slow
+@pytest.mark.slow  # a long physics run: 260 s of model time
 def test_a_4_m_square_of_waypoints_at_0_2_m_s():
     result = _run("waypoints", duration_s=260.0)["waypoints"]
     assert result["reached_all"]

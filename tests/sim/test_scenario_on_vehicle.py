@@ -4,6 +4,8 @@ import json
 
 import pytest
 
+pytestmark = pytest.mark.slow  # starts board emulate (tests/conftest.py)
+
 SCENARIO = """
 name = "brake"
 dt = 0.01

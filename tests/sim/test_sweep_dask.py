@@ -4,6 +4,8 @@ import json
 
 import pytest
 
+pytestmark = pytest.mark.slow  # starts a dask LocalCluster (tests/conftest.py)
+
 distributed = pytest.importorskip("distributed")
 
 

@@ -6,5 +6,6 @@
 * :mod:`tests.support.ground` -- ground stations: pymavlink's mavutil against ``mavlink serve``
   (a bridge in a thread), and a pilot station sending MANUAL_CONTROL;
 * :mod:`tests.support.fakes` -- the hardware's far sides (Maestro and Dynamixel ptys, I2C buses);
-* :mod:`tests.support.input_sink` -- what an input device feeds, recorded.
+* :mod:`tests.support.input_sink` -- what an input device feeds, recorded;
+* :mod:`tests.support.marks` -- a folder's conftest marking all of it slow.
 """

@@ -111,6 +111,7 @@ def test_bad_pilot_urls(url, words):
         parse_pilot_url(url)
 
 
+@pytest.mark.slow  # a session paced to the wall clock
 def test_a_ground_station_drives_a_paced_session_and_its_silence_stops_the_fins():
     """The whole path over 127.0.0.1: the station streams full ahead at 20 Hz; disarmed,
     nothing moves; its arm command arms (ACK accepted), the fins swim; 0.5 s after its last
@@ -159,7 +160,7 @@ def test_a_ground_station_drives_a_paced_session_and_its_silence_stops_the_fins(
     assert acks == [0]
 
 
-@pytest.mark.slow
+@pytest.mark.slow  # a session paced to the wall clock, from the CLI
 def test_teleop_pilot_headless_from_the_cli(cli):
     """`teleop --pilot udpin:... --duration` runs headless, paced, and ends flat and disarmed."""
     import json

@@ -11,6 +11,8 @@ import pytest
 from sim.realtime import read_log
 from tests.support.boards import board_process, ready_line
 
+pytestmark = pytest.mark.slow  # drives teleop in a terminal (pexpect) (tests/conftest.py)
+
 SQUIDCTL = shutil.which("squidctl")
 
 
@@ -253,7 +255,6 @@ def _emulator(*extra):
     return process, url
 
 
-@pytest.mark.slow
 @pytest.mark.skipif(SQUIDCTL is None, reason="the squidctl console script is not installed")
 @pytest.mark.parametrize("mode", [(), ("--no-lockstep",)], ids=["lockstep", "own-clock"])
 def test_the_screen_says_link_lost_within_a_second_of_the_board_dying(tmp_path, mode):
