@@ -5,9 +5,10 @@
   pymavlink ground station (tests.support.ground), stopped and closed after the test.
 
 Slow tests.  The inner loop is ``pytest -m "not slow"`` (under a minute on 2 cores); CI runs
-everything.  Slow are the CFD, the long physics runs, and every test that starts processes or
-terminals or runs on the wall clock (bridges, boards, sensor-level boards: their timing is
-real time, so they cost seconds and are the first to wobble under load).
+everything.  Slow are the CFD, the long physics runs (over ~2 s on one core), and every test
+that starts processes or terminals or runs on the wall clock (bridges, boards, sensor-level
+boards: their timing is real time, so they cost seconds and are the first to wobble under
+load).
 
 They are marked one way, ``pytest.mark.slow``, written where the tests are: on a test
 (``@pytest.mark.slow  # why``), on a module (``pytestmark = pytest.mark.slow  # why``: a new

@@ -53,6 +53,7 @@ STRAIGHT_TURN_BRAKE = [(15.0, FinCommand.both(1.0, 45.0)),
                        (4.0, FinCommand.both(0.0))]
 
 
+@pytest.mark.slow  # a long physics run (over 2 s on one core)
 def test_imu_and_depth_give_surge_speed_depth_and_attitude():
     times, truth, estimates = _fly(STRAIGHT_TURN_BRAKE)
     mean = np.array([e.mean for e in estimates])
@@ -102,6 +103,7 @@ def test_truth_and_unknown_estimates_say_what_they_are():
     assert np.all(np.isnan(u.state_or_nan()))
 
 
+@pytest.mark.slow  # a long physics run (over 2 s on one core)
 def test_the_filter_survives_many_turns_in_place():
     """The heading is unwrapped through several turns (the sigma points must not fold it)."""
     times, truth, estimates = _fly([(40.0, FinCommand.differential(1.0, -1.0, 45.0))])

@@ -42,6 +42,7 @@ def test_heading_step_of_90_degrees_at_0_2_m_s(seed, factor):
     assert abs(heading["steady_error"]) < 0.5
 
 
+@pytest.mark.slow  # a long physics run (over 2 s on one core)
 @pytest.mark.parametrize("seed, factor", [(None, 1.0), (1, 2.0)])
 def test_depth_step_of_1_m(seed, factor):
     depth = _run("depth-step", seed, duration_s=90.0)["depth_m"]
@@ -49,6 +50,7 @@ def test_depth_step_of_1_m(seed, factor):
     assert abs(depth["steady_error"]) <= 0.01 * factor
 
 
+@pytest.mark.slow  # a long physics run (over 2 s on one core)
 def test_depth_held_in_a_current():
     c = 0.05 / math.sqrt(2)
     depth = _run("depth-step", 2, duration_s=150.0, current=(c, c, 0.0), depth_m=0.0)["depth_m"]

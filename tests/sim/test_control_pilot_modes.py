@@ -33,6 +33,7 @@ def test_mode_numbers_and_refusals():
     assert modes.go_to(1.0, 0.0, 0.0, np.zeros(12), 0.0) == "a position target needs GUIDED mode"
 
 
+@pytest.mark.slow  # a long physics run (over 2 s on one core)
 def test_alt_hold_holds_depth_and_throttle_moves_it():
     sim = Simulator()
     state = np.zeros(12)
