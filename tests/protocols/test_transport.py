@@ -235,8 +235,12 @@ def test_cli_import_does_not_load_pymavlink():
     import subprocess
     import sys
 
+    # the one protocols module the CLI loads at start-up is the servo driver registry: plain
+    # strings, for board serve's --servos help (protocols/servos/registry.py)
+    allowed = ("protocols", "protocols.servos", "protocols.servos.registry")
     code = ("import sys, squidctl.cli; "
-            "bad = [m for m in sys.modules if m.startswith(('pymavlink', 'protocols', 'serial'))]; "
+            "bad = [m for m in sys.modules if m.startswith(('pymavlink', 'protocols', 'serial', "
+            f"'numpy')) and m not in {allowed!r}]; "
             "print(bad); sys.exit(1 if bad else 0)")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=30)
     assert r.returncode == 0, r.stdout + r.stderr
