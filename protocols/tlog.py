@@ -16,6 +16,7 @@ from __future__ import annotations
 import os
 import struct
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 from sim.errors import InputError
@@ -182,80 +183,104 @@ def read_tlog_on_vehicle_clock(path: str | Path, params, sample_s: float | None 
     InputError (one line) for a file that is not a tlog, one without ATTITUDE or
     LOCAL_POSITION_NED (the bridge sends the position only with a position source), one
     without fin commands, or with a gap in the pose."""
-    import math
-
-    import numpy as np
-
-    from sim import sixdof
-    from sim.envelope import envelope_for
     from sim.flightlog import FlightLog
 
-    from .dialect_module import load
-    from .frames import ned_to_sim
-    from .gcs_core import Failsafes
-    from .messages import FinWaveSet
+    frames = _VehicleFrames.read(path)
+    board_time = _clock_map(frames.att)
+    timeline, disarms = _command_timeline(frames, board_time, params, path)
+    time_s, pose = _pose_on_grid(frames, timeline, disarms, sample_s, path)
+    commands = _commands_on(time_s, timeline, params)
+    return float(time_s[0]), FlightLog(str(path), time_s - time_s[0], pose, commands, None)
 
-    records = tlog_records(path)
-    mav = load().MAVLink(None)
-    decoded = []
-    for stamp, frame in records:
-        try:
-            decoded.append((stamp, mav.decode(bytearray(frame))))
-        except Exception:  # a message of another dialect (ardupilotmega's EKF_STATUS_REPORT)
-            continue
-    if not decoded:
-        raise InputError(f"{path}: no MAVLink frame in the log")
-    senders: dict[int, int] = {}
-    for _, msg in decoded:
-        if msg.get_type() == "ATTITUDE":
-            senders[msg.get_srcSystem()] = senders.get(msg.get_srcSystem(), 0) + 1
-    if not senders:
-        raise InputError(f"{path}: no ATTITUDE in the log: not a vehicle's telemetry (record "
-                         "it with `mavlink serve --tlog FILE`)")
-    vehicle = max(senders, key=senders.get)
 
-    att, pos, waves, events = [], [], [], []
-    ttl = Failsafes().pilot_timeout_s
-    arm_request = None
-    for stamp, msg in decoded:
-        kind = msg.get_type()
-        ours = msg.get_srcSystem() == vehicle
-        if ours and kind == "ATTITUDE":
-            att.append((stamp, msg.time_boot_ms / 1000.0, msg.roll, msg.pitch, msg.yaw))
-        elif ours and kind == "LOCAL_POSITION_NED":
-            pos.append((msg.time_boot_ms / 1000.0, msg.x, msg.y, msg.z))
-        elif ours and kind == "HEARTBEAT" and msg.type != 6:  # 6: a GCS's
-            events.append((stamp, "state", (bool(msg.base_mode & MAV_MODE_FLAG_SAFETY_ARMED),
-                                            msg.custom_mode == ARDUSUB_MANUAL)))
-        elif ours and kind == "COMMAND_ACK" and msg.command == MAV_CMD_COMPONENT_ARM_DISARM:
-            if msg.result == 0 and arm_request is not None:
-                events.append((stamp, "arm", arm_request))
-        elif ours and kind == "PARAM_VALUE" and _param_id(msg.param_id) == "FS_PILOT_TIMEOUT":
-            ttl = float(msg.param_value)
-        elif not ours and getattr(msg, "target_system", None) == vehicle:
-            if kind == "SQUID_FIN_WAVE":
-                waves.append((stamp, FinWaveSet(
-                    msg.right_freq, msg.right_amplitude, msg.right_center, msg.right_wave_number,
-                    msg.left_freq, msg.left_amplitude, msg.left_center, msg.left_wave_number)))
-                events.append((stamp, "wave", len(waves) - 1))
-            elif kind == "COMMAND_LONG" and msg.command == MAV_CMD_COMPONENT_ARM_DISARM:
-                arm_request = msg.param1 == 1.0
-            elif kind == "RC_CHANNELS_OVERRIDE":
-                events.append((stamp, "sticks", None))
-        elif not ours and kind == "MANUAL_CONTROL" and msg.target == vehicle:
-            events.append((stamp, "sticks", None))
-    if not pos:
-        raise InputError(f"{path}: no LOCAL_POSITION_NED from vehicle {vehicle}: the bridge "
-                         "sends it only with a position source -- record against a board with "
-                         "one (the simulated board: enable [position] in its sensor file, "
-                         "`board emulate --sensors sim:FILE`)")
-    if not waves:
-        raise InputError(f"{path}: no fin commands: no SQUID_FIN_WAVE was sent to vehicle "
-                         f"{vehicle} (a stick-flown log, MANUAL_CONTROL, is not read: its fins "
-                         "follow the bridge's stick mapping); fly the plan's commands as "
-                         "SQUID_FIN_WAVE (docs/identify.md)")
+@dataclass
+class _VehicleFrames:
+    """What the tlog says of the vehicle (the system that sends ATTITUDE): its ATTITUDE
+    (log stamp, vehicle time, roll, pitch, yaw) and LOCAL_POSITION_NED (vehicle time, x, y, z)
+    frames, the GCS's SQUID_FIN_WAVE (log stamp, wave), and the events that decide which wave
+    is in force (log stamp, 'state' | 'arm' | 'wave' | 'sticks', value), with the pilot
+    timeout the log last set."""
 
-    # the log's wall-clock stamps -> the vehicle's clock (a line: two clocks, a slow drift)
+    vehicle: int
+    att: list
+    pos: list
+    waves: list
+    events: list
+    ttl: float
+
+    @classmethod
+    def read(cls, path) -> _VehicleFrames:
+        from .dialect_module import load
+        from .gcs_core import Failsafes
+        from .messages import FinWaveSet
+
+        mav = load().MAVLink(None)
+        decoded = []
+        for stamp, frame in tlog_records(path):
+            try:
+                decoded.append((stamp, mav.decode(bytearray(frame))))
+            except Exception:  # a message of another dialect (ardupilotmega's EKF_STATUS_REPORT)
+                continue
+        if not decoded:
+            raise InputError(f"{path}: no MAVLink frame in the log")
+        senders: dict[int, int] = {}
+        for _, msg in decoded:
+            if msg.get_type() == "ATTITUDE":
+                senders[msg.get_srcSystem()] = senders.get(msg.get_srcSystem(), 0) + 1
+        if not senders:
+            raise InputError(f"{path}: no ATTITUDE in the log: not a vehicle's telemetry (record "
+                             "it with `mavlink serve --tlog FILE`)")
+        vehicle = max(senders, key=senders.get)
+
+        out = cls(vehicle, [], [], [], [], Failsafes().pilot_timeout_s)
+        arm_request = None
+        for stamp, msg in decoded:
+            kind = msg.get_type()
+            ours = msg.get_srcSystem() == vehicle
+            if ours and kind == "ATTITUDE":
+                out.att.append((stamp, msg.time_boot_ms / 1000.0, msg.roll, msg.pitch, msg.yaw))
+            elif ours and kind == "LOCAL_POSITION_NED":
+                out.pos.append((msg.time_boot_ms / 1000.0, msg.x, msg.y, msg.z))
+            elif ours and kind == "HEARTBEAT" and msg.type != 6:  # 6: a GCS's
+                out.events.append((stamp, "state", (
+                    bool(msg.base_mode & MAV_MODE_FLAG_SAFETY_ARMED),
+                    msg.custom_mode == ARDUSUB_MANUAL)))
+            elif ours and kind == "COMMAND_ACK" and msg.command == MAV_CMD_COMPONENT_ARM_DISARM:
+                if msg.result == 0 and arm_request is not None:
+                    out.events.append((stamp, "arm", arm_request))
+            elif ours and kind == "PARAM_VALUE" and _param_id(msg.param_id) == "FS_PILOT_TIMEOUT":
+                out.ttl = float(msg.param_value)
+            elif not ours and getattr(msg, "target_system", None) == vehicle:
+                if kind == "SQUID_FIN_WAVE":
+                    out.waves.append((stamp, FinWaveSet(
+                        msg.right_freq, msg.right_amplitude, msg.right_center,
+                        msg.right_wave_number, msg.left_freq, msg.left_amplitude,
+                        msg.left_center, msg.left_wave_number)))
+                    out.events.append((stamp, "wave", len(out.waves) - 1))
+                elif kind == "COMMAND_LONG" and msg.command == MAV_CMD_COMPONENT_ARM_DISARM:
+                    arm_request = msg.param1 == 1.0
+                elif kind == "RC_CHANNELS_OVERRIDE":
+                    out.events.append((stamp, "sticks", None))
+            elif not ours and kind == "MANUAL_CONTROL" and msg.target == vehicle:
+                out.events.append((stamp, "sticks", None))
+        if not out.pos:
+            raise InputError(f"{path}: no LOCAL_POSITION_NED from vehicle {vehicle}: the bridge "
+                             "sends it only with a position source -- record against a board "
+                             "with one (the simulated board: enable [position] in its sensor "
+                             "file, `board emulate --sensors sim:FILE`)")
+        if not out.waves:
+            raise InputError(f"{path}: no fin commands: no SQUID_FIN_WAVE was sent to vehicle "
+                             f"{vehicle} (a stick-flown log, MANUAL_CONTROL, is not read: its "
+                             "fins follow the bridge's stick mapping); fly the plan's commands "
+                             "as SQUID_FIN_WAVE (docs/identify.md)")
+        return out
+
+
+def _clock_map(att):
+    """The log's wall-clock stamps -> the vehicle's clock: a line (two clocks, a slow drift)
+    fitted over the vehicle's ATTITUDE frames, refitted without the frames more than 3 σ off."""
+    import numpy as np
+
     a = np.array([(row[0], row[1]) for row in att])
     wall0 = a[0, 0]
     slope, offset = np.polyfit(a[:, 0] - wall0, a[:, 1], 1)
@@ -266,13 +291,22 @@ def read_tlog_on_vehicle_clock(path: str | Path, params, sample_s: float | None 
     def board_time(stamp: float) -> float:
         return float(offset + slope * (stamp - wall0))
 
-    # the fin command in force at each event on the vehicle's clock (the bridge's rules)
+    return board_time
+
+
+def _command_timeline(frames: _VehicleFrames, board_time, params, path):
+    """The fin command in force from each event on, by the bridge's rules: [(vehicle time,
+    the wave or None, held until)], and the vehicle times of the disarms."""
+    import math
+
+    from sim.envelope import envelope_for
+
     envelope = envelope_for(params)
     armed = manual = False
-    held: tuple[float, FinWaveSet] | None = None
-    timeline: list[tuple[float, FinWaveSet | None, float]] = []  # (from, wave, held until)
+    held = None
+    timeline: list = []
     disarms: list[float] = []
-    for stamp, kind, value in sorted(events, key=lambda e: e[0]):
+    for stamp, kind, value in sorted(frames.events, key=lambda e: e[0]):
         t = board_time(stamp)
         if armed and ((kind == "state" and not value[0]) or (kind == "arm" and not value)):
             disarms.append(t)
@@ -287,7 +321,7 @@ def read_tlog_on_vehicle_clock(path: str | Path, params, sample_s: float | None 
         elif kind == "sticks":
             held = None
         elif kind == "wave":
-            wave = waves[value][1]
+            wave = frames.waves[value][1]
             ok = armed and manual and wave.problem() is None and all(
                 envelope.wave_problem(side, w.freq_hz, w.amplitude_deg, w.center_deg,
                                       w.wave_number) is None
@@ -297,12 +331,22 @@ def read_tlog_on_vehicle_clock(path: str | Path, params, sample_s: float | None 
         if not armed or not manual:
             held = None
         timeline.append((t, None if held is None else held[1],
-                         math.inf if held is None else held[0] + ttl))
+                         math.inf if held is None else held[0] + frames.ttl))
     if not any(w is not None for _, w, _ in timeline):
         raise InputError(f"{path}: no fin command was in force: every SQUID_FIN_WAVE came while "
-                         f"vehicle {vehicle} was disarmed or not in MANUAL")
+                         f"vehicle {frames.vehicle} was disarmed or not in MANUAL")
+    return timeline, disarms
 
-    p = np.array(pos)
+
+def _pose_on_grid(frames: _VehicleFrames, timeline, disarms, sample_s, path):
+    """(the grid's times, the pose on it): the vehicle's positions and angles in the model's
+    frames, interpolated onto one row per LOCAL_POSITION_NED interval (or ``sample_s``), from
+    1 s before the first command in force to the first disarm after it."""
+    import numpy as np
+
+    from .frames import ned_to_sim
+
+    p = np.array(frames.pos)
     order = np.argsort(p[:, 0], kind="stable")
     p = p[order]
     step = float(np.median(np.diff(p[:, 0]))) if sample_s is None else float(sample_s)
@@ -310,10 +354,11 @@ def read_tlog_on_vehicle_clock(path: str | Path, params, sample_s: float | None 
         raise InputError(f"{path}: LOCAL_POSITION_NED has no time steps")
     if sample_s is None:
         step = round(step, 3)  # the bridge's interval (a whole number of loop ticks)
+    att_t = np.array([row[1] for row in frames.att])
     gaps = np.diff(p[:, 0])
     first_wave = min(t for t, w, _ in timeline if w is not None)
-    t0 = max(p[0, 0], a[0, 1], first_wave - 1.0)  # from just before the first command
-    t1 = min(p[-1, 0], a[-1, 1])
+    t0 = max(p[0, 0], att_t[0], first_wave - 1.0)  # from just before the first command
+    t1 = min(p[-1, 0], att_t[-1])
     # to the first disarm after it: the bridge's estimator takes a disarmed vehicle to rest at
     # the surface (its pressure then calibrates the surface), so from then on its pose is not
     # the vehicle's (a board that coasts at depth after the disarm, the emulator, shows it)
@@ -327,15 +372,25 @@ def read_tlog_on_vehicle_clock(path: str | Path, params, sample_s: float | None 
     if len(time_s) < 20:
         raise InputError(f"{path}: {len(time_s)} rows of pose is too short a log to identify "
                          "anything from")
-    earth = np.array([ned_to_sim((0.0,) * 6, (x, y, z, 0.0, 0.0, 0.0))[:3] for _, x, y, z in pos])
-    earth = earth[order]
+    earth = np.array([ned_to_sim((0.0,) * 6, (x, y, z, 0.0, 0.0, 0.0))[:3]
+                      for _, x, y, z in frames.pos])[order]
     angles = np.array([ned_to_sim((r, pt, y, 0.0, 0.0, 0.0), (0.0,) * 6)[3:6]
-                       for _, _, r, pt, y in att])
-    att_t = a[:, 1]
+                       for _, _, r, pt, y in frames.att])
     att_order = np.argsort(att_t, kind="stable")
     angles = np.unwrap(angles[att_order], axis=0)
     pose = np.column_stack([np.interp(time_s, p[:, 0], earth[:, i]) for i in range(3)]
                            + [np.interp(time_s, att_t[att_order], angles[:, i]) for i in range(3)])
+    return time_s, pose
+
+
+def _commands_on(time_s, timeline, params):
+    """Each row's command: the wave in force at the middle of the interval ending at the row
+    (flat where none), in the kernels' layout (angles in rad, caudal 0, BG the set's)."""
+    import math
+
+    import numpy as np
+
+    from sim import sixdof
 
     commands = np.zeros((len(time_s), sixdof.N_COMMAND))
     commands[:, sixdof.C_BG] = params.bg_m
@@ -354,7 +409,7 @@ def read_tlog_on_vehicle_clock(path: str | Path, params, sample_s: float | None 
         commands[k, sixdof.C_NL] = wave.left_freq_hz
         commands[k, sixdof.C_AMP_L] = math.radians(wave.left_amplitude_deg)
         commands[k, sixdof.C_CEN_L] = math.radians(wave.left_center_deg)
-    return float(time_s[0]), FlightLog(str(path), time_s - time_s[0], pose, commands, None)
+    return commands
 
 
 def _param_id(raw) -> str:
