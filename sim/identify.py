@@ -772,39 +772,9 @@ def identify(logs: list[FlightLog], params: VehicleParams, chart, keys: list[str
         offset_std[offset_logs] = std_all[k:]
         offset_correlation = np.full((len(logs), k), np.nan)
         offset_correlation[offset_logs] = correlation_all[k:, :k]
-        for i, log in enumerate(logs):
-            name = Path(log.name).name
-            if not shown[i]:
-                warnings.append(f"the heading offset of {name} is not excited by it (it shows "
-                                "only where the vehicle moves horizontally through the water, "
-                                "against the positions, and it does not): kept at 0")
-                continue
-            half = math.degrees(1.96 * offset_std[i])
-            if not half <= OFFSET_LOOSE_DEG:
-                warnings.append(f"the heading offset of {name} is barely determined (±{half:.3g}° "
-                                "at 95%): it shows only where the vehicle moves through the "
-                                "water horizontally (surge or sway), against the positions")
-            for j, key in enumerate(keys):
-                if abs(offset_correlation[i, j]) > INSEPARABLE:
-                    warnings.append(f"the heading offset of {name} and {key} are correlated "
-                                    f"{offset_correlation[i, j]:+.3f}: this log cannot separate "
-                                    "them (add turns, so it moves along more headings)")
-    for i in range(len(keys)):
-        for j in range(i + 1, len(keys)):
-            if abs(correlation[i, j]) > INSEPARABLE:
-                warnings.append(f"{keys[i]} and {keys[j]} are correlated {correlation[i, j]:+.3f}:"
-                                " these logs cannot separate them (add excitation, "
-                                "`squidctl sim excite`, or fix one)")
-    ratio = (1.0 / replayer.weights) / np.maximum(data.noise, 1e-12)
-    if np.any(ratio > 2.0):
-        worst = int(np.argmax(ratio))
-        warnings.append(f"the replay misses the {POSE_LABELS[worst]} log by {ratio[worst]:.1f}× its "
-                        "noise (the smoother's estimate): the model lacks something these logs "
-                        "show — estimate more coefficients, or check the log")
-    for i, key in enumerate(keys):
-        if std[i] > 0.5 * max(abs(values[i]), 1e-12):
-            warnings.append(f"{key} is barely determined by these logs (±{1.96 * std[i]:.3g} at "
-                            f"95%)")
+        warnings += _offset_warnings(logs, shown, offset_std, offset_correlation, keys)
+    warnings += _coefficient_warnings(keys, values, std, correlation,
+                                      (1.0 / replayer.weights) / np.maximum(data.noise, 1e-12))
     names = ", ".join(Path(log.name).name for log in logs)
     fitted_params, fitted_chart = fitted_sets(params, chart, keys, values, std, names)
     p_fit = apply_values(p0, keys, values, params)
@@ -819,6 +789,54 @@ def identify(logs: list[FlightLog], params: VehicleParams, chart, keys: list[str
         time.perf_counter() - started, message,
         [log.name for log in logs], fitted_params, fitted_chart, warnings, skipped, offsets,
         first_offsets, offset_std, offset_correlation)
+
+
+def _offset_warnings(logs, shown, offset_std, offset_correlation, keys) -> list[str]:
+    """What the fit says of each log's heading offset: not excited (kept at 0), barely
+    determined, or inseparable from a coefficient."""
+    warnings = []
+    for i, log in enumerate(logs):
+        name = Path(log.name).name
+        if not shown[i]:
+            warnings.append(f"the heading offset of {name} is not excited by it (it shows "
+                            "only where the vehicle moves horizontally through the water, "
+                            "against the positions, and it does not): kept at 0")
+            continue
+        half = math.degrees(1.96 * offset_std[i])
+        if not half <= OFFSET_LOOSE_DEG:
+            warnings.append(f"the heading offset of {name} is barely determined (±{half:.3g}° "
+                            "at 95%): it shows only where the vehicle moves through the "
+                            "water horizontally (surge or sway), against the positions")
+        for j, key in enumerate(keys):
+            if abs(offset_correlation[i, j]) > INSEPARABLE:
+                warnings.append(f"the heading offset of {name} and {key} are correlated "
+                                f"{offset_correlation[i, j]:+.3f}: this log cannot separate "
+                                "them (add turns, so it moves along more headings)")
+    return warnings
+
+
+def _coefficient_warnings(keys, values, std, correlation, miss_ratio) -> list[str]:
+    """What the fit says of the coefficients: pairs the logs cannot separate, a replay that
+    misses a pose channel by more than twice the smoother's noise (``miss_ratio``: the fit's
+    residual σ over it, per channel), and coefficients barely determined."""
+    warnings = []
+    for i in range(len(keys)):
+        for j in range(i + 1, len(keys)):
+            if abs(correlation[i, j]) > INSEPARABLE:
+                warnings.append(f"{keys[i]} and {keys[j]} are correlated {correlation[i, j]:+.3f}:"
+                                " these logs cannot separate them (add excitation, "
+                                "`squidctl sim excite`, or fix one)")
+    if np.any(miss_ratio > 2.0):
+        worst = int(np.argmax(miss_ratio))
+        warnings.append(f"the replay misses the {POSE_LABELS[worst]} log by "
+                        f"{miss_ratio[worst]:.1f}× its noise (the smoother's estimate): the model "
+                        "lacks something these logs show — estimate more coefficients, or check "
+                        "the log")
+    for i, key in enumerate(keys):
+        if std[i] > 0.5 * max(abs(values[i]), 1e-12):
+            warnings.append(f"{key} is barely determined by these logs (±{1.96 * std[i]:.3g} at "
+                            f"95%)")
+    return warnings
 
 
 def fitted_sets(params: VehicleParams, chart, keys: list[str], values: np.ndarray,
