@@ -35,7 +35,8 @@ in-process simulator is advanced by exactly ``1/(rate_hz·dt)`` model steps per 
 Between ticks the Pacer's sleep is a ``select`` on the GCS socket, so input is handled
 within milliseconds of arrival.
 
-GCS links (:func:`parse_gcs_url`): ``udpout:HOST:PORT`` (send to a GCS listening there, the
+GCS links (:class:`protocols.transport.GcsLink`, the schemes of ``transport.GCS_SCHEMES``,
+re-exported here with :func:`parse_gcs_url`): ``udpout:HOST:PORT`` (send to a GCS listening there, the
 QGC/MAVProxy default 127.0.0.1:14550), ``udpin:HOST:PORT`` (listen; answer the last sender),
 ``tcpin:HOST:PORT`` (listen; one GCS at a time).  HOST defaults to 127.0.0.1: nothing listens
 on another interface unless its address is written out.
@@ -44,9 +45,7 @@ on another interface unless its address is written out.
 from __future__ import annotations
 
 import math
-import re
 import select
-import socket
 import threading
 import time
 from dataclasses import dataclass, field
@@ -57,6 +56,7 @@ from sim.states import IPHI, IR, ITHETA, IU, IZ
 from . import gcs_core as core
 from .frames import sim_to_ned
 from .gcs_params import ParamTable
+from .transport import GcsLink, parse_gcs_url  # noqa: F401 - the CLI's and tests' names
 from .vehicle import STALE_AFTER_S, Clock, LinkLostError
 
 # Osaka University's towing tank (Department of Naval Architecture and Ocean Engineering,
@@ -164,122 +164,6 @@ def _verifying_first(mavlink_class):
             return super().check_signature(msgbuf, src_system, src_component)
 
     return VerifyingFirst
-
-
-# --- GCS links ------------------------------------------------------------------------------
-_GCS_URL = re.compile(r"^(?P<kind>udpout|udpin|tcpin):(?:(?P<host>[A-Za-z0-9_.\-]*):)?(?P<port>[^:]*)$")
-
-
-def parse_gcs_url(url: str, flag: str = "--gcs", kinds: tuple[str, ...] = ("udpout", "udpin", "tcpin"),
-                  expected: str = "udpout:HOST:PORT, udpin:HOST:PORT or tcpin:HOST:PORT",
-                  ) -> tuple[str, str, int]:
-    """(kind, host, port) of a ground-station URL given to ``flag`` (--gcs; teleop's --pilot
-    allows fewer ``kinds``); InputError if malformed.  An omitted or empty host is 127.0.0.1;
-    port 0 (listeners only) picks a free port."""
-    m = _GCS_URL.match(url.strip())
-    if not m or m.group("kind") not in kinds:
-        raise InputError(f"malformed {flag} {url!r}: expected {expected}")
-    kind, host, port_text = m.group("kind"), m.group("host") or "127.0.0.1", m.group("port")
-    lowest = 1 if kind == "udpout" else 0
-    if not port_text.isdigit() or not lowest <= int(port_text) <= 65535:
-        raise InputError(f"malformed {flag} {url!r}: port must be {lowest}-65535, "
-                         f"got {port_text!r}")
-    return kind, host, int(port_text)
-
-
-def _resolve(host: str, url: str) -> str:
-    try:
-        return socket.gethostbyname(host)
-    except (socket.gaierror, UnicodeError):
-        raise InputError(f"unknown host {host!r} in --gcs {url}") from None
-
-
-class GcsLink:
-    """Datagrams or a TCP stream to one ground station; non-blocking."""
-
-    def __init__(self, url: str):
-        self.url = url
-        self.kind, host, port = parse_gcs_url(url)
-        addr = _resolve(host, url)
-        self.peer: tuple[str, int] | None = None
-        self._client: socket.socket | None = None
-        try:
-            if self.kind == "tcpin":
-                self.sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-                self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-                self.sock.bind((addr, port))
-                self.sock.listen(1)
-            else:
-                self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                if self.kind == "udpin":
-                    self.sock.bind((addr, port))
-                else:
-                    # answer on loopback only when the GCS is on loopback
-                    self.sock.bind(("127.0.0.1" if addr.startswith("127.") else "", 0))
-                    self.peer = (addr, port)
-        except OSError as exc:
-            raise InputError(f"cannot open --gcs {url}: {exc.strerror or exc}") from None
-        self.sock.setblocking(False)
-
-    @property
-    def local_port(self) -> int:
-        return self.sock.getsockname()[1]
-
-    def fds(self) -> list[socket.socket]:
-        return [self.sock] + ([self._client] if self._client is not None else [])
-
-    def read(self) -> list[bytes]:
-        out: list[bytes] = []
-        if self.kind == "tcpin":
-            try:
-                client, _ = self.sock.accept()
-                if self._client is not None:
-                    self._client.close()  # the newest GCS wins, as a serial port would
-                client.setblocking(False)
-                self._client = client
-            except (BlockingIOError, InterruptedError):
-                pass
-            if self._client is not None:
-                try:
-                    data = self._client.recv(65536)
-                    if data:
-                        out.append(data)
-                    else:
-                        self._client.close()
-                        self._client = None
-                except (BlockingIOError, InterruptedError):
-                    pass
-                except OSError:
-                    self._client.close()
-                    self._client = None
-            return out
-        for _ in range(256):  # bounded: a flood must not starve the physics
-            try:
-                data, addr = self.sock.recvfrom(65536)
-            except (BlockingIOError, InterruptedError):
-                break
-            except OSError:  # ICMP port unreachable from an earlier send: nobody listening yet
-                continue
-            if self.kind == "udpin":
-                self.peer = addr
-            out.append(data)
-        return out
-
-    def write(self, data: bytes) -> None:
-        try:
-            if self.kind == "tcpin":
-                if self._client is not None:
-                    self._client.send(data)  # a stalled GCS loses frames, never the loop
-            elif self.peer is not None:
-                self.sock.sendto(data, self.peer)
-        except (BlockingIOError, InterruptedError, OSError):
-            pass
-
-    def close(self) -> None:
-        if self._client is not None:
-            self._client.close()
-            self._client = None
-        self.sock.close()
 
 
 class _Writer:

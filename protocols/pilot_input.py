@@ -39,13 +39,7 @@ vehicle to send its joystick to.
 
 from __future__ import annotations
 
-import os
-import socket
-import struct
-import sys
 import time
-
-from sim.errors import InputError
 
 from . import gcs_core as core
 from .gcs_bridge import (
@@ -63,25 +57,17 @@ from .gcs_bridge import (
     MODE_FLAG_MANUAL_INPUT,
     MODE_FLAG_SAFETY_ARMED,
 )
+from .transport import GcsLink, parse_gcs_url
 
 STALE_AFTER_S = 0.5  # a pilot frame older than this is never applied; then the sticks go to 0
 HEARTBEAT_PERIOD_S = 1.0
-_TIMEVAL = struct.Struct("@ll")  # struct timeval: the SO_TIMESTAMP receive time
-# Python's socket module does not name it; Linux's value (asm-generic and x86, arm, mips,
-# sparc alike; parisc differs and falls back to the reading time)
-SO_TIMESTAMP = getattr(socket, "SO_TIMESTAMP",
-                       29 if sys.platform.startswith("linux") and os.uname().machine[:6] != "parisc"
-                       else None)
+PILOT_KINDS = ("udpin", "udpout")  # of protocols.transport.GCS_SCHEMES: datagrams only
 
 
 def parse_pilot_url(url: str) -> tuple[str, str, int]:
     """('udpin' | 'udpout', host, port) of a --pilot URL; InputError if malformed.  An omitted
     host is 127.0.0.1; port 0 (udpin) picks a free port (the --gcs parser's rules)."""
-    from .gcs_bridge import parse_gcs_url
-
-    return parse_gcs_url(url, flag="--pilot", kinds=("udpin", "udpout"),
-                         expected="udpin:HOST:PORT (listen for the ground station) or "
-                                  "udpout:HOST:PORT (send to it)")
+    return parse_gcs_url(url, flag="--pilot", kinds=PILOT_KINDS)
 
 
 class _Writer:
@@ -91,12 +77,7 @@ class _Writer:
         self.pilot = pilot
 
     def write(self, data: bytes) -> None:
-        if self.pilot.peer is None:
-            return
-        try:
-            self.pilot.sock.sendto(bytes(data), self.pilot.peer)
-        except OSError:  # nobody listening yet: a heartbeat lost, never the loop
-            pass
+        self.pilot.link.write(bytes(data))  # nobody listening yet: a heartbeat lost, never the loop
 
 
 class MavlinkPilot:
@@ -110,38 +91,14 @@ class MavlinkPilot:
                  settings: core.PilotSettings | None = None, clock=time.time):
         from .dialect_module import load
 
-        kind, host, port = parse_pilot_url(url)
-        try:
-            addr = socket.gethostbyname(host)
-        except (socket.gaierror, UnicodeError):
-            raise InputError(f"unknown host {host!r} in --pilot {url}") from None
-        self.kind = kind
+        # the kernel stamps each datagram on arrival: a frame's age is known even when the
+        # loop read it late (without the option, a frame is as old as its reading)
+        self.link = GcsLink(url, flag="--pilot", kinds=PILOT_KINDS, timestamps=True)
         self.system_id = system_id
         self.component_id = component_id
         self.settings = settings or core.PilotSettings()
         self.clock = clock
-        self.peer: tuple[str, int] | None = None
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        try:
-            if kind == "udpin":
-                self.sock.bind((addr, port))
-            else:
-                self.sock.bind(("127.0.0.1" if addr.startswith("127.") else "", 0))
-                self.peer = (addr, port)
-        except OSError as exc:
-            self.sock.close()
-            raise InputError(f"cannot open --pilot {url}: {exc.strerror or exc}") from None
-        self.sock.setblocking(False)
-        # the kernel stamps each datagram on arrival: a frame's age is known even when the
-        # loop read it late (without the option, a frame is as old as its reading)
-        self._timestamps = False
-        if SO_TIMESTAMP is not None:
-            try:
-                self.sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMP, 1)
-                self._timestamps = True
-            except OSError:
-                pass
-        self.url = f"{kind}:{addr}:{self.sock.getsockname()[1] if kind == 'udpin' else port}"
+        self.url = self.link.where
         self.mav = load().MAVLink(_Writer(self), srcSystem=system_id, srcComponent=component_id)
         self.mav.robust_parsing = True  # a bad frame is dropped, never raised
         self._buttons = core.PilotButtons(self.settings)  # edge-triggered, brake/stop latch
@@ -158,27 +115,17 @@ class MavlinkPilot:
     def _read(self) -> list[tuple[bytes, float]]:
         """Pending datagrams with their receive times (bounded: a flood must not starve the
         physics)."""
-        out = []
-        for _ in range(256):
-            try:
-                if self._timestamps:
-                    data, ancillary, _, addr = self.sock.recvmsg(65536, socket.CMSG_SPACE(16))
-                else:
-                    data, addr = self.sock.recvfrom(65536)
-                    ancillary = []
-            except (BlockingIOError, InterruptedError):
-                break
-            except OSError:  # ICMP port unreachable from an earlier send
-                continue
-            received = None
-            for level, kind, payload in ancillary:
-                if level == socket.SOL_SOCKET and kind == SO_TIMESTAMP:
-                    seconds, micros = _TIMEVAL.unpack_from(payload)
-                    received = seconds + micros * 1e-6
-            if self.kind == "udpin":
-                self.peer = addr
-            out.append((data, self.clock() if received is None else received))
-        return out
+        return [(data, self.clock() if received is None else received)
+                for data, received in self.link.read_stamped()]
+
+    @property
+    def sock(self):
+        """The socket the ground station's frames arrive on (for a ``select``)."""
+        return self.link.sock
+
+    @property
+    def peer(self) -> tuple[str, int] | None:
+        return self.link.peer
 
     # --- sim.realtime.InputDevice ---------------------------------------------------------
     def poll(self, now_s: float, sink) -> None:
@@ -210,7 +157,7 @@ class MavlinkPilot:
                 CUSTOM_MODE_MANUAL, MAV_STATE_ACTIVE if armed else MAV_STATE_STANDBY, 3)
 
     def close(self) -> None:
-        self.sock.close()
+        self.link.close()
 
     def summary(self) -> dict:
         """For the session summary."""

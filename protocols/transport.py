@@ -16,6 +16,12 @@ Board side (the emulator): :class:`TcpServerLink` (accepts one controller at a t
 XPort) and :class:`PtyLink` (a pseudo-terminal whose slave path a client opens as a serial
 port).
 
+Ground-station links (``squidctl mavlink serve --gcs``, ``teleop --pilot``): :class:`GcsLink`
+over the schemes of :data:`GCS_SCHEMES` -- ``udpout:HOST:PORT`` (send to a ground station
+listening there), ``udpin:HOST:PORT`` (listen; answer the last sender), ``tcpin:HOST:PORT``
+(listen; one at a time) -- a registry of its own because such a link returns datagrams to a
+select loop, not a byte stream (see its section below).
+
 A dropped TCP link is reopened with exponential backoff (:class:`SerialLink`); every open
 failure becomes an :class:`sim.errors.InputError` with one clear line: malformed URL,
 missing port, refused connection, unreachable host, permission denied, wrong baud rate,
@@ -29,6 +35,8 @@ import os
 import re
 import select
 import socket
+import struct
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -551,3 +559,210 @@ def listen(url: str) -> TcpServerLink:
         raise InputError(f"--listen takes socket://HOST:PORT, got {url!r}")
     host, port = parse_host_port(url, allow_zero=True)
     return TcpServerLink(host, port)
+
+
+# --- ground-station links -------------------------------------------------------------------
+# A second registry, built like SCHEMES, not entries of it: a board link is a byte stream to
+# one board (``read(timeout) -> bytes``, reopened with backoff, ``scheme://`` URLs, a dropped
+# link is an error to report), a ground-station link is a non-blocking endpoint that the
+# bridge's loop selects on (``read() -> [datagram, ...]``, the peer learnt from the last
+# sender, a listener that waits for whoever comes, ``kind:HOST:PORT`` URLs as MAVProxy writes
+# them).  In SCHEMES, ``--target udpin:...`` would classify as a board link it cannot open.
+@dataclass(frozen=True)
+class GcsScheme:
+    """One kind of ground-station link (``udpout``, ``udpin``, ``tcpin``): a new kind is one
+    registration; :class:`GcsLink` reads its flags, never its name."""
+
+    name: str
+    role: str              # what it does, for help texts
+    listens: bool          # binds HOST:PORT (PORT 0: any free port); else sends to HOST:PORT
+    stream: bool = False   # TCP, one ground station at a time (the newest wins); else datagrams
+
+    @property
+    def example(self) -> str:
+        return f"{self.name}:HOST:PORT"
+
+
+GCS_SCHEMES: list[GcsScheme] = []
+GCS_HOST = "127.0.0.1"  # an omitted or empty HOST: nothing listens on another interface
+
+
+def register_gcs_scheme(scheme: GcsScheme) -> GcsScheme:
+    if scheme.stream and not scheme.listens:
+        raise ValueError(f"{scheme.name}: a stream link that connects out is not implemented")
+    GCS_SCHEMES.append(scheme)
+    return scheme
+
+
+for _gcs in (
+    GcsScheme("udpout", "send to a ground station listening there", listens=False),
+    GcsScheme("udpin", "listen; answer the last sender", listens=True),
+    GcsScheme("tcpin", "listen; one ground station at a time", listens=True, stream=True),
+):
+    register_gcs_scheme(_gcs)
+
+
+def gcs_schemes(kinds: tuple[str, ...] | None = None) -> list[GcsScheme]:
+    """The registered ground-station schemes named in ``kinds`` (all: None), in its order."""
+    if kinds is None:
+        return list(GCS_SCHEMES)
+    by_name = {s.name: s for s in GCS_SCHEMES}
+    return [by_name[k] for k in kinds]
+
+
+def gcs_expected(kinds: tuple[str, ...] | None = None) -> str:
+    """'udpout:HOST:PORT, udpin:HOST:PORT or tcpin:HOST:PORT' for the schemes in ``kinds``."""
+    examples = [s.example for s in gcs_schemes(kinds)]
+    return examples[0] if len(examples) == 1 else ", ".join(examples[:-1]) + " or " + examples[-1]
+
+
+_GCS_URL = re.compile(r"^(?P<kind>[a-z]+):(?:(?P<host>[A-Za-z0-9_.\-]*):)?(?P<port>[^:]*)$")
+
+
+def parse_gcs_url(url: str, flag: str = "--gcs", kinds: tuple[str, ...] | None = None,
+                  ) -> tuple[str, str, int]:
+    """(kind, host, port) of a ground-station URL given to ``flag`` (--gcs: every scheme;
+    teleop's --pilot allows fewer ``kinds``); InputError, one line, if malformed.  An omitted
+    or empty host is 127.0.0.1; port 0 (listeners only) picks a free port."""
+    schemes = {s.name: s for s in gcs_schemes(kinds)}
+    m = _GCS_URL.match(url.strip())
+    if not m or m.group("kind") not in schemes:
+        raise InputError(f"malformed {flag} {url!r}: expected {gcs_expected(kinds)}")
+    scheme, host, port_text = schemes[m.group("kind")], m.group("host") or GCS_HOST, m.group("port")
+    lowest = 0 if scheme.listens else 1
+    if not port_text.isdigit() or not lowest <= int(port_text) <= 65535:
+        raise InputError(f"malformed {flag} {url!r}: port must be {lowest}-65535, "
+                         f"got {port_text!r}")
+    return scheme.name, host, int(port_text)
+
+
+_TIMEVAL = struct.Struct("@ll")  # struct timeval: the SO_TIMESTAMP receive time
+# Python's socket module does not name it; Linux's value (asm-generic and x86, arm, mips,
+# sparc alike; parisc differs and falls back to the reading time)
+SO_TIMESTAMP = getattr(socket, "SO_TIMESTAMP",
+                       29 if sys.platform.startswith("linux") and os.uname().machine[:6] != "parisc"
+                       else None)
+
+
+class GcsLink:
+    """Datagrams or a TCP stream to one ground station; non-blocking.  ``flag`` names the
+    option in error lines, ``kinds`` the schemes it allows; ``timestamps``: the kernel stamps
+    each datagram on arrival (SO_TIMESTAMP, :meth:`read_stamped`), so a frame's age is known
+    even when the loop read it late."""
+
+    def __init__(self, url: str, flag: str = "--gcs", kinds: tuple[str, ...] | None = None,
+                 timestamps: bool = False):
+        self.url = url
+        self.kind, host, self.port = parse_gcs_url(url, flag, kinds)
+        self.scheme = next(s for s in GCS_SCHEMES if s.name == self.kind)
+        try:
+            self.addr = socket.gethostbyname(host)
+        except (socket.gaierror, UnicodeError):
+            raise InputError(f"unknown host {host!r} in {flag} {url}") from None
+        self.peer: tuple[str, int] | None = None
+        self._client: socket.socket | None = None
+        self.sock = socket.socket(socket.AF_INET,
+                                  socket.SOCK_STREAM if self.scheme.stream else socket.SOCK_DGRAM)
+        try:
+            if self.scheme.stream:
+                self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            if self.scheme.listens:
+                self.sock.bind((self.addr, self.port))
+            else:
+                # answer on loopback only when the ground station is on loopback
+                self.sock.bind(("127.0.0.1" if self.addr.startswith("127.") else "", 0))
+                self.peer = (self.addr, self.port)
+            if self.scheme.stream:
+                self.sock.listen(1)
+        except OSError as exc:
+            self.sock.close()
+            raise InputError(f"cannot open {flag} {url}: {exc.strerror or exc}") from None
+        self.sock.setblocking(False)
+        self._timestamps = False
+        if timestamps and SO_TIMESTAMP is not None and not self.scheme.stream:
+            try:
+                self.sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMP, 1)
+                self._timestamps = True
+            except OSError:  # without it a frame is as old as its reading
+                pass
+
+    @property
+    def local_port(self) -> int:
+        return self.sock.getsockname()[1]
+
+    @property
+    def where(self) -> str:
+        """kind:ADDRESS:PORT with the host resolved and a listener's port 0 made the real one."""
+        return f"{self.kind}:{self.addr}:{self.local_port if self.scheme.listens else self.port}"
+
+    def fds(self) -> list[socket.socket]:
+        return [self.sock] + ([self._client] if self._client is not None else [])
+
+    def read(self) -> list[bytes]:
+        return [data for data, _ in self.read_stamped()]
+
+    def read_stamped(self) -> list[tuple[bytes, float | None]]:
+        """What has arrived, with the kernel's receive time of each datagram (None: not known)."""
+        return self._read_stream() if self.scheme.stream else self._read_datagrams()
+
+    def _read_stream(self) -> list[tuple[bytes, float | None]]:
+        try:
+            client, _ = self.sock.accept()
+            if self._client is not None:
+                self._client.close()  # the newest GCS wins, as a serial port would
+            client.setblocking(False)
+            self._client = client
+        except (BlockingIOError, InterruptedError):
+            pass
+        if self._client is None:
+            return []
+        try:
+            data = self._client.recv(65536)
+        except (BlockingIOError, InterruptedError):
+            return []
+        except OSError:
+            data = b""
+        if not data:
+            self._client.close()
+            self._client = None
+            return []
+        return [(data, None)]
+
+    def _read_datagrams(self) -> list[tuple[bytes, float | None]]:
+        out: list[tuple[bytes, float | None]] = []
+        for _ in range(256):  # bounded: a flood must not starve the physics
+            try:
+                if self._timestamps:
+                    data, ancillary, _, addr = self.sock.recvmsg(65536, socket.CMSG_SPACE(16))
+                else:
+                    data, addr = self.sock.recvfrom(65536)
+                    ancillary = []
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:  # ICMP port unreachable from an earlier send: nobody listening yet
+                continue
+            received = None
+            for level, kind, payload in ancillary:
+                if level == socket.SOL_SOCKET and kind == SO_TIMESTAMP:
+                    seconds, micros = _TIMEVAL.unpack_from(payload)
+                    received = seconds + micros * 1e-6
+            if self.scheme.listens:
+                self.peer = addr
+            out.append((data, received))
+        return out
+
+    def write(self, data: bytes) -> None:
+        try:
+            if self.scheme.stream:
+                if self._client is not None:
+                    self._client.send(data)  # a stalled GCS loses frames, never the loop
+            elif self.peer is not None:
+                self.sock.sendto(data, self.peer)
+        except (BlockingIOError, InterruptedError, OSError):
+            pass
+
+    def close(self) -> None:
+        if self._client is not None:
+            self._client.close()
+            self._client = None
+        self.sock.close()
