@@ -344,3 +344,21 @@ def test_the_reference_checker_sees_a_kernel_without_one(monkeypatch):
         "cfd/kernels.py::momentum_residual", _T_CFD + "test_momentum_residual_equals_its_reference"))
     with pytest.raises(AssertionError, match="is itself a numba kernel"):
         test_every_numba_kernel_has_a_plain_numpy_reference_and_a_test()
+
+
+# The protocols modules that may open sockets, and why: the links (client links, both
+# registries' schemes and the board-side servers), the board emulator's server (it accepts,
+# refuses with BOARD_BUSY and watches the connection), and the conformance suite's second
+# controller (it connects beside the one under test to see the board refuse it).
+SOCKET_MODULES = {"protocols/transport.py", "protocols/board/link.py", "protocols/conformance.py"}
+
+
+def test_only_the_link_modules_import_socket():
+    """Sockets in the links: no other protocols module imports ``socket`` (at module level or
+    inside a function); a new ground-station or board link is a scheme in
+    protocols/transport.py, not a socket of its own."""
+    found = {path.relative_to(ROOT).as_posix(): line for path in _files("protocols")
+             for line, module in _imports(path) if module.split(".")[0] == "socket"}
+    assert set(found) <= SOCKET_MODULES, "socket imported outside the link modules: " + ", ".join(
+        f"{path}:{line}" for path, line in sorted(found.items()) if path not in SOCKET_MODULES)
+    assert SOCKET_MODULES <= set(found), f"stale SOCKET_MODULES: {sorted(SOCKET_MODULES - set(found))}"
