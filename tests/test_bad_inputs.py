@@ -117,10 +117,10 @@ CASES = [
     # issue 24, item 1: a path that is not a regular file is written through, never replaced
     ("sim maneuver --out a full device", ["sim", "maneuver", "straight", "--duration", "1",
                                           "--out", "{full}"], "full: cannot write (No space",
-     {"code": 1}),
+     {"code": 1, "warm": ["sim", "maneuver", "straight", "--duration", "1"]}),
     ("sim maneuver --plot a full device", ["sim", "maneuver", "straight", "--duration", "1",
                                            "--plot", "{full_png}"], "cannot write (No space",
-     {"code": 1}),
+     {"code": 1, "warm": ["sim", "maneuver", "straight", "--duration", "1"]}),
     # item 7: every input, files and pipes included
     ("params show --params 5000 deep", ["params", "show", "--params", "{deep}"], "nested too"),
     ("sim run 5000 deep", ["sim", "run", "{deep}"], "nested too deeply"),
@@ -210,6 +210,12 @@ def test_bad_input_is_one_line_exit_2_quickly(tmp_path, case):
     name, args, words, options = (*case, {}) if len(case) == 3 else case
     if _needs_device(args, options) and not CAN_MKNOD:
         pytest.skip("a copy of /dev/full's node needs root (mknod)")
+    if "warm" in options:
+        # a run that fails only when it writes runs first: its kernels compile on a fresh
+        # clone's first start (numba caches them), so the quick failure is timed warm
+        warm = tmp_path / "warm"
+        warm.mkdir()
+        run_case(options["warm"], warm)
     code, stderr, wall = run_case(args, tmp_path, options)
     expected = options.get("code", 2)
     assert code == expected, stderr

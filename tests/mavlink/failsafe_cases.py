@@ -91,7 +91,9 @@ def run_case(name: str) -> Result:
             c.drive(0.1)
         if case.mode != 19:  # once the board has measured what the mode needs
             c.conn.mav.command_long_send(1, 1, 176, 0, 1, case.mode, 0, 0, 0, 0, 0)  # DO_SET_MODE
-            ack = c.wait("COMMAND_ACK", 2.0, lambda m: m.command == 176)
+            # the first stabilised mode designs its controller (numba compiles it on a fresh
+            # clone: seconds): the ack waits for that
+            ack = c.wait("COMMAND_ACK", 30.0, lambda m: m.command == 176)
             assert ack.result == 0, [t for t, _ in marks]
         assert c.arm().result == 0, [t for t, _ in marks]
         c.drive(0.5, x=500)  # swimming: the disarm must stop a moving robot

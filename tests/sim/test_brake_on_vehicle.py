@@ -45,8 +45,12 @@ def test_emulator_over_tcp_matches_target_sim(cli):
     sim = _rows(cli("brake", "translational", "--target", "sim", "--brake-freq", "0.5,2",
                     "--format", "json"))
     for f in (0.5, 2.0):
-        assert board[f]["distance_cm"] == pytest.approx(sim[f]["distance_cm"], rel=0.02)
-        assert board[f]["stop_time_s"] == pytest.approx(sim[f]["stop_time_s"], rel=0.02)
+        # the whole row on a failure: a rare 1137.5 m (2 of ~6 fresh-clone CI runs, never
+        # warm) is not understood yet -- what the row says is the next clue
+        assert board[f]["distance_cm"] == pytest.approx(sim[f]["distance_cm"], rel=0.02), \
+            (board[f], sim[f])
+        assert board[f]["stop_time_s"] == pytest.approx(sim[f]["stop_time_s"], rel=0.02), \
+            (board[f], sim[f])
     assert turn[1.0]["stop_time_s"] == pytest.approx(turn[1.0]["model_stop_time_s"], rel=0.02)
 
 
