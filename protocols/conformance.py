@@ -484,15 +484,21 @@ class Suite:
         self.add("SQUID_ALL_STOP", st is not None and not st.armed,
                  "" if st is None else "disarmed, fins flat", "")
 
-    def _failsafe(self, p: _Probe):
-        name = "failsafe: fins flat ≤ 0.5 s"
+    def _armed_and_waving(self, p: _Probe, name: str) -> bool:
+        """Arm and wave (rays past 20°) before a failsafe check; False (the check failed,
+        said) if the board would not."""
         ack = p.arm(True)
         p.command = [WAVE]
         moving = p.status(timeout=1.5, predicate=lambda s: s.max_ray_angle_deg > 20.0 and s.armed)
         if ack is None or moving is None:
             self.add(name, False, "", "could not arm and wave first")
-            return
-        self._silence_check(p, name, heartbeats=False)  # the controller goes silent
+            return False
+        return True
+
+    def _failsafe(self, p: _Probe):
+        name = "failsafe: fins flat ≤ 0.5 s"
+        if self._armed_and_waving(p, name):
+            self._silence_check(p, name, heartbeats=False)  # the controller goes silent
 
     def _silence_check(self, p: _Probe, name: str, heartbeats: bool, expect=None,
                        caudal: bool = False, pose: str = ""):
@@ -533,13 +539,8 @@ class Suite:
         that waves on as long as heartbeats come passed the silent check above)."""
         name = "failsafe: COMMAND_TIMEOUT on heartbeats alone"
         p.streaming = True
-        ack = p.arm(True)
-        p.command = [WAVE]
-        moving = p.status(timeout=1.5, predicate=lambda s: s.max_ray_angle_deg > 20.0 and s.armed)
-        if ack is None or moving is None:
-            self.add(name, False, "", "could not arm and wave first")
-            return
-        self._silence_check(p, name, heartbeats=True, expect=m.Failsafe.COMMAND_TIMEOUT)
+        if self._armed_and_waving(p, name):
+            self._silence_check(p, name, heartbeats=True, expect=m.Failsafe.COMMAND_TIMEOUT)
 
     def _full_deflection(self, p: _Probe):
         """Every ray at the servo range (right +, left −) and both caudal servos at the caudal
