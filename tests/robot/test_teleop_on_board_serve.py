@@ -43,3 +43,34 @@ def test_teleop_drives_board_serve_and_says_the_state_is_not_measured(cli, tmp_p
     rays = np.array(seen)[:, :34]
     assert np.abs(rays - 1500.0).max() > 300.0  # 45° at 10 µs/deg: the fins waved
     assert np.abs(rays[-1] - 1500.0).max() < 1.0  # and ended flat
+
+
+def test_teleop_failsafe_params_on_board_serve_without_sensors(cli, tmp_path):
+    """``teleop --failsafe-params`` against ``board serve`` (sim servo driver, no sensors): the
+    file's settings load, and a board that reports no battery and no leak detector arms and
+    swims -- its unknown inputs trigger no failsafe (nothing is invented) -- and ends flat."""
+    from protocols.board.link import SessionServerLink
+    from protocols.board.runtime import BoardRuntime
+    from protocols.servos.calibration import Calibration
+    from protocols.servos.sim import SimDriver
+
+    link = SessionServerLink("127.0.0.1", 0)
+    driver = SimDriver(Calibration.default())
+    runtime = BoardRuntime(link, driver, rate_hz=50.0).start()
+    params = tmp_path / "tank.param"
+    params.write_text("BATT_LOW_VOLT,7.5\nBATT_FS_LOW_ACT,2\nFS_LEAK_ENABLE,2\n")
+    keys = tmp_path / "k.txt"
+    keys.write_text("0 m\n0 w\n0 w\n")
+    try:
+        result = cli("teleop", "--keys", str(keys), "--duration", "2", "--target", link.url,
+                     "--failsafe-params", str(params), "--format", "json")
+    finally:
+        runtime.stop()
+        link.close()
+    assert result.exit_code == 0, result.stderr
+    summary = json.loads(result.stdout)
+    assert summary["failsafes"] == [], summary["failsafes"]
+    assert not any(str(e).startswith("PreArm:") for e in summary.get("events", [])), summary
+    rays = np.array([o for _, o in driver.history])[:, :34]
+    assert np.abs(rays - 1500.0).max() > 200.0  # armed and swimming
+    assert np.all(driver.last[:34] == 1500.0)  # ended flat
