@@ -459,12 +459,21 @@ class BoardVehicle:
         self._pressure: tuple[float, float, float, float] | None = None
         self._health_frames: dict[int, tuple[float, dict]] = {}  # msg id -> (rx time, fields)
         self._checked_reconnects = 0
+        # steps since the emulator's reboot as its last SIM_STEP reply said (None: not yet
+        # held): each reply must be the one before plus the steps asked, or lockstep broke
+        self._lockstep_steps: int | None = None
         self._heartbeat_period = 1.0 / heartbeat_hz
         self._command_period = 1.0 / command_hz
         # a protocols.tlog.TlogWriter recording the link both ways (record_to), or None
         self._tlog = None
         self._tlog_rx = None
         self._tlog_lock = threading.Lock()
+        # the estimator's kernels before any thread of ours runs: compiled later (a fresh
+        # install's first command), numba's compiler would hold the GIL past the board's
+        # watchdog while the sender owes it heartbeats (sim.estimation.compile_kernels)
+        from sim.estimation import compile_kernels  # numba loads when a board connects
+
+        compile_kernels(params, chart)
         self._reader = threading.Thread(target=self._read_loop, name="board-reader", daemon=True)
         self._sender = threading.Thread(target=self._send_loop, name="board-sender", daemon=True)
         self._reader.start()
@@ -899,6 +908,7 @@ class BoardVehicle:
         self._command_long(MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, 1.0)
         with self._cond:
             self._status = None
+            self._lockstep_steps = None  # the step count starts again
         self.advance(0)  # the fresh state at t = 0
 
     def arm(self) -> bool:
@@ -959,6 +969,7 @@ class BoardVehicle:
         if getattr(self.link, "reconnects", 0) != self._checked_reconnects:
             self._model_checked = False  # reconnected: check step size and model again
             self._clock_kind = None
+            self._lockstep_steps = None
         if not self._model_checked:
             self._check_model()
         wait = self.timeout_s if timeout is None else timeout
@@ -970,6 +981,16 @@ class BoardVehicle:
             self._send(m.SimStep(chunk, rid))
             total = self._wait(lambda rid=rid: self._steps_done.pop(rid, None), wait + chunk * 0.01,
                                "SQUID_SIM_STEP reply (lockstep needs the emulator)")
+            before, self._lockstep_steps = self._lockstep_steps, total
+            if before is not None and total != (before + chunk) & 0xFFFFFFFF:
+                # the emulator gave the clock back mid-run (its watchdog tripped: a silent
+                # controller) -- what it reports from here is not this schedule's state
+                self._lockstep_steps = None
+                status = self._status
+                why = status.failsafe.name if status is not None else "unknown"
+                raise LinkLostError(
+                    f"the board at {self.link.url} left lockstep: {(total - before) & 0xFFFFFFFF}"
+                    f" steps where {chunk} were asked (its failsafe: {why}); the run is void")
             steps -= chunk
             if steps <= 0:
                 break
@@ -981,6 +1002,7 @@ class BoardVehicle:
 
     def release_clock(self) -> None:
         """Give the model clock back to the board (real time)."""
+        self._lockstep_steps = None  # it runs on from here without us
         self._send(m.SimStep(m.SimStep.RELEASE, 0))
 
     @property

@@ -201,6 +201,13 @@ class HealthFailsafes:
                                          "Depth sensor error!", now_s))
         return out
 
+    def held_since_s(self, kind: str) -> float | None:
+        """When ``kind``'s condition began to hold (this object's clock), or None while it
+        does not: a timed failsafe acts its timer's seconds after this, not after the fault
+        that caused it (the crash check's tilt crosses 30° only once the estimate follows)."""
+        timer = self._timers.get(kind)
+        return None if timer is None else timer.since
+
     def _leak(self, now_s: float, leak: bool | None, armed: bool) -> list[FailsafeEvent]:
         s = self.settings
         if s.leak_action == FS_LEAK_DISABLED:

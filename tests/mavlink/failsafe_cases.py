@@ -29,6 +29,9 @@ class Case:
     text: str             # the STATUSTEXT announcing it
     disarms: bool
     mode: int = 19        # the ArduSub mode it is flown in (19 MANUAL; the crash check: 0 STABILIZE)
+    # a failsafe whose timer starts when a derived condition holds (sim.failsafe's timer
+    # name), not at the fault itself: its delay is measured from that condition's onset
+    condition: str | None = None
 
 
 CASES = {
@@ -51,10 +54,13 @@ CASES = {
     "depth": Case("depth", {"sensor": "depth", "kind": "dropout", "duration_s": 20.0}, {},
                   0.4, "Depth sensor error!", False),
     # the IMU says the hull rolls 60° in 0.5 s (knocked over), more than STABILIZE can level
-    # out in 2 s: past 30° 0.25 s after the onset, then CRASH_CHECK_TRIGGER's 2 s
+    # out in 2 s: CRASH_CHECK_TRIGGER's 2 s run from the moment the estimated tilt passes 30°
+    # (nominally 0.25 s after the onset; later while STABILIZE rolls the true hull against
+    # it): `onset_s` in the result is that moment, and the delay is measured from it
     "crash": Case("crash", {"sensor": "imu", "kind": "bias", "bias_roll": 60.0, "ramp_s": 0.5,
                             "duration_s": 20.0},
-                  {"FS_CRASH_CHECK": 2}, 0.25 + 2.0, "Crash detected", True, mode=0),
+                  {"FS_CRASH_CHECK": 2}, 2.0, "Crash detected", True, mode=0,
+                  condition="crash"),
     "pilot": Case("pilot", {}, {"FS_PILOT_TIMEOUT": 1.0, "FS_PILOT_INPUT": 2}, 1.0,
                   "Failsafe: lost manual control", True),
     "gcs": Case("gcs", {}, {"FS_GCS_TIMEOUT": 1.0}, 1.0, "Failsafe: GCS heartbeat lost", True),
@@ -64,10 +70,14 @@ CASES = {
 @dataclass
 class Result:
     case: str
-    delay_s: float          # fault -> action, board clock, minus the timeout
+    delay_s: float          # onset -> action, board clock, minus the timeout
     statustext: str         # as the pymavlink station received it
     disarmed: bool
     fins_flat_after: bool   # every board status after the disarm: N = 0 and rays flat
+    # the board time the failsafe's condition began (the fault itself, or for a derived
+    # condition such as the crash check's tilt, when the bridge's timer started), minus the
+    # fault's time
+    onset_after_fault_s: float = 0.0
 
 
 def _set_param(client, name: str, value: float) -> None:
@@ -81,8 +91,19 @@ def run_case(name: str) -> Result:
     vehicle = in_process_sensor_board(SensorConfig.load(fault=faults))
     board = vehicle.emulator
     marks: list[tuple[str, float]] = []
+    onsets: list[float] = []  # board time of the derived condition's onset, at the event
     served = start_bridge(vehicle=vehicle)
-    served.bridge.on_event = lambda text: marks.append((text, board.model_time_s))
+    bridge = served.bridge
+
+    def _mark(text: str) -> None:
+        now_board = board.model_time_s
+        marks.append((text, now_board))
+        if case.condition and case.text in text:
+            since = bridge.health_failsafes.held_since_s(case.condition)
+            if since is not None:  # on the bridge's clock: carried back to the board's
+                onsets.append(now_board - (bridge.clock() - since))
+
+    bridge.on_event = _mark
     c = served.client
     try:
         for pid, value in case.params.items():
@@ -113,6 +134,10 @@ def run_case(name: str) -> Result:
             else:
                 c.drive(0.05, x=500)
         fault_t = last_input if last_input is not None else FAULT_AT_S
+        onset_t = fault_t
+        if case.condition:
+            assert onsets, f"{name}: the {case.condition} timer had not started at the event"
+            onset_t = onsets[0]
         hit = [(t, at) for t, at in marks if case.text in t]
         assert hit, f"{name}: no {case.text!r}; events {[t for t, _ in marks]}"
         acted_at = hit[0][1]
@@ -129,6 +154,7 @@ def run_case(name: str) -> Result:
                 statuses.append(vehicle.status(timeout=1.0))
             flat = all(not s.armed and s.applied.right_freq_hz == 0.0
                        and s.applied.left_freq_hz == 0.0 for s in statuses[2:])
-        return Result(name, acted_at - fault_t - case.timeout_s, text, disarmed, flat)
+        return Result(name, acted_at - onset_t - case.timeout_s, text, disarmed, flat,
+                      onset_t - fault_t)
     finally:
         stop_bridge(served)

@@ -18,6 +18,8 @@ def test_a_failsafe_acts_within_a_tenth_of_a_second_of_its_timeout(name):
     r = run_case(name)
     assert CASES[name].text in r.statustext
     assert -0.1 <= r.delay_s <= 0.1, r
+    if CASES[name].condition:  # the crash check's tilt: 0.25 s on the ramp, and the estimator
+        assert 0.0 <= r.onset_after_fault_s <= 0.6, r
     assert r.disarmed is CASES[name].disarms
     assert r.fins_flat_after
 

@@ -416,3 +416,30 @@ def test_lockstep_refuses_an_emulator_with_another_dt_or_model():
     finally:
         emu.stop()
         pair.close()
+
+
+def test_a_lockstep_run_whose_board_fell_into_its_failsafe_is_void_not_a_result():
+    """A controller silent past the emulator's watchdog (on a fresh install numba's compiler
+    once held the client's GIL that long) gives the clock back to the board: every state it
+    reports from then on belongs to no schedule, so the next advance raises -- a brake on
+    such a run once reported 1137 m travelled instead of 40 cm."""
+    from protocols.emulator import BoardEmulator
+    from protocols.transport import LoopPair
+    from protocols.vehicle import BoardVehicle, LinkLostError
+
+    pair = LoopPair()
+    emu = BoardEmulator(pair.b).start()
+    try:
+        with BoardVehicle(pair.a, command_ttl_s=0.05) as v:
+            v.reboot()
+            assert v.arm()
+            v.set_command(FinCommand.both(1.0, 45.0))
+            v.advance(10)
+            v._heartbeat_period = 1e9  # the client goes silent: no heartbeat, and its
+            time.sleep(emu.heartbeat_timeout_s + 0.3)  # command is not renewed (TTL)
+            with pytest.raises(LinkLostError, match="left lockstep.*the run is void"):
+                v.advance(10)
+            assert emu.failsafe is not m.Failsafe.NONE  # the watchdog, not the test, ended it
+    finally:
+        emu.stop()
+        pair.close()
