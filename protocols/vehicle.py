@@ -470,10 +470,10 @@ class BoardVehicle:
         self._tlog_lock = threading.Lock()
         # the estimator's kernels before any thread of ours runs: compiled later (a fresh
         # install's first command), numba's compiler would hold the GIL past the board's
-        # watchdog while the sender owes it heartbeats (sim.estimation.compile_kernels)
-        from sim.estimation import compile_kernels  # numba loads when a board connects
+        # watchdog while the sender owes it heartbeats (sim.sixdof.load_kernels)
+        from sim.sixdof import load_kernels  # numba loads when a board connects
 
-        compile_kernels(params, chart)
+        load_kernels(params, chart)
         self._reader = threading.Thread(target=self._read_loop, name="board-reader", daemon=True)
         self._sender = threading.Thread(target=self._send_loop, name="board-sender", daemon=True)
         self._reader.start()

@@ -178,25 +178,6 @@ def _robust_sqrt(a: np.ndarray) -> np.ndarray:
         return cholesky(0.5 * (fixed + fixed.T) + floor * np.eye(len(a)))
 
 
-def compile_kernels(params: VehicleParams | None = None, chart="ch4") -> None:
-    """Compile (or load from numba's cache) the model kernels the filter predicts with, on
-    the caller's thread, with the argument types :class:`StateEstimator` uses.
-
-    numba's compiler holds the GIL for up to ~0.6 s at a stretch: compiled lazily, on a
-    board client's first command, it starved the client's heartbeat thread past the board's
-    0.3 s watchdog (on a fresh install the emulator's failsafe then ended a lockstep brake's
-    run-up early).  A board client calls this before its threads start; with a warm cache
-    it costs the cache's load only."""
-    from .params import load_preset
-
-    params = load_preset() if params is None else params
-    p = sixdof.pack_params(params, chart)
-    prep = np.empty(sixdof.N_PREPARED)
-    out = np.empty(N_STATE)
-    sixdof.prepare_command(sixdof.pack_command(FinCommand(), params), p, prep)
-    sixdof.rk4_step_prepared(np.zeros(N_STATE), prep, p, 0.01, out, np.empty((5, N_STATE)))
-
-
 class StateEstimator:
     """The model-aided UKF (see the module docstring).  Thread-safe: a board client's reader
     thread feeds measurements, the operator's loop reads :meth:`estimate`.

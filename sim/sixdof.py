@@ -820,3 +820,22 @@ class Simulator:
     def fin_forces(self) -> FinForces:
         f = self._forces
         return FinForces(float(f[0]), float(f[1]), float(f[2]), float(f[3]))
+
+
+def load_kernels(params: VehicleParams | None = None, chart: FinChart | str = "ch4") -> None:
+    """Compile (or load from numba's cache) the kernels a real-time client runs -- the
+    estimator's step (``prepare_command``, ``rk4_step_prepared``) and the autopilot's design
+    linearisation (``derivative``) -- on the caller's thread, with the types they run with.
+
+    numba's compiler holds the GIL for up to ~0.6 s at a stretch (8 s for these on a fresh
+    install, 2 s more on the first stabilised mode): compiled lazily, on a board client's
+    first command, it starved the client's heartbeat thread past the board's 0.3 s watchdog
+    (the emulator's failsafe then ended a lockstep brake's run-up early).  A board client
+    calls this before its threads start; from a warm cache it costs the cache's load only."""
+    p = pack_params(params, chart)
+    command = pack_command(FinCommand(), params)
+    prep = np.empty(N_PREPARED)
+    prepare_command(command, p, prep)
+    state = np.zeros(N_STATE)
+    rk4_step_prepared(state, prep, p, 0.01, np.empty(N_STATE), np.empty((5, N_STATE)))
+    derivative(state, command, p)
