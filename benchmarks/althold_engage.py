@@ -1,5 +1,5 @@
 """ALT_HOLD (and STABILIZE's heading) engaged on the way down, as issue 23 reports it, on the
-in-process model: the ground-station bridge's loop (``protocols.gcs_bridge``: 50 Hz ticks,
+in-process model: the ground-station bridge's loop (``protocols.ground.gcs_bridge``: 50 Hz ticks,
 ``PilotMapper`` for MANUAL's sticks, ``ArduSubModes`` over ``Autopilot`` otherwise, two 0.01 s
 model steps per tick, commands rounded as the wire rounds them) without the sockets.
 
@@ -8,7 +8,7 @@ model steps per tick, commands rounded as the wire rounds them) without the sock
 Cases: MANUAL_CONTROL x 700, z 200 for 10 s (swim and dive), optionally 6 s of neutral sticks,
 then ALT_HOLD (custom mode 2) with neutral sticks; the same in a 0.05 m/s current from ahead,
 from behind and from the side; on three perturbed models (drag, lift, added mass × U(0.7, 1.3),
-``sim.assist.perturbed_params``) with the autopilot on the preset; and ALT_HOLD engaged at
+``sim.runs.assist.perturbed_params``) with the autopilot on the preset; and ALT_HOLD engaged at
 rest at the surface.  Figures, the model's true state as the referee:
 
 * held ± [cm]: the largest |depth − depth at engagement| from engagement on;
@@ -33,14 +33,14 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
-from protocols.gcs_core import PilotInput, PilotMapper, PilotSettings  # noqa: E402
-from protocols.vehicle import SimVehicle  # noqa: E402
-from sim import sixdof  # noqa: E402
-from sim.assist import perturbed_params  # noqa: E402
-from sim.control import Autopilot, wrap_angle  # noqa: E402
-from sim.current import OceanCurrent  # noqa: E402
-from sim.params import load_preset  # noqa: E402
-from sim.pilot_modes import ArduSubModes, Sticks  # noqa: E402
+from protocols.client.vehicle import SimVehicle  # noqa: E402
+from protocols.ground.gcs_core import PilotInput, PilotMapper, PilotSettings  # noqa: E402
+from sim.control.autopilot import Autopilot, wrap_angle  # noqa: E402
+from sim.control.pilot_modes import ArduSubModes, Sticks  # noqa: E402
+from sim.model import sixdof
+from sim.model.current import OceanCurrent  # noqa: E402
+from sim.model.params import load_preset  # noqa: E402
+from sim.runs.assist import perturbed_params  # noqa: E402
 
 RATE_HZ = 50.0
 DT = 0.01
@@ -77,7 +77,7 @@ def engage_run(dive_s=10.0, neutral_s=0.0, hold_s=90.0, settle_s=30.0, current=N
     s0 = vehicle.state.copy()
     t0 = vehicle.time
     depth0, psi0 = -float(s0[sixdof.IZ]), float(s0[sixdof.IPSI])
-    from sim.control import depth_rate
+    from sim.control.autopilot import depth_rate
 
     engaged_at = {"depth_m": depth0, "depth_rate_m_s": depth_rate(s0), "u_m_s": float(s0[sixdof.IU]),
                   "w_m_s": float(s0[sixdof.IW]), "pitch_deg": math.degrees(float(s0[sixdof.ITHETA])),

@@ -1,12 +1,12 @@
 """Auto-brake from 0.23 m/s on the nominal model and five perturbed ones (drag, lift, added mass
 × U(0.7, 1.3), seeds 1-5; the controller always designed on the nominal): the brake's duration
 against the min-time strategy's prediction for the nominal model (what the controller knows) and
-for the vehicle it actually brakes (sim.control.BrakePredictor on the perturbed parameters)."""
+for the vehicle it actually brakes (sim.control.autopilot.BrakePredictor on the perturbed parameters)."""
 
-from sim.assist import assisted_scenario, perturbed_params, run_assisted
-from sim.charts import load_chart
-from sim.control import Autopilot, BrakePredictor
-from sim.params import load_preset
+from sim.control.autopilot import Autopilot, BrakePredictor
+from sim.model.charts import load_chart
+from sim.model.params import load_preset
+from sim.runs.assist import assisted_scenario, perturbed_params, run_assisted
 
 nominal, chart = load_preset(), load_chart("ch4")
 for seed in (None, 1, 2, 3, 4, 5):

@@ -22,11 +22,11 @@ import time
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
-from sim.assist import assisted_scenario, perturbed_params, run_assisted  # noqa: E402
-from sim.charts import load_chart  # noqa: E402
-from sim.control import Autopilot  # noqa: E402
-from sim.params import load_preset  # noqa: E402
-from sim.scenario import builtin_scenario, run_scenario  # noqa: E402
+from sim.control.autopilot import Autopilot  # noqa: E402
+from sim.model.charts import load_chart  # noqa: E402
+from sim.model.params import load_preset  # noqa: E402
+from sim.runs.assist import assisted_scenario, perturbed_params, run_assisted  # noqa: E402
+from sim.runs.runner import builtin_scenario, run_scenario
 
 CURRENT = 0.05  # m/s
 
@@ -147,7 +147,7 @@ def main():
             wall = time.perf_counter() - started
             per_set[label] = (result, wall)
             if args.plots and label == "nominal":
-                from sim.plots_assist import plot_assisted
+                from sim.plots.assist import plot_assisted
 
                 os.makedirs(args.plots, exist_ok=True)
                 path = os.path.join(args.plots, f"{case_index + 1:02d}-{scenario.name}.png")

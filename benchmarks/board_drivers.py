@@ -30,9 +30,9 @@ import numpy as np
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(HERE, ".."))  # the repository: its tests package holds the fakes
 
-from protocols import codec  # noqa: E402
-from protocols import messages as m  # noqa: E402
-from protocols.servos.calibration import N_OUTPUTS, Calibration  # noqa: E402
+from protocols.board.servos.calibration import N_OUTPUTS, Calibration  # noqa: E402
+from protocols.wire import codec  # noqa: E402
+from protocols.wire import messages as m  # noqa: E402
 from tests.support.fakes import DynamixelPty, FakeI2CBus, MaestroPty  # noqa: E402
 
 MAESTRO_BAUD, I2C_HZ, DXL_BAUD = 115200, 400_000, 1_000_000
@@ -44,27 +44,27 @@ class Setup:
     def __init__(self, kind: str, paced: bool = True):
         self.kind = kind
         if kind == "maestro":
-            from protocols.servos.maestro import MaestroDriver
+            from protocols.board.servos.maestro import MaestroDriver
 
             self.cal = Calibration.default()
             self.far = MaestroPty(bytes_per_s=MAESTRO_BAUD / 10 if paced else None).start()
             self.driver = MaestroDriver(self.cal, [self.far.path], MAESTRO_BAUD)
         elif kind == "pca9685":
-            from protocols.servos.pca9685 import PCA9685Driver
+            from protocols.board.servos.pca9685 import PCA9685Driver
 
             self.cal = Calibration.default()
             self.far = FakeI2CBus((0x40, 0x41, 0x42), i2c_hz=I2C_HZ if paced else None)
             self.driver = PCA9685Driver(self.cal, 1, (0x40, 0x41, 0x42), i2c=self.far,
                                         i2c_frequency_hz=I2C_HZ)
         elif kind == "dynamixel":
-            from protocols.servos.dynamixel import DynamixelDriver
+            from protocols.board.servos.dynamixel import DynamixelDriver
 
             self.cal = Calibration.default("position")
             self.far = DynamixelPty(range(1, N_OUTPUTS + 1),
                                     bytes_per_s=DXL_BAUD / 10 if paced else None).start()
             self.driver = DynamixelDriver(self.cal, self.far.path, DXL_BAUD)
         else:
-            from protocols.servos.sim import SimDriver
+            from protocols.board.servos.sim import SimDriver
 
             self.cal = Calibration.default()
             self.far = None
@@ -177,7 +177,7 @@ def paced_rate(kind: str, seconds: float) -> dict:
 
 def latency(kind: str, samples: int, rate_hz: float) -> dict:
     from protocols.board.runtime import BoardRuntime
-    from protocols.transport import LoopPair
+    from protocols.links.transport import LoopPair
 
     s = Setup(kind)
     pair = LoopPair()
@@ -253,7 +253,7 @@ def _hog(seconds):
 
 def loop_under_load(rate_hz: float, seconds: float, hogs: int) -> dict:
     from protocols.board.runtime import BoardRuntime
-    from protocols.transport import LoopPair
+    from protocols.links.transport import LoopPair
 
     out = {}
     for label, n in (("unloaded", 0), (f"{hogs} CPU hogs", hogs)):

@@ -1,7 +1,7 @@
 """How fast the autopilot's fin commands change (issue 23, item 6): the largest change of N
 [Hz], θmax [deg] and θc [deg] between consecutive commands (per 0.01 s model step) and over
 0.1 s (one control period), either fin, in each built-in assisted maneuver
-(``sim.assist.ASSISTED_MANEUVERS``), beside what the servos can follow.
+(``sim.runs.assist.ASSISTED_MANEUVERS``), beside what the servos can follow.
 
     python benchmarks/command_slew.py [--only heading-step] [--json F]
 
@@ -23,8 +23,8 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
-from sim import sixdof  # noqa: E402
-from sim.assist import ASSISTED_MANEUVERS, assisted_scenario, run_assisted  # noqa: E402
+from sim.model import sixdof
+from sim.runs.assist import ASSISTED_MANEUVERS, assisted_scenario, run_assisted  # noqa: E402
 
 FIELDS = ((sixdof.C_NR, sixdof.C_NL, 1.0, "N [Hz]"),
           (sixdof.C_AMP_R, sixdof.C_AMP_L, 180.0 / math.pi, "θmax [deg]"),

@@ -1,6 +1,6 @@
 """The state estimator's cost per step beside the 6-DOF model's, in one run.
 
-The estimator (``sim.estimation.StateEstimator``: filterpy's UKF, 25 sigma points each
+The estimator (``sim.model.estimation.StateEstimator``: filterpy's UKF, 25 sigma points each
 integrated by the compiled RK4 step) runs in a board client's reader thread: one prediction
 of 10 ms per IMU frame (100 Hz) and one update.  Printed: µs per prediction step, per attitude
 update and per depth update, the model's own compiled ``Simulator.step`` in the same process,
@@ -16,9 +16,9 @@ import time
 
 import numpy as np
 
-from sim.commands import FinCommand
-from sim.estimation import StateEstimator
-from sim.sixdof import Simulator
+from sim.core.commands import FinCommand
+from sim.model.estimation import StateEstimator
+from sim.model.sixdof import Simulator
 
 
 def main() -> None:

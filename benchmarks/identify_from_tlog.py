@@ -83,7 +83,7 @@ def squidctl(*args: str) -> str:
 
 
 def truth_params(path: Path, seed: int) -> dict[str, float]:
-    from sim.params import dumps_toml, load_preset
+    from sim.model.params import dumps_toml, load_preset
 
     base = load_preset()
     rng = np.random.default_rng(3000 + seed)
@@ -99,7 +99,7 @@ def plan_waves(plan: Path):
     it whose caudal command is not flown: the bridge takes no caudal command from a GCS, so
     those segments fly their fin waves with the caudal at 0° -- what the board applies and
     the tlog reader says (the flight is not the plan there, the log is still the flight)."""
-    from sim.scenario import load_scenario
+    from sim.runs.scenario import load_scenario
 
     out, caudal_s = [], 0.0
     for seg in load_scenario(plan).segments:
@@ -117,7 +117,7 @@ def fly(port: int, waves, coast_s: float = 5.0) -> dict:
     os.environ["MAVLINK20"] = "1"
     from pymavlink import mavutil
 
-    from protocols.dialect_module import load
+    from protocols.wire.dialect import load
 
     mavutil.set_dialect("ardupilotmega")
     squid = load()
@@ -182,7 +182,7 @@ def stop(proc: subprocess.Popen) -> str:
 
 
 def _write_log_csv(out: Path, time_s, pose, commands) -> None:
-    from sim import sixdof
+    from sim.model import sixdof
 
     c = commands
     table = np.column_stack([time_s, pose[:, :3], np.degrees(pose[:, 3:]),
@@ -199,9 +199,9 @@ def diagnostic_logs(tlog: Path, truth: Path, work: Path):
     ``truth_pose.csv``) and (2) with the tlog's pose but its heading moved by its mean error
     against the truth (``tlog_heading_fixed.csv``: what the IMU's heading bias costs).
     Returns the tlog pose's RMS error (m ×3, deg ×3) and mean heading error (deg)."""
-    from protocols.sensors.simulated import read_truth
-    from protocols.tlog import read_tlog_on_vehicle_clock
-    from sim.params import load_preset
+    from protocols.board.sensors.simulated import read_truth
+    from protocols.ground.tlog import read_tlog_on_vehicle_clock
+    from sim.model.params import load_preset
 
     start_s, log = read_tlog_on_vehicle_clock(tlog, load_preset())
     t, states = read_truth(truth)
@@ -282,7 +282,7 @@ def main() -> None:
                    "heading fixed": identify(work / "tlog_heading_fixed.csv", keys, False),
                    "truth pose": identify(work / "truth_pose.csv", keys, False),
                    "truth +offset": identify(work / "truth_pose.csv", keys, True)}
-        from sim.params import load_preset
+        from sim.model.params import load_preset
 
         base = load_preset()
         print("identify wall (whole processes): " + ", ".join(

@@ -66,8 +66,8 @@ def squidctl(*args: str) -> str:
 def truth_files(params_path: Path, chart_path: Path, seed: int) -> dict[str, float]:
     from dataclasses import replace
 
-    from sim.charts import load_chart
-    from sim.params import dumps_toml, load_preset
+    from sim.model.charts import load_chart
+    from sim.model.params import dumps_toml, load_preset
 
     base = load_preset()
     chart = load_chart("ch4")
@@ -88,7 +88,7 @@ def truth_files(params_path: Path, chart_path: Path, seed: int) -> dict[str, flo
 
 def noisy_log(raw: Path, out: Path, rng: np.random.Generator) -> float:
     """Positions-only copy of ``raw`` with the issue's noise; returns max |X|, |Y|, |Z|."""
-    from sim.scenario import read_csv  # the run file's own reader (end-of-file line and all)
+    from sim.runs.scenario import read_csv  # the run file's own reader (end-of-file line and all)
 
     columns = read_csv(raw)
     table = np.column_stack([columns[c] for c in KEEP_COLUMNS])

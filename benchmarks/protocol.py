@@ -7,7 +7,7 @@ emulator over TCP on 127.0.0.1 -- each beside pymavlink's stock path measured in
 Goals (issue 4): encode+decode >= 100k fin-wave frames/s; RTT median <= 200 µs.
 
 Encode+decode: one SQUID_FIN_WAVE message -> frame -> message per iteration.
-  ours:  protocols.codec.Encoder.encode + Parser.feed (one frame per call, the worst case for a
+  ours:  protocols.wire.codec.Encoder.encode + Parser.feed (one frame per call, the worst case for a
          stream parser), and Parser.feed on a 1000-frame buffer (a busy link);
   stock: pymavlink's generated MAVLink_squid_fin_wave_message(...).pack(mav) + mav.parse_buffer.
 RTT: TIMESYNC request -> answer from `squidctl board emulate` (6-DOF on, a separate process)
@@ -31,9 +31,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from protocols import codec  # noqa: E402
-from protocols import messages as m  # noqa: E402
-from protocols.dialect_module import generated_path, load  # noqa: E402
+from protocols.wire import codec  # noqa: E402
+from protocols.wire import messages as m  # noqa: E402
+from protocols.wire.dialect import generated_path, load  # noqa: E402
 
 WAVE = m.FinWaveSet(1.0, 45.0, 0.0, 1.0, -0.5, 30.0, 10.0, 1.0)
 
@@ -93,7 +93,7 @@ def start_emulator() -> tuple[subprocess.Popen, str]:
 
 
 def rtt_ours_sync(url: str, n: int) -> list[float]:
-    from protocols.transport import parse_host_port
+    from protocols.links.transport import parse_host_port
 
     sock = socket.create_connection(parse_host_port(url), timeout=2)
     sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
@@ -116,7 +116,7 @@ def rtt_ours_sync(url: str, n: int) -> list[float]:
 
 
 def rtt_ours_client(url: str, n: int) -> list[float]:
-    from protocols.vehicle import connect
+    from protocols.client.vehicle import connect
 
     with connect(url) as v:
         v.ping(20)
@@ -127,7 +127,7 @@ def rtt_stock(url: str, n: int) -> list[float]:
     os.environ["MAVLINK20"] = "1"
     from pymavlink import mavutil
 
-    from protocols.transport import parse_host_port
+    from protocols.links.transport import parse_host_port
 
     host, port = parse_host_port(url)
     mod = load()

@@ -1,4 +1,4 @@
-"""Fuzz and validate the fin-command parser (protocols.codec.Parser) against corrupted input.
+"""Fuzz and validate the fin-command parser (protocols.wire.codec.Parser) against corrupted input.
 
 Two parts, both on one long-lived parser as a receiver on a noisy link would run it:
 
@@ -19,7 +19,7 @@ Two parts, both on one long-lived parser as a receiver on a noisy link would run
     python benchmarks/protocol_fuzz.py                      # 1.2e6 frames, ~1-2 minutes
     python benchmarks/protocol_fuzz.py --signed             # the same with MAVLink 2 signing
 
-Not a test: tests/protocols/test_fuzz.py runs the same functions with small counts.
+Not a test: tests/protocols/wire/test_fuzz.py runs the same functions with small counts.
 """
 
 from __future__ import annotations
@@ -32,8 +32,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from protocols import codec  # noqa: E402
-from protocols import messages as m  # noqa: E402
+from protocols.wire import codec  # noqa: E402
+from protocols.wire import messages as m  # noqa: E402
 
 KEY = bytes(range(32))
 
@@ -121,7 +121,7 @@ def ber_stream(n_frames: int, ber: float, seed: int = 2, signed: bool = False, s
            "ours_corrupted_accepted": wrong, "ours_s": t_ours,
            "ours_stats": parser.stats}
     if stock:
-        from protocols.dialect_module import load
+        from protocols.wire.dialect import load
 
         mod = load()
         mav = mod.MAVLink(None, 255, 190)

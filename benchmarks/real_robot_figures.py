@@ -2,7 +2,7 @@
 
 The board is the emulator with simulated sensors on its own clock (``board emulate --sensors
 sim``: MS5837 pressure, BNO055 attitude, default noise; a 1 Hz position fix where asked), in this
-process over a loop:// pair; ``mavlink serve``'s bridge (``protocols.gcs_bridge.GcsBridge``) serves
+process over a loop:// pair; ``mavlink serve``'s bridge (``protocols.ground.gcs_bridge.GcsBridge``) serves
 it to a pymavlink ground station on 127.0.0.1, which flies each case with MANUAL_CONTROL and
 DO_SET_MODE as QGroundControl or MAVProxy would.  Scores come from the emulator's true state
 (the controller never sees it):
@@ -38,11 +38,11 @@ import numpy as np
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)  # the repository: its tests package holds the ground station
 
-from protocols.gcs_bridge import GcsBridge, GcsLink  # noqa: E402
-from protocols.sensors.simulated import SensorConfig, TruthLog, read_truth  # noqa: E402
-from protocols.vehicle import in_process_sensor_board  # noqa: E402
-from sim.assist import perturbed_params  # noqa: E402
-from sim.params import load_preset  # noqa: E402
+from protocols.board.sensors.simulated import SensorConfig, TruthLog, read_truth  # noqa: E402
+from protocols.client.vehicle import in_process_sensor_board  # noqa: E402
+from protocols.ground.gcs_bridge import GcsBridge, GcsLink  # noqa: E402
+from sim.model.params import load_preset  # noqa: E402
+from sim.runs.assist import perturbed_params  # noqa: E402
 from tests.support.ground import Client  # noqa: E402
 from tests.support.net import free_udp_port  # noqa: E402
 

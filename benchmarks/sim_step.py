@@ -2,13 +2,13 @@
 
 Measured (after compilation, best of ``--repeat``):
 
-1. **Compiled RK4, one vehicle**: µs per step of ``sim.sixdof.integrate`` (the loop that
+1. **Compiled RK4, one vehicle**: µs per step of ``sim.model.sixdof.integrate`` (the loop that
    scenario runs use) on the side-fin spiral (all six degrees of freedom move).
 2. **Simulator.step**: µs per call of the Python stepping API (what teleop and the board
    emulator call once per tick).
-3. **Batched**: vehicle-steps/s of ``sim.sweep.sweep_kernel`` (numba prange, all cores),
+3. **Batched**: vehicle-steps/s of ``sim.runs.sweep.sweep_kernel`` (numba prange, all cores),
    beside the same runs on one core (``sweep_kernel_serial``), and of ``replay_kernel`` (the
-   logged-command replays system identification runs, ``sim.identify``) beside its serial
+   logged-command replays system identification runs, ``sim.ident.identify``) beside its serial
    twin.  The ratio "× one vehicle" is the batched rate over the rate of (1) measured in the
    same interleaved rounds; the issue's goal is ≥ 1.8× on 2 cores.  On a shared machine the
    parallel gain is what the other jobs leave: the load average is printed before and after.
@@ -29,7 +29,7 @@ machine runs; rerun on a quiet machine before quoting them.
 included), and of this tree with a steady ocean current (``--current``), each in a process of
 its own taking turns step block by step block (best of ``--rounds``), and says whether REV and
 this tree end the no-current run on the same state to the bit.  Beside it, the same steps
-through ``sim.sweep.run_summary``, which calls ``rk4_step_prepared`` once a step (the sweep
+through ``sim.runs.sweep.run_summary``, which calls ``rk4_step_prepared`` once a step (the sweep
 and replay kernels' way) instead of looping inside the model.  REV is checked out with
 ``git worktree`` into a temporary directory and imported from there (``PYTHONPATH``) by this
 interpreter, so both trees run on the same numba and numpy.
@@ -66,16 +66,23 @@ def interleaved_best(repeat, fns):
 HERE = Path(__file__).resolve().parents[1]
 
 # The compiled-RK4 timing of (1) as a process of its own, run in a tree (this one or an older
-# commit's; only API that 4d224a2 already had, plus set_current for a current): it compiles,
+# commit's; only API that 4d224a2 already had, plus set_current for a current, under either
+# layout of sim/): it compiles,
 # prints its sim package's path and the final state's bytes, then times one block of steps
 # through integrate and one through sweep.run_summary for every line it reads.
 _WORKER = """
 import sys, time
 import numpy as np
 import sim
-from sim import sixdof, sweep
-from sim.commands import FinCommand
-from sim.params import load_preset
+try:
+    from sim.core.commands import FinCommand
+    from sim.model import sixdof
+    from sim.model.params import load_preset
+    from sim.runs import sweep
+except ImportError:  # a tree before sim/ was cut into wings (issue 27)
+    from sim import sixdof, sweep
+    from sim.commands import FinCommand
+    from sim.params import load_preset
 steps = int(sys.argv[1])
 params = load_preset()
 p = sixdof.pack_params(params, "ch4")
@@ -164,10 +171,15 @@ def main() -> None:
     import numba
     from scipy.integrate import solve_ivp
 
-    from sim import sixdof
-    from sim.commands import FinCommand
-    from sim.params import load_preset
-    from sim.sweep import replay_kernel, replay_kernel_serial, sweep_kernel, sweep_kernel_serial
+    from sim.core.commands import FinCommand
+    from sim.model import sixdof
+    from sim.model.params import load_preset
+    from sim.runs.sweep import (
+        replay_kernel,
+        replay_kernel_serial,
+        sweep_kernel,
+        sweep_kernel_serial,
+    )
 
     params = load_preset()
     p = sixdof.pack_params(params, "ch4")

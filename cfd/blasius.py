@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.errors import InputError
+from sim.core.errors import InputError
 
 from .grid import PRESETS, flat_plate_grid
 from .io import refuse_other_checkpoint, resume_checkpoint, save_checkpoint, write_vts

@@ -18,7 +18,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from sim.errors import InputError
+from sim.core.errors import InputError
 
 from .fin_grid import DEFAULT_AR as FLAT_DEFAULT_AR
 from .fin_grid import FIN_PRESETS, FlatFinPreset, fin_grid

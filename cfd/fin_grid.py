@@ -14,7 +14,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from sim.errors import InputError
+from sim.core.errors import InputError
 
 from .grid import Grid, fit_vinokur, segments, tensor_grid
 

@@ -8,7 +8,7 @@ Eqs. 2.1–2.3 in non-dimensional form
     I(t)     = ½ − ½ cos(π t / T_ini) for t < T_ini, then 1     (2.3)
 
 with n = N L / U and T_ini = one period 1/n (the fin forms from the flat plate during the
-first period, Fig. 2.4).  The envelope and the ramp are ``sim.kinematics``'s
+first period, Fig. 2.4).  The envelope and the ramp are ``sim.model.kinematics``'s
 (``amplitude_envelope_rad``, ``start_ramp``): the same functions the rays and the board use.
 
 Grid motion per step: the fin vertices are placed exactly; every other vertex gets the fin's
@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sim.kinematics import amplitude_envelope_rad, start_ramp
+from sim.model.kinematics import amplitude_envelope_rad, start_ramp
 
 from .grid import EllipticSmoother, Grid
 from .metrics import cell_volumes

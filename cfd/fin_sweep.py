@@ -1,7 +1,7 @@
 """Sweeps of fin runs over AR × Θ × n: the open characteristics Kx(J) of Figs. 2.18–2.21,
 as the CSV ``squidctl chart fit`` reads (one row per point: J, Kx, Θ, AR, source) and its
 details beside it.  Independent points run in processes or as Dask tasks
-(``sim.distributed``); in one process, and between the processes of ``jobs`` > 1, each distinct
+(``sim.runs.distributed``); in one process, and between the processes of ``jobs`` > 1, each distinct
 flat-fin reference is computed once and shared by the points.
 """
 
@@ -67,7 +67,7 @@ def run_sweep(ars, thetas, ns, jobs: int = 1, progress=None, dask_address: str |
     pts = [(ar, th, n, kw) for ar in ars for th in thetas for n in ns]
     rows = []
     if dask_address is not None:
-        from sim.distributed import map_on_dask
+        from sim.runs.distributed import map_on_dask
 
         # each task computes its own flat-fin reference (workers share no cache)
         return map_on_dask(dask_address, _sweep_point, [(p,) for p in pts], progress)
@@ -113,11 +113,11 @@ DETAIL_COLUMNS = ("J", "Kx", "theta_deg", "aspect_ratio", "n", "mean_fx", "thrus
 def write_sweep_csv(rows: list[dict], path: Path) -> Path:
     """``path``: exactly the columns ``squidctl chart fit`` accepts (it refuses unknown ones);
     ``<stem>_details.csv`` beside it: n, mean X_T, thrust, η and wall time too.  Both are
-    result files (``sim.resultfile.StreamedFile``: ``NAME.partial`` renamed with the end line,
+    result files (``sim.core.resultfile.StreamedFile``: ``NAME.partial`` renamed with the end line,
     a comment ``chart fit`` skips)."""
     import csv
 
-    from sim.resultfile import StreamedFile
+    from sim.core.resultfile import StreamedFile
 
     path = Path(path)
     details = path.with_name(path.stem + "_details.csv")

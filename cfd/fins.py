@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.errors import InputError
+from sim.core.errors import InputError
 
 from .fin_cases import FinCase, fin_case
 from .fin_motion import FinMotion, face_centres_k, fin_angle

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.errors import InputError
+from sim.core.errors import InputError
 
 
 def read_foam_points(path) -> np.ndarray:

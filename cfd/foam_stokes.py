@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.errors import InputError
+from sim.core.errors import InputError
 
 from .foam import (
     _CaseSetup,

@@ -25,7 +25,7 @@ import numpy as np
 from numba import njit
 from scipy.optimize import brentq
 
-from sim.errors import InputError
+from sim.core.errors import InputError
 
 
 # ----------------------------------------------------------------------------- 1-D stretching

@@ -81,7 +81,7 @@ def resume_checkpoint(path: Path | None, meta: dict) -> dict:
     written by a run with the same settings ``meta`` (stored in it as JSON)."""
     import json
 
-    from sim.errors import InputError
+    from sim.core.errors import InputError
 
     if path is None or not path.exists():
         where = f" holding {path.name}" if path is not None else ""
@@ -99,7 +99,7 @@ def refuse_other_checkpoint(path: Path | None, meta: dict) -> None:
     """A new run (no ``--resume``) must not overwrite the checkpoint of a run with other
     settings (an interrupted run's only copy of its progress): refused, with what differs.
     A checkpoint of the same settings is this run's own and is overwritten."""
-    from sim.errors import InputError
+    from sim.core.errors import InputError
 
     if path is None or not path.exists():
         return None

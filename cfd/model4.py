@@ -32,8 +32,8 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-from sim.errors import InputError
-from sim.params import VehicleParams, load_preset
+from sim.core.errors import InputError
+from sim.model.params import VehicleParams, load_preset
 
 from .grid import Grid, segments, tensor_grid
 
@@ -47,7 +47,7 @@ def body_dimensions_m(params: VehicleParams) -> tuple[float, float, float]:
 # Table 2.1 (m): the body from the Model-4 parameter set (1.3 x 0.714 x 0.1 m).  The fin's
 # dimensions stay here: the CFD's unit length is Table 2.1's inside (root) length 0.833 m and its
 # width 0.075 m, while the parameter set's fin_length_m (0.87) and fin_breadth_m (0.12) are the
-# §3.3.2 values the braking and 6-DOF models use (see sim/params.py's sources).
+# §3.3.2 values the braking and 6-DOF models use (see sim/model/params.py's sources).
 BODY_LENGTH_M, BODY_WIDTH_M, BODY_THICKNESS_M = body_dimensions_m(load_preset("model4"))
 FIN_LENGTH_INSIDE_M = 0.833
 FIN_LENGTH_OUTSIDE_M = 0.874

@@ -84,7 +84,7 @@ def _pyplot():
 def _finish(plt, fig, title: str, path, dpi: int = 110) -> Path:
     if title:
         fig.suptitle(title)
-    from sim.resultfile import save_figure  # whole or not at all, the user's umask
+    from sim.core.resultfile import save_figure  # whole or not at all, the user's umask
 
     try:
         return Path(save_figure(fig, path, dpi))

@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from sim.errors import SquidError
+from sim.core.errors import SquidError
 
 from . import operators as op
 from .kernels import (

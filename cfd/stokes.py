@@ -31,7 +31,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from sim.errors import InputError
+from sim.core.errors import InputError
 
 from .grid import fit_vinokur, tensor_grid
 from .metrics import Geometry

@@ -295,7 +295,7 @@ LEVELS = {
 
 def run_validation(level: str = "quick", progress=None) -> list[Check]:
     """Every check of ``level`` in order; ``progress(k, total, name)`` before each."""
-    from sim.errors import InputError
+    from sim.core.errors import InputError
 
     if level not in LEVELS:
         raise InputError(f"unknown level {level!r}; choose one of {', '.join(LEVELS)}")

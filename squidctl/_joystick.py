@@ -3,7 +3,7 @@
 Each event is ``struct js_event { u32 time_ms; s16 value; u8 type; u8 number; }``
 (linux/joystick.h); type 0x01 is a button, 0x02 an axis, 0x80 flags the initial state the
 driver reports on open.  Axes map to the operator's continuous set-points, buttons to keys.
-:class:`Joystick` is an input device of ``sim.realtime.PhysicsLoop`` (it polls it each step).
+:class:`Joystick` is an input device of ``sim.operator.realtime.PhysicsLoop`` (it polls it each step).
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ class Joystick:
     realtime = True  # a person's hands: the loop is paced
 
     def __init__(self, path: str):
-        from sim.errors import InputError
+        from sim.core.errors import InputError
 
         try:
             self.fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
@@ -61,7 +61,7 @@ class Joystick:
         return out
 
     def poll(self, now_s: float, sink) -> None:
-        """``sim.realtime.InputDevice``: the pending events, fed to the loop."""
+        """``sim.operator.realtime.InputDevice``: the pending events, fed to the loop."""
         for kind, name, value in self.read():
             sink.key(name) if kind == "key" else sink.axis(name, value)
 

@@ -1,8 +1,8 @@
 """The live terminal front end of ``squidctl teleop``: the keyboard as an input device and the
 screen.
 
-Physics runs in its own thread at a fixed rate locked to the wall clock (``sim.realtime.
-PhysicsLoop``, run by ``protocols.operator.TeleopRun``), and polls the input devices at each
+Physics runs in its own thread at a fixed rate locked to the wall clock (``sim.operator.realtime.
+PhysicsLoop``, run by ``protocols.ground.operator.TeleopRun``), and polls the input devices at each
 step, this terminal's keyboard among them; the screen is redrawn at about 20 Hz from the main
 thread, so a slow terminal never slows the physics.  Ctrl-C, q, SIGTERM and SIGHUP all end
 the run the same way: the vehicle is told to stop (flat fins, disarmed), the recorder is
@@ -39,7 +39,7 @@ def decode_keys(data: str) -> list[str]:
 
 
 class TerminalKeyboard:
-    """The terminal's keys as an input device (``sim.realtime.InputDevice``): the terminal is
+    """The terminal's keys as an input device (``sim.operator.realtime.InputDevice``): the terminal is
     put in cbreak mode on opening (keys arrive one by one; ISIG stays on so Ctrl-C is SIGINT)
     and given back as it was by :meth:`close`."""
 
@@ -61,12 +61,12 @@ class TerminalKeyboard:
 
 
 def run_live(run) -> dict:
-    """The screen over ``run`` (a ``protocols.operator.TeleopRun`` whose devices include a
+    """The screen over ``run`` (a ``protocols.ground.operator.TeleopRun`` whose devices include a
     :class:`TerminalKeyboard`) until the loop ends (q, or a signal's ``run.request_stop``)."""
     from rich.console import Console
     from rich.live import Live
 
-    from sim.controls import KEYS_HELP
+    from sim.operator.controls import KEYS_HELP
 
     from ._teleop_view import render
 
@@ -92,7 +92,7 @@ def run_live(run) -> dict:
 
 
 def _screen(render, loop, pacer, vehicle, keys_help):
-    from sim.states import IX, IY, STATE_NAMES
+    from sim.core.states import IX, IY, STATE_NAMES
 
     state, cmd, controls, xy = loop.snapshot()
     link = vehicle.link_state()
@@ -110,7 +110,7 @@ def _screen(render, loop, pacer, vehicle, keys_help):
         caudal_deg=cmd.caudal_deg, bg_m=cmd.bg_m or 0.0, armed=controls.armed, mode=mode,
         link=link.text(), link_lost=link.lost, events=list(session.events[-1:]),
         assist=session.assist_text(),
-        failsafe=session.failsafe_banner(),  # sim.failsafe's active ones (None: none)
+        failsafe=session.failsafe_banner(),  # sim.operator.failsafe's active ones (None: none)
     )
     est = session.estimate  # what is known of each value: measured, estimated (σ), unknown
     snap["quality"] = {n: q.name.lower() for n, q in zip(STATE_NAMES, est.quality, strict=True)}

@@ -1,7 +1,7 @@
 """The teleop screen: a braille top-view track, a depth gauge and the telemetry (rich).
 
-Only rendering lives here; the controls, pacing and recording are ``sim.controls`` and
-``sim.realtime``.
+Only rendering lives here; the controls, pacing and recording are ``sim.operator.controls`` and
+``sim.operator.realtime``.
 """
 
 from __future__ import annotations
@@ -117,7 +117,7 @@ def render(snapshot: dict, track_x: np.ndarray, track_y: np.ndarray, keys_help) 
         t.add_row(label, value)
     armed = Text(" ARMED " if snapshot["armed"] else " DISARMED — press m to arm ",
                  style="bold white on red" if snapshot["armed"] else "bold black on yellow")
-    banner = snapshot.get("failsafe")  # the active vehicle failsafes (sim.failsafe)
+    banner = snapshot.get("failsafe")  # the active vehicle failsafes (sim.operator.failsafe)
     failsafe = [Text(f" {banner} ", style="bold white on red")] if banner else []
     link = Text(snapshot["link"], style="bold white on red" if lost else "")
     events = [Text(e, style="yellow") for e in snapshot.get("events", [])]

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import typer
 
-from protocols.servos.registry import spec_help
+from protocols.board.servos.registry import spec_help
 
 from ._options import (
     baud_option,
@@ -33,13 +33,13 @@ TARGET_HELP = ("Board URL: /dev/ttyUSB0, COM3, socket://HOST:PORT (XPort), rfc22
 def _signing(key: Path | None, accept_unsigned: bool = False):
     if key is None:
         return None
-    from protocols.codec import Signing, load_key
+    from protocols.wire.codec import Signing, load_key
 
     return Signing(load_key(key), accept_unsigned=accept_unsigned)
 
 
 def _connect(target: str, baud: int, key: Path | None):
-    from protocols.vehicle import connect
+    from protocols.client.vehicle import connect
 
     _refuse_sim(target)
     return connect(target, baud=baud, signing=_signing(key))
@@ -48,7 +48,7 @@ def _connect(target: str, baud: int, key: Path | None):
 def _refuse_sim(target: str) -> None:
     """`sim` is the in-process model: no board, no wire, so a board command on it would only
     pretend (a ping of nothing); loop:// is the in-process board emulator."""
-    from sim.errors import InputError
+    from sim.core.errors import InputError
 
     if target == "sim":
         raise InputError("--target sim is the in-process model, not a board: board commands "
@@ -143,7 +143,7 @@ def emulate(
     dt: float = typer.Option(0.01, "--dt", help="Model step [s]."),
     events: bool = typer.Option(False, "--events", help="Log arm/failsafe/fins-flat events as JSON lines on stderr."),
     lockstep: bool = typer.Option(True, "--lockstep/--no-lockstep", help="--no-lockstep: behave as the real board (own real-time clock only, no SQUID_SIM_STEP), to test a client's hardware path."),
-    sensors: str = typer.Option(None, "--sensors", metavar="sim[:FILE.toml]", help="A board that measures like the real one: its own clock, and only what its sensors measure goes out (MS5837 pressure, BNO055 attitude; a DVL and a position fix where FILE enables them; faults at given times). Defaults: protocols/sensors/simulated.toml."),
+    sensors: str = typer.Option(None, "--sensors", metavar="sim[:FILE.toml]", help="A board that measures like the real one: its own clock, and only what its sensors measure goes out (MS5837 pressure, BNO055 attitude; a DVL and a position fix where FILE enables them; faults at given times). Defaults: protocols/board/sensors/simulated.toml."),
     truth: Path = typer.Option(None, "--truth", metavar="FILE.csv", help="With --sensors: log the model's true state here (for scoring; the controller never sees it)."),
     current: str = typer.Option(None, "--current", metavar="VX,VY[,VZ]", help="A constant water current [m/s] in the model's earth frame (x: the initial heading, y: to port)."),
 ) -> None:
@@ -151,7 +151,7 @@ def emulate(
     import math
     import sys
 
-    from sim.errors import InputError
+    from sim.core.errors import InputError
 
     if not (math.isfinite(duration) and duration >= 0):
         raise InputError(f"--duration must be a finite number of seconds >= 0, got {duration:g}")
@@ -159,22 +159,22 @@ def emulate(
         raise InputError("give exactly one of --listen socket://HOST:PORT or --pty")
     import json
 
-    from protocols.board.link import listen as listen_on
-    from protocols.emulator import BoardEmulator
-    from protocols.transport import PtyLink
-    from sim.params import resolve_params
+    from protocols.board.emulator import BoardEmulator
+    from protocols.links.board_server import listen as listen_on
+    from protocols.links.transport import PtyLink
+    from sim.model.params import resolve_params
 
     def _log(name, **info):  # time.monotonic() is system-wide: another process can compare
         sys.stderr.write(json.dumps({"event": name, **info}) + "\n")
         sys.stderr.flush()
 
-    from sim.envelope import envelope_for
+    from sim.model.envelope import envelope_for
 
     params = resolve_params(params_file)
     envelope_for(params).check_dt(dt, "--dt")
     simulated = None
     if sensors is not None:
-        from protocols.sensors.simulated import SimulatedSensors, parse_sensors_option
+        from protocols.board.sensors.simulated import SimulatedSensors, parse_sensors_option
 
         config = parse_sensors_option(sensors)
         if config is None:
@@ -188,13 +188,13 @@ def emulate(
                          "state itself)")
     water = None
     if current is not None:
-        from sim.current import parse_current
+        from sim.model.current import parse_current
 
         water = parse_current(current)
     link = PtyLink() if pty else listen_on(listen)
     truth_log = None
     if truth is not None:
-        from protocols.sensors.simulated import TruthLog
+        from protocols.board.sensors.simulated import TruthLog
 
         truth_log = TruthLog(truth)
     emulator = BoardEmulator(link, params=params, chart=chart, dt=dt,
@@ -202,7 +202,7 @@ def emulate(
                              on_event=_log if events else None, lockstep=lockstep,
                              sensors=simulated, truth=truth_log, current=water)
 
-    from protocols.shutdown import ending_signals, stop_on_signals
+    from protocols.client.shutdown import ending_signals, stop_on_signals
 
     # SIGHUP, SIGTERM, SIGINT...: leave the loop, close the link
     with stop_on_signals(lambda _signame: emulator.stop(), ending_signals()):
@@ -226,7 +226,7 @@ def ping(target: str = _TARGET, count: int = typer.Option(10, "--count", "-c", h
     """Round-trip time to the board (TIMESYNC probes) and link loss."""
     import statistics
 
-    from sim.errors import InputError
+    from sim.core.errors import InputError
 
     if count < 1:
         raise InputError("--count must be >= 1")
@@ -305,11 +305,11 @@ def wave(
     """Arm, drive both fins with a travelling wave for --duration seconds, then disarm."""
     import time
 
-    from protocols.vehicle import Clock
-    from sim.commands import FinCommand
-    from sim.envelope import envelope_for
-    from sim.errors import InputError
-    from sim.params import load_preset
+    from protocols.client.vehicle import Clock
+    from sim.core.commands import FinCommand
+    from sim.core.errors import InputError
+    from sim.model.envelope import envelope_for
+    from sim.model.params import load_preset
 
     if not 0 < duration <= 3600:
         raise InputError("--duration must be in (0, 3600] s")
@@ -331,14 +331,14 @@ def wave(
         v.disarm()
     import math
 
-    from sim.states import IR, IU
+    from sim.core.states import IR, IU
 
     extra = {"duration_s": duration, "u_m_s": float(state[IU]),
              "r_deg_s": math.degrees(float(state[IR]))}  # degrees at the edges
     _print_status(target, st, output, extra)
 
 
-_SERVOS_HELP = spec_help()  # every registered driver (protocols/servos/registry.py)
+_SERVOS_HELP = spec_help()  # every registered driver (protocols/board/servos/registry.py)
 
 
 @app.command()
@@ -368,8 +368,8 @@ def serve(
     import sys
 
     from protocols.board.runtime import BoardRuntime
-    from sim.errors import InputError
-    from sim.params import resolve_params
+    from sim.core.errors import InputError
+    from sim.model.params import resolve_params
 
     if not (math.isfinite(duration) and duration >= 0):
         raise InputError(f"--duration must be a finite number of seconds >= 0, got {duration:g}")
@@ -377,8 +377,8 @@ def serve(
     sensor_set = None
     telemetry_hz = 10.0
     if sensors:
-        from protocols.sensors import open_sensors
-        from protocols.sensors.simulated import PhysicsSensorSet, parse_sensors_option
+        from protocols.board.sensors import open_sensors
+        from protocols.board.sensors.simulated import PhysicsSensorSet, parse_sensors_option
 
         simulated = parse_sensors_option(sensors)
         if simulated is not None:
@@ -387,11 +387,11 @@ def serve(
         else:
             sensor_set = open_sensors(sensors)
     if listen.lower().startswith("socket://"):
-        from protocols.board.link import listen as listen_on
+        from protocols.links.board_server import listen as listen_on
 
         link = listen_on(listen, claim_timeout_s=claim_timeout, idle_timeout_s=idle_timeout)
     else:
-        from protocols.transport import SerialLink, classify
+        from protocols.links.transport import SerialLink, classify
 
         if classify(listen) != "serial":
             raise InputError(f"--listen takes socket://HOST:PORT or a serial device, got {listen!r}")
@@ -403,7 +403,7 @@ def serve(
 
     signing = None
     if key is not None:  # the replay guard on disk: a restart does not reopen old recordings
-        from protocols.codec import ReplayFloor, Signing, default_state_dir, load_key
+        from protocols.wire.codec import ReplayFloor, Signing, default_state_dir, load_key
 
         secret = load_key(key)
         signing = Signing(secret, state=ReplayFloor.for_key(state_dir or default_state_dir(), secret))
@@ -412,7 +412,7 @@ def serve(
                            telemetry_hz=telemetry_hz)
     if hasattr(sensor_set, "attach"):
         sensor_set.attach(runtime.core)
-    from protocols.shutdown import ending_signals, stop_on_signals
+    from protocols.client.shutdown import ending_signals, stop_on_signals
 
     # SIGHUP, SIGTERM, SIGINT...: neutral, then exit -- held through the summary as well, so
     # a second signal cuts neither the last neutral write nor the report short
@@ -471,8 +471,8 @@ def conformance(target: str = _TARGET, baud: int = _BAUD, key: Path = _KEY,
     every message and its reply, limits rejected whole, resync, counting, the failsafe (fins
     flat ≤ 0.5 s, from the board's own status), signing (with --key), busy/takeover.  It moves
     the fins.  A pass/fail table with the measured figures; exit 1 on any failure."""
-    from protocols.codec import load_key
-    from protocols.conformance import run
+    from protocols.client.conformance import run
+    from protocols.wire.codec import load_key
 
     _refuse_sim(target)
     checks = run(target, None if key is None else load_key(key), baud)
@@ -492,8 +492,8 @@ def conformance(target: str = _TARGET, baud: int = _BAUD, key: Path = _KEY,
 
 def _servo_driver(servos: str, calibration: Path | None):
     """The (unopened) driver ``--servos`` names, on ``--calibration`` in its units."""
-    from protocols.servos import make_driver, parse_spec
-    from protocols.servos.calibration import load_calibration
+    from protocols.board.servos import make_driver, parse_spec
+    from protocols.board.servos.calibration import load_calibration
 
     spec = parse_spec(servos)
     return make_driver(spec, load_calibration(spec.units, calibration))
@@ -515,10 +515,10 @@ def servo_test(
 ) -> None:
     """Sweep each servo slowly, one at a time, at a safe amplitude, every other servo at
     neutral: the first thing a builder runs.  Ends with every servo at neutral."""
-    from protocols.servos.calibration import OUTPUT_NAMES
-    from protocols.servos.tools import select_outputs
-    from protocols.servos.tools import servo_test as run_test
-    from protocols.shutdown import interrupt, stop_on_signals
+    from protocols.board.servos.calibration import OUTPUT_NAMES
+    from protocols.board.servos.tools import select_outputs
+    from protocols.board.servos.tools import servo_test as run_test
+    from protocols.client.shutdown import interrupt, stop_on_signals
 
     outputs = select_outputs(ray)
     talk = output is OutputFormat.table
@@ -560,9 +560,9 @@ def calibrate(
 
     from rich.prompt import Prompt
 
-    from protocols.servos.calibration import OUTPUT_NAMES
-    from protocols.servos.tools import KEY_PROMPT, CalibrationDialog, select_outputs
-    from protocols.shutdown import interrupt, stop_on_signals
+    from protocols.board.servos.calibration import OUTPUT_NAMES
+    from protocols.board.servos.tools import KEY_PROMPT, CalibrationDialog, select_outputs
+    from protocols.client.shutdown import interrupt, stop_on_signals
 
     from ._output import console
 

@@ -20,16 +20,16 @@ def _run(motion: str, start_freq: float, amplitude: float, brake_freq: list[str]
          chart: str, params_file: Path | None, dt: float, coast_fraction: float,
          plot: Path | None, output: OutputFormat, target: str | None = None,
          baud: int = 115200) -> None:
-    from sim.braking import brake_test, parse_frequency_list, parse_strategies
-    from sim.charts import load_chart
-    from sim.errors import InputError
-    from sim.params import resolve_params
+    from sim.core.errors import InputError
+    from sim.model.charts import load_chart
+    from sim.model.params import resolve_params
+    from sim.runs.braking import brake_test, parse_frequency_list, parse_strategies
 
     if len(brake_freq) > 1:  # typer would silently keep the last one
         raise InputError("--brake-freq is given more than once: give the list once, comma "
                          "separated (--brake-freq 0.5,1,2)")
     if plot is not None:
-        from sim.resultfile import check_png_path
+        from sim.core.resultfile import check_png_path
 
         check_png_path(plot)  # before the run, not after it
     freqs = parse_frequency_list(brake_freq[0])
@@ -42,7 +42,7 @@ def _run(motion: str, start_freq: float, amplitude: float, brake_freq: list[str]
     if target is not None:
         _on_vehicle(report, data, target, baud, params, chart, dt)
     if plot is not None:
-        from sim.plots import plot_braking
+        from sim.plots.braking import plot_braking
 
         plot_braking(report, plot)
     if output is OutputFormat.json:
@@ -90,8 +90,8 @@ def _run(motion: str, start_freq: float, amplitude: float, brake_freq: list[str]
 def _on_vehicle(report, data, target, baud, params, chart, dt) -> None:
     """Run the model's command schedule on a vehicle; its figures replace the model's rows,
     the model's stay beside them (``model_*``)."""
-    from protocols.vehicle import connect
-    from sim.braking import brake_on_own_clock, brake_on_vehicle, vehicle_rows_to_dicts
+    from protocols.client.vehicle import connect
+    from sim.runs.braking import brake_on_own_clock, brake_on_vehicle, vehicle_rows_to_dicts
 
     with connect(target, baud=baud, params=params, chart=chart, dt=dt) as vehicle:
         if vehicle.clock().steppable:
@@ -166,7 +166,7 @@ app.command("rotational", short_help="Yaw braking turning in place, Table 3.2 (E
 @app.command("strategies")
 def strategies(output: OutputFormat = format_option()) -> None:
     """List the braking strategies."""
-    from sim.braking import STRATEGIES
+    from sim.model.onedof import STRATEGIES
 
     if output is OutputFormat.json:
         print_json([{"name": s.name, "description": s.description,

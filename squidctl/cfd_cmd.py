@@ -108,7 +108,7 @@ def blasius(
 
     from cfd.blasius import run_blasius
     from cfd.grid import PRESETS
-    from sim.errors import InputError
+    from sim.core.errors import InputError
 
     if grid not in PRESETS:
         raise InputError(f"unknown grid {grid!r}; choose one of {', '.join(PRESETS)}")
@@ -125,7 +125,7 @@ def blasius(
     if vtk_every and out is None:
         raise InputError("--vtk-every needs --out DIR")
     if plot is not None:
-        from sim.resultfile import check_png_path
+        from sim.core.resultfile import check_png_path
 
         check_png_path(plot)  # before the run, not after it
     res = _run_with_progress(run_blasius, output is OutputFormat.table, preset=grid, re=re,
@@ -206,7 +206,7 @@ def run(
 
     from cfd.fin_cases import fin_case
     from cfd.fins import run_fins, write_histories_csv
-    from sim.errors import InputError
+    from sim.core.errors import InputError
 
     if vtk_every < 0:
         raise InputError("--vtk-every must be >= 0")
@@ -248,7 +248,7 @@ def run(
                 title=f"{res.case} body: AR {res.ar:.3g}, Θ {res.theta_deg:g}°, n {res.n:g} — "
                       "last period (Fig. 2.17)")
             data["surface_plot"] = str(out / "surface.png")
-        from sim.resultfile import write_atomic
+        from sim.core.resultfile import write_atomic
 
         write_atomic(out / "summary.json", json.dumps(data, indent=2))
     if output is OutputFormat.json:
@@ -262,7 +262,7 @@ def run(
 def _scheme(time_scheme: str, outer: int | None) -> dict | None:
     """The fin run's numerics (cfd.fins.SCHEME_OPTIONS) from the CLI options; None = defaults."""
     from cfd.solver import TIME_SCHEMES
-    from sim.errors import InputError
+    from sim.core.errors import InputError
 
     if time_scheme not in TIME_SCHEMES:
         raise InputError(f"unknown --time-scheme {time_scheme!r}; choose one of "
@@ -289,7 +289,7 @@ def _run_fins_with_progress(fn, show: bool, **kw):
 
 
 def _floats(text: str, name: str) -> list[float]:
-    from sim.errors import InputError
+    from sim.core.errors import InputError
 
     try:
         vals = [float(v) for v in text.split(",") if v.strip()]
@@ -321,14 +321,14 @@ def sweep(
 ) -> None:
     """Open characteristics Kx(J) over AR × Θ × n (Figs. 2.18, 2.19), as a chart-fit CSV."""
     from cfd.fin_sweep import run_sweep, write_sweep_csv
-    from sim.errors import InputError
+    from sim.core.errors import InputError
 
     if jobs < 1:
         raise InputError(f"--jobs must be >= 1, got {jobs}")
     ars = None if ar is None else _floats(ar, "--ar")
     thetas, ns = _floats(theta, "--theta"), _floats(n, "--n")
     if plot is not None:
-        from sim.resultfile import check_png_path
+        from sim.core.resultfile import check_png_path
 
         plot.parent.mkdir(parents=True, exist_ok=True)
         check_png_path(plot)  # before a long sweep, not after it
@@ -389,7 +389,7 @@ def export_foam(
     boundary conditions, fvSchemes/fvSolution, the fin's tabulated point displacement, forces
     function objects and an Allrun, to cross-check a result in OpenFOAM."""
     from cfd.foam import export_case
-    from sim.errors import InputError
+    from sim.core.errors import InputError
 
     if not (re > 0):
         raise InputError(f"--re must be positive, got {re}")
@@ -419,7 +419,7 @@ def validate(
     """The CFD solver against known answers: manufactured solution order, free stream on moving
     grids, Ghia's cavity, Blasius.  Exit 1 if a check fails."""
     from cfd.validate import LEVELS, run_validation
-    from sim.errors import InputError, SquidError
+    from sim.core.errors import InputError, SquidError
 
     if level not in LEVELS:
         raise InputError(f"unknown --level {level!r}; choose one of {', '.join(LEVELS)}")

@@ -25,9 +25,10 @@ def show(
     """Tabulate (and plot) a chart over both quadrants of J."""
     import numpy as np
 
-    from sim.chartfit import chart_table, plot_chart
-    from sim.charts import load_chart
-    from sim.errors import InputError
+    from sim.core.errors import InputError
+    from sim.ident.chartfit import chart_table
+    from sim.model.charts import load_chart
+    from sim.plots.chart import plot_chart
 
     if not (j_max > j_min and step > 0 and (j_max - j_min) / step <= 10000):
         raise InputError("need --j-max > --j-min, --step > 0 and at most 10000 rows")
@@ -68,7 +69,8 @@ def fit(
     output: OutputFormat = format_option(),
 ) -> None:
     """Fit the chart polynomial (Eqs. 3.10/4.22) with Θ² and AR³ scaling (Eq. 2.22)."""
-    from sim.chartfit import fit_chart, plot_chart, read_chart_data
+    from sim.ident.chartfit import fit_chart, read_chart_data
+    from sim.plots.chart import plot_chart
 
     data = read_chart_data(data_file)
     result = fit_chart(data, degree, theta_ref, theta_exponent, aspect_ratio_ref,
@@ -76,7 +78,7 @@ def fit(
     for assumption in result.assumptions:
         note(f"assumed: {assumption}")
     if out is not None:
-        from sim.resultfile import write_atomic
+        from sim.core.resultfile import write_atomic
 
         write_atomic(out, result.toml())
     if plot is not None:

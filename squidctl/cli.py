@@ -4,8 +4,8 @@ Each group lives in its own module and is registered in ``SUBAPPS``; a module im
 typer at import time (the libraries are imported inside the commands), so ``squidctl --help``
 never loads numba, scipy or pymavlink.
 
-Errors: :class:`sim.errors.InputError` from a library and typer's own usage errors become one
-line on stderr and exit code 2, with no traceback; any other :class:`sim.errors.SquidError` (a
+Errors: :class:`sim.core.errors.InputError` from a library and typer's own usage errors become one
+line on stderr and exit code 2, with no traceback; any other :class:`sim.core.errors.SquidError` (a
 run that failed by itself, such as a diverging CFD run) one line and exit code 1.
 """
 
@@ -135,11 +135,11 @@ def _plain(message: str) -> str:
 
 
 def _warnings_as_lines() -> None:
-    """A library's :class:`sim.errors.SquidWarning` (a legal but odd value, a chart used outside
+    """A library's :class:`sim.core.errors.SquidWarning` (a legal but odd value, a chart used outside
     its fitted range) is one line on stderr, like an error, and each is said once."""
     import warnings
 
-    from sim.errors import SquidWarning
+    from sim.core.errors import SquidWarning
 
     shown = warnings.showwarning
 
@@ -155,7 +155,7 @@ def _warnings_as_lines() -> None:
 
 def main(argv: list[str] | None = None) -> None:
     """Console-script entry: run the app, turning every expected error into one line, exit 2."""
-    from sim.errors import InputError, SquidError  # light: no numpy
+    from sim.core.errors import InputError, SquidError  # light: no numpy
 
     _warnings_as_lines()
     command = typer.main.get_command(app)
@@ -191,7 +191,7 @@ def main(argv: list[str] | None = None) -> None:
     except OSError as exc:  # stdout on a full disk or /dev/full, an I/O error
         import errno
 
-        # result files name themselves (sim.resultfile); a full disk without a name is stdout
+        # result files name themselves (sim.core.resultfile); a full disk without a name is stdout
         full = exc.errno in (errno.ENOSPC, errno.EDQUOT)
         where = exc.filename or ("standard output" if full else None)
         _silence_stdout()
@@ -212,9 +212,9 @@ def main(argv: list[str] | None = None) -> None:
 
 def _left_behind() -> str:
     """The incomplete result files this run leaves (only those that exist)."""
-    if "sim.resultfile" not in sys.modules:
+    if "sim.core.resultfile" not in sys.modules:
         return ""
-    left = sys.modules["sim.resultfile"].left_partial()
+    left = sys.modules["sim.core.resultfile"].left_partial()
     if not left:
         return ""
     return ("; left incomplete: " + ", ".join(str(p) for p in left)

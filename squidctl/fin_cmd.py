@@ -26,10 +26,10 @@ def rays(
     """Ray angles θ_i(t) of one fin, i = 1 (leading edge) .. 17 (trailing edge)."""
     import numpy as np
 
-    from sim.envelope import envelope_for
-    from sim.errors import InputError
-    from sim.kinematics import ray_angles_deg, ray_stations
-    from sim.params import resolve_params
+    from sim.core.errors import InputError
+    from sim.model.envelope import envelope_for
+    from sim.model.kinematics import ray_angles_deg, ray_stations
+    from sim.model.params import resolve_params
 
     params = resolve_params(params_file)
     k = params.wave_number_x_fin_length if wave_number is None else wave_number
@@ -38,7 +38,7 @@ def rays(
         raise InputError(problem)
     if not (np.isfinite(ramp) and ramp >= 0):
         raise InputError(f"--ramp must be >= 0 s, got {ramp:g}")
-    from sim.envelope import MAX_DURATION_S
+    from sim.model.envelope import MAX_DURATION_S
 
     times = np.asarray(time, dtype=float)
     if not np.all(np.isfinite(times)):

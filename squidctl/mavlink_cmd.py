@@ -1,5 +1,5 @@
 """``squidctl mavlink serve``: the simulator or a board as a MAVLink vehicle for QGroundControl
-and MAVProxy (protocols.gcs_bridge; docs/mavlink.md).
+and MAVProxy (protocols.ground.gcs_bridge; docs/mavlink.md).
 
 Only typer and squidctl._output are imported here; pymavlink, numpy and the model are
 imported inside the command so that ``squidctl --help`` never loads them.
@@ -54,8 +54,9 @@ def serve(
     """Serve the vehicle to a ground station until Ctrl-C (or --duration)."""
     import math
 
-    from protocols import gcs_bridge
-    from sim.errors import InputError
+    from protocols.ground import gcs_bridge
+    from protocols.links.transport import GcsLink, parse_gcs_url
+    from sim.core.errors import InputError
 
     if duration is not None and not (math.isfinite(duration) and duration > 0):
         raise InputError(f"--duration must be a positive number of seconds, got {duration:g}")
@@ -64,40 +65,40 @@ def serve(
     if not 1 <= system_id <= 255:
         raise InputError(f"--system-id must be 1-255, got {system_id}")
     home_point = gcs_bridge.DEFAULT_HOME if home is None else gcs_bridge.parse_home(home)
-    gcs_bridge.parse_gcs_url(gcs)  # malformed URLs fail before anything is opened
+    parse_gcs_url(gcs)  # malformed URLs fail before anything is opened
     key = None
     if signing_key is not None:
-        from protocols.codec import load_key
+        from protocols.wire.codec import load_key
 
         key = load_key(signing_key)
 
-    from protocols.vehicle import connect
+    from protocols.client.vehicle import connect
 
     water = None
     if current is not None:
-        from sim.current import parse_current
+        from sim.model.current import parse_current
 
         water = parse_current(current)
-    from protocols.gcs_params import PARAM_FILE_SUFFIXES, read_param_file
-    from sim.params import resolve_params
+    from protocols.ground.gcs_params import PARAM_FILE_SUFFIXES, read_param_file
+    from sim.model.params import resolve_params
 
     gcs_file = None
     if params_file is not None and params_file.suffix.lower() in PARAM_FILE_SUFFIXES:
         gcs_file, params_file = params_file, None
         read_param_file(gcs_file)  # a malformed file fails before anything is opened
     params = resolve_params(params_file)
-    from protocols.vehicle import OPERATOR_COMMAND_TTL_S
+    from protocols.client.vehicle import OPERATOR_COMMAND_TTL_S
 
     target = connect(vehicle, baud=baud, current=water, params=params,
                      command_ttl_s=OPERATOR_COMMAND_TTL_S)  # a stalled loop: flat fins
     try:
         # an unreachable board fails here, with one line (the in-process model answers at once)
         target.status()
-        link = gcs_bridge.GcsLink(gcs)
+        link = GcsLink(gcs)
         try:
             log = None
             if tlog is not None:
-                from protocols.tlog import TlogWriter
+                from protocols.ground.tlog import TlogWriter
 
                 log = TlogWriter(tlog)
             bridge = gcs_bridge.GcsBridge(target, link, home=home_point, signing_key=key,
@@ -105,7 +106,7 @@ def serve(
                                           on_event=lambda text: note(f"STATUSTEXT: {text}"),
                                           tlog=log)
             if gcs_file is not None:
-                from protocols.gcs_params import apply_param_file
+                from protocols.ground.gcs_params import apply_param_file
 
                 count = apply_param_file(bridge.param_table, gcs_file)
                 note(f"{gcs_file}: {count} parameters set")
@@ -115,7 +116,7 @@ def serve(
                      f"submarine, MANUAL, disarmed) on {where}; home {home_point[0]:.6f},"
                      f"{home_point[1]:.6f}" + ("; signed" if key is not None else "")
                      + "; Ctrl-C stops")
-            from protocols.shutdown import stop_on_signals
+            from protocols.client.shutdown import stop_on_signals
 
             # SIGTERM (a service manager, a test harness), SIGHUP (the terminal gone) end
             # the run like Ctrl-C: the loop finishes its tick, the board is left disarmed,

@@ -32,7 +32,7 @@ def show(
                                          "table|json|toml"),
 ) -> None:
     """Every coefficient with its value, unit and source (and the [control] table)."""
-    from sim.params import dumps_control_toml, dumps_toml, load_control_gains, resolve_params
+    from sim.model.params import dumps_control_toml, dumps_toml, load_control_gains, resolve_params
 
     params = resolve_params(params_file, preset)
     gains = load_control_gains(params_file)
@@ -66,14 +66,14 @@ def export(
 ) -> None:
     """Write the set to stdout (``squidctl params export > my.toml``; ``--format qgc >
     model4.params`` for ``mavlink serve --params model4.params``)."""
-    from sim.params import dumps_control_toml, dumps_toml, load_control_gains, resolve_params
+    from sim.model.params import dumps_control_toml, dumps_toml, load_control_gains, resolve_params
 
     params = resolve_params(params_file, preset)
     if output is ExportFormat.toml:
         sys.stdout.write(dumps_toml(params) + dumps_control_toml(load_control_gains(params_file)))
         return
-    from protocols.gcs_params import DefaultSettings, ParamTable, dumps_mp, dumps_qgc
-    from sim.errors import InputError
+    from protocols.ground.gcs_params import DefaultSettings, ParamTable, dumps_mp, dumps_qgc
+    from sim.core.errors import InputError
 
     from . import __version__
 
@@ -87,7 +87,7 @@ def export(
 @app.command("presets")
 def presets(output: OutputFormat = format_option()) -> None:
     """List the built-in parameter sets."""
-    from sim.params import preset_names
+    from sim.model.params import preset_names
 
     if output is OutputFormat.json:
         print_json({"presets": preset_names()})

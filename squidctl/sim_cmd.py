@@ -1,5 +1,5 @@
 """``squidctl sim``: the 6-DOF maneuvering simulator of Chapter 4 (run, maneuver, plot,
-calibrate, sweep).  The physics lives in ``sim.sixdof`` / ``sim.scenario``; this module only
+calibrate, sweep).  The physics lives in ``sim.model.sixdof`` / ``sim.runs.scenario``; this module only
 parses, calls and renders."""
 
 from __future__ import annotations
@@ -29,18 +29,18 @@ FormatOpt = format_option()
 
 
 def _report(result, out: Path | None, plot: Path | None, output: OutputFormat) -> None:
-    from sim.scenario import run_columns
+    from sim.runs.scenario import run_columns
 
     summary = result.summary()
     if out is not None:  # streamed by the run itself (complete once it is here)
         summary["csv"] = str(out)
     if plot is not None:
         if summary.get("assist"):  # closed-loop segments: the responses against set-points
-            from sim.plots_assist import plot_assisted
+            from sim.plots.assist import plot_assisted
 
             plot_assisted(result, plot)
         else:
-            from sim.plots_sixdof import plot_run
+            from sim.plots.sixdof import plot_run
 
             plot_run(run_columns(result), plot,
                      title=f"{result.scenario.name}: {result.scenario.description}".rstrip(": "))
@@ -100,7 +100,7 @@ def _with_current(scenario, current: str | None):
         return scenario
     from dataclasses import replace
 
-    from sim.current import parse_current
+    from sim.model.current import parse_current
 
     return replace(scenario, current=parse_current(current))
 
@@ -109,8 +109,8 @@ CurrentOpt = current_option()
 
 
 def _resolve(params_file: Path | None, chart: str | None, scenario):
-    from sim.charts import load_chart
-    from sim.params import resolve_params
+    from sim.model.charts import load_chart
+    from sim.model.params import resolve_params
 
     params = resolve_params(params_file if params_file else scenario.params_file)
     fin_chart = load_chart(chart if chart else scenario.chart)
@@ -131,8 +131,9 @@ def run(
     output: OutputFormat = FormatOpt,
 ) -> None:
     """Run a scenario file: segments of fin commands, fixed or until a condition holds."""
-    from sim.resultfile import check_png_path
-    from sim.scenario import load_scenario, run_scenario
+    from sim.core.resultfile import check_png_path
+    from sim.runs.runner import run_scenario
+    from sim.runs.scenario import load_scenario
 
     if plot is not None:
         check_png_path(plot)  # before the run, not after it
@@ -141,8 +142,8 @@ def run(
     if target is None:
         result = run_scenario(scenario, params=params, chart=fin_chart, out=out)
     else:
-        from protocols.vehicle import connect
-        from sim.scenario import run_scenario_on_vehicle
+        from protocols.client.vehicle import connect
+        from sim.runs.runner import run_scenario_on_vehicle
 
         with connect(target, baud=baud, params=params, chart=chart or scenario.chart,
                      dt=scenario.dt) as vehicle:
@@ -154,7 +155,7 @@ def run(
 @app.command("maneuvers")
 def maneuvers(output: OutputFormat = FormatOpt) -> None:
     """List the built-in maneuvers and their defaults."""
-    from sim.scenario import MANEUVERS
+    from sim.runs.runner import MANEUVERS
 
     if output is OutputFormat.json:
         print_json({"maneuvers": [{"name": m.name, "right_hz": m.right_hz, "left_hz": m.left_hz,
@@ -195,8 +196,8 @@ def maneuver(
     output: OutputFormat = FormatOpt,
 ) -> None:
     """Run a built-in maneuver (the thesis's, or a closed-loop one), any setting changed."""
-    from sim.resultfile import check_png_path
-    from sim.scenario import builtin_scenario, run_scenario
+    from sim.core.resultfile import check_png_path
+    from sim.runs.runner import builtin_scenario, run_scenario
 
     if plot is not None:
         check_png_path(plot)
@@ -216,8 +217,8 @@ def plot(
     output: OutputFormat = FormatOpt,
 ) -> None:
     """Redraw a saved run: XY/YZ/ZX and 3-D tracks, X/Y/Z/heading against time."""
-    from sim.plots_sixdof import plot_run
-    from sim.scenario import read_csv
+    from sim.plots.sixdof import plot_run
+    from sim.runs.scenario import read_csv
 
     columns = read_csv(run_csv)
     target = out if out is not None else run_csv.with_suffix(".png")
@@ -244,12 +245,12 @@ def calibrate(
     output: OutputFormat = FormatOpt,
 ) -> None:
     """Fit coefficients (C_yuv, C_zuw, ...) to thesis figures by least squares."""
-    from sim.calibrate import TARGETS, parse_target
-    from sim.calibrate import calibrate as fit
-    from sim.charts import load_chart
-    from sim.errors import InputError
-    from sim.params import dumps_toml, resolve_params
-    from sim.resultfile import write_atomic
+    from sim.core.errors import InputError
+    from sim.core.resultfile import write_atomic
+    from sim.model.charts import load_chart
+    from sim.model.params import dumps_toml, resolve_params
+    from sim.runs.calibrate import TARGETS, parse_target
+    from sim.runs.calibrate import calibrate as fit
 
     if list_targets:
         print_table("Calibration targets", ["name", "unit", "thesis value", "what"],
@@ -314,16 +315,23 @@ def sweep(
 
     Variables: right_freq, left_freq, freq, amplitude, center, caudal, bg, or any real
     parameter (e.g. lift_yuv_kg_m).  With --dask the same chunks run on a cluster."""
-    from sim.charts import load_chart
-    from sim.params import resolve_params
-    from sim.sweep import RESULT_COLUMNS, SweepFiles, design, parse_grid, parse_range, run_sweep
+    from sim.model.charts import load_chart
+    from sim.model.params import resolve_params
+    from sim.runs.sweep import (
+        RESULT_COLUMNS,
+        SweepFiles,
+        design,
+        parse_grid,
+        parse_range,
+        run_sweep,
+    )
 
     names, values = design([parse_grid(g) for g in grid or []] or None,
                            [parse_range(r) for r in ranges or []] or None, random, seed)
     params = resolve_params(params_file)
     fin_chart = load_chart(chart)
     if dask is not None:
-        from sim.distributed import require_dask
+        from sim.runs.distributed import require_dask
 
         require_dask()
     from ._output import progress_bar

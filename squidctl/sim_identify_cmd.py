@@ -1,6 +1,6 @@
 """``squidctl sim identify`` and ``squidctl sim excite``: the model's coefficients from flight
-logs, and a scenario that excites them.  The work is in ``sim.identify``, ``sim.flightlog``
-and ``sim.excite``; this module parses, calls and renders."""
+logs, and a scenario that excites them.  The work is in ``sim.ident.identify``, ``sim.ident.flightlog``
+and ``sim.ident.excite``; this module parses, calls and renders."""
 
 from __future__ import annotations
 
@@ -20,7 +20,7 @@ _SHORT = {"drag_x_kg_m": "Cx", "drag_y_kg_m": "Cy", "drag_z_kg_m": "Cz",
 
 
 def _write(path: Path, text: str) -> None:
-    from sim.resultfile import write_atomic
+    from sim.core.resultfile import write_atomic
 
     write_atomic(path, text)
 
@@ -52,11 +52,11 @@ def identify(
     """Estimate the 6-DOF model's coefficients from logs (equation error, then output error)."""
     import math
 
-    from sim.charts import load_chart
-    from sim.errors import InputError
-    from sim.identify import CHART_KEYS, parse_keys
-    from sim.identify import identify as run_identify
-    from sim.params import dumps_toml, resolve_params
+    from sim.core.errors import InputError
+    from sim.ident.identify import CHART_KEYS, parse_keys
+    from sim.ident.identify import identify as run_identify
+    from sim.model.charts import load_chart
+    from sim.model.params import dumps_toml, resolve_params
 
     if not (math.isfinite(segment) and segment >= 2.0):
         raise InputError(f"--segment must be >= 2 s, got {segment!r}")
@@ -64,7 +64,7 @@ def identify(
         raise InputError(f"--smooth must be > 0 s, got {smooth!r}")
     keys = parse_keys(estimate)
     if plot is not None:
-        from sim.resultfile import check_png_path
+        from sim.core.resultfile import check_png_path
 
         check_png_path(plot)  # before the work, not after it
     _refuse_holdout_in_fit(logs, holdout or [])
@@ -72,7 +72,7 @@ def identify(
     fin_chart = load_chart(chart)
     fit_logs = [_read_log(path, params) for path in logs]
     held = [_read_log(path, params) for path in holdout or []]
-    with progress_bar("identify") as update:     # sim.identify reports a fraction done
+    with progress_bar("identify") as update:     # sim.ident.identify reports a fraction done
         result = run_identify(fit_logs, params, fin_chart, keys, held, segment_s=segment,
                               smooth_s=smooth, heading_offset=heading_offset,
                               progress=lambda stage, done: update(int(round(100 * done)), 100,
@@ -86,7 +86,7 @@ def identify(
             _write(chart_path, result.chart.to_toml())
             data["chart_file"] = str(chart_path)
     if plot is not None:
-        from sim.plots_identify import plot_fit
+        from sim.plots.identify import plot_fit
 
         plot_fit(result, plot)
         data["plot"] = str(plot)
@@ -97,13 +97,13 @@ def identify(
 
 
 def _read_log(path: Path, params):
-    """A flight log by its suffix: ``.tlog`` a MAVLink telemetry log (``protocols.tlog``),
-    anything else a CSV (``sim.flightlog``)."""
+    """A flight log by its suffix: ``.tlog`` a MAVLink telemetry log (``protocols.ground.tlog``),
+    anything else a CSV (``sim.ident.flightlog``)."""
     if path.suffix.lower() == ".tlog":
-        from protocols.tlog import read_tlog
+        from protocols.ground.tlog import read_tlog
 
         return read_tlog(path, params)
-    from sim.flightlog import read_flight_log
+    from sim.ident.flightlog import read_flight_log
 
     return read_flight_log(path, params.bg_m)
 
@@ -111,7 +111,7 @@ def _read_log(path: Path, params):
 def _refuse_holdout_in_fit(logs: list[Path], holdout: list[Path]) -> None:
     """A hold-out validates the fit only if the fit never saw it: the same file (or a copy of
     it) given as both is refused."""
-    from sim.errors import InputError
+    from sim.core.errors import InputError
 
     def same(a: Path, b: Path) -> bool:
         try:
@@ -202,11 +202,11 @@ def excite(
 
     import numpy as np
 
-    from sim.charts import load_chart
-    from sim.errors import InputError
-    from sim.excite import kind_summary, parse_box, plan_excitation, plan_log
-    from sim.identify import ALL_HYDRO, base_value, predicted_precision
-    from sim.params import resolve_params
+    from sim.core.errors import InputError
+    from sim.ident.excite import kind_summary, parse_box, plan_excitation, plan_log
+    from sim.ident.identify import ALL_HYDRO, base_value, predicted_precision
+    from sim.model.charts import load_chart
+    from sim.model.params import resolve_params
 
     if not (math.isfinite(margin) and margin >= 0):
         raise InputError(f"--margin must be >= 0 m, got {margin!r}")

@@ -2,7 +2,7 @@
 
 Every mode starts disarmed: ``m`` (the gamepad's Start, the ground station's arm command)
 arms.  The session, its vehicle, its loop and its input devices are libraries
-(``sim.realtime``, ``protocols.operator``, ``protocols.pilot_input``; the terminal and gamepad
+(``sim.operator.realtime``, ``protocols.ground.operator``, ``protocols.ground.pilot_input``; the terminal and gamepad
 readers in ``_teleop_live`` and ``_joystick``); this module picks the devices, starts the run
 and renders the summary."""
 
@@ -64,16 +64,16 @@ def teleop(
     attitude, fins, link state, real-time factor."""
     import math
 
-    from sim.errors import InputError
+    from sim.core.errors import InputError
 
     if not (math.isfinite(rate) and 1.0 <= rate <= 1000.0):
         raise InputError(f"--rate must be between 1 and 1000 Hz, got {rate:g}")
     if tlog is not None:
-        from protocols.operator import check_tlog_target
+        from protocols.ground.operator import check_tlog_target
 
         check_tlog_target(target)
     if failsafe_params is not None:
-        from protocols.gcs_params import read_param_file
+        from protocols.ground.gcs_params import read_param_file
 
         read_param_file(failsafe_params)  # a malformed file fails before anything is opened
     if replay_log is not None:
@@ -105,7 +105,7 @@ def teleop(
 
 
 def _current(text: str | None):
-    from sim.current import parse_current
+    from sim.model.current import parse_current
 
     return None if text is None else parse_current(text)
 
@@ -113,7 +113,7 @@ def _current(text: str | None):
 def _open(devices, rate, target, baud, params_file, chart, record, current, tlog=None,
           failsafe_params=None):
     """The session for the devices already opened (closed again if it cannot open)."""
-    from protocols.operator import open_session
+    from protocols.ground.operator import open_session
 
     try:
         return open_session(target, rate, params_file, chart, baud, record,
@@ -129,7 +129,7 @@ def _pilot(url: str | None):
     """The ground station's input device, and a note saying where it listens."""
     if url is None:
         return []
-    from protocols.pilot_input import MavlinkPilot
+    from protocols.ground.pilot_input import MavlinkPilot
 
     from ._output import note
 
@@ -142,8 +142,8 @@ def _live(rate, target, baud, params_file, chart, record, joystick, pilot, curre
           tlog=None, failsafe_params=None):
     import sys
 
-    from protocols.operator import TeleopRun
-    from protocols.shutdown import stop_on_signals
+    from protocols.client.shutdown import stop_on_signals
+    from protocols.ground.operator import TeleopRun
 
     from ._teleop_live import TerminalKeyboard, run_live
 
@@ -181,10 +181,10 @@ def _headless(keys, pilot, duration, realtime, rate, target, baud, params_file, 
               output, current=None, tlog=None, failsafe_params=None):
     import signal
 
-    from protocols.operator import TeleopRun
-    from protocols.shutdown import stop_on_signals
-    from sim.envelope import DEFAULT
-    from sim.realtime import KeyScript, parse_key_script
+    from protocols.client.shutdown import stop_on_signals
+    from protocols.ground.operator import TeleopRun
+    from sim.model.envelope import DEFAULT
+    from sim.operator.realtime import KeyScript, parse_key_script
 
     events = parse_key_script(keys) if keys is not None else []
     length = duration if duration is not None else (events[-1][0] + 5.0 if events else 5.0)
@@ -214,7 +214,7 @@ def _final_rows(final: dict) -> list[list]:
     (the summary's JSON keeps the model's SI names: X, psi in rad, ...)."""
     import math
 
-    from sim.states import ANGULAR, STATE_COLUMNS, STATE_NAMES
+    from sim.core.states import ANGULAR, STATE_COLUMNS, STATE_NAMES
 
     column = dict(zip(STATE_NAMES, STATE_COLUMNS, strict=True))
     return [[f"final {column.get(k, k)}", math.degrees(v) if k in ANGULAR else v]
@@ -234,16 +234,16 @@ def _report(summary, output):
 def _replay(path, target, baud, params_file, chart, output):
     import numpy as np
 
-    from sim.errors import InputError
-    from sim.realtime import read_log, replay
-    from sim.states import STATE_NAMES
+    from sim.core.errors import InputError
+    from sim.core.states import STATE_NAMES
+    from sim.operator.realtime import read_log, replay
 
     run = read_log(path)
     try:
         dt = run.step_s()
     except InputError as exc:
         raise InputError(f"{path}: {exc}") from None
-    from protocols.operator import open_session
+    from protocols.ground.operator import open_session
 
     vehicle, _ = open_session(target, 1.0 / dt, params_file, chart, baud, dt=dt, assist=False)
     try:

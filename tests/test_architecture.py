@@ -4,7 +4,11 @@
 * ``cfd/`` and ``protocols/`` import ``sim/`` and nothing else of ours (not each other);
 * no library imports ``squidctl/`` (the CLI sits on top);
 * ``squidctl --help`` stays light: the CLI modules import no numba, scipy, numpy or pymavlink
-  at module level (inside a command function is fine).
+  at module level (inside a command function is fine);
+* inside ``sim/`` and ``protocols/``, wings (:data:`WINGS`): each imports only the wings on
+  lower floors and itself, at module level only (no function-level import of our own modules:
+  a lazy import hid the circles the wings removed); matplotlib only in ``sim/plots``, numba
+  only in the modules that hold kernels, sockets only in ``protocols/links``.
 """
 
 from __future__ import annotations
@@ -123,7 +127,7 @@ def test_the_shared_cli_options_are_declared_once():
 # function of sim/ and cfd/ must be an entry or reached from one through its calls (its
 # helpers); inline="always" helpers are compiled into their callers and covered by them.
 _T_CFD = "tests/cfd/test_kernel_references.py::"
-_T_SIM = "tests/sim/test_sweep_references.py::"
+_T_SIM = "tests/sim/runs/test_sweep_references.py::"
 KERNEL_REFERENCES = {
     # cfd/kernels.py: the PISO step
     "cfd/kernels.py::fill_ghosts": (
@@ -193,36 +197,36 @@ KERNEL_REFERENCES = {
         "tests/cfd/test_pressure.py::test_csr_and_vector_kernels_equal_their_references")
        for name in ("_csr_gs_forward_zero_restrict", "_csr_gs_backward", "_prolong_add",
                     "_dense_matvec", "_spd_inverse", "_cg_update", "_cg_direction", "_dot")},
-    # sim/sixdof.py: the model and its RK4
-    "sim/sixdof.py::derivative": (
-        "sim/sixdof.py::derivative_reference",
-        "tests/sim/test_sixdof.py::test_compiled_derivative_equals_numpy_reference"),
-    "sim/sixdof.py::fin_forces_into": (
-        "sim/charts.py::FinChart.fin_forces",
-        "tests/sim/test_sixdof.py::test_fin_forces_match_the_chart_module"),
-    **{f"sim/sixdof.py::{name}": (
-        "tests/sim/test_current.py::"
+    # sim/model/sixdof.py: the model and its RK4
+    "sim/model/sixdof.py::derivative": (
+        "sim/model/sixdof.py::derivative_reference",
+        "tests/sim/model/test_sixdof.py::test_compiled_derivative_equals_numpy_reference"),
+    "sim/model/sixdof.py::fin_forces_into": (
+        "sim/model/charts.py::FinChart.fin_forces",
+        "tests/sim/model/test_sixdof.py::test_fin_forces_match_the_chart_module"),
+    **{f"sim/model/sixdof.py::{name}": (
+        "tests/sim/model/test_current.py::"
         "test_integrate_and_the_step_kernels_agree_with_and_without_a_current",
-        "tests/sim/test_current.py::"
+        "tests/sim/model/test_current.py::"
         "test_integrate_and_the_step_kernels_agree_with_and_without_a_current")
        for name in ("rk4_step", "integrate")},
-    # sim/sweep.py: batch runs and replays
-    **{f"sim/sweep.py::{name}": (
-        "sim/sweep.py::sweep_reference",
+    # sim/runs/sweep.py: batch runs and replays
+    **{f"sim/runs/sweep.py::{name}": (
+        "sim/runs/sweep.py::sweep_reference",
         _T_SIM + "test_run_summary_and_both_sweep_kernels_equal_the_numpy_reference")
        for name in ("sweep_kernel", "sweep_kernel_serial")},
-    "sim/sweep.py::run_summary": (
-        "sim/sweep.py::run_summary_reference",
+    "sim/runs/sweep.py::run_summary": (
+        "sim/runs/sweep.py::run_summary_reference",
         _T_SIM + "test_run_summary_and_both_sweep_kernels_equal_the_numpy_reference"),
-    **{f"sim/sweep.py::{name}": (
-        "sim/sweep.py::replay_reference",
+    **{f"sim/runs/sweep.py::{name}": (
+        "sim/runs/sweep.py::replay_reference",
         _T_SIM + "test_replay_segment_and_both_replay_kernels_equal_the_numpy_reference")
        for name in ("replay_kernel", "replay_kernel_serial")},
-    "sim/sweep.py::replay_segment": (
-        "sim/sweep.py::replay_segment_reference",
+    "sim/runs/sweep.py::replay_segment": (
+        "sim/runs/sweep.py::replay_segment_reference",
         _T_SIM + "test_replay_segment_and_both_replay_kernels_equal_the_numpy_reference"),
-    "sim/identify.py::_derivatives_along": (
-        "sim/sixdof.py::derivative_reference",
+    "sim/ident/identify.py::_derivatives_along": (
+        "sim/model/sixdof.py::derivative_reference",
         _T_SIM + "test_identify_derivatives_along_a_log_equal_the_numpy_reference"),
 }
 # Kernels with no plain-numpy reference yet, each with what tests it instead (not a
@@ -346,19 +350,129 @@ def test_the_reference_checker_sees_a_kernel_without_one(monkeypatch):
         test_every_numba_kernel_has_a_plain_numpy_reference_and_a_test()
 
 
-# The protocols modules that may open sockets, and why: the links (client links, both
-# registries' schemes and the board-side servers), the board emulator's server (it accepts,
-# refuses with BOARD_BUSY and watches the connection), and the conformance suite's second
-# controller (it connects beside the one under test to see the board refuse it).
-SOCKET_MODULES = {"protocols/transport.py", "protocols/board/link.py", "protocols/conformance.py"}
+# The protocols modules that may open sockets: the links wing -- the client links, both
+# registries' schemes, the conformance suite's second controller (tcp_exchange) and the
+# board's TCP server (it accepts, refuses with BOARD_BUSY and watches the connection).
+SOCKET_MODULES = {"protocols/links/transport.py", "protocols/links/board_server.py"}
 
 
 def test_only_the_link_modules_import_socket():
     """Sockets in the links: no other protocols module imports ``socket`` (at module level or
     inside a function); a new ground-station or board link is a scheme in
-    protocols/transport.py, not a socket of its own."""
+    protocols/links/transport.py, not a socket of its own."""
     found = {path.relative_to(ROOT).as_posix(): line for path in _files("protocols")
              for line, module in _imports(path) if module.split(".")[0] == "socket"}
     assert set(found) <= SOCKET_MODULES, "socket imported outside the link modules: " + ", ".join(
         f"{path}:{line}" for path, line in sorted(found.items()) if path not in SOCKET_MODULES)
     assert SOCKET_MODULES <= set(found), f"stale SOCKET_MODULES: {sorted(SOCKET_MODULES - set(found))}"
+
+
+# --- the wings of sim/ and protocols/ -----------------------------------------------------------
+# floor of each wing (its package docstring says it): a wing imports its own modules and the
+# wings on lower floors; two wings on one floor do not import each other
+WINGS = {
+    "sim": {"core": 0, "model": 1, "control": 2, "runs": 3, "ident": 4, "operator": 4,
+            "plots": 5},
+    "protocols": {"wire": 0, "links": 1, "board": 2, "client": 3, "ground": 4},
+}
+# the modules whose kernels are numba's (every @njit function is held to a numpy reference
+# above); the rest of sim/ and protocols/ call them
+NUMBA_MODULES = {"sim/model/sixdof.py", "sim/runs/sweep.py", "sim/ident/identify.py"}
+
+
+def _wing(package: str, module: str) -> str | None:
+    parts = module.split(".")
+    return parts[1] if parts[0] == package and len(parts) > 1 and parts[1] in WINGS[package] \
+        else None
+
+
+def wing_violations(package: str, root: Path = ROOT) -> list[str]:
+    """"FILE:LINE WHY" for every import in ``root/package`` against the wings' rules."""
+    wrong = []
+    floors = WINGS[package]
+    for path in _files(package, root):
+        rel = path.relative_to(root).as_posix()
+        parts = path.relative_to(root / package).parts
+        if len(parts) < 2:  # the package's own __init__.py holds a docstring only
+            body = ast.parse(path.read_text(encoding="utf-8")).body
+            if path.name != "__init__.py" or len(body) > 1:
+                wrong.append(f"{rel}:1 a module outside the wings")
+            continue
+        mine = parts[0]
+        if mine not in floors:
+            wrong.append(f"{rel}:1 in no wing (WINGS['{package}'])")
+            continue
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        top = {id(n) for n in tree.body}
+        for node in ast.walk(tree):
+            if not isinstance(node, ast.Import | ast.ImportFrom):
+                continue
+            for line, module in _imports_of(node, path, root):
+                wing = _wing(package, module)
+                if module.split(".")[0] in OURS and id(node) not in top:
+                    wrong.append(f"{rel}:{line} imports {module} inside a function")
+                if wing is not None and wing != mine and floors[wing] >= floors[mine]:
+                    wrong.append(f"{rel}:{line} imports {module}: {wing} (floor {floors[wing]})"
+                                 f" is not below {mine} (floor {floors[mine]})")
+                head = module.split(".")[0]
+                if head == "matplotlib" and not rel.startswith("sim/plots/"):
+                    wrong.append(f"{rel}:{line} imports matplotlib outside sim/plots")
+                if head == "numba" and rel not in NUMBA_MODULES:
+                    wrong.append(f"{rel}:{line} imports numba outside NUMBA_MODULES")
+    return wrong
+
+
+def _imports_of(node, path: Path, root: Path):
+    package = path.parent.relative_to(root).parts
+    if isinstance(node, ast.Import):
+        for alias in node.names:
+            yield node.lineno, alias.name
+    elif node.level:
+        base = package[: len(package) - node.level + 1]
+        yield node.lineno, ".".join(base + ((node.module,) if node.module else ()))
+    elif node.module:
+        yield node.lineno, node.module
+
+
+@pytest.mark.parametrize("package", sorted(WINGS))
+def test_each_wing_imports_only_the_wings_below_it(package):
+    wrong = wing_violations(package)
+    assert not wrong, "against the wings' rules:\n" + "\n".join(wrong)
+
+
+def test_every_wing_is_a_package_that_says_what_it_holds():
+    for package, floors in WINGS.items():
+        assert {p.name for p in (ROOT / package).iterdir() if p.is_dir()
+                and p.name != "__pycache__"} == set(floors), package
+        for wing in floors:
+            doc = ast.get_docstring(ast.parse((ROOT / package / wing / "__init__.py").read_text()))
+            assert doc and f"Floor {floors[wing]}" in doc, f"{package}/{wing}/__init__.py"
+    found = {path.relative_to(ROOT).as_posix() for package in WINGS for path in _files(package)
+             for _, module in _imports(path) if module.split(".")[0] == "numba"}
+    assert found == NUMBA_MODULES, f"numba is imported by {sorted(found)}"
+
+
+def test_the_wing_checker_sees_each_kind_of_violation(tmp_path):
+    """On a tree of its own under tmp_path: an upward import, a sideways one on the same floor,
+    a function-level import of our own, matplotlib outside plots, numba outside the kernels'
+    modules, and a module in no wing; a downward import and a lazy third-party one pass."""
+    def put(rel, text):
+        path = tmp_path / "sim" / rel
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(text, encoding="utf-8")
+
+    put("__init__.py", '"""Doc."""\n')
+    put("model/sixdof.py", "from sim.runs import braking\nfrom ..core import errors\n")
+    put("ident/fit.py", "from sim.operator import realtime\n\n\ndef f():\n"
+        "    from sim.core import errors\n    import scipy\n")
+    put("core/draw.py", "import numba\n\n\ndef g():\n    import matplotlib\n")
+    put("stray.py", "")
+    assert wing_violations("sim", tmp_path) == [
+        "sim/core/draw.py:1 imports numba outside NUMBA_MODULES",
+        "sim/core/draw.py:5 imports matplotlib outside sim/plots",
+        "sim/ident/fit.py:1 imports sim.operator: operator (floor 4) is not below ident "
+        "(floor 4)",
+        "sim/ident/fit.py:5 imports sim.core inside a function",
+        "sim/model/sixdof.py:1 imports sim.runs: runs (floor 3) is not below model (floor 1)",
+        "sim/stray.py:1 a module outside the wings",
+    ]

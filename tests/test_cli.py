@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-from sim.params import load_params, load_preset
+from sim.model.params import load_params, load_preset
 
 
 def test_version_and_help(cli):
@@ -147,7 +147,7 @@ def test_a_failed_run_is_one_line_exit_1(cli, monkeypatch):
     """A library failure that is not bad input (a diverging solver) is one line, exit 1."""
     import typer
 
-    from sim.errors import SquidError
+    from sim.core.errors import SquidError
     from squidctl import cli as cli_module
 
     probe = typer.Typer()
@@ -177,10 +177,10 @@ def test_an_unwritable_output_path_is_one_line_before_any_work(cli, tmp_path):
 def test_a_wrong_signing_key_is_named_as_such():
     """issue 24, item 10: with a key the board does not share, `board wave` said "no answer
     (is the board running there?)"; the board answers, signed, and our check fails."""
-    from protocols import codec
-    from protocols.emulator import BoardEmulator
-    from protocols.vehicle import BoardVehicle, LoopPair
-    from sim.errors import InputError
+    from protocols.board.emulator import BoardEmulator
+    from protocols.client.vehicle import BoardVehicle, LoopPair
+    from protocols.wire import codec
+    from sim.core.errors import InputError
 
     pair = LoopPair()
     emulator = BoardEmulator(pair.b, signing=codec.Signing(bytes(range(32)))).start()
@@ -210,7 +210,7 @@ def test_help_speaks_plainly(cli):
 
 
 def test_params_export_carries_the_control_table(cli, tmp_path):
-    from sim.params import ControlGains, load_control_gains
+    from sim.model.params import ControlGains, load_control_gains
 
     out = cli("params", "export").stdout
     assert "[control]" in out

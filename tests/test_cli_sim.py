@@ -8,13 +8,13 @@ import sys
 
 import pytest
 
-from sim.params import load_params
+from sim.model.params import load_params
 
 
 @pytest.mark.slow  # starts a process
 def test_help_lists_sim_without_loading_the_numerics():
     code = ("import sys, squidctl.cli; "
-            "print(any(m in sys.modules for m in ('numba', 'scipy', 'matplotlib', 'sim.sixdof')))")
+            "print(any(m in sys.modules for m in ('numba', 'scipy', 'matplotlib', 'sim.model.sixdof')))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
 

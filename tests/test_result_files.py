@@ -9,9 +9,10 @@ import time
 
 import pytest
 
-from sim.errors import InputError, SquidError
-from sim.resultfile import END_LINE, StreamedFile, require_complete, write_atomic
-from sim.scenario import builtin_scenario, read_csv, run_scenario
+from sim.core.errors import InputError, SquidError
+from sim.core.resultfile import END_LINE, StreamedFile, require_complete, write_atomic
+from sim.runs.runner import builtin_scenario, run_scenario
+from sim.runs.scenario import read_csv
 
 pytestmark = pytest.mark.slow  # runs the console script and signals it (tests/conftest.py)
 
@@ -73,7 +74,7 @@ def test_sigint_during_sim_run_keeps_the_old_file_and_leaves_no_complete_partial
 
 def test_a_closed_loop_run_streams_its_rows_too(tmp_path):
     """The assisted runner (closed-loop segments) writes the same complete CSV."""
-    from sim.scenario import scenario_from_mapping
+    from sim.runs.scenario import scenario_from_mapping
 
     scenario = scenario_from_mapping({"segment": [
         {"duration": 3.0, "freq_hz": 1.0},
@@ -157,8 +158,8 @@ def test_a_closed_loop_run_streams_as_it_goes_and_is_checked_first(tmp_path):
     """issue 24, item 3: the assisted runner hands its rows out while it runs (every 2000
     rows and each segment's end), not once at the end, and a refused closed-loop scenario
     opens no file."""
-    from sim.assist import run_assisted
-    from sim.scenario import scenario_from_mapping
+    from sim.runs.assist import run_assisted
+    from sim.runs.scenario import scenario_from_mapping
 
     scenario = scenario_from_mapping({"segment": [
         {"duration": 25.0, "freq_hz": 1.0},

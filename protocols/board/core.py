@@ -4,7 +4,7 @@ servo controller in ``board serve``) or what clock drives it.
 
 Every control step (``dt``), as docs/protocol.md sec. 6 specifies for the board firmware:
 
-1. decode the controller's frames (:class:`protocols.codec.Parser`, controller ids only,
+1. decode the controller's frames (:class:`protocols.wire.codec.Parser`, controller ids only,
    signatures checked when keyed); a frame whose values break the command envelope is
    rejected whole (counted, never applied);
 2. the watchdog (wall clock): armed and no valid fin command for ``command_timeout_s``
@@ -19,7 +19,7 @@ Every control step (``dt``), as docs/protocol.md sec. 6 specifies for the board 
 3. the position signal generator: ray i of 17 per fin at
    θ_i = θc + Θ(s_i) sin(2π K s_i − 2π φ), φ the wave's phase in cycles, integrated as
    dφ/dt = N so that a change of N never jumps the rays (Eqs. 3.1, 3.2, 4.20 -- the envelope
-   ``sim.kinematics.ray_amplitudes_deg`` gives; tested equal to ``sim.kinematics.ray_angles_deg``);
+   ``sim.model.kinematics.ray_amplitudes_deg`` gives; tested equal to ``sim.model.kinematics.ray_angles_deg``);
 4. servo limits: every angle clipped to ±``servo_range_deg`` (caudal ±``caudal_range_deg``)
    and to the calibration's hard limits where a calibration is given, then slewed at most
    ``servo_rate_deg_s``·dt per step; both raise a fault bit;
@@ -53,9 +53,13 @@ import time
 
 import numpy as np
 
-from .. import codec
-from .. import messages as m
-from ..transport import Link
+from protocols.links.transport import Link
+from protocols.wire import codec
+from protocols.wire import messages as m
+from sim.core.errors import InputError
+from sim.model.envelope import envelope_for
+from sim.model.kinematics import ray_amplitudes_deg
+from sim.model.params import load_preset
 
 MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN = 246
 MAV_RESULT_ACCEPTED = 0
@@ -121,7 +125,6 @@ def check_failsafe_timeout(dt: float, servo_range_deg: float, servo_rate_deg_s: 
     t = failsafe_timeout_s(dt, servo_range_deg, servo_rate_deg_s, write_s)
     lowest = lowest_rate_hz(servo_range_deg, servo_rate_deg_s, write_s)
     if t < MIN_FAILSAFE_TIMEOUT_S - 1e-9 or 1.0 / dt < lowest - 1e-9:
-        from sim.errors import InputError
 
         raise InputError(
             f"{what} {1.0 / dt:g} Hz cannot keep the fins flat within {FLAT_BOUND_S:g} s of the "
@@ -157,10 +160,10 @@ class NullSink:
 
 
 class BoardCore:
-    """Model-4's board behaviour on a :class:`protocols.transport.Link`.
+    """Model-4's board behaviour on a :class:`protocols.links.transport.Link`.
 
     ``angle_limits``: optional (low, high) arrays of 36 angles (deg) the calibration allows
-    (``protocols.servos.calibration.Calibration.angle_limits``); the core clips to them as it
+    (``protocols.board.servos.calibration.Calibration.angle_limits``); the core clips to them as it
     clips to the servo range, so it never commands a servo beyond its hard stops.
     ``piston_limits``: (low, high) of the two ballast set-points (mL), likewise."""
 
@@ -173,7 +176,6 @@ class BoardCore:
                  supply_voltage_v: float | None = 7.4, on_event=None, sink=None,
                  angle_limits=None, piston_limits=None, clock=time.monotonic,
                  write_s: float = 0.0, calibrated: bool = False):
-        from sim.params import load_preset
 
         self.link = link
         self.clock = clock
@@ -185,7 +187,6 @@ class BoardCore:
         self._fins_flat = True
         self.errors = 0
         self.params = load_preset() if params is None else params
-        from sim.envelope import envelope_for
 
         self.envelope = envelope_for(self.params)
         self.dt = float(dt)
@@ -234,7 +235,7 @@ class BoardCore:
         n = int(self.params.rays_per_fin)
         self.n_rays = n
         self.n_servos = 2 * n + 2
-        self._s = np.linspace(0.0, 1.0, n)  # s_i / fL (sim.kinematics.ray_stations)
+        self._s = np.linspace(0.0, 1.0, n)  # s_i / fL (sim.model.kinematics.ray_stations)
         self._angles = np.zeros(self.n_servos)   # what the servos are at now, deg
         self._target = np.zeros(self.n_servos)
         self._scratch = np.empty(n)
@@ -251,7 +252,6 @@ class BoardCore:
             self._hi = np.minimum(self._hi, hi)
             # a servo whose calibrated range does not contain 0° cannot be made flat: refuse
             if np.any(self._lo > 0.0) or np.any(self._hi < 0.0):
-                from sim.errors import InputError
 
                 bad = int(np.flatnonzero((self._lo > 0.0) | (self._hi < 0.0))[0])
                 raise InputError(f"servo {bad}: its calibrated range does not contain 0° "
@@ -384,7 +384,7 @@ class BoardCore:
 
     def command_problem(self, msg) -> str | None:
         """Why the board refuses a decoded command frame whole: the vehicle's command envelope
-        (:mod:`sim.envelope`, from the board's parameter set -- the same limits and words as
+        (:mod:`sim.model.envelope`, from the board's parameter set -- the same limits and words as
         the CLI's), beyond the codec's field checks (docs/protocol.md sec. 5); None: apply
         (and None for a message that is not a fin command)."""
         check = self._problems.get(type(msg))
@@ -542,7 +542,6 @@ class BoardCore:
     def _envelope(self, amplitude_deg: float) -> np.ndarray:
         env = self._env_cache.get(amplitude_deg)
         if env is None:
-            from sim.kinematics import ray_amplitudes_deg
 
             env = ray_amplitudes_deg(amplitude_deg, self.n_rays, float(self.params.amplitude_taper))
             if len(self._env_cache) > 64:

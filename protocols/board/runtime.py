@@ -29,9 +29,12 @@ from dataclasses import replace
 
 import numpy as np
 
-from .. import codec
-from .. import messages as m
-from .core import FLAT_BOUND_S, BoardCore
+from protocols.board.core import FLAT_BOUND_S, BoardCore, check_failsafe_timeout
+from protocols.board.servos.base import CalibratedSink
+from protocols.wire import codec
+from protocols.wire import messages as m
+from sim.core.errors import InputError
+from sim.model.params import load_preset
 
 
 class ServedBoard(BoardCore):
@@ -132,8 +135,8 @@ class LoopStats:
 class BoardRuntime:
     """The board core + a servo driver (+ sensors) on the wall clock.
 
-    ``driver``: an unopened :class:`protocols.servos.base.ServoDriver`; ``link``: the board
-    side of the controller's link (:func:`protocols.board.link.listen`, a serial port).
+    ``driver``: an unopened :class:`protocols.board.servos.base.ServoDriver`; ``link``: the board
+    side of the controller's link (:func:`protocols.links.board_server.listen`, a serial port).
     ``read_every``: read the servos' positions back every that many updates (drivers that
     can; 0 never)."""
 
@@ -141,15 +144,13 @@ class BoardRuntime:
                  signing: codec.Signing | None = None, sensors=None, on_event=None,
                  telemetry_hz: float = 10.0, read_every: int | None = None, board_cls=ServedBoard,
                  **core_kw):
-        from ..servos.base import CalibratedSink
 
-        # the simulated board's servo faults (protocols.sensors.simulated: sensor = "servo")
+        # the simulated board's servo faults (protocols.board.sensors.simulated: sensor = "servo")
         # act on the driver itself, so a dropout takes the path a real driver's failure takes
         wrap = getattr(sensors, "wrap_driver", None)
         if wrap is not None:
             driver = wrap(driver)
         if not 1.0 <= rate_hz <= 1000.0:
-            from sim.errors import InputError
 
             raise InputError(f"--rate must be 1..1000 Hz, got {rate_hz:g}")
         self.link = link
@@ -158,7 +159,6 @@ class BoardRuntime:
         self.dt = 1.0 / self.rate_hz
         cal = driver.calibration
         if params is None:
-            from sim.params import load_preset
 
             params = load_preset()
         self.sensors = sensors
@@ -167,7 +167,6 @@ class BoardRuntime:
                    if self.read_every and driver.reads_positions else 0.0)
         bound = driver.max_rate_hz(read_hz)
         if bound is not None and self.rate_hz > 0.9 * bound:
-            from sim.errors import InputError
 
             raise InputError(
                 f"--rate {self.rate_hz:g} Hz is more than {driver.name} carries: "
@@ -177,7 +176,6 @@ class BoardRuntime:
         # the watchdog is derived from the failsafe bound, this rate and one update's bus
         # time (the last, neutral write must have ended within the bound); too slow a rate
         # is refused here, naming --rate
-        from .core import check_failsafe_timeout
 
         self.write_s = update_bus_time_s(driver, reads=bool(self.read_every))
         check_failsafe_timeout(self.dt, float(params.servo_range_deg),
@@ -207,7 +205,6 @@ class BoardRuntime:
             self.sink.neutral()
             self.core.note_servo_update(True)  # the driver took its first update
         except Exception as exc:  # noqa: BLE001 - one line, not a traceback
-            from sim.errors import InputError
 
             self.driver.close()
             self._opened = False

@@ -10,8 +10,8 @@ from cfd.fin_motion import FinMotion, fin_angle
 from cfd.fins import run_fins
 from cfd.metrics import Geometry
 from cfd.validate import run_free_stream_fin_grid
-from sim.errors import InputError
-from sim.kinematics import ray_amplitudes_deg, ray_stations
+from sim.core.errors import InputError
+from sim.model.kinematics import ray_amplitudes_deg, ray_stations
 
 
 def test_fin_angle_is_eq_2_1_with_the_sim_envelope_and_ramp():

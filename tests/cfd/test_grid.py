@@ -5,7 +5,7 @@ import pytest
 
 from cfd.grid import PRESETS, EllipticSmoother, elliptic_residual_np, fit_vinokur, flat_plate_grid
 from cfd.metrics import Geometry
-from sim.errors import InputError
+from sim.core.errors import InputError
 
 
 def test_thesis_preset_matches_table_2_2():

@@ -13,8 +13,8 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
-from protocols.sensors.simulated import SensorConfig
-from protocols.vehicle import in_process_sensor_board
+from protocols.board.sensors.simulated import SensorConfig
+from protocols.client.vehicle import in_process_sensor_board
 from tests.support.ground import start_bridge, stop_bridge
 
 FAULT_AT_S = 3.0
@@ -29,7 +29,7 @@ class Case:
     text: str             # the STATUSTEXT announcing it
     disarms: bool
     mode: int = 19        # the ArduSub mode it is flown in (19 MANUAL; the crash check: 0 STABILIZE)
-    # a failsafe whose timer starts when a derived condition holds (sim.failsafe's timer
+    # a failsafe whose timer starts when a derived condition holds (sim.operator.failsafe's timer
     # name), not at the fault itself: its delay is measured from that condition's onset
     condition: str | None = None
 

@@ -1,5 +1,5 @@
 """The MAVLink face end to end over UDP on 127.0.0.1: a pymavlink ground station drives the
-simulated squid in real time (protocols.gcs_bridge)."""
+simulated squid in real time (protocols.ground.gcs_bridge)."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import time
 
 import pytest
 
-from protocols.gcs_bridge import DEFAULT_HOME
-from protocols.gcs_params import BRIDGE_PARAMS, VEHICLE_PARAM_IDS
+from protocols.ground.gcs_bridge import DEFAULT_HOME
+from protocols.ground.gcs_params import BRIDGE_PARAMS, VEHICLE_PARAM_IDS
 from tests.support.ground import mavutil, start_bridge, stop_bridge
 
 pytestmark = pytest.mark.slow  # bridges on the wall clock (tests/conftest.py)

@@ -5,11 +5,12 @@ from __future__ import annotations
 
 import pytest
 
-from protocols import gcs_core as core
-from protocols.gcs_bridge import ned_to_global, parse_gcs_url, parse_home
-from protocols.gcs_params import BRIDGE_PARAMS, VEHICLE_PARAM_IDS, ParamTable, as_float32
-from sim.errors import InputError
-from sim.params import SPECS, load_preset
+from protocols.ground import gcs_core as core
+from protocols.ground.gcs_bridge import ned_to_global, parse_home
+from protocols.ground.gcs_params import BRIDGE_PARAMS, VEHICLE_PARAM_IDS, ParamTable, as_float32
+from protocols.links.transport import parse_gcs_url
+from sim.core.errors import InputError
+from sim.model.params import SPECS, load_preset
 
 
 def _mapped(**sticks):

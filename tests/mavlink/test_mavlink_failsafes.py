@@ -1,7 +1,7 @@
-"""The vehicle failsafes (sim.failsafe) through ``mavlink serve`` against the sensor-level
+"""The vehicle failsafes (sim.operator.failsafe) through ``mavlink serve`` against the sensor-level
 simulated board: a fault at a board time, the action within 0.1 s of its timeout, the
 STATUSTEXT a pymavlink station receives, and nothing moving after a disarm.  The pure timers
-are tested to the millisecond in tests/sim/test_failsafe.py; here one run per failsafe
+are tested to the millisecond in tests/sim/operator/test_failsafe.py; here one run per failsafe
 (``python benchmarks/failsafe_timing.py`` runs three of each)."""
 
 from __future__ import annotations
@@ -42,8 +42,8 @@ def _arm_keeping_texts(c):
 
 
 def test_arming_is_denied_with_the_first_failing_prearm_check_and_arming_check_relaxes_it():
-    from protocols.sensors.simulated import SensorConfig
-    from protocols.vehicle import in_process_sensor_board
+    from protocols.board.sensors.simulated import SensorConfig
+    from protocols.client.vehicle import in_process_sensor_board
     from tests.mavlink.failsafe_cases import _set_param
     from tests.support.ground import start_bridge, stop_bridge
 

@@ -9,9 +9,9 @@ import time
 
 import pytest
 
-from protocols.dialect_module import load
-from protocols.gcs_bridge import GcsBridge, GcsLink
-from protocols.vehicle import connect
+from protocols.client.vehicle import connect
+from protocols.ground.gcs_bridge import GcsBridge, GcsLink
+from protocols.wire.dialect import load
 from tests.support.ground import Client, mavutil
 from tests.support.net import free_udp_port
 

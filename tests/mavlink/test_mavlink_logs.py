@@ -10,7 +10,7 @@ import time
 
 import pytest
 
-from protocols.tlog import TlogWriter
+from protocols.ground.tlog import TlogWriter
 from tests.support.ground import mavutil, start_bridge, stop_bridge
 from tests.support.net import free_udp_port
 

@@ -1,4 +1,4 @@
-"""ArduSub's modes over the wire (protocols.gcs_bridge + sim.pilot_modes): a pymavlink ground
+"""ArduSub's modes over the wire (protocols.ground.gcs_bridge + sim.control.pilot_modes): a pymavlink ground
 station switches MANUAL → ALT_HOLD / POSHOLD / GUIDED and the simulated squid holds, in real
 time on 127.0.0.1."""
 

@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from protocols.vehicle import in_process_sensor_board
+from protocols.client.vehicle import in_process_sensor_board
 from tests.support.ground import mavutil, start_bridge, stop_bridge
 
 pytestmark = pytest.mark.slow  # sensor-level boards and bridges on the wall clock (tests/conftest.py)

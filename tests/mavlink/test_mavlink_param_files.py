@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from protocols.gcs_params import apply_param_file, read_param_file
+from protocols.ground.gcs_params import apply_param_file, read_param_file
 from tests.support.ground import start_bridge, stop_bridge
 from tests.support.net import free_udp_port
 

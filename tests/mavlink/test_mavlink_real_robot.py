@@ -10,8 +10,8 @@ import time
 
 import pytest
 
-from protocols.sensors.simulated import SensorConfig
-from protocols.vehicle import in_process_sensor_board
+from protocols.board.sensors.simulated import SensorConfig
+from protocols.client.vehicle import in_process_sensor_board
 from tests.support.ground import mavutil, start_bridge, stop_bridge
 
 pytestmark = pytest.mark.slow  # sensor-level boards and bridges on the wall clock (tests/conftest.py)
@@ -106,12 +106,12 @@ def test_alt_hold_holds_with_depth_and_drops_to_manual_when_the_depth_sensor_goe
 def test_board_serve_without_sensors_refuses_every_assisted_mode_and_sends_no_state():
     """``mavlink serve --target`` a ``board serve --servos sim`` (it measures nothing): MANUAL
     only, each other mode refused with the reason; no attitude, depth or position is sent."""
-    from protocols.board.link import SessionServerLink
     from protocols.board.runtime import BoardRuntime
-    from protocols.servos.calibration import Calibration
-    from protocols.servos.sim import SimDriver
-    from protocols.transport import open_link
-    from protocols.vehicle import BoardVehicle
+    from protocols.board.servos.calibration import Calibration
+    from protocols.board.servos.sim import SimDriver
+    from protocols.client.vehicle import BoardVehicle
+    from protocols.links.board_server import SessionServerLink
+    from protocols.links.transport import open_link
 
     mu = mavutil()
     link = SessionServerLink("127.0.0.1", 0)
@@ -137,7 +137,7 @@ def test_a_stalled_bridge_loop_lets_the_board_flatten_the_fins():
     """ArduSub's main-loop failsafe: if ``mavlink serve``'s loop stops (stuck in a call, a
     debugger, a starved process), its board client stops streaming the last command, so the
     board's own command watchdog flattens the fins -- the client thread never swims on alone."""
-    from protocols.vehicle import OPERATOR_COMMAND_TTL_S
+    from protocols.client.vehicle import OPERATOR_COMMAND_TTL_S
 
     mu = mavutil()
     vehicle = in_process_sensor_board(command_ttl_s=OPERATOR_COMMAND_TTL_S)

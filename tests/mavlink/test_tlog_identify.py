@@ -1,5 +1,5 @@
 """``sim identify`` on a tlog of ``mavlink serve`` (issue 26): the reader
-(``protocols.tlog.read_tlog``) on a tlog recorded through the bridge against the sensor-level
+(``protocols.ground.tlog.read_tlog``) on a tlog recorded through the bridge against the sensor-level
 board, its frames against the board's truth, its refusals, and the safety rules of the
 bridge's direct fin command (our SQUID_FIN_WAVE from a ground station)."""
 
@@ -14,9 +14,9 @@ import time
 import numpy as np
 import pytest
 
-from protocols.tlog import TlogWriter, read_tlog, read_tlog_on_vehicle_clock, tlog_records
-from sim.errors import InputError
-from sim.params import load_preset
+from protocols.ground.tlog import TlogWriter, read_tlog, read_tlog_on_vehicle_clock, tlog_records
+from sim.core.errors import InputError
+from sim.model.params import load_preset
 from tests.support.ground import start_bridge, stop_bridge
 from tests.support.net import free_udp_port
 
@@ -31,7 +31,7 @@ REFUSED = (1.2, 30.0, 0.0, 1.0, 1.2, 30.0, 0.0, 1.0)  # sent before arming: must
 
 
 def _dialect():
-    from protocols.dialect_module import load
+    from protocols.wire.dialect import load
 
     return load()
 
@@ -58,8 +58,8 @@ def _fly(client, wave, seconds):
 def recorded(tmp_path_factory):
     """A 6 s tlog of the bridge over the in-process sensor-level board with a tank tracker,
     and that board's truth."""
-    from protocols.sensors.simulated import SensorConfig, TruthLog
-    from protocols.vehicle import in_process_sensor_board
+    from protocols.board.sensors.simulated import SensorConfig, TruthLog
+    from protocols.client.vehicle import in_process_sensor_board
 
     root = tmp_path_factory.mktemp("tlog")
     tlog, truth = root / "flight.tlog", root / "truth.csv"
@@ -97,7 +97,7 @@ def test_the_bridge_refused_the_wave_before_arming_once(recorded):
 
 
 def test_tlog_pose_is_the_truth_in_the_models_frame(recorded):
-    from protocols.sensors.simulated import read_truth
+    from protocols.board.sensors.simulated import read_truth
 
     tlog, truth, _ = recorded
     params = load_preset()
@@ -129,7 +129,7 @@ def test_tlog_pose_is_the_truth_in_the_models_frame(recorded):
 
 
 def test_tlog_fin_commands_are_the_waves_in_force(recorded):
-    from sim import sixdof
+    from sim.model import sixdof
 
     tlog, _, _ = recorded
     log = read_tlog(tlog, load_preset())
@@ -206,8 +206,8 @@ class _Clock:
 
 @pytest.fixture
 def bridge():
-    from protocols.gcs_bridge import GcsBridge, GcsLink
-    from protocols.vehicle import connect
+    from protocols.client.vehicle import connect
+    from protocols.ground.gcs_bridge import GcsBridge, GcsLink
 
     clock = _Clock()
     b = GcsBridge(connect("sim"), GcsLink(f"udpout:127.0.0.1:{free_udp_port()}"), clock=clock)
@@ -241,7 +241,7 @@ def test_a_wave_while_disarmed_moves_nothing_and_is_said_once(bridge):
 
 
 def test_an_armed_wave_drives_and_goes_flat_when_the_gcs_stops(bridge):
-    from protocols import gcs_core
+    from protocols.ground import gcs_core
 
     bridge.failsafe.pilot_action = gcs_core.FS_PILOT_DISABLED  # the wave's own expiry alone
     assert bridge.arm()
@@ -279,7 +279,7 @@ def test_sticks_take_over_from_a_wave(bridge):
 
 
 def test_waves_outside_the_envelope_or_not_for_us_are_ignored(bridge):
-    from sim.envelope import envelope_for
+    from sim.model.envelope import envelope_for
 
     assert bridge.arm()
     bridge.handle(_wave_msg(target_system=0))  # a broadcast never moves a fin

@@ -11,7 +11,7 @@ import sys
 
 import pytest
 
-from protocols.servos.calibration import Calibration
+from protocols.board.servos.calibration import Calibration
 from tests.support.fakes import MaestroPty
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))

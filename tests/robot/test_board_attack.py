@@ -17,9 +17,9 @@ import time
 
 import pytest
 
-from protocols import codec
-from protocols import messages as m
-from protocols.board.link import MAX_CANDIDATES
+from protocols.links.board_server import MAX_CANDIDATES
+from protocols.wire import codec
+from protocols.wire import messages as m
 from tests.support.boards import served_board
 
 KEY = bytes(range(32))
@@ -33,8 +33,8 @@ def _board(keyed: bool):
 
 def _arm_time(url: str, keyed: bool, budget: float = 5.0) -> float:
     """Seconds until the legitimate controller (squidctl's client) is served and armed."""
-    from protocols.vehicle import connect
-    from sim.errors import InputError
+    from protocols.client.vehicle import connect
+    from sim.core.errors import InputError
 
     t0 = time.monotonic()
     while time.monotonic() - t0 < budget:
@@ -220,8 +220,8 @@ def test_accepted_connections_have_keepalive():
 def test_a_client_without_the_key_is_told_the_board_signs_not_silence():
     """Its frames never earn the slot, but the board answers them once with its signed
     HEARTBEAT, so squidctl's client names the missing key rather than a dead board."""
-    from protocols.vehicle import connect
-    from sim.errors import InputError
+    from protocols.client.vehicle import connect
+    from sim.core.errors import InputError
 
     board, link = _board(True)
     try:

@@ -10,8 +10,6 @@ import time
 import numpy as np
 import pytest
 
-from protocols import codec
-from protocols import messages as m
 from protocols.board.core import (
     FLAT_BOUND_S,
     FLAT_MARGIN_S,
@@ -20,8 +18,10 @@ from protocols.board.core import (
     failsafe_timeout_s,
     ticks_to_flat,
 )
-from protocols.emulator import BoardEmulator
-from sim.errors import InputError
+from protocols.board.emulator import BoardEmulator
+from protocols.wire import codec
+from protocols.wire import messages as m
+from sim.core.errors import InputError
 from tests.support.boards import Sink, armed_board
 from tests.support.boards import deliver as _deliver
 
@@ -120,8 +120,8 @@ def test_each_caudal_servo_is_driven_from_its_own_field():
 
 def test_each_caudal_servo_reaches_its_own_pulse_at_the_driver():
     from protocols.board.runtime import BoardRuntime
-    from protocols.servos.calibration import Calibration
-    from protocols.servos.sim import SimDriver
+    from protocols.board.servos.calibration import Calibration
+    from protocols.board.servos.sim import SimDriver
 
     driver = SimDriver(Calibration.default())
     board = BoardRuntime(Sink(), driver, rate_hz=50.0)
@@ -149,7 +149,7 @@ def test_a_sim_step_burst_is_bounded_and_timesync_is_answered():
     got = link.sent()
     assert any(isinstance(x, m.Timesync) and x.ts1 == 42 for x in got)
     replies = [x for x in got if isinstance(x, m.SimStep)]
-    from protocols.emulator import MAX_QUEUED_SIM_STEPS
+    from protocols.board.emulator import MAX_QUEUED_SIM_STEPS
 
     assert len(replies) == 1 + MAX_QUEUED_SIM_STEPS   # the rest refused whole, counted
     assert board.status().commands_rejected == 2000 - len(replies)

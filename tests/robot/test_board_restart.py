@@ -11,8 +11,8 @@ import time
 
 import pytest
 
-from protocols import codec
-from protocols import messages as m
+from protocols.wire import codec
+from protocols.wire import messages as m
 from tests.support.boards import board_process
 from tests.support.boards import ready_line as _url
 
@@ -76,7 +76,7 @@ def test_a_recorded_session_is_refused_after_a_crash_and_the_controller_arms_at_
         got = _statuses(replay, 1.0, codec.Signing(KEY))
         replay.close()
         assert got == []  # it earned no slot: not a frame of it was accepted
-        from protocols.vehicle import connect
+        from protocols.client.vehicle import connect
 
         t0 = time.monotonic()
         with connect(url, signing=codec.Signing(KEY)) as v:
@@ -98,8 +98,8 @@ def test_an_ending_signal_mid_wave_leaves_every_servo_neutral(tmp_path, sig):
     board = _serve("--servos", f"sim:{log}")
     try:
         url = _url(board)
-        from protocols.vehicle import connect
-        from sim.commands import FinCommand
+        from protocols.client.vehicle import connect
+        from sim.core.commands import FinCommand
 
         with connect(url) as v:
             assert v.arm()

@@ -16,9 +16,9 @@ import time
 
 import pytest
 
-from protocols import codec
-from protocols import messages as m
-from protocols.board.link import SessionServerLink
+from protocols.links.board_server import SessionServerLink
+from protocols.wire import codec
+from protocols.wire import messages as m
 from tests.support.boards import served_board
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -104,8 +104,8 @@ def test_a_second_controllers_queued_arm_moves_no_fin(second_waits):
 def test_after_the_first_leaves_a_new_controller_is_served():
     """Hygiene does not lock the board: the next controller (connected after the last one
     left) arms and drives it; bytes it sent before the accept are discarded, retries win."""
-    from protocols.vehicle import connect
-    from sim.commands import FinCommand
+    from protocols.client.vehicle import connect
+    from sim.core.commands import FinCommand
 
     board, link, events = _board()
     try:
@@ -130,7 +130,7 @@ def test_one_huge_sim_step_and_silence_fins_flat_within_half_a_second(cap, monke
     """200,000 steps in one SQUID_SIM_STEP, then the controller goes silent.  With the
     default cap the frame is refused whole; with the cap raised (so the batch runs for
     seconds) the watchdog still trips inside the batch.  Either way: flat by 0.5 s."""
-    import protocols.emulator as emulator
+    import protocols.board.emulator as emulator
 
     if cap == "raised":
         monkeypatch.setattr(emulator, "MAX_SIM_STEPS_PER_FRAME", 10**7)
@@ -192,7 +192,7 @@ def test_takeover_discards_what_the_newcomer_sent_before_it_was_served():
     """The race refuse-busy cannot see: the served controller's end-of-stream and a waiting
     newcomer are found in the same look.  The newcomer may have connected while the other
     was served, so its queued ARM is discarded; what it sends after the accept counts."""
-    from protocols.emulator import BoardEmulator
+    from protocols.board.emulator import BoardEmulator
 
     link = SessionServerLink("127.0.0.1", 0)
     board = BoardEmulator(link, physics=False)  # the loop is driven by hand below
@@ -227,7 +227,7 @@ def test_takeover_discards_what_the_newcomer_sent_before_it_was_served():
 
 
 def test_a_connection_to_an_idle_board_keeps_its_first_frames():
-    from protocols.emulator import BoardEmulator
+    from protocols.board.emulator import BoardEmulator
 
     link = SessionServerLink("127.0.0.1", 0)
     board = BoardEmulator(link, physics=False)

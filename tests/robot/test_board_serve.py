@@ -25,8 +25,8 @@ from tests.support.fakes import MaestroPty
 
 CLIENT = textwrap.dedent("""
     import sys, time
-    from protocols.vehicle import connect
-    from sim.commands import FinCommand
+    from protocols.client.vehicle import connect
+    from sim.core.commands import FinCommand
     v = connect(sys.argv[1])
     assert v.arm()
     v.set_command(FinCommand.both(1.0, 45.0))
@@ -115,9 +115,9 @@ def test_serve_sim_answers_board_commands_and_never_reports_a_made_up_state(tmp_
         assert st.returncode == 0, st.stderr
         status = json.loads(st.stdout)
         assert status["armed"] is False and status["failsafe"] == "disarmed"  # starts disarmed
-        from protocols import codec
-        from protocols.vehicle import connect
-        from sim.commands import FinCommand
+        from protocols.client.vehicle import connect
+        from protocols.wire import codec
+        from sim.core.commands import FinCommand
 
         with connect(url) as v:
             info = v.board_info()
@@ -130,7 +130,7 @@ def test_serve_sim_answers_board_commands_and_never_reports_a_made_up_state(tmp_
 
         sock = socket.create_connection(("127.0.0.1", int(url.rsplit(":", 1)[1])), timeout=2)
         time.sleep(0.6)  # the last controller is gone
-        from protocols import messages as m
+        from protocols.wire import messages as m
 
         sock.sendall(codec.encode(m.Heartbeat()))  # a valid frame earns the slot: served
         data = b""
@@ -167,12 +167,12 @@ def test_servo_loop_keeps_its_rate_while_a_controller_floods_and_never_reads():
     the 50 Hz servo loop at 50 Hz."""
     import socket
 
-    from protocols import codec
-    from protocols import messages as m
-    from protocols.board.link import SessionServerLink
     from protocols.board.runtime import BoardRuntime
-    from protocols.servos.calibration import Calibration
-    from protocols.servos.sim import SimDriver
+    from protocols.board.servos.calibration import Calibration
+    from protocols.board.servos.sim import SimDriver
+    from protocols.links.board_server import SessionServerLink
+    from protocols.wire import codec
+    from protocols.wire import messages as m
 
     link = SessionServerLink("127.0.0.1", 0)
     runtime = BoardRuntime(link, SimDriver(Calibration.default()), rate_hz=50.0).start()
@@ -210,12 +210,12 @@ def test_serve_on_a_serial_port():
     import os as _os
     import tty
 
-    from protocols import codec
-    from protocols import messages as m
     from protocols.board.runtime import BoardRuntime
-    from protocols.servos.calibration import Calibration
-    from protocols.servos.sim import SimDriver
-    from protocols.transport import SerialLink
+    from protocols.board.servos.calibration import Calibration
+    from protocols.board.servos.sim import SimDriver
+    from protocols.links.transport import SerialLink
+    from protocols.wire import codec
+    from protocols.wire import messages as m
 
     master, slave = _os.openpty()
     tty.setraw(master)
@@ -244,12 +244,12 @@ def test_stopping_board_serve_slews_the_fins_flat_first():
     neutral at the servo rate (no jump from 45° straight to neutral), then exits."""
     import threading
 
-    from protocols import codec
-    from protocols import messages as m
     from protocols.board.runtime import BoardRuntime
-    from protocols.servos.calibration import Calibration
-    from protocols.servos.sim import SimDriver
-    from protocols.transport import LoopPair
+    from protocols.board.servos.calibration import Calibration
+    from protocols.board.servos.sim import SimDriver
+    from protocols.links.transport import LoopPair
+    from protocols.wire import codec
+    from protocols.wire import messages as m
 
     pair = LoopPair()
     driver = SimDriver(Calibration.default())
@@ -298,12 +298,12 @@ def test_a_rate_the_bus_cannot_carry_is_refused(servos, rate, words):
 def test_a_servo_controller_that_fails_mid_run_disarms_the_board():
     """Unplugging the Maestro (its port starts failing) while armed: the board disarms --
     flat fins on any doubt -- says why in its errors, and keeps serving its controller."""
-    from protocols import codec
-    from protocols import messages as m
     from protocols.board.runtime import BoardRuntime
-    from protocols.servos.calibration import Calibration
-    from protocols.servos.maestro import MaestroDriver
-    from protocols.transport import LoopPair
+    from protocols.board.servos.calibration import Calibration
+    from protocols.board.servos.maestro import MaestroDriver
+    from protocols.links.transport import LoopPair
+    from protocols.wire import codec
+    from protocols.wire import messages as m
 
     far = MaestroPty().start()
     pair = LoopPair()

@@ -21,7 +21,7 @@ import time
 
 import pytest
 
-from protocols import messages as m
+from protocols.wire import messages as m
 from tests.support.fakes import FakeI2CBus, FakeINA219Bus
 
 pytest.importorskip("adafruit_pca9685")
@@ -42,7 +42,7 @@ def _until(predicate, timeout: float, what: str):
 
 
 def test_codec_keeps_the_new_fault_bits_and_the_calibration_flag():
-    from protocols import codec
+    from protocols.wire import codec
 
     enc = codec.Encoder()
     frames = enc.encode(m.BoardStatus(supply_voltage_v=6.5,
@@ -56,18 +56,18 @@ def test_codec_keeps_the_new_fault_bits_and_the_calibration_flag():
 def test_board_serve_reports_battery_leak_and_driver_health_and_teleop_refuses_with_each():
     from gpiozero.pins.mock import MockFactory
 
-    from protocols.board.link import SessionServerLink
     from protocols.board.runtime import BoardRuntime
-    from protocols.operator import SteppedVehicle
-    from protocols.sensors import SensorSet
-    from protocols.sensors.ina219 import INA219Battery
-    from protocols.sensors.leak import LeakDetector
-    from protocols.servos.calibration import Calibration
-    from protocols.servos.pca9685 import PCA9685Driver
-    from protocols.vehicle import connect
-    from sim.commands import FinCommand
-    from sim.failsafe import ARMING_CHECK_ALL, ARMING_CHECK_BATTERY
-    from sim.params import load_preset
+    from protocols.board.sensors import SensorSet
+    from protocols.board.sensors.ina219 import INA219Battery
+    from protocols.board.sensors.leak import LeakDetector
+    from protocols.board.servos.calibration import Calibration
+    from protocols.board.servos.pca9685 import PCA9685Driver
+    from protocols.client.vehicle import connect
+    from protocols.ground.operator import SteppedVehicle
+    from protocols.links.board_server import SessionServerLink
+    from sim.core.commands import FinCommand
+    from sim.model.params import load_preset
+    from sim.operator.failsafe import ARMING_CHECK_ALL, ARMING_CHECK_BATTERY
 
     ina = FakeINA219Bus()
     ina.set_supply(7.6, 0.8)
@@ -130,8 +130,8 @@ def test_board_serve_reports_battery_leak_and_driver_health_and_teleop_refuses_w
 
 def test_a_calibration_file_is_reported_loaded(tmp_path):
     from protocols.board.runtime import BoardRuntime
-    from protocols.servos.calibration import Calibration
-    from protocols.servos.pca9685 import PCA9685Driver
+    from protocols.board.servos.calibration import Calibration
+    from protocols.board.servos.pca9685 import PCA9685Driver
     from tests.support.boards import Sink
 
     path = tmp_path / "servos.toml"
@@ -168,9 +168,9 @@ duration_s = 600.0
 
 
 def test_board_serve_sim_with_injected_faults_and_board_status_showing_them(tmp_path, cli):
-    from protocols.operator import SteppedVehicle
-    from protocols.vehicle import connect
-    from sim.params import load_preset
+    from protocols.client.vehicle import connect
+    from protocols.ground.operator import SteppedVehicle
+    from sim.model.params import load_preset
 
     faults = tmp_path / "faults.toml"
     faults.write_text(FAULTS_TOML)
@@ -216,9 +216,9 @@ def test_board_serve_sim_with_injected_faults_and_board_status_showing_them(tmp_
 def test_mavlink_serve_refuses_with_each_fault_as_its_window_passes():
     import socket
 
-    from protocols.gcs_bridge import GcsBridge, GcsLink
-    from protocols.sensors.simulated import SensorConfig
-    from protocols.vehicle import SimVehicle, in_process_sensor_board
+    from protocols.board.sensors.simulated import SensorConfig
+    from protocols.client.vehicle import SimVehicle, in_process_sensor_board
+    from protocols.ground.gcs_bridge import GcsBridge, GcsLink
 
     config = SensorConfig.load(fault=[
         {"sensor": "leak", "kind": "detected", "start_s": 0.0, "duration_s": 1.0},

@@ -6,10 +6,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from protocols import codec
-from protocols import messages as m
-from protocols.servos.calibration import OUTPUT_NAMES, Calibration, index_of
-from sim.errors import InputError
+from protocols.board.servos.calibration import OUTPUT_NAMES, Calibration, index_of
+from protocols.wire import codec
+from protocols.wire import messages as m
+from sim.core.errors import InputError
 
 
 def test_the_documented_default():
@@ -68,8 +68,8 @@ def test_core_never_commands_beyond_the_calibration():
     """right.r9 may go only to +20° / −30° (hard stops at 1700 / 1200 µs, reversed): a 60°
     wave drives it to its stops and no further, and says RANGE_CLIPPED."""
     from protocols.board.core import BoardCore
-    from protocols.servos.base import CalibratedSink
-    from protocols.servos.sim import SimDriver
+    from protocols.board.servos.base import CalibratedSink
+    from protocols.board.servos.sim import SimDriver
     from tests.support.boards import Sink
 
     i = index_of("right.r9")
@@ -117,10 +117,10 @@ def test_stops_beyond_what_the_hardware_takes_are_refused(units, low, high):
     assert Calibration.default(units).with_output(0, min=edge[0], max=edge[1]).min[0] == edge[0]
 
 
-# --- board calibrate's dialogue (protocols.servos.tools.CalibrationDialog) -----------------------
+# --- board calibrate's dialogue (protocols.board.servos.tools.CalibrationDialog) -----------------------
 def _dialog(tmp_path, order=(0, 1)):
-    from protocols.servos.sim import SimDriver
-    from protocols.servos.tools import CalibrationDialog
+    from protocols.board.servos.sim import SimDriver
+    from protocols.board.servos.tools import CalibrationDialog
 
     driver = SimDriver(Calibration.default()).open()
     return driver, CalibrationDialog(driver, list(order), tmp_path / "servos.toml")
@@ -180,7 +180,7 @@ def test_the_end_of_input_quits_and_an_interrupt_still_ends_at_neutral(tmp_path)
     driver, dialog = _dialog(tmp_path)
     keys = iter(["++", "++"])
 
-    def read_key():  # a signal turned into Ctrl-C (protocols.shutdown.interrupt) mid-prompt
+    def read_key():  # a signal turned into Ctrl-C (protocols.client.shutdown.interrupt) mid-prompt
         key = next(keys, None)
         if key is None:
             raise KeyboardInterrupt("SIGTERM")

@@ -11,10 +11,10 @@ import sys
 
 import pytest
 
-from protocols import codec
-from protocols.board.link import SessionServerLink
-from protocols.conformance import run
-from protocols.emulator import BoardEmulator
+from protocols.board.emulator import BoardEmulator
+from protocols.client.conformance import run
+from protocols.links.board_server import SessionServerLink
+from protocols.wire import codec
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 KEY = bytes(range(32))
@@ -55,7 +55,7 @@ class FixedWatchdogEmulator(BoardEmulator):
     (400°/s: 0.225 s from 90°) -- flat in time from the 45° wave, late from full deflection."""
 
     def __init__(self, link, **kw):
-        from sim.params import load_preset
+        from sim.model.params import load_preset
 
         super().__init__(link, params=load_preset().replace(servo_rate_deg_s=400.0), **kw)
         self.command_timeout_s = self.heartbeat_timeout_s = 0.35
@@ -67,7 +67,7 @@ def _table(checks):
 
 @pytest.mark.parametrize("signed", [False, True], ids=["unsigned", "signed"])
 def test_passes_against_the_emulator(signed):
-    from protocols import codec
+    from protocols.wire import codec
 
     link = SessionServerLink("127.0.0.1", 0)
     emu = BoardEmulator(link, physics=True, signing=codec.Signing(KEY) if signed else None)
@@ -89,8 +89,8 @@ def test_passes_against_the_emulator(signed):
 
 def test_passes_against_board_serve_with_the_sim_driver():
     from protocols.board.runtime import BoardRuntime
-    from protocols.servos.calibration import Calibration
-    from protocols.servos.sim import SimDriver
+    from protocols.board.servos.calibration import Calibration
+    from protocols.board.servos.sim import SimDriver
 
     link = SessionServerLink("127.0.0.1", 0)
     driver = SimDriver(Calibration.default())

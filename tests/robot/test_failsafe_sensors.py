@@ -17,7 +17,7 @@ gpiozero = pytest.importorskip("gpiozero")
 
 
 def _ina(volts=7.4, amps=1.5, **kw):
-    from protocols.sensors.ina219 import INA219Battery
+    from protocols.board.sensors.ina219 import INA219Battery
 
     bus = FakeINA219Bus()
     bus.set_supply(volts, amps)
@@ -44,7 +44,7 @@ def test_ina219_through_adafruits_driver_voltage_current_and_mah():
 
 
 def test_ina219_with_another_shunt_and_no_capacity_says_unknown():
-    from protocols.sensors.ina219 import battery_status
+    from protocols.board.sensors.ina219 import battery_status
 
     bus, battery, _ = _ina(7.4, 0.5, shunt_ohms=0.01)  # the chip sees 5 mV: 0.5 A × 0.01 Ω
     bus.set_supply(7.4, 0.5, shunt_ohms=0.01)
@@ -55,8 +55,8 @@ def test_ina219_with_another_shunt_and_no_capacity_says_unknown():
 
 
 def test_no_ina219_on_the_bus_fails_in_one_line():
-    from protocols.sensors.ina219 import INA219Battery
-    from sim.errors import InputError
+    from protocols.board.sensors.ina219 import INA219Battery
+    from sim.core.errors import InputError
 
     with pytest.raises(InputError, match="no INA219 answers at 0x41"):
         INA219Battery(FakeINA219Bus(), address=0x41).init()
@@ -66,7 +66,7 @@ def test_no_ina219_on_the_bus_fails_in_one_line():
 def test_leak_detector_on_a_gpio_with_its_active_level(level):
     from gpiozero.pins.mock import MockFactory
 
-    from protocols.sensors.leak import LeakDetector
+    from protocols.board.sensors.leak import LeakDetector
 
     factory = MockFactory()
     leak = LeakDetector(17, active_high=level == "high", pin_factory=factory).init()
@@ -82,17 +82,17 @@ def test_leak_detector_on_a_gpio_with_its_active_level(level):
 def test_board_serve_reports_them_as_the_simulated_board_and_teleop_refuses_to_arm():
     from gpiozero.pins.mock import MockFactory
 
-    from protocols.board.link import SessionServerLink
     from protocols.board.runtime import BoardRuntime
-    from protocols.operator import SteppedVehicle
-    from protocols.sensors import SensorSet
-    from protocols.sensors.leak import LeakDetector
-    from protocols.servos.calibration import Calibration
-    from protocols.servos.sim import SimDriver
-    from protocols.vehicle import connect
-    from sim.controls import OperatorControls
-    from sim.params import load_preset
-    from sim.realtime import OperatorSession, Pacer, run_scripted
+    from protocols.board.sensors import SensorSet
+    from protocols.board.sensors.leak import LeakDetector
+    from protocols.board.servos.calibration import Calibration
+    from protocols.board.servos.sim import SimDriver
+    from protocols.client.vehicle import connect
+    from protocols.ground.operator import SteppedVehicle
+    from protocols.links.board_server import SessionServerLink
+    from sim.model.params import load_preset
+    from sim.operator.controls import OperatorControls
+    from sim.operator.realtime import OperatorSession, Pacer, run_scripted
 
     bus, battery, _ = _ina(7.6, 0.8)
     battery.clock = time.monotonic

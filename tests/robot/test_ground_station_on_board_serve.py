@@ -18,12 +18,12 @@ from tests.support.net import free_udp_port
 def _station_on_board_serve():
     """(runtime, driver, client): ``board serve``'s runtime on the sim servo driver, ``mavlink
     serve``'s bridge on it, and a pymavlink ground station on 127.0.0.1; all closed after."""
-    from protocols.board.link import SessionServerLink
     from protocols.board.runtime import BoardRuntime
-    from protocols.gcs_bridge import GcsBridge, GcsLink
-    from protocols.servos.calibration import Calibration
-    from protocols.servos.sim import SimDriver
-    from protocols.vehicle import connect
+    from protocols.board.servos.calibration import Calibration
+    from protocols.board.servos.sim import SimDriver
+    from protocols.client.vehicle import connect
+    from protocols.ground.gcs_bridge import GcsBridge, GcsLink
+    from protocols.links.board_server import SessionServerLink
 
     link = SessionServerLink("127.0.0.1", 0)
     driver = SimDriver(Calibration.default())
@@ -66,7 +66,7 @@ def test_a_ground_stations_fin_wave_reaches_board_serve_and_stops_with_it():
     ignored while disarmed -- the servos stay at neutral --, waving once armed in MANUAL, and
     back at neutral one FS_PILOT_TIMEOUT after the station stops sending, still armed (the
     pilot-input failsafe's neutral), on ``board serve`` with the sim servo driver."""
-    from protocols.dialect_module import load
+    from protocols.wire.dialect import load
 
     dialect = load()
     wave = (1.0, 40.0, 0.0, 1.0, 1.0, 40.0, 0.0, 1.0)

@@ -9,7 +9,7 @@ import time
 
 import pytest
 
-from protocols.sensors.ms5837 import MS5837, compensate
+from protocols.board.sensors.ms5837 import MS5837, compensate
 from tests.support.fakes import FakeBNO055Bus, FakeMS5837Bus
 
 PROM_30BA = [0, 34982, 36352, 20328, 22354, 26646, 26146]
@@ -48,7 +48,7 @@ def test_ms5837_on_the_bus_and_its_prom_crc():
     deeper = type(r)(r.pressure_mbar + 97.8, r.temperature_c)  # +97.8 mbar ≈ 1 m of fresh water
     assert sensor.depth_m(deeper) == pytest.approx(1.0, rel=2e-3)
     bus.prom[3] ^= 0x0100  # one bit of the factory calibration
-    from sim.errors import InputError
+    from sim.core.errors import InputError
 
     with pytest.raises(InputError, match="CRC"):
         MS5837(bus, sleep=lambda s: None).init()
@@ -56,7 +56,7 @@ def test_ms5837_on_the_bus_and_its_prom_crc():
 
 @pytest.fixture(scope="module")
 def imu():
-    from protocols.sensors.bno055 import BNO055
+    from protocols.board.sensors.bno055 import BNO055
 
     bus = FakeBNO055Bus()
     return bus, BNO055(bus).init()  # Adafruit's init: reset, NDOF mode (about 0.8 s)
@@ -74,10 +74,10 @@ def test_bno055_through_adafruits_driver(imu):
 
 
 def test_board_sends_measured_state_only_while_fresh(imu):
-    from protocols import codec
-    from protocols import messages as m
     from protocols.board.runtime import ServedBoard
-    from protocols.sensors import MSG_SCALED_PRESSURE, SensorSet
+    from protocols.board.sensors import MSG_SCALED_PRESSURE, SensorSet
+    from protocols.wire import codec
+    from protocols.wire import messages as m
     from tests.support.boards import Sink
 
     bus, sensor = imu
@@ -120,8 +120,8 @@ def test_board_sends_measured_state_only_while_fresh(imu):
     ("leak=gpio:x", "ROLE=KIND:BUS"),
 ])
 def test_sensor_specs_fail_in_one_line(text, words):
-    from protocols.sensors import open_sensors
-    from sim.errors import InputError
+    from protocols.board.sensors import open_sensors
+    from sim.core.errors import InputError
 
     with pytest.raises(InputError, match=words):
         open_sensors(text)
@@ -132,9 +132,9 @@ def test_bno055_die_temperature_is_the_enclosure_input(imu):
     ``temperature``: SCALED_PRESSURE2 with the temperature and press_abs NaN (no enclosure
     barometer), which the client reads as a temperature and an unknown pressure."""
     from protocols.board.runtime import ServedBoard
-    from protocols.sensors import MSG_SCALED_PRESSURE2, SensorSet
-    from protocols.transport import LoopPair
-    from protocols.vehicle import BoardVehicle
+    from protocols.board.sensors import MSG_SCALED_PRESSURE2, SensorSet
+    from protocols.client.vehicle import BoardVehicle
+    from protocols.links.transport import LoopPair
 
     bus, sensor = imu
     bus.set_euler(0.0, 0.0, 0.0)

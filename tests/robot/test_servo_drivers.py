@@ -10,7 +10,7 @@ import time
 import numpy as np
 import pytest
 
-from protocols.servos.calibration import N_OUTPUTS, Calibration, OutputCal
+from protocols.board.servos.calibration import N_OUTPUTS, Calibration, OutputCal
 from tests.support.fakes import DynamixelPty, FakeI2CBus, MaestroPty, dxl_crc16
 
 RNG = np.random.default_rng(14)
@@ -47,7 +47,7 @@ def _custom_calibration(units="us") -> Calibration:
 @pytest.mark.parametrize("layout", ["daisy-chain", "one-port-per-board"])
 @pytest.mark.parametrize("calibration", ["default", "custom"])
 def test_maestro_targets_are_calibration_of_the_angles(layout, calibration):
-    from protocols.servos.maestro import MaestroDriver
+    from protocols.board.servos.maestro import MaestroDriver
 
     cal = Calibration.default() if calibration == "default" else _custom_calibration()
     fars = [MaestroPty().start() for _ in range(1 if layout == "daisy-chain" else 2)]
@@ -92,8 +92,8 @@ def test_maestro_targets_are_calibration_of_the_angles(layout, calibration):
 
 
 def test_maestro_refuses_a_missing_port_in_one_line():
-    from protocols.servos.maestro import MaestroDriver
-    from sim.errors import InputError
+    from protocols.board.servos.maestro import MaestroDriver
+    from sim.core.errors import InputError
 
     with pytest.raises(InputError, match="no such port|cannot open"):
         MaestroDriver(Calibration.default(), ["/dev/ttyNOPE9"]).open()
@@ -110,7 +110,7 @@ def test_dynamixel_crc_is_protocol_2s():
 
 @pytest.mark.parametrize("calibration", ["default", "custom"])
 def test_dynamixel_sync_write_goals_and_sync_read_present(calibration):
-    from protocols.servos.dynamixel import DynamixelDriver
+    from protocols.board.servos.dynamixel import DynamixelDriver
 
     cal = Calibration.default("position") if calibration == "default" else _custom_calibration("position")
     far = DynamixelPty(ids=range(1, N_OUTPUTS + 1)).start()
@@ -166,7 +166,7 @@ def test_dynamixel_fake_drops_a_corrupted_packet():
 # --- PCA9685 through Adafruit's driver -----------------------------------------------------------
 @pytest.mark.parametrize("calibration", ["default", "custom"])
 def test_pca9685_registers_turn_back_into_the_calibrated_pulses(calibration):
-    from protocols.servos.pca9685 import PCA9685Driver
+    from protocols.board.servos.pca9685 import PCA9685Driver
 
     cal = Calibration.default() if calibration == "default" else _custom_calibration()
     bus = FakeI2CBus((0x40, 0x41, 0x42))
@@ -197,8 +197,8 @@ def test_pca9685_registers_turn_back_into_the_calibrated_pulses(calibration):
 
 
 def test_pca9685_missing_board_is_one_line():
-    from protocols.servos.pca9685 import PCA9685Driver
-    from sim.errors import InputError
+    from protocols.board.servos.pca9685 import PCA9685Driver
+    from sim.core.errors import InputError
 
     bus = FakeI2CBus((0x40, 0x41))
     with pytest.raises(InputError, match="no PCA9685 answers at 0x42"):
@@ -209,7 +209,7 @@ def test_pca9685_missing_board_is_one_line():
 def test_sim_driver_logs_targets(tmp_path):
     import json
 
-    from protocols.servos.sim import SimDriver
+    from protocols.board.servos.sim import SimDriver
 
     cal = Calibration.default()
     log = tmp_path / "servos.jsonl"
@@ -227,7 +227,7 @@ def test_sim_driver_logs_targets(tmp_path):
     ("sim", "sim"), ("maestro:/dev/ttyACM0", "maestro"), ("maestro:/dev/a,/dev/b@57600", "maestro"),
     ("pca9685:1:0x40,0x41,0x42", "pca9685"), ("dynamixel:/dev/ttyUSB0@1000000", "dynamixel")])
 def test_specs_parse(text, kind):
-    from protocols.servos import parse_spec
+    from protocols.board.servos import parse_spec
 
     assert parse_spec(text).kind == kind
 
@@ -235,8 +235,8 @@ def test_specs_parse(text, kind):
 @pytest.mark.parametrize("text", ["servo", "maestro:", "pca9685:x:0x40", "pca9685:1:0x40,0x40",
                                   "dynamixel:/dev/a,/dev/b", "maestro:/dev/a@fast"])
 def test_bad_specs_are_one_line(text):
-    from protocols.servos import parse_spec
-    from sim.errors import InputError
+    from protocols.board.servos import parse_spec
+    from sim.core.errors import InputError
 
     with pytest.raises(InputError, match="--servos"):
         parse_spec(text)
@@ -285,7 +285,7 @@ FAR_SIDES = {"sim": _sim_far, "maestro": _maestro_far, "pca9685": _pca9685_far,
 
 
 def _registered():
-    from protocols.servos import DRIVERS
+    from protocols.board.servos import DRIVERS
 
     return list(DRIVERS)
 
@@ -294,8 +294,8 @@ def _registered():
 def test_every_registered_driver_opens_from_its_spec_and_moves_its_far_side(name, tmp_path):
     """parse_spec -> make_driver -> open -> one update (the calibration's +20°, +10 mL)
     arrives at the far side of the bus, in the units the registry says the driver takes."""
-    from protocols.servos import DRIVERS, make_driver, parse_spec
-    from protocols.servos.calibration import load_calibration
+    from protocols.board.servos import DRIVERS, make_driver, parse_spec
+    from protocols.board.servos.calibration import load_calibration
 
     assert name in FAR_SIDES, f"registered servo driver {name!r} has no far side in this test"
     text, overrides, seen, close = FAR_SIDES[name](tmp_path)
@@ -322,7 +322,7 @@ def test_every_registered_driver_opens_from_its_spec_and_moves_its_far_side(name
 
 
 def test_an_unknown_driver_lists_the_registered_ones_in_one_line(capsys):
-    from protocols.servos import DRIVERS
+    from protocols.board.servos import DRIVERS
     from squidctl.cli import main
 
     with pytest.raises(SystemExit) as exit_:
@@ -335,7 +335,7 @@ def test_an_unknown_driver_lists_the_registered_ones_in_one_line(capsys):
 def test_a_new_driver_is_one_registration(monkeypatch):
     """Registered once, a driver is in the --servos help, parses and builds -- nothing else
     in the tree names it (here: the sim driver's module under a new name)."""
-    from protocols.servos import (
+    from protocols.board.servos import (
         DRIVERS,
         ServoKind,
         make_driver,
@@ -343,13 +343,13 @@ def test_a_new_driver_is_one_registration(monkeypatch):
         register_driver,
         spec_help,
     )
-    from protocols.servos.sim import SimDriver
+    from protocols.board.servos.sim import SimDriver
 
-    monkeypatch.setattr("protocols.servos.registry.DRIVERS", dict(DRIVERS))
-    register_driver(ServoKind("bench", "bench[:LOG]", "a test rig", "protocols.servos.sim",
+    monkeypatch.setattr("protocols.board.servos.registry.DRIVERS", dict(DRIVERS))
+    register_driver(ServoKind("bench", "bench[:LOG]", "a test rig", "protocols.board.servos.sim",
                               needs_args=False, extra="bench"))
     assert "bench[:LOG] (a test rig; extra bench)" in spec_help()
     driver = make_driver(parse_spec("bench"), Calibration.default())
     assert isinstance(driver, SimDriver) and driver.log_path is None
     with pytest.raises(ValueError, match="registered twice"):
-        register_driver(ServoKind("bench", "bench", "again", "protocols.servos.sim"))
+        register_driver(ServoKind("bench", "bench", "again", "protocols.board.servos.sim"))

@@ -1,4 +1,4 @@
-"""protocols.shutdown: the one "neutral, then exit" signal helper the board and every client
+"""protocols.client.shutdown: the one "neutral, then exit" signal helper the board and every client
 use -- a signal only requests the stop, the handlers before it are back afterwards, off the
 main thread it installs nothing and says so, an ignored signal stays ignored."""
 
@@ -11,7 +11,7 @@ import time
 
 import pytest
 
-from protocols.shutdown import ending_signals, interrupt, stop_on_signals
+from protocols.client.shutdown import ending_signals, interrupt, stop_on_signals
 
 
 def _deliver(sig, until, timeout=2.0):

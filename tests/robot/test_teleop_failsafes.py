@@ -1,7 +1,7 @@
-"""The vehicle failsafes and pre-arm checks in teleop (issue 26): ``sim.failsafe``, the one
+"""The vehicle failsafes and pre-arm checks in teleop (issue 26): ``sim.operator.failsafe``, the one
 implementation ``mavlink serve`` runs, on the reports of the sensor-level simulated board
-(``protocols.vehicle.in_process_sensor_board`` with a ``[[fault]]``), through
-``protocols.operator.SteppedVehicle`` and ``sim.realtime.OperatorSession`` fed by a key script,
+(``protocols.client.vehicle.in_process_sensor_board`` with a ``[[fault]]``), through
+``protocols.ground.operator.SteppedVehicle`` and ``sim.operator.realtime.OperatorSession`` fed by a key script,
 paced to the wall clock as a live session is.
 
 The time from fault to action is the board's own clock (the emulator's model time) read at
@@ -15,8 +15,8 @@ from dataclasses import dataclass
 
 import pytest
 
-from sim.failsafe import ACTION_DISARM, FS_LEAK_SURFACE, HealthSettings
-from sim.params import load_preset
+from sim.model.params import load_preset
+from sim.operator.failsafe import ACTION_DISARM, FS_LEAK_SURFACE, HealthSettings
 
 FAULT_AT_S = 2.0
 
@@ -34,11 +34,11 @@ class Run:
 
 def _run(faults, settings: HealthSettings, keys, duration_s: float, marker: str,
          arming_check: int | None = None) -> Run:
-    from protocols.operator import SteppedVehicle
-    from protocols.sensors.simulated import SensorConfig
-    from protocols.vehicle import in_process_sensor_board
-    from sim.controls import OperatorControls
-    from sim.realtime import OperatorSession, Pacer, run_scripted
+    from protocols.board.sensors.simulated import SensorConfig
+    from protocols.client.vehicle import in_process_sensor_board
+    from protocols.ground.operator import SteppedVehicle
+    from sim.operator.controls import OperatorControls
+    from sim.operator.realtime import OperatorSession, Pacer, run_scripted
 
     params = load_preset()
     board = in_process_sensor_board(SensorConfig.load(fault=faults), params=params)
@@ -79,8 +79,8 @@ def _screen_text(session, pacer, vehicle) -> str:
     """The live screen as teleop draws it now (squidctl._teleop_live), as plain text."""
     from rich.console import Console
 
-    from sim.controls import KEYS_HELP
-    from sim.realtime import PhysicsLoop
+    from sim.operator.controls import KEYS_HELP
+    from sim.operator.realtime import PhysicsLoop
     from squidctl._teleop_live import _screen
     from squidctl._teleop_view import render
 
@@ -135,7 +135,7 @@ def test_a_low_battery_disarms_after_its_timer():
     assert any(e.startswith("FAILSAFE Battery 1 is low") and e.endswith("disarmed, flat fins")
                for e in r.events), r.events
     assert r.board_armed_after and not any(r.board_armed_after[30:])
-    from sim.realtime import session_summary
+    from sim.operator.realtime import session_summary
 
     summary = session_summary(r.session, 1.0)
     assert summary["failsafes"][0]["kind"] == "battery_low"
@@ -174,7 +174,7 @@ def test_failsafe_params_from_an_exported_qgc_file_set_teleops_checks(tmp_path):
     pack refuses the arm with the file's threshold; a Mission Planner file with ARMING_CHECK 0
     lets it arm (ArduPilot's "checks disabled"); the other lines of the export are the values
     in force and change nothing."""
-    from protocols.gcs_params import (
+    from protocols.ground.gcs_params import (
         DefaultSettings,
         ParamTable,
         dumps_qgc,

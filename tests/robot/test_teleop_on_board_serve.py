@@ -12,10 +12,10 @@ import numpy as np
 
 
 def test_teleop_drives_board_serve_and_says_the_state_is_not_measured(cli, tmp_path):
-    from protocols.board.link import SessionServerLink
     from protocols.board.runtime import BoardRuntime
-    from protocols.servos.calibration import Calibration
-    from protocols.servos.sim import SimDriver
+    from protocols.board.servos.calibration import Calibration
+    from protocols.board.servos.sim import SimDriver
+    from protocols.links.board_server import SessionServerLink
 
     link = SessionServerLink("127.0.0.1", 0)
     driver = SimDriver(Calibration.default())
@@ -49,10 +49,10 @@ def test_teleop_failsafe_params_on_board_serve_without_sensors(cli, tmp_path):
     """``teleop --failsafe-params`` against ``board serve`` (sim servo driver, no sensors): the
     file's settings load, and a board that reports no battery and no leak detector arms and
     swims -- its unknown inputs trigger no failsafe (nothing is invented) -- and ends flat."""
-    from protocols.board.link import SessionServerLink
     from protocols.board.runtime import BoardRuntime
-    from protocols.servos.calibration import Calibration
-    from protocols.servos.sim import SimDriver
+    from protocols.board.servos.calibration import Calibration
+    from protocols.board.servos.sim import SimDriver
+    from protocols.links.board_server import SessionServerLink
 
     link = SessionServerLink("127.0.0.1", 0)
     driver = SimDriver(Calibration.default())

@@ -14,17 +14,17 @@ import time
 import numpy as np
 import pytest
 
-from sim.realtime import read_log
+from sim.operator.realtime import read_log
 from tests.support.boards import board_process, ready_line
 
 SQUIDCTL = shutil.which("squidctl")
 
 
 def test_every_key_against_board_serve_without_sensors(cli, tmp_path):
-    from protocols.board.link import SessionServerLink
     from protocols.board.runtime import BoardRuntime
-    from protocols.servos.calibration import Calibration
-    from protocols.servos.sim import SimDriver
+    from protocols.board.servos.calibration import Calibration
+    from protocols.board.servos.sim import SimDriver
+    from protocols.links.board_server import SessionServerLink
 
     link = SessionServerLink("127.0.0.1", 0)
     driver = SimDriver(Calibration.default())
@@ -106,7 +106,7 @@ def test_every_key_against_the_sensor_level_board(cli, tmp_path):
         header = f.readline().strip().split(",")
     assert "sigma_u_m_s" in header
     # the estimate against the truth the session never saw
-    from protocols.sensors.simulated import read_truth
+    from protocols.board.sensors.simulated import read_truth
 
     tt, states = read_truth(truth)
     i = np.searchsorted(tt, run.time_s).clip(0, len(tt) - 1)
@@ -136,10 +136,10 @@ def test_sim_run_on_the_sensor_level_board_and_an_until_it_cannot_see(cli, tmp_p
     assert summary["segments"][1]["stopped_by_condition"] is True
     assert 0.1 < summary["final_state"]["X_m"] < 1.0
 
-    from protocols.board.link import SessionServerLink
     from protocols.board.runtime import BoardRuntime
-    from protocols.servos.calibration import Calibration
-    from protocols.servos.sim import SimDriver
+    from protocols.board.servos.calibration import Calibration
+    from protocols.board.servos.sim import SimDriver
+    from protocols.links.board_server import SessionServerLink
 
     link = SessionServerLink("127.0.0.1", 0)
     runtime = BoardRuntime(link, SimDriver(Calibration.default()), rate_hz=50.0).start()
@@ -201,15 +201,15 @@ def test_after_the_board_restarts_the_session_is_disarmed_and_does_not_rearm_it(
 def test_board_serve_with_simulated_sensors_swims_a_model_the_client_can_estimate():
     """``board serve --sensors sim``: the servo loop's applied wave drives a 6-DOF model whose
     simulated sensors the client turns into an estimate (a dry run on the robot's computer)."""
-    from protocols.board.link import SessionServerLink
     from protocols.board.runtime import BoardRuntime
-    from protocols.sensors.simulated import PhysicsSensorSet, SensorConfig
-    from protocols.servos.calibration import Calibration
-    from protocols.servos.sim import SimDriver
-    from protocols.transport import open_link
-    from protocols.vehicle import BoardVehicle
-    from sim.commands import FinCommand
-    from sim.estimation import Quality
+    from protocols.board.sensors.simulated import PhysicsSensorSet, SensorConfig
+    from protocols.board.servos.calibration import Calibration
+    from protocols.board.servos.sim import SimDriver
+    from protocols.client.vehicle import BoardVehicle
+    from protocols.links.board_server import SessionServerLink
+    from protocols.links.transport import open_link
+    from sim.core.commands import FinCommand
+    from sim.model.estimation import Quality
 
     link = SessionServerLink("127.0.0.1", 0)
     sensors = PhysicsSensorSet(SensorConfig.load())

@@ -1,5 +1,5 @@
 """``teleop --tlog FILE``: the session's link to the board, the board's frames and ours, as a
-pymavlink telemetry log (protocols.tlog), read back by pymavlink itself; refused with
+pymavlink telemetry log (protocols.ground.tlog), read back by pymavlink itself; refused with
 ``--target sim`` (no link)."""
 
 from __future__ import annotations
@@ -10,11 +10,11 @@ import os
 
 def _read_tlog(path):
     """Every message pymavlink reads from ``path``, decoded with the squid dialect (pymavlink's
-    generated module of protocols/dialect/squid.xml: common.xml + the SQUID_* messages)."""
+    generated module of protocols/wire/squid.xml: common.xml + the SQUID_* messages)."""
     os.environ["MAVLINK20"] = "1"
     from pymavlink import mavutil
 
-    from protocols.dialect_module import load
+    from protocols.wire.dialect import load
 
     log = mavutil.mavlink_connection(str(path))
     log.mav = load().MAVLink(log)  # the dialect the board speaks
@@ -65,9 +65,9 @@ def test_teleop_tlog_with_target_sim_is_refused_in_one_line(cli, tmp_path):
 
 
 def test_the_frame_splitter_keeps_whole_frames_through_noise_and_any_chunking():
-    from protocols import codec
-    from protocols import messages as m
-    from protocols.tlog import FrameSplitter
+    from protocols.wire import codec
+    from protocols.wire import messages as m
+    from protocols.wire.codec import FrameSplitter
 
     enc = codec.Encoder()
     frames = [enc.encode(m.ArmDisarm(True)), enc.encode(m.AllStop()) if hasattr(m, "AllStop")

@@ -14,9 +14,9 @@ import subprocess
 import sys
 from pathlib import Path
 
-from protocols import codec
-from protocols import messages as m
-from protocols.transport import Link
+from protocols.links.transport import Link
+from protocols.wire import codec
+from protocols.wire import messages as m
 
 ROOT = Path(__file__).resolve().parents[2]  # the repository: child processes run from here
 
@@ -48,10 +48,10 @@ def deliver(board, now: float, *msgs, encoder: codec.Encoder | None = None) -> N
 
 
 def armed_board(*msgs, physics: bool = False, **kw):
-    """A :class:`~protocols.emulator.BoardEmulator` on a :class:`Sink`, its loop not started
+    """A :class:`~protocols.board.emulator.BoardEmulator` on a :class:`Sink`, its loop not started
     (the test ticks it), a heartbeat and ARM handled at t = 0, then ``msgs``; ``kw`` go to
     the emulator (``params``, ``dt``, ``signing``...)."""
-    from protocols.emulator import BoardEmulator
+    from protocols.board.emulator import BoardEmulator
 
     board = BoardEmulator(Sink(), physics=physics, **kw)
     deliver(board, 0.0, m.Heartbeat(), m.ArmDisarm(True), *msgs)
@@ -59,13 +59,13 @@ def armed_board(*msgs, physics: bool = False, **kw):
 
 
 def served_board(*, link_kw: dict | None = None, **kw):
-    """``(board, link)``: a :class:`~protocols.emulator.BoardEmulator` serving a
-    :class:`~protocols.board.link.SessionServerLink` on 127.0.0.1 (a port the kernel hands
+    """``(board, link)``: a :class:`~protocols.board.emulator.BoardEmulator` serving a
+    :class:`~protocols.links.board_server.SessionServerLink` on 127.0.0.1 (a port the kernel hands
     out: ``link.port``), its loop started.  ``link_kw`` go to the link (``claim_timeout_s``,
     ``idle_timeout_s``), ``kw`` to the emulator.  The caller stops the board and closes the
     link."""
-    from protocols.board.link import SessionServerLink
-    from protocols.emulator import BoardEmulator
+    from protocols.board.emulator import BoardEmulator
+    from protocols.links.board_server import SessionServerLink
 
     link = SessionServerLink("127.0.0.1", 0, **(link_kw or {}))
     board = BoardEmulator(link, **kw)

@@ -373,7 +373,7 @@ class FakeMS5837Bus:
     MS5837 at 0x76: its PROM (word 0's CRC-4 filled in) and the D1/D2 it will convert to."""
 
     def __init__(self, prom, d1, d2, address=0x76):
-        from protocols.sensors.ms5837 import crc4
+        from protocols.board.sensors.ms5837 import crc4
 
         prom = list(prom)
         prom[0] = (prom[0] & 0x0FFF) | crc4(prom) << 12

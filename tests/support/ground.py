@@ -1,5 +1,5 @@
 """Ground stations for the tests: :class:`Client`, pymavlink's mavutil listening for
-``mavlink serve`` (a :class:`~protocols.gcs_bridge.GcsBridge` on 127.0.0.1 in a thread:
+``mavlink serve`` (a :class:`~protocols.ground.gcs_bridge.GcsBridge` on 127.0.0.1 in a thread:
 :func:`start_bridge`, :func:`stop_bridge`; the ``served`` fixture in tests/conftest.py), and
 :class:`Station`, a pilot station sending MANUAL_CONTROL and arm commands to a vehicle that
 listens (``teleop --pilot udpin:…``).
@@ -16,7 +16,7 @@ import socket
 import threading
 import time
 
-from protocols.dialect_module import load
+from protocols.wire.dialect import load
 from tests.support.net import free_udp_port
 
 os.environ.setdefault("MAVLINK20", "1")  # pymavlink's mavutil reads this when picking a dialect
@@ -110,10 +110,10 @@ class Served:
 def start_bridge(signing_key: bytes | None = None, client_key: bytes | None = None,
                  vehicle=None, **kw) -> Served:
     """``vehicle``: what the bridge serves (default the in-process model, ``connect("sim")``;
-    e.g. ``protocols.vehicle.in_process_sensor_board()``, a board that measures like the
+    e.g. ``protocols.client.vehicle.in_process_sensor_board()``, a board that measures like the
     real one)."""
-    from protocols.gcs_bridge import GcsBridge, GcsLink
-    from protocols.vehicle import connect
+    from protocols.client.vehicle import connect
+    from protocols.ground.gcs_bridge import GcsBridge, GcsLink
 
     port = free_udp_port()
     client = Client(port, signing_key=client_key)

@@ -1,4 +1,4 @@
-"""What PhysicsLoop offers an input device (``sim.realtime.InputSink``), recorded: the device
+"""What PhysicsLoop offers an input device (``sim.operator.realtime.InputSink``), recorded: the device
 tests feed one and read back the keys, axes and screen events the device produced."""
 
 from __future__ import annotations

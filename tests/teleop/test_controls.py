@@ -3,9 +3,11 @@
 import numpy as np
 import pytest
 
-from sim.controls import OperatorControls
-from sim.errors import InputError
-from sim.realtime import (
+from sim.core.errors import InputError
+from sim.core.states import IPSI, IU
+from sim.model.sixdof import Simulator
+from sim.operator.controls import OperatorControls
+from sim.operator.realtime import (
     OperatorSession,
     Pacer,
     Recorder,
@@ -14,7 +16,6 @@ from sim.realtime import (
     replay,
     run_scripted,
 )
-from sim.sixdof import Simulator
 
 
 def test_latching_surge_and_turn_steps():
@@ -154,7 +155,7 @@ def test_key_script_keys_and_times_are_checked(tmp_path, text, words):
 
 
 def _assisted_session(current=None):
-    from sim.control import Autopilot
+    from sim.control.autopilot import Autopilot
 
     return OperatorSession(Simulator(dt=0.01, current=current), OperatorControls(),
                            autopilot=Autopilot())
@@ -170,18 +171,18 @@ def test_heading_hold_keys_turn_the_setpoint_and_space_is_a_true_auto_brake(tmp_
     script = [(0.0, "m")] + [(0.0, "w")] * 4 + [(10.0, "h")] + [(10.0, "a")] * 6
     run_scripted(session, script, 40.0)
     assert session.assist_mode == "heading_hold"
-    assert math.degrees(session.state[5]) == pytest.approx(90.0, abs=3.0)
+    assert math.degrees(session.state[IPSI]) == pytest.approx(90.0, abs=3.0)
     assert "ψ 90°" in session.assist_text()
     pressed_at = session.state[:2].copy()
-    assert session.state[6] > 0.15  # still swimming at the held speed
+    assert session.state[IU] > 0.15  # still swimming at the held speed
     run_scripted(session, [(40.0, "space")], 50.0)
     assert session.assist_mode == "auto_brake"
-    assert abs(session.state[6]) < 0.005
+    assert abs(session.state[IU]) < 0.005
     assert np.hypot(*(session.state[:2] - pressed_at)) < 0.02  # stopped within 2 cm of it
 
 
 def test_station_keeping_from_the_keyboard_holds_against_a_current():
-    from sim.current import parse_current
+    from sim.model.current import parse_current
 
     session = _assisted_session(current=parse_current("0.05,0,0"))
     run_scripted(session, [(0.0, "m"), (0.0, "k")], 60.0)

@@ -8,9 +8,10 @@ import termios
 
 import pytest
 
-from sim.controls import OperatorControls
-from sim.realtime import KeyScript, OperatorSession, Pacer, PhysicsLoop
-from sim.sixdof import Simulator
+from sim.core.states import IU
+from sim.model.sixdof import Simulator
+from sim.operator.controls import OperatorControls
+from sim.operator.realtime import KeyScript, OperatorSession, Pacer, PhysicsLoop
 from tests.support.input_sink import Sink
 
 
@@ -79,7 +80,7 @@ def test_a_key_script_and_keys_pushed_from_outside_meet_in_the_same_loop():
     loop.run(1.0)
     assert session.steps == 100 and session.session_time_s == pytest.approx(1.0)
     assert session.command.right.freq_hz == 0.75  # three surge steps: two scripted, one pushed
-    assert session.state[6] > 0.0
+    assert session.state[IU] > 0.0
 
 
 def test_arm_and_disarm_set_what_m_toggles():

@@ -4,7 +4,7 @@ import os
 
 import pytest
 
-from sim.controls import OperatorControls
+from sim.operator.controls import OperatorControls
 from squidctl._joystick import EVENT, JS_EVENT_AXIS, JS_EVENT_BUTTON, JS_EVENT_INIT, Joystick
 
 
@@ -40,7 +40,7 @@ def test_events_from_a_device_map_to_setpoints(tmp_path):
 
 
 def test_missing_device_is_a_clear_error(tmp_path):
-    from sim.errors import InputError
+    from sim.core.errors import InputError
 
     with pytest.raises(InputError, match="no such joystick"):
         Joystick(str(tmp_path / "js9"))

@@ -11,8 +11,9 @@ import time
 
 import pytest
 
-from protocols.pilot_input import STALE_AFTER_S, MavlinkPilot, parse_pilot_url
-from sim.errors import InputError
+from protocols.ground.pilot_input import STALE_AFTER_S, MavlinkPilot, parse_pilot_url
+from sim.core.errors import InputError
+from sim.core.states import IX
 from tests.support.ground import Station
 from tests.support.input_sink import Sink
 
@@ -116,9 +117,9 @@ def test_a_ground_station_drives_a_paced_session_and_its_silence_stops_the_fins(
     """The whole path over 127.0.0.1: the station streams full ahead at 20 Hz; disarmed,
     nothing moves; its arm command arms (ACK accepted), the fins swim; 0.5 s after its last
     frame the fins are flat again, never before."""
-    from sim.controls import OperatorControls
-    from sim.realtime import OperatorSession, Pacer, PhysicsLoop
-    from sim.sixdof import Simulator
+    from sim.model.sixdof import Simulator
+    from sim.operator.controls import OperatorControls
+    from sim.operator.realtime import OperatorSession, Pacer, PhysicsLoop
 
     device = MavlinkPilot("udpin:127.0.0.1:0")
     station = Station(int(device.url.rsplit(":", 1)[1]))
@@ -151,7 +152,7 @@ def test_a_ground_station_drives_a_paced_session_and_its_silence_stops_the_fins(
     assert before and all(f == 0.0 for f in before)  # disarmed: sticks alone move nothing
     swimming = [t for t, armed, f in steps if armed and f == 2.0]
     assert swimming, "the armed vehicle never swam at full ahead"
-    assert session.state[0] > 0.05
+    assert session.state[IX] > 0.05
     silence = swimming[-1] - last_frame[0]  # last full-ahead step after the last frame
     print(f"fins flat {silence:.3f} s after the station's last frame")
     assert STALE_AFTER_S - 0.06 < silence < STALE_AFTER_S + 0.25

@@ -8,7 +8,7 @@ import numpy as np
 import pexpect
 import pytest
 
-from sim.realtime import read_log
+from sim.operator.realtime import read_log
 from tests.support.boards import board_process, ready_line
 
 pytestmark = pytest.mark.slow  # drives teleop in a terminal (pexpect) (tests/conftest.py)

@@ -1,0 +1,2 @@
+"""Floor 2, closed loops: thrust allocation, guidance, the autopilot, what each mode needs and
+ArduSub's pilot modes."""

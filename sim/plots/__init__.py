@@ -1,0 +1,1 @@
+"""Floor 5, the figures (the only wing that imports matplotlib)."""
