@@ -30,23 +30,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from sim.model.current import OceanCurrent
+from sim.control.autopilot import Autopilot, wrap_angle
+from sim.control.guidance import distance_to_polyline
+from sim.core.commands import FinCommand
 from sim.core.errors import InputError
-from sim.runs.scenario import ControlSegment
 from sim.core.states import IU, N_STATE
 from sim.model import sixdof
 from sim.model.charts import load_chart
-from sim.control.autopilot import Autopilot
-from sim.model.params import load_control_gains
-from sim.model.params import resolve_params
-from sim.runs.scenario import _EPS_T
-from sim.runs.scenario import RunResult
-from sim.control.autopilot import wrap_angle
-from sim.control.guidance import distance_to_polyline
-from sim.core.commands import FinCommand
-from sim.model.current import parse_current
-from sim.runs.scenario import Scenario
-from sim.runs.scenario import Segment
+from sim.model.current import OceanCurrent, parse_current
+from sim.model.params import load_control_gains, resolve_params
+from sim.runs.scenario import _EPS_T, ControlSegment, RunResult, Scenario, Segment
 
 # --- running ---------------------------------------------------------------------------------
 

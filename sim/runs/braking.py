@@ -37,15 +37,24 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from sim.model.charts import FinChart
-from sim.core.errors import InputError
-from sim.model.onedof import ROTATIONAL, STRATEGIES, TRANSLATIONAL, History, OneDofModel, Strategy, equilibrium_velocity, rk4_step, strategy_names
-from sim.model.params import VehicleParams
-from sim.core.states import IPSI, IR, IU, IX
-from sim.model.envelope import envelope_for
-from sim.model.envelope import MAX_RUN_STEPS
 from sim.core.commands import FinCommand
+from sim.core.errors import InputError
+from sim.core.states import IPSI, IR, IU, IX
+from sim.model.charts import FinChart
+from sim.model.envelope import MAX_RUN_STEPS, envelope_for
 from sim.model.estimation import Quality
+from sim.model.onedof import (
+    ROTATIONAL,
+    STRATEGIES,
+    TRANSLATIONAL,
+    History,
+    OneDofModel,
+    Strategy,
+    equilibrium_velocity,
+    rk4_step,
+    strategy_names,
+)
+from sim.model.params import VehicleParams
 
 # Table 3.1 (translational) and Table 3.2 (rotational): brake frequency [Hz] ->
 # (stopping time [s], distance [cm] or heading change [deg]), start 1 Hz, θmax 45°.

@@ -31,17 +31,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim.model.charts import FinChart
 from sim.core.errors import InputError
-from sim.model.params import SPEC_BY_NAME, VehicleParams
 from sim.model import sixdof
-from sim.runs.runner import builtin_scenario
-from sim.runs.runner import run_scenario
-from sim.model.sixdof import IR
-from sim.model.sixdof import IU
-from sim.model.sixdof import IV
-from sim.model.sixdof import IZ
-from sim.model.sixdof import ITHETA
+from sim.model.charts import FinChart
+from sim.model.params import SPEC_BY_NAME, VehicleParams
+from sim.model.sixdof import IR, ITHETA, IU, IV, IZ
+from sim.runs.runner import builtin_scenario, run_scenario
 
 _RUN_S = 120.0  # s: every calibration run starts from rest and is this long
 _RATE_FROM_S = 60.0  # s: depth rates are averaged from here to the end of the run

@@ -15,19 +15,26 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.runs.assist import ASSISTED_MANEUVERS, assisted_scenario, run_assisted
-from sim.runs.scenario import needs_stepping
 from sim.core.commands import FinCommand
 from sim.core.errors import InputError
-from sim.runs.scenario import _EPS_T, RunCsvWriter, RunResult, Scenario, Segment, Until, advance_coefficients, check_scenario
-from sim.model.envelope import DEFAULT
-from sim.model.charts import load_chart
-from sim.model.params import resolve_params
+from sim.core.states import IR, IU
 from sim.model import sixdof
-from sim.core.states import IR
-from sim.core.states import IU
-from sim.model.sixdof import N_COMMAND
-from sim.model.sixdof import N_STATE
+from sim.model.charts import load_chart
+from sim.model.envelope import DEFAULT
+from sim.model.params import resolve_params
+from sim.model.sixdof import N_COMMAND, N_STATE
+from sim.runs.assist import ASSISTED_MANEUVERS, assisted_scenario, run_assisted
+from sim.runs.scenario import (
+    _EPS_T,
+    RunCsvWriter,
+    RunResult,
+    Scenario,
+    Segment,
+    Until,
+    advance_coefficients,
+    check_scenario,
+    needs_stepping,
+)
 
 
 @dataclass(frozen=True)

@@ -53,18 +53,15 @@ from typing import Any
 
 import numpy as np
 
+from sim.control.autopilot import MODES
 from sim.core.commands import COMMAND_COLUMNS, FinCommand, FinWave
 from sim.core.errors import InputError
-from sim.core.resultfile import read_toml
+from sim.core.resultfile import StreamedFile, read_text, read_toml, require_complete
 from sim.core.states import ANGULAR, IPSI, IR, IU, IW, IX, IY, IZ, STATE_COLUMNS, STATE_NAMES
+from sim.model import sixdof
 from sim.model.current import current_from_mapping
 from sim.model.envelope import envelope_for
 from sim.model.sixdof import C_AMP_L, C_AMP_R, C_CAUDAL, C_CEN_L, C_CEN_R, C_NL, C_NR
-from sim.core.resultfile import read_text
-from sim.core.resultfile import require_complete
-from sim.control.autopilot import MODES
-from sim.model import sixdof
-from sim.core.resultfile import StreamedFile
 
 _EPS_T = 1e-9  # s: tolerance when comparing segment boundaries written in a file
 

@@ -38,19 +38,16 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit, prange
 
-from sim.model import sixdof
+from sim.core.commands import FinCommand, FinWave
 from sim.core.errors import InputError
-from sim.model.params import SPEC_BY_NAME, VehicleParams
+from sim.core.resultfile import END_LINE, StreamedFile
 from sim.core.states import STATE_COLUMNS
-from sim.core.commands import FinCommand
-from sim.core.commands import FinWave
+from sim.model import sixdof
 from sim.model.envelope import envelope_for
-from sim.runs.runner import builtin_scenario
-from sim.runs.scenario import steady_window
+from sim.model.params import SPEC_BY_NAME, VehicleParams
 from sim.runs.assist import ASSISTED_MANEUVERS
 from sim.runs.distributed import map_on_dask
-from sim.core.resultfile import StreamedFile
-from sim.core.resultfile import END_LINE
+from sim.runs.runner import builtin_scenario
 
 COMMAND_VARIABLES = {  # name -> (command-vector indices, to SI)
     "right_freq": ((sixdof.C_NR,), 1.0),

@@ -10,11 +10,11 @@ import pytest
 
 from sim.core.errors import InputError
 from sim.core.resultfile import END_LINE
+from sim.core.states import IR, IU, IV, IZ
 from sim.model.charts import load_chart
 from sim.model.params import load_preset
 from sim.runs.runner import builtin_scenario, run_scenario
 from sim.runs.sweep import RESULT_COLUMNS, design, parse_grid, parse_range, run_sweep
-from sim.core.states import IR, IU, IV, IZ
 
 PARAMS = load_preset()
 CHART = load_chart("ch4")
