@@ -29,18 +29,22 @@ def _imports(path: Path, top_level_only: bool = False, root: Path = ROOT):
     """(line, module) of every import in ``path`` (a file under ``root``); relative imports
     resolved."""
     tree = ast.parse(path.read_text(encoding="utf-8"), str(path))
+    for node in tree.body if top_level_only else ast.walk(tree):
+        if isinstance(node, ast.Import | ast.ImportFrom):
+            yield from _imports_of(node, path, root)
+
+
+def _imports_of(node, path: Path, root: Path = ROOT):
+    """(line, module) of one import statement of ``path``, a relative one resolved."""
     package = path.parent.relative_to(root).parts
-    nodes = tree.body if top_level_only else ast.walk(tree)
-    for node in nodes:
-        if isinstance(node, ast.Import):
-            for alias in node.names:
-                yield node.lineno, alias.name
-        elif isinstance(node, ast.ImportFrom):
-            if node.level:
-                base = package[: len(package) - node.level + 1]
-                yield node.lineno, ".".join(base + ((node.module,) if node.module else ()))
-            elif node.module:
-                yield node.lineno, node.module
+    if isinstance(node, ast.Import):
+        for alias in node.names:
+            yield node.lineno, alias.name
+    elif node.level:
+        base = package[: len(package) - node.level + 1]
+        yield node.lineno, ".".join(base + ((node.module,) if node.module else ()))
+    elif node.module:
+        yield node.lineno, node.module
 
 
 def _files(package: str, root: Path = ROOT):
@@ -421,17 +425,6 @@ def wing_violations(package: str, root: Path = ROOT) -> list[str]:
                     wrong.append(f"{rel}:{line} imports numba outside NUMBA_MODULES")
     return wrong
 
-
-def _imports_of(node, path: Path, root: Path):
-    package = path.parent.relative_to(root).parts
-    if isinstance(node, ast.Import):
-        for alias in node.names:
-            yield node.lineno, alias.name
-    elif node.level:
-        base = package[: len(package) - node.level + 1]
-        yield node.lineno, ".".join(base + ((node.module,) if node.module else ()))
-    elif node.module:
-        yield node.lineno, node.module
 
 
 @pytest.mark.parametrize("package", sorted(WINGS))

@@ -176,7 +176,6 @@ class BoardCore:
                  supply_voltage_v: float | None = 7.4, on_event=None, sink=None,
                  angle_limits=None, piston_limits=None, clock=time.monotonic,
                  write_s: float = 0.0, calibrated: bool = False):
-
         self.link = link
         self.clock = clock
         # on_event(name, **info): "armed", "disarmed", "failsafe", "fins_flat", "fins_moving",

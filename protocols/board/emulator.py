@@ -98,7 +98,6 @@ def model_fingerprint(params: VehicleParams | None = None, chart="ch4") -> int:
     fingerprints, equal model numbers.  Never 0 (0 on the wire means "unknown")."""
     import zlib
 
-
     vec = np.ascontiguousarray(pack_params(params, chart), dtype=np.float64)
     return zlib.crc32(vec.tobytes()) or 1
 

@@ -176,7 +176,6 @@ class BoardRuntime:
         # the watchdog is derived from the failsafe bound, this rate and one update's bus
         # time (the last, neutral write must have ended within the bound); too slow a rate
         # is refused here, naming --rate
-
         self.write_s = update_bus_time_s(driver, reads=bool(self.read_every))
         check_failsafe_timeout(self.dt, float(params.servo_range_deg),
                                float(params.servo_rate_deg_s), self.write_s, what="--rate")

@@ -78,7 +78,6 @@ class _Probe:
     """One controller connection: an encoder, a parser, a reader thread, frames stamped."""
 
     def __init__(self, url: str, baud: int, signing: codec.Signing | None):
-
         self.url = url
         self.link = open_link(url, baud, reconnect=False)
         self.signing = signing

@@ -255,7 +255,6 @@ class SimVehicle:
     has_servos = False  # the model has fin forces, not servos
 
     def __init__(self, params=None, chart: str = "ch4", dt: float = 0.01, current=None):
-
         self.model = Simulator(params, chart, dt, current=current)  # current: sim.model.current
         self.dt = self.model.dt
         self.armed = False
@@ -346,7 +345,6 @@ class SimVehicle:
     state_measured = True  # the model's state is the state
 
     def estimate(self):
-
         return Estimate.truth(self.model.state, self.model.time)
 
     def board_time_now(self) -> float:
@@ -388,7 +386,6 @@ class SimVehicle:
 
 
 def m_wave():
-
     return FinWave(0.0, 0.0, 0.0, 1.0)
 
 
@@ -476,7 +473,6 @@ class BoardVehicle:
         # the estimator's kernels before any thread of ours runs: compiled later (a fresh
         # install's first command), numba's compiler would hold the GIL past the board's
         # watchdog while the sender owes it heartbeats (sim.model.sixdof.load_kernels)
-
         load_kernels(params, chart)
         self._reader = threading.Thread(target=self._read_loop, name="board-reader", daemon=True)
         self._sender = threading.Thread(target=self._send_loop, name="board-sender", daemon=True)
@@ -596,7 +592,6 @@ class BoardVehicle:
         self._estimator_wake.set()
 
     def _estimator_loop(self) -> None:
-
         params, chart = self._estimator_model
         estimator = StateEstimator(params, chart)
         estimator.set_command(self._command if self._board_active() else None)
@@ -884,7 +879,6 @@ class BoardVehicle:
                                  "--params and --chart")
 
     def reboot(self) -> None:
-
         self._command = None
         if not self.clock().steppable:
             # the real board: reboot, then wait for the status sent after its ACK (frames

@@ -245,7 +245,6 @@ class GcsBridge:
     def __init__(self, vehicle, link: GcsLink, home=DEFAULT_HOME, signing_key: bytes | None = None,
                  system_id: int = 1, component_id: int = 1, rate_hz: float = 50.0,
                  params=None, clock=time.monotonic, on_event=None, tlog=None):
-
         self.vehicle = vehicle
         self.link = link
         self.home = home
@@ -273,7 +272,6 @@ class GcsBridge:
         self.failsafe = core.Failsafes()
         # the vehicle failsafes and pre-arm checks (sim.operator.failsafe: the one implementation,
         # teleop's too); their parameters are health.* and arming.check
-
         self.health = HealthSettings()
         self.health_failsafes = HealthFailsafes(self.health)
         self.arming = _ArmingSettings()

@@ -270,7 +270,6 @@ class DefaultSettings:
     def __init__(self, params):
         from types import SimpleNamespace
 
-
         self.pilot = PilotSettings()
         self.pilot.servo_range_deg = params.servo_range_deg
         self.failsafe = Failsafes()

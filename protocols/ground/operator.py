@@ -280,7 +280,6 @@ class TeleopRun:
 
     def __init__(self, vehicle: SteppedVehicle, session, devices=(), rate_hz: float = 100.0,
                  paced: bool = False):
-
         self.vehicle = vehicle
         self.session = session
         self.devices = list(devices)
@@ -301,7 +300,6 @@ class TeleopRun:
         time or q.  Live: the loop in its own thread while ``front(loop)`` (a screen) runs
         here; the run ends when ``front`` returns.  Returns the session summary."""
         import time
-
 
         finished = False
         started = time.perf_counter()

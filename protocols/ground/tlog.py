@@ -167,7 +167,6 @@ class _VehicleFrames:
 
     @classmethod
     def read(cls, path) -> _VehicleFrames:
-
         mav = load().MAVLink(None)
         decoded = []
         for stamp, frame in tlog_records(path):
@@ -253,7 +252,6 @@ def _command_timeline(frames: _VehicleFrames, board_time, params, path):
     the wave or None, held until)], and the vehicle times of the disarms."""
     import math
 
-
     envelope = envelope_for(params)
     armed = manual = False
     held = None
@@ -296,7 +294,6 @@ def _pose_on_grid(frames: _VehicleFrames, timeline, disarms, sample_s, path):
     frames, interpolated onto one row per LOCAL_POSITION_NED interval (or ``sample_s``), from
     1 s before the first command in force to the first disarm after it."""
     import numpy as np
-
 
     p = np.array(frames.pos)
     order = np.argsort(p[:, 0], kind="stable")
@@ -341,7 +338,6 @@ def _commands_on(time_s, timeline, params):
     import math
 
     import numpy as np
-
 
     commands = np.zeros((len(time_s), sixdof.N_COMMAND))
     commands[:, sixdof.C_BG] = params.bg_m

@@ -232,7 +232,6 @@ class BrakePredictor:
 
     def __init__(self, params: VehicleParams, chart, limit_hz: float, amplitude_deg: float,
                  dt: float = 0.001, top_speed_m_s: float = 0.6):
-
         self.model = OneDofModel.build(TRANSLATIONAL, params, chart, amplitude_deg)
         self.strategy = STRATEGIES["min-time"]
         self.limit_hz = limit_hz
@@ -252,7 +251,6 @@ class BrakePredictor:
         self.times = np.array(times)
 
     def _simulate(self, v0: float, dt: float) -> tuple[float, float]:
-
         x, v, t = 0.0, v0, 0.0
         while v > 0.0 and t < 60.0:
             n = self.frequency(v)
@@ -286,7 +284,6 @@ class Autopilot:
     def __init__(self, params: VehicleParams | None = None, chart="ch4",
                  gains: ControlGains | None = None, param_vector: np.ndarray | None = None,
                  limits: AllocationLimits | None = None):
-
         self.params = load_preset() if params is None else params
         self.chart = load_chart(chart) if isinstance(chart, str) else chart
         self.gains = gains or ControlGains()
@@ -620,7 +617,6 @@ class Autopilot:
         if command != allocation.command:
             # what the slewed command makes is what the loops get: an axis held back by the
             # slew counts as saturated, so its integral does not wind up meanwhile
-
             achieved = actuator_wrench(alloc_state, command, self.p)
             allocation = dataclasses.replace(
                 allocation, command=command, achieved=achieved,

@@ -31,7 +31,6 @@ class LineOfSight:
     """Lookahead LOS over a polyline that starts at the vehicle's position."""
 
     def __init__(self, waypoints, start_xy, lookahead_m: float, acceptance_m: float):
-
         if lookahead_m <= 0 or acceptance_m <= 0:
             raise InputError("LOS lookahead and acceptance radius must be > 0 m")
         points = []

@@ -71,7 +71,6 @@ def read_flight_log(path: str | Path, default_bg_m: float) -> FlightLog:
     """Read a log (see the module docstring); errors are one line naming the file."""
     import io
 
-
     path = Path(path)
     text = read_text(path, "log file")
     header = [name.strip() for name in text.split("\n", 1)[0].strip().split(",")]

@@ -141,7 +141,6 @@ def base_value(key: str, params: VehicleParams, chart) -> float:
 
 
 def unit_of(key: str) -> str:
-
     return UNITS.get(key) or SPEC_BY_NAME[key].unit
 
 
@@ -362,7 +361,6 @@ class _Replayer:
         return apply_values(self.p0, self.keys, values, self.params)
 
     def _replay(self, param_rows, x0_runs, run_set):
-
         d = self.data
         run_segment = np.tile(np.arange(self.n_segments), len(x0_runs) // self.n_segments)
         out = np.empty((param_rows.shape[0], len(d.pose), sixdof.N_STATE))
@@ -673,7 +671,6 @@ def identify(logs: list[FlightLog], params: VehicleParams, chart, keys: list[str
     is called as the work proceeds.  ``heading_offset``: estimate one constant heading offset
     per log with them (logged ψ = true ψ + δ; the module docstring says where it enters)."""
     from scipy.optimize import least_squares
-
 
     if not logs:
         raise InputError("give at least one log")

@@ -204,7 +204,6 @@ class StateEstimator:
                  max_step_s: float = 0.02):
         from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 
-
         self.params = load_preset() if params is None else params
         self.p = sixdof.pack_params(self.params, chart)
         self.p[sixdof.P_CURRENT_ON:] = 0.0  # the controller cannot know the water's velocity

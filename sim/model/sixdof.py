@@ -740,7 +740,6 @@ class Simulator:
 
     def __init__(self, params: VehicleParams | None = None, chart: FinChart | str = "ch4",
                  dt: float = 0.01, current=None):
-
         if not (isinstance(dt, int | float) and math.isfinite(dt) and dt > 0):
             raise InputError(f"time step dt must be a finite number > 0 s, got {dt!r}")
         self.params = load_preset() if params is None else params

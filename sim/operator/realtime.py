@@ -138,7 +138,6 @@ class ModelVehicle:
     link_error = None
 
     def __init__(self, model):
-
         self.model = model
         self.dt = model.dt
         self.armed = False
@@ -150,7 +149,6 @@ class ModelVehicle:
         return self.model.time
 
     def step(self, command: FinCommand) -> np.ndarray:
-
         state = self.model.step(command)
         self._estimate = Estimate.truth(state, self.model.time)
         return state
@@ -170,7 +168,6 @@ class ModelVehicle:
         return self._estimate
 
     def health(self):
-
         return Health()  # no battery, leak detector or enclosure: all unknown
 
     def link_state(self) -> LinkReport | None:
@@ -263,7 +260,6 @@ class Recorder:
 
     def __init__(self, path: str | Path, flush_s: float = 1.0,
                  clock: Callable[[], float] = time.monotonic):
-
         self.path = Path(path)
         self._file = StreamedFile(path, flush_s, clock)
         self._writer = csv.writer(self._file.stream)
@@ -323,7 +319,6 @@ class LoggedRun:
 def read_log(path: str | Path) -> LoggedRun:
     import io
 
-
     path = Path(path)
     text = read_text(path, "teleop log")
     reader = csv.DictReader(io.StringIO(text))
@@ -380,7 +375,6 @@ class OperatorSession:
     def __init__(self, vehicle: SessionVehicle, controls: OperatorControls,
                  recorder: Recorder | None = None, autopilot=None, failsafe_settings=None,
                  arming_check: int | None = None):
-
         self.vehicle = as_session_vehicle(vehicle)  # a bare model through ModelVehicle
         # the vehicle failsafes and pre-arm checks: sim.operator.failsafe, the one implementation
         # (mavlink serve's too), on the board's reports (vehicle.health()); ArduSub's
@@ -413,7 +407,6 @@ class OperatorSession:
         return self.steps * float(self.vehicle.dt)
 
     def press(self, key: str, now_s: float) -> None:
-
         est = self.estimate
         if ALIASES.get(key, key) == "space" and self.controls.armed and self._open_loop_brake(now_s):
             self._pending_key = "space"
@@ -480,7 +473,6 @@ class OperatorSession:
         the mode needs, ``sim.control.modes``), disengage, drop a mode whose source went stale (to
         manual with neutral sticks, saying why), nudge."""
         import math
-
 
         pilot, wanted = self.autopilot, self.controls.assist if self.controls.armed else None
         if self.assist_mode is not None and wanted == self.assist_mode:

@@ -21,7 +21,6 @@ def plot_assisted(result, path: str | Path, title: str | None = None) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-
     t = result.time_s
     s = result.states
     refs = getattr(result, "references", None)

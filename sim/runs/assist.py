@@ -200,7 +200,6 @@ def step_response(t: np.ndarray, y: np.ndarray, start: float, target: float,
 
 
 def assist_metrics(result, reports, settings: MetricSettings = MetricSettings()) -> list[dict]:
-
     out = []
     t_all = result.time_s
     s_all = result.states

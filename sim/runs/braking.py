@@ -1,14 +1,6 @@
-"""The 1-DOF quasi-steady braking tests of Chapter 3 (Eqs. 3.3-3.9, 3.12, 3.13).
+"""The 1-DOF quasi-steady braking tests of Chapter 3 (Eqs. 3.3-3.9, 3.12, 3.13), on the model
+and strategies of :mod:`sim.model.onedof` (its docstring has the equations).
 
-Translational (Eqs. 3.3-3.5)::
-
-    dx/dt = u,   (M + Mx) du/dt = f_xp,r + f_xp,l − Cx u|u|
-
-Rotational about z (Eqs. 3.6-3.8, lever l0 = bB/2 + fB as in Eqs. 4.18/4.21)::
-
-    dψ/dt = r,   (Izz + Jzz) dr/dt = (f_xp,r − f_xp,l) l0 − Cψ r|r|
-
-with the fin thrust from a chart at the fins' local advance u ± l0 r (Eq. 3.9; right fin +).
 The test: start from rest at the start frequency (both fins, or +N right / −N left to turn in
 place), run to steady state, then apply a braking strategy until the velocity reaches zero,
 after which the fins are flat (N = 0) and the vehicle stays at rest.
@@ -461,7 +453,6 @@ def brake_on_own_clock(vehicle, report: BrakeReport, settle_s: float = 1.0,
     time (open loop) and the figure is None, "not measured" -- the estimate's model-aided u
     is the model's own prediction, not a measurement of the robot."""
     import time as _time
-
 
     clock = clock or _time.monotonic
     sleep = sleep or _time.sleep

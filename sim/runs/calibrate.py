@@ -76,7 +76,6 @@ def _unsteadiness(rate: np.ndarray) -> float:
 
 
 def _circle_diameter(params, chart, dt):
-
     state, rate, _ = _final(params, chart, dt, "circle")
     if abs(state[IR]) < 1e-9:
         return math.inf, _unsteadiness(rate)
@@ -91,7 +90,6 @@ def _spiral_diameter(params, chart, dt):
 
 def _depth_rate(maneuver, **overrides):
     def metric(params, chart, dt):
-
         _, rate, result = _final(params, chart, dt, maneuver, **overrides)
         t = result.time_s
         z_from = float(np.interp(_RATE_FROM_S, t, result.states[:, IZ]))
@@ -102,7 +100,6 @@ def _depth_rate(maneuver, **overrides):
 
 
 def _vertical_pitch(params, chart, dt):
-
     state, rate, _ = _final(params, chart, dt, "vertical")
     return math.degrees(state[ITHETA]), _unsteadiness(rate)
 

@@ -180,7 +180,6 @@ class _RunLog:
     """A run's preallocated log: rows of time, state, command, fin forces and segment."""
 
     def __init__(self, capacity: int):
-
         self.states = np.zeros((capacity, N_STATE))
         self.forces = np.zeros((capacity, 4))
         self.commands = np.zeros((capacity, N_COMMAND))

@@ -95,7 +95,6 @@ class Until:
         return cls(match.group(1), match.group(2), value)
 
     def kernel_args(self) -> tuple[int, float]:
-
         kind = {("u", "<="): sixdof.STOP_U_BELOW, ("u", ">="): sixdof.STOP_U_ABOVE,
                 ("r", "<="): sixdof.STOP_R_BELOW, ("r", ">="): sixdof.STOP_R_ABOVE}
         value = math.radians(self.value) if self.variable == "r" else self.value
@@ -446,7 +445,6 @@ class RunCsvWriter:
     line when the run finishes; an interrupted run never replaces an earlier ``PATH``)."""
 
     def __init__(self, path: str | Path):
-
         self.file = StreamedFile(path)
         self.file.write(",".join(CSV_COLUMNS) + "\n")
         self.written = 0
@@ -485,7 +483,6 @@ def write_csv(result: RunResult, path: str | Path) -> None:
 def read_csv(path: str | Path) -> dict[str, np.ndarray]:
     """A run written by :func:`write_csv`, as columns (errors name the file)."""
     import io
-
 
     path = Path(path)
     text = read_text(path, "run file")

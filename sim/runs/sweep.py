@@ -301,7 +301,6 @@ class SweepFiles:
     def open(self, names: list[str], maneuver: str, duration_s: float, dt: float) -> None:
         import json
 
-
         self.names = list(names)
         if self.csv_path is not None:
             self._csv = StreamedFile(self.csv_path)
@@ -333,7 +332,6 @@ class SweepFiles:
 
     def commit(self, result: SweepResult) -> None:
         import json
-
 
         if self._csv is not None:
             self._csv.commit()

@@ -143,7 +143,6 @@ class SensorSet:
         return out
 
     def telemetry(self, ms: int) -> list:
-
         out = []
         p, a = self.latest()
         now = time.monotonic()

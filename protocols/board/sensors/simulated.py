@@ -473,7 +473,6 @@ class TruthLog:
     def __init__(self, path: str | Path, every: int = 1):
         import csv
 
-
         self._file = StreamedFile(path)
         self._writer = csv.writer(self._file.stream)
         self._writer.writerow(("time_s",) + STATE_COLUMNS)
@@ -498,7 +497,6 @@ def read_truth(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     """(times s, states (n, 12) SI) of a truth log."""
     import csv
     import io
-
 
     text = require_complete(Path(path), read_text(Path(path), "truth log"), "truth log")
     rows = list(csv.DictReader(io.StringIO(text)))
@@ -529,7 +527,6 @@ class PhysicsSensorSet:
     def __init__(self, config: SensorConfig | None = None, params=None, chart="ch4",
                  dt: float = 0.01, truth: TruthLog | None = None):
         import threading
-
 
         self.sensors = SimulatedSensors(config)
         self.sim = Simulator(params, chart, dt)
@@ -587,7 +584,6 @@ class PhysicsSensorSet:
             self.truth.close()
 
     def _command(self):
-
         core = self.core
         with core._lock:
             a = core.applied_wave if core.active else None
@@ -601,7 +597,6 @@ class PhysicsSensorSet:
                                   a.left_wave_number), caudal_deg=caudal, bg_m=bg)
 
     def _run(self) -> None:
-
         next_t = time.monotonic()
         last = FinCommand()
         while not self._stop.is_set():

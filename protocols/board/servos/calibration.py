@@ -196,7 +196,6 @@ class Calibration:
         """Write the file whole (sim.core.resultfile.write_atomic: never half a calibration)."""
         import tomli_w
 
-
         write_atomic(path, tomli_w.dumps(self.to_toml()))
 
     def with_output(self, index: int, **changes) -> Calibration:

@@ -95,7 +95,6 @@ class MaestroDriver(ServoDriver):
     def open(self) -> MaestroDriver:
         import serial
 
-
         for name in self.ports_names:
             try:
                 self._ports.append(serial.Serial(name, self.baud, timeout=0, write_timeout=0.5,
