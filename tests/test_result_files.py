@@ -192,5 +192,7 @@ def test_ctrl_c_on_a_large_sweep_is_answered_quickly_and_names_what_it_left(tmp_
     run.send_signal(signal.SIGINT)
     _, err = run.communicate(timeout=60)
     assert time.monotonic() - sent < 3.0
-    assert run.returncode == 130 and "Traceback" not in err
+    # the whole stderr on a failure: once in five fresh-clone CI runs it exited 1 (not
+    # reproduced warm, cold or under load) -- what it said is the next clue
+    assert run.returncode == 130 and "Traceback" not in err, (run.returncode, err)
     assert f"left incomplete: {partial}" in err and not (tmp_path / "s.csv").exists()
